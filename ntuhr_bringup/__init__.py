@@ -1,0 +1,1 @@
+"""Bringup, runtime conventions, shared message conversions, bags and the ntuhr CLI."""

@@ -1,0 +1,214 @@
+"""Record live topics into a bag, and play a bag back onto the graph (rclpy side).
+
+The recorder subscribes with ``raw=True`` (no deserialisation) and a reliable KEEP_ALL
+profile, matching each topic's publishers' durability so that a latched ``/map`` is
+caught; it writes from one thread and closes the bag on SIGINT/SIGTERM, so an interrupted
+recording stays readable. The player publishes the stored bytes at their recorded times
+(scaled by ``rate``), with each topic's recorded QoS, optionally publishing ``/clock``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import threading
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from ntuhr_bringup.bags import BagError, BagWriter, TopicQos, bag_topics, read_messages
+from ntuhr_bringup.ros import ns_to_stamp
+
+import rclpy  # noqa: E402  (ntuhr_bringup.ros configured the environment first)
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+
+
+def import_message_type(msgtype: str):
+    """``"sensor_msgs/msg/Image"`` -> the rclpy message class; BagError if not installed."""
+    try:
+        pkg, kind, name = msgtype.split("/")
+        return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+    except (ValueError, ImportError, AttributeError):
+        raise BagError(f"message type {msgtype!r} is not installed here") from None
+
+
+def _qos_for(tq: TopicQos, *, subscriber: bool) -> QoSProfile:
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_ALL if subscriber else HistoryPolicy.KEEP_LAST,
+        depth=1000 if subscriber else max(tq.depth, 10 if not tq.transient_local else 1),
+        reliability=ReliabilityPolicy.RELIABLE if tq.reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if tq.transient_local else DurabilityPolicy.VOLATILE,
+    )
+
+
+class Recorder(Node):
+    """Subscribes to the chosen topics (or all) as they appear and writes them to a bag."""
+
+    def __init__(
+        self,
+        output: Path,
+        topics: Sequence[str] | None,
+        *,
+        storage: str = "mcap",
+        discovery_period_s: float = 0.25,
+        **kwargs,
+    ) -> None:
+        super().__init__("ntuhr_bag_recorder", **kwargs)
+        self._writer = BagWriter(output, storage)
+        self._wanted = set(topics) if topics else None
+        self._subs: dict[str, object] = {}
+        self._lock = threading.Lock()
+        self.counts: dict[str, int] = {}
+        self.skipped: dict[str, str] = {}
+        self._closed = False
+        self._discover()
+        self._timer = self.create_timer(discovery_period_s, self._discover)
+
+    def _discover(self) -> None:
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._subs or topic in self.skipped:
+                continue
+            if self._wanted is not None and topic not in self._wanted:
+                continue
+            if self._wanted is None and topic in ("/parameter_events", "/rosout"):
+                continue
+            if len(types) != 1:
+                self.skipped[topic] = f"several types {types}"
+                continue
+            msgtype = types[0]
+            try:
+                cls = import_message_type(msgtype)
+            except BagError as exc:
+                self.skipped[topic] = str(exc)
+                self.get_logger().warn(f"not recording {topic}: {exc}")
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue
+            tq = TopicQos(
+                reliable=any(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos),
+                transient_local=any(
+                    i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos
+                ),
+                depth=max(1, max(int(i.qos_profile.depth) for i in infos)),
+            )
+            try:
+                with self._lock:
+                    self._writer.add_topic(topic, msgtype, tq)
+            except BagError as exc:
+                self.skipped[topic] = str(exc)
+                self.get_logger().warn(f"not recording {topic}: {exc}")
+                continue
+            self.counts[topic] = 0
+            self._subs[topic] = self.create_subscription(
+                cls, topic, self._make_callback(topic, msgtype), _qos_for(tq, subscriber=True), raw=True
+            )
+            self.get_logger().info(f"recording {topic} ({msgtype})")
+
+    def _make_callback(self, topic: str, msgtype: str) -> Callable[[bytes], None]:
+        def callback(data: bytes) -> None:
+            t_ns = time.time_ns()
+            with self._lock:
+                if self._closed:
+                    return
+                self._writer.write(topic, msgtype, t_ns, data)
+                self.counts[topic] += 1
+
+        return callback
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+    def close(self) -> None:
+        with self._lock:
+            if not self._closed:
+                self._closed = True
+                self._writer.close()
+
+    shutdown = close  # run by the node runner on exit
+
+
+class Player(Node):
+    """Publishes a bag's messages at their recorded pace."""
+
+    def __init__(
+        self,
+        bag: Path,
+        *,
+        rate: float = 1.0,
+        loop: bool = False,
+        clock: bool = False,
+        topics: Sequence[str] | None = None,
+        wait_for_subscribers_s: float = 0.0,
+        **kwargs,
+    ) -> None:
+        super().__init__("ntuhr_bag_player", **kwargs)
+        if not (rate > 0):
+            raise ValueError(f"--rate {rate} must be positive")
+        self.bag = Path(bag)
+        self.rate = rate
+        self.loop = loop
+        self.topics = list(topics) if topics else None
+        self.wait_for_subscribers_s = wait_for_subscribers_s
+        self.published = 0
+        self.timing_errors_s: list[float] = []
+        self._stop = threading.Event()
+        self._pubs = {}
+        for topic, (msgtype, tq) in bag_topics(self.bag).items():
+            if self.topics is not None and topic not in self.topics:
+                continue
+            cls = import_message_type(msgtype)
+            self._pubs[topic] = self.create_publisher(cls, topic, _qos_for(tq, subscriber=False))
+        self._clock_pub = self.create_publisher(Clock, "/clock", 10) if clock else None
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def _wait_subscribers(self) -> None:
+        if self.wait_for_subscribers_s <= 0:
+            return
+        deadline = time.monotonic() + self.wait_for_subscribers_s
+        while time.monotonic() < deadline and not self._stop.is_set():
+            if all(p.get_subscription_count() > 0 for p in self._pubs.values()):
+                return
+            time.sleep(0.02)
+
+    def _publish_clock(self, t_ns: int) -> None:
+        if self._clock_pub is not None:
+            self._clock_pub.publish(Clock(clock=ns_to_stamp(t_ns)))
+
+    def play(self) -> int:
+        """Play once (or until stopped when looping); return the number of messages published."""
+        self._wait_subscribers()
+        while not self._stop.is_set():
+            t0_bag = None
+            t0_wall = time.monotonic()
+            for msg in read_messages(self.bag, self._pubs.keys()):
+                if self._stop.is_set():
+                    break
+                if t0_bag is None:
+                    t0_bag = msg.t_ns
+                    t0_wall = time.monotonic()
+                due = t0_wall + (msg.t_ns - t0_bag) / 1e9 / self.rate
+                while True:
+                    now = time.monotonic()
+                    if now >= due or self._stop.is_set():
+                        break
+                    if self._clock_pub is not None:
+                        # keep /clock moving through gaps (every 20 ms of wall time)
+                        bag_now = t0_bag + int((now - t0_wall) * self.rate * 1e9)
+                        self._publish_clock(bag_now)
+                        time.sleep(min(0.02, due - now))
+                    else:
+                        time.sleep(min(0.05, max(0.0, due - now - 0.0005)))
+                self._publish_clock(msg.t_ns)
+                self._pubs[msg.topic].publish(msg.data)
+                self.timing_errors_s.append(time.monotonic() - due)
+                self.published += 1
+            if not self.loop:
+                break
+        for p in self._pubs.values():
+            p.wait_for_all_acked(rclpy.duration.Duration(seconds=2.0))
+        return self.published

@@ -1,0 +1,1 @@
+"""Stereo depth for NTUHR-II: rectification, multilevel colour-weighted matching, triangulation, mapping."""
