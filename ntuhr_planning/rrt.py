@@ -1,0 +1,469 @@
+"""RRT over (x, y, heading) with a discrete control set (report, section 1, Tables 1 and 2).
+
+BUILD_RRT (Table 1): each iteration picks a target, the goal with probability
+``goal_bias`` and otherwise a uniform sample of the free configuration space, and calls
+EXTEND toward it. EXTEND (Table 2) takes the tree node nearest the target by the metric
+DISTANCE, applies *every* control of the discrete set U to it, and keeps the collision-free
+result nearest the target.
+
+DISTANCE is either
+
+* ``"l2"``: the weighted Euclidean distance over (x, y, heading), or
+* ``"nf"``: the navigation function NF1 (:mod:`ntuhr_planning.nf1`). For goal-directed
+  expansion the node chosen is the one with the least NF1 value, and the control kept is
+  the one whose end has the least NF1 value (as the report does); random targets use L2.
+
+Faithful details and the few additions, each a config field:
+
+* A control is an arc of constant curvature: ``(length_m, turn_rad)``. The default U is the
+  report's {(2.0, 0), (1.4, +pi/6), (1.4, -pi/6)} in units of NTUHR-II's nominal step
+  (0.06 m): a straight stride of 0.12 m and two 0.084 m turning arcs.
+* Collision checking sweeps the footprint along the whole arc (samples every
+  ``sweep_step_m``, default a third of a cell) against the configuration space: for a circular
+  footprint, a swept point check in C-space is a swept footprint check in the workspace.
+* Each (node, control) pair is tried once: failed and used controls are memoised in a bit
+  mask, and a node whose controls are all spent is *exhausted* and never chosen again (the
+  report's backtracking: the search falls back to the next-best node).
+* ``prune_revisits``: a new node whose (x, y, heading) bin is already in the tree is
+  rejected as a duplicate. With the memo this bounds the tree and makes the search
+  resolution-complete on the lattice the controls generate.
+* ``random_control_probability``: RRT with best-input extension is not probabilistically
+  complete (Kunz and Stilman, WAFR 2014). With this probability an iteration instead
+  applies a *random* untried control to the L2-nearest node of a uniform sample, the
+  random-input extension their completeness proof rests on. 0 (the report's algorithm)
+  by default; the benchmark reports both.
+
+Randomness (a ``numpy.random.Generator``) and the time budget are passed in; the clock is a
+parameter too.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from ntuhr_bringup.datatypes import Pose2D
+
+from .errors import GoalOccupied, GoalOutsideMap, NoPathFound, PlanningTimeout, StartOccupied, StartOutsideMap
+from .grid import ConfigurationSpace
+from .nf1 import GridGraph
+
+NOMINAL_STEP_M = 0.06
+# The report's control set {(2.0, 0), (1.4, +pi/6), (1.4, -pi/6)}, one unit = one nominal step.
+DEFAULT_CONTROLS: tuple[tuple[float, float], ...] = (
+    (2.0 * NOMINAL_STEP_M, 0.0),
+    (1.4 * NOMINAL_STEP_M, math.pi / 6),
+    (1.4 * NOMINAL_STEP_M, -math.pi / 6),
+)
+
+Metric = Literal["nf", "l2"]
+
+
+def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
+    """Wrap angles to [-pi, pi)."""
+    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
+
+
+@dataclass(frozen=True)
+class RRTConfig:
+    """Parameters of the RRT (validated on construction)."""
+
+    metric: Metric = "nf"
+    controls: tuple[tuple[float, float], ...] = DEFAULT_CONTROLS  # (arc length [m], heading change [rad])
+    goal_bias: float = 0.5  # probability of targeting the goal
+    goal_tolerance_m: float = 0.10  # a node this close to the goal, with a free segment to it, ends the search
+    heading_weight_m: float = 0.10  # [m/rad]: L2 = sqrt(dx^2 + dy^2 + (w * dyaw)^2)
+    random_control_probability: float = 0.0  # completeness option (see module docstring)
+    prune_revisits: bool = True
+    revisit_cell_m: float = 0.03  # position bin for duplicate detection [m]
+    heading_bins: int = 24  # heading bins for duplicate detection
+    sweep_step_m: float | None = None  # collision-check spacing along a control [m]; None: 1/3 cell
+    max_nodes: int = 500_000
+    connectivity: int = 8  # NF1 graph
+    check_every: int = 32  # iterations between clock checks
+
+    def __post_init__(self) -> None:
+        if self.metric not in ("nf", "l2"):
+            raise ValueError(f"metric {self.metric!r} must be 'nf' or 'l2'")
+        controls = tuple((float(a), float(b)) for a, b in self.controls)
+        object.__setattr__(self, "controls", controls)
+        if not 1 <= len(controls) <= 16:
+            raise ValueError(f"the control set needs 1..16 controls, got {len(controls)}")
+        for length, turn in controls:
+            if not (math.isfinite(length) and length > 0 and math.isfinite(turn) and abs(turn) < 2 * math.pi):
+                raise ValueError(f"control ({length}, {turn}) needs a length > 0 [m] and |turn| < 2 pi [rad]")
+        if len(set(controls)) != len(controls):
+            raise ValueError(f"the control set {controls} has duplicates")
+        for name in ("goal_bias", "random_control_probability"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"{name} {v} must lie in [0, 1]")
+        for name in ("goal_tolerance_m", "heading_weight_m", "revisit_cell_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} {v} must be a positive number")
+        if self.sweep_step_m is not None and not (math.isfinite(self.sweep_step_m) and self.sweep_step_m > 0):
+            raise ValueError(f"sweep_step_m {self.sweep_step_m} must be positive")
+        if self.heading_bins < 1:
+            raise ValueError(f"heading_bins {self.heading_bins} must be >= 1")
+        if self.max_nodes < 2:
+            raise ValueError(f"max_nodes {self.max_nodes} must be >= 2")
+        if self.connectivity not in (4, 8):
+            raise ValueError(f"connectivity {self.connectivity} must be 4 or 8")
+        if self.check_every < 1:
+            raise ValueError(f"check_every {self.check_every} must be >= 1")
+
+
+@dataclass
+class Tree:
+    """The RRT as arrays: node i has pose (x[i], y[i], yaw[i]), parent[i] (-1 for the root) and
+    the index control[i] of the control that created it."""
+
+    x: np.ndarray
+    y: np.ndarray
+    yaw: np.ndarray
+    parent: np.ndarray
+    control: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return int(self.x.size)
+
+    def edges(self) -> np.ndarray:
+        """(size - 1, 2, 2) array of parent->child segments [m] (for plotting)."""
+        child = np.flatnonzero(self.parent >= 0)
+        par = self.parent[child]
+        return np.stack(
+            [np.stack([self.x[par], self.y[par]], axis=1), np.stack([self.x[child], self.y[child]], axis=1)], axis=1
+        )
+
+
+@dataclass
+class PlanResult:
+    """A plan: ``path`` (N, 3) poses [m, m, rad] from start to goal (the last is the goal pose)."""
+
+    path: np.ndarray
+    tree: Tree
+    metric: str
+    planning_time_s: float
+    nf_time_s: float
+    iterations: int
+    path_length_m: float
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def tree_size(self) -> int:
+        return self.tree.size
+
+    def poses(self) -> list[Pose2D]:
+        return [Pose2D(float(x), float(y), float(t)) for x, y, t in self.path]
+
+
+def control_sweeps(controls: tuple[tuple[float, float], ...], step_m: float) -> np.ndarray:
+    """Body-frame samples along each control arc: (nU, K, 3) array of (dx, dy, dyaw).
+
+    Sample k = K - 1 is the arc's end; shorter arcs repeat their end sample.
+    """
+    counts = [max(1, math.ceil(length / step_m)) for length, _ in controls]
+    k = max(counts)
+    out = np.empty((len(controls), k, 3))
+    for i, ((length, turn), n) in enumerate(zip(controls, counts, strict=True)):
+        s = np.minimum(np.arange(1, k + 1), n) * (length / n)
+        kappa = turn / length
+        if abs(kappa) < 1e-12:
+            dx, dy = s, np.zeros_like(s)
+        else:
+            dx = np.sin(kappa * s) / kappa
+            dy = (1.0 - np.cos(kappa * s)) / kappa
+        out[i, :, 0], out[i, :, 1], out[i, :, 2] = dx, dy, kappa * s
+    return out
+
+
+class RRTPlanner:
+    """RRT with discrete controls on one configuration space.
+
+    The planner keeps the map's NF1 graph (built on first use with the NF metric), so that
+    many plans on one map pay its construction once, like the C-space itself.
+    """
+
+    def __init__(self, cspace: ConfigurationSpace, config: RRTConfig | None = None) -> None:
+        self.cspace = cspace
+        self.config = config or RRTConfig()
+        step = self.config.sweep_step_m or cspace.resolution / 3.0
+        self._sweeps = control_sweeps(self.config.controls, step)
+        self._lengths = np.array([c[0] for c in self.config.controls])
+        self._graph: GridGraph | None = None
+        self._free_cells = np.flatnonzero(cspace.free.ravel())
+
+    @property
+    def graph(self) -> GridGraph:
+        if self._graph is None:
+            self._graph = GridGraph(self.cspace.free, connectivity=self.config.connectivity)
+        return self._graph
+
+    # ------------------------------------------------------------------ checks
+    def check_endpoints(self, start: Pose2D, goal: Pose2D) -> None:
+        """Raise StartOutsideMap / StartOccupied / GoalOutsideMap / GoalOccupied."""
+        cs = self.cspace
+        h, w = cs.shape
+        r = cs.footprint_radius_m
+        for pose, outside, occupied, name in (
+            (start, StartOutsideMap, StartOccupied, "start"),
+            (goal, GoalOutsideMap, GoalOccupied, "goal"),
+        ):
+            if not all(math.isfinite(v) for v in pose.as_tuple()):
+                raise outside(f"{name} {pose.as_tuple()} is not finite")
+            if not cs.omap.contains(pose.x, pose.y):
+                raise outside(
+                    f"{name} ({pose.x:.3f}, {pose.y:.3f}) lies outside the {w}x{h} map "
+                    f"(x {cs.omap.origin_x:.2f}..{cs.omap.origin_x + w * cs.resolution:.2f}, "
+                    f"y {cs.omap.origin_y:.2f}..{cs.omap.origin_y + h * cs.resolution:.2f} m)"
+                )
+            if not cs.point_free(pose.x, pose.y):
+                row, col = cs.omap.world_to_cell(pose.x, pose.y)
+                what = "an obstacle" if cs.raw_blocked[row, col] else f"less than the footprint radius {r} m from an obstacle"
+                raise occupied(f"{name} ({pose.x:.3f}, {pose.y:.3f}) lies in {what} (cell {row}, {col})")
+
+    # ------------------------------------------------------------------ plan
+    def plan(
+        self,
+        start: Pose2D,
+        goal: Pose2D,
+        *,
+        rng: np.random.Generator,
+        time_limit_s: float,
+        clock: Callable[[], float] = time.perf_counter,
+        should_stop: Callable[[], bool] | None = None,
+    ) -> PlanResult:
+        """Grow a tree from ``start`` until a node reaches ``goal`` (within ``goal_tolerance_m``).
+
+        Raises
+        ------
+        StartOutsideMap, StartOccupied, GoalOutsideMap, GoalOccupied
+            Bad end points (checked before any work).
+        NoPathFound
+            The goal is unreachable in the C-space (NF metric), or every node is exhausted,
+            or ``max_nodes`` was reached, or ``should_stop`` asked to stop.
+        PlanningTimeout
+            ``time_limit_s`` ran out. Both carry ``stats`` (iterations, tree size, the tree).
+        """
+        if not (math.isfinite(time_limit_s) and time_limit_s > 0):
+            raise ValueError(f"time limit {time_limit_s} s must be a positive number")
+        t0 = clock()
+        deadline = t0 + time_limit_s
+        self.check_endpoints(start, goal)
+        cfg = self.config
+        cs = self.cspace
+        res = cs.resolution
+        h, w = cs.shape
+        ox, oy = cs.omap.origin_x, cs.omap.origin_y
+        blocked = cs.blocked
+        gx, gy = goal.x, goal.y
+
+        nf: np.ndarray | None = None
+        nf_time = 0.0
+        if cfg.metric == "nf":
+            goal_cell = cs.omap.world_to_cell(gx, gy)
+            nf = self.graph.navigation_function(goal_cell) * res  # [m]
+            nf_time = clock() - t0
+            srow, scol = cs.omap.world_to_cell(start.x, start.y)
+            if not math.isfinite(nf[srow, scol]):
+                raise NoPathFound(
+                    f"goal ({gx:.3f}, {gy:.3f}) is not reachable from start ({start.x:.3f}, {start.y:.3f}) "
+                    f"in the configuration space (footprint radius {cs.footprint_radius_m} m)",
+                    stats={"iterations": 0, "tree_size": 1, "nf_time_s": nf_time},
+                )
+            nf_flat = nf.ravel()
+
+        n_u = len(cfg.controls)
+        full_mask = (1 << n_u) - 1
+        cap = 1024
+        X = np.empty(cap)
+        Y = np.empty(cap)
+        T = np.empty(cap)
+        P = np.empty(cap, dtype=np.int64)
+        U = np.empty(cap, dtype=np.int8)
+        tried = np.zeros(cap, dtype=np.int64)
+        dead = np.zeros(cap, dtype=bool)  # exhausted
+        X[0], Y[0], T[0], P[0], U[0] = start.x, start.y, float(wrap_angle(start.yaw)), -1, -1
+        n = 1
+        heap: list[tuple[float, int]] = []
+        seen: set[int] = set()
+        bin_m = cfg.revisit_cell_m
+        bin_a = 2 * math.pi / cfg.heading_bins
+        a0 = T[0]
+
+        def state_key(x: float, y: float, t: float) -> int:
+            b = int(math.floor(((t - a0) / bin_a) + 0.5)) % cfg.heading_bins
+            return (int(math.floor((x - ox) / bin_m)) * 1_000_003 + int(math.floor((y - oy) / bin_m))) * 64 + b
+
+        if cfg.prune_revisits:
+            seen.add(state_key(X[0], Y[0], T[0]))
+        if nf is not None:
+            heapq.heappush(heap, (float(nf_flat[_flat_cell(X[0], Y[0], ox, oy, res, w)]), -0))
+
+        sweeps = self._sweeps
+        sdx, sdy, sdt = sweeps[..., 0], sweeps[..., 1], sweeps[..., 2]
+        hw2 = cfg.heading_weight_m**2
+        tol2 = cfg.goal_tolerance_m**2
+        free_cells = self._free_cells
+        goal_yaw = float(wrap_angle(goal.yaw))
+        it = 0
+        reached = -1
+        stop_reason = ""
+
+        def finish_stats() -> dict[str, Any]:
+            tree = Tree(X[:n].copy(), Y[:n].copy(), T[:n].copy(), P[:n].copy(), U[:n].copy())
+            return {"iterations": it, "tree_size": n, "nf_time_s": nf_time, "tree": tree}
+
+        # The start itself may already be at the goal.
+        if (X[0] - gx) ** 2 + (Y[0] - gy) ** 2 <= tol2 and cs.segment_free((X[0], Y[0]), (gx, gy)):
+            reached = 0
+
+        while reached < 0:
+            it += 1
+            if it % cfg.check_every == 0:
+                if clock() > deadline:
+                    raise PlanningTimeout(
+                        f"no path within the time limit of {time_limit_s:g} s ({it} iterations, {n} nodes)",
+                        stats=finish_stats(),
+                    )
+                if should_stop is not None and should_stop():
+                    raise NoPathFound("planning cancelled", stats=finish_stats())
+            u_rand = rng.random()
+            random_input = cfg.random_control_probability > 0 and rng.random() < cfg.random_control_probability
+            to_goal = (not random_input) and u_rand < cfg.goal_bias
+            # ---- target
+            if to_goal:
+                tx, ty, tt = gx, gy, goal_yaw
+            else:
+                cell = free_cells[rng.integers(free_cells.size)]
+                r_, c_ = divmod(int(cell), w)
+                tx = ox + (c_ + rng.random()) * res
+                ty = oy + (r_ + rng.random()) * res
+                tt = rng.uniform(-math.pi, math.pi)
+            # ---- NEAREST (never an exhausted node)
+            if to_goal and nf is not None:
+                while heap and dead[-heap[0][1]]:
+                    heapq.heappop(heap)
+                if not heap:
+                    stop_reason = "every tree node is exhausted"
+                    break
+                near = -heap[0][1]  # least NF1; among equals the newest (depth first)
+            else:
+                d2 = (X[:n] - tx) ** 2 + (Y[:n] - ty) ** 2
+                if not to_goal:  # the goal's heading is free: position only toward it
+                    d2 += hw2 * wrap_angle(T[:n] - tt) ** 2
+                d2[dead[:n]] = np.inf
+                near = int(np.argmin(d2))
+                if not math.isfinite(d2[near]):
+                    stop_reason = "every tree node is exhausted"
+                    break
+            # ---- EXTEND: every untried control, swept collision check
+            mask = int(tried[near])
+            todo = [k for k in range(n_u) if not (mask >> k) & 1]
+            x0, y0, t0_ = X[near], Y[near], T[near]
+            c, s = math.cos(t0_), math.sin(t0_)
+            idx = np.asarray(todo)
+            px = x0 + c * sdx[idx] - s * sdy[idx]
+            py = y0 + s * sdx[idx] + c * sdy[idx]
+            cols = np.floor((px - ox) / res).astype(np.int64)
+            rows = np.floor((py - oy) / res).astype(np.int64)
+            inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+            np.clip(rows, 0, h - 1, out=rows)
+            np.clip(cols, 0, w - 1, out=cols)
+            ok = (inside & ~blocked[rows, cols]).all(axis=1)
+            ex, ey = px[:, -1], py[:, -1]
+            et = wrap_angle(t0_ + sdt[idx, -1])
+            cand: list[int] = []
+            keys: list[int] = []
+            for j, k in enumerate(todo):
+                if not ok[j]:
+                    mask |= 1 << k  # memoised failure
+                    continue
+                if cfg.prune_revisits:
+                    key = state_key(float(ex[j]), float(ey[j]), float(et[j]))
+                    if key in seen:
+                        mask |= 1 << k  # leads to a state the tree already has
+                        continue
+                    keys.append(key)
+                cand.append(j)
+            if cand:
+                ci = np.asarray(cand)
+                if random_input:
+                    pick = int(ci[rng.integers(ci.size)])
+                elif to_goal and nf is not None:
+                    cells = rows[ci, -1] * w + cols[ci, -1]
+                    score = nf_flat[cells] + 1e-6 * ((ex[ci] - gx) ** 2 + (ey[ci] - gy) ** 2)
+                    pick = int(ci[int(np.argmin(score))])
+                else:
+                    dd = (ex[ci] - tx) ** 2 + (ey[ci] - ty) ** 2
+                    if not to_goal:
+                        dd = dd + hw2 * wrap_angle(et[ci] - tt) ** 2
+                    pick = int(ci[int(np.argmin(dd))])
+                k = todo[pick]
+                mask |= 1 << k
+                if n == cap:
+                    cap *= 2
+                    X, Y, T = (np.resize(a, cap) for a in (X, Y, T))
+                    P, U, tried = np.resize(P, cap), np.resize(U, cap), np.resize(tried, cap)
+                    dead = np.resize(dead, cap)
+                    tried[n:] = 0
+                    dead[n:] = False
+                X[n], Y[n], T[n], P[n], U[n] = ex[pick], ey[pick], et[pick], near, k
+                tried[n] = 0
+                dead[n] = False
+                if cfg.prune_revisits:
+                    seen.add(keys[cand.index(pick)])
+                if nf is not None:
+                    heapq.heappush(heap, (float(nf_flat[rows[pick, -1] * w + cols[pick, -1]]), -n))
+                new = n
+                n += 1
+                if (ex[pick] - gx) ** 2 + (ey[pick] - gy) ** 2 <= tol2 and cs.segment_free(
+                    (float(ex[pick]), float(ey[pick])), (gx, gy)
+                ):
+                    reached = new
+            tried[near] = mask
+            if mask == full_mask:
+                dead[near] = True
+            if n >= cfg.max_nodes and reached < 0:
+                stop_reason = f"the tree reached max_nodes = {cfg.max_nodes}"
+                break
+
+        if reached < 0:
+            raise NoPathFound(f"no path: {stop_reason} ({it} iterations, {n} nodes)", stats=finish_stats())
+
+        # ---- the path: root -> reached node, then the goal pose
+        chain = []
+        i = reached
+        while i >= 0:
+            chain.append(i)
+            i = int(P[i])
+        chain.reverse()
+        ids = np.asarray(chain)
+        path = np.column_stack([X[ids], Y[ids], T[ids]])
+        tail = math.hypot(gx - path[-1, 0], gy - path[-1, 1])
+        path = np.vstack([path, [gx, gy, goal_yaw]])
+        length = float(self._lengths[U[ids[1:]]].sum()) + tail
+        elapsed = clock() - t0
+        tree = Tree(X[:n].copy(), Y[:n].copy(), T[:n].copy(), P[:n].copy(), U[:n].copy())
+        return PlanResult(
+            path=path,
+            tree=tree,
+            metric=cfg.metric,
+            planning_time_s=elapsed,
+            nf_time_s=nf_time,
+            iterations=it,
+            path_length_m=length,
+            stats={"controls": U[ids[1:]].astype(int).tolist()},
+        )
+
+
+def _flat_cell(x: float, y: float, ox: float, oy: float, res: float, w: int) -> int:
+    return int(math.floor((y - oy) / res)) * w + int(math.floor((x - ox) / res))
