@@ -198,6 +198,16 @@ class Joint:
     velocity: float = math.inf  # [rad/s]
     damping: float = 0.0
     friction: float = 0.0
+    _fast: int = field(default=-1, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        # axis-aligned joint on an unrotated origin: 0/1/2 for x/y/z, else -1
+        fast = -1
+        if np.array_equal(self.origin[:3, :3], np.eye(3)):
+            for i in range(3):
+                if np.array_equal(self.axis, np.eye(3)[i]):
+                    fast = i
+        object.__setattr__(self, "_fast", fast)
 
     @property
     def movable(self) -> bool:
@@ -209,7 +219,20 @@ class Joint:
             return self.origin
         if self.type == "prismatic":
             return self.origin @ transform(None, self.axis * q)
-        return self.origin @ transform(axis_angle(self.axis, q))
+        fast = self._fast
+        if fast < 0:
+            return self.origin @ transform(axis_angle(self.axis, q))
+        # axis-aligned joint on an unrotated origin: build the matrix in one go (FK hot path)
+        c, s = math.cos(q), math.sin(q)
+        x, y, z = self.origin[0, 3], self.origin[1, 3], self.origin[2, 3]
+        if fast == 0:
+            return np.array([[1.0, 0.0, 0.0, x], [0.0, c, -s, y], [0.0, s, c, z],
+                             [0.0, 0.0, 0.0, 1.0]])
+        if fast == 1:
+            return np.array([[c, 0.0, s, x], [0.0, 1.0, 0.0, y], [-s, 0.0, c, z],
+                             [0.0, 0.0, 0.0, 1.0]])
+        return np.array([[c, -s, 0.0, x], [s, c, 0.0, y], [0.0, 0.0, 1.0, z],
+                         [0.0, 0.0, 0.0, 1.0]])
 
 
 @dataclass(frozen=True)
@@ -449,6 +472,11 @@ class RobotModel:
         self.lower, self.upper = arr("lower"), arr("upper")
         self.effort, self.velocity = arr("effort"), arr("velocity")
         self.total_mass: float = float(sum(lk.mass for lk in self.links.values()))
+        if self.total_mass <= 0:
+            raise URDFError(f"{self.name}: the links have no mass")
+        self._mass_links = tuple(n for n, lk in self.links.items() if lk.mass > 0)
+        self._mass_com = np.array([self.links[n].com for n in self._mass_links])
+        self._mass_w = np.array([self.links[n].mass for n in self._mass_links]) / self.total_mass
         self._chains: dict[str, tuple[Joint, ...]] = {}
         self._legs: dict[str, LegGeometry] = {}
         for side, p in SIDE_PREFIX.items():
@@ -533,12 +561,9 @@ class RobotModel:
         """(3,) whole-body centre of mass [m] (pass ``frames`` to reuse an FK result)."""
         if frames is None:
             frames = self.forward_kinematics(q, base)
-        acc = np.zeros(3)
-        for name, lk in self.links.items():
-            if lk.mass > 0:
-                T = frames[name]
-                acc += lk.mass * (T[:3, :3] @ lk.com + T[:3, 3])
-        return acc / self.total_mass
+        Ts = np.stack([frames[n] for n in self._mass_links])  # (L, 4, 4)
+        pts = np.einsum("lij,lj->li", Ts[:, :3, :3], self._mass_com) + Ts[:, :3, 3]
+        return self._mass_w @ pts
 
     def sole_poses(self, q: QLike | None = None,
                    base: np.ndarray | None = None) -> dict[str, np.ndarray]:

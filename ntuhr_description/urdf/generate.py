@@ -201,7 +201,7 @@ FRICTION = 0.01  # [N m]
 
 
 def _fmt(v: float) -> str:
-    text = f"{round(v, 10):.6g}"
+    text = f"{round(v, 12):.10g}"
     return "0" if text == "-0" else text
 
 

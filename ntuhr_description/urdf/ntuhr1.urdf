@@ -52,7 +52,7 @@
     <inertial>
       <origin xyz="0 0 -0.0075" rpy="0 0 0" />
       <mass value="0.025" />
-      <inertia ixx="2.3437e-06" ixy="0" ixz="0" iyy="2.3437e-06" iyz="0" izz="3.75e-06" />
+      <inertia ixx="2.34375e-06" ixy="0" ixz="0" iyy="2.34375e-06" iyz="0" izz="3.75e-06" />
     </inertial>
     <visual>
       <origin xyz="0 0 -0.0075" rpy="0 0 0" />
@@ -96,7 +96,7 @@
     <inertial>
       <origin xyz="0 0 -0.0425" rpy="0 0 0" />
       <mass value="0.1" />
-      <inertia ixx="6.77083e-05" ixy="0" ixz="0" iyy="7.04167e-05" iyz="0" izz="1.77083e-05" />
+      <inertia ixx="6.7708333e-05" ixy="0" ixz="0" iyy="7.0416667e-05" iyz="0" izz="1.7708333e-05" />
     </inertial>
     <visual>
       <origin xyz="0 0 -0.0425" rpy="0 0 0" />
@@ -124,7 +124,7 @@
     <inertial>
       <origin xyz="0 0 -0.04" rpy="0 0 0" />
       <mass value="0.08" />
-      <inertia ixx="4.86667e-05" ixy="0" ixz="0" iyy="5.08333e-05" iyz="0" izz="1.41667e-05" />
+      <inertia ixx="4.8666667e-05" ixy="0" ixz="0" iyy="5.0833333e-05" iyz="0" izz="1.4166667e-05" />
     </inertial>
     <visual>
       <origin xyz="0 0 -0.04" rpy="0 0 0" />
@@ -174,7 +174,7 @@
     <inertial>
       <origin xyz="0 0 -0.015" rpy="0 0 0" />
       <mass value="0.065" />
-      <inertia ixx="2.77604e-05" ixy="0" ixz="0" iyy="5.90417e-05" iyz="0" izz="7.70521e-05" />
+      <inertia ixx="2.7760417e-05" ixy="0" ixz="0" iyy="5.9041667e-05" iyz="0" izz="7.7052083e-05" />
     </inertial>
     <visual>
       <origin xyz="0 0 -0.015" rpy="0 0 0" />
@@ -216,7 +216,7 @@
     <inertial>
       <origin xyz="0 0 -0.0075" rpy="0 0 0" />
       <mass value="0.025" />
-      <inertia ixx="2.3437e-06" ixy="0" ixz="0" iyy="2.3437e-06" iyz="0" izz="3.75e-06" />
+      <inertia ixx="2.34375e-06" ixy="0" ixz="0" iyy="2.34375e-06" iyz="0" izz="3.75e-06" />
     </inertial>
     <visual>
       <origin xyz="0 0 -0.0075" rpy="0 0 0" />
@@ -260,7 +260,7 @@
     <inertial>
       <origin xyz="0 0 -0.0425" rpy="0 0 0" />
       <mass value="0.1" />
-      <inertia ixx="6.77083e-05" ixy="0" ixz="0" iyy="7.04167e-05" iyz="0" izz="1.77083e-05" />
+      <inertia ixx="6.7708333e-05" ixy="0" ixz="0" iyy="7.0416667e-05" iyz="0" izz="1.7708333e-05" />
     </inertial>
     <visual>
       <origin xyz="0 0 -0.0425" rpy="0 0 0" />
@@ -288,7 +288,7 @@
     <inertial>
       <origin xyz="0 0 -0.04" rpy="0 0 0" />
       <mass value="0.08" />
-      <inertia ixx="4.86667e-05" ixy="0" ixz="0" iyy="5.08333e-05" iyz="0" izz="1.41667e-05" />
+      <inertia ixx="4.8666667e-05" ixy="0" ixz="0" iyy="5.0833333e-05" iyz="0" izz="1.4166667e-05" />
     </inertial>
     <visual>
       <origin xyz="0 0 -0.04" rpy="0 0 0" />
@@ -338,7 +338,7 @@
     <inertial>
       <origin xyz="0 0 -0.015" rpy="0 0 0" />
       <mass value="0.065" />
-      <inertia ixx="2.77604e-05" ixy="0" ixz="0" iyy="5.90417e-05" iyz="0" izz="7.70521e-05" />
+      <inertia ixx="2.7760417e-05" ixy="0" ixz="0" iyy="5.9041667e-05" iyz="0" izz="7.7052083e-05" />
     </inertial>
     <visual>
       <origin xyz="0 0 -0.015" rpy="0 0 0" />
@@ -380,7 +380,7 @@
     <inertial>
       <origin xyz="0 0 0.0425" rpy="0 0 0" />
       <mass value="0.285" />
-      <inertia ixx="0.000513594" ixy="0" ixz="0" iyy="0.000287969" iyz="0" izz="0.000458375" />
+      <inertia ixx="0.00051359375" ixy="0" ixz="0" iyy="0.00028796875" iyz="0" izz="0.000458375" />
     </inertial>
     <visual>
       <origin xyz="0 0 0.0425" rpy="0 0 0" />
@@ -409,7 +409,7 @@
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0" />
       <mass value="0.02" />
-      <inertia ixx="2.1667e-06" ixy="0" ixz="0" iyy="3e-06" iyz="0" izz="2.1667e-06" />
+      <inertia ixx="2.166667e-06" ixy="0" ixz="0" iyy="3e-06" iyz="0" izz="2.166667e-06" />
     </inertial>
     <visual>
       <origin xyz="0 0 0" rpy="0 0 0" />
@@ -459,7 +459,7 @@
     <inertial>
       <origin xyz="0 0 -0.03" rpy="0 0 0" />
       <mass value="0.055" />
-      <inertia ixx="1.93646e-05" ixy="0" ixz="0" iyy="1.93646e-05" iyz="0" izz="5.7292e-06" />
+      <inertia ixx="1.9364583e-05" ixy="0" ixz="0" iyy="1.9364583e-05" iyz="0" izz="5.729167e-06" />
     </inertial>
     <visual>
       <origin xyz="0 0 -0.03" rpy="0 0 0" />
@@ -501,7 +501,7 @@
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0" />
       <mass value="0.02" />
-      <inertia ixx="2.1667e-06" ixy="0" ixz="0" iyy="3e-06" iyz="0" izz="2.1667e-06" />
+      <inertia ixx="2.166667e-06" ixy="0" ixz="0" iyy="3e-06" iyz="0" izz="2.166667e-06" />
     </inertial>
     <visual>
       <origin xyz="0 0 0" rpy="0 0 0" />
@@ -551,7 +551,7 @@
     <inertial>
       <origin xyz="0 0 -0.03" rpy="0 0 0" />
       <mass value="0.055" />
-      <inertia ixx="1.93646e-05" ixy="0" ixz="0" iyy="1.93646e-05" iyz="0" izz="5.7292e-06" />
+      <inertia ixx="1.9364583e-05" ixy="0" ixz="0" iyy="1.9364583e-05" iyz="0" izz="5.729167e-06" />
     </inertial>
     <visual>
       <origin xyz="0 0 -0.03" rpy="0 0 0" />
@@ -593,7 +593,7 @@
     <inertial>
       <origin xyz="0 0 0.005" rpy="0 0 0" />
       <mass value="0.02" />
-      <inertia ixx="1.6667e-06" ixy="0" ixz="0" iyy="1.6667e-06" iyz="0" izz="3e-06" />
+      <inertia ixx="1.666667e-06" ixy="0" ixz="0" iyy="1.666667e-06" iyz="0" izz="3e-06" />
     </inertial>
     <visual>
       <origin xyz="0 0 0.005" rpy="0 0 0" />
@@ -615,7 +615,7 @@
     <inertial>
       <origin xyz="-0.0025 0 0.018" rpy="0 0 0" />
       <mass value="0.065" />
-      <inertia ixx="5.49304e-05" ixy="0" ixz="0" iyy="3.21804e-05" iyz="0" izz="5.55208e-05" />
+      <inertia ixx="5.4930417e-05" ixy="0" ixz="0" iyy="3.2180417e-05" iyz="0" izz="5.5520833e-05" />
     </inertial>
     <visual>
       <origin xyz="-0.0025 0 0.018" rpy="0 0 0" />
@@ -663,7 +663,7 @@
   <joint name="left_camera_optical_joint" type="fixed">
     <parent link="left_camera_link" />
     <child link="left_camera_optical_frame" />
-    <origin xyz="0 0 0" rpy="-1.5708 0 -1.5708" />
+    <origin xyz="0 0 0" rpy="-1.570796327 0 -1.570796327" />
   </joint>
   <!-- right camera (x forward); origin off every joint origin -->
   <link name="right_camera_link">
@@ -689,6 +689,6 @@
   <joint name="right_camera_optical_joint" type="fixed">
     <parent link="right_camera_link" />
     <child link="right_camera_optical_frame" />
-    <origin xyz="0 0 0" rpy="-1.5708 0 -1.5708" />
+    <origin xyz="0 0 0" rpy="-1.570796327 0 -1.570796327" />
   </joint>
 </robot>

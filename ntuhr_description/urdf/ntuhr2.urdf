@@ -26,7 +26,7 @@
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0" />
       <mass value="0.2" />
-      <inertia ixx="0.000228333" ixy="0" ixz="0" iyy="0.000108333" iyz="0" izz="0.000283333" />
+      <inertia ixx="0.000228333333" ixy="0" ixz="0" iyy="0.000108333333" iyz="0" izz="0.000283333333" />
     </inertial>
     <visual>
       <origin xyz="0 0 0" rpy="0 0 0" />
@@ -74,7 +74,7 @@
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0" />
       <mass value="0.05" />
-      <inertia ixx="7.5e-06" ixy="0" ixz="0" iyy="1.04167e-05" iyz="0" izz="1.04167e-05" />
+      <inertia ixx="7.5e-06" ixy="0" ixz="0" iyy="1.0416667e-05" iyz="0" izz="1.0416667e-05" />
     </inertial>
     <visual>
       <origin xyz="0 0 0" rpy="0 0 0" />
@@ -124,7 +124,7 @@
     <inertial>
       <origin xyz="0 0 -0.05" rpy="0 0 0" />
       <mass value="0.1" />
-      <inertia ixx="9.08333e-05" ixy="0" ixz="0" iyy="9.35417e-05" iyz="0" izz="1.77083e-05" />
+      <inertia ixx="9.0833333e-05" ixy="0" ixz="0" iyy="9.3541667e-05" iyz="0" izz="1.7708333e-05" />
     </inertial>
     <visual>
       <origin xyz="0 0 -0.05" rpy="0 0 0" />
@@ -174,7 +174,7 @@
     <inertial>
       <origin xyz="0 0 -0.015" rpy="0 0 0" />
       <mass value="0.07" />
-      <inertia ixx="2.625e-05" ixy="0" ixz="0" iyy="6.35833e-05" iyz="0" izz="7.93333e-05" />
+      <inertia ixx="2.625e-05" ixy="0" ixz="0" iyy="6.3583333e-05" iyz="0" izz="7.9333333e-05" />
     </inertial>
     <visual>
       <origin xyz="0 0 -0.015" rpy="0 0 0" />
@@ -238,7 +238,7 @@
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0" />
       <mass value="0.05" />
-      <inertia ixx="7.5e-06" ixy="0" ixz="0" iyy="1.04167e-05" iyz="0" izz="1.04167e-05" />
+      <inertia ixx="7.5e-06" ixy="0" ixz="0" iyy="1.0416667e-05" iyz="0" izz="1.0416667e-05" />
     </inertial>
     <visual>
       <origin xyz="0 0 0" rpy="0 0 0" />
@@ -288,7 +288,7 @@
     <inertial>
       <origin xyz="0 0 -0.05" rpy="0 0 0" />
       <mass value="0.1" />
-      <inertia ixx="9.08333e-05" ixy="0" ixz="0" iyy="9.35417e-05" iyz="0" izz="1.77083e-05" />
+      <inertia ixx="9.0833333e-05" ixy="0" ixz="0" iyy="9.3541667e-05" iyz="0" izz="1.7708333e-05" />
     </inertial>
     <visual>
       <origin xyz="0 0 -0.05" rpy="0 0 0" />
@@ -338,7 +338,7 @@
     <inertial>
       <origin xyz="0 0 -0.015" rpy="0 0 0" />
       <mass value="0.07" />
-      <inertia ixx="2.625e-05" ixy="0" ixz="0" iyy="6.35833e-05" iyz="0" izz="7.93333e-05" />
+      <inertia ixx="2.625e-05" ixy="0" ixz="0" iyy="6.3583333e-05" iyz="0" izz="7.9333333e-05" />
     </inertial>
     <visual>
       <origin xyz="0 0 -0.015" rpy="0 0 0" />
@@ -380,7 +380,7 @@
     <inertial>
       <origin xyz="0 0 0.01" rpy="0 0 0" />
       <mass value="0.05" />
-      <inertia ixx="1.66667e-05" ixy="0" ixz="0" iyy="8.3333e-06" iyz="0" izz="2.16667e-05" />
+      <inertia ixx="1.6666667e-05" ixy="0" ixz="0" iyy="8.333333e-06" iyz="0" izz="2.1666667e-05" />
     </inertial>
     <visual>
       <origin xyz="0 0 0.01" rpy="0 0 0" />
@@ -403,7 +403,7 @@
     <inertial>
       <origin xyz="0 0 0.0375" rpy="0 0 0" />
       <mass value="0.33" />
-      <inertia ixx="0.000550687" ixy="0" ixz="0" iyy="0.000289437" iyz="0" izz="0.00053075" />
+      <inertia ixx="0.0005506875" ixy="0" ixz="0" iyy="0.0002894375" iyz="0" izz="0.00053075" />
     </inertial>
     <visual>
       <origin xyz="0 0 0.0375" rpy="0 0 0" />
@@ -432,7 +432,7 @@
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0" />
       <mass value="0.02" />
-      <inertia ixx="2.1667e-06" ixy="0" ixz="0" iyy="3e-06" iyz="0" izz="2.1667e-06" />
+      <inertia ixx="2.166667e-06" ixy="0" ixz="0" iyy="3e-06" iyz="0" izz="2.166667e-06" />
     </inertial>
     <visual>
       <origin xyz="0 0 0" rpy="0 0 0" />
@@ -454,7 +454,7 @@
     <inertial>
       <origin xyz="0 0 -0.0175" rpy="0 0 0" />
       <mass value="0.045" />
-      <inertia ixx="7.9688e-06" ixy="0" ixz="0" iyy="7.9688e-06" iyz="0" izz="6.75e-06" />
+      <inertia ixx="7.96875e-06" ixy="0" ixz="0" iyy="7.96875e-06" iyz="0" izz="6.75e-06" />
     </inertial>
     <visual>
       <origin xyz="0 0 -0.0175" rpy="0 0 0" />
@@ -482,7 +482,7 @@
     <inertial>
       <origin xyz="0 0 -0.0175" rpy="0 0 0" />
       <mass value="0.035" />
-      <inertia ixx="6.1979e-06" ixy="0" ixz="0" iyy="6.1979e-06" iyz="0" izz="5.25e-06" />
+      <inertia ixx="6.197917e-06" ixy="0" ixz="0" iyy="6.197917e-06" iyz="0" izz="5.25e-06" />
     </inertial>
     <visual>
       <origin xyz="0 0 -0.0175" rpy="0 0 0" />
@@ -546,7 +546,7 @@
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0" />
       <mass value="0.02" />
-      <inertia ixx="2.1667e-06" ixy="0" ixz="0" iyy="3e-06" iyz="0" izz="2.1667e-06" />
+      <inertia ixx="2.166667e-06" ixy="0" ixz="0" iyy="3e-06" iyz="0" izz="2.166667e-06" />
     </inertial>
     <visual>
       <origin xyz="0 0 0" rpy="0 0 0" />
@@ -568,7 +568,7 @@
     <inertial>
       <origin xyz="0 0 -0.0175" rpy="0 0 0" />
       <mass value="0.045" />
-      <inertia ixx="7.9688e-06" ixy="0" ixz="0" iyy="7.9688e-06" iyz="0" izz="6.75e-06" />
+      <inertia ixx="7.96875e-06" ixy="0" ixz="0" iyy="7.96875e-06" iyz="0" izz="6.75e-06" />
     </inertial>
     <visual>
       <origin xyz="0 0 -0.0175" rpy="0 0 0" />
@@ -596,7 +596,7 @@
     <inertial>
       <origin xyz="0 0 -0.0175" rpy="0 0 0" />
       <mass value="0.035" />
-      <inertia ixx="6.1979e-06" ixy="0" ixz="0" iyy="6.1979e-06" iyz="0" izz="5.25e-06" />
+      <inertia ixx="6.197917e-06" ixy="0" ixz="0" iyy="6.197917e-06" iyz="0" izz="5.25e-06" />
     </inertial>
     <visual>
       <origin xyz="0 0 -0.0175" rpy="0 0 0" />
@@ -682,7 +682,7 @@
     <inertial>
       <origin xyz="-0.0025 0 0.018" rpy="0 0 0" />
       <mass value="0.08" />
-      <inertia ixx="7.8e-05" ixy="0" ixz="0" iyy="4.41667e-05" iyz="0" izz="7.41667e-05" />
+      <inertia ixx="7.8e-05" ixy="0" ixz="0" iyy="4.4166667e-05" iyz="0" izz="7.4166667e-05" />
     </inertial>
     <visual>
       <origin xyz="-0.0025 0 0.018" rpy="0 0 0" />
@@ -730,7 +730,7 @@
   <joint name="left_camera_optical_joint" type="fixed">
     <parent link="left_camera_link" />
     <child link="left_camera_optical_frame" />
-    <origin xyz="0 0 0" rpy="-1.5708 0 -1.5708" />
+    <origin xyz="0 0 0" rpy="-1.570796327 0 -1.570796327" />
   </joint>
   <!-- right camera (x forward); origin off every joint origin -->
   <link name="right_camera_link">
@@ -756,6 +756,6 @@
   <joint name="right_camera_optical_joint" type="fixed">
     <parent link="right_camera_link" />
     <child link="right_camera_optical_frame" />
-    <origin xyz="0 0 0" rpy="-1.5708 0 -1.5708" />
+    <origin xyz="0 0 0" rpy="-1.570796327 0 -1.570796327" />
   </joint>
 </robot>
