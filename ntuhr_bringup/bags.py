@@ -183,7 +183,9 @@ def bag_info(path: Path | str) -> dict:
     """A JSON-ready summary: storage, version, duration, start/end, per-topic counts and QoS."""
     reader = _open_reader(path)
     try:
-        meta = reader.metadata
+        import yaml
+
+        meta = yaml.safe_load((Path(path) / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
         topics = {}
         for c in reader.connections:
             q = _connection_qos(c)

@@ -70,4 +70,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # run through the canonical module so that CliError raised by subcommands is ours
+    from ntuhr_bringup.cli import main as _main
+
+    sys.exit(_main())

@@ -1,0 +1,306 @@
+"""The bringup supervisor: starts each configured node as its own process and keeps it up.
+
+Each node runs as ``python -m <module> --ros-args --params-file <file>`` in its own session
+(process group), with the loopback DDS defaults in its environment. The supervisor
+
+* waits, with a bound, until each node appears on the ROS graph, then prints a status table;
+* prefixes and forwards every line a node prints (``[planner] ...``);
+* restarts a node that exits, with a doubling back-off, up to ``max_restarts``, and says so;
+  a required node that cannot be kept up stops the bringup with exit code 1;
+* on SIGINT/SIGTERM, or when ``--duration`` ends, sends SIGINT to every process group,
+  SIGKILLs what is left after the grace period, removes stale Fast DDS shared-memory files,
+  and exits 0.
+
+It watches the graph through a small rclpy node of its own; it never imports node modules.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ntuhr_bringup.config_schema import BringupConfig, NodeSpec, params_file_text
+from ntuhr_bringup.env import child_environment
+from ntuhr_bringup.shm import clean_stale_shm
+
+Printer = Callable[[str], None]
+
+
+def _default_print(line: str) -> None:
+    print(line, flush=True)
+
+
+@dataclass
+class Child:
+    spec: NodeSpec
+    params_file: Path
+    proc: subprocess.Popen | None = None
+    state: str = "pending"  # pending, starting, up, restarting, failed, stopped
+    restarts: int = 0
+    started_at: float = 0.0
+    next_start_at: float = 0.0
+    last_exit: int | None = None
+    up_since: float | None = None
+    reader: threading.Thread | None = None
+    extra_cmd: list[str] | None = None  # for non-node children (recorder, bridge)
+    log_tail: list[str] = field(default_factory=list)
+
+    @property
+    def pid(self) -> int | None:
+        return self.proc.pid if self.proc is not None else None
+
+
+class Supervisor:
+    def __init__(
+        self,
+        config: BringupConfig,
+        nodes: list[NodeSpec],
+        *,
+        extra_processes: dict[str, list[str]] | None = None,
+        printer: Printer = _default_print,
+        env: dict[str, str] | None = None,
+    ) -> None:
+        self.config = config
+        self.print = printer
+        self._env = child_environment(env)
+        self._tmp = tempfile.TemporaryDirectory(prefix="ntuhr-bringup-")
+        self.children: dict[str, Child] = {}
+        for spec in nodes:
+            pfile = Path(self._tmp.name) / f"{spec.name}.yaml"
+            pfile.write_text(params_file_text(spec))
+            self.children[spec.name] = Child(spec, pfile)
+        for name, cmd in (extra_processes or {}).items():
+            spec = NodeSpec(name=name, module="", node_name="", required=False, max_restarts=0)
+            self.children[name] = Child(spec, Path(os.devnull), extra_cmd=cmd)
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._monitor = None
+        self.failed_required: str | None = None
+
+    # ------------------------------------------------------------------ processes
+    def _command(self, child: Child) -> list[str]:
+        if child.extra_cmd is not None:
+            return child.extra_cmd
+        return [
+            sys.executable,
+            "-m",
+            child.spec.module,
+            "--ros-args",
+            "--params-file",
+            str(child.params_file),
+        ]
+
+    def _start(self, child: Child) -> None:
+        cmd = self._command(child)
+        child.proc = subprocess.Popen(
+            cmd,
+            env=self._env,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+            text=True,
+            bufsize=1,
+        )
+        child.state = "starting"
+        child.started_at = time.monotonic()
+        child.up_since = None
+        child.reader = threading.Thread(target=self._forward, args=(child, child.proc), daemon=True)
+        child.reader.start()
+
+    def _forward(self, child: Child, proc: subprocess.Popen) -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            line = line.rstrip("\n")
+            child.log_tail = (child.log_tail + [line])[-20:]
+            self.print(f"[{child.spec.name}] {line}")
+
+    def _signal_group(self, child: Child, sig: int) -> None:
+        if child.proc is None or child.proc.poll() is not None:
+            return
+        try:
+            os.killpg(child.proc.pid, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+    # ------------------------------------------------------------------ graph
+    def _start_monitor(self) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        from ntuhr_bringup.env import configure_environment
+
+        configure_environment()
+        self._ctx = rclpy.Context()
+        rclpy.init(context=self._ctx, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        self._monitor = rclpy.create_node("ntuhr_bringup", context=self._ctx)
+        self._executor = SingleThreadedExecutor(context=self._ctx)
+        self._executor.add_node(self._monitor)
+        self._spin_thread = threading.Thread(target=self._spin, daemon=True)
+        self._spin_thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self._executor.spin_once(timeout_sec=0.1)
+            except Exception:
+                return
+
+    def _stop_monitor(self) -> None:
+        import rclpy
+
+        if self._monitor is None:
+            return
+        self._stop.set()
+        self._spin_thread.join(timeout=2)
+        self._executor.shutdown(timeout_sec=1)
+        self._monitor.destroy_node()
+        rclpy.try_shutdown(context=self._ctx)
+        self._monitor = None
+
+    def _graph_names(self) -> set[str]:
+        if self._monitor is None:
+            return set()
+        try:
+            return {n for n, _ns in self._monitor.get_node_names_and_namespaces()}
+        except Exception:
+            return set()
+
+    # ------------------------------------------------------------------ loop
+    def request_stop(self, *_: object) -> None:
+        self._stop.set()
+
+    def _tick(self) -> None:
+        now = time.monotonic()
+        names = self._graph_names()
+        for child in self.children.values():
+            if child.state in ("failed", "stopped"):
+                continue
+            if child.state in ("pending", "restarting"):
+                if now >= child.next_start_at:
+                    self._start(child)
+                continue
+            code = child.proc.poll() if child.proc else None
+            if code is None and child.state == "starting":
+                if child.extra_cmd is not None or child.spec.node_name in names:
+                    child.state = "up"
+                    child.up_since = now
+                    if child.restarts:
+                        self.print(f"[bringup] {child.spec.name} is up again (pid {child.pid})")
+                elif now - child.started_at > self.config.startup_timeout_s:
+                    self.print(
+                        f"[bringup] {child.spec.name} did not appear on the graph within "
+                        f"{self.config.startup_timeout_s:.0f} s: stopping it"
+                    )
+                    self._signal_group(child, signal.SIGKILL)
+                    child.proc.wait()
+                    code = -9
+            if code is not None:
+                self._on_exit(child, code)
+
+    def _on_exit(self, child: Child, code: int) -> None:
+        child.last_exit = code
+        if child.reader is not None:
+            child.reader.join(timeout=1)
+        if child.up_since is not None and time.monotonic() - child.up_since > 60:
+            child.restarts = 0  # a node that ran a minute earned a fresh budget
+        if child.restarts >= child.spec.max_restarts:
+            child.state = "failed"
+            what = "required" if child.spec.required else "optional"
+            self.print(
+                f"[bringup] {child.spec.name} exited with code {code} and was restarted "
+                f"{child.restarts} times: giving up on this {what} node"
+            )
+            if child.spec.required:
+                self.failed_required = child.spec.name
+                self._stop.set()
+            return
+        backoff = child.spec.restart_backoff_s * (2**child.restarts)
+        child.restarts += 1
+        child.state = "restarting"
+        child.next_start_at = time.monotonic() + backoff
+        self.print(
+            f"[bringup] {child.spec.name} exited with code {code}: restarting in {backoff:.1f} s "
+            f"(restart {child.restarts}/{child.spec.max_restarts})"
+        )
+
+    def status_table(self) -> str:
+        rows = [("node", "module", "pid", "state", "restarts")]
+        for c in self.children.values():
+            module = c.spec.module or " ".join(c.extra_cmd or [])[:40]
+            rows.append((c.spec.name, module, str(c.pid or "-"), c.state, str(c.restarts)))
+        widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+        lines = ["  ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)) for r in rows]
+        lines.insert(1, "  ".join("-" * w for w in widths))
+        return "\n".join(lines)
+
+    def run(self, duration_s: float | None = None) -> int:
+        """Run until stopped; return the exit code (0 clean stop, 1 a required node failed)."""
+        old = {s: signal.signal(s, self.request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+        t_end = time.monotonic() + duration_s if duration_s else None
+        reported = False
+        try:
+            self._start_monitor()
+            for child in self.children.values():
+                self._start(child)
+            while not self._stop.is_set():
+                self._tick()
+                if not reported:
+                    states = {c.state for c in self.children.values()}
+                    waited = max((time.monotonic() - c.started_at for c in self.children.values()), default=0)
+                    if states <= {"up", "failed", "stopped"} or waited > self.config.startup_timeout_s:
+                        up = sum(c.state == "up" for c in self.children.values())
+                        self.print(f"[bringup] {up}/{len(self.children)} nodes up\n{self.status_table()}")
+                        reported = True
+                if t_end is not None and time.monotonic() >= t_end:
+                    self.print(f"[bringup] --duration {duration_s:g} s reached: stopping")
+                    break
+                time.sleep(0.1)
+        finally:
+            self.shutdown()
+            for s, h in old.items():
+                signal.signal(s, h)
+        if self.failed_required:
+            self.print(f"[bringup] required node {self.failed_required} could not be kept up")
+            return 1
+        return 0
+
+    def shutdown(self) -> None:
+        """SIGINT every child group, SIGKILL after the grace period, clean shared memory."""
+        self._stop.set()
+        children = [c for c in self.children.values() if c.proc is not None]
+        for c in children:
+            self._signal_group(c, signal.SIGINT)
+        deadline = time.monotonic() + self.config.stop_timeout_s
+        for c in children:
+            try:
+                c.proc.wait(timeout=max(0.05, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                self.print(f"[bringup] {c.spec.name} did not stop on SIGINT: killing it")
+            # the whole group: a node's own children must not outlive it
+            try:
+                os.killpg(c.proc.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+            try:
+                c.proc.wait(timeout=2)
+            except subprocess.TimeoutExpired:
+                pass
+            if c.state != "failed":
+                c.state = "stopped"
+        for c in children:
+            if c.reader is not None:
+                c.reader.join(timeout=1)
+        self._stop_monitor()
+        removed = clean_stale_shm()
+        if removed:
+            self.print(f"[bringup] removed {removed} stale shared-memory files")
+        self._tmp.cleanup()

@@ -1,0 +1,100 @@
+"""``ntuhr bringup``, ``ntuhr goal`` and ``ntuhr plot``."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    b = sub.add_parser("bringup", help="start the robot stack (default: against the simulated NTUHR-II)")
+    b.add_argument("--config", type=Path, default=None, help="YAML overriding config/default.yaml")
+    b.add_argument("--only", nargs="+", metavar="NODE", default=None, help="start only these nodes")
+    b.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
+    b.add_argument("--record", type=Path, default=None, metavar="BAG", help="record every topic into BAG")
+    b.add_argument("--foxglove", action="store_true", help="serve every topic on 127.0.0.1 for the Foxglove app")
+    b.add_argument("--foxglove-port", type=int, default=8765)
+    b.add_argument("--list", action="store_true", help="list the configured nodes and exit")
+    b.set_defaults(func=_bringup)
+
+    g = sub.add_parser("goal", help="send a goal pose on /goal_pose (map frame)")
+    g.add_argument("x", type=float, help="[m]")
+    g.add_argument("y", type=float, help="[m]")
+    g.add_argument("yaw", type=float, nargs="?", default=0.0, help="[rad]")
+    g.add_argument("--frame", default="map")
+    g.add_argument("--timeout", type=float, default=10.0, help="wait this long for a subscriber [s]")
+    g.set_defaults(func=_goal)
+
+
+def _bringup(args: argparse.Namespace) -> int:
+    from ntuhr_bringup.cli import CliError
+    from ntuhr_bringup.config_schema import ConfigError, load_config, select_nodes
+
+    try:
+        config = load_config(args.config)
+        nodes = select_nodes(config, args.only)
+    except ConfigError as exc:
+        raise CliError(str(exc)) from None
+    if args.duration is not None and not (args.duration > 0):
+        raise CliError(f"--duration {args.duration} must be positive")
+    if args.record is not None and args.record.exists():
+        raise CliError(f"--record {args.record}: exists already, choose a new folder")
+    if args.list:
+        for spec in config.nodes.values():
+            flag = "" if spec.installed() else "  (not installed)"
+            print(f"{spec.name:<10} {spec.module:<32} {'on ' if spec.enabled else 'off'} {spec.description}{flag}")
+        return 0
+    missing = [s for s in nodes if not s.installed()]
+    for s in missing:
+        print(f"[bringup] skipping {s.name}: module {s.module} is not installed", flush=True)
+    nodes = [s for s in nodes if s.installed()]
+    if not nodes:
+        raise CliError("no node to start")
+    extra: dict[str, list[str]] = {}
+    if args.record is not None:
+        extra["recorder"] = [sys.executable, "-m", "ntuhr_bringup.cli", "bag", "record", "--all", "-o", str(args.record)]
+    if args.foxglove:
+        extra["foxglove"] = [sys.executable, "-m", "ntuhr_bringup.foxglove_bridge", "--port", str(args.foxglove_port)]
+
+    from ntuhr_bringup.bringup import Supervisor
+
+    sup = Supervisor(config, nodes, extra_processes=extra)
+    return sup.run(args.duration)
+
+
+def _goal(args: argparse.Namespace) -> int:
+    from ntuhr_bringup.cli import CliError
+
+    if not all(math.isfinite(v) for v in (args.x, args.y, args.yaw)):
+        raise CliError("goal coordinates must be finite numbers")
+    import time
+
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+
+    from ntuhr_bringup.datatypes import Pose2D
+    from ntuhr_bringup.ros import QOS_DEFAULT, pose2d_to_pose
+
+    rclpy.init(args=[])
+    try:
+        node = rclpy.create_node("ntuhr_goal")
+        pub = node.create_publisher(PoseStamped, "/goal_pose", QOS_DEFAULT)
+        deadline = time.monotonic() + args.timeout
+        while pub.get_subscription_count() == 0:
+            if time.monotonic() > deadline:
+                print(f"ntuhr goal: error: nobody subscribes /goal_pose after {args.timeout:g} s", file=sys.stderr)
+                return 1
+            time.sleep(0.05)
+        msg = PoseStamped()
+        msg.header.frame_id = args.frame
+        msg.header.stamp = node.get_clock().now().to_msg()
+        msg.pose = pose2d_to_pose(Pose2D(args.x, args.y, args.yaw))
+        pub.publish(msg)
+        pub.wait_for_all_acked(rclpy.duration.Duration(seconds=3.0))
+        print(f"goal ({args.x:g}, {args.y:g}, {args.yaw:g}) sent in frame {args.frame}")
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    return 0

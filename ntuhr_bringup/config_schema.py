@@ -1,0 +1,214 @@
+"""Bringup configuration: the shipped ``config/default.yaml`` is both the default and the schema.
+
+A user's YAML overrides it: it may disable nodes, change ``required``/restart settings, and
+set parameters. A node name that the default does not list, a parameter it does not list,
+or a value of another type is an error naming the key, before anything is started.
+
+Format::
+
+    startup_timeout_s: 30          # how long a node may take to appear on the graph
+    stop_timeout_s: 8              # SIGINT -> SIGKILL grace period
+    nodes:
+      planner:
+        module: ntuhr_planning.node      # run as `python -m <module> --ros-args --params-file ...`
+        node_name: ntuhr_planner         # the ROS node name bringup waits for
+        enabled: true
+        required: true                   # bringup fails if it cannot be kept up
+        max_restarts: 3
+        restart_backoff_s: 1.0           # doubled after each restart
+        parameters: {...}                # ROS parameters
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib.util
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+DEFAULT_CONFIG = Path(__file__).resolve().parent / "config" / "default.yaml"
+
+_NODE_KEYS = {
+    "module": str,
+    "node_name": str,
+    "enabled": bool,
+    "required": bool,
+    "max_restarts": int,
+    "restart_backoff_s": float,
+    "parameters": dict,
+    "description": str,
+}
+_TOP_KEYS = {"startup_timeout_s": float, "stop_timeout_s": float, "nodes": dict}
+
+
+class ConfigError(ValueError):
+    """A bad bringup configuration; the message names the offending key."""
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    name: str
+    module: str
+    node_name: str
+    enabled: bool = True
+    required: bool = True
+    max_restarts: int = 3
+    restart_backoff_s: float = 1.0
+    parameters: dict[str, Any] = field(default_factory=dict)
+    description: str = ""
+
+    def installed(self) -> bool:
+        try:
+            return importlib.util.find_spec(self.module) is not None
+        except ModuleNotFoundError:
+            return False
+
+
+@dataclass(frozen=True)
+class BringupConfig:
+    nodes: dict[str, NodeSpec]
+    startup_timeout_s: float = 30.0
+    stop_timeout_s: float = 8.0
+
+
+def _type_ok(value: Any, expected: type) -> bool:
+    if expected is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if expected is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    return isinstance(value, expected)
+
+
+def _param_type_ok(value: Any, default: Any) -> bool:
+    if isinstance(default, bool):
+        return isinstance(value, bool)
+    if isinstance(default, float):
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if isinstance(default, int):
+        return isinstance(value, int) and not isinstance(value, bool)
+    if isinstance(default, str):
+        return isinstance(value, str)
+    if isinstance(default, list):
+        if not isinstance(value, list):
+            return False
+        if not default or not value:
+            return True
+        return all(_param_type_ok(v, default[0]) for v in value)
+    return True
+
+
+def _type_name(v: Any) -> str:
+    return {bool: "bool", int: "int", float: "float", str: "string", list: "list", dict: "mapping"}.get(
+        type(v), type(v).__name__
+    )
+
+
+def _load_yaml(path: Path) -> dict:
+    if not path.is_file():
+        raise ConfigError(f"config file {path} does not exist")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark else ""
+        raise ConfigError(f"config file {path} is not valid YAML{where}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {path} must hold a mapping at the top")
+    return data
+
+
+def _check_keys(section: dict, allowed: dict[str, type], where: str) -> None:
+    for key, value in section.items():
+        if key not in allowed:
+            raise ConfigError(f"{where}{key}: unknown key (known: {', '.join(sorted(allowed))})")
+        if not _type_ok(value, allowed[key]):
+            raise ConfigError(
+                f"{where}{key}: expected {allowed[key].__name__}, got {_type_name(value)} {value!r}"
+            )
+
+
+def load_config(path: Path | None = None) -> BringupConfig:
+    """The default configuration, overridden by ``path`` if given."""
+    base = _load_yaml(DEFAULT_CONFIG)
+    merged = copy.deepcopy(base)
+    if path is not None:
+        user = _load_yaml(Path(path))
+        _check_keys(user, _TOP_KEYS, "")
+        for key, value in user.items():
+            if key != "nodes":
+                merged[key] = value
+        for name, override in (user.get("nodes") or {}).items():
+            if name not in base["nodes"]:
+                raise ConfigError(
+                    f"nodes.{name}: unknown node (known: {', '.join(sorted(base['nodes']))})"
+                )
+            if override is None:
+                continue
+            if not isinstance(override, dict):
+                raise ConfigError(f"nodes.{name}: expected a mapping, got {_type_name(override)}")
+            _check_keys(override, _NODE_KEYS, f"nodes.{name}.")
+            if "module" in override and override["module"] != base["nodes"][name]["module"]:
+                raise ConfigError(f"nodes.{name}.module: cannot be changed (it is {base['nodes'][name]['module']})")
+            defaults = base["nodes"][name].get("parameters") or {}
+            for pkey, pval in (override.get("parameters") or {}).items():
+                if pkey == "use_sim_time":
+                    if not isinstance(pval, bool):
+                        raise ConfigError(f"nodes.{name}.parameters.use_sim_time: expected bool")
+                    continue
+                if pkey not in defaults:
+                    raise ConfigError(
+                        f"nodes.{name}.parameters.{pkey}: unknown parameter"
+                        f" (known: {', '.join(sorted(defaults)) or 'none'})"
+                    )
+                if not _param_type_ok(pval, defaults[pkey]):
+                    raise ConfigError(
+                        f"nodes.{name}.parameters.{pkey}: expected {_type_name(defaults[pkey])},"
+                        f" got {_type_name(pval)} {pval!r}"
+                    )
+            node = merged["nodes"][name]
+            for key, value in override.items():
+                if key == "parameters":
+                    node.setdefault("parameters", {}).update(value)
+                else:
+                    node[key] = value
+    nodes = {}
+    for name, spec in merged["nodes"].items():
+        _check_keys(spec, _NODE_KEYS, f"nodes.{name}.")
+        nodes[name] = NodeSpec(
+            name=name,
+            module=spec["module"],
+            node_name=spec.get("node_name", name),
+            enabled=spec.get("enabled", True),
+            required=spec.get("required", True),
+            max_restarts=spec.get("max_restarts", 3),
+            restart_backoff_s=float(spec.get("restart_backoff_s", 1.0)),
+            parameters=dict(spec.get("parameters") or {}),
+            description=spec.get("description", ""),
+        )
+    return BringupConfig(
+        nodes=nodes,
+        startup_timeout_s=float(merged.get("startup_timeout_s", 30.0)),
+        stop_timeout_s=float(merged.get("stop_timeout_s", 8.0)),
+    )
+
+
+def select_nodes(config: BringupConfig, only: list[str] | None) -> list[NodeSpec]:
+    """The nodes to start: ``only`` (each must exist), else every enabled one."""
+    if only:
+        for name in only:
+            if name not in config.nodes:
+                raise ConfigError(f"--only {name}: unknown node (known: {', '.join(sorted(config.nodes))})")
+        chosen = [config.nodes[n] for n in only]
+        missing = [s for s in chosen if not s.installed()]
+        if missing:
+            raise ConfigError(f"--only {missing[0].name}: module {missing[0].module} is not installed")
+        return chosen
+    return [s for s in config.nodes.values() if s.enabled]
+
+
+def params_file_text(spec: NodeSpec) -> str:
+    """A ROS 2 parameters file for the node (the ``/**`` wildcard matches any node name)."""
+    return yaml.safe_dump({"/**": {"ros__parameters": spec.parameters}}, sort_keys=True)
