@@ -283,50 +283,75 @@ class RRTPlanner:
 
         n_u = len(cfg.controls)
         full_mask = (1 << n_u) - 1
+        # Scalars live in Python lists (fast element access); the nearest-node search runs on
+        # one (cap, 4) array of (x, y, w cos yaw, w sin yaw), where an exhausted node's row is
+        # set to +inf so that it can never be the nearest again, with no mask to apply.
+        X: list[float] = [start.x]
+        Y: list[float] = [start.y]
+        T: list[float] = [float(wrap_angle(start.yaw))]
+        P: list[int] = [-1]
+        U: list[int] = [-1]
+        tried: list[int] = [0]
+        hwt = cfg.heading_weight_m
         cap = 1024
-        X = np.empty(cap)
-        Y = np.empty(cap)
-        T = np.empty(cap)
-        P = np.empty(cap, dtype=np.int64)
-        U = np.empty(cap, dtype=np.int8)
-        tried = np.zeros(cap, dtype=np.int64)
-        dead = np.zeros(cap, dtype=bool)  # exhausted
-        X[0], Y[0], T[0], P[0], U[0] = start.x, start.y, float(wrap_angle(start.yaw)), -1, -1
+        A = np.full((cap, 4), np.inf)
+        A[0] = (X[0], Y[0], hwt * math.cos(T[0]), hwt * math.sin(T[0]))
         n = 1
+        dead = [False]
         heap: list[tuple[float, int]] = []
         seen: set[int] = set()
-        bin_m = cfg.revisit_cell_m
-        bin_a = 2 * math.pi / cfg.heading_bins
+        inv_bin = 1.0 / cfg.revisit_cell_m
+        bins = cfg.heading_bins
+        inv_bin_a = bins / (2 * math.pi)
         a0 = T[0]
+        inv_res = 1.0 / res
+        flat = np.ascontiguousarray(blocked, dtype=np.uint8).tobytes()
+        floor = math.floor
+        two_pi = 2 * math.pi
 
         def state_key(x: float, y: float, t: float) -> int:
-            b = int(math.floor(((t - a0) / bin_a) + 0.5)) % cfg.heading_bins
-            return (int(math.floor((x - ox) / bin_m)) * 1_000_003 + int(math.floor((y - oy) / bin_m))) * 64 + b
+            b = floor((t - a0) * inv_bin_a + 0.5) % bins
+            return ((floor((x - ox) * inv_bin) * 1_000_003) + floor((y - oy) * inv_bin)) * 64 + b
 
         if cfg.prune_revisits:
             seen.add(state_key(X[0], Y[0], T[0]))
         if nf is not None:
-            heapq.heappush(heap, (float(nf_flat[_flat_cell(X[0], Y[0], ox, oy, res, w)]), -0))
+            heapq.heappush(heap, (float(nf_flat[_flat_cell(X[0], Y[0], ox, oy, res, w)]), 0))
 
-        sweeps = self._sweeps
-        sdx, sdy, sdt = sweeps[..., 0], sweeps[..., 1], sweeps[..., 2]
-        hw2 = cfg.heading_weight_m**2
+        # per control: the swept samples as Python tuples, and the end's heading change
+        sweeps = [[(float(dx), float(dy)) for dx, dy, _ in sw] for sw in self._sweeps]
+        end_turn = [float(sw[-1, 2]) for sw in self._sweeps]
+        lengths = [c[0] for c in cfg.controls]
+        hw2 = hwt**2
         tol2 = cfg.goal_tolerance_m**2
         free_cells = self._free_cells
+        n_free = free_cells.size
         goal_yaw = float(wrap_angle(goal.yaw))
+        p_goal = cfg.goal_bias
+        p_rand = cfg.random_control_probability
+        batch = 1024
         it = 0
         reached = -1
         stop_reason = ""
 
+        def arrays() -> Tree:
+            return Tree(np.array(X), np.array(Y), np.array(T), np.array(P, dtype=np.int64), np.array(U, dtype=np.int8))
+
         def finish_stats() -> dict[str, Any]:
-            tree = Tree(X[:n].copy(), Y[:n].copy(), T[:n].copy(), P[:n].copy(), U[:n].copy())
-            return {"iterations": it, "tree_size": n, "nf_time_s": nf_time, "tree": tree}
+            return {"iterations": it, "tree_size": n, "nf_time_s": nf_time, "tree": arrays()}
 
         # The start itself may already be at the goal.
         if (X[0] - gx) ** 2 + (Y[0] - gy) ** 2 <= tol2 and cs.segment_free((X[0], Y[0]), (gx, gy)):
             reached = 0
 
+        draws = rng.random((0, 7)).tolist()
+        di = 0
         while reached < 0:
+            if di == len(draws):  # random numbers in batches: the same stream for the same seed
+                draws = rng.random((batch, 7)).tolist()
+                di = 0
+            d_goal, d_rand, d_cell, d_jx, d_jy, d_yaw, d_pick = draws[di]
+            di += 1
             it += 1
             if it % cfg.check_every == 0:
                 if clock() > deadline:
@@ -336,18 +361,16 @@ class RRTPlanner:
                     )
                 if should_stop is not None and should_stop():
                     raise NoPathFound("planning cancelled", stats=finish_stats())
-            u_rand = rng.random()
-            random_input = cfg.random_control_probability > 0 and rng.random() < cfg.random_control_probability
-            to_goal = (not random_input) and u_rand < cfg.goal_bias
+            random_input = d_rand < p_rand
+            to_goal = (not random_input) and d_goal < p_goal
             # ---- target
             if to_goal:
                 tx, ty, tt = gx, gy, goal_yaw
             else:
-                cell = free_cells[rng.integers(free_cells.size)]
-                r_, c_ = divmod(int(cell), w)
-                tx = ox + (c_ + rng.random()) * res
-                ty = oy + (r_ + rng.random()) * res
-                tt = rng.uniform(-math.pi, math.pi)
+                r_, c_ = divmod(int(free_cells[min(int(d_cell * n_free), n_free - 1)]), w)
+                tx = ox + (c_ + d_jx) * res
+                ty = oy + (r_ + d_jy) * res
+                tt = (d_yaw - 0.5) * two_pi
             # ---- NEAREST (never an exhausted node)
             if to_goal and nf is not None:
                 while heap and dead[-heap[0][1]]:
@@ -357,81 +380,87 @@ class RRTPlanner:
                     break
                 near = -heap[0][1]  # least NF1; among equals the newest (depth first)
             else:
-                d2 = (X[:n] - tx) ** 2 + (Y[:n] - ty) ** 2
-                if not to_goal:  # the goal's heading is free: position only toward it
-                    d2 += hw2 * wrap_angle(T[:n] - tt) ** 2
-                d2[dead[:n]] = np.inf
-                near = int(np.argmin(d2))
-                if not math.isfinite(d2[near]):
+                if to_goal:  # the goal's heading is free: position only toward it
+                    d2 = (A[:n, 0] - tx) ** 2 + (A[:n, 1] - ty) ** 2
+                else:
+                    d2 = ((A[:n] - (tx, ty, hwt * math.cos(tt), hwt * math.sin(tt))) ** 2).sum(axis=1)
+                near = int(d2.argmin())
+                if d2[near] == np.inf:
                     stop_reason = "every tree node is exhausted"
                     break
             # ---- EXTEND: every untried control, swept collision check
-            mask = int(tried[near])
-            todo = [k for k in range(n_u) if not (mask >> k) & 1]
-            x0, y0, t0_ = X[near], Y[near], T[near]
-            c, s = math.cos(t0_), math.sin(t0_)
-            idx = np.asarray(todo)
-            px = x0 + c * sdx[idx] - s * sdy[idx]
-            py = y0 + s * sdx[idx] + c * sdy[idx]
-            cols = np.floor((px - ox) / res).astype(np.int64)
-            rows = np.floor((py - oy) / res).astype(np.int64)
-            inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
-            np.clip(rows, 0, h - 1, out=rows)
-            np.clip(cols, 0, w - 1, out=cols)
-            ok = (inside & ~blocked[rows, cols]).all(axis=1)
-            ex, ey = px[:, -1], py[:, -1]
-            et = wrap_angle(t0_ + sdt[idx, -1])
-            cand: list[int] = []
-            keys: list[int] = []
-            for j, k in enumerate(todo):
-                if not ok[j]:
+            mask = tried[near]
+            x0, y0, th0 = X[near], Y[near], T[near]
+            c, s = math.cos(th0), math.sin(th0)
+            best_k = -1
+            best_score = math.inf
+            best = (0.0, 0.0, 0.0, 0, 0)
+            valid: list[tuple[int, tuple[float, float, float, int, int]]] = []
+            for k in range(n_u):
+                if (mask >> k) & 1:
+                    continue
+                px = py = 0.0
+                col = row = 0
+                hit = False
+                for dx, dy in sweeps[k]:
+                    px = x0 + c * dx - s * dy
+                    py = y0 + s * dx + c * dy
+                    col = floor((px - ox) * inv_res)
+                    row = floor((py - oy) * inv_res)
+                    if row < 0 or row >= h or col < 0 or col >= w or flat[row * w + col]:
+                        hit = True
+                        break
+                if hit:
                     mask |= 1 << k  # memoised failure
                     continue
+                et = (th0 + end_turn[k] + math.pi) % two_pi - math.pi
+                key = 0
                 if cfg.prune_revisits:
-                    key = state_key(float(ex[j]), float(ey[j]), float(et[j]))
+                    key = state_key(px, py, et)
                     if key in seen:
                         mask |= 1 << k  # leads to a state the tree already has
                         continue
-                    keys.append(key)
-                cand.append(j)
-            if cand:
-                ci = np.asarray(cand)
                 if random_input:
-                    pick = int(ci[rng.integers(ci.size)])
-                elif to_goal and nf is not None:
-                    cells = rows[ci, -1] * w + cols[ci, -1]
-                    score = nf_flat[cells] + 1e-6 * ((ex[ci] - gx) ** 2 + (ey[ci] - gy) ** 2)
-                    pick = int(ci[int(np.argmin(score))])
+                    valid.append((k, (px, py, et, row * w + col, key)))
+                    continue
+                if to_goal and nf is not None:
+                    score = float(nf_flat[row * w + col]) + 1e-6 * ((px - gx) ** 2 + (py - gy) ** 2)
                 else:
-                    dd = (ex[ci] - tx) ** 2 + (ey[ci] - ty) ** 2
+                    score = (px - tx) ** 2 + (py - ty) ** 2
                     if not to_goal:
-                        dd = dd + hw2 * wrap_angle(et[ci] - tt) ** 2
-                    pick = int(ci[int(np.argmin(dd))])
-                k = todo[pick]
-                mask |= 1 << k
+                        score += hw2 * (2.0 - 2.0 * math.cos(et - tt))  # chord of the heading difference
+                if score < best_score:
+                    best_score, best_k, best = score, k, (px, py, et, row * w + col, key)
+            if valid:  # random-input extension: a uniformly chosen valid control
+                best_k, best = valid[min(int(d_pick * len(valid)), len(valid) - 1)]
+            if best_k >= 0:
+                mask |= 1 << best_k
+                ex, ey, et, cell_i, key = best
                 if n == cap:
                     cap *= 2
-                    X, Y, T = (np.resize(a, cap) for a in (X, Y, T))
-                    P, U, tried = np.resize(P, cap), np.resize(U, cap), np.resize(tried, cap)
-                    dead = np.resize(dead, cap)
-                    tried[n:] = 0
-                    dead[n:] = False
-                X[n], Y[n], T[n], P[n], U[n] = ex[pick], ey[pick], et[pick], near, k
-                tried[n] = 0
-                dead[n] = False
+                    grown = np.full((cap, 4), np.inf)
+                    grown[:n] = A
+                    A = grown
+                X.append(ex)
+                Y.append(ey)
+                T.append(et)
+                P.append(near)
+                U.append(best_k)
+                tried.append(0)
+                dead.append(False)
+                A[n] = (ex, ey, hwt * math.cos(et), hwt * math.sin(et))
                 if cfg.prune_revisits:
-                    seen.add(keys[cand.index(pick)])
+                    seen.add(key)
                 if nf is not None:
-                    heapq.heappush(heap, (float(nf_flat[rows[pick, -1] * w + cols[pick, -1]]), -n))
+                    heapq.heappush(heap, (float(nf_flat[cell_i]), -n))
                 new = n
                 n += 1
-                if (ex[pick] - gx) ** 2 + (ey[pick] - gy) ** 2 <= tol2 and cs.segment_free(
-                    (float(ex[pick]), float(ey[pick])), (gx, gy)
-                ):
+                if (ex - gx) ** 2 + (ey - gy) ** 2 <= tol2 and cs.segment_free((ex, ey), (gx, gy)):
                     reached = new
             tried[near] = mask
             if mask == full_mask:
                 dead[near] = True
+                A[near] = np.inf
             if n >= cfg.max_nodes and reached < 0:
                 stop_reason = f"the tree reached max_nodes = {cfg.max_nodes}"
                 break
@@ -444,24 +473,21 @@ class RRTPlanner:
         i = reached
         while i >= 0:
             chain.append(i)
-            i = int(P[i])
+            i = P[i]
         chain.reverse()
-        ids = np.asarray(chain)
-        path = np.column_stack([X[ids], Y[ids], T[ids]])
-        tail = math.hypot(gx - path[-1, 0], gy - path[-1, 1])
-        path = np.vstack([path, [gx, gy, goal_yaw]])
-        length = float(self._lengths[U[ids[1:]]].sum()) + tail
+        path = np.array([[X[i], Y[i], T[i]] for i in chain] + [[gx, gy, goal_yaw]])
+        tail = math.hypot(gx - X[reached], gy - Y[reached])
+        length = sum(lengths[U[i]] for i in chain[1:]) + tail
         elapsed = clock() - t0
-        tree = Tree(X[:n].copy(), Y[:n].copy(), T[:n].copy(), P[:n].copy(), U[:n].copy())
         return PlanResult(
             path=path,
-            tree=tree,
+            tree=arrays(),
             metric=cfg.metric,
             planning_time_s=elapsed,
             nf_time_s=nf_time,
             iterations=it,
-            path_length_m=length,
-            stats={"controls": U[ids[1:]].astype(int).tolist()},
+            path_length_m=float(length),
+            stats={"controls": [U[i] for i in chain[1:]]},
         )
 
 
