@@ -1,0 +1,127 @@
+"""The node runner, diagnostics and the Foxglove bridge, as processes and in-process."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import signal
+import socket
+import struct
+import sys
+import time
+
+import pytest
+
+from tests.helpers import spin_until, wait_for
+
+pytestmark = pytest.mark.node
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_node_runner_exits_0_on_signal(processes, process_env, ros_context, sig):
+    import rclpy
+
+    port = _free_port()
+    proc = processes.start([sys.executable, "-m", "ntuhr_bringup.foxglove_bridge", "--port", str(port)], process_env)
+    probe = rclpy.create_node("probe", context=ros_context)
+    wait_for(lambda: "ntuhr_foxglove" in probe.get_node_names(), 30, "the bridge on the graph")
+    proc.send_signal(sig)
+    out, _ = proc.communicate(timeout=15)
+    assert proc.returncode == 0, out
+    probe.destroy_node()
+
+
+def test_diagnostics_helper_publishes_levels_and_counters(ros_context):
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rclpy.executors import SingleThreadedExecutor
+
+    from ntuhr_bringup.ros import Diagnostics
+
+    node = rclpy.create_node("diag_test", context=ros_context)
+    got: list[DiagnosticArray] = []
+    sink = rclpy.create_node("diag_sink", context=ros_context)
+    sink.create_subscription(DiagnosticArray, "/diagnostics", got.append, 10)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    ex.add_node(sink)
+    diag = Diagnostics(node, "unit_under_test", period_s=0.1)
+    diag.count("dropped_frames")
+    diag.count("dropped_frames")
+    diag.error("goal (9, 9) lies outside the 4x4 map", goal="9,9")
+    spin_until(ex, lambda: any(s.level == DiagnosticStatus.ERROR for a in got for s in a.status), 20, "an ERROR status")
+    status = [s for a in got for s in a.status if s.level == DiagnosticStatus.ERROR][-1]
+    assert status.name == "unit_under_test" and "outside the 4x4 map" in status.message
+    values = {kv.key: kv.value for kv in status.values}
+    assert values["dropped_frames"] == "2" and values["goal"] == "9,9"
+    node.destroy_node()
+    sink.destroy_node()
+
+
+def test_foxglove_bridge_serves_a_topic_on_loopback(ros_context):
+    import rclpy
+    import websockets
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.serialization import deserialize_message
+
+    from ntuhr_bringup.datatypes import Pose2D
+    from ntuhr_bringup.foxglove_bridge import FoxgloveBridge
+    from ntuhr_bringup.ros import QOS_DEFAULT, pose2d_to_pose_stamped
+
+    port = _free_port()
+    bridge = FoxgloveBridge(port=port, context=ros_context)
+    src = rclpy.create_node("pose_source", context=ros_context)
+    pub = src.create_publisher(PoseStamped, "/goal_pose", QOS_DEFAULT)
+    ex = MultiThreadedExecutor(context=ros_context)
+    ex.add_node(bridge)
+    ex.add_node(src)
+    spin_until(ex, lambda: "/goal_pose" in bridge._channels and pub.get_subscription_count() > 0, 30, "the channel")
+    import threading
+
+    stop = threading.Event()
+    spinner = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05) for _ in iter(lambda: stop.is_set(), True)])
+    spinner.start()
+    msg = pose2d_to_pose_stamped(Pose2D(1.5, -0.5, 0.25), "map")
+
+    async def client():
+        async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"]) as ws:
+            channel_id = None
+            deadline = time.monotonic() + 20
+            while channel_id is None and time.monotonic() < deadline:
+                frame = json.loads(await asyncio.wait_for(ws.recv(), 10))
+                if frame.get("op") == "advertise":
+                    for ch in frame["channels"]:
+                        if ch["topic"] == "/goal_pose":
+                            assert ch["encoding"] == "cdr" and ch["schemaEncoding"] == "ros2msg"
+                            assert ch["schemaName"] == "geometry_msgs/PoseStamped"
+                            channel_id = ch["id"]
+            assert channel_id is not None
+            await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": channel_id}]}))
+            while time.monotonic() < deadline:
+                pub.publish(msg)
+                try:
+                    frame = await asyncio.wait_for(ws.recv(), 0.5)
+                except asyncio.TimeoutError:
+                    continue
+                if isinstance(frame, bytes) and frame[0] == 1:
+                    sub_id, _t = struct.unpack_from("<IQ", frame, 1)
+                    assert sub_id == 7
+                    return frame[13:]
+            raise AssertionError("no message came through the bridge")
+
+    try:
+        payload = asyncio.run(client())
+    finally:
+        stop.set()
+        spinner.join(timeout=5)
+    assert deserialize_message(payload, PoseStamped) == msg
+    bridge.shutdown()
+    bridge.destroy_node()
+    src.destroy_node()
