@@ -1,0 +1,654 @@
+"""Walking controller: footsteps -> per-tick pelvis and sole targets -> leg IK -> joint targets.
+
+Pure core (numpy; no pybullet, no rclpy). It turns a footstep plan into joint position
+targets at a fixed control rate (one tick = ``GaitConfig.dt_s``, 5 ms = 200 Hz):
+
+1. the plan is checked (:func:`ntuhr_description.gait.check_footsteps`) and re-anchored to
+   where the robot stands (the contract of ``/footsteps``: the plan's first two footsteps are
+   the stance it starts from);
+2. the walking pattern (ZMP reference, swing-foot trajectories) is sampled per tick and the
+   ZMP preview servo (Kajita et al. 2003) turns it into a CoM trajectory;
+3. per tick, the pelvis is placed so that the *whole-body* CoM (forward kinematics of the
+   full 24-joint model with the current leg angles) lies on the CoM reference: two
+   fixed-point passes ``pelvis += com_ref - com(pelvis, IK(pelvis, feet))``, warm-started
+   from the previous tick;
+4. the analytic leg IK gives the 12 leg angles; an IK failure (reach, joint limit) anywhere
+   along the plan rejects the whole plan with the step and the reason, *before* anything moves.
+
+The whole plan is computed up front (about 0.4 ms per tick), so a plan is either walkable to
+its end or refused. A new plan replaces the rest of the current one at a safe point (the start
+of a double support, both feet down), continuing the preview servo's state there, so the CoM
+trajectory stays continuous.
+
+The controller is open loop, like the gait measured in ``../shared/notes/pybullet-walking.md``
+(position control at 200 Hz over 1 kHz physics).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ntuhr_bringup.datatypes import Footstep, Pose2D
+from ntuhr_description.errors import InfeasibleFootstep, KinematicsError
+from ntuhr_description.gait import (
+    DOUBLE_SUPPORT,
+    FootstepLimits,
+    GaitConfig,
+    GaitPattern,
+    PreviewConfig,
+    PreviewResult,
+    PreviewState,
+    build_pattern,
+    check_footsteps,
+    run_preview,
+    wrap_angle,
+)
+from ntuhr_description.model import RobotModel, invert, pose_xyz_rpy
+
+SIDES = ("left", "right")
+
+
+@dataclass(frozen=True)
+class WalkingConfig:
+    """Parameters of the walking controller.
+
+    pelvis_drop_m : the walking crouch, pelvis lowered from the straight-leg stance [m].
+    stance_width_m : lateral distance of the sole centres when standing [m].
+    gait : timing and swing of the pattern; limits : footstep feasibility.
+    preview_horizon_s, q_e, r : the preview servo (Kajita 2003).
+    com_passes : whole-body CoM correction passes per tick (warm-started from the previous
+        tick: one pass leaves ~0.1 mm of CoM error, two ~0.02 mm).
+    anchor_tolerance_m / anchor_tolerance_rad : how far each foot of the plan's first pair may
+        lie from the robot's and still be taken for its stance and re-anchored onto it.
+    replace_margin_s : a new plan takes over at the first safe point at least this far ahead
+        (time to compute it while the current one runs).
+    """
+
+    pelvis_drop_m: float = 0.025
+    stance_width_m: float = 0.08
+    gait: GaitConfig = field(default_factory=GaitConfig)
+    limits: FootstepLimits = field(default_factory=FootstepLimits)
+    preview_horizon_s: float = 1.2
+    q_e: float = 1.0
+    r: float = 1e-6
+    com_passes: int = 1
+    anchor_tolerance_m: float = 0.05
+    anchor_tolerance_rad: float = 0.35
+    replace_margin_s: float = 0.3
+
+    def __post_init__(self) -> None:
+        for name in ("pelvis_drop_m", "anchor_tolerance_m", "anchor_tolerance_rad", "replace_margin_s"):
+            v = float(getattr(self, name))
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} = {v} must be finite and >= 0")
+        if not (0.06 <= self.stance_width_m <= 0.2):
+            raise ValueError(f"stance_width_m {self.stance_width_m} must lie in [0.06, 0.2] m")
+        if not (0 <= self.com_passes <= 10):
+            raise ValueError(f"com_passes {self.com_passes} must lie in 0..10")
+        # the preview servo's own checks
+        PreviewConfig(dt_s=self.gait.dt_s, horizon_s=self.preview_horizon_s, q_e=self.q_e, r=self.r)
+
+    def preview(self, com_height_m: float) -> PreviewConfig:
+        return PreviewConfig(dt_s=self.gait.dt_s, horizon_s=self.preview_horizon_s,
+                             com_height_m=com_height_m, q_e=self.q_e, r=self.r)
+
+
+def _midframe(left: Footstep, right: Footstep) -> np.ndarray:
+    """(x, y, yaw) of the frame half-way between two soles."""
+    yaw = left.yaw + 0.5 * wrap_angle(right.yaw - left.yaw)
+    return np.array([(left.x + right.x) / 2, (left.y + right.y) / 2, wrap_angle(yaw)])
+
+
+def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], a[2] + b[2]])
+
+
+def _inverse(a: np.ndarray) -> np.ndarray:
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return np.array([-c * a[0] - s * a[1], s * a[0] - c * a[1], -a[2]])
+
+
+def reanchor(
+    plan: Sequence[Footstep],
+    feet: Mapping[str, Footstep],
+    *,
+    tolerance_m: float,
+    tolerance_rad: float,
+    limits: FootstepLimits | None = None,
+) -> tuple[list[Footstep], np.ndarray | None]:
+    """The steps of a ``/footsteps`` plan, placed where the robot stands.
+
+    The contract: a plan starts with the stance pair it was planned from (one left, one
+    right). If each of the plan's first two footsteps lies within the tolerance of the same
+    foot of the robot (``feet``), they are that pair: the remaining steps are moved by the
+    rigid transform that takes the plan's stance mid-frame onto the robot's. A plan without
+    the pair (its first footstep already a step, as ``ntuhr_planning.footsteps`` generates
+    them) is walked as it is, in map, if its first step can be taken from where the robot
+    stands.
+
+    Returns
+    -------
+    steps : the footsteps to walk, in map.
+    offset : (3,) (dx, dy, dyaw) [m, rad] by which the plan was moved, or None if it had no
+        stance pair.
+
+    Raises
+    ------
+    InfeasibleFootstep : an empty plan, or neither form fits (the message gives both reasons).
+    """
+    if not plan:
+        raise InfeasibleFootstep("the footstep plan is empty")
+    if len(plan) >= 2 and {plan[0].side, plan[1].side} == set(SIDES):
+        first = {plan[0].side: plan[0], plan[1].side: plan[1]}
+        dists = {side: math.hypot(first[side].x - feet[side].x, first[side].y - feet[side].y)
+                 for side in SIDES}
+        turns = {side: abs(float(wrap_angle(first[side].yaw - feet[side].yaw))) for side in SIDES}
+        if max(dists.values()) <= tolerance_m and max(turns.values()) <= tolerance_rad:
+            src = _midframe(first["left"], first["right"])
+            dst = _midframe(feet["left"], feet["right"])
+            T = _compose(dst, _inverse(src))
+            steps = []
+            for st in plan[2:]:
+                p = _compose(T, np.array([st.x, st.y, st.yaw]))
+                steps.append(Footstep(st.side, float(p[0]), float(p[1]), float(wrap_angle(p[2]))))
+            return steps, np.array([dst[0] - src[0], dst[1] - src[1], float(wrap_angle(dst[2] - src[2]))])
+        pair_reason = (
+            f"its first pair lies {max(dists.values()):.3f} m / {max(turns.values()):.2f} rad "
+            f"from where the robot stands (re-anchoring tolerance {tolerance_m:.3f} m / "
+            f"{tolerance_rad:.2f} rad)"
+        )
+    else:
+        pair_reason = f"it does not start with a stance pair ({plan[0].side}, " + (
+            f"{plan[1].side})" if len(plan) > 1 else "nothing else)")
+    try:
+        check_footsteps(feet, plan, limits or FootstepLimits())
+    except InfeasibleFootstep as exc:
+        here = _midframe(feet["left"], feet["right"])
+        raise InfeasibleFootstep(
+            f"the plan does not start where the robot stands (({here[0]:.3f}, {here[1]:.3f}, "
+            f"{here[2]:.2f}) in map): {pair_reason}, and its first steps cannot be walked from "
+            f"here: {exc}; plan again from the current pose"
+        ) from None
+    return list(plan), None
+
+
+@dataclass(frozen=True)
+class WalkPlan:
+    """A plan computed to its end, ready to be executed from ``start_tick``.
+
+    All per-tick arrays have N rows; tick ``start_tick + k`` uses row k.
+
+    leg_targets : (N, 12) leg joint targets [rad], ``WalkingController.leg_joints`` order.
+    pelvis : (N, 4) pelvis (base_link) target pose x, y, z, yaw [m, rad] in map.
+    com_ref : (N, 2) CoM reference [m]; zmp_ref : (N, 2) ZMP reference [m].
+    pattern : the gait pattern (feet trajectories, support phases, safe and landing ticks,
+        relative to ``start_tick``); preview : the servo's run (state at every tick).
+    steps : the footsteps walked (re-anchored), in map; anchor_offset : (dx, dy, dyaw) by which
+        the plan was moved onto the robot (None: the plan had no stance pair).
+    """
+
+    start_tick: int
+    leg_targets: np.ndarray
+    pelvis: np.ndarray
+    com_ref: np.ndarray
+    zmp_ref: np.ndarray
+    pattern: GaitPattern
+    preview: PreviewResult
+    steps: tuple[Footstep, ...]
+    anchor_offset: np.ndarray | None
+    com_offset_end: np.ndarray  # (2,) pelvis - CoM at the last tick (warm start of the next plan)
+    basis: WalkPlan | None = field(default=None, compare=False, repr=False)  # the plan it branches from
+
+    @property
+    def n_ticks(self) -> int:
+        return int(self.leg_targets.shape[0])
+
+    @property
+    def end_tick(self) -> int:
+        return self.start_tick + self.n_ticks
+
+    def landing_ticks(self) -> list[int]:
+        """Absolute tick of each step's touch-down."""
+        return [self.start_tick + t for t in self.pattern.landing_ticks]
+
+    def final_feet(self) -> dict[str, Footstep]:
+        out = {}
+        for side in SIDES:
+            x, y, _, yaw = self.pattern.feet[side][-1]
+            out[side] = Footstep(side, float(x), float(y), float(wrap_angle(yaw)))
+        return out
+
+
+class WalkingController:
+    """Footstep plans in, 12 leg joint targets per control tick out.
+
+    Parameters
+    ----------
+    model : RobotModel (NTUHR-II by default in the callers).
+    feet : {"left": Footstep, "right": Footstep}, optional
+        Where the robot stands at tick 0, in map (default: at the origin, facing +x,
+        ``stance_width_m`` apart).
+    config : WalkingConfig
+    upper_body : {joint: angle}, optional
+        Posture of the non-leg joints, used in the whole-body CoM (default: the model's
+        standing posture: arms down, head tilted down).
+
+    Thread safety: :meth:`plan` is pure and may run in a worker thread while :meth:`step`
+    runs the active plan; :meth:`execute` and :meth:`step` share a lock.
+    """
+
+    def __init__(
+        self,
+        model: RobotModel,
+        feet: Mapping[str, Footstep] | None = None,
+        config: WalkingConfig | None = None,
+        upper_body: Mapping[str, float] | None = None,
+    ) -> None:
+        self.model = model
+        self.config = config or WalkingConfig()
+        cfg = self.config
+        self.leg_joints: tuple[str, ...] = (
+            *model.leg_joint_names("left"), *model.leg_joint_names("right"))
+        self._leg_index = np.array([model.index[n] for n in self.leg_joints])
+        posture = model.standing_posture(cfg.pelvis_drop_m)
+        if upper_body:
+            for name, v in upper_body.items():
+                if name in self.leg_joints:
+                    raise ValueError(f"upper_body names leg joint {name!r}; the controller owns the legs")
+                if name not in model.index:
+                    raise ValueError(f"upper_body names unknown joint {name!r}")
+                posture[name] = float(v)
+        self._q = model.q_vector(posture)
+        self._prepare_com()
+        if feet is None:
+            w = cfg.stance_width_m / 2
+            feet = {"left": Footstep("left", 0.0, w, 0.0), "right": Footstep("right", 0.0, -w, 0.0)}
+        self._check_stance(feet)
+        # The pelvis height above the floor in the walking crouch and the CoM height there.
+        soles = model.sole_poses(posture)
+        self.pelvis_height_m = float(-soles["left"][2, 3])
+        com_local = model.center_of_mass(posture)
+        self.com_height_m = float(self.pelvis_height_m + com_local[2])
+        self.preview_config = cfg.preview(self.com_height_m)
+        self._lock = threading.Lock()
+        self._tick = 0
+        self._active: WalkPlan | None = None
+        self._pending: WalkPlan | None = None
+        # the standing state: feet, preview state, pelvis-CoM offset, last targets
+        self._feet = dict(feet)
+        mid = _midframe(feet["left"], feet["right"])
+        self._rest_state = PreviewState.at_rest(float(mid[0]), float(mid[1]))
+        self._rest_offset = -com_local[:2].copy()
+        self._standing = self._standing_targets()
+
+    # ---- public state ----------------------------------------------------------------------
+    @property
+    def tick(self) -> int:
+        return self._tick
+
+    @property
+    def time_s(self) -> float:
+        return self._tick * self.config.gait.dt_s
+
+    @property
+    def dt_s(self) -> float:
+        return self.config.gait.dt_s
+
+    @property
+    def walking(self) -> bool:
+        with self._lock:
+            return self._active is not None or self._pending is not None
+
+    @property
+    def active_plan(self) -> WalkPlan | None:
+        return self._active
+
+    @property
+    def feet(self) -> dict[str, Footstep]:
+        """Where the feet stand when the active plan ends (now, if standing)."""
+        with self._lock:
+            plan = self._pending or self._active
+            return plan.final_feet() if plan is not None else dict(self._feet)
+
+    def next_switch(self) -> tuple[int, dict[str, Footstep]]:
+        """(tick, feet): where a plan given now would take over, and the stance there (the
+        pair a new ``/footsteps`` plan should start with)."""
+        with self._lock:
+            active, pending, now = self._active, self._pending, self._tick
+        if active is None:
+            return now, dict(self._feet)
+        start = pending.start_tick if pending is not None else self._switch_point(active, now, None)
+        if start >= active.end_tick:
+            return start, active.final_feet()
+        k = start - active.start_tick
+        return start, {side: self._foot_at(active, side, k) for side in SIDES}
+
+    def standing_targets(self) -> np.ndarray:
+        """(12,) leg targets of the current standing stance (the crouch)."""
+        return self._standing.copy()
+
+    def full_posture(self, leg_targets: np.ndarray | None = None) -> dict[str, float]:
+        """{joint: angle} of all joints: the given leg targets and the upper-body posture."""
+        q = self._q.copy()
+        q[self._leg_index] = self._standing if leg_targets is None else leg_targets
+        return self.model.q_dict(q)
+
+    def base_pose(self) -> np.ndarray:
+        """(4, 4) pelvis (base_link) target in map at the current standing stance."""
+        return self._base_T(self._standing_pelvis)
+
+    # ---- planning --------------------------------------------------------------------------
+    def plan(self, footsteps: Sequence[Footstep], *, at_tick: int | None = None) -> WalkPlan:
+        """Check and compute a plan (``/footsteps`` form: the stance pair first).
+
+        Standing, the plan starts now. Walking, it takes over at the first safe point at least
+        ``replace_margin_s`` ahead (or at ``at_tick``, which must be a safe point), from the
+        state the running plan has there; after the last safe point, at its end. A plan
+        already queued is replaced. Raises :class:`InfeasibleFootstep` with the reason;
+        changes nothing.
+        """
+        with self._lock:
+            active, pending, now = self._active, self._pending, self._tick
+        if active is None:
+            base, start = None, now
+        elif pending is not None:
+            base, start = active, pending.start_tick
+        else:
+            base, start = active, self._switch_point(active, now, at_tick)
+        if base is None or start >= base.end_tick:
+            feet, state, offset = self._rest_from(base)
+            zmp0 = _midframe(feet["left"], feet["right"])[:2]
+            from_rest = True
+        else:
+            k = start - base.start_tick
+            feet = {side: self._foot_at(base, side, k) for side in SIDES}
+            state = base.preview.state_at(k)
+            offset = base.pelvis[k, :2] - base.com_ref[k]
+            zmp0 = base.zmp_ref[k]
+            from_rest = False
+        steps, anchor = reanchor(
+            footsteps, feet, tolerance_m=self.config.anchor_tolerance_m,
+            tolerance_rad=self.config.anchor_tolerance_rad, limits=self.config.limits,
+        )
+        check_footsteps(feet, steps, self.config.limits)
+        pattern = build_pattern(feet, steps, self.config.gait, zmp0=zmp0, from_rest=from_rest)
+        preview = run_preview(pattern.zmp_ref, state, self.preview_config)
+        legs, pelvis, com_end = self._solve(pattern, preview, offset, steps)
+        return WalkPlan(
+            start_tick=start, leg_targets=legs, pelvis=pelvis, com_ref=preview.com[:, 0].copy(),
+            zmp_ref=pattern.zmp_ref, pattern=pattern, preview=preview, steps=tuple(steps),
+            anchor_offset=anchor, com_offset_end=com_end, basis=base,
+        )
+
+    def execute(self, plan: WalkPlan) -> bool:
+        """Run ``plan`` from its start tick (replacing any queued plan). False if that moment
+        has passed or the plan it branches from is no longer the one running: plan again."""
+        with self._lock:
+            if plan.start_tick < self._tick or plan.basis is not self._active:
+                return False
+            self._pending = plan
+            if plan.start_tick == self._tick:
+                self._activate_pending()
+            return True
+
+    def walk(self, footsteps: Sequence[Footstep], *, retries: int = 3) -> WalkPlan:
+        """Plan and execute (planning again if the switch point passed while computing)."""
+        for _ in range(max(1, retries)):
+            plan = self.plan(footsteps)
+            if self.execute(plan):
+                return plan
+        raise InfeasibleFootstep("could not start the plan: the robot kept moving past the switch point")
+
+    def stop(self) -> WalkPlan | None:
+        """Stop at the next safe point (the feet are brought side by side there)."""
+        with self._lock:
+            active = self._active
+            now = self._tick
+        if active is None:
+            return None
+        start = self._switch_point(active, now, None)
+        if start >= active.end_tick:
+            return None  # already on its final stance
+        k = start - active.start_tick
+        feet = {side: self._foot_at(active, side, k) for side in SIDES}
+        # the last foot that landed stays; the other one closes up beside it
+        closing = []
+        landed = [s for s, t in zip(active.steps, active.pattern.landing_ticks, strict=True) if t < k]
+        if landed:
+            stay = feet[landed[-1].side]
+            other = "right" if stay.side == "left" else "left"
+            w = self.config.stance_width_m * (1 if other == "left" else -1)
+            closing = [Footstep(other, stay.x - w * math.sin(stay.yaw),
+                                stay.y + w * math.cos(stay.yaw), stay.yaw)]
+        return self.walk([feet["left"], feet["right"], *closing])
+
+    # ---- stepping --------------------------------------------------------------------------
+    def step(self) -> np.ndarray:
+        """(12,) leg joint targets [rad] for the current tick; then advance one tick."""
+        with self._lock:
+            if self._pending is not None and self._pending.start_tick <= self._tick:
+                self._activate_pending()
+            plan = self._active
+            if plan is None:
+                out = self._standing
+            else:
+                k = self._tick - plan.start_tick
+                out = plan.leg_targets[k]
+                if k == plan.n_ticks - 1:
+                    self._finish(plan)
+            self._tick += 1
+            return out.copy()
+
+    def support(self) -> str:
+        """Support phase of the current tick: "double", "left" or "right"."""
+        plan = self._active
+        if plan is None:
+            return "double"
+        code = int(plan.pattern.support[min(self._tick - plan.start_tick, plan.n_ticks - 1)])
+        return {DOUBLE_SUPPORT: "double", 1: "left", 2: "right"}[code]
+
+    def remaining_steps(self) -> int:
+        plan = self._active
+        if plan is None:
+            return 0
+        k = min(self._tick - plan.start_tick, plan.n_ticks - 1)
+        return int(sum(1 for t in plan.pattern.landing_ticks if t >= k))
+
+    # ---- internals -------------------------------------------------------------------------
+    def _activate_pending(self) -> None:
+        self._active = self._pending
+        self._pending = None
+
+    def _finish(self, plan: WalkPlan) -> None:
+        self._feet = plan.final_feet()
+        self._rest_state = plan.preview.final
+        self._rest_offset = plan.com_offset_end.copy()
+        self._standing = plan.leg_targets[-1].copy()
+        self._standing_pelvis = plan.pelvis[-1].copy()
+        self._active = None
+
+    def _rest_from(self, plan: WalkPlan | None) -> tuple[dict[str, Footstep], PreviewState, np.ndarray]:
+        if plan is None:
+            return dict(self._feet), self._rest_state, np.asarray(self._rest_offset, dtype=float)
+        return plan.final_feet(), plan.preview.final, np.asarray(plan.com_offset_end, dtype=float)
+
+    def _switch_point(self, plan: WalkPlan, now: int, at_tick: int | None) -> int:
+        safe = [plan.start_tick + t for t in plan.pattern.safe_ticks]
+        if at_tick is not None:
+            if at_tick not in safe and at_tick != plan.end_tick:
+                raise ValueError(f"tick {at_tick} is not a safe point of the running plan")
+            return at_tick
+        margin = int(round(self.config.replace_margin_s / self.dt_s))
+        for t in safe:
+            if now + margin <= t < plan.end_tick:
+                return t
+        return plan.end_tick
+
+    @staticmethod
+    def _foot_at(plan: WalkPlan, side: str, k: int) -> Footstep:
+        x, y, _, yaw = plan.pattern.feet[side][k]
+        return Footstep(side, float(x), float(y), float(wrap_angle(yaw)))
+
+    @staticmethod
+    def _check_stance(feet: Mapping[str, Footstep]) -> None:
+        if set(feet) != set(SIDES):
+            raise ValueError(f"feet must name 'left' and 'right', got {sorted(feet)}")
+        check_footsteps(feet, [])
+
+    def _base_T(self, pelvis: np.ndarray) -> np.ndarray:
+        return pose_xyz_rpy(pelvis[0], pelvis[1], pelvis[2], 0.0, 0.0, pelvis[3])
+
+    def _leg_ik(self, base_T: np.ndarray, feet: Mapping[str, np.ndarray]) -> np.ndarray:
+        inv = invert(base_T)
+        out = np.empty(12)
+        for i, side in enumerate(SIDES):
+            f = feet[side]
+            sole = pose_xyz_rpy(f[0], f[1], f[2], 0.0, 0.0, f[3])
+            out[6 * i:6 * i + 6] = self.model.leg_ik(side, inv @ sole)
+        return out
+
+    def _com_xy(self, base_T: np.ndarray, legs: np.ndarray) -> np.ndarray:
+        return (base_T[:3, :3] @ self._com_local(legs) + base_T[:3, 3])[:2]
+
+    def _prepare_com(self) -> None:
+        """Split the whole-body CoM into the rigid upper body (fixed posture: computed once)
+        and the two leg chains (evaluated per tick), equal to ``model.center_of_mass``."""
+        model = self.model
+        frames = model.forward_kinematics(self._q)
+        self._leg_chains: list[list[tuple[object, int, float, np.ndarray]]] = []
+        in_legs: set[str] = set()
+        for side in SIDES:
+            chain = model.chain(model.leg(side).sole_link)
+            first = next(i for i, j in enumerate(chain) if j.movable)
+            prefix = np.eye(4)
+            for j in chain[:first]:
+                prefix = prefix @ j.motion(0.0)
+            entries = []
+            for j in chain[first:]:
+                lk = model.links[j.child]
+                idx = self.leg_joints.index(j.name) if j.movable else -1
+                entries.append((j, idx, lk.mass, lk.com))
+                in_legs.add(j.child)
+            self._leg_chains.append([(prefix, -1, 0.0, np.zeros(3)), *entries])
+        m_up, acc = 0.0, np.zeros(3)
+        for name, lk in model.links.items():
+            if name not in in_legs and lk.mass > 0:
+                T = frames[name]
+                acc += lk.mass * (T[:3, :3] @ lk.com + T[:3, 3])
+                m_up += lk.mass
+        self._upper_moment = acc
+        self._total_mass = model.total_mass
+
+    def _com_local(self, legs: np.ndarray) -> np.ndarray:
+        """(3,) whole-body CoM in base_link for leg angles ``legs`` (12,)."""
+        acc = self._upper_moment.copy()
+        for chain in self._leg_chains:
+            T = chain[0][0]
+            for j, idx, mass, com in chain[1:]:
+                T = T @ j.motion(float(legs[idx]) if idx >= 0 else 0.0)
+                if mass > 0:
+                    acc += mass * (T[:3, :3] @ com + T[:3, 3])
+        return acc / self._total_mass
+
+    def _standing_targets(self) -> np.ndarray:
+        feet = {s: np.array([f.x, f.y, 0.0, f.yaw]) for s, f in self._feet.items()}
+        mid = _midframe(self._feet["left"], self._feet["right"])
+        com = self._rest_state.com[0]
+        pelvis = np.array([com[0] + self._rest_offset[0], com[1] + self._rest_offset[1],
+                           self.pelvis_height_m, mid[2]])
+        legs = self._leg_ik(self._base_T(pelvis), feet)
+        for _ in range(self.config.com_passes):
+            pelvis[:2] += com - self._com_xy(self._base_T(pelvis), legs)
+            legs = self._leg_ik(self._base_T(pelvis), feet)
+        self._standing_pelvis = pelvis
+        self._rest_offset = pelvis[:2] - com
+        return legs
+
+    def _solve(self, pattern: GaitPattern, preview: PreviewResult, offset0: np.ndarray,
+               steps: Sequence[Footstep]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        n = pattern.n_ticks
+        com = preview.com[:, 0]
+        fl, fr = pattern.feet["left"], pattern.feet["right"]
+        yaw = fl[:, 3] + 0.5 * (fr[:, 3] - fl[:, 3])  # feet yaws are unwrapped along the plan
+        legs = np.empty((n, 12))
+        pelvis = np.empty((n, 4))
+        offset = np.asarray(offset0, dtype=float).copy()
+        z = self.pelvis_height_m
+        for k in range(n):
+            feet = {"left": fl[k], "right": fr[k]}
+            p = np.array([com[k, 0] + offset[0], com[k, 1] + offset[1], z, yaw[k]])
+            try:
+                q = self._leg_ik(self._base_T(p), feet)
+                for _ in range(self.config.com_passes):
+                    p[:2] += com[k] - self._com_xy(self._base_T(p), q)
+                    q = self._leg_ik(self._base_T(p), feet)
+            except KinematicsError as exc:
+                i = int(pattern.step_index[k])
+                where = (f"footstep {i} ({steps[i].side}, x={steps[i].x:.3f}, y={steps[i].y:.3f}, "
+                         f"yaw={steps[i].yaw:.2f})" if 0 <= i < len(steps) else "the final stance")
+                raise InfeasibleFootstep(
+                    f"{where}: beyond the legs' reach at t = {k * self.dt_s:.2f} s into the plan: {exc}"
+                ) from None
+            offset = p[:2] - com[k]
+            legs[k] = q
+            pelvis[k] = p
+        return legs, pelvis, offset
+
+
+def scripted_footsteps(
+    feet: Mapping[str, Footstep],
+    n_steps: int,
+    *,
+    length_m: float = 0.06,
+    turn_rad: float = 0.0,
+    side_m: float = 0.0,
+    width_m: float | None = None,
+) -> list[Footstep]:
+    """A ``/footsteps`` plan (stance pair first) of ``n_steps`` steps from ``feet``.
+
+    Every step advances the path by ``length_m`` along its heading and turns it by
+    ``turn_rad``; every step of the leading foot shifts it sideways by ``side_m`` (positive to
+    the left; the other foot then closes up, so each foot moves ``side_m``). The soles sit
+    ``width_m``/2 beside the path (default: the current stance width). The first swing foot is the one on
+    the side of the turn / side step (the foot that must lead), the left one when straight;
+    a last step brings the feet side by side.
+    """
+    if n_steps < 0:
+        raise ValueError(f"n_steps {n_steps} must be >= 0")
+    for name, v in (("length_m", length_m), ("turn_rad", turn_rad), ("side_m", side_m)):
+        if not math.isfinite(v):
+            raise ValueError(f"{name} = {v} must be finite")
+    mid = _midframe(feet["left"], feet["right"])
+    if width_m is None:
+        width_m = math.hypot(feet["left"].x - feet["right"].x, feet["left"].y - feet["right"].y)
+    lead = "right" if (side_m < 0 or (side_m == 0 and turn_rad < 0)) else "left"
+    plan = [feet["left"], feet["right"]]
+    path = mid.copy()
+    side = lead
+    for _ in range(n_steps):
+        # the path moves sideways when the leading foot steps out; the other foot closes up
+        shift = side_m if side == lead else 0.0
+        c, s = math.cos(path[2] + turn_rad / 2), math.sin(path[2] + turn_rad / 2)
+        path = np.array([path[0] + c * length_m - s * shift,
+                         path[1] + s * length_m + c * shift, path[2] + turn_rad])
+        off = width_m / 2 if side == "left" else -width_m / 2
+        plan.append(Footstep(side, float(path[0] - off * math.sin(path[2])),
+                             float(path[1] + off * math.cos(path[2])), float(wrap_angle(path[2]))))
+        side = "right" if side == "left" else "left"
+    if n_steps:
+        off = width_m / 2 if side == "left" else -width_m / 2
+        plan.append(Footstep(side, float(path[0] - off * math.sin(path[2])),
+                             float(path[1] + off * math.cos(path[2])), float(wrap_angle(path[2]))))
+    return plan
+
+
+def pose_of_feet(feet: Mapping[str, Footstep]) -> Pose2D:
+    """The robot's planar pose: the mid-frame of its soles."""
+    m = _midframe(feet["left"], feet["right"])
+    return Pose2D(float(m[0]), float(m[1]), float(m[2]))

@@ -1,0 +1,171 @@
+"""Walking controller: plans, IK along the plan, re-anchoring, replacement (ntuhr_description.walking)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ntuhr_bringup.datatypes import Footstep
+from ntuhr_description.errors import InfeasibleFootstep
+from ntuhr_description.gait import DOUBLE_SUPPORT, FootstepLimits
+from ntuhr_description.model import ntuhr2, pose_xyz_rpy
+from ntuhr_description.walking import WalkingConfig, WalkingController, reanchor, scripted_footsteps
+
+pytestmark = pytest.mark.unit
+
+
+@pytest.fixture(scope="module")
+def model():
+    return ntuhr2()
+
+
+@pytest.fixture
+def ctrl(model):
+    return WalkingController(model)
+
+
+def test_plan_targets_reproduce_feet_and_com_by_forward_kinematics(model, ctrl):
+    plan = ctrl.plan(scripted_footsteps(ctrl.feet, 4, length_m=0.06, turn_rad=0.1))
+    assert np.all(np.isfinite(plan.leg_targets))
+    idx = [model.index[n] for n in ctrl.leg_joints]
+    lower, upper = model.lower[idx], model.upper[idx]
+    assert np.all(plan.leg_targets >= lower - 1e-9) and np.all(plan.leg_targets <= upper + 1e-9)
+    for k in range(0, plan.n_ticks, 37):
+        q = model.q_vector(ctrl.full_posture(plan.leg_targets[k]))
+        base = pose_xyz_rpy(*plan.pelvis[k, :3], 0.0, 0.0, plan.pelvis[k, 3])
+        soles = model.sole_poses(q, base)
+        for side in ("left", "right"):
+            x, y, z, yaw = plan.pattern.feet[side][k]
+            np.testing.assert_allclose(soles[side][:3, 3], [x, y, z], atol=1e-9)
+            assert math.atan2(soles[side][1, 0], soles[side][0, 0]) == pytest.approx(
+                math.remainder(yaw, 2 * math.pi), abs=1e-9)
+        # whole-body CoM on the preview servo's CoM reference (one warm-started pass)
+        com = model.center_of_mass(q, base)
+        np.testing.assert_allclose(com[:2], plan.com_ref[k], atol=3e-4)
+
+
+def test_joint_targets_are_continuous(ctrl):
+    plan = ctrl.plan(scripted_footsteps(ctrl.feet, 6, length_m=0.06))
+    jumps = np.abs(np.diff(np.vstack([ctrl.standing_targets(), plan.leg_targets]), axis=0))
+    assert jumps.max() < 0.03  # rad per 5 ms tick: 6 rad/s is the servos' limit
+
+
+def test_walk_runs_the_plan_to_its_end_and_stands_on_the_last_footsteps(ctrl):
+    steps = scripted_footsteps(ctrl.feet, 3, length_m=0.05)
+    plan = ctrl.walk(steps)
+    assert ctrl.walking
+    for _ in range(plan.n_ticks):
+        ctrl.step()
+    assert not ctrl.walking
+    assert ctrl.feet["left"].x == pytest.approx(steps[-1].x if steps[-1].side == "left" else steps[-2].x)
+    np.testing.assert_allclose(ctrl.step(), plan.leg_targets[-1])
+
+
+def test_infeasible_plan_is_rejected_before_anything_moves(ctrl):
+    before = ctrl.standing_targets()
+    bad = [*scripted_footsteps(ctrl.feet, 0), Footstep("left", 0.2, 0.04, 0.0)]
+    with pytest.raises(InfeasibleFootstep, match=r"footstep 0 .*beyond the legs' reach"):
+        ctrl.walk(bad)
+    assert not ctrl.walking
+    np.testing.assert_allclose(ctrl.step(), before)
+
+
+def test_reach_is_checked_by_leg_ik_along_the_whole_plan(model):
+    # Loose footstep limits let a 0.18 m step through the geometric checks; the IK along
+    # the plan still refuses it, naming the step.
+    ctrl = WalkingController(model, config=WalkingConfig(limits=FootstepLimits(max_forward_m=0.3)))
+    bad = [*scripted_footsteps(ctrl.feet, 0), Footstep("left", 0.18, 0.04, 0.0)]
+    with pytest.raises(InfeasibleFootstep, match=r"footstep 0 \(left.*beyond the legs' reach at t = .*out of reach"):
+        ctrl.plan(bad)
+
+
+def test_plan_is_reanchored_onto_the_stance(ctrl):
+    feet = ctrl.feet
+    plan = scripted_footsteps(feet, 2, length_m=0.06)
+    shifted = [Footstep(s.side, s.x + 0.02, s.y - 0.01, s.yaw) for s in plan]
+    steps, offset = reanchor(shifted, feet, tolerance_m=0.05, tolerance_rad=0.3)
+    np.testing.assert_allclose(offset, [-0.02, 0.01, 0.0], atol=1e-12)
+    for a, b in zip(steps, plan[2:], strict=True):
+        assert (a.side, a.x, a.y) == (b.side, pytest.approx(b.x), pytest.approx(b.y))
+
+
+def test_plan_far_from_the_robot_is_rejected_with_the_reason(ctrl):
+    far = [Footstep(s.side, s.x + 0.5, s.y, s.yaw) for s in scripted_footsteps(ctrl.feet, 2)]
+    with pytest.raises(InfeasibleFootstep, match=r"first pair lies 0.5.. m .*plan again from the current pose"):
+        ctrl.plan(far)
+
+
+def test_plan_without_stance_pair_is_walked_in_map(ctrl):
+    steps = scripted_footsteps(ctrl.feet, 3, length_m=0.06)[2:]  # as ntuhr_planning generates them
+    plan = ctrl.plan(steps)
+    assert plan.anchor_offset is None
+    assert plan.steps == tuple(steps)
+
+
+def test_new_plan_replaces_the_rest_at_a_safe_point(ctrl):
+    first = ctrl.walk(scripted_footsteps(ctrl.feet, 8, length_m=0.06))
+    targets = [ctrl.step() for _ in range(200)]
+    # re-plan from where the feet will be at the switch point: turn instead
+    switch, stance = ctrl.next_switch()
+    k = switch - first.start_tick
+    second = ctrl.plan(scripted_footsteps(stance, 4, length_m=0.04, turn_rad=0.2))
+    assert second.start_tick == switch
+    assert second.anchor_offset is not None and np.allclose(second.anchor_offset, 0.0)
+    assert first.pattern.support[k] == DOUBLE_SUPPORT
+    assert k in first.pattern.safe_ticks
+    assert ctrl.execute(second)
+    while ctrl.tick < second.end_tick:
+        targets.append(ctrl.step())
+    jumps = np.abs(np.diff(np.array(targets), axis=0))
+    assert jumps.max() < 0.03  # continuous through the switch
+    final = ctrl.feet
+    assert final["left"].yaw == pytest.approx(0.8, abs=1e-9)
+
+
+def test_a_stale_plan_is_not_executed(ctrl):
+    ctrl.walk(scripted_footsteps(ctrl.feet, 4))
+    plan = ctrl.plan(scripted_footsteps(ctrl.next_switch()[1], 0))
+    while ctrl.tick <= plan.start_tick:
+        ctrl.step()
+    assert not ctrl.execute(plan)
+
+
+def test_stop_brings_the_feet_together_at_the_next_safe_point(ctrl):
+    ctrl.walk(scripted_footsteps(ctrl.feet, 10, length_m=0.06))
+    for _ in range(300):
+        ctrl.step()
+    plan = ctrl.stop()
+    assert plan is not None
+    assert len(plan.steps) <= 1
+    while ctrl.walking:
+        ctrl.step()
+    feet = ctrl.feet
+    assert feet["left"].x == pytest.approx(feet["right"].x, abs=1e-9)
+    assert feet["left"].x < 0.6
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"stance_width_m": 0.02}, "stance_width_m"),
+        ({"com_passes": -1}, "com_passes"),
+        ({"pelvis_drop_m": float("nan")}, "pelvis_drop_m"),
+        ({"r": 0.0}, "r = 0"),
+    ],
+)
+def test_walking_config_validates(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        WalkingConfig(**kwargs)
+
+
+def test_upper_body_may_not_name_leg_joints(model):
+    with pytest.raises(ValueError, match="owns the legs"):
+        WalkingController(model, upper_body={"l_knee": 0.3})
+
+
+def test_scripted_side_steps_lead_with_the_foot_of_travel(ctrl):
+    plan = scripted_footsteps(ctrl.feet, 4, length_m=0.0, side_m=-0.03)
+    assert [s.side for s in plan[2:]] == ["right", "left", "right", "left", "right"]
+    ctrl.plan(plan)  # feasible
