@@ -27,6 +27,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--timeout", type=float, default=10.0, help="wait this long for a subscriber [s]")
     g.set_defaults(func=_goal)
 
+    p = sub.add_parser("plot", help="draw a bag: map with plan and footsteps, disparity and depth, face tracks")
+    p.add_argument("bag", type=Path)
+    p.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: <bag>_plots)")
+    p.set_defaults(func=_plot)
+
 
 def _bringup(args: argparse.Namespace) -> int:
     from ntuhr_bringup.cli import CliError
@@ -97,4 +102,22 @@ def _goal(args: argparse.Namespace) -> int:
         node.destroy_node()
     finally:
         rclpy.try_shutdown()
+    return 0
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from ntuhr_bringup.bags import BagError
+    from ntuhr_bringup.cli import CliError
+    from ntuhr_bringup.plot import plot_bag
+
+    out = args.out or args.bag.with_name(args.bag.name + "_plots")
+    try:
+        written = plot_bag(args.bag, out)
+    except BagError as exc:
+        raise CliError(str(exc)) from None
+    if not written:
+        print(f"ntuhr plot: {args.bag} has none of /map, /depth, /disparity, /faces: nothing to draw", file=sys.stderr)
+        return 1
+    for path in written:
+        print(path)
     return 0

@@ -1,0 +1,223 @@
+"""``ntuhr plot BAG``: pictures of what a run did, drawn from its bag (no rclpy needed).
+
+Writes up to three PNGs into the output folder:
+
+* ``map_plan.png``: the last ``/map`` with the last ``/plan``, its ``/footsteps`` (sole
+  rectangles, left blue, right orange) and the robot's ``/odom`` trace;
+* ``disparity_depth.png``: the left image, ``/disparity`` and ``/depth`` of one frame;
+* ``face_tracks.png``: the left image with the latest ``/faces`` boxes, and every track's
+  box centre over time.
+
+Messages are decoded with the ``rosbags`` Jazzy type store, so a bag from a real robot works
+as well as one of ours.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ntuhr_bringup.bags import read_messages, typestore
+
+PLOT_TOPICS = (
+    "/map",
+    "/plan",
+    "/footsteps",
+    "/odom",
+    "/goal_pose",
+    "/disparity",
+    "/depth",
+    "/stereo/left/image_raw",
+    "/faces",
+)
+
+
+def _yaw(q) -> float:
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def _image(msg) -> np.ndarray:
+    enc = msg.encoding
+    dtype, ch = {
+        "rgb8": (np.uint8, 3),
+        "bgr8": (np.uint8, 3),
+        "mono8": (np.uint8, 1),
+        "32FC1": (np.float32, 1),
+        "16UC1": (np.uint16, 1),
+    }[enc]
+    itemsize = np.dtype(dtype).itemsize
+    rows = np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.step)[:, : msg.width * ch * itemsize]
+    arr = np.ascontiguousarray(rows).view(np.dtype(dtype).newbyteorder(">" if msg.is_bigendian else "<"))
+    arr = arr.reshape(msg.height, msg.width, ch).astype(dtype)
+    if enc == "bgr8":
+        arr = arr[:, :, ::-1]
+    return arr[:, :, 0] if ch == 1 else arr
+
+
+class BagContent:
+    """The latest (and, for tracks and odometry, every) message of the plotted topics."""
+
+    def __init__(self, bag: Path) -> None:
+        ts = typestore()
+        self.last: dict[str, object] = {}
+        self.odom: list[tuple[float, float]] = []
+        self.tracks: dict[int, list[tuple[int, float, float]]] = {}
+        self.frames: list[tuple[int, object]] = []  # (t, left image) kept sparse
+        self.disparities: list[tuple[int, object]] = []
+        self.depths: list[tuple[int, object]] = []
+        for m in read_messages(bag, PLOT_TOPICS):
+            msg = ts.deserialize_cdr(m.data, m.msgtype)
+            self.last[m.topic] = msg
+            if m.topic == "/odom":
+                p = msg.pose.pose.position
+                self.odom.append((p.x, p.y))
+            elif m.topic == "/faces":
+                for mk in msg.markers:
+                    if mk.action == 0 and len(mk.points) == 5:
+                        xs = [p.x for p in mk.points[:4]]
+                        ys = [p.y for p in mk.points[:4]]
+                        self.tracks.setdefault(mk.id, []).append((m.t_ns, float(np.mean(xs)), float(np.mean(ys))))
+            elif m.topic == "/stereo/left/image_raw":
+                self.frames = (self.frames + [(m.t_ns, msg)])[-50:]
+            elif m.topic == "/disparity":
+                self.disparities = (self.disparities + [(m.t_ns, msg)])[-5:]
+            elif m.topic == "/depth":
+                self.depths = (self.depths + [(m.t_ns, msg)])[-5:]
+
+    def frame_near(self, t_ns: int):
+        if not self.frames:
+            return None
+        return min(self.frames, key=lambda f: abs(f[0] - t_ns))[1]
+
+
+def _plot_map(c: BagContent, out: Path, plt) -> Path | None:
+    grid = c.last.get("/map")
+    if grid is None:
+        return None
+    from matplotlib.patches import Polygon
+
+    info = grid.info
+    data = np.asarray(grid.data, dtype=np.int8).reshape(info.height, info.width)
+    img = np.full(data.shape, 0.75)
+    img[data == 0] = 1.0
+    img[data >= 50] = 0.0
+    x0, y0, res = info.origin.position.x, info.origin.position.y, info.resolution
+    extent = (x0, x0 + info.width * res, y0, y0 + info.height * res)
+    fig, ax = plt.subplots(figsize=(8, 8 * info.height / max(info.width, 1) + 0.5))
+    ax.imshow(img, cmap="gray", origin="lower", extent=extent, vmin=0, vmax=1, interpolation="nearest")
+    plan = c.last.get("/plan")
+    if plan is not None and plan.poses:
+        xy = np.array([[p.pose.position.x, p.pose.position.y] for p in plan.poses])
+        ax.plot(xy[:, 0], xy[:, 1], "-", color="tab:green", lw=1.5, label="/plan")
+    steps = c.last.get("/footsteps")
+    n_steps = 0
+    if steps is not None:
+        for mk in steps.markers:
+            if mk.action != 0:
+                continue
+            n_steps += 1
+            yaw = _yaw(mk.pose.orientation)
+            l, w = mk.scale.x / 2, mk.scale.y / 2
+            cs, sn = math.cos(yaw), math.sin(yaw)
+            corners = [(mk.pose.position.x + cs * dx - sn * dy, mk.pose.position.y + sn * dx + cs * dy) for dx, dy in ((l, w), (-l, w), (-l, -w), (l, -w))]
+            color = "tab:blue" if mk.ns == "left" else "tab:orange"
+            ax.add_patch(Polygon(corners, closed=True, fc=color, ec="k", lw=0.3, alpha=0.8))
+    if c.odom:
+        o = np.array(c.odom)
+        ax.plot(o[:, 0], o[:, 1], ":", color="tab:red", lw=1.2, label="/odom")
+    goal = c.last.get("/goal_pose")
+    if goal is not None:
+        ax.plot(goal.pose.position.x, goal.pose.position.y, "*", color="gold", ms=14, mec="k", label="goal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"/map {info.width}x{info.height} @ {res:.3f} m, {n_steps} footsteps")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="upper right", fontsize=8)
+    ax.set_aspect("equal")
+    path = out / "map_plan.png"
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _plot_depth(c: BagContent, out: Path, plt) -> Path | None:
+    if not c.depths and not c.disparities:
+        return None
+    panels = []
+    t_ref = (c.depths or c.disparities)[-1][0]
+    frame = c.frame_near(t_ref)
+    if frame is not None:
+        panels.append(("left image", _image(frame), None))
+    if c.disparities:
+        d = c.disparities[-1][1]
+        disp = _image(d.image).astype(np.float32)
+        disp[disp < d.min_disparity] = np.nan
+        panels.append((f"/disparity [px] ({d.min_disparity:.0f}-{d.max_disparity:.0f})", disp, "viridis"))
+    if c.depths:
+        panels.append(("/depth [m]", _image(c.depths[-1][1]), "magma_r"))
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6))
+    axes = np.atleast_1d(axes)
+    for ax, (title, img, cmap) in zip(axes, panels, strict=True):
+        im = ax.imshow(img, cmap=cmap)
+        if cmap:
+            fig.colorbar(im, ax=ax, fraction=0.046)
+        ax.set_title(title)
+        ax.axis("off")
+    path = out / "disparity_depth.png"
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _plot_faces(c: BagContent, out: Path, plt) -> Path | None:
+    faces = c.last.get("/faces")
+    if faces is None and not c.tracks:
+        return None
+    from matplotlib.patches import Rectangle
+
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 4))
+    t_ref = max((pts[-1][0] for pts in c.tracks.values()), default=0)
+    frame = c.frame_near(t_ref)
+    if frame is not None:
+        ax0.imshow(_image(frame))
+    if faces is not None:
+        for mk in faces.markers:
+            if mk.action != 0 or len(mk.points) != 5:
+                continue
+            xs = [p.x for p in mk.points[:4]]
+            ys = [p.y for p in mk.points[:4]]
+            ax0.add_patch(Rectangle((min(xs), min(ys)), max(xs) - min(xs), max(ys) - min(ys), fill=False, ec="lime", lw=1.5))
+            label = mk.text.split(";")[0].removeprefix("identity=")
+            ax0.text(min(xs), min(ys) - 2, f"#{mk.id} {label}", color="lime", fontsize=8)
+    ax0.set_title("latest /faces")
+    ax0.axis("off")
+    for tid, pts in sorted(c.tracks.items()):
+        arr = np.array(pts)
+        ax1.plot((arr[:, 0] - arr[0, 0]) / 1e9 if len(arr) else [], arr[:, 1], label=f"track {tid} x")
+    ax1.set_xlabel("time since first sighting [s]")
+    ax1.set_ylabel("box centre x [px]")
+    ax1.set_title(f"{len(c.tracks)} face tracks")
+    if c.tracks:
+        ax1.legend(fontsize=7)
+    path = out / "face_tracks.png"
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_bag(bag: Path, out_dir: Path) -> list[Path]:
+    """Draw every picture the bag has data for; return the files written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    content = BagContent(Path(bag))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = [p for p in (_plot_map(content, out_dir, plt), _plot_depth(content, out_dir, plt), _plot_faces(content, out_dir, plt)) if p]
+    return written

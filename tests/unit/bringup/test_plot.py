@@ -1,0 +1,85 @@
+"""``ntuhr plot BAG`` draws what the bag holds."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.unit
+
+
+def _bag(path):
+    from nav_msgs.msg import Odometry
+    from rclpy.serialization import serialize_message
+    from stereo_msgs.msg import DisparityImage
+
+    from ntuhr_bringup.bags import BagWriter, TopicQos
+    from ntuhr_bringup.datatypes import FaceObservation, Footstep, OccupancyMap, Pose2D
+    from ntuhr_bringup.ros import (
+        array_to_image,
+        faces_to_markers,
+        footsteps_to_markers,
+        map_to_occupancy_grid,
+        poses_to_path,
+    )
+
+    grid = np.zeros((40, 60), np.int8)
+    grid[10:30, 28:32] = 100
+    grid[:, :3] = -1
+    rng = np.random.default_rng(0)
+    with BagWriter(path) as w:
+        t = 10**18
+        w.write("/map", "nav_msgs/msg/OccupancyGrid", t, serialize_message(map_to_occupancy_grid(OccupancyMap(grid, 0.05))), TopicQos(transient_local=True, depth=1))
+        poses = [Pose2D(0.3 + 0.05 * i, 1.0 + 0.3 * np.sin(i / 8), 0.0) for i in range(40)]
+        w.write("/plan", "nav_msgs/msg/Path", t + 1, serialize_message(poses_to_path(poses, "map")))
+        steps = [Footstep("left" if i % 2 else "right", p.x, p.y + (0.04 if i % 2 else -0.04), 0.0) for i, p in enumerate(poses[::4])]
+        w.write("/footsteps", "visualization_msgs/msg/MarkerArray", t + 2, serialize_message(footsteps_to_markers(steps)))
+        for k in range(5):
+            od = Odometry()
+            od.pose.pose.position.x = 0.3 + 0.1 * k
+            od.pose.pose.position.y = 1.0
+            w.write("/odom", "nav_msgs/msg/Odometry", t + 10 + k, serialize_message(od))
+            img = rng.integers(0, 255, (240, 320, 3), dtype=np.uint8)
+            w.write("/stereo/left/image_raw", "sensor_msgs/msg/Image", t + 10 + k, serialize_message(array_to_image(img, "rgb8")))
+            depth = np.full((240, 320), 1.2, np.float32)
+            depth[:20] = np.nan
+            w.write("/depth", "sensor_msgs/msg/Image", t + 11 + k, serialize_message(array_to_image(depth, "32FC1")))
+            d = DisparityImage(min_disparity=0.0, max_disparity=64.0, f=277.0, t=0.06)
+            d.image = array_to_image(np.full((240, 320), 14.0, np.float32), "32FC1")
+            w.write("/disparity", "stereo_msgs/msg/DisparityImage", t + 11 + k, serialize_message(d))
+            faces = [FaceObservation(1, (40 + 5 * k, 50, 30, 36), "alice", 0.9, "front")]
+            w.write("/faces", "visualization_msgs/msg/MarkerArray", t + 12 + k, serialize_message(faces_to_markers(faces, frame_id="left_camera_optical_frame")))
+
+
+def test_plot_writes_three_pictures(tmp_path):
+    bag = tmp_path / "run"
+    _bag(bag)
+    out = tmp_path / "pics"
+    res = subprocess.run([sys.executable, "-m", "ntuhr_bringup.cli", "plot", str(bag), "-o", str(out)], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["disparity_depth.png", "face_tracks.png", "map_plan.png"]
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(out / "map_plan.png")[:, :, :3]
+    blue = (img[:, :, 2] > img[:, :, 0] + 0.3) & (img[:, :, 2] > 0.6)  # left soles drawn
+    assert blue.sum() > 50
+    assert res.stdout.strip().splitlines()[0].endswith(".png")
+
+
+def test_plot_of_a_bag_without_those_topics_exits_1(tmp_path):
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+
+    from ntuhr_bringup.bags import BagWriter
+
+    bag = tmp_path / "other"
+    with BagWriter(bag) as w:
+        w.write("/chatter", "std_msgs/msg/String", 1, serialize_message(String(data="hi")))
+    res = subprocess.run([sys.executable, "-m", "ntuhr_bringup.cli", "plot", str(bag)], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 1 and "nothing to draw" in res.stderr
+    res = subprocess.run([sys.executable, "-m", "ntuhr_bringup.cli", "plot", str(tmp_path / "nope")], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "does not exist" in res.stderr
