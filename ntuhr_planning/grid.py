@@ -9,7 +9,7 @@ Loaders for the two map formats the planners read, both returned as
   the file's row 0 is the top, so rows are flipped; and ``.scen`` scenario files.
 
 The configuration space (report, section 1) is the map with every obstacle grown by the
-robot's circular planning footprint, computed with one Euclidean distance transform. For a
+robot's circular planning footprint: one binary dilation by the footprint's disc. For a
 circular footprint the robot fits at a pose exactly when its centre lies in a free C-space
 cell, whatever its heading, so collision checks reduce to array look-ups.
 """
@@ -23,7 +23,6 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from scipy import ndimage
 
 from ntuhr_bringup.datatypes import OccupancyMap
 
@@ -186,7 +185,7 @@ def load_movingai_map(path: str | Path, *, resolution: float = DEFAULT_RESOLUTIO
         if len(parts) == 2:
             header[parts[0].lower()] = parts[1]
         elif parts:
-            raise MapError(f"{path.name}:{i + 1}: bad header line {lines[i]!r}")
+            raise MapError(f"{path.name}:{i + 1}: bad header line {lines[i]!r} (expected 'key value' or 'map')")
         i += 1
     if i == len(lines):
         raise MapError(f"{path.name}: no 'map' line; not a Moving AI map")
@@ -269,13 +268,22 @@ def load_scenarios(path: str | Path) -> list[Scenario]:
 
 
 # --------------------------------------------------------------------- configuration space
+def footprint_kernel(radius_cells: float) -> np.ndarray:
+    """(2R+1, 2R+1) uint8 kernel: 1 at offsets (dr, dc) whose cell square lies closer than
+    ``radius_cells`` to the centre cell's centre (``hypot(max(|dr| - 1/2, 0), max(|dc| - 1/2, 0))``)."""
+    reach = int(math.ceil(radius_cells + 0.5))
+    d = np.abs(np.arange(-reach, reach + 1, dtype=np.float64))
+    gap = np.maximum(d - 0.5, 0.0)
+    return (np.hypot(gap[:, None], gap[None, :]) < radius_cells).astype(np.uint8)
+
+
 def inflate(blocked: np.ndarray, radius_cells: float) -> np.ndarray:
     """Grow obstacles by a disc of radius ``radius_cells`` [cells].
 
-    A cell is blocked when the disc centred on its centre overlaps an obstacle *cell square*
-    (not only its centre: a one-cell door must not let a wider robot through). The nearest
-    obstacle is found with one Euclidean distance transform; the clearance to its square is
-    ``hypot(max(|dr| - 1/2, 0), max(|dc| - 1/2, 0))``.
+    A cell is blocked when the disc centred on its centre overlaps an obstacle *cell square*,
+    not only an obstacle centre: a one-cell door must not let a wider robot through. This is
+    a binary dilation by :func:`footprint_kernel`, exact on the grid, done with OpenCV's
+    ``dilate`` (a few ms on a 1000 x 1000 map).
 
     Parameters
     ----------
@@ -286,6 +294,8 @@ def inflate(blocked: np.ndarray, radius_cells: float) -> np.ndarray:
     -------
     (H, W) bool array, True in the grown obstacles.
     """
+    import cv2
+
     blocked = np.asarray(blocked, dtype=bool)
     if blocked.ndim != 2:
         raise ValueError(f"blocked must be 2-D, got shape {blocked.shape}")
@@ -293,11 +303,9 @@ def inflate(blocked: np.ndarray, radius_cells: float) -> np.ndarray:
         raise ValueError(f"inflation radius {radius_cells} must be finite and >= 0 [cells]")
     if radius_cells == 0 or not blocked.any() or blocked.all():
         return blocked.copy()
-    _, (ir, ic) = ndimage.distance_transform_edt(~blocked, return_indices=True)
-    rr, cc = np.indices(blocked.shape)
-    dr = np.maximum(np.abs(ir - rr) - 0.5, 0.0)
-    dc = np.maximum(np.abs(ic - cc) - 0.5, 0.0)
-    return blocked | (np.hypot(dr, dc) < radius_cells)
+    kernel = footprint_kernel(radius_cells)
+    grown = cv2.dilate(blocked.astype(np.uint8), kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    return grown.astype(bool)
 
 
 @dataclass(frozen=True)

@@ -102,11 +102,15 @@ def navigation_function(
     return GridGraph(free, connectivity=connectivity, corner_cutting=corner_cutting).navigation_function(goal_cell)
 
 
-def descend(nf: np.ndarray, start_cell: tuple[int, int], *, connectivity: int = 8) -> list[tuple[int, int]]:
+def descend(
+    nf: np.ndarray, start_cell: tuple[int, int], *, connectivity: int = 8, corner_cutting: bool = False
+) -> list[tuple[int, int]]:
     """Follow NF1 downhill from ``start_cell`` to its zero: the cell path, start first.
 
-    Each step moves to the neighbour with the least value (the greedy descent of the
-    report's NF1 planner). Raises ValueError if the start is unreachable (inf).
+    Each step takes the graph edge that minimises ``step cost + NF1`` of the neighbour (with
+    an exact field, a shortest path), so NF1 strictly decreases along it. Use the same
+    ``connectivity`` and ``corner_cutting`` as for the field. Raises ValueError if the start is
+    unreachable (inf).
     """
     h, w = nf.shape
     r, c = int(start_cell[0]), int(start_cell[1])
@@ -115,13 +119,22 @@ def descend(nf: np.ndarray, start_cell: tuple[int, int], *, connectivity: int = 
     steps = [(-1, 0), (1, 0), (0, -1), (0, 1)]
     if connectivity == 8:
         steps += [(-1, -1), (-1, 1), (1, -1), (1, 1)]
+
+    def passable(rr: int, cc: int) -> bool:
+        return 0 <= rr < h and 0 <= cc < w and math.isfinite(nf[rr, cc])
+
     path = [(r, c)]
     while nf[r, c] > 0:
-        best, best_val = None, nf[r, c]
+        best, best_val = None, math.inf
         for dr, dc in steps:
             rr, cc = r + dr, c + dc
-            if 0 <= rr < h and 0 <= cc < w and nf[rr, cc] < best_val:
-                best, best_val = (rr, cc), nf[rr, cc]
+            if not passable(rr, cc) or nf[rr, cc] >= nf[r, c]:
+                continue
+            if dr and dc and not corner_cutting and not (passable(r + dr, c) and passable(r, c + dc)):
+                continue
+            val = nf[rr, cc] + (SQRT2 if dr and dc else 1.0)
+            if val < best_val:
+                best, best_val = (rr, cc), val
         if best is None:  # cannot happen on a Dijkstra field; guard against a foreign array
             raise ValueError(f"NF has a local minimum at cell {(r, c)}")
         r, c = best

@@ -18,7 +18,7 @@ def bug_trap(
     """A square map with a cup-shaped trap whose mouth faces away from the goal.
 
     The start lies deep inside the cup, facing the goal; the goal lies outside, behind the
-    cup's closed wall. Every straight-line (L2) attraction toward the goal leads into the
+    cup's closed wall (1.5 m behind it, or half-way to the room's wall if nearer). Every straight-line (L2) attraction toward the goal leads into the
     closed wall: the deep local minimum of the report's Figure 5 experiment. The mouth is a
     corridor of width ``opening_m`` through the wall opposite the goal.
 
@@ -40,5 +40,6 @@ def bug_trap(
     omap = OccupancyMap(data=data, resolution=resolution)
     inside_x = (hi - 0.5 / resolution) * resolution  # 0.5 m in front of the closed wall
     start = Pose2D(inside_x, c * resolution, 0.0)
-    goal = Pose2D((hi + t) * resolution + 1.5, c * resolution, 0.0)
+    outside = (hi + t) * resolution  # the closed wall's outer face [m]
+    goal = Pose2D(outside + min(1.5, (size_m - resolution - outside) / 2), c * resolution, 0.0)
     return omap, start, goal

@@ -1,0 +1,156 @@
+"""Footstep generator: bounds, alternation, free soles, the final pair, errors naming the step."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ntuhr_bringup.datatypes import OccupancyMap
+from ntuhr_planning.errors import FootstepError
+from ntuhr_planning.footsteps import FootstepLimits, generate_footsteps, sole_corners, step_centres, step_metrics
+from ntuhr_planning.grid import ConfigurationSpace
+from ntuhr_planning.rrt import RRTPlanner
+from ntuhr_planning.synthetic import bug_trap
+
+pytestmark = pytest.mark.unit
+LIM = FootstepLimits()
+
+
+def check_invariants(steps, limits: FootstepLimits, path: np.ndarray) -> None:
+    sides = [s.side for s in steps]
+    assert all(a != b for a, b in zip(sides, sides[1:], strict=False)), "sides must alternate"
+    m = step_metrics(steps, limits)
+    assert (m[:, 0] <= limits.step_max2_m + 1e-9).all()
+    assert (m[:, 1] <= limits.turn_max2_rad + 1e-9).all()
+    # the last pair stands side by side at the goal pose
+    a, b = steps[-2], steps[-1]
+    gx, gy, gyaw = path[-1]
+    assert {a.side, b.side} == {"left", "right"}
+    left, right = (a, b) if a.side == "left" else (b, a)
+    for foot in (left, right):
+        assert abs((foot.yaw - gyaw + math.pi) % (2 * math.pi) - math.pi) < 1e-9
+    assert ((left.x + right.x) / 2, (left.y + right.y) / 2) == pytest.approx((gx, gy))
+    assert math.hypot(left.x - right.x, left.y - right.y) == pytest.approx(limits.foot_separation_m)
+    # left foot on the left: normal (-sin, cos) points from the right sole to the left one
+    assert (left.x - right.x) * -math.sin(gyaw) + (left.y - right.y) * math.cos(gyaw) > 0
+
+
+def test_straight_line_is_split_into_nominal_steps() -> None:
+    path = np.array([[0.0, 0.0, 0.0], [0.6, 0.0, 0.0]])
+    steps = generate_footsteps(path, LIM)
+    assert len(steps) == 11  # ceil(0.6 / L_max1) = 10 steps, then the trailing foot joins
+    m = step_metrics(steps, LIM)
+    np.testing.assert_allclose(m[:-1, 0], 0.06)
+    assert steps[0].side == "left" and steps[0].y == pytest.approx(0.04)
+    assert steps[1].side == "right" and steps[1].y == pytest.approx(-0.04)
+    check_invariants(steps, LIM, path)
+
+
+def test_short_step_kept_whole_by_the_hysteresis() -> None:
+    c = step_centres(np.array([[0, 0, 0], [0.075, 0, 0.3]]), LIM)  # over L_max1/theta_max1, under L_max2/theta_max2
+    assert c.shape == (1, 3)
+    c = step_centres(np.array([[0, 0, 0], [0.085, 0, 0.0]]), LIM)  # over L_max2: split by L_max1
+    assert c.shape == (2, 3)
+    np.testing.assert_allclose(c[:, 0], [0.0425, 0.085])
+
+
+def test_turn_in_place_is_interpolated_by_theta_max1() -> None:
+    path = np.array([[1.0, 1.0, 0.0], [1.0, 1.0, math.pi / 2]])
+    steps = generate_footsteps(path, LIM)
+    n = math.ceil((math.pi / 2) / LIM.turn_max1_rad)
+    assert len(steps) == n + 1
+    m = step_metrics(steps, LIM)
+    assert (m[:, 0] < 1e-9).all() and (m[:, 1] <= LIM.turn_max1_rad + 1e-9).all()
+    assert steps[0].side == "left"  # inside foot of a left turn leads
+    check_invariants(steps, LIM, path)
+
+
+def test_right_turn_leads_with_the_right_foot() -> None:
+    steps = generate_footsteps(np.array([[0, 0, 0], [0.05, -0.01, -0.3]]), LIM)
+    assert steps[0].side == "right"
+    assert generate_footsteps(np.array([[0, 0, 0], [0.05, -0.01, -0.3]]), FootstepLimits(first_side="left"))[0].side == "left"
+
+
+def test_single_pose_path_gives_the_pair() -> None:
+    steps = generate_footsteps(np.array([[0.5, 0.5, 1.0]]), LIM)
+    assert len(steps) == 2
+    check_invariants(steps, LIM, np.array([[0.5, 0.5, 1.0]]))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**31),
+    n=st.integers(2, 12),
+    max_len=st.floats(0.0, 0.5),
+    max_turn=st.floats(0.0, 3.0),
+)
+def test_random_paths_keep_every_invariant(seed: int, n: int, max_len: float, max_turn: float) -> None:
+    rng = np.random.default_rng(seed)
+    yaw = np.cumsum(rng.uniform(-max_turn, max_turn, n))
+    step = rng.uniform(0, max_len, n)
+    xy = np.cumsum(np.stack([step * np.cos(yaw), step * np.sin(yaw)], axis=1), axis=0)
+    path = np.column_stack([xy, yaw])
+    steps = generate_footsteps(path, LIM)
+    check_invariants(steps, LIM, path)
+    # the centres follow the path: each centre lies on a path segment
+    centres = step_centres(path, LIM)
+    assert centres[-1] == pytest.approx(path[-1][:2].tolist() + [float((path[-1, 2] + math.pi) % (2 * math.pi) - math.pi)])
+
+
+def test_planned_path_footsteps_are_free_and_within_bounds() -> None:
+    omap, start, goal = bug_trap(size_m=4.0, cavity_m=1.5, opening_m=0.6)
+    cs = ConfigurationSpace(omap)
+    result = RRTPlanner(cs).plan(start, goal, rng=np.random.default_rng(1), time_limit_s=30)
+    steps = generate_footsteps(result.path, LIM, cs)
+    check_invariants(steps, LIM, result.path)
+    pts = np.concatenate([sole_corners(steps, LIM).reshape(-1, 2)])
+    assert cs.points_free(pts, raw=True).all()
+
+
+def test_sole_on_an_obstacle_names_the_step() -> None:
+    data = np.zeros((40, 40), dtype=np.int8)
+    data[22, 20] = 100  # one occupied cell at x 1.00..1.05, y 1.10..1.15
+    cs = ConfigurationSpace(OccupancyMap(data, 0.05), footprint_radius_m=0.0)
+    path = np.array([[0.5, 1.06, 0.0], [1.5, 1.06, 0.0]])
+    with pytest.raises(FootstepError, match=r"footstep \d+ of 18 \(left sole at \(1\.\d+, 1\.100\).*overlaps an obstacle at cell \(22, 20\)"):
+        generate_footsteps(path, LIM, cs)
+
+
+def test_sole_leaving_the_map_names_the_step() -> None:
+    cs = ConfigurationSpace(OccupancyMap(np.zeros((20, 20), np.int8), 0.05), footprint_radius_m=0.0)
+    with pytest.raises(FootstepError, match=r"footstep 1 of 3 \(right sole at \(0.600, -0.020\), yaw 0.000\) leaves the map"):
+        generate_footsteps(np.array([[0.5, 0.02, 0.0], [0.6, 0.02, 0.0]]), LIM, cs)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"step_max1_m": 0.08, "step_max2_m": 0.06}, "need L_max1 < L_max2"),
+        ({"turn_max1_rad": 0.4}, "need theta_max1 < theta_max2"),
+        ({"turn_max2_rad": 4.0}, "theta_max2 4.0 rad must be below pi"),
+        ({"foot_separation_m": 0.05}, "less than the sole width"),
+        ({"sole_length_m": -0.1}, "sole_length_m -0.1 must be a positive number"),
+        ({"step_max1_m": math.nan}, "step_max1_m nan"),
+        ({"first_side": "middle"}, "first_side 'middle'"),
+    ],
+)
+def test_bad_limits(kwargs: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        FootstepLimits(**kwargs)
+
+
+@pytest.mark.parametrize(
+    ("path", "match"),
+    [
+        (np.zeros((3, 2)), r"\(N, 3\) array"),
+        (np.zeros((0, 3)), "N >= 1"),
+        (np.array([[0, 0, 0], [np.nan, 0, 0]]), "non-finite"),
+    ],
+)
+def test_bad_paths(path: np.ndarray, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        generate_footsteps(path, LIM)
