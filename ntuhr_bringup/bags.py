@@ -163,6 +163,8 @@ def read_messages(path: Path | str, topics: Iterable[str] | None = None) -> Iter
     try:
         wanted = set(topics) if topics is not None else None
         conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
+        if not conns:
+            return  # rosbags reads every connection when given none
         qos = {c.id: _connection_qos(c) for c in conns}
         for conn, t_ns, raw in reader.messages(connections=conns):
             yield BagMessage(conn.topic, conn.msgtype, int(t_ns), bytes(raw), qos[conn.id])
