@@ -1,0 +1,417 @@
+"""The simulated world: a textured floor, obstacles from an occupancy map, face billboards.
+
+Two layers:
+
+* pure numpy (testable without a physics engine): :func:`procedural_texture` (a periodic
+  1/f colour noise, so tiled surfaces have no seams and stereo matching finds texture at
+  every scale it looks at), :func:`merge_cells` (occupied cells of a map merged into few
+  axis-aligned rectangles that cover exactly those cells), :func:`map_boxes` (those
+  rectangles as world boxes), :func:`box_mesh` / :func:`billboard_mesh` (triangle meshes
+  whose UVs tile a texture at a fixed size in metres instead of stretching it over a face);
+* :class:`WorldBuilder`, which puts them into one PyBullet client (``pybullet`` is imported
+  lazily by the caller that passes the module in; this module never connects on its own).
+
+Conventions: world frame = the map frame (REP 103, z up, floor at z = 0); an
+:class:`~ntuhr_bringup.datatypes.OccupancyMap` has row 0 at the bottom (y up).
+TinyRenderer samples textures with wrap-around and without mip-mapping: textures are
+low-passed so that a texel pattern never falls below ~3 px at the distances the head cameras
+see (0.3-3 m), which keeps the left and right images consistent.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ntuhr_bringup.datatypes import OccupancyMap
+from ntuhr_description.errors import SimulationError
+
+
+# --------------------------------------------------------------------------------------
+# textures
+# --------------------------------------------------------------------------------------
+def procedural_texture(rng: np.random.Generator, size: int = 256, *, beta: float = 1.0,
+                       cutoff: float = 0.5, contrast: float = 1.0,
+                       tint: tuple[float, float, float] | None = None) -> np.ndarray:
+    """A seamless (periodic) colour noise texture, (size, size, 3) uint8 RGB.
+
+    Parameters
+    ----------
+    rng : randomness (pass a seeded generator for a repeatable world).
+    size : side [px], a power of two is best.
+    beta : spectral slope, amplitude ~ 1 / f**beta (1-2: natural, blotchy at many scales).
+    cutoff : highest spatial frequency kept, as a fraction of Nyquist (anti-aliasing).
+    contrast : 0..1 scale of the deviation from mid grey.
+    tint : optional RGB weights (0..1) applied to the result.
+    """
+    if size < 8 or size > 4096:
+        raise ValueError(f"texture size {size} must lie in 8..4096 px")
+    if not (0 < cutoff <= 1) or not (0 < contrast <= 1):
+        raise ValueError(f"cutoff {cutoff} and contrast {contrast} must lie in (0, 1]")
+    fy = np.fft.fftfreq(size)[:, None]
+    fx = np.fft.rfftfreq(size)[None, :]
+    f = np.hypot(fx, fy)
+    amp = np.zeros_like(f)
+    keep = (f > 0) & (f <= 0.5 * cutoff)
+    amp[keep] = f[keep] ** (-beta)
+    out = np.empty((size, size, 3))
+    # a shared luminance field plus weaker per-channel fields: colour variety without
+    # losing the luminance texture the matchers use.
+    lum = _noise(rng, amp, size)
+    for c in range(3):
+        out[..., c] = lum + 0.5 * _noise(rng, amp, size)
+    out -= out.mean()
+    out /= max(2.5 * float(out.std()), 1e-12)  # +-2.5 sigma fills the range (a few clip)
+    img = 127.5 + 127.0 * contrast * out
+    if tint is not None:
+        img = img * np.asarray(tint, dtype=float)[None, None, :]
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def _noise(rng: np.random.Generator, amp: np.ndarray, size: int) -> np.ndarray:
+    phase = rng.uniform(0, 2 * np.pi, amp.shape)
+    spec = amp * rng.rayleigh(1.0, amp.shape) * np.exp(1j * phase)
+    return np.fft.irfft2(spec, s=(size, size))
+
+
+def checker_texture(size: int = 256, squares: int = 8,
+                    colors: tuple[tuple[int, int, int], tuple[int, int, int]] = (
+                        (200, 200, 200), (90, 90, 90))) -> np.ndarray:
+    """A checkerboard, (size, size, 3) uint8: handy for calibration-like scenes."""
+    idx = (np.arange(size) * squares // size)
+    mask = (idx[:, None] + idx[None, :]) % 2 == 0
+    out = np.empty((size, size, 3), np.uint8)
+    out[mask] = colors[0]
+    out[~mask] = colors[1]
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# occupancy map -> boxes
+# --------------------------------------------------------------------------------------
+def merge_cells(mask: np.ndarray, max_cells: int | None = None) -> list[tuple[int, int, int, int]]:
+    """Rectangles ``(row0, col0, row1, col1)`` (half-open) covering exactly the True cells.
+
+    Runs of True cells in each row are merged downwards with identical runs of the next
+    rows; a rectangle longer than ``max_cells`` on a side is split. The rectangles do not
+    overlap, and their union is the mask.
+    """
+    m = np.asarray(mask, dtype=bool)
+    if m.ndim != 2:
+        raise ValueError(f"mask must be 2-D, got shape {m.shape}")
+    if max_cells is not None and max_cells < 1:
+        raise ValueError(f"max_cells {max_cells} must be >= 1")
+    rects: list[tuple[int, int, int, int]] = []
+    open_runs: dict[tuple[int, int], int] = {}  # (col0, col1) -> row0
+    H, W = m.shape
+    for r in range(H + 1):
+        runs: set[tuple[int, int]] = set()
+        if r < H:
+            row = np.concatenate(([False], m[r], [False]))
+            d = np.flatnonzero(np.diff(row.astype(np.int8)))
+            runs = {(int(a), int(b)) for a, b in zip(d[::2], d[1::2], strict=True)}
+        for run in list(open_runs):
+            if run not in runs or (max_cells is not None and r - open_runs[run] >= max_cells):
+                rects.append((open_runs.pop(run), run[0], r, run[1]))
+        for run in runs:
+            open_runs.setdefault(run, r)
+    if max_cells is not None:
+        split = []
+        for r0, c0, r1, c1 in rects:
+            for cs in range(c0, c1, max_cells):
+                split.append((r0, cs, r1, min(cs + max_cells, c1)))
+        rects = split
+    return sorted(rects)
+
+
+@dataclass(frozen=True)
+class Box:
+    """An axis-aligned (in its own yaw) box: centre (3,) [m], full size (3,) [m], yaw [rad]."""
+
+    center: tuple[float, float, float]
+    size: tuple[float, float, float]
+    yaw: float = 0.0
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """How a map becomes a world.
+
+    obstacle_height_m : height of every obstacle box [m].
+    occupied_threshold : cells with value >= this are obstacles (0..100).
+    unknown_as_obstacle : also build boxes on unknown (-1) cells.
+    max_box_m : longest side of one box (long walls are split so the texture scale and the
+        contact pairs stay sensible) [m].
+    region : optional (xmin, ymin, xmax, ymax) [m]: only cells inside it become boxes
+        (big SLAM maps otherwise give thousands of bodies).
+    texture_tile_m : one texture repeat on obstacle faces [m].
+    floor_tile_m : one texture repeat on the floor [m].
+    floor_margin_m : floor extent beyond the map on each side [m].
+    n_textures : distinct obstacle textures drawn from the rng.
+    texture_px : texture side [px].
+    """
+
+    obstacle_height_m: float = 0.5
+    occupied_threshold: int = 50
+    unknown_as_obstacle: bool = False
+    max_box_m: float = 1.0
+    region: tuple[float, float, float, float] | None = None
+    texture_tile_m: float = 0.8
+    floor_tile_m: float = 1.0
+    floor_margin_m: float = 5.0
+    n_textures: int = 4
+    texture_px: int = 256
+
+    def __post_init__(self) -> None:
+        for name in ("obstacle_height_m", "max_box_m", "texture_tile_m", "floor_tile_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} = {v} must be a positive number")
+        if not (0 <= self.occupied_threshold <= 100):
+            raise ValueError(f"occupied_threshold {self.occupied_threshold} must lie in 0..100")
+        if not (math.isfinite(self.floor_margin_m) and self.floor_margin_m >= 0):
+            raise ValueError(f"floor_margin_m {self.floor_margin_m} must be >= 0")
+        if self.n_textures < 1 or not (8 <= self.texture_px <= 2048):
+            raise ValueError("n_textures must be >= 1 and texture_px in 8..2048")
+        if self.region is not None:
+            x0, y0, x1, y1 = self.region
+            if not (x0 < x1 and y0 < y1):
+                raise ValueError(f"region {self.region} must be (xmin, ymin, xmax, ymax)")
+
+
+def map_boxes(omap: OccupancyMap, config: WorldConfig = WorldConfig()) -> list[Box]:
+    """The obstacle boxes of ``omap``: occupied cells merged into rectangles, in the map frame."""
+    mask = omap.data >= config.occupied_threshold
+    if config.unknown_as_obstacle:
+        mask |= omap.data < 0
+    res = omap.resolution
+    if config.region is not None:
+        x0, y0, x1, y1 = config.region
+        cols = omap.origin_x + (np.arange(omap.width) + 0.5) * res
+        rows = omap.origin_y + (np.arange(omap.height) + 0.5) * res
+        inside = ((rows >= y0) & (rows <= y1))[:, None] & ((cols >= x0) & (cols <= x1))[None, :]
+        mask &= inside
+    max_cells = max(1, int(config.max_box_m / res + 1e-9))
+    c, s = math.cos(omap.origin_yaw), math.sin(omap.origin_yaw)
+    h = config.obstacle_height_m
+    boxes = []
+    for r0, c0, r1, c1 in merge_cells(mask, max_cells):
+        lx, ly = (c0 + c1) / 2 * res, (r0 + r1) / 2 * res  # centre in the map's own axes
+        boxes.append(Box(
+            (omap.origin_x + c * lx - s * ly, omap.origin_y + s * lx + c * ly, h / 2),
+            ((c1 - c0) * res, (r1 - r0) * res, h),
+            omap.origin_yaw,
+        ))
+    return boxes
+
+
+# --------------------------------------------------------------------------------------
+# meshes with metric UVs
+# --------------------------------------------------------------------------------------
+@dataclass
+class Mesh:
+    vertices: list[list[float]] = field(default_factory=list)
+    normals: list[list[float]] = field(default_factory=list)
+    uvs: list[list[float]] = field(default_factory=list)
+    indices: list[int] = field(default_factory=list)
+
+    def quad(self, center, u_dir, v_dir, half_u: float, half_v: float,
+             uv0=(0.0, 0.0), uv1=(1.0, 1.0)) -> None:
+        """A rectangle seen from the side ``u_dir x v_dir`` points to, u right, v up."""
+        c = np.asarray(center, dtype=float)
+        u = np.asarray(u_dir, dtype=float) * half_u
+        v = np.asarray(v_dir, dtype=float) * half_v
+        n = np.cross(u_dir, v_dir)
+        base = len(self.vertices)
+        for du, dv, (tu, tv) in ((-1, -1, (uv0[0], uv0[1])), (1, -1, (uv1[0], uv0[1])),
+                                 (1, 1, (uv1[0], uv1[1])), (-1, 1, (uv0[0], uv1[1]))):
+            self.vertices.append((c + du * u + dv * v).tolist())
+            self.normals.append(n.tolist())
+            self.uvs.append([float(tu), float(tv)])
+        self.indices += [base, base + 1, base + 2, base, base + 2, base + 3]
+
+
+_FACES = (  # normal, u (right), v (up) as seen from outside
+    ((1, 0, 0), (0, 1, 0), (0, 0, 1)),
+    ((-1, 0, 0), (0, -1, 0), (0, 0, 1)),
+    ((0, 1, 0), (-1, 0, 0), (0, 0, 1)),
+    ((0, -1, 0), (1, 0, 0), (0, 0, 1)),
+    ((0, 0, 1), (1, 0, 0), (0, 1, 0)),
+    ((0, 0, -1), (-1, 0, 0), (0, 1, 0)),
+)
+
+
+def box_mesh(size: tuple[float, float, float], tile_m: float,
+             offset: tuple[float, float] = (0.0, 0.0)) -> Mesh:
+    """A box (full ``size`` [m], centred at the origin) whose faces tile a texture every
+    ``tile_m`` metres (``offset`` shifts the UVs, so neighbouring boxes differ)."""
+    half = np.asarray(size, dtype=float) / 2
+    mesh = Mesh()
+    for n, u, v in _FACES:
+        n_, u_, v_ = (np.asarray(a, dtype=float) for a in (n, u, v))
+        hu = float(np.abs(u_) @ half)
+        hv = float(np.abs(v_) @ half)
+        hn = float(np.abs(n_) @ half)
+        uv0 = (offset[0], offset[1])
+        uv1 = (offset[0] + 2 * hu / tile_m, offset[1] + 2 * hv / tile_m)
+        mesh.quad(n_ * hn, u_, v_, hu, hv, uv0, uv1)
+    return mesh
+
+
+def billboard_mesh(width_m: float, height_m: float, thickness_m: float = 0.01) -> Mesh:
+    """A thin panel facing +x: the whole texture on the +x face, upright for a viewer
+    looking along -x; the other faces take the texture's centre colour."""
+    hx, hy, hz = thickness_m / 2, width_m / 2, height_m / 2
+    mesh = Mesh()
+    # viewer at +x looking towards -x: their right is -y, up is +z
+    mesh.quad((hx, 0, 0), (0, -1, 0), (0, 0, 1), hy, hz, (0.0, 0.0), (1.0, 1.0))
+    mid = (0.5, 0.5)
+    half = np.array([hx, hy, hz])
+    for n, u, v in _FACES[1:]:
+        n_, u_, v_ = (np.asarray(a, dtype=float) for a in (n, u, v))
+        mesh.quad(n_ * float(np.abs(n_) @ half), u_, v_, float(np.abs(u_) @ half),
+                  float(np.abs(v_) @ half), mid, mid)
+    return mesh
+
+
+# --------------------------------------------------------------------------------------
+# PyBullet side
+# --------------------------------------------------------------------------------------
+def _quat_yaw(yaw: float) -> list[float]:
+    return [0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]
+
+
+class WorldBuilder:
+    """Adds textured bodies to one PyBullet client.
+
+    Parameters
+    ----------
+    pb : the ``pybullet`` module.
+    client : the physics client id.
+    texture_dir : where generated texture files go (PyBullet loads textures from files);
+        a private temporary directory by default, removed by :meth:`close`.
+    """
+
+    def __init__(self, pb: Any, client: int, texture_dir: Path | None = None) -> None:
+        self.pb = pb
+        self.client = client
+        self._tmp = None
+        if texture_dir is None:
+            self._tmp = tempfile.TemporaryDirectory(prefix="ntuhr-tex-")
+            texture_dir = Path(self._tmp.name)
+        self.texture_dir = Path(texture_dir)
+        self._n = 0
+        self.bodies: list[int] = []
+        self.boxes: list[Box] = []
+
+    def close(self) -> None:
+        if self._tmp is not None:
+            self._tmp.cleanup()
+            self._tmp = None
+
+    def texture(self, rgb: np.ndarray) -> int:
+        """Load an (H, W, 3) uint8 RGB image as a texture; returns its id."""
+        import cv2  # lazy: only the simulation needs it
+
+        img = np.asarray(rgb)
+        if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8 or min(img.shape[:2]) < 2:
+            raise ValueError(f"texture must be an (H, W, 3) uint8 RGB image, got "
+                             f"{img.shape} {img.dtype}")
+        path = self.texture_dir / f"tex{self._n:04d}.png"
+        self._n += 1
+        if not cv2.imwrite(str(path), np.ascontiguousarray(img[..., ::-1])):
+            raise SimulationError(f"cannot write texture file {path}")
+        tex = self.pb.loadTexture(str(path), physicsClientId=self.client)
+        if tex < 0:
+            raise SimulationError(f"PyBullet could not load texture {path}")
+        return int(tex)
+
+    def _mesh_body(self, mesh: Mesh, collision_half: np.ndarray | None, texture: int,
+                   position, yaw: float, *, plane: bool = False) -> int:
+        pb, cid = self.pb, self.client
+        vis = pb.createVisualShape(
+            pb.GEOM_MESH, vertices=mesh.vertices, indices=mesh.indices, uvs=mesh.uvs,
+            normals=mesh.normals, physicsClientId=cid,
+        )
+        if plane:
+            col = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=cid)
+        elif collision_half is not None:
+            col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=collision_half.tolist(),
+                                          physicsClientId=cid)
+        else:
+            col = -1
+        if vis < 0 or (col < 0 and (plane or collision_half is not None)):
+            raise SimulationError("PyBullet refused a world shape")
+        body = pb.createMultiBody(0.0, col, vis, list(position), _quat_yaw(yaw),
+                                  physicsClientId=cid)
+        pb.changeVisualShape(body, -1, textureUniqueId=texture, rgbaColor=[1, 1, 1, 1],
+                             specularColor=[0, 0, 0], physicsClientId=cid)
+        self.bodies.append(body)
+        return int(body)
+
+    def add_floor(self, rng: np.random.Generator, *, center=(0.0, 0.0), size_m=(20.0, 20.0),
+                  tile_m: float = 1.0, friction: float = 1.0,
+                  texture: np.ndarray | None = None) -> int:
+        """The floor: an infinite collision plane at z = 0 and a textured slab as its visual."""
+        if texture is None:
+            texture = procedural_texture(rng, 256, beta=1.1, cutoff=0.5, contrast=0.8,
+                                         tint=(0.95, 0.9, 0.8))
+        tex = self.texture(texture)
+        mesh = box_mesh((size_m[0], size_m[1], 0.02), tile_m)
+        # the slab's top face is z = 0; the plane collision shape sits at the body origin,
+        # so the visual mesh is shifted down by half its thickness
+        mesh.vertices = [[x, y, z - 0.01] for x, y, z in mesh.vertices]
+        body = self._mesh_body(mesh, None, tex, (center[0], center[1], 0.0), 0.0, plane=True)
+        self.pb.changeDynamics(body, -1, lateralFriction=friction, restitution=0.0,
+                               physicsClientId=self.client)
+        return body
+
+    def add_box(self, box: Box, texture: int, *, uv_offset=(0.0, 0.0), tile_m: float = 0.8,
+                friction: float = 0.8) -> int:
+        """One static textured box."""
+        half = np.asarray(box.size, dtype=float) / 2
+        if not np.all(np.isfinite(half)) or np.any(half <= 0):
+            raise ValueError(f"box size {box.size} must be positive")
+        body = self._mesh_body(box_mesh(box.size, tile_m, uv_offset), half, texture,
+                               box.center, box.yaw)
+        self.pb.changeDynamics(body, -1, lateralFriction=friction, physicsClientId=self.client)
+        self.boxes.append(box)
+        return body
+
+    def add_map(self, omap: OccupancyMap, config: WorldConfig, rng: np.random.Generator) -> list[int]:
+        """Obstacle boxes for the occupied cells of ``omap``; returns their body ids."""
+        boxes = map_boxes(omap, config)
+        textures = [self.texture(procedural_texture(rng, config.texture_px))
+                    for _ in range(config.n_textures)]
+        out = []
+        for b in boxes:
+            out.append(self.add_box(
+                b, textures[int(rng.integers(len(textures)))],
+                uv_offset=tuple(rng.uniform(0, 1, 2)), tile_m=config.texture_tile_m,
+            ))
+        return out
+
+    def add_billboard(self, image: np.ndarray, x: float, y: float, z: float, yaw: float,
+                      width_m: float, height_m: float | None = None,
+                      thickness_m: float = 0.01) -> int:
+        """A thin panel showing ``image`` (RGB uint8) upright, facing direction ``yaw``.
+
+        (x, y, z) is the panel centre [m]; the image faces a viewer standing in front of it,
+        along +yaw. ``height_m`` defaults to the image's aspect ratio.
+        """
+        img = np.asarray(image)
+        if not (math.isfinite(width_m) and width_m > 0):
+            raise ValueError(f"billboard width {width_m} must be positive [m]")
+        if img.ndim == 2:
+            img = np.repeat(img[..., None], 3, axis=2)
+        if height_m is None:
+            height_m = width_m * img.shape[0] / max(img.shape[1], 1)
+        tex = self.texture(img.astype(np.uint8) if img.dtype != np.uint8 else img)
+        mesh = billboard_mesh(width_m, height_m, thickness_m)
+        half = np.array([thickness_m, width_m, height_m]) / 2
+        return self._mesh_body(mesh, half, tex, (x, y, z), yaw)
