@@ -1,0 +1,532 @@
+"""PCA + SVM stages: face / non-face, head-pose view, identity per view (report 4.4).
+
+Every stage takes grey face crops of any size (the output of the face-mask rule, see
+:mod:`ntuhr_faces.mask`), normalises them (resize, histogram equalisation), turns them
+into a feature vector (raw pixels: eigenfaces; or HOG gradient histograms, which carry head
+pose far better than pixels across people), projects onto a PCA basis and classifies with
+an RBF SVM (scikit-learn).
+
+- :class:`FaceDetector`: face vs non-face (binary SVM; the decision value is the score).
+- :class:`PoseClassifier`: one of ``len(views)`` head-pose views (the report used 21; the CMU
+  data gives 4). Mirror images augment the training set, with left/right swapped.
+- :class:`IdentityBank`: one recogniser per view. A recogniser is a PCA face space plus one
+  binary RBF SVM per enrolled person (one-vs-rest) trained against everybody else *and* a
+  pool of generic faces of strangers. A face is ``"unknown"`` when its best score is not
+  above ``min_score`` or does not beat the runner-up (strangers included) by ``margin``:
+  it is never forced onto a known name. :meth:`IdentityBank.enrol` adds one person from a
+  few crops by fitting only that person's SVM in the existing face space;
+  :meth:`IdentityBank.enrol_many` builds a gallery at once (face space fitted to it).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from ntuhr_faces.errors import BadImage, NotTrained, TrainingError
+from ntuhr_faces.mask import normalise_crop
+
+UNKNOWN = "unknown"
+STRANGERS = "__strangers__"
+
+
+@dataclass(frozen=True)
+class StageConfig:
+    """Features and classifier of one PCA + SVM stage.
+
+    features : "pixels" (eigenfaces) or "hog" (gradient-orientation histograms).
+    size : (w, h) [px] the crop is resized to.
+    equalize : histogram-equalise the crop first.
+    hog_cell : HOG cell size [px] (blocks of 2x2 cells, 9 orientation bins).
+    n_components : PCA dimensions (capped by the number of samples).
+    whiten : scale the PCA coefficients to unit variance.
+    C, gamma : RBF SVM parameters (gamma "scale" or a positive number).
+    """
+
+    features: str = "pixels"
+    size: tuple[int, int] = (32, 32)
+    equalize: bool = True
+    hog_cell: int = 8
+    n_components: int = 40
+    whiten: bool = True
+    C: float = 10.0
+    gamma: str | float = "scale"
+
+    def __post_init__(self) -> None:
+        if self.features not in ("pixels", "hog"):
+            raise ValueError(f"features {self.features!r} must be 'pixels' or 'hog'")
+        w, h = self.size
+        if not (4 <= w <= 256 and 4 <= h <= 256):
+            raise ValueError(f"crop size {self.size} must lie within 4..256 px")
+        if self.features == "hog" and (w % self.hog_cell or h % self.hog_cell or w < 2 * self.hog_cell):
+            raise ValueError(f"HOG needs a size {self.size} that is a multiple of 2 x cell {self.hog_cell}")
+        if self.n_components < 1:
+            raise ValueError(f"n_components {self.n_components} must be positive")
+        if not (self.C > 0):
+            raise ValueError(f"C {self.C} must be positive")
+        if not (self.gamma == "scale" or (isinstance(self.gamma, float | int) and self.gamma > 0)):
+            raise ValueError(f"gamma {self.gamma!r} must be 'scale' or a positive number")
+
+    def to_dict(self) -> dict:
+        return {
+            "features": self.features,
+            "size": list(self.size),
+            "equalize": self.equalize,
+            "hog_cell": self.hog_cell,
+            "n_components": self.n_components,
+            "whiten": self.whiten,
+            "C": self.C,
+            "gamma": self.gamma,
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> StageConfig:
+        d = dict(d)
+        d["size"] = tuple(d["size"])
+        return cls(**d)
+
+
+def _as_gray(crop: np.ndarray) -> np.ndarray:
+    g = np.asarray(crop)
+    if g.ndim == 3 and g.shape[2] == 3:
+        g = cv2.cvtColor(g, cv2.COLOR_BGR2GRAY)
+    if g.ndim != 2 or g.size == 0 or g.dtype != np.uint8:
+        raise BadImage(f"a face crop must be a non-empty uint8 image, got {g.dtype} {g.shape}")
+    return g
+
+
+def features(crops: Sequence[np.ndarray], config: StageConfig) -> np.ndarray:
+    """(N, D) float32 feature vectors of N grey (or BGR) uint8 crops of any size."""
+    if len(crops) == 0:
+        raise TrainingError("no crops given")
+    w, h = config.size
+    if config.features == "hog":
+        cell = config.hog_cell
+        hog = cv2.HOGDescriptor((w, h), (2 * cell, 2 * cell), (cell, cell), (cell, cell), 9)
+    out = []
+    for c in crops:
+        g = normalise_crop(_as_gray(c), None, config.size, config.equalize)
+        if config.features == "hog":
+            out.append(hog.compute(g).ravel())
+        else:
+            out.append(g.astype(np.float32).ravel() / 255.0)
+    return np.asarray(out, dtype=np.float32)
+
+
+def augment(crop: np.ndarray, shift: float = 0.02, mirror: bool = True) -> list[np.ndarray]:
+    """The crop, its mirror image, and both shifted by +-``shift`` of the size (10 crops)."""
+    g = _as_gray(crop)
+    h, w = g.shape
+    base = [g, np.ascontiguousarray(g[:, ::-1])] if mirror else [g]
+    out = []
+    dx, dy = max(1.0, shift * w), max(1.0, shift * h)
+    for b in base:
+        out.append(b)
+        for sx, sy in ((dx, 0.0), (-dx, 0.0), (0.0, dy), (0.0, -dy)):
+            m = np.float32([[1, 0, sx], [0, 1, sy]])
+            out.append(cv2.warpAffine(b, m, (w, h), borderMode=cv2.BORDER_REPLICATE))
+    return out
+
+
+class _PcaSvm:
+    """PCA projection + RBF SVM on one stage's features."""
+
+    def __init__(self, config: StageConfig):
+        self.config = config
+        self.pca = None
+        self.svm = None
+
+    @property
+    def fitted(self) -> bool:
+        return self.svm is not None
+
+    def fit_space(self, X: np.ndarray, rng: np.random.Generator) -> None:
+        from sklearn.decomposition import PCA
+
+        n = int(min(self.config.n_components, X.shape[0] - 1, X.shape[1]))
+        if n < 1:
+            raise TrainingError(f"need at least 2 samples to fit a face space, got {X.shape[0]}")
+        self.pca = PCA(n, whiten=self.config.whiten, random_state=int(rng.integers(2**31)))
+        self.pca.fit(X)
+
+    def project(self, X: np.ndarray) -> np.ndarray:
+        if self.pca is None:
+            raise NotTrained("the PCA face space is not fitted")
+        return self.pca.transform(X).astype(np.float32)
+
+    def make_svm(self, **kw):
+        from sklearn.svm import SVC
+
+        return SVC(kernel="rbf", C=self.config.C, gamma=self.config.gamma, **kw)
+
+
+class FaceDetector:
+    """Face / non-face: PCA + binary RBF SVM. ``score > threshold`` means face."""
+
+    def __init__(self, config: StageConfig | None = None, threshold: float = 0.0):
+        self.config = config or StageConfig(features="hog", size=(32, 32), n_components=60)
+        self.threshold = float(threshold)
+        self._m = _PcaSvm(self.config)
+        self.n_train: dict[str, int] = {}
+
+    @property
+    def fitted(self) -> bool:
+        return self._m.fitted
+
+    def fit(
+        self, faces: Sequence[np.ndarray], nonfaces: Sequence[np.ndarray], rng: np.random.Generator
+    ) -> FaceDetector:
+        if len(faces) < 2 or len(nonfaces) < 2:
+            raise TrainingError(
+                f"face/non-face needs >= 2 crops of each class, got {len(faces)} and {len(nonfaces)}"
+            )
+        X = features(list(faces) + list(nonfaces), self.config)
+        y = np.r_[np.ones(len(faces)), np.zeros(len(nonfaces))]
+        self._m.fit_space(X, rng)
+        self._m.svm = self._m.make_svm(class_weight="balanced")
+        self._m.svm.fit(self._m.project(X), y)
+        self.n_train = {"faces": len(faces), "nonfaces": len(nonfaces)}
+        return self
+
+    def score(self, crops: Sequence[np.ndarray]) -> np.ndarray:
+        """(N,) SVM decision values (positive: face)."""
+        if not self.fitted:
+            raise NotTrained("the face/non-face classifier is not trained")
+        return self._m.svm.decision_function(self._m.project(features(crops, self.config)))
+
+    def is_face(self, crops: Sequence[np.ndarray]) -> np.ndarray:
+        return self.score(crops) > self.threshold
+
+
+class PoseClassifier:
+    """Head-pose view: PCA + multi-class RBF SVM over ``views`` labels.
+
+    ``mirror`` maps a view to the view of its mirror image (e.g. left <-> right); mirrored
+    training crops are added with that label. Views not in the map are not mirrored.
+    """
+
+    def __init__(
+        self,
+        views: Sequence[str] = ("straight", "left", "right", "up"),
+        config: StageConfig | None = None,
+        mirror: Mapping[str, str] | None = None,
+    ):
+        if len(views) < 1 or len(set(views)) != len(views):
+            raise ValueError(f"views {list(views)} must be distinct and at least one")
+        for v in views:
+            if not v or any(ch in v for ch in ";=\n") or v == UNKNOWN:
+                raise ValueError(f"view name {v!r} is not allowed")
+        self.views = tuple(views)
+        self.config = config or StageConfig(
+            features="hog", size=(64, 64), equalize=False, n_components=80, C=1.0
+        )
+        self.mirror = dict(mirror) if mirror is not None else {}
+        for a, b in self.mirror.items():
+            if a not in self.views or b not in self.views:
+                raise ValueError(f"mirror pair {a}->{b} names a view not in {self.views}")
+        self._m = _PcaSvm(self.config)
+        self.n_train: dict[str, int] = {}
+
+    @property
+    def fitted(self) -> bool:
+        return self._m.fitted or len(self.views) == 1
+
+    def fit(
+        self, crops: Sequence[np.ndarray], labels: Sequence[str], rng: np.random.Generator
+    ) -> PoseClassifier:
+        if len(crops) != len(labels):
+            raise TrainingError(f"{len(crops)} crops but {len(labels)} labels")
+        bad = sorted(set(labels) - set(self.views))
+        if bad:
+            raise TrainingError(f"pose labels {bad} are not among the views {list(self.views)}")
+        if len(self.views) == 1:
+            self.n_train = {self.views[0]: len(crops)}
+            return self
+        cs, ls = list(crops), list(labels)
+        for c, lab in zip(crops, labels, strict=True):
+            if lab in self.mirror:
+                cs.append(np.ascontiguousarray(_as_gray(c)[:, ::-1]))
+                ls.append(self.mirror[lab])
+        present = sorted(set(ls))
+        if len(present) < 2:
+            raise TrainingError(f"pose training needs >= 2 views, got {present}")
+        X = features(cs, self.config)
+        self._m.fit_space(X, rng)
+        self._m.svm = self._m.make_svm()
+        self._m.svm.fit(self._m.project(X), np.asarray(ls))
+        self.n_train = {v: int(sum(1 for lab in ls if lab == v)) for v in self.views}
+        return self
+
+    def predict(self, crops: Sequence[np.ndarray]) -> list[str]:
+        if len(self.views) == 1:
+            return [self.views[0]] * len(crops)
+        if not self._m.fitted:
+            raise NotTrained("the pose classifier is not trained")
+        return [str(v) for v in self._m.svm.predict(self._m.project(features(crops, self.config)))]
+
+
+@dataclass(frozen=True)
+class Recognition:
+    """The identity stage's answer for one crop."""
+
+    identity: str
+    confidence: float
+    best: str
+    best_score: float
+    runner_up_score: float
+
+
+@dataclass
+class _Recogniser:
+    """One view's face space, gallery (projected features per name) and per-person SVMs."""
+
+    model: _PcaSvm
+    gallery: dict[str, np.ndarray] = field(default_factory=dict)  # name -> (n, D) raw features
+    svms: dict[str, object] = field(default_factory=dict)
+
+
+class IdentityBank:
+    """One identity recogniser per head-pose view, with unknown rejection and enrolment.
+
+    Parameters
+    ----------
+    views : the pose views (a crop is enrolled in, and recognised by, its view's recogniser;
+        views without enrolled people fall back to the pooled recogniser of all views).
+    config : features and SVM of the recognisers.
+    margin : the best person's score must beat the runner-up (strangers included) by this.
+    min_score : the best person's SVM decision value must exceed this.
+    strangers : generic face crops of people who will never be enrolled (negatives and the
+        "someone else" competitor); they are stored as features.
+    """
+
+    POOLED = "__pooled__"
+
+    def __init__(
+        self,
+        views: Sequence[str],
+        config: StageConfig | None = None,
+        margin: float = 0.3,
+        min_score: float = -0.5,
+        augment_enrolment: bool = True,
+    ):
+        self.views = tuple(views)
+        self.config = config or StageConfig(
+            features="pixels", size=(23, 28), equalize=True, n_components=60, C=10.0
+        )
+        if not (margin >= 0):
+            raise ValueError(f"margin {margin} must be >= 0")
+        self.margin = float(margin)
+        self.min_score = float(min_score)
+        self.augment_enrolment = augment_enrolment
+        self._rec: dict[str, _Recogniser] = {}
+        self._strangers: dict[str, np.ndarray] = {}  # view -> (n, D) features
+
+    # -- building ---------------------------------------------------------------------
+    def set_strangers(
+        self, crops_by_view: Mapping[str, Sequence[np.ndarray]], rng: np.random.Generator
+    ) -> None:
+        """Store generic faces per view and fit each view's face space on them."""
+        for view, crops in crops_by_view.items():
+            if view not in self.views:
+                raise TrainingError(f"stranger view {view!r} is not among {list(self.views)}")
+            if len(crops) < 2:
+                continue
+            self._strangers[view] = features(list(crops), self.config)
+        pooled = [f for f in self._strangers.values()]
+        if pooled:
+            self._strangers[self.POOLED] = np.concatenate(pooled)
+        for key, X in self._strangers.items():
+            rec = _Recogniser(_PcaSvm(self.config))
+            rec.model.fit_space(X, rng)
+            self._rec[key] = rec
+
+    @property
+    def names(self) -> list[str]:
+        return sorted({n for r in self._rec.values() for n in r.gallery})
+
+    def enrolled_views(self, name: str) -> list[str]:
+        return [v for v, r in self._rec.items() if name in r.gallery and v != self.POOLED]
+
+    def _feats(self, crops: Sequence[np.ndarray]) -> np.ndarray:
+        if self.augment_enrolment:
+            crops = [a for c in crops for a in augment(c)]
+        return features(list(crops), self.config)
+
+    def _check_name(self, name: str) -> None:
+        if not name or name in (UNKNOWN, STRANGERS) or any(ch in name for ch in ";=\n"):
+            raise TrainingError(f"identity name {name!r} is not allowed")
+
+    def _recogniser(self, view: str) -> _Recogniser:
+        if view not in self._rec:
+            self._rec[view] = _Recogniser(_PcaSvm(self.config))
+        return self._rec[view]
+
+    def _fit_person(self, rec: _Recogniser, name: str, key: str) -> None:
+        pos = rec.model.project(rec.gallery[name])
+        negs = [rec.model.project(X) for n, X in rec.gallery.items() if n != name]
+        if key in self._strangers:
+            negs.append(rec.model.project(self._strangers[key]))
+        if not negs:
+            rec.svms.pop(name, None)  # nothing to tell this person from yet
+            return
+        neg = np.concatenate(negs)
+        X = np.concatenate([pos, neg])
+        y = np.r_[np.ones(len(pos)), np.zeros(len(neg))]
+        svm = rec.model.make_svm(class_weight="balanced")
+        svm.fit(X, y)
+        rec.svms[name] = svm
+
+    def enrol(
+        self,
+        name: str,
+        crops: Sequence[np.ndarray],
+        views: Sequence[str],
+        rng: np.random.Generator,
+    ) -> None:
+        """Add (or extend) one person from a few crops, without refitting anything else.
+
+        Each crop goes to its view's recogniser and to the pooled one; only this person's
+        SVMs are fitted (in the existing face spaces; a view with no face space yet gets one
+        from its gallery). Other people's SVMs are left as they are.
+        """
+        self._check_name(name)
+        if len(crops) == 0 or len(crops) != len(views):
+            raise TrainingError(f"enrolment of {name!r} needs crops with one view each")
+        by_view: dict[str, list[np.ndarray]] = {}
+        for c, v in zip(crops, views, strict=True):
+            if v not in self.views:
+                raise TrainingError(f"view {v!r} is not among {list(self.views)}")
+            by_view.setdefault(v, []).append(c)
+        by_view[self.POOLED] = list(crops)
+        for key, cs in by_view.items():
+            rec = self._recogniser(key)
+            X = self._feats(cs)
+            old = rec.gallery.get(name)
+            rec.gallery[name] = X if old is None else np.concatenate([old, X])
+            if rec.model.pca is None:
+                pool = [*rec.gallery.values()]
+                rec.model.fit_space(np.concatenate(pool), rng)
+            self._fit_person(rec, name, key)
+
+    def enrol_many(
+        self,
+        gallery: Mapping[str, tuple[Sequence[np.ndarray], Sequence[str]]],
+        rng: np.random.Generator,
+    ) -> None:
+        """Build the gallery at once: name -> (crops, views).
+
+        Each view's face space is refitted to its gallery plus strangers (the eigenfaces
+        protocol), then every person's SVM is fitted against all others.
+        """
+        for name in gallery:
+            self._check_name(name)
+        per_view: dict[str, dict[str, list[np.ndarray]]] = {}
+        for name, (crops, views) in gallery.items():
+            if len(crops) == 0 or len(crops) != len(views):
+                raise TrainingError(f"enrolment of {name!r} needs crops with one view each")
+            for c, v in zip(crops, views, strict=True):
+                if v not in self.views:
+                    raise TrainingError(f"view {v!r} is not among {list(self.views)}")
+                per_view.setdefault(v, {}).setdefault(name, []).append(c)
+                per_view.setdefault(self.POOLED, {}).setdefault(name, []).append(c)
+        for key, people in per_view.items():
+            rec = self._recogniser(key)
+            for name, cs in people.items():
+                X = self._feats(cs)
+                old = rec.gallery.get(name)
+                rec.gallery[name] = X if old is None else np.concatenate([old, X])
+            pool = list(rec.gallery.values())
+            if key in self._strangers:
+                pool.append(self._strangers[key])
+            rec.model.fit_space(np.concatenate(pool), rng)
+            for name in rec.gallery:
+                self._fit_person(rec, name, key)
+
+    def forget(self, name: str) -> None:
+        """Remove a person (the others' SVMs keep them as negatives until refitted)."""
+        if name not in self.names:
+            raise KeyError(f"{name!r} is not enrolled")
+        for rec in self._rec.values():
+            rec.gallery.pop(name, None)
+            rec.svms.pop(name, None)
+
+    # -- recognising ------------------------------------------------------------------
+    @staticmethod
+    def _scores(rec: _Recogniser, X: np.ndarray) -> tuple[list[str], np.ndarray]:
+        """Enrolled names and their (N, n_names) SVM decision values."""
+        names = sorted(rec.svms)
+        Z = rec.model.project(X)
+        S = np.empty((len(X), len(names)))
+        for j, n in enumerate(names):
+            S[:, j] = rec.svms[n].decision_function(Z)
+        return names, S
+
+    def recognise(self, crops: Sequence[np.ndarray], views: Sequence[str]) -> list[Recognition]:
+        """Identity (or ``"unknown"``) of each crop, using its view's recogniser."""
+        if len(crops) != len(views):
+            raise ValueError(f"{len(crops)} crops but {len(views)} views")
+        if not any(r.svms for r in self._rec.values()):
+            return [Recognition(UNKNOWN, 0.0, UNKNOWN, -np.inf, -np.inf) for _ in crops]
+        X = features(list(crops), self.config)
+        out: list[Recognition] = []
+        for i, v in enumerate(views):
+            key = v if v in self._rec and len(self._rec[v].svms) >= 1 else self.POOLED
+            if key not in self._rec or not self._rec[key].svms:
+                out.append(Recognition(UNKNOWN, 0.0, UNKNOWN, -np.inf, -np.inf))
+                continue
+            names, S = self._scores(self._rec[key], X[i : i + 1])
+            s = S[0]
+            order = np.argsort(-s)
+            best = float(s[order[0]])
+            # with one person enrolled the runner-up is the strangers' side of the margin
+            second = float(s[order[1]]) if len(order) > 1 else -1.0
+            gap = best - second
+            known = best > self.min_score and gap >= self.margin
+            conf = float(np.clip(1.0 / (1.0 + np.exp(-2.0 * (gap - self.margin))), 0.0, 1.0))
+            name = names[order[0]]
+            out.append(Recognition(name if known else UNKNOWN, conf if known else 1 - conf, name, best, second))
+        return out
+
+    # -- persistence ------------------------------------------------------------------
+    def state(self) -> dict:
+        return {
+            "views": list(self.views),
+            "config": self.config.to_dict(),
+            "margin": self.margin,
+            "min_score": self.min_score,
+            "augment_enrolment": self.augment_enrolment,
+            "rec": {k: (r.model.pca, r.gallery, r.svms) for k, r in self._rec.items()},
+            "strangers": self._strangers,
+        }
+
+    @classmethod
+    def from_state(cls, s: dict) -> IdentityBank:
+        bank = cls(
+            s["views"],
+            StageConfig.from_dict(s["config"]),
+            s["margin"],
+            s["min_score"],
+            s["augment_enrolment"],
+        )
+        for k, (pca, gallery, svms) in s["rec"].items():
+            m = _PcaSvm(bank.config)
+            m.pca = pca
+            bank._rec[k] = _Recogniser(m, dict(gallery), dict(svms))
+        bank._strangers = dict(s["strangers"])
+        return bank
+
+
+
+__all__ = [
+    "UNKNOWN",
+    "FaceDetector",
+    "IdentityBank",
+    "PoseClassifier",
+    "Recognition",
+    "StageConfig",
+    "augment",
+    "features",
+]

@@ -1,0 +1,312 @@
+"""The face model file: skin model + face/non-face + pose + identity bank, with provenance.
+
+File format (``FORMAT_VERSION``): the magic line ``NTUHR-FACES-MODEL``, one JSON header line
+(format version, creation time, library versions, what it was trained on), then a pickle of
+the classifier state. The header is checked *before* anything is unpickled, so a file of
+another format version is rejected with a message naming both versions. Model files are
+trusted input (pickle): load only files you made.
+
+Default model: :func:`default_model` loads ``$NTUHR_FACES_MODEL`` if set, else the cache
+``~/.cache/ntuhr/faces/default-v<FORMAT_VERSION>.model`` (``$XDG_CACHE_HOME`` respected); when
+neither exists it trains one from the shared data (``$NTUHR_DATA/faces``, about a minute)
+and caches it. With no data at all it raises :class:`NoTrainingData`, and the node runs
+tracking-only. Nothing trained on the data is committed to the repository.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import pickle
+import platform
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ntuhr_faces import datasets
+from ntuhr_faces.classifiers import UNKNOWN, FaceDetector, IdentityBank, PoseClassifier
+from ntuhr_faces.errors import ModelFormatError, NoTrainingData, TrainingError
+from ntuhr_faces.skin import SkinModel
+
+MAGIC = b"NTUHR-FACES-MODEL\n"
+FORMAT_VERSION = 1
+CMU_VIEWS = ("straight", "left", "right", "up")
+CMU_MIRROR = {"left": "right", "right": "left", "straight": "straight", "up": "up"}
+
+
+@dataclass(frozen=True)
+class FaceResult:
+    """The classifier stages' answer for one crop."""
+
+    is_face: bool
+    face_score: float
+    view: str
+    identity: str
+    confidence: float
+
+
+@dataclass
+class FaceModel:
+    """Everything the /faces pipeline needs besides the tracker."""
+
+    skin: SkinModel
+    face: FaceDetector | None
+    pose: PoseClassifier | None
+    identities: IdentityBank | None
+    provenance: dict = field(default_factory=dict)
+
+    @property
+    def views(self) -> tuple[str, ...]:
+        return self.pose.views if self.pose is not None else ("unknown",)
+
+    def classify(self, crops: Sequence[np.ndarray]) -> list[FaceResult]:
+        """Face test, pose view and identity of each grey (or BGR) crop."""
+        n = len(crops)
+        if n == 0:
+            return []
+        scores = self.face.score(crops) if self.face is not None else np.full(n, np.inf)
+        is_face = scores > (self.face.threshold if self.face is not None else -np.inf)
+        views = self.pose.predict(crops) if self.pose is not None else ["unknown"] * n
+        recs = None
+        if self.identities is not None:
+            idx = [i for i in range(n) if is_face[i]]
+            if idx:
+                got = self.identities.recognise([crops[i] for i in idx], [views[i] for i in idx])
+                recs = dict(zip(idx, got, strict=True))
+        out = []
+        for i in range(n):
+            r = recs.get(i) if recs else None
+            out.append(
+                FaceResult(
+                    bool(is_face[i]),
+                    float(scores[i]) if np.isfinite(scores[i]) else 0.0,
+                    views[i],
+                    r.identity if r is not None else UNKNOWN,
+                    float(r.confidence) if r is not None else 0.0,
+                )
+            )
+        return out
+
+    def enrol(self, name: str, crops: Sequence[np.ndarray], rng: np.random.Generator) -> list[str]:
+        """Enrol one person (views from the pose stage); returns the views used."""
+        if self.identities is None:
+            raise TrainingError("this model has no identity stage")
+        views = self.pose.predict(crops) if self.pose is not None else ["unknown"] * len(crops)
+        self.identities.enrol(name, crops, views, rng)
+        self.provenance.setdefault("enrolled", []).append(
+            {"name": name, "crops": len(crops), "time": _now()}
+        )
+        return views
+
+    # -- persistence ------------------------------------------------------------------
+    def save(self, path: Path | str) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        header = {
+            "format_version": FORMAT_VERSION,
+            "created": self.provenance.get("created", _now()),
+            "saved": _now(),
+            "versions": _versions(),
+            "trained_on": self.provenance.get("trained_on", {}),
+            "views": list(self.views),
+            "identities": self.identities.names if self.identities is not None else [],
+        }
+        payload = {
+            "skin": self.skin.to_dict(),
+            "face": self.face,
+            "pose": self.pose,
+            "identities": self.identities.state() if self.identities is not None else None,
+            "provenance": self.provenance,
+        }
+        buf = io.BytesIO()
+        buf.write(MAGIC)
+        buf.write(json.dumps(header, sort_keys=True).encode() + b"\n")
+        pickle.dump(payload, buf, protocol=pickle.HIGHEST_PROTOCOL)
+        tmp = path.with_suffix(path.suffix + ".tmp")
+        tmp.write_bytes(buf.getvalue())
+        tmp.replace(path)  # atomic: a crash never leaves half a model
+        return path
+
+    @classmethod
+    def load(cls, path: Path | str) -> FaceModel:
+        path = Path(path)
+        if not path.is_file():
+            raise ModelFormatError(f"model file {path} does not exist")
+        header = read_header(path)
+        with path.open("rb") as f:
+            f.readline()
+            f.readline()
+            try:
+                payload = pickle.load(f)
+            except Exception as exc:  # corrupt or written by an incompatible library
+                raise ModelFormatError(f"model file {path} cannot be read: {exc}") from None
+        ids = payload["identities"]
+        model = cls(
+            SkinModel.from_dict(payload["skin"]),
+            payload["face"],
+            payload["pose"],
+            IdentityBank.from_state(ids) if ids is not None else None,
+            dict(payload["provenance"]),
+        )
+        model.provenance["header"] = header
+        return model
+
+
+def read_header(path: Path | str) -> dict:
+    """The JSON header of a model file; ModelFormatError if it is not a compatible model."""
+    path = Path(path)
+    try:
+        with path.open("rb") as f:
+            magic = f.readline()
+            line = f.readline()
+    except OSError as exc:
+        raise ModelFormatError(f"model file {path} cannot be opened: {exc}") from None
+    if magic != MAGIC:
+        raise ModelFormatError(f"{path} is not an ntuhr faces model (bad magic line)")
+    try:
+        header = json.loads(line)
+    except ValueError:
+        raise ModelFormatError(f"{path}: the model header is not valid JSON") from None
+    version = header.get("format_version")
+    if version != FORMAT_VERSION:
+        raise ModelFormatError(
+            f"{path} has model format version {version}, this ntuhr reads version "
+            f"{FORMAT_VERSION}: retrain it with `ntuhr faces train --out {path}`"
+        )
+    return header
+
+
+def _now() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+
+
+def _versions() -> dict:
+    import cv2
+    import sklearn
+
+    return {
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "sklearn": sklearn.__version__,
+        "opencv": cv2.__version__,
+    }
+
+
+# -- training from the shared data ---------------------------------------------------------
+def skin_samples(photos: Sequence[np.ndarray]) -> np.ndarray:
+    """(N, 3) BGR pixels from the inner face region (cheeks, nose) of face photos."""
+    px = []
+    for img in photos:
+        h, w = img.shape[:2]
+        # inner third of the Caltech face box: skin, not hair/background
+        x0, y0, x1, y1 = datasets.CALTECH_FACE_BOX
+        cx0, cx1 = int((x0 + (x1 - x0) / 3) * w), int((x1 - (x1 - x0) / 3) * w)
+        cy0, cy1 = int((y0 + (y1 - y0) / 3) * h), int((y1 - (y1 - y0) / 4) * h)
+        px.append(img[cy0:cy1:2, cx0:cx1:2].reshape(-1, 3))
+    return np.concatenate(px)
+
+
+def train_from_data(
+    faces_root: Path,
+    rng: np.random.Generator,
+    pose_subjects: int | None = 8,
+    caltech_train: int = 200,
+    nonface_per_image: int = 4,
+    pose_jitter: int = 2,
+    log=None,
+) -> FaceModel:
+    """Train the default model from ``faces_root`` (the layout of ``shared/data/faces``).
+
+    Uses: skin and face positives from Caltech ``Faces_easy`` images 1..``caltech_train``;
+    negatives from random crops of the first half of every Caltech non-face class and of
+    the face photos' borders; pose from the first ``pose_subjects`` CMU users (None: all);
+    strangers for identity rejection from the same CMU users. ORL is not used, so
+    ``ntuhr faces eval --identities orl_att`` measures people the model never saw.
+    """
+    faces_root = Path(faces_root)
+    say = log or (lambda msg: None)
+    if not faces_root.is_dir():
+        raise NoTrainingData(f"face data folder {faces_root} does not exist")
+    trained_on: dict = {"root": str(faces_root)}
+    t0 = time.perf_counter()
+    photos = datasets.load_caltech_faces(faces_root / "caltech101")[:caltech_train]
+    skin = SkinModel.fit(skin_samples([p for _, p in photos]))
+    trained_on["skin"] = f"caltech101/Faces_easy first {len(photos)} images"
+    say(f"skin model fitted on {skin.n_samples} pixels")
+    cmu = datasets.load_cmu_pose(faces_root / "cmu_pose")
+    users = sorted({u for u, _, _ in cmu})
+    pose_users = users if pose_subjects is None else users[:pose_subjects]
+    cmu_train = [(u, p, g) for u, p, g in cmu if u in pose_users]
+    face_pos = [datasets.caltech_face_crop(p) for _, p in photos] + [g for _, _, g in cmu_train]
+    face_pos += [j for g in face_pos for j in datasets.jitter(g, rng, 2, 0.6)]
+    nonfaces = datasets.load_caltech_nonfaces(faces_root / "caltech101")
+    neg_imgs = [img for items in nonfaces.values() for _, img in items[: len(items) // 2]]
+    border = [p[: p.shape[0] // 3] for _, p in photos[::4]]  # office background above heads
+    neg = datasets.random_crops(neg_imgs, nonface_per_image * len(neg_imgs), rng)
+    neg += datasets.random_crops(border, 2 * len(border), rng)
+    face = FaceDetector().fit(face_pos, neg, rng)
+    trained_on["face"] = {
+        "positives": f"{len(photos)} Caltech face crops + {len(cmu_train)} CMU images",
+        "negatives": f"{len(neg)} random crops of {len(neg_imgs)} Caltech non-face photos "
+        "(first half per class) and face-photo backgrounds",
+    }
+    say(f"face/non-face trained on {len(face_pos)} faces, {len(neg)} non-faces")
+    pose_crops, pose_labels = [], []
+    for _, p, g in cmu_train:
+        for c in [g, *datasets.jitter(g, rng, pose_jitter, 0.6)]:
+            pose_crops.append(c)
+            pose_labels.append(p)
+    pose = PoseClassifier(CMU_VIEWS, mirror=CMU_MIRROR).fit(pose_crops, pose_labels, rng)
+    trained_on["pose"] = {"views": list(CMU_VIEWS), "cmu_subjects": pose_users}
+    say(f"pose trained on {len(cmu_train)} CMU images of {len(pose_users)} subjects")
+    bank = IdentityBank(CMU_VIEWS)
+    strangers: dict[str, list[np.ndarray]] = {}
+    for _, p, g in cmu_train:
+        strangers.setdefault(p, []).append(g)
+    bank.set_strangers(strangers, rng)
+    trained_on["identity_strangers"] = f"CMU subjects {pose_users}"
+    trained_on["train_seconds"] = round(time.perf_counter() - t0, 1)
+    return FaceModel(skin, face, pose, bank, {"created": _now(), "trained_on": trained_on})
+
+
+def cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "ntuhr" / "faces"
+
+
+def default_model_path() -> Path:
+    env = os.environ.get("NTUHR_FACES_MODEL")
+    if env:
+        return Path(env).expanduser()
+    return cache_dir() / f"default-v{FORMAT_VERSION}.model"
+
+
+def default_model(rng: np.random.Generator | None = None, log=None) -> FaceModel:
+    """Load the cached default model, training and caching it from the shared data if needed.
+
+    Raises
+    ------
+    NoTrainingData
+        when no model file exists and ``$NTUHR_DATA/faces`` is missing.
+    ModelFormatError
+        when the file exists but is incompatible (the message says how to rebuild it).
+    """
+    path = default_model_path()
+    if path.is_file():
+        return FaceModel.load(path)
+    from ntuhr_bringup.datapath import data_dir
+
+    root = data_dir() / "faces"
+    if not root.is_dir():
+        raise NoTrainingData(
+            f"no face model at {path} and no face data at {root}: set NTUHR_DATA to the shared "
+            "data folder (or NTUHR_FACES_MODEL to a model file made with `ntuhr faces train`); "
+            "running tracking-only"
+        )
+    model = train_from_data(root, rng or np.random.default_rng(0), log=log)
+    model.save(path)
+    return model
