@@ -1,0 +1,242 @@
+"""Soak: run the full bringup for a while; report each node's CPU and RSS over time,
+restarts, and message drops per topic.
+
+    python benchmarks/soak.py [--duration 600] [--sample 5] [--out DIR] [--goal X Y YAW]
+
+Reference: flat memory. For each node the JSON holds the RSS at the start of the second
+minute (after warm-up) and at the end, their ratio and the least-squares slope [MiB/min];
+CPU is the mean and p90 of the per-sample CPU percent. Per topic: messages received by a
+monitor subscriber, the mean rate, and gaps (an interval above 3x the median interval counts
+the messages that should have been there); nodes' own counters named ``dropped*`` or
+``unmatched*`` on /diagnostics are reported beside. A PNG plots RSS and CPU over time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import emit, out_dir, summary  # noqa: E402
+
+NODE_RX = re.compile(r"-m\s+(ntuhr_[a-z_]+\.[a-z_]+)")
+
+
+def node_processes(root_pid: int):
+    import psutil
+
+    out = {}
+    try:
+        children = psutil.Process(root_pid).children(recursive=True)
+    except psutil.NoSuchProcess:
+        return out
+    for p in children:
+        try:
+            cmd = " ".join(p.cmdline())
+        except psutil.Error:
+            continue
+        m = NODE_RX.search(cmd)
+        if m:
+            out[m.group(1)] = p
+    return out
+
+
+class Monitor:
+    """Counts messages per topic and collects diagnostics counters (own rclpy context)."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+
+        from ntuhr_bringup.bag_ros import import_message_type
+
+        self._import = import_message_type
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node("ntuhr_soak_monitor", context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.times: dict[str, list[float]] = {}
+        self.counters: dict[str, dict[str, int]] = {}
+        self.subs = {}
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._diag, 50)
+        self.node.create_timer(1.0, self._discover)
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._spin, daemon=True)
+        self._t.start()
+
+    def _spin(self):
+        while not self._stop.is_set():
+            self.ex.spin_once(timeout_sec=0.1)
+
+    def _discover(self):
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        for topic, types in self.node.get_topic_names_and_types():
+            if topic in self.subs or topic in ("/rosout", "/parameter_events") or len(types) != 1:
+                continue
+            try:
+                cls = self._import(types[0])
+            except Exception:
+                continue
+            self.times[topic] = []
+            qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT)
+            self.subs[topic] = self.node.create_subscription(
+                cls, topic, lambda _m, t=topic: self.times[t].append(time.monotonic()), qos, raw=True
+            )
+
+    def _diag(self, msg):
+        for s in msg.status:
+            for kv in s.values:
+                if kv.key.startswith(("dropped", "unmatched")):
+                    try:
+                        self.counters.setdefault(s.name, {})[kv.key] = int(float(kv.value))
+                    except ValueError:
+                        pass
+
+    def close(self):
+        import rclpy
+
+        self._stop.set()
+        self._t.join(timeout=2)
+        self.ex.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+    def topic_report(self) -> dict:
+        rep = {}
+        for topic, ts in self.times.items():
+            t = np.asarray(ts)
+            if t.size < 3:
+                rep[topic] = {"received": int(t.size)}
+                continue
+            dt = np.diff(t)
+            med = float(np.median(dt))
+            gaps = dt[dt > 3 * med]
+            missing = int(np.sum(np.round(gaps / med) - 1)) if med > 0 else 0
+            rep[topic] = {
+                "received": int(t.size),
+                "rate_hz": float((t.size - 1) / (t[-1] - t[0])) if t[-1] > t[0] else 0.0,
+                "median_interval_s": med,
+                "gaps": int(gaps.size),
+                "estimated_dropped": missing,
+            }
+        return rep
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--duration", type=float, default=600.0, help="seconds of bringup")
+    ap.add_argument("--sample", type=float, default=5.0, help="seconds between samples")
+    ap.add_argument("--out", default=None)
+    ap.add_argument("--goal", type=float, nargs=3, default=None, metavar=("X", "Y", "YAW"))
+    ap.add_argument("--config", default=None)
+    args = ap.parse_args()
+
+    import psutil
+
+    from ntuhr_bringup.env import child_environment
+
+    out = out_dir(args.out, "soak")
+    env = child_environment()
+    cmd = [sys.executable, "-m", "ntuhr_bringup.cli", "bringup", "--duration", str(args.duration)]
+    if args.config:
+        cmd += ["--config", args.config]
+    log_path = out / "bringup.log"
+    log = open(log_path, "w")
+    proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    monitor = Monitor()
+    samples: dict[str, list[tuple[float, float, float]]] = {}
+    t0 = time.monotonic()
+    goal_sent = False
+    try:
+        while proc.poll() is None:
+            now = time.monotonic() - t0
+            for name, p in node_processes(proc.pid).items():
+                try:
+                    with p.oneshot():
+                        rss = p.memory_info().rss / 2**20
+                        cpu = p.cpu_percent(None)
+                except psutil.Error:
+                    continue
+                samples.setdefault(name, []).append((now, cpu, rss))
+            if args.goal and not goal_sent and now > 30:
+                subprocess.run([sys.executable, "-m", "ntuhr_bringup.cli", "goal", *map(str, args.goal)], env=env, timeout=30)
+                goal_sent = True
+            sys.stderr.write(f"\rsoak {now:6.0f}/{args.duration:.0f} s, {len(samples)} nodes")
+            sys.stderr.flush()
+            time.sleep(args.sample)
+    except KeyboardInterrupt:
+        os.killpg(proc.pid, signal.SIGINT)
+    finally:
+        proc.wait(timeout=30)
+        monitor.close()
+        log.close()
+    sys.stderr.write("\n")
+    text = log_path.read_text()
+    restarts = {}
+    for m in re.finditer(r"\[bringup\] (\w+) exited with code (-?\d+): restarting", text):
+        restarts[m.group(1)] = restarts.get(m.group(1), 0) + 1
+
+    nodes = {}
+    for name, rows in samples.items():
+        a = np.asarray(rows)
+        warm = a[a[:, 0] >= min(60.0, a[-1, 0] / 2)]
+        slope = float(np.polyfit(warm[:, 0] / 60.0, warm[:, 2], 1)[0]) if len(warm) >= 3 else 0.0
+        nodes[name] = {
+            "rss_mib_start": float(warm[0, 2]) if len(warm) else float(a[0, 2]),
+            "rss_mib_end": float(a[-1, 2]),
+            "rss_growth_ratio": float(a[-1, 2] / warm[0, 2]) if len(warm) else 1.0,
+            "rss_slope_mib_per_min": slope,
+            "cpu_percent": summary(a[1:, 1]) if len(a) > 1 else {},
+            "samples": len(a),
+        }
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, (ax0, ax1) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+        for name, rows in samples.items():
+            a = np.asarray(rows)
+            ax0.plot(a[:, 0], a[:, 2], label=name.split(".")[0])
+            ax1.plot(a[:, 0], a[:, 1], label=name.split(".")[0])
+        ax0.set_ylabel("RSS [MiB]")
+        ax1.set_ylabel("CPU [%]")
+        ax1.set_xlabel("time [s]")
+        ax0.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out / "soak.png", dpi=110)
+    except Exception as exc:  # a plot is a convenience; the JSON is the result
+        print(f"plot failed: {exc}", file=sys.stderr)
+    emit(
+        {
+            "benchmark": "soak",
+            "duration_s": args.duration,
+            "bringup_exit_code": proc.returncode,
+            "reference": "flat memory: rss_growth_ratio 1.0, slope 0 MiB/min",
+            "ratio": {n: v["rss_growth_ratio"] for n, v in nodes.items()},
+            "nodes": nodes,
+            "restarts": restarts,
+            "topics": monitor.topic_report(),
+            "node_counters": monitor.counters,
+            "plot": str(out / "soak.png"),
+            "log": str(log_path),
+        }
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
