@@ -268,8 +268,9 @@ def billboard_mesh(width_m: float, height_m: float, thickness_m: float = 0.01) -
     looking along -x; the other faces take the texture's centre colour."""
     hx, hy, hz = thickness_m / 2, width_m / 2, height_m / 2
     mesh = Mesh()
-    # viewer at +x looking towards -x: their right is -y, up is +z
-    mesh.quad((hx, 0, 0), (0, -1, 0), (0, 0, 1), hy, hz, (0.0, 0.0), (1.0, 1.0))
+    # a viewer at +x looking towards -x has +y on their right and +z up; TinyRenderer
+    # samples v = 0 at the image's last row, so the image appears upright
+    mesh.quad((hx, 0, 0), (0, 1, 0), (0, 0, 1), hy, hz, (0.0, 0.0), (1.0, 1.0))
     mid = (0.5, 0.5)
     half = np.array([hx, hy, hz])
     for n, u, v in _FACES[1:]:
