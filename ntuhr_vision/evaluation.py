@@ -1,0 +1,122 @@
+"""Middlebury-style evaluation: load a stereo set, score a disparity map, time a matcher.
+
+A set folder holds ``meta.json`` (``left``, ``right``, ``gt``, ``gt_scale``, ``gt_invalid``,
+``ndisp``), the colour pair, the left ground truth and ``mask_all.png`` /
+``mask_nonocc.png`` (255 = counted), the layout of ``../shared/data/stereo/<set>/``.
+
+Metric: bad-k = percentage of masked pixels with ``|d - gt| > k`` px; pixels without an
+estimate (NaN) count as bad.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ntuhr_vision.errors import InvalidImageError
+
+
+@dataclass(frozen=True)
+class StereoSet:
+    """One evaluation pair: RGB images, ground truth [px] (NaN unknown) and masks."""
+
+    name: str
+    left: np.ndarray  # (H, W, 3) uint8 RGB
+    right: np.ndarray
+    gt: np.ndarray  # (H, W) float32 [px], NaN = unknown
+    mask_all: np.ndarray  # (H, W) bool
+    mask_nonocc: np.ndarray  # (H, W) bool
+    ndisp: int
+
+
+def _read_rgb(path: Path) -> np.ndarray:
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise InvalidImageError(f"cannot read image {path}")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def _read_mask(path: Path) -> np.ndarray:
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise InvalidImageError(f"cannot read mask {path}")
+    return img > 127
+
+
+def load_set(folder: str | Path) -> StereoSet:
+    """Read a set folder (see the module docstring)."""
+    folder = Path(folder)
+    meta_path = folder / "meta.json"
+    if not meta_path.is_file():
+        raise InvalidImageError(f"{folder} has no meta.json: not a stereo set folder")
+    meta = json.loads(meta_path.read_text())
+    left = _read_rgb(folder / meta.get("left", "left.png"))
+    right = _read_rgb(folder / meta.get("right", "right.png"))
+    gt_path = folder / meta["gt"]
+    if gt_path.suffix == ".npz":
+        with np.load(gt_path) as z:
+            gt = z[z.files[0]].astype(np.float32)
+    elif gt_path.suffix == ".npy":
+        gt = np.load(gt_path).astype(np.float32)
+    else:
+        raw = cv2.imread(str(gt_path), cv2.IMREAD_UNCHANGED)
+        if raw is None:
+            raise InvalidImageError(f"cannot read ground truth {gt_path}")
+        gt = raw.astype(np.float32)
+    invalid = str(meta.get("gt_invalid", "0"))
+    bad = ~np.isfinite(gt) if invalid == "inf" else (gt == float(invalid)) | ~np.isfinite(gt)
+    gt = np.where(bad, np.nan, gt / float(meta.get("gt_scale", 1))).astype(np.float32)
+    mask_all = _read_mask(folder / "mask_all.png") if (folder / "mask_all.png").exists() else ~bad
+    mask_nonocc = (_read_mask(folder / "mask_nonocc.png")
+                   if (folder / "mask_nonocc.png").exists() else mask_all)
+    if left.shape != right.shape or gt.shape != left.shape[:2]:
+        raise InvalidImageError(f"{folder}: image and ground-truth sizes differ")
+    ndisp = int(meta.get("ndisp", int(np.nanmax(gt)) + 1))
+    return StereoSet(meta.get("name", folder.name), left, right, gt, mask_all & ~bad,
+                     mask_nonocc & ~bad, ndisp)
+
+
+def bad_pixels(disp: np.ndarray, gt: np.ndarray, mask: np.ndarray, threshold: float = 1.0) -> float:
+    """Percentage of ``mask`` pixels with ``|disp - gt| > threshold`` (NaN estimates are bad)."""
+    if disp.shape != gt.shape or mask.shape != gt.shape:
+        raise InvalidImageError(f"disparity {disp.shape}, gt {gt.shape}, mask {mask.shape} differ")
+    n = int(mask.sum())
+    if n == 0:
+        raise InvalidImageError("the evaluation mask is empty")
+    err = np.abs(disp[mask] - gt[mask])
+    return float(100.0 * np.count_nonzero(~(err <= threshold)) / n)
+
+
+def score(disp: np.ndarray, s: StereoSet) -> dict[str, float]:
+    """bad1_nonocc, bad1_all, bad2_nonocc [%] of a disparity map on a set."""
+    return {
+        "bad1_nonocc": round(bad_pixels(disp, s.gt, s.mask_nonocc, 1.0), 3),
+        "bad1_all": round(bad_pixels(disp, s.gt, s.mask_all, 1.0), 3),
+        "bad2_nonocc": round(bad_pixels(disp, s.gt, s.mask_nonocc, 2.0), 3),
+    }
+
+
+def time_ms(fn: Callable[[], object], runs: int = 5, warmup: int = 1) -> dict[str, float]:
+    """Median, min and max wall time [ms] of ``fn()`` over ``runs`` runs after ``warmup`` runs."""
+    for _ in range(warmup):
+        fn()
+    samples = []
+    for _ in range(max(1, runs)):
+        t = time.perf_counter()
+        fn()
+        samples.append((time.perf_counter() - t) * 1e3)
+    return {"median": statistics.median(samples), "min": min(samples), "max": max(samples),
+            "runs": len(samples)}
+
+
+def resized_pair(s: StereoSet, size: tuple[int, int] = (320, 240)) -> tuple[np.ndarray, np.ndarray]:
+    """The set's pair resized to ``size`` (W, H) for the fixed-size timing."""
+    return (cv2.resize(s.left, size, interpolation=cv2.INTER_AREA),
+            cv2.resize(s.right, size, interpolation=cv2.INTER_AREA))

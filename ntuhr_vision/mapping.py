@@ -1,0 +1,217 @@
+"""Occupancy mapping from stereo depth (the report's "3D environment reconstruction for
+robot planning").
+
+Each depth image is back-projected into the left optical frame, moved into ``map`` with the
+camera pose (the planar base pose from odometry composed with the fixed camera-in-base
+transform: head height, neck pitch), and classified by height above the floor ``z = 0``:
+
+* a point higher than ``obstacle_min_height_m`` (and below ``obstacle_max_height_m``, the
+  robot's own height: overhangs above it do not block a 450 mm robot) marks its cell
+  **occupied**; a point below ``-drop_min_depth_m`` (a hole, a stair down) too;
+* a floor point marks its cell **free**, and so does every cell its ray crosses between the
+  camera's floor projection and the point (the camera saw through them);
+* cells never observed stay **unknown** (-1).
+
+Evidence accumulates in log-odds (clamped, so the map can change its mind when something
+moves); :meth:`OccupancyMapper.to_map` thresholds it into an
+:class:`ntuhr_bringup.datatypes.OccupancyMap` (0 free, 100 occupied, -1 unknown, or the
+probability in between with ``trinary=False``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ntuhr_bringup.datatypes import OccupancyMap, Pose2D
+from ntuhr_vision.depth import StereoCamera, depth_to_points
+from ntuhr_vision.errors import ConfigError, MappingError
+
+# REP 103: optical frame (z forward, x right, y down) -> camera link (x forward, y left, z up)
+_LINK_FROM_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
+
+def rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """Rotation matrix R = Rz(yaw) Ry(pitch) Rx(roll) (REP 103 fixed-axis roll, pitch, yaw)."""
+    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
+                              math.cos(yaw), math.sin(yaw))
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+@dataclass(frozen=True)
+class CameraMount:
+    """Pose of the left camera link relative to the floor point under ``base_link``.
+
+    xyz_m [m] (x forward, y left, z up: ``z`` is the camera height above the floor when
+    standing); rpy_rad [rad] (a positive pitch looks down). NTUHR-II defaults: 0.42 m high,
+    25 deg down, the left camera half a baseline left of the head centre.
+    """
+
+    xyz_m: tuple[float, float, float] = (0.02, 0.03, 0.42)
+    rpy_rad: tuple[float, float, float] = (0.0, math.radians(25.0), 0.0)
+
+    def __post_init__(self) -> None:
+        if len(self.xyz_m) != 3 or len(self.rpy_rad) != 3:
+            raise ConfigError("camera mount needs xyz_m and rpy_rad of 3 values each")
+        if not all(math.isfinite(v) for v in (*self.xyz_m, *self.rpy_rad)):
+            raise ConfigError(f"camera mount {self.xyz_m} {self.rpy_rad} is not finite")
+
+    def optical_in_map(self, base: Pose2D) -> tuple[np.ndarray, np.ndarray]:
+        """Rotation (3, 3) and position (3,) of the optical frame in ``map`` for a base pose."""
+        r_base = rpy_matrix(0.0, 0.0, base.yaw)
+        r_cam = r_base @ rpy_matrix(*self.rpy_rad) @ _LINK_FROM_OPTICAL
+        pos = np.array([base.x, base.y, 0.0]) + r_base @ np.asarray(self.xyz_m)
+        return r_cam, pos
+
+
+@dataclass(frozen=True)
+class MapperConfig:
+    """Grid geometry and evidence model of :class:`OccupancyMapper`."""
+
+    resolution_m: float = 0.02  #: cell size [m]
+    width_m: float = 6.0  #: map extent along x [m]
+    height_m: float = 6.0  #: map extent along y [m]
+    origin_x_m: float = -3.0  #: world x of the map's lower-left corner [m]
+    origin_y_m: float = -3.0  #: world y of the map's lower-left corner [m]
+    frame_id: str = "map"
+    obstacle_min_height_m: float = 0.03  #: points higher than this above the floor block [m]
+    obstacle_max_height_m: float = 0.60  #: points higher than this are ignored [m]
+    drop_min_depth_m: float = 0.05  #: points lower than -this mark a drop-off [m]; 0 = off
+    min_range_m: float = 0.15  #: ignore points nearer than this [m]
+    max_range_m: float = 2.0  #: ignore points farther than this [m] (stereo error grows as Z^2)
+    pixel_stride: int = 4  #: use every n-th pixel per image axis
+    log_odds_hit: float = 0.85  #: evidence added by a point in a cell
+    log_odds_miss: float = 0.4  #: evidence removed by a ray through a cell
+    log_odds_min: float = -2.0
+    log_odds_max: float = 3.5
+    occupied_threshold: float = 0.65  #: probability above which a cell is reported occupied
+    free_threshold: float = 0.35  #: probability below which a cell is reported free
+
+    def __post_init__(self) -> None:
+        pos = ("resolution_m", "width_m", "height_m", "max_range_m", "log_odds_hit", "log_odds_miss")
+        for name in pos:
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"{name} {v} must be a positive number")
+        if not 0 <= self.min_range_m < self.max_range_m:
+            raise ConfigError(f"min_range_m {self.min_range_m} must lie in [0, max_range_m)")
+        if not 0 < self.obstacle_min_height_m < self.obstacle_max_height_m:
+            raise ConfigError("need 0 < obstacle_min_height_m < obstacle_max_height_m")
+        if self.drop_min_depth_m < 0:
+            raise ConfigError(f"drop_min_depth_m {self.drop_min_depth_m} must be >= 0")
+        if self.pixel_stride < 1:
+            raise ConfigError(f"pixel_stride {self.pixel_stride} must be >= 1")
+        if not self.log_odds_min < 0 < self.log_odds_max:
+            raise ConfigError("need log_odds_min < 0 < log_odds_max")
+        if not 0 < self.free_threshold < 0.5 < self.occupied_threshold < 1:
+            raise ConfigError("need 0 < free_threshold < 0.5 < occupied_threshold < 1")
+        cells = (self.width_m / self.resolution_m) * (self.height_m / self.resolution_m)
+        if cells > 25e6:
+            raise ConfigError(f"a {self.width_m}x{self.height_m} m map at {self.resolution_m} m is "
+                              f"{cells:.3g} cells: too large")
+
+
+class OccupancyMapper:
+    """Incremental log-odds occupancy grid fed with depth images and camera poses."""
+
+    def __init__(self, config: MapperConfig | None = None, mount: CameraMount | None = None) -> None:
+        self.config = config or MapperConfig()
+        self.mount = mount or CameraMount()
+        c = self.config
+        self.cols = int(round(c.width_m / c.resolution_m))
+        self.rows = int(round(c.height_m / c.resolution_m))
+        self.log_odds = np.zeros((self.rows, self.cols), np.float32)
+        self.observed = np.zeros((self.rows, self.cols), bool)
+        self.frames = 0
+
+    def reset(self) -> None:
+        self.log_odds[:] = 0
+        self.observed[:] = False
+        self.frames = 0
+
+    def _cells(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        c = self.config
+        col = np.floor((x - c.origin_x_m) / c.resolution_m).astype(np.int64)
+        row = np.floor((y - c.origin_y_m) / c.resolution_m).astype(np.int64)
+        inside = (row >= 0) & (row < self.rows) & (col >= 0) & (col < self.cols)
+        return row, col, inside
+
+    def integrate(self, depth: np.ndarray, camera: StereoCamera, base: Pose2D) -> dict[str, int]:
+        """Add one depth image taken with the base at ``base`` (in the map frame).
+
+        depth : (H, W) float32 [m], NaN = unknown. Returns counts of the points used
+        (``points``, ``obstacle_points``, ``floor_points``) for diagnostics.
+        """
+        z = np.asarray(depth)
+        if z.ndim != 2:
+            raise MappingError(f"depth must be a 2-D image, got shape {z.shape}")
+        if not np.issubdtype(z.dtype, np.floating):
+            raise MappingError(f"depth must be float metres, got dtype {z.dtype}")
+        c = self.config
+        pts, _ = depth_to_points(z, camera, stride=c.pixel_stride)
+        rng = np.linalg.norm(pts, axis=1)
+        pts = pts[(rng >= c.min_range_m) & (rng <= c.max_range_m)]
+        rot, origin = self.mount.optical_in_map(base)
+        world = pts.astype(np.float64) @ rot.T + origin
+        height = world[:, 2]
+        obstacle = (height > c.obstacle_min_height_m) & (height < c.obstacle_max_height_m)
+        if c.drop_min_depth_m > 0:
+            obstacle |= height < -c.drop_min_depth_m
+        floor = (np.abs(height) <= c.obstacle_min_height_m) | (
+            (height < 0) & ~obstacle)
+        keep = obstacle | floor
+        world, obstacle = world[keep], obstacle[keep]
+
+        # free space: sample each ray from the camera's floor projection to its end point,
+        # stopping one cell short of an obstacle (the obstacle's own cell is a hit)
+        hits = np.zeros(self.rows * self.cols, bool)
+        free = np.zeros(self.rows * self.cols, bool)
+        if world.shape[0]:
+            ox, oy = origin[0], origin[1]
+            dx, dy = world[:, 0] - ox, world[:, 1] - oy
+            length = np.hypot(dx, dy)
+            step = 0.5 * c.resolution_m
+            n = int(np.ceil(length.max() / step)) + 1
+            t = np.arange(n) * step  # (n,)
+            frac = t[None, :] / np.maximum(length, 1e-9)[:, None]  # (N, n)
+            stop = np.where(obstacle, 1.0 - c.resolution_m / np.maximum(length, 1e-9), 1.0)
+            along = frac <= stop[:, None]
+            sx = ox + frac * dx[:, None]
+            sy = oy + frac * dy[:, None]
+            r, col, inside = self._cells(sx[along], sy[along])
+            free[(r * self.cols + col)[inside]] = True
+            r, col, inside = self._cells(world[obstacle, 0], world[obstacle, 1])
+            hits[(r * self.cols + col)[inside]] = True
+        free &= ~hits
+        lo = self.log_odds.reshape(-1)
+        lo[hits] += np.float32(c.log_odds_hit)
+        lo[free] -= np.float32(c.log_odds_miss)
+        np.clip(lo, c.log_odds_min, c.log_odds_max, out=lo)
+        obs = self.observed.reshape(-1)
+        obs |= hits | free
+        self.frames += 1
+        return {"points": int(world.shape[0]), "obstacle_points": int(obstacle.sum()),
+                "floor_points": int((~obstacle).sum()), "hit_cells": int(hits.sum()),
+                "free_cells": int(free.sum())}
+
+    def probability(self) -> np.ndarray:
+        """(rows, cols) float32 occupancy probability (0.5 where unobserved)."""
+        return (1.0 / (1.0 + np.exp(-self.log_odds))).astype(np.float32)
+
+    def to_map(self, trinary: bool = True) -> OccupancyMap:
+        """The grid as an OccupancyMap (row 0 at origin_y, the bottom)."""
+        c = self.config
+        p = self.probability()
+        if trinary:
+            data = np.full(p.shape, -1, np.int8)
+            data[p >= c.occupied_threshold] = 100
+            data[p <= c.free_threshold] = 0
+        else:
+            data = np.rint(p * 100).astype(np.int8)
+        data[~self.observed] = -1
+        return OccupancyMap(data=data, resolution=c.resolution_m, origin_x=c.origin_x_m,
+                            origin_y=c.origin_y_m, frame_id=c.frame_id)

@@ -1,0 +1,771 @@
+"""Dense stereo matching: the NTUHR report's pipeline (section 3, Fig. 8), vectorised.
+
+The pipeline, for a rectified pair (left is the reference view):
+
+1. **RGB -> YCC.** Luma and the two chroma planes are matched separately (the
+   *photometric* and *chromatic* terms of the raw cost), with the horizontal luma gradient
+   as a third, illumination-robust term: ``e = (1 - alpha) min(|dYCC|_1 / 3, tau_color) +
+   alpha min(|d grad_x Y|, tau_grad)`` (Hosni et al., "Fast cost-volume filtering", CVPR 2011).
+2. **Colour-weighted correspondence (adaptive support weights).** Each cost is aggregated
+   over a window whose weights come from colour similarity and spatial proximity to the
+   centre pixel (Yoon & Kweon, PAMI 2006; the report: 32x32 window, gamma = 10). Two
+   aggregations are available:
+
+   * ``aggregation="exact"``: the Yoon-Kweon sum ``sum w(p,q) w(p_d,q_d) e(q,q_d) /
+     sum w(p,q) w(p_d,q_d)`` with ``w = exp(-(|dc| / gamma_c + |dq| / gamma_p))``, looped
+     over window offsets and vectorised over pixels and disparities. Slow (seconds per
+     frame); it is the accuracy reference.
+   * ``aggregation="guided"`` (default): the guided filter with the colour image as guide
+     (He et al., ECCV 2010). Its kernel is a colour-similarity weight over a box window,
+     the O(N) approximation of the support weights that cost-volume filtering showed to
+     reach ASW accuracy; built from box filters over the whole cost volume (OpenCV).
+3. **Multilevel images with winner-update pruning.** With ``levels > 0`` the disparity
+   search runs in full only on the coarsest pyramid level; on each finer level a pixel keeps
+   the ``candidates`` best coarse winners (a runner-up survives only while its cost is
+   within ``prune_margin`` of the winner's: the winner-update rule) and tests just
+   ``2 d +- refine_radius`` around each. The fine cost volume then holds ``candidates *
+   (2 refine_radius + 1)`` slots instead of ``max_disparity`` slices, which is what makes
+   320x240 / 64 disparities real-time here.
+4. **Winner-takes-all** with the **uniqueness** constraint (best cost clearly below the
+   best one away from it), the **photometric** and **chromatic** constraints (the matched
+   pixels' luma and chroma must agree within a bound) and the **ordering** constraint
+   (no two nearby matches on a scanline may cross).
+5. **Left-right check.** The right-reference disparity is computed by the same pipeline on
+   the mirrored pair; pixels whose two estimates disagree by more than ``lr_tolerance``
+   are labelled occluded (:data:`OCCLUDED`).
+6. **Occlusion filling** with the background (smaller) of the nearest valid disparities
+   on the scanline, then a 5x5 median over the filled pixels only.
+7. **Sub-pixel refinement**: a parabola through the aggregated costs at ``d - 1, d, d + 1``.
+
+``method="sgbm"`` runs OpenCV's semi-global matcher (Hirschmueller 2008) instead, with the
+same occlusion filling, for comparison.
+
+Everything here is numpy / OpenCV; no rclpy and no message types.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+import cv2
+import numpy as np
+
+from ntuhr_vision.errors import ConfigError, InvalidImageError
+
+# Labels of StereoResult.labels (uint8).
+VALID = 0
+OCCLUDED = 1  #: failed the left-right check
+MISMATCHED = 2  #: failed the uniqueness, photometric, chromatic or ordering constraint
+OUT_OF_VIEW = 3  #: the match would lie left of the right image's border
+
+_BIG = np.float32(1e6)  # cost of a pruned / impossible candidate
+
+
+@dataclass(frozen=True)
+class MatcherConfig:
+    """Parameters of :func:`compute_disparity`.
+
+    Disparities searched are ``min_disparity .. min_disparity + num_disparities - 1`` [px].
+    Colour values are on the 0..255 scale of 8-bit images.
+    """
+
+    num_disparities: int = 64  #: size of the search range [px]
+    min_disparity: int = 0  #: first disparity searched [px]
+    method: Literal["asw", "sgbm"] = "asw"
+    aggregation: Literal["guided", "recursive", "exact"] = "recursive"
+    # raw cost
+    alpha: float = 0.9  #: weight of the gradient term, 0..1
+    tau_color: float = 7.0  #: truncation of the mean YCC absolute difference [grey levels]
+    tau_grad: float = 2.0  #: truncation of the luma-gradient difference [grey levels / px]
+    chroma_weight: float = 1.0  #: weight of the chroma planes against luma in the colour term
+    # guided aggregation
+    radius: int = 9  #: guided-filter window radius [px] (window 2r+1)
+    eps: float = 1e-4  #: guided-filter regulariser (intensities scaled to 0..1)
+    # exact aggregation (Yoon & Kweon; the report: 32x32 window, gamma = 10)
+    window: int = 33  #: support window side [px], odd
+    gamma_c: float = 10.0  #: colour-similarity falloff [grey levels]
+    gamma_p: float = 16.5  #: spatial-proximity falloff [px]
+    # recursive aggregation (colour links along scanlines)
+    recursive_gamma_c: float = 20.0  #: colour falloff of one link [grey levels]
+    recursive_gamma_p: float = 16.5  #: spatial falloff [px]
+    # multilevel search
+    levels: int = 0  #: pyramid levels below full resolution (0 = full search)
+    candidates: int = 2  #: coarse winners kept per pixel on the next level
+    refine_radius: int = 2  #: disparities tested either side of 2 * coarse winner [px]
+    prune_margin: float = 0.5  #: a runner-up survives if cost <= winner * (1 + margin)
+    # constraints and post-processing
+    uniqueness: float = 0.0  #: best must be below second-best * (1 - uniqueness); 0 = off
+    photometric_threshold: float = 60.0  #: max |dY| between matched pixels; 0 = off
+    chromatic_threshold: float = 40.0  #: max chroma distance of matched pixels; 0 = off
+    ordering: bool = True  #: mark crossing matches on a scanline as mismatched
+    ordering_span: int = 4  #: neighbours checked for crossing [px]
+    lr_check: bool = True
+    lr_tolerance: float = 1.0  #: max |d_left - d_right| for a consistent match [px]
+    #: right-view disparity: "mirror" runs the matcher on the mirrored pair (right-image
+    #: weights), "shift" reads it off the left volume (cheaper; full search only)
+    lr_mode: Literal["mirror", "shift"] = "shift"
+    fill_occlusions: bool = True
+    median_size: int = 5  #: median window (3 or 5) applied to the filled pixels; 0 = off
+    subpixel: bool = True
+    subpixel_fit: Literal["parabola", "equiangular"] = "equiangular"
+    # SGBM backend (OpenCV's stereo_match sample parameters)
+    sgbm_block_size: int = 3
+    sgbm_mode: Literal["hh", "sgbm", "3way"] = "hh"
+
+    def __post_init__(self) -> None:
+        def need(cond: bool, msg: str) -> None:
+            if not cond:
+                raise ConfigError(msg)
+
+        need(int(self.num_disparities) == self.num_disparities and self.num_disparities >= 2,
+             f"num_disparities {self.num_disparities} must be an integer >= 2")
+        need(int(self.min_disparity) == self.min_disparity and self.min_disparity >= 0,
+             f"min_disparity {self.min_disparity} must be an integer >= 0")
+        need(self.method in ("asw", "sgbm"), f"method {self.method!r} is not 'asw' or 'sgbm'")
+        need(self.aggregation in ("guided", "recursive", "exact"),
+             f"aggregation {self.aggregation!r} is not 'guided', 'recursive' or 'exact'")
+        need(self.lr_mode in ("mirror", "shift"), f"lr_mode {self.lr_mode!r} is not 'mirror' or 'shift'")
+        need(0.0 <= self.alpha <= 1.0, f"alpha {self.alpha} must lie in [0, 1]")
+        for name in ("tau_color", "tau_grad", "gamma_c", "gamma_p", "eps", "recursive_gamma_c",
+                     "recursive_gamma_p"):
+            v = getattr(self, name)
+            need(math.isfinite(v) and v > 0, f"{name} {v} must be a positive number")
+        need(self.chroma_weight >= 0, f"chroma_weight {self.chroma_weight} must be >= 0")
+        need(1 <= self.radius <= 64, f"radius {self.radius} must lie in 1..64 px")
+        need(self.window % 2 == 1 and 3 <= self.window <= 101,
+             f"window {self.window} must be odd, 3..101 px")
+        need(0 <= self.levels <= 4, f"levels {self.levels} must lie in 0..4")
+        need(1 <= self.candidates <= 4, f"candidates {self.candidates} must lie in 1..4")
+        need(1 <= self.refine_radius <= 4, f"refine_radius {self.refine_radius} must lie in 1..4")
+        need(self.prune_margin >= 0, f"prune_margin {self.prune_margin} must be >= 0")
+        need(0 <= self.uniqueness < 1, f"uniqueness {self.uniqueness} must lie in [0, 1)")
+        need(self.photometric_threshold >= 0 and self.chromatic_threshold >= 0,
+             "photometric/chromatic thresholds must be >= 0")
+        need(1 <= self.ordering_span <= 32, f"ordering_span {self.ordering_span} must lie in 1..32")
+        need(self.lr_tolerance >= 0, f"lr_tolerance {self.lr_tolerance} must be >= 0")
+        need(self.subpixel_fit in ("parabola", "equiangular"),
+             f"subpixel_fit {self.subpixel_fit!r} is not 'parabola' or 'equiangular'")
+        need(self.median_size in (0, 3, 5), f"median_size {self.median_size} must be 0, 3 or 5")
+        need(self.sgbm_block_size % 2 == 1 and 1 <= self.sgbm_block_size <= 11,
+             f"sgbm_block_size {self.sgbm_block_size} must be odd, 1..11")
+        need(self.sgbm_mode in ("hh", "sgbm", "3way"),
+             f"sgbm_mode {self.sgbm_mode!r} is not 'hh', 'sgbm' or '3way'")
+
+    @property
+    def max_disparity(self) -> int:
+        """Largest disparity searched [px]."""
+        return self.min_disparity + self.num_disparities - 1
+
+
+@dataclass(frozen=True)
+class StereoResult:
+    """Output of :func:`compute_disparity`.
+
+    disparity : (H, W) float32 [px], left view; NaN where there is no estimate (only when
+        occlusion filling is off, or nothing valid lies on a scanline).
+    raw : (H, W) float32 [px], the disparity before filling: NaN where labels != VALID.
+    labels : (H, W) uint8, VALID / OCCLUDED / MISMATCHED / OUT_OF_VIEW.
+    timings_ms : stage name -> wall time [ms].
+    """
+
+    disparity: np.ndarray
+    raw: np.ndarray
+    labels: np.ndarray
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def valid_fraction(self) -> float:
+        return float(np.mean(self.labels == VALID))
+
+
+# --------------------------------------------------------------------------- inputs
+
+
+def check_pair(left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Validate a rectified pair and return both as (H, W, 3) uint8 RGB.
+
+    Grey (H, W) images are replicated to three channels.
+    """
+    out = []
+    for name, img in (("left", left), ("right", right)):
+        img = np.asarray(img)
+        if img.dtype != np.uint8:
+            raise InvalidImageError(f"{name} image has dtype {img.dtype}, expected uint8")
+        if img.ndim == 2:
+            img = np.repeat(img[:, :, None], 3, axis=2)
+        if img.ndim != 3 or img.shape[2] != 3:
+            raise InvalidImageError(f"{name} image has shape {img.shape}, expected (H, W) or (H, W, 3)")
+        if img.shape[0] < 8 or img.shape[1] < 8:
+            raise InvalidImageError(f"{name} image {img.shape[1]}x{img.shape[0]} is smaller than 8x8")
+        out.append(np.ascontiguousarray(img))
+    if out[0].shape != out[1].shape:
+        raise InvalidImageError(
+            f"left image {out[0].shape[1]}x{out[0].shape[0]} and right image "
+            f"{out[1].shape[1]}x{out[1].shape[0]} differ in size"
+        )
+    return out[0], out[1]
+
+
+def rgb_to_ycc(rgb: np.ndarray) -> np.ndarray:
+    """(H, W, 3) uint8 RGB -> (H, W, 3) float32 (Y, Cb, Cr), ITU-R BT.601, 0..255 scale."""
+    ycrcb = cv2.cvtColor(rgb, cv2.COLOR_RGB2YCrCb).astype(np.float32)
+    return ycrcb[:, :, [0, 2, 1]]
+
+
+# --------------------------------------------------------------------------- raw cost
+
+
+def _features(rgb: np.ndarray, chroma_weight: float) -> np.ndarray:
+    """(4, H, W) float32 planes: Y, w*Cb, w*Cr, d/dx Y (central difference), 0..255 scale."""
+    ycc = rgb_to_ycc(rgb)
+    feat = np.empty((4,) + ycc.shape[:2], np.float32)
+    feat[0] = ycc[:, :, 0]
+    feat[1] = ycc[:, :, 1] * np.float32(chroma_weight)
+    feat[2] = ycc[:, :, 2] * np.float32(chroma_weight)
+    feat[3] = cv2.Sobel(feat[0], cv2.CV_32F, 1, 0, ksize=1, borderType=cv2.BORDER_REPLICATE) * 0.5
+    return feat
+
+
+def _pixel_cost(fl: np.ndarray, fr: np.ndarray, cfg: MatcherConfig) -> np.ndarray:
+    """Truncated colour + gradient cost of feature planes (4, ...) -> (...) float32."""
+    a = np.float32(cfg.alpha)
+    color = np.abs(fl[0] - fr[0])
+    color += np.abs(fl[1] - fr[1])
+    color += np.abs(fl[2] - fr[2])
+    color *= np.float32(1.0 / 3.0)
+    np.minimum(color, np.float32(cfg.tau_color), out=color)
+    color *= 1 - a
+    grad = np.abs(fl[3] - fr[3])
+    np.minimum(grad, np.float32(cfg.tau_grad), out=grad)
+    grad *= a
+    color += grad
+    return color
+
+
+def _border_cost(cfg: MatcherConfig) -> np.float32:
+    return np.float32((1 - cfg.alpha) * cfg.tau_color + cfg.alpha * cfg.tau_grad)
+
+
+def cost_volume(fl: np.ndarray, fr: np.ndarray, dmin: int, ndisp: int, cfg: MatcherConfig) -> np.ndarray:
+    """Raw cost volume (H, W, ndisp) float32 for disparities dmin..dmin+ndisp-1.
+
+    Pixels whose match falls outside the right image get the truncation cost.
+    """
+    h, w = fl.shape[1:]
+    vol = np.full((h, w, ndisp), _border_cost(cfg), np.float32)
+    # OpenCV arithmetic on interleaved (H, W, 3) colour: SIMD, no numpy temporaries
+    cl, cr = np.ascontiguousarray(fl[:3].transpose(1, 2, 0)), np.ascontiguousarray(fr[:3].transpose(1, 2, 0))
+    gl, gr = fl[3], fr[3]
+    a = float(cfg.alpha)
+    mix = np.full((1, 3), (1 - a) / 3.0, np.float32)
+    tc, tg = float((1 - a) * cfg.tau_color), float(cfg.tau_grad)
+    for k in range(ndisp):
+        d = dmin + k
+        if d >= w:
+            break
+        color = cv2.min(cv2.transform(cv2.absdiff(cl[:, d:], cr[:, : w - d]), mix), tc)
+        grad = cv2.min(cv2.absdiff(gl[:, d:], gr[:, : w - d]), tg)
+        vol[:, d:, k] = cv2.scaleAdd(grad, a, color)
+    return vol
+
+
+def slot_cost(fl: np.ndarray, fr: np.ndarray, disp: np.ndarray, cfg: MatcherConfig) -> np.ndarray:
+    """Raw cost at per-pixel candidate disparities: disp (H, W, M) int -> (H, W, M) float32."""
+    h, w = fl.shape[1:]
+    xr = np.arange(w, dtype=np.int64)[None, :, None] - disp
+    outside = xr < 0
+    np.clip(xr, 0, w - 1, out=xr)
+    flat = (np.arange(h, dtype=np.int64)[:, None, None] * w + xr).ravel()
+    frg = np.take(fr.reshape(4, -1), flat, axis=1).reshape((4,) + disp.shape)
+    cost = _pixel_cost(fl[:, :, :, None], frg, cfg)
+    cost[outside] = _border_cost(cfg)
+    return cost
+
+
+# --------------------------------------------------------------------------- aggregation
+
+
+def _box(a: np.ndarray, r: int) -> np.ndarray:
+    """Mean over a (2r+1)^2 window of each channel of (H, W[, C]) float32 (OpenCV; C chunked)."""
+    k = (2 * r + 1, 2 * r + 1)
+    if a.ndim == 2 or a.shape[2] <= 512:
+        return cv2.boxFilter(a, -1, k, borderType=cv2.BORDER_REFLECT)
+    return np.concatenate(
+        [cv2.boxFilter(np.ascontiguousarray(a[:, :, i : i + 512]), -1, k, borderType=cv2.BORDER_REFLECT)
+         for i in range(0, a.shape[2], 512)], axis=2)
+
+
+class GuidedFilter:
+    """Colour-guided filter (He, Sun, Tang 2010) applied to many channels at once.
+
+    guide : (H, W, 3) float32 colour image scaled to 0..1; radius [px]; eps regulariser.
+    ``filter(p)`` smooths each channel of p (H, W, C) with the edge-aware kernel
+    ``W_ij = 1/|w|^2 sum_k (1 + (I_i - mu_k)^T (Sigma_k + eps U)^-1 (I_j - mu_k))``: the
+    colour-similarity support weight, evaluated with box filters only.
+    """
+
+    def __init__(self, guide: np.ndarray, radius: int, eps: float) -> None:
+        self.r = int(radius)
+        g = np.ascontiguousarray(guide, dtype=np.float32)
+        self.guide = g
+        mean = _box(g, self.r)
+        self.mean = mean
+        # covariance entries rr, rg, rb, gg, gb, bb (+ eps on the diagonal)
+        prods = np.stack([g[..., 0] * g[..., 0], g[..., 0] * g[..., 1], g[..., 0] * g[..., 2],
+                          g[..., 1] * g[..., 1], g[..., 1] * g[..., 2], g[..., 2] * g[..., 2]], axis=2)
+        m = _box(prods, self.r)
+        rr = m[..., 0] - mean[..., 0] ** 2 + eps
+        rg = m[..., 1] - mean[..., 0] * mean[..., 1]
+        rb = m[..., 2] - mean[..., 0] * mean[..., 2]
+        gg = m[..., 3] - mean[..., 1] ** 2 + eps
+        gb = m[..., 4] - mean[..., 1] * mean[..., 2]
+        bb = m[..., 5] - mean[..., 2] ** 2 + eps
+        # symmetric 3x3 inverse via the adjugate
+        i_rr = gg * bb - gb * gb
+        i_rg = gb * rb - rg * bb
+        i_rb = rg * gb - gg * rb
+        i_gg = rr * bb - rb * rb
+        i_gb = rb * rg - rr * gb
+        i_bb = rr * gg - rg * rg
+        det = rr * i_rr + rg * i_rg + rb * i_rb
+        inv = np.stack([i_rr, i_rg, i_rb, i_rg, i_gg, i_gb, i_rb, i_gb, i_bb], axis=2) / det[..., None]
+        self.inv = inv.reshape(g.shape[:2] + (3, 3)).astype(np.float32)
+
+    def filter(self, p: np.ndarray) -> np.ndarray:
+        """p : (H, W, C) float32 -> (H, W, C) float32, each channel guided-filtered."""
+        r, g, mu = self.r, self.guide, self.mean
+        mean_p = _box(p, r)
+        cov = [_box(g[..., c : c + 1] * p, r) - mu[..., c : c + 1] * mean_p for c in range(3)]
+        inv = self.inv
+        a = [inv[..., c, 0:1] * cov[0] + inv[..., c, 1:2] * cov[1] + inv[..., c, 2:3] * cov[2]
+             for c in range(3)]
+        b = mean_p - a[0] * mu[..., 0:1] - a[1] * mu[..., 1:2] - a[2] * mu[..., 2:3]
+        q = _box(b, r)
+        for c in range(3):
+            q += _box(a[c], r) * g[..., c : c + 1]
+        return q
+
+
+def _recursive_pass(vol: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """Two-sided first-order recursion along axis 0 of vol (N, M, C), in place.
+
+    ``a[i]`` (N, M) is the weight linking sample i-1 and i. Returns
+    ``out[i] = sum_j (prod of a between i and j) vol[j]`` (the centre counted once): the
+    causal sweep goes into a copy, the anti-causal one runs in ``vol`` itself.
+    """
+    n = vol.shape[0]
+    out = vol.copy()
+    tmp = np.empty(vol.shape[1:], np.float32)
+    for i in range(1, n):
+        np.multiply(out[i - 1], a[i], out=tmp)
+        out[i] += tmp
+    for i in range(n - 2, -1, -1):
+        np.multiply(vol[i + 1], a[i + 1], out=tmp)
+        vol[i] += tmp  # vol[i] becomes the anti-causal sum S[i]
+        out[i] += tmp
+    return out
+
+
+class RecursiveFilter:
+    """Separable edge-aware recursive aggregation (Yang, "Recursive bilateral filtering", 2012).
+
+    Along a scanline the support weight of q seen from p is the product of the links
+    ``lambda * exp(-|c_i - c_{i-1}|_inf / gamma_c)`` between them, ``lambda = exp(-1/gamma_p)``:
+    the colour-similarity times spatial-proximity weight of the ASW method, measured along
+    the path (so it also stops at an edge that a far pixel's colour would hide). A horizontal
+    then a vertical two-sided sweep, each normalised by the same sweep of a ones image, cost
+    O(N D) with a Python loop over columns and rows only.
+    """
+
+    def __init__(self, ycc: np.ndarray, gamma_c: float, gamma_p: float) -> None:
+        lam = math.exp(-1.0 / gamma_p)
+        inv = np.float32(1.0 / gamma_c)
+        h, w = ycc.shape[:2]
+        ah = np.zeros((h, w), np.float32)
+        ah[:, 1:] = np.abs(ycc[:, 1:] - ycc[:, :-1]).max(axis=2)
+        av = np.zeros((h, w), np.float32)
+        av[1:] = np.abs(ycc[1:] - ycc[:-1]).max(axis=2)
+        self.ah_t = np.ascontiguousarray((lam * np.exp(-ah * inv)).T)[:, :, None]  # (W, H, 1)
+        self.av = (lam * np.exp(-av * inv)).astype(np.float32)[:, :, None]  # (H, W, 1)
+        self.norm_h = _recursive_pass(np.ones((w, h, 1), np.float32), self.ah_t)
+        self.norm_v = _recursive_pass(np.ones((h, w, 1), np.float32), self.av)
+
+    def filter(self, vol: np.ndarray) -> np.ndarray:
+        """vol : (H, W, C) float32 (consumed) -> (H, W, C) float32 aggregated.
+
+        The vertical sweep runs first on the (H, W, C) layout, the horizontal one on a
+        (W, H, C) copy; the result is returned as a transposed view of that copy.
+        """
+        v = _recursive_pass(vol, self.av)
+        v /= self.norm_v
+        t = np.ascontiguousarray(v.transpose(1, 0, 2))
+        del v
+        t = _recursive_pass(t, self.ah_t)
+        t /= self.norm_h
+        return t.transpose(1, 0, 2)
+
+
+def aggregate_exact(vol: np.ndarray, ycc_l: np.ndarray, ycc_r: np.ndarray, dmin: int,
+                    cfg: MatcherConfig) -> np.ndarray:
+    """Yoon-Kweon adaptive support-weight aggregation of a full cost volume.
+
+    vol : (H, W, D) raw costs for disparities dmin..dmin+D-1; ycc_l, ycc_r : (H, W, 3).
+    The weight of neighbour q of p is ``exp(-(|c_p - c_q|_2 / gamma_c + |p - q|_2 / gamma_p))``
+    in the left image times the same in the right image at the matched positions.
+    Loops over the window's offsets; vectorised over pixels and disparities.
+    """
+    h, w, nd = vol.shape
+    half = cfg.window // 2
+    # right-image colours as seen from left pixel (y, x) at disparity index k: x - dmin - k
+    pad_r = np.pad(ycc_r, ((half, half), (half + dmin + nd - 1, half), (0, 0)), mode="edge")
+    pad_l = np.pad(ycc_l, ((half, half), (half, half), (0, 0)), mode="edge")
+    pad_v = np.pad(vol, ((half, half), (half, half), (0, 0)), mode="edge")
+    # for each k: the right image shifted by dmin + k, (H + 2h, W + 2h, 3)
+    xoff = dmin + nd - 1
+    right_at = np.stack([pad_r[:, xoff - dmin - k : xoff - dmin - k + w + 2 * half] for k in range(nd)],
+                        axis=2)  # (H+2h, W+2h, D, 3)
+    centre_r = right_at[half : half + h, half : half + w]  # (H, W, D, 3)
+    centre_l = ycc_l
+    inv_gc = np.float32(1.0 / cfg.gamma_c)
+    num = np.zeros((h, w, nd), np.float32)
+    den = np.zeros((h, w, nd), np.float32)
+    for dy in range(-half, half + 1):
+        for dx in range(-half, half + 1):
+            sp = math.exp(-math.hypot(dy, dx) / cfg.gamma_p)
+            ql = pad_l[half + dy : half + dy + h, half + dx : half + dx + w]
+            wl = np.exp(-np.sqrt(((ql - centre_l) ** 2).sum(axis=2)) * inv_gc) * np.float32(sp * sp)
+            qr = right_at[half + dy : half + dy + h, half + dx : half + dx + w]
+            wr = np.exp(-np.sqrt(((qr - centre_r) ** 2).sum(axis=3)) * inv_gc)
+            wgt = wr * wl[..., None]
+            num += wgt * pad_v[half + dy : half + dy + h, half + dx : half + dx + w]
+            den += wgt
+    return num / den
+
+
+# --------------------------------------------------------------------------- search
+
+
+@dataclass
+class _Level:
+    """Per-level search state: candidate disparities and their aggregated costs."""
+
+    disp: np.ndarray  # (H, W, M) int32 disparities of the slots
+    cost: np.ndarray  # (H, W, M) float32 aggregated costs (pruned slots = _BIG)
+
+
+def _guide01(rgb: np.ndarray) -> np.ndarray:
+    return rgb.astype(np.float32) * np.float32(1.0 / 255.0)
+
+
+def _aggregator(rgb: np.ndarray, cfg: MatcherConfig) -> GuidedFilter | RecursiveFilter:
+    if cfg.aggregation == "recursive":
+        return RecursiveFilter(rgb_to_ycc(rgb), cfg.recursive_gamma_c, cfg.recursive_gamma_p)
+    return GuidedFilter(_guide01(rgb), cfg.radius, cfg.eps)
+
+
+def _search_full(rgb_l: np.ndarray, rgb_r: np.ndarray, dmin: int, ndisp: int,
+                 cfg: MatcherConfig) -> _Level:
+    fl, fr = _features(rgb_l, cfg.chroma_weight), _features(rgb_r, cfg.chroma_weight)
+    vol = cost_volume(fl, fr, dmin, ndisp, cfg)
+    if cfg.aggregation == "exact":
+        agg = aggregate_exact(vol, rgb_to_ycc(rgb_l), rgb_to_ycc(rgb_r), dmin, cfg)
+    else:
+        agg = _aggregator(rgb_l, cfg).filter(vol)
+    h, w = agg.shape[:2]
+    disp = np.broadcast_to((dmin + np.arange(ndisp, dtype=np.int32))[None, None, :], (h, w, ndisp))
+    # a disparity whose match leaves the right image is impossible, not merely expensive
+    for k in range(ndisp):
+        agg[:, : min(dmin + k, w), k] = _BIG
+    return _Level(disp=disp, cost=agg)
+
+
+def _top_candidates(level: _Level, k: int, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """Winner and up to k-1 runners-up per pixel (distinct, non-adjacent disparities).
+
+    Returns cand (H, W, k) int32 and alive (H, W, k) bool: a runner-up stays alive only if
+    its cost is within (1 + margin) of the winner's (winner-update pruning).
+    """
+    cost = level.cost.copy()
+    disp = level.disp
+    h, w, _ = cost.shape
+    cands = np.zeros((h, w, k), np.int32)
+    alive = np.zeros((h, w, k), bool)
+    best_cost = None
+    for i in range(k):
+        j = np.argmin(cost, axis=2)
+        c = np.take_along_axis(cost, j[..., None], axis=2)[..., 0]
+        d = np.take_along_axis(disp, j[..., None], axis=2)[..., 0]
+        cands[..., i] = d
+        if i == 0:
+            best_cost = c
+            alive[..., 0] = True
+        else:
+            alive[..., i] = (c < _BIG) & (c <= best_cost * np.float32(1 + margin) + np.float32(1e-6))
+        # suppress this candidate and its immediate neighbours for the next round
+        cost = np.where(np.abs(disp - d[..., None]) <= 1, _BIG, cost)
+    return cands, alive
+
+
+def _upsample_nearest(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    h, w = shape
+    ys = np.minimum(np.arange(h) // 2, a.shape[0] - 1)
+    xs = np.minimum(np.arange(w) // 2, a.shape[1] - 1)
+    return a[ys][:, xs]
+
+
+def _search_refine(rgb_l: np.ndarray, rgb_r: np.ndarray, coarse: _Level, dmin: int, dmax: int,
+                   cfg: MatcherConfig) -> _Level:
+    """Test 2 d +- refine_radius around each surviving coarse candidate at this level."""
+    h, w = rgb_l.shape[:2]
+    cands, alive = _top_candidates(coarse, cfg.candidates, cfg.prune_margin)
+    cands = _upsample_nearest(cands, (h, w))
+    alive = _upsample_nearest(alive, (h, w))
+    offs = np.arange(-cfg.refine_radius, cfg.refine_radius + 1, dtype=np.int32)
+    disp = (2 * cands[..., :, None] + offs).reshape(h, w, -1)
+    alive = np.repeat(alive, offs.size, axis=2)
+    out_of_range = (disp < dmin) | (disp > dmax)
+    disp = np.clip(disp, dmin, dmax)
+    fl, fr = _features(rgb_l, cfg.chroma_weight), _features(rgb_r, cfg.chroma_weight)
+    raw = slot_cost(fl, fr, disp, cfg)
+    agg = _aggregator(rgb_l, cfg).filter(raw)
+    xs = np.arange(w)[None, :, None]
+    dead = ~alive | out_of_range | (xs - disp < 0)
+    return _Level(disp=disp, cost=np.where(dead, _BIG, agg).astype(np.float32, copy=False))
+
+
+def _pyramid(rgb: np.ndarray, levels: int) -> list[np.ndarray]:
+    pyr = [rgb]
+    for _ in range(levels):
+        prev = pyr[-1]
+        size = ((prev.shape[1] + 1) // 2, (prev.shape[0] + 1) // 2)
+        pyr.append(cv2.resize(prev, size, interpolation=cv2.INTER_AREA))
+    return pyr
+
+
+def _search(rgb_l: np.ndarray, rgb_r: np.ndarray, cfg: MatcherConfig) -> _Level:
+    """Aggregated costs of the candidates left after the (multilevel) search."""
+    levels = cfg.levels if cfg.aggregation != "exact" else 0
+    # never go so coarse that the range collapses or the image gets tiny
+    while levels > 0 and (cfg.num_disparities >> levels < 4 or min(rgb_l.shape[:2]) >> levels < 16):
+        levels -= 1
+    pyr_l, pyr_r = _pyramid(rgb_l, levels), _pyramid(rgb_r, levels)
+    s = 2**levels
+    c_min = cfg.min_disparity // s
+    c_max = -(-cfg.max_disparity // s)
+    coarse_cfg = cfg if levels == 0 else replace(cfg, radius=max(2, cfg.radius // s))
+    level = _search_full(pyr_l[levels], pyr_r[levels], c_min, c_max - c_min + 1, coarse_cfg)
+    for lv in range(levels - 1, -1, -1):
+        sc = 2**lv
+        lcfg = replace(cfg, radius=max(2, cfg.radius // sc))
+        lo = cfg.min_disparity // sc
+        hi = -(-cfg.max_disparity // sc)
+        level = _search_refine(pyr_l[lv], pyr_r[lv], level, lo, hi, lcfg)
+    return level
+
+
+def _wta(level: _Level, cfg: MatcherConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Winner-takes-all with sub-pixel refinement and the uniqueness test.
+
+    Returns disparity (H, W) float32, winner cost (H, W) and a bool mask of uniqueness failures.
+    """
+    j = np.argmin(level.cost, axis=2)[..., None]
+    c0 = np.take_along_axis(level.cost, j, axis=2)[..., 0]
+    d0 = np.take_along_axis(level.disp, j, axis=2)[..., 0]
+    disp = d0.astype(np.float32)
+    dist = np.abs(level.disp - d0[..., None])
+    not_unique = np.zeros(d0.shape, bool)
+    if cfg.uniqueness > 0:
+        second = np.where(dist > 1, level.cost, _BIG).min(axis=2)
+        not_unique = (second < _BIG) & (c0 > second * np.float32(1 - cfg.uniqueness))
+    if cfg.subpixel:
+        m = level.cost.shape[2]
+        jm, jp = np.maximum(j - 1, 0), np.minimum(j + 1, m - 1)
+        cm = np.take_along_axis(level.cost, jm, axis=2)[..., 0]
+        cp = np.take_along_axis(level.cost, jp, axis=2)[..., 0]
+        # neighbouring slots hold d0 -+ 1 in a full volume and inside a candidate's group
+        ok = ((np.take_along_axis(level.disp, jm, axis=2)[..., 0] == d0 - 1)
+              & (np.take_along_axis(level.disp, jp, axis=2)[..., 0] == d0 + 1)
+              & (cm < _BIG) & (cp < _BIG))
+        if cfg.subpixel_fit == "equiangular":
+            # a V through the three costs: matches the L1-like shape of truncated AD costs and
+            # has less pull toward integers ("pixel locking") than the parabola
+            denom = 2 * (np.maximum(cm, cp) - c0)
+        else:
+            denom = 2 * (cm - 2 * c0 + cp)
+        ok &= denom > 1e-9
+        delta = np.where(ok, (cm - cp) / np.where(ok, denom, 1), 0).astype(np.float32)
+        disp = disp + np.clip(delta, -0.5, 0.5)
+    return disp, c0, not_unique
+
+
+# --------------------------------------------------------------------------- constraints
+
+
+def _photo_chroma_fail(rgb_l: np.ndarray, rgb_r: np.ndarray, disp: np.ndarray,
+                       cfg: MatcherConfig) -> np.ndarray:
+    """Matched pixels whose luma (photometric) or chroma (chromatic) differ too much."""
+    if cfg.photometric_threshold <= 0 and cfg.chromatic_threshold <= 0:
+        return np.zeros(disp.shape, bool)
+    h, w = disp.shape
+    yl, yr = rgb_to_ycc(rgb_l), rgb_to_ycc(rgb_r)  # (H, W, 3) Y, Cb, Cr
+    # compare small neighbourhood means: single pixels alias at edges
+    yl, yr = cv2.blur(yl, (3, 3)), cv2.blur(yr, (3, 3))
+    xr = np.clip(np.rint(np.arange(w)[None, :] - disp).astype(np.int64), 0, w - 1)
+    m = yr[np.arange(h)[:, None], xr]
+    bad = np.zeros(disp.shape, bool)
+    if cfg.photometric_threshold > 0:
+        bad |= np.abs(yl[..., 0] - m[..., 0]) > cfg.photometric_threshold
+    if cfg.chromatic_threshold > 0:
+        bad |= np.hypot(yl[..., 1] - m[..., 1], yl[..., 2] - m[..., 2]) > cfg.chromatic_threshold
+    return bad
+
+
+def ordering_violations(disp: np.ndarray, cost: np.ndarray, span: int) -> np.ndarray:
+    """Pixels of crossing match pairs on a scanline (the ordering constraint).
+
+    Left pixels x1 < x2 (within ``span``) cross when x1 - d1 > x2 - d2 + 1; of each crossing
+    pair the one with the larger aggregated cost is flagged. disp, cost : (H, W).
+    """
+    h, w = disp.shape
+    m = np.arange(w, dtype=np.float32)[None, :] - disp
+    bad = np.zeros(disp.shape, bool)
+    for j in range(1, min(span, w - 1) + 1):
+        cross = m[:, :-j] > m[:, j:] + 1.0  # pixel x crosses pixel x + j
+        worse_left = cost[:, :-j] > cost[:, j:]
+        bad[:, :-j] |= cross & worse_left
+        bad[:, j:] |= cross & ~worse_left
+    return bad
+
+
+def lr_consistency(disp_l: np.ndarray, disp_r: np.ndarray, tolerance: float) -> np.ndarray:
+    """Bool (H, W): left pixels whose right-view disparity disagrees (occluded)."""
+    h, w = disp_l.shape
+    xr = np.rint(np.arange(w)[None, :] - disp_l).astype(np.int64)
+    inside = (xr >= 0) & (xr < w)
+    back = disp_r[np.arange(h)[:, None], np.clip(xr, 0, w - 1)]
+    return ~inside | ~(np.abs(disp_l - back) <= tolerance)
+
+
+def fill_invalid(disp: np.ndarray, invalid: np.ndarray) -> np.ndarray:
+    """Fill each invalid run with the smaller (background) of its valid neighbours on the row.
+
+    Runs touching the border take the one neighbour they have; rows with no valid pixel stay
+    NaN. Vectorised with running max / min of valid indices.
+    """
+    h, w = disp.shape
+    d = np.where(invalid, np.nan, disp).astype(np.float32)
+    idx = np.where(~invalid, np.arange(w)[None, :], -1)
+    left_idx = np.maximum.accumulate(idx, axis=1)
+    idx_r = np.where(~invalid, np.arange(w)[None, :], w)
+    right_idx = np.minimum.accumulate(idx_r[:, ::-1], axis=1)[:, ::-1]
+    rows = np.arange(h)[:, None]
+    left_val = np.where(left_idx >= 0, d[rows, np.clip(left_idx, 0, w - 1)], np.nan)
+    right_val = np.where(right_idx < w, d[rows, np.clip(right_idx, 0, w - 1)], np.nan)
+    filled = np.fmin(left_val, right_val)
+    return np.where(invalid, filled, d).astype(np.float32)
+
+
+# --------------------------------------------------------------------------- front ends
+
+
+def _right_from_left(level: _Level) -> np.ndarray:
+    """Right-view WTA disparity read off a full left cost volume: C_R(x, d) = C_L(x + d, d)."""
+    cost, disp = level.cost, level.disp
+    h, w, nd = cost.shape
+    best = np.full((h, w), _BIG, np.float32)
+    arg = np.zeros((h, w), np.float32)
+    for k in range(nd):  # running minimum: no (H, W, D) temporary
+        d = int(disp[0, 0, k])
+        if d >= w:
+            break
+        c = cost[:, d:, k]
+        b = best[:, : w - d]
+        better = np.less(c, b)
+        np.copyto(b, c, where=better)
+        np.copyto(arg[:, : w - d], np.float32(d), where=better)
+    return arg
+
+
+def _sgbm(rgb_l: np.ndarray, rgb_r: np.ndarray, cfg: MatcherConfig) -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV SGBM with the parameters of OpenCV's stereo_match sample; NaN = no estimate."""
+    nd = int(math.ceil(cfg.num_disparities / 16.0) * 16)
+    bs = cfg.sgbm_block_size
+    mode = {"hh": cv2.STEREO_SGBM_MODE_HH, "sgbm": cv2.STEREO_SGBM_MODE_SGBM,
+            "3way": cv2.STEREO_SGBM_MODE_SGBM_3WAY}[cfg.sgbm_mode]
+    sgbm = cv2.StereoSGBM_create(
+        minDisparity=cfg.min_disparity, numDisparities=nd, blockSize=bs,
+        P1=8 * 3 * bs * bs, P2=32 * 3 * bs * bs, disp12MaxDiff=1, preFilterCap=63,
+        uniquenessRatio=10, speckleWindowSize=100, speckleRange=32, mode=mode)
+    bgr_l = cv2.cvtColor(rgb_l, cv2.COLOR_RGB2BGR)
+    bgr_r = cv2.cvtColor(rgb_r, cv2.COLOR_RGB2BGR)
+    raw = sgbm.compute(bgr_l, bgr_r).astype(np.float32) / 16.0
+    invalid = raw < cfg.min_disparity
+    return np.where(invalid, np.nan, raw).astype(np.float32), invalid
+
+
+def compute_disparity(left: np.ndarray, right: np.ndarray,
+                      config: MatcherConfig | None = None) -> StereoResult:
+    """Disparity of a rectified pair, left view.
+
+    Parameters
+    ----------
+    left, right : (H, W, 3) uint8 RGB (or (H, W) uint8 grey) rectified images, same size.
+    config : MatcherConfig, defaults to ``MatcherConfig()``.
+
+    Returns
+    -------
+    StereoResult with disparity (H, W) float32 [px] in ``min_disparity .. max_disparity``.
+    """
+    cfg = config or MatcherConfig()
+    rgb_l, rgb_r = check_pair(left, right)
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    h, w = rgb_l.shape[:2]
+    labels = np.zeros((h, w), np.uint8)
+    if cfg.method == "sgbm":
+        raw, invalid = _sgbm(rgb_l, rgb_r, cfg)
+        labels[invalid] = OCCLUDED
+        timings["match"] = (time.perf_counter() - t0) * 1e3
+    else:
+        level = _search(rgb_l, rgb_r, cfg)
+        full_volume = level.disp.strides[:2] == (0, 0)  # broadcast arange: a full search
+        disp, cost, not_unique = _wta(level, cfg)
+        timings["match_left"] = (time.perf_counter() - t0) * 1e3
+        xs = np.arange(w)[None, :]
+        out_of_view = xs - np.rint(disp) < 0
+        mismatched = not_unique | _photo_chroma_fail(rgb_l, rgb_r, disp, cfg)
+        if cfg.ordering:
+            mismatched |= ordering_violations(disp, cost, cfg.ordering_span)
+        occluded = np.zeros((h, w), bool)
+        if cfg.lr_check:
+            t1 = time.perf_counter()
+            if cfg.lr_mode == "shift" and full_volume:
+                disp_r = _right_from_left(level)
+            else:
+                # the right-reference disparity: the same pipeline on the mirrored pair
+                mirrored = _search(np.ascontiguousarray(rgb_r[:, ::-1]),
+                                   np.ascontiguousarray(rgb_l[:, ::-1]), cfg)
+                disp_r = _wta(mirrored, cfg)[0][:, ::-1]
+            occluded = lr_consistency(disp, disp_r, cfg.lr_tolerance)
+            timings["match_right"] = (time.perf_counter() - t1) * 1e3
+        labels[mismatched] = MISMATCHED
+        labels[occluded] = OCCLUDED
+        labels[out_of_view] = OUT_OF_VIEW
+        raw = np.where(labels == VALID, disp, np.nan).astype(np.float32)
+    t2 = time.perf_counter()
+    invalid = labels != VALID
+    out = raw
+    if cfg.fill_occlusions and invalid.any():
+        out = fill_invalid(raw, invalid)
+        if cfg.median_size:
+            # the line fill leaves streaks; a median over the filled pixels only removes them
+            # (on Middlebury it scores as well as a colour-weighted median, at 1/50 the cost)
+            finite = np.isfinite(out)
+            med = cv2.medianBlur(np.where(finite, out, 0).astype(np.float32), cfg.median_size)
+            out = np.where(invalid & finite, med, out)
+    timings["postprocess"] = (time.perf_counter() - t2) * 1e3
+    timings["total"] = (time.perf_counter() - t0) * 1e3
+    return StereoResult(disparity=out.astype(np.float32), raw=raw, labels=labels, timings_ms=timings)
