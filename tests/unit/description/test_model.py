@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import ast
 import importlib.util
+import json
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -257,3 +258,30 @@ def test_core_imports_no_middleware_or_pybullet():
         names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
         names |= {n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
         assert not any(n.startswith(("rclpy", "pybullet")) or n.endswith("_msgs") for n in names)
+
+
+# ---- ntuhr describe ------------------------------------------------------------------------
+def test_describe_reproduces_table5(capsys):
+    from ntuhr_bringup.cli import main
+
+    assert main(["describe", "--json"]) == 0
+    models = {m["name"]: m for m in json.loads(capsys.readouterr().out)["models"]}
+    for name, (dof, height, mass) in TABLE5.items():
+        assert models[name]["dof"] == dof
+        assert models[name]["height_m"] == pytest.approx(height, abs=0.005)
+        assert models[name]["mass_kg"] == pytest.approx(mass, abs=0.005)
+    assert models["ntuhr2"]["dof_per_part"] == {"legs": 12, "arms": 8, "waist": 2, "neck": 2}
+    assert main(["describe"]) == 0
+    text = capsys.readouterr().out
+    assert "NTUHR-I " in text and "NTUHR-II" in text and "450 mm" in text and "1.80 kg" in text
+
+
+def test_describe_urdf_prints_the_installed_path_last(capsys):
+    from ntuhr_bringup.cli import main
+
+    assert main(["describe", "--urdf", "ntuhr2"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert Path(lines[-1]) == urdf_path("ntuhr2") and Path(lines[-1]).is_file()
+    assert any(line.startswith("l_knee") for line in lines)
+    assert main(["describe", "--urdf", "ntuhr9"]) == 2
+    assert "no URDF named 'ntuhr9'" in capsys.readouterr().err
