@@ -25,6 +25,8 @@ API (stable)
     cameras (TinyRenderer, no shadows); ``sim.render_depth("left")`` metric depth [m];
     ``sim.camera_info() -> CameraInfo`` (the intrinsics and the stereo projection matrices).
 ``sim.scale_link_mass(link, factor)`` model errors for robustness tests; ``sim.close()``.
+``sim.set_kinematic_state(base_pose, q)`` pose the robot without physics (render mirrors);
+    ``matrix_to_quaternion`` / ``quaternion_to_matrix`` PyBullet quaternion helpers.
 
 Control: PyBullet's position motor applies, per physics step, a force
 ``kp * (q* - q) / dt-like + kd * (0 - dq)`` clipped to the joint effort. ``positionGain`` is
@@ -202,7 +204,8 @@ class SimState:
         return {n: float(v) for n, v in zip(self.joint_names, self.q, strict=True)}
 
 
-def _quat_to_matrix(q: Sequence[float]) -> np.ndarray:
+def quaternion_to_matrix(q: Sequence[float]) -> np.ndarray:
+    """(3, 3) rotation of a PyBullet quaternion (x, y, z, w)."""
     x, y, z, w = q
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
@@ -211,7 +214,8 @@ def _quat_to_matrix(q: Sequence[float]) -> np.ndarray:
     ])
 
 
-def _matrix_to_quat(R: np.ndarray) -> list[float]:
+def matrix_to_quaternion(R: np.ndarray) -> list[float]:
+    """PyBullet quaternion [x, y, z, w] of a (3, 3) rotation."""
     tr = R[0, 0] + R[1, 1] + R[2, 2]
     if tr > 0:
         s = math.sqrt(tr + 1.0) * 2
@@ -226,6 +230,10 @@ def _matrix_to_quat(R: np.ndarray) -> list[float]:
         s = math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1]) * 2
         w, x, y, z = (R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s
     return [float(x), float(y), float(z), float(w)]
+
+
+_quat_to_matrix = quaternion_to_matrix  # old private names, kept for existing callers
+_matrix_to_quat = matrix_to_quaternion
 
 
 class Simulation:
@@ -406,12 +414,35 @@ class Simulation:
         zmin = min(float((F[m.leg(s).sole_link] @ corners.T)[2].min()) for s in SIDES)
         base[2, 3] = -zmin + clearance_m
         pb.resetBasePositionAndOrientation(self.robot, base[:3, 3].tolist(),
-                                           _matrix_to_quat(base[:3, :3]), physicsClientId=cid)
+                                           matrix_to_quaternion(base[:3, :3]), physicsClientId=cid)
         pb.resetBaseVelocity(self.robot, [0, 0, 0], [0, 0, 0], physicsClientId=cid)
         for n, i in zip(self.joint_names, self._jidx, strict=True):
             pb.resetJointState(self.robot, i, float(qv[m.index[n]]), 0.0, physicsClientId=cid)
         self._targets = qv.copy()
         self._apply()
+
+    def set_kinematic_state(self, base_pose: np.ndarray, q: np.ndarray | Mapping[str, float]) -> None:
+        """Put the robot at ``base_pose`` (4, 4) with joints ``q``, at rest, without touching
+        the motor targets: for a render-only mirror of another simulation (a second process
+        that draws the stereo pair while the first one runs the physics)."""
+        T = np.asarray(base_pose, dtype=float)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise ValueError(f"base pose must be a finite (4, 4) transform, got shape {T.shape}")
+        qv = self.model.q_vector(q)
+        if not np.all(np.isfinite(qv)):
+            raise ValueError("joint positions are not finite")
+        pb, cid = self.pb, self.client
+        pb.resetBasePositionAndOrientation(self.robot, T[:3, 3].tolist(),
+                                           matrix_to_quaternion(T[:3, :3]), physicsClientId=cid)
+        for i, v in zip(self._jidx, qv.tolist(), strict=True):
+            pb.resetJointState(self.robot, i, v, 0.0, physicsClientId=cid)
+
+    def joint_index(self, joint: str) -> int:
+        """PyBullet joint index of a movable joint."""
+        try:
+            return self._joint_index[joint]
+        except KeyError:
+            raise UnknownJoint(f"joint {joint!r} is not a movable joint of {self.model.name}") from None
 
     def standing_height(self, pelvis_drop_m: float = 0.0) -> float:
         """``base_link`` height [m] above the floor in the standing posture."""
@@ -488,7 +519,7 @@ class Simulation:
         """(4, 4) pose of ``base_link`` in the world."""
         pos, orn = self.pb.getBasePositionAndOrientation(self.robot, physicsClientId=self.client)
         # base_link's inertial frame is its link frame (zero inertial origin in our URDFs)
-        return transform(_quat_to_matrix(orn), pos)
+        return transform(quaternion_to_matrix(orn), pos)
 
     def link_pose(self, link: str) -> np.ndarray:
         """(4, 4) world pose of a link frame, as PyBullet has it."""
@@ -497,7 +528,7 @@ class Simulation:
             return self.base_pose()
         st = self.pb.getLinkState(self.robot, i, computeForwardKinematics=True,
                                   physicsClientId=self.client)
-        return transform(_quat_to_matrix(st[5]), st[4])
+        return transform(quaternion_to_matrix(st[5]), st[4])
 
     def joint_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(q, dq, torque), each (dof,) in ``joint_names`` order."""
@@ -527,7 +558,7 @@ class Simulation:
         lin, ang = pb.getBaseVelocity(self.robot, physicsClientId=cid)
         sts = pb.getLinkStates(self.robot, [self._soles[s] for s in SIDES],
                                computeForwardKinematics=True, physicsClientId=cid)
-        soles = {s: transform(_quat_to_matrix(st[5]), st[4]) for s, st in zip(SIDES, sts, strict=True)}
+        soles = {s: transform(quaternion_to_matrix(st[5]), st[4]) for s, st in zip(SIDES, sts, strict=True)}
         forces = self.sole_contacts()
         return SimState(
             time_s=self.time_s, base_pose=self.base_pose(), base_twist=np.array([*lin, *ang]),
@@ -586,7 +617,7 @@ class Simulation:
             raise SimulationError(f"{self.model.name} has no head cameras")
         sts = self.pb.getLinkStates(self.robot, list(self._cams), computeForwardKinematics=True,
                                     physicsClientId=self.client)
-        return tuple(transform(_quat_to_matrix(st[5]), st[4]) for st in sts)  # type: ignore[return-value]
+        return tuple(transform(quaternion_to_matrix(st[5]), st[4]) for st in sts)  # type: ignore[return-value]
 
     def _render(self, T: np.ndarray, depth: bool = False):
         pb, cc = self.pb, self.config.camera

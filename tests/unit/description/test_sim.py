@@ -220,3 +220,24 @@ def test_sim_imports_no_middleware():
         names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
         names |= {n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
         assert not any(n.startswith("rclpy") or n.endswith("_msgs") for n in names)
+
+
+def test_kinematic_mirror_renders_the_same_images():
+    """A second simulation posed with set_kinematic_state draws what the first one sees."""
+    rng_a, rng_b = np.random.default_rng(5), np.random.default_rng(5)
+    with Simulation(rng=rng_a) as a, Simulation(rng=rng_b) as b:
+        for sim in (a, b):
+            sim.add_box(Box((0.8, 0.1, 0.2), (0.2, 0.4, 0.4)))
+        a.reset_pose(pelvis_drop_m=0.02)
+        a.set_joint_targets({"neck_yaw": 0.3})
+        a.step(300)
+        st = a.state()
+        b.set_kinematic_state(st.base_pose, st.q)
+        assert np.allclose(b.base_pose(), st.base_pose, atol=1e-9)
+        la, ra = a.render_stereo()
+        lb, rb = b.render_stereo()
+        assert np.array_equal(la, lb) and np.array_equal(ra, rb)
+        with pytest.raises(ValueError, match="finite"):
+            b.set_kinematic_state(np.full((4, 4), np.nan), st.q)
+        with pytest.raises(UnknownJoint, match="'tail'"):
+            b.joint_index("tail")
