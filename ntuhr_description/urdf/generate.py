@@ -112,7 +112,7 @@ NTUHR2 = RobotSpec(
     neck_gap=0.012,
     head_box=(0.055, 0.090, 0.060),
     head_center=(-0.0025, 0.0, 0.018),
-    camera_xyz=(0.030, 0.030, 0.020),
+    camera_xyz=(0.030, 0.030, 0.030),
     masses={
         "pelvis": 0.20,
         "hip_yaw": 0.03,

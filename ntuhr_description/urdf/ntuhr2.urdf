@@ -717,7 +717,7 @@
   <joint name="left_camera_joint" type="fixed">
     <parent link="head" />
     <child link="left_camera_link" />
-    <origin xyz="0.03 0.03 0.02" rpy="0 0 0" />
+    <origin xyz="0.03 0.03 0.03" rpy="0 0 0" />
   </joint>
   <!-- REP 103 optical: z fwd, x right, y down -->
   <link name="left_camera_optical_frame">
@@ -743,7 +743,7 @@
   <joint name="right_camera_joint" type="fixed">
     <parent link="head" />
     <child link="right_camera_link" />
-    <origin xyz="0.03 -0.03 0.02" rpy="0 0 0" />
+    <origin xyz="0.03 -0.03 0.03" rpy="0 0 0" />
   </joint>
   <!-- REP 103 optical: z fwd, x right, y down -->
   <link name="right_camera_optical_frame">

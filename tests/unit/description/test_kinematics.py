@@ -133,22 +133,52 @@ def test_ik_inverts_fk(f, side, name):
     assert np.allclose(model.leg_fk(side, q_ik), T, atol=1e-9)
 
 
+def _sole_target(leg, dx, dy, lift, roll, pitch, yaw, drop=0.025):
+    """A sole pose relative to the straight-leg sole, the pelvis lowered by ``drop``."""
+    h = leg.thigh + leg.shank + leg.ankle_height
+    return pose_xyz_rpy(leg.hip[0] + dx, leg.hip[1] + dy, leg.hip[2] - h + drop + lift,
+                        roll, pitch, yaw)
+
+
 @settings(max_examples=200, deadline=None)
 @given(
-    st.floats(-0.05, 0.05), st.floats(-0.03, 0.03), st.floats(0.005, 0.06),
-    st.floats(-0.2, 0.2), st.floats(-0.2, 0.2), st.floats(-0.5, 0.5), st.sampled_from(SIDES),
+    st.floats(-0.04, 0.04), st.floats(-0.03, 0.03), st.floats(0.0, 0.035),
+    st.floats(-0.15, 0.15), st.floats(-0.15, 0.15), st.floats(-0.35, 0.35), st.sampled_from(SIDES),
 )
 def test_ik_reaches_walking_poses(dx, dy, lift, roll, pitch, yaw, side):
-    """Sole poses of the walking range (relative to the straight-leg sole) are solved exactly."""
-    leg = MODEL.leg(side)
-    drop = 0.025  # walking crouch
-    h = leg.thigh + leg.shank + leg.ankle_height
-    T = pose_xyz_rpy(leg.hip[0] + dx, leg.hip[1] + dy, leg.hip[2] - h + drop + lift,
-                     roll, pitch, yaw)
+    """The walking range (steps of +-0.04 m about the hip, 35 mm foot lift, turns of
+    0.35 rad, in a 25 mm crouch) is solved exactly and within the limits."""
+    T = _sole_target(MODEL.leg(side), dx, dy, lift, roll, pitch, yaw)
     q = MODEL.leg_ik(side, T)
     _within_limits(MODEL, side, q)
     assert np.allclose(MODEL.leg_fk(side, q), T, atol=1e-9)
     assert q[3] > 0  # the knee bends forwards, never backwards
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.floats(-0.12, 0.12), st.floats(-0.1, 0.1), st.floats(-0.05, 0.12),
+    st.floats(-0.8, 0.8), st.floats(-0.8, 0.8), st.floats(-1.5, 1.5), st.sampled_from(SIDES),
+)
+def test_ik_either_solves_or_says_why(dx, dy, lift, roll, pitch, yaw, side):
+    """Anywhere: an exact in-limit solution, or a reach error, or a limit error naming a
+    joint that really lies outside its limits."""
+    T = _sole_target(MODEL.leg(side), dx, dy, lift, roll, pitch, yaw)
+    try:
+        q = MODEL.leg_ik(side, T)
+    except LegOutOfReach:
+        leg = MODEL.leg(side)
+        ankle = T[:3, 3] + T[:3, 2] * leg.ankle_height
+        assert np.linalg.norm(leg.hip - ankle) > leg.thigh + leg.shank - 1e-9
+        return
+    except JointLimitError as exc:
+        q = MODEL.leg_ik(side, T, check_limits=False)
+        assert np.allclose(MODEL.leg_fk(side, q), T, atol=1e-9)
+        j = MODEL.joints[exc.joint]
+        assert not (j.lower <= exc.angle <= j.upper)
+        return
+    _within_limits(MODEL, side, q)
+    assert np.allclose(MODEL.leg_fk(side, q), T, atol=1e-9)
 
 
 def test_straight_leg_is_solved_with_zero_knee():

@@ -204,9 +204,9 @@ def test_head_cameras_look_down_at_the_floor_when_standing():
     with Simulation() as sim:
         sim.reset_pose()
         T = sim.camera_poses()[0]
-        # camera x axis tilted 25 deg below the horizon, camera ~0.41-0.42 m up
+        # camera x axis tilted 25 deg below the horizon, camera ~0.42 m up
         assert np.degrees(np.arcsin(-T[2, 0])) == pytest.approx(25.0, abs=0.1)
-        assert T[2, 3] == pytest.approx(0.415, abs=0.01)
+        assert T[2, 3] == pytest.approx(0.42, abs=0.006)
         depth = sim.render_depth("left")
     # the image centre ray meets the floor at height / sin(25 deg) along the optical axis
     expected = T[2, 3] / np.sin(np.radians(25.0))
