@@ -86,7 +86,22 @@ class GridGraph:
         node = self.node_of[r * w + c]
         if node < 0:
             raise ValueError(f"goal cell {goal_cell} is not free")
-        dist = csgraph.dijkstra(self.matrix, directed=True, indices=int(node))
+        return self._field([int(node)])
+
+    def navigation_function_from(self, cells: list[tuple[int, int]]) -> np.ndarray:
+        """NF1 with several goal cells (the distance to the nearest); blocked or outside cells are ignored.
+        Raises ValueError when none is free."""
+        h, w = self.shape
+        nodes = sorted(
+            {int(self.node_of[r * w + c]) for r, c in cells if 0 <= r < h and 0 <= c < w and self.node_of[r * w + c] >= 0}
+        )
+        if not nodes:
+            raise ValueError(f"none of the goal cells {cells} is free")
+        return self._field(nodes)
+
+    def _field(self, nodes: list[int]) -> np.ndarray:
+        h, w = self.shape
+        dist = csgraph.dijkstra(self.matrix, directed=True, indices=nodes, min_only=True)
         out = np.full(h * w, np.inf)
         out[self.cell_ids] = dist
         return out.reshape(h, w)

@@ -65,18 +65,8 @@ class OmplResult:
 
 
 def _validity(cspace: ConfigurationSpace):
-    """A fast Python validity checker on the C-space bytes (the one OMPL calls per state)."""
-    blocked = cspace.blocked
-    h, w = blocked.shape
-    flat = np.ascontiguousarray(blocked, dtype=np.uint8).tobytes()
-    ox, oy, res = cspace.omap.origin_x, cspace.omap.origin_y, cspace.resolution
-
-    def free_xy(x: float, y: float) -> bool:
-        c = math.floor((x - ox) / res)
-        r = math.floor((y - oy) / res)
-        return 0 <= r < h and 0 <= c < w and not flat[r * w + c]
-
-    return free_xy
+    """The exact footprint test of our planner, as the scalar callable OMPL calls per state."""
+    return cspace.point_checker()
 
 
 def _se2(cspace: ConfigurationSpace):

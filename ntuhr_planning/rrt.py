@@ -17,7 +17,9 @@ Faithful details and the few additions, each a config field:
 
 * A control is an arc of constant curvature: ``(length_m, turn_rad)``. The default U is the
   report's {(2.0, 0), (1.4, +pi/6), (1.4, -pi/6)} in units of NTUHR-II's nominal step
-  (0.06 m): a straight stride of 0.12 m and two 0.084 m turning arcs.
+  (0.06 m): a straight stride of 0.12 m and two 0.084 m turning arcs. A control of length 0
+  is a turn in place (:data:`TURN_IN_PLACE`), which a humanoid can do and the report's U lacks:
+  without it a robot that starts facing a wall cannot move.
 * Collision checking sweeps the footprint along the whole arc (samples every
   ``sweep_step_m``, default a third of a cell) against the configuration space: for a circular
   footprint, a swept point check in C-space is a swept footprint check in the workspace.
@@ -62,6 +64,10 @@ DEFAULT_CONTROLS: tuple[tuple[float, float], ...] = (
     (1.4 * NOMINAL_STEP_M, -math.pi / 6),
 )
 
+# The report's U plus turning in place by +-pi/6 (an option: ``RRTConfig(controls=WITH_TURN_IN_PLACE)``).
+TURN_IN_PLACE: tuple[tuple[float, float], ...] = ((0.0, math.pi / 6), (0.0, -math.pi / 6))
+WITH_TURN_IN_PLACE = DEFAULT_CONTROLS + TURN_IN_PLACE
+
 Metric = Literal["nf", "l2"]
 
 
@@ -96,8 +102,10 @@ class RRTConfig:
         if not 1 <= len(controls) <= 16:
             raise ValueError(f"the control set needs 1..16 controls, got {len(controls)}")
         for length, turn in controls:
-            if not (math.isfinite(length) and length > 0 and math.isfinite(turn) and abs(turn) < 2 * math.pi):
-                raise ValueError(f"control ({length}, {turn}) needs a length > 0 [m] and |turn| < 2 pi [rad]")
+            if not (math.isfinite(length) and length >= 0 and math.isfinite(turn) and abs(turn) < 2 * math.pi):
+                raise ValueError(f"control ({length}, {turn}) needs a length >= 0 [m] and |turn| < 2 pi [rad]")
+            if length == 0 and turn == 0:
+                raise ValueError(f"control ({length}, {turn}) does not move: give it a length or a turn")
         if len(set(controls)) != len(controls):
             raise ValueError(f"the control set {controls} has duplicates")
         for name in ("goal_bias", "random_control_probability"):
@@ -169,12 +177,16 @@ def control_sweeps(controls: tuple[tuple[float, float], ...], step_m: float) -> 
     """Body-frame samples along each control arc: (nU, K, 3) array of (dx, dy, dyaw).
 
     Sample k = K - 1 is the arc's end; shorter arcs repeat their end sample.
+    A control of length 0 is a turn in place (a humanoid can do it; the report's U has none).
     """
     counts = [max(1, math.ceil(length / step_m)) for length, _ in controls]
     k = max(counts)
     out = np.empty((len(controls), k, 3))
     for i, ((length, turn), n) in enumerate(zip(controls, counts, strict=True)):
         s = np.minimum(np.arange(1, k + 1), n) * (length / n)
+        if length == 0:  # turn in place: the footprint (a circle) does not move
+            out[i, :, 0], out[i, :, 1], out[i, :, 2] = 0.0, 0.0, turn
+            continue
         kappa = turn / length
         if abs(kappa) < 1e-12:
             dx, dy = s, np.zeros_like(s)
@@ -207,6 +219,28 @@ class RRTPlanner:
             self._graph = GridGraph(self.cspace.free, connectivity=self.config.connectivity)
         return self._graph
 
+    def _navigation_function(self, goal: Pose2D) -> np.ndarray:
+        """NF1 [cells] toward the goal, extended by one cell around the free-centre cells: a
+        collision-free point may lie in a cell whose centre is blocked (near an obstacle edge),
+        and it gets its best neighbour's value plus one diagonal step."""
+        from scipy import ndimage
+
+        cs = self.cspace
+        row, col = cs.omap.world_to_cell(goal.x, goal.y)
+        if cs.free[row, col]:
+            nf = self.graph.navigation_function((row, col))
+        else:  # the goal point is free but its cell centre is not: seed from the free neighbours
+            cells = [(row + dr, col + dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1)]
+            try:
+                nf = self.graph.navigation_function_from(cells)
+            except ValueError:
+                raise NoPathFound(
+                    f"goal ({goal.x:.3f}, {goal.y:.3f}) lies in a gap narrower than the planning grid "
+                    f"({cs.resolution} m): no free cell centre next to it"
+                ) from None
+        near = ndimage.minimum_filter(nf, size=3, mode="constant", cval=np.inf) + math.sqrt(2.0)
+        return np.where(np.isfinite(nf), nf, near)
+
     # ------------------------------------------------------------------ checks
     def check_endpoints(self, start: Pose2D, goal: Pose2D) -> None:
         """Raise StartOutsideMap / StartOccupied / GoalOutsideMap / GoalOccupied."""
@@ -226,7 +260,7 @@ class RRTPlanner:
                     f"y {cs.omap.origin_y:.2f}..{cs.omap.origin_y + h * cs.resolution:.2f} m)"
                 )
             if not cs.point_free(pose.x, pose.y):
-                row, col = cs.omap.world_to_cell(pose.x, pose.y)
+                row, col = cs.omap.world_to_cell(pose.x, pose.y)  # inside: checked above
                 what = "an obstacle" if cs.raw_blocked[row, col] else f"less than the footprint radius {r} m from an obstacle"
                 raise occupied(f"{name} ({pose.x:.3f}, {pose.y:.3f}) lies in {what} (cell {row}, {col})")
 
@@ -263,14 +297,12 @@ class RRTPlanner:
         res = cs.resolution
         h, w = cs.shape
         ox, oy = cs.omap.origin_x, cs.omap.origin_y
-        blocked = cs.blocked
         gx, gy = goal.x, goal.y
 
         nf: np.ndarray | None = None
         nf_time = 0.0
         if cfg.metric == "nf":
-            goal_cell = cs.omap.world_to_cell(gx, gy)
-            nf = self.graph.navigation_function(goal_cell) * res  # [m]
+            nf = self._navigation_function(goal) * res  # [m]
             nf_time = clock() - t0
             srow, scol = cs.omap.world_to_cell(start.x, start.y)
             if not math.isfinite(nf[srow, scol]):
@@ -305,7 +337,8 @@ class RRTPlanner:
         inv_bin_a = bins / (2 * math.pi)
         a0 = T[0]
         inv_res = 1.0 / res
-        flat = np.ascontiguousarray(blocked, dtype=np.uint8).tobytes()
+        cls = np.ascontiguousarray(cs.cell_class).tobytes()  # 0 safe, 1 blocked, 2 test exactly
+        exact = cs.point_checker()
         floor = math.floor
         two_pi = 2 * math.pi
 
@@ -407,7 +440,11 @@ class RRTPlanner:
                     py = y0 + s * dx + c * dy
                     col = floor((px - ox) * inv_res)
                     row = floor((py - oy) * inv_res)
-                    if row < 0 or row >= h or col < 0 or col >= w or flat[row * w + col]:
+                    if row < 0 or row >= h or col < 0 or col >= w:
+                        hit = True
+                        break
+                    cl = cls[row * w + col]
+                    if cl and (cl == 1 or not exact(px, py)):
                         hit = True
                         break
                 if hit:

@@ -266,3 +266,38 @@ def test_cspace_points_and_segments() -> None:
     assert not cs.segment_free((0.2, 0.2), (1.8, 0.2))
     with pytest.raises(ValueError, match="footprint radius -0.1"):
         ConfigurationSpace(OccupancyMap(data, 0.1), footprint_radius_m=-0.1)
+
+
+def brute_point_free(blocked: np.ndarray, res: float, radius: float, x: float, y: float) -> bool:
+    """The definition: the disc at (x, y) stays in the map and overlaps no obstacle square."""
+    h, w = blocked.shape
+    if min(x, y, w * res - x, h * res - y) < radius:  # the map's border is a wall
+        return False
+    for r, c in np.argwhere(blocked):
+        dx = max(c * res - x, 0.0, x - (c + 1) * res)
+        dy = max(r * res - y, 0.0, y - (r + 1) * res)
+        if dx * dx + dy * dy < radius * radius:
+            return False
+    return True
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31), radius=st.one_of(st.just(0.0), st.floats(0.01, 0.4)), res=st.sampled_from([0.05, 0.1, 0.25]))
+def test_exact_footprint_check_equals_the_definition(seed: int, radius: float, res: float) -> None:
+    from ntuhr_bringup.datatypes import OccupancyMap
+
+    rng = np.random.default_rng(seed)
+    data = np.where(rng.random((12, 14)) < 0.1, 100, 0).astype(np.int8)
+    cs = ConfigurationSpace(OccupancyMap(data, res), footprint_radius_m=radius)
+    pts = rng.uniform(-0.1, 1.1, (200, 2)) * (14 * res, 12 * res)
+    fast = cs.points_free(pts)
+    scalar = cs.point_checker()
+    for (x, y), f in zip(pts, fast, strict=True):
+        truth = brute_point_free(cs.raw_blocked, res, radius, x, y) if radius > 0 else bool(
+            0 <= x < 14 * res and 0 <= y < 12 * res and not cs.raw_blocked[int(y // res), int(x // res)]
+        )
+        assert f == truth and scalar(x, y) == truth, (x, y)
+    # cell centres: `blocked` is the same test at the centres
+    rr, cc = np.indices(cs.shape)
+    centres = np.stack([(cc + 0.5) * res, (rr + 0.5) * res], axis=-1)
+    np.testing.assert_array_equal(~cs.points_free(centres), cs.blocked)

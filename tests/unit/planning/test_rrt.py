@@ -195,7 +195,8 @@ def test_all_errors_are_planning_errors() -> None:
     [
         ({"metric": "manhattan"}, "metric 'manhattan' must be 'nf' or 'l2'"),
         ({"controls": ()}, "needs 1..16 controls"),
-        ({"controls": ((0.0, 0.0),)}, "needs a length > 0"),
+        ({"controls": ((-0.1, 0.0),)}, "needs a length >= 0"),
+        ({"controls": ((0.0, 0.0),)}, "does not move"),
         ({"controls": ((0.1, 7.0),)}, r"\|turn\| < 2 pi"),
         ({"controls": ((0.1, 0.0), (0.1, 0.0))}, "has duplicates"),
         ({"goal_bias": 1.5}, r"goal_bias 1.5 must lie in \[0, 1\]"),
@@ -224,3 +225,19 @@ def test_control_sweeps_follow_the_arc() -> None:
     np.testing.assert_allclose(sw[1, -1], [radius * math.sin(turn), radius * (1 - math.cos(turn)), turn], atol=1e-12)
     steps = np.hypot(*np.diff(sw[1, :, :2], axis=0).T)
     assert steps.max() <= 0.01 + 1e-12
+
+
+def test_turn_in_place_frees_a_robot_facing_a_wall() -> None:
+    from ntuhr_planning.rrt import WITH_TURN_IN_PLACE
+
+    data = np.zeros((40, 40), dtype=np.int8)
+    data[:, 10] = 100  # a wall 0.5 m ahead... and 0.3 m to the right
+    data[:, 0:3] = 100
+    cs = ConfigurationSpace(OccupancyMap(data, 0.05))
+    start, goal = Pose2D(0.33, 1.0, 0.0), Pose2D(0.3, 1.8, 0.0)
+    with pytest.raises(NoPathFound, match="exhausted"):
+        RRTPlanner(cs, RRTConfig(metric="nf")).plan(start, goal, rng=np.random.default_rng(0), time_limit_s=30)
+    cfg = RRTConfig(metric="nf", controls=WITH_TURN_IN_PLACE)
+    r = RRTPlanner(cs, cfg).plan(start, goal, rng=np.random.default_rng(0), time_limit_s=30)
+    check_plan(r, cs, start, goal, cfg)
+    assert any(cfg.controls[k][0] == 0 for k in r.stats["controls"])

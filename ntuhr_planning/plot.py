@@ -1,0 +1,70 @@
+"""Pictures of a plan (like the report's Figures 1 and 6): map, C-space, tree, path, footsteps."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ntuhr_bringup.datatypes import Footstep, Pose2D
+
+from .footsteps import FootstepLimits, sole_corners
+from .grid import ConfigurationSpace
+from .rrt import Tree
+
+
+def plot_plan(
+    out: str | Path,
+    cspace: ConfigurationSpace,
+    *,
+    start: Pose2D | None = None,
+    goal: Pose2D | None = None,
+    tree: Tree | None = None,
+    path: np.ndarray | None = None,
+    footsteps: list[Footstep] | None = None,
+    limits: FootstepLimits | None = None,
+    title: str = "",
+) -> Path:
+    """Write a PNG; obstacles black, footprint inflation grey, tree thin, path thick,
+    left soles blue, right soles red."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection, PolyCollection
+
+    om = cspace.omap
+    extent = (om.origin_x, om.origin_x + om.width * om.resolution, om.origin_y, om.origin_y + om.height * om.resolution)
+    img = np.ones(cspace.shape)
+    img[cspace.blocked] = 0.8
+    img[cspace.raw_blocked] = 0.0
+    aspect = om.height / om.width
+    fig, ax = plt.subplots(figsize=(8, max(3.0, 8 * aspect)), dpi=120)
+    ax.imshow(img, cmap="gray", vmin=0, vmax=1, origin="lower", extent=extent, interpolation="nearest")
+    if tree is not None and tree.size > 1:
+        ax.add_collection(LineCollection(tree.edges(), colors="tab:green", linewidths=0.4, alpha=0.6))
+    if path is not None and len(path):
+        ax.plot(path[:, 0], path[:, 1], "-", color="tab:orange", linewidth=1.8, label="path")
+    if footsteps:
+        lim = limits or FootstepLimits()
+        corners = sole_corners(footsteps, lim)
+        colors = ["tab:blue" if s.side == "left" else "tab:red" for s in footsteps]
+        ax.add_collection(PolyCollection(corners, facecolors="none", edgecolors=colors, linewidths=0.6))
+    if start is not None:
+        ax.plot(start.x, start.y, "o", color="tab:green", markersize=7, label="start")
+    if goal is not None:
+        ax.plot(goal.x, goal.y, "*", color="tab:purple", markersize=11, label="goal")
+    ax.set_xlim(extent[0], extent[1])
+    ax.set_ylim(extent[2], extent[3])
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal")
+    if title:
+        ax.set_title(title, fontsize=9)
+    ax.legend(loc="upper right", fontsize=7)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    plt.close(fig)
+    return out
