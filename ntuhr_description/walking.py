@@ -45,6 +45,7 @@ from ntuhr_description.gait import (
     PreviewState,
     build_pattern,
     check_footsteps,
+    min_jerk,
     run_preview,
     wrap_angle,
 )
@@ -67,6 +68,9 @@ class WalkingConfig:
         lie from the robot's and still be taken for its stance and re-anchored onto it.
     replace_margin_s : a new plan takes over at the first safe point at least this far ahead
         (time to compute it while the current one runs).
+    landing_gain : closed loop only: fraction of each foot's landing error (measured once it
+        carries the robot) that is pre-compensated on its next landings (an integral term
+        against systematic slip and servo sag; 0 disables it).
     """
 
     pelvis_drop_m: float = 0.025
@@ -80,8 +84,11 @@ class WalkingConfig:
     anchor_tolerance_m: float = 0.05
     anchor_tolerance_rad: float = 0.35
     replace_margin_s: float = 0.3
+    landing_gain: float = 0.5
 
     def __post_init__(self) -> None:
+        if not (0.0 <= self.landing_gain <= 1.5):
+            raise ValueError(f"landing_gain {self.landing_gain} must lie in [0, 1.5]")
         for name in ("pelvis_drop_m", "anchor_tolerance_m", "anchor_tolerance_rad", "replace_margin_s"):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v >= 0):
@@ -280,6 +287,9 @@ class WalkingController:
         self._tick = 0
         self._active: WalkPlan | None = None
         self._pending: WalkPlan | None = None
+        self._anchor: dict[str, np.ndarray] | None = None  # measured sole poses (closed loop)
+        self._bias = {s: np.zeros(3) for s in SIDES}  # learnt landing offset, sole frame
+        self.feedback_failures = 0  # ticks where the corrected targets had no IK solution
         # the standing state: feet, preview state, pelvis-CoM offset, last targets
         self._feet = dict(feet)
         mid = _midframe(feet["left"], feet["right"])
@@ -333,6 +343,26 @@ class WalkingController:
         """(12,) leg targets of the current standing stance (the crouch)."""
         return self._standing.copy()
 
+    def joint_vector(self, leg_targets: np.ndarray | None = None) -> np.ndarray:
+        """(dof,) targets of all joints in ``model.joint_names`` order: the given leg
+        targets (default: the standing ones) and the upper-body posture."""
+        q = self._q.copy()
+        q[self._leg_index] = self._standing if leg_targets is None else leg_targets
+        return q
+
+    def set_upper_body(self, posture: Mapping[str, float]) -> None:
+        """Change the non-leg posture used by :meth:`joint_vector` and by the CoM of plans
+        computed from now on (ramp it: the robot tips over on a sudden posture change)."""
+        q = self._q.copy()
+        for name, v in posture.items():
+            if name in self.leg_joints:
+                raise ValueError(f"upper_body names leg joint {name!r}; the controller owns the legs")
+            if name not in self.model.index:
+                raise ValueError(f"upper_body names unknown joint {name!r}")
+            q[self.model.index[name]] = float(v)
+        self._q = q
+        self._prepare_com()
+
     def full_posture(self, leg_targets: np.ndarray | None = None) -> dict[str, float]:
         """{joint: angle} of all joints: the given leg targets and the upper-body posture."""
         q = self._q.copy()
@@ -342,6 +372,12 @@ class WalkingController:
     def base_pose(self) -> np.ndarray:
         """(4, 4) pelvis (base_link) target in map at the current standing stance."""
         return self._base_T(self._standing_pelvis)
+
+    def standing_base(self) -> Pose2D:
+        """Planar pose (x, y, yaw) of the pelvis at the current standing stance (where to
+        place the simulated robot so that its soles stand on ``feet``)."""
+        p = self._standing_pelvis
+        return Pose2D(float(p[0]), float(p[1]), float(p[3]))
 
     # ---- planning --------------------------------------------------------------------------
     def plan(self, footsteps: Sequence[Footstep], *, at_tick: int | None = None) -> WalkPlan:
@@ -429,21 +465,115 @@ class WalkingController:
         return self.walk([feet["left"], feet["right"], *closing])
 
     # ---- stepping --------------------------------------------------------------------------
-    def step(self) -> np.ndarray:
-        """(12,) leg joint targets [rad] for the current tick; then advance one tick."""
+    def step(self, measured_soles: Mapping[str, Sequence[float]] | None = None) -> np.ndarray:
+        """(12,) leg joint targets [rad] for the current tick; then advance one tick.
+
+        measured_soles : {"left": (x, y, yaw), "right": ...}, optional
+            Where the soles really are, in map (the simulator's or the odometry's). With it
+            the controller closes the loop on foot placement: each foot's pose is taken when
+            it touches down and held while it stands; the pelvis follows the stance foot's
+            deviation from the plan (blended across each double support) and the swing foot
+            is steered from where it really lifted off onto its planned footstep, so landing
+            errors do not accumulate along the walk. Without it: the plan's joint targets,
+            open loop.
+        """
         with self._lock:
             if self._pending is not None and self._pending.start_tick <= self._tick:
                 self._activate_pending()
             plan = self._active
             if plan is None:
                 out = self._standing
+                if measured_soles is not None and self._anchor is None:
+                    self._anchor = {s: np.asarray(measured_soles[s], dtype=float)[:3].copy() for s in SIDES}
             else:
                 k = self._tick - plan.start_tick
                 out = plan.leg_targets[k]
+                if measured_soles is not None:
+                    out = self._closed_loop(plan, k, measured_soles, out)
                 if k == plan.n_ticks - 1:
                     self._finish(plan)
+                    self._standing = out.copy()
             self._tick += 1
             return out.copy()
+
+    def _closed_loop(self, plan: WalkPlan, k: int, measured: Mapping[str, Sequence[float]],
+                     nominal: np.ndarray) -> np.ndarray:
+        pat = plan.pattern
+        feet = {s: pat.feet[s][k] for s in SIDES}  # planned (x, y, z, yaw)
+        meas = {s: np.asarray(measured[s], dtype=float)[:3] for s in SIDES}
+        if self._anchor is None:
+            self._anchor = {s: meas[s].copy() for s in SIDES}
+        code = int(pat.support[k])
+        planned = {s: np.array([feet[s][0], feet[s][1], feet[s][3]]) for s in SIDES}
+        if code == DOUBLE_SUPPORT:
+            # both feet down: follow them (a landed foot settles, and may slide, while the
+            # weight comes onto it); they are held from the single support on
+            for s in SIDES:
+                self._anchor[s] = meas[s].copy()
+        elif k > 0 and pat.support[k - 1] == DOUBLE_SUPPORT:
+            # single support starts: the foot that landed last carries weight; learn its
+            # landing error (in its own frame) for its next landings
+            i = int(pat.step_index[k])
+            if i >= 1 and self.config.landing_gain > 0:
+                f = plan.steps[i - 1].side
+                e = self._anchor[f] - planned[f]
+                c, sn = math.cos(planned[f][2]), math.sin(planned[f][2])
+                local = np.array([c * e[0] + sn * e[1], -sn * e[0] + c * e[1], float(wrap_angle(e[2]))])
+                self._bias[f] = self._bias[f] + self.config.landing_gain * local
+        corr = {s: _compose(self._anchor[s], _inverse(planned[s])) for s in SIDES}
+        both = 0.5 * (corr["left"] + corr["right"])
+        if code != DOUBLE_SUPPORT:
+            stance = "left" if code == 1 else "right"
+            C = corr[stance]
+        else:
+            # blend from the previous stance's correction to the next one's over the double support
+            i = int(pat.step_index[k])
+            prev = self._stance_of(plan, i - 1)
+            nxt = self._stance_of(plan, i)
+            c0 = corr[prev] if prev else both
+            c1 = corr[nxt] if nxt else both
+            j = np.flatnonzero(pat.step_index == i)
+            ds = j[pat.support[j] == DOUBLE_SUPPORT]
+            b = float(min_jerk(np.array((k - ds[0] + 1) / max(len(ds), 1))))
+            C = c0 + b * (c1 - c0)
+        p = plan.pelvis[k]
+        pw = _compose(C, np.array([p[0], p[1], p[3]]))
+        base = pose_xyz_rpy(pw[0], pw[1], p[2], 0.0, 0.0, pw[2])
+        targets: dict[str, np.ndarray] = {}
+        for s in SIDES:
+            f = feet[s]
+            if f[2] > 0.0 or (code != DOUBLE_SUPPORT and s != stance):
+                # swing: from the real lift-off pose onto the planned footstep
+                i = int(pat.step_index[k])
+                j = np.flatnonzero((pat.step_index == i) & (pat.support != DOUBLE_SUPPORT))
+                b = float(min_jerk(np.array((k - j[0] + 1) / len(j))))
+                start_err = self._liftoff_error(plan, s, int(j[0]))
+                c, sn = math.cos(f[3]), math.sin(f[3])
+                bl = self._bias[s]
+                bias = np.array([c * bl[0] - sn * bl[1], sn * bl[0] + c * bl[1], bl[2]])
+                xyyaw = np.array([f[0], f[1], f[3]]) + (1.0 - b) * start_err - b * bias
+                targets[s] = np.array([xyyaw[0], xyyaw[1], f[2], xyyaw[2]])
+            else:
+                a = self._anchor[s]
+                targets[s] = np.array([a[0], a[1], 0.0, a[2]])
+        try:
+            return self._leg_ik(base, targets)
+        except KinematicsError:
+            self.feedback_failures += 1
+            return nominal
+
+    def _liftoff_error(self, plan: WalkPlan, side: str, k_lift: int) -> np.ndarray:
+        """(dx, dy, dyaw) of the swing foot's real lift-off pose (held since it landed) from
+        its planned one."""
+        f = plan.pattern.feet[side][max(k_lift - 1, 0)]
+        a = self._anchor[side]
+        return np.array([a[0] - f[0], a[1] - f[1], float(wrap_angle(a[2] - f[3]))])
+
+    @staticmethod
+    def _stance_of(plan: WalkPlan, i: int) -> str | None:
+        if 0 <= i < len(plan.steps):
+            return "right" if plan.steps[i].side == "left" else "left"
+        return None
 
     def support(self) -> str:
         """Support phase of the current tick: "double", "left" or "right"."""

@@ -1,0 +1,451 @@
+"""``ntuhr sim``: walk the simulated NTUHR-II and measure how well it walks.
+
+``ntuhr sim walk`` builds a :class:`~ntuhr_description.sim.Simulation`, places the robot in
+its walking crouch, walks a footstep plan with the
+:class:`~ntuhr_description.walking.WalkingController` (joint position targets at 200 Hz over
+1 kHz physics, as in ``../shared/notes/pybullet-walking.md``) and reports:
+
+* ``fell``: the trunk tilted beyond 0.8 rad or the pelvis dropped (``Simulation.fallen``);
+* ``landing_error_mm``: ``mean`` / ``max`` distance between each simulated sole, once it
+  carries the robot (end of the double support after its landing), and its planned footstep;
+* ``final_error_m``: the simulated feet's mid-point at the end versus the plan's;
+* ``rtf``: simulated time over wall-clock time of the walk, with the head stereo pair
+  rendered at ``--cameras`` Hz (in a second process, as the simulation node does).
+
+This module also holds the two pieces the simulation node shares with the CLI (they need
+pybullet but not rclpy): :func:`walk_in_sim`-style stepping via :class:`SimWalker` and the
+out-of-process :class:`StereoWorker`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing as mp
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ntuhr_bringup.datatypes import Footstep
+
+CONTROL_DT_S = 0.005  # 200 Hz control over the simulation's physics step
+
+
+# --------------------------------------------------------------------------------------
+# stereo rendering in a second process
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class WorldSpec:
+    """Everything needed to rebuild the same world in another process (same textures: the
+    same seed and the same order of construction)."""
+
+    seed: int = 0
+    map_path: str | None = None
+    map_data: tuple[np.ndarray, float, float, float] | None = None  # (data, resolution, ox, oy)
+    billboards: tuple[tuple[np.ndarray, float, float, float, float, float], ...] = ()
+    sim_kwargs: Mapping[str, Any] = field(default_factory=dict)
+
+
+def build_simulation(spec: WorldSpec):
+    """A :class:`Simulation` with the world of ``spec`` (the same in every process)."""
+    from ntuhr_bringup.datatypes import OccupancyMap
+    from ntuhr_description.sim import SimConfig, Simulation
+
+    sim = Simulation(SimConfig(**dict(spec.sim_kwargs)), rng=np.random.default_rng(spec.seed))
+    if spec.map_path:
+        sim.load_map_file(spec.map_path)
+    elif spec.map_data is not None:
+        data, res, ox, oy = spec.map_data
+        sim.build_world(OccupancyMap(data=data, resolution=res, origin_x=ox, origin_y=oy))
+    for image, x, y, z, yaw, width in spec.billboards:
+        sim.add_billboard(image, x, y, z, yaw, width)
+    return sim
+
+
+def _stereo_worker_main(conn, spec: WorldSpec) -> None:  # pragma: no cover - child process
+    try:
+        sim = build_simulation(spec)
+        conn.send(("ready", sim.camera_info()))
+    except Exception as exc:  # noqa: BLE001 - report any failure to the parent
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+        return
+    pb, cid, robot = sim.pb, sim.client, sim.robot
+    jidx = [sim._joint_index[n] for n in sim.joint_names]  # noqa: SLF001 - mirror by index
+    from ntuhr_description.sim import _matrix_to_quat
+
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            break
+        if msg is None:
+            break
+        stamp, base, q = msg
+        pb.resetBasePositionAndOrientation(robot, base[:3, 3].tolist(), _matrix_to_quat(base[:3, :3]),
+                                           physicsClientId=cid)
+        for i, v in zip(jidx, q, strict=True):
+            pb.resetJointState(robot, i, float(v), 0.0, physicsClientId=cid)
+        left, right = sim.render_stereo()
+        conn.send((stamp, left, right))
+    sim.close()
+
+
+class StereoWorker:
+    """Renders the head stereo pair in a second process that mirrors the robot's pose.
+
+    TinyRenderer costs ~12-25 ms per 320x240 image, more than the 1 kHz physics of a whole
+    control tick; rendered beside the physics (the machine has two cores), the physics keeps
+    real time. :meth:`request` sends the base pose and joint angles of one instant;
+    :meth:`poll` returns ``(stamp, left, right)`` when the pair is ready. One request is in
+    flight at a time (:attr:`busy`).
+    """
+
+    def __init__(self, spec: WorldSpec, *, start_timeout_s: float = 60.0) -> None:
+        ctx = mp.get_context("spawn")  # a fresh interpreter: no forked PyBullet state
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_stereo_worker_main, args=(child, spec), daemon=True,
+                                 name="ntuhr-stereo-worker")
+        self._proc.start()
+        child.close()
+        if not self._conn.poll(start_timeout_s):
+            self.close()
+            raise RuntimeError(f"the stereo worker did not start within {start_timeout_s:.0f} s")
+        kind, payload = self._conn.recv()
+        if kind != "ready":
+            self.close()
+            raise RuntimeError(f"the stereo worker failed: {payload}")
+        self.camera_info = payload
+        self.busy = False
+
+    def request(self, stamp: float, base_pose: np.ndarray, q: np.ndarray) -> bool:
+        if self.busy:
+            return False
+        self._conn.send((stamp, np.asarray(base_pose), np.asarray(q)))
+        self.busy = True
+        return True
+
+    def poll(self, timeout_s: float = 0.0):
+        if not self.busy or not self._conn.poll(timeout_s):
+            return None
+        self.busy = False
+        return self._conn.recv()
+
+    def close(self) -> None:
+        try:
+            self._conn.send(None)
+        except (OSError, BrokenPipeError, ValueError):
+            pass
+        self._proc.join(timeout=5.0)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join(timeout=2.0)
+        self._conn.close()
+
+
+# --------------------------------------------------------------------------------------
+# walking in the simulation
+# --------------------------------------------------------------------------------------
+
+
+@dataclass
+class WalkReport:
+    """What one walk measured (see the module docstring)."""
+
+    fell: bool
+    landing_errors_m: list[float]
+    landing_yaw_errors_rad: list[float]
+    final_error_m: float
+    sim_time_s: float
+    wall_time_s: float
+    plan_time_s: float
+    steps: int
+    camera_frames: int = 0
+    camera_hz: float = 0.0
+    fell_at_s: float | None = None
+
+    @property
+    def rtf(self) -> float:
+        return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else math.inf
+
+    def to_dict(self) -> dict[str, Any]:
+        e = np.asarray(self.landing_errors_m) * 1000.0
+        y = np.degrees(np.abs(self.landing_yaw_errors_rad))
+        return {
+            "fell": self.fell,
+            "fell_at_s": self.fell_at_s,
+            "steps": self.steps,
+            "landing_error_mm": {"mean": round(float(e.mean()), 3) if e.size else None,
+                                 "max": round(float(e.max()), 3) if e.size else None},
+            "landing_yaw_error_deg": {"mean": round(float(y.mean()), 3) if y.size else None,
+                                      "max": round(float(y.max()), 3) if y.size else None},
+            "final_error_m": round(self.final_error_m, 5),
+            "rtf": round(self.rtf, 3),
+            "sim_time_s": round(self.sim_time_s, 3),
+            "wall_time_s": round(self.wall_time_s, 3),
+            "plan_time_s": round(self.plan_time_s, 3),
+            "camera_frames": self.camera_frames,
+            "camera_hz": round(self.camera_hz, 2),
+        }
+
+
+class SimWalker:
+    """A simulation and a walking controller stepped together (no ROS).
+
+    One :meth:`tick` is one control period: the controller's leg targets and the upper-body
+    posture go to the motors, then ``CONTROL_DT_S / sim.dt`` physics steps run.
+    """
+
+    def __init__(self, sim, controller, *, feedback: bool = True) -> None:
+        self.sim = sim
+        self.ctrl = controller
+        self.feedback = feedback
+        self._sole_links = tuple(sim.model.leg(s).sole_link for s in ("left", "right"))
+        ratio = CONTROL_DT_S / sim.dt
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(f"the physics step {sim.dt} s must divide the control period {CONTROL_DT_S} s")
+        self.substeps = int(round(ratio))
+        base = controller.standing_base()
+        sim.reset_pose(base.x, base.y, base.yaw, q=controller.joint_vector())
+
+    def measured_soles(self) -> dict[str, tuple[float, float, float]]:
+        out = {}
+        for side, link in zip(("left", "right"), self._sole_links, strict=True):
+            T = self.sim.link_pose(link)
+            out[side] = (float(T[0, 3]), float(T[1, 3]), math.atan2(T[1, 0], T[0, 0]))
+        return out
+
+    def tick(self) -> None:
+        measured = self.measured_soles() if self.feedback else None
+        self.sim.set_joint_targets(self.ctrl.joint_vector(self.ctrl.step(measured)))
+        self.sim.step(self.substeps)
+
+
+def walk_in_sim(
+    walker: SimWalker,
+    footsteps: Sequence[Footstep],
+    *,
+    cameras_hz: float | None = None,
+    stereo: StereoWorker | None = None,
+    settle_s: float = 0.3,
+) -> WalkReport:
+    """Walk ``footsteps`` (``/footsteps`` form) to their end and measure the walk.
+
+    Raises :class:`~ntuhr_description.errors.InfeasibleFootstep` before moving for a plan
+    the robot cannot walk.
+    """
+    sim, ctrl = walker.sim, walker.ctrl
+    t0 = time.perf_counter()
+    plan = ctrl.walk(footsteps)
+    plan_time = time.perf_counter() - t0
+    n_ds = ctrl.config.gait.ticks(ctrl.config.gait.double_support_s)
+    measure: dict[int, list[int]] = {}
+    for i, t in enumerate(plan.landing_ticks()):
+        measure.setdefault(min(t + n_ds, plan.end_tick - 1), []).append(i)
+    sole_link = {s: sim.model.leg(s).sole_link for s in ("left", "right")}
+    errors: list[float] = []
+    yaw_errors: list[float] = []
+    frames = 0
+    period = 1.0 / cameras_hz if cameras_hz else None
+    next_frame = sim.time_s
+    fell, fell_at = False, None
+    end_tick = plan.end_tick + int(round(settle_s / CONTROL_DT_S))
+    wall0 = time.perf_counter()
+    sim0 = sim.time_s
+    while ctrl.tick < end_tick:
+        tick = ctrl.tick
+        walker.tick()
+        for i in measure.get(tick, ()):
+            step = plan.steps[i]
+            T = sim.link_pose(sole_link[step.side])
+            errors.append(math.hypot(T[0, 3] - step.x, T[1, 3] - step.y))
+            yaw = math.atan2(T[1, 0], T[0, 0])
+            yaw_errors.append(math.remainder(yaw - step.yaw, 2 * math.pi))
+        if period is not None and sim.time_s + 1e-9 >= next_frame:
+            if stereo is not None:
+                if stereo.poll() is not None:
+                    frames += 1
+                if stereo.request(sim.time_s, sim.base_pose(), sim.joint_state()[0]):
+                    next_frame += period
+            else:
+                sim.render_stereo()
+                frames += 1
+                next_frame += period
+        if tick % 20 == 0 and sim.fallen():
+            fell, fell_at = True, sim.time_s
+            break
+    if stereo is not None and stereo.poll(timeout_s=1.0) is not None:
+        frames += 1
+    wall = time.perf_counter() - wall0
+    sim_time = sim.time_s - sim0
+    final = plan.final_feet()
+    want = np.array([(final["left"].x + final["right"].x) / 2, (final["left"].y + final["right"].y) / 2])
+    got = (sim.link_pose(sole_link["left"])[:2, 3] + sim.link_pose(sole_link["right"])[:2, 3]) / 2
+    fell = fell or sim.fallen()
+    return WalkReport(
+        fell=fell, landing_errors_m=errors, landing_yaw_errors_rad=yaw_errors,
+        final_error_m=float(np.linalg.norm(got - want)), sim_time_s=sim_time, wall_time_s=wall,
+        plan_time_s=plan_time, steps=len(plan.steps), camera_frames=frames,
+        camera_hz=frames / sim_time if sim_time > 0 else 0.0, fell_at_s=fell_at,
+    )
+
+
+# --------------------------------------------------------------------------------------
+# footstep files
+# --------------------------------------------------------------------------------------
+
+
+def load_footsteps(path: str | Path) -> list[Footstep]:
+    """Footsteps from a JSON file: a list of {side, x, y, yaw} (``ntuhr plan --json``'s
+    footsteps) or an object with a ``"footsteps"`` key holding that list."""
+    from ntuhr_bringup.cli import CliError
+
+    try:
+        doc = json.loads(Path(path).read_text())
+    except OSError as exc:
+        raise CliError(f"cannot read footsteps file {path}: {exc.strerror}") from None
+    except json.JSONDecodeError as exc:
+        raise CliError(f"footsteps file {path} is not JSON: {exc}") from None
+    items = doc.get("footsteps") if isinstance(doc, dict) else doc
+    if not isinstance(items, list) or not items:
+        raise CliError(f"footsteps file {path} holds no footstep list (a list, or an object with 'footsteps')")
+    steps = []
+    for i, it in enumerate(items):
+        try:
+            steps.append(Footstep(str(it["side"]), float(it["x"]), float(it["y"]), float(it.get("yaw", 0.0))))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CliError(f"footstep {i} of {path} is not {{side, x, y, yaw}}: {exc}") from None
+    return steps
+
+
+def _start_stance(steps: Sequence[Footstep], width_m: float) -> dict[str, Footstep]:
+    """Where to stand for a plan from a file: its first pair if it is a stance (one left,
+    one right, side by side), else the origin."""
+    if len(steps) >= 2 and {steps[0].side, steps[1].side} == {"left", "right"}:
+        a, b = steps[0], steps[1]
+        if math.hypot(a.x - b.x, a.y - b.y) < 0.2 and abs(math.remainder(a.yaw - b.yaw, 2 * math.pi)) < 0.4:
+            return {a.side: a, b.side: b}
+    w = width_m / 2
+    return {"left": Footstep("left", 0.0, w, 0.0), "right": Footstep("right", 0.0, -w, 0.0)}
+
+
+# --------------------------------------------------------------------------------------
+# the command
+# --------------------------------------------------------------------------------------
+
+
+def _positive(text: str) -> float:
+    v = float(text)
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"{text} must be a positive number")
+    return v
+
+
+def _finite(text: str) -> float:
+    v = float(text)
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"{text} must be a finite number")
+    return v
+
+
+def register(subparsers) -> None:
+    """Add ``ntuhr sim`` (subcommand ``walk``)."""
+    sim = subparsers.add_parser("sim", help="the PyBullet simulation of NTUHR-II",
+                                description="Run the simulated NTUHR-II without ROS.")
+    sub = sim.add_subparsers(dest="sim_command", metavar="SUBCOMMAND")
+    walk = sub.add_parser(
+        "walk", help="walk a footstep plan and report falls, landing error and real-time factor",
+        description="Walk the simulated robot (ZMP preview control, 200 Hz over 1 kHz physics) "
+                    "and print fell, landing_error_mm {mean, max}, final_error_m and rtf.",
+    )
+    src = walk.add_argument_group("plan (scripted unless --footsteps)")
+    src.add_argument("--steps", type=int, default=20, help="number of steps [default 20]")
+    src.add_argument("--length", type=_finite, default=0.06, help="step length [m, default 0.06]")
+    src.add_argument("--period", type=_positive, default=0.4, help="step period [s, default 0.4]")
+    src.add_argument("--arc", type=_finite, default=0.0, metavar="RAD_PER_STEP",
+                     help="turn per step [rad] (walk on an arc)")
+    src.add_argument("--side", action="store_true",
+                     help="side steps: --length sideways (to the left; negative: right)")
+    src.add_argument("--footsteps", metavar="FILE",
+                     help="JSON footsteps: a list of {side, x, y, yaw} or an object with 'footsteps'")
+    walk.add_argument("--cameras", type=_positive, metavar="HZ",
+                      help="render the head stereo pair at HZ while walking")
+    walk.add_argument("--in-process-cameras", action="store_true",
+                      help="render in the physics process (default: a second process)")
+    walk.add_argument("--torso-mass-scale", type=_positive, default=1.0, metavar="S",
+                      help="scale the torso's mass in the physics only (model error)")
+    walk.add_argument("--json", action="store_true", help="print the result as JSON")
+    walk.set_defaults(func=cmd_walk)
+    sim.set_defaults(func=lambda args: (sim.print_help(), 2)[1])
+
+
+def cmd_walk(args: argparse.Namespace) -> int:
+    from ntuhr_bringup.cli import CliError
+    from ntuhr_description.errors import DescriptionError
+    from ntuhr_description.gait import GaitConfig
+    from ntuhr_description.walking import WalkingConfig, WalkingController, scripted_footsteps
+
+    if args.steps < 0 or args.steps > 1000:
+        raise CliError(f"--steps {args.steps} must lie in 0..1000")
+    try:
+        config = WalkingConfig(gait=GaitConfig(step_period_s=args.period))
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    if args.footsteps:
+        steps = load_footsteps(args.footsteps)
+        stance = _start_stance(steps, config.stance_width_m)
+    else:
+        steps = None
+        stance = None
+    spec = WorldSpec()
+    sim = build_simulation(spec)
+    stereo = None
+    try:
+        if args.torso_mass_scale != 1.0:
+            sim.scale_link_mass("torso", args.torso_mass_scale)
+        try:
+            ctrl = WalkingController(sim.model, stance, config)
+        except (ValueError, DescriptionError) as exc:
+            raise CliError(f"cannot stand on the plan's first pair: {exc}") from None
+        if steps is None:
+            if args.side:
+                steps = scripted_footsteps(ctrl.feet, args.steps, length_m=0.0, side_m=args.length,
+                                           turn_rad=args.arc)
+            else:
+                steps = scripted_footsteps(ctrl.feet, args.steps, length_m=args.length,
+                                           turn_rad=args.arc)
+        walker = SimWalker(sim, ctrl)
+        walker.sim.step(200)  # let the contacts settle before walking
+        if args.cameras and not args.in_process_cameras:
+            stereo = StereoWorker(spec)
+        try:
+            report = walk_in_sim(walker, steps, cameras_hz=args.cameras, stereo=stereo)
+        except DescriptionError as exc:
+            raise CliError(str(exc)) from None
+    finally:
+        if stereo is not None:
+            stereo.close()
+        sim.close()
+    out = report.to_dict()
+    if args.json:
+        print(json.dumps(out))
+    else:
+        le = out["landing_error_mm"]
+        print(f"{'FELL' if report.fell else 'walked'} {report.steps} steps in {out['sim_time_s']:.1f} s "
+              f"(sim), landing error mean {le['mean']} mm, max {le['max']} mm, final error "
+              f"{out['final_error_m'] * 1000:.1f} mm, RTF {out['rtf']:.2f}"
+              + (f", stereo at {out['camera_hz']:.1f} Hz" if args.cameras else ""))
+    return 1 if report.fell else 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    from ntuhr_bringup.cli import main
+
+    sys.exit(main(["sim", *sys.argv[1:]]))
