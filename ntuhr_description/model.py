@@ -324,6 +324,7 @@ def _geometries(link_el: ET.Element, tag: str, lname: str) -> tuple[Geometry, ..
             size = (float(shape.get("radius", "0")),)
         else:
             size = ()
+        _freeze(origin)
         out.append(Geometry(shape.tag, origin, tuple(float(s) for s in size)))
     return tuple(out)
 
@@ -357,6 +358,7 @@ def _parse_link(el: ET.Element) -> Link:
         )
         R = T[:3, :3]
         inertia, has = R @ I_local @ R.T, True
+    _freeze(com, inertia)
     return Link(
         name, mass, com, inertia, has,
         _geometries(el, "collision", name), _geometries(el, "visual", name),
@@ -393,8 +395,15 @@ def _parse_joint(el: ET.Element) -> Joint:
     dyn = el.find("dynamics")
     damping = float(dyn.get("damping", "0")) if dyn is not None else 0.0
     friction = float(dyn.get("friction", "0")) if dyn is not None else 0.0
+    _freeze(origin, axis)
     return Joint(name, jtype, parent.get("link"), child.get("link"), origin, axis,
                  lower, upper, effort, velocity, damping, friction)
+
+
+def _freeze(*arrays: np.ndarray) -> None:
+    """Make the model's arrays read-only: a cached model is shared by every caller."""
+    for a in arrays:
+        a.setflags(write=False)
 
 
 # --------------------------------------------------------------------------------------
@@ -619,8 +628,9 @@ class RobotModel:
         ankle_h = float(pos[n[5]][2] - frames[sole][2, 3])
         if min(thigh, shank, ankle_h) <= 0:
             raise URDFError(f"{self.name} {side} leg: segment lengths must be positive")
-        hip.setflags(write=False)
-        return LegGeometry(side, tuple(n), hip.copy(), thigh, shank, ankle_h, sole)
+        hip = hip.copy()
+        _freeze(hip)
+        return LegGeometry(side, tuple(n), hip, thigh, shank, ankle_h, sole)
 
     def leg_ik(self, side: str, T_base_sole: np.ndarray, *, check_limits: bool = True,
                reach_tol_m: float = 1e-9) -> np.ndarray:

@@ -242,3 +242,17 @@ def test_standing_posture():
         assert q["neck_pitch"] == pytest.approx(math.radians(25))
     with pytest.raises(ValueError, match="pelvis drop -0.01"):
         MODEL.standing_posture(-0.01)
+
+
+def test_shared_model_cannot_be_mutated_by_a_caller():
+    j = MODEL.joints["l_knee"]
+    with pytest.raises(ValueError, match="read-only"):
+        j.origin[0, 3] = 1.0
+    with pytest.raises(ValueError, match="read-only"):
+        MODEL.leg("left").hip[0] = 1.0
+    with pytest.raises(ValueError, match="read-only"):
+        MODEL.lower[0] = 0.0
+    # frames returned by FK are the caller's own
+    F = MODEL.forward_kinematics()
+    F["l_sole"][0, 3] = 5.0
+    assert MODEL.forward_kinematics()["l_sole"][0, 3] == pytest.approx(0.0)
