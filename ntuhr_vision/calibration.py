@@ -173,7 +173,8 @@ def render_checkerboard(k: np.ndarray, rvec: np.ndarray, tvec: np.ndarray, size:
     board = np.array([[(u / px - 2) * square_m, (v / px - 2) * square_m, 0] for u, v in corners_tex],
                      np.float32)
     img_pts, _ = cv2.projectPoints(board, rvec, tvec, k, None)
-    hom = cv2.getPerspectiveTransform(corners_tex, img_pts.reshape(4, 2).astype(np.float32))
+    # texture pixel centres sit at integer coordinates, so its square edges lie at k*px - 0.5
+    hom = cv2.getPerspectiveTransform(corners_tex - 0.5, img_pts.reshape(4, 2).astype(np.float32))
     img = cv2.warpPerspective(tex, hom, (w, h), flags=cv2.INTER_LINEAR, borderValue=128)
     if dist is not None and np.any(dist):
         # distorted pixel -> undistorted pixel, then sample the ideal image there

@@ -8,8 +8,10 @@ transform: head height, neck pitch), and classified by height above the floor ``
 * a point higher than ``obstacle_min_height_m`` (and below ``obstacle_max_height_m``, the
   robot's own height: overhangs above it do not block a 450 mm robot) marks its cell
   **occupied**; a point below ``-drop_min_depth_m`` (a hole, a stair down) too;
-* a floor point marks its cell **free**, and so does every cell its ray crosses between the
-  camera's floor projection and the point (the camera saw through them);
+* a floor point marks its cell **free**, and so does every cell its ray crosses *below*
+  ``obstacle_min_height_m`` (a ray passing that low proves nothing blocking stands there; a
+  ray passing higher only proves the cell holds nothing taller, so it leaves the cell alone,
+  and the floor hidden behind a box stays unknown);
 * cells never observed stay **unknown** (-1).
 
 Evidence accumulates in log-odds (clamped, so the map can change its mind when something
@@ -166,20 +168,27 @@ class OccupancyMapper:
         keep = obstacle | floor
         world, obstacle = world[keep], obstacle[keep]
 
-        # free space: sample each ray from the camera's floor projection to its end point,
-        # stopping one cell short of an obstacle (the obstacle's own cell is a hit)
+        # free space: sample each ray from the camera to its end point, stopping one cell short
+        # of an obstacle (its own cell is a hit); a sample frees its cell only where the ray
+        # passes below the obstacle height
         hits = np.zeros(self.rows * self.cols, bool)
         free = np.zeros(self.rows * self.cols, bool)
         if world.shape[0]:
-            ox, oy = origin[0], origin[1]
+            ox, oy, oz = origin
             dx, dy = world[:, 0] - ox, world[:, 1] - oy
-            length = np.hypot(dx, dy)
+            length = np.maximum(np.hypot(dx, dy), 1e-9)
+            # the stretch of each ray below the obstacle height: fractions [start, stop]
+            thr = c.obstacle_min_height_m
+            wz = world[:, 2]
+            start = np.where(wz < thr, np.clip((oz - thr) / np.maximum(oz - wz, 1e-9), 0.0, 1.0), 1.0)
+            if oz <= thr:
+                start[:] = 0.0
+            stop = np.where(obstacle, 1.0 - c.resolution_m / length, 1.0)
+            span = np.maximum(stop - start, 0.0) * length  # [m]
             step = 0.5 * c.resolution_m
-            n = int(np.ceil(length.max() / step)) + 1
-            t = np.arange(n) * step  # (n,)
-            frac = t[None, :] / np.maximum(length, 1e-9)[:, None]  # (N, n)
-            stop = np.where(obstacle, 1.0 - c.resolution_m / np.maximum(length, 1e-9), 1.0)
-            along = frac <= stop[:, None]
+            n = int(np.ceil(span.max() / step)) + 1
+            frac = start[:, None] + np.arange(n)[None, :] * (step / length)[:, None]  # (N, n)
+            along = (frac <= stop[:, None]) & (span[:, None] > 0)
             sx = ox + frac * dx[:, None]
             sy = oy + frac * dy[:, None]
             r, col, inside = self._cells(sx[along], sy[along])

@@ -476,9 +476,11 @@ def _search_full(rgb_l: np.ndarray, rgb_r: np.ndarray, dmin: int, ndisp: int,
         agg = _aggregator(rgb_l, cfg).filter(vol)
     h, w = agg.shape[:2]
     disp = np.broadcast_to((dmin + np.arange(ndisp, dtype=np.int32))[None, None, :], (h, w, ndisp))
-    # a disparity whose match leaves the right image is impossible, not merely expensive
-    for k in range(ndisp):
-        agg[:, : min(dmin + k, w), k] = _BIG
+    # a disparity whose match leaves the right image is impossible, not merely expensive:
+    # column x admits d <= x only (written column by column in a column-major volume)
+    cols = agg.transpose(1, 0, 2)
+    for x in range(min(w, dmin + ndisp - 1)):
+        cols[x, :, max(0, x - dmin + 1):] = _BIG
     return _Level(disp=disp, cost=agg)
 
 
@@ -575,9 +577,9 @@ def _wta(level: _Level, cfg: MatcherConfig) -> tuple[np.ndarray, np.ndarray, np.
     c0 = np.take_along_axis(level.cost, j, axis=2)[..., 0]
     d0 = np.take_along_axis(level.disp, j, axis=2)[..., 0]
     disp = d0.astype(np.float32)
-    dist = np.abs(level.disp - d0[..., None])
     not_unique = np.zeros(d0.shape, bool)
     if cfg.uniqueness > 0:
+        dist = np.abs(level.disp - d0[..., None])
         second = np.where(dist > 1, level.cost, _BIG).min(axis=2)
         not_unique = (second < _BIG) & (c0 > second * np.float32(1 - cfg.uniqueness))
     if cfg.subpixel:
@@ -673,20 +675,25 @@ def fill_invalid(disp: np.ndarray, invalid: np.ndarray) -> np.ndarray:
 
 def _right_from_left(level: _Level) -> np.ndarray:
     """Right-view WTA disparity read off a full left cost volume: C_R(x, d) = C_L(x + d, d)."""
-    cost, disp = level.cost, level.disp
-    h, w, nd = cost.shape
-    best = np.full((h, w), _BIG, np.float32)
-    arg = np.zeros((h, w), np.float32)
-    for k in range(nd):  # running minimum: no (H, W, D) temporary
-        d = int(disp[0, 0, k])
-        if d >= w:
-            break
-        c = cost[:, d:, k]
-        b = best[:, : w - d]
-        better = np.less(c, b)
-        np.copyto(b, c, where=better)
-        np.copyto(arg[:, : w - d], np.float32(d), where=better)
-    return arg
+    h, w, nd = level.cost.shape
+    dmin = int(level.disp[0, 0, 0])
+    # column-major (W, H, D): free when the aggregator left the volume in that layout
+    cols = np.ascontiguousarray(level.cost.transpose(1, 0, 2))
+    # right pixel xr gets C_L(xr + d, d) from left column x = xr + d: column x feeds the
+    # reversed window xr = x - dmin - k of the running minimum, one (H, D) slab at a time
+    pad = nd + dmin
+    best = np.full((w + pad, h), _BIG, np.float32)
+    arg = np.zeros((w + pad, h), np.float32)
+    dvals = (dmin + np.arange(nd, dtype=np.float32))[::-1]
+    better = np.empty((nd, h), bool)
+    for x in range(w):
+        lo = x - dmin - nd + 1 + pad  # window rows for k = nd-1 .. 0, shifted by pad
+        win_b = best[lo : lo + nd]
+        slab = cols[x].T[::-1]  # (D, H), row i <-> k = nd-1-i
+        np.less(slab, win_b, out=better)
+        np.copyto(win_b, slab, where=better)
+        np.copyto(arg[lo : lo + nd], dvals[:, None], where=better)
+    return np.ascontiguousarray(arg[pad:].T)
 
 
 def _sgbm(rgb_l: np.ndarray, rgb_r: np.ndarray, cfg: MatcherConfig) -> tuple[np.ndarray, np.ndarray]:

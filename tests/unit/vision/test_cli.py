@@ -1,0 +1,91 @@
+"""``ntuhr stereo`` subcommands on generated data."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from ntuhr_bringup.cli import main
+from ntuhr_vision.synthetic import step_pair
+
+pytestmark = pytest.mark.unit
+
+
+def _write_pair(tmp_path, size=(160, 120)):
+    pair = step_pair(6.0, 14.0, size=size, rng=np.random.default_rng(0))
+    lp, rp = tmp_path / "l.png", tmp_path / "r.png"
+    cv2.imwrite(str(lp), cv2.cvtColor(pair.left, cv2.COLOR_RGB2BGR))
+    cv2.imwrite(str(rp), cv2.cvtColor(pair.right, cv2.COLOR_RGB2BGR))
+    return pair, lp, rp
+
+
+@pytest.mark.parametrize("suffix", [".npy", ".png", ".pfm"])
+def test_disparity_writes_the_map(tmp_path, suffix, capsys) -> None:
+    pair, lp, rp = _write_pair(tmp_path)
+    out = tmp_path / f"d{suffix}"
+    assert main(["stereo", "disparity", "--left", str(lp), "--right", str(rp), "--max-disp", "24",
+                 "--out", str(out)]) == 0
+    if suffix == ".npy":
+        disp = np.load(out)
+    elif suffix == ".png":
+        disp = cv2.imread(str(out), cv2.IMREAD_UNCHANGED).astype(np.float32) / 256.0
+    else:
+        disp = cv2.imread(str(out), cv2.IMREAD_UNCHANGED)
+    visible = ~pair.occluded
+    assert np.mean(np.abs(disp[visible] - pair.disparity[visible]) <= 1) > 0.97
+    assert "matched before filling" in capsys.readouterr().out
+
+
+def test_disparity_bad_input_exits_2(tmp_path, capsys) -> None:
+    _, lp, rp = _write_pair(tmp_path)
+    assert main(["stereo", "disparity", "--left", str(lp), "--right", str(rp), "--out",
+                 str(tmp_path / "d.txt")]) == 2
+    assert "use .npy, .pfm or .png" in capsys.readouterr().err
+    assert main(["stereo", "disparity", "--left", str(tmp_path / "none.png"), "--right", str(rp),
+                 "--out", str(tmp_path / "d.npy")]) == 2
+    assert "cannot read image" in capsys.readouterr().err
+
+
+def test_eval_json_has_the_documented_fields(tmp_path, capsys) -> None:
+    pair = step_pair(6.0, 14.0, size=(128, 96), rng=np.random.default_rng(1))
+    d = tmp_path / "synthetic"
+    d.mkdir()
+    cv2.imwrite(str(d / "left.png"), cv2.cvtColor(pair.left, cv2.COLOR_RGB2BGR))
+    cv2.imwrite(str(d / "right.png"), cv2.cvtColor(pair.right, cv2.COLOR_RGB2BGR))
+    cv2.imwrite(str(d / "gt.png"), np.rint(pair.disparity * 4).astype(np.uint16))
+    cv2.imwrite(str(d / "mask_all.png"), np.full(pair.disparity.shape, 255, np.uint8))
+    cv2.imwrite(str(d / "mask_nonocc.png"), np.where(pair.occluded, 0, 255).astype(np.uint8))
+    (d / "meta.json").write_text(json.dumps({"name": "synthetic", "left": "left.png", "right": "right.png",
+                                             "gt": "gt.png", "gt_scale": 4, "gt_invalid": "0", "ndisp": 20}))
+    assert main(["stereo", "eval", str(d), "--baseline", "sgbm", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    (entry,) = doc["sets"]
+    assert entry["name"] == "synthetic"
+    for block in ("method", "sgbm"):
+        for key in ("bad1_nonocc", "bad1_all", "bad2_nonocc", "ms_per_frame", "ms_per_frame_320x240"):
+            assert key in entry[block]
+        assert 0 <= entry[block]["bad2_nonocc"] <= entry[block]["bad1_nonocc"] <= 100
+        assert entry[block]["ms_per_frame"] > 0
+    assert entry["method"]["bad1_nonocc"] < 2.0
+    assert main(["stereo", "eval", str(tmp_path)]) == 2
+    assert "no meta.json" in capsys.readouterr().err
+
+
+def test_offset_reports_the_shift(tmp_path, capsys) -> None:
+    from ntuhr_vision.rectify import shift_vertical
+
+    pair, lp, rp = _write_pair(tmp_path, size=(320, 240))
+    cv2.imwrite(str(rp), cv2.cvtColor(shift_vertical(pair.right, -2.0), cv2.COLOR_RGB2BGR))
+    assert main(["stereo", "offset", "--left", str(lp), "--right", str(rp)]) == 0
+    assert "vertical offset +2.0" in capsys.readouterr().out
+
+
+def test_calibrate_needs_board_views(tmp_path, capsys) -> None:
+    cv2.imwrite(str(tmp_path / "left_0.png"), np.full((60, 80), 100, np.uint8))
+    cv2.imwrite(str(tmp_path / "right_0.png"), np.full((60, 80), 100, np.uint8))
+    assert main(["stereo", "calibrate", str(tmp_path), "--pattern", "7x5", "--out", str(tmp_path)]) == 2
+    assert "only 0 of 1 pairs" in capsys.readouterr().err
+    assert main(["stereo", "calibrate", str(tmp_path), "--pattern", "7by5"]) == 2

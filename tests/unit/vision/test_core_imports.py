@@ -1,0 +1,33 @@
+"""The cores stay pure: no rclpy and no message package imports outside the nodes."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.unit
+
+PKG = Path(__file__).resolve().parents[3] / "ntuhr_vision"
+NODES = {"node.py", "mapping_node.py"}
+
+
+def _imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    names: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module)
+    return names
+
+
+@pytest.mark.parametrize("path", sorted(p for p in PKG.glob("*.py") if p.name not in NODES),
+                         ids=lambda p: p.name)
+def test_core_module_imports_no_ros(path: Path) -> None:
+    bad = {n for n in _imports(path)
+           if n.split(".")[0] == "rclpy" or n.split(".")[0].endswith("_msgs")
+           or n == "ntuhr_bringup.ros"}
+    assert not bad, f"{path.name} imports {sorted(bad)}"

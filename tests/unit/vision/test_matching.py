@@ -1,0 +1,197 @@
+"""Matching core: synthetic pairs with known disparity (planes, steps, slants, texture)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ntuhr_vision.errors import ConfigError, InvalidImageError
+from ntuhr_vision.matching import (
+    MISMATCHED,
+    OCCLUDED,
+    OUT_OF_VIEW,
+    VALID,
+    GuidedFilter,
+    MatcherConfig,
+    RecursiveFilter,
+    compute_disparity,
+    fill_invalid,
+    lr_consistency,
+    ordering_violations,
+    rgb_to_ycc,
+)
+from ntuhr_vision.synthetic import Layer, plane_pair, render_layers, step_pair
+
+pytestmark = pytest.mark.unit
+
+FAST = MatcherConfig(num_disparities=48)
+
+
+def _bad(disp: np.ndarray, truth: np.ndarray, mask: np.ndarray, tol: float = 1.0) -> float:
+    err = np.abs(disp[mask] - truth[mask])
+    return float(np.mean(~(err <= tol)))
+
+
+@pytest.mark.parametrize("aggregation", ["recursive", "guided"])
+@pytest.mark.parametrize("d", [7.0, 17.25, 33.5])
+def test_textured_plane_disparity_within_tolerance(aggregation: str, d: float) -> None:
+    pair = plane_pair(d, rng=np.random.default_rng(int(d * 4)))
+    res = compute_disparity(pair.left, pair.right, replace(FAST, aggregation=aggregation))
+    inner = np.zeros(pair.disparity.shape, bool)
+    inner[8:-8, int(d) + 8 : -8] = True  # pixels whose match lies inside the right image
+    assert _bad(res.disparity, pair.disparity, inner) < 0.01
+    assert abs(float(np.median(res.disparity[inner])) - d) < 0.2  # sub-pixel, not integer
+    # the left border sees nothing of the right image: labelled, then filled
+    assert np.mean(res.labels[:, : int(d) - 1] != VALID) > 0.95
+
+
+def test_step_edges_and_occlusions_found_by_lr_check() -> None:
+    pair = step_pair(10.0, 30.0, rng=np.random.default_rng(3))
+    res = compute_disparity(pair.left, pair.right, FAST)
+    visible = ~pair.occluded
+    assert _bad(res.disparity, pair.disparity, visible) < 0.01
+    # nearly every truly occluded pixel is flagged (LR check or out of view) ...
+    flagged = res.labels != VALID
+    assert flagged[pair.occluded].mean() > 0.95
+    # ... and few visible pixels are
+    assert flagged[visible].mean() < 0.03
+    # the occluded strip left of the box was filled with the background, not the box
+    strip = pair.occluded[:, 40:]
+    assert np.median(res.disparity[:, 40:][strip]) == pytest.approx(10.0, abs=1.0)
+    assert set(np.unique(res.labels)) <= {VALID, OCCLUDED, MISMATCHED, OUT_OF_VIEW}
+
+
+def test_slanted_plane_follows_the_gradient() -> None:
+    pair = render_layers([Layer(6.0, dx=0.06)], (320, 240), np.random.default_rng(5))
+    res = compute_disparity(pair.left, pair.right, FAST)
+    inner = np.zeros(pair.disparity.shape, bool)
+    inner[8:-8, 40:-8] = True
+    assert _bad(res.disparity, pair.disparity, inner) < 0.02
+
+
+def test_disparity_stays_in_search_range() -> None:
+    pair = step_pair(12.0, 25.0, rng=np.random.default_rng(9))
+    cfg = MatcherConfig(num_disparities=24, min_disparity=8)
+    res = compute_disparity(pair.left, pair.right, cfg)
+    d = res.disparity[np.isfinite(res.disparity)]
+    assert d.min() >= cfg.min_disparity - 0.5 and d.max() <= cfg.max_disparity + 0.5
+    assert np.isnan(res.raw[res.labels != VALID]).all()
+    assert np.isfinite(res.raw[res.labels == VALID]).all()
+
+
+def test_mirror_lr_and_pyramid_agree_with_truth() -> None:
+    pair = step_pair(8.0, 20.0, rng=np.random.default_rng(11))
+    visible = ~pair.occluded
+    for cfg in (replace(FAST, lr_mode="mirror"), replace(FAST, levels=1, lr_mode="mirror"),
+                replace(FAST, levels=1, candidates=1)):
+        res = compute_disparity(pair.left, pair.right, cfg)
+        assert _bad(res.disparity, pair.disparity, visible) < 0.03, cfg
+
+
+def test_exact_support_weights_on_a_small_pair() -> None:
+    pair = step_pair(4.0, 9.0, size=(64, 48), rng=np.random.default_rng(2))
+    cfg = MatcherConfig(num_disparities=12, aggregation="exact", window=9, gamma_p=4.5)
+    res = compute_disparity(pair.left, pair.right, cfg)
+    assert _bad(res.disparity, pair.disparity, ~pair.occluded) < 0.05
+
+
+def test_sgbm_backend_runs_and_fills() -> None:
+    pair = step_pair(10.0, 30.0, rng=np.random.default_rng(4))
+    res = compute_disparity(pair.left, pair.right, replace(FAST, method="sgbm"))
+    assert res.disparity.shape == pair.disparity.shape
+    assert _bad(res.disparity, pair.disparity, ~pair.occluded) < 0.05
+
+
+def test_grey_images_are_accepted() -> None:
+    pair = plane_pair(12.0, size=(96, 64))
+    res = compute_disparity(pair.left[..., 1], pair.right[..., 1], MatcherConfig(num_disparities=24))
+    assert np.median(res.disparity[:, 30:]) == pytest.approx(12.0, abs=0.3)
+
+
+def test_bad_inputs_raise() -> None:
+    a = np.zeros((40, 50, 3), np.uint8)
+    with pytest.raises(InvalidImageError, match="differ in size"):
+        compute_disparity(a, np.zeros((40, 52, 3), np.uint8))
+    with pytest.raises(InvalidImageError, match="dtype float32"):
+        compute_disparity(a.astype(np.float32), a)
+    with pytest.raises(InvalidImageError, match="shape"):
+        compute_disparity(np.zeros((40, 50, 4), np.uint8), a)
+    with pytest.raises(InvalidImageError, match="smaller than 8x8"):
+        compute_disparity(a[:4], a[:4])
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"num_disparities": 1}, "num_disparities"),
+        ({"min_disparity": -1}, "min_disparity"),
+        ({"method": "bm"}, "method"),
+        ({"aggregation": "box"}, "aggregation"),
+        ({"window": 32}, "window"),
+        ({"alpha": 1.5}, "alpha"),
+        ({"gamma_c": 0.0}, "gamma_c"),
+        ({"levels": 9}, "levels"),
+        ({"median_size": 4}, "median_size"),
+        ({"lr_mode": "both"}, "lr_mode"),
+        ({"uniqueness": 1.0}, "uniqueness"),
+    ],
+)
+def test_config_rejects_out_of_range(kwargs: dict, match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        MatcherConfig(**kwargs)
+
+
+def test_ycc_of_grey_has_neutral_chroma() -> None:
+    grey = np.full((4, 4, 3), 77, np.uint8)
+    ycc = rgb_to_ycc(grey)
+    assert np.allclose(ycc[..., 0], 77, atol=1)
+    assert np.allclose(ycc[..., 1:], 128, atol=1)
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_aggregators_preserve_constants(seed: int) -> None:
+    """Support weights are normalised: a constant cost stays constant."""
+    rng = np.random.default_rng(seed)
+    rgb = rng.integers(0, 256, (20, 24, 3), dtype=np.uint8)
+    const = np.full((20, 24, 5), 3.5, np.float32)
+    rec = RecursiveFilter(rgb_to_ycc(rgb), 20.0, 8.0).filter(const.copy())
+    assert np.allclose(rec, 3.5, atol=1e-4)
+    gf = GuidedFilter(rgb.astype(np.float32) / 255, 3, 1e-3).filter(const)
+    assert np.allclose(gf, 3.5, atol=1e-3)
+
+
+def test_recursive_filter_stops_at_colour_edges() -> None:
+    rgb = np.zeros((10, 40, 3), np.uint8)
+    rgb[:, 20:] = 255
+    cost = np.zeros((10, 40, 1), np.float32)
+    cost[:, 20:] = 1.0
+    out = RecursiveFilter(rgb_to_ycc(rgb), 10.0, 16.0).filter(cost)
+    assert out[:, :19].max() < 1e-3 and out[:, 21:].min() > 0.999
+
+
+def test_lr_consistency_and_ordering() -> None:
+    left = np.full((3, 20), 5.0, np.float32)
+    right = np.full((3, 20), 5.0, np.float32)
+    right[:, 8] = 9.0  # the right view disagrees where left pixel 13 lands
+    bad = lr_consistency(left, right, 1.0)
+    assert bad[:, :5].all()  # matches outside the right image
+    assert bad[:, 13].all() and not bad[:, 6:13].any() and not bad[:, 14:].any()
+    disp = np.full((1, 10), 2.0, np.float32)
+    disp[0, 5] = 6.0  # x - d: 4 3 ... pixel 5 maps to -1 < pixel 4's 2: crossing
+    cost = np.ones((1, 10), np.float32)
+    cost[0, 5] = 5.0
+    viol = ordering_violations(disp, cost, 4)
+    assert viol[0, 5] and viol.sum() == 1
+
+
+def test_fill_takes_the_background_side() -> None:
+    d = np.array([[20, 20, 0, 0, 5, 5, 0, 7]], np.float32)
+    invalid = d == 0
+    out = fill_invalid(d, invalid)
+    assert out.tolist() == [[20, 20, 5, 5, 5, 5, 5, 7]]
+    assert np.isnan(fill_invalid(d, np.ones_like(invalid))).all()
