@@ -359,11 +359,15 @@ class Simulation:
         return self.world.boxes[n0:]
 
     def load_map_file(self, path: str | Path, config: WorldConfig | None = None,
-                      rng: np.random.Generator | None = None) -> OccupancyMap:
-        """Build the world from a map file (ROS .yaml/.pgm or Moving AI .map); returns the map."""
+                      rng: np.random.Generator | None = None, *,
+                      resolution: float | None = None) -> OccupancyMap:
+        """Build the world from a map file (ROS .yaml/.pgm or Moving AI .map, whose cell size
+        is ``resolution`` [m/cell], default 0.05); returns the map.
+
+        Raises ``ntuhr_planning.errors.MapError`` for a file that cannot be read."""
         from ntuhr_planning.grid import load_map  # the one map loader of the project
 
-        omap = load_map(path)
+        omap = load_map(path, resolution=resolution)
         self.build_world(omap, config, rng)
         return omap
 

@@ -204,3 +204,63 @@ def test_billboard_shows_the_image_upright_and_unmirrored():
     assert tr.argmax() == 1 and tr[1] > 2 * tr[[0, 2]].max()
     assert bl.argmax() == 2 and bl[2] > 2 * bl[:2].max()
     assert br.min() > 150
+
+
+def _ray_heights(sim, xs, ys):
+    hits = sim.pb.rayTestBatch([[x, y, 2.0] for x, y in zip(xs, ys, strict=True)],
+                               [[x, y, -0.1] for x, y in zip(xs, ys, strict=True)],
+                               physicsClientId=sim.client)
+    return np.array([h[3][2] for h in hits])
+
+
+def test_world_from_a_map_file(tmp_path):
+    """A Moving AI map file (row 0 at the top) becomes boxes on its '@' cells."""
+    from ntuhr_description.sim import Simulation
+
+    rows = ["@@@@@@@@@@",
+            "@........@",
+            "@..@@....@",
+            "@........@",
+            "@@@@@@@@@@"]
+    path = tmp_path / "room.map"
+    path.write_text("type octile\nheight 5\nwidth 10\nmap\n" + "\n".join(rows) + "\n")
+    with Simulation() as sim:
+        sim.reset_pose(-5.0, -5.0, 0.0)  # out of the way
+        omap = sim.load_map_file(path, WorldConfig(obstacle_height_m=0.25), resolution=0.2)
+        assert omap.data.shape == (5, 10)
+        # the '@@' pair of the middle row: file row 2 -> map row 2 (from the bottom), cols 3-4
+        z = _ray_heights(sim, [0.7, 0.9, 0.5, 1.1], [0.5, 0.5, 0.5, 0.5])
+        assert np.allclose(z, [0.25, 0.25, 0.0, 0.0], atol=1e-4)
+        z = _ray_heights(sim, [0.5], [0.1])  # bottom wall
+        assert z[0] == pytest.approx(0.25, abs=1e-4)
+
+
+@pytest.mark.data
+def test_world_from_the_depot_map_region():
+    """The real depot map (ROS yaml + pgm), limited to a region, read in place."""
+    from ntuhr_bringup.datapath import data_dir
+    from ntuhr_description.sim import Simulation
+
+    path = data_dir() / "maps" / "ros" / "nav2_depot" / "depot.yaml"
+    if not path.exists():
+        pytest.skip(f"{path} is missing")
+    from ntuhr_planning.grid import load_map
+
+    omap = load_map(path)
+    # a 6 m x 6 m window around the map centre
+    cx = omap.origin_x + omap.width * omap.resolution / 2
+    cy = omap.origin_y + omap.height * omap.resolution / 2
+    region = (cx - 3, cy - 3, cx + 3, cy + 3)
+    with Simulation() as sim:
+        sim.reset_pose(cx + 20, cy + 20, 0.0)
+        boxes = sim.build_world(omap, WorldConfig(region=region, obstacle_height_m=0.4))
+        assert len(boxes) > 0
+        rng = np.random.default_rng(0)
+        xs = rng.uniform(region[0] + 0.05, region[2] - 0.05, 400)
+        ys = rng.uniform(region[1] + 0.05, region[3] - 0.05, 400)
+        cells = [omap.world_to_cell(x, y) for x, y in zip(xs, ys, strict=True)]
+        occ = np.array([omap.data[r, c] >= 50 for r, c in cells])
+        z = _ray_heights(sim, xs, ys)
+    assert occ.sum() > 10 and (~occ).sum() > 10  # both kinds sampled
+    assert np.allclose(z[occ], 0.4, atol=1e-4)
+    assert np.allclose(z[~occ], 0.0, atol=1e-4)
