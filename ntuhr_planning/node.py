@@ -1,0 +1,319 @@
+"""The planner node: ``/map`` + ``/odom`` + ``/goal_pose`` in, ``/plan`` + ``/footsteps`` out.
+
+* subscribes ``/map`` (``nav_msgs/OccupancyGrid``, transient_local), ``/goal_pose``
+  (``geometry_msgs/PoseStamped``, must be in the map frame) and ``/odom``
+  (``nav_msgs/Odometry``: the robot's pose, the start of every plan);
+* publishes ``/plan`` (``nav_msgs/Path``), ``/footsteps`` (the MarkerArray contract of
+  :func:`ntuhr_bringup.ros.footsteps_to_markers`) and ``/diagnostics``.
+
+Planning runs in a worker thread with the ``time_limit_s`` deadline, so the executor keeps
+serving; a new goal or a changed map supersedes (cancels) the plan in progress and replans.
+Every bad input (a goal outside the map or in an obstacle, NaN, an empty map, a frame
+mismatch, no pose yet) becomes a ``/diagnostics`` status with the reason and a log line;
+the node keeps running.
+
+There is no localisation in the stack: the ``/odom`` pose is taken as the pose in the map
+frame (``odom_is_map``, the simulator starts its odometry at the map pose).
+
+Run: ``python -m ntuhr_planning.node --ros-args --params-file planner.yaml``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import sys
+import threading
+import time
+from typing import Any
+
+import numpy as np
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from ntuhr_bringup.datatypes import OccupancyMap, Pose2D
+from ntuhr_bringup.ros import (
+    QOS_DEFAULT,
+    QOS_LATCHED,
+    Diagnostics,
+    MessageError,
+    footsteps_to_markers,
+    occupancy_grid_to_map,
+    pose_to_pose2d,
+    poses_to_path,
+    run_node,
+)
+
+from .errors import PlanningError
+from .footsteps import FootstepLimits
+from .planner import FootstepPlanner, PlannerConfig
+from .rrt import TURN_IN_PLACE, DEFAULT_CONTROLS, RRTConfig
+
+from geometry_msgs.msg import PoseStamped  # noqa: E402  (after ros: loopback environment first)
+from nav_msgs.msg import Odometry, OccupancyGrid, Path  # noqa: E402
+from visualization_msgs.msg import MarkerArray  # noqa: E402
+
+
+def _float(desc: str, lo: float, hi: float, *, read_only: bool = False) -> ParameterDescriptor:
+    return ParameterDescriptor(
+        description=desc,
+        floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi, step=0.0)],
+        read_only=read_only,
+    )
+
+
+PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
+    "map_frame": ("map", ParameterDescriptor(description="frame of /map and /goal_pose (plans are in it)", read_only=True)),
+    "odom_is_map": (True, ParameterDescriptor(description="take the /odom pose as the map-frame pose (no localisation)")),
+    "metric": ("nf", ParameterDescriptor(description="RRT DISTANCE: 'nf' (NF1, the report's) or 'l2'")),
+    "time_limit_s": (2.0, _float("planning time limit per plan [s]", 0.01, 120.0)),
+    "seed": (0, ParameterDescriptor(description="random seed; plan k uses the stream (seed, k)",
+                                    integer_range=[IntegerRange(from_value=0, to_value=2**31 - 1, step=1)])),
+    "goal_bias": (0.5, _float("probability of targeting the goal per RRT iteration [-]", 0.0, 1.0)),
+    "goal_tolerance_m": (0.10, _float("a tree node this close to the goal ends the search [m]", 0.001, 5.0)),
+    "random_control_probability": (0.0, _float("probability of a random-control extension (completeness option) [-]", 0.0, 1.0)),
+    "turn_in_place": (True, ParameterDescriptor(description="add turning in place by +-pi/6 to the report's controls U")),
+    "footprint_radius_m": (0.12, _float("robot footprint radius for obstacle inflation [m]", 0.0, 2.0)),
+    "unknown_is_free": (False, ParameterDescriptor(description="treat unknown map cells (-1) as free")),
+    "step_max1_m": (0.06, _float("L_max1: longest sub-step of an interpolated segment [m]", 0.005, 0.5)),
+    "step_max2_m": (0.08, _float("L_max2: longest step kept whole [m]", 0.005, 0.5)),
+    "turn_max1_rad": (0.2, _float("theta_max1: largest sub-turn of an interpolated segment [rad]", 0.01, 3.0)),
+    "turn_max2_rad": (0.35, _float("theta_max2: largest turn kept whole [rad]", 0.01, 3.0)),
+    "foot_separation_m": (0.08, _float("W: lateral distance between the sole centres [m]", 0.01, 1.0)),
+    "sole_length_m": (0.10, _float("sole length [m]", 0.01, 1.0)),
+    "sole_width_m": (0.06, _float("sole width [m]", 0.01, 1.0)),
+}
+
+
+def config_from(values: dict[str, Any]) -> PlannerConfig:
+    """The core's config from parameter values; raises ValueError with the reason."""
+    controls = DEFAULT_CONTROLS + (TURN_IN_PLACE if values["turn_in_place"] else ())
+    return PlannerConfig(
+        footprint_radius_m=float(values["footprint_radius_m"]),
+        unknown_is_free=bool(values["unknown_is_free"]),
+        rrt=RRTConfig(
+            metric=str(values["metric"]),  # type: ignore[arg-type]
+            controls=controls,
+            goal_bias=float(values["goal_bias"]),
+            goal_tolerance_m=float(values["goal_tolerance_m"]),
+            random_control_probability=float(values["random_control_probability"]),
+        ),
+        footsteps=FootstepLimits(
+            step_max1_m=float(values["step_max1_m"]),
+            step_max2_m=float(values["step_max2_m"]),
+            turn_max1_rad=float(values["turn_max1_rad"]),
+            turn_max2_rad=float(values["turn_max2_rad"]),
+            foot_separation_m=float(values["foot_separation_m"]),
+            sole_length_m=float(values["sole_length_m"]),
+            sole_width_m=float(values["sole_width_m"]),
+        ),
+    )
+
+
+class PlannerNode(Node):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(kwargs.pop("node_name", "ntuhr_planner"), **kwargs)
+        for name, (default, desc) in PARAMETERS.items():
+            self.declare_parameter(name, default, desc)
+        self._values = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self.config = config_from(self._values)  # bad parameters: ValueError, run_node exits 2
+        self.map_frame = str(self._values["map_frame"])
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self.diag = Diagnostics(self, "planner")
+        self.plan_pub = self.create_publisher(Path, "/plan", QOS_LATCHED)
+        self.steps_pub = self.create_publisher(MarkerArray, "/footsteps", QOS_LATCHED)
+        self.create_subscription(OccupancyGrid, "/map", self._on_map, QOS_LATCHED)
+        self.create_subscription(PoseStamped, "/goal_pose", self._on_goal, QOS_DEFAULT)
+        self.create_subscription(Odometry, "/odom", self._on_odom, QOS_DEFAULT)
+
+        self._lock = threading.Condition()
+        self._map: OccupancyMap | None = None
+        self._map_key = ""
+        self._pose: Pose2D | None = None
+        self._goal: Pose2D | None = None
+        self._generation = 0  # bumped by every request: a running plan with an older one stops
+        self._pending = False
+        self._plans = 0
+        self._stop = False
+        self._planner: FootstepPlanner | None = None
+        self._planner_key: tuple[str, PlannerConfig] | None = None
+        self._worker = threading.Thread(target=self._work, name="planner-worker", daemon=True)
+        self._worker.start()
+        self.diag.warn("waiting for /map, /odom and /goal_pose")
+
+    # ------------------------------------------------------------------ inputs
+    def _reject(self, reason: str, counter: str) -> None:
+        self.get_logger().warn(reason)
+        self.diag.count(counter)
+        self.diag.error(reason)
+
+    def _on_map(self, msg: OccupancyGrid) -> None:
+        try:
+            omap = occupancy_grid_to_map(msg)
+        except MessageError as exc:
+            self._reject(f"rejected /map: {exc}", "rejected_maps")
+            return
+        if msg.header.frame_id and msg.header.frame_id != self.map_frame:
+            self._reject(f"rejected /map: frame '{msg.header.frame_id}' is not '{self.map_frame}'", "rejected_maps")
+            return
+        if abs(omap.origin_yaw) > 1e-6:
+            self._reject(f"rejected /map: origin yaw {omap.origin_yaw:.3f} rad is not 0 (unsupported)", "rejected_maps")
+            return
+        key = hashlib.sha1(
+            np.ascontiguousarray(omap.data).tobytes()
+            + np.array([omap.resolution, omap.origin_x, omap.origin_y, *omap.data.shape], dtype=np.float64).tobytes()
+        ).hexdigest()
+        with self._lock:
+            if key == self._map_key:
+                return  # the same map again (latched re-delivery): nothing to replan
+            self._map, self._map_key = omap, key
+            replan = self._goal is not None
+        self.get_logger().info(f"map {omap.width}x{omap.height} at {omap.resolution} m/cell")
+        if replan:
+            self._request("map changed")
+        else:
+            self.diag.ok(f"map {omap.width}x{omap.height} received; waiting for a goal")
+
+    def _on_odom(self, msg: Odometry) -> None:
+        frame = msg.header.frame_id
+        if frame != self.map_frame and not (self._values["odom_is_map"] and frame in ("odom", "")):
+            self._reject(f"rejected /odom: frame '{frame}' is neither '{self.map_frame}' nor odom", "rejected_odom")
+            return
+        try:
+            pose = pose_to_pose2d(msg.pose.pose)
+        except (ValueError, MessageError) as exc:
+            self._reject(f"rejected /odom: {exc}", "rejected_odom")
+            return
+        with self._lock:
+            first = self._pose is None
+            self._pose = pose
+            waiting = first and self._goal is not None
+        if waiting:
+            self._request("first robot pose")
+
+    def _on_goal(self, msg: PoseStamped) -> None:
+        if msg.header.frame_id != self.map_frame:
+            self._reject(
+                f"rejected goal: frame '{msg.header.frame_id}' is not '{self.map_frame}' (send goals in the map frame)",
+                "rejected_goals",
+            )
+            return
+        try:
+            goal = pose_to_pose2d(msg.pose)
+        except (ValueError, MessageError) as exc:
+            self._reject(f"rejected goal: {exc}", "rejected_goals")
+            return
+        with self._lock:
+            self._goal = goal
+        self.get_logger().info(f"goal ({goal.x:.2f}, {goal.y:.2f}, {goal.yaw:.2f})")
+        self._request("new goal")
+
+    def _request(self, why: str) -> None:
+        with self._lock:
+            self._generation += 1
+            self._pending = True
+            self._why = why
+            self._lock.notify_all()
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        values = dict(self._values)
+        for p in params:
+            if p.name not in values:
+                continue
+            values[p.name] = p.value
+        try:
+            config = config_from(values)
+        except (ValueError, TypeError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        with self._lock:
+            self._values = values
+            self.config = config
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ worker
+    def _work(self) -> None:
+        while True:
+            with self._lock:
+                while not self._pending and not self._stop:
+                    self._lock.wait()
+                if self._stop:
+                    return
+                self._pending = False
+                gen = self._generation
+                omap, key, start, goal = self._map, self._map_key, self._pose, self._goal
+                config = self.config
+                values = dict(self._values)
+                self._plans += 1
+                plan_index = self._plans
+            try:
+                self._plan_once(gen, omap, key, start, goal, config, values, plan_index)
+            except Exception as exc:  # a bug must not kill the worker: report it
+                self.get_logger().error(f"planner worker: {exc!r}")
+                self.diag.error(f"internal error: {exc!r}")
+
+    def _plan_once(self, gen, omap, key, start, goal, config, values, plan_index) -> None:
+        if goal is None:
+            return
+        if omap is None:
+            self._reject("cannot plan: no /map received yet", "skipped_plans")
+            return
+        if start is None:
+            self.diag.warn("goal received; waiting for the robot pose on /odom")
+            return
+        if self._planner is None or self._planner_key != (key, config):
+            self._planner = FootstepPlanner(omap, config)  # C-space and NF1 graph of this map
+            self._planner_key = (key, config)
+        rng = np.random.default_rng([int(values["seed"]), plan_index])
+
+        def superseded() -> bool:
+            return self._generation != gen or self._stop
+
+        try:
+            plan = self._planner.plan(
+                start, goal, rng=rng, time_limit_s=float(values["time_limit_s"]), clock=time.perf_counter,
+                should_stop=superseded,
+            )
+        except PlanningError as exc:
+            if superseded():
+                return  # a newer request is queued; its result will speak
+            self._reject(f"no plan: {exc}", "failed_plans")
+            return
+        if superseded():
+            return
+        now = self.get_clock().now().to_msg()
+        self.plan_pub.publish(poses_to_path(plan.result.poses(), self.map_frame, now))
+        lim = config.footsteps
+        self.steps_pub.publish(
+            footsteps_to_markers(plan.footsteps, frame_id=self.map_frame, stamp=now,
+                                 sole_size=(lim.sole_length_m, lim.sole_width_m, 0.01))
+        )
+        r = plan.result
+        self.diag.count("plans")
+        self.diag.ok(
+            f"plan: {len(plan.footsteps)} footsteps, {r.path_length_m:.2f} m in {r.planning_time_s:.3f} s",
+            metric=r.metric, tree_size=r.tree_size, planning_time_s=f"{r.planning_time_s:.4f}",
+            path_length_m=f"{r.path_length_m:.3f}", footsteps=len(plan.footsteps),
+        )
+        self.get_logger().info(
+            f"plan {plan_index}: {len(plan.footsteps)} footsteps, {r.path_length_m:.2f} m, "
+            f"{r.tree_size} nodes, {r.planning_time_s * 1e3:.1f} ms"
+        )
+
+    def shutdown(self) -> None:
+        with self._lock:
+            self._stop = True
+            self._lock.notify_all()
+        self._worker.join(timeout=5.0)
+
+    def destroy_node(self) -> None:
+        self.shutdown()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(PlannerNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

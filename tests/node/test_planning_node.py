@@ -1,0 +1,193 @@
+"""The planner node in-process: plans on /map + /odom + /goal_pose, survives every bad input."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.node
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import PoseStamped  # noqa: E402
+from nav_msgs.msg import OccupancyGrid, Odometry, Path  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from visualization_msgs.msg import MarkerArray  # noqa: E402
+
+from ntuhr_bringup.datatypes import OccupancyMap, Pose2D  # noqa: E402
+from ntuhr_bringup.ros import (  # noqa: E402
+    QOS_DEFAULT,
+    QOS_LATCHED,
+    map_to_occupancy_grid,
+    markers_to_footsteps,
+    path_to_poses,
+    pose2d_to_pose,
+)
+from ntuhr_planning.footsteps import FootstepLimits, step_metrics  # noqa: E402
+from ntuhr_planning.grid import ConfigurationSpace  # noqa: E402
+from ntuhr_planning.node import PlannerNode  # noqa: E402
+from ntuhr_planning.synthetic import bug_trap  # noqa: E402
+from tests.helpers import spin_until  # noqa: E402
+
+
+def check_footsteps(steps, cs: ConfigurationSpace, goal: Pose2D) -> None:
+    lim = FootstepLimits()
+    assert len(steps) >= 2
+    sides = [s.side for s in steps]
+    assert all(a != b for a, b in zip(sides, sides[1:], strict=False))
+    m = step_metrics(steps, lim)
+    assert (m[:, 0] <= lim.step_max2_m + 1e-6).all() and (m[:, 1] <= lim.turn_max2_rad + 1e-6).all()
+    from ntuhr_planning.footsteps import sole_points
+
+    assert cs.points_free(sole_points(steps, lim, cs.resolution / 3), raw=True).all()
+    a, b = steps[-2:]
+    assert ((a.x + b.x) / 2, (a.y + b.y) / 2) == pytest.approx((goal.x, goal.y), abs=1e-6)
+
+
+class Harness:
+    def __init__(self, ctx, **params) -> None:
+        overrides = [rclpy.parameter.Parameter(k, value=v) for k, v in params.items()]
+        self.node = PlannerNode(context=ctx, parameter_overrides=overrides)
+        self.io = rclpy.create_node("planner_test_io", context=ctx)
+        self.ex = SingleThreadedExecutor(context=ctx)
+        self.ex.add_node(self.node)
+        self.ex.add_node(self.io)
+        self.map_pub = self.io.create_publisher(OccupancyGrid, "/map", QOS_LATCHED)
+        self.goal_pub = self.io.create_publisher(PoseStamped, "/goal_pose", QOS_DEFAULT)
+        self.odom_pub = self.io.create_publisher(Odometry, "/odom", QOS_DEFAULT)
+        self.footsteps: list[MarkerArray] = []
+        self.plans: list[Path] = []
+        self.diags: list[str] = []
+        self.io.create_subscription(MarkerArray, "/footsteps", self.footsteps.append, QOS_LATCHED)
+        self.io.create_subscription(Path, "/plan", self.plans.append, QOS_LATCHED)
+        self.io.create_subscription(
+            DiagnosticArray, "/diagnostics", lambda m: self.diags.extend(s.message for s in m.status), QOS_DEFAULT
+        )
+
+    def send_map(self, omap: OccupancyMap, frame: str = "map") -> None:
+        msg = map_to_occupancy_grid(omap)
+        msg.header.frame_id = frame
+        self.map_pub.publish(msg)
+
+    def send_odom(self, pose: Pose2D, frame: str = "odom") -> None:
+        msg = Odometry()
+        msg.header.frame_id = frame
+        msg.pose.pose = pose2d_to_pose(pose)
+        self.odom_pub.publish(msg)
+
+    def send_goal(self, x: float, y: float, yaw: float, frame: str = "map") -> None:
+        msg = PoseStamped()
+        msg.header.frame_id = frame
+        msg.pose.position.x, msg.pose.position.y = x, y
+        msg.pose.orientation.z, msg.pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
+        self.goal_pub.publish(msg)
+
+    def wait_matched(self) -> None:
+        spin_until(self.ex, lambda: self.goal_pub.get_subscription_count() > 0 and self.odom_pub.get_subscription_count() > 0
+                   and self.map_pub.get_subscription_count() > 0, 10, "discovery")
+
+    def wait_diag(self, text: str, timeout_s: float = 10) -> None:
+        spin_until(self.ex, lambda: any(text in d for d in self.diags), timeout_s, f"diagnostics saying {text!r}")
+
+    def close(self) -> None:
+        self.ex.shutdown()
+        self.node.destroy_node()
+        self.io.destroy_node()
+
+
+@pytest.fixture
+def harness(ros_context):
+    h = Harness(ros_context, time_limit_s=10.0)
+    yield h
+    h.close()
+
+
+def test_plans_then_replans_on_a_new_goal(harness: Harness) -> None:
+    omap, start, goal = bug_trap(size_m=4.0, cavity_m=1.5, opening_m=0.6)
+    cs = ConfigurationSpace(omap)
+    harness.wait_matched()
+    harness.send_map(omap)
+    harness.send_odom(start)
+    harness.send_goal(goal.x, goal.y, goal.yaw)
+    spin_until(harness.ex, lambda: len(harness.footsteps) >= 1 and len(harness.plans) >= 1, 30, "/footsteps")
+    steps = markers_to_footsteps(harness.footsteps[-1])
+    check_footsteps(steps, cs, goal)
+    poses = path_to_poses(harness.plans[-1])
+    assert (poses[0].x, poses[0].y) == pytest.approx((start.x, start.y))
+    assert (poses[-1].x, poses[-1].y) == pytest.approx((goal.x, goal.y))
+    harness.wait_diag("plan: ")
+    # a second goal: a second plan that ends there
+    goal2 = Pose2D(0.5, 0.5, math.pi / 2)
+    harness.send_goal(goal2.x, goal2.y, goal2.yaw)
+    spin_until(harness.ex, lambda: len(harness.footsteps) >= 2, 30, "the second /footsteps")
+    check_footsteps(markers_to_footsteps(harness.footsteps[-1]), cs, goal2)
+
+
+def test_replans_when_the_map_changes(harness: Harness) -> None:
+    data = np.zeros((60, 60), dtype=np.int8)
+    omap = OccupancyMap(data, 0.05)
+    harness.wait_matched()
+    harness.send_map(omap)
+    harness.send_odom(Pose2D(0.5, 1.5, 0.0))
+    harness.send_goal(2.5, 1.5, 0.0)
+    spin_until(harness.ex, lambda: len(harness.footsteps) >= 1, 30, "/footsteps")
+    blocked = data.copy()
+    blocked[10:50, 28:32] = 100  # a wall across the straight line
+    harness.send_map(OccupancyMap(blocked, 0.05))
+    spin_until(harness.ex, lambda: len(harness.footsteps) >= 2, 30, "a replanned /footsteps")
+    check_footsteps(markers_to_footsteps(harness.footsteps[-1]), ConfigurationSpace(OccupancyMap(blocked, 0.05)), Pose2D(2.5, 1.5, 0))
+
+
+@pytest.mark.parametrize(
+    ("action", "diag"),
+    [
+        (lambda h: h.send_goal(9.0, 9.0, 0.0), "lies outside the 60x60 map"),
+        (lambda h: h.send_goal(1.5, 1.5, 0.0), "lies in an obstacle"),
+        (lambda h: h.send_goal(float("nan"), 1.0, 0.0), "not finite"),
+        (lambda h: h.send_goal(2.5, 0.5, 0.0, frame="odom"), "frame 'odom' is not 'map'"),
+        (lambda h: h.send_map(OccupancyMap(np.zeros((5, 5), np.int8), 0.05), frame="world"), "frame 'world' is not 'map'"),
+        (lambda h: h.map_pub.publish(OccupancyGrid()), "occupancy grid is empty"),
+        (lambda h: h.send_odom(Pose2D(1.0, 1.0, 0.0), frame="base_link"), "frame 'base_link' is neither"),
+    ],
+)
+def test_bad_inputs_are_reported_and_the_node_keeps_serving(harness: Harness, action, diag: str) -> None:
+    data = np.zeros((60, 60), dtype=np.int8)
+    data[25:35, 25:35] = 100
+    omap = OccupancyMap(data, 0.05)
+    harness.wait_matched()
+    harness.send_map(omap)
+    harness.send_odom(Pose2D(0.5, 0.5, 0.0))
+    spin_until(harness.ex, lambda: any("waiting for a goal" in d for d in harness.diags), 10, "the map")
+    action(harness)
+    harness.wait_diag(diag)
+    # still serving: a good goal gives a plan
+    harness.send_map(omap)
+    harness.send_odom(Pose2D(0.5, 0.5, 0.0))
+    harness.send_goal(2.5, 2.5, 0.0)
+    spin_until(harness.ex, lambda: len(harness.footsteps) >= 1, 30, "/footsteps after a bad input")
+    check_footsteps(markers_to_footsteps(harness.footsteps[-1]), ConfigurationSpace(omap), Pose2D(2.5, 2.5, 0))
+
+
+def test_goal_before_odom_waits_then_plans(harness: Harness) -> None:
+    omap = OccupancyMap(np.zeros((40, 40), np.int8), 0.05)
+    harness.wait_matched()
+    harness.send_map(omap)
+    spin_until(harness.ex, lambda: any("waiting for a goal" in d for d in harness.diags), 10, "the map")
+    harness.send_goal(1.5, 1.0, 0.0)
+    harness.wait_diag("waiting for the robot pose")
+    harness.send_odom(Pose2D(0.5, 1.0, 0.0))
+    spin_until(harness.ex, lambda: len(harness.footsteps) >= 1, 30, "/footsteps")
+
+
+def test_parameter_changes_are_validated(harness: Harness) -> None:
+    from rclpy.parameter import Parameter
+
+    bad = harness.node.set_parameters([Parameter("step_max1_m", value=0.09)])[0]
+    assert not bad.successful and "L_max1 < L_max2" in bad.reason
+    bad = harness.node.set_parameters([Parameter("metric", value="manhattan")])[0]
+    assert not bad.successful and "metric 'manhattan'" in bad.reason
+    ok = harness.node.set_parameters([Parameter("metric", value="l2")])[0]
+    assert ok.successful and harness.node.config.rrt.metric == "l2"
