@@ -24,7 +24,8 @@ API (stable)
 ``sim.render_stereo() -> (left, right)`` two (240, 320, 3) uint8 RGB images from the head
     cameras (TinyRenderer, no shadows); ``sim.render_depth("left")`` metric depth [m];
     ``sim.camera_info() -> CameraInfo`` (the intrinsics and the stereo projection matrices).
-``sim.scale_link_mass(link, factor)`` model errors for robustness tests; ``sim.close()``.
+``sim.scale_link_mass(link, factor)`` model errors, ``sim.push(link, force_n, duration_s)``
+    disturbances, for robustness tests; ``sim.close()``.
 ``sim.set_kinematic_state(base_pose, q)`` pose the robot without physics (render mirrors);
     ``matrix_to_quaternion`` / ``quaternion_to_matrix`` PyBullet quaternion helpers.
 
@@ -312,6 +313,8 @@ class Simulation:
         # no joint is left with PyBullet's default velocity motor: all run position control
         self._targets = np.zeros(m.dof)
         self._steps = 0
+        self._push: tuple[int, list[float], list[float] | None] = (-1, [0.0] * 3, None)
+        self._push_steps = 0
         cams = ("left_camera_link", "right_camera_link")
         if all(c in self._link_index for c in cams):
             self._cams = tuple(self._link_index[c] for c in cams)
@@ -514,10 +517,44 @@ class Simulation:
         """Advance ``n`` physics steps; returns the simulation time [s]."""
         if n < 0:
             raise ValueError(f"step count {n} must be >= 0")
+        if self._closed:
+            raise SimulationError("the simulation is closed")
+        step, cid = self.pb.stepSimulation, self.client
         for _ in range(int(n)):
-            self.pb.stepSimulation(physicsClientId=self.client)
-        self._steps += int(n)
+            step(physicsClientId=cid)
+            self._steps += 1
+            if self._push_steps > 0:
+                self._push_steps -= 1
+                if self._push_steps > 0:
+                    self._apply_push()
         return self.time_s
+
+    def push(self, link: str, force_n: Sequence[float], duration_s: float,
+             point: Sequence[float] | None = None) -> None:
+        """Push a link with a constant world-frame force [N] for ``duration_s`` (rounded to
+        whole physics steps) at ``point`` (world, default the link's CoM): disturbance tests.
+        """
+        f = np.asarray(force_n, dtype=float)
+        if f.shape != (3,) or not np.all(np.isfinite(f)):
+            raise ValueError(f"push force must be 3 finite numbers [N], got {force_n!r}")
+        if not (math.isfinite(duration_s) and duration_s > 0):
+            raise ValueError(f"push duration {duration_s} must be positive [s]")
+        self._push = (self.link_index(link), f.tolist(),
+                      None if point is None else [float(v) for v in point])
+        self._push_steps = max(1, round(duration_s / self.config.time_step_s))
+        self._apply_push()
+
+    def _apply_push(self) -> None:
+        i, f, point = self._push
+        if point is None:
+            if i < 0:
+                point = list(self.pb.getBasePositionAndOrientation(
+                    self.robot, physicsClientId=self.client)[0])
+            else:
+                point = list(self.pb.getLinkState(self.robot, i, physicsClientId=self.client)[0])
+        # PyBullet clears external forces after every step: re-applied each step
+        self.pb.applyExternalForce(self.robot, i, f, point, self.pb.WORLD_FRAME,
+                                   physicsClientId=self.client)
 
     def base_pose(self) -> np.ndarray:
         """(4, 4) pose of ``base_link`` in the world."""

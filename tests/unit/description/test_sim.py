@@ -241,3 +241,20 @@ def test_kinematic_mirror_renders_the_same_images():
             b.set_kinematic_state(np.full((4, 4), np.nan), st.q)
         with pytest.raises(UnknownJoint, match="'tail'"):
             b.joint_index("tail")
+
+
+def test_push_moves_the_robot_for_its_duration_only():
+    with Simulation(SimConfig(gravity_m_s2=0.0, self_collision=False)) as sim:
+        sim.reset_pose(clearance_m=0.2)  # floating, no gravity: free body
+        m = sim.total_mass()
+        sim.push("torso", [1.8, 0.0, 0.0], 0.1)  # 0.1 s of 1.8 N: impulse 0.18 N s
+        sim.step(150)
+        c0 = sim.center_of_mass()
+        sim.step(100)  # 0.1 s after the push ended
+        v = (sim.center_of_mass() - c0) / 0.1  # CoM velocity: momentum = impulse
+        assert v[0] == pytest.approx(0.18 / m, rel=0.02)
+        assert np.abs(v[1:]).max() < 1e-3
+        with pytest.raises(ValueError, match="push force"):
+            sim.push("torso", [1.0, float("nan"), 0.0], 0.1)
+        with pytest.raises(UnknownLink, match="'tail'"):
+            sim.push("tail", [1.0, 0.0, 0.0], 0.1)
