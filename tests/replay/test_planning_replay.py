@@ -1,0 +1,110 @@
+"""Bag replay: a bag with /map, /odom and /goal_pose drives the planner node; the /footsteps
+it answers with are recorded to a second bag, read back and checked against the invariants."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.replay
+
+rclpy = pytest.importorskip("rclpy")
+
+from geometry_msgs.msg import PoseStamped  # noqa: E402
+from nav_msgs.msg import OccupancyGrid, Odometry  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
+from visualization_msgs.msg import MarkerArray  # noqa: E402
+
+from ntuhr_bringup.bags import BagWriter, TopicQos, read_messages  # noqa: E402
+from ntuhr_bringup.datatypes import Pose2D  # noqa: E402
+from ntuhr_bringup.ros import (  # noqa: E402
+    QOS_DEFAULT,
+    QOS_LATCHED,
+    map_to_occupancy_grid,
+    markers_to_footsteps,
+    pose2d_to_pose,
+    pose2d_to_pose_stamped,
+)
+from ntuhr_planning.footsteps import FootstepLimits, sole_points, step_metrics  # noqa: E402
+from ntuhr_planning.grid import ConfigurationSpace  # noqa: E402
+from ntuhr_planning.node import PlannerNode  # noqa: E402
+from ntuhr_planning.synthetic import bug_trap  # noqa: E402
+from tests.helpers import spin_until  # noqa: E402
+
+TYPES = {
+    "/map": (OccupancyGrid, "nav_msgs/msg/OccupancyGrid"),
+    "/odom": (Odometry, "nav_msgs/msg/Odometry"),
+    "/goal_pose": (PoseStamped, "geometry_msgs/msg/PoseStamped"),
+}
+
+
+def write_input_bag(path: Path, omap, start: Pose2D, goals: list[Pose2D]) -> None:
+    with BagWriter(path) as w:
+        w.write("/map", TYPES["/map"][1], 0, serialize_message(map_to_occupancy_grid(omap)), qos=TopicQos(transient_local=True, depth=1))
+        for i in range(5):  # the robot stands at the start
+            odom = Odometry()
+            odom.header.frame_id = "odom"
+            odom.pose.pose = pose2d_to_pose(start)
+            w.write("/odom", TYPES["/odom"][1], 100_000_000 * (i + 1), serialize_message(odom))
+        for k, g in enumerate(goals):
+            w.write("/goal_pose", TYPES["/goal_pose"][1], 1_000_000_000 * (k + 1), serialize_message(pose2d_to_pose_stamped(g, "map")))
+
+
+def test_bag_in_footsteps_out(ros_context, tmp_path: Path) -> None:
+    omap, start, goal = bug_trap(size_m=4.0, cavity_m=1.5, opening_m=0.6)
+    goals = [goal, Pose2D(0.6, 3.3, -math.pi / 2)]
+    in_bag, out_bag = tmp_path / "in", tmp_path / "out"
+    write_input_bag(in_bag, omap, start, goals)
+
+    node = PlannerNode(context=ros_context, parameter_overrides=[rclpy.parameter.Parameter("time_limit_s", value=20.0)])
+    io = rclpy.create_node("replay_io", context=ros_context)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    ex.add_node(io)
+    pubs = {t: io.create_publisher(cls, t, QOS_LATCHED if t == "/map" else QOS_DEFAULT) for t, (cls, _) in TYPES.items()}
+    received: list[tuple[int, bytes]] = []
+    io.create_subscription(
+        MarkerArray, "/footsteps",
+        lambda raw: received.append((io.get_clock().now().nanoseconds, raw)), QOS_LATCHED, raw=True,
+    )
+    try:
+        spin_until(ex, lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), 10, "discovery")
+        n_goals = 0
+        for msg in read_messages(in_bag):
+            cls, _ = TYPES[msg.topic]
+            pubs[msg.topic].publish(deserialize_message(msg.data, cls))
+            if msg.topic == "/goal_pose":
+                n_goals += 1
+                # replay pace: the next goal once this one has been answered
+                spin_until(ex, lambda n=n_goals: len(received) >= n, 30, f"/footsteps for goal {n_goals}")
+            else:
+                ex.spin_once(timeout_sec=0.01)
+        with BagWriter(out_bag) as w:
+            for t_ns, raw in received:
+                w.write("/footsteps", "visualization_msgs/msg/MarkerArray", t_ns, raw, qos=TopicQos(transient_local=True, depth=1))
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        io.destroy_node()
+
+    out = [deserialize_message(m.data, MarkerArray) for m in read_messages(out_bag, ["/footsteps"])]
+    assert len(out) == len(goals)
+    cs = ConfigurationSpace(omap)
+    lim = FootstepLimits()
+    for msg, g in zip(out, goals, strict=True):
+        steps = markers_to_footsteps(msg)
+        sides = [s.side for s in steps]
+        assert all(a != b for a, b in zip(sides, sides[1:], strict=False))
+        m = step_metrics(steps, lim)
+        assert (m[:, 0] <= lim.step_max2_m + 1e-6).all() and (m[:, 1] <= lim.turn_max2_rad + 1e-6).all()
+        assert cs.points_free(sole_points(steps, lim, cs.resolution / 3), raw=True).all()
+        a, b = steps[-2:]
+        assert ((a.x + b.x) / 2, (a.y + b.y) / 2) == pytest.approx((g.x, g.y), abs=1e-6)
+        assert abs(math.remainder(a.yaw - g.yaw, 2 * math.pi)) < 1e-6
+        # the first step starts beside the robot: within one step of the start's stance
+        first = steps[0]
+        assert math.hypot(first.x - start.x, first.y - start.y) <= lim.step_max2_m + lim.foot_separation_m / 2 + 1e-6
