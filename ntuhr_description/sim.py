@@ -107,6 +107,18 @@ class CameraInfo:
     left_frame: str = "left_camera_optical_frame"
     right_frame: str = "right_camera_optical_frame"
 
+    distortion_model: str = "plumb_bob"
+
+    @property
+    def D(self) -> np.ndarray:
+        """(5,) distortion coefficients: zero, the renderer is an ideal pinhole."""
+        return np.zeros(5)
+
+    @property
+    def R(self) -> np.ndarray:
+        """(3, 3) rectification rotation: identity, the pair is rendered rectified."""
+        return np.eye(3)
+
     @property
     def K(self) -> np.ndarray:
         return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1.0]])

@@ -172,6 +172,14 @@ def test_camera_info_matches_the_robot_numbers():
     assert info.baseline_m == pytest.approx(0.06)
     assert info.P_right[0, 3] == pytest.approx(-info.fx * 0.06)
     assert info.left_frame == "left_camera_optical_frame"
+    assert np.array_equal(info.D, np.zeros(5)) and np.array_equal(info.R, np.eye(3))
+    # a point 1 m ahead, 0.1 m right, projects with P_left / P_right 16.6 px apart
+    X = np.array([0.1, 0.0, 1.0, 1.0])
+    ul = info.P_left @ X
+    X_right = X - np.array([info.baseline_m, 0, 0, 0])  # the point in the right optical frame
+    assert (ul[0] / ul[2] - (info.P_right @ X)[0] / (info.P_right @ X)[2]) == pytest.approx(
+        info.disparity_px(1.0))
+    assert (info.K @ X_right[:3])[0] == pytest.approx((info.P_right @ X)[0])
 
 
 def test_stereo_pair_shows_disparity_of_the_baseline():
