@@ -156,6 +156,12 @@ def test_self_collision_between_the_legs():
         sim.pb.performCollisionDetection(physicsClientId=sim.client)
         pairs = sim.self_contacts()
         assert any("foot" in a or "foot" in b or "shank" in a for a, b in pairs), pairs
+        # no link starts in contact with another in the zero pose or the standing posture
+        for q0 in (None, sim.model.standing_posture(0.0)):
+            sim.reset_pose(q=q0 if q0 is not None else np.zeros(sim.model.dof),
+                           clearance_m=0.05)
+            sim.pb.performCollisionDetection(physicsClientId=sim.client)
+            assert sim.self_contacts() == []
     with Simulation(SimConfig(self_collision=False)) as sim:
         sim.reset_pose(q=q, clearance_m=0.05)
         sim.pb.performCollisionDetection(physicsClientId=sim.client)
