@@ -48,7 +48,13 @@ import numpy as np
 from ntuhr_bringup.datatypes import OccupancyMap
 from ntuhr_description.errors import SimulationError, UnknownJoint, UnknownLink
 from ntuhr_description.model import RobotModel, load_model, rpy_to_matrix, transform
-from ntuhr_description.world import Box, WorldBuilder, WorldConfig, procedural_texture
+from ntuhr_description.world import (
+    Box,
+    WorldBuilder,
+    WorldConfig,
+    load_image_rgb,
+    procedural_texture,
+)
 
 SIDES = ("left", "right")
 
@@ -394,9 +400,12 @@ class Simulation:
         return self.world.add_box(box, self.world.texture(img),
                                   tile_m=tile_m or self.config.world.texture_tile_m)
 
-    def add_billboard(self, image: np.ndarray, x: float, y: float, z: float, yaw: float,
-                      width_m: float, height_m: float | None = None) -> int:
-        """A face billboard: ``image`` upright on a thin panel facing direction ``yaw``."""
+    def add_billboard(self, image: np.ndarray | str | Path, x: float, y: float, z: float,
+                      yaw: float, width_m: float, height_m: float | None = None) -> int:
+        """A face billboard: ``image`` (RGB array or image file) upright on a thin panel
+        centred at (x, y, z) [m], facing direction ``yaw`` [rad]; returns its body id."""
+        if isinstance(image, (str, Path)):
+            image = load_image_rgb(image)
         return self.world.add_billboard(image, x, y, z, yaw, width_m, height_m)
 
     # ---- robot state ----------------------------------------------------------------------

@@ -280,6 +280,16 @@ def billboard_mesh(width_m: float, height_m: float, thickness_m: float = 0.01) -
     return mesh
 
 
+def load_image_rgb(path: str | Path) -> np.ndarray:
+    """An image file (PNG, JPEG, PGM, ...) as an (H, W, 3) uint8 RGB array (for billboards)."""
+    import cv2  # lazy
+
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise SimulationError(f"cannot read image {path}")
+    return np.ascontiguousarray(img[..., ::-1])
+
+
 # --------------------------------------------------------------------------------------
 # PyBullet side
 # --------------------------------------------------------------------------------------

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from ntuhr_bringup.datatypes import OccupancyMap
+from ntuhr_description.errors import SimulationError
 from ntuhr_description.world import (
     WorldConfig,
     box_mesh,
@@ -179,7 +180,7 @@ def test_world_from_map_has_boxes_where_the_map_is_occupied(sim_with_map):
     assert not np.any(np.isin(body[occ], [sim.floor, sim.robot]))
 
 
-def test_billboard_shows_the_image_upright_and_unmirrored():
+def test_billboard_shows_the_image_upright_and_unmirrored(tmp_path):
     from ntuhr_description.sim import Simulation
 
     img = np.zeros((64, 64, 3), np.uint8)
@@ -187,13 +188,19 @@ def test_billboard_shows_the_image_upright_and_unmirrored():
     img[:32, 32:] = (0, 255, 0)  # top right green
     img[32:, :32] = (0, 0, 255)  # bottom left blue
     img[32:, 32:] = (255, 255, 255)
+    import cv2
+
+    path = tmp_path / "quadrants.png"
+    cv2.imwrite(str(path), img[..., ::-1])  # files are BGR
     with Simulation() as sim:
         q = sim.model.standing_posture(0.0, neck_pitch_rad=0.0)
         sim.reset_pose(q=q)
         cam = sim.camera_poses()[0][:3, 3]
         # 0.5 m in front of the left camera, facing back at the robot (yaw = pi)
-        sim.add_billboard(img, cam[0] + 0.5, cam[1], cam[2], np.pi, width_m=0.2)
+        sim.add_billboard(path, cam[0] + 0.5, cam[1], cam[2], np.pi, width_m=0.2)
         left, _ = sim.render_stereo()
+        with pytest.raises(SimulationError, match="cannot read image"):
+            sim.add_billboard(tmp_path / "missing.png", 1, 0, 0.3, 0, 0.1)
     # the panel covers +-0.1 m at 0.5 m: +-55 px around the image centre
     def colour(r, c):
         return left[r - 3:r + 3, c - 3:c + 3].reshape(-1, 3).mean(axis=0)
