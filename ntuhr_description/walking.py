@@ -26,6 +26,7 @@ The controller is open loop, like the gait measured in ``../shared/notes/pybulle
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 from collections.abc import Mapping, Sequence
@@ -132,18 +133,19 @@ def reanchor(
     """The steps of a ``/footsteps`` plan, placed where the robot stands.
 
     The contract: a plan starts with the stance pair it was planned from (one left, one
-    right). If each of the plan's first two footsteps lies within the tolerance of the same
-    foot of the robot (``feet``), they are that pair: the remaining steps are moved by the
-    rigid transform that takes the plan's stance mid-frame onto the robot's. A plan without
-    the pair (its first footstep already a step, as ``ntuhr_planning.footsteps`` generates
-    them) is walked as it is, in map, if its first step can be taken from where the robot
-    stands.
+    right). If each foot of that pair lies within the tolerance of the same foot of the robot
+    (``feet``), the steps after it are moved by the rigid transform that takes the pair's
+    mid-frame onto the robot's. A later pair of the plan may match instead (a plan made while
+    the robot walked on): the closest pair within the tolerance wins and the plan is joined
+    there. A plan without a matching pair (its first footstep already a step, as
+    ``ntuhr_planning.footsteps`` generates them) is walked as it is, in map, if its steps can
+    be taken from where the robot stands.
 
     Returns
     -------
     steps : the footsteps to walk, in map.
-    offset : (3,) (dx, dy, dyaw) [m, rad] by which the plan was moved, or None if it had no
-        stance pair.
+    offset : (3,) (dx, dy, dyaw) [m, rad] by which the plan was moved, or None if no pair of
+        it matched the robot's stance.
 
     Raises
     ------
@@ -151,24 +153,37 @@ def reanchor(
     """
     if not plan:
         raise InfeasibleFootstep("the footstep plan is empty")
-    if len(plan) >= 2 and {plan[0].side, plan[1].side} == set(SIDES):
-        first = {plan[0].side: plan[0], plan[1].side: plan[1]}
-        dists = {side: math.hypot(first[side].x - feet[side].x, first[side].y - feet[side].y)
-                 for side in SIDES}
-        turns = {side: abs(float(wrap_angle(first[side].yaw - feet[side].yaw))) for side in SIDES}
-        if max(dists.values()) <= tolerance_m and max(turns.values()) <= tolerance_rad:
-            src = _midframe(first["left"], first["right"])
-            dst = _midframe(feet["left"], feet["right"])
-            T = _compose(dst, _inverse(src))
-            steps = []
-            for st in plan[2:]:
-                p = _compose(T, np.array([st.x, st.y, st.yaw]))
-                steps.append(Footstep(st.side, float(p[0]), float(p[1]), float(wrap_angle(p[2]))))
-            return steps, np.array([dst[0] - src[0], dst[1] - src[1], float(wrap_angle(dst[2] - src[2]))])
+    # Candidate stance pairs: consecutive footsteps of opposite sides. The first pair is the
+    # contract; a later one matches when the plan was made while the robot was walking and
+    # it has moved on along a similar plan since.
+    best: tuple[float, int] | None = None
+    first_gap: tuple[float, float] | None = None
+    for i in range(len(plan) - 1):
+        a, b = plan[i], plan[i + 1]
+        if a.side == b.side:
+            continue
+        pair = {a.side: a, b.side: b}
+        dist = max(math.hypot(pair[s].x - feet[s].x, pair[s].y - feet[s].y) for s in SIDES)
+        turn = max(abs(float(wrap_angle(pair[s].yaw - feet[s].yaw))) for s in SIDES)
+        if i == 0:
+            first_gap = (dist, turn)
+        if dist <= tolerance_m and turn <= tolerance_rad and (best is None or dist < best[0]):
+            best = (dist, i)
+    if best is not None:
+        i = best[1]
+        pair = {plan[i].side: plan[i], plan[i + 1].side: plan[i + 1]}
+        src = _midframe(pair["left"], pair["right"])
+        dst = _midframe(feet["left"], feet["right"])
+        T = _compose(dst, _inverse(src))
+        steps = []
+        for st in plan[i + 2:]:
+            p = _compose(T, np.array([st.x, st.y, st.yaw]))
+            steps.append(Footstep(st.side, float(p[0]), float(p[1]), float(wrap_angle(p[2]))))
+        return steps, np.array([dst[0] - src[0], dst[1] - src[1], float(wrap_angle(dst[2] - src[2]))])
+    if first_gap is not None:
         pair_reason = (
-            f"its first pair lies {max(dists.values()):.3f} m / {max(turns.values()):.2f} rad "
-            f"from where the robot stands (re-anchoring tolerance {tolerance_m:.3f} m / "
-            f"{tolerance_rad:.2f} rad)"
+            f"its first pair lies {first_gap[0]:.3f} m / {first_gap[1]:.2f} rad from where the "
+            f"robot stands (re-anchoring tolerance {tolerance_m:.3f} m / {tolerance_rad:.2f} rad)"
         )
     else:
         pair_reason = f"it does not start with a stance pair ({plan[0].side}, " + (
@@ -211,6 +226,7 @@ class WalkPlan:
     anchor_offset: np.ndarray | None
     com_offset_end: np.ndarray  # (2,) pelvis - CoM at the last tick (warm start of the next plan)
     basis: WalkPlan | None = field(default=None, compare=False, repr=False)  # the plan it branches from
+    rest_version: int = -1  # planned from standing: the standing state it starts from
 
     @property
     def n_ticks(self) -> int:
@@ -287,6 +303,7 @@ class WalkingController:
         self._tick = 0
         self._active: WalkPlan | None = None
         self._pending: WalkPlan | None = None
+        self._rest_version = 0  # bumped whenever the standing state changes
         self._anchor: dict[str, np.ndarray] | None = None  # measured sole poses (closed loop)
         self._bias = {s: np.zeros(3) for s in SIDES}  # learnt landing offset, sole frame
         self.feedback_failures = 0  # ticks where the corrected targets had no IK solution
@@ -380,7 +397,8 @@ class WalkingController:
         return Pose2D(float(p[0]), float(p[1]), float(p[3]))
 
     # ---- planning --------------------------------------------------------------------------
-    def plan(self, footsteps: Sequence[Footstep], *, at_tick: int | None = None) -> WalkPlan:
+    def plan(self, footsteps: Sequence[Footstep], *, at_tick: int | None = None,
+             margin_s: float | None = None) -> WalkPlan:
         """Check and compute a plan (``/footsteps`` form: the stance pair first).
 
         Standing, the plan starts now. Walking, it takes over at the first safe point at least
@@ -391,12 +409,13 @@ class WalkingController:
         """
         with self._lock:
             active, pending, now = self._active, self._pending, self._tick
+            rest_version = self._rest_version
         if active is None:
             base, start = None, now
         elif pending is not None:
             base, start = active, pending.start_tick
         else:
-            base, start = active, self._switch_point(active, now, at_tick)
+            base, start = active, self._switch_point(active, now, at_tick, margin_s)
         if base is None or start >= base.end_tick:
             feet, state, offset = self._rest_from(base)
             zmp0 = _midframe(feet["left"], feet["right"])[:2]
@@ -420,25 +439,35 @@ class WalkingController:
             start_tick=start, leg_targets=legs, pelvis=pelvis, com_ref=preview.com[:, 0].copy(),
             zmp_ref=pattern.zmp_ref, pattern=pattern, preview=preview, steps=tuple(steps),
             anchor_offset=anchor, com_offset_end=com_end, basis=base,
+            rest_version=rest_version if base is None else -1,
         )
 
     def execute(self, plan: WalkPlan) -> bool:
         """Run ``plan`` from its start tick (replacing any queued plan). False if that moment
         has passed or the plan it branches from is no longer the one running: plan again."""
         with self._lock:
-            if plan.start_tick < self._tick or plan.basis is not self._active:
+            if plan.basis is not self._active:
                 return False
+            if plan.start_tick < self._tick:
+                if not (plan.basis is None and plan.rest_version == self._rest_version):
+                    return False
+                # planned from standing, and the robot has kept standing still: start now
+                plan = dataclasses.replace(plan, start_tick=self._tick)
             self._pending = plan
             if plan.start_tick == self._tick:
                 self._activate_pending()
             return True
 
     def walk(self, footsteps: Sequence[Footstep], *, retries: int = 3) -> WalkPlan:
-        """Plan and execute (planning again if the switch point passed while computing)."""
+        """Plan and execute (planning again, further ahead, if the switch point passed while
+        computing)."""
+        margin = self.config.replace_margin_s
         for _ in range(max(1, retries)):
-            plan = self.plan(footsteps)
+            t0 = self.time_s
+            plan = self.plan(footsteps, margin_s=margin)
             if self.execute(plan):
                 return plan
+            margin = 2.0 * (margin + self.time_s - t0)
         raise InfeasibleFootstep("could not start the plan: the robot kept moving past the switch point")
 
     def stop(self) -> WalkPlan | None:
@@ -596,6 +625,7 @@ class WalkingController:
         self._pending = None
 
     def _finish(self, plan: WalkPlan) -> None:
+        self._rest_version += 1
         self._feet = plan.final_feet()
         self._rest_state = plan.preview.final
         self._rest_offset = plan.com_offset_end.copy()
@@ -608,13 +638,15 @@ class WalkingController:
             return dict(self._feet), self._rest_state, np.asarray(self._rest_offset, dtype=float)
         return plan.final_feet(), plan.preview.final, np.asarray(plan.com_offset_end, dtype=float)
 
-    def _switch_point(self, plan: WalkPlan, now: int, at_tick: int | None) -> int:
+    def _switch_point(self, plan: WalkPlan, now: int, at_tick: int | None,
+                      margin_s: float | None = None) -> int:
         safe = [plan.start_tick + t for t in plan.pattern.safe_ticks]
         if at_tick is not None:
             if at_tick not in safe and at_tick != plan.end_tick:
                 raise ValueError(f"tick {at_tick} is not a safe point of the running plan")
             return at_tick
-        margin = int(round(self.config.replace_margin_s / self.dt_s))
+        margin_s = self.config.replace_margin_s if margin_s is None else margin_s
+        margin = int(round(margin_s / self.dt_s))
         for t in safe:
             if now + margin <= t < plan.end_tick:
                 return t

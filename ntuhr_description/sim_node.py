@@ -1,0 +1,558 @@
+"""The simulation node: the simulated NTUHR-II the whole stack runs against.
+
+PyBullet in DIRECT mode with a fixed 1 kHz step (:class:`~ntuhr_description.sim.Simulation`),
+stepped by a dedicated thread at the 200 Hz control rate of the walking controller, paced to
+the wall clock (``real_time``) or as fast as it goes. It publishes simulated time on
+``/clock`` so the other nodes run with ``use_sim_time``.
+
+Topics
+------
+published: ``/clock`` (rosgraph_msgs/Clock), ``/joint_states`` (sensor_msgs/JointState),
+``/odom`` (nav_msgs/Odometry, ``odom`` -> ``base_link``; the simulation starts with odom =
+map, and its odometry is the simulator's ground truth), ``/stereo/{left,right}/image_raw``
+(rgb8) and ``/stereo/{left,right}/camera_info`` (rendered by TinyRenderer in a second process
+that mirrors the robot, so rendering does not stall the physics), ``/diagnostics``.
+
+subscribed: ``/footsteps`` (visualization_msgs/MarkerArray, the footstep contract, in map;
+the plan starts with the stance pair; it is re-anchored onto the robot or rejected with the
+reason; a new plan replaces the rest of the running one at its next double support),
+``/joint_commands`` (trajectory_msgs/JointTrajectory for the arms, waist and neck: unknown
+joints, leg joints and non-finite values reject the message with a status; values beyond the
+limits are clamped; every motion is ramped, at most ``joint_command_max_velocity``).
+
+The node never dies of a bad message: each one is answered by a log line and a
+``/diagnostics`` status.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from builtin_interfaces.msg import Time  # noqa: E402
+from nav_msgs.msg import OccupancyGrid, Odometry  # noqa: E402
+from rcl_interfaces.msg import (  # noqa: E402
+    FloatingPointRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
+from rclpy.node import Node  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import CameraInfo, Image, JointState  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory  # noqa: E402
+from visualization_msgs.msg import MarkerArray  # noqa: E402
+
+from ntuhr_bringup.datatypes import Footstep
+from ntuhr_bringup.ros import (
+    QOS_DEFAULT,
+    QOS_LATCHED,
+    QOS_SENSOR,
+    Diagnostics,
+    MessageError,
+    array_to_image,
+    markers_to_footsteps,
+    ns_to_stamp,
+    occupancy_grid_to_map,
+    run_node,
+)
+from ntuhr_description.errors import DescriptionError  # noqa: E402
+from ntuhr_description.gait import GaitConfig  # noqa: E402
+from ntuhr_description.sim_cli import (  # noqa: E402
+    CONTROL_DT_S,
+    SimWalker,
+    StereoWorker,
+    WorldSpec,
+    build_simulation,
+)
+from ntuhr_description.walking import WalkingConfig, WalkingController  # noqa: E402
+
+
+def _stamp(t_s: float) -> Time:
+    return ns_to_stamp(int(round(t_s * 1e9)))
+
+
+class JointRamps:
+    """Piecewise-linear motions of the commanded (non-leg) joints, in simulated time.
+
+    Each commanded joint follows its trajectory's points from where its target is when the
+    command arrives; a segment faster than ``max_velocity`` [rad/s] is stretched.
+    """
+
+    def __init__(self, max_velocity: float) -> None:
+        self.max_velocity = max_velocity
+        self._tracks: dict[int, list[tuple[float, float]]] = {}  # joint index -> [(t, value)]
+
+    def command(self, indices: Sequence[int], current: np.ndarray, points: Sequence[tuple[float, np.ndarray]],
+                now_s: float) -> bool:
+        """Start a motion; returns True if a segment had to be slowed down."""
+        slowed = False
+        for col, j in enumerate(indices):
+            t, v = now_s, float(current[j])
+            track = [(t, v)]
+            for t_rel, values in points:
+                target = float(values[col])
+                t_next = max(now_s + t_rel, t + abs(target - v) / self.max_velocity)
+                if t_next > now_s + t_rel + 1e-9:
+                    slowed = True
+                if t_next <= t:
+                    t_next = t + 1e-6
+                track.append((t_next, target))
+                t, v = t_next, target
+            self._tracks[j] = track
+        return slowed
+
+    def apply(self, q: np.ndarray, now_s: float) -> bool:
+        """Write the ramps' values at ``now_s`` into ``q``; True if a motion finished."""
+        finished = False
+        for j in list(self._tracks):
+            track = self._tracks[j]
+            ts = [p[0] for p in track]
+            vs = [p[1] for p in track]
+            q[j] = float(np.interp(now_s, ts, vs))
+            if now_s >= ts[-1]:
+                del self._tracks[j]
+                finished = True
+        return finished
+
+    @property
+    def moving(self) -> bool:
+        return bool(self._tracks)
+
+
+class SimNode(Node):
+    """``ntuhr_sim``: the PyBullet simulation behind ROS topics (see the module docstring)."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("ntuhr_sim", **kwargs)
+        self._declare_parameters()
+        p = self._params()
+        self.diag = Diagnostics(self, "ntuhr_sim: simulation")
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+
+        # the world: the same in the physics and the rendering process
+        billboards = self._billboards(p)
+        map_data = None
+        self._spec = WorldSpec(seed=p["world_seed"], map_path=p["map_file"] or None, map_data=map_data,
+                               billboards=billboards, sim_kwargs={})
+        self.sim = build_simulation(self._spec)
+        if p["torso_mass_scale"] != 1.0:
+            self.sim.scale_link_mass("torso", p["torso_mass_scale"])
+        model = self.sim.model
+        config = WalkingConfig(gait=GaitConfig(step_period_s=p["step_period_s"],
+                                               swing_height_m=p["swing_height_m"]))
+        w = config.stance_width_m / 2
+        x, y, yaw = p["start_x"], p["start_y"], p["start_yaw"]
+        c, s = math.cos(yaw), math.sin(yaw)
+        feet = {"left": Footstep("left", x - w * s, y + w * c, yaw),
+                "right": Footstep("right", x + w * s, y - w * c, yaw)}
+        self.ctrl = WalkingController(model, feet, config)
+        self.walker = SimWalker(self.sim, self.ctrl, feedback=p["foot_feedback"])
+        self.sim.step(100)  # contacts settle
+        self._legs = set(self.ctrl.leg_joints)
+        self._leg_idx = [model.index[j] for j in self.ctrl.leg_joints]
+        self._upper = self.ctrl.joint_vector()  # targets of all joints; legs overwritten each tick
+        self._ramps = JointRamps(p["joint_command_max_velocity"])
+        self._fell = False
+        self._walk_status = "standing"
+        self._plan_lock = threading.Lock()
+
+        self._stereo: StereoWorker | None = None
+        self._camera_info: tuple[CameraInfo, CameraInfo] | None = None
+        if p["camera_rate_hz"] > 0:
+            self._start_cameras(p)
+
+        # ROS interfaces
+        self.pub_clock = self.create_publisher(Clock, "/clock", QOS_DEFAULT)
+        self.pub_joints = self.create_publisher(JointState, "/joint_states", QOS_SENSOR)
+        self.pub_odom = self.create_publisher(Odometry, "/odom", QOS_DEFAULT)
+        self.pub_img = {s: self.create_publisher(Image, f"/stereo/{s}/image_raw", QOS_SENSOR)
+                        for s in ("left", "right")}
+        self.pub_info = {s: self.create_publisher(CameraInfo, f"/stereo/{s}/camera_info", QOS_SENSOR)
+                         for s in ("left", "right")}
+        self.create_subscription(MarkerArray, "/footsteps", self._on_footsteps, QOS_DEFAULT)
+        self.create_subscription(JointTrajectory, "/joint_commands", self._on_joint_commands, QOS_DEFAULT)
+        if p["map_topic"]:
+            self.create_subscription(OccupancyGrid, p["map_topic"], self._on_map, QOS_LATCHED)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self._rates = {"clock": p["clock_rate_hz"], "joints": p["joint_state_rate_hz"],
+                       "odom": p["odom_rate_hz"], "camera": p["camera_rate_hz"]}
+        self._real_time = p["real_time"]
+        self._rtf = 0.0
+        self.diag.ok("standing", rtf=0.0, sim_time_s=0.0)
+        self._thread = threading.Thread(target=self._run, name="ntuhr-sim-physics", daemon=True)
+        self._thread.start()
+
+    # ---- parameters -----------------------------------------------------------------------
+    def _declare_parameters(self) -> None:
+        def d(desc: str, *, lo: float | None = None, hi: float | None = None, read_only: bool = False,
+              ptype: int | None = None) -> ParameterDescriptor:
+            kw = {}
+            if lo is not None:
+                kw["floating_point_range"] = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+            if ptype is not None:
+                kw["type"] = ptype
+            return ParameterDescriptor(description=desc, read_only=read_only, **kw)
+
+        self.declare_parameter("map_file", "", d("map file for the world (ROS .yaml or Moving AI .map); obstacles become textured boxes", read_only=True))
+        self.declare_parameter("map_topic", "", d("OccupancyGrid topic to build the world from (first message; '' = off)", read_only=True))
+        self.declare_parameter("world_seed", 0, d("seed of the world's procedural textures", read_only=True))
+        self.declare_parameter("face_images", [""], d("image files of face billboards ('' = none)", read_only=True,
+                                                      ptype=ParameterType.PARAMETER_STRING_ARRAY))
+        self.declare_parameter("face_poses", [0.0], d("billboard poses, 4 numbers per image: x, y, z [m] of the centre, yaw [rad] it faces", read_only=True,
+                                                      ptype=ParameterType.PARAMETER_DOUBLE_ARRAY))
+        self.declare_parameter("face_width_m", 0.2, d("billboard width [m]", lo=0.02, hi=2.0, read_only=True))
+        self.declare_parameter("start_x", 0.0, d("start position x in map [m]", lo=-1000.0, hi=1000.0, read_only=True))
+        self.declare_parameter("start_y", 0.0, d("start position y in map [m]", lo=-1000.0, hi=1000.0, read_only=True))
+        self.declare_parameter("start_yaw", 0.0, d("start heading in map [rad]", lo=-math.pi, hi=math.pi, read_only=True))
+        self.declare_parameter("real_time", True, d("pace the physics to the wall clock (false: as fast as possible)"))
+        self.declare_parameter("camera_rate_hz", 10.0, d("head stereo pair rate [Hz] (0 = no cameras)", lo=0.0, hi=60.0, read_only=True))
+        self.declare_parameter("render_process", True, d("render the stereo pair in a second process (keeps the physics real time)", read_only=True))
+        self.declare_parameter("clock_rate_hz", 100.0, d("/clock rate [Hz of sim time]", lo=1.0, hi=200.0, read_only=True))
+        self.declare_parameter("joint_state_rate_hz", 50.0, d("/joint_states rate [Hz of sim time]", lo=1.0, hi=200.0, read_only=True))
+        self.declare_parameter("odom_rate_hz", 50.0, d("/odom rate [Hz of sim time]", lo=1.0, hi=200.0, read_only=True))
+        self.declare_parameter("step_period_s", 0.4, d("walking step period [s]", lo=0.25, hi=2.0, read_only=True))
+        self.declare_parameter("swing_height_m", 0.02, d("swing foot lift [m]", lo=0.0, hi=0.06, read_only=True))
+        self.declare_parameter("foot_feedback", True, d("close the loop on foot placement with the simulated sole poses (false: open loop)", read_only=True))
+        self.declare_parameter("joint_command_max_velocity", 1.0, d("fastest commanded joint motion [rad/s] (changes are ramped)", lo=0.05, hi=6.0))
+        self.declare_parameter("torso_mass_scale", 1.0, d("scale of the torso mass in the physics (model-error tests)", lo=0.5, hi=2.0, read_only=True))
+
+    def _params(self) -> dict:
+        names = ["map_file", "map_topic", "world_seed", "face_images", "face_poses", "face_width_m",
+                 "start_x", "start_y", "start_yaw", "real_time", "camera_rate_hz", "render_process",
+                 "clock_rate_hz", "joint_state_rate_hz", "odom_rate_hz", "step_period_s",
+                 "swing_height_m", "foot_feedback", "joint_command_max_velocity", "torso_mass_scale"]
+        return {n: self.get_parameter(n).value for n in names}
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        for prm in params:
+            if prm.name == "real_time":
+                self._real_time = bool(prm.value)
+            elif prm.name == "joint_command_max_velocity":
+                self._ramps.max_velocity = float(prm.value)
+        return SetParametersResult(successful=True)
+
+    def _billboards(self, p: dict) -> tuple:
+        images = [s for s in p["face_images"] if s]
+        if not images:
+            return ()
+        poses = list(p["face_poses"])
+        if len(poses) != 4 * len(images):
+            raise ValueError(f"face_poses holds {len(poses)} numbers; {len(images)} images need {4 * len(images)} (x, y, z, yaw each)")
+        import cv2
+
+        out = []
+        for i, path in enumerate(images):
+            bgr = cv2.imread(str(Path(path).expanduser()), cv2.IMREAD_COLOR)
+            if bgr is None:
+                raise FileNotFoundError(f"face image {path} cannot be read")
+            x, y, z, yaw = poses[4 * i:4 * i + 4]
+            out.append((bgr[..., ::-1].copy(), float(x), float(y), float(z), float(yaw), float(p["face_width_m"])))
+        return tuple(out)
+
+    def _start_cameras(self, p: dict) -> None:
+        info = self.sim.camera_info()
+        self._camera_info = tuple(self._camera_info_msg(info, side) for side in ("left", "right"))  # type: ignore[assignment]
+        if p["render_process"]:
+            try:
+                self._stereo = StereoWorker(self._spec)
+            except RuntimeError as exc:
+                self.get_logger().warn(f"{exc}; rendering in the physics thread")
+                self._stereo = None
+
+    @staticmethod
+    def _camera_info_msg(info, side: str) -> CameraInfo:
+        msg = CameraInfo()
+        msg.header.frame_id = info.left_frame if side == "left" else info.right_frame
+        msg.width, msg.height = int(info.width), int(info.height)
+        msg.distortion_model = "plumb_bob"
+        msg.d = [0.0] * 5
+        msg.k = [float(v) for v in info.K.ravel()]
+        msg.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+        P = info.P_left if side == "left" else info.P_right
+        msg.p = [float(v) for v in P.ravel()]
+        return msg
+
+    # ---- callbacks (executor threads) ------------------------------------------------------
+    def _on_footsteps(self, msg: MarkerArray) -> None:
+        try:
+            steps = markers_to_footsteps(msg)
+        except (MessageError, ValueError) as exc:
+            self._reject(f"/footsteps rejected: {exc}")
+            return
+        if not steps:
+            # an empty plan (only DELETEALL): stop at the next safe point
+            with self._plan_lock:
+                self.ctrl.stop()
+            self.diag.ok("stopping at the next double support (empty /footsteps)")
+            return
+        if self._fell:
+            self._reject("/footsteps rejected: the robot has fallen")
+            return
+        try:
+            with self._plan_lock:
+                plan = self.ctrl.walk(steps)
+        except DescriptionError as exc:
+            self._reject(f"/footsteps rejected: {exc}")
+            return
+        where = ("re-anchored by ({:.3f}, {:.3f}) m".format(*plan.anchor_offset[:2])
+                 if plan.anchor_offset is not None else "walked in map as given")
+        self._walk_status = f"walking {len(plan.steps)} steps from t = {plan.start_tick * CONTROL_DT_S:.2f} s"
+        self.get_logger().info(f"{self._walk_status} ({where})")
+        self.diag.ok(self._walk_status)
+
+    def _on_joint_commands(self, msg: JointTrajectory) -> None:
+        model = self.sim.model
+        names = list(msg.joint_names)
+        unknown = [n for n in names if n not in model.index]
+        if unknown:
+            self._reject(f"/joint_commands rejected: unknown joint(s) {unknown}")
+            return
+        legs = [n for n in names if n in self._legs]
+        if legs:
+            self._reject(f"/joint_commands rejected: {legs} are leg joints, driven by the walking controller (send /footsteps)")
+            return
+        if len(set(names)) != len(names) or not msg.points:
+            self._reject("/joint_commands rejected: repeated joint names or no points")
+            return
+        idx = [model.index[n] for n in names]
+        points = []
+        clamped: set[str] = set()
+        t_prev = -1.0
+        for k, pt in enumerate(msg.points):
+            vals = np.asarray(pt.positions, dtype=float)
+            if vals.shape != (len(names),):
+                self._reject(f"/joint_commands rejected: point {k} has {vals.size} positions for {len(names)} joints")
+                return
+            if not np.all(np.isfinite(vals)):
+                bad = [names[i] for i in np.flatnonzero(~np.isfinite(vals))]
+                self._reject(f"/joint_commands rejected: point {k} is not finite for {bad}")
+                return
+            t = pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9
+            if t < t_prev:
+                self._reject(f"/joint_commands rejected: point {k} goes back in time ({t:.3f} s < {t_prev:.3f} s)")
+                return
+            t_prev = t
+            lo, hi = model.lower[idx], model.upper[idx]
+            clipped = np.clip(vals, lo, hi)
+            clamped |= {names[i] for i in np.flatnonzero(clipped != vals)}
+            points.append((t, clipped))
+        with self._lock:
+            slowed = self._ramps.command(idx, self._upper, points, self.sim.time_s)
+        if clamped:
+            self.diag.count("clamped_commands")
+            self.diag.warn(f"/joint_commands clamped into the joint limits: {sorted(clamped)}")
+            self.get_logger().warn(f"/joint_commands clamped into the joint limits: {sorted(clamped)}")
+        elif slowed:
+            self.diag.ok(f"/joint_commands accepted, slowed to {self._ramps.max_velocity:.2f} rad/s")
+        else:
+            self.diag.ok(f"/joint_commands accepted for {names}")
+
+    def _on_map(self, msg: OccupancyGrid) -> None:
+        if getattr(self, "_map_built", False):
+            return
+        try:
+            omap = occupancy_grid_to_map(msg)
+            with self._lock:
+                self.sim.build_world(omap)
+            self._map_built = True
+        except (MessageError, ValueError, DescriptionError) as exc:
+            self._reject(f"map rejected: {exc}")
+            return
+        if self._stereo is not None:  # the renderer needs the same world
+            spec = WorldSpec(seed=self._spec.seed, map_path=self._spec.map_path,
+                             map_data=(omap.data, omap.resolution, omap.origin_x, omap.origin_y),
+                             billboards=self._spec.billboards)
+            old = self._stereo
+            try:
+                new = StereoWorker(spec)
+            except RuntimeError as exc:
+                self._reject(f"could not restart the renderer with the map: {exc}")
+                return
+            with self._lock:
+                self._stereo = new
+            old.close()
+        self.diag.ok(f"world built from {msg.info.width}x{msg.info.height} map")
+
+    def _reject(self, text: str) -> None:
+        self.get_logger().warn(text)
+        self.diag.count("rejected")
+        self.diag.error(text)
+
+    # ---- the physics thread ------------------------------------------------------------------
+    def _run(self) -> None:
+        try:
+            self._loop()
+        except Exception as exc:  # noqa: BLE001 - report, keep the node (and its topics) alive
+            self.get_logger().error(f"simulation thread stopped: {type(exc).__name__}: {exc}")
+            self.diag.error(f"simulation stopped: {type(exc).__name__}: {exc}")
+
+    def _loop(self) -> None:
+        sim, ctrl = self.sim, self.ctrl
+        dt = CONTROL_DT_S
+        every = {k: max(1, int(round(1.0 / (v * dt)))) if v > 0 else 0 for k, v in self._rates.items()}
+        wall0, sim0 = time.perf_counter(), sim.time_s
+        rtf_wall, rtf_sim = wall0, sim0
+        n = 0
+        camera_due = sim.time_s
+        while not self._stop.is_set():
+            with self._lock:
+                measured = self.walker.measured_soles() if self.walker.feedback else None
+                legs = ctrl.step(measured)
+                if self._ramps.apply(self._upper, sim.time_s) and not self._ramps.moving:
+                    ctrl.set_upper_body({n_: float(self._upper[i]) for i, n_ in enumerate(sim.model.joint_names)
+                                         if n_ not in self._legs})
+                q = self._upper.copy()
+                q[self._leg_idx] = legs
+                sim.set_joint_targets(q)
+                sim.step(self.walker.substeps)
+            n += 1
+            t = sim.time_s
+            if every["clock"] and n % every["clock"] == 0:
+                self.pub_clock.publish(Clock(clock=_stamp(t)))
+            if every["joints"] and n % every["joints"] == 0:
+                self._publish_joints(t)
+            if every["odom"] and n % every["odom"] == 0:
+                self._publish_odom(t)
+            if every["camera"] and t + 1e-9 >= camera_due:
+                if self._cameras(t):
+                    camera_due += 1.0 / self._rates["camera"]
+                    if camera_due < t:
+                        camera_due = t + 1.0 / self._rates["camera"]
+            elif self._stereo is not None:
+                self._collect_frame()
+            if n % 20 == 0:
+                self._check_fall(t)
+            now = time.perf_counter()
+            if now - rtf_wall >= 1.0:
+                self._rtf = (t - rtf_sim) / (now - rtf_wall)
+                rtf_wall, rtf_sim = now, t
+                self._status(t)
+            if self._real_time:
+                ahead = (t - sim0) - (now - wall0)
+                if ahead > 0:
+                    time.sleep(ahead)
+                elif ahead < -0.5:  # far behind: do not try to catch up in a burst
+                    wall0, sim0 = now, t
+                    self.diag.count("real_time_overruns")
+
+    def _cameras(self, t: float) -> bool:
+        if self._stereo is None:
+            with self._lock:
+                left, right = self.sim.render_stereo()
+            self._publish_stereo(t, left, right)
+            return True
+        self._collect_frame()
+        with self._lock:
+            base, q = self.sim.base_pose(), self.sim.joint_state()[0]
+        if self._stereo.request(t, base, q):
+            return True
+        self.diag.count("camera_frames_late")
+        return False
+
+    def _collect_frame(self) -> None:
+        res = self._stereo.poll() if self._stereo is not None else None
+        if res is not None:
+            self._publish_stereo(*res)
+
+    def _publish_stereo(self, t: float, left: np.ndarray, right: np.ndarray) -> None:
+        stamp = _stamp(t)
+        for side, img in (("left", left), ("right", right)):
+            info = self._camera_info[0 if side == "left" else 1]
+            self.pub_img[side].publish(array_to_image(img, "rgb8", stamp=stamp, frame_id=info.header.frame_id))
+            info.header.stamp = stamp
+            self.pub_info[side].publish(info)
+        self.diag.count("camera_frames")
+
+    def _publish_joints(self, t: float) -> None:
+        with self._lock:
+            q, dq, tau = self.sim.joint_state()
+        msg = JointState()
+        msg.header.stamp = _stamp(t)
+        msg.name = list(self.sim.joint_names)
+        msg.position, msg.velocity, msg.effort = q.tolist(), dq.tolist(), tau.tolist()
+        self.pub_joints.publish(msg)
+
+    def _publish_odom(self, t: float) -> None:
+        with self._lock:
+            T = self.sim.base_pose()
+            lin, ang = self.sim.pb.getBaseVelocity(self.sim.robot, physicsClientId=self.sim.client)
+        R = T[:3, :3]
+        msg = Odometry()
+        msg.header.stamp = _stamp(t)
+        msg.header.frame_id = "odom"
+        msg.child_frame_id = "base_link"
+        p = msg.pose.pose
+        p.position.x, p.position.y, p.position.z = (float(v) for v in T[:3, 3])
+        qx, qy, qz, qw = _quat(R)
+        p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = qx, qy, qz, qw
+        v_b, w_b = R.T @ np.asarray(lin), R.T @ np.asarray(ang)  # twist in base_link
+        tw = msg.twist.twist
+        tw.linear.x, tw.linear.y, tw.linear.z = (float(v) for v in v_b)
+        tw.angular.x, tw.angular.y, tw.angular.z = (float(v) for v in w_b)
+        # ground truth: tiny covariances, so consumers do not discard it
+        msg.pose.covariance[0] = msg.pose.covariance[7] = msg.pose.covariance[35] = 1e-6
+        self.pub_odom.publish(msg)
+
+    def _check_fall(self, t: float) -> None:
+        with self._lock:
+            fell = self.sim.fallen()
+        if fell and not self._fell:
+            self._fell = True
+            self.get_logger().error(f"the robot fell at t = {t:.2f} s")
+            self.diag.error(f"the robot fell at t = {t:.2f} s", fell=True)
+
+    def _status(self, t: float) -> None:
+        if self._fell:
+            return
+        walking = self.ctrl.walking
+        if not walking and self._walk_status != "standing":
+            self._walk_status = "standing"
+            self.diag.ok("standing: plan done")
+        level = "warn" if (self._real_time and self._rtf < 0.95) else None
+        values = dict(rtf=round(self._rtf, 3), sim_time_s=round(t, 2),
+                      walking=walking, steps_remaining=self.ctrl.remaining_steps(),
+                      feedback_failures=self.ctrl.feedback_failures)
+        if level and self.diag.level == 0:
+            self.diag.warn(f"{self._walk_status}; running slower than real time (RTF {self._rtf:.2f})", **values)
+        elif self.diag.level in (0, 1):
+            self.diag.ok(self._walk_status, **values)
+        else:
+            self.diag.publish()
+
+    # ---- shutdown ----------------------------------------------------------------------------
+    def shutdown(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=5.0)
+        if self._stereo is not None:
+            self._stereo.close()
+            self._stereo = None
+        self.sim.close()
+
+    def destroy_node(self) -> None:
+        if not self._stop.is_set():
+            self.shutdown()
+        super().destroy_node()
+
+
+def _quat(R: np.ndarray) -> tuple[float, float, float, float]:
+    from ntuhr_description.sim import _matrix_to_quat
+
+    x, y, z, w = _matrix_to_quat(R)
+    return x, y, z, w
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    return run_node(SimNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,129 @@
+"""The simulation node in-process: walks /footsteps, publishes its state, survives bad commands."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+pytestmark = [pytest.mark.node, pytest.mark.slow]
+
+
+def _node_and_probe(ros_context, **params):
+    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from ntuhr_description.sim_node import SimNode
+
+    overrides = [Parameter(k, value=v) for k, v in params.items()]
+    node = SimNode(context=ros_context, parameter_overrides=overrides)
+    probe = Probe(ros_context)
+    executor = MultiThreadedExecutor(num_threads=2, context=ros_context)
+    executor.add_node(node)
+    executor.add_node(probe.node)
+    return node, probe, executor
+
+
+class Probe:
+    """A test node: records what the simulation publishes, sends it commands."""
+
+    def __init__(self, ctx) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from nav_msgs.msg import Odometry
+        from rclpy.node import Node
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import CameraInfo, Image, JointState
+        from trajectory_msgs.msg import JointTrajectory
+        from visualization_msgs.msg import MarkerArray
+
+        from ntuhr_bringup.ros import QOS_DEFAULT, QOS_SENSOR
+
+        self.node = Node("sim_probe", context=ctx)
+        self.odom: list = []
+        self.joints: list = []
+        self.clock: list = []
+        self.images: list = []
+        self.infos: list = []
+        self.diag: list[str] = []
+        n = self.node
+        n.create_subscription(Odometry, "/odom", self.odom.append, QOS_DEFAULT)
+        n.create_subscription(JointState, "/joint_states", self.joints.append, QOS_SENSOR)
+        n.create_subscription(Clock, "/clock", self.clock.append, QOS_DEFAULT)
+        n.create_subscription(Image, "/stereo/left/image_raw", self.images.append, QOS_SENSOR)
+        n.create_subscription(CameraInfo, "/stereo/right/camera_info", self.infos.append, QOS_SENSOR)
+        n.create_subscription(DiagnosticArray, "/diagnostics",
+                              lambda m: self.diag.extend(s.message for s in m.status), QOS_DEFAULT)
+        self.pub_steps = n.create_publisher(MarkerArray, "/footsteps", QOS_DEFAULT)
+        self.pub_cmd = n.create_publisher(JointTrajectory, "/joint_commands", QOS_DEFAULT)
+
+    def command(self, names, positions, t_s=0.5):
+        from builtin_interfaces.msg import Duration
+        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+        msg = JointTrajectory(joint_names=list(names))
+        msg.points = [JointTrajectoryPoint(positions=[float(v) for v in positions],
+                                           time_from_start=Duration(sec=int(t_s), nanosec=int((t_s % 1) * 1e9)))]
+        self.pub_cmd.publish(msg)
+
+    def saw(self, text: str) -> bool:
+        return any(text in m for m in self.diag)
+
+
+def test_sim_node_walks_footsteps_and_rejects_bad_commands(ros_context):
+    from tests.helpers import spin_until
+
+    from ntuhr_bringup.datatypes import Footstep
+    from ntuhr_bringup.ros import footsteps_to_markers, image_to_array
+    from ntuhr_description.walking import scripted_footsteps
+
+    node, probe, ex = _node_and_probe(ros_context, real_time=False, camera_rate_hz=2.0,
+                                      render_process=False)
+    try:
+        spin_until(ex, lambda: len(probe.odom) > 2 and len(probe.joints) > 2 and len(probe.clock) > 2,
+                   20.0, "state topics")
+        assert probe.odom[-1].header.frame_id == "odom" and probe.odom[-1].child_frame_id == "base_link"
+        assert abs(probe.odom[-1].pose.pose.position.x) < 0.02  # starts at the map origin
+        assert len(probe.joints[-1].name) == 24
+
+        # a plan from where the robot stands: the stance pair, then 3 steps of 0.06 m
+        stance = {"left": Footstep("left", 0.0, 0.04, 0.0), "right": Footstep("right", 0.0, -0.04, 0.0)}
+        probe.pub_steps.publish(footsteps_to_markers(scripted_footsteps(stance, 3, length_m=0.06)))
+        spin_until(ex, lambda: probe.saw("walking 4 steps"), 30.0, "the plan accepted")
+        spin_until(ex, lambda: probe.odom[-1].pose.pose.position.x > 0.12, 60.0, "/odom moving forward")
+
+        # bad joint commands: each rejected with its reason, the node keeps publishing
+        probe.command(["neck_yaw"], [math.nan])
+        spin_until(ex, lambda: probe.saw("not finite for ['neck_yaw']"), 10.0, "NaN rejected")
+        probe.command(["no_such_joint"], [0.1])
+        spin_until(ex, lambda: probe.saw("unknown joint(s) ['no_such_joint']"), 10.0, "unknown joint rejected")
+        probe.command(["l_knee"], [0.5])
+        spin_until(ex, lambda: probe.saw("are leg joints"), 10.0, "leg joint rejected")
+        # beyond the limit: clamped and carried out (ramped)
+        probe.command(["neck_yaw"], [5.0])
+        spin_until(ex, lambda: probe.saw("clamped into the joint limits: ['neck_yaw']"), 10.0, "clamped")
+        idx = probe.joints[-1].name.index("neck_yaw")
+        upper = node.sim.model.upper[node.sim.model.index["neck_yaw"]]
+        spin_until(ex, lambda: abs(probe.joints[-1].position[idx] - upper) < 0.05, 60.0,
+                   "neck_yaw at its upper limit")
+
+        # a plan far from the robot is refused with the reason
+        far = [Footstep(s.side, s.x + 1.0, s.y, s.yaw) for s in scripted_footsteps(stance, 2)]
+        probe.pub_steps.publish(footsteps_to_markers(far))
+        spin_until(ex, lambda: probe.saw("/footsteps rejected: the plan does not start where the robot stands"),
+                   30.0, "far plan rejected")
+
+        n_joints = len(probe.joints)
+        spin_until(ex, lambda: len(probe.joints) > n_joints + 5, 20.0, "still publishing")
+        assert not node._fell
+
+        # the stereo pair and its calibration
+        spin_until(ex, lambda: probe.images and probe.infos, 30.0, "stereo images")
+        img = image_to_array(probe.images[-1])
+        assert img.shape == (240, 320, 3) and img.std() > 5.0
+        info = probe.infos[-1]
+        assert info.header.frame_id == "right_camera_optical_frame"
+        assert info.p[3] == pytest.approx(-info.k[0] * 0.06, rel=1e-3)
+    finally:
+        ex.shutdown(timeout_sec=2.0)
+        node.destroy_node()
+        probe.node.destroy_node()
