@@ -699,6 +699,23 @@ class Simulation:
         n, f = cc.near_m, cc.far_m
         return rgb, (f * n / (f - (f - n) * zb)).astype(np.float32)
 
+    def render_view(self, eye: Sequence[float], target: Sequence[float], *, width: int = 640,
+                    height: int = 480, vfov_deg: float = 40.0) -> np.ndarray:
+        """(height, width, 3) uint8 RGB image from an outside camera at ``eye`` looking at
+        ``target`` (world [m], z up): pictures and debugging."""
+        e, t = np.asarray(eye, dtype=float), np.asarray(target, dtype=float)
+        if e.shape != (3,) or t.shape != (3,) or np.allclose(e, t):
+            raise ValueError("eye and target must be two different 3-D points")
+        pb, cc = self.pb, self.config.camera
+        view = pb.computeViewMatrix(e.tolist(), t.tolist(), [0, 0, 1])
+        proj = pb.computeProjectionMatrixFOV(vfov_deg, width / height, cc.near_m, cc.far_m)
+        w, h, rgba, _, _ = pb.getCameraImage(
+            width, height, view, proj, renderer=pb.ER_TINY_RENDERER, shadow=1,
+            lightDirection=list(cc.light_direction), flags=pb.ER_NO_SEGMENTATION_MASK,
+            physicsClientId=self.client,
+        )
+        return np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[..., :3].copy()
+
     def render_stereo(self) -> tuple[np.ndarray, np.ndarray]:
         """The head stereo pair: two (H, W, 3) uint8 RGB images (left, right)."""
         left, right = self.camera_poses()

@@ -272,3 +272,18 @@ def test_push_moves_the_robot_for_its_duration_only():
             sim.push("torso", [1.0, float("nan"), 0.0], 0.1)
         with pytest.raises(UnknownLink, match="'tail'"):
             sim.push("tail", [1.0, 0.0, 0.0], 0.1)
+
+
+def test_outside_view_shows_the_robot():
+    with Simulation() as sim:
+        sim.reset_pose()
+        img = sim.render_view([0.6, 0.0, 0.25], [0.0, 0.0, 0.25], width=160, height=120)
+        sim.pb.resetBasePositionAndOrientation(sim.robot, [5, 5, 0.3], [0, 0, 0, 1],
+                                               physicsClientId=sim.client)
+        empty = sim.render_view([0.6, 0.0, 0.25], [0.0, 0.0, 0.25], width=160, height=120)
+        with pytest.raises(ValueError, match="two different"):
+            sim.render_view([0, 0, 1], [0, 0, 1])
+    assert img.shape == (120, 160, 3)
+    # the robot fills the middle of the picture; without it the same pixels show the sky
+    diff = np.abs(img[40:80, 70:90].astype(int) - empty[40:80, 70:90]).mean()
+    assert diff > 30
