@@ -26,6 +26,7 @@ API (stable)
     ``sim.camera_info() -> CameraInfo`` (the intrinsics and the stereo projection matrices).
 ``sim.scale_link_mass(link, factor)`` model errors, ``sim.push(link, force_n, duration_s)``
     disturbances, for robustness tests; ``sim.close()``.
+``sim.render_view(eye, target)`` an outside picture (shadows on).
 ``sim.set_kinematic_state(base_pose, q)`` pose the robot without physics (render mirrors);
     ``matrix_to_quaternion`` / ``quaternion_to_matrix`` PyBullet quaternion helpers.
 
