@@ -112,3 +112,27 @@ def step_pair(background_px: float, foreground_px: float, size: tuple[int, int] 
     rect = (w // 3, h // 4, 2 * w // 3, 3 * h // 4)
     return render_layers([Layer(background_px), Layer(foreground_px, rect=rect)], size,
                          rng or np.random.default_rng(0))
+
+
+def raycast_depth(camera, mount, base, boxes: list[tuple[float, float, float, float, float]] = ()
+                  ) -> np.ndarray:
+    """Depth image [m] (optical z, NaN = nothing hit) of a flat floor z = 0 with boxes.
+
+    camera : :class:`ntuhr_vision.depth.StereoCamera`; mount : :class:`ntuhr_vision.mapping.CameraMount`;
+    base : :class:`ntuhr_bringup.datatypes.Pose2D`; boxes : (x0, x1, y0, y1, height) [m] in the
+    map frame, standing on the floor. For mapping tests and the simulated-rig benchmarks.
+    """
+    vs, us = np.mgrid[0 : camera.height, 0 : camera.width].astype(float)
+    rays = np.stack([(us - camera.cx) / camera.fx, (vs - camera.cy) / camera.fy, np.ones_like(us)], axis=-1)
+    rot, origin = mount.optical_in_map(base)
+    dirs = rays @ rot.T  # map-frame direction per unit of optical z
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(dirs[..., 2] < 0, -origin[2] / dirs[..., 2], np.inf)
+        for x0, x1, y0, y1, hgt in boxes:
+            ta = (np.array([x0, y0, 0.0]) - origin) / dirs
+            tb = (np.array([x1, y1, hgt]) - origin) / dirs
+            tmin = np.nanmax(np.minimum(ta, tb), axis=-1)
+            tmax = np.nanmin(np.maximum(ta, tb), axis=-1)
+            hit = (tmax >= tmin) & (tmin > 0) & (tmin < t)
+            t = np.where(hit, tmin, t)
+    return np.where(np.isfinite(t), t, np.nan).astype(np.float32)

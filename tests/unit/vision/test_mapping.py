@@ -11,6 +11,7 @@ from ntuhr_bringup.datatypes import Pose2D
 from ntuhr_vision.depth import StereoCamera
 from ntuhr_vision.errors import ConfigError, MappingError
 from ntuhr_vision.mapping import CameraMount, MapperConfig, OccupancyMapper, rpy_matrix
+from ntuhr_vision.synthetic import raycast_depth
 
 pytestmark = pytest.mark.unit
 
@@ -20,26 +21,7 @@ MOUNT = CameraMount(xyz_m=(0.0, 0.0, 0.42), rpy_rad=(0.0, math.radians(25.0), 0.
 
 def render_depth(mount: CameraMount, base: Pose2D, box: tuple[float, float, float, float, float] | None
                  ) -> np.ndarray:
-    """Ray-cast depth [m] of a flat floor (z = 0) with an optional box (x0, x1, y0, y1, height)."""
-    vs, us = np.mgrid[0 : CAM.height, 0 : CAM.width].astype(float)
-    rays = np.stack([(us - CAM.cx) / CAM.fx, (vs - CAM.cy) / CAM.fy, np.ones_like(us)], axis=-1)
-    rot, origin = mount.optical_in_map(base)
-    dirs = rays @ rot.T  # map-frame direction per unit optical z
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_floor = np.where(dirs[..., 2] < 0, -origin[2] / dirs[..., 2], np.inf)
-    t = t_floor
-    if box is not None:
-        x0, x1, y0, y1, hgt = box
-        lo = np.array([x0, y0, 0.0])
-        hi = np.array([x1, y1, hgt])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ta = (lo - origin) / dirs
-            tb = (hi - origin) / dirs
-        tmin = np.nanmax(np.minimum(ta, tb), axis=-1)
-        tmax = np.nanmin(np.maximum(ta, tb), axis=-1)
-        hit = (tmax >= tmin) & (tmin > 0)
-        t = np.where(hit & (tmin < t), tmin, t)
-    return np.where(np.isfinite(t), t, np.nan).astype(np.float32)  # t is the optical z
+    return raycast_depth(CAM, mount, base, [box] if box is not None else [])
 
 
 def test_mount_puts_the_camera_at_its_height_looking_down() -> None:

@@ -1,0 +1,175 @@
+"""Mapping node: ``/depth`` + ``/odom`` (+ camera_info) -> ``/map`` for the planner.
+
+Each depth image (32FC1 [m], NaN unknown) is integrated into a log-odds occupancy grid
+(:class:`ntuhr_vision.mapping.OccupancyMapper`) at the base pose from the odometry message
+nearest in time (within ``odom_tolerance_s``); the camera pose is that base pose composed
+with the fixed camera mount (``camera_xyz_m``, ``camera_rpy_rad``). Intrinsics come from
+``/stereo/left/camera_info`` (or NTUHR-II's nominal head camera when
+``use_default_camera_info``). The grid is published on ``/map`` (nav_msgs/OccupancyGrid,
+transient-local) every ``1 / publish_rate_hz`` seconds once it has data. The map is built
+in the odometry frame and labelled ``frame_id`` (default ``map``: map and odom coincide
+until a localiser runs).
+"""
+
+from __future__ import annotations
+
+import bisect
+import sys
+import threading
+from typing import Any
+
+import numpy as np
+from nav_msgs.msg import OccupancyGrid, Odometry
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image
+
+from ntuhr_bringup.ros import (
+    QOS_DEFAULT,
+    QOS_LATCHED,
+    QOS_SENSOR,
+    Diagnostics,
+    image_to_array,
+    map_to_occupancy_grid,
+    pose_to_pose2d,
+    run_node,
+    stamp_to_ns,
+)
+from ntuhr_vision.depth import StereoCamera
+from ntuhr_vision.errors import CameraInfoError, MappingError, VisionError
+from ntuhr_vision.mapping import CameraMount, MapperConfig, OccupancyMapper
+
+
+def _fr(lo: float, hi: float) -> dict:
+    return {"floating_point_range": [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]}
+
+
+PARAMETERS: dict[str, tuple[Any, str, dict]] = {
+    "resolution_m": (0.02, "cell size [m]", {**_fr(0.005, 1.0), "read_only": True}),
+    "width_m": (6.0, "map extent along x [m]", {**_fr(0.1, 200.0), "read_only": True}),
+    "height_m": (6.0, "map extent along y [m]", {**_fr(0.1, 200.0), "read_only": True}),
+    "origin_x_m": (-3.0, "world x of the lower-left corner [m]", {"read_only": True}),
+    "origin_y_m": (-3.0, "world y of the lower-left corner [m]", {"read_only": True}),
+    "frame_id": ("map", "frame of /map", {"read_only": True}),
+    "camera_xyz_m": ([0.02, 0.03, 0.42], "left camera link in base_link's floor frame [m] (x fwd, y left, z up)",
+                     {"read_only": True}),
+    "camera_rpy_rad": ([0.0, 0.4363, 0.0], "left camera link roll, pitch (down > 0), yaw [rad]",
+                       {"read_only": True}),
+    "obstacle_min_height_m": (0.03, "points higher than this above the floor are obstacles [m]",
+                              {**_fr(0.005, 1.0), "read_only": True}),
+    "obstacle_max_height_m": (0.6, "points higher than this are ignored [m]", {**_fr(0.01, 5.0), "read_only": True}),
+    "max_range_m": (2.0, "farther points are ignored [m]", {**_fr(0.2, 20.0), "read_only": True}),
+    "pixel_stride": (4, "use every n-th depth pixel per axis",
+                     {"integer_range": [IntegerRange(from_value=1, to_value=16, step=1)], "read_only": True}),
+    "publish_rate_hz": (1.0, "/map publication rate [Hz]", {**_fr(0.05, 20.0), "read_only": True}),
+    "odom_tolerance_s": (0.1, "max stamp difference between a depth image and its odometry [s]",
+                         _fr(0.0, 5.0)),
+    "use_default_camera_info": (False, "use NTUHR-II's nominal head camera without camera_info",
+                                {"read_only": True}),
+}
+
+
+class MappingNode(Node):
+    """Depth + odometry -> occupancy grid (see the module docstring)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("ntuhr_mapping", **kwargs)
+        for name, (default, text, extra) in PARAMETERS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(description=text, **extra))
+        v = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self._v = v
+        xyz, rpy = list(v["camera_xyz_m"]), list(v["camera_rpy_rad"])
+        if len(xyz) != 3 or len(rpy) != 3:
+            raise ValueError("camera_xyz_m and camera_rpy_rad need 3 values each")
+        self.mapper = OccupancyMapper(
+            MapperConfig(resolution_m=v["resolution_m"], width_m=v["width_m"], height_m=v["height_m"],
+                         origin_x_m=v["origin_x_m"], origin_y_m=v["origin_y_m"], frame_id=v["frame_id"],
+                         obstacle_min_height_m=v["obstacle_min_height_m"],
+                         obstacle_max_height_m=v["obstacle_max_height_m"], max_range_m=v["max_range_m"],
+                         pixel_stride=int(v["pixel_stride"])),
+            CameraMount(tuple(float(a) for a in xyz), tuple(float(a) for a in rpy)))
+        self.diag = Diagnostics(self, "mapping")
+        self._lock = threading.Lock()
+        self._odom_stamps: list[int] = []
+        self._odom_poses: list = []
+        self._camera: StereoCamera | None = StereoCamera() if v["use_default_camera_info"] else None
+        group = MutuallyExclusiveCallbackGroup()
+        self.create_subscription(Image, "/depth", self._on_depth, QOS_SENSOR, callback_group=group)
+        self.create_subscription(Odometry, "/odom", self._on_odom, QOS_DEFAULT)
+        self.create_subscription(CameraInfo, "/stereo/left/camera_info", self._on_info, QOS_SENSOR)
+        self.pub_map = self.create_publisher(OccupancyGrid, "/map", QOS_LATCHED)
+        self.create_timer(1.0 / float(v["publish_rate_hz"]), self.publish_map)
+        self.integrated = 0
+        self.diag.ok("waiting for depth and odometry")
+
+    def _on_info(self, msg: CameraInfo) -> None:
+        k = np.asarray(msg.k, float)
+        if k[0] <= 0:
+            self.diag.warn("left camera_info is uncalibrated (K[0] = 0)")
+            return
+        # back-projection needs the intrinsics only; the baseline is not used here
+        cam = StereoCamera(fx=k[0], fy=k[4], cx=k[2], cy=k[5], width=int(msg.width), height=int(msg.height))
+        with self._lock:
+            self._camera = cam
+
+    def _on_odom(self, msg: Odometry) -> None:
+        ns = stamp_to_ns(msg.header.stamp)
+        pose = pose_to_pose2d(msg.pose.pose)
+        with self._lock:
+            if self._odom_stamps and ns < self._odom_stamps[-1]:
+                self._odom_stamps.clear()  # time went back (bag loop, sim reset): start over
+                self._odom_poses.clear()
+            self._odom_stamps.append(ns)
+            self._odom_poses.append(pose)
+            if len(self._odom_stamps) > 400:
+                del self._odom_stamps[:200]
+                del self._odom_poses[:200]
+
+    def _pose_at(self, ns: int):
+        with self._lock:
+            if not self._odom_stamps:
+                raise MappingError("no odometry received on /odom yet")
+            i = bisect.bisect_left(self._odom_stamps, ns)
+            cands = [j for j in (i - 1, i) if 0 <= j < len(self._odom_stamps)]
+            j = min(cands, key=lambda j: abs(self._odom_stamps[j] - ns))
+            dt = abs(self._odom_stamps[j] - ns) * 1e-9
+            pose = self._odom_poses[j]
+        tol = float(self.get_parameter("odom_tolerance_s").value)
+        if dt > tol:
+            raise MappingError(f"nearest odometry is {dt:.3f} s from the depth image (tolerance {tol} s)")
+        return pose
+
+    def _on_depth(self, msg: Image) -> None:
+        try:
+            if msg.encoding != "32FC1":
+                raise MappingError(f"/depth encoding {msg.encoding!r}: expected 32FC1 metres")
+            depth = image_to_array(msg)
+            with self._lock:
+                camera = self._camera
+            if camera is None:
+                raise CameraInfoError("no camera_info received on /stereo/left/camera_info yet")
+            pose = self._pose_at(stamp_to_ns(msg.header.stamp))
+            stats = self.mapper.integrate(depth, camera, pose)
+        except (VisionError, ValueError) as exc:
+            self.get_logger().warn(str(exc), throttle_duration_sec=2.0)
+            self.diag.warn(str(exc))
+            self.diag.count("bad_input")
+            return
+        self.integrated += 1
+        self.diag.count("frames")
+        self.diag.ok("mapping", **{k: str(v) for k, v in stats.items()})
+
+    def publish_map(self) -> None:
+        if self.mapper.frames == 0:
+            return
+        grid = map_to_occupancy_grid(self.mapper.to_map(), stamp=self.get_clock().now().to_msg())
+        self.pub_map.publish(grid)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(lambda: MappingNode(), args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

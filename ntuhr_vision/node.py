@@ -1,0 +1,413 @@
+"""Stereo node: a synchronised image pair in, ``/disparity``, ``/depth`` and ``/points`` out.
+
+Subscribes ``/stereo/{left,right}/image_raw`` (rgb8, bgr8, mono8, rgba8, bgra8) and
+``/stereo/{left,right}/camera_info``; pairs images whose stamps lie within
+``sync_tolerance_s`` (the rest are dropped and counted as ``unmatched_frames``); hands the
+newest pair to a worker thread that rectifies it (from camera_info, or the residual
+vertical offset), matches it with :func:`ntuhr_vision.matching.compute_disparity` and
+publishes:
+
+* ``/disparity`` ``stereo_msgs/DisparityImage`` (32FC1 [px]; invalid pixels below
+  ``min_disparity``),
+* ``/depth`` ``sensor_msgs/Image`` 32FC1 [m] in the left optical frame, NaN = unknown,
+* ``/points`` ``sensor_msgs/PointCloud2`` (x, y, z float32 [m], rgb packed float32).
+
+Callbacks only convert and pair, so they keep serving while a frame is matched; if frames
+arrive faster than they are matched the older pending pair is replaced (``dropped_busy``).
+Bad input (sizes that differ, an unsupported encoding, missing or inconsistent
+camera_info, stamps that go back in time or are older than ``max_age_s``) is logged and
+reported on ``/diagnostics``; the node keeps running.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField
+from stereo_msgs.msg import DisparityImage
+
+from ntuhr_bringup.ros import (
+    QOS_SENSOR,
+    Diagnostics,
+    array_to_image,
+    image_to_array,
+    run_node,
+    stamp_to_ns,
+)
+from ntuhr_vision.calibration import CameraInfoData, ideal_camera_infos, stereo_camera
+from ntuhr_vision.depth import StereoCamera, depth_to_points, disparity_to_depth
+from ntuhr_vision.errors import CameraInfoError, InvalidImageError, VisionError
+from ntuhr_vision.matching import MatcherConfig, StereoResult, compute_disparity
+from ntuhr_vision.rectify import OffsetConfig, RectificationMaps, estimate_vertical_offset, shift_vertical
+
+
+
+def _float_range(lo: float, hi: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+
+
+def _int_range(lo: int, hi: int) -> list[IntegerRange]:
+    return [IntegerRange(from_value=lo, to_value=hi, step=1)]
+
+
+# name -> (default, description, ParameterDescriptor extras)
+PARAMETERS: dict[str, tuple[Any, str, dict]] = {
+    "method": ("asw", "matcher: 'asw' (the report's colour-weighted pipeline) or 'sgbm' (OpenCV)", {}),
+    "aggregation": ("recursive", "support-weight aggregation: 'recursive', 'guided' or 'exact' (slow)", {}),
+    "num_disparities": (64, "disparities searched [px]", {"integer_range": _int_range(2, 256)}),
+    "min_disparity": (0, "first disparity searched [px]", {"integer_range": _int_range(0, 256)}),
+    "levels": (0, "pyramid levels of the coarse-to-fine winner-update search", {"integer_range": _int_range(0, 4)}),
+    "lr_mode": ("shift", "right-view disparity of the left-right check: 'shift' or 'mirror'", {}),
+    "fill_occlusions": (True, "fill occluded / mismatched pixels of /disparity from the background", {}),
+    "depth_from_filled": (False, "true: /depth and /points include filled pixels; false: checked matches only", {}),
+    "max_depth_m": (5.0, "farther depths are published as NaN [m]", {"floating_point_range": _float_range(0.1, 100.0)}),
+    "points_stride": (2, "keep every n-th pixel per axis in /points", {"integer_range": _int_range(1, 16)}),
+    "sync_tolerance_s": (0.005, "max stamp difference of a left/right pair [s]",
+                         {"floating_point_range": _float_range(0.0, 1.0)}),
+    "max_age_s": (0.0, "drop pairs older than this relative to the node clock [s]; 0 = off",
+                  {"floating_point_range": _float_range(0.0, 60.0)}),
+    "rectify": ("calibration", "'calibration' (undistort + rectify from camera_info when it is not "
+                "already rectified), 'vertical_offset' (estimate and remove the residual row offset) "
+                "or 'none'", {}),
+    "use_default_camera_info": (False, "use NTUHR-II's nominal head cameras when no camera_info arrives",
+                                {"read_only": True}),
+    "optical_frame": ("", "frame_id of the outputs; empty = the left image's frame_id", {}),
+}
+
+
+def matcher_config_from(values: dict[str, Any]) -> MatcherConfig:
+    """The MatcherConfig of a parameter dict (raises ConfigError with the reason)."""
+    return MatcherConfig(
+        method=str(values["method"]), aggregation=str(values["aggregation"]),
+        num_disparities=int(values["num_disparities"]), min_disparity=int(values["min_disparity"]),
+        levels=int(values["levels"]), lr_mode=str(values["lr_mode"]),
+        fill_occlusions=bool(values["fill_occlusions"]))
+
+
+def camera_info_from_msg(msg: CameraInfo) -> CameraInfoData:
+    """sensor_msgs/CameraInfo -> CameraInfoData (raises CameraInfoError when uncalibrated)."""
+    k = np.asarray(msg.k, float).reshape(3, 3)
+    if k[0, 0] <= 0:
+        raise CameraInfoError(f"camera_info for {msg.header.frame_id or '?'} is uncalibrated (K[0] = 0)")
+    p = np.asarray(msg.p, float).reshape(3, 4)
+    r = np.asarray(msg.r, float).reshape(3, 3)
+    return CameraInfoData(int(msg.width), int(msg.height), k, d=np.asarray(msg.d, float),
+                          r=r if np.any(r) else np.eye(3), p=p if p[0, 0] > 0 else None,
+                          distortion_model=msg.distortion_model or "plumb_bob")
+
+
+def to_rgb(msg: Image) -> np.ndarray:
+    """An image message as (H, W, 3) RGB or (H, W) grey uint8."""
+    arr = image_to_array(msg)
+    enc = msg.encoding
+    if enc in ("rgb8", "8UC3"):
+        return arr
+    if enc == "bgr8":
+        return np.ascontiguousarray(arr[:, :, ::-1])
+    if enc == "rgba8":
+        return np.ascontiguousarray(arr[:, :, :3])
+    if enc == "bgra8":
+        return np.ascontiguousarray(arr[:, :, 2::-1])
+    if enc in ("mono8", "8UC1"):
+        return arr
+    raise InvalidImageError(f"image encoding {enc!r} is not a colour or mono8 image")
+
+
+def points_to_cloud(points: np.ndarray, colors: np.ndarray | None, header) -> PointCloud2:
+    """(N, 3) float32 [m] (+ (N, 3) uint8 RGB) -> unorganised PointCloud2 with x, y, z, rgb."""
+    n = points.shape[0]
+    rec = np.zeros(n, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgb", "<u4")])
+    rec["x"], rec["y"], rec["z"] = points[:, 0], points[:, 1], points[:, 2]
+    if colors is not None:
+        c = colors.astype(np.uint32)
+        if c.ndim == 1:
+            c = np.repeat(c[:, None], 3, axis=1)
+        rec["rgb"] = (c[:, 0] << 16) | (c[:, 1] << 8) | c[:, 2]
+    msg = PointCloud2()
+    msg.header = header
+    msg.height, msg.width = 1, n
+    msg.fields = [PointField(name=name, offset=4 * i, datatype=PointField.FLOAT32, count=1)
+                  for i, name in enumerate(("x", "y", "z", "rgb"))]
+    msg.is_bigendian = False
+    msg.point_step = 16
+    msg.row_step = 16 * n
+    msg.data = rec.tobytes()
+    msg.is_dense = True
+    return msg
+
+
+@dataclass
+class _Frame:
+    stamp_ns: int
+    msg: Image
+
+
+class StereoNode(Node):
+    """The stereo pipeline as a ROS node (see the module docstring)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("ntuhr_stereo", **kwargs)
+        for name, (default, text, extra) in PARAMETERS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(description=text, **extra))
+        self._values = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self._check_choices(self._values)
+        self._config = matcher_config_from(self._values)  # ConfigError(ValueError): exit 2
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self.diag = Diagnostics(self, "stereo")
+        self._lock = threading.Lock()
+        self._frames: dict[str, deque[_Frame]] = {"left": deque(), "right": deque()}
+        self._infos: dict[str, CameraInfoData | None] = {"left": None, "right": None}
+        self._last_pair_ns = -1
+        self._maps: tuple[tuple, RectificationMaps | None] | None = None
+        self._offsets: deque[float] = deque(maxlen=15)
+        self._offset_frames = 0
+        self.last_result: StereoResult | None = None
+        self.processed = 0
+
+        group = MutuallyExclusiveCallbackGroup()
+        for side in ("left", "right"):
+            self.create_subscription(Image, f"/stereo/{side}/image_raw",
+                                     lambda m, s=side: self._on_image(s, m), QOS_SENSOR,
+                                     callback_group=group)
+            self.create_subscription(CameraInfo, f"/stereo/{side}/camera_info",
+                                     lambda m, s=side: self._on_info(s, m), QOS_SENSOR,
+                                     callback_group=group)
+        self.pub_disparity = self.create_publisher(DisparityImage, "/disparity", QOS_SENSOR)
+        self.pub_depth = self.create_publisher(Image, "/depth", QOS_SENSOR)
+        self.pub_points = self.create_publisher(PointCloud2, "/points", QOS_SENSOR)
+
+        self._pending: tuple[_Frame, _Frame] | None = None
+        self._wake = threading.Condition()
+        self._stop = False
+        self._worker = threading.Thread(target=self._work, name="stereo-matcher", daemon=True)
+        self._worker.start()
+        self.diag.ok("waiting for images")
+
+    # ------------------------------------------------------------------ parameters
+
+    @staticmethod
+    def _check_choices(values: dict[str, Any]) -> None:
+        if values["rectify"] not in ("calibration", "vertical_offset", "none"):
+            raise ValueError(f"rectify {values['rectify']!r} is not 'calibration', 'vertical_offset' or 'none'")
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        values = dict(self._values)
+        for p in params:
+            if p.name in values:
+                values[p.name] = p.value
+        try:
+            self._check_choices(values)
+            config = matcher_config_from(values)
+        except (VisionError, ValueError, TypeError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._values = values
+        self._config = config
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ callbacks
+
+    def _on_info(self, side: str, msg: CameraInfo) -> None:
+        try:
+            info = camera_info_from_msg(msg)
+        except VisionError as exc:
+            self._report_bad(str(exc))
+            return
+        with self._lock:
+            self._infos[side] = info
+
+    def _on_image(self, side: str, msg: Image) -> None:
+        frame = _Frame(stamp_to_ns(msg.header.stamp), msg)
+        tol_ns = int(float(self._values["sync_tolerance_s"]) * 1e9)
+        other = "right" if side == "left" else "left"
+        pair = None
+        with self._lock:
+            if frame.stamp_ns <= self._last_pair_ns:
+                stale = True
+            else:
+                stale = False
+                mine, theirs = self._frames[side], self._frames[other]
+                mine.append(frame)
+                best = min(theirs, key=lambda f: abs(f.stamp_ns - frame.stamp_ns), default=None)
+                if best is not None and abs(best.stamp_ns - frame.stamp_ns) <= tol_ns:
+                    # everything older than the pair can never be paired any more
+                    older = sum(1 for f in mine if f.stamp_ns < frame.stamp_ns)
+                    older += sum(1 for f in theirs if f.stamp_ns < best.stamp_ns)
+                    mine.clear()
+                    theirs.clear()
+                    pair = (frame, best) if side == "left" else (best, frame)
+                    self._last_pair_ns = max(frame.stamp_ns, best.stamp_ns)
+                else:
+                    # each side arrives in stamp order: a frame is orphaned once the other
+                    # side has moved past it by more than the tolerance
+                    older = 0
+                    for a, b in ((mine, theirs), (theirs, mine)):
+                        newest = b[-1].stamp_ns if b else None
+                        while a and newest is not None and a[0].stamp_ns + tol_ns < newest:
+                            a.popleft()
+                            older += 1
+                    while len(mine) > 8:
+                        mine.popleft()
+                        older += 1
+        if stale:
+            self._report_bad(f"{side} image stamped {frame.stamp_ns * 1e-9:.3f} s is not newer than the "
+                             f"last pair ({self._last_pair_ns * 1e-9:.3f} s): dropped", level="warn")
+            self.diag.count("stale_frames")
+            return
+        if older:
+            self.diag.count("unmatched_frames", older)
+        if pair is not None:
+            with self._wake:
+                if self._pending is not None:
+                    self.diag.count("dropped_busy")
+                self._pending = pair
+                self._wake.notify()
+
+    # ------------------------------------------------------------------ worker
+
+    def _work(self) -> None:
+        while True:
+            with self._wake:
+                while self._pending is None and not self._stop:
+                    self._wake.wait(timeout=0.5)
+                if self._stop:
+                    return
+                pair, self._pending = self._pending, None
+            try:
+                self._process(*pair)
+            except (VisionError, ValueError) as exc:  # ImageConversionError is a ValueError
+                self._report_bad(str(exc))
+            except Exception as exc:  # a bug must not kill the worker silently
+                self.get_logger().error(f"stereo worker: {type(exc).__name__}: {exc}")
+                self.diag.error(f"internal error: {type(exc).__name__}: {exc}")
+
+    def _report_bad(self, text: str, level: str = "error") -> None:
+        self.get_logger().warn(text, throttle_duration_sec=2.0)
+        getattr(self.diag, level)(text)
+        self.diag.count("bad_input")
+
+    def _cameras(self, width: int, height: int) -> tuple[CameraInfoData, CameraInfoData]:
+        with self._lock:
+            left, right = self._infos["left"], self._infos["right"]
+        if left is None or right is None:
+            if not self._values["use_default_camera_info"]:
+                missing = " and ".join(s for s in ("left", "right") if self._infos[s] is None)
+                raise CameraInfoError(f"no camera_info received on /stereo/{missing}/camera_info yet")
+            left, right = ideal_camera_infos()
+            if (left.width, left.height) != (width, height):
+                cam = StereoCamera().scaled(width, height)
+                left, right = ideal_camera_infos(width, height, cam.fx, cam.cx, cam.cy, cam.baseline_m)
+        for name, info in (("left", left), ("right", right)):
+            if (info.width, info.height) != (width, height):
+                raise CameraInfoError(f"{name} camera_info is {info.width}x{info.height} but the images "
+                                      f"are {width}x{height}")
+        return left, right
+
+    def _rectify(self, left: np.ndarray, right: np.ndarray, infos: tuple[CameraInfoData, CameraInfoData]
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        mode = self._values["rectify"]
+        if mode == "calibration":
+            key = tuple(id(i) for i in infos)
+            if self._maps is None or self._maps[0] != key:
+                maps = None if RectificationMaps.is_identity(*infos) else RectificationMaps(*infos)
+                self._maps = (key, maps)
+            maps = self._maps[1]
+            return maps.rectify(left, right) if maps is not None else (left, right)
+        if mode == "vertical_offset":
+            # re-estimate every 10th frame; a running median rides over bad estimates
+            if self._offset_frames % 10 == 0:
+                try:
+                    est = estimate_vertical_offset(
+                        left, right, OffsetConfig(max_disparity_px=self._config.max_disparity))
+                    self._offsets.append(est.offset_px)
+                except VisionError:
+                    pass  # too little texture this time: keep the old offset
+            self._offset_frames += 1
+            if self._offsets:
+                off = float(np.median(self._offsets))
+                if abs(off) > 0.25:
+                    right = shift_vertical(right, off)
+        return left, right
+
+    def _process(self, lf: _Frame, rf: _Frame) -> None:
+        t0 = time.perf_counter()
+        max_age = float(self._values["max_age_s"])
+        if max_age > 0:
+            age = (self.get_clock().now().nanoseconds - lf.stamp_ns) * 1e-9
+            if age > max_age:
+                self.diag.count("stale_frames")
+                raise InvalidImageError(f"pair is {age:.2f} s old (max_age_s {max_age}): dropped")
+        left, right = to_rgb(lf.msg), to_rgb(rf.msg)
+        if left.shape[:2] != right.shape[:2]:
+            raise InvalidImageError(f"left image {left.shape[1]}x{left.shape[0]} and right image "
+                                    f"{right.shape[1]}x{right.shape[0]} differ in size")
+        h, w = left.shape[:2]
+        infos = self._cameras(w, h)
+        camera = stereo_camera(*infos)
+        left, right = self._rectify(left, right, infos)
+        cfg = self._config
+        res = compute_disparity(left, right, cfg)
+        self.last_result = res
+
+        header = lf.msg.header
+        if self._values["optical_frame"]:
+            header.frame_id = str(self._values["optical_frame"])
+        src = res.disparity if self._values["depth_from_filled"] else res.raw
+        depth = disparity_to_depth(src, camera, min_disparity=max(0.0, cfg.min_disparity - 0.5),
+                                   max_depth_m=float(self._values["max_depth_m"]))
+
+        invalid = np.float32(cfg.min_disparity - 1.0)
+        disp_img = np.where(np.isfinite(res.disparity), res.disparity, invalid).astype(np.float32)
+        dmsg = DisparityImage()
+        dmsg.header = header
+        dmsg.image = array_to_image(disp_img, "32FC1", stamp=header.stamp, frame_id=header.frame_id)
+        dmsg.f = float(camera.fx)
+        dmsg.t = float(camera.baseline_m)
+        dmsg.valid_window.x_offset = int(min(cfg.max_disparity, w - 1))
+        dmsg.valid_window.width = int(max(0, w - cfg.max_disparity))
+        dmsg.valid_window.height = int(h)
+        dmsg.min_disparity = float(cfg.min_disparity)
+        dmsg.max_disparity = float(cfg.max_disparity)
+        dmsg.delta_d = 1.0 / 16.0
+        self.pub_disparity.publish(dmsg)
+        self.pub_depth.publish(array_to_image(depth, "32FC1", stamp=header.stamp, frame_id=header.frame_id))
+        colors = left if left.ndim == 3 else left
+        pts, col = depth_to_points(depth, camera, stride=int(self._values["points_stride"]), colors=colors)
+        self.pub_points.publish(points_to_cloud(pts, col, header))
+
+        self.processed += 1
+        self.diag.count("frames")
+        ms = (time.perf_counter() - t0) * 1e3
+        self.diag.ok(f"matching {w}x{h}, {cfg.num_disparities} disparities",
+                     last_ms=f"{ms:.1f}", match_ms=f"{res.timings_ms.get('total', 0.0):.1f}",
+                     valid_percent=f"{100 * res.valid_fraction:.1f}",
+                     depth_percent=f"{100 * float(np.isfinite(depth).mean()):.1f}")
+
+    def shutdown(self) -> None:
+        with self._wake:
+            self._stop = True
+            self._wake.notify_all()
+        self._worker.join(timeout=5.0)
+
+    def destroy_node(self) -> None:
+        self.shutdown()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(lambda: StereoNode(), args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,165 @@
+"""Stereo node in-process: a synthetic pair in, /disparity /depth /points compared with the truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from stereo_msgs.msg import DisparityImage
+
+from ntuhr_bringup.ros import QOS_SENSOR, array_to_image, image_to_array, ns_to_stamp
+from ntuhr_vision.calibration import ideal_camera_infos
+from ntuhr_vision.depth import StereoCamera
+from ntuhr_vision.node import StereoNode
+from ntuhr_vision.synthetic import step_pair
+from tests.helpers import spin_until
+
+pytestmark = pytest.mark.node
+
+CAM = StereoCamera()
+
+
+def info_msg(info, stamp) -> CameraInfo:
+    m = CameraInfo()
+    m.header.stamp = stamp
+    m.header.frame_id = "left_camera_optical_frame"
+    m.width, m.height = info.width, info.height
+    m.distortion_model = "plumb_bob"
+    m.d = [float(v) for v in info.d]
+    m.k = [float(v) for v in info.k.ravel()]
+    m.r = [float(v) for v in info.r.ravel()]
+    m.p = [float(v) for v in info.p.ravel()]
+    return m
+
+
+class Harness:
+    def __init__(self, ctx, **params) -> None:
+        overrides = [Parameter(k, value=v) for k, v in params.items()]
+        self.node = StereoNode(context=ctx, parameter_overrides=overrides)
+        self.io = self.node.__class__.__mro__[1]("vision_test_io", context=ctx)  # a plain rclpy Node
+        self.ex = MultiThreadedExecutor(num_threads=2, context=ctx)
+        self.ex.add_node(self.node)
+        self.ex.add_node(self.io)
+        self.got: dict[str, list] = {"disparity": [], "depth": [], "points": []}
+        self.io.create_subscription(DisparityImage, "/disparity", self.got["disparity"].append, QOS_SENSOR)
+        self.io.create_subscription(Image, "/depth", self.got["depth"].append, QOS_SENSOR)
+        self.io.create_subscription(PointCloud2, "/points", self.got["points"].append, QOS_SENSOR)
+        self.pub = {s: self.io.create_publisher(Image, f"/stereo/{s}/image_raw", QOS_SENSOR)
+                    for s in ("left", "right")}
+        self.pub_info = {s: self.io.create_publisher(CameraInfo, f"/stereo/{s}/camera_info", QOS_SENSOR)
+                         for s in ("left", "right")}
+        spin_until(self.ex, lambda: all(p.get_subscription_count() > 0 for p in
+                                        [*self.pub.values(), *self.pub_info.values()]), 10.0, "discovery")
+
+    def send_infos(self, stamp) -> None:
+        left, right = ideal_camera_infos()
+        self.pub_info["left"].publish(info_msg(left, stamp))
+        self.pub_info["right"].publish(info_msg(right, stamp))
+
+    def send_pair(self, left, right, stamp_l, stamp_r=None, encoding="rgb8") -> None:
+        frame = "left_camera_optical_frame"
+        self.pub["left"].publish(array_to_image(left, encoding, stamp=stamp_l, frame_id=frame))
+        self.pub["right"].publish(array_to_image(right, encoding, stamp=stamp_r or stamp_l, frame_id=frame))
+
+    def close(self) -> None:
+        self.ex.shutdown()
+        self.node.destroy_node()
+        self.io.destroy_node()
+
+
+@pytest.fixture
+def harness(ros_context):
+    made = []
+
+    def make(**params):
+        h = Harness(ros_context, **params)
+        made.append(h)
+        return h
+
+    yield make
+    for h in made:
+        h.close()
+
+
+def test_pair_in_depth_out_matches_truth(harness) -> None:
+    h = harness()
+    pair = step_pair(CAM.disparity_of(1.0), CAM.disparity_of(0.45), rng=np.random.default_rng(0))
+    stamp = ns_to_stamp(1_000_000_000)
+    h.send_infos(stamp)
+    spin_until(h.ex, lambda: h.node._infos["right"] is not None, 5.0, "camera_info")
+    h.send_pair(pair.left, pair.right, stamp)
+    spin_until(h.ex, lambda: all(h.got.values()), 20.0, "/disparity, /depth and /points")
+
+    depth = image_to_array(h.got["depth"][0])
+    assert h.got["depth"][0].header.stamp == stamp
+    assert h.got["depth"][0].header.frame_id == "left_camera_optical_frame"
+    truth = CAM.fx * CAM.baseline_m / pair.disparity
+    ok = np.isfinite(depth)
+    assert ok[~pair.occluded].mean() > 0.85  # most visible pixels carry a checked depth
+    rel = np.abs(depth[ok] - truth[ok]) / truth[ok]
+    assert np.mean(rel < 0.03) > 0.98
+    assert np.isnan(depth[pair.occluded]).mean() > 0.9  # occlusions stay unknown in /depth
+
+    dmsg = h.got["disparity"][0]
+    disp = image_to_array(dmsg.image)
+    assert dmsg.f == pytest.approx(CAM.fx) and dmsg.t == pytest.approx(CAM.baseline_m)
+    vis = ~pair.occluded
+    assert np.mean(np.abs(disp[vis] - pair.disparity[vis]) <= 1) > 0.98
+    assert disp.min() >= dmsg.min_disparity - 1 and disp.max() <= dmsg.max_disparity
+
+    cloud = h.got["points"][0]
+    rec = np.frombuffer(bytes(cloud.data), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgb", "<u4")])
+    assert cloud.width == rec.size > 1000 and [f.name for f in cloud.fields] == ["x", "y", "z", "rgb"]
+    assert np.all((rec["z"] > 0.3) & (rec["z"] < 1.2))
+    assert h.node.diag.counter("frames") == 1
+
+
+def test_unmatched_stamps_are_dropped_and_counted(harness) -> None:
+    h = harness(sync_tolerance_s=0.005)
+    pair = step_pair(10.0, 20.0, size=(160, 120), rng=np.random.default_rng(1))
+    h.send_infos(ns_to_stamp(1))
+    h.send_pair(pair.left, pair.right, ns_to_stamp(2_000_000_000), ns_to_stamp(2_100_000_000))
+    h.send_pair(pair.left, pair.right, ns_to_stamp(3_000_000_000), ns_to_stamp(3_100_000_000))
+    h.send_pair(pair.left, pair.right, ns_to_stamp(4_000_000_000), ns_to_stamp(4_100_000_000))
+    spin_until(h.ex, lambda: h.node.diag.counter("unmatched_frames") >= 2, 10.0, "unmatched count")
+    assert h.node.processed == 0 and not h.got["depth"]
+
+
+def test_bad_input_is_reported_and_the_node_keeps_serving(harness) -> None:
+    h = harness(use_default_camera_info=True)
+    pair = step_pair(8.0, 16.0, size=(160, 120), rng=np.random.default_rng(2))
+    # sizes that differ
+    h.send_pair(pair.left, pair.right[:100], ns_to_stamp(1_000_000_000))
+    spin_until(h.ex, lambda: "differ in size" in h.node.diag.message, 10.0, "size diagnostics")
+    assert h.node.diag.level == 2  # ERROR
+    # an unsupported encoding
+    d16 = np.zeros((120, 160), np.uint16)
+    h.send_pair(d16, d16, ns_to_stamp(2_000_000_000), encoding="16UC1")
+    spin_until(h.ex, lambda: "16UC1" in h.node.diag.message, 10.0, "encoding diagnostics")
+    # a stamp older than the last pair
+    h.send_pair(pair.left, pair.right, ns_to_stamp(500_000_000))
+    spin_until(h.ex, lambda: h.node.diag.counter("stale_frames") >= 1, 10.0, "stale diagnostics")
+    # and a good pair still comes through
+    h.send_pair(pair.left, pair.right, ns_to_stamp(3_000_000_000))
+    spin_until(h.ex, lambda: bool(h.got["depth"]), 20.0, "/depth after bad input")
+    assert h.node.diag.level == 0 and h.node.diag.counter("bad_input") >= 3
+
+
+def test_missing_camera_info_is_reported(harness) -> None:
+    h = harness()
+    pair = step_pair(8.0, 16.0, size=(160, 120), rng=np.random.default_rng(3))
+    h.send_pair(pair.left, pair.right, ns_to_stamp(1_000_000_000))
+    spin_until(h.ex, lambda: "no camera_info" in h.node.diag.message, 10.0, "camera_info diagnostics")
+    assert not h.got["depth"]
+
+
+def test_parameters_are_validated_by_the_core_config(harness) -> None:
+    h = harness()
+    res = h.node.set_parameters([Parameter("aggregation", value="box")])
+    assert not res[0].successful and "aggregation" in res[0].reason
+    res = h.node.set_parameters([Parameter("rectify", value="magic")])
+    assert not res[0].successful and "rectify" in res[0].reason
+    res = h.node.set_parameters([Parameter("num_disparities", value=32)])
+    assert res[0].successful and h.node._config.num_disparities == 32
