@@ -379,6 +379,10 @@ def register(subparsers) -> None:
                       help="render the head stereo pair at HZ while walking")
     walk.add_argument("--in-process-cameras", action="store_true",
                       help="render in the physics process (default: a second process)")
+    walk.add_argument("--open-loop", action="store_true",
+                      help="no foot-placement feedback: the plan's joint targets only")
+    walk.add_argument("--solver-iterations", type=int, default=30, metavar="N",
+                      help="physics solver iterations per step [default 30]")
     walk.add_argument("--torso-mass-scale", type=_positive, default=1.0, metavar="S",
                       help="scale the torso's mass in the physics only (model error)")
     walk.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -404,7 +408,9 @@ def cmd_walk(args: argparse.Namespace) -> int:
     else:
         steps = None
         stance = None
-    spec = WorldSpec()
+    if not (1 <= args.solver_iterations <= 1000):
+        raise CliError(f"--solver-iterations {args.solver_iterations} must lie in 1..1000")
+    spec = WorldSpec(sim_kwargs={"solver_iterations": args.solver_iterations})
     sim = build_simulation(spec)
     stereo = None
     try:
@@ -421,7 +427,7 @@ def cmd_walk(args: argparse.Namespace) -> int:
             else:
                 steps = scripted_footsteps(ctrl.feet, args.steps, length_m=args.length,
                                            turn_rad=args.arc)
-        walker = SimWalker(sim, ctrl)
+        walker = SimWalker(sim, ctrl, feedback=not args.open_loop)
         walker.sim.step(200)  # let the contacts settle before walking
         if args.cameras and not args.in_process_cameras:
             stereo = StereoWorker(spec)

@@ -140,7 +140,8 @@ class SimNode(Node):
         billboards = self._billboards(p)
         map_data = None
         self._spec = WorldSpec(seed=p["world_seed"], map_path=p["map_file"] or None, map_data=map_data,
-                               billboards=billboards, sim_kwargs={})
+                               billboards=billboards,
+                               sim_kwargs={"solver_iterations": int(p["solver_iterations"])})
         self.sim = build_simulation(self._spec)
         if p["torso_mass_scale"] != 1.0:
             self.sim.scale_link_mass("torso", p["torso_mass_scale"])
@@ -222,13 +223,15 @@ class SimNode(Node):
         self.declare_parameter("swing_height_m", 0.02, d("swing foot lift [m]", lo=0.0, hi=0.06, read_only=True))
         self.declare_parameter("foot_feedback", True, d("close the loop on foot placement with the simulated sole poses (false: open loop)", read_only=True))
         self.declare_parameter("joint_command_max_velocity", 1.0, d("fastest commanded joint motion [rad/s] (changes are ramped)", lo=0.05, hi=6.0))
+        self.declare_parameter("solver_iterations", 30, d("physics constraint solver iterations per 1 ms step (30 walks as well as 50 and costs a third less)", read_only=True))
         self.declare_parameter("torso_mass_scale", 1.0, d("scale of the torso mass in the physics (model-error tests)", lo=0.5, hi=2.0, read_only=True))
 
     def _params(self) -> dict:
         names = ["map_file", "map_topic", "world_seed", "face_images", "face_poses", "face_width_m",
                  "start_x", "start_y", "start_yaw", "real_time", "camera_rate_hz", "render_process",
                  "clock_rate_hz", "joint_state_rate_hz", "odom_rate_hz", "step_period_s",
-                 "swing_height_m", "foot_feedback", "joint_command_max_velocity", "torso_mass_scale"]
+                 "swing_height_m", "foot_feedback", "joint_command_max_velocity", "torso_mass_scale",
+                 "solver_iterations"]
         return {n: self.get_parameter(n).value for n in names}
 
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -391,6 +394,8 @@ class SimNode(Node):
         try:
             self._loop()
         except Exception as exc:  # noqa: BLE001 - report, keep the node (and its topics) alive
+            if self._stop.is_set() or not self.context.ok():
+                return  # shutting down: the publishers went away under the loop
             self.get_logger().error(f"simulation thread stopped: {type(exc).__name__}: {exc}")
             self.diag.error(f"simulation stopped: {type(exc).__name__}: {exc}")
 
@@ -424,7 +429,8 @@ class SimNode(Node):
             if every["camera"] and t + 1e-9 >= camera_due:
                 if self._cameras(t):
                     camera_due += 1.0 / self._rates["camera"]
-                    if camera_due < t:
+                    if camera_due < t:  # the renderer fell behind: skip, do not burst
+                        self.diag.count("camera_frames_skipped")
                         camera_due = t + 1.0 / self._rates["camera"]
             elif self._stereo is not None:
                 self._collect_frame()
@@ -452,10 +458,7 @@ class SimNode(Node):
         self._collect_frame()
         with self._lock:
             base, q = self.sim.base_pose(), self.sim.joint_state()[0]
-        if self._stereo.request(t, base, q):
-            return True
-        self.diag.count("camera_frames_late")
-        return False
+        return self._stereo.request(t, base, q)  # False: the previous pair is not done yet
 
     def _collect_frame(self) -> None:
         res = self._stereo.poll() if self._stereo is not None else None

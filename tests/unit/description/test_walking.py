@@ -169,3 +169,88 @@ def test_scripted_side_steps_lead_with_the_foot_of_travel(ctrl):
     plan = scripted_footsteps(ctrl.feet, 4, length_m=0.0, side_m=-0.03)
     assert [s.side for s in plan[2:]] == ["right", "left", "right", "left", "right"]
     ctrl.plan(plan)  # feasible
+
+
+# ----------------------------------------------------------------------------- in PyBullet
+
+
+@pytest.fixture(scope="module")
+def sim_walk_report():
+    from ntuhr_description.sim_cli import SimWalker, WorldSpec, build_simulation, walk_in_sim
+
+    sim = build_simulation(WorldSpec(sim_kwargs={"solver_iterations": 30}))
+    try:
+        ctrl = WalkingController(sim.model)
+        walker = SimWalker(sim, ctrl)
+        sim.step(100)
+        plan = scripted_footsteps(ctrl.feet, 3, length_m=0.06, turn_rad=0.1)
+        return walk_in_sim(walker, plan, settle_s=0.1), plan
+    finally:
+        sim.close()
+
+
+def test_short_walk_in_the_simulation_does_not_fall_and_lands_on_the_plan(sim_walk_report):
+    report, plan = sim_walk_report
+    assert not report.fell
+    assert report.steps == len(plan) - 2
+    assert len(report.landing_errors_m) == report.steps
+    assert max(report.landing_errors_m) < 0.005  # 5 mm
+    assert report.final_error_m < 0.005
+
+
+def test_cli_walks_a_footsteps_file_and_reports_json(tmp_path, capsys):
+    import json
+
+    from ntuhr_bringup.cli import main
+
+    stance = {"left": Footstep("left", 0.5, 0.54, 0.0), "right": Footstep("right", 0.5, 0.46, 0.0)}
+    steps = scripted_footsteps(stance, 2, length_m=0.05)
+    path = tmp_path / "plan.json"
+    path.write_text(json.dumps({"footsteps": [s.to_dict() for s in steps]}))
+    assert main(["sim", "walk", "--footsteps", str(path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["fell"] is False
+    assert set(out["landing_error_mm"]) == {"mean", "max"}
+    assert out["landing_error_mm"]["max"] < 5.0
+    assert out["final_error_m"] < 0.005 and out["rtf"] > 0
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("not json", "is not JSON"),
+        ('{"steps": []}', "holds no footstep list"),
+        ('[{"side": "middle", "x": 0, "y": 0}]', "footstep 0 .* is not"),
+    ],
+)
+def test_cli_rejects_bad_footsteps_files(tmp_path, text, match):
+    from ntuhr_bringup.cli import CliError
+    from ntuhr_description.sim_cli import load_footsteps
+
+    path = tmp_path / "bad.json"
+    path.write_text(text)
+    with pytest.raises(CliError, match=match):
+        load_footsteps(path)
+
+
+def test_cli_refuses_an_infeasible_plan_with_the_reason(tmp_path, capsys):
+    import json
+
+    from ntuhr_bringup.cli import main
+
+    stance = scripted_footsteps({"left": Footstep("left", 0.0, 0.04, 0.0),
+                                 "right": Footstep("right", 0.0, -0.04, 0.0)}, 0)
+    path = tmp_path / "plan.json"
+    path.write_text(json.dumps([s.to_dict() for s in [*stance, Footstep("left", 0.3, 0.04, 0.0)]]))
+    assert main(["sim", "walk", "--footsteps", str(path), "--json"]) == 2
+    assert "beyond the legs' reach" in capsys.readouterr().err
+
+
+def test_plan_made_while_walking_joins_at_the_matching_pair(ctrl):
+    # The robot stands where the plan's 2nd pair is: the plan is joined there, not replayed.
+    feet = ctrl.feet
+    plan = scripted_footsteps(feet, 4, length_m=0.06)
+    earlier = [Footstep(s.side, s.x - 0.06, s.y, s.yaw) for s in plan[:1]] + plan
+    steps, offset = reanchor(earlier, feet, tolerance_m=0.05, tolerance_rad=0.3)
+    assert offset is not None and np.allclose(offset, 0.0)
+    assert steps == plan[2:]

@@ -1,0 +1,153 @@
+"""Walking benchmark: the issue's target scenarios in the PyBullet simulation, JSON on stdout.
+
+Scenarios (all 0.4 s per step):
+
+* ``straight``: 20 steps of 0.06 m; ``arc``: 20 steps of 0.06 m turning 0.15 rad per step;
+  ``side``: 20 side steps of 0.06 m to the left; ``torso_0.8`` / ``torso_1.2``: straight with
+  the torso's mass scaled in the physics only (the controller does not know);
+  each closed loop (foot placement on the simulated sole poses, the default) and open loop
+  (``feedback=False``: the plan's joint targets only) as the reference.
+  Targets: no fall, mean landing error <= 5 mm.
+* ``rtf``: 10 straight steps, real-time factor of the physics alone (reference), with the
+  stereo pair at 10 Hz rendered in a second process (what the node does) and in the physics
+  process. Target: RTF >= 1.0 with the pair at >= 10 Hz. Several runs: median and spread.
+
+The walks are deterministic (identical landing errors on repeat: checked and reported); the
+RTF depends on the machine's load, which is reported with it.
+
+Usage: ``.venv/bin/python benchmarks/walking.py [--runs 3] [--out /tmp/ntuhr-bench] [--quick]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+from ntuhr_description.sim_cli import (
+    SimWalker,
+    StereoWorker,
+    WorldSpec,
+    build_simulation,
+    walk_in_sim,
+)
+from ntuhr_description.walking import WalkingController, scripted_footsteps
+
+# the simulation node's default physics (30 solver iterations per 1 ms step)
+SPEC = WorldSpec(sim_kwargs={"solver_iterations": 30})
+
+
+def walk(kind: str, *, steps: int = 20, feedback: bool = True, torso: float = 1.0,
+         cameras_hz: float | None = None, stereo: StereoWorker | None = None) -> dict:
+    sim = build_simulation(SPEC)
+    try:
+        if torso != 1.0:
+            sim.scale_link_mass("torso", torso)
+        ctrl = WalkingController(sim.model)
+        if kind == "arc":
+            plan = scripted_footsteps(ctrl.feet, steps, length_m=0.06, turn_rad=0.15)
+        elif kind == "side":
+            plan = scripted_footsteps(ctrl.feet, steps, length_m=0.0, side_m=0.06)
+        else:
+            plan = scripted_footsteps(ctrl.feet, steps, length_m=0.06)
+        walker = SimWalker(sim, ctrl, feedback=feedback)
+        sim.step(200)
+        report = walk_in_sim(walker, plan, cameras_hz=cameras_hz, stereo=stereo)
+        out = report.to_dict()
+        out["landing_errors_mm"] = [round(e * 1000, 3) for e in report.landing_errors_m]
+        return out
+    finally:
+        sim.close()
+
+
+def spread(values: list[float]) -> dict:
+    return {"median": round(statistics.median(values), 3), "min": round(min(values), 3),
+            "max": round(max(values), 3), "runs": [round(v, 3) for v in values]}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--runs", type=int, default=3, help="runs per RTF configuration")
+    ap.add_argument("--out", default="/tmp/ntuhr-bench", help="directory for the plot")
+    ap.add_argument("--quick", action="store_true", help="6 steps instead of 20, 1 RTF run")
+    args = ap.parse_args(argv)
+    n = 6 if args.quick else 20
+    runs = 1 if args.quick else max(1, args.runs)
+    t_start = time.perf_counter()
+    result: dict = {"benchmark": "walking", "steps": n, "step_length_m": 0.06, "step_period_s": 0.4,
+                    "load_average_at_start": list(os.getloadavg()), "scenarios": {}}
+    scen = result["scenarios"]
+    cases = [("straight", 1.0), ("arc", 1.0), ("side", 1.0), ("straight", 0.8), ("straight", 1.2)]
+    for kind, torso in cases:
+        name = kind if torso == 1.0 else f"torso_{torso}"
+        closed = walk(kind, steps=n, torso=torso)
+        opened = walk(kind, steps=n, torso=torso, feedback=False)
+        ratio = (closed["landing_error_mm"]["mean"] / opened["landing_error_mm"]["mean"]
+                 if opened["landing_error_mm"]["mean"] else None)
+        scen[name] = {
+            "closed_loop": closed, "open_loop_reference": opened,
+            "mean_error_ratio_closed_vs_open": round(ratio, 4) if ratio is not None else None,
+            "target_met": (not closed["fell"]) and closed["landing_error_mm"]["mean"] <= 5.0,
+        }
+    repeat = walk("straight", steps=n)
+    result["deterministic"] = repeat["landing_errors_mm"] == scen["straight"]["closed_loop"]["landing_errors_mm"]
+
+    rtf: dict = {}
+    base, worker, inproc, hz_w, hz_i = [], [], [], [], []
+    for _ in range(runs):
+        base.append(walk("straight", steps=10)["rtf"])
+        stereo = StereoWorker(SPEC)
+        try:
+            r = walk("straight", steps=10, cameras_hz=10.0, stereo=stereo)
+        finally:
+            stereo.close()
+        worker.append(r["rtf"])
+        hz_w.append(r["camera_hz"])
+        r = walk("straight", steps=10, cameras_hz=10.0)
+        inproc.append(r["rtf"])
+        hz_i.append(r["camera_hz"])
+    rtf["physics_only_reference"] = spread(base)
+    rtf["stereo_10hz_render_process"] = {**spread(worker), "camera_hz": spread(hz_w),
+                                         "ratio_vs_reference": round(statistics.median(worker) / statistics.median(base), 3)}
+    rtf["stereo_10hz_in_process"] = {**spread(inproc), "camera_hz": spread(hz_i),
+                                     "ratio_vs_reference": round(statistics.median(inproc) / statistics.median(base), 3)}
+    rtf["target_met"] = statistics.median(worker) >= 1.0 and statistics.median(hz_w) >= 9.9
+    rtf["load_average_at_end"] = list(os.getloadavg())
+    result["rtf"] = rtf
+    result["wall_time_s"] = round(time.perf_counter() - t_start, 1)
+
+    out = Path(args.out)
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        out.mkdir(parents=True, exist_ok=True)
+        fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=False)
+        for name, s in scen.items():
+            axes[0].plot(s["closed_loop"]["landing_errors_mm"], "o-", ms=3, label=name)
+            axes[1].plot(s["open_loop_reference"]["landing_errors_mm"], "o-", ms=3, label=name)
+        for ax, title in zip(axes, ("closed loop (default)", "open loop (reference)"), strict=True):
+            ax.axhline(5.0, color="k", ls="--", lw=0.8)
+            ax.set_title(f"landing error per step, {title}")
+            ax.set_xlabel("step")
+            ax.set_ylabel("sole vs plan [mm]")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+        fig.tight_layout()
+        png = out / "walking_landing_error.png"
+        fig.savefig(png, dpi=110)
+        result["plot"] = str(png)
+    except Exception as exc:  # noqa: BLE001 - the numbers matter more than the picture
+        result["plot_error"] = str(exc)
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
