@@ -56,7 +56,7 @@ def register(subparsers: Any) -> None:
                    help="probability of a random-control extension (completeness option, default 0)")
     p.add_argument("--turn-in-place", action="store_true",
                    help="add turning in place by +-pi/6 to the report's control set U")
-    p.add_argument("--goal-bias", type=float, default=None, help="probability of targeting the goal (default 0.5)")
+    p.add_argument("--goal-bias", type=float, default=None, help="probability of targeting the goal (default 0.9 for nf, 0.1 for l2)")
     p.add_argument("--max-scenarios", type=int, default=20,
                    help="--scen: number of scenarios, evenly spread over the file (default 20; 0 = all)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")

@@ -69,7 +69,7 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
     "time_limit_s": (2.0, _float("planning time limit per plan [s]", 0.01, 120.0)),
     "seed": (0, ParameterDescriptor(description="random seed; plan k uses the stream (seed, k)",
                                     integer_range=[IntegerRange(from_value=0, to_value=2**31 - 1, step=1)])),
-    "goal_bias": (0.5, _float("probability of targeting the goal per RRT iteration [-]", 0.0, 1.0)),
+    "goal_bias": (-1.0, _float("probability of targeting the goal per RRT iteration [-]; < 0: the metric's default (nf 0.9, l2 0.1)", -1.0, 1.0)),
     "goal_tolerance_m": (0.10, _float("a tree node this close to the goal ends the search [m]", 0.001, 5.0)),
     "random_control_probability": (0.0, _float("probability of a random-control extension (completeness option) [-]", 0.0, 1.0)),
     "turn_in_place": (True, ParameterDescriptor(description="add turning in place by +-pi/6 to the report's controls U")),
@@ -94,7 +94,7 @@ def config_from(values: dict[str, Any]) -> PlannerConfig:
         rrt=RRTConfig(
             metric=str(values["metric"]),  # type: ignore[arg-type]
             controls=controls,
-            goal_bias=float(values["goal_bias"]),
+            goal_bias=None if float(values["goal_bias"]) < 0 else float(values["goal_bias"]),
             goal_tolerance_m=float(values["goal_tolerance_m"]),
             random_control_probability=float(values["random_control_probability"]),
         ),

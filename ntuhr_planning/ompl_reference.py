@@ -95,7 +95,7 @@ def _state(space, pose: Pose2D):
     s = space.allocState()
     s.setX(float(pose.x))
     s.setY(float(pose.y))
-    s.setYaw(float(pose.yaw))
+    s.setYaw((float(pose.yaw) + math.pi) % (2 * math.pi) - math.pi)  # SO2 bounds are [-pi, pi)
     return s
 
 
@@ -155,7 +155,7 @@ def plan_ompl(
                 px, py = x + c * dx - s * dy, y + s * dx + c * dy
                 result.setX(px)
                 result.setY(py)
-                result.setYaw(t + dt)
+                result.setYaw((t + dt + math.pi) % (2 * math.pi) - math.pi)
                 if not free_xy(px, py):
                     return  # the colliding point: the validity check rejects the motion
 

@@ -20,9 +20,11 @@ Faithful details and the few additions, each a config field:
   (0.06 m): a straight stride of 0.12 m and two 0.084 m turning arcs. A control of length 0
   is a turn in place (:data:`TURN_IN_PLACE`), which a humanoid can do and the report's U lacks:
   without it a robot that starts facing a wall cannot move.
-* Collision checking sweeps the footprint along the whole arc (samples every
-  ``sweep_step_m``, default a third of a cell) against the configuration space: for a circular
-  footprint, a swept point check in C-space is a swept footprint check in the workspace.
+* Collision checking sweeps the footprint disc along the whole arc against the map's
+  obstacle squares (exactly, :meth:`ConfigurationSpace.point_checker`), with samples every
+  ``sweep_step_m``. Between two samples the swept disc can graze an obstacle by at most
+  ``step^2 / (8 r)``: the default step, a quarter of the footprint radius ``r``, bounds
+  that at ``r / 128`` (0.9 mm for NTUHR-II), whatever the map's resolution.
 * Each (node, control) pair is tried once: failed and used controls are memoised in a bit
   mask, and a node whose controls are all spent is *exhausted* and never chosen again (the
   report's backtracking: the search falls back to the next-best node).
@@ -69,6 +71,10 @@ TURN_IN_PLACE: tuple[tuple[float, float], ...] = ((0.0, math.pi / 6), (0.0, -mat
 WITH_TURN_IN_PLACE = DEFAULT_CONTROLS + TURN_IN_PLACE
 
 Metric = Literal["nf", "l2"]
+# NF1 makes goal-directed expansion safe, so the NF planner spends most iterations on it and
+# keeps 10 % random exploration; L2 gets the textbook RRT bias (LaValle) -- each the best of
+# {0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9} for its metric in the bug trap (docs/planning.md).
+DEFAULT_GOAL_BIAS = {"nf": 0.9, "l2": 0.1}
 
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
@@ -82,14 +88,14 @@ class RRTConfig:
 
     metric: Metric = "nf"
     controls: tuple[tuple[float, float], ...] = DEFAULT_CONTROLS  # (arc length [m], heading change [rad])
-    goal_bias: float = 0.5  # probability of targeting the goal
+    goal_bias: float | None = None  # probability of targeting the goal; None: 0.9 for nf, 0.1 for l2
     goal_tolerance_m: float = 0.10  # a node this close to the goal, with a free segment to it, ends the search
     heading_weight_m: float = 0.10  # [m/rad]: L2 = sqrt(dx^2 + dy^2 + (w * dyaw)^2)
     random_control_probability: float = 0.0  # completeness option (see module docstring)
     prune_revisits: bool = True
     revisit_cell_m: float = 0.03  # position bin for duplicate detection [m]
     heading_bins: int = 24  # heading bins for duplicate detection
-    sweep_step_m: float | None = None  # collision-check spacing along a control [m]; None: 1/3 cell
+    sweep_step_m: float | None = None  # collision-check spacing along a control [m]; None: r / 4 (1/3 cell if r = 0)
     max_nodes: int = 500_000
     connectivity: int = 8  # NF1 graph
     check_every: int = 32  # iterations between clock checks
@@ -108,6 +114,8 @@ class RRTConfig:
                 raise ValueError(f"control ({length}, {turn}) does not move: give it a length or a turn")
         if len(set(controls)) != len(controls):
             raise ValueError(f"the control set {controls} has duplicates")
+        if self.goal_bias is None:
+            object.__setattr__(self, "goal_bias", DEFAULT_GOAL_BIAS[self.metric])
         for name in ("goal_bias", "random_control_probability"):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
@@ -207,8 +215,12 @@ class RRTPlanner:
     def __init__(self, cspace: ConfigurationSpace, config: RRTConfig | None = None) -> None:
         self.cspace = cspace
         self.config = config or RRTConfig()
-        step = self.config.sweep_step_m or cspace.resolution / 3.0
+        r = cspace.footprint_radius_m
+        step = self.config.sweep_step_m or (r / 4.0 if r > 0 else cspace.resolution / 3.0)
+        self.sweep_step_m = step
         self._sweeps = control_sweeps(self.config.controls, step)
+        self._cls = np.ascontiguousarray(cspace.cell_class).tobytes()  # 0 safe, 1 blocked, 2 test exactly
+        self._exact = cspace.point_checker()  # caches obstacle squares near MIXED cells across plans
         self._lengths = np.array([c[0] for c in self.config.controls])
         self._graph: GridGraph | None = None
         self._free_cells = np.flatnonzero(cspace.free.ravel())
@@ -311,7 +323,7 @@ class RRTPlanner:
                     f"in the configuration space (footprint radius {cs.footprint_radius_m} m)",
                     stats={"iterations": 0, "tree_size": 1, "nf_time_s": nf_time},
                 )
-            nf_flat = nf.ravel()
+            nf_flat = memoryview(np.ascontiguousarray(nf).ravel())  # fast scalar float reads, no copy
 
         n_u = len(cfg.controls)
         full_mask = (1 << n_u) - 1
@@ -337,8 +349,8 @@ class RRTPlanner:
         inv_bin_a = bins / (2 * math.pi)
         a0 = T[0]
         inv_res = 1.0 / res
-        cls = np.ascontiguousarray(cs.cell_class).tobytes()  # 0 safe, 1 blocked, 2 test exactly
-        exact = cs.point_checker()
+        cls = self._cls
+        exact = self._exact
         floor = math.floor
         two_pi = 2 * math.pi
 
@@ -348,8 +360,24 @@ class RRTPlanner:
 
         if cfg.prune_revisits:
             seen.add(state_key(X[0], Y[0], T[0]))
+        def nf_at(x: float, y: float, cell: int) -> float:
+            """NF1 [m] at a point: bilinear between the four nearest cell centres (a smooth
+            field inside coarse cells), the cell's own value where a neighbour is inf."""
+            u = (x - ox) * inv_res - 0.5
+            v = (y - oy) * inv_res - 0.5
+            c0 = floor(u)
+            r0 = floor(v)
+            if 0 <= r0 < h - 1 and 0 <= c0 < w - 1:
+                i = r0 * w + c0
+                a, b, c_, d = nf_flat[i], nf_flat[i + 1], nf_flat[i + w], nf_flat[i + w + 1]
+                if a < inf and b < inf and c_ < inf and d < inf:
+                    fx, fy = u - c0, v - r0
+                    return float((a * (1 - fx) + b * fx) * (1 - fy) + (c_ * (1 - fx) + d * fx) * fy)
+            return float(nf_flat[cell])
+
+        inf = math.inf
         if nf is not None:
-            heapq.heappush(heap, (float(nf_flat[_flat_cell(X[0], Y[0], ox, oy, res, w)]), 0))
+            heapq.heappush(heap, (nf_at(X[0], Y[0], _flat_cell(X[0], Y[0], ox, oy, res, w)), 0))
 
         # per control: the swept samples as Python tuples, and the end's heading change
         sweeps = [[(float(dx), float(dy)) for dx, dy, _ in sw] for sw in self._sweeps]
@@ -360,7 +388,7 @@ class RRTPlanner:
         free_cells = self._free_cells
         n_free = free_cells.size
         goal_yaw = float(wrap_angle(goal.yaw))
-        p_goal = cfg.goal_bias
+        p_goal = float(cfg.goal_bias)  # type: ignore[arg-type]
         p_rand = cfg.random_control_probability
         batch = 1024
         it = 0
@@ -461,7 +489,7 @@ class RRTPlanner:
                     valid.append((k, (px, py, et, row * w + col, key)))
                     continue
                 if to_goal and nf is not None:
-                    score = float(nf_flat[row * w + col]) + 1e-6 * ((px - gx) ** 2 + (py - gy) ** 2)
+                    score = nf_at(px, py, row * w + col)
                 else:
                     score = (px - tx) ** 2 + (py - ty) ** 2
                     if not to_goal:
@@ -489,7 +517,7 @@ class RRTPlanner:
                 if cfg.prune_revisits:
                     seen.add(key)
                 if nf is not None:
-                    heapq.heappush(heap, (float(nf_flat[cell_i]), -n))
+                    heapq.heappush(heap, (nf_at(ex, ey, cell_i), -n))
                 new = n
                 n += 1
                 if (ex - gx) ** 2 + (ey - gy) ** 2 <= tol2 and cs.segment_free((ex, ey), (gx, gy)):

@@ -40,6 +40,10 @@ def apply(pose: np.ndarray, control: int, controls=DEFAULT_CONTROLS, step: float
     return np.array([pts[-1, 0], pts[-1, 1], wrap_angle(t + sw[-1, 2])]), pts
 
 
+def shrunk(cs: ConfigurationSpace) -> ConfigurationSpace:
+    return ConfigurationSpace(cs.omap, footprint_radius_m=cs.footprint_radius_m * (1 - 1 / 128) - 1e-9)
+
+
 def check_plan(result, cs: ConfigurationSpace, start: Pose2D, goal: Pose2D, cfg: RRTConfig) -> None:
     path = result.path
     assert path[0] == pytest.approx(start.as_tuple())
@@ -52,7 +56,8 @@ def check_plan(result, cs: ConfigurationSpace, start: Pose2D, goal: Pose2D, cfg:
         end, pts = apply(pose, k, cfg.controls)
         np.testing.assert_allclose(end[:2], nxt[:2], atol=1e-9)  # each edge is exactly one control
         assert abs(wrap_angle(end[2] - nxt[2])) < 1e-9
-        assert cs.points_free(pts).all(), "the swept footprint leaves free space"
+        # between samples the disc may graze an obstacle by step^2 / (8 r) <= r / 128
+        assert shrunk(cs).points_free(pts).all(), "the swept footprint leaves free space"
         length += cfg.controls[k][0]
     assert cs.segment_free(tuple(path[-2, :2]), tuple(path[-1, :2]))
     length += math.hypot(*(path[-1, :2] - path[-2, :2]))

@@ -1,0 +1,317 @@
+"""Figure 5 of the NTUHR report, reproduced: NF-RRT against L2-RRT in a bug trap, plus the
+shared real maps, with OMPL's RRT, RRTConnect (SE2) and oc.RRT (the same discrete controls)
+on the same problems, collision model and time limits, in the same run.
+
+    python benchmarks/planning.py                 # 500 bug-trap runs per planner (long)
+    python benchmarks/planning.py --runs 50 --scenarios 10     # a quick run
+
+Planning time of our RRT includes computing NF1 for the goal; the map's C-space and NF1
+graph are built once per map (reported as preprocessing), for every planner alike. Failed
+runs count at the time they stopped (their time limit) in the time statistics.
+JSON on stdout, progress on stderr, plots under --out (default /tmp/ntuhr-bench/planning).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import emit, out_dir, progress, summary  # noqa: E402
+
+from ntuhr_bringup.datapath import data_dir  # noqa: E402
+from ntuhr_bringup.datatypes import Pose2D  # noqa: E402
+from ntuhr_planning.errors import PlanningError  # noqa: E402
+from ntuhr_planning.footsteps import generate_footsteps  # noqa: E402
+from ntuhr_planning.grid import load_map, load_scenarios  # noqa: E402
+from ntuhr_planning.planner import FootstepPlanner, PlannerConfig, heading_along_nf  # noqa: E402
+from ntuhr_planning.rrt import DEFAULT_CONTROLS, WITH_TURN_IN_PLACE, RRTConfig  # noqa: E402
+from ntuhr_planning.synthetic import bug_trap  # noqa: E402
+
+# Moving AI maps have no scale. Their narrowest passages are one cell wide, so the cell must
+# be wider than the robot (0.24 m) for the scenarios to be feasible at all; the maze's
+# corridors are 32 cells wide, so it keeps the default 0.05 m.
+MAPS: dict[str, tuple[str, float | None, str | None]] = {
+    "willow": ("maps/ros/willow_full/willow-full-0.05.yaml", None, None),
+    "depot": ("maps/ros/nav2_depot/depot.yaml", None, None),
+    "den312d": ("maps/movingai/dao/den312d.map", 0.25, "maps/movingai/dao/den312d.map.scen"),
+    "den520d": ("maps/movingai/dao/den520d.map", 0.25, "maps/movingai/dao/den520d.map.scen"),
+    "32room_000": ("maps/movingai/room/32room_000.map", 0.4, "maps/movingai/room/32room_000.map.scen"),
+    "maze512-32-0": ("maps/movingai/maze/maze512-32-0.map", 0.05, "maps/movingai/maze/maze512-32-0.map.scen"),
+}
+OMPL_PLANNERS = ("RRT", "RRTConnect", "cRRT")
+
+
+def run_ours(planner: FootstepPlanner, start: Pose2D, goal: Pose2D, seed: int, limit: float) -> dict[str, Any]:
+    rng = np.random.default_rng(seed)
+    t0 = time.perf_counter()
+    try:
+        r = planner.rrt.plan(start, goal, rng=rng, time_limit_s=limit)
+    except PlanningError as exc:
+        return {"success": False, "time_s": time.perf_counter() - t0, "tree_size": int(exc.stats.get("tree_size", 0)),
+                "error": type(exc).__name__}
+    t1 = time.perf_counter()
+    footsteps_ok = True
+    try:
+        generate_footsteps(r.path, planner.config.footsteps, planner.cspace)
+    except PlanningError:
+        footsteps_ok = False
+    return {"success": True, "time_s": r.planning_time_s, "tree_size": r.tree_size, "path_length_m": r.path_length_m,
+            "nf_time_s": r.nf_time_s, "footsteps_s": time.perf_counter() - t1, "footsteps_ok": footsteps_ok}
+
+
+def run_ompl(planner: FootstepPlanner, start: Pose2D, goal: Pose2D, name: str, limit: float,
+             controls) -> dict[str, Any]:
+    from ntuhr_planning.ompl_reference import plan_ompl
+
+    r = plan_ompl(planner.cspace, start, goal, name, time_limit_s=limit,
+                  goal_tolerance_m=planner.config.rrt.goal_tolerance_m, controls=controls)
+    out = {"success": r.success, "time_s": r.planning_time_s, "tree_size": r.tree_size}
+    if r.success:
+        out["path_length_m"] = r.path_length_m
+    return out
+
+
+def stats(runs: list[dict[str, Any]], limit: float) -> dict[str, Any]:
+    ok = [r for r in runs if r["success"]]
+    times = [r["time_s"] for r in runs]
+    out: dict[str, Any] = {
+        "runs": len(runs),
+        "success_rate": len(ok) / len(runs) if runs else None,
+        "within_1s_rate": sum(r["success"] and r["time_s"] <= 1.0 for r in runs) / len(runs) if runs else None,
+        "time_s": summary(times),
+        "time_s_successful": summary([r["time_s"] for r in ok]),
+        "tree_size": summary([r["tree_size"] for r in ok]),
+        "path_length_m": summary([r["path_length_m"] for r in ok]),
+        "time_limit_s": limit,
+    }
+    if ok and "footsteps_ok" in ok[0]:
+        out["footsteps_ok_rate"] = sum(r["footsteps_ok"] for r in ok) / len(ok)
+        out["nf_time_s"] = summary([r["nf_time_s"] for r in ok])
+        out["footsteps_time_s"] = summary([r["footsteps_s"] for r in ok])
+    return out
+
+
+def map_problems(name: str, planner: FootstepPlanner, count: int, seed: int) -> tuple[list[tuple[Pose2D, Pose2D]], int]:
+    """Feasible start/goal pairs: evenly spread .scen queries, or random pairs on ROS maps.
+    Returns (problems, number of queries skipped as infeasible for the footprint)."""
+    cs = planner.cspace
+    om = cs.omap
+    rel, _, scen = MAPS[name]
+    problems: list[tuple[Pose2D, Pose2D]] = []
+    skipped = 0
+    graph = planner.rrt.graph
+
+    def feasible(a: tuple[float, float], b: tuple[float, float]) -> bool:
+        if not (cs.point_free(*a) and cs.point_free(*b)):
+            return False
+        ga, gb = om.world_to_cell(*a), om.world_to_cell(*b)
+        if not (cs.free[ga] and cs.free[gb]):
+            return False
+        return math.isfinite(graph.navigation_function(gb)[ga])
+
+    if scen is not None:
+        queries = load_scenarios(data_dir() / scen)
+        order = np.linspace(0, len(queries) - 1, len(queries)).astype(int)
+        # every len/count-th query, moving on to the next one when a query is infeasible
+        stride = max(1, len(queries) // count)
+        i = 0
+        while len(problems) < count and i < len(queries):
+            q = queries[order[i]]
+            a, b = q.start_world(om), q.goal_world(om)
+            if feasible(a, b):
+                yaw = heading_along_nf(planner, a, b)
+                problems.append((Pose2D(*a, yaw), Pose2D(*b, 0.0)))
+                i = (len(problems)) * stride
+            else:
+                skipped += 1
+                i += 1
+        return problems, skipped
+    rng = np.random.default_rng(seed)
+    free_cells = np.argwhere(cs.free)
+    diag = math.hypot(om.width, om.height) * om.resolution
+    tries = 0
+    while len(problems) < count and tries < 50 * count:
+        tries += 1
+        ca, cb = free_cells[rng.integers(len(free_cells), size=2)]
+        a, b = om.cell_to_world(*ca), om.cell_to_world(*cb)
+        if math.dist(a, b) < 0.25 * diag or not feasible(a, b):
+            continue
+        problems.append((Pose2D(*a, heading_along_nf(planner, a, b)), Pose2D(*b, 0.0)))
+    return problems, skipped
+
+
+def boxplot(path: Path, groups: dict[str, list[float]], title: str, ylabel: str, log: bool = True) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(groups)), 4.2), dpi=120)
+    labels = list(groups)
+    ax.boxplot([groups[k] if groups[k] else [np.nan] for k in labels], showfliers=True)
+    ax.set_xticks(range(1, len(labels) + 1), labels, rotation=20, fontsize=8)
+    if log:
+        ax.set_yscale("log")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--runs", type=int, default=500, help="bug-trap runs per planner (default 500, as Figure 5)")
+    ap.add_argument("--ompl-runs", type=int, default=None, help="bug-trap runs per OMPL planner (default --runs)")
+    ap.add_argument("--time-limit", type=float, default=10.0, help="bug-trap time limit per run [s]")
+    ap.add_argument("--scenarios", type=int, default=10, help="problems per real map (default 10)")
+    ap.add_argument("--map-time-limit", type=float, default=5.0, help="real-map time limit per run [s], every planner")
+    ap.add_argument("--maps", default=",".join(MAPS), help="comma-separated subset of " + ",".join(MAPS))
+    ap.add_argument("--no-ompl", action="store_true", help="skip the OMPL reference")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args()
+    out = out_dir(args.out, "planning")
+    ompl = not args.no_ompl
+    if ompl:
+        from ntuhr_planning.ompl_reference import ompl_available, seed_ompl
+
+        ompl = ompl_available()
+        if ompl:
+            seed_ompl(args.seed)
+    result: dict[str, Any] = {"benchmark": "planning", "figure": "NTUHR report Figure 5", "seed": args.seed}
+
+    # ------------------------------------------------------------- the bug trap
+    omap, start, goal = bug_trap()
+    ours = {
+        "NF-RRT": RRTConfig(metric="nf"),
+        "L2-RRT": RRTConfig(metric="l2"),
+        "NF-RRT bias1": RRTConfig(metric="nf", goal_bias=1.0),
+        "L2-RRT bias0.5": RRTConfig(metric="l2", goal_bias=0.5),
+        "NF-RRT+rc0.1": RRTConfig(metric="nf", random_control_probability=0.1),
+        "L2-RRT+rc0.1": RRTConfig(metric="l2", random_control_probability=0.1),
+    }
+    t0 = time.perf_counter()
+    planners = {k: FootstepPlanner(omap, PlannerConfig(rrt=cfg)) for k, cfg in ours.items()}
+    for p in planners.values():
+        p.rrt.graph  # noqa: B018 - map preprocessing, outside the timed runs
+    prep = (time.perf_counter() - t0) / len(planners)
+    runs: dict[str, list[dict[str, Any]]] = {}
+    for name, p in planners.items():
+        runs[name] = [run_ours(p, start, goal, args.seed * 100_000 + i, args.time_limit)
+                      for i in progress(range(args.runs), label=f"bug trap {name:13s}")]
+    if ompl:
+        n = args.ompl_runs if args.ompl_runs is not None else args.runs
+        for name in OMPL_PLANNERS:
+            runs[f"OMPL {name}"] = [run_ompl(planners["NF-RRT"], start, goal, name, args.time_limit, DEFAULT_CONTROLS)
+                                    for _ in progress(range(n), label=f"bug trap OMPL {name:10s}")]
+    trap = {k: stats(v, args.time_limit) for k, v in runs.items()}
+    nf_med = trap["NF-RRT"]["time_s"]["median"]
+    l2_med = trap["L2-RRT"]["time_s"]["median"]
+    ompl_meds = {k: v["time_s"]["median"] for k, v in trap.items() if k.startswith("OMPL")}
+    fastest = min(ompl_meds, key=ompl_meds.get) if ompl_meds else None
+    result["bug_trap"] = {
+        "map": f"{omap.width}x{omap.height} cells at {omap.resolution} m, start {start.as_tuple()}, goal {goal.as_tuple()}",
+        "preprocessing_s": prep,
+        "planners": trap,
+        "ratio_l2_over_nf_median_time": l2_med / nf_med,
+        "fastest_ompl": fastest,
+        "ratio_fastest_ompl_over_nf_median_time": (ompl_meds[fastest] / nf_med) if fastest else None,
+    }
+    boxplot(out / "figure5_bugtrap_time.png", {k: [r["time_s"] for r in v] for k, v in runs.items()},
+            f"Bug trap: planning time, {args.runs} runs (limit {args.time_limit:g} s)", "planning time [s]")
+    boxplot(out / "figure5_bugtrap_tree.png", {k: [r["tree_size"] for r in v if r["success"]] for k, v in runs.items()},
+            "Bug trap: tree size (successful runs)", "nodes")
+    from ntuhr_planning.plot import plot_plan
+
+    for name in ("NF-RRT", "L2-RRT"):
+        p = planners[name]
+        r = p.rrt.plan(start, goal, rng=np.random.default_rng(args.seed), time_limit_s=args.time_limit)
+        plot_plan(out / f"bugtrap_{name}.png", p.cspace, start=start, goal=goal, tree=r.tree, path=r.path,
+                  footsteps=generate_footsteps(r.path, p.config.footsteps, p.cspace),
+                  title=f"bug trap, {name}: {r.tree_size} nodes, {r.planning_time_s * 1e3:.0f} ms")
+
+    # ------------------------------------------------------------- the real maps
+    maps_out: dict[str, Any] = {}
+    per_map_times: dict[str, list[float]] = {}
+    root = data_dir()
+    wanted = [m for m in args.maps.split(",") if m]
+    for name in wanted:
+        if name not in MAPS:
+            print(f"unknown map {name!r}", file=sys.stderr)
+            return 2
+        rel, res, _ = MAPS[name]
+        if not (root / rel).exists():
+            maps_out[name] = {"skipped": f"{root / rel} missing (set NTUHR_DATA)"}
+            continue
+        om = load_map(root / rel, resolution=res)
+        t0 = time.perf_counter()
+        cfgs = {"NF-RRT": RRTConfig(metric="nf", controls=WITH_TURN_IN_PLACE),
+                "L2-RRT": RRTConfig(metric="l2", controls=WITH_TURN_IN_PLACE)}
+        mp = {k: FootstepPlanner(om, PlannerConfig(rrt=c)) for k, c in cfgs.items()}
+        t_cs = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        mp["NF-RRT"].rrt.graph  # noqa: B018
+        t_graph = time.perf_counter() - t0
+        mp["L2-RRT"].rrt._graph = mp["NF-RRT"].rrt.graph  # same map: share the graph (problem generation only)
+        problems, skipped = map_problems(name, mp["NF-RRT"], args.scenarios, args.seed)
+        mruns: dict[str, list[dict[str, Any]]] = {k: [] for k in [*mp, *(f"OMPL {o}" for o in OMPL_PLANNERS if ompl)]}
+        for i, (s, g) in enumerate(progress(problems, label=f"{name:13s}")):
+            for k, p in mp.items():
+                mruns[k].append(run_ours(p, s, g, args.seed * 1000 + i, args.map_time_limit))
+            if ompl:
+                for o in OMPL_PLANNERS:
+                    mruns[f"OMPL {o}"].append(run_ompl(mp["NF-RRT"], s, g, o, args.map_time_limit, WITH_TURN_IN_PLACE))
+        st = {k: stats(v, args.map_time_limit) for k, v in mruns.items()}
+        meds = {k: v["time_s"]["median"] for k, v in st.items() if k.startswith("OMPL") and v["runs"]}
+        best = min(meds, key=meds.get) if meds else None
+        nf = st["NF-RRT"]["time_s"].get("median")
+        maps_out[name] = {
+            "grid": f"{om.width}x{om.height} at {om.resolution} m/cell",
+            "problems": len(problems),
+            "skipped_infeasible_for_footprint": skipped,
+            "cspace_s": t_cs / 2,
+            "nf1_graph_s": t_graph,
+            "planners": st,
+            "fastest_ompl": best,
+            "ratio_fastest_ompl_over_nf_median_time": (meds[best] / nf) if best and nf else None,
+        }
+        for k, v in mruns.items():
+            per_map_times[f"{name}\n{k}"] = [r["time_s"] for r in v]
+    result["maps"] = maps_out
+    if per_map_times:
+        boxplot(out / "maps_time.png", {k: v for k, v in per_map_times.items() if "L2" not in k},
+                f"Real maps: planning time per problem (limit {args.map_time_limit:g} s)", "planning time [s]")
+
+    # ------------------------------------------------------------- targets
+    real = {k: v for k, v in maps_out.items() if "planners" in v}
+    result["targets"] = {
+        "nf_20x_faster_than_l2_on_bug_trap": {
+            "ratio": l2_med / nf_med,
+            "met": l2_med / nf_med >= 20 and trap["NF-RRT"]["success_rate"] >= trap["L2-RRT"]["success_rate"],
+        },
+        "nf_100pct_within_1s_on_every_map": {
+            k: v["planners"]["NF-RRT"]["within_1s_rate"] for k, v in real.items()
+        },
+        "nf_faster_than_fastest_ompl": {
+            "bug_trap": result["bug_trap"]["ratio_fastest_ompl_over_nf_median_time"],
+            **{k: v["ratio_fastest_ompl_over_nf_median_time"] for k, v in real.items()},
+        },
+    }
+    result["ratio"] = l2_med / nf_med
+    result["reference"] = "L2-RRT (Figure 5) and the fastest OMPL planner, same problems, same run"
+    result["plots"] = sorted(str(p) for p in out.glob("*.png"))
+    emit(result)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
