@@ -69,15 +69,20 @@ class Probe:
         return any(text in m for m in self.diag)
 
 
-def test_sim_node_walks_footsteps_and_rejects_bad_commands(ros_context):
-    from tests.helpers import spin_until
+def test_sim_node_walks_footsteps_and_rejects_bad_commands(ros_context, tmp_path):
+    import cv2
+    import numpy as np
 
     from ntuhr_bringup.datatypes import Footstep
     from ntuhr_bringup.ros import footsteps_to_markers, image_to_array
     from ntuhr_description.walking import scripted_footsteps
+    from tests.helpers import spin_until
 
+    face = tmp_path / "face.png"  # a billboard 1 m ahead, facing the robot
+    cv2.imwrite(str(face), np.random.default_rng(1).integers(0, 255, (64, 48, 3), dtype=np.uint8))
     node, probe, ex = _node_and_probe(ros_context, real_time=False, camera_rate_hz=2.0,
-                                      render_process=False)
+                                      render_process=False, face_images=[str(face)],
+                                      face_poses=[1.0, 0.0, 0.4, math.pi])
     try:
         spin_until(ex, lambda: len(probe.odom) > 2 and len(probe.joints) > 2 and len(probe.clock) > 2,
                    20.0, "state topics")
