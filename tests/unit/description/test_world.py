@@ -271,3 +271,32 @@ def test_world_from_the_depot_map_region():
     assert occ.sum() > 10 and (~occ).sum() > 10  # both kinds sampled
     assert np.allclose(z[occ], 0.4, atol=1e-4)
     assert np.allclose(z[~occ], 0.0, atol=1e-4)
+
+
+def test_many_boxes_share_few_bodies_and_rotated_maps_collide_where_drawn():
+    """300 isolated obstacle cells become 300 boxes in a few static bodies (<= 256 each);
+    a map with a turned origin puts its boxes (collision and ray hits) where it says."""
+    from ntuhr_description.sim import Simulation
+
+    rng = np.random.default_rng(4)
+    data = np.zeros((60, 60), np.int8)
+    cells = rng.choice(30 * 30, 300, replace=False)
+    data[2 * (cells // 30), 2 * (cells % 30)] = 100  # never adjacent: no merging
+    yaw = 0.4
+    omap = OccupancyMap(data, 0.05, origin_x=2.0, origin_y=-1.0, origin_yaw=yaw)
+    with Simulation() as sim:
+        sim.reset_pose(-5.0, -5.0, 0.0)
+        n0 = len(sim.world.bodies)
+        boxes = sim.build_world(omap, WorldConfig(obstacle_height_m=0.2, chunk_m=8.0))
+        assert len(boxes) == 300
+        assert 2 <= len(sim.world.bodies) - n0 <= 4  # >= 300 / 256; the map spans 2 chunks
+        rows, cols = np.nonzero(data >= 50)
+        lx, ly = (cols + 0.5) * 0.05, (rows + 0.5) * 0.05  # map-local cell centres
+        xs = 2.0 + np.cos(yaw) * lx - np.sin(yaw) * ly
+        ys = -1.0 + np.sin(yaw) * lx + np.cos(yaw) * ly
+        assert np.allclose(_ray_heights(sim, xs, ys), 0.2, atol=1e-4)
+        # between obstacle cells (the free odd cells) the rays reach the floor
+        lx2, ly2 = lx + 0.05, ly + 0.05
+        xs2 = 2.0 + np.cos(yaw) * lx2 - np.sin(yaw) * ly2
+        ys2 = -1.0 + np.sin(yaw) * lx2 + np.cos(yaw) * ly2
+        assert np.allclose(_ray_heights(sim, xs2, ys2), 0.0, atol=1e-4)
