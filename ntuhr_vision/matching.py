@@ -272,6 +272,28 @@ def cost_volume(fl: np.ndarray, fr: np.ndarray, dmin: int, ndisp: int, cfg: Matc
     return vol
 
 
+def cost_planes(fl: np.ndarray, fr: np.ndarray, dmin: int, ndisp: int, cfg: MatcherConfig) -> np.ndarray:
+    """The raw cost volume as disparity planes (D, H, W) float32 (contiguous row writes)."""
+    h, w = fl.shape[1:]
+    vol = np.empty((ndisp, h, w), np.float32)
+    cl, cr = np.ascontiguousarray(fl[:3].transpose(1, 2, 0)), np.ascontiguousarray(fr[:3].transpose(1, 2, 0))
+    gl, gr = fl[3], fr[3]
+    a = float(cfg.alpha)
+    mix = np.full((1, 3), (1 - a) / 3.0, np.float32)
+    tc, tg = float((1 - a) * cfg.tau_color), float(cfg.tau_grad)
+    border = _border_cost(cfg)
+    for k in range(ndisp):
+        d = dmin + k
+        plane = vol[k]
+        plane[:, : min(d, w)] = border
+        if d >= w:
+            continue
+        color = cv2.min(cv2.transform(cv2.absdiff(cl[:, d:], cr[:, : w - d]), mix), tc)
+        grad = cv2.min(cv2.absdiff(gl[:, d:], gr[:, : w - d]), tg)
+        plane[:, d:] = cv2.scaleAdd(grad, a, color)
+    return vol
+
+
 def slot_cost(fl: np.ndarray, fr: np.ndarray, disp: np.ndarray, cfg: MatcherConfig) -> np.ndarray:
     """Raw cost at per-pixel candidate disparities: disp (H, W, M) int -> (H, W, M) float32."""
     h, w = fl.shape[1:]
@@ -369,6 +391,21 @@ def _recursive_pass(vol: np.ndarray, a: np.ndarray) -> np.ndarray:
     return out
 
 
+def _recursive_pass_planes(vol: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """:func:`_recursive_pass` along axis 1 of (D, N, M) planes; ``a`` is (N, M)."""
+    n = vol.shape[1]
+    out = vol.copy()
+    tmp = np.empty((vol.shape[0], vol.shape[2]), np.float32)
+    for i in range(1, n):
+        np.multiply(out[:, i - 1], a[i], out=tmp)
+        out[:, i] += tmp
+    for i in range(n - 2, -1, -1):
+        np.multiply(vol[:, i + 1], a[i + 1], out=tmp)
+        vol[:, i] += tmp
+        out[:, i] += tmp
+    return out
+
+
 class RecursiveFilter:
     """Separable edge-aware recursive aggregation (Yang, "Recursive bilateral filtering", 2012).
 
@@ -392,6 +429,23 @@ class RecursiveFilter:
         self.av = (lam * np.exp(-av * inv)).astype(np.float32)[:, :, None]  # (H, W, 1)
         self.norm_h = _recursive_pass(np.ones((w, h, 1), np.float32), self.ah_t)
         self.norm_v = _recursive_pass(np.ones((h, w, 1), np.float32), self.av)
+
+    def filter_planes(self, vol: np.ndarray) -> np.ndarray:
+        """Disparity planes (D, H, W) float32 (consumed) -> aggregated planes (D, W, H).
+
+        The vertical sweep runs down the rows of each plane, the planes are transposed one
+        by one (``cv2.transpose``), and the horizontal sweep runs along their rows: every
+        numpy operation touches whole contiguous rows, and no 3-D transpose is needed.
+        """
+        v = _recursive_pass_planes(vol, self.av[:, :, 0])
+        v /= self.norm_v[None, :, :, 0]
+        t = np.empty((v.shape[0], v.shape[2], v.shape[1]), np.float32)
+        for k in range(v.shape[0]):
+            cv2.transpose(v[k], t[k])
+        del v
+        t = _recursive_pass_planes(t, self.ah_t[:, :, 0])
+        t /= self.norm_h[None, :, :, 0]
+        return t
 
     def filter(self, vol: np.ndarray) -> np.ndarray:
         """vol : (H, W, C) float32 (consumed) -> (H, W, C) float32 aggregated.
@@ -419,29 +473,29 @@ def aggregate_exact(vol: np.ndarray, ycc_l: np.ndarray, ycc_r: np.ndarray, dmin:
     """
     h, w, nd = vol.shape
     half = cfg.window // 2
-    # right-image colours as seen from left pixel (y, x) at disparity index k: x - dmin - k
-    pad_r = np.pad(ycc_r, ((half, half), (half + dmin + nd - 1, half), (0, 0)), mode="edge")
     pad_l = np.pad(ycc_l, ((half, half), (half, half), (0, 0)), mode="edge")
+    pad_r = np.pad(ycc_r, ((half, half), (half, half), (0, 0)), mode="edge")
     pad_v = np.pad(vol, ((half, half), (half, half), (0, 0)), mode="edge")
-    # for each k: the right image shifted by dmin + k, (H + 2h, W + 2h, 3)
-    xoff = dmin + nd - 1
-    right_at = np.stack([pad_r[:, xoff - dmin - k : xoff - dmin - k + w + 2 * half] for k in range(nd)],
-                        axis=2)  # (H+2h, W+2h, D, 3)
-    centre_r = right_at[half : half + h, half : half + w]  # (H, W, D, 3)
-    centre_l = ycc_l
     inv_gc = np.float32(1.0 / cfg.gamma_c)
+    lead = dmin + nd - 1  # right columns x - d reach this far left of the image
     num = np.zeros((h, w, nd), np.float32)
     den = np.zeros((h, w, nd), np.float32)
+    wgt = np.empty((h, w, nd), np.float32)
     for dy in range(-half, half + 1):
         for dx in range(-half, half + 1):
-            sp = math.exp(-math.hypot(dy, dx) / cfg.gamma_p)
+            sp = np.float32(math.exp(-2.0 * math.hypot(dy, dx) / cfg.gamma_p))
             ql = pad_l[half + dy : half + dy + h, half + dx : half + dx + w]
-            wl = np.exp(-np.sqrt(((ql - centre_l) ** 2).sum(axis=2)) * inv_gc) * np.float32(sp * sp)
-            qr = right_at[half + dy : half + dy + h, half + dx : half + dx + w]
-            wr = np.exp(-np.sqrt(((qr - centre_r) ** 2).sum(axis=3)) * inv_gc)
-            wgt = wr * wl[..., None]
-            num += wgt * pad_v[half + dy : half + dy + h, half + dx : half + dx + w]
+            wl = np.exp(-np.sqrt(((ql - ycc_l) ** 2).sum(axis=2)) * inv_gc) * sp
+            # the right weight depends on the right pixel only: one (H, W) map per offset,
+            # read at x - d for every disparity through a strided view (no per-d work)
+            qr = pad_r[half + dy : half + dy + h, half + dx : half + dx + w]
+            wr = np.exp(-np.sqrt(((qr - ycc_r) ** 2).sum(axis=2)) * inv_gc)
+            wr = np.pad(wr, ((0, 0), (lead, 0)), mode="edge")
+            wr_at = np.lib.stride_tricks.sliding_window_view(wr, nd, axis=1)[:, :w, ::-1]
+            np.multiply(wr_at, wl[..., None], out=wgt)
             den += wgt
+            wgt *= pad_v[half + dy : half + dy + h, half + dx : half + dx + w]
+            num += wgt
     return num / den
 
 
@@ -456,6 +510,19 @@ class _Level:
     cost: np.ndarray  # (H, W, M) float32 aggregated costs (pruned slots = _BIG)
 
 
+@dataclass
+class _Planes:
+    """A full aggregated volume as disparity planes: cost (D, W, H), plane k = dmin + k."""
+
+    dmin: int
+    cost: np.ndarray
+
+    def to_level(self) -> _Level:
+        d, w, h = self.cost.shape
+        disp = np.broadcast_to((self.dmin + np.arange(d, dtype=np.int32))[None, None, :], (h, w, d))
+        return _Level(disp=disp, cost=np.ascontiguousarray(self.cost.transpose(2, 1, 0)))
+
+
 def _guide01(rgb: np.ndarray) -> np.ndarray:
     return rgb.astype(np.float32) * np.float32(1.0 / 255.0)
 
@@ -467,8 +534,15 @@ def _aggregator(rgb: np.ndarray, cfg: MatcherConfig) -> GuidedFilter | Recursive
 
 
 def _search_full(rgb_l: np.ndarray, rgb_r: np.ndarray, dmin: int, ndisp: int,
-                 cfg: MatcherConfig) -> _Level:
+                 cfg: MatcherConfig) -> _Level | _Planes:
     fl, fr = _features(rgb_l, cfg.chroma_weight), _features(rgb_r, cfg.chroma_weight)
+    if cfg.aggregation == "recursive":
+        planes = RecursiveFilter(rgb_to_ycc(rgb_l), cfg.recursive_gamma_c, cfg.recursive_gamma_p
+                                 ).filter_planes(cost_planes(fl, fr, dmin, ndisp, cfg))
+        w = planes.shape[1]
+        for k in range(ndisp):  # column x admits d <= x only
+            planes[k, : min(dmin + k, w)] = _BIG
+        return _Planes(dmin, planes)
     vol = cost_volume(fl, fr, dmin, ndisp, cfg)
     if cfg.aggregation == "exact":
         agg = aggregate_exact(vol, rgb_to_ycc(rgb_l), rgb_to_ycc(rgb_r), dmin, cfg)
@@ -522,6 +596,8 @@ def _search_refine(rgb_l: np.ndarray, rgb_r: np.ndarray, coarse: _Level, dmin: i
                    cfg: MatcherConfig) -> _Level:
     """Test 2 d +- refine_radius around each surviving coarse candidate at this level."""
     h, w = rgb_l.shape[:2]
+    if isinstance(coarse, _Planes):
+        coarse = coarse.to_level()
     cands, alive = _top_candidates(coarse, cfg.candidates, cfg.prune_margin)
     cands = _upsample_nearest(cands, (h, w))
     alive = _upsample_nearest(alive, (h, w))
@@ -547,7 +623,7 @@ def _pyramid(rgb: np.ndarray, levels: int) -> list[np.ndarray]:
     return pyr
 
 
-def _search(rgb_l: np.ndarray, rgb_r: np.ndarray, cfg: MatcherConfig) -> _Level:
+def _search(rgb_l: np.ndarray, rgb_r: np.ndarray, cfg: MatcherConfig) -> _Level | _Planes:
     """Aggregated costs of the candidates left after the (multilevel) search."""
     levels = cfg.levels if cfg.aggregation != "exact" else 0
     # never go so coarse that the range collapses or the image gets tiny
@@ -568,11 +644,56 @@ def _search(rgb_l: np.ndarray, rgb_r: np.ndarray, cfg: MatcherConfig) -> _Level:
     return level
 
 
-def _wta(level: _Level, cfg: MatcherConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _subpixel_delta(c0: np.ndarray, cm: np.ndarray, cp: np.ndarray, ok: np.ndarray,
+                    cfg: MatcherConfig) -> np.ndarray:
+    if cfg.subpixel_fit == "equiangular":
+        # a V through the three costs: matches the L1-like shape of truncated AD costs and
+        # has less pull toward integers ("pixel locking") than the parabola
+        denom = 2 * (np.maximum(cm, cp) - c0)
+    else:
+        denom = 2 * (cm - 2 * c0 + cp)
+    ok = ok & (denom > 1e-9)
+    delta = np.where(ok, (cm - cp) / np.where(ok, denom, 1), 0).astype(np.float32)
+    return np.clip(delta, -0.5, 0.5)
+
+
+def _wta_planes(planes: _Planes, cfg: MatcherConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_wta` on disparity planes: a running minimum over the planes (no transposes)."""
+    vol = planes.cost
+    nd = vol.shape[0]
+    best = vol[0].copy()
+    arg = np.zeros(best.shape, np.int32)
+    better = np.empty(best.shape, bool)
+    for k in range(1, nd):
+        np.less(vol[k], best, out=better)
+        np.copyto(best, vol[k], where=better)
+        np.copyto(arg, k, where=better)
+    flat = vol.reshape(nd, -1)
+    idx = np.arange(flat.shape[1])
+    j = arg.ravel()
+    not_unique = np.zeros(best.shape, bool)
+    if cfg.uniqueness > 0:
+        second = np.full(best.shape, _BIG, np.float32)
+        for k in range(nd):
+            far = np.abs(arg - k) > 1
+            np.copyto(second, np.minimum(second, vol[k]), where=far)
+        not_unique = (second < _BIG) & (best > second * np.float32(1 - cfg.uniqueness))
+    disp = (planes.dmin + arg).astype(np.float32)
+    if cfg.subpixel:
+        cm = flat[np.maximum(j - 1, 0), idx].reshape(best.shape)
+        cp = flat[np.minimum(j + 1, nd - 1), idx].reshape(best.shape)
+        ok = (arg > 0) & (arg < nd - 1) & (cm < _BIG) & (cp < _BIG)
+        disp += _subpixel_delta(best, cm, cp, ok, cfg)
+    return disp.T.copy(), best.T.copy(), not_unique.T.copy()
+
+
+def _wta(level: _Level | _Planes, cfg: MatcherConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Winner-takes-all with sub-pixel refinement and the uniqueness test.
 
     Returns disparity (H, W) float32, winner cost (H, W) and a bool mask of uniqueness failures.
     """
+    if isinstance(level, _Planes):
+        return _wta_planes(level, cfg)
     j = np.argmin(level.cost, axis=2)[..., None]
     c0 = np.take_along_axis(level.cost, j, axis=2)[..., 0]
     d0 = np.take_along_axis(level.disp, j, axis=2)[..., 0]
@@ -591,15 +712,7 @@ def _wta(level: _Level, cfg: MatcherConfig) -> tuple[np.ndarray, np.ndarray, np.
         ok = ((np.take_along_axis(level.disp, jm, axis=2)[..., 0] == d0 - 1)
               & (np.take_along_axis(level.disp, jp, axis=2)[..., 0] == d0 + 1)
               & (cm < _BIG) & (cp < _BIG))
-        if cfg.subpixel_fit == "equiangular":
-            # a V through the three costs: matches the L1-like shape of truncated AD costs and
-            # has less pull toward integers ("pixel locking") than the parabola
-            denom = 2 * (np.maximum(cm, cp) - c0)
-        else:
-            denom = 2 * (cm - 2 * c0 + cp)
-        ok &= denom > 1e-9
-        delta = np.where(ok, (cm - cp) / np.where(ok, denom, 1), 0).astype(np.float32)
-        disp = disp + np.clip(delta, -0.5, 0.5)
+        disp = disp + _subpixel_delta(c0, cm, cp, ok, cfg)
     return disp, c0, not_unique
 
 
@@ -673,8 +786,22 @@ def fill_invalid(disp: np.ndarray, invalid: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- front ends
 
 
-def _right_from_left(level: _Level) -> np.ndarray:
+def _right_from_left(level: _Level | _Planes) -> np.ndarray:
     """Right-view WTA disparity read off a full left cost volume: C_R(x, d) = C_L(x + d, d)."""
+    if isinstance(level, _Planes):
+        vol = level.cost  # (D, W, H): plane k shifted left by its disparity
+        nd, w, h = vol.shape
+        best = np.full((w, h), _BIG, np.float32)
+        arg = np.zeros((w, h), np.float32)
+        for k in range(nd):
+            d = level.dmin + k
+            if d >= w:
+                break
+            c, b = vol[k, d:], best[: w - d]
+            better = np.less(c, b)
+            np.copyto(b, c, where=better)
+            np.copyto(arg[: w - d], np.float32(d), where=better)
+        return arg.T.copy()
     h, w, nd = level.cost.shape
     dmin = int(level.disp[0, 0, 0])
     # column-major (W, H, D): free when the aggregator left the volume in that layout
@@ -738,7 +865,7 @@ def compute_disparity(left: np.ndarray, right: np.ndarray,
         timings["match"] = (time.perf_counter() - t0) * 1e3
     else:
         level = _search(rgb_l, rgb_r, cfg)
-        full_volume = level.disp.strides[:2] == (0, 0)  # broadcast arange: a full search
+        full_volume = isinstance(level, _Planes) or level.disp.strides[:2] == (0, 0)
         disp, cost, not_unique = _wta(level, cfg)
         timings["match_left"] = (time.perf_counter() - t0) * 1e3
         xs = np.arange(w)[None, :]

@@ -195,3 +195,33 @@ def test_fill_takes_the_background_side() -> None:
     out = fill_invalid(d, invalid)
     assert out.tolist() == [[20, 20, 5, 5, 5, 5, 5, 7]]
     assert np.isnan(fill_invalid(d, np.ones_like(invalid))).all()
+
+
+def test_exact_aggregation_equals_the_yoon_kweon_sum() -> None:
+    """The vectorised window loop against the definition, pixel by pixel."""
+    import math
+
+    from ntuhr_vision.matching import _features, aggregate_exact, cost_volume
+
+    pair = step_pair(4.0, 9.0, size=(64, 48), rng=np.random.default_rng(2))
+    cfg = MatcherConfig(num_disparities=12, min_disparity=2, aggregation="exact", window=7, gamma_p=4.5)
+    vol = cost_volume(_features(pair.left, 1.0), _features(pair.right, 1.0), 2, 12, cfg)
+    yl, yr = rgb_to_ycc(pair.left), rgb_to_ycc(pair.right)
+    fast = aggregate_exact(vol, yl, yr, 2, cfg)
+    h, w, _ = vol.shape
+
+    def definition(y: int, x: int, k: int) -> float:
+        d, num, den = 2 + k, 0.0, 0.0
+        for dy in range(-3, 4):
+            for dx in range(-3, 4):
+                qy, qx = min(max(y + dy, 0), h - 1), min(max(x + dx, 0), w - 1)
+                sp = math.exp(-math.hypot(dy, dx) / cfg.gamma_p)
+                wl = math.exp(-np.linalg.norm(yl[qy, qx] - yl[y, x]) / cfg.gamma_c) * sp
+                rq = min(max(x - d + dx, 0), w - 1)
+                wr = math.exp(-np.linalg.norm(yr[qy, rq] - yr[y, x - d]) / cfg.gamma_c) * sp
+                num += wl * wr * vol[qy, qx, k]
+                den += wl * wr
+        return num / den
+
+    for y, x, k in [(10, 30, 3), (20, 40, 0), (5, 50, 11), (30, 20, 7), (0, 14, 11)]:
+        assert fast[y, x, k] == pytest.approx(definition(y, x, k), rel=1e-4)
