@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ntuhr_bringup.config_schema import BringupConfig, NodeSpec, params_file_text
-from ntuhr_bringup.env import child_environment
+from ntuhr_bringup.env import LOOPBACK_PROFILE, LOOPBACK_UDP_PROFILE, child_environment
 from ntuhr_bringup.shm import clean_stale_shm
 
 Printer = Callable[[str], None]
@@ -58,6 +58,20 @@ class Child:
         return self.proc.pid if self.proc is not None else None
 
 
+def _wait_group_gone(pgid: int, timeout_s: float) -> bool:
+    """Wait until no process of group ``pgid`` is left (a node's own children included)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return True
+        except PermissionError:
+            return False
+        time.sleep(0.02)
+    return False
+
+
 class Supervisor:
     def __init__(
         self,
@@ -83,6 +97,7 @@ class Supervisor:
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._monitor = None
+        self._diag_by_pid: dict[int, tuple[int, str]] = {}
         self.failed_required: str | None = None
 
     # ------------------------------------------------------------------ processes
@@ -139,9 +154,21 @@ class Supervisor:
         from ntuhr_bringup.env import configure_environment
 
         configure_environment()
-        self._ctx = rclpy.Context()
-        rclpy.init(context=self._ctx, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-        self._monitor = rclpy.create_node("ntuhr_bringup", context=self._ctx)
+        # The monitor only watches the graph: without shared memory it maps no node's
+        # segments, so the clean-up at exit can remove what a crashed node left.
+        saved = os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE")
+        if saved == str(LOOPBACK_PROFILE):
+            os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(LOOPBACK_UDP_PROFILE)
+        try:
+            self._ctx = rclpy.Context()
+            rclpy.init(context=self._ctx, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+            self._monitor = rclpy.create_node("ntuhr_bringup", context=self._ctx)
+        finally:
+            if saved is not None:
+                os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = saved
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self._monitor.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 50)
         self._executor = SingleThreadedExecutor(context=self._ctx)
         self._executor.add_node(self._monitor)
         self._spin_thread = threading.Thread(target=self._spin, daemon=True)
@@ -165,6 +192,26 @@ class Supervisor:
         self._monitor.destroy_node()
         rclpy.try_shutdown(context=self._ctx)
         self._monitor = None
+        # Fast DDS releases the participant's shared memory shortly after shutdown; the
+        # clean-up that follows must not see this process's own mappings as "in use".
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:
+            with open(f"/proc/{os.getpid()}/maps") as fh:
+                if "/dev/shm/fastrtps" not in fh.read():
+                    break
+            time.sleep(0.02)
+
+    def _on_diagnostics(self, msg) -> None:
+        for status in msg.status:
+            pid = next((kv.value for kv in status.values if kv.key == "pid"), None)
+            if pid is not None and pid.isdigit():
+                level = status.level[0] if isinstance(status.level, bytes) else int(status.level)
+                with self._lock:
+                    self._diag_by_pid[int(pid)] = (level, status.message)
+
+    def _diagnosed(self, pid: int | None) -> tuple[int, str] | None:
+        with self._lock:
+            return self._diag_by_pid.get(pid) if pid is not None else None
 
     def _graph_names(self) -> set[str]:
         if self._monitor is None:
@@ -190,7 +237,11 @@ class Supervisor:
                 continue
             code = child.proc.poll() if child.proc else None
             if code is None and child.state == "starting":
-                if child.extra_cmd is not None or child.spec.node_name in names:
+                # up = on the graph *and* its own /diagnostics arrived: after a crash the dead
+                # instance's name lingers on the graph until its lease runs out
+                if child.extra_cmd is not None or (
+                    child.spec.node_name in names and self._diagnosed(child.pid) is not None
+                ):
                     child.state = "up"
                     child.up_since = now
                     if child.restarts:
@@ -233,10 +284,13 @@ class Supervisor:
         )
 
     def status_table(self) -> str:
-        rows = [("node", "module", "pid", "state", "restarts")]
+        rows = [("node", "module", "pid", "state", "restarts", "status")]
+        levels = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
         for c in self.children.values():
             module = c.spec.module or " ".join(c.extra_cmd or [])[:40]
-            rows.append((c.spec.name, module, str(c.pid or "-"), c.state, str(c.restarts)))
+            diag = self._diagnosed(c.pid)
+            status = f"{levels.get(diag[0], diag[0])}: {diag[1]}"[:60] if diag else "-"
+            rows.append((c.spec.name, module, str(c.pid or "-"), c.state, str(c.restarts), status))
         widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
         lines = ["  ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)) for r in rows]
         lines.insert(1, "  ".join("-" * w for w in widths))
@@ -297,6 +351,7 @@ class Supervisor:
             if c.state != "failed":
                 c.state = "stopped"
         for c in children:
+            _wait_group_gone(c.proc.pid, timeout_s=3.0)
             if c.reader is not None:
                 c.reader.join(timeout=1)
         self._stop_monitor()

@@ -22,6 +22,8 @@ from collections.abc import MutableMapping
 from pathlib import Path
 
 LOOPBACK_PROFILE = Path(__file__).resolve().parent / "config" / "fastdds_loopback.xml"
+#: the same without shared memory, for ntuhr's own supervisor participants
+LOOPBACK_UDP_PROFILE = LOOPBACK_PROFILE.with_name("fastdds_loopback_udp.xml")
 MULTI_HOST_VAR = "NTUHR_MULTI_HOST"
 
 

@@ -15,6 +15,7 @@ plus the Jazzy-safe node runner, the QoS profiles of the interface contract and 
 from __future__ import annotations
 
 import math
+import os
 import sys
 import threading
 from collections.abc import Callable, Iterable, Sequence
@@ -470,6 +471,9 @@ _LEVELS = {
 }
 
 
+_PID = os.getpid()
+
+
 class Diagnostics:
     """The node's status on ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``).
 
@@ -532,7 +536,8 @@ class Diagnostics:
 
     def publish(self) -> None:
         with self._lock:
-            values = {**self._values, **{k: str(v) for k, v in self._counters.items()}}
+            # the pid lets bringup tell a restarted node from the stale graph entry of a dead one
+            values = {**self._values, **{k: str(v) for k, v in self._counters.items()}, "pid": str(_PID)}
             status = DiagnosticStatus(
                 level=self._level,
                 name=self._name,

@@ -1,6 +1,6 @@
 # ntuhr default bringup: the simulated NTUHR-II and the whole perception-planning loop.
-# This file is also the schema of user configs (`ntuhr bringup --config my.yaml`): a user file
-# may set any key shown here, and nothing else. Parameters are ROS parameters of each node.
+# This file is also the schema of user configs (ntuhr bringup --config my.yaml): a user file may
+# set any key shown here and nothing else; parameters are the nodes' ROS parameters (see docs/).
 startup_timeout_s: 60.0
 stop_timeout_s: 8.0
 nodes:
@@ -11,7 +11,29 @@ nodes:
     required: true
     max_restarts: 2
     restart_backoff_s: 1.0
-    parameters: {}
+    parameters:
+      camera_rate_hz: 10.0
+      clock_rate_hz: 100.0
+      face_images:
+      - ''
+      face_poses:
+      - 0.0
+      face_width_m: 0.2
+      foot_feedback: true
+      joint_command_max_velocity: 1.0
+      joint_state_rate_hz: 50.0
+      map_file: ''
+      map_topic: ''
+      odom_rate_hz: 50.0
+      real_time: true
+      render_process: true
+      start_x: 0.0
+      start_y: 0.0
+      start_yaw: 0.0
+      step_period_s: 0.4
+      swing_height_m: 0.02
+      torso_mass_scale: 1.0
+      world_seed: 0
   stereo:
     description: stereo matching (disparity, depth, points)
     module: ntuhr_vision.node
@@ -19,7 +41,22 @@ nodes:
     required: true
     max_restarts: 3
     restart_backoff_s: 1.0
-    parameters: {}
+    parameters:
+      aggregation: recursive
+      depth_from_filled: false
+      fill_occlusions: true
+      levels: 0
+      lr_mode: shift
+      max_age_s: 0.0
+      max_depth_m: 5.0
+      method: asw
+      min_disparity: 0
+      num_disparities: 64
+      optical_frame: ''
+      points_stride: 2
+      rectify: calibration
+      sync_tolerance_s: 0.005
+      use_default_camera_info: false
   mapping:
     description: occupancy map from depth and odometry
     module: ntuhr_vision.mapping_node
@@ -27,7 +64,28 @@ nodes:
     required: true
     max_restarts: 3
     restart_backoff_s: 1.0
-    parameters: {}
+    parameters:
+      camera_rpy_rad:
+      - 0.0
+      - 0.4363
+      - 0.0
+      camera_xyz_m:
+      - 0.02
+      - 0.03
+      - 0.42
+      frame_id: map
+      height_m: 6.0
+      max_range_m: 2.0
+      obstacle_max_height_m: 0.6
+      obstacle_min_height_m: 0.03
+      odom_tolerance_s: 0.1
+      origin_x_m: -3.0
+      origin_y_m: -3.0
+      pixel_stride: 4
+      publish_rate_hz: 1.0
+      resolution_m: 0.02
+      use_default_camera_info: false
+      width_m: 6.0
   planner:
     description: NF1 + RRT footstep planner (plan, footsteps)
     module: ntuhr_planning.node
@@ -35,7 +93,25 @@ nodes:
     required: true
     max_restarts: 3
     restart_backoff_s: 1.0
-    parameters: {}
+    parameters:
+      foot_separation_m: 0.08
+      footprint_radius_m: 0.12
+      goal_bias: 0.5
+      goal_tolerance_m: 0.1
+      map_frame: map
+      metric: nf
+      odom_is_map: true
+      random_control_probability: 0.0
+      seed: 0
+      sole_length_m: 0.1
+      sole_width_m: 0.06
+      step_max1_m: 0.06
+      step_max2_m: 0.08
+      time_limit_s: 2.0
+      turn_in_place: true
+      turn_max1_rad: 0.2
+      turn_max2_rad: 0.35
+      unknown_is_free: false
   faces:
     description: multi-view face tracking and recognition
     module: ntuhr_faces.node
@@ -44,3 +120,4 @@ nodes:
     max_restarts: 3
     restart_backoff_s: 1.0
     parameters: {}
+

@@ -14,7 +14,7 @@ from pathlib import Path
 import psutil
 import pytest
 
-from ntuhr_bringup.shm import ntuhr_shm_files, stale_shm_files
+from ntuhr_bringup.shm import ntuhr_shm_files
 from tests.helpers import wait_for
 
 pytestmark = pytest.mark.integration
@@ -98,8 +98,19 @@ def test_a_typed_parameter_of_the_wrong_type_is_rejected(tmp_path, process_env):
     assert res.returncode == 2 and f"nodes.{NODE}.parameters.{key}: expected" in res.stderr
 
 
+def _mapped_shm(pids: list[int]) -> set[str]:
+    """Fast DDS shared-memory files that these processes have mapped."""
+    names = set()
+    for pid in pids:
+        try:
+            with open(f"/proc/{pid}/maps") as fh:
+                names |= {line.split("/dev/shm/")[1].split()[0] for line in fh if "/dev/shm/fastrtps" in line}
+        except OSError:
+            pass
+    return names
+
+
 def test_bringup_runs_reports_restarts_and_stops_clean(processes, process_env, tmp_path):
-    shm_before = set(ntuhr_shm_files())
     cfg = tmp_path / "fast.yaml"
     cfg.write_text(f"nodes: {{{NODE}: {{restart_backoff_s: 0.2}}}}\n")
     proc = processes.start(NTUHR + ["bringup", "--only", NODE, "--config", str(cfg), "--duration", "60"], process_env)
@@ -107,12 +118,15 @@ def test_bringup_runs_reports_restarts_and_stops_clean(processes, process_env, t
     out.wait_line(r"1/1 nodes up", 60)
     m = out.wait_line(rf"^{NODE}\s+\S+\s+(\d+)\s+up", 5)
     pid = int(m.group(1))
+    # the segments the node we are about to kill uses: a SIGKILL leaves them behind
+    ours = _mapped_shm([pid])
     os.kill(pid, signal.SIGKILL)  # a crash mid-run
     out.wait_line(rf"{NODE} exited with code -9: restarting in 0.2 s \(restart 1/3\)", 20)
     out.wait_line(rf"{NODE} is up again \(pid (\d+)\)", 60)
     new_pid = int(re.search(rf"{NODE} is up again \(pid (\d+)\)", out.text()).group(1))
     assert new_pid != pid and psutil.pid_exists(new_pid)
     children = _descendants(proc.pid)
+    ours |= _mapped_shm([c.pid for c in children])
     t0 = time.monotonic()
     proc.send_signal(signal.SIGINT)
     proc.wait(timeout=15)
@@ -121,8 +135,9 @@ def test_bringup_runs_reports_restarts_and_stops_clean(processes, process_env, t
     time.sleep(0.2)
     alive = [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
     assert not alive, f"orphans left: {alive}"
-    leftovers = set(stale_shm_files()) - shm_before
-    assert not leftovers, leftovers
+    # every segment bringup's nodes used is gone (other programs' files are not ours to judge)
+    leftovers = {p.name for p in ntuhr_shm_files()} & ours
+    assert not leftovers, (leftovers, sorted(ours), out.text()[-800:])
 
 
 def test_duration_ends_the_bringup_with_exit_0(processes, process_env):
@@ -139,7 +154,7 @@ def test_a_required_node_that_keeps_crashing_fails_the_bringup(processes, proces
     from ntuhr_bringup.config_schema import load_config
 
     # a value of the right type that the node itself rejects: it exits at start, every time
-    bad = {"planner": ("step_length_max_m", -1.0)}[NODE]
+    bad = {"planner": ("step_max1_m", -1.0)}[NODE]
     assert bad[0] in load_config().nodes[NODE].parameters
     cfg = tmp_path / "crashy.yaml"
     cfg.write_text(
