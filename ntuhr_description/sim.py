@@ -378,6 +378,14 @@ class Simulation:
         cfg = config or self.config.world
         n0 = len(self.world.boxes)
         self.world.add_map(omap, cfg, rng if rng is not None else self._rng)
+        # the floor's visual grows to cover the map and a margin (the collision plane is
+        # infinite already)
+        w, h = omap.width * omap.resolution, omap.height * omap.resolution
+        c, s = math.cos(omap.origin_yaw), math.sin(omap.origin_yaw)
+        xs = [omap.origin_x + c * u - s * v for u in (0, w) for v in (0, h)]
+        ys = [omap.origin_y + s * u + c * v for u in (0, w) for v in (0, h)]
+        m = cfg.floor_margin_m
+        self.world.fit_floor(min(xs) - m, min(ys) - m, max(xs) + m, max(ys) + m)
         return self.world.boxes[n0:]
 
     def load_map_file(self, path: str | Path, config: WorldConfig | None = None,

@@ -388,20 +388,18 @@ class WorldBuilder:
         return int(tex)
 
     def _mesh_body(self, mesh: Mesh, collision_half: np.ndarray | None, texture: int,
-                   position, yaw: float, *, plane: bool = False) -> int:
+                   position, yaw: float) -> int:
         pb, cid = self.pb, self.client
         vis = pb.createVisualShape(
             pb.GEOM_MESH, vertices=mesh.vertices, indices=mesh.indices, uvs=mesh.uvs,
             normals=mesh.normals, physicsClientId=cid,
         )
-        if plane:
-            col = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=cid)
-        elif collision_half is not None:
+        if collision_half is not None:
             col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=collision_half.tolist(),
                                           physicsClientId=cid)
         else:
             col = -1
-        if vis < 0 or (col < 0 and (plane or collision_half is not None)):
+        if vis < 0 or (col < 0 and collision_half is not None):
             raise SimulationError("PyBullet refused a world shape")
         # static bodies in maximal coordinates: plain static rigid bodies, which Bullet skips
         # in the per-step multibody work (measured: 3x cheaper steps with 1,000 bodies)
@@ -415,19 +413,61 @@ class WorldBuilder:
     def add_floor(self, rng: np.random.Generator, *, center=(0.0, 0.0), size_m=(20.0, 20.0),
                   tile_m: float = 1.0, friction: float = 1.0,
                   texture: np.ndarray | None = None) -> int:
-        """The floor: an infinite collision plane at z = 0 and a textured slab as its visual."""
+        """The floor: an infinite collision plane at z = 0 (the returned body) and a textured
+        slab as its visual (a separate body, refitted by :meth:`fit_floor`)."""
         if texture is None:
             texture = procedural_texture(rng, 256, beta=1.1, cutoff=0.5, contrast=0.8,
                                          tint=(0.95, 0.9, 0.8))
-        tex = self.texture(texture)
-        mesh = box_mesh((size_m[0], size_m[1], 0.02), tile_m)
-        # the slab's top face is z = 0; the plane collision shape sits at the body origin,
-        # so the visual mesh is shifted down by half its thickness
+        self._floor_tex = self.texture(texture)
+        self._floor_tile = tile_m
+        pb, cid = self.pb, self.client
+        col = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=cid)
+        body = pb.createMultiBody(0.0, col, -1, [0, 0, 0], [0, 0, 0, 1],
+                                  useMaximalCoordinates=True, physicsClientId=cid)
+        if col < 0 or body < 0:
+            raise SimulationError("PyBullet refused the floor plane")
+        pb.changeDynamics(body, -1, lateralFriction=friction, restitution=0.0,
+                          physicsClientId=cid)
+        self.bodies.append(int(body))
+        self.floor = int(body)
+        self.floor_visual = -1
+        hx, hy = size_m[0] / 2, size_m[1] / 2
+        self._floor_extent = (center[0] - hx, center[1] - hy, center[0] + hx, center[1] + hy)
+        self._floor_slab(self._floor_extent)
+        return self.floor
+
+    def _floor_slab(self, extent: tuple[float, float, float, float]) -> None:
+        x0, y0, x1, y1 = extent
+        mesh = box_mesh((x1 - x0, y1 - y0, 0.02), self._floor_tile)
+        # the slab's top face is z = 0
         mesh.vertices = [[x, y, z - 0.01] for x, y, z in mesh.vertices]
-        body = self._mesh_body(mesh, None, tex, (center[0], center[1], 0.0), 0.0, plane=True)
-        self.pb.changeDynamics(body, -1, lateralFriction=friction, restitution=0.0,
-                               physicsClientId=self.client)
-        return body
+        if self.floor_visual >= 0:
+            self.pb.removeBody(self.floor_visual, physicsClientId=self.client)
+            self.bodies.remove(self.floor_visual)
+        self.floor_visual = self._mesh_body(mesh, None, self._floor_tex,
+                                            ((x0 + x1) / 2, (y0 + y1) / 2, 0.0), 0.0)
+        self._floor_extent = extent
+
+    @property
+    def floor_extent(self) -> tuple[float, float, float, float]:
+        """(xmin, ymin, xmax, ymax) [m] covered by the floor's visual."""
+        return self._floor_extent
+
+    def fit_floor(self, xmin: float, ymin: float, xmax: float, ymax: float) -> None:
+        """Grow the floor's visual to cover the rectangle (world [m]) if it does not yet.
+
+        The texture is anchored to the world (UVs in metres from the slab's corner, the
+        slab corner snapped to whole texture repeats), so the floor looks the same after a
+        refit."""
+        x0, y0, x1, y1 = self._floor_extent
+        if xmin >= x0 and ymin >= y0 and xmax <= x1 and ymax <= y1:
+            return
+        t = self._floor_tile
+        nx0 = math.floor(min(x0, xmin) / t) * t
+        ny0 = math.floor(min(y0, ymin) / t) * t
+        nx1 = math.ceil(max(x1, xmax) / t) * t
+        ny1 = math.ceil(max(y1, ymax) / t) * t
+        self._floor_slab((nx0, ny0, nx1, ny1))
 
     def add_box(self, box: Box, texture: int, *, uv_offset=(0.0, 0.0), tile_m: float = 0.8,
                 friction: float = 0.8) -> int:

@@ -300,3 +300,20 @@ def test_many_boxes_share_few_bodies_and_rotated_maps_collide_where_drawn():
         xs2 = 2.0 + np.cos(yaw) * lx2 - np.sin(yaw) * ly2
         ys2 = -1.0 + np.sin(yaw) * lx2 + np.cos(yaw) * ly2
         assert np.allclose(_ray_heights(sim, xs2, ys2), 0.0, atol=1e-4)
+
+
+def test_floor_grows_under_a_map_far_from_the_origin():
+    from ntuhr_description.sim import Simulation
+
+    data = np.zeros((20, 20), np.int8)
+    data[5:8, 5:8] = 100
+    omap = OccupancyMap(data, 0.1, origin_x=40.0, origin_y=30.0)
+    with Simulation() as sim:
+        sim.build_world(omap, WorldConfig(floor_margin_m=2.0))
+        x0, y0, x1, y1 = sim.world.floor_extent
+        assert x0 <= -20 and y0 <= -20  # still covers the start area
+        assert x1 >= 44.0 and y1 >= 34.0  # map (40..42, 30..32) plus the margin
+        # a camera over the far map sees floor texture, not the uniform empty background
+        sim.reset_pose(41.0, 31.5, 0.0)
+        left, _ = sim.render_stereo()
+    assert left[200:].astype(float).mean(axis=2).std() > 10
