@@ -14,6 +14,12 @@ by one pixel of disparity, ``Z^2 / (f B)``, what an integer matcher can tell apa
 plane, median over seeds). Compared with the same pipeline using integer disparities
 (``subpixel=False``), measured in the same run. JSON on stdout, ``depth_table.png`` under
 ``--out``.
+
+``--rig sim`` (also part of ``--rig both``, the default) repeats the table on the PyBullet
+simulation of NTUHR-II (``ntuhr_description.sim``): the robot stands, a textured wall is
+placed at each distance in front of the left camera, the head pair is rendered by
+PyBullet and matched, and the depth of the wall's pixels is compared with the renderer's
+own depth buffer (an independent ground truth: the rendering is not the synthetic warp).
 """
 
 from __future__ import annotations
@@ -74,6 +80,45 @@ def measure(cam: StereoCamera, z: float, cfg: MatcherConfig, seeds: int, noise: 
     }
 
 
+def sim_table(distances: list[float], cfg: MatcherConfig) -> list[dict]:
+    """The wall-at-distance table on the PyBullet head cameras (see the module docstring)."""
+    from ntuhr_description.sim import Simulation
+    from ntuhr_description.world import Box
+
+    rows = []
+    with Simulation() as sim:
+        sim.reset_pose(0.0, 0.0, 0.0)
+        info = sim.camera_info()
+        cam = StereoCamera(fx=info.fx, fy=info.fy, cx=info.cx, cy=info.cy, baseline_m=info.baseline_m,
+                           width=info.width, height=info.height)
+        cam_x = float(sim.camera_poses()[0][0, 3])
+        floor_depth = sim.render_depth("left")
+        for z in distances:
+            wall = sim.add_box(Box((cam_x + z + 0.025, 0.0, 0.5), (0.05, 3.0, 1.0)))
+            left, right = sim.render_stereo()
+            truth = sim.render_depth("left")
+            sim.pb.removeBody(wall, physicsClientId=sim.client)
+            on_wall = np.abs(truth - floor_depth) > 0.01
+            on_wall[:, : int(cam.disparity_of(float(np.median(truth[on_wall])))) + 4] = False
+            res = compute_disparity(left, right, cfg)
+            depth = disparity_to_depth(res.raw, cam)
+            ok = on_wall & np.isfinite(depth)
+            err = depth[ok] - truth[ok]
+            zt = float(np.median(truth[on_wall]))
+            rows.append({
+                "wall_distance_m": z,
+                "median_true_depth_m": round(zt, 4),
+                "median_depth_m": round(float(np.median(depth[ok])), 4),
+                "median_abs_error_mm": round(1000 * float(np.median(np.abs(err))), 2),
+                "bias_mm": round(1000 * float(np.median(err)), 2),
+                "p95_abs_error_mm": round(1000 * float(np.percentile(np.abs(err), 95)), 2),
+                "nominal_resolution_mm": round(1000 * cam.depth_resolution(zt), 2),
+                "matched_percent": round(100 * float(ok.sum() / max(on_wall.sum(), 1)), 2),
+                "wall_pixels": int(on_wall.sum()),
+            })
+    return rows
+
+
 def plot(table: list[dict], integer: list[dict], path: Path) -> None:
     import matplotlib
 
@@ -107,9 +152,21 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--noise", type=float, default=2.0, help="camera noise, grey-level std (0 = none)")
     ap.add_argument("--out", default="/tmp/ntuhr-bench")
+    ap.add_argument("--rig", choices=("synthetic", "sim", "both"), default="both")
     args = ap.parse_args()
     cam = StereoCamera()
     cfg = MatcherConfig(num_disparities=64)
+    sim_rows = None
+    if args.rig in ("sim", "both"):
+        try:
+            sim_rows = sim_table([0.3, 0.4, 0.5, 0.6, 0.8, 1.0, 1.2, 1.5], cfg)
+        except ImportError as exc:
+            print(f"simulated rig unavailable: {exc}", file=sys.stderr)
+    if args.rig == "sim":
+        json.dump({"sim_table": sim_rows, "load_average": [round(v, 2) for v in os.getloadavg()]},
+                  sys.stdout, indent=2)
+        print()
+        return 0
     table = [measure(cam, z, cfg, args.seeds, args.noise) for z in DISTANCES_M]
     integer = [measure(cam, z, replace(cfg, subpixel=False), args.seeds, args.noise) for z in DISTANCES_M]
     out = Path(args.out)
@@ -136,6 +193,7 @@ def main() -> int:
         },
         "table": table,
         "integer_disparity_table": integer,
+        "sim_table": sim_rows,
         "load_average": [round(v, 2) for v in os.getloadavg()],
         "plot": str(out / "depth_table.png"),
     }, sys.stdout, indent=2)

@@ -31,3 +31,22 @@ def test_core_module_imports_no_ros(path: Path) -> None:
            if n.split(".")[0] == "rclpy" or n.split(".")[0].endswith("_msgs")
            or n == "ntuhr_bringup.ros"}
     assert not bad, f"{path.name} imports {sorted(bad)}"
+
+
+@pytest.mark.parametrize("name", ["stereo.yaml", "mapping.yaml"])
+def test_shipped_parameter_files_name_only_declared_parameters(name: str) -> None:
+    """The config files list exactly the parameters the nodes declare, with valid values."""
+    import yaml
+
+    rclpy = pytest.importorskip("rclpy")  # noqa: F841  (the node modules import it)
+    from ntuhr_vision import mapping_node, node
+
+    doc = yaml.safe_load((PKG / "config" / name).read_text())
+    (node_name, body), = doc.items()
+    params = body["ros__parameters"]
+    declared = node.PARAMETERS if name == "stereo.yaml" else mapping_node.PARAMETERS
+    assert set(params) == set(declared)
+    for key, value in params.items():
+        assert type(value) is type(declared[key][0]), key
+    if name == "stereo.yaml":
+        node.matcher_config_from(params)

@@ -1,0 +1,18 @@
+# Parameters of the mapping node (python -m ntuhr_vision.mapping_node --ros-args --params-file mapping.yaml).
+ntuhr_mapping:
+  ros__parameters:
+    resolution_m: 0.02
+    width_m: 6.0
+    height_m: 6.0
+    origin_x_m: -3.0
+    origin_y_m: -3.0
+    frame_id: map
+    camera_xyz_m: [0.02, 0.03, 0.42]    # left camera link above the floor point under base_link [m]
+    camera_rpy_rad: [0.0, 0.4363, 0.0]  # 25 deg down
+    obstacle_min_height_m: 0.03
+    obstacle_max_height_m: 0.6
+    max_range_m: 2.0
+    pixel_stride: 4
+    publish_rate_hz: 1.0
+    odom_tolerance_s: 0.1
+    use_default_camera_info: false
