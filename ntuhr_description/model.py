@@ -488,9 +488,15 @@ class RobotModel:
         self._mass_w = np.array([self.links[n].mass for n in self._mass_links]) / self.total_mass
         self._chains: dict[str, tuple[Joint, ...]] = {}
         self._legs: dict[str, LegGeometry] = {}
+        self._leg_errors: dict[str, URDFError] = {}
         for side, p in SIDE_PREFIX.items():
             if f"{p}_sole" in self.links:
-                self._legs[side] = self._leg_geometry(side)
+                # a leg outside Kajita's form still loads (FK, CoM, describe work); its IK
+                # raises the reason when asked for
+                try:
+                    self._legs[side] = self._leg_geometry(side)
+                except URDFError as exc:
+                    self._leg_errors[side] = exc
         self.dimensions: RobotDimensions = self._dimensions()
 
     # ---- joint vectors ------------------------------------------------------------------
@@ -582,6 +588,8 @@ class RobotModel:
     # ---- legs -----------------------------------------------------------------------------
     def leg(self, side: str) -> LegGeometry:
         """The Kajita-form geometry of one leg."""
+        if side in self._leg_errors:
+            raise self._leg_errors[side]
         if side not in self._legs:
             raise ValueError(f"side {side!r} is not 'left' or 'right' (or {self.name} lacks it)")
         return self._legs[side]

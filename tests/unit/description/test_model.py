@@ -247,8 +247,11 @@ def test_urdf_path_and_loader_errors(tmp_path):
     # a leg that is not in Kajita's form is refused with the reason
     text = ntuhr2().urdf_text.replace('<origin xyz="0 0 -0.1" rpy="0 0 0" />',
                                       '<origin xyz="0.01 0 -0.1" rpy="0 0 0" />', 1)
-    with pytest.raises(URDFError, match="not in Kajita's form"):
-        RobotModel(text)
+    odd = RobotModel(text)  # still loads: FK, CoM and the facts work
+    assert odd.dof == 24 and odd.dimensions.mass_kg == pytest.approx(ntuhr2().total_mass)
+    with pytest.raises(URDFError, match="left leg is not in Kajita's form"):
+        odd.leg_ik("left", np.eye(4))
+    assert odd.leg("right").thigh == pytest.approx(0.1)
 
 
 def test_core_imports_no_middleware_or_pybullet():

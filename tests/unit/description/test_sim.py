@@ -287,3 +287,13 @@ def test_outside_view_shows_the_robot():
     # the robot fills the middle of the picture; without it the same pixels show the sky
     diff = np.abs(img[40:80, 70:90].astype(int) - empty[40:80, 70:90]).mean()
     assert diff > 30
+
+
+def test_ntuhr1_stands_too():
+    with Simulation(SimConfig(model="ntuhr1")) as sim:
+        assert sim.model.dof == 21 and sim.total_mass() == pytest.approx(1.5, abs=0.01)
+        sim.reset_pose(pelvis_drop_m=0.02)
+        sim.step(500)
+        st = sim.state()
+        assert not sim.fallen() and all(st.sole_contact.values())
+        assert sum(st.sole_force_n.values()) == pytest.approx(sim.total_mass() * G, rel=0.05)
