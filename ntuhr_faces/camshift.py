@@ -35,6 +35,7 @@ import cv2
 import numpy as np
 
 from ntuhr_faces.errors import BadImage
+from ntuhr_faces.head import HeadModel
 
 Box = tuple[int, int, int, int]
 
@@ -56,6 +57,8 @@ class MultiCamShiftConfig:
     occluded_gain : weight of the measured position while occluded (rest: prediction).
     gate_factor : re-initialisation gate, in window diagonals from the prediction.
     detect_every : run new-target detection every N frames (divergent members always).
+    head_min_similarity : a member with a head model is lost when the colour histogram
+        intersection of its best ellipse falls below this.
     mask_margin : a member's window is zeroed for later members and for detection grown by
         this fraction of its size on each side (blob fringes do not spawn ghost members).
     """
@@ -75,6 +78,7 @@ class MultiCamShiftConfig:
     gate_factor: float = 1.5
     detect_every: int = 1
     mask_margin: float = 0.25
+    head_min_similarity: float = 0.05
 
     def __post_init__(self) -> None:
         if self.max_members < 1:
@@ -102,6 +106,8 @@ class MultiCamShiftConfig:
             raise ValueError(f"gate_factor {self.gate_factor} must be positive")
         if not (0.0 <= self.mask_margin <= 1.0):
             raise ValueError(f"mask_margin {self.mask_margin} must lie in [0, 1]")
+        if not (0.0 <= self.head_min_similarity <= 1.0):
+            raise ValueError(f"head_min_similarity {self.head_min_similarity} must lie in [0, 1]")
         if self.detect_every < 1:
             raise ValueError(f"detect_every {self.detect_every} must be >= 1")
 
@@ -140,6 +146,7 @@ class _Member:
     age: int = 0
     missed: int = 0
     state: str = "new"
+    head: HeadModel | None = None
     extra: dict = field(default_factory=dict)
 
     def predicted(self) -> tuple[float, float, float, float]:
@@ -193,25 +200,43 @@ class MultiCamShift:
         """Forget all members (track ids keep increasing)."""
         self._members.clear()
 
-    def add(self, box: tuple[float, float, float, float]) -> int:
-        """Start a member on ``box`` (x, y, w, h) [px]; returns its track id."""
+    def add(self, box: tuple[float, float, float, float], head: HeadModel | None = None) -> int:
+        """Start a member on ``box`` (x, y, w, h) [px]; returns its track id.
+
+        ``head``: an optional :class:`~ntuhr_faces.head.HeadModel`; such a member is refined
+        every frame by the elliptical head search (pass ``frame`` to :meth:`step`).
+        """
         x, y, w, h = (float(v) for v in box)
         if not (w > 0 and h > 0) or not np.all(np.isfinite([x, y, w, h])):
             raise ValueError(f"initial box {box} must be finite with positive width and height")
         if len(self._members) >= self.config.max_members:
             raise ValueError(f"already tracking max_members={self.config.max_members} targets")
-        m = _Member(self._next_id, len(self._members), x + w / 2, y + h / 2, w, h)
+        m = _Member(self._next_id, len(self._members), x + w / 2, y + h / 2, w, h, head=head)
         self._next_id += 1
         self._members.append(m)
         return m.track_id
 
-    def step(self, prob: np.ndarray, detect: bool = True) -> list[Track]:
+    def attach_head(self, track_id: int, head: HeadModel | None) -> None:
+        """Give (or take away) a member's head model."""
+        for m in self._members:
+            if m.track_id == track_id:
+                m.head = head
+                return
+        raise KeyError(f"no member with track id {track_id}")
+
+    def has_head(self, track_id: int) -> bool:
+        return any(m.track_id == track_id and m.head is not None for m in self._members)
+
+    def step(
+        self, prob: np.ndarray, detect: bool = True, frame: np.ndarray | None = None
+    ) -> list[Track]:
         """Advance all members by one frame.
 
         Parameters
         ----------
         prob : (H, W) uint8 probability image (e.g. the skin back-projection).
         detect : look for new targets in the residual (False: track existing members only).
+        frame : (H, W, 3) uint8 BGR frame, needed by members that carry a head model.
 
         Returns
         -------
@@ -233,8 +258,10 @@ class MultiCamShift:
         coarse = coarse.copy()
         self._coarse, self._scale = coarse, scale
         predicted = [m.predicted() for m in self._members]
+        if frame is not None and np.asarray(frame).shape[:2] != (H, W):
+            raise BadImage(f"frame {np.asarray(frame).shape} does not match the probability {p.shape}")
         for i, m in enumerate(self._members):  # sorted by order
-            self._track_member(m, i, predicted, work, coarse, scale)
+            self._track_member(m, i, predicted, work, coarse, scale, frame)
         # step 5: removal and sort-index compaction
         self._members = [m for m in self._members if m.missed <= c.max_missed_frames]
         for k, m in enumerate(self._members):
@@ -274,6 +301,7 @@ class MultiCamShift:
         work: np.ndarray,
         coarse: np.ndarray,
         scale: int,
+        frame: np.ndarray | None = None,
     ) -> None:
         c = self.config
         H, W = work.shape
@@ -315,6 +343,15 @@ class MultiCamShift:
             area = box[2] * box[3]
             density = float(work[box[1] : box[1] + box[3], box[0] : box[0] + box[2]].mean()) / 255.0
             ok = density >= c.min_density and area <= c.max_area_fraction * H * W and area >= 4
+        if m.head is not None and frame is not None:
+            # elliptical head refinement from CamShift's answer (or the prediction)
+            sx, sy = (mcx, mcy) if ok else (pcx, pcy)
+            hx, hy, ha, hb, sim = m.head.refine(frame, sx, sy, m.w / 2, m.h / 2)
+            ok = sim >= c.head_min_similarity
+            if ok:
+                mcx, mcy, nw, nh = hx, hy, 2 * ha, 2 * hb
+                box = _box(mcx, mcy, nw, nh, (H, W))
+                density = float(sim)
         if ok:
             if not occluded:
                 a = c.velocity_gain

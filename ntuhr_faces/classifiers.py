@@ -116,7 +116,7 @@ def features(crops: Sequence[np.ndarray], config: StageConfig) -> np.ndarray:
     return np.asarray(out, dtype=np.float32)
 
 
-def augment(crop: np.ndarray, shift: float = 0.02, mirror: bool = True) -> list[np.ndarray]:
+def augment(crop: np.ndarray, shift: float = 0.04, mirror: bool = True) -> list[np.ndarray]:
     """The crop, its mirror image, and both shifted by +-``shift`` of the size (10 crops)."""
     g = _as_gray(crop)
     h, w = g.shape
@@ -167,7 +167,7 @@ class FaceDetector:
     """Face / non-face: PCA + binary RBF SVM. ``score > threshold`` means face."""
 
     def __init__(self, config: StageConfig | None = None, threshold: float = 0.0):
-        self.config = config or StageConfig(features="hog", size=(32, 32), n_components=60)
+        self.config = config or StageConfig(features="hog", size=(48, 48), n_components=60)
         self.threshold = float(threshold)
         self._m = _PcaSvm(self.config)
         self.n_train: dict[str, int] = {}
@@ -221,7 +221,7 @@ class PoseClassifier:
                 raise ValueError(f"view name {v!r} is not allowed")
         self.views = tuple(views)
         self.config = config or StageConfig(
-            features="hog", size=(64, 64), equalize=False, n_components=80, C=1.0
+            features="hog", size=(64, 64), equalize=False, n_components=40, C=1.0
         )
         self.mirror = dict(mirror) if mirror is not None else {}
         for a, b in self.mirror.items():
@@ -286,6 +286,34 @@ class _Recogniser:
     model: _PcaSvm
     gallery: dict[str, np.ndarray] = field(default_factory=dict)  # name -> (n, D) raw features
     svms: dict[str, object] = field(default_factory=dict)
+    gamma: float | None = None  # one RBF width for all of this view's SVMs
+    _packed: tuple | None = None
+
+    def packed(self) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
+        """(names, support vectors (M, D), dual coefficients (P, M), intercepts (P,)).
+
+        All person SVMs share one kernel width, so a batch is scored with a single kernel
+        matrix instead of one libsvm call per person.
+        """
+        if self._packed is None:
+            names = sorted(self.svms)
+            svs = [self.svms[n].support_vectors_ for n in names]
+            sv = np.concatenate(svs) if svs else np.zeros((0, 1))
+            coef = np.zeros((len(names), len(sv)))
+            k = 0
+            for j, n in enumerate(names):
+                m = len(svs[j])
+                coef[j, k : k + m] = self.svms[n].dual_coef_[0]
+                k += m
+            b = np.array([self.svms[n].intercept_[0] for n in names])
+            self._packed = (names, sv, coef, b)
+        return self._packed
+
+    def scores(self, Z: np.ndarray) -> tuple[list[str], np.ndarray]:
+        names, sv, coef, b = self.packed()
+        d2 = (Z * Z).sum(1)[:, None] + (sv * sv).sum(1)[None, :] - 2.0 * Z @ sv.T
+        K = np.exp(-self.gamma * np.maximum(d2, 0.0))
+        return names, K @ coef.T + b
 
 
 class IdentityBank:
@@ -311,16 +339,20 @@ class IdentityBank:
         margin: float = 0.3,
         min_score: float = -0.5,
         augment_enrolment: bool = True,
+        max_negatives: int = 600,
     ):
         self.views = tuple(views)
         self.config = config or StageConfig(
-            features="pixels", size=(23, 28), equalize=True, n_components=60, C=10.0
+            features="pixels", size=(23, 28), equalize=True, n_components=50, C=10.0
         )
         if not (margin >= 0):
             raise ValueError(f"margin {margin} must be >= 0")
         self.margin = float(margin)
         self.min_score = float(min_score)
         self.augment_enrolment = augment_enrolment
+        if max_negatives < 1:
+            raise ValueError(f"max_negatives {max_negatives} must be positive")
+        self.max_negatives = int(max_negatives)
         self._rec: dict[str, _Recogniser] = {}
         self._strangers: dict[str, np.ndarray] = {}  # view -> (n, D) features
 
@@ -364,20 +396,28 @@ class IdentityBank:
             self._rec[view] = _Recogniser(_PcaSvm(self.config))
         return self._rec[view]
 
-    def _fit_person(self, rec: _Recogniser, name: str, key: str) -> None:
+    def _fit_person(self, rec: _Recogniser, name: str, key: str, rng: np.random.Generator) -> None:
         pos = rec.model.project(rec.gallery[name])
-        negs = [rec.model.project(X) for n, X in rec.gallery.items() if n != name]
+        negs = [X for n, X in rec.gallery.items() if n != name]
         if key in self._strangers:
-            negs.append(rec.model.project(self._strangers[key]))
+            negs.append(self._strangers[key])
         if not negs:
             rec.svms.pop(name, None)  # nothing to tell this person from yet
             return
         neg = np.concatenate(negs)
+        if len(neg) > self.max_negatives:  # a random subset keeps enrolment fast
+            neg = neg[rng.choice(len(neg), self.max_negatives, replace=False)]
+        neg = rec.model.project(neg)
         X = np.concatenate([pos, neg])
         y = np.r_[np.ones(len(pos)), np.zeros(len(neg))]
+        if rec.gamma is None:  # sklearn's "scale" rule, fixed once per face space
+            g = self.config.gamma
+            rec.gamma = float(1.0 / (X.shape[1] * X.var())) if g == "scale" else float(g)
         svm = rec.model.make_svm(class_weight="balanced")
+        svm.set_params(gamma=rec.gamma)
         svm.fit(X, y)
         rec.svms[name] = svm
+        rec._packed = None
 
     def enrol(
         self,
@@ -409,7 +449,7 @@ class IdentityBank:
             if rec.model.pca is None:
                 pool = [*rec.gallery.values()]
                 rec.model.fit_space(np.concatenate(pool), rng)
-            self._fit_person(rec, name, key)
+            self._fit_person(rec, name, key, rng)
 
     def enrol_many(
         self,
@@ -442,8 +482,9 @@ class IdentityBank:
             if key in self._strangers:
                 pool.append(self._strangers[key])
             rec.model.fit_space(np.concatenate(pool), rng)
+            rec.gamma, rec.svms, rec._packed = None, {}, None
             for name in rec.gallery:
-                self._fit_person(rec, name, key)
+                self._fit_person(rec, name, key, rng)
 
     def forget(self, name: str) -> None:
         """Remove a person (the others' SVMs keep them as negatives until refitted)."""
@@ -454,40 +495,50 @@ class IdentityBank:
             rec.svms.pop(name, None)
 
     # -- recognising ------------------------------------------------------------------
-    @staticmethod
-    def _scores(rec: _Recogniser, X: np.ndarray) -> tuple[list[str], np.ndarray]:
-        """Enrolled names and their (N, n_names) SVM decision values."""
-        names = sorted(rec.svms)
-        Z = rec.model.project(X)
-        S = np.empty((len(X), len(names)))
-        for j, n in enumerate(names):
-            S[:, j] = rec.svms[n].decision_function(Z)
-        return names, S
-
     def recognise(self, crops: Sequence[np.ndarray], views: Sequence[str]) -> list[Recognition]:
-        """Identity (or ``"unknown"``) of each crop, using its view's recogniser."""
+        """Identity (or ``"unknown"``) of each crop.
+
+        The crop's view recogniser and the pooled one both answer; the clearer answer (the
+        larger gap between the best and the runner-up) wins, since a pose stage trained on
+        other people can send a frontal face to a side view.
+        """
         if len(crops) != len(views):
             raise ValueError(f"{len(crops)} crops but {len(views)} views")
+        n = len(crops)
+        if n == 0:
+            return []
         if not any(r.svms for r in self._rec.values()):
             return [Recognition(UNKNOWN, 0.0, UNKNOWN, -np.inf, -np.inf) for _ in crops]
         X = features(list(crops), self.config)
-        out: list[Recognition] = []
+        # per crop: the best (gap, name, best, second) over the recognisers consulted
+        answers: list[list[tuple[float, str, float, float]]] = [[] for _ in range(n)]
+        groups: dict[str, list[int]] = {}
         for i, v in enumerate(views):
-            key = v if v in self._rec and len(self._rec[v].svms) >= 1 else self.POOLED
-            if key not in self._rec or not self._rec[key].svms:
+            groups.setdefault(v, []).append(i)
+        groups[self.POOLED] = list(range(n))
+        for key, idx in groups.items():
+            rec = self._rec.get(key)
+            if rec is None or not rec.svms:
+                continue
+            names, S = rec.scores(rec.model.project(X[idx]))
+            for row, i in enumerate(idx):
+                s = S[row]
+                order = np.argsort(-s)
+                best = float(s[order[0]])
+                # with one person enrolled the runner-up is the strangers' side of the margin
+                second = float(s[order[1]]) if len(order) > 1 else -1.0
+                answers[i].append((best - second, names[order[0]], best, second))
+        out: list[Recognition] = []
+        for cands in answers:
+            if not cands:
                 out.append(Recognition(UNKNOWN, 0.0, UNKNOWN, -np.inf, -np.inf))
                 continue
-            names, S = self._scores(self._rec[key], X[i : i + 1])
-            s = S[0]
-            order = np.argsort(-s)
-            best = float(s[order[0]])
-            # with one person enrolled the runner-up is the strangers' side of the margin
-            second = float(s[order[1]]) if len(order) > 1 else -1.0
-            gap = best - second
+            gap, name, best, second = max(cands)
             known = best > self.min_score and gap >= self.margin
-            conf = float(np.clip(1.0 / (1.0 + np.exp(-2.0 * (gap - self.margin))), 0.0, 1.0))
-            name = names[order[0]]
-            out.append(Recognition(name if known else UNKNOWN, conf if known else 1 - conf, name, best, second))
+            conf = float(1.0 / (1.0 + np.exp(-2.0 * (gap - self.margin))))
+            out.append(
+                Recognition(name if known else UNKNOWN, conf if known else 1.0 - conf, name, best, second)
+            )
         return out
 
     # -- persistence ------------------------------------------------------------------
@@ -498,7 +549,8 @@ class IdentityBank:
             "margin": self.margin,
             "min_score": self.min_score,
             "augment_enrolment": self.augment_enrolment,
-            "rec": {k: (r.model.pca, r.gallery, r.svms) for k, r in self._rec.items()},
+            "max_negatives": self.max_negatives,
+            "rec": {k: (r.model.pca, r.gallery, r.svms, r.gamma) for k, r in self._rec.items()},
             "strangers": self._strangers,
         }
 
@@ -510,11 +562,12 @@ class IdentityBank:
             s["margin"],
             s["min_score"],
             s["augment_enrolment"],
+            s.get("max_negatives", 600),
         )
-        for k, (pca, gallery, svms) in s["rec"].items():
+        for k, (pca, gallery, svms, gamma) in s["rec"].items():
             m = _PcaSvm(bank.config)
             m.pca = pca
-            bank._rec[k] = _Recogniser(m, dict(gallery), dict(svms))
+            bank._rec[k] = _Recogniser(m, dict(gallery), dict(svms), gamma)
         bank._strangers = dict(s["strangers"])
         return bank
 

@@ -144,14 +144,20 @@ class FaceModel:
                 payload = pickle.load(f)
             except Exception as exc:  # corrupt or written by an incompatible library
                 raise ModelFormatError(f"model file {path} cannot be read: {exc}") from None
-        ids = payload["identities"]
-        model = cls(
-            SkinModel.from_dict(payload["skin"]),
-            payload["face"],
-            payload["pose"],
-            IdentityBank.from_state(ids) if ids is not None else None,
-            dict(payload["provenance"]),
-        )
+        try:
+            ids = payload["identities"]
+            model = cls(
+                SkinModel.from_dict(payload["skin"]),
+                payload["face"],
+                payload["pose"],
+                IdentityBank.from_state(ids) if ids is not None else None,
+                dict(payload["provenance"]),
+            )
+        except (KeyError, ValueError, TypeError, AttributeError) as exc:
+            raise ModelFormatError(
+                f"model file {path} (format {FORMAT_VERSION}) has an unexpected layout ({exc!r}): "
+                f"retrain it with `ntuhr faces train --out {path}`"
+            ) from None
         model.provenance["header"] = header
         return model
 
@@ -215,7 +221,7 @@ def train_from_data(
     rng: np.random.Generator,
     pose_subjects: int | None = 8,
     caltech_train: int = 200,
-    nonface_per_image: int = 4,
+    nonface_per_image: int = 8,
     pose_jitter: int = 2,
     log=None,
 ) -> FaceModel:
@@ -242,7 +248,7 @@ def train_from_data(
     pose_users = users if pose_subjects is None else users[:pose_subjects]
     cmu_train = [(u, p, g) for u, p, g in cmu if u in pose_users]
     face_pos = [datasets.caltech_face_crop(p) for _, p in photos] + [g for _, _, g in cmu_train]
-    face_pos += [j for g in face_pos for j in datasets.jitter(g, rng, 2, 0.6)]
+    face_pos += [j for g in face_pos for j in datasets.jitter(g, rng, 1, 0.7)]
     nonfaces = datasets.load_caltech_nonfaces(faces_root / "caltech101")
     neg_imgs = [img for items in nonfaces.values() for _, img in items[: len(items) // 2]]
     border = [p[: p.shape[0] // 3] for _, p in photos[::4]]  # office background above heads
@@ -257,7 +263,7 @@ def train_from_data(
     say(f"face/non-face trained on {len(face_pos)} faces, {len(neg)} non-faces")
     pose_crops, pose_labels = [], []
     for _, p, g in cmu_train:
-        for c in [g, *datasets.jitter(g, rng, pose_jitter, 0.6)]:
+        for c in [g, *datasets.jitter(g, rng, pose_jitter, 0.8)]:
             pose_crops.append(c)
             pose_labels.append(p)
     pose = PoseClassifier(CMU_VIEWS, mirror=CMU_MIRROR).fit(pose_crops, pose_labels, rng)
