@@ -11,6 +11,9 @@ Scenarios (all 0.4 s per step):
 * ``rtf``: 10 straight steps, real-time factor of the physics alone (reference), with the
   stereo pair at 10 Hz rendered in a second process (what the node does) and in the physics
   process. Target: RTF >= 1.0 with the pair at >= 10 Hz. Several runs: median and spread.
+  ``rtf_wall`` is sim time over wall time (what this machine gave, with whatever else ran);
+  ``rtf_cpu`` is sim time over the CPU time of the busier process (physics or renderer): the
+  factor with a free core per process.
 
 The walks are deterministic (identical landing errors on repeat: checked and reported); the
 RTF depends on the machine's load, which is reported with it.
@@ -97,25 +100,29 @@ def main(argv: list[str] | None = None) -> int:
     result["deterministic"] = repeat["landing_errors_mm"] == scen["straight"]["closed_loop"]["landing_errors_mm"]
 
     rtf: dict = {}
-    base, worker, inproc, hz_w, hz_i = [], [], [], [], []
+    rows: dict[str, dict[str, list[float]]] = {
+        k: {"rtf": [], "rtf_cpu": [], "camera_hz": []}
+        for k in ("physics_only_reference", "stereo_10hz_render_process", "stereo_10hz_in_process")}
     for _ in range(runs):
-        base.append(walk("straight", steps=10)["rtf"])
+        results = {"physics_only_reference": walk("straight", steps=10)}
         stereo = StereoWorker(SPEC)
         try:
-            r = walk("straight", steps=10, cameras_hz=10.0, stereo=stereo)
+            results["stereo_10hz_render_process"] = walk("straight", steps=10, cameras_hz=10.0, stereo=stereo)
         finally:
             stereo.close()
-        worker.append(r["rtf"])
-        hz_w.append(r["camera_hz"])
-        r = walk("straight", steps=10, cameras_hz=10.0)
-        inproc.append(r["rtf"])
-        hz_i.append(r["camera_hz"])
-    rtf["physics_only_reference"] = spread(base)
-    rtf["stereo_10hz_render_process"] = {**spread(worker), "camera_hz": spread(hz_w),
-                                         "ratio_vs_reference": round(statistics.median(worker) / statistics.median(base), 3)}
-    rtf["stereo_10hz_in_process"] = {**spread(inproc), "camera_hz": spread(hz_i),
-                                     "ratio_vs_reference": round(statistics.median(inproc) / statistics.median(base), 3)}
-    rtf["target_met"] = statistics.median(worker) >= 1.0 and statistics.median(hz_w) >= 9.9
+        results["stereo_10hz_in_process"] = walk("straight", steps=10, cameras_hz=10.0)
+        for k, r in results.items():
+            for key in rows[k]:
+                rows[k][key].append(r[key])
+    ref = rows["physics_only_reference"]
+    for k, row in rows.items():
+        rtf[k] = {"rtf_wall": spread(row["rtf"]), "rtf_cpu": spread(row["rtf_cpu"]),
+                  "camera_hz": spread(row["camera_hz"]),
+                  "rtf_wall_ratio_vs_reference": round(statistics.median(row["rtf"]) / statistics.median(ref["rtf"]), 3),
+                  "rtf_cpu_ratio_vs_reference": round(statistics.median(row["rtf_cpu"]) / statistics.median(ref["rtf_cpu"]), 3)}
+    w = rows["stereo_10hz_render_process"]
+    rtf["target_met_wall"] = statistics.median(w["rtf"]) >= 1.0 and statistics.median(w["camera_hz"]) >= 9.9
+    rtf["target_met_cpu"] = statistics.median(w["rtf_cpu"]) >= 1.0 and statistics.median(w["camera_hz"]) >= 9.9
     rtf["load_average_at_end"] = list(os.getloadavg())
     result["rtf"] = rtf
     result["wall_time_s"] = round(time.perf_counter() - t_start, 1)

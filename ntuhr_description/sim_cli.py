@@ -10,7 +10,9 @@ its walking crouch, walks a footstep plan with the
   carries the robot (end of the double support after its landing), and its planned footstep;
 * ``final_error_m``: the simulated feet's mid-point at the end versus the plan's;
 * ``rtf``: simulated time over wall-clock time of the walk, with the head stereo pair
-  rendered at ``--cameras`` Hz (in a second process, as the simulation node does).
+  rendered at ``--cameras`` Hz (in a second process, as the simulation node does);
+  ``rtf_cpu``: simulated time over the CPU time of the busier process (physics or renderer),
+  the factor with a free core per process, whatever else loads the machine.
 
 This module also holds the two pieces the simulation node shares with the CLI (they need
 pybullet but not rclpy): :func:`walk_in_sim`-style stepping via :class:`SimWalker` and the
@@ -138,6 +140,16 @@ class StereoWorker:
         self.busy = False
         return self._conn.recv()
 
+    def cpu_time_s(self) -> float:
+        """CPU time [s] the worker process has used so far."""
+        try:
+            import psutil
+
+            t = psutil.Process(self._proc.pid).cpu_times()
+            return float(t.user + t.system)
+        except Exception:  # noqa: BLE001 - psutil missing or the process gone
+            return 0.0
+
     def close(self) -> None:
         try:
             self._conn.send(None)
@@ -170,6 +182,16 @@ class WalkReport:
     camera_frames: int = 0
     camera_hz: float = 0.0
     fell_at_s: float | None = None
+    cpu_time_s: float = 0.0  # CPU time of this process during the walk (all threads)
+    render_cpu_time_s: float = 0.0  # CPU time of the stereo worker process during the walk
+
+    @property
+    def rtf_cpu(self) -> float:
+        """Real-time factor the walk would reach with a free core per process (the physics
+        and the renderer run in parallel): sim time over the larger CPU time. Independent of
+        other load on the machine, unlike :attr:`rtf`."""
+        busiest = max(self.cpu_time_s, self.render_cpu_time_s)
+        return self.sim_time_s / busiest if busiest > 0 else math.inf
 
     @property
     def rtf(self) -> float:
@@ -188,6 +210,9 @@ class WalkReport:
                                       "max": round(float(y.max()), 3) if y.size else None},
             "final_error_m": round(self.final_error_m, 5),
             "rtf": round(self.rtf, 3),
+            "rtf_cpu": round(self.rtf_cpu, 3),
+            "cpu_time_s": round(self.cpu_time_s, 3),
+            "render_cpu_time_s": round(self.render_cpu_time_s, 3),
             "sim_time_s": round(self.sim_time_s, 3),
             "wall_time_s": round(self.wall_time_s, 3),
             "plan_time_s": round(self.plan_time_s, 3),
@@ -258,6 +283,8 @@ def walk_in_sim(
     fell, fell_at = False, None
     end_tick = plan.end_tick + int(round(settle_s / CONTROL_DT_S))
     wall0 = time.perf_counter()
+    cpu0 = time.process_time()
+    render0 = stereo.cpu_time_s() if stereo is not None else 0.0
     sim0 = sim.time_s
     while ctrl.tick < end_tick:
         tick = ctrl.tick
@@ -284,6 +311,8 @@ def walk_in_sim(
     if stereo is not None and stereo.poll(timeout_s=1.0) is not None:
         frames += 1
     wall = time.perf_counter() - wall0
+    cpu = time.process_time() - cpu0
+    render_cpu = stereo.cpu_time_s() - render0 if stereo is not None else 0.0
     sim_time = sim.time_s - sim0
     final = plan.final_feet()
     want = np.array([(final["left"].x + final["right"].x) / 2, (final["left"].y + final["right"].y) / 2])
@@ -294,6 +323,7 @@ def walk_in_sim(
         final_error_m=float(np.linalg.norm(got - want)), sim_time_s=sim_time, wall_time_s=wall,
         plan_time_s=plan_time, steps=len(plan.steps), camera_frames=frames,
         camera_hz=frames / sim_time if sim_time > 0 else 0.0, fell_at_s=fell_at,
+        cpu_time_s=cpu, render_cpu_time_s=render_cpu,
     )
 
 

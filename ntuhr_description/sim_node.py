@@ -292,8 +292,12 @@ class SimNode(Node):
             return
         if not steps:
             # an empty plan (only DELETEALL): stop at the next safe point
-            with self._plan_lock:
-                self.ctrl.stop()
+            try:
+                with self._plan_lock:
+                    self.ctrl.stop()
+            except DescriptionError as exc:
+                self._reject(f"could not stop: {exc}")
+                return
             self.diag.ok("stopping at the next double support (empty /footsteps)")
             return
         if self._fell:
