@@ -137,9 +137,10 @@ def reanchor(
     (``feet``), the steps after it are moved by the rigid transform that takes the pair's
     mid-frame onto the robot's. A later pair of the plan may match instead (a plan made while
     the robot walked on): the closest pair within the tolerance wins and the plan is joined
-    there. A plan without a matching pair (its first footstep already a step, as
-    ``ntuhr_planning.footsteps`` generates them) is walked as it is, in map, if its steps can
-    be taken from where the robot stands.
+    there. A plan that starts with a stance pair matching nothing is refused (walking that
+    pair as steps would walk the robot back to where the plan was made). A plan without a
+    stance pair (its first footstep already a step, as ``ntuhr_planning.footsteps`` generates
+    them) is walked as it is, in map, if its steps can be taken from where the robot stands.
 
     Returns
     -------
@@ -188,16 +189,32 @@ def reanchor(
     else:
         pair_reason = f"it does not start with a stance pair ({plan[0].side}, " + (
             f"{plan[1].side})" if len(plan) > 1 else "nothing else)")
+    here = _midframe(feet["left"], feet["right"])
+    if first_gap is not None and _stance_like(plan[0], plan[1]):
+        # A stance pair somewhere else: a plan from another pose (or a stale one). Walking
+        # its stance as steps would walk the robot back to where the plan was made.
+        raise InfeasibleFootstep(
+            f"the plan does not start where the robot stands (({here[0]:.3f}, {here[1]:.3f}, "
+            f"{here[2]:.2f}) in map): {pair_reason}; plan again from the current pose"
+        )
     try:
         check_footsteps(feet, plan, limits or FootstepLimits())
     except InfeasibleFootstep as exc:
-        here = _midframe(feet["left"], feet["right"])
         raise InfeasibleFootstep(
             f"the plan does not start where the robot stands (({here[0]:.3f}, {here[1]:.3f}, "
             f"{here[2]:.2f}) in map): {pair_reason}, and its first steps cannot be walked from "
             f"here: {exc}; plan again from the current pose"
         ) from None
     return list(plan), None
+
+
+def _stance_like(a: Footstep, b: Footstep) -> bool:
+    """Two footsteps side by side (as a standing pair), not one step ahead of the other."""
+    if a.side == b.side:
+        return False
+    c, sn = math.cos(a.yaw), math.sin(a.yaw)
+    dx = c * (b.x - a.x) + sn * (b.y - a.y)
+    return abs(dx) <= 0.02 and abs(float(wrap_angle(b.yaw - a.yaw))) <= 0.1
 
 
 @dataclass(frozen=True)

@@ -254,3 +254,10 @@ def test_plan_made_while_walking_joins_at_the_matching_pair(ctrl):
     steps, offset = reanchor(earlier, feet, tolerance_m=0.05, tolerance_rad=0.3)
     assert offset is not None and np.allclose(offset, 0.0)
     assert steps == plan[2:]
+
+
+def test_a_stale_stance_pair_is_refused_not_walked_back_to(ctrl):
+    feet = ctrl.feet
+    stale = [Footstep(s.side, s.x - 0.5, s.y, s.yaw) for s in scripted_footsteps(feet, 3)]
+    with pytest.raises(InfeasibleFootstep, match=r"first pair lies 0.500 m .*plan again"):
+        ctrl.plan(stale)
