@@ -419,6 +419,20 @@ class IdentityBank:
         rec.svms[name] = svm
         rec._packed = None
 
+    def _fit_strangers(self, rec: _Recogniser, key: str, rng: np.random.Generator) -> None:
+        """The "someone else" competitor: strangers vs everybody enrolled in this view."""
+        people = [X for n, X in rec.gallery.items()]
+        if key not in self._strangers or not people:
+            rec.svms.pop(STRANGERS, None)
+            return
+        saved = rec.gallery
+        rec.gallery = {STRANGERS: self._strangers[key], **saved}
+        try:
+            key_free = "__none__"  # strangers must not be their own negatives
+            self._fit_person(rec, STRANGERS, key_free, rng)
+        finally:
+            rec.gallery = saved
+
     def enrol(
         self,
         name: str,
@@ -450,6 +464,7 @@ class IdentityBank:
                 pool = [*rec.gallery.values()]
                 rec.model.fit_space(np.concatenate(pool), rng)
             self._fit_person(rec, name, key, rng)
+            self._fit_strangers(rec, key, rng)
 
     def enrol_many(
         self,
@@ -485,6 +500,7 @@ class IdentityBank:
             rec.gamma, rec.svms, rec._packed = None, {}, None
             for name in rec.gallery:
                 self._fit_person(rec, name, key, rng)
+            self._fit_strangers(rec, key, rng)
 
     def forget(self, name: str) -> None:
         """Remove a person (the others' SVMs keep them as negatives until refitted)."""
@@ -493,6 +509,7 @@ class IdentityBank:
         for rec in self._rec.values():
             rec.gallery.pop(name, None)
             rec.svms.pop(name, None)
+            rec._packed = None
 
     # -- recognising ------------------------------------------------------------------
     def recognise(self, crops: Sequence[np.ndarray], views: Sequence[str]) -> list[Recognition]:
@@ -521,13 +538,21 @@ class IdentityBank:
             if rec is None or not rec.svms:
                 continue
             names, S = rec.scores(rec.model.project(X[idx]))
+            people = [j for j, n in enumerate(names) if n != STRANGERS]
+            if not people:
+                continue
+            stranger = names.index(STRANGERS) if STRANGERS in names else None
             for row, i in enumerate(idx):
-                s = S[row]
+                s = S[row, people]
                 order = np.argsort(-s)
                 best = float(s[order[0]])
-                # with one person enrolled the runner-up is the strangers' side of the margin
-                second = float(s[order[1]]) if len(order) > 1 else -1.0
-                answers[i].append((best - second, names[order[0]], best, second))
+                # the runner-up: the next person or the strangers' competitor, whichever is
+                # higher; with one person and no strangers, the SVM's negative margin
+                rivals = [float(s[order[1]])] if len(order) > 1 else []
+                if stranger is not None:
+                    rivals.append(float(S[row, stranger]))
+                second = max(rivals) if rivals else -1.0
+                answers[i].append((best - second, names[people[order[0]]], best, second))
         out: list[Recognition] = []
         for cands in answers:
             if not cands:

@@ -1,0 +1,255 @@
+"""Face node: a camera image in, ``/faces`` (and ``/faces/image``, ``/diagnostics``) out.
+
+Subscribes ``image_topic`` (default the left head camera ``/stereo/left/image_raw``; rgb8
+or bgr8) and runs :class:`ntuhr_faces.pipeline.FacePipeline` on every frame: skin
+probability (optionally gated by a background model learnt from the first frames),
+Multi-CAMSHIFT, the face-mask rule, and the model's face / pose / identity stages.
+
+Publishes
+
+* ``/faces`` ``visualization_msgs/MarkerArray`` via ``ntuhr_bringup.ros.faces_to_markers``:
+  one LINE_STRIP per face in pixel coordinates of the camera's optical frame, ns "faces",
+  id = track id, text ``identity=<name>;view=<v>;confidence=<c>``;
+* ``/faces/image`` ``sensor_msgs/Image`` bgr8, the frame with the faces drawn
+  (``publish_image``);
+* ``/diagnostics``: ok / warn (tracking-only, model loading) / error (bad input), with the
+  counters ``frames``, ``bad_frames``, ``faces`` and the mean processing time.
+
+The model: ``model_path`` empty loads the cached default model, training it from
+``$NTUHR_DATA/faces`` on first use (in a background thread: the node tracks, tracking-only,
+meanwhile); ``"none"`` runs tracking-only on the generic skin prior. Bad input (an
+unsupported encoding, an empty image) is logged and reported; the node keeps running.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from typing import Any
+
+import numpy as np
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.node import Node
+from sensor_msgs.msg import Image
+from visualization_msgs.msg import MarkerArray
+
+from ntuhr_bringup.ros import (
+    QOS_DEFAULT,
+    QOS_SENSOR,
+    Diagnostics,
+    ImageConversionError,
+    array_to_image,
+    faces_to_markers,
+    image_to_array,
+    run_node,
+)
+from ntuhr_faces.background import BackgroundConfig, BackgroundModel
+from ntuhr_faces.camshift import MultiCamShiftConfig
+from ntuhr_faces.errors import BadImage, FacesError
+from ntuhr_faces.pipeline import FacePipeline, PipelineConfig, annotate
+
+
+def _frange(lo: float, hi: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+
+
+def _irange(lo: int, hi: int) -> list[IntegerRange]:
+    return [IntegerRange(from_value=lo, to_value=hi, step=1)]
+
+
+# name -> (default, description, descriptor extras)
+PARAMETERS: dict[str, tuple[Any, str, dict]] = {
+    "image_topic": ("/stereo/left/image_raw", "camera image to track faces in (rgb8 / bgr8)", {"read_only": True}),
+    "model_path": ("", "face model file; '' = cached default (trained from $NTUHR_DATA on first use); "
+                   "'none' = tracking-only", {"read_only": True}),
+    "optical_frame": ("", "frame_id of /faces; '' = the image's frame_id (else left_camera_optical_frame)", {}),
+    "publish_image": (True, "publish the annotated frame on /faces/image", {}),
+    "max_faces": (6, "most faces tracked at once", {"integer_range": _irange(1, 32)}),
+    "pyramid_levels": (1, "coarse search level of Multi-CAMSHIFT (0 = full resolution only)",
+                       {"integer_range": _irange(0, 3)}),
+    "detect_threshold": (96, "skin probability (0..255) that seeds a new face track",
+                         {"integer_range": _irange(1, 255)}),
+    "min_blob_area_px": (60, "smallest skin region accepted as a new face [px]",
+                         {"integer_range": _irange(1, 100000)}),
+    "min_density": (0.10, "mean probability / 255 below which a track is lost",
+                    {"floating_point_range": _frange(0.0, 0.99)}),
+    "max_missed_frames": (8, "frames a lost track coasts before it is removed", {"integer_range": _irange(0, 1000)}),
+    "classify_every": (3, "run face / pose / identity on a track every N frames", {"integer_range": _irange(1, 1000)}),
+    "vote_frames": (7, "answers per track voted over for identity and view", {"integer_range": _irange(1, 1000)}),
+    "head_refine": (False, "refine tracks with the elliptical head model (turning heads; costs time)", {}),
+    "identity_margin": (0.3, "best identity must beat the runner-up by this SVM margin, else 'unknown'",
+                        {"floating_point_range": _frange(0.0, 10.0)}),
+    "background_frames": (0, "learn a background model from the first N frames (0 = off)",
+                          {"integer_range": _irange(0, 1000), "read_only": True}),
+    "background_alpha": (0.02, "background update rate per frame", {"floating_point_range": _frange(0.0, 1.0)}),
+}
+
+
+def pipeline_config_from(v: dict[str, Any]) -> PipelineConfig:
+    """The pipeline config of a parameter dict (raises ValueError with the reason)."""
+    tracker = MultiCamShiftConfig(
+        max_members=int(v["max_faces"]),
+        pyramid_levels=int(v["pyramid_levels"]),
+        detect_threshold=int(v["detect_threshold"]),
+        min_blob_area_px=int(v["min_blob_area_px"]),
+        min_density=float(v["min_density"]),
+        max_missed_frames=int(v["max_missed_frames"]),
+    )
+    return PipelineConfig(
+        tracker=tracker,
+        classify_every=int(v["classify_every"]),
+        vote_frames=int(v["vote_frames"]),
+        head_refine=bool(v["head_refine"]),
+    )
+
+
+class FacesNode(Node):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("faces", **kwargs)
+        for name, (default, text, extra) in PARAMETERS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(description=text, **extra))
+        self._values = {n: self.get_parameter(n).value for n in PARAMETERS}
+        config = pipeline_config_from(self._values)  # bad parameters: the node refuses to start
+        self.diag = Diagnostics(self, "faces")
+        self._lock = threading.Lock()
+        self._pipeline = FacePipeline(None, config)
+        self._bg_frames: list[np.ndarray] = []
+        self._times: list[float] = []
+        self._mode = "tracking-only"
+        self._status_t = -1e9
+        self.pub_faces = self.create_publisher(MarkerArray, "/faces", QOS_DEFAULT)
+        self.pub_image = self.create_publisher(Image, "/faces/image", QOS_SENSOR)
+        self.sub = self.create_subscription(
+            Image, str(self._values["image_topic"]), self._on_image, QOS_SENSOR,
+            callback_group=MutuallyExclusiveCallbackGroup(),
+        )
+        self.add_on_set_parameters_callback(self._on_parameters)
+        self._loader: threading.Thread | None = None
+        path = str(self._values["model_path"])
+        if path.lower() == "none":
+            self.diag.warn("tracking-only (model_path is 'none'): identities and views are 'unknown'")
+        else:
+            self.diag.warn("loading the face model; tracking-only until it is ready")
+            self._loader = threading.Thread(target=self._load_model, args=(path,), daemon=True)
+            self._loader.start()
+
+    # -- model --------------------------------------------------------------------------
+    def _load_model(self, path: str) -> None:
+        from ntuhr_faces.model import FaceModel, default_model, default_model_path
+
+        try:
+            if path:
+                model = FaceModel.load(path)
+            else:
+                if not default_model_path().is_file():
+                    self.get_logger().info(
+                        f"no face model at {default_model_path()}: training it from the shared data"
+                    )
+                model = default_model(np.random.default_rng(0), log=self.get_logger().info)
+        except (FacesError, OSError) as exc:
+            self.get_logger().warn(f"face model unavailable: {exc}")
+            self.diag.warn(f"tracking-only: {exc}")
+            return
+        if model.identities is not None:
+            model.identities.margin = float(self._values["identity_margin"])
+        with self._lock:
+            self._pipeline.model = model
+            self._pipeline.skin = model.skin
+            self._mode = "recognising"
+        who = ", ".join(model.identities.names) if model.identities is not None else ""
+        self.get_logger().info(f"face model ready (views {list(model.views)}; enrolled: {who or 'nobody'})")
+        self.diag.ok("face model ready", enrolled=len(model.identities.names) if model.identities else 0)
+
+    def wait_for_model(self, timeout_s: float) -> bool:
+        """For tests: wait until the loader thread has finished (True if a model is in use)."""
+        if self._loader is not None:
+            self._loader.join(timeout_s)
+        return self._pipeline.model is not None
+
+    # -- parameters -----------------------------------------------------------------------
+    def _on_parameters(self, params) -> SetParametersResult:
+        values = dict(self._values)
+        for p in params:
+            if p.name in values:
+                values[p.name] = p.value
+        try:
+            config = pipeline_config_from(values)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        with self._lock:
+            self._values = values
+            model = self._pipeline.model
+            if model is not None and model.identities is not None:
+                model.identities.margin = float(values["identity_margin"])
+            if config != self._pipeline.config:
+                bg = self._pipeline.background
+                self._pipeline = FacePipeline(model, config, skin=self._pipeline.skin, background=bg)
+                if bg is not None:
+                    bg.config = BackgroundConfig(alpha=float(values["background_alpha"]))
+        return SetParametersResult(successful=True)
+
+    # -- frames ---------------------------------------------------------------------------
+    def _to_bgr(self, msg: Image) -> np.ndarray:
+        if msg.encoding not in ("rgb8", "bgr8"):
+            raise BadImage(
+                f"image encoding {msg.encoding!r} is not supported: the skin model needs colour "
+                "(rgb8 or bgr8)"
+            )
+        arr = image_to_array(msg)
+        return np.ascontiguousarray(arr[:, :, ::-1]) if msg.encoding == "rgb8" else arr
+
+    def _on_image(self, msg: Image) -> None:
+        self.diag.count("frames")
+        try:
+            frame = self._to_bgr(msg)
+        except (ImageConversionError, BadImage) as exc:
+            self.diag.count("bad_frames")
+            self.get_logger().warn(str(exc), throttle_duration_sec=5.0)
+            self.diag.error(str(exc))
+            return
+        n_bg = int(self._values["background_frames"])
+        with self._lock:
+            pipeline = self._pipeline
+            if n_bg > 0 and pipeline.background is None and len(self._bg_frames) < n_bg:
+                self._bg_frames.append(frame)
+                if len(self._bg_frames) == n_bg:
+                    pipeline.background = BackgroundModel.from_frames(
+                        self._bg_frames, BackgroundConfig(alpha=float(self._values["background_alpha"]))
+                    )
+                    self._bg_frames = []
+            t0 = time.perf_counter()
+            try:
+                faces = pipeline.process(frame)
+            except FacesError as exc:
+                self.diag.count("bad_frames")
+                self.get_logger().warn(str(exc), throttle_duration_sec=5.0)
+                self.diag.error(str(exc))
+                return
+            dt = time.perf_counter() - t0
+        self._times = (self._times + [dt])[-50:]
+        frame_id = str(self._values["optical_frame"]) or msg.header.frame_id or "left_camera_optical_frame"
+        self.pub_faces.publish(faces_to_markers(faces, frame_id=frame_id, stamp=msg.header.stamp))
+        if self._values["publish_image"]:
+            out = array_to_image(annotate(frame, faces), "bgr8", stamp=msg.header.stamp, frame_id=frame_id)
+            self.pub_image.publish(out)
+        self.diag.count("faces", len(faces))
+        now = time.monotonic()
+        # the status is refreshed once a second (and at once after an error), not per frame
+        if now - self._status_t >= 1.0 or self.diag.level >= 2:
+            self._status_t = now
+            status = self.diag.ok if pipeline.model is not None else self.diag.warn
+            status(
+                f"{self._mode}: {len(faces)} faces, {len(pipeline.last_tracks)} tracks",
+                mean_ms=f"{1000 * float(np.mean(self._times)):.1f}",
+                mode=self._mode,
+            )
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(FacesNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

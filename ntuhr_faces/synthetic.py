@@ -1,0 +1,126 @@
+"""Generated test data: skin-coloured moving blobs and synthetic "faces" with identities.
+
+Used by the unit and node tests and by the fps benchmark; nothing here comes from a real
+data set.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+
+
+def skin_bgr(y: int = 150) -> tuple[int, int, int]:
+    """A BGR colour whose chrominance sits on the default skin prior's mean."""
+    from ntuhr_faces.skin import DEFAULT_MEAN_CBCR
+
+    cb, cr = DEFAULT_MEAN_CBCR
+    ycrcb = np.uint8([[[y, int(round(cr)), int(round(cb))]]])
+    b, g, r = cv2.cvtColor(ycrcb, cv2.COLOR_YCrCb2BGR)[0, 0]
+    return int(b), int(g), int(r)
+
+
+def render_blobs(
+    shape: tuple[int, int],
+    centres: Sequence[tuple[float, float]],
+    rng: np.random.Generator,
+    axes: tuple[int, int] = (14, 18),
+    noise: float = 4.0,
+    background: tuple[int, int, int] = (120, 110, 100),
+) -> np.ndarray:
+    """(H, W, 3) uint8 BGR frame: skin ellipses at ``centres`` on a low-saturation background."""
+    H, W = shape
+    img = np.empty((H, W, 3), np.uint8)
+    img[:] = background
+    colour = skin_bgr()
+    for cx, cy in centres:
+        cv2.ellipse(img, (int(round(cx)), int(round(cy))), axes, 0, 0, 360, colour, -1)
+    if noise > 0:
+        n = rng.normal(0.0, noise, img.shape)
+        img = np.clip(img.astype(np.float32) + n, 0, 255).astype(np.uint8)
+    return img
+
+
+def synthetic_face(identity: int, rng: np.random.Generator, size: tuple[int, int] = (46, 56), view: str = "straight") -> np.ndarray:
+    """(h, w) uint8 grey "face" of a given identity: a head with eyes, brows, nose, mouth.
+
+    Each identity has its own feature geometry and contrast (drawn from a generator seeded
+    by the identity); each sample adds pose jitter, lighting and noise. ``view`` "left" or
+    "right" shifts the features sideways (a turned head), "up" upwards.
+    """
+    w, h = size
+    p = np.random.default_rng(1000 + identity)
+    eye_y = p.uniform(0.36, 0.46)
+    eye_dx = p.uniform(0.14, 0.24)
+    eye_r = p.uniform(0.04, 0.08)
+    brow = p.uniform(0.05, 0.11)
+    nose_len = p.uniform(0.1, 0.2)
+    mouth_y = p.uniform(0.68, 0.8)
+    mouth_w = p.uniform(0.12, 0.26)
+    skin = p.uniform(140, 200)
+    hair = p.uniform(20, 90)
+    hair_h = p.uniform(0.08, 0.25)
+    shift = {"left": -0.12, "right": 0.12}.get(view, 0.0)
+    lift = -0.08 if view == "up" else 0.0
+    img = np.full((h, w), 40, np.float32)
+    jx = rng.normal(0, 0.015) + shift
+    jy = rng.normal(0, 0.015) + lift
+    cx, cy = w * (0.5 + jx / 3), h * (0.52 + jy / 3)
+    cv2.ellipse(img, (int(cx), int(cy)), (int(w * 0.4), int(h * 0.45)), 0, 0, 360, skin, -1)
+    cv2.ellipse(img, (int(cx), int(cy - h * 0.3)), (int(w * 0.42), int(h * hair_h)), 0, 180, 360, hair, -1)
+    fx = w * (0.5 + jx)
+    for sgn in (-1, 1):
+        ex, ey = fx + sgn * eye_dx * w, h * (eye_y + jy)
+        cv2.circle(img, (int(ex), int(ey)), max(1, int(eye_r * w)), 30, -1)
+        cv2.line(img, (int(ex - 0.08 * w), int(ey - brow * h)), (int(ex + 0.08 * w), int(ey - brow * h)), 50, 2)
+    ny = h * (eye_y + jy + 0.05)
+    cv2.line(img, (int(fx), int(ny)), (int(fx), int(ny + nose_len * h)), skin - 50, 2)
+    my = h * (mouth_y + jy)
+    cv2.line(img, (int(fx - mouth_w * w), int(my)), (int(fx + mouth_w * w), int(my)), 60, 2)
+    img *= rng.uniform(0.85, 1.15)  # lighting
+    img += rng.normal(0, 6, img.shape)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def nonface_crop(rng: np.random.Generator, size: tuple[int, int] = (46, 56)) -> np.ndarray:
+    """A grey non-face: smooth random texture with bars and blobs."""
+    w, h = size
+    img = cv2.resize(rng.uniform(0, 255, (6, 5)).astype(np.float32), (w, h), interpolation=cv2.INTER_CUBIC)
+    for _ in range(int(rng.integers(1, 4))):
+        x0, y0 = int(rng.integers(0, w)), int(rng.integers(0, h))
+        x1, y1 = int(rng.integers(0, w)), int(rng.integers(0, h))
+        cv2.line(img, (x0, y0), (x1, y1), float(rng.uniform(0, 255)), int(rng.integers(1, 5)))
+    img += rng.normal(0, 6, img.shape)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+VIEWS = ("straight", "left", "right", "up")
+
+
+def synthetic_model(rng: np.random.Generator, n_train: int = 60):
+    """A small :class:`~ntuhr_faces.model.FaceModel` trained on generated data only.
+
+    Face / non-face on synthetic faces vs textures, pose on the four synthetic views, a
+    skin model fitted to the synthetic skin colour, strangers = identities 100..109; nobody
+    enrolled.
+    """
+    from ntuhr_faces.classifiers import FaceDetector, IdentityBank, PoseClassifier
+    from ntuhr_faces.model import CMU_MIRROR, FaceModel
+    from ntuhr_faces.skin import SkinModel
+
+    faces = [synthetic_face(int(rng.integers(100, 110)), rng, view=VIEWS[k % 4]) for k in range(n_train)]
+    nonfaces = [nonface_crop(rng) for _ in range(n_train)]
+    face = FaceDetector().fit(faces, nonfaces, rng)
+    views = [VIEWS[k % 4] for k in range(n_train)]
+    pose = PoseClassifier(VIEWS, mirror=CMU_MIRROR).fit(faces, views, rng)
+    bank = IdentityBank(VIEWS)
+    strangers: dict[str, list[np.ndarray]] = {}
+    for f, v in zip(faces, views, strict=True):
+        strangers.setdefault(v, []).append(f)
+    bank.set_strangers(strangers, rng)
+    px = np.array([skin_bgr(y) for y in range(110, 200, 5)], np.uint8)
+    px = np.clip(px[rng.integers(0, len(px), 400)].astype(int) + rng.integers(-3, 4, (400, 3)), 0, 255)
+    skin = SkinModel.fit(px.astype(np.uint8))
+    return FaceModel(skin, face, pose, bank, {"trained_on": {"synthetic": n_train}})
