@@ -140,7 +140,9 @@ def test_play_reproduces_content_and_timing(ros_context, processes, process_env,
     assert [m for _, m in got] == [m for _, m in sent]  # compare messages, not bytes
     t_bag = np.array([t for t, _ in sent], dtype=np.float64) / 1e9
     t_got = np.array([t for t, _ in got])
-    errors = np.abs((t_got - t_got[0]) - (t_bag - t_bag[0]))
+    # the pace, not the transport's constant latency: offsets relative to their median
+    offsets = t_got - t_bag
+    errors = np.abs(offsets - np.median(offsets))
     assert np.median(errors) < 0.005, f"median timing error {np.median(errors) * 1e3:.2f} ms"
     node.destroy_node()
 
