@@ -104,16 +104,20 @@ def score(disp: np.ndarray, s: StereoSet) -> dict[str, float]:
 
 
 def time_ms(fn: Callable[[], object], runs: int = 5, warmup: int = 1) -> dict[str, float]:
-    """Median, min and max wall time [ms] of ``fn()`` over ``runs`` runs after ``warmup`` runs."""
+    """Wall time [ms] of ``fn()`` over ``runs`` runs after ``warmup`` runs: median, min, max,
+    and the median process CPU time (``cpu_median``; on a shared machine the wall time
+    includes waiting for a core, the CPU time does not)."""
     for _ in range(warmup):
         fn()
-    samples = []
+    samples, cpu = [], []
     for _ in range(max(1, runs)):
+        c = time.process_time()
         t = time.perf_counter()
         fn()
         samples.append((time.perf_counter() - t) * 1e3)
+        cpu.append((time.process_time() - c) * 1e3)
     return {"median": statistics.median(samples), "min": min(samples), "max": max(samples),
-            "runs": len(samples)}
+            "cpu_median": statistics.median(cpu), "runs": len(samples)}
 
 
 def resized_pair(s: StereoSet, size: tuple[int, int] = (320, 240)) -> tuple[np.ndarray, np.ndarray]:

@@ -29,8 +29,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -49,8 +53,12 @@ from ntuhr_vision.calibration import CameraInfoData, ideal_camera_infos, stereo_
 from ntuhr_vision.depth import StereoCamera, depth_to_points, disparity_to_depth
 from ntuhr_vision.errors import CameraInfoError, InvalidImageError, VisionError
 from ntuhr_vision.matching import MatcherConfig, StereoResult, compute_disparity
-from ntuhr_vision.rectify import OffsetConfig, RectificationMaps, estimate_vertical_offset, shift_vertical
-
+from ntuhr_vision.rectify import (
+    OffsetConfig,
+    RectificationMaps,
+    estimate_vertical_offset,
+    shift_vertical,
+)
 
 
 def _float_range(lo: float, hi: float) -> list[FloatingPointRange]:

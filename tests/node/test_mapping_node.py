@@ -61,9 +61,9 @@ def test_depth_and_odom_make_a_latched_map(ros_context) -> None:
         for i in range(3):
             ns = (i + 1) * 1_000_000_000
             pub_odom.publish(odom(base, ns - 20_000_000))
-            spin_until(ex, lambda: len(node._odom_stamps) > i, 5.0, "odometry")
+            spin_until(ex, lambda i=i: len(node._odom_stamps) > i, 5.0, "odometry")
             pub_depth.publish(array_to_image(depth, "32FC1", stamp=ns_to_stamp(ns)))
-            spin_until(ex, lambda: node.integrated > i, 10.0, "integration")
+            spin_until(ex, lambda i=i: node.integrated > i, 10.0, "integration")
 
         # a late subscriber still gets the map (transient local)
         maps: list[OccupancyGrid] = []

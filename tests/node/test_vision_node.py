@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from stereo_msgs.msg import DisparityImage
@@ -38,7 +39,7 @@ class Harness:
     def __init__(self, ctx, **params) -> None:
         overrides = [Parameter(k, value=v) for k, v in params.items()]
         self.node = StereoNode(context=ctx, parameter_overrides=overrides)
-        self.io = self.node.__class__.__mro__[1]("vision_test_io", context=ctx)  # a plain rclpy Node
+        self.io = Node("vision_test_io", context=ctx)
         self.ex = MultiThreadedExecutor(num_threads=2, context=ctx)
         self.ex.add_node(self.node)
         self.ex.add_node(self.io)
@@ -163,3 +164,17 @@ def test_parameters_are_validated_by_the_core_config(harness) -> None:
     assert not res[0].successful and "rectify" in res[0].reason
     res = h.node.set_parameters([Parameter("num_disparities", value=32)])
     assert res[0].successful and h.node._config.num_disparities == 32
+
+
+def test_vertical_offset_rectification_restores_the_rows(harness) -> None:
+    from ntuhr_vision.rectify import shift_vertical
+
+    h = harness(use_default_camera_info=True, rectify="vertical_offset")
+    pair = step_pair(CAM.disparity_of(1.0), CAM.disparity_of(0.5), rng=np.random.default_rng(5))
+    right = shift_vertical(pair.right, -3.0)  # the right camera sits 3 rows low
+    h.send_pair(pair.left, right, ns_to_stamp(1_000_000_000))
+    spin_until(h.ex, lambda: bool(h.got["depth"]), 20.0, "/depth")
+    assert float(np.median(h.node._offsets)) == pytest.approx(3.0, abs=0.25)
+    disp = image_to_array(h.got["disparity"][0].image)
+    vis = ~pair.occluded
+    assert np.mean(np.abs(disp[vis] - pair.disparity[vis]) <= 1) > 0.95
