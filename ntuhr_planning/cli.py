@@ -15,6 +15,7 @@ import argparse
 import json
 import math
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -88,9 +89,14 @@ def _build(args: argparse.Namespace):
         config = PlannerConfig(
             footprint_radius_m=args.footprint_radius, unknown_is_free=args.unknown_free, rrt=RRTConfig(**rrt_kw)
         )
-        return FootstepPlanner(omap, config)
+        planner = FootstepPlanner(omap, config)
     except ValueError as exc:
         raise CliError(str(exc)) from None
+    t0 = time.perf_counter()
+    if args.metric == "nf":
+        planner.rrt.graph  # noqa: B018 - the map's NF1 graph: preprocessing, like the C-space
+    args.preprocessing_s = time.perf_counter() - t0
+    return planner
 
 
 def run(args: argparse.Namespace) -> int:
@@ -111,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
         "path": [],
         "footsteps": [],
         "error": None,
+        "map_preprocessing_s": round(args.preprocessing_s, 6),
     }
     tree = path = steps = None
     code = 0

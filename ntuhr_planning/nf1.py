@@ -77,8 +77,12 @@ class GridGraph:
         n = self.cell_ids.size
         self.matrix = sparse.csr_matrix((data, nbr[valid], indptr), shape=(n, n))
 
-    def navigation_function(self, goal_cell: tuple[int, int]) -> np.ndarray:
-        """NF1 from ``goal_cell`` (row, col): (H, W) float64 [cells], inf where unreachable or blocked."""
+    def navigation_function(self, goal_cell: tuple[int, int], *, limit: float = np.inf) -> np.ndarray:
+        """NF1 from ``goal_cell`` (row, col): (H, W) float64 [cells], inf where unreachable or blocked.
+
+        With a finite ``limit`` [cells] the wave stops there (cells farther are inf), as
+        navfn stops its wavefront once the start is reached: the values below it are exact.
+        """
         h, w = self.shape
         r, c = int(goal_cell[0]), int(goal_cell[1])
         if not (0 <= r < h and 0 <= c < w):
@@ -86,9 +90,9 @@ class GridGraph:
         node = self.node_of[r * w + c]
         if node < 0:
             raise ValueError(f"goal cell {goal_cell} is not free")
-        return self._field([int(node)])
+        return self._field([int(node)], limit)
 
-    def navigation_function_from(self, cells: list[tuple[int, int]]) -> np.ndarray:
+    def navigation_function_from(self, cells: list[tuple[int, int]], *, limit: float = np.inf) -> np.ndarray:
         """NF1 with several goal cells (the distance to the nearest); blocked or outside cells are ignored.
         Raises ValueError when none is free."""
         h, w = self.shape
@@ -97,11 +101,13 @@ class GridGraph:
         )
         if not nodes:
             raise ValueError(f"none of the goal cells {cells} is free")
-        return self._field(nodes)
+        return self._field(nodes, limit)
 
-    def _field(self, nodes: list[int]) -> np.ndarray:
+    def _field(self, nodes: list[int], limit: float = np.inf) -> np.ndarray:
         h, w = self.shape
-        dist = csgraph.dijkstra(self.matrix, directed=True, indices=nodes, min_only=True)
+        if not limit >= 0:
+            raise ValueError(f"limit {limit} must be >= 0 [cells]")
+        dist = csgraph.dijkstra(self.matrix, directed=True, indices=nodes, min_only=True, limit=limit)
         out = np.full(h * w, np.inf)
         out[self.cell_ids] = dist
         return out.reshape(h, w)

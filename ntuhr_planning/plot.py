@@ -24,9 +24,12 @@ def plot_plan(
     footsteps: list[Footstep] | None = None,
     limits: FootstepLimits | None = None,
     title: str = "",
+    crop_margin_m: float | None = 1.0,
 ) -> Path:
     """Write a PNG; obstacles black, footprint inflation grey, tree thin, path thick,
-    left soles blue, right soles red."""
+    left soles blue, right soles red. With ``crop_margin_m``, the view is cropped to the
+    tree, path and end points plus that margin when they cover less than half the map
+    (so that the soles stay visible on large maps)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -54,8 +57,21 @@ def plot_plan(
         ax.plot(start.x, start.y, "o", color="tab:green", markersize=7, label="start")
     if goal is not None:
         ax.plot(goal.x, goal.y, "*", color="tab:purple", markersize=11, label="goal")
-    ax.set_xlim(extent[0], extent[1])
-    ax.set_ylim(extent[2], extent[3])
+    xlo, xhi, ylo, yhi = extent
+    if crop_margin_m is not None:
+        pts = [np.array([[p.x, p.y]]) for p in (start, goal) if p is not None]
+        if path is not None and len(path):
+            pts.append(path[:, :2])
+        if tree is not None:
+            pts.append(np.stack([tree.x, tree.y], axis=1))
+        if pts:
+            allp = np.concatenate(pts)
+            lo, hi = allp.min(axis=0) - crop_margin_m, allp.max(axis=0) + crop_margin_m
+            if (hi - lo).prod() < 0.5 * (xhi - xlo) * (yhi - ylo):
+                xlo, ylo = max(xlo, lo[0]), max(ylo, lo[1])
+                xhi, yhi = min(xhi, hi[0]), min(yhi, hi[1])
+    ax.set_xlim(xlo, xhi)
+    ax.set_ylim(ylo, yhi)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_aspect("equal")

@@ -98,6 +98,7 @@ class RRTConfig:
     sweep_step_m: float | None = None  # collision-check spacing along a control [m]; None: r / 4 (1/3 cell if r = 0)
     max_nodes: int = 500_000
     connectivity: int = 8  # NF1 graph
+    nf_band: float = 3.0  # the NF1 wave first runs to this many times the octile distance; <= 0: whole grid
     check_every: int = 32  # iterations between clock checks
 
     def __post_init__(self) -> None:
@@ -130,6 +131,8 @@ class RRTConfig:
             raise ValueError(f"heading_bins {self.heading_bins} must be >= 1")
         if self.max_nodes < 2:
             raise ValueError(f"max_nodes {self.max_nodes} must be >= 2")
+        if not math.isfinite(self.nf_band):
+            raise ValueError(f"nf_band {self.nf_band} must be finite")
         if self.connectivity not in (4, 8):
             raise ValueError(f"connectivity {self.connectivity} must be 4 or 8")
         if self.check_every < 1:
@@ -231,27 +234,46 @@ class RRTPlanner:
             self._graph = GridGraph(self.cspace.free, connectivity=self.config.connectivity)
         return self._graph
 
-    def _navigation_function(self, goal: Pose2D) -> np.ndarray:
-        """NF1 [cells] toward the goal, extended by one cell around the free-centre cells: a
-        collision-free point may lie in a cell whose centre is blocked (near an obstacle edge),
-        and it gets its best neighbour's value plus one diagonal step."""
+    def _navigation_function(self, start: Pose2D, goal: Pose2D) -> np.ndarray:
+        """NF1 [cells] toward the goal, for this query.
+
+        * The wave stops once it has covered the start with a margin (navfn does the same):
+          it first runs to ``nf_band`` times the octile distance, and grows by 4x until the
+          start's value is finite (the whole grid at worst, which proves unreachability).
+          Cells beyond hold inf; the search treats them as far (see ``nf_at``).
+        * It is extended by one cell around the free-centre cells: a collision-free point may
+          lie in a cell whose centre is blocked (near an obstacle edge), and it gets its best
+          neighbour's value plus one diagonal step.
+        """
         from scipy import ndimage
 
         cs = self.cspace
         row, col = cs.omap.world_to_cell(goal.x, goal.y)
+        srow, scol = cs.omap.world_to_cell(start.x, start.y)
+        dr, dc = abs(srow - row), abs(scol - col)
+        limit = self.config.nf_band * (max(dr, dc) + (math.sqrt(2.0) - 1) * min(dr, dc)) + 8.0
+        if self.config.nf_band <= 0:
+            limit = np.inf
+        full = math.sqrt(2.0) * self.graph.cell_ids.size + 1.0  # no shortest path is longer
         if cs.free[row, col]:
-            nf = self.graph.navigation_function((row, col))
+            seeds = [(row, col)]
         else:  # the goal point is free but its cell centre is not: seed from the free neighbours
-            cells = [(row + dr, col + dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1)]
+            seeds = [(row + a, col + b) for a in (-1, 0, 1) for b in (-1, 0, 1)]
+        while True:
+            if limit >= full:
+                limit = np.inf
             try:
-                nf = self.graph.navigation_function_from(cells)
+                nf = self.graph.navigation_function_from(seeds, limit=limit)
             except ValueError:
                 raise NoPathFound(
                     f"goal ({goal.x:.3f}, {goal.y:.3f}) lies in a gap narrower than the planning grid "
                     f"({cs.resolution} m): no free cell centre next to it"
                 ) from None
-        near = ndimage.minimum_filter(nf, size=3, mode="constant", cval=np.inf) + math.sqrt(2.0)
-        return np.where(np.isfinite(nf), nf, near)
+            near = ndimage.minimum_filter(nf, size=3, mode="constant", cval=np.inf) + math.sqrt(2.0)
+            nf = np.where(np.isfinite(nf), nf, near)
+            if math.isfinite(nf[srow, scol]) or limit == np.inf:
+                return nf
+            limit *= 4.0
 
     # ------------------------------------------------------------------ checks
     def check_endpoints(self, start: Pose2D, goal: Pose2D) -> None:
@@ -314,7 +336,7 @@ class RRTPlanner:
         nf: np.ndarray | None = None
         nf_time = 0.0
         if cfg.metric == "nf":
-            nf = self._navigation_function(goal) * res  # [m]
+            nf = self._navigation_function(start, goal) * res  # [m]
             nf_time = clock() - t0
             srow, scol = cs.omap.world_to_cell(start.x, start.y)
             if not math.isfinite(nf[srow, scol]):
@@ -373,9 +395,14 @@ class RRTPlanner:
                 if a < inf and b < inf and c_ < inf and d < inf:
                     fx, fy = u - c0, v - r0
                     return float((a * (1 - fx) + b * fx) * (1 - fy) + (c_ * (1 - fx) + d * fx) * fy)
-            return float(nf_flat[cell])
+            val = float(nf_flat[cell])
+            if val < inf:
+                return val
+            # beyond the wave's band: far, ordered by the straight-line distance to the goal
+            return far + math.sqrt((x - gx) ** 2 + (y - gy) ** 2)
 
         inf = math.inf
+        far = 1e9  # [m] above every NF1 value
         if nf is not None:
             heapq.heappush(heap, (nf_at(X[0], Y[0], _flat_cell(X[0], Y[0], ox, oy, res, w)), 0))
 

@@ -34,7 +34,8 @@ def test_json_plan(capsys, map_file: Path, tmp_path: Path) -> None:
                        "--goal", "2.5,1.5,1.57", "--json", "--seed", "3", "--plot", str(png))
     assert code == 0
     d = json.loads(out)
-    assert set(d) == {"success", "planning_time_s", "metric", "tree_size", "path_length_m", "path", "footsteps", "error"}
+    assert set(d) == {"success", "planning_time_s", "metric", "tree_size", "path_length_m", "path", "footsteps", "error",
+                      "map_preprocessing_s"}
     assert d["success"] is True and d["error"] is None and d["metric"] == "nf" and d["tree_size"] >= 2
     assert d["path"][0][:2] == pytest.approx([0.5, 0.5]) and d["path"][-1] == pytest.approx([2.5, 1.5, 1.57])
     a, b = d["footsteps"][-2:]

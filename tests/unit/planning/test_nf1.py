@@ -142,3 +142,17 @@ def test_descend_from_unreachable_start() -> None:
     nf = np.array([[0.0, np.inf]])
     with pytest.raises(ValueError, match="unreachable"):
         descend(nf, (0, 1))
+
+
+def test_limited_wave_is_exact_below_its_limit() -> None:
+    rng = np.random.default_rng(5)
+    free = rng.random((30, 30)) >= 0.2
+    goal = tuple(int(v) for v in np.argwhere(free)[0])
+    g = GridGraph(free)
+    full = g.navigation_function(goal)
+    part = g.navigation_function(goal, limit=10.0)
+    inside = full <= 10.0
+    np.testing.assert_allclose(part[inside], full[inside])
+    assert np.isinf(part[~inside]).all()
+    with pytest.raises(ValueError, match="limit -1.0 must be >= 0"):
+        g.navigation_function(goal, limit=-1.0)

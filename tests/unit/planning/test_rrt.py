@@ -246,3 +246,11 @@ def test_turn_in_place_frees_a_robot_facing_a_wall() -> None:
     r = RRTPlanner(cs, cfg).plan(start, goal, rng=np.random.default_rng(0), time_limit_s=30)
     check_plan(r, cs, start, goal, cfg)
     assert any(cfg.controls[k][0] == 0 for k in r.stats["controls"])
+
+
+def test_nf_band_gives_the_same_plan_as_the_full_wave(trap) -> None:
+    cs, start, goal = trap
+    a = RRTPlanner(cs, RRTConfig(nf_band=0.0)).plan(start, goal, rng=np.random.default_rng(4), time_limit_s=30)
+    b = RRTPlanner(cs, RRTConfig(nf_band=1.0)).plan(start, goal, rng=np.random.default_rng(4), time_limit_s=30)
+    check_plan(b, cs, start, goal, RRTConfig())
+    np.testing.assert_array_equal(a.path, b.path)  # the search only ever needed values inside the band
