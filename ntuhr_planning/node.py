@@ -27,9 +27,17 @@ import time
 from typing import Any
 
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import OccupancyGrid, Odometry, Path
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from visualization_msgs.msg import MarkerArray
 
 from ntuhr_bringup.datatypes import OccupancyMap, Pose2D
 from ntuhr_bringup.ros import (
@@ -47,11 +55,7 @@ from ntuhr_bringup.ros import (
 from .errors import PlanningError
 from .footsteps import FootstepLimits
 from .planner import FootstepPlanner, PlannerConfig
-from .rrt import TURN_IN_PLACE, DEFAULT_CONTROLS, RRTConfig
-
-from geometry_msgs.msg import PoseStamped  # noqa: E402  (after ros: loopback environment first)
-from nav_msgs.msg import Odometry, OccupancyGrid, Path  # noqa: E402
-from visualization_msgs.msg import MarkerArray  # noqa: E402
+from .rrt import DEFAULT_CONTROLS, TURN_IN_PLACE, RRTConfig
 
 
 def _float(desc: str, lo: float, hi: float, *, read_only: bool = False) -> ParameterDescriptor:

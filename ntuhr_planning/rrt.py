@@ -54,7 +54,14 @@ import numpy as np
 
 from ntuhr_bringup.datatypes import Pose2D
 
-from .errors import GoalOccupied, GoalOutsideMap, NoPathFound, PlanningTimeout, StartOccupied, StartOutsideMap
+from .errors import (
+    GoalOccupied,
+    GoalOutsideMap,
+    NoPathFound,
+    PlanningTimeout,
+    StartOccupied,
+    StartOutsideMap,
+)
 from .grid import ConfigurationSpace
 from .nf1 import GridGraph
 

@@ -11,7 +11,13 @@ from hypothesis import strategies as st
 
 from ntuhr_bringup.datatypes import OccupancyMap
 from ntuhr_planning.errors import FootstepError
-from ntuhr_planning.footsteps import FootstepLimits, generate_footsteps, sole_corners, step_centres, step_metrics
+from ntuhr_planning.footsteps import (
+    FootstepLimits,
+    generate_footsteps,
+    sole_corners,
+    step_centres,
+    step_metrics,
+)
 from ntuhr_planning.grid import ConfigurationSpace
 from ntuhr_planning.rrt import RRTPlanner
 from ntuhr_planning.synthetic import bug_trap
