@@ -34,7 +34,8 @@ The pipeline, for a rectified pair (left is the reference view):
    the mirrored pair; pixels whose two estimates disagree by more than ``lr_tolerance``
    are labelled occluded (:data:`OCCLUDED`).
 6. **Occlusion filling** with the background (smaller) of the nearest valid disparities
-   on the scanline, then a 5x5 median over the filled pixels only.
+   on the scanline, then a 5x5 median over the map (``median_scope="all"``) or over the
+   filled pixels only. ``StereoResult.raw`` keeps the checked matches unfiltered.
 7. **Sub-pixel refinement**: a parabola through the aggregated costs at ``d - 1, d, d + 1``.
 
 ``method="sgbm"`` runs OpenCV's semi-global matcher (Hirschmueller 2008) instead, with the
@@ -108,7 +109,10 @@ class MatcherConfig:
     #: weights), "shift" reads it off the left volume (cheaper; full search only)
     lr_mode: Literal["mirror", "shift"] = "shift"
     fill_occlusions: bool = True
-    median_size: int = 5  #: median window (3 or 5) applied to the filled pixels; 0 = off
+    median_size: int = 5  #: median window (3 or 5) of the post-processing; 0 = off
+    #: "all": median over the whole filled map (removes isolated mismatches too; structures
+    #: thinner than about half the window go with them); "filled": over the filled pixels only
+    median_scope: Literal["all", "filled"] = "all"
     subpixel: bool = True
     subpixel_fit: Literal["parabola", "equiangular"] = "equiangular"
     # SGBM backend (OpenCV's stereo_match sample parameters)
@@ -149,6 +153,7 @@ class MatcherConfig:
         need(self.subpixel_fit in ("parabola", "equiangular"),
              f"subpixel_fit {self.subpixel_fit!r} is not 'parabola' or 'equiangular'")
         need(self.median_size in (0, 3, 5), f"median_size {self.median_size} must be 0, 3 or 5")
+        need(self.median_scope in ("all", "filled"), f"median_scope {self.median_scope!r} is not 'all' or 'filled'")
         need(self.sgbm_block_size % 2 == 1 and 1 <= self.sgbm_block_size <= 11,
              f"sgbm_block_size {self.sgbm_block_size} must be odd, 1..11")
         need(self.sgbm_mode in ("hh", "sgbm", "3way"),
@@ -899,7 +904,8 @@ def compute_disparity(left: np.ndarray, right: np.ndarray,
             # (on Middlebury it scores as well as a colour-weighted median, at 1/50 the cost)
             finite = np.isfinite(out)
             med = cv2.medianBlur(np.where(finite, out, 0).astype(np.float32), cfg.median_size)
-            out = np.where(invalid & finite, med, out)
+            where = finite if cfg.median_scope == "all" else invalid & finite
+            out = np.where(where, med, out)
     timings["postprocess"] = (time.perf_counter() - t2) * 1e3
     timings["total"] = (time.perf_counter() - t0) * 1e3
     return StereoResult(disparity=out.astype(np.float32), raw=raw, labels=labels, timings_ms=timings)

@@ -28,8 +28,8 @@ def test_bad_pixels_counts_missing_estimates_as_bad() -> None:
 
 
 # What the default matcher reaches here (bad-1 non-occluded, %), with a little headroom;
-# measured: tsukuba 2.87, venus 1.91, motorcycle 5.42 (SGBM HH: 3.38, 2.62, 7.11).
-REACHED = {"tsukuba": 3.2, "venus": 2.2, "motorcycle": 5.8}
+# measured: tsukuba 2.76, venus 1.39, motorcycle 5.48 (SGBM HH: 3.38, 2.62, 7.11).
+REACHED = {"tsukuba": 3.1, "venus": 1.8, "motorcycle": 5.9}
 
 
 @pytest.mark.data
