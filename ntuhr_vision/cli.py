@@ -115,10 +115,14 @@ def evaluate_set(folder: str, cfg_factory, runs: int, baseline: str | None) -> d
     def block(cfg) -> dict:
         res = compute_disparity(s.left, s.right, cfg)
         out = score(res.disparity, s)
-        out["ms_per_frame"] = round(time_ms(lambda: compute_disparity(s.left, s.right, cfg), runs)["median"], 2)
+        native = time_ms(lambda: compute_disparity(s.left, s.right, cfg), runs)
         cfg64 = replace(cfg, num_disparities=64, min_disparity=0)
-        out["ms_per_frame_320x240"] = round(
-            time_ms(lambda: compute_disparity(small[0], small[1], cfg64), runs)["median"], 2)
+        fixed = time_ms(lambda: compute_disparity(small[0], small[1], cfg64), runs)
+        out["ms_per_frame"] = round(native["median"], 2)
+        out["ms_per_frame_320x240"] = round(fixed["median"], 2)
+        # CPU time too: on a shared machine the wall time includes waiting for a core
+        out["cpu_ms_per_frame"] = round(native["cpu_median"], 2)
+        out["cpu_ms_per_frame_320x240"] = round(fixed["cpu_median"], 2)
         out["valid_before_fill"] = round(100.0 * res.valid_fraction, 2)
         return out
 
