@@ -27,6 +27,7 @@ nodes:
       odom_rate_hz: 50.0
       real_time: true
       render_process: true
+      solver_iterations: 30
       start_x: 0.0
       start_y: 0.0
       start_yaw: 0.0
@@ -96,7 +97,7 @@ nodes:
     parameters:
       foot_separation_m: 0.08
       footprint_radius_m: 0.12
-      goal_bias: 0.5
+      goal_bias: -1.0
       goal_tolerance_m: 0.1
       map_frame: map
       metric: nf
@@ -115,9 +116,25 @@ nodes:
   faces:
     description: multi-view face tracking and recognition
     module: ntuhr_faces.node
-    node_name: ntuhr_faces
+    node_name: faces
     required: false
     max_restarts: 3
     restart_backoff_s: 1.0
-    parameters: {}
+    parameters:
+      background_alpha: 0.02
+      background_frames: 0
+      classify_every: 3
+      detect_threshold: 96
+      head_refine: false
+      identity_margin: 0.3
+      image_topic: /stereo/left/image_raw
+      max_faces: 6
+      max_missed_frames: 8
+      min_blob_area_px: 60
+      min_density: 0.1
+      model_path: ''
+      optical_frame: ''
+      publish_image: true
+      pyramid_levels: 1
+      vote_frames: 7
 
