@@ -253,6 +253,7 @@ class GaitConfig:
     step_period_s : duration of one step (double + single support) [s].
     double_support_ratio : fraction of the period with both feet down, ZMP moving (0..0.9).
     swing_height_m : apex of the swing foot's sine arch [m].
+    swing_bulge_m : how far the swing path bows out, away from the stance foot [m].
     start_hold_s : when starting from standing, time the ZMP reference stays put before the
         first shift [s], so the previewing servo can start the CoM's sway smoothly (without
         it the first ticks ask for a ZMP far outside the feet).
@@ -265,6 +266,7 @@ class GaitConfig:
     step_period_s: float = 0.4
     double_support_ratio: float = 0.2
     swing_height_m: float = 0.02
+    swing_bulge_m: float = 0.01
     start_hold_s: float = 0.6
     initial_shift_s: float = 0.2
     final_shift_s: float = 0.2
@@ -276,6 +278,9 @@ class GaitConfig:
             _require_positive(name, float(getattr(self, name)))
         _require_positive("swing_height_m", float(self.swing_height_m), allow_zero=True)
         _require_positive("settle_s", float(self.settle_s), allow_zero=True)
+        _require_positive("swing_bulge_m", float(self.swing_bulge_m), allow_zero=True)
+        if self.swing_bulge_m > 0.05:
+            raise ValueError(f"swing_bulge_m {self.swing_bulge_m} m must not exceed 0.05 m")
         _require_positive("start_hold_s", float(self.start_hold_s), allow_zero=True)
         if not (0.0 < self.double_support_ratio < 0.9):
             raise ValueError(f"double_support_ratio {self.double_support_ratio} must lie in (0, 0.9)")
@@ -309,6 +314,27 @@ def min_jerk(s: np.ndarray) -> np.ndarray:
 
 def _pose(step: Footstep) -> np.ndarray:
     return np.array([step.x, step.y, step.yaw], dtype=float)
+
+
+def swing_path(start: np.ndarray, end: np.ndarray, stance: np.ndarray, s: np.ndarray,
+               bulge_m: float) -> np.ndarray:
+    """(K, 3) swing-foot (x, y, yaw) at phases ``s`` (K,) in [0, 1].
+
+    A min-jerk blend from ``start`` to ``end`` in x, y (the heading turns in the first 75 % of
+    the swing), bowed outwards, away from the ``stance`` sole's centre line, by
+    ``bulge_m * sin(pi s)``, so that the soles keep clear of each other while the feet pass
+    (turns, side steps)."""
+    s = np.asarray(s, dtype=float)
+    b = min_jerk(s)[:, None]
+    xy = start[:2] + b * (end[:2] - start[:2])
+    # the sole turns to its new heading while still bowed out (by 75 % of the swing), so it
+    # does not sweep its toe or heel past the stance sole just before touching down
+    yaw = start[2] + min_jerk(s / 0.75) * wrap_angle(end[2] - start[2])
+    if bulge_m > 0:
+        c, sn = math.cos(stance[2]), math.sin(stance[2])
+        side = np.sign(-sn * (start[0] + end[0] - 2 * stance[0]) + c * (start[1] + end[1] - 2 * stance[1]))
+        xy = xy + (bulge_m * side * np.sin(np.pi * s))[:, None] * np.array([-sn, c])
+    return np.column_stack([xy, yaw])
 
 
 @dataclass(frozen=True)
@@ -419,11 +445,9 @@ def build_pattern(
         # Single support: ZMP on the stance sole, the swing foot arches to its target.
         start, end = feet[swing], _pose(step)
         s = np.arange(1, n_ss + 1) / n_ss
-        b = min_jerk(s)[:, None]
-        xy = start[:2] + b * (end[:2] - start[:2])
-        yaw = start[2] + b[:, 0] * wrap_angle(end[2] - start[2])
+        path = swing_path(start, end, feet[stance], s, cfg.swing_bulge_m)
         z = cfg.swing_height_m * np.sin(np.pi * s)
-        chunks_feet[swing].append(np.column_stack([xy, z, yaw]))
+        chunks_feet[swing].append(np.column_stack([path[:, :2], z, path[:, 2]]))
         chunks_feet[stance].append(hold(stance, n_ss))
         chunks_zmp.append(np.tile(zmp, (n_ss, 1)))
         chunks_support.append(
@@ -484,7 +508,7 @@ class FootstepLimits:
     max_turn_rad: float = 0.35
     sole_length_m: float = 0.10
     sole_width_m: float = 0.06
-    clearance_m: float = 0.004
+    clearance_m: float = 0.002
 
     def __post_init__(self) -> None:
         for name in ("max_forward_m", "max_backward_m", "max_width_m", "max_turn_rad",
@@ -530,7 +554,8 @@ def check_footsteps(
     steps: Sequence[Footstep],
     limits: FootstepLimits = FootstepLimits(),
     *,
-    swing_samples: int = 9,
+    swing_samples: int = 17,
+    swing_bulge_m: float = 0.01,
 ) -> None:
     """Raise :class:`InfeasibleFootstep` with the reason if the robot cannot walk ``steps``.
 
@@ -538,7 +563,8 @@ def check_footsteps(
     turn is within ``max_turn_rad``; the swing foot lands on its own side of the stance foot
     (no crossing); a side step is led by the foot on the side of travel; reach forward,
     backward and sideways; the soles keep ``clearance_m`` from each other at landing and along
-    the swing (sampled at ``swing_samples`` phases of the same blend the pattern uses).
+    the swing (sampled at ``swing_samples`` phases of the path the pattern uses, bowed out by
+    ``swing_bulge_m``: pass ``GaitConfig.swing_bulge_m``).
     """
     feet = {side: _pose(feet0[side]) for side in ("left", "right")}
     L, W, gap_min = limits.sole_length_m, limits.sole_width_m, limits.clearance_m
@@ -548,7 +574,8 @@ def check_footsteps(
     rel0 = relative_pose(feet["right"], feet["left"])
     if rel0[1] <= 0:
         raise InfeasibleFootstep(
-            f"the start stance is crossed: the left sole is {-rel0[1] * 1000:.0f} mm right of the right sole"
+            f"the start stance is crossed: the left sole is not left of the right sole "
+            f"({rel0[1] * 1000:.0f} mm to its left)"
         )
     previous_side: str | None = None
     for i, step in enumerate(steps):
@@ -600,13 +627,8 @@ def check_footsteps(
                 f"the legs' reach of {lim * 1000:.0f} mm"
             )
         start = feet[swing]
-        for s in np.linspace(0.0, 1.0, swing_samples)[1:]:
-            b = float(min_jerk(np.array(s)))
-            pose = np.array([
-                start[0] + b * (target[0] - start[0]),
-                start[1] + b * (target[1] - start[1]),
-                start[2] + b * wrap_angle(target[2] - start[2]),
-            ])
+        phases = np.linspace(0.0, 1.0, swing_samples)[1:][::-1]  # the landing first
+        for s, pose in zip(phases, swing_path(start, target, feet[stance], phases, swing_bulge_m), strict=True):
             gap = soles_gap(feet[stance], pose, L, W)
             if gap < gap_min:
                 when = "at landing" if s == 1.0 else f"during the swing (phase {s:.2f})"

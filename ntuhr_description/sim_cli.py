@@ -332,9 +332,12 @@ def walk_in_sim(
 # --------------------------------------------------------------------------------------
 
 
-def load_footsteps(path: str | Path) -> list[Footstep]:
+def load_footsteps(path: str | Path) -> tuple[list[Footstep], tuple[float, float, float] | None]:
     """Footsteps from a JSON file: a list of {side, x, y, yaw} (``ntuhr plan --json``'s
-    footsteps) or an object with a ``"footsteps"`` key holding that list."""
+    footsteps) or an object with a ``"footsteps"`` key holding that list.
+
+    Returns the footsteps and the start pose (x, y, yaw) if the object gives one: ``"start"``
+    or the first pose of ``"path"`` (``ntuhr plan --json`` has the path from the start)."""
     from ntuhr_bringup.cli import CliError
 
     try:
@@ -352,18 +355,38 @@ def load_footsteps(path: str | Path) -> list[Footstep]:
             steps.append(Footstep(str(it["side"]), float(it["x"]), float(it["y"]), float(it.get("yaw", 0.0))))
         except (KeyError, TypeError, ValueError) as exc:
             raise CliError(f"footstep {i} of {path} is not {{side, x, y, yaw}}: {exc}") from None
-    return steps
+    start = None
+    if isinstance(doc, dict):
+        pose = doc.get("start")
+        if pose is None and isinstance(doc.get("path"), list) and doc["path"]:
+            pose = doc["path"][0]
+        if isinstance(pose, dict):
+            pose = [pose.get("x"), pose.get("y"), pose.get("yaw", 0.0)]
+        try:
+            if pose is not None:
+                vals = [float(v) for v in list(pose)[:3]] + [0.0] * (3 - len(list(pose)[:3]))
+                if all(math.isfinite(v) for v in vals):
+                    start = (vals[0], vals[1], vals[2])
+        except (TypeError, ValueError):
+            raise CliError(f"the start pose of {path} is not (x, y, yaw): {pose!r}") from None
+    return steps, start
 
 
-def _start_stance(steps: Sequence[Footstep], width_m: float) -> dict[str, Footstep]:
+def _start_stance(steps: Sequence[Footstep], width_m: float,
+                  start: tuple[float, float, float] | None = None) -> dict[str, Footstep]:
     """Where to stand for a plan from a file: its first pair if it is a stance (one left,
-    one right, side by side), else the origin."""
+    one right, side by side), else the given start pose, else the origin."""
     if len(steps) >= 2 and {steps[0].side, steps[1].side} == {"left", "right"}:
         a, b = steps[0], steps[1]
         if math.hypot(a.x - b.x, a.y - b.y) < 0.2 and abs(math.remainder(a.yaw - b.yaw, 2 * math.pi)) < 0.4:
-            return {a.side: a, b.side: b}
+            c, sn = math.cos(a.yaw), math.sin(a.yaw)
+            if abs(c * (b.x - a.x) + sn * (b.y - a.y)) <= 0.02:
+                return {a.side: a, b.side: b}
+    x, y, yaw = start if start is not None else (0.0, 0.0, 0.0)
     w = width_m / 2
-    return {"left": Footstep("left", 0.0, w, 0.0), "right": Footstep("right", 0.0, -w, 0.0)}
+    c, sn = math.cos(yaw), math.sin(yaw)
+    return {"left": Footstep("left", x - w * sn, y + w * c, yaw),
+            "right": Footstep("right", x + w * sn, y - w * c, yaw)}
 
 
 # --------------------------------------------------------------------------------------
@@ -433,8 +456,8 @@ def cmd_walk(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise CliError(str(exc)) from None
     if args.footsteps:
-        steps = load_footsteps(args.footsteps)
-        stance = _start_stance(steps, config.stance_width_m)
+        steps, start = load_footsteps(args.footsteps)
+        stance = _start_stance(steps, config.stance_width_m, start)
     else:
         steps = None
         stance = None

@@ -129,6 +129,7 @@ def reanchor(
     tolerance_m: float,
     tolerance_rad: float,
     limits: FootstepLimits | None = None,
+    swing_bulge_m: float = 0.01,
 ) -> tuple[list[Footstep], np.ndarray | None]:
     """The steps of a ``/footsteps`` plan, placed where the robot stands.
 
@@ -197,14 +198,16 @@ def reanchor(
             f"the plan does not start where the robot stands (({here[0]:.3f}, {here[1]:.3f}, "
             f"{here[2]:.2f}) in map): {pair_reason}; plan again from the current pose"
         )
+    limits = limits or FootstepLimits()
     try:
-        check_footsteps(feet, plan, limits or FootstepLimits())
+        check_footsteps(feet, plan[:1], limits, swing_bulge_m=swing_bulge_m)
     except InfeasibleFootstep as exc:
         raise InfeasibleFootstep(
             f"the plan does not start where the robot stands (({here[0]:.3f}, {here[1]:.3f}, "
-            f"{here[2]:.2f}) in map): {pair_reason}, and its first steps cannot be walked from "
+            f"{here[2]:.2f}) in map): {pair_reason}, and its first step cannot be taken from "
             f"here: {exc}; plan again from the current pose"
         ) from None
+    check_footsteps(feet, plan, limits, swing_bulge_m=swing_bulge_m)  # the plan as it is
     return list(plan), None
 
 
@@ -447,8 +450,9 @@ class WalkingController:
         steps, anchor = reanchor(
             footsteps, feet, tolerance_m=self.config.anchor_tolerance_m,
             tolerance_rad=self.config.anchor_tolerance_rad, limits=self.config.limits,
+            swing_bulge_m=self.config.gait.swing_bulge_m,
         )
-        check_footsteps(feet, steps, self.config.limits)
+        check_footsteps(feet, steps, self.config.limits, swing_bulge_m=self.config.gait.swing_bulge_m)
         pattern = build_pattern(feet, steps, self.config.gait, zmp0=zmp0, from_rest=from_rest)
         preview = run_preview(pattern.zmp_ref, state, self.preview_config)
         legs, pelvis, com_end = self._solve(pattern, preview, offset, steps)

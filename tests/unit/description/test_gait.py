@@ -212,7 +212,7 @@ def test_empty_plan_only_settles():
             r"footstep 1 .*two left steps in a row",
         ),
         # 65 mm beside the stance foot, but toed in by 0.35 rad: the soles' corners collide
-        ([Footstep("left", 0.0, 0.025, -0.35)], r"the soles overlap by"),
+        ([Footstep("left", 0.0, 0.025, -0.35)], r"the soles overlap by .* at landing"),
     ],
 )
 def test_infeasible_footsteps_are_rejected_with_the_reason(steps, match):
@@ -223,9 +223,9 @@ def test_infeasible_footsteps_are_rejected_with_the_reason(steps, match):
 def test_swing_path_through_the_stance_foot_is_rejected():
     # The right foot, standing in front-left, swings to behind-right: its straight path
     # sweeps through the left sole although both ends are clear of it.
-    feet0 = {"left": Footstep("left", 0.0, 0.04, 0.0), "right": Footstep("right", 0.11, 0.02, 0.0)}
+    feet0 = {"left": Footstep("left", 0.0, 0.04, 0.0), "right": Footstep("right", 0.11, 0.03, 0.0)}
     with pytest.raises(InfeasibleFootstep, match=r"overlap by .* during the swing"):
-        check_footsteps(feet0, [Footstep("right", -0.07, -0.03, 0.0)],
+        check_footsteps(feet0, [Footstep("right", -0.11, -0.03, 0.0)],
                         FootstepLimits(max_backward_m=0.2))
 
 

@@ -233,6 +233,23 @@ def test_cli_rejects_bad_footsteps_files(tmp_path, text, match):
         load_footsteps(path)
 
 
+def test_cli_stands_at_the_start_of_a_planner_plan(tmp_path):
+    import json
+
+    from ntuhr_description.sim_cli import _start_stance, load_footsteps
+
+    # the `ntuhr plan --json` form: footsteps after the start, the path from the start
+    start = {"left": Footstep("left", 1.0, 2.04, 0.0), "right": Footstep("right", 1.0, 1.96, 0.0)}
+    steps = scripted_footsteps(start, 3)[2:]
+    path = tmp_path / "plan.json"
+    path.write_text(json.dumps({"path": [[1.0, 2.0, 0.0], [1.2, 2.0, 0.0]],
+                                "footsteps": [s.to_dict() for s in steps]}))
+    loaded, pose = load_footsteps(path)
+    assert loaded == steps and pose == (1.0, 2.0, 0.0)
+    stance = _start_stance(loaded, 0.08, pose)
+    assert stance["left"].y == pytest.approx(2.04) and stance["right"].x == pytest.approx(1.0)
+
+
 def test_cli_refuses_an_infeasible_plan_with_the_reason(tmp_path, capsys):
     import json
 
