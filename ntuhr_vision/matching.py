@@ -597,7 +597,7 @@ def _upsample_nearest(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return a[ys][:, xs]
 
 
-def _search_refine(rgb_l: np.ndarray, rgb_r: np.ndarray, coarse: _Level, dmin: int, dmax: int,
+def _search_refine(rgb_l: np.ndarray, rgb_r: np.ndarray, coarse: _Level | _Planes, dmin: int, dmax: int,
                    cfg: MatcherConfig) -> _Level:
     """Test 2 d +- refine_radius around each surviving coarse candidate at this level."""
     h, w = rgb_l.shape[:2]
@@ -682,7 +682,7 @@ def _wta_planes(planes: _Planes, cfg: MatcherConfig) -> tuple[np.ndarray, np.nda
         for k in range(nd):
             far = np.abs(arg - k) > 1
             np.copyto(second, np.minimum(second, vol[k]), where=far)
-        not_unique = (second < _BIG) & (best > second * np.float32(1 - cfg.uniqueness))
+        not_unique = (second < _BIG) & (best >= second * np.float32(1 - cfg.uniqueness))
     disp = (planes.dmin + arg).astype(np.float32)
     if cfg.subpixel:
         cm = flat[np.maximum(j - 1, 0), idx].reshape(best.shape)
@@ -707,7 +707,7 @@ def _wta(level: _Level | _Planes, cfg: MatcherConfig) -> tuple[np.ndarray, np.nd
     if cfg.uniqueness > 0:
         dist = np.abs(level.disp - d0[..., None])
         second = np.where(dist > 1, level.cost, _BIG).min(axis=2)
-        not_unique = (second < _BIG) & (c0 > second * np.float32(1 - cfg.uniqueness))
+        not_unique = (second < _BIG) & (c0 >= second * np.float32(1 - cfg.uniqueness))
     if cfg.subpixel:
         m = level.cost.shape[2]
         jm, jp = np.maximum(j - 1, 0), np.minimum(j + 1, m - 1)

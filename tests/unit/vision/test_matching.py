@@ -225,3 +225,20 @@ def test_exact_aggregation_equals_the_yoon_kweon_sum() -> None:
 
     for y, x, k in [(10, 30, 3), (20, 40, 0), (5, 50, 11), (30, 20, 7), (0, 14, 11)]:
         assert fast[y, x, k] == pytest.approx(definition(y, x, k), rel=1e-4)
+
+
+@pytest.mark.parametrize("aggregation", ["recursive", "guided"])
+def test_uniqueness_flags_repetitive_texture(aggregation: str) -> None:
+    """A periodic pattern matches equally well one period apart: not unique."""
+    row = np.tile(np.array([127, 197, 227, 197, 127, 56, 27, 56], np.uint8), 40)  # exactly periodic
+    left = np.repeat(np.repeat(row[None, :, None], 96, axis=0), 3, axis=2)
+    right = np.roll(left, -3, axis=1)  # disparity 3, and 11, 19, ...
+    cfg = MatcherConfig(num_disparities=24, aggregation=aggregation, uniqueness=0.05,
+                        photometric_threshold=0, chromatic_threshold=0)
+    res = compute_disparity(left, right, cfg)
+    # far from the left border, whose impossible matches the recursive support still sees
+    inner = res.labels[10:-10, 200:-10]
+    assert np.mean(inner == MISMATCHED) > 0.8
+    textured = plane_pair(9.0, size=(160, 96), rng=np.random.default_rng(0))
+    res = compute_disparity(textured.left, textured.right, cfg)
+    assert np.mean(res.labels[10:-10, 40:-10] == MISMATCHED) < 0.05
