@@ -560,7 +560,7 @@ class IdentityBank:
                 continue
             gap, name, best, second = max(cands)
             known = best > self.min_score and gap >= self.margin
-            conf = float(1.0 / (1.0 + np.exp(-2.0 * (gap - self.margin))))
+            conf = float(1.0 / (1.0 + np.exp(float(np.clip(-2.0 * (gap - self.margin), -50, 50)))))
             out.append(
                 Recognition(name if known else UNKNOWN, conf if known else 1.0 - conf, name, best, second)
             )

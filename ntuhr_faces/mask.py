@@ -9,7 +9,9 @@ cuts the face out of the skin-probability image in five steps:
 3. **Row profile** over those columns ``r(y) = sum_x B``: the face top is the first row of
    the run around the peak where ``r(y) >= row_fraction * max(r)``.
 4. The face bottom is the end of that run, but never more than ``max_aspect`` face widths
-   below the top: the neck joins the face in skin colour and must be cut off.
+   below the top: the neck joins the face in skin colour and must be cut off. The column
+   profile is then recomputed over the face rows alone (the neck inflated the middle
+   columns of the first one) and the height cut again with the new width.
 5. The grey-level crop of that box is histogram-equalised (``cv2.equalizeHist``) and
    resized to the classifiers' input size.
 
@@ -113,6 +115,11 @@ def face_box(
     if rows.max() <= 0:
         return None
     r0, r1 = _run_around_peak(rows, c.row_fraction)
+    # the neck biases the first column profile towards the middle: recompute it over the
+    # face rows only (top .. top + max_aspect * width), then cut the height again
+    band = b[r0 : min(r1, r0 + int(np.ceil(c.max_aspect * (c1 - c0))) + 1)]
+    if band.any():
+        c0, c1 = _run_around_peak(band.sum(axis=0).astype(float), c.col_fraction)
     fw = c1 - c0
     height = int(np.clip(r1 - r0, c.min_aspect * fw, c.max_aspect * fw))
     r1 = min(b.shape[0], r0 + max(1, height))

@@ -99,6 +99,23 @@ def nonface_crop(rng: np.random.Generator, size: tuple[int, int] = (46, 56)) -> 
 VIEWS = ("straight", "left", "right", "up")
 
 
+def paste_face(frame_bgr: np.ndarray, face_gray: np.ndarray, x: int, y: int) -> np.ndarray:
+    """Paste a grey synthetic face into a BGR frame with skin chrominance (in place)."""
+    from ntuhr_faces.skin import DEFAULT_MEAN_CBCR
+
+    h, w = face_gray.shape
+    cb, cr = DEFAULT_MEAN_CBCR
+    ycrcb = np.empty((h, w, 3), np.uint8)
+    ycrcb[..., 0] = face_gray
+    ycrcb[..., 1] = int(round(cr))
+    ycrcb[..., 2] = int(round(cb))
+    patch = cv2.cvtColor(ycrcb, cv2.COLOR_YCrCb2BGR)
+    head = face_gray > 60  # the dark surround stays background
+    region = frame_bgr[y : y + h, x : x + w]
+    region[head] = patch[head]
+    return frame_bgr
+
+
 def synthetic_model(rng: np.random.Generator, n_train: int = 60):
     """A small :class:`~ntuhr_faces.model.FaceModel` trained on generated data only.
 
@@ -112,7 +129,17 @@ def synthetic_model(rng: np.random.Generator, n_train: int = 60):
 
     faces = [synthetic_face(int(rng.integers(100, 110)), rng, view=VIEWS[k % 4]) for k in range(n_train)]
     nonfaces = [nonface_crop(rng) for _ in range(n_train)]
-    face = FaceDetector().fit(faces, nonfaces, rng)
+    # plain skin regions (hands, arms): featureless skin blobs, framed as a tracker would
+    for _ in range(n_train):
+        ax = (int(rng.integers(10, 20)), int(rng.integers(12, 26)))
+        blob = cv2.cvtColor(render_blobs((80, 80), [(40, 40)], rng, axes=ax), cv2.COLOR_BGR2GRAY)
+        m = rng.uniform(0.8, 1.3)
+        x0, y0 = int(max(0, 40 - m * ax[0])), int(max(0, 40 - m * ax[1]))
+        nonfaces.append(blob[y0 : 80 - y0, x0 : 80 - x0])
+    from ntuhr_faces.datasets import jitter
+
+    framed = faces + [j for f in faces for j in jitter(f, rng, 2, 0.6)]  # any framing of a head
+    face = FaceDetector().fit(framed, nonfaces, rng)
     views = [VIEWS[k % 4] for k in range(n_train)]
     pose = PoseClassifier(VIEWS, mirror=CMU_MIRROR).fit(faces, views, rng)
     bank = IdentityBank(VIEWS)
@@ -121,6 +148,7 @@ def synthetic_model(rng: np.random.Generator, n_train: int = 60):
         strangers.setdefault(v, []).append(f)
     bank.set_strangers(strangers, rng)
     px = np.array([skin_bgr(y) for y in range(110, 200, 5)], np.uint8)
-    px = np.clip(px[rng.integers(0, len(px), 400)].astype(int) + rng.integers(-3, 4, (400, 3)), 0, 255)
+    # camera noise of about 4 levels per channel, as render_blobs draws it
+    px = np.clip(px[rng.integers(0, len(px), 400)] + rng.normal(0, 5, (400, 3)), 0, 255)
     skin = SkinModel.fit(px.astype(np.uint8))
     return FaceModel(skin, face, pose, bank, {"trained_on": {"synthetic": n_train}})

@@ -1,0 +1,105 @@
+"""PCA + SVM stages on generated faces (no real data)."""
+
+import numpy as np
+import pytest
+
+from ntuhr_faces.classifiers import UNKNOWN, FaceDetector, IdentityBank, PoseClassifier, StageConfig
+from ntuhr_faces.errors import NotTrained, TrainingError
+from ntuhr_faces.synthetic import VIEWS, nonface_crop, synthetic_face
+
+pytestmark = pytest.mark.unit
+
+
+@pytest.fixture(scope="module")
+def rng():
+    return np.random.default_rng(42)
+
+
+def test_face_detector_separates_faces_from_textures(rng):
+    faces = [synthetic_face(int(rng.integers(0, 30)), rng) for _ in range(60)]
+    nonfaces = [nonface_crop(rng) for _ in range(60)]
+    fd = FaceDetector().fit(faces, nonfaces, rng)
+    tf = [synthetic_face(int(rng.integers(30, 60)), rng) for _ in range(30)]  # unseen people
+    tn = [nonface_crop(rng) for _ in range(30)]
+    acc = (fd.is_face(tf).sum() + (~fd.is_face(tn)).sum()) / 60
+    assert acc >= 0.95
+
+
+def test_pose_classifier_learns_views_and_uses_mirrors(rng):
+    crops = [synthetic_face(k % 10, rng, view=VIEWS[k % 4]) for k in range(80)]
+    labels = [VIEWS[k % 4] for k in range(80)]
+    pc = PoseClassifier(VIEWS, mirror={"left": "right", "right": "left"}).fit(crops, labels, rng)
+    assert pc.n_train["left"] == pc.n_train["right"] == 40  # 20 own + 20 mirrored each
+    test = [(v, synthetic_face(k, rng, view=v)) for k in range(20, 30) for v in VIEWS]
+    pred = pc.predict([c for _, c in test])
+    assert np.mean([p == v for (v, _), p in zip(test, pred, strict=True)]) >= 0.9
+
+
+def test_number_of_views_is_a_parameter(rng):
+    one = PoseClassifier(("any",)).fit([synthetic_face(0, rng)], ["any"], rng)
+    assert one.predict([synthetic_face(1, rng)]) == ["any"]
+    two = PoseClassifier(("a", "b")).fit(
+        [synthetic_face(0, rng, view="left") for _ in range(10)] + [synthetic_face(0, rng, view="right") for _ in range(10)],
+        ["a"] * 10 + ["b"] * 10,
+        rng,
+    )
+    assert set(two.predict([synthetic_face(3, rng, view="left")])) <= {"a", "b"}
+
+
+def _bank(rng, people=range(6), n=4, margin=0.3):
+    bank = IdentityBank(["straight"], margin=margin)
+    bank.set_strangers({"straight": [synthetic_face(100 + k % 10, rng) for k in range(40)]}, rng)
+    gallery = {f"p{k}": ([synthetic_face(k, rng) for _ in range(n)], ["straight"] * n) for k in people}
+    bank.enrol_many(gallery, rng)
+    return bank
+
+
+def test_identity_recognition_on_generated_people(rng):
+    bank = _bank(rng)
+    test = [(f"p{k}", synthetic_face(k, rng)) for k in range(6) for _ in range(5)]
+    recs = bank.recognise([c for _, c in test], ["straight"] * len(test))
+    assert np.mean([r.best == n for (n, _), r in zip(test, recs, strict=True)]) >= 0.9
+    assert np.mean([r.identity == n for (n, _), r in zip(test, recs, strict=True)]) >= 0.8
+    for r in recs:
+        assert 0.0 <= r.confidence <= 1.0
+        assert r.identity in (r.best, UNKNOWN)
+
+
+def test_unknown_when_the_margin_is_not_met(rng):
+    bank = _bank(rng, margin=1e6)  # no answer can beat the runner-up by that much
+    recs = bank.recognise([synthetic_face(0, rng)], ["straight"])
+    assert recs[0].identity == UNKNOWN
+    assert recs[0].best == "p0"  # the best guess is still reported, just not as the identity
+
+
+def test_enrol_a_new_person_without_touching_the_others(rng):
+    bank = _bank(rng, people=range(4))
+    before = {n: bank._rec["straight"].svms[n] for n in ("p0", "p1")}
+    pca = bank._rec["straight"].model.pca
+    bank.enrol("newcomer", [synthetic_face(7, rng) for _ in range(3)], ["straight"] * 3, rng)
+    assert "newcomer" in bank.names
+    assert bank._rec["straight"].svms["p0"] is before["p0"]  # other people's SVMs kept
+    assert bank._rec["straight"].model.pca is pca  # face space kept
+    recs = bank.recognise([synthetic_face(7, rng) for _ in range(5)], ["straight"] * 5)
+    assert sum(r.best == "newcomer" for r in recs) >= 4
+    bank.forget("newcomer")
+    assert "newcomer" not in bank.names
+
+
+def test_bad_inputs(rng):
+    with pytest.raises(NotTrained, match="not trained"):
+        FaceDetector().score([synthetic_face(0, rng)])
+    with pytest.raises(TrainingError, match=">= 2 crops"):
+        FaceDetector().fit([synthetic_face(0, rng)], [nonface_crop(rng)], rng)
+    with pytest.raises(TrainingError, match="not among the views"):
+        PoseClassifier(("a", "b")).fit([synthetic_face(0, rng)], ["c"], rng)
+    with pytest.raises(ValueError, match="distinct"):
+        PoseClassifier(("a", "a"))
+    with pytest.raises(TrainingError, match="not allowed"):
+        IdentityBank(["straight"]).enrol("unknown", [synthetic_face(0, rng)], ["straight"], rng)
+    with pytest.raises(TrainingError, match="one view each"):
+        IdentityBank(["straight"]).enrol("x", [synthetic_face(0, rng)], [], rng)
+    with pytest.raises(ValueError, match="'pixels' or 'hog'"):
+        StageConfig(features="sift")
+    with pytest.raises(ValueError, match="multiple"):
+        StageConfig(features="hog", size=(30, 30), hog_cell=8)

@@ -1,0 +1,65 @@
+import json
+
+import numpy as np
+import pytest
+
+from ntuhr_faces import model as model_mod
+from ntuhr_faces.errors import ModelFormatError, NoTrainingData
+from ntuhr_faces.model import MAGIC, FaceModel, read_header
+from ntuhr_faces.synthetic import VIEWS, synthetic_face
+
+pytestmark = pytest.mark.unit
+
+
+def test_save_load_round_trip_keeps_answers_and_provenance(small_model, tmp_path):
+    rng = np.random.default_rng(0)
+    m = FaceModel.load(small_model.save(tmp_path / "a.model"))
+    m.enrol("alice", [synthetic_face(1, rng, view=v) for v in VIEWS], rng)
+    path = m.save(tmp_path / "b.model")
+    header = read_header(path)
+    assert header["format_version"] == model_mod.FORMAT_VERSION
+    assert header["identities"] == ["alice"]
+    assert header["trained_on"] == {"synthetic": 60}
+    assert set(header["versions"]) >= {"sklearn", "numpy", "opencv"}
+    m2 = FaceModel.load(path)
+    crops = [synthetic_face(1, rng, view=v) for v in VIEWS]
+    assert [r.identity for r in m2.classify(crops)] == [r.identity for r in m.classify(crops)]
+    assert m2.provenance["enrolled"][0]["name"] == "alice"
+
+
+def test_incompatible_version_is_rejected_with_a_clear_message(small_model, tmp_path):
+    path = small_model.save(tmp_path / "m.model")
+    raw = path.read_bytes().split(b"\n", 2)
+    header = json.loads(raw[1])
+    header["format_version"] = 99
+    path.write_bytes(b"\n".join([raw[0], json.dumps(header).encode(), raw[2]]))
+    with pytest.raises(ModelFormatError, match=r"format version 99, this ntuhr reads version 1"):
+        FaceModel.load(path)
+
+
+def test_bad_files(tmp_path):
+    with pytest.raises(ModelFormatError, match="does not exist"):
+        FaceModel.load(tmp_path / "missing.model")
+    (tmp_path / "x.model").write_bytes(b"hello\n{}\n")
+    with pytest.raises(ModelFormatError, match="bad magic"):
+        FaceModel.load(tmp_path / "x.model")
+    (tmp_path / "y.model").write_bytes(MAGIC + b"{not json\n")
+    with pytest.raises(ModelFormatError, match="not valid JSON"):
+        FaceModel.load(tmp_path / "y.model")
+    (tmp_path / "z.model").write_bytes(MAGIC + b'{"format_version": 1}\n' + b"garbage")
+    with pytest.raises(ModelFormatError, match="cannot be read"):
+        FaceModel.load(tmp_path / "z.model")
+
+
+def test_default_model_without_data_says_what_to_set(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    monkeypatch.delenv("NTUHR_FACES_MODEL", raising=False)
+    monkeypatch.setenv("NTUHR_DATA", str(tmp_path / "nowhere"))
+    with pytest.raises(NoTrainingData, match="set NTUHR_DATA"):
+        model_mod.default_model()
+
+
+def test_default_model_loads_the_cached_file(small_model, tmp_path, monkeypatch):
+    monkeypatch.setenv("NTUHR_FACES_MODEL", str(tmp_path / "m.model"))
+    small_model.save(tmp_path / "m.model")
+    assert model_mod.default_model().views == tuple(VIEWS)

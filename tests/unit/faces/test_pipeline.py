@@ -1,0 +1,59 @@
+import numpy as np
+import pytest
+
+from ntuhr_faces.classifiers import UNKNOWN
+from ntuhr_faces.errors import BadImage
+from ntuhr_faces.model import FaceModel
+from ntuhr_faces.pipeline import FacePipeline, PipelineConfig, annotate
+from ntuhr_faces.synthetic import paste_face, render_blobs, synthetic_face
+
+pytestmark = pytest.mark.unit
+
+
+def test_tracking_only_reports_every_blob_with_unknown_identity():
+    rng = np.random.default_rng(0)
+    pipe = FacePipeline(None)
+    for t in range(5):
+        faces = pipe.process(render_blobs((240, 320), [(80 + t, 100), (220, 140 - t)], rng))
+    assert len(faces) == 2
+    assert {f.identity for f in faces} == {UNKNOWN} and {f.view for f in faces} == {UNKNOWN}
+    xs = sorted(f.box[0] + f.box[2] / 2 for f in faces)
+    assert abs(xs[0] - 84) < 6 and abs(xs[1] - 220) < 6
+    assert pipe.tracking_only
+
+
+def test_faces_are_recognised_and_plain_skin_is_not_a_face(small_model, tmp_path):
+    rng = np.random.default_rng(1)
+    model = FaceModel.load(small_model.save(tmp_path / "m.model"))
+    from ntuhr_faces.datasets import jitter
+
+    for name, k in (("alice", 3), ("bob", 11)):  # enrolled from loosely framed crops
+        crops = [c for _ in range(4) for c in jitter(synthetic_face(k, rng), rng, 2, 0.75)]
+        model.enrol(name, crops, rng)
+    pipe = FacePipeline(model, PipelineConfig(classify_every=1))
+    for _ in range(6):
+        frame = render_blobs((160, 240), [(200, 120)], rng, axes=(14, 18))  # a "hand"
+        paste_face(frame, synthetic_face(3, rng, size=(46, 56)), 30, 40)
+        faces = pipe.process(frame)
+    assert len(pipe.last_tracks) == 2
+    assert len(faces) == 1
+    f = faces[0]
+    assert f.identity == "alice" and f.confidence > 0.5
+    assert 30 - 6 <= f.box[0] <= 30 + 12 and f.box[0] + f.box[2] <= 76 + 6
+
+
+def test_annotate_draws_on_a_copy():
+    rng = np.random.default_rng(2)
+    img = render_blobs((60, 80), [(40, 30)], rng)
+    pipe = FacePipeline(None)
+    faces = pipe.process(img)
+    out = annotate(img, faces)
+    assert out.shape == img.shape and not np.array_equal(out, img)
+
+
+def test_bad_inputs():
+    pipe = FacePipeline(None)
+    with pytest.raises(BadImage, match="colour"):
+        pipe.process(np.zeros((10, 10), np.uint8))
+    with pytest.raises(ValueError, match="classify_every"):
+        PipelineConfig(classify_every=0)
