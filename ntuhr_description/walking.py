@@ -9,9 +9,9 @@ targets at a fixed control rate (one tick = ``GaitConfig.dt_s``, 5 ms = 200 Hz):
 2. the walking pattern (ZMP reference, swing-foot trajectories) is sampled per tick and the
    ZMP preview servo (Kajita et al. 2003) turns it into a CoM trajectory;
 3. per tick, the pelvis is placed so that the *whole-body* CoM (forward kinematics of the
-   full 24-joint model with the current leg angles) lies on the CoM reference: two
-   fixed-point passes ``pelvis += com_ref - com(pelvis, IK(pelvis, feet))``, warm-started
-   from the previous tick;
+   full 24-joint model with the current leg angles) lies on the CoM reference: the
+   fixed-point update ``pelvis += com_ref - com(pelvis, IK(pelvis, feet))``, carried from
+   tick to tick with a linear prediction (or re-solved ``com_passes`` times per tick);
 4. the analytic leg IK gives the 12 leg angles; an IK failure (reach, joint limit) anywhere
    along the plan rejects the whole plan with the step and the reason, *before* anything moves.
 
@@ -63,8 +63,10 @@ class WalkingConfig:
     stance_width_m : lateral distance of the sole centres when standing [m].
     gait : timing and swing of the pattern; limits : footstep feasibility.
     preview_horizon_s, q_e, r : the preview servo (Kajita 2003).
-    com_passes : whole-body CoM correction passes per tick (warm-started from the previous
-        tick: one pass leaves ~0.1 mm of CoM error, two ~0.02 mm).
+    com_passes : whole-body CoM correction. 0: one IK and one CoM per tick, the correction
+        carried to the next tick with a linear prediction (~0.08 mm of CoM error, the
+        fastest); n >= 1: n re-solves per tick, warm-started from the previous tick (one pass
+        ~0.1 mm, two ~0.02 mm).
     anchor_tolerance_m / anchor_tolerance_rad : how far each foot of the plan's first pair may
         lie from the robot's and still be taken for its stance and re-anchored onto it.
     replace_margin_s : a new plan takes over at the first safe point at least this far ahead
@@ -81,7 +83,7 @@ class WalkingConfig:
     preview_horizon_s: float = 1.2
     q_e: float = 1.0
     r: float = 1e-6
-    com_passes: int = 1
+    com_passes: int = 0
     anchor_tolerance_m: float = 0.05
     anchor_tolerance_rad: float = 0.35
     replace_margin_s: float = 0.3
@@ -324,6 +326,7 @@ class WalkingController:
         self._active: WalkPlan | None = None
         self._pending: WalkPlan | None = None
         self._rest_version = 0  # bumped whenever the standing state changes
+        self._plan_cost_s_per_tick = 0.0  # controller time spent per planned tick (EWMA)
         self._anchor: dict[str, np.ndarray] | None = None  # measured sole poses (closed loop)
         self._bias = {s: np.zeros(3) for s in SIDES}  # learnt landing offset, sole frame
         self.feedback_failures = 0  # ticks where the corrected targets had no IK solution
@@ -482,13 +485,21 @@ class WalkingController:
     def walk(self, footsteps: Sequence[Footstep], *, retries: int = 3) -> WalkPlan:
         """Plan and execute (planning again, further ahead, if the switch point passed while
         computing)."""
-        margin = self.config.replace_margin_s
+        g = self.config.gait
+        ticks = (len(footsteps) * g.ticks(g.step_period_s) + g.ticks(g.start_hold_s)
+                 + g.ticks(g.settle_s) + g.ticks(g.final_shift_s))
+        # the switch point must lie beyond the time it takes to compute the plan, measured in
+        # the controller's own (simulated) time on the previous plans
+        margin = max(self.config.replace_margin_s, 1.5 * self._plan_cost_s_per_tick * ticks + 0.05)
         for _ in range(max(1, retries)):
             t0 = self.time_s
             plan = self.plan(footsteps, margin_s=margin)
+            elapsed = self.time_s - t0
+            cost = elapsed / max(plan.n_ticks, 1)
+            self._plan_cost_s_per_tick = max(cost, 0.5 * self._plan_cost_s_per_tick + 0.5 * cost)
             if self.execute(plan):
                 return plan
-            margin = 2.0 * (margin + self.time_s - t0)
+            margin = 2.0 * (margin + elapsed)
         raise InfeasibleFootstep("could not start the plan: the robot kept moving past the switch point")
 
     def stop(self) -> WalkPlan | None:
@@ -746,7 +757,7 @@ class WalkingController:
         pelvis = np.array([com[0] + self._rest_offset[0], com[1] + self._rest_offset[1],
                            self.pelvis_height_m, mid[2]])
         legs = self._leg_ik(self._base_T(pelvis), feet)
-        for _ in range(self.config.com_passes):
+        for _ in range(3):  # once, standing: converge
             pelvis[:2] += com - self._com_xy(self._base_T(pelvis), legs)
             legs = self._leg_ik(self._base_T(pelvis), feet)
         self._standing_pelvis = pelvis
@@ -762,13 +773,21 @@ class WalkingController:
         legs = np.empty((n, 12))
         pelvis = np.empty((n, 4))
         offset = np.asarray(offset0, dtype=float).copy()
+        previous = offset.copy()
         z = self.pelvis_height_m
+        passes = self.config.com_passes
         for k in range(n):
             feet = {"left": fl[k], "right": fr[k]}
-            p = np.array([com[k, 0] + offset[0], com[k, 1] + offset[1], z, yaw[k]])
+            # pelvis - CoM offset, linearly predicted from the last two ticks
+            guess = offset + (offset - previous) if passes == 0 else offset
+            p = np.array([com[k, 0] + guess[0], com[k, 1] + guess[1], z, yaw[k]])
             try:
                 q = self._leg_ik(self._base_T(p), feet)
-                for _ in range(self.config.com_passes):
+                if passes == 0:
+                    # the correction found here is carried to the next tick (no re-solve)
+                    err = com[k] - self._com_xy(self._base_T(p), q)
+                    previous, offset = offset, p[:2] + err - com[k]
+                for _ in range(passes):
                     p[:2] += com[k] - self._com_xy(self._base_T(p), q)
                     q = self._leg_ik(self._base_T(p), feet)
             except KinematicsError as exc:
@@ -778,7 +797,8 @@ class WalkingController:
                 raise InfeasibleFootstep(
                     f"{where}: beyond the legs' reach at t = {k * self.dt_s:.2f} s into the plan: {exc}"
                 ) from None
-            offset = p[:2] - com[k]
+            if passes:
+                offset = p[:2] - com[k]
             legs[k] = q
             pelvis[k] = p
         return legs, pelvis, offset
