@@ -345,8 +345,10 @@ class MultiCamShift:
             ok = density >= c.min_density and area <= c.max_area_fraction * H * W and area >= 4
         if m.head is not None and frame is not None:
             # elliptical head refinement from CamShift's answer (or the prediction)
-            sx, sy = (mcx, mcy) if ok else (pcx, pcy)
-            hx, hy, ha, hb, sim = m.head.refine(frame, sx, sy, m.w / 2, m.h / 2)
+            # CamShift's answer and the prediction compete inside one candidate set: skin can
+            # pull CamShift onto a skin-coloured distractor, the head cues then keep the head
+            alt = ((mcx, mcy),) if ok else ()
+            hx, hy, ha, hb, sim = m.head.refine(frame, pcx, pcy, m.w / 2, m.h / 2, alt)
             ok = sim >= c.head_min_similarity
             if ok:
                 mcx, mcy, nw, nh = hx, hy, 2 * ha, 2 * hb

@@ -120,12 +120,19 @@ class HeadModel:
         return cls(np.bincount(idx, minlength=config.bins**3), config, aspect=h / w)
 
     def refine(
-        self, frame_bgr: np.ndarray, cx: float, cy: float, a: float, b: float
+        self,
+        frame_bgr: np.ndarray,
+        cx: float,
+        cy: float,
+        a: float,
+        b: float,
+        alternatives: tuple[tuple[float, float], ...] = (),
     ) -> tuple[float, float, float, float, float]:
-        """Best ellipse (cx, cy, semi-axis x, semi-axis y) near the estimate, and its score.
+        """Best ellipse (cx, cy, semi-axis x, semi-axis y) near the estimate, and its colour match.
 
-        The score (0..1 + colour_weight) is the normalised sum at the winner; the raw
-        histogram intersection of the winner is returned as the last element in [0, 1] so a
+        ``alternatives``: more centres (e.g. CamShift's answer besides the prediction) whose
+        neighbourhoods join the same candidate set, so the two cues arbitrate between them.
+        The last element is the raw histogram intersection of the winner in [0, 1], so a
         caller can tell a lost target (low colour agreement).
         """
         c = self.config
@@ -134,14 +141,19 @@ class HeadModel:
         if not all(np.isfinite(v) for v in (cx, cy, a, b)) or a <= 0 or b <= 0:
             raise ValueError(f"head estimate ({cx}, {cy}, {a}, {b}) must be finite with positive axes")
         # work in a region of interest around the estimate: every candidate fits inside
-        grow = max(c.scales) * max(c.aspects) * max(1.0, c.aspect_range[1] * self.aspect)
-        rx = int(np.ceil(min(c.max_axis_fraction * FW, a * grow) + c.radius_px + 2))
-        ry = int(np.ceil(min(c.max_axis_fraction * FH, max(a, b) * grow * 1.5) + c.radius_px + 2))
-        ox, oy = max(0, int(cx) - rx), max(0, int(cy) - ry)
-        img = full[oy : min(FH, int(cy) + ry + 1), ox : min(FW, int(cx) + rx + 1)]
+        starts = [(float(cx), float(cy))] + [
+            (float(x), float(y)) for x, y in alternatives if np.isfinite(x) and np.isfinite(y)
+        ]
+        a_max = min(c.max_axis_fraction * FW, a * max(c.scales) * max(c.aspects))
+        b_max = min(c.max_axis_fraction * FH, a_max * self.aspect * c.aspect_range[1])
+        rx = int(np.ceil(a_max + c.radius_px + 2))
+        ry = int(np.ceil(b_max + c.radius_px + 2))
+        xs, ys = [p[0] for p in starts], [p[1] for p in starts]
+        ox, oy = max(0, int(min(xs)) - rx), max(0, int(min(ys)) - ry)
+        img = full[oy : min(FH, int(max(ys)) + ry + 1), ox : min(FW, int(max(xs)) + rx + 1)]
         if img.shape[0] < 3 or img.shape[1] < 3:
             return float(cx), float(cy), float(a), float(b), 0.0
-        cx, cy = cx - ox, cy - oy
+        starts = [(x - ox, y - oy) for x, y in starts]
         H, W = img.shape[:2]
         g = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).astype(np.float32)
         gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3)
@@ -153,6 +165,8 @@ class HeadModel:
         integ = onehot.cumsum(0).cumsum(1)
         d = np.arange(-c.radius_px, c.radius_px + 1, dtype=float)
         DX, DY = (v.ravel() for v in np.meshgrid(d, d))
+        CX = np.concatenate([x + DX for x, _ in starts])
+        CY = np.concatenate([y + DY for _, y in starts])
         amax = c.max_axis_fraction * FW
         bmax = c.max_axis_fraction * FH
         cands, grad, col = [], [], []
@@ -160,7 +174,7 @@ class HeadModel:
             aa = float(np.clip(a * s * asp, c.min_axis_px, amax))
             r = float(np.clip((b / asp) / (a * asp), self.aspect * c.aspect_range[0], self.aspect * c.aspect_range[1]))
             bb = float(np.clip(aa * r, c.min_axis_px, bmax))
-            ccx, ccy = cx + DX, cy + DY
+            ccx, ccy = CX, CY
             px = np.clip((ccx[:, None] + aa * self._ux).astype(int), 0, W - 1)
             py = np.clip((ccy[:, None] + bb * self._uy).astype(int), 0, H - 1)
             nx, ny = self._ux / aa, self._uy / bb
