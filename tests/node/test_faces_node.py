@@ -1,0 +1,141 @@
+"""Face node in-process: generated frames in, /faces (the MarkerArray contract), /faces/image
+and /diagnostics out; bad input is reported and the node keeps serving."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Image
+from visualization_msgs.msg import MarkerArray
+
+from ntuhr_bringup.ros import QOS_DEFAULT, QOS_SENSOR, array_to_image, image_to_array, markers_to_faces
+from ntuhr_faces.datasets import jitter
+from ntuhr_faces.node import FacesNode
+from ntuhr_faces.synthetic import paste_face, render_blobs, synthetic_face, synthetic_model
+from tests.helpers import spin_until
+
+pytestmark = pytest.mark.node
+
+FRAME = "left_camera_optical_frame"
+
+
+class Harness:
+    def __init__(self, ctx, **params) -> None:
+        overrides = [Parameter(k, value=v) for k, v in params.items()]
+        self.node = FacesNode(context=ctx, parameter_overrides=overrides)
+        self.io = Node("faces_test_io", context=ctx)
+        self.ex = MultiThreadedExecutor(num_threads=2, context=ctx)
+        self.ex.add_node(self.node)
+        self.ex.add_node(self.io)
+        self.faces: list[MarkerArray] = []
+        self.images: list[Image] = []
+        self.diag: list[DiagnosticStatus] = []
+        self.io.create_subscription(MarkerArray, "/faces", self.faces.append, QOS_DEFAULT)
+        self.io.create_subscription(Image, "/faces/image", self.images.append, QOS_SENSOR)
+        self.io.create_subscription(
+            DiagnosticArray, "/diagnostics",
+            lambda m: self.diag.extend(s for s in m.status if s.name == "faces"), QOS_DEFAULT,
+        )
+        self.pub = self.io.create_publisher(Image, "/stereo/left/image_raw", QOS_SENSOR)
+        spin_until(self.ex, lambda: self.pub.get_subscription_count() > 0, 10.0, "discovery")
+
+    def send(self, arr, encoding="bgr8") -> None:
+        stamp = self.node.get_clock().now().to_msg()
+        self.pub.publish(array_to_image(arr, encoding, stamp=stamp, frame_id=FRAME))
+
+    def close(self) -> None:
+        self.ex.shutdown()
+        self.node.destroy_node()
+        self.io.destroy_node()
+
+
+@pytest.fixture
+def harness(ros_context):
+    made = []
+
+    def make(**params):
+        h = Harness(ros_context, **params)
+        made.append(h)
+        return h
+
+    yield make
+    for h in made:
+        h.close()
+
+
+def test_tracking_only_publishes_the_faces_contract(harness):
+    h = harness(model_path="none")
+    rng = np.random.default_rng(0)
+    centres = [(80, 100), (230, 150)]
+    for k in range(6):
+        h.send(render_blobs((240, 320), centres, rng))
+        n = len(h.faces)
+        spin_until(h.ex, lambda n=n: len(h.faces) > n, 10.0, "/faces")
+    faces = markers_to_faces(h.faces[-1])
+    assert len(faces) == 2
+    got = sorted((f.box[0] + f.box[2] / 2, f.box[1] + f.box[3] / 2) for f in faces)
+    for (gx, gy), (tx, ty) in zip(got, sorted(centres), strict=True):
+        assert abs(gx - tx) < 6 and abs(gy - ty) < 6
+    assert {f.identity for f in faces} == {"unknown"}
+    assert h.faces[-1].markers[1].header.frame_id == FRAME
+    assert len({f.track_id for f in faces}) == 2
+    spin_until(h.ex, lambda: len(h.images) > 0, 10.0, "/faces/image")
+    img = image_to_array(h.images[-1])
+    assert img.shape == (240, 320, 3)
+    spin_until(h.ex, lambda: any(s.level == DiagnosticStatus.WARN and "tracking-only" in s.message for s in h.diag),
+               10.0, "tracking-only status")
+
+
+def test_bad_input_is_reported_and_the_node_keeps_serving(harness):
+    h = harness(model_path="none", publish_image=False)
+    h.send(np.zeros((20, 30), np.uint8), encoding="mono8")
+    spin_until(h.ex, lambda: any(s.level == DiagnosticStatus.ERROR and "not supported" in s.message for s in h.diag),
+               10.0, "error status for mono8")
+    empty = Image(encoding="bgr8", width=0, height=0, step=0)
+    empty.header.frame_id = FRAME
+    h.pub.publish(empty)
+    spin_until(h.ex, lambda: any("empty" in s.message for s in h.diag), 10.0, "error status for an empty image")
+    assert h.node.diag.counter("bad_frames") == 2
+    rng = np.random.default_rng(1)
+    h.send(render_blobs((120, 160), [(80, 60)], rng))
+    spin_until(h.ex, lambda: len(h.faces) > 0, 10.0, "/faces after bad input")
+    assert len(markers_to_faces(h.faces[-1])) == 1
+
+
+def test_recognises_an_enrolled_person(harness, tmp_path):
+    rng = np.random.default_rng(2)
+    model = synthetic_model(np.random.default_rng(7))
+    for name, k in (("alice", 3), ("bob", 11)):
+        model.enrol(name, [c for _ in range(4) for c in jitter(synthetic_face(k, rng), rng, 2, 0.75)], rng)
+    path = model.save(tmp_path / "m.model")
+    h = harness(model_path=str(path), classify_every=1)
+    assert h.node.wait_for_model(30.0)
+    got = []
+    for _ in range(8):
+        frame = render_blobs((160, 240), [], rng)
+        paste_face(frame, synthetic_face(3, rng), 60, 50)
+        n = len(h.faces)
+        h.send(frame)
+        spin_until(h.ex, lambda n=n: len(h.faces) > n, 10.0, "/faces")
+        got = markers_to_faces(h.faces[-1])
+    assert len(got) == 1 and got[0].identity == "alice"
+    assert got[0].view in ("straight", "left", "right", "up")
+    spin_until(h.ex, lambda: any(s.level == DiagnosticStatus.OK for s in h.diag), 10.0, "ok status")
+
+
+def test_rejects_bad_parameters(ros_context):
+    from rclpy.exceptions import InvalidParameterValueException
+
+    with pytest.raises(InvalidParameterValueException, match="out of range"):
+        FacesNode(context=ros_context, parameter_overrides=[Parameter("max_faces", value=0)])
+    node = FacesNode(context=ros_context, parameter_overrides=[Parameter("model_path", value="none")])
+    try:
+        assert not node.set_parameters([Parameter("min_density", value=5.0)])[0].successful
+        assert node.set_parameters([Parameter("max_faces", value=3)])[0].successful
+        assert node._pipeline.config.tracker.max_members == 3
+    finally:
+        node.destroy_node()
