@@ -1,0 +1,53 @@
+"""Figures on the real face data (read in place from $NTUHR_DATA/faces; skipped without it).
+
+The thresholds sit a little below what the benchmark measured (benchmarks/faces.py), so a
+regression fails and ordinary seed noise does not.
+"""
+
+import cv2
+import numpy as np
+import pytest
+
+from ntuhr_bringup.datapath import data_dir
+from ntuhr_faces import datasets, evaluation
+from ntuhr_faces.model import train_from_data
+from ntuhr_faces.sequence import success_rate, track_sequence
+
+ROOT = data_dir() / "faces"
+pytestmark = [
+    pytest.mark.data,
+    pytest.mark.slow,
+    pytest.mark.skipif(not ROOT.is_dir(), reason=f"no face data at {ROOT} (set NTUHR_DATA)"),
+]
+
+
+@pytest.fixture(scope="module")
+def model():
+    return train_from_data(ROOT, np.random.default_rng(0))
+
+
+def test_orl_fixed_split_identity(model):
+    r = evaluation.identity_fixed_split(model, ROOT, np.random.default_rng(0))
+    assert r["n_test"] == 200
+    assert r["closed_set_accuracy"] >= 0.95  # measured 0.965 (baseline eigenfaces + linear SVM 0.89)
+    assert r["accuracy"] >= 0.92  # with unknown rejection at the default margin: 0.94
+
+
+def test_cmu_pose_on_unseen_subjects():
+    r = evaluation.pose_cross_subject(ROOT, np.random.default_rng(0))
+    assert r["accuracy"] >= 0.86  # measured 0.90 (3-fold, 4 held-out subjects per fold)
+    assert min(r["fold_accuracy"]) >= 0.8
+
+
+def test_face_nonface_on_held_out_caltech(model):
+    r = evaluation.face_nonface(ROOT, np.random.default_rng(0), model.face)
+    assert r["accuracy"] >= 0.98  # measured 0.993
+
+
+def test_girl_sequence_beats_plain_camshift(model):
+    paths, truth = datasets.load_sequence(ROOT / "girl_sequence" / "img", ROOT / "girl_sequence" / "groundtruth_rect.txt")
+    frames = [cv2.imread(str(p)) for p in paths]
+    ours = success_rate(track_sequence(frames, truth[0], model.skin, "multicamshift").boxes, truth)
+    base = success_rate(track_sequence(frames, truth[0], model.skin, "camshift").boxes, truth)
+    assert ours >= 0.9  # measured 0.932
+    assert base < 0.6 < ours  # plain CamShift on CbCr skin: 0.48
