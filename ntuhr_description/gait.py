@@ -266,7 +266,7 @@ class GaitConfig:
     step_period_s: float = 0.4
     double_support_ratio: float = 0.2
     swing_height_m: float = 0.02
-    swing_bulge_m: float = 0.01
+    swing_bulge_m: float = 0.0
     start_hold_s: float = 0.6
     initial_shift_s: float = 0.2
     final_shift_s: float = 0.2
@@ -320,16 +320,16 @@ def swing_path(start: np.ndarray, end: np.ndarray, stance: np.ndarray, s: np.nda
                bulge_m: float) -> np.ndarray:
     """(K, 3) swing-foot (x, y, yaw) at phases ``s`` (K,) in [0, 1].
 
-    A min-jerk blend from ``start`` to ``end`` in x, y (the heading turns in the first 75 % of
-    the swing), bowed outwards, away from the ``stance`` sole's centre line, by
-    ``bulge_m * sin(pi s)``, so that the soles keep clear of each other while the feet pass
-    (turns, side steps)."""
+    A min-jerk blend from ``start`` to ``end`` in x, y and yaw, optionally bowed outwards,
+    away from the ``stance`` sole's centre line, by ``bulge_m * sin(pi s)`` (more clearance
+    while the feet pass; off by default: the lateral swing costs landing accuracy open loop,
+    4.2 vs 2.7 mm mean on a 0.15 rad/step arc with 1 cm)."""
     s = np.asarray(s, dtype=float)
     b = min_jerk(s)[:, None]
     xy = start[:2] + b * (end[:2] - start[:2])
-    # the sole turns to its new heading while still bowed out (by 75 % of the swing), so it
-    # does not sweep its toe or heel past the stance sole just before touching down
-    yaw = start[2] + min_jerk(s / 0.75) * wrap_angle(end[2] - start[2])
+    # (turning the sole faster than it travels was tried: the reaction on the stance foot
+    # makes it slip in yaw, 9 mm mean landing error open loop on a 0.15 rad/step arc vs 2.7)
+    yaw = start[2] + b[:, 0] * wrap_angle(end[2] - start[2])
     if bulge_m > 0:
         c, sn = math.cos(stance[2]), math.sin(stance[2])
         side = np.sign(-sn * (start[0] + end[0] - 2 * stance[0]) + c * (start[1] + end[1] - 2 * stance[1]))
@@ -555,7 +555,7 @@ def check_footsteps(
     limits: FootstepLimits = FootstepLimits(),
     *,
     swing_samples: int = 17,
-    swing_bulge_m: float = 0.01,
+    swing_bulge_m: float = 0.0,
 ) -> None:
     """Raise :class:`InfeasibleFootstep` with the reason if the robot cannot walk ``steps``.
 

@@ -131,7 +131,7 @@ def reanchor(
     tolerance_m: float,
     tolerance_rad: float,
     limits: FootstepLimits | None = None,
-    swing_bulge_m: float = 0.01,
+    swing_bulge_m: float = 0.0,
 ) -> tuple[list[Footstep], np.ndarray | None]:
     """The steps of a ``/footsteps`` plan, placed where the robot stands.
 
