@@ -16,7 +16,10 @@ robot's head cameras). Variants:
 * ``asw_exact`` -- Yoon-Kweon's window sum (33x33, gamma_c = 10, the report's values),
   the reference the approximations are judged against; slow, so only on ``--exact`` sets
   and timed once;
-* ``sgbm`` -- OpenCV StereoSGBM HH with the stereo_match sample parameters (the baseline).
+* ``sgbm`` -- OpenCV StereoSGBM HH with the stereo_match sample parameters, its holes filled
+  per scanline from the background (the baseline, as in ../shared/notes/ompl-opencv.md);
+* ``sgbm_median`` -- the same plus our 5x5 median post-processing (same post-processing as
+  ``asw``, for a like-for-like view).
 
 Prints JSON (with ratios against ``sgbm``) and writes ``stereo.png`` (disparity maps) under
 ``--out``. The machine's load average is recorded: timings on a shared machine are upper
@@ -43,18 +46,19 @@ VARIANTS = {
     "asw_guided": {"aggregation": "guided"},
     "asw_pyramid": {"aggregation": "guided", "levels": 1, "lr_mode": "mirror"},
     "asw_exact": {"aggregation": "exact"},
-    "sgbm": {"method": "sgbm", "sgbm_mode": "hh"},
+    "sgbm": {"method": "sgbm", "sgbm_mode": "hh", "median_size": 0},
+    "sgbm_median": {"method": "sgbm", "sgbm_mode": "hh"},
 }
 
 
-def run_set(folder: Path, runs: int, with_exact: bool) -> tuple[dict, dict]:
+def run_set(folder: Path, runs: int, with_exact: bool, variants: set[str]) -> tuple[dict, dict]:
     s = load_set(folder)
     small = resized_pair(s)
     out: dict = {"name": s.name, "size": [int(s.left.shape[1]), int(s.left.shape[0])], "ndisp": s.ndisp,
                  "variants": {}}
     maps = {}
     for name, kw in VARIANTS.items():
-        if name == "asw_exact" and not with_exact:
+        if (name == "asw_exact" and not with_exact) or name not in variants | {"asw", "sgbm"}:
             continue
         cfg = replace(MatcherConfig(num_disparities=s.ndisp), **kw)
         t0 = time.perf_counter()
@@ -82,7 +86,7 @@ def run_set(folder: Path, runs: int, with_exact: bool) -> tuple[dict, dict]:
                                       / ref["ms_per_frame_320x240"]["median"], 2)}
                if "ms_per_frame_320x240" in v else {}),
         }
-        for name, v in out["variants"].items() if name != "sgbm"
+        for name, v in out["variants"].items() if name not in ("sgbm",)
     }
     return out, {"set": s, "maps": maps}
 
@@ -119,6 +123,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sets", nargs="*", default=None, help="set names under $NTUHR_DATA/stereo")
     ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--variants", default=",".join(VARIANTS),
+                    help="comma list of variants to run (asw and sgbm are always run)")
     ap.add_argument("--exact", default="tsukuba,venus",
                     help="comma list of sets to run the (slow) exact Yoon-Kweon reference on; '' = none")
     ap.add_argument("--out", default="/tmp/ntuhr-bench")
@@ -131,7 +137,7 @@ def main() -> int:
     exact = {n for n in args.exact.split(",") if n}
     results, extras = [], []
     for name in names:
-        r, extra = run_set(root / name, max(5, args.runs), name in exact)
+        r, extra = run_set(root / name, max(5, args.runs), name in exact, set(args.variants.split(",")))
         results.append(r)
         extras.append(extra)
     out = Path(args.out)

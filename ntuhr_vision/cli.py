@@ -130,8 +130,10 @@ def evaluate_set(folder: str, cfg_factory, runs: int, baseline: str | None) -> d
     entry: dict = {"name": s.name, "size": [int(s.left.shape[1]), int(s.left.shape[0])],
                    "ndisp": s.ndisp, "method": {"config": _describe(cfg), **block(cfg)}}
     if baseline == "sgbm":
-        sg = replace(cfg, method="sgbm", sgbm_mode="hh")
-        entry["sgbm"] = {"config": "OpenCV StereoSGBM HH, stereo_match sample parameters", **block(sg)}
+        # the baseline as named: OpenCV's output, holes filled per scanline (no median)
+        sg = replace(cfg, method="sgbm", sgbm_mode="hh", median_size=0)
+        entry["sgbm"] = {"config": "OpenCV StereoSGBM HH, stereo_match sample parameters, "
+                                   "holes filled per scanline", **block(sg)}
     return entry
 
 

@@ -769,6 +769,28 @@ def lr_consistency(disp_l: np.ndarray, disp_r: np.ndarray, tolerance: float) -> 
     return ~inside | ~(np.abs(disp_l - back) <= tolerance)
 
 
+def left_band_out_of_view(disp: np.ndarray, valid: np.ndarray, max_disparity: int) -> np.ndarray:
+    """Pixels of the left band whose surface would be matched outside the right image.
+
+    Left of column ``max_disparity`` the search is cut short (d <= x), so the winner there
+    may be a wrong small disparity that even passes the left-right check. Assuming each
+    pixel continues the surface of the first valid pixel of its row at or right of the
+    band, a pixel at column x < that disparity has its match outside the view. Returns a
+    bool (H, W) mask.
+    """
+    h, w = disp.shape
+    band = min(int(max_disparity), w)
+    if band <= 0 or band >= w:
+        return np.zeros((h, w), bool)
+    right = valid[:, band:]
+    has = right.any(axis=1)
+    first = np.argmax(right, axis=1) + band
+    ref = np.where(has, disp[np.arange(h), first], np.inf)
+    mask = np.zeros((h, w), bool)
+    mask[:, :band] = np.arange(band)[None, :] < ref[:, None]
+    return mask
+
+
 def fill_invalid(disp: np.ndarray, invalid: np.ndarray) -> np.ndarray:
     """Fill each invalid run with the smaller (background) of its valid neighbours on the row.
 
@@ -892,6 +914,7 @@ def compute_disparity(left: np.ndarray, right: np.ndarray,
             timings["match_right"] = (time.perf_counter() - t1) * 1e3
         labels[mismatched] = MISMATCHED
         labels[occluded] = OCCLUDED
+        out_of_view |= left_band_out_of_view(disp, labels == VALID, cfg.max_disparity)
         labels[out_of_view] = OUT_OF_VIEW
         raw = np.where(labels == VALID, disp, np.nan).astype(np.float32)
     t2 = time.perf_counter()

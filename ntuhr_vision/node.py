@@ -249,11 +249,14 @@ class StereoNode(Node):
                 mine.append(frame)
                 best = min(theirs, key=lambda f: abs(f.stamp_ns - frame.stamp_ns), default=None)
                 if best is not None and abs(best.stamp_ns - frame.stamp_ns) <= tol_ns:
-                    # everything older than the pair can never be paired any more
+                    # everything older than the pair can never be paired any more; the
+                    # other side's newer frames wait for their own partners
                     older = sum(1 for f in mine if f.stamp_ns < frame.stamp_ns)
                     older += sum(1 for f in theirs if f.stamp_ns < best.stamp_ns)
+                    newer = [f for f in theirs if f.stamp_ns > best.stamp_ns]
                     mine.clear()
                     theirs.clear()
+                    theirs.extend(newer)
                     pair = (frame, best) if side == "left" else (best, frame)
                     self._last_pair_ns = max(frame.stamp_ns, best.stamp_ns)
                 else:

@@ -178,3 +178,27 @@ def test_vertical_offset_rectification_restores_the_rows(harness) -> None:
     disp = image_to_array(h.got["disparity"][0].image)
     vis = ~pair.occluded
     assert np.mean(np.abs(disp[vis] - pair.disparity[vis]) <= 1) > 0.95
+
+
+def test_message_helpers_round_trip() -> None:
+    from std_msgs.msg import Header
+
+    from ntuhr_vision.node import camera_info_from_msg, points_to_cloud, to_rgb
+
+    rgb = np.zeros((2, 3, 3), np.uint8)
+    rgb[..., 0] = 200  # red
+    assert to_rgb(array_to_image(rgb[..., ::-1].copy(), "bgr8"))[0, 0].tolist() == [200, 0, 0]
+    assert to_rgb(array_to_image(rgb, "rgb8"))[0, 0].tolist() == [200, 0, 0]
+    pts = np.array([[0.1, -0.2, 1.5], [0.0, 0.0, 0.5]], np.float32)
+    cols = np.array([[255, 128, 1], [0, 0, 0]], np.uint8)
+    cloud = points_to_cloud(pts, cols, Header(frame_id="f"))
+    rec = np.frombuffer(bytes(cloud.data), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgb", "<u4")])
+    assert np.allclose(np.stack([rec["x"], rec["y"], rec["z"]], axis=1), pts)
+    assert rec["rgb"][0] == (255 << 16) | (128 << 8) | 1
+    left, right = ideal_camera_infos()
+    back = camera_info_from_msg(info_msg(right, ns_to_stamp(0)))
+    assert np.allclose(back.p, right.p) and np.allclose(back.k, right.k)
+    bad = info_msg(right, ns_to_stamp(0))
+    bad.k = [0.0] * 9
+    with pytest.raises(ValueError, match="uncalibrated"):
+        camera_info_from_msg(bad)

@@ -28,8 +28,8 @@ def test_bad_pixels_counts_missing_estimates_as_bad() -> None:
 
 
 # What the default matcher reaches here (bad-1 non-occluded, %), with a little headroom;
-# measured: tsukuba 2.76, venus 1.39, motorcycle 5.48 (SGBM HH: 3.38, 2.62, 7.11).
-REACHED = {"tsukuba": 3.1, "venus": 1.8, "motorcycle": 5.9}
+# measured: tsukuba 2.76, venus 0.95, motorcycle 5.43 (SGBM HH, same post-processing: 3.21, 2.14, 6.91).
+REACHED = {"tsukuba": 3.1, "venus": 1.3, "motorcycle": 5.8}
 
 
 @pytest.mark.data

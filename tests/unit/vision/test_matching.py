@@ -242,3 +242,16 @@ def test_uniqueness_flags_repetitive_texture(aggregation: str) -> None:
     textured = plane_pair(9.0, size=(160, 96), rng=np.random.default_rng(0))
     res = compute_disparity(textured.left, textured.right, cfg)
     assert np.mean(res.labels[10:-10, 40:-10] == MISMATCHED) < 0.05
+
+
+def test_left_band_pixels_of_a_far_surface_are_out_of_view() -> None:
+    from ntuhr_vision.matching import left_band_out_of_view
+
+    disp = np.full((2, 40), 12.0, np.float32)
+    disp[:, :5] = 1.0  # spurious small winners where the search was cut short
+    valid = np.ones_like(disp, bool)
+    mask = left_band_out_of_view(disp, valid, 20)
+    assert mask[:, :12].all() and not mask[:, 12:].any()
+    valid[1, 20:30] = False  # the reference is the first valid pixel right of the band
+    disp[1, 30] = 3.0
+    assert left_band_out_of_view(disp, valid, 20)[1].tolist() == [True] * 3 + [False] * 37
