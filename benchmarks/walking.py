@@ -12,8 +12,11 @@ Scenarios (all 0.4 s per step):
   stereo pair at 10 Hz rendered in a second process (what the node does) and in the physics
   process. Target: RTF >= 1.0 with the pair at >= 10 Hz. Several runs: median and spread.
   ``rtf_wall`` is sim time over wall time (what this machine gave, with whatever else ran);
-  ``rtf_cpu`` is sim time over the CPU time of the busier process (physics or renderer): the
-  factor with a free core per process.
+  ``rtf_cpu`` is sim time over the CPU time of the busier process (physics or renderer);
+  ``rtf_idle_estimate_at_10hz`` the factor with a free core per process and the renderer
+  doing 10 pairs per simulated second (from the measured CPU cost per pair): what an idle
+  2-core machine gives. On a loaded machine the renderer falls behind and skips frames (it
+  never stalls the physics), so ``camera_hz`` drops below 10.
 
 The walks are deterministic (identical landing errors on repeat: checked and reported); the
 RTF depends on the machine's load, which is reported with it.
@@ -112,17 +115,28 @@ def main(argv: list[str] | None = None) -> int:
             stereo.close()
         results["stereo_10hz_in_process"] = walk("straight", steps=10, cameras_hz=10.0)
         for k, r in results.items():
-            for key in rows[k]:
+            for key in ("rtf", "rtf_cpu", "camera_hz"):
                 rows[k][key].append(r[key])
+        r = results["stereo_10hz_render_process"]
+        if r["camera_frames"]:
+            per_pair = r["render_cpu_time_s"] / r["camera_frames"]
+            rows["stereo_10hz_render_process"].setdefault("render_cpu_ms_per_pair", []).append(1000 * per_pair)
+            # with a free core per process: the slower of the physics and 10 pairs per sim second
+            physics = r["cpu_time_s"] / r["sim_time_s"]
+            rows["stereo_10hz_render_process"].setdefault("rtf_idle_estimate_at_10hz", []).append(
+                1.0 / max(physics, 10.0 * per_pair))
     ref = rows["physics_only_reference"]
     for k, row in rows.items():
         rtf[k] = {"rtf_wall": spread(row["rtf"]), "rtf_cpu": spread(row["rtf_cpu"]),
                   "camera_hz": spread(row["camera_hz"]),
+                  **{extra: spread(row[extra]) for extra in ("render_cpu_ms_per_pair", "rtf_idle_estimate_at_10hz")
+                     if row.get(extra)},
                   "rtf_wall_ratio_vs_reference": round(statistics.median(row["rtf"]) / statistics.median(ref["rtf"]), 3),
                   "rtf_cpu_ratio_vs_reference": round(statistics.median(row["rtf_cpu"]) / statistics.median(ref["rtf_cpu"]), 3)}
     w = rows["stereo_10hz_render_process"]
     rtf["target_met_wall"] = statistics.median(w["rtf"]) >= 1.0 and statistics.median(w["camera_hz"]) >= 9.9
-    rtf["target_met_cpu"] = statistics.median(w["rtf_cpu"]) >= 1.0 and statistics.median(w["camera_hz"]) >= 9.9
+    est = w.get("rtf_idle_estimate_at_10hz") or [0.0]
+    rtf["target_met_idle_estimate"] = statistics.median(est) >= 1.0
     rtf["load_average_at_end"] = list(os.getloadavg())
     result["rtf"] = rtf
     result["wall_time_s"] = round(time.perf_counter() - t_start, 1)
