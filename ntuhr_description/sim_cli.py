@@ -117,10 +117,17 @@ class StereoWorker:
                                  name="ntuhr-stereo-worker")
         self._proc.start()
         child.close()
-        if not self._conn.poll(start_timeout_s):
+        try:
+            if not self._conn.poll(start_timeout_s):
+                raise RuntimeError(f"the stereo worker did not start within {start_timeout_s:.0f} s")
+            kind, payload = self._conn.recv()
+        except (EOFError, OSError) as exc:
             self.close()
-            raise RuntimeError(f"the stereo worker did not start within {start_timeout_s:.0f} s")
-        kind, payload = self._conn.recv()
+            raise RuntimeError(f"the stereo worker died while starting ({type(exc).__name__}; "
+                               f"exit code {self._proc.exitcode})") from None
+        except RuntimeError:
+            self.close()
+            raise
         if kind != "ready":
             self.close()
             raise RuntimeError(f"the stereo worker failed: {payload}")
@@ -155,7 +162,16 @@ class StereoWorker:
             self._conn.send(None)
         except (OSError, BrokenPipeError, ValueError):
             pass
-        self._proc.join(timeout=5.0)
+        # a pair in flight blocks the worker in send() (an image is larger than the pipe's
+        # buffer) until it is read: drain while it exits
+        deadline = time.monotonic() + 5.0
+        while self._proc.is_alive() and time.monotonic() < deadline:
+            try:
+                if self._conn.poll(0.05):
+                    self._conn.recv()
+            except (EOFError, OSError):
+                break
+        self._proc.join(timeout=max(0.1, deadline - time.monotonic()))
         if self._proc.is_alive():
             self._proc.kill()
             self._proc.join(timeout=2.0)
