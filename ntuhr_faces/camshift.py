@@ -29,7 +29,7 @@ identities survive two targets passing through each other.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -147,7 +147,6 @@ class _Member:
     missed: int = 0
     state: str = "new"
     head: HeadModel | None = None
-    extra: dict = field(default_factory=dict)
 
     def predicted(self) -> tuple[float, float, float, float]:
         return self.cx + self.vx, self.cy + self.vy, self.w, self.h

@@ -16,7 +16,6 @@ cached, see :mod:`ntuhr_faces.model`).
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time

@@ -156,3 +156,16 @@ def jitter(img: np.ndarray, rng: np.random.Generator, n: int, min_scale: float =
         y = int(rng.integers(0, h - ch + 1))
         out.append(img[y : y + ch, x : x + cw])
     return out
+
+
+def framings(img: np.ndarray, scale: float = 0.85) -> list[np.ndarray]:
+    """Five fixed sub-crops of side ``scale``: centre and the four corners (deterministic jitter)."""
+    if not (0.0 < scale <= 1.0):
+        raise ValueError(f"framing scale {scale} must lie in (0, 1]")
+    h, w = img.shape[:2]
+    cw, ch = max(4, int(scale * w)), max(4, int(scale * h))
+    out = []
+    for fx, fy in ((0.5, 0.5), (0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)):
+        x, y = int(fx * (w - cw)), int(fy * (h - ch))
+        out.append(img[y : y + ch, x : x + cw])
+    return out

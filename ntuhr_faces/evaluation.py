@@ -16,8 +16,15 @@ from pathlib import Path
 import numpy as np
 
 from ntuhr_faces import datasets
-from ntuhr_faces.classifiers import UNKNOWN, FaceDetector, IdentityBank, PoseClassifier, StageConfig, features
-from ntuhr_faces.model import CMU_MIRROR, CMU_VIEWS, FaceModel
+from ntuhr_faces.classifiers import (
+    UNKNOWN,
+    FaceDetector,
+    IdentityBank,
+    PoseClassifier,
+    StageConfig,
+    features,
+)
+from ntuhr_faces.model import CMU_MIRROR, CMU_VIEWS, FaceModel, pose_training_set
 
 
 def orl_split(root: Path, n_train: int = 5):
@@ -95,14 +102,8 @@ def pose_cross_subject(root: Path, rng: np.random.Generator, n_folds: int = 3, b
     users = sorted({u for u, _, _ in cmu})
     accs = []
     for held in _pose_folds(users, n_folds):
-        crops, labels = [], []
-        for u, p, g in cmu:
-            if u in held:
-                continue
-            extra = [] if baseline else datasets.jitter(g, rng, 2, 0.8)
-            for c in [g, *extra]:
-                crops.append(c)
-                labels.append(p)
+        train = [item for item in cmu if item[0] not in held]
+        crops, labels = pose_training_set(train, None if baseline else 0.85)
         if baseline:
             pc = PoseClassifier(CMU_VIEWS, StageConfig(features="pixels", size=(32, 30), equalize=False, n_components=20))
         else:

@@ -216,20 +216,37 @@ def skin_samples(photos: Sequence[np.ndarray]) -> np.ndarray:
     return np.concatenate(px)
 
 
+def pose_training_set(
+    items: Sequence[tuple[str, str, np.ndarray]], framing: float | None = 0.85
+) -> tuple[list[np.ndarray], list[str]]:
+    """Crops and view labels from (user, view, image) items, each also framed five ways.
+
+    The extra framings (centre and corners at ``framing`` of the size) make the pose stage
+    insensitive to how tightly a crop frames the head (CMU frames head and shoulders).
+    """
+    crops, labels = [], []
+    for _, view, g in items:
+        for c in [g, *(datasets.framings(g, framing) if framing else [])]:
+            crops.append(c)
+            labels.append(view)
+    return crops, labels
+
+
 def train_from_data(
     faces_root: Path,
     rng: np.random.Generator,
     pose_subjects: int | None = 8,
     caltech_train: int = 200,
     nonface_per_image: int = 8,
-    pose_jitter: int = 2,
+    pose_framing: float | None = 0.85,
     log=None,
 ) -> FaceModel:
     """Train the default model from ``faces_root`` (the layout of ``shared/data/faces``).
 
     Uses: skin and face positives from Caltech ``Faces_easy`` images 1..``caltech_train``;
     negatives from random crops of the first half of every Caltech non-face class and of
-    the face photos' borders; pose from the first ``pose_subjects`` CMU users (None: all);
+    the face photos' borders; pose from the first ``pose_subjects`` CMU users (None: all),
+    each image also framed five ways at ``pose_framing`` of its size (None: not at all);
     strangers for identity rejection from the same CMU users. ORL is not used, so
     ``ntuhr faces eval --identities orl_att`` measures people the model never saw.
     """
@@ -261,11 +278,7 @@ def train_from_data(
         "(first half per class) and face-photo backgrounds",
     }
     say(f"face/non-face trained on {len(face_pos)} faces, {len(neg)} non-faces")
-    pose_crops, pose_labels = [], []
-    for _, p, g in cmu_train:
-        for c in [g, *datasets.jitter(g, rng, pose_jitter, 0.8)]:
-            pose_crops.append(c)
-            pose_labels.append(p)
+    pose_crops, pose_labels = pose_training_set(cmu_train, pose_framing)
     pose = PoseClassifier(CMU_VIEWS, mirror=CMU_MIRROR).fit(pose_crops, pose_labels, rng)
     trained_on["pose"] = {"views": list(CMU_VIEWS), "cmu_subjects": pose_users}
     say(f"pose trained on {len(cmu_train)} CMU images of {len(pose_users)} subjects")
@@ -294,16 +307,27 @@ def default_model_path() -> Path:
 def default_model(rng: np.random.Generator | None = None, log=None) -> FaceModel:
     """Load the cached default model, training and caching it from the shared data if needed.
 
+    A cached default model of another format version is rebuilt; a file named by
+    ``$NTUHR_FACES_MODEL`` is never overwritten.
+
     Raises
     ------
     NoTrainingData
         when no model file exists and ``$NTUHR_DATA/faces`` is missing.
     ModelFormatError
-        when the file exists but is incompatible (the message says how to rebuild it).
+        when ``$NTUHR_FACES_MODEL`` names a missing or incompatible file.
     """
     path = default_model_path()
+    from_env = bool(os.environ.get("NTUHR_FACES_MODEL"))
     if path.is_file():
-        return FaceModel.load(path)
+        try:
+            return FaceModel.load(path)
+        except ModelFormatError as exc:
+            if from_env:
+                raise  # the user's own file: say so, never overwrite it
+            (log or (lambda m: None))(f"cached model is unusable ({exc}); rebuilding it")
+    elif from_env:
+        raise ModelFormatError(f"NTUHR_FACES_MODEL names {path}, which does not exist")
     from ntuhr_bringup.datapath import data_dir
 
     root = data_dir() / "faces"

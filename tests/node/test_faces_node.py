@@ -12,7 +12,13 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image
 from visualization_msgs.msg import MarkerArray
 
-from ntuhr_bringup.ros import QOS_DEFAULT, QOS_SENSOR, array_to_image, image_to_array, markers_to_faces
+from ntuhr_bringup.ros import (
+    QOS_DEFAULT,
+    QOS_SENSOR,
+    array_to_image,
+    image_to_array,
+    markers_to_faces,
+)
 from ntuhr_faces.datasets import jitter
 from ntuhr_faces.node import FacesNode
 from ntuhr_faces.synthetic import paste_face, render_blobs, synthetic_face, synthetic_model
@@ -71,7 +77,7 @@ def test_tracking_only_publishes_the_faces_contract(harness):
     h = harness(model_path="none")
     rng = np.random.default_rng(0)
     centres = [(80, 100), (230, 150)]
-    for k in range(6):
+    for _k in range(6):
         h.send(render_blobs((240, 320), centres, rng))
         n = len(h.faces)
         spin_until(h.ex, lambda n=n: len(h.faces) > n, 10.0, "/faces")

@@ -63,3 +63,22 @@ def test_default_model_loads_the_cached_file(small_model, tmp_path, monkeypatch)
     monkeypatch.setenv("NTUHR_FACES_MODEL", str(tmp_path / "m.model"))
     small_model.save(tmp_path / "m.model")
     assert model_mod.default_model().views == tuple(VIEWS)
+
+
+def test_incompatible_cached_default_is_rebuilt_but_a_user_file_is_not(small_model, tmp_path, monkeypatch):
+    monkeypatch.setenv("NTUHR_FACES_MODEL", str(tmp_path / "user.model"))
+    (tmp_path / "user.model").write_bytes(b"not a model\n")
+    with pytest.raises(ModelFormatError, match="bad magic"):
+        model_mod.default_model()
+    monkeypatch.setenv("NTUHR_FACES_MODEL", str(tmp_path / "missing.model"))
+    with pytest.raises(ModelFormatError, match="does not exist"):
+        model_mod.default_model()
+    # the cache is ours: an unusable cached file is rebuilt (here: no data, so that is said)
+    monkeypatch.delenv("NTUHR_FACES_MODEL")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    monkeypatch.setenv("NTUHR_DATA", str(tmp_path / "nowhere"))
+    cached = model_mod.default_model_path()
+    cached.parent.mkdir(parents=True)
+    cached.write_bytes(b"stale\n")
+    with pytest.raises(NoTrainingData, match="set NTUHR_DATA"):
+        model_mod.default_model()
