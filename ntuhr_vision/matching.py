@@ -396,18 +396,26 @@ def _recursive_pass(vol: np.ndarray, a: np.ndarray) -> np.ndarray:
     return out
 
 
-def _recursive_pass_planes(vol: np.ndarray, a: np.ndarray) -> np.ndarray:
-    """:func:`_recursive_pass` along axis 1 of (D, N, M) planes; ``a`` is (N, M)."""
+def _recursive_pass_planes(vol: np.ndarray, a: np.ndarray, inv_norm: np.ndarray) -> np.ndarray:
+    """:func:`_recursive_pass` along axis 1 of (D, N, M) planes, normalised on the fly.
+
+    ``a`` (N, M) links, ``inv_norm`` (N, M) the reciprocal of the same sweep of a ones
+    image. The memory-bound loop touches each (D, M) slab while it is in cache: no copy of
+    the volume and no separate normalisation pass.
+    """
     n = vol.shape[1]
-    out = vol.copy()
+    out = np.empty_like(vol)
+    out[:, 0] = vol[:, 0]
     tmp = np.empty((vol.shape[0], vol.shape[2]), np.float32)
     for i in range(1, n):
-        np.multiply(out[:, i - 1], a[i], out=tmp)
-        out[:, i] += tmp
+        np.multiply(out[:, i - 1], a[i], out=out[:, i])
+        out[:, i] += vol[:, i]
     for i in range(n - 2, -1, -1):
         np.multiply(vol[:, i + 1], a[i + 1], out=tmp)
         vol[:, i] += tmp
         out[:, i] += tmp
+        out[:, i + 1] *= inv_norm[i + 1]  # complete: nothing more is added to slab i + 1
+    out[:, 0] *= inv_norm[0]
     return out
 
 
@@ -434,6 +442,8 @@ class RecursiveFilter:
         self.av = (lam * np.exp(-av * inv)).astype(np.float32)[:, :, None]  # (H, W, 1)
         self.norm_h = _recursive_pass(np.ones((w, h, 1), np.float32), self.ah_t)
         self.norm_v = _recursive_pass(np.ones((h, w, 1), np.float32), self.av)
+        self.inv_norm_h = (1.0 / self.norm_h[:, :, 0]).astype(np.float32)  # (W, H)
+        self.inv_norm_v = (1.0 / self.norm_v[:, :, 0]).astype(np.float32)  # (H, W)
 
     def filter_planes(self, vol: np.ndarray) -> np.ndarray:
         """Disparity planes (D, H, W) float32 (consumed) -> aggregated planes (D, W, H).
@@ -442,15 +452,12 @@ class RecursiveFilter:
         by one (``cv2.transpose``), and the horizontal sweep runs along their rows: every
         numpy operation touches whole contiguous rows, and no 3-D transpose is needed.
         """
-        v = _recursive_pass_planes(vol, self.av[:, :, 0])
-        v /= self.norm_v[None, :, :, 0]
+        v = _recursive_pass_planes(vol, self.av[:, :, 0], self.inv_norm_v)
         t = np.empty((v.shape[0], v.shape[2], v.shape[1]), np.float32)
         for k in range(v.shape[0]):
             cv2.transpose(v[k], t[k])
         del v
-        t = _recursive_pass_planes(t, self.ah_t[:, :, 0])
-        t /= self.norm_h[None, :, :, 0]
-        return t
+        return _recursive_pass_planes(t, self.ah_t[:, :, 0], self.inv_norm_h)
 
     def filter(self, vol: np.ndarray) -> np.ndarray:
         """vol : (H, W, C) float32 (consumed) -> (H, W, C) float32 aggregated.
