@@ -10,7 +10,9 @@ Scenarios (all 0.4 s per step):
   Targets: no fall, mean landing error <= 5 mm.
 * ``rtf``: 10 straight steps, real-time factor of the physics alone (reference), with the
   stereo pair at 10 Hz rendered in a second process (what the node does) and in the physics
-  process. Target: RTF >= 1.0 with the pair at >= 10 Hz. Several runs: median and spread.
+  process, as fast as possible; and paced to the wall clock with the render process (the
+  node's default: RTF at most 1). Target: RTF >= 1.0 with the pair at >= 10 Hz. Several
+  runs: median and spread.
   ``rtf_wall`` is sim time over wall time (what this machine gave, with whatever else ran);
   ``rtf_cpu`` is sim time over the CPU time of the busier process (physics or renderer);
   ``rtf_idle_estimate_at_10hz`` the factor with a free core per process and the renderer
@@ -48,7 +50,8 @@ SPEC = WorldSpec(sim_kwargs={"solver_iterations": 30})
 
 
 def walk(kind: str, *, steps: int = 20, feedback: bool = True, torso: float = 1.0,
-         cameras_hz: float | None = None, stereo: StereoWorker | None = None) -> dict:
+         cameras_hz: float | None = None, stereo: StereoWorker | None = None,
+         real_time: bool = False) -> dict:
     sim = build_simulation(SPEC)
     try:
         if torso != 1.0:
@@ -62,7 +65,7 @@ def walk(kind: str, *, steps: int = 20, feedback: bool = True, torso: float = 1.
             plan = scripted_footsteps(ctrl.feet, steps, length_m=0.06)
         walker = SimWalker(sim, ctrl, feedback=feedback)
         sim.step(200)
-        report = walk_in_sim(walker, plan, cameras_hz=cameras_hz, stereo=stereo)
+        report = walk_in_sim(walker, plan, cameras_hz=cameras_hz, stereo=stereo, real_time=real_time)
         out = report.to_dict()
         out["landing_errors_mm"] = [round(e * 1000, 3) for e in report.landing_errors_m]
         return out
@@ -105,7 +108,8 @@ def main(argv: list[str] | None = None) -> int:
     rtf: dict = {}
     rows: dict[str, dict[str, list[float]]] = {
         k: {"rtf": [], "rtf_cpu": [], "camera_hz": []}
-        for k in ("physics_only_reference", "stereo_10hz_render_process", "stereo_10hz_in_process")}
+        for k in ("physics_only_reference", "stereo_10hz_render_process", "stereo_10hz_in_process",
+                  "stereo_10hz_render_process_real_time")}
     for _ in range(runs):
         results = {"physics_only_reference": walk("straight", steps=10)}
         stereo = StereoWorker(SPEC)
@@ -114,6 +118,12 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             stereo.close()
         results["stereo_10hz_in_process"] = walk("straight", steps=10, cameras_hz=10.0)
+        stereo = StereoWorker(SPEC)
+        try:  # what the node does: paced to the wall clock, rendering beside it
+            results["stereo_10hz_render_process_real_time"] = walk(
+                "straight", steps=10, cameras_hz=10.0, stereo=stereo, real_time=True)
+        finally:
+            stereo.close()
         for k, r in results.items():
             for key in ("rtf", "rtf_cpu", "camera_hz"):
                 rows[k][key].append(r[key])
@@ -134,7 +144,8 @@ def main(argv: list[str] | None = None) -> int:
                   "rtf_wall_ratio_vs_reference": round(statistics.median(row["rtf"]) / statistics.median(ref["rtf"]), 3),
                   "rtf_cpu_ratio_vs_reference": round(statistics.median(row["rtf_cpu"]) / statistics.median(ref["rtf_cpu"]), 3)}
     w = rows["stereo_10hz_render_process"]
-    rtf["target_met_wall"] = statistics.median(w["rtf"]) >= 1.0 and statistics.median(w["camera_hz"]) >= 9.9
+    rt = rows["stereo_10hz_render_process_real_time"]
+    rtf["target_met_wall"] = statistics.median(rt["rtf"]) >= 0.99 and statistics.median(rt["camera_hz"]) >= 9.9
     est = w.get("rtf_idle_estimate_at_10hz") or [0.0]
     rtf["target_met_idle_estimate"] = statistics.median(est) >= 1.0
     rtf["load_average_at_end"] = list(os.getloadavg())

@@ -276,9 +276,12 @@ def walk_in_sim(
     cameras_hz: float | None = None,
     stereo: StereoWorker | None = None,
     settle_s: float = 0.3,
+    real_time: bool = False,
 ) -> WalkReport:
     """Walk ``footsteps`` (``/footsteps`` form) to their end and measure the walk.
 
+    ``real_time`` paces the simulation to the wall clock (as the node does by default), so
+    the RTF cannot exceed 1 and the renderer gets the CPU the physics does not need.
     Raises :class:`~ntuhr_description.errors.InfeasibleFootstep` before moving for a plan
     the robot cannot walk.
     """
@@ -324,6 +327,10 @@ def walk_in_sim(
         if tick % 20 == 0 and sim.fallen():
             fell, fell_at = True, sim.time_s
             break
+        if real_time:  # paced like the node: never ahead of the wall clock
+            ahead = (sim.time_s - sim0) - (time.perf_counter() - wall0)
+            if ahead > 0:
+                time.sleep(ahead)
     if stereo is not None and stereo.poll(timeout_s=1.0) is not None:
         frames += 1
     wall = time.perf_counter() - wall0
@@ -446,6 +453,8 @@ def register(subparsers) -> None:
                      help="JSON footsteps: a list of {side, x, y, yaw} or an object with 'footsteps'")
     walk.add_argument("--cameras", type=_positive, metavar="HZ",
                       help="render the head stereo pair at HZ while walking")
+    walk.add_argument("--real-time", action="store_true",
+                      help="pace the simulation to the wall clock, as the node does (RTF <= 1)")
     walk.add_argument("--in-process-cameras", action="store_true",
                       help="render in the physics process (default: a second process)")
     walk.add_argument("--open-loop", action="store_true",
@@ -501,7 +510,8 @@ def cmd_walk(args: argparse.Namespace) -> int:
         if args.cameras and not args.in_process_cameras:
             stereo = StereoWorker(spec)
         try:
-            report = walk_in_sim(walker, steps, cameras_hz=args.cameras, stereo=stereo)
+            report = walk_in_sim(walker, steps, cameras_hz=args.cameras, stereo=stereo,
+                                 real_time=args.real_time)
         except DescriptionError as exc:
             raise CliError(str(exc)) from None
     finally:
