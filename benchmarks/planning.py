@@ -204,15 +204,21 @@ def main() -> int:
     for p in planners.values():
         p.rrt.graph  # noqa: B018 - map preprocessing, outside the timed runs
     prep = (time.perf_counter() - t0) / len(planners)
-    runs: dict[str, list[dict[str, Any]]] = {}
-    for name, p in planners.items():
-        runs[name] = [run_ours(p, start, goal, args.seed * 100_000 + i, args.time_limit)
-                      for i in progress(range(args.runs), label=f"bug trap {name:13s}")]
-    if ompl:
-        n = args.ompl_runs if args.ompl_runs is not None else args.runs
-        for name in OMPL_PLANNERS:
-            runs[f"OMPL {name}"] = [run_ompl(planners["NF-RRT"], start, goal, name, args.time_limit, DEFAULT_CONTROLS)
-                                    for _ in progress(range(n), label=f"bug trap OMPL {name:10s}")]
+    # Round robin: run i of every planner back to back, so that the load of this shared
+    # machine at any moment falls on all planners alike.
+    runs: dict[str, list[dict[str, Any]]] = {name: [] for name in planners}
+    n_ompl = (args.ompl_runs if args.ompl_runs is not None else args.runs) if ompl else 0
+    for name in OMPL_PLANNERS if ompl else ():
+        runs[f"OMPL {name}"] = []
+    for i in progress(range(max(args.runs, n_ompl)), label="bug trap (every planner)"):
+        if i < args.runs:
+            for name, p in planners.items():
+                runs[name].append(run_ours(p, start, goal, args.seed * 100_000 + i, args.time_limit))
+        if i < n_ompl:
+            for name in OMPL_PLANNERS:
+                runs[f"OMPL {name}"].append(
+                    run_ompl(planners["NF-RRT"], start, goal, name, args.time_limit, DEFAULT_CONTROLS)
+                )
     trap = {k: stats(v, args.time_limit) for k, v in runs.items()}
     nf_med = trap["NF-RRT"]["time_s"]["median"]
     l2_med = trap["L2-RRT"]["time_s"]["median"]

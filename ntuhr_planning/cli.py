@@ -73,9 +73,6 @@ def _build(args: argparse.Namespace):
 
     if not math.isfinite(args.time_limit) or args.time_limit <= 0:
         raise CliError(f"--time-limit {args.time_limit} must be a positive number of seconds")
-    if args.resolution is not None and args.map.suffix.lower() != ".map":
-        if args.map.suffix.lower() not in (".yaml", ".yml"):
-            pass
     try:
         omap = load_map(args.map, resolution=args.resolution)
     except MapError as exc:

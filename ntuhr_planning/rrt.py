@@ -106,6 +106,7 @@ class RRTConfig:
     max_nodes: int = 500_000
     connectivity: int = 8  # NF1 graph
     nf_band: float = 3.0  # the NF1 wave first runs to this many times the octile distance; <= 0: whole grid
+    nf_band_min_cells: int = 100_000  # grids with fewer free cells always get the whole wave
     check_every: int = 32  # iterations between clock checks
 
     def __post_init__(self) -> None:
@@ -134,10 +135,12 @@ class RRTConfig:
                 raise ValueError(f"{name} {v} must be a positive number")
         if self.sweep_step_m is not None and not (math.isfinite(self.sweep_step_m) and self.sweep_step_m > 0):
             raise ValueError(f"sweep_step_m {self.sweep_step_m} must be positive")
-        if self.heading_bins < 1:
-            raise ValueError(f"heading_bins {self.heading_bins} must be >= 1")
+        if not 1 <= self.heading_bins <= 64:
+            raise ValueError(f"heading_bins {self.heading_bins} must lie in 1..64")
         if self.max_nodes < 2:
             raise ValueError(f"max_nodes {self.max_nodes} must be >= 2")
+        if self.nf_band_min_cells < 0:
+            raise ValueError(f"nf_band_min_cells {self.nf_band_min_cells} must be >= 0")
         if not math.isfinite(self.nf_band):
             raise ValueError(f"nf_band {self.nf_band} must be finite")
         if self.connectivity not in (4, 8):
@@ -247,6 +250,7 @@ class RRTPlanner:
         * The wave stops once it has covered the start with a margin (navfn does the same):
           it first runs to ``nf_band`` times the octile distance, and grows by 4x until the
           start's value is finite (the whole grid at worst, which proves unreachability).
+          Grids with fewer than ``nf_band_min_cells`` free cells get the whole wave at once.
           Cells beyond hold inf; the search treats them as far (see ``nf_at``).
         * It is extended by one cell around the free-centre cells: a collision-free point may
           lie in a cell whose centre is blocked (near an obstacle edge), and it gets its best
@@ -259,8 +263,8 @@ class RRTPlanner:
         srow, scol = cs.omap.world_to_cell(start.x, start.y)
         dr, dc = abs(srow - row), abs(scol - col)
         limit = self.config.nf_band * (max(dr, dc) + (math.sqrt(2.0) - 1) * min(dr, dc)) + 8.0
-        if self.config.nf_band <= 0:
-            limit = np.inf
+        if self.config.nf_band <= 0 or self.graph.cell_ids.size < self.config.nf_band_min_cells:
+            limit = np.inf  # a small grid: the whole wave costs less than a retry would
         full = math.sqrt(2.0) * self.graph.cell_ids.size + 1.0  # no shortest path is longer
         if cs.free[row, col]:
             seeds = [(row, col)]
@@ -389,6 +393,7 @@ class RRTPlanner:
 
         if cfg.prune_revisits:
             seen.add(state_key(X[0], Y[0], T[0]))
+
         def nf_at(x: float, y: float, cell: int) -> float:
             """NF1 [m] at a point: bilinear between the four nearest cell centres (a smooth
             field inside coarse cells), the cell's own value where a neighbour is inf."""

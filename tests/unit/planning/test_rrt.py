@@ -209,7 +209,9 @@ def test_all_errors_are_planning_errors() -> None:
         ({"goal_tolerance_m": 0.0}, "goal_tolerance_m 0.0 must be a positive number"),
         ({"heading_weight_m": math.inf}, "heading_weight_m"),
         ({"sweep_step_m": -1.0}, "sweep_step_m"),
-        ({"heading_bins": 0}, "heading_bins 0"),
+        ({"heading_bins": 0}, "heading_bins 0 must lie in 1..64"),
+        ({"heading_bins": 65}, "heading_bins 65"),
+        ({"nf_band": math.nan}, "nf_band nan must be finite"),
         ({"max_nodes": 1}, "max_nodes 1"),
         ({"connectivity": 6}, "connectivity 6"),
         ({"check_every": 0}, "check_every 0"),
@@ -251,6 +253,6 @@ def test_turn_in_place_frees_a_robot_facing_a_wall() -> None:
 def test_nf_band_gives_the_same_plan_as_the_full_wave(trap) -> None:
     cs, start, goal = trap
     a = RRTPlanner(cs, RRTConfig(nf_band=0.0)).plan(start, goal, rng=np.random.default_rng(4), time_limit_s=30)
-    b = RRTPlanner(cs, RRTConfig(nf_band=1.0)).plan(start, goal, rng=np.random.default_rng(4), time_limit_s=30)
+    b = RRTPlanner(cs, RRTConfig(nf_band=1.0, nf_band_min_cells=0)).plan(start, goal, rng=np.random.default_rng(4), time_limit_s=30)
     check_plan(b, cs, start, goal, RRTConfig())
     np.testing.assert_array_equal(a.path, b.path)  # the search only ever needed values inside the band
