@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-pytestmark = [pytest.mark.node, pytest.mark.slow]
+pytestmark = pytest.mark.node
 
 
 def _node_and_probe(ros_context, **params):
@@ -69,6 +69,7 @@ class Probe:
         return any(text in m for m in self.diag)
 
 
+@pytest.mark.slow
 def test_sim_node_walks_footsteps_and_rejects_bad_commands(ros_context, tmp_path):
     import cv2
     import numpy as np
@@ -132,3 +133,25 @@ def test_sim_node_walks_footsteps_and_rejects_bad_commands(ros_context, tmp_path
         ex.shutdown(timeout_sec=2.0)
         node.destroy_node()
         probe.node.destroy_node()
+
+
+def test_joint_ramps_follow_the_points_within_the_velocity_limit():
+    import numpy as np
+
+    from ntuhr_description.sim_node import JointRamps
+
+    ramps = JointRamps(max_velocity=1.0)
+    q = np.zeros(3)
+    # joint 1 to 0.5 rad in 1 s, then to -0.5 rad 0.5 s later (too fast: stretched to 1 s)
+    slowed = ramps.command([1], q, [(1.0, np.array([0.5])), (1.5, np.array([-0.5]))], now_s=10.0)
+    assert slowed
+    values = []
+    for t in np.arange(10.0, 12.5, 0.005):
+        ramps.apply(q, t)
+        values.append(q[1])
+    values = np.array(values)
+    assert values[0] == 0.0 and values[-1] == pytest.approx(-0.5)
+    assert np.max(np.abs(np.diff(values))) <= 1.0 * 0.005 + 1e-9  # never faster than 1 rad/s
+    assert values[200] == pytest.approx(0.5, abs=1e-6)  # on the first point at t = 11 s
+    assert q[0] == 0.0 and q[2] == 0.0  # the other joints untouched
+    assert not ramps.moving
