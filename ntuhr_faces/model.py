@@ -35,6 +35,7 @@ from ntuhr_faces.skin import SkinModel
 MAGIC = b"NTUHR-FACES-MODEL\n"
 FORMAT_VERSION = 1
 CMU_VIEWS = ("straight", "left", "right", "up")
+SKIN_FIT_WEIGHT = 0.3
 CMU_MIRROR = {"left": "right", "right": "left", "straight": "straight", "up": "up"}
 
 
@@ -63,12 +64,20 @@ class FaceModel:
     def views(self) -> tuple[str, ...]:
         return self.pose.views if self.pose is not None else ("unknown",)
 
-    def classify(self, crops: Sequence[np.ndarray]) -> list[FaceResult]:
-        """Face test, pose view and identity of each grey (or BGR) crop."""
+    def classify(
+        self, crops: Sequence[np.ndarray], face_scores: Sequence[float] | None = None
+    ) -> list[FaceResult]:
+        """Face test, pose view and identity of each grey (or BGR) crop.
+
+        ``face_scores``: decision values already computed for these crops (not recomputed).
+        """
         n = len(crops)
         if n == 0:
             return []
-        scores = self.face.score(crops) if self.face is not None else np.full(n, np.inf)
+        if face_scores is not None:
+            scores = np.asarray(face_scores, dtype=float)
+        else:
+            scores = self.face.score(crops) if self.face is not None else np.full(n, np.inf)
         is_face = scores > (self.face.threshold if self.face is not None else -np.inf)
         views = self.pose.predict(crops) if self.pose is not None else ["unknown"] * n
         recs = None
@@ -257,9 +266,15 @@ def train_from_data(
     trained_on: dict = {"root": str(faces_root)}
     t0 = time.perf_counter()
     photos = datasets.load_caltech_faces(faces_root / "caltech101")[:caltech_train]
-    skin = SkinModel.fit(skin_samples([p for _, p in photos]))
-    trained_on["skin"] = f"caltech101/Faces_easy first {len(photos)} images"
-    say(f"skin model fitted on {skin.n_samples} pixels")
+    fitted = SkinModel.fit(skin_samples([p for _, p in photos]))
+    # one camera's white balance does not transfer: pool the fit (30 %) with the generic
+    # prior (moment matching); the pipeline then adapts it to the robot's own camera
+    skin = SkinModel().merged(fitted, SKIN_FIT_WEIGHT)
+    trained_on["skin"] = (
+        f"caltech101/Faces_easy first {len(photos)} images ({fitted.n_samples} px), pooled "
+        f"with the generic prior at weight {SKIN_FIT_WEIGHT}"
+    )
+    say(f"skin model fitted on {fitted.n_samples} pixels")
     cmu = datasets.load_cmu_pose(faces_root / "cmu_pose")
     users = sorted({u for u, _, _ in cmu})
     pose_users = users if pose_subjects is None else users[:pose_subjects]

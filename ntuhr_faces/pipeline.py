@@ -4,8 +4,10 @@ Per frame: skin probability (optionally gated by the background model's foregrou
 Multi-CAMSHIFT -> per track, the face-mask rule cuts the face box from the probability ->
 the grey crop goes through the model's face / non-face, pose-view and identity stages.
 Classification runs every ``classify_every`` frames per track, and a track's identity is the
-vote of its last ``vote_frames`` answers, so one bad frame does not rename a person. Tracks
-the face stage rejects (hands, arms, wooden doors) are not reported as faces. Without a
+vote of its last ``vote_frames`` answers, so one bad frame does not rename a person. A track
+is reported once the face stage has confirmed it (``confirm_votes`` positive answers) and
+stays reported while it is tracked, also when the head turns away; tracks it never confirms
+(hands, arms, wooden doors) are not reported as faces. Without a
 model (tracking-only) every track is reported with identity and view ``"unknown"``.
 """
 
@@ -21,6 +23,7 @@ from ntuhr_bringup.datatypes import FaceObservation
 from ntuhr_faces.background import BackgroundModel
 from ntuhr_faces.camshift import MultiCamShift, MultiCamShiftConfig, Track
 from ntuhr_faces.classifiers import UNKNOWN
+from ntuhr_faces.errors import TrainingError
 from ntuhr_faces.head import HeadModel, HeadSearchConfig
 from ntuhr_faces.mask import FaceMaskConfig, face_box
 from ntuhr_faces.model import FaceModel
@@ -35,7 +38,15 @@ class PipelineConfig:
     vote_frames : identity / view / face votes kept per track.
     head_refine : give new members an elliptical head model (robust to turning heads).
     crop_margin : the face box is enlarged by this fraction on each side for the crop.
-    min_face_votes : share of positive face votes needed to report a track as a face.
+    face_threshold : face / non-face decision value above which a crop counts as a face
+        (below the detector's own 0: the vote over frames does the rest).
+    confirm_votes : positive face answers that confirm a track as a face; a confirmed track
+        is reported while it is tracked (also when the head turns away), until a whole
+        window of ``vote_frames`` answers rejects it.
+    adapt_skin : weight with which the skin Gaussian learnt from confirmed faces of *this*
+        camera is merged into the skin model every ``adapt_every`` frames (0: off).
+    adapt_max_distance : samples whose mean chrominance lies farther than this (Mahalanobis)
+        from the starting skin model are ignored, and the model never drifts farther.
     """
 
     tracker: MultiCamShiftConfig = field(default_factory=MultiCamShiftConfig)
@@ -45,7 +56,11 @@ class PipelineConfig:
     vote_frames: int = 7
     head_refine: bool = False
     crop_margin: float = 0.1
-    min_face_votes: float = 0.5
+    face_threshold: float = -0.25
+    confirm_votes: int = 2
+    adapt_skin: float = 0.1
+    adapt_every: int = 10
+    adapt_max_distance: float = 3.0
 
     def __post_init__(self) -> None:
         if self.classify_every < 1:
@@ -54,8 +69,16 @@ class PipelineConfig:
             raise ValueError(f"vote_frames {self.vote_frames} must be >= 1")
         if not (0.0 <= self.crop_margin <= 1.0):
             raise ValueError(f"crop_margin {self.crop_margin} must lie in [0, 1]")
-        if not (0.0 <= self.min_face_votes <= 1.0):
-            raise ValueError(f"min_face_votes {self.min_face_votes} must lie in [0, 1]")
+        if not (0.0 <= self.adapt_skin <= 1.0) or self.adapt_every < 1:
+            raise ValueError("adapt_skin must lie in [0, 1] and adapt_every be >= 1")
+        if not (self.adapt_max_distance > 0):
+            raise ValueError(f"adapt_max_distance {self.adapt_max_distance} must be positive")
+        if not np.isfinite(self.face_threshold):
+            raise ValueError(f"face_threshold {self.face_threshold} must be finite")
+        if not (1 <= self.confirm_votes <= self.vote_frames):
+            raise ValueError(
+                f"confirm_votes {self.confirm_votes} must lie in 1..vote_frames ({self.vote_frames})"
+            )
 
 
 @dataclass
@@ -64,6 +87,7 @@ class _TrackMemory:
     ids: deque = field(default_factory=deque)
     views: deque = field(default_factory=deque)
     last_classified: int = -(10**9)
+    confirmed: bool = False
 
 
 class FacePipeline:
@@ -79,12 +103,36 @@ class FacePipeline:
         self.model = model
         self.config = config or PipelineConfig()
         self.skin = skin or (model.skin if model is not None else SkinModel())
+        self.base_skin = self.skin
+        self._skin_samples: list[np.ndarray] = []
         self.background = background
         self.tracker = MultiCamShift(self.config.tracker)
         self._memory: dict[int, _TrackMemory] = {}
         self._frame = 0
         self.last_tracks: list[Track] = []
         self.last_probability: np.ndarray | None = None
+
+    def _adapt_skin(self, pixels: np.ndarray) -> None:
+        """Merge the Gaussian of confirmed faces' pixels into the skin model (bounded drift)."""
+        c = self.config
+        try:
+            fit = SkinModel.fit(pixels, self.base_skin.hsv, min_samples=30)
+        except TrainingError:
+            return
+        if self.base_skin.mahalanobis(fit.mean_cbcr) > c.adapt_max_distance:
+            return  # not skin as we know it (a mis-confirmed track): ignore
+        new = self.skin.merged(fit, c.adapt_skin)
+        if self.base_skin.mahalanobis(new.mean_cbcr) <= c.adapt_max_distance:
+            self.skin = new
+
+    @staticmethod
+    def _crop(gray: np.ndarray, box, margin: float) -> np.ndarray | None:
+        H, W = gray.shape
+        x, y, w, h = box
+        mx, my = int(margin * w), int(margin * h)
+        x0, y0 = max(0, x - mx), max(0, y - my)
+        x1, y1 = min(W, x + w + mx), min(H, y + h + my)
+        return gray[y0:y1, x0:x1] if x1 - x0 >= 4 and y1 - y0 >= 4 else None
 
     @property
     def tracking_only(self) -> bool:
@@ -112,7 +160,7 @@ class FacePipeline:
                 del self._memory[tid]
         gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
         H, W = gray.shape
-        todo: list[tuple[Track, tuple[int, int, int, int], np.ndarray]] = []
+        todo: list[tuple[Track, list[np.ndarray]]] = []
         boxes: dict[int, tuple[int, int, int, int]] = {}
         for t in tracks:
             if c.head_refine and t.state == "new" and not self.tracker.has_head(t.track_id):
@@ -123,35 +171,52 @@ class FacePipeline:
             fb = face_box(prob, t.box, c.mask) or t.box
             boxes[t.track_id] = fb
             mem = self._memory.setdefault(t.track_id, _TrackMemory())
-            if self.model is not None and self._frame - mem.last_classified >= c.classify_every:
-                x, y, w, h = fb
-                mx, my = int(c.crop_margin * w), int(c.crop_margin * h)
-                x0, y0 = max(0, x - mx), max(0, y - my)
-                x1, y1 = min(W, x + w + mx), min(H, y + h + my)
-                if x1 - x0 >= 4 and y1 - y0 >= 4:
-                    todo.append((t, fb, gray[y0:y1, x0:x1]))
+            if self.model is not None and t.state != "coasting" and (
+                self._frame - mem.last_classified >= c.classify_every
+            ):
+                # two framings compete: the face-mask box and the tracker's window
+                crops = [self._crop(gray, b, c.crop_margin) for b in (fb, t.box)]
+                crops = [cr for cr in crops if cr is not None]
+                if crops:
+                    todo.append((t, crops))
                     mem.last_classified = self._frame
         if todo:
-            results = self.model.classify([crop for _, _, crop in todo])
-            for (t, _, _), r in zip(todo, results, strict=True):
+            flat = [cr for _, crops in todo for cr in crops]
+            scores = self.model.face.score(flat) if self.model.face is not None else np.zeros(len(flat))
+            best, k = [], 0
+            for _, crops in todo:
+                j = int(np.argmax(scores[k : k + len(crops)]))
+                best.append((crops[j], float(scores[k + j])))
+                k += len(crops)
+            results = self.model.classify([b for b, _ in best], face_scores=[sc for _, sc in best])
+            for (t, _), (_, score), r in zip(todo, best, results, strict=True):
                 mem = self._memory[t.track_id]
-                for q, v in ((mem.faces, r.is_face), (mem.views, r.view)):
-                    q.append(v)
-                    while len(q) > c.vote_frames:
-                        q.popleft()
-                mem.ids.append((r.identity, r.confidence) if r.is_face else (UNKNOWN, 0.0))
-                while len(mem.ids) > c.vote_frames:
-                    mem.ids.popleft()
+                is_face = score > c.face_threshold
+                _push(mem.faces, is_face, c.vote_frames)
+                if is_face:  # a turned-away head says nothing about who it is
+                    _push(mem.views, r.view, c.vote_frames)
+                    _push(mem.ids, (r.identity, r.confidence), c.vote_frames)
+                    if sum(mem.faces) >= c.confirm_votes:
+                        mem.confirmed = True
+                    if mem.confirmed and c.adapt_skin > 0:
+                        x, y, w, h = boxes[t.track_id]  # the inner half: cheeks and nose
+                        inner = img[y + h // 4 : y + 3 * h // 4, x + w // 4 : x + 3 * w // 4]
+                        self._skin_samples.append(inner.reshape(-1, 3))
+                elif len(mem.faces) == c.vote_frames and not any(mem.faces):
+                    mem.confirmed = False  # a whole window of rejections: not a face after all
+        if self._frame % c.adapt_every == 0 and self._skin_samples:
+            self._adapt_skin(np.concatenate(self._skin_samples))
+            self._skin_samples = []
         out = []
         for t in tracks:
             if t.state == "coasting":
                 continue
             mem = self._memory[t.track_id]
             if self.model is not None:
-                if not mem.faces or np.mean(mem.faces) < c.min_face_votes:
+                if not mem.confirmed:
                     continue
                 identity, conf = _vote(mem.ids)
-                view = Counter(mem.views).most_common(1)[0][0]
+                view = Counter(mem.views).most_common(1)[0][0] if mem.views else UNKNOWN
             else:
                 identity, conf, view = UNKNOWN, float(t.density), UNKNOWN
             out.append(
@@ -165,6 +230,12 @@ class FacePipeline:
                 )
             )
         return out
+
+
+def _push(q: deque, value, n: int) -> None:
+    q.append(value)
+    while len(q) > n:
+        q.popleft()
 
 
 def _vote(ids: deque) -> tuple[str, float]:

@@ -128,6 +128,28 @@ class SkinModel:
         cov = np.cov(cbcr, rowvar=False) + np.eye(2) * 1.0  # regularise degenerate samples
         return cls(tuple(mean), tuple(map(tuple, cov)), hsv, n_samples=int(len(cbcr)))
 
+    def merged(self, other: SkinModel, weight: float) -> SkinModel:
+        """The moment-matched Gaussian of a mixture: ``weight`` of ``other``, the rest of self.
+
+        Pooling two skin models this way (mean and covariance of the pooled samples) widens
+        the model where they disagree, e.g. a model fitted to one camera's white balance
+        pooled with the generic prior; with a small weight it is a slow online update.
+        """
+        if not (0.0 <= weight <= 1.0):
+            raise ValueError(f"merge weight {weight} must lie in [0, 1]")
+        m1, m2 = np.asarray(self.mean_cbcr), np.asarray(other.mean_cbcr)
+        c1, c2 = np.asarray(self.cov_cbcr), np.asarray(other.cov_cbcr)
+        w = float(weight)
+        mean = (1 - w) * m1 + w * m2
+        d = (m1 - m2)[:, None]
+        cov = (1 - w) * c1 + w * c2 + w * (1 - w) * (d @ d.T)
+        return SkinModel(tuple(mean), tuple(map(tuple, cov)), self.hsv, self.n_samples + other.n_samples)
+
+    def mahalanobis(self, cbcr: tuple[float, float]) -> float:
+        """Mahalanobis distance of a chrominance (Cb, Cr) from the model's mean."""
+        d = np.asarray(cbcr, float) - np.asarray(self.mean_cbcr)
+        return float(np.sqrt(d @ np.linalg.inv(np.asarray(self.cov_cbcr)) @ d))
+
     def probability(self, image_bgr: np.ndarray) -> np.ndarray:
         """Skin likelihood of every pixel.
 

@@ -57,3 +57,29 @@ def test_bad_inputs():
         pipe.process(np.zeros((10, 10), np.uint8))
     with pytest.raises(ValueError, match="classify_every"):
         PipelineConfig(classify_every=0)
+
+
+def test_skin_adaptation_moves_towards_the_camera_but_stays_bounded():
+    from ntuhr_faces.skin import SkinModel
+
+    rng = np.random.default_rng(3)
+    pipe = FacePipeline(None, PipelineConfig(adapt_skin=0.5, adapt_max_distance=2.0))
+    base = pipe.base_skin
+    shifted = cv2_skin(rng, base, dcr=-6)
+    pipe._adapt_skin(shifted)
+    assert pipe.skin.mean_cbcr[1] < base.mean_cbcr[1]  # moved towards the samples
+    assert base.mahalanobis(pipe.skin.mean_cbcr) <= 2.0
+    far = cv2_skin(rng, base, dcr=-60)  # not skin as we know it: ignored
+    before = pipe.skin
+    pipe._adapt_skin(far)
+    assert pipe.skin is before
+    assert isinstance(before, SkinModel)
+
+
+def cv2_skin(rng, model, dcr):
+    import cv2
+
+    cb, cr = model.mean_cbcr
+    ycc = np.stack([rng.integers(120, 180, 400), np.full(400, cr + dcr), np.full(400, cb)], 1)
+    ycc = np.clip(ycc + rng.normal(0, 1.5, ycc.shape), 0, 255).astype(np.uint8).reshape(-1, 1, 3)
+    return cv2.cvtColor(ycc, cv2.COLOR_YCrCb2BGR).reshape(-1, 3)

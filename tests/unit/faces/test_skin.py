@@ -61,3 +61,17 @@ def test_bad_inputs():
         SkinModel(cov_cbcr=((1.0, 2.0), (2.0, 1.0)))
     with pytest.raises(ValueError, match="below v_max"):
         HsvLimits(v_min=200, v_max=100)
+
+
+def test_merge_is_the_moment_matched_pool():
+    a = SkinModel((110.0, 150.0), ((10.0, 0.0), (0.0, 10.0)))
+    b = SkinModel((120.0, 140.0), ((20.0, 0.0), (0.0, 20.0)))
+    m = a.merged(b, 0.5)
+    assert m.mean_cbcr == pytest.approx((115.0, 145.0))
+    # average covariance plus the spread of the means
+    assert m.cov_cbcr[0][0] == pytest.approx(15.0 + 25.0)
+    assert m.cov_cbcr[0][1] == pytest.approx(-25.0)
+    assert a.merged(b, 0.0).mean_cbcr == pytest.approx(a.mean_cbcr)
+    assert a.mahalanobis(a.mean_cbcr) == 0.0
+    with pytest.raises(ValueError, match="merge weight"):
+        a.merged(b, 1.5)
