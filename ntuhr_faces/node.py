@@ -83,7 +83,13 @@ PARAMETERS: dict[str, tuple[Any, str, dict]] = {
     "max_missed_frames": (8, "frames a lost track coasts before it is removed", {"integer_range": _irange(0, 1000)}),
     "classify_every": (3, "run face / pose / identity on a track every N frames", {"integer_range": _irange(1, 1000)}),
     "vote_frames": (7, "answers per track voted over for identity and view", {"integer_range": _irange(1, 1000)}),
-    "head_refine": (False, "refine tracks with the elliptical head model (turning heads; costs time)", {}),
+    "head_refine": (True, "refine tracks with the elliptical head model (keeps heads that turn away; "
+                    "about 5-7 ms per face at 320x240)", {}),
+    "face_threshold": (-0.25, "face / non-face decision value above which a crop counts as a face",
+                       {"floating_point_range": _frange(-5.0, 5.0)}),
+    "confirm_votes": (2, "face answers that confirm a track as a face", {"integer_range": _irange(1, 1000)}),
+    "adapt_skin": (0.1, "weight of confirmed faces' skin colour merged into the skin model every 10 frames "
+                   "(0 = fixed skin model)", {"floating_point_range": _frange(0.0, 1.0)}),
     "identity_margin": (0.3, "best identity must beat the runner-up by this SVM margin, else 'unknown'",
                         {"floating_point_range": _frange(0.0, 10.0)}),
     "background_frames": (0, "learn a background model from the first N frames (0 = off)",
@@ -107,6 +113,9 @@ def pipeline_config_from(v: dict[str, Any]) -> PipelineConfig:
         classify_every=int(v["classify_every"]),
         vote_frames=int(v["vote_frames"]),
         head_refine=bool(v["head_refine"]),
+        face_threshold=float(v["face_threshold"]),
+        confirm_votes=int(v["confirm_votes"]),
+        adapt_skin=float(v["adapt_skin"]),
     )
 
 
@@ -161,7 +170,7 @@ class FacesNode(Node):
             model.identities.margin = float(self._values["identity_margin"])
         with self._lock:
             self._pipeline.model = model
-            self._pipeline.skin = model.skin
+            self._pipeline.skin = self._pipeline.base_skin = model.skin
             self._mode = "recognising"
         who = ", ".join(model.identities.names) if model.identities is not None else ""
         self.get_logger().info(f"face model ready (views {list(model.views)}; enrolled: {who or 'nobody'})")
@@ -190,7 +199,7 @@ class FacesNode(Node):
                 model.identities.margin = float(values["identity_margin"])
             if config != self._pipeline.config:
                 bg = self._pipeline.background
-                self._pipeline = FacePipeline(model, config, skin=self._pipeline.skin, background=bg)
+                self._pipeline = FacePipeline(model, config, skin=self._pipeline.base_skin, background=bg)
                 if bg is not None:
                     bg.config = BackgroundConfig(alpha=float(values["background_alpha"]))
         return SetParametersResult(successful=True)

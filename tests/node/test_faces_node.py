@@ -141,6 +141,8 @@ def test_rejects_bad_parameters(ros_context):
     node = FacesNode(context=ros_context, parameter_overrides=[Parameter("model_path", value="none")])
     try:
         assert not node.set_parameters([Parameter("min_density", value=5.0)])[0].successful
+        # inside the descriptor ranges but inconsistent: rejected by the pipeline config
+        assert not node.set_parameters([Parameter("confirm_votes", value=50)])[0].successful
         assert node.set_parameters([Parameter("max_faces", value=3)])[0].successful
         assert node._pipeline.config.tracker.max_members == 3
     finally:
