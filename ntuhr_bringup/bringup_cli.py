@@ -24,7 +24,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("y", type=float, help="[m]")
     g.add_argument("yaw", type=float, nargs="?", default=0.0, help="[rad]")
     g.add_argument("--frame", default="map")
-    g.add_argument("--timeout", type=float, default=10.0, help="wait this long for a subscriber [s]")
+    g.add_argument("--timeout", type=float, default=10.0, help="wait this long for the subscribers [s]")
+    g.add_argument(
+        "--wait-for",
+        default="ntuhr_planner",
+        metavar="NODE",
+        help="node that must have matched before the goal is sent ('' = any subscriber)",
+    )
     g.set_defaults(func=_goal)
 
     p = sub.add_parser("plot", help="draw a bag: map with plan and footsteps, disparity and depth, face tracks")
@@ -74,6 +80,7 @@ def _goal(args: argparse.Namespace) -> int:
 
     if not all(math.isfinite(v) for v in (args.x, args.y, args.yaw)):
         raise CliError("goal coordinates must be finite numbers")
+    args.wait_for = args.wait_for or None
     import time
 
     import rclpy
@@ -86,10 +93,19 @@ def _goal(args: argparse.Namespace) -> int:
     try:
         node = rclpy.create_node("ntuhr_goal")
         pub = node.create_publisher(PoseStamped, "/goal_pose", QOS_DEFAULT)
+        # Matched with every subscriber the graph knows, the planner among them (a recorder
+        # may match first: discovery takes 5 ms or 1-2 s, one subscriber at a time).
         deadline = time.monotonic() + args.timeout
-        while pub.get_subscription_count() == 0:
+
+        def ready() -> bool:
+            infos = node.get_subscriptions_info_by_topic("/goal_pose")
+            has_wanted = args.wait_for is None or any(i.node_name == args.wait_for for i in infos)
+            return bool(infos) and has_wanted and pub.get_subscription_count() >= len(infos)
+
+        while not ready():
             if time.monotonic() > deadline:
-                print(f"ntuhr goal: error: nobody subscribes /goal_pose after {args.timeout:g} s", file=sys.stderr)
+                who = f"{args.wait_for} does not" if args.wait_for else "nobody does"
+                print(f"ntuhr goal: error: {who} subscribe /goal_pose after {args.timeout:g} s", file=sys.stderr)
                 return 1
             time.sleep(0.05)
         msg = PoseStamped()
