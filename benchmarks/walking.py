@@ -9,9 +9,9 @@ Scenarios (all 0.4 s per step):
   (``feedback=False``: the plan's joint targets only) as the reference.
   Targets: no fall, mean landing error <= 5 mm.
 * ``rtf``: 10 straight steps, real-time factor of the physics alone (reference), with the
-  stereo pair at 10 Hz rendered in a second process (what the node does) and in the physics
-  process, as fast as possible; and paced to the wall clock with the render process (the
-  node's default: RTF at most 1). Target: RTF >= 1.0 with the pair at >= 10 Hz. Several
+  stereo pair at 10 Hz rendered in one other process, in two (one per camera: the node's
+  default) and in the physics process, as fast as possible; and paced to the wall clock
+  with two render processes (the node's default: RTF at most 1). Target: RTF >= 1.0 with the pair at >= 10 Hz. Several
   runs: median and spread.
   ``rtf_wall`` is sim time over wall time (what this machine gave, with whatever else ran);
   ``rtf_cpu`` is sim time over the CPU time of the busier process (physics or renderer);
@@ -108,33 +108,34 @@ def main(argv: list[str] | None = None) -> int:
     rtf: dict = {}
     rows: dict[str, dict[str, list[float]]] = {
         k: {"rtf": [], "rtf_cpu": [], "camera_hz": []}
-        for k in ("physics_only_reference", "stereo_10hz_render_process", "stereo_10hz_in_process",
-                  "stereo_10hz_render_process_real_time")}
+        for k in ("physics_only_reference", "stereo_10hz_render_process", "stereo_10hz_render_2_processes",
+                  "stereo_10hz_in_process", "stereo_10hz_render_2_processes_real_time")}
     for _ in range(runs):
         results = {"physics_only_reference": walk("straight", steps=10)}
-        stereo = StereoWorker(SPEC)
-        try:
-            results["stereo_10hz_render_process"] = walk("straight", steps=10, cameras_hz=10.0, stereo=stereo)
-        finally:
-            stereo.close()
+        for name, procs, real_time in (("stereo_10hz_render_process", 1, False),
+                                       ("stereo_10hz_render_2_processes", 2, False),
+                                       ("stereo_10hz_render_2_processes_real_time", 2, True)):
+            stereo = StereoWorker(SPEC, processes=procs)
+            try:
+                results[name] = walk("straight", steps=10, cameras_hz=10.0, stereo=stereo,
+                                     real_time=real_time)
+            finally:
+                stereo.close()
         results["stereo_10hz_in_process"] = walk("straight", steps=10, cameras_hz=10.0)
-        stereo = StereoWorker(SPEC)
-        try:  # what the node does: paced to the wall clock, rendering beside it
-            results["stereo_10hz_render_process_real_time"] = walk(
-                "straight", steps=10, cameras_hz=10.0, stereo=stereo, real_time=True)
-        finally:
-            stereo.close()
         for k, r in results.items():
             for key in ("rtf", "rtf_cpu", "camera_hz"):
                 rows[k][key].append(r[key])
-        r = results["stereo_10hz_render_process"]
-        if r["camera_frames"]:
-            per_pair = r["render_cpu_time_s"] / r["camera_frames"]
-            rows["stereo_10hz_render_process"].setdefault("render_cpu_ms_per_pair", []).append(1000 * per_pair)
-            # with a free core per process: the slower of the physics and 10 pairs per sim second
-            physics = r["cpu_time_s"] / r["sim_time_s"]
-            rows["stereo_10hz_render_process"].setdefault("rtf_idle_estimate_at_10hz", []).append(
-                1.0 / max(physics, 10.0 * per_pair))
+        for name in ("stereo_10hz_render_process", "stereo_10hz_render_2_processes"):
+            r = results[name]
+            if r["camera_frames"]:
+                per_pair = r["render_cpu_time_s"] / r["camera_frames"]
+                per_pair_max = r["render_max_cpu_time_s"] / r["camera_frames"]
+                rows[name].setdefault("render_cpu_ms_per_pair", []).append(1000 * per_pair)
+                # two idle cores, 10 pairs per simulated second: bounded by the busiest
+                # process and by half the total CPU
+                physics = r["cpu_time_s"] / r["sim_time_s"]
+                rows[name].setdefault("rtf_idle_estimate_at_10hz", []).append(
+                    1.0 / max(physics, 10.0 * per_pair_max, (physics + 10.0 * per_pair) / 2.0))
     ref = rows["physics_only_reference"]
     for k, row in rows.items():
         rtf[k] = {"rtf_wall": spread(row["rtf"]), "rtf_cpu": spread(row["rtf_cpu"]),
@@ -143,8 +144,8 @@ def main(argv: list[str] | None = None) -> int:
                      if row.get(extra)},
                   "rtf_wall_ratio_vs_reference": round(statistics.median(row["rtf"]) / statistics.median(ref["rtf"]), 3),
                   "rtf_cpu_ratio_vs_reference": round(statistics.median(row["rtf_cpu"]) / statistics.median(ref["rtf_cpu"]), 3)}
-    w = rows["stereo_10hz_render_process"]
-    rt = rows["stereo_10hz_render_process_real_time"]
+    w = rows["stereo_10hz_render_2_processes"]
+    rt = rows["stereo_10hz_render_2_processes_real_time"]
     rtf["target_met_wall"] = statistics.median(rt["rtf"]) >= 0.99 and statistics.median(rt["camera_hz"]) >= 9.9
     est = w.get("rtf_idle_estimate_at_10hz") or [0.0]
     rtf["target_met_idle_estimate"] = statistics.median(est) >= 1.0

@@ -72,7 +72,7 @@ def build_simulation(spec: WorldSpec):
     return sim
 
 
-def _stereo_worker_main(conn, spec: WorldSpec) -> None:  # pragma: no cover - child process
+def _stereo_worker_main(conn, spec: WorldSpec, sides: tuple[str, ...]) -> None:  # pragma: no cover - child
     try:
         sim = build_simulation(spec)
         conn.send(("ready", sim.camera_info()))
@@ -95,87 +95,130 @@ def _stereo_worker_main(conn, spec: WorldSpec) -> None:  # pragma: no cover - ch
                                            physicsClientId=cid)
         for i, v in zip(jidx, q, strict=True):
             pb.resetJointState(robot, i, float(v), 0.0, physicsClientId=cid)
-        left, right = sim.render_stereo()
-        conn.send((stamp, left, right))
+        if sides == ("left", "right"):
+            images = dict(zip(sides, sim.render_stereo(), strict=True))
+        else:
+            poses = dict(zip(("left", "right"), sim.camera_poses(), strict=True))
+            images = {side: sim._render(poses[side]) for side in sides}  # noqa: SLF001
+        conn.send((stamp, images))
     sim.close()
 
 
 class StereoWorker:
-    """Renders the head stereo pair in a second process that mirrors the robot's pose.
+    """Renders the head stereo pair in other processes that mirror the robot's pose.
 
-    TinyRenderer costs ~12-25 ms per 320x240 image, more than the 1 kHz physics of a whole
-    control tick; rendered beside the physics (the machine has two cores), the physics keeps
-    real time. :meth:`request` sends the base pose and joint angles of one instant;
-    :meth:`poll` returns ``(stamp, left, right)`` when the pair is ready. One request is in
+    TinyRenderer costs ~25-70 ms per 320x240 image (more than the physics of a whole control
+    tick); rendered beside the physics (the machine has two cores), the physics keeps real
+    time. With ``processes=2`` the left and the right image are rendered by one process each,
+    in parallel. :meth:`request` sends the base pose and joint angles of one instant;
+    :meth:`poll` returns ``(stamp, left, right)`` once the pair is ready. One request is in
     flight at a time (:attr:`busy`).
     """
 
-    def __init__(self, spec: WorldSpec, *, start_timeout_s: float = 60.0) -> None:
-        ctx = mp.get_context("spawn")  # a fresh interpreter: no forked PyBullet state
-        self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_stereo_worker_main, args=(child, spec), daemon=True,
-                                 name="ntuhr-stereo-worker")
-        self._proc.start()
-        child.close()
+    def __init__(self, spec: WorldSpec, *, processes: int = 1, start_timeout_s: float = 60.0) -> None:
+        if processes not in (1, 2):
+            raise ValueError(f"processes {processes} must be 1 or 2")
+        ctx = mp.get_context("spawn")  # fresh interpreters: no forked PyBullet state
+        groups = [("left", "right")] if processes == 1 else [("left",), ("right",)]
+        self._workers: list[tuple[Any, Any]] = []
+        for sides in groups:
+            conn, child = ctx.Pipe()
+            proc = ctx.Process(target=_stereo_worker_main, args=(child, spec, sides), daemon=True,
+                               name=f"ntuhr-stereo-{'-'.join(sides)}")
+            proc.start()
+            child.close()
+            self._workers.append((conn, proc))
+        self.camera_info = None
         try:
-            if not self._conn.poll(start_timeout_s):
-                raise RuntimeError(f"the stereo worker did not start within {start_timeout_s:.0f} s")
-            kind, payload = self._conn.recv()
-        except (EOFError, OSError) as exc:
-            self.close()
-            raise RuntimeError(f"the stereo worker died while starting ({type(exc).__name__}; "
-                               f"exit code {self._proc.exitcode})") from None
+            for conn, proc in self._workers:
+                try:
+                    if not conn.poll(start_timeout_s):
+                        raise RuntimeError(f"the stereo worker did not start within {start_timeout_s:.0f} s")
+                    kind, payload = conn.recv()
+                except (EOFError, OSError) as exc:
+                    raise RuntimeError(f"the stereo worker died while starting ({type(exc).__name__}; "
+                                       f"exit code {proc.exitcode})") from None
+                if kind != "ready":
+                    raise RuntimeError(f"the stereo worker failed: {payload}")
+                self.camera_info = payload
         except RuntimeError:
             self.close()
             raise
-        if kind != "ready":
-            self.close()
-            raise RuntimeError(f"the stereo worker failed: {payload}")
-        self.camera_info = payload
+        self._pending: dict[str, np.ndarray] = {}
+        self._waiting: set[int] = set()
+        self._stamp = 0.0
         self.busy = False
 
     def request(self, stamp: float, base_pose: np.ndarray, q: np.ndarray) -> bool:
         if self.busy:
             return False
-        self._conn.send((stamp, np.asarray(base_pose), np.asarray(q)))
+        msg = (stamp, np.asarray(base_pose), np.asarray(q))
+        for conn, _ in self._workers:
+            conn.send(msg)
+        self._stamp, self._pending = stamp, {}
+        self._waiting = set(range(len(self._workers)))
         self.busy = True
         return True
 
     def poll(self, timeout_s: float = 0.0):
-        if not self.busy or not self._conn.poll(timeout_s):
+        if not self.busy:
+            return None
+        deadline = time.monotonic() + timeout_s
+        for i in sorted(self._waiting):
+            conn = self._workers[i][0]
+            if conn.poll(max(0.0, deadline - time.monotonic())):
+                _, images = conn.recv()
+                self._pending.update(images)
+                self._waiting.discard(i)
+        if self._waiting:
             return None
         self.busy = False
-        return self._conn.recv()
+        return self._stamp, self._pending["left"], self._pending["right"]
 
     def cpu_time_s(self) -> float:
-        """CPU time [s] the worker process has used so far."""
+        """CPU time [s] the worker processes have used so far."""
         try:
             import psutil
 
-            t = psutil.Process(self._proc.pid).cpu_times()
-            return float(t.user + t.system)
-        except Exception:  # noqa: BLE001 - psutil missing or the process gone
+            total = 0.0
+            for _, proc in self._workers:
+                t = psutil.Process(proc.pid).cpu_times()
+                total += float(t.user + t.system)
+            return total
+        except Exception:  # noqa: BLE001 - psutil missing or a process gone
+            return 0.0
+
+    def max_cpu_time_s(self) -> float:
+        """CPU time [s] of the busiest worker process (they run in parallel)."""
+        try:
+            import psutil
+
+            return max(float(sum(psutil.Process(p.pid).cpu_times()[:2])) for _, p in self._workers)
+        except Exception:  # noqa: BLE001
             return 0.0
 
     def close(self) -> None:
-        try:
-            self._conn.send(None)
-        except (OSError, BrokenPipeError, ValueError):
-            pass
-        # a pair in flight blocks the worker in send() (an image is larger than the pipe's
-        # buffer) until it is read: drain while it exits
-        deadline = time.monotonic() + 5.0
-        while self._proc.is_alive() and time.monotonic() < deadline:
+        for conn, _ in self._workers:
             try:
-                if self._conn.poll(0.05):
-                    self._conn.recv()
-            except (EOFError, OSError):
-                break
-        self._proc.join(timeout=max(0.1, deadline - time.monotonic()))
-        if self._proc.is_alive():
-            self._proc.kill()
-            self._proc.join(timeout=2.0)
-        self._conn.close()
+                conn.send(None)
+            except (OSError, BrokenPipeError, ValueError):
+                pass
+        # a pair in flight blocks a worker in send() (an image is larger than the pipe's
+        # buffer) until it is read: drain while they exit
+        deadline = time.monotonic() + 5.0
+        for conn, proc in self._workers:
+            while proc.is_alive() and time.monotonic() < deadline:
+                try:
+                    if conn.poll(0.05):
+                        conn.recv()
+                except (EOFError, OSError):
+                    break
+            proc.join(timeout=max(0.1, deadline - time.monotonic()))
+            if proc.is_alive():
+                proc.kill()
+                proc.join(timeout=2.0)
+            conn.close()
+        self._workers = []
 
 
 # --------------------------------------------------------------------------------------
@@ -199,14 +242,17 @@ class WalkReport:
     camera_hz: float = 0.0
     fell_at_s: float | None = None
     cpu_time_s: float = 0.0  # CPU time of this process during the walk (all threads)
-    render_cpu_time_s: float = 0.0  # CPU time of the stereo worker process during the walk
+    render_cpu_time_s: float = 0.0  # CPU time of the stereo worker processes (sum)
+    render_max_cpu_time_s: float = 0.0  # ... of the busiest of them
 
     @property
     def rtf_cpu(self) -> float:
-        """Real-time factor the walk would reach with a free core per process (the physics
-        and the renderer run in parallel): sim time over the larger CPU time. Independent of
-        other load on the machine, unlike :attr:`rtf`."""
-        busiest = max(self.cpu_time_s, self.render_cpu_time_s)
+        """Real-time factor the walk would reach on two free cores, from the CPU time the
+        processes used (the physics and the renderers run in parallel): sim time over the
+        larger of the busiest process's CPU time and half the total. Independent of other
+        load on the machine, unlike :attr:`rtf`."""
+        busiest = max(self.cpu_time_s, self.render_max_cpu_time_s,
+                      (self.cpu_time_s + self.render_cpu_time_s) / 2.0)
         return self.sim_time_s / busiest if busiest > 0 else math.inf
 
     @property
@@ -229,6 +275,7 @@ class WalkReport:
             "rtf_cpu": round(self.rtf_cpu, 3),
             "cpu_time_s": round(self.cpu_time_s, 3),
             "render_cpu_time_s": round(self.render_cpu_time_s, 3),
+            "render_max_cpu_time_s": round(self.render_max_cpu_time_s, 3),
             "sim_time_s": round(self.sim_time_s, 3),
             "wall_time_s": round(self.wall_time_s, 3),
             "plan_time_s": round(self.plan_time_s, 3),
@@ -304,6 +351,7 @@ def walk_in_sim(
     wall0 = time.perf_counter()
     cpu0 = time.process_time()
     render0 = stereo.cpu_time_s() if stereo is not None else 0.0
+    render_max0 = stereo.max_cpu_time_s() if stereo is not None else 0.0
     sim0 = sim.time_s
     while ctrl.tick < end_tick:
         tick = ctrl.tick
@@ -336,6 +384,7 @@ def walk_in_sim(
     wall = time.perf_counter() - wall0
     cpu = time.process_time() - cpu0
     render_cpu = stereo.cpu_time_s() - render0 if stereo is not None else 0.0
+    render_max = stereo.max_cpu_time_s() - render_max0 if stereo is not None else 0.0
     sim_time = sim.time_s - sim0
     final = plan.final_feet()
     want = np.array([(final["left"].x + final["right"].x) / 2, (final["left"].y + final["right"].y) / 2])
@@ -346,7 +395,7 @@ def walk_in_sim(
         final_error_m=float(np.linalg.norm(got - want)), sim_time_s=sim_time, wall_time_s=wall,
         plan_time_s=plan_time, steps=len(plan.steps), camera_frames=frames,
         camera_hz=frames / sim_time if sim_time > 0 else 0.0, fell_at_s=fell_at,
-        cpu_time_s=cpu, render_cpu_time_s=render_cpu,
+        cpu_time_s=cpu, render_cpu_time_s=render_cpu, render_max_cpu_time_s=render_max,
     )
 
 
@@ -453,6 +502,8 @@ def register(subparsers) -> None:
                      help="JSON footsteps: a list of {side, x, y, yaw} or an object with 'footsteps'")
     walk.add_argument("--cameras", type=_positive, metavar="HZ",
                       help="render the head stereo pair at HZ while walking")
+    walk.add_argument("--render-processes", type=int, choices=(1, 2), default=2,
+                      help="processes rendering the pair: 2 = one per camera [default 2]")
     walk.add_argument("--real-time", action="store_true",
                       help="pace the simulation to the wall clock, as the node does (RTF <= 1)")
     walk.add_argument("--in-process-cameras", action="store_true",
@@ -508,7 +559,7 @@ def cmd_walk(args: argparse.Namespace) -> int:
         walker = SimWalker(sim, ctrl, feedback=not args.open_loop)
         walker.sim.step(200)  # let the contacts settle before walking
         if args.cameras and not args.in_process_cameras:
-            stereo = StereoWorker(spec)
+            stereo = StereoWorker(spec, processes=args.render_processes)
         try:
             report = walk_in_sim(walker, steps, cameras_hz=args.cameras, stereo=stereo,
                                  real_time=args.real_time)

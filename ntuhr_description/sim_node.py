@@ -215,7 +215,9 @@ class SimNode(Node):
         self.declare_parameter("start_yaw", 0.0, d("start heading in map [rad]", lo=-math.pi, hi=math.pi, read_only=True))
         self.declare_parameter("real_time", True, d("pace the physics to the wall clock (false: as fast as possible)"))
         self.declare_parameter("camera_rate_hz", 10.0, d("head stereo pair rate [Hz] (0 = no cameras)", lo=0.0, hi=60.0, read_only=True))
-        self.declare_parameter("render_process", True, d("render the stereo pair in a second process (keeps the physics real time)", read_only=True))
+        self.declare_parameter("render_process", True, d("render the stereo pair in other processes mirroring the robot (keeps the physics real time)", read_only=True))
+        self.declare_parameter("render_processes", 2, d("processes rendering the pair: 2 = one per camera, in parallel; 1 = both in one", read_only=True,
+                                                        ptype=ParameterType.PARAMETER_INTEGER))
         self.declare_parameter("clock_rate_hz", 100.0, d("/clock rate [Hz of sim time]", lo=1.0, hi=200.0, read_only=True))
         self.declare_parameter("joint_state_rate_hz", 50.0, d("/joint_states rate [Hz of sim time]", lo=1.0, hi=200.0, read_only=True))
         self.declare_parameter("odom_rate_hz", 50.0, d("/odom rate [Hz of sim time]", lo=1.0, hi=200.0, read_only=True))
@@ -231,7 +233,7 @@ class SimNode(Node):
                  "start_x", "start_y", "start_yaw", "real_time", "camera_rate_hz", "render_process",
                  "clock_rate_hz", "joint_state_rate_hz", "odom_rate_hz", "step_period_s",
                  "swing_height_m", "foot_feedback", "joint_command_max_velocity", "torso_mass_scale",
-                 "solver_iterations"]
+                 "solver_iterations", "render_processes"]
         return {n: self.get_parameter(n).value for n in names}
 
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -264,8 +266,10 @@ class SimNode(Node):
         info = self.sim.camera_info()
         self._camera_info = tuple(self._camera_info_msg(info, side) for side in ("left", "right"))  # type: ignore[assignment]
         if p["render_process"]:
+            if p["render_processes"] not in (1, 2):
+                raise ValueError(f"render_processes {p['render_processes']} must be 1 or 2")
             try:
-                self._stereo = StereoWorker(self._spec)
+                self._stereo = StereoWorker(self._spec, processes=int(p["render_processes"]))
             except RuntimeError as exc:
                 self.get_logger().warn(f"{exc}; rendering in the physics thread")
                 self._stereo = None
@@ -379,7 +383,7 @@ class SimNode(Node):
                              billboards=self._spec.billboards)
             old = self._stereo
             try:
-                new = StereoWorker(spec)
+                new = StereoWorker(spec, processes=int(self.get_parameter("render_processes").value))
             except RuntimeError as exc:
                 self._reject(f"could not restart the renderer with the map: {exc}")
                 return

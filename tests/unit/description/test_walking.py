@@ -278,3 +278,29 @@ def test_a_stale_stance_pair_is_refused_not_walked_back_to(ctrl):
     stale = [Footstep(s.side, s.x - 0.5, s.y, s.yaw) for s in scripted_footsteps(feet, 3)]
     with pytest.raises(InfeasibleFootstep, match=r"first pair lies 0.500 m .*plan again"):
         ctrl.plan(stale)
+
+
+def test_stereo_worker_renders_what_the_simulation_sees():
+    # The render processes rebuild the same world (same seed, same order) and mirror the
+    # robot: their pair equals the physics process's own rendering of the same instant.
+    from ntuhr_description.sim_cli import StereoWorker, WorldSpec, build_simulation
+
+    spec = WorldSpec(seed=3)
+    sim = build_simulation(spec)
+    stereo = StereoWorker(spec, processes=2)
+    try:
+        sim.reset_pose(0.1, -0.2, 0.4)
+        sim.step(50)
+        left, right = sim.render_stereo()
+        assert stereo.request(sim.time_s, sim.base_pose(), sim.joint_state()[0])
+        assert not stereo.request(sim.time_s, sim.base_pose(), sim.joint_state()[0])  # busy
+        out = stereo.poll(timeout_s=30.0)
+        assert out is not None
+        stamp, wl, wr = out
+        assert stamp == sim.time_s
+        assert np.mean(np.abs(wl.astype(int) - left.astype(int))) < 0.5
+        assert np.mean(np.abs(wr.astype(int) - right.astype(int))) < 0.5
+        assert not np.array_equal(wl, wr)  # two viewpoints
+    finally:
+        stereo.close()
+        sim.close()
