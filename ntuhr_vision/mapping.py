@@ -86,6 +86,7 @@ class MapperConfig:
     min_range_m: float = 0.15  #: ignore points nearer than this [m]
     max_range_m: float = 2.0  #: ignore points farther than this [m] (stereo error grows as Z^2)
     pixel_stride: int = 4  #: use every n-th pixel per image axis
+    min_points_per_hit: int = 2  #: obstacle points a cell needs in one frame to count as hit
     log_odds_hit: float = 0.85  #: evidence added by a point in a cell
     log_odds_miss: float = 0.4  #: evidence removed by a ray through a cell
     log_odds_min: float = -2.0
@@ -107,6 +108,8 @@ class MapperConfig:
             raise ConfigError(f"drop_min_depth_m {self.drop_min_depth_m} must be >= 0")
         if self.pixel_stride < 1:
             raise ConfigError(f"pixel_stride {self.pixel_stride} must be >= 1")
+        if self.min_points_per_hit < 1:
+            raise ConfigError(f"min_points_per_hit {self.min_points_per_hit} must be >= 1")
         if not self.log_odds_min < 0 < self.log_odds_max:
             raise ConfigError("need log_odds_min < 0 < log_odds_max")
         if not 0 < self.free_threshold < 0.5 < self.occupied_threshold < 1:
@@ -194,7 +197,9 @@ class OccupancyMapper:
             r, col, inside = self._cells(sx[along], sy[along])
             free[(r * self.cols + col)[inside]] = True
             r, col, inside = self._cells(world[obstacle, 0], world[obstacle, 1])
-            hits[(r * self.cols + col)[inside]] = True
+            # an isolated wrong match must not raise an obstacle: a hit needs several points
+            counts = np.bincount((r * self.cols + col)[inside], minlength=hits.size)
+            hits = counts >= c.min_points_per_hit
         free &= ~hits
         lo = self.log_odds.reshape(-1)
         lo[hits] += np.float32(c.log_odds_hit)

@@ -103,6 +103,8 @@ class MatcherConfig:
     chromatic_threshold: float = 40.0  #: max chroma distance of matched pixels; 0 = off
     ordering: bool = True  #: mark crossing matches on a scanline as mismatched
     ordering_span: int = 4  #: neighbours checked for crossing [px]
+    speckle_size: int = 40  #: checked regions smaller than this [px] are mismatches; 0 = off
+    speckle_range: float = 1.0  #: max disparity step inside one region [px]
     lr_check: bool = True
     lr_tolerance: float = 1.0  #: max |d_left - d_right| for a consistent match [px]
     #: right-view disparity: "mirror" runs the matcher on the mirrored pair (right-image
@@ -150,6 +152,8 @@ class MatcherConfig:
              "photometric/chromatic thresholds must be >= 0")
         need(1 <= self.ordering_span <= 32, f"ordering_span {self.ordering_span} must lie in 1..32")
         need(self.lr_tolerance >= 0, f"lr_tolerance {self.lr_tolerance} must be >= 0")
+        need(0 <= self.speckle_size <= 100000, f"speckle_size {self.speckle_size} must lie in 0..100000 px")
+        need(self.speckle_range > 0, f"speckle_range {self.speckle_range} must be > 0")
         need(self.subpixel_fit in ("parabola", "equiangular"),
              f"subpixel_fit {self.subpixel_fit!r} is not 'parabola' or 'equiangular'")
         need(self.median_size in (0, 3, 5), f"median_size {self.median_size} must be 0, 3 or 5")
@@ -171,7 +175,8 @@ class StereoResult:
 
     disparity : (H, W) float32 [px], left view; NaN where there is no estimate (only when
         occlusion filling is off, or nothing valid lies on a scanline).
-    raw : (H, W) float32 [px], the disparity before filling: NaN where labels != VALID.
+    raw : (H, W) float32 [px], the confident matches, unfiltered: NaN where labels != VALID
+        (occluded, mismatched, out of view, or part of a small speckle region).
     labels : (H, W) uint8, VALID / OCCLUDED / MISMATCHED / OUT_OF_VIEW.
     timings_ms : stage name -> wall time [ms].
     """
@@ -798,6 +803,20 @@ def left_band_out_of_view(disp: np.ndarray, valid: np.ndarray, max_disparity: in
     return mask
 
 
+def speckles(disp: np.ndarray, valid: np.ndarray, max_size: int, max_diff: float) -> np.ndarray:
+    """Valid pixels in connected regions (steps <= max_diff px) of fewer than max_size pixels.
+
+    Small islands of consistent-looking disparity are typical of wrong matches (the
+    speckle filter of OpenCV's SGBM, ``cv2.filterSpeckles``, on 1/16 px fixed point).
+    """
+    if max_size <= 0:
+        return np.zeros(disp.shape, bool)
+    fixed = np.where(valid, np.clip(np.rint(disp * 16), 0, 32000), -16).astype(np.int16)
+    before = fixed.copy()
+    cv2.filterSpeckles(fixed, -16, int(max_size), int(round(max_diff * 16)))
+    return valid & (fixed != before)
+
+
 def fill_invalid(disp: np.ndarray, invalid: np.ndarray) -> np.ndarray:
     """Fill each invalid run with the smaller (background) of its valid neighbours on the row.
 
@@ -896,6 +915,7 @@ def compute_disparity(left: np.ndarray, right: np.ndarray,
     if cfg.method == "sgbm":
         raw, invalid = _sgbm(rgb_l, rgb_r, cfg)
         labels[invalid] = OCCLUDED
+        dense = raw
         timings["match"] = (time.perf_counter() - t0) * 1e3
     else:
         level = _search(rgb_l, rgb_r, cfg)
@@ -923,15 +943,18 @@ def compute_disparity(left: np.ndarray, right: np.ndarray,
         labels[occluded] = OCCLUDED
         out_of_view |= left_band_out_of_view(disp, labels == VALID, cfg.max_disparity)
         labels[out_of_view] = OUT_OF_VIEW
+        # speckles stay in the dense map (they are often thin foreground, which the
+        # background fill would erase) but leave the confident subset that feeds /depth
+        dense = np.where(labels == VALID, disp, np.nan).astype(np.float32)
+        labels[speckles(disp, labels == VALID, cfg.speckle_size, cfg.speckle_range)] = MISMATCHED
         raw = np.where(labels == VALID, disp, np.nan).astype(np.float32)
     t2 = time.perf_counter()
-    invalid = labels != VALID
-    out = raw
+    invalid = ~np.isfinite(dense)
+    out = dense
     if cfg.fill_occlusions and invalid.any():
-        out = fill_invalid(raw, invalid)
+        out = fill_invalid(dense, invalid)
         if cfg.median_size:
-            # the line fill leaves streaks; a median over the filled pixels only removes them
-            # (on Middlebury it scores as well as a colour-weighted median, at 1/50 the cost)
+            # the line fill leaves streaks; the median removes them and isolated mismatches
             finite = np.isfinite(out)
             med = cv2.medianBlur(np.where(finite, out, 0).astype(np.float32), cfg.median_size)
             where = finite if cfg.median_scope == "all" else invalid & finite

@@ -145,7 +145,9 @@ def test_bad_input_is_reported_and_the_node_keeps_serving(harness) -> None:
     # and a good pair still comes through
     h.send_pair(pair.left, pair.right, ns_to_stamp(3_000_000_000))
     spin_until(h.ex, lambda: bool(h.got["depth"]), 20.0, "/depth after bad input")
-    assert h.node.diag.level == 0 and h.node.diag.counter("bad_input") >= 3
+    # the worker sets OK right after publishing
+    spin_until(h.ex, lambda: h.node.diag.level == 0, 5.0, "status back to OK")
+    assert h.node.diag.counter("bad_input") >= 3
 
 
 def test_missing_camera_info_is_reported(harness) -> None:
