@@ -62,6 +62,9 @@ PARAMETERS: dict[str, tuple[Any, str, dict]] = {
     "max_range_m": (2.0, "farther points are ignored [m]", {**_fr(0.2, 20.0), "read_only": True}),
     "pixel_stride": (4, "use every n-th depth pixel per axis",
                      {"integer_range": [IntegerRange(from_value=1, to_value=16, step=1)], "read_only": True}),
+    "min_points_per_hit": (2, "obstacle points a cell needs in one frame to count as hit",
+                           {"integer_range": [IntegerRange(from_value=1, to_value=100, step=1)],
+                            "read_only": True}),
     "publish_rate_hz": (1.0, "/map publication rate [Hz]", {**_fr(0.05, 20.0), "read_only": True}),
     "odom_tolerance_s": (0.1, "max stamp difference between a depth image and its odometry [s]",
                          _fr(0.0, 5.0)),
@@ -87,7 +90,8 @@ class MappingNode(Node):
                          origin_x_m=v["origin_x_m"], origin_y_m=v["origin_y_m"], frame_id=v["frame_id"],
                          obstacle_min_height_m=v["obstacle_min_height_m"],
                          obstacle_max_height_m=v["obstacle_max_height_m"], max_range_m=v["max_range_m"],
-                         pixel_stride=int(v["pixel_stride"])),
+                         pixel_stride=int(v["pixel_stride"]),
+                         min_points_per_hit=int(v["min_points_per_hit"])),
             CameraMount(tuple(float(a) for a in xyz), tuple(float(a) for a in rpy)))
         self.diag = Diagnostics(self, "mapping")
         self._lock = threading.Lock()

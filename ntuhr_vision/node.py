@@ -329,7 +329,9 @@ class StereoNode(Node):
                  ) -> tuple[np.ndarray, np.ndarray]:
         mode = self._values["rectify"]
         if mode == "calibration":
-            key = tuple(id(i) for i in infos)
+            # camera_info streams with every frame: rebuild the maps only when it changes
+            key = tuple(np.concatenate([i.k.ravel(), i.d, i.r.ravel(), i.p.ravel()]).tobytes()
+                        for i in infos)
             if self._maps is None or self._maps[0] != key:
                 maps = None if RectificationMaps.is_identity(*infos) else RectificationMaps(*infos)
                 self._maps = (key, maps)

@@ -13,6 +13,7 @@ ntuhr_mapping:
     obstacle_max_height_m: 0.6
     max_range_m: 2.0
     pixel_stride: 4
+    min_points_per_hit: 2               # an isolated wrong match raises no obstacle
     publish_rate_hz: 1.0
     odom_tolerance_s: 0.1
     use_default_camera_info: false

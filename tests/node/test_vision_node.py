@@ -204,3 +204,35 @@ def test_message_helpers_round_trip() -> None:
     bad.k = [0.0] * 9
     with pytest.raises(ValueError, match="uncalibrated"):
         camera_info_from_msg(bad)
+
+
+def test_calibration_rectification_with_distorted_camera_info(harness) -> None:
+    """Non-ideal camera_info: the node rectifies through the maps and still matches."""
+    import cv2
+
+    from ntuhr_vision.calibration import CameraInfoData
+
+    h = harness()
+    pair = step_pair(CAM.disparity_of(1.0), CAM.disparity_of(0.5), rng=np.random.default_rng(6))
+    left_ideal, right_ideal = ideal_camera_infos()
+    dist = np.array([-0.03, 0.005, 0.0, 0.0, 0.0])
+    k = left_ideal.k
+    # distort the ideal images with the lens model the camera_info will announce
+    grid = np.stack(np.meshgrid(np.arange(320, dtype=np.float32), np.arange(240, dtype=np.float32)),
+                    axis=2).reshape(-1, 1, 2)
+    und = cv2.undistortPoints(grid, k, dist, P=k).reshape(240, 320, 2)
+    raw = [cv2.remap(img, und[..., 0], und[..., 1], cv2.INTER_LINEAR) for img in (pair.left, pair.right)]
+    infos = [CameraInfoData(320, 240, k, d=dist, r=np.eye(3), p=i.p, camera_name=i.camera_name)
+             for i in (left_ideal, right_ideal)]
+    stamp = ns_to_stamp(1_000_000_000)
+    h.pub_info["left"].publish(info_msg(infos[0], stamp))
+    h.pub_info["right"].publish(info_msg(infos[1], stamp))
+    spin_until(h.ex, lambda: h.node._infos["right"] is not None and h.node._infos["left"] is not None,
+               5.0, "camera_info")
+    h.send_pair(raw[0], raw[1], stamp)
+    spin_until(h.ex, lambda: bool(h.got["disparity"]), 20.0, "/disparity")
+    assert h.node._maps is not None and h.node._maps[1] is not None  # really rectified
+    disp = image_to_array(h.got["disparity"][0].image)
+    inner = ~pair.occluded
+    inner[:20], inner[-20:], inner[:, :70], inner[:, -20:] = False, False, False, False
+    assert np.mean(np.abs(disp[inner] - pair.disparity[inner]) <= 1) > 0.95
