@@ -49,11 +49,12 @@ class CameraMount:
     """Pose of the left camera link relative to the floor point under ``base_link``.
 
     xyz_m [m] (x forward, y left, z up: ``z`` is the camera height above the floor when
-    standing); rpy_rad [rad] (a positive pitch looks down). NTUHR-II defaults: 0.42 m high,
+    standing); rpy_rad [rad] (a positive pitch looks down). NTUHR-II defaults (as the URDF
+    and the simulation place it): 4 cm ahead of the pelvis, 0.42 m high,
     25 deg down, the left camera half a baseline left of the head centre.
     """
 
-    xyz_m: tuple[float, float, float] = (0.02, 0.03, 0.42)
+    xyz_m: tuple[float, float, float] = (0.04, 0.03, 0.42)
     rpy_rad: tuple[float, float, float] = (0.0, math.radians(25.0), 0.0)
 
     def __post_init__(self) -> None:

@@ -52,7 +52,7 @@ PARAMETERS: dict[str, tuple[Any, str, dict]] = {
     "origin_x_m": (-3.0, "world x of the lower-left corner [m]", {"read_only": True}),
     "origin_y_m": (-3.0, "world y of the lower-left corner [m]", {"read_only": True}),
     "frame_id": ("map", "frame of /map", {"read_only": True}),
-    "camera_xyz_m": ([0.02, 0.03, 0.42], "left camera link in base_link's floor frame [m] (x fwd, y left, z up)",
+    "camera_xyz_m": ([0.04, 0.03, 0.42], "left camera link in base_link's floor frame [m] (x fwd, y left, z up)",
                      {"read_only": True}),
     "camera_rpy_rad": ([0.0, 0.4363, 0.0], "left camera link roll, pitch (down > 0), yaw [rad]",
                        {"read_only": True}),

@@ -31,7 +31,7 @@ from tests.helpers import spin_until
 pytestmark = pytest.mark.node
 
 CAM = StereoCamera()
-MOUNT = CameraMount((0.02, 0.03, 0.42), (0.0, 0.4363, 0.0))
+MOUNT = CameraMount((0.04, 0.03, 0.42), (0.0, 0.4363, 0.0))
 
 
 def odom(pose: Pose2D, ns: int) -> Odometry:
