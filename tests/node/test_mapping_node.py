@@ -86,3 +86,66 @@ def test_depth_and_odom_make_a_latched_map(ros_context) -> None:
         ex.shutdown()
         node.destroy_node()
         io.destroy_node()
+
+
+def test_stereo_and_mapping_nodes_chain_on_simulated_images(ros_context) -> None:
+    """Simulated head pair + camera_info + odometry -> stereo node -> /depth -> mapping node
+    -> /map with the box in it: the two nodes' contract, end to end."""
+    pytest.importorskip("pybullet")
+    from sensor_msgs.msg import CameraInfo
+
+    from ntuhr_description.sim import Simulation
+    from ntuhr_description.world import Box
+    from ntuhr_vision.node import StereoNode
+
+    with Simulation() as sim:
+        sim.add_box(Box((0.85, 0.0, 0.1), (0.2, 0.3, 0.2)))
+        sim.reset_pose(0.0, 0.0, 0.0)
+        left, right = sim.render_stereo()
+        info = sim.camera_info()
+    stereo = StereoNode(context=ros_context)
+    mapping = MappingNode(context=ros_context, parameter_overrides=[Parameter("publish_rate_hz", value=10.0)])
+    io = Node("chain_test_io", context=ros_context)
+    ex = MultiThreadedExecutor(num_threads=3, context=ros_context)
+    for n in (stereo, mapping, io):
+        ex.add_node(n)
+    try:
+        pub_img = {s: io.create_publisher(Image, f"/stereo/{s}/image_raw", QOS_SENSOR) for s in ("left", "right")}
+        pub_info = {s: io.create_publisher(CameraInfo, f"/stereo/{s}/camera_info", QOS_SENSOR)
+                    for s in ("left", "right")}
+        pub_odom = io.create_publisher(Odometry, "/odom", QOS_DEFAULT)
+        maps: list[OccupancyGrid] = []
+        io.create_subscription(OccupancyGrid, "/map", maps.append, QOS_LATCHED)
+        everything = [*pub_img.values(), *pub_info.values(), pub_odom]
+        spin_until(ex, lambda: all(p.get_subscription_count() > 0 for p in everything), 10.0, "discovery")
+        for k in range(2):
+            ns = (k + 1) * 1_000_000_000
+            stamp = ns_to_stamp(ns)
+            pub_odom.publish(odom(Pose2D(0.0, 0.0, 0.0), ns))
+            for side, img in (("left", left), ("right", right)):
+                msg = CameraInfo()
+                msg.header.stamp = stamp
+                msg.header.frame_id = f"{side}_camera_optical_frame"
+                msg.width, msg.height = info.width, info.height
+                msg.distortion_model = "plumb_bob"
+                msg.d = [0.0] * 5
+                msg.k = [float(v) for v in info.K.ravel()]
+                msg.r = [1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0]
+                msg.p = [float(v) for v in (info.P_left if side == "left" else info.P_right).ravel()]
+                pub_info[side].publish(msg)
+            spin_until(ex, lambda: stereo._infos["right"] is not None and mapping._camera is not None,
+                       5.0, "camera_info")
+            for side, img in (("left", left), ("right", right)):
+                pub_img[side].publish(array_to_image(img, "rgb8", stamp=stamp, frame_id=f"{side}_camera_optical_frame"))
+            spin_until(ex, lambda k=k: mapping.integrated > k, 20.0, "a depth image integrated")
+        seen = len(maps)
+        spin_until(ex, lambda: len(maps) > seen, 10.0, "a /map published after both frames")
+        m = occupancy_grid_to_map(maps[-1])
+        face = [m.data[m.world_to_cell(0.75 + 0.02 * i, y)] for i in range(3) for y in (-0.1, 0.0, 0.1)]
+        assert max(face) == 100  # the box's front face
+        assert m.data[m.world_to_cell(0.5, 0.0)] == 0  # the floor before it
+        assert m.data[m.world_to_cell(1.3, 0.0)] == -1  # the floor it hides
+    finally:
+        ex.shutdown()
+        for n in (stereo, mapping, io):
+            n.destroy_node()
