@@ -122,7 +122,7 @@ def test_stereo_and_mapping_nodes_chain_on_simulated_images(ros_context) -> None
             ns = (k + 1) * 1_000_000_000
             stamp = ns_to_stamp(ns)
             pub_odom.publish(odom(Pose2D(0.0, 0.0, 0.0), ns))
-            for side, img in (("left", left), ("right", right)):
+            for side in ("left", "right"):
                 msg = CameraInfo()
                 msg.header.stamp = stamp
                 msg.header.frame_id = f"{side}_camera_optical_frame"
