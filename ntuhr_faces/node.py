@@ -83,7 +83,7 @@ PARAMETERS: dict[str, tuple[Any, str, dict]] = {
     "max_missed_frames": (8, "frames a lost track coasts before it is removed", {"integer_range": _irange(0, 1000)}),
     "classify_every": (3, "run face / pose / identity on a track every N frames", {"integer_range": _irange(1, 1000)}),
     "vote_frames": (7, "answers per track voted over for identity and view", {"integer_range": _irange(1, 1000)}),
-    "head_refine": (True, "refine tracks with the elliptical head model (keeps heads that turn away; "
+    "head_refine": (False, "refine tracks with the elliptical head model (keeps heads that turn away; "
                     "about 5-7 ms per face at 320x240)", {}),
     "face_threshold": (-0.25, "face / non-face decision value above which a crop counts as a face",
                        {"floating_point_range": _frange(-5.0, 5.0)}),
