@@ -76,6 +76,15 @@ def write_disparity(path: Path, disp) -> None:
         raise CliError(f"--out {path}: use .npy, .pfm or .png (16-bit, disparity * 256)")
 
 
+def _rectify_with(folder: Path, left, right):
+    """Undistort and rectify a raw pair with ``folder/left.yaml`` and ``folder/right.yaml``."""
+    from ntuhr_vision.calibration import load_camera_info
+    from ntuhr_vision.rectify import RectificationMaps
+
+    infos = [load_camera_info(folder / f"{side}.yaml") for side in ("left", "right")]
+    return RectificationMaps(*infos).rectify(left, right)
+
+
 def _cmd_disparity(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -90,6 +99,8 @@ def _cmd_disparity(args: argparse.Namespace) -> int:
         raise CliError(f"--max-disp {args.max_disp} must be >= 2")
     cfg = _matcher_config(args, args.max_disp)
     try:
+        if args.calibration:
+            left, right = _rectify_with(Path(args.calibration), left, right)
         res = compute_disparity(left, right, cfg)
     except VisionError as exc:
         raise CliError(str(exc)) from None
@@ -223,6 +234,9 @@ def register(subparsers) -> None:
     d.add_argument("--right", required=True, help="right image")
     d.add_argument("--max-disp", type=int, default=64, help="number of disparities searched [px]")
     d.add_argument("--out", required=True, help="output: .npy / .pfm (float) or .png (uint16, d*256)")
+    d.add_argument("--calibration", default=None, metavar="DIR",
+                   help="rectify the raw pair first with DIR/left.yaml and DIR/right.yaml "
+                        "(as written by `ntuhr stereo calibrate`)")
     _add_matcher_args(d)
     d.set_defaults(func=_cmd_disparity)
 

@@ -89,3 +89,28 @@ def test_calibrate_needs_board_views(tmp_path, capsys) -> None:
     assert main(["stereo", "calibrate", str(tmp_path), "--pattern", "7x5", "--out", str(tmp_path)]) == 2
     assert "only 0 of 1 pairs" in capsys.readouterr().err
     assert main(["stereo", "calibrate", str(tmp_path), "--pattern", "7by5"]) == 2
+
+
+def test_calibrate_then_disparity_of_a_raw_pair(tmp_path, capsys) -> None:
+    """The user flow: calibrate from board views, then match a raw pair through the result."""
+    from tests.unit.vision.test_calibration import PATTERN, SQUARE, _views
+
+    lefts, rights = _views(10, np.random.default_rng(3))
+    boards = tmp_path / "boards"
+    boards.mkdir()
+    for i, (a, b) in enumerate(zip(lefts, rights, strict=True)):
+        cv2.imwrite(str(boards / f"left_{i}.png"), a)
+        cv2.imwrite(str(boards / f"right_{i}.png"), b)
+    cal = tmp_path / "cal"
+    assert main(["stereo", "calibrate", str(boards), "--pattern", f"{PATTERN[0]}x{PATTERN[1]}",
+                 "--square", str(SQUARE), "--out", str(cal)]) == 0
+    out = capsys.readouterr().out
+    assert "baseline 6" in out and (cal / "left.yaml").is_file()
+    pair, lp, rp = _write_pair(tmp_path, size=(320, 240))
+    assert main(["stereo", "disparity", "--left", str(lp), "--right", str(rp), "--calibration", str(cal),
+                 "--max-disp", "24", "--out", str(tmp_path / "d.npy")]) == 0
+    disp = np.load(tmp_path / "d.npy")  # in the rectified frame (rescaled by stereoRectify)
+    assert disp.shape == (240, 320) and np.isfinite(disp).mean() > 0.9
+    assert main(["stereo", "disparity", "--left", str(lp), "--right", str(rp), "--calibration",
+                 str(tmp_path / "nowhere"), "--out", str(tmp_path / "e.npy")]) == 2
+    assert "cannot read camera_info" in capsys.readouterr().err
