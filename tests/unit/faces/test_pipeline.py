@@ -83,3 +83,26 @@ def cv2_skin(rng, model, dcr):
     ycc = np.stack([rng.integers(120, 180, 400), np.full(400, cr + dcr), np.full(400, cb)], 1)
     ycc = np.clip(ycc + rng.normal(0, 1.5, ycc.shape), 0, 255).astype(np.uint8).reshape(-1, 1, 3)
     return cv2.cvtColor(ycc, cv2.COLOR_YCrCb2BGR).reshape(-1, 3)
+
+
+def test_background_model_suppresses_a_static_skin_coloured_region():
+    import cv2
+
+    from ntuhr_faces.background import BackgroundModel
+    from ntuhr_faces.synthetic import skin_bgr
+
+    rng = np.random.default_rng(4)
+
+    def scene(face_x=None):
+        frame = render_blobs((240, 320), [] if face_x is None else [(face_x, 100)], rng)
+        cv2.rectangle(frame, (230, 60), (290, 180), skin_bgr(), -1)  # a wooden door: static
+        return frame
+
+    with_bg = FacePipeline(None, background=BackgroundModel.from_frames([scene() for _ in range(5)]))
+    without = FacePipeline(None)
+    for t in range(6):
+        frame = scene(60 + 3 * t)
+        a = with_bg.process(frame)
+        b = without.process(frame)
+    assert len(b) == 2  # skin alone: the door is a "face" too
+    assert len(a) == 1 and abs(a[0].box[0] + a[0].box[2] / 2 - 75) < 8
