@@ -120,6 +120,8 @@ def main(argv=None) -> int:
     res["identity_orl_open_set_30_known_10_strangers"] = {
         "known_accuracy": stats([r["known_accuracy"] for r in opn]),
         "stranger_rejection": stats([r["stranger_rejection"] for r in opn]),
+        "margin": opn[0]["margin"],
+        "margin_curve_run0": opn[0]["margin_curve"],
     }
     pose = [evaluation.pose_cross_subject(root, np.random.default_rng(s)) for s in range(runs)]
     base = evaluation.pose_cross_subject(root, np.random.default_rng(0), baseline=True)

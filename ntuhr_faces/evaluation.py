@@ -57,7 +57,13 @@ def identity_fixed_split(model: FaceModel, root: Path, rng: np.random.Generator,
     }
 
 
-def identity_open_set(model: FaceModel, root: Path, rng: np.random.Generator, n_known: int = 30) -> dict:
+def identity_open_set(
+    model: FaceModel,
+    root: Path,
+    rng: np.random.Generator,
+    n_known: int = 30,
+    margins: tuple[float, ...] = (0.0, 0.3, 0.6, 1.0, 1.5),
+) -> dict:
     """Enrol ORL subjects 1..n_known (images 1-5); test their 6-10 and all images of the rest."""
     gallery, test = orl_split(root)
     names = list(gallery)[:n_known]
@@ -68,11 +74,24 @@ def identity_open_set(model: FaceModel, root: Path, rng: np.random.Generator, n_
     strangers = [g for n, items in people.items() if n not in names for _, g in items]
     rk = bank.recognise([g for _, g in known], model.pose.predict([g for _, g in known]))
     ru = bank.recognise(strangers, model.pose.predict(strangers))
+
+    def accepted(r, margin):
+        return r.best_score > bank.min_score and r.best_score - r.runner_up_score >= margin
+
+    curve = []
+    for margin in margins:
+        curve.append({
+            "margin": margin,
+            "known_accuracy": float(np.mean([r.best == n and accepted(r, margin) for (n, _), r in zip(known, rk, strict=True)])),
+            "stranger_rejection": float(np.mean([not accepted(r, margin) for r in ru])),
+        })
     return {
         "known_accuracy": float(np.mean([r.identity == n for (n, _), r in zip(known, rk, strict=True)])),
         "stranger_rejection": float(np.mean([r.identity == UNKNOWN for r in ru])),
+        "margin": bank.margin,
         "n_known_test": len(known),
         "n_stranger_test": len(strangers),
+        "margin_curve": curve,
     }
 
 
