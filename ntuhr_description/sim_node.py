@@ -13,6 +13,8 @@ map, and its odometry is the simulator's ground truth), ``/stereo/{left,right}/i
 (rgb8) and ``/stereo/{left,right}/camera_info`` (rendered by TinyRenderer in a second process
 that mirrors the robot, so rendering does not stall the physics), ``/diagnostics``.
 
+service: ``~/reset`` (std_srvs/Trigger): the robot back on its start pose, standing.
+
 subscribed: ``/footsteps`` (visualization_msgs/MarkerArray, the footstep contract, in map;
 the plan starts with the stance pair; it is re-anchored onto the robot or rejected with the
 reason; a new plan replaces the rest of the running one at its next double support),
@@ -45,6 +47,7 @@ from rcl_interfaces.msg import (  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import CameraInfo, Image, JointState  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
@@ -146,16 +149,7 @@ class SimNode(Node):
         if p["torso_mass_scale"] != 1.0:
             self.sim.scale_link_mass("torso", p["torso_mass_scale"])
         model = self.sim.model
-        config = WalkingConfig(gait=GaitConfig(step_period_s=p["step_period_s"],
-                                               swing_height_m=p["swing_height_m"]))
-        w = config.stance_width_m / 2
-        x, y, yaw = p["start_x"], p["start_y"], p["start_yaw"]
-        c, s = math.cos(yaw), math.sin(yaw)
-        feet = {"left": Footstep("left", x - w * s, y + w * c, yaw),
-                "right": Footstep("right", x + w * s, y - w * c, yaw)}
-        self.ctrl = WalkingController(model, feet, config)
-        self.walker = SimWalker(self.sim, self.ctrl, feedback=p["foot_feedback"])
-        self.sim.step(100)  # contacts settle
+        self._make_controller(p)
         self._legs = set(self.ctrl.leg_joints)
         self._leg_idx = [model.index[j] for j in self.ctrl.leg_joints]
         self._upper = self.ctrl.joint_vector()  # targets of all joints; legs overwritten each tick
@@ -179,6 +173,7 @@ class SimNode(Node):
                          for s in ("left", "right")}
         self.create_subscription(MarkerArray, "/footsteps", self._on_footsteps, QOS_DEFAULT)
         self.create_subscription(JointTrajectory, "/joint_commands", self._on_joint_commands, QOS_DEFAULT)
+        self.create_service(Trigger, "~/reset", self._on_reset)
         if p["map_topic"]:
             self.create_subscription(OccupancyGrid, p["map_topic"], self._on_map, QOS_LATCHED)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -190,6 +185,35 @@ class SimNode(Node):
         self.diag.ok("standing", rtf=0.0, sim_time_s=0.0)
         self._thread = threading.Thread(target=self._run, name="ntuhr-sim-physics", daemon=True)
         self._thread.start()
+
+    def _make_controller(self, p: dict) -> None:
+        """A walking controller standing at the start pose, and the robot placed there."""
+        config = WalkingConfig(gait=GaitConfig(step_period_s=p["step_period_s"],
+                                               swing_height_m=p["swing_height_m"]))
+        w = config.stance_width_m / 2
+        x, y, yaw = p["start_x"], p["start_y"], p["start_yaw"]
+        c, s = math.cos(yaw), math.sin(yaw)
+        feet = {"left": Footstep("left", x - w * s, y + w * c, yaw),
+                "right": Footstep("right", x + w * s, y - w * c, yaw)}
+        self.ctrl = WalkingController(self.sim.model, feet, config)
+        self.walker = SimWalker(self.sim, self.ctrl, feedback=p["foot_feedback"])
+        self.sim.step(100)  # contacts settle
+
+    def _on_reset(self, request, response):
+        """``~/reset`` (std_srvs/Trigger): the robot back on its start pose, standing, any
+        plan and commanded motion dropped (after a fall, or to start an experiment again)."""
+        with self._plan_lock, self._lock:
+            self._make_controller(self._params())
+            self._upper = self.ctrl.joint_vector()
+            self._ramps = JointRamps(self._ramps.max_velocity)
+            self._fell = False
+            self._walk_status = "standing"
+        t = self.sim.time_s
+        self.get_logger().info(f"reset to the start pose at t = {t:.2f} s")
+        self.diag.ok(f"reset to the start pose at t = {t:.2f} s")
+        response.success = True
+        response.message = f"reset at t = {t:.2f} s"
+        return response
 
     # ---- parameters -----------------------------------------------------------------------
     def _declare_parameters(self) -> None:
@@ -408,7 +432,7 @@ class SimNode(Node):
             self.diag.error(f"simulation stopped: {type(exc).__name__}: {exc}")
 
     def _loop(self) -> None:
-        sim, ctrl = self.sim, self.ctrl
+        sim = self.sim
         dt = CONTROL_DT_S
         every = {k: max(1, int(round(1.0 / (v * dt)))) if v > 0 else 0 for k, v in self._rates.items()}
         wall0, sim0 = time.perf_counter(), sim.time_s
@@ -417,6 +441,7 @@ class SimNode(Node):
         camera_due = sim.time_s
         while not self._stop.is_set():
             with self._lock:
+                ctrl = self.ctrl  # replaced by ~/reset
                 measured = self.walker.measured_soles() if self.walker.feedback else None
                 legs = ctrl.step(measured)
                 if self._ramps.apply(self._upper, sim.time_s) and not self._ramps.moving:

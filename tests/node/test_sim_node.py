@@ -122,6 +122,18 @@ def test_sim_node_walks_footsteps_and_rejects_bad_commands(ros_context, tmp_path
         spin_until(ex, lambda: len(probe.joints) > n_joints + 5, 20.0, "still publishing")
         assert not node._fell
 
+        # ~/reset puts the robot back on its start pose
+        from std_srvs.srv import Trigger
+
+        client = probe.node.create_client(Trigger, "/ntuhr_sim/reset")
+        spin_until(ex, client.service_is_ready, 10.0, "the reset service")
+        future = client.call_async(Trigger.Request())
+        spin_until(ex, future.done, 20.0, "the reset answer")
+        assert future.result().success
+        n_odom = len(probe.odom)
+        spin_until(ex, lambda: len(probe.odom) > n_odom + 3, 20.0, "odom after the reset")
+        assert abs(probe.odom[-1].pose.pose.position.x) < 0.02
+
         # the stereo pair and its calibration
         spin_until(ex, lambda: probe.images and probe.infos, 30.0, "stereo images")
         img = image_to_array(probe.images[-1])
