@@ -12,7 +12,9 @@ robot's head cameras). Variants:
 * ``asw`` -- the default: recursive colour-weighted aggregation, LR check by volume shift;
 * ``asw_mirror`` -- the same with the right view matched on its own (mirrored pair);
 * ``asw_guided`` -- guided-filter aggregation (colour-guided box windows);
-* ``asw_pyramid`` -- guided aggregation on a 2-level pyramid with winner-update pruning;
+* ``asw_pyramid`` -- the multilevel search: full search on a half-size pyramid level, then
+  each pixel keeps only 2 d +- 2 around its winner and a close runner-up (winner-update
+  pruning) at full size; ``asw_pyramid_mirror`` the same with the mirrored LR check;
 * ``asw_exact`` -- Yoon-Kweon's window sum (33x33, gamma_c = 10, the report's values),
   the reference the approximations are judged against; slow, so only on ``--exact`` sets
   and timed once;
@@ -44,7 +46,8 @@ VARIANTS = {
     "asw": {},
     "asw_mirror": {"lr_mode": "mirror"},
     "asw_guided": {"aggregation": "guided"},
-    "asw_pyramid": {"aggregation": "guided", "levels": 1, "lr_mode": "mirror"},
+    "asw_pyramid": {"levels": 1},
+    "asw_pyramid_mirror": {"levels": 1, "lr_mode": "mirror"},
     "asw_exact": {"aggregation": "exact"},
     "sgbm": {"method": "sgbm", "sgbm_mode": "hh", "median_size": 0},
     "sgbm_median": {"method": "sgbm", "sgbm_mode": "hh"},

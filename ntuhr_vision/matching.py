@@ -282,18 +282,18 @@ def cost_volume(fl: np.ndarray, fr: np.ndarray, dmin: int, ndisp: int, cfg: Matc
     return vol
 
 
-def cost_planes(fl: np.ndarray, fr: np.ndarray, dmin: int, ndisp: int, cfg: MatcherConfig) -> np.ndarray:
-    """The raw cost volume as disparity planes (D, H, W) float32 (contiguous row writes)."""
+def cost_planes(fl: np.ndarray, fr: np.ndarray, disps: np.ndarray, cfg: MatcherConfig) -> np.ndarray:
+    """The raw cost volume as disparity planes (D, H, W) float32 (contiguous row writes),
+    plane k for disparity ``disps[k]`` [px] (any increasing list, not only a range)."""
     h, w = fl.shape[1:]
-    vol = np.empty((ndisp, h, w), np.float32)
+    vol = np.empty((len(disps), h, w), np.float32)
     cl, cr = np.ascontiguousarray(fl[:3].transpose(1, 2, 0)), np.ascontiguousarray(fr[:3].transpose(1, 2, 0))
     gl, gr = fl[3], fr[3]
     a = float(cfg.alpha)
     mix = np.full((1, 3), (1 - a) / 3.0, np.float32)
     tc, tg = float((1 - a) * cfg.tau_color), float(cfg.tau_grad)
     border = _border_cost(cfg)
-    for k in range(ndisp):
-        d = dmin + k
+    for k, d in enumerate(int(v) for v in disps):
         plane = vol[k]
         plane[:, : min(d, w)] = border
         if d >= w:
@@ -302,19 +302,6 @@ def cost_planes(fl: np.ndarray, fr: np.ndarray, dmin: int, ndisp: int, cfg: Matc
         grad = cv2.min(cv2.absdiff(gl[:, d:], gr[:, : w - d]), tg)
         plane[:, d:] = cv2.scaleAdd(grad, a, color)
     return vol
-
-
-def slot_cost(fl: np.ndarray, fr: np.ndarray, disp: np.ndarray, cfg: MatcherConfig) -> np.ndarray:
-    """Raw cost at per-pixel candidate disparities: disp (H, W, M) int -> (H, W, M) float32."""
-    h, w = fl.shape[1:]
-    xr = np.arange(w, dtype=np.int64)[None, :, None] - disp
-    outside = xr < 0
-    np.clip(xr, 0, w - 1, out=xr)
-    flat = (np.arange(h, dtype=np.int64)[:, None, None] * w + xr).ravel()
-    frg = np.take(fr.reshape(4, -1), flat, axis=1).reshape((4,) + disp.shape)
-    cost = _pixel_cost(fl[:, :, :, None], frg, cfg)
-    cost[outside] = _border_cost(cfg)
-    return cost
 
 
 # --------------------------------------------------------------------------- aggregation
@@ -529,14 +516,18 @@ class _Level:
 
 @dataclass
 class _Planes:
-    """A full aggregated volume as disparity planes: cost (D, W, H), plane k = dmin + k."""
+    """An aggregated volume as disparity planes: cost (D, W, H), plane k for ``disps[k]``.
 
-    dmin: int
+    ``disps`` (D,) int32 increasing: a full range, or the planes some pixel still needs
+    after coarse-to-fine pruning (a pixel's pruned planes cost ``_BIG``).
+    """
+
+    disps: np.ndarray
     cost: np.ndarray
 
     def to_level(self) -> _Level:
         d, w, h = self.cost.shape
-        disp = np.broadcast_to((self.dmin + np.arange(d, dtype=np.int32))[None, None, :], (h, w, d))
+        disp = np.broadcast_to(self.disps.astype(np.int32)[None, None, :], (h, w, d))
         return _Level(disp=disp, cost=np.ascontiguousarray(self.cost.transpose(2, 1, 0)))
 
 
@@ -554,12 +545,13 @@ def _search_full(rgb_l: np.ndarray, rgb_r: np.ndarray, dmin: int, ndisp: int,
                  cfg: MatcherConfig) -> _Level | _Planes:
     fl, fr = _features(rgb_l, cfg.chroma_weight), _features(rgb_r, cfg.chroma_weight)
     if cfg.aggregation == "recursive":
+        disps = dmin + np.arange(ndisp, dtype=np.int32)
         planes = RecursiveFilter(rgb_to_ycc(rgb_l), cfg.recursive_gamma_c, cfg.recursive_gamma_p
-                                 ).filter_planes(cost_planes(fl, fr, dmin, ndisp, cfg))
+                                 ).filter_planes(cost_planes(fl, fr, disps, cfg))
         w = planes.shape[1]
         for k in range(ndisp):  # column x admits d <= x only
             planes[k, : min(dmin + k, w)] = _BIG
-        return _Planes(dmin, planes)
+        return _Planes(disps, planes)
     vol = cost_volume(fl, fr, dmin, ndisp, cfg)
     if cfg.aggregation == "exact":
         agg = aggregate_exact(vol, rgb_to_ycc(rgb_l), rgb_to_ycc(rgb_r), dmin, cfg)
@@ -609,9 +601,12 @@ def _upsample_nearest(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return a[ys][:, xs]
 
 
-def _search_refine(rgb_l: np.ndarray, rgb_r: np.ndarray, coarse: _Level | _Planes, dmin: int, dmax: int,
-                   cfg: MatcherConfig) -> _Level:
-    """Test 2 d +- refine_radius around each surviving coarse candidate at this level."""
+def _search_refine(rgb_l: np.ndarray, rgb_r: np.ndarray, coarse: _Level | _Planes, dmin: int,
+                   dmax: int, cfg: MatcherConfig) -> _Level | _Planes:
+    """One finer level: each pixel keeps ``2 d +- refine_radius`` around its surviving coarse
+    candidates; only the disparity planes some pixel still needs are computed (exactly, over
+    the whole image, so the support weights see the same disparity everywhere), and every
+    pixel's pruned planes are set to ``_BIG`` before the winner is taken."""
     h, w = rgb_l.shape[:2]
     if isinstance(coarse, _Planes):
         coarse = coarse.to_level()
@@ -621,14 +616,24 @@ def _search_refine(rgb_l: np.ndarray, rgb_r: np.ndarray, coarse: _Level | _Plane
     offs = np.arange(-cfg.refine_radius, cfg.refine_radius + 1, dtype=np.int32)
     disp = (2 * cands[..., :, None] + offs).reshape(h, w, -1)
     alive = np.repeat(alive, offs.size, axis=2)
-    out_of_range = (disp < dmin) | (disp > dmax)
-    disp = np.clip(disp, dmin, dmax)
+    alive &= (disp >= dmin) & (disp <= dmax) & (np.arange(w)[None, :, None] - disp >= 0)
+    union = np.unique(disp[alive]).astype(np.int32)
+    if union.size == 0:
+        union = np.array([dmin], np.int32)
+    # allowed[k, x, y]: plane k survives at pixel (y, x)
+    allowed = np.zeros((union.size, w, h), bool)
+    ys, xs, _ = np.nonzero(alive)
+    allowed[np.searchsorted(union, disp[alive]), xs, ys] = True
     fl, fr = _features(rgb_l, cfg.chroma_weight), _features(rgb_r, cfg.chroma_weight)
-    raw = slot_cost(fl, fr, disp, cfg)
-    agg = _aggregator(rgb_l, cfg).filter(raw)
-    xs = np.arange(w)[None, :, None]
-    dead = ~alive | out_of_range | (xs - disp < 0)
-    return _Level(disp=disp, cost=np.where(dead, _BIG, agg).astype(np.float32, copy=False))
+    raw = cost_planes(fl, fr, union, cfg)
+    if cfg.aggregation == "recursive":
+        planes = RecursiveFilter(rgb_to_ycc(rgb_l), cfg.recursive_gamma_c, cfg.recursive_gamma_p
+                                 ).filter_planes(raw)
+    else:
+        vol = _aggregator(rgb_l, cfg).filter(np.ascontiguousarray(raw.transpose(1, 2, 0)))
+        planes = np.ascontiguousarray(vol.transpose(2, 1, 0))
+    np.copyto(planes, _BIG, where=~allowed)
+    return _Planes(union, planes)
 
 
 def _pyramid(rgb: np.ndarray, levels: int) -> list[np.ndarray]:
@@ -650,11 +655,12 @@ def _search(rgb_l: np.ndarray, rgb_r: np.ndarray, cfg: MatcherConfig) -> _Level 
     s = 2**levels
     c_min = cfg.min_disparity // s
     c_max = -(-cfg.max_disparity // s)
-    coarse_cfg = cfg if levels == 0 else replace(cfg, radius=max(2, cfg.radius // s))
+    coarse_cfg = cfg if levels == 0 else replace(cfg, radius=max(2, cfg.radius // s),
+                                                 recursive_gamma_p=cfg.recursive_gamma_p / s)
     level = _search_full(pyr_l[levels], pyr_r[levels], c_min, c_max - c_min + 1, coarse_cfg)
     for lv in range(levels - 1, -1, -1):
         sc = 2**lv
-        lcfg = replace(cfg, radius=max(2, cfg.radius // sc))
+        lcfg = replace(cfg, radius=max(2, cfg.radius // sc), recursive_gamma_p=cfg.recursive_gamma_p / sc)
         lo = cfg.min_disparity // sc
         hi = -(-cfg.max_disparity // sc)
         level = _search_refine(pyr_l[lv], pyr_r[lv], level, lo, hi, lcfg)
@@ -687,7 +693,6 @@ def _wta_planes(planes: _Planes, cfg: MatcherConfig) -> tuple[np.ndarray, np.nda
         np.copyto(arg, k, where=better)
     flat = vol.reshape(nd, -1)
     idx = np.arange(flat.shape[1])
-    j = arg.ravel()
     not_unique = np.zeros(best.shape, bool)
     if cfg.uniqueness > 0:
         second = np.full(best.shape, _BIG, np.float32)
@@ -695,11 +700,15 @@ def _wta_planes(planes: _Planes, cfg: MatcherConfig) -> tuple[np.ndarray, np.nda
             far = np.abs(arg - k) > 1
             np.copyto(second, np.minimum(second, vol[k]), where=far)
         not_unique = (second < _BIG) & (best >= second * np.float32(1 - cfg.uniqueness))
-    disp = (planes.dmin + arg).astype(np.float32)
+    dv = planes.disps.astype(np.int64)
+    d0 = dv[arg]
+    disp = d0.astype(np.float32)
     if cfg.subpixel:
-        cm = flat[np.maximum(j - 1, 0), idx].reshape(best.shape)
-        cp = flat[np.minimum(j + 1, nd - 1), idx].reshape(best.shape)
-        ok = (arg > 0) & (arg < nd - 1) & (cm < _BIG) & (cp < _BIG)
+        jm, jp = np.maximum(arg - 1, 0), np.minimum(arg + 1, nd - 1)
+        cm = flat[jm.ravel(), idx].reshape(best.shape)
+        cp = flat[jp.ravel(), idx].reshape(best.shape)
+        # the neighbouring planes must hold d -+ 1 (a pruned list may have gaps)
+        ok = (dv[jm] == d0 - 1) & (dv[jp] == d0 + 1) & (cm < _BIG) & (cp < _BIG)
         disp += _subpixel_delta(best, cm, cp, ok, cfg)
     return disp.T.copy(), best.T.copy(), not_unique.T.copy()
 
@@ -847,7 +856,7 @@ def _right_from_left(level: _Level | _Planes) -> np.ndarray:
         best = np.full((w, h), _BIG, np.float32)
         arg = np.zeros((w, h), np.float32)
         for k in range(nd):
-            d = level.dmin + k
+            d = int(level.disps[k])
             if d >= w:
                 break
             c, b = vol[k, d:], best[: w - d]
@@ -856,7 +865,11 @@ def _right_from_left(level: _Level | _Planes) -> np.ndarray:
             np.copyto(arg[: w - d], np.float32(d), where=better)
         return arg.T.copy()
     h, w, nd = level.cost.shape
-    dmin = int(level.disp[0, 0, 0])
+    dvals_all = level.disp[0, 0]
+    dmin = int(dvals_all[0])
+    if not np.array_equal(dvals_all, dmin + np.arange(nd)):  # not a contiguous range
+        return _right_from_left(_Planes(dvals_all.astype(np.int32),
+                                        np.ascontiguousarray(level.cost.transpose(2, 1, 0))))
     # column-major (W, H, D): free when the aggregator left the volume in that layout
     cols = np.ascontiguousarray(level.cost.transpose(1, 0, 2))
     # right pixel xr gets C_L(xr + d, d) from left column x = xr + d: column x feeds the
