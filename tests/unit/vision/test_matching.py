@@ -255,3 +255,21 @@ def test_left_band_pixels_of_a_far_surface_are_out_of_view() -> None:
     valid[1, 20:30] = False  # the reference is the first valid pixel right of the band
     disp[1, 30] = 3.0
     assert left_band_out_of_view(disp, valid, 20)[1].tolist() == [True] * 3 + [False] * 37
+
+
+def test_multilevel_search_prunes_planes_per_pixel() -> None:
+    from ntuhr_vision.matching import _BIG, _Planes, _search
+
+    pair = plane_pair(20.0, size=(160, 120), rng=np.random.default_rng(8))
+    cfg = MatcherConfig(num_disparities=48, levels=1, candidates=2)
+    level = _search(pair.left, pair.right, cfg)
+    assert isinstance(level, _Planes)
+    # only planes some pixel still needs are computed (here the left band's pixels, whose
+    # search is cut short, still ask for most of them)
+    assert level.disps.size <= 48 and {18, 19, 20, 21, 22} <= set(level.disps.tolist())
+    alive = level.cost < _BIG  # (D, W, H): the planes each pixel still considers
+    assert alive.sum(axis=0).max() <= cfg.candidates * (2 * cfg.refine_radius + 1)
+    k20 = int(np.searchsorted(level.disps, 20))
+    assert alive[k20, 40:].mean() > 0.99  # the true disparity survived the pruning
+    res = compute_disparity(pair.left, pair.right, cfg)
+    assert np.median(res.disparity[:, 40:]) == pytest.approx(20.0, abs=0.2)
