@@ -92,6 +92,9 @@ PARAMETERS: dict[str, tuple[Any, str, dict]] = {
                    "(0 = fixed skin model)", {"floating_point_range": _frange(0.0, 1.0)}),
     "identity_margin": (0.3, "best identity must beat the runner-up by this SVM margin, else 'unknown'",
                         {"floating_point_range": _frange(0.0, 10.0)}),
+    "enrol_name": ("", "set to a name to enrol the nearest confirmed face from the next enrol_crops crops "
+                   "(its SVMs only); the model file is then saved", {}),
+    "enrol_crops": (8, "face crops collected for an enrolment", {"integer_range": _irange(1, 200)}),
     "background_frames": (0, "learn a background model from the first N frames (0 = off)",
                           {"integer_range": _irange(0, 1000), "read_only": True}),
     "background_alpha": (0.02, "background update rate per frame", {"floating_point_range": _frange(0.0, 1.0)}),
@@ -176,6 +179,22 @@ class FacesNode(Node):
         self.get_logger().info(f"face model ready (views {list(model.views)}; enrolled: {who or 'nobody'})")
         self.diag.ok("face model ready", enrolled=len(model.identities.names) if model.identities else 0)
 
+    def _save_enrolled(self, pipeline: FacePipeline) -> None:
+        from ntuhr_faces.model import default_model_path
+
+        name, n, views = pipeline.last_enrolled
+        pipeline.last_enrolled = None
+        path = str(self._values["model_path"]) or str(default_model_path())
+        try:
+            pipeline.model.save(path)
+            where = f"saved to {path}"
+        except OSError as exc:
+            where = f"not saved ({exc})"
+        msg = f"enrolled {name!r} from {n} crops (views {sorted(set(views))}); {where}"
+        self.get_logger().info(msg)
+        self.diag.ok(msg, enrolled=len(pipeline.model.identities.names))
+        self._status_t = time.monotonic()
+
     def wait_for_model(self, timeout_s: float) -> bool:
         """For tests: wait until the loader thread has finished (True if a model is in use)."""
         if self._loader is not None:
@@ -192,6 +211,14 @@ class FacesNode(Node):
             config = pipeline_config_from(values)
         except ValueError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
+        name = str(values["enrol_name"])
+        if name and name != self._values["enrol_name"]:
+            try:
+                with self._lock:
+                    self._pipeline.start_enrolment(name, int(values["enrol_crops"]))
+            except (FacesError, ValueError) as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            self.get_logger().info(f"enrolling {name!r}: look at the camera")
         with self._lock:
             self._values = values
             model = self._pipeline.model
@@ -199,7 +226,9 @@ class FacesNode(Node):
                 model.identities.margin = float(values["identity_margin"])
             if config != self._pipeline.config:
                 bg = self._pipeline.background
+                enrolling = self._pipeline._enrolment
                 self._pipeline = FacePipeline(model, config, skin=self._pipeline.base_skin, background=bg)
+                self._pipeline._enrolment = enrolling
                 if bg is not None:
                     bg.config = BackgroundConfig(alpha=float(values["background_alpha"]))
         return SetParametersResult(successful=True)
@@ -243,6 +272,8 @@ class FacesNode(Node):
                 return
             dt = time.perf_counter() - t0
         self._times = (self._times + [dt])[-50:]
+        if pipeline.last_enrolled is not None:
+            self._save_enrolled(pipeline)
         frame_id = str(self._values["optical_frame"]) or msg.header.frame_id or "left_camera_optical_frame"
         self.pub_faces.publish(faces_to_markers(faces, frame_id=frame_id, stamp=msg.header.stamp))
         if self._values["publish_image"]:

@@ -99,8 +99,10 @@ class FacePipeline:
         config: PipelineConfig | None = None,
         skin: SkinModel | None = None,
         background: BackgroundModel | None = None,
+        rng: np.random.Generator | None = None,
     ):
         self.model = model
+        self.rng = rng if rng is not None else np.random.default_rng(0)
         self.config = config or PipelineConfig()
         self.skin = skin or (model.skin if model is not None else SkinModel())
         self.base_skin = self.skin
@@ -111,6 +113,35 @@ class FacePipeline:
         self._frame = 0
         self.last_tracks: list[Track] = []
         self.last_probability: np.ndarray | None = None
+        self._enrolment: tuple[str, int, list[np.ndarray]] | None = None
+        self.last_enrolled: tuple[str, int, list[str]] | None = None  # (name, crops, views)
+
+    # -- live enrolment ---------------------------------------------------------------------
+    def start_enrolment(self, name: str, n_crops: int = 8) -> None:
+        """Enrol ``name`` from the next ``n_crops`` face crops of the largest confirmed track.
+
+        Crops are taken at the classifier's rate (every ``classify_every`` frames), only when
+        the face stage accepts them; when enough are collected the person is enrolled with
+        :meth:`FaceModel.enrol` (their SVMs only) and ``last_enrolled`` is set.
+        """
+        if self.model is None or self.model.identities is None:
+            raise TrainingError("tracking-only: there is no identity stage to enrol into")
+        self.model.identities._check_name(name)
+        if n_crops < 1:
+            raise ValueError(f"n_crops {n_crops} must be positive")
+        self._enrolment = (name, int(n_crops), [])
+        self.last_enrolled = None
+
+    @property
+    def enrolment(self) -> tuple[str, int, int] | None:
+        """(name, crops collected, crops needed) of the enrolment in progress, or None."""
+        if self._enrolment is None:
+            return None
+        name, n, crops = self._enrolment
+        return name, len(crops), n
+
+    def cancel_enrolment(self) -> None:
+        self._enrolment = None
 
     def _adapt_skin(self, pixels: np.ndarray) -> None:
         """Merge the Gaussian of confirmed faces' pixels into the skin model (bounded drift)."""
@@ -124,6 +155,21 @@ class FacePipeline:
         new = self.skin.merged(fit, c.adapt_skin)
         if self.base_skin.mahalanobis(new.mean_cbcr) <= c.adapt_max_distance:
             self.skin = new
+
+    def _collect_enrolment(self, todo, best, c: PipelineConfig) -> None:
+        name, n, crops = self._enrolment
+        cands = [
+            (t.box[2] * t.box[3], crop)
+            for (t, _), (crop, score) in zip(todo, best, strict=True)
+            if score > c.face_threshold and self._memory[t.track_id].confirmed
+        ]
+        if not cands:
+            return
+        crops.append(max(cands, key=lambda a: a[0])[1].copy())  # the largest (nearest) face
+        if len(crops) >= n:
+            views = self.model.enrol(name, crops, self.rng)
+            self.last_enrolled = (name, len(crops), views)
+            self._enrolment = None
 
     @staticmethod
     def _crop(gray: np.ndarray, box, margin: float) -> np.ndarray | None:
@@ -189,6 +235,8 @@ class FacePipeline:
                 best.append((crops[j], float(scores[k + j])))
                 k += len(crops)
             results = self.model.classify([b for b, _ in best], face_scores=[sc for _, sc in best])
+            if self._enrolment is not None:
+                self._collect_enrolment(todo, best, c)
             for (t, _), (_, score), r in zip(todo, best, results, strict=True):
                 mem = self._memory[t.track_id]
                 is_face = score > c.face_threshold

@@ -147,3 +147,31 @@ def test_rejects_bad_parameters(ros_context):
         assert node._pipeline.config.tracker.max_members == 3
     finally:
         node.destroy_node()
+
+
+def test_live_enrolment_from_the_camera(harness, tmp_path):
+    rng = np.random.default_rng(5)
+    model = synthetic_model(np.random.default_rng(7))
+    model.enrol("bob", [c for _ in range(4) for c in jitter(synthetic_face(11, rng), rng, 2, 0.75)], rng)
+    path = model.save(tmp_path / "m.model")
+    h = harness(model_path=str(path), classify_every=1, enrol_crops=4)
+    assert h.node.wait_for_model(30.0)
+
+    def frame():
+        f = render_blobs((160, 240), [], rng)
+        return paste_face(f, synthetic_face(3, rng), 60, 50)
+
+    for _ in range(3):  # the face gets confirmed first
+        n = len(h.faces)
+        h.send(frame())
+        spin_until(h.ex, lambda n=n: len(h.faces) > n, 10.0, "/faces")
+    assert h.node.set_parameters([Parameter("enrol_name", value="carol")])[0].successful
+    for _ in range(12):
+        n = len(h.faces)
+        h.send(frame())
+        spin_until(h.ex, lambda n=n: len(h.faces) > n, 10.0, "/faces")
+    spin_until(h.ex, lambda: any("enrolled 'carol'" in s.message for s in h.diag), 10.0, "enrolment status")
+    from ntuhr_faces.model import read_header
+
+    assert "carol" in read_header(path)["identities"]
+    assert markers_to_faces(h.faces[-1])[0].identity == "carol"

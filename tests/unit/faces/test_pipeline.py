@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from ntuhr_faces.classifiers import UNKNOWN
-from ntuhr_faces.errors import BadImage
+from ntuhr_faces.errors import BadImage, TrainingError
 from ntuhr_faces.model import FaceModel
 from ntuhr_faces.pipeline import FacePipeline, PipelineConfig, annotate
 from ntuhr_faces.synthetic import paste_face, render_blobs, synthetic_face
@@ -106,3 +106,21 @@ def test_background_model_suppresses_a_static_skin_coloured_region():
         b = without.process(frame)
     assert len(b) == 2  # skin alone: the door is a "face" too
     assert len(a) == 1 and abs(a[0].box[0] + a[0].box[2] / 2 - 75) < 8
+
+
+def test_live_enrolment_collects_crops_of_the_confirmed_face(small_model, tmp_path):
+    rng = np.random.default_rng(6)
+    model = FaceModel.load(small_model.save(tmp_path / "m.model"))
+    pipe = FacePipeline(model, PipelineConfig(classify_every=1), rng=rng)
+    with pytest.raises(TrainingError, match="not allowed"):
+        pipe.start_enrolment("unknown")
+    pipe.start_enrolment("dave", n_crops=3)
+    for _ in range(10):
+        frame = render_blobs((160, 240), [], rng)
+        pipe.process(paste_face(frame, synthetic_face(5, rng), 60, 50))
+        if pipe.last_enrolled:
+            break
+    assert pipe.last_enrolled is not None and pipe.last_enrolled[:2] == ("dave", 3)
+    assert pipe.enrolment is None and model.identities.names == ["dave"]
+    with pytest.raises(TrainingError, match="tracking-only"):
+        FacePipeline(None).start_enrolment("eve")
