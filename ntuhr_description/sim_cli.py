@@ -73,6 +73,11 @@ def build_simulation(spec: WorldSpec):
 
 
 def _stereo_worker_main(conn, spec: WorldSpec, sides: tuple[str, ...]) -> None:  # pragma: no cover - child
+    import signal
+
+    # Ctrl-C (or bringup's SIGINT to the process group) is for the parent: it closes the pipe,
+    # which ends this loop; a worker whose parent died sees the pipe close the same way.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         sim = build_simulation(spec)
         conn.send(("ready", sim.camera_info()))
