@@ -7,8 +7,13 @@ Classification runs every ``classify_every`` frames per track, and a track's ide
 vote of its last ``vote_frames`` answers, so one bad frame does not rename a person. A track
 is reported once the face stage has confirmed it (``confirm_votes`` positive answers) and
 stays reported while it is tracked, also when the head turns away; tracks it never confirms
-(hands, arms, wooden doors) are not reported as faces. Without a
-model (tracking-only) every track is reported with identity and view ``"unknown"``.
+(hands, arms, wooden doors) are not reported as faces. Without a model (tracking-only)
+every track is reported with identity and view ``"unknown"``.
+
+The skin model adapts to the camera: the Gaussian of confirmed faces' inner pixels is merged
+in every ``adapt_every`` frames, never drifting more than ``adapt_max_distance`` from where
+it started. :meth:`FacePipeline.start_enrolment` enrols a person live from the next crops of
+the nearest confirmed face.
 """
 
 from __future__ import annotations
