@@ -8,14 +8,14 @@ targets at a fixed control rate (one tick = ``GaitConfig.dt_s``, 5 ms = 200 Hz):
    the stance it starts from);
 2. the walking pattern (ZMP reference, swing-foot trajectories) is sampled per tick and the
    ZMP preview servo (Kajita et al. 2003) turns it into a CoM trajectory;
-3. per tick, the pelvis is placed so that the *whole-body* CoM (forward kinematics of the
-   full 24-joint model with the current leg angles) lies on the CoM reference: the
-   fixed-point update ``pelvis += com_ref - com(pelvis, IK(pelvis, feet))``, carried from
-   tick to tick with a linear prediction (or re-solved ``com_passes`` times per tick);
+3. the pelvis is placed so that the *whole-body* CoM (forward kinematics of the full
+   24-joint model with the leg angles of each tick) lies on the CoM reference: the
+   fixed-point update ``pelvis += com_ref - com(pelvis, IK(pelvis, feet))``, iterated over
+   all the plan's ticks at once (vectorised IK and CoM);
 4. the analytic leg IK gives the 12 leg angles; an IK failure (reach, joint limit) anywhere
    along the plan rejects the whole plan with the step and the reason, *before* anything moves.
 
-The whole plan is computed up front (about 0.4 ms per tick), so a plan is either walkable to
+The whole plan is computed up front (~0.1 s for 20 steps), so a plan is either walkable to
 its end or refused. A new plan replaces the rest of the current one at a safe point (the start
 of a double support, both feet down), continuing the preview servo's state there, so the CoM
 trajectory stays continuous.
@@ -31,6 +31,7 @@ import math
 import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -63,10 +64,8 @@ class WalkingConfig:
     stance_width_m : lateral distance of the sole centres when standing [m].
     gait : timing and swing of the pattern; limits : footstep feasibility.
     preview_horizon_s, q_e, r : the preview servo (Kajita 2003).
-    com_passes : whole-body CoM correction. 0: one IK and one CoM per tick, the correction
-        carried to the next tick with a linear prediction (~0.08 mm of CoM error, the
-        fastest); n >= 1: n re-solves per tick, warm-started from the previous tick (one pass
-        ~0.1 mm, two ~0.02 mm).
+    com_iterations : fixed-point iterations of the whole-body CoM correction over the plan
+        (all ticks at once; each shrinks the CoM error ~10-fold: 4 leave ~0.01 mm).
     anchor_tolerance_m / anchor_tolerance_rad : how far each foot of the plan's first pair may
         lie from the robot's and still be taken for its stance and re-anchored onto it.
     replace_margin_s : a new plan takes over at the first safe point at least this far ahead
@@ -83,7 +82,7 @@ class WalkingConfig:
     preview_horizon_s: float = 1.2
     q_e: float = 1.0
     r: float = 1e-6
-    com_passes: int = 0
+    com_iterations: int = 4
     anchor_tolerance_m: float = 0.05
     anchor_tolerance_rad: float = 0.35
     replace_margin_s: float = 0.3
@@ -98,8 +97,8 @@ class WalkingConfig:
                 raise ValueError(f"{name} = {v} must be finite and >= 0")
         if not (0.06 <= self.stance_width_m <= 0.2):
             raise ValueError(f"stance_width_m {self.stance_width_m} must lie in [0.06, 0.2] m")
-        if not (0 <= self.com_passes <= 10):
-            raise ValueError(f"com_passes {self.com_passes} must lie in 0..10")
+        if not (1 <= self.com_iterations <= 20):
+            raise ValueError(f"com_iterations {self.com_iterations} must lie in 1..20")
         # the preview servo's own checks
         PreviewConfig(dt_s=self.gait.dt_s, horizon_s=self.preview_horizon_s, q_e=self.q_e, r=self.r)
 
@@ -764,44 +763,148 @@ class WalkingController:
         self._rest_offset = pelvis[:2] - com
         return legs
 
+    def _com_local_batch(self, legs: np.ndarray) -> np.ndarray:
+        """(N, 3) whole-body CoM in base_link for leg angles ``legs`` (N, 12)."""
+        n = legs.shape[0]
+        acc = np.tile(self._upper_moment, (n, 1))
+        for chain in self._leg_chains:
+            R = np.tile(chain[0][0][:3, :3], (n, 1, 1))
+            p = np.tile(chain[0][0][:3, 3], (n, 1))
+            for j, idx, mass, com in chain[1:]:
+                # T = T @ origin @ rot(axis, q)
+                p = p + R @ j.origin[:3, 3]
+                R = R @ j.origin[:3, :3]
+                if idx >= 0:
+                    R = R @ _axis_angle_batch(j.axis, legs[:, idx])
+                if mass > 0:
+                    acc += mass * (R @ com + p)
+        return acc / self._total_mass
+
     def _solve(self, pattern: GaitPattern, preview: PreviewResult, offset0: np.ndarray,
                steps: Sequence[Footstep]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Leg targets and pelvis poses for every tick of a plan, all ticks at once.
+
+        The pelvis - CoM offset is found by fixed-point iteration over the whole plan
+        (``com_iterations`` times: pelvis = CoM_ref + offset, IK, whole-body CoM,
+        offset += CoM_ref - CoM); then every tick's IK is checked against the legs' reach and
+        the joint limits."""
         n = pattern.n_ticks
         com = preview.com[:, 0]
         fl, fr = pattern.feet["left"], pattern.feet["right"]
         yaw = fl[:, 3] + 0.5 * (fr[:, 3] - fl[:, 3])  # feet yaws are unwrapped along the plan
-        legs = np.empty((n, 12))
-        pelvis = np.empty((n, 4))
-        offset = np.asarray(offset0, dtype=float).copy()
-        previous = offset.copy()
+        Rb_T = _rot_z_batch(-yaw)  # base orientation, transposed (yaw only)
+        offset = np.tile(np.asarray(offset0, dtype=float), (n, 1))
         z = self.pelvis_height_m
-        passes = self.config.com_passes
-        for k in range(n):
-            feet = {"left": fl[k], "right": fr[k]}
-            # pelvis - CoM offset, linearly predicted from the last two ticks
-            guess = offset + (offset - previous) if passes == 0 else offset
-            p = np.array([com[k, 0] + guess[0], com[k, 1] + guess[1], z, yaw[k]])
-            try:
-                q = self._leg_ik(self._base_T(p), feet)
-                if passes == 0:
-                    # the correction found here is carried to the next tick (no re-solve)
-                    err = com[k] - self._com_xy(self._base_T(p), q)
-                    previous, offset = offset, p[:2] + err - com[k]
-                for _ in range(passes):
-                    p[:2] += com[k] - self._com_xy(self._base_T(p), q)
-                    q = self._leg_ik(self._base_T(p), feet)
-            except KinematicsError as exc:
-                i = int(pattern.step_index[k])
-                where = (f"footstep {i} ({steps[i].side}, x={steps[i].x:.3f}, y={steps[i].y:.3f}, "
-                         f"yaw={steps[i].yaw:.2f})" if 0 <= i < len(steps) else "the final stance")
-                raise InfeasibleFootstep(
-                    f"{where}: beyond the legs' reach at t = {k * self.dt_s:.2f} s into the plan: {exc}"
-                ) from None
-            if passes:
-                offset = p[:2] - com[k]
-            legs[k] = q
-            pelvis[k] = p
-        return legs, pelvis, offset
+        feet = {"left": fl, "right": fr}
+        R7 = {s: _rot_z_batch(feet[s][:, 3] - yaw) for s in SIDES}
+
+        def ik(pel_xy: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+            legs = np.empty((n, 12))
+            reach = {}
+            for i, s in enumerate(SIDES):
+                d = np.column_stack([feet[s][:, 0] - pel_xy[:, 0], feet[s][:, 1] - pel_xy[:, 1],
+                                     feet[s][:, 2] - z])
+                p7 = np.einsum("nij,nj->ni", Rb_T, d)
+                legs[:, 6 * i:6 * i + 6], reach[s] = leg_ik_batch(self.model, s, R7[s], p7)
+            return legs, reach
+
+        for _ in range(self.config.com_iterations):
+            pel = com + offset
+            legs, _ = ik(pel)
+            c_local = self._com_local_batch(legs)
+            c_world = np.einsum("nji,nj->ni", Rb_T, c_local)[:, :2] + pel  # R_b @ c (R_b = Rb_T^T)
+            offset = offset + (com - c_world)
+        pel = com + offset
+        legs, reach = ik(pel)
+        self._check_reach(pattern, steps, legs, reach)
+        pelvis = np.column_stack([pel, np.full(n, z), yaw])
+        return legs, pelvis, offset[-1].copy()
+
+    def _check_reach(self, pattern: GaitPattern, steps: Sequence[Footstep], legs: np.ndarray,
+                     reach: Mapping[str, np.ndarray]) -> None:
+        """Raise InfeasibleFootstep for the first tick out of the legs' reach or limits."""
+        bad = np.zeros(pattern.n_ticks, dtype=bool)
+        reasons: list[tuple[np.ndarray, Any]] = []
+        for i, s in enumerate(SIDES):
+            leg = self.model.leg(s)
+            far = reach[s] > leg.thigh + leg.shank + 1e-9
+            near = reach[s] < abs(leg.thigh - leg.shank) + 1e-6
+            reasons.append((far, lambda k, s=s, leg=leg: (
+                f"{s} sole out of reach: ankle {reach[s][k] * 1000:.1f} mm from the hip, the leg "
+                f"reaches {(leg.thigh + leg.shank) * 1000:.1f} mm")))
+            reasons.append((near, lambda k, s=s: f"{s} sole too close to the hip ({reach[s][k] * 1000:.1f} mm)"))
+            for jn, name in enumerate(leg.joints):
+                jt = self.model.joints[name]
+                col = legs[:, 6 * i + jn]
+                out = (col < jt.lower - 1e-9) | (col > jt.upper + 1e-9)
+                reasons.append((out, lambda k, name=name, col=col, jt=jt: (
+                    f"{name} = {col[k]:.3f} rad lies outside [{jt.lower:.3f}, {jt.upper:.3f}]")))
+        for mask, _ in reasons:
+            bad |= mask
+        if not bad.any():
+            return
+        k = int(np.argmax(bad))
+        why = next(text(k) for mask, text in reasons if mask[k])
+        i = int(pattern.step_index[k])
+        where = (f"footstep {i} ({steps[i].side}, x={steps[i].x:.3f}, y={steps[i].y:.3f}, "
+                 f"yaw={steps[i].yaw:.2f})" if 0 <= i < len(steps) else "the final stance")
+        raise InfeasibleFootstep(f"{where}: beyond the legs' reach at t = {k * self.dt_s:.2f} s into the plan: {why}")
+
+
+# --------------------------------------------------------------------------------------
+# batch kinematics: a whole plan at once
+# --------------------------------------------------------------------------------------
+
+
+def _rot_z_batch(yaw: np.ndarray) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    R = np.zeros((len(yaw), 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1.0
+    return R
+
+
+def _axis_angle_batch(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) rotations by ``angle`` (N,) about one unit ``axis`` (Rodrigues)."""
+    x, y, z = axis
+    c, s = np.cos(angle), np.sin(angle)
+    C = 1.0 - c
+    R = np.empty((len(angle), 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 0, 2] = c + x * x * C, x * y * C - z * s, x * z * C + y * s
+    R[:, 1, 0], R[:, 1, 1], R[:, 1, 2] = y * x * C + z * s, c + y * y * C, y * z * C - x * s
+    R[:, 2, 0], R[:, 2, 1], R[:, 2, 2] = z * x * C - y * s, z * y * C + x * s, c + z * z * C
+    return R
+
+
+def leg_ik_batch(model: RobotModel, side: str, R7: np.ndarray, p7: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Leg IK for many sole poses at once: the closed form of :meth:`RobotModel.leg_ik`
+    (Kajita et al., *Introduction to Humanoid Robotics*, sec. 2.5), vectorised.
+
+    Parameters
+    ----------
+    R7 : (N, 3, 3) sole orientations in base_link; p7 : (N, 3) sole positions [m].
+
+    Returns
+    -------
+    q : (N, 6) hip yaw, hip roll, hip pitch, knee, ankle pitch, ankle roll [rad].
+    reach : (N,) ankle-to-hip distance [m] (the caller checks it against the leg's reach).
+    """
+    leg = model.leg(side)
+    ankle = p7 + R7[:, :, 2] * leg.ankle_height
+    r = np.einsum("nji,nj->ni", R7, leg.hip[None, :] - ankle)  # ankle -> hip, in the foot frame
+    A, B = leg.thigh, leg.shank
+    C = np.linalg.norm(r, axis=1)
+    Cs = np.maximum(C, 1e-9)
+    q5 = np.arccos(np.clip((C * C - A * A - B * B) / (2.0 * A * B), -1.0, 1.0))  # knee
+    q6a = np.arcsin(np.clip((A / Cs) * np.sin(np.pi - q5), -1.0, 1.0))
+    q7 = np.arctan2(r[:, 1], r[:, 2])  # ankle roll
+    q7 = np.where(q7 > np.pi / 2, q7 - np.pi, np.where(q7 < -np.pi / 2, q7 + np.pi, q7))
+    q6 = -np.arctan2(r[:, 0], np.where(r[:, 2] >= 0, 1.0, -1.0) * np.hypot(r[:, 1], r[:, 2])) - q6a
+    R = R7 @ _axis_angle_batch(np.array([1.0, 0.0, 0.0]), -q7) @ _axis_angle_batch(
+        np.array([0.0, 1.0, 0.0]), -q6 - q5)
+    q2 = np.arctan2(-R[:, 0, 1], R[:, 1, 1])  # hip yaw
+    q3 = np.arctan2(R[:, 2, 1], -R[:, 0, 1] * np.sin(q2) + R[:, 1, 1] * np.cos(q2))  # hip roll
+    q4 = np.arctan2(-R[:, 2, 0], R[:, 2, 2])  # hip pitch
+    return np.column_stack([q2, q3, q4, q5, q6, q7]), C
 
 
 def scripted_footsteps(

@@ -41,9 +41,26 @@ def test_plan_targets_reproduce_feet_and_com_by_forward_kinematics(model, ctrl):
             np.testing.assert_allclose(soles[side][:3, 3], [x, y, z], atol=1e-9)
             assert math.atan2(soles[side][1, 0], soles[side][0, 0]) == pytest.approx(
                 math.remainder(yaw, 2 * math.pi), abs=1e-9)
-        # whole-body CoM on the preview servo's CoM reference (one warm-started pass)
+        # whole-body CoM on the preview servo's CoM reference
         com = model.center_of_mass(q, base)
-        np.testing.assert_allclose(com[:2], plan.com_ref[k], atol=3e-4)
+        np.testing.assert_allclose(com[:2], plan.com_ref[k], atol=1e-4)
+
+
+def test_batch_leg_ik_equals_the_models_leg_ik(model):
+    from ntuhr_description.walking import _rot_z_batch, leg_ik_batch
+
+    rng = np.random.default_rng(7)
+    n = 100
+    yaw = rng.uniform(-0.6, 0.6, n)
+    for side, y0 in (("left", 0.04), ("right", -0.04)):
+        p = np.column_stack([rng.uniform(-0.06, 0.06, n), y0 + rng.uniform(-0.03, 0.03, n),
+                             rng.uniform(-0.245, -0.2, n)])
+        R = _rot_z_batch(yaw)
+        q, _ = leg_ik_batch(model, side, R, p)
+        for i in range(n):
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = R[i], p[i]
+            np.testing.assert_allclose(q[i], model.leg_ik(side, T, check_limits=False), atol=1e-12)
 
 
 def test_joint_targets_are_continuous(ctrl):
@@ -150,7 +167,7 @@ def test_stop_brings_the_feet_together_at_the_next_safe_point(ctrl):
     ("kwargs", "match"),
     [
         ({"stance_width_m": 0.02}, "stance_width_m"),
-        ({"com_passes": -1}, "com_passes"),
+        ({"com_iterations": 0}, "com_iterations"),
         ({"pelvis_drop_m": float("nan")}, "pelvis_drop_m"),
         ({"r": 0.0}, "r = 0"),
     ],
