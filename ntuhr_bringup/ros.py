@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import sys
 import threading
 from collections.abc import Callable, Iterable, Sequence
@@ -586,11 +587,18 @@ def run_node(
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        executor.shutdown(timeout_sec=2.0)
-        if node is not None:
-            shutdown = getattr(node, "shutdown", None)
-            if callable(shutdown):
-                shutdown()
-            node.destroy_node()
+        # One signal stops the node; a second one (or the KeyboardInterrupt that Python
+        # still owes for the first) must not cut the clean-up short.
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+        try:
+            executor.shutdown(timeout_sec=2.0)
+            if node is not None:
+                shutdown = getattr(node, "shutdown", None)
+                if callable(shutdown):
+                    shutdown()
+                node.destroy_node()
+        except KeyboardInterrupt:
+            pass
         rclpy.try_shutdown()
     return code

@@ -124,7 +124,7 @@ def pipeline_config_from(v: dict[str, Any]) -> PipelineConfig:
 
 class FacesNode(Node):
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("faces", **kwargs)
+        super().__init__("ntuhr_faces", **kwargs)
         for name, (default, text, extra) in PARAMETERS.items():
             self.declare_parameter(name, default, ParameterDescriptor(description=text, **extra))
         self._values = {n: self.get_parameter(n).value for n in PARAMETERS}
@@ -144,6 +144,8 @@ class FacesNode(Node):
         )
         self.add_on_set_parameters_callback(self._on_parameters)
         self._loader: threading.Thread | None = None
+        self._closing = threading.Event()
+        self._trainer = None
         path = str(self._values["model_path"])
         if path.lower() == "none":
             self.diag.warn("tracking-only (model_path is 'none'): identities and views are 'unknown'")
@@ -160,10 +162,8 @@ class FacesNode(Node):
             if path:
                 model = FaceModel.load(path)
             else:
-                if not default_model_path().is_file():
-                    self.get_logger().info(
-                        f"no face model at {default_model_path()}: training it from the shared data"
-                    )
+                if not default_model_path().is_file() and not self._train_default_model():
+                    return
                 model = default_model(np.random.default_rng(0), log=self.get_logger().info)
         except (FacesError, OSError) as exc:
             self.get_logger().warn(f"face model unavailable: {exc}")
@@ -178,6 +178,39 @@ class FacesNode(Node):
         who = ", ".join(model.identities.names) if model.identities is not None else ""
         self.get_logger().info(f"face model ready (views {list(model.views)}; enrolled: {who or 'nobody'})")
         self.diag.ok("face model ready", enrolled=len(model.identities.names) if model.identities else 0)
+
+    def _train_default_model(self) -> bool:
+        """Train the default model in a child process (``ntuhr faces train``), so that a node
+        stopped meanwhile ends the training instead of dying inside it. True when it worked."""
+        import subprocess
+
+        from ntuhr_bringup.datapath import data_dir
+        from ntuhr_faces.model import default_model_path
+
+        if not (data_dir() / "faces").is_dir():
+            return True  # default_model() says what is missing
+        self.get_logger().info(f"no face model at {default_model_path()}: training it from the shared data")
+        self._trainer = subprocess.Popen(
+            [sys.executable, "-m", "ntuhr_bringup.cli", "faces", "train"],
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        )
+        while self._trainer.poll() is None:
+            if self._closing.wait(0.2):
+                self._trainer.terminate()
+                self._trainer.wait(timeout=5)
+                return False
+        if self._trainer.returncode != 0:
+            reason = (self._trainer.stderr.read().strip().splitlines() or ["unknown error"])[-1]
+            self.get_logger().warn(f"training the default face model failed: {reason}")
+            self.diag.warn(f"tracking-only: training the default face model failed: {reason}")
+            return False
+        return True
+
+    def shutdown(self) -> None:
+        """Stop a running model training (called by the node runner before destroy)."""
+        self._closing.set()
+        if self._loader is not None:
+            self._loader.join(timeout=10)
 
     def _save_enrolled(self, pipeline: FacePipeline) -> None:
         from ntuhr_faces.model import default_model_path

@@ -27,6 +27,7 @@ nodes:
       odom_rate_hz: 50.0
       real_time: true
       render_process: true
+      render_processes: 2
       solver_iterations: 30
       start_x: 0.0
       start_y: 0.0
@@ -71,12 +72,13 @@ nodes:
       - 0.4363
       - 0.0
       camera_xyz_m:
-      - 0.02
+      - 0.04
       - 0.03
       - 0.42
       frame_id: map
       height_m: 6.0
       max_range_m: 2.0
+      min_points_per_hit: 2
       obstacle_max_height_m: 0.6
       obstacle_min_height_m: 0.03
       odom_tolerance_s: 0.1
@@ -116,15 +118,20 @@ nodes:
   faces:
     description: multi-view face tracking and recognition
     module: ntuhr_faces.node
-    node_name: faces
+    node_name: ntuhr_faces
     required: false
     max_restarts: 3
     restart_backoff_s: 1.0
     parameters:
+      adapt_skin: 0.1
       background_alpha: 0.02
       background_frames: 0
       classify_every: 3
+      confirm_votes: 2
       detect_threshold: 96
+      enrol_crops: 8
+      enrol_name: ''
+      face_threshold: -0.25
       head_refine: false
       identity_margin: 0.3
       image_topic: /stereo/left/image_raw

@@ -27,7 +27,11 @@ def test_default_config_lists_the_nodes_parameters(name, ros_context):
         if isinstance(v, type) and issubclass(v, rclpy.node.Node) and v.__module__ == spec.module
     ]
     assert len(classes) == 1, f"{spec.module} should define one node class, found {classes}"
-    node = classes[0](context=ros_context)
+    from rclpy.parameter import Parameter
+
+    # the faces node would otherwise train its default model in the background
+    overrides = [Parameter("model_path", value="none")] if name == "faces" else []
+    node = classes[0](context=ros_context, parameter_overrides=overrides)
     try:
         assert node.get_name() == spec.node_name
         declared = {k: p.value for k, p in node._parameters.items() if k not in IGNORED}
