@@ -7,39 +7,45 @@ The pipeline, for a rectified pair (left is the reference view):
    as a third, illumination-robust term: ``e = (1 - alpha) min(|dYCC|_1 / 3, tau_color) +
    alpha min(|d grad_x Y|, tau_grad)`` (Hosni et al., "Fast cost-volume filtering", CVPR 2011).
 2. **Colour-weighted correspondence (adaptive support weights).** Each cost is aggregated
-   over a window whose weights come from colour similarity and spatial proximity to the
-   centre pixel (Yoon & Kweon, PAMI 2006; the report: 32x32 window, gamma = 10). Two
-   aggregations are available:
+   with weights from colour similarity and spatial proximity to the centre pixel (Yoon &
+   Kweon, PAMI 2006; the report: 32x32 window, gamma = 10). Three aggregations:
 
+   * ``aggregation="recursive"`` (default): a separable edge-aware recursion along rows and
+     columns (Yang, "Recursive bilateral filtering", ECCV 2012): the weight of a neighbour
+     is the product of ``exp(-1 / gamma_p) exp(-|dc| / gamma_c)`` links between it and the
+     centre, i.e. colour similarity times spatial proximity measured along the path.
+     O(N D); the cost volume is kept as disparity planes so every numpy operation runs
+     over whole contiguous rows.
+   * ``aggregation="guided"``: the guided filter with the colour image as guide (He et al.,
+     ECCV 2010; cost-volume filtering, Hosni et al., CVPR 2011), from box filters (OpenCV).
    * ``aggregation="exact"``: the Yoon-Kweon sum ``sum w(p,q) w(p_d,q_d) e(q,q_d) /
      sum w(p,q) w(p_d,q_d)`` with ``w = exp(-(|dc| / gamma_c + |dq| / gamma_p))``, looped
-     over window offsets and vectorised over pixels and disparities. Slow (seconds per
-     frame); it is the accuracy reference.
-   * ``aggregation="guided"`` (default): the guided filter with the colour image as guide
-     (He et al., ECCV 2010). Its kernel is a colour-similarity weight over a box window,
-     the O(N) approximation of the support weights that cost-volume filtering showed to
-     reach ASW accuracy; built from box filters over the whole cost volume (OpenCV).
+     over window offsets and vectorised over pixels and disparities. Tens of seconds per
+     frame: the reference the approximations are judged against.
 3. **Multilevel images with winner-update pruning.** With ``levels > 0`` the disparity
    search runs in full only on the coarsest pyramid level; on each finer level a pixel keeps
    the ``candidates`` best coarse winners (a runner-up survives only while its cost is
    within ``prune_margin`` of the winner's: the winner-update rule) and tests just
-   ``2 d +- refine_radius`` around each. The fine cost volume then holds ``candidates *
-   (2 refine_radius + 1)`` slots instead of ``max_disparity`` slices, which is what makes
-   320x240 / 64 disparities real-time here.
+   ``2 d +- refine_radius`` around each. The planes some pixel still needs are aggregated
+   exactly; each pixel's pruned planes are discarded before its winner is taken.
 4. **Winner-takes-all** with the **uniqueness** constraint (best cost clearly below the
-   best one away from it), the **photometric** and **chromatic** constraints (the matched
-   pixels' luma and chroma must agree within a bound) and the **ordering** constraint
-   (no two nearby matches on a scanline may cross).
-5. **Left-right check.** The right-reference disparity is computed by the same pipeline on
-   the mirrored pair; pixels whose two estimates disagree by more than ``lr_tolerance``
-   are labelled occluded (:data:`OCCLUDED`).
+   best one away from it; off by default), the **photometric** and **chromatic**
+   constraints (the matched pixels' luma and chroma must agree within a bound) and the
+   **ordering** constraint (no two nearby matches on a scanline may cross).
+5. **Left-right check.** The right view's winners are read off the left volume
+   (``lr_mode="shift"``) or computed by the same pipeline on the mirrored pair
+   (``"mirror"``, the right image's own weights); pixels whose two estimates disagree by
+   more than ``lr_tolerance`` are labelled occluded (:data:`OCCLUDED`). Left-band pixels
+   whose surface would be matched outside the right image are :data:`OUT_OF_VIEW`; small
+   speckle regions leave the confident set (``raw``).
 6. **Occlusion filling** with the background (smaller) of the nearest valid disparities
    on the scanline, then a 5x5 median over the map (``median_scope="all"``) or over the
    filled pixels only. ``StereoResult.raw`` keeps the checked matches unfiltered.
-7. **Sub-pixel refinement**: a parabola through the aggregated costs at ``d - 1, d, d + 1``.
+7. **Sub-pixel refinement**: an equiangular (V) or parabolic fit through the aggregated
+   costs at ``d - 1, d, d + 1``.
 
 ``method="sgbm"`` runs OpenCV's semi-global matcher (Hirschmueller 2008) instead, with the
-same occlusion filling, for comparison.
+same filling, for comparison.
 
 Everything here is numpy / OpenCV; no rclpy and no message types.
 """
