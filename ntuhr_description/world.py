@@ -428,6 +428,10 @@ class WorldBuilder:
             raise SimulationError("PyBullet refused the floor plane")
         pb.changeDynamics(body, -1, lateralFriction=friction, restitution=0.0,
                           physicsClientId=cid)
+        # TinyRenderer draws a shape without a visual with its default look: the plane
+        # would z-fight with the slab's top face (both at z = 0) and show through in some
+        # views, one camera of the pair at a time. Never draw it.
+        pb.changeVisualShape(body, -1, rgbaColor=[1, 1, 1, 0], physicsClientId=cid)
         self.bodies.append(int(body))
         self.floor = int(body)
         self.floor_visual = -1

@@ -317,3 +317,17 @@ def test_floor_grows_under_a_map_far_from_the_origin():
         sim.reset_pose(41.0, 31.5, 0.0)
         left, _ = sim.render_stereo()
     assert left[200:].astype(float).mean(axis=2).std() > 10
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.25, -0.3])
+def test_both_cameras_see_the_textured_floor_at_any_heading(yaw):
+    """The collision plane must never show through the textured floor (it z-fights)."""
+    from ntuhr_description.sim import Simulation
+
+    with Simulation() as sim:
+        sim.build_world(OccupancyMap(np.zeros((10, 10), np.int8), 0.1))
+        sim.reset_pose(0.0, 0.0, yaw)
+        for img in sim.render_stereo():
+            floor = img[180:].astype(float)
+            assert floor.std(axis=(0, 1)).mean() > 8, "the floor rendered without its texture"
+            assert (floor.max(axis=2) > 250).mean() < 0.05  # no white checker squares
