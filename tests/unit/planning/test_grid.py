@@ -297,7 +297,16 @@ def test_exact_footprint_check_equals_the_definition(seed: int, radius: float, r
             0 <= x < 14 * res and 0 <= y < 12 * res and not cs.raw_blocked[int(y // res), int(x // res)]
         )
         assert f == truth and scalar(x, y) == truth, (x, y)
-    # cell centres: `blocked` is the same test at the centres
+    # cell centres: `blocked` is the same test at the centres (except exact ties, where the
+    # clearance equals the radius and rounding decides)
     rr, cc = np.indices(cs.shape)
     centres = np.stack([(cc + 0.5) * res, (rr + 0.5) * res], axis=-1)
-    np.testing.assert_array_equal(~cs.points_free(centres), cs.blocked)
+    obs = np.argwhere(cs.raw_blocked)
+    gap = np.full(cs.shape, np.inf)
+    for r_, c_ in obs:
+        g = np.hypot(np.maximum(np.abs(rr - r_) - 0.5, 0), np.maximum(np.abs(cc - c_) - 0.5, 0)) * res
+        gap = np.minimum(gap, g)
+    border = np.minimum(np.minimum(rr + 0.5, 12 - rr - 0.5), np.minimum(cc + 0.5, 14 - cc - 0.5)) * res
+    clearance = np.minimum(gap, border)
+    clear_cut = np.abs(clearance - radius) > 1e-9
+    np.testing.assert_array_equal((~cs.points_free(centres))[clear_cut], cs.blocked[clear_cut])
