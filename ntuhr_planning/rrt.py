@@ -8,10 +8,13 @@ result nearest the target.
 
 DISTANCE is either
 
-* ``"l2"``: the weighted Euclidean distance over (x, y, heading), or
-* ``"nf"``: the navigation function NF1 (:mod:`ntuhr_planning.nf1`). For goal-directed
-  expansion the node chosen is the one with the least NF1 value, and the control kept is
-  the one whose end has the least NF1 value (as the report does); random targets use L2.
+* ``"l2"``: the Euclidean distance over (x, y, w cos heading, w sin heading), i.e. position
+  plus ``w`` times the chord of the heading difference (``heading_weight_m``); toward the
+  goal, whose heading is free within the tolerance, position only; or
+* ``"nf"``: the navigation function NF1 (:mod:`ntuhr_planning.nf1`), read bilinearly
+  between cell centres. For goal-directed expansion the node chosen is the one with the
+  least NF1 value (a heap), and the control kept is the one whose end has the least NF1
+  value (as the report does); random targets use L2.
 
 Faithful details and the few additions, each a config field:
 
