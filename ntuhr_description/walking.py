@@ -581,6 +581,8 @@ class WalkingController:
                 local = np.array([c * e[0] + sn * e[1], -sn * e[0] + c * e[1], float(wrap_angle(e[2]))])
                 self._bias[f] = self._bias[f] + self.config.landing_gain * local
         corr = {s: _compose(self._anchor[s], _inverse(planned[s])) for s in SIDES}
+        for c in corr.values():  # measured yaws are wrapped, planned ones unwrapped along the plan
+            c[2] = wrap_angle(c[2])
         both = 0.5 * (corr["left"] + corr["right"])
         if code != DOUBLE_SUPPORT:
             stance = "left" if code == 1 else "right"

@@ -321,3 +321,20 @@ def test_stereo_worker_renders_what_the_simulation_sees():
     finally:
         stereo.close()
         sim.close()
+
+
+def test_closed_loop_with_perfect_feet_reproduces_the_plan_across_yaw_pi(model):
+    # Soles measured exactly where the plan puts them (yaws wrapped to [-pi, pi), as a
+    # simulator reports them): the closed loop must give the plan's own joint targets, also
+    # while the heading crosses +-pi.
+    feet = {"left": Footstep("left", -0.04 * math.sin(3.0), 0.04 * math.cos(3.0), 3.0),
+            "right": Footstep("right", 0.04 * math.sin(3.0), -0.04 * math.cos(3.0), 3.0)}
+    ctrl = WalkingController(model, feet)
+    plan = ctrl.walk(scripted_footsteps(feet, 6, length_m=0.04, turn_rad=0.15))
+    assert plan.pattern.feet["left"][:, 3].max() > math.pi > plan.pattern.feet["left"][0, 3]  # crosses pi
+    worst = 0.0
+    for k in range(plan.n_ticks):
+        f = {s: plan.pattern.feet[s][k] for s in ("left", "right")}
+        measured = {s: (f[s][0], f[s][1], math.remainder(f[s][3], 2 * math.pi)) for s in f}
+        worst = max(worst, float(np.abs(ctrl.step(measured) - plan.leg_targets[k]).max()))
+    assert worst < 1e-6
