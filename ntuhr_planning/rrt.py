@@ -432,7 +432,7 @@ class RRTPlanner:
         goal_yaw = float(wrap_angle(goal.yaw))
         p_goal = float(cfg.goal_bias)  # type: ignore[arg-type]
         p_rand = cfg.random_control_probability
-        batch = 1024
+        batch = 128  # doubles up to 4096: short plans draw little, long ones amortise
         it = 0
         reached = -1
         stop_reason = ""
@@ -452,6 +452,7 @@ class RRTPlanner:
         while reached < 0:
             if di == len(draws):  # random numbers in batches: the same stream for the same seed
                 draws = rng.random((batch, 7)).tolist()
+                batch = min(2 * batch, 4096)
                 di = 0
             d_goal, d_rand, d_cell, d_jx, d_jy, d_yaw, d_pick = draws[di]
             di += 1
