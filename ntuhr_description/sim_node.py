@@ -155,6 +155,7 @@ class SimNode(Node):
         self._upper = self.ctrl.joint_vector()  # targets of all joints; legs overwritten each tick
         self._ramps = JointRamps(p["joint_command_max_velocity"])
         self._fell = False
+        self._touching: list[str] = []
         self._walk_status = "standing"
         self._plan_lock = threading.Lock()
 
@@ -540,10 +541,29 @@ class SimNode(Node):
     def _check_fall(self, t: float) -> None:
         with self._lock:
             fell = self.sim.fallen()
+            touching = self._obstacle_contacts()
+        if touching and not self._touching:
+            text = f"the robot touches an obstacle at t = {t:.2f} s ({', '.join(touching)})"
+            self.get_logger().warn(text)
+            self.diag.count("obstacle_contacts")
+            if not self._fell:
+                self.diag.warn(text)
+        self._touching = touching
         if fell and not self._fell:
             self._fell = True
             self.get_logger().error(f"the robot fell at t = {t:.2f} s")
             self.diag.error(f"the robot fell at t = {t:.2f} s", fell=True)
+
+    def _obstacle_contacts(self) -> list[str]:
+        """Robot links in contact with anything but the floor and itself (walls, boxes)."""
+        sim = self.sim
+        pts = sim.pb.getContactPoints(bodyA=sim.robot, physicsClientId=sim.client)
+        ignore = {sim.robot, sim.world.floor}
+        links = {p[3] for p in pts if p[2] not in ignore and p[8] <= 0.0}
+        if not links:
+            return []
+        names = {i: n for n, i in sim._link_index.items()}  # noqa: SLF001
+        return sorted(names.get(i, str(i)) for i in links)
 
     def _status(self, t: float) -> None:
         if self._fell:

@@ -147,6 +147,30 @@ def test_sim_node_walks_footsteps_and_rejects_bad_commands(ros_context, tmp_path
         probe.node.destroy_node()
 
 
+@pytest.mark.slow
+def test_sim_node_builds_its_world_from_a_map_file_and_reports_obstacle_contacts(ros_context, tmp_path):
+    from tests.helpers import spin_until
+
+    # a Moving AI map (0.05 m cells): one wall segment right beside the robot's left arm
+    rows = ["".join("@" if (r == 11 and 8 <= c <= 11) else "." for c in range(20)) for r in range(20)]
+    path = tmp_path / "touch.map"
+    path.write_text("type octile\nheight 20\nwidth 20\nmap\n" + "\n".join(rows[::-1]) + "\n")
+    node, probe, ex = _node_and_probe(ros_context, real_time=False, camera_rate_hz=0.0,
+                                      map_file=str(path), start_x=0.5, start_y=0.5)
+    try:
+        assert len(node.sim.world.boxes) == 1
+        box = node.sim.world.boxes[0]
+        assert box.center[1] == pytest.approx(0.575) and box.size[:2] == pytest.approx((0.2, 0.05))
+        spin_until(ex, lambda: probe.saw("the robot touches an obstacle"), 20.0, "obstacle contact reported")
+        spin_until(ex, lambda: len(probe.odom) > 2, 10.0, "odometry")
+        p = probe.odom[-1].pose.pose.position
+        assert abs(p.x - 0.5) < 0.05 and abs(p.y - 0.5) < 0.05  # odom = map at the start pose
+    finally:
+        ex.shutdown(timeout_sec=2.0)
+        node.destroy_node()
+        probe.node.destroy_node()
+
+
 def test_joint_ramps_follow_the_points_within_the_velocity_limit():
     import numpy as np
 
