@@ -196,7 +196,13 @@ def load_config(path: Path | None = None) -> BringupConfig:
 
 
 def select_nodes(config: BringupConfig, only: list[str] | None) -> list[NodeSpec]:
-    """The nodes to start: ``only`` (each must exist), else every enabled one."""
+    """The nodes to start: ``only`` (each must exist), else every enabled one.
+
+    Their ``package://`` parameters are resolved here, so a missing file is a config error
+    before anything starts."""
+    for spec in config.nodes.values():
+        if spec.enabled or (only and spec.name in only):
+            resolved_parameters(spec)
     if only:
         for name in only:
             if name not in config.nodes:
@@ -209,6 +215,38 @@ def select_nodes(config: BringupConfig, only: list[str] | None) -> list[NodeSpec
     return [s for s in config.nodes.values() if s.enabled]
 
 
+def resolve_package_uri(value: str) -> str:
+    """``package://<python package>/<path>`` -> the file inside that installed package.
+
+    The default config names shipped files this way (``package://ntuhr_description/worlds/
+    default.yaml``), as ROS names meshes; any other string is returned unchanged.
+    """
+    if not value.startswith("package://"):
+        return value
+    pkg, _, rel = value.removeprefix("package://").partition("/")
+    spec = importlib.util.find_spec(pkg) if pkg else None
+    if spec is None or not spec.submodule_search_locations:
+        raise ConfigError(f"{value}: no installed package {pkg!r}")
+    path = Path(list(spec.submodule_search_locations)[0]) / rel
+    if not path.exists():
+        raise ConfigError(f"{value}: {path} does not exist")
+    return str(path)
+
+
+def resolved_parameters(spec: NodeSpec) -> dict[str, Any]:
+    out = {}
+    for key, value in spec.parameters.items():
+        try:
+            if isinstance(value, str):
+                value = resolve_package_uri(value)
+            elif isinstance(value, list):
+                value = [resolve_package_uri(v) if isinstance(v, str) else v for v in value]
+        except ConfigError as exc:
+            raise ConfigError(f"nodes.{spec.name}.parameters.{key}: {exc}") from None
+        out[key] = value
+    return out
+
+
 def params_file_text(spec: NodeSpec) -> str:
     """A ROS 2 parameters file for the node (the ``/**`` wildcard matches any node name)."""
-    return yaml.safe_dump({"/**": {"ros__parameters": spec.parameters}}, sort_keys=True)
+    return yaml.safe_dump({"/**": {"ros__parameters": resolved_parameters(spec)}}, sort_keys=True)

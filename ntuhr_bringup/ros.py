@@ -34,6 +34,7 @@ from builtin_interfaces.msg import Time  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
 from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion  # noqa: E402
 from nav_msgs.msg import OccupancyGrid, Path  # noqa: E402
+from rclpy.clock import Clock, ClockType  # noqa: E402
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import (  # noqa: E402
@@ -500,7 +501,13 @@ class Diagnostics:
         self._values: dict[str, str] = {}
         self._counters: dict[str, int] = {}
         self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", QOS_DEFAULT)
-        self._timer = node.create_timer(period_s, self.publish) if period_s > 0 else None
+        # A steady clock: with use_sim_time and no /clock yet (or a paused simulation) the
+        # node's own clock stands still, and its status must still be heard.
+        self._timer = (
+            node.create_timer(period_s, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            if period_s > 0
+            else None
+        )
 
     @property
     def level(self) -> int:

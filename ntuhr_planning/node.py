@@ -21,6 +21,7 @@ Run: ``python -m ntuhr_planning.node --ros-args --params-file planner.yaml``.
 from __future__ import annotations
 
 import hashlib
+import math
 import sys
 import threading
 import time
@@ -54,7 +55,7 @@ from ntuhr_bringup.ros import (
 
 from .errors import PlanningError
 from .footsteps import FootstepLimits
-from .planner import FootstepPlanner, PlannerConfig
+from .planner import FootstepPlanner, PlannerConfig, remaining_path_free, with_disc_free
 from .rrt import DEFAULT_CONTROLS, TURN_IN_PLACE, RRTConfig
 
 
@@ -79,6 +80,11 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
     "turn_in_place": (True, ParameterDescriptor(description="add turning in place by +-pi/6 to the report's controls U")),
     "footprint_radius_m": (0.12, _float("robot footprint radius for obstacle inflation [m]", 0.0, 2.0)),
     "unknown_is_free": (False, ParameterDescriptor(description="treat unknown map cells (-1) as free")),
+    "clear_robot_footprint": (True, ParameterDescriptor(
+        description="plan on the map with the robot's own footprint free (an online map can show an obstacle under the robot)")),
+    "arrival_tolerance_m": (0.10, _float("the robot within this of the goal has arrived: no more replanning [m]", 0.0, 5.0)),
+    "replan_when_invalid_only": (True, ParameterDescriptor(
+        description="on a changed map keep the current plan while its remaining path stays collision-free")),
     "step_max1_m": (0.06, _float("L_max1: longest sub-step of an interpolated segment [m]", 0.005, 0.5)),
     "step_max2_m": (0.08, _float("L_max2: longest step kept whole [m]", 0.005, 0.5)),
     "turn_max1_rad": (0.2, _float("theta_max1: largest sub-turn of an interpolated segment [rad]", 0.01, 3.0)),
@@ -141,7 +147,9 @@ class PlannerNode(Node):
         self._plans = 0
         self._stop = False
         self._planner: FootstepPlanner | None = None
-        self._planner_key: tuple[str, PlannerConfig] | None = None
+        self._planner_key: tuple | None = None
+        self._active_path: np.ndarray | None = None  # the published plan's path, (N, 3) [m, rad]
+        self._map_shape: tuple | None = None
         self._worker = threading.Thread(target=self._work, name="planner-worker", daemon=True)
         self._worker.start()
         self.diag.warn("waiting for /map, /odom and /goal_pose")
@@ -173,7 +181,10 @@ class PlannerNode(Node):
                 return  # the same map again (latched re-delivery): nothing to replan
             self._map, self._map_key = omap, key
             replan = self._goal is not None
-        self.get_logger().info(f"map {omap.width}x{omap.height} at {omap.resolution} m/cell")
+        shape = (omap.width, omap.height, round(omap.resolution, 6), omap.origin_x, omap.origin_y)
+        if shape != self._map_shape:
+            self._map_shape = shape
+            self.get_logger().info(f"map {omap.width}x{omap.height} at {omap.resolution:.3f} m/cell")
         if replan:
             self._request("map changed")
         else:
@@ -193,7 +204,22 @@ class PlannerNode(Node):
             first = self._pose is None
             self._pose = pose
             waiting = first and self._goal is not None
-        if waiting:
+            goal = self._goal
+            arrived = (
+                goal is not None
+                and self._active_path is not None
+                and math.hypot(goal.x - pose.x, goal.y - pose.y) <= float(self._values["arrival_tolerance_m"])
+            )
+            if arrived:
+                self._goal = None  # nothing left to plan for
+                self._active_path = None
+                self._generation += 1  # a plan in progress is moot
+        if arrived:
+            msg = f"goal ({goal.x:.2f}, {goal.y:.2f}) reached: robot at ({pose.x:.2f}, {pose.y:.2f})"
+            self.get_logger().info(msg)
+            self.diag.count("goals_reached")
+            self.diag.ok(msg)
+        elif waiting:
             self._request("first robot pose")
 
     def _on_goal(self, msg: PoseStamped) -> None:
@@ -210,6 +236,7 @@ class PlannerNode(Node):
             return
         with self._lock:
             self._goal = goal
+            self._active_path = None  # a new goal always gets a new plan
         self.get_logger().info(f"goal ({goal.x:.2f}, {goal.y:.2f}, {goal.yaw:.2f})")
         self._request("new goal")
 
@@ -246,17 +273,19 @@ class PlannerNode(Node):
                 self._pending = False
                 gen = self._generation
                 omap, key, start, goal = self._map, self._map_key, self._pose, self._goal
+                why = getattr(self, "_why", "")
+                active = self._active_path
                 config = self.config
                 values = dict(self._values)
                 self._plans += 1
                 plan_index = self._plans
             try:
-                self._plan_once(gen, omap, key, start, goal, config, values, plan_index)
+                self._plan_once(gen, omap, key, start, goal, config, values, plan_index, why, active)
             except Exception as exc:  # a bug must not kill the worker: report it
                 self.get_logger().error(f"planner worker: {exc!r}")
                 self.diag.error(f"internal error: {exc!r}")
 
-    def _plan_once(self, gen, omap, key, start, goal, config, values, plan_index) -> None:
+    def _plan_once(self, gen, omap, key, start, goal, config, values, plan_index, why="", active=None) -> None:
         if goal is None:
             return
         if omap is None:
@@ -265,9 +294,19 @@ class PlannerNode(Node):
         if start is None:
             self.diag.warn("goal received; waiting for the robot pose on /odom")
             return
+        if values["clear_robot_footprint"]:
+            omap = with_disc_free(omap, start.x, start.y, config.footprint_radius_m)
+            srow, scol = omap.world_to_cell(start.x, start.y)
+            key = (key, srow, scol)
         if self._planner is None or self._planner_key != (key, config):
             self._planner = FootstepPlanner(omap, config)  # C-space and NF1 graph of this map
             self._planner_key = (key, config)
+        if why == "map changed" and active is not None and values["replan_when_invalid_only"]:
+            if remaining_path_free(self._planner.cspace, active, (start.x, start.y)):
+                self.diag.count("plans_kept")
+                self.diag.ok("map updated; the current plan is still collision-free")
+                return
+            self.get_logger().info("the updated map blocks the current plan: replanning")
         rng = np.random.default_rng([int(values["seed"]), plan_index])
 
         def superseded() -> bool:
@@ -285,6 +324,10 @@ class PlannerNode(Node):
             return
         if superseded():
             return
+        with self._lock:
+            if self._generation != gen:
+                return
+            self._active_path = np.asarray(plan.result.path)
         now = self.get_clock().now().to_msg()
         self.plan_pub.publish(poses_to_path(plan.result.poses(), self.map_frame, now))
         lim = config.footsteps

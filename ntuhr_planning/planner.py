@@ -105,3 +105,49 @@ def heading_along_nf(
         return straight
     r, c = cells[min(lookahead_cells, len(cells) - 1)]
     return math.atan2(r - srow, c - scol)
+
+
+def remaining_path_free(cspace: ConfigurationSpace, path: np.ndarray, position: tuple[float, float],
+                        spacing_m: float | None = None) -> bool:
+    """True when ``path`` ((N, >= 2) [m]) is still collision-free in ``cspace`` from its point
+    nearest ``position`` onwards (checked densely, every ``spacing_m``, default half a cell).
+
+    A walking robot keeps its plan while this holds: replanning on every map update would
+    restart the walk from a pose the robot has already left behind.
+    """
+    xy = np.asarray(path, dtype=np.float64)
+    if xy.ndim != 2 or xy.shape[0] == 0 or xy.shape[1] < 2:
+        raise ValueError(f"path must be an (N, 2+) array, got shape {xy.shape}")
+    xy = xy[:, :2]
+    i = int(np.argmin(np.hypot(xy[:, 0] - position[0], xy[:, 1] - position[1])))
+    rest = xy[i:]
+    step = spacing_m if spacing_m is not None else cspace.resolution / 2
+    if not step > 0:
+        raise ValueError(f"spacing {step} m must be positive")
+    pts = [rest[:1]]
+    for a, b in zip(rest[:-1], rest[1:], strict=True):
+        n = max(1, math.ceil(float(np.hypot(*(b - a))) / step))
+        t = np.linspace(0.0, 1.0, n + 1)[1:, None]
+        pts.append(a + t * (b - a))
+    return bool(cspace.points_free(np.concatenate(pts)).all())
+
+
+def with_disc_free(omap: OccupancyMap, x: float, y: float, radius_m: float) -> OccupancyMap:
+    """A copy of ``omap`` whose cells within ``radius_m`` of (x, y) are free.
+
+    The robot stands there, so nothing else can: a map built online that shows an obstacle
+    under the robot (a wrong stereo match, the robot's own feet) must not stop planning.
+    """
+    data = omap.data.copy()
+    res = omap.resolution
+    r = int(math.ceil(radius_m / res)) + 1
+    row, col = omap.world_to_cell(x, y)
+    rows = np.arange(row - r, row + r + 1)
+    cols = np.arange(col - r, col + r + 1)
+    rr, cc = np.meshgrid(rows, cols, indexing="ij")
+    cx = omap.origin_x + (cc + 0.5) * res
+    cy = omap.origin_y + (rr + 0.5) * res
+    inside = (rr >= 0) & (rr < omap.height) & (cc >= 0) & (cc < omap.width)
+    near = inside & (np.hypot(cx - x, cy - y) <= radius_m + res / 2)
+    data[rr[near], cc[near]] = 0
+    return OccupancyMap(data, res, omap.origin_x, omap.origin_y, omap.origin_yaw, omap.frame_id)

@@ -22,7 +22,7 @@ nodes:
       foot_feedback: true
       joint_command_max_velocity: 1.0
       joint_state_rate_hz: 50.0
-      map_file: ''
+      map_file: package://ntuhr_description/worlds/default.yaml
       map_topic: ''
       odom_rate_hz: 50.0
       real_time: true
@@ -59,6 +59,7 @@ nodes:
       rectify: calibration
       sync_tolerance_s: 0.005
       use_default_camera_info: false
+      use_sim_time: true
   mapping:
     description: occupancy map from depth and odometry
     module: ntuhr_vision.mapping_node
@@ -77,10 +78,10 @@ nodes:
       - 0.42
       frame_id: map
       height_m: 6.0
-      max_range_m: 2.0
+      max_range_m: 1.6
       min_points_per_hit: 2
       obstacle_max_height_m: 0.6
-      obstacle_min_height_m: 0.03
+      obstacle_min_height_m: 0.05
       odom_tolerance_s: 0.1
       origin_x_m: -3.0
       origin_y_m: -3.0
@@ -89,6 +90,7 @@ nodes:
       resolution_m: 0.02
       use_default_camera_info: false
       width_m: 6.0
+      use_sim_time: true
   planner:
     description: NF1 + RRT footstep planner (plan, footsteps)
     module: ntuhr_planning.node
@@ -97,6 +99,8 @@ nodes:
     max_restarts: 3
     restart_backoff_s: 1.0
     parameters:
+      arrival_tolerance_m: 0.1
+      clear_robot_footprint: true
       foot_separation_m: 0.08
       footprint_radius_m: 0.12
       goal_bias: -1.0
@@ -105,6 +109,7 @@ nodes:
       metric: nf
       odom_is_map: true
       random_control_probability: 0.0
+      replan_when_invalid_only: true
       seed: 0
       sole_length_m: 0.1
       sole_width_m: 0.06
@@ -114,7 +119,8 @@ nodes:
       turn_in_place: true
       turn_max1_rad: 0.2
       turn_max2_rad: 0.35
-      unknown_is_free: false
+      unknown_is_free: true
+      use_sim_time: true
   faces:
     description: multi-view face tracking and recognition
     module: ntuhr_faces.node
@@ -144,4 +150,4 @@ nodes:
       publish_image: true
       pyramid_levels: 1
       vote_frames: 7
-
+      use_sim_time: true

@@ -141,6 +141,35 @@ def test_replans_when_the_map_changes(harness: Harness) -> None:
     check_footsteps(markers_to_footsteps(harness.footsteps[-1]), ConfigurationSpace(OccupancyMap(blocked, 0.05)), Pose2D(2.5, 1.5, 0))
 
 
+def test_keeps_a_plan_that_a_map_update_does_not_block_and_stops_at_the_goal(harness: Harness) -> None:
+    data = np.zeros((60, 60), dtype=np.int8)
+    harness.wait_matched()
+    harness.send_map(OccupancyMap(data, 0.05))
+    harness.send_odom(Pose2D(0.5, 1.5, 0.0))
+    harness.send_goal(2.5, 1.5, 0.0)
+    spin_until(harness.ex, lambda: len(harness.footsteps) >= 1, 30, "/footsteps")
+    grown = data.copy()
+    grown[2:6, 2:6] = 100  # an obstacle far from the path: the walk goes on with the same plan
+    harness.send_map(OccupancyMap(grown, 0.05))
+    harness.wait_diag("the current plan is still collision-free")
+    assert len(harness.footsteps) == 1
+    # an obstacle under the robot (a wrong match, its own feet) must not stop it either
+    under = grown.copy()
+    under[28:33, 8:12] = 100
+    harness.send_odom(Pose2D(0.5, 1.5, 0.0))
+    harness.send_map(OccupancyMap(under, 0.05))
+    harness.wait_diag("still collision-free")
+    # the robot arrives: the goal is done, later map updates plan nothing
+    harness.send_odom(Pose2D(2.47, 1.52, 0.0))
+    harness.wait_diag("goal (2.50, 1.50) reached")
+    blocked = under.copy()
+    blocked[10:50, 28:32] = 100
+    harness.send_map(OccupancyMap(blocked, 0.05))
+    for _ in range(20):
+        harness.ex.spin_once(timeout_sec=0.05)
+    assert len(harness.footsteps) == 1
+
+
 @pytest.mark.parametrize(
     ("action", "diag"),
     [

@@ -56,3 +56,39 @@ def test_zero_footprint_plans_but_checks_every_sole() -> None:
     with pytest.raises(FootstepError, match=r"footstep \d+ of \d+ \((left|right) sole at .* overlaps an obstacle"):
         planner.plan(Pose2D(1.45, 0.5, math.pi / 2), Pose2D(1.45, 1.5, math.pi / 2), rng=np.random.default_rng(0),
                      time_limit_s=30)
+
+
+def _open_room(n: int = 60) -> OccupancyMap:
+    return OccupancyMap(np.zeros((n, n), np.int8), 0.05)  # 3 m x 3 m, all free
+
+
+def test_remaining_path_free_looks_only_ahead_of_the_robot() -> None:
+    from ntuhr_planning.grid import ConfigurationSpace
+    from ntuhr_planning.planner import remaining_path_free
+
+    path = np.array([[0.5 + 0.1 * i, 1.5, 0.0] for i in range(20)])  # x 0.5 .. 2.4 along y = 1.5
+    data = np.zeros((60, 60), np.int8)
+    data[28:33, 14:16] = 100  # a new obstacle on the path near x = 0.75 (behind the robot below)
+    cs = ConfigurationSpace(OccupancyMap(data, 0.05), footprint_radius_m=0.12)
+    assert not remaining_path_free(cs, path, (0.5, 1.5))  # the obstacle is ahead
+    assert remaining_path_free(cs, path, (1.2, 1.5))  # the robot has passed it
+    data2 = data.copy()
+    data2[28:33, 40:42] = 100  # ahead again, between samples of the sparse path: dense check finds it
+    cs2 = ConfigurationSpace(OccupancyMap(data2, 0.05), footprint_radius_m=0.12)
+    assert not remaining_path_free(cs2, path, (1.2, 1.5))
+    with pytest.raises(ValueError, match=r"path must be an \(N, 2\+\) array"):
+        remaining_path_free(cs, np.zeros((0, 3)), (0.0, 0.0))
+
+
+def test_with_disc_free_clears_only_around_the_robot() -> None:
+    from ntuhr_planning.planner import with_disc_free
+
+    data = np.full((60, 60), 100, np.int8)
+    m = with_disc_free(OccupancyMap(data, 0.05), 1.5, 1.5, 0.12)
+    rows, cols = np.nonzero(m.data == 0)
+    xs, ys = (cols + 0.5) * 0.05, (rows + 0.5) * 0.05
+    assert len(rows) > 0 and np.all(np.hypot(xs - 1.5, ys - 1.5) <= 0.12 + 0.05)
+    assert m.data[m.world_to_cell(1.5, 1.5)] == 0 and m.data[m.world_to_cell(1.5, 1.8)] == 100
+    assert data.min() == 100  # the input is not modified
+    edge = with_disc_free(OccupancyMap(data, 0.05), 0.0, 0.0, 0.12)  # at the map's corner: no index error
+    assert edge.data[0, 0] == 0
