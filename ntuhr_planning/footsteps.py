@@ -6,8 +6,9 @@ From a planned path of poses (x, y, heading) to alternating left/right sole pose
 2. measure each segment's length ``l`` and heading change ``dtheta``;
 3. a segment with ``l <= L_max2`` and ``|dtheta| <= theta_max2`` becomes one step;
 4. otherwise it is interpolated: ``n = max(ceil(l / L_max1), ceil(|dtheta| / theta_max1))``
-   equal sub-steps (the bound that is exceeded decides), positions and headings linear
-   along the segment. ``L_max1 < L_max2`` and ``theta_max1 < theta_max2`` act as a hysteresis:
+   equal sub-steps (the bound that is exceeded decides), headings linear along the segment
+   and positions on its circular arc when it is one (the planner's controls are arcs), on
+   the straight segment otherwise. ``L_max1 < L_max2`` and ``theta_max1 < theta_max2`` act as a hysteresis:
    a step a little over the nominal bound is kept whole instead of leaving a tiny remainder;
 5. each step has a centre ``c`` on the path and the path's heading there (the planner's
    heading is the tangent of its arcs), giving the tangent ``t = (cos, sin)`` and the normal
@@ -17,7 +18,13 @@ From a planned path of poses (x, y, heading) to alternating left/right sole pose
 7. the sole centre is ``c + W/2 n`` for the left foot and ``c - W/2 n`` for the right, with the
    sole's long axis along ``t`` (foot pads along the path direction);
 8. at the goal, the trailing foot is brought beside the leading one: the last two footsteps
-   are a left and a right sole side by side at the goal pose;
+   are a left and a right sole side by side at the goal pose. Where the search's last
+   segment to the goal points sideways (the tree stops within a tolerance of the goal and
+   joins it straight), the robot walks forward to beside the goal and side-steps the rest,
+   each pair led by the foot on the side of travel (a biped's feet must not cross); in a
+   tight turn the inner sole's toe swings towards the other foot: a landing sole is moved
+   outward, by at most ``MAX_WIDENING_M`` (1 cm), to keep ``SOLE_CLEARANCE_M`` from the
+   stance sole (so a step's foot-to-foot distance may exceed L_max2 by that much);
 9. every sole rectangle is checked against the map's obstacles (the raw map, not the
    C-space): a footstep that cannot be placed raises :class:`FootstepError` naming it.
 
@@ -84,6 +91,12 @@ class FootstepLimits:
             raise ValueError(f"first_side {self.first_side!r} must be 'left', 'right' or 'auto'")
 
 
+#: a goal this far beside the search's last pose is reached by side steps [m]
+LATERAL_TOLERANCE_M = 0.005
+#: lateral shift of one side-step pair [m] (within NTUHR-II's sideways reach)
+SIDE_STEP_MAX_M = 0.03
+
+
 def step_centres(path: np.ndarray, limits: FootstepLimits) -> np.ndarray:
     """Steps 1-5: the (M, 3) centre poses of the footsteps after the start, the goal last.
 
@@ -104,9 +117,21 @@ def step_centres(path: np.ndarray, limits: FootstepLimits) -> np.ndarray:
         n_len = 1 if length <= limits.step_max2_m else math.ceil(length / limits.step_max1_m)
         n_turn = 1 if abs(dtheta) <= limits.turn_max2_rad else math.ceil(abs(dtheta) / limits.turn_max1_rad)
         n = max(n_len, n_turn)
+        # A segment whose chord points along its mean heading is a circular arc (the
+        # planner's controls): its steps are placed on the arc, each along its tangent.
+        # Placed on the chord instead, the first steps of a sharp arc would move sideways
+        # of their heading, and the feet would close in on each other.
+        chord = math.atan2(y1 - y0, x1 - x0)
+        on_arc = abs(dtheta) > 1e-6 and length > 1e-9 and abs(_wrap(chord - (t0 + dtheta / 2))) < 0.05
+        radius = length / (2.0 * math.sin(dtheta / 2.0)) if on_arc else 0.0
         for j in range(1, n + 1):
             f = j / n
-            out.append((x0 + f * (x1 - x0), y0 + f * (y1 - y0), _wrap(t0 + f * dtheta)))
+            if on_arc and j < n:
+                a = t0 + f * dtheta
+                out.append((x0 + radius * (math.sin(a) - math.sin(t0)),
+                            y0 + radius * (math.cos(t0) - math.cos(a)), _wrap(a)))
+            else:
+                out.append((x0 + f * (x1 - x0), y0 + f * (y1 - y0), _wrap(t0 + f * dtheta)))
     if not out:
         out.append(tuple(path[-1]))  # type: ignore[arg-type]
     return np.asarray(out)
@@ -158,6 +183,22 @@ def generate_footsteps(
         A sole overlaps an obstacle or leaves the map; the message names the step.
     """
     limits = limits or FootstepLimits()
+    path = np.asarray(path, dtype=np.float64)
+    lateral = 0.0
+    if path.ndim == 2 and path.shape[0] >= 2 and path.shape[1] == 3 and np.isfinite(path).all():
+        # The search ends near the goal and joins it with a straight segment that can point
+        # sideways; a biped walks it as forward steps to beside the goal, then side steps
+        # (led by the foot on the side of travel), never as a diagonal the feet cross on.
+        gx, gy, gyaw = path[-1]
+        px, py, pyaw = path[-2]
+        lateral = -(gx - px) * math.sin(gyaw) + (gy - py) * math.cos(gyaw)
+        chord = math.atan2(gy - py, gx - px)
+        arc = abs(_wrap(chord - (pyaw + _wrap(gyaw - pyaw) / 2))) < 0.05  # a control's arc: walkable
+        if abs(lateral) > LATERAL_TOLERANCE_M and not arc:
+            mid = (gx + lateral * math.sin(gyaw), gy - lateral * math.cos(gyaw), gyaw)
+            path = np.vstack([path[:-1], mid])
+        else:
+            lateral = 0.0
     centres = step_centres(path, limits)
     side = limits.first_side
     if side == "auto":
@@ -174,8 +215,20 @@ def generate_footsteps(
         steps.append(place(side, cx, cy, yaw))
         side = "right" if side == "left" else "left"
     gx, gy, gyaw = centres[-1]
-    steps.append(place(side, gx, gy, gyaw))  # the trailing foot joins the leading one
+    if lateral:
+        lead = "left" if lateral > 0 else "right"
+        if side != lead:  # the trailing foot joins first, so the leading foot steps out
+            steps.append(place(side, gx, gy, gyaw))
+        n = math.ceil(abs(lateral) / SIDE_STEP_MAX_M)
+        nx, ny = -math.sin(gyaw), math.cos(gyaw)
+        for k in range(1, n + 1):
+            cx, cy = gx + nx * lateral * k / n, gy + ny * lateral * k / n
+            steps.append(place(lead, cx, cy, gyaw))
+            steps.append(place("right" if lead == "left" else "left", cx, cy, gyaw))
+    else:
+        steps.append(place(side, gx, gy, gyaw))  # the trailing foot joins the leading one
 
+    steps = _keep_soles_apart(steps, limits)
     if cspace is not None:
         pts = sole_points(steps, limits, cspace.resolution / 3.0)
         free = cspace.points_free(pts, raw=True)  # (M, K)
@@ -190,6 +243,60 @@ def generate_footsteps(
                 f"footstep {k} of {len(steps)} ({s.side} sole at ({s.x:.3f}, {s.y:.3f}), yaw {s.yaw:.3f}) {where}"
             )
     return steps
+
+
+#: gap a landing sole keeps from the stance sole [m] (the walking controller asks for 2 mm)
+SOLE_CLEARANCE_M = 0.004
+#: the most a landing sole is moved outward to keep that gap [m]
+MAX_WIDENING_M = 0.01
+
+
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    ab = b - a
+    t = float(np.clip(np.dot(p - a, ab) / max(float(np.dot(ab, ab)), 1e-18), 0.0, 1.0))
+    return float(np.hypot(*(p - (a + t * ab))))
+
+
+def soles_gap(a: np.ndarray, b: np.ndarray) -> float:
+    """Distance [m] between two convex sole rectangles ((4, 2) corners); <= 0 if they overlap."""
+    for poly in (a, b):  # separating axis test on the edge normals
+        for i in range(4):
+            e = poly[(i + 1) % 4] - poly[i]
+            n = np.array([-e[1], e[0]])
+            pa, pb = a @ n, b @ n
+            if pa.max() < pb.min() or pb.max() < pa.min():
+                break
+        else:
+            continue
+        break
+    else:
+        return 0.0
+    return min(
+        min(_segment_distance(p, q[i], q[(i + 1) % 4]) for i in range(4))
+        for p_set, q in ((a, b), (b, a))
+        for p in p_set
+    )
+
+
+def _keep_soles_apart(steps: list[Footstep], limits: FootstepLimits) -> list[Footstep]:
+    """Move a landing sole outward (along its own normal) until it keeps ``SOLE_CLEARANCE_M``
+    from the stance sole: in a turn the inner sole's toe swings towards the other foot."""
+    out = list(steps[:1])
+    for s in steps[1:]:
+        sign = 1.0 if s.side == "left" else -1.0
+        nx, ny = -math.sin(s.yaw) * sign, math.cos(s.yaw) * sign
+        stance = sole_corners([out[-1]], limits)[0]
+        moved = 0.0
+        while out[-1].side != s.side and soles_gap(sole_corners([s], limits)[0], stance) < SOLE_CLEARANCE_M:
+            if moved >= MAX_WIDENING_M - 1e-12:
+                raise FootstepError(
+                    f"footstep {len(out)} ({s.side} sole at ({s.x:.3f}, {s.y:.3f}), yaw {s.yaw:.3f}) "
+                    f"overlaps the stance sole even {MAX_WIDENING_M * 1000:.0f} mm further out: the turn is too sharp"
+                )
+            s = Footstep(s.side, s.x + 0.002 * nx, s.y + 0.002 * ny, s.yaw)
+            moved += 0.002
+        out.append(s)
+    return out
 
 
 def step_metrics(steps: list[Footstep], limits: FootstepLimits) -> np.ndarray:

@@ -7,6 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from ntuhr_planning.footsteps import MAX_WIDENING_M  # noqa: E402  (a landing sole may move outward this much)
+
 pytestmark = pytest.mark.node
 
 rclpy = pytest.importorskip("rclpy")
@@ -39,7 +41,7 @@ def check_footsteps(steps, cs: ConfigurationSpace, goal: Pose2D) -> None:
     sides = [s.side for s in steps]
     assert all(a != b for a, b in zip(sides, sides[1:], strict=False))
     m = step_metrics(steps, lim)
-    assert (m[:, 0] <= lim.step_max2_m + 1e-6).all() and (m[:, 1] <= lim.turn_max2_rad + 1e-6).all()
+    assert (m[:, 0] <= lim.step_max2_m + MAX_WIDENING_M + 1e-6).all() and (m[:, 1] <= lim.turn_max2_rad + 1e-6).all()
     from ntuhr_planning.footsteps import sole_points
 
     assert cs.points_free(sole_points(steps, lim, cs.resolution / 3), raw=True).all()

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from ntuhr_planning.footsteps import MAX_WIDENING_M  # noqa: E402  (a landing sole may move outward this much)
+
 pytestmark = pytest.mark.replay
 
 rclpy = pytest.importorskip("rclpy")
@@ -99,7 +101,7 @@ def test_bag_in_footsteps_out(ros_context, tmp_path: Path) -> None:
         sides = [s.side for s in steps]
         assert all(a != b for a, b in zip(sides, sides[1:], strict=False))
         m = step_metrics(steps, lim)
-        assert (m[:, 0] <= lim.step_max2_m + 1e-6).all() and (m[:, 1] <= lim.turn_max2_rad + 1e-6).all()
+        assert (m[:, 0] <= lim.step_max2_m + MAX_WIDENING_M + 1e-6).all() and (m[:, 1] <= lim.turn_max2_rad + 1e-6).all()
         assert cs.points_free(sole_points(steps, lim, cs.resolution / 3), raw=True).all()
         a, b = steps[-2:]
         assert ((a.x + b.x) / 2, (a.y + b.y) / 2) == pytest.approx((g.x, g.y), abs=1e-6)

@@ -8,6 +8,8 @@ import math
 import numpy as np
 import pytest
 
+from ntuhr_planning.footsteps import MAX_WIDENING_M  # noqa: E402  (a landing sole may move outward this much)
+
 from ntuhr_bringup.datapath import data_dir
 from ntuhr_bringup.datatypes import Pose2D
 from ntuhr_planning.footsteps import FootstepLimits, sole_points, step_metrics
@@ -89,7 +91,7 @@ def test_nf_rrt_solves_sampled_scenarios_with_valid_footsteps(name: str) -> None
         steps = plan.footsteps
         assert cs.points_free(sole_points(steps, lim, cs.resolution / 3), raw=True).all()
         m = step_metrics(steps, lim)
-        assert (m[:, 0] <= lim.step_max2_m + 1e-9).all() and (m[:, 1] <= lim.turn_max2_rad + 1e-9).all()
+        assert (m[:, 0] <= lim.step_max2_m + MAX_WIDENING_M + 1e-9).all() and (m[:, 1] <= lim.turn_max2_rad + 1e-9).all()
         # no shorter than the grid optimum (less a cell of slack for the start/goal cell offsets)
         assert plan.result.path_length_m >= q.optimal_length * omap.resolution - 2 * omap.resolution * math.sqrt(2)
         solved += 1

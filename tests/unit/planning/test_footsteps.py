@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+
+from ntuhr_planning.footsteps import MAX_WIDENING_M  # noqa: E402  (a landing sole may move outward this much)
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -30,7 +32,7 @@ def check_invariants(steps, limits: FootstepLimits, path: np.ndarray) -> None:
     sides = [s.side for s in steps]
     assert all(a != b for a, b in zip(sides, sides[1:], strict=False)), "sides must alternate"
     m = step_metrics(steps, limits)
-    assert (m[:, 0] <= limits.step_max2_m + 1e-9).all()
+    assert (m[:, 0] <= limits.step_max2_m + MAX_WIDENING_M + 1e-9).all()
     assert (m[:, 1] <= limits.turn_max2_rad + 1e-9).all()
     # the last pair stands side by side at the goal pose
     a, b = steps[-2], steps[-1]
@@ -96,9 +98,12 @@ def test_single_pose_path_gives_the_pair() -> None:
 )
 def test_random_paths_keep_every_invariant(seed: int, n: int, max_len: float, max_turn: float) -> None:
     rng = np.random.default_rng(seed)
-    yaw = np.cumsum(rng.uniform(-max_turn, max_turn, n))
+    # paths like the planner's: arcs whose heading is their tangent (each chord points along
+    # the mean of its end headings), which is what the generator's steps 1-7 assume
+    yaw = np.concatenate([[0.0], np.cumsum(rng.uniform(-max_turn, max_turn, n))])
     step = rng.uniform(0, max_len, n)
-    xy = np.cumsum(np.stack([step * np.cos(yaw), step * np.sin(yaw)], axis=1), axis=0)
+    chord = (yaw[:-1] + yaw[1:]) / 2
+    xy = np.vstack([[0.0, 0.0], np.cumsum(np.stack([step * np.cos(chord), step * np.sin(chord)], axis=1), axis=0)])
     path = np.column_stack([xy, yaw])
     steps = generate_footsteps(path, LIM)
     check_invariants(steps, LIM, path)

@@ -1,0 +1,70 @@
+"""Planning and walking agree: every plan the planner node would publish passes the walking
+controller's own feasibility check (reach, turn, no crossing, side steps led by the foot on
+the side of travel, soles apart), from the stance the robot stands in at the start."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ntuhr_bringup.datatypes import Footstep, OccupancyMap, Pose2D
+from ntuhr_description.gait import check_footsteps
+from ntuhr_planning.errors import PlanningError
+from ntuhr_planning.planner import FootstepPlanner
+
+pytestmark = pytest.mark.unit
+
+
+def _node_config():
+    pytest.importorskip("rclpy")
+    from ntuhr_planning.node import PARAMETERS, config_from
+
+    return config_from({k: v[0] for k, v in PARAMETERS.items()})
+
+
+def _stance(p: Pose2D, half: float = 0.04) -> dict[str, Footstep]:
+    nx, ny = -math.sin(p.yaw), math.cos(p.yaw)
+    return {
+        "left": Footstep("left", p.x + half * nx, p.y + half * ny, p.yaw),
+        "right": Footstep("right", p.x - half * nx, p.y - half * ny, p.yaw),
+    }
+
+
+def _world(rng: np.random.Generator) -> OccupancyMap:
+    data = np.zeros((80, 80), np.int8)  # 4 m x 4 m
+    for _ in range(4):
+        r, c = rng.integers(10, 70, 2)
+        data[r : r + rng.integers(3, 10), c : c + rng.integers(3, 10)] = 100
+    return OccupancyMap(data, 0.05)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_planned_footsteps_are_walkable(seed):
+    config = _node_config()
+    rng = np.random.default_rng(seed)
+    omap = _world(rng)
+    planner = FootstepPlanner(omap, config)
+    free = planner.cspace.free
+    cells = np.argwhere(free)
+    for _ in range(3):
+        (r0, c0), (r1, c1) = cells[rng.choice(len(cells), 2, replace=False)]
+        start = Pose2D(*omap.cell_to_world(r0, c0), float(rng.uniform(-math.pi, math.pi)))
+        goal = Pose2D(*omap.cell_to_world(r1, c1), float(rng.uniform(-math.pi, math.pi)))
+        try:
+            plan = planner.plan(start, goal, rng=rng, time_limit_s=5.0)
+        except PlanningError:
+            continue  # unreachable pairs are the planner's business, not this test's
+        check_footsteps(_stance(start), plan.footsteps)
+        a, b = plan.footsteps[-2:]
+        assert ((a.x + b.x) / 2, (a.y + b.y) / 2) == pytest.approx((goal.x, goal.y), abs=1e-6)
+
+
+def test_a_goal_beside_the_robot_is_reached_by_side_steps():
+    config = _node_config()
+    omap = OccupancyMap(np.zeros((60, 60), np.int8), 0.05)
+    planner = FootstepPlanner(omap, config)
+    start, goal = Pose2D(1.5, 1.5, 0.0), Pose2D(1.55, 1.42, 0.0)  # 8 cm to the right, 5 cm ahead
+    plan = planner.plan(start, goal, rng=np.random.default_rng(0), time_limit_s=5.0)
+    check_footsteps(_stance(start), plan.footsteps)
