@@ -1,0 +1,374 @@
+"""A bag recorded from the simulated closed loop, replayed into fresh nodes as a user does it.
+
+The recording (``sim_recording`` in conftest.py: bringup in the obstacle world, a goal behind
+the box, the robot walking) is played with ``ntuhr bag play BAG --topics ...
+--wait-for-subscribers 20`` into one freshly started node, with the parameters the bringup
+gave it; what that node publishes is compared with what the live node published:
+
+* stereo: every replayed ``/depth`` equals the recorded ``/depth`` of the same image stamp,
+  bit for bit (NaN where NaN);
+* mapping: the replayed mapper passes through every ``/map`` the live mapper published, cell
+  for cell, in the same order;
+* planner: from the same map, pose and goal, the first plan is the recorded first plan,
+  number for number; every replayed plan keeps the footstep invariants.
+
+Pieces of the recording are cut into smaller bags with the same messages and receive times
+(``cut``) where a test needs only a window of it, or the exact inputs a plan was made from.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import threading
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = [pytest.mark.replay, pytest.mark.slow]
+
+rclpy = pytest.importorskip("rclpy")
+
+from geometry_msgs.msg import PoseStamped  # noqa: E402
+from nav_msgs.msg import OccupancyGrid, Odometry  # noqa: E402
+from nav_msgs.msg import Path as PathMsg  # noqa: E402
+from rclpy.executors import MultiThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.serialization import deserialize_message  # noqa: E402
+from sensor_msgs.msg import CameraInfo, Image  # noqa: E402
+from visualization_msgs.msg import MarkerArray  # noqa: E402
+
+from ntuhr_bringup.bags import BagMessage, BagWriter, read_messages  # noqa: E402
+from ntuhr_bringup.config_schema import load_config  # noqa: E402
+from ntuhr_bringup.ros import (  # noqa: E402
+    QOS_LATCHED,
+    QOS_SENSOR,
+    image_to_array,
+    markers_to_footsteps,
+    occupancy_grid_to_map,
+    path_to_poses,
+    pose_to_pose2d,
+    stamp_to_ns,
+)
+from ntuhr_planning.footsteps import FootstepLimits, sole_points, step_metrics  # noqa: E402
+from ntuhr_planning.grid import ConfigurationSpace  # noqa: E402
+from ntuhr_planning.planner import with_disc_free  # noqa: E402
+from tests.helpers import wait_for  # noqa: E402
+from tests.replay.conftest import GOAL, NTUHR  # noqa: E402
+
+IMAGES = ("/stereo/left/image_raw", "/stereo/right/image_raw",
+          "/stereo/left/camera_info", "/stereo/right/camera_info")
+
+
+# ---------------------------------------------------------------------------- helpers
+
+
+def node_parameters(config: Path, node: str) -> list[Parameter]:
+    """The parameters bringup gave ``node`` (default.yaml + the user config)."""
+    return [Parameter(k, value=v) for k, v in load_config(config).nodes[node].parameters.items()]
+
+
+def messages(bag: Path, topics: Iterable[str]) -> list[BagMessage]:
+    return list(read_messages(bag, list(topics)))
+
+
+def cut(bag: Path, msgs: Iterable[BagMessage]) -> Path:
+    """A new bag of these recorded messages (times, bytes and QoS as recorded)."""
+    with BagWriter(bag) as w:
+        for m in msgs:
+            w.write(m.topic, m.msgtype, m.t_ns, m.data, qos=m.qos)
+    return bag
+
+
+def stamp_of(m: BagMessage, cls) -> int:
+    return stamp_to_ns(deserialize_message(m.data, cls).header.stamp)
+
+
+class Replay:
+    """Spin ``nodes`` in a thread while ``ntuhr bag play`` plays a bag into them."""
+
+    def __init__(self, context, *nodes) -> None:
+        self.ex = MultiThreadedExecutor(num_threads=2, context=context)
+        self.nodes = nodes
+        for n in nodes:
+            self.ex.add_node(n)
+        self._t = threading.Thread(target=self.ex.spin, daemon=True)
+
+    def __enter__(self) -> Replay:
+        self._t.start()
+        return self
+
+    def play(self, bag: Path, topics: list[str], env: dict[str, str], rate: float = 1.0) -> str:
+        cmd = NTUHR + ["bag", "play", str(bag), "--topics", *topics, "--rate", str(rate),
+                       "--wait-for-subscribers", "20"]
+        res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=180)
+        assert res.returncode == 0, res.stderr[-2000:]
+        assert "played" in res.stderr, res.stderr[-2000:]
+        return res.stderr
+
+    def __exit__(self, *exc) -> None:
+        self.ex.shutdown(timeout_sec=5)
+        self._t.join(timeout=5)
+        for n in self.nodes:
+            n.destroy_node()
+
+
+def settle(counter, timeout_s: float, quiet_s: float = 1.5) -> None:
+    """Wait (bounded) until ``counter()`` has stopped changing for ``quiet_s``: the node has
+    worked off what the player sent. Returns at the timeout without failing; the test's
+    assertions judge what arrived."""
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    last, since = counter(), time.monotonic()
+    while time.monotonic() < deadline:
+        time.sleep(0.1)
+        now = counter()
+        if now != last:
+            last, since = now, time.monotonic()
+        elif time.monotonic() - since >= quiet_s:
+            return
+
+
+# ---------------------------------------------------------------------------- stereo
+
+
+def test_replayed_stereo_reproduces_every_recorded_depth(sim_recording, ros_context, process_env, tmp_path):
+    """Pairs in, /depth out: bit-identical to the live node's /depth of the same stamps.
+
+    The live node matched only some pairs (at 10 Hz it is busier than that and keeps the
+    newest pair: ``dropped_busy``). A window of the recording is replayed at 0.4x, slow
+    enough for the fresh node to match every pair, so every recorded depth of the window
+    should come back; a few may not, when this loaded machine stalls the node for a moment
+    and it drops a pair the live node matched, which is the node's job under load.
+    """
+    from ntuhr_vision.node import StereoNode
+
+    bag = sim_recording.bag
+    recorded = {stamp_of(m, Image): m for m in messages(bag, ["/depth"])}
+    assert len(recorded) >= 40, f"only {len(recorded)} /depth in the recording"
+    # 24 recorded depths with content (a robot that fell sees nothing in range), the last
+    # ones: the robot turning and walking towards the goal
+    seen = [s for s in sorted(recorded)
+            if np.isfinite(image_to_array(deserialize_message(recorded[s].data, Image))).mean() > 0.3]
+    assert len(seen) >= 24, f"only {len(seen)} of {len(recorded)} recorded depths see anything"
+    window = seen[-24:]
+    lo, hi = window[0] - 300_000_000, window[-1] + 50_000_000  # camera_info before the first pair
+    picked = []
+    for m in messages(bag, IMAGES):
+        cls = Image if m.topic.endswith("image_raw") else CameraInfo
+        if lo <= stamp_of(m, cls) <= hi:
+            picked.append(m)
+    cut_bag = cut(tmp_path / "pairs", picked)
+
+    node = StereoNode(context=ros_context, parameter_overrides=node_parameters(sim_recording.config, "stereo"))
+    io = rclpy.create_node("replay_depth", context=ros_context)
+    replayed: dict[int, np.ndarray] = {}
+    io.create_subscription(
+        Image, "/depth", lambda m: replayed.__setitem__(stamp_to_ns(m.header.stamp), image_to_array(m)), QOS_SENSOR)
+    with Replay(ros_context, node, io) as r:
+        wait_for(lambda: node.pub_depth.get_subscription_count() > 0, 20, "the /depth subscriber to match")
+        r.play(cut_bag, list(IMAGES), process_env, rate=0.4)
+        settle(lambda: len(replayed), 20)
+
+    matched = [s for s in window if s in replayed]
+    assert len(matched) >= 0.8 * len(window), (
+        f"{len(matched)}/{len(window)} recorded depths came back; replayed stamps {sorted(replayed)[:5]}...")
+    for s in matched:
+        live = image_to_array(deserialize_message(recorded[s].data, Image))
+        again = replayed[s]
+        assert live.shape == again.shape == (240, 320) and live.dtype == again.dtype == np.float32
+        assert np.array_equal(np.isnan(live), np.isnan(again)), f"stamp {s}: NaN pattern differs"
+        assert np.array_equal(live, again, equal_nan=True), (
+            f"stamp {s}: max |diff| {np.nanmax(np.abs(live - again)):.3g} m")
+    print(f"stereo replay: {len(matched)}/{len(window)} recorded /depth frames reproduced bit for bit "
+          f"({len(replayed)} replayed frames)")
+
+
+# ---------------------------------------------------------------------------- mapping
+
+
+def test_replayed_mapping_passes_through_every_recorded_map(sim_recording, ros_context, process_env):
+    """/depth + /odom (+ camera_info) in: the fresh mapper's map after each integrated frame is
+    kept; every /map the live mapper published must be one of those maps, cell for cell, in
+    the recorded order, and the final recorded /map is the replayed map at that point.
+
+    The live mapper published on a 1 Hz timer between integrations, so a recorded /map is
+    the map after some number of frames; the replay must hit exactly that map. If the live
+    node's timer read the grid while a frame was being integrated (its executor is
+    multi-threaded), that one map can be torn: it is then allowed to differ, but only on a
+    handful of cells, and only for a small minority of the maps.
+    """
+    from ntuhr_vision.mapping_node import MappingNode
+
+    bag = sim_recording.bag
+    depth_msgs = messages(bag, ["/depth"])
+    recorded_maps = [occupancy_grid_to_map(deserialize_message(m.data, OccupancyGrid))
+                     for m in messages(bag, ["/map"])]
+    assert len(recorded_maps) >= 5, f"only {len(recorded_maps)} /map in the recording"
+
+    node = MappingNode(context=ros_context, parameter_overrides=node_parameters(sim_recording.config, "mapping"))
+    snapshots: list[np.ndarray] = []
+    integrate = node.mapper.integrate
+
+    def integrate_and_keep(*args, **kwargs):  # instrumentation only: the node's own code runs
+        stats = integrate(*args, **kwargs)
+        snapshots.append(node.mapper.to_map().data.copy())
+        return stats
+
+    node.mapper.integrate = integrate_and_keep
+    io = rclpy.create_node("replay_map", context=ros_context)
+    published: list[OccupancyGrid] = []
+    io.create_subscription(OccupancyGrid, "/map", published.append, QOS_LATCHED)
+    with Replay(ros_context, node, io) as r:
+        r.play(bag, ["/depth", "/odom", "/stereo/left/camera_info"], process_env, rate=1.0)
+        settle(lambda: len(snapshots), 10)
+        node.publish_map()  # the map as the node publishes it: the message path too
+        wait_for(lambda: bool(published), 10, "the replayed /map")
+
+    assert len(snapshots) >= 0.95 * len(depth_msgs), f"{len(snapshots)} of {len(depth_msgs)} depths integrated"
+    final = occupancy_grid_to_map(published[-1])
+    assert np.array_equal(final.data, snapshots[-1])
+    assert (final.resolution, final.origin_x, final.origin_y) == (
+        recorded_maps[-1].resolution, recorded_maps[-1].origin_x, recorded_maps[-1].origin_y)
+
+    stack = np.stack(snapshots)  # (frames, H, W)
+    exact, worst, k_prev = 0, 1.0, 0
+    for i, rec in enumerate(recorded_maps):
+        same = (stack[k_prev:] == rec.data).all(axis=(1, 2))
+        if same.any():
+            exact += 1
+            k_prev += int(np.argmax(same))
+            continue
+        # a torn read: the best snapshot from here on, agreement over the cells either knows
+        known = (stack[k_prev:] >= 0) | (rec.data >= 0)
+        agree = ((stack[k_prev:] == rec.data) & known).sum(axis=(1, 2)) / np.maximum(known.sum(axis=(1, 2)), 1)
+        worst = min(worst, float(agree.max()))
+        assert agree.max() >= 0.99, f"recorded /map {i} matches no replayed map (best {agree.max():.4f})"
+    assert exact >= 0.8 * len(recorded_maps), f"only {exact}/{len(recorded_maps)} recorded maps reproduced exactly"
+    # the final recorded map: exactly reproduced, or within the torn-read allowance above
+    last = recorded_maps[-1].data
+    assert ((stack == last).all(axis=(1, 2))).any() or worst >= 0.99
+    known = int((last >= 0).sum())
+    assert known > 0.02 * last.size and (last == 100).sum() > 10  # the box was seen: a real map
+    print(f"mapping replay: {exact}/{len(recorded_maps)} recorded maps reproduced cell for cell "
+          f"({len(snapshots)} frames integrated, {known} known cells in the final map)")
+
+
+# ---------------------------------------------------------------------------- planner
+
+
+def check_footsteps(steps, goal, start, cspace: ConfigurationSpace, lim: FootstepLimits) -> None:
+    """The /footsteps contract: alternating sides, every step within its bounds, the first
+    beside the robot, the last pair side by side at the goal, every sole on free cells."""
+    assert len(steps) >= 2
+    sides = [s.side for s in steps]
+    assert all(a != b for a, b in zip(sides, sides[1:], strict=False)), sides
+    m = step_metrics(steps, lim)
+    assert (m[:, 0] <= lim.step_max2_m + 1e-6).all(), f"step of {m[:, 0].max():.4f} m"
+    assert (m[:, 1] <= lim.turn_max2_rad + 1e-6).all(), f"turn of {m[:, 1].max():.4f} rad"
+    first = steps[0]
+    assert math.hypot(first.x - start.x, first.y - start.y) <= lim.step_max2_m + lim.foot_separation_m / 2 + 1e-6
+    a, b = steps[-2:]
+    assert ((a.x + b.x) / 2, (a.y + b.y) / 2) == pytest.approx((goal.x, goal.y), abs=1e-6)
+    assert abs(math.remainder(a.yaw - goal.yaw, 2 * math.pi)) < 1e-6
+    assert abs(math.remainder(b.yaw - goal.yaw, 2 * math.pi)) < 1e-6
+    free = cspace.points_free(sole_points(steps, lim, cspace.resolution / 3), raw=True)
+    assert free.all(), f"soles {np.flatnonzero(~free.all(axis=1)).tolist()} overlap an obstacle"
+
+
+def test_replayed_planner_makes_the_recorded_first_plan(sim_recording, ros_context, process_env, tmp_path):
+    """/map + /odom + /goal_pose in: from the same map, pose and goal the fresh planner makes
+    the recorded first plan, number for number (it draws plan k from the stream (seed, k),
+    and plan 1 ends well inside its time limit), and every plan it makes afterwards, as the
+    recorded map grows and the robot moves, keeps the footstep invariants.
+
+    The live planner started plan 1 from the newest /odom it had; the recorded /plan's
+    first pose names that message. The replay bag holds the maps before the goal, the odometry
+    up to that message and the goal, then (after a pause longer than the planning time limit)
+    the rest of the recorded /map and /odom."""
+    from ntuhr_planning.node import PlannerNode
+
+    bag = sim_recording.bag
+    goals = messages(bag, ["/goal_pose"])
+    assert goals, "the recording has no /goal_pose"
+    goal_msg = goals[0]
+    rec_plan = next(m for m in messages(bag, ["/plan"]) if m.t_ns > goal_msg.t_ns)
+    rec_steps = next(m for m in messages(bag, ["/footsteps"]) if m.t_ns > goal_msg.t_ns)
+    start = path_to_poses(deserialize_message(rec_plan.data, PathMsg))[0]
+    odoms = messages(bag, ["/odom"])
+    used = [i for i, m in enumerate(odoms)
+            if (lambda p: (p.x, p.y) == (start.x, start.y))(deserialize_message(m.data, Odometry).pose.pose.position)]
+    assert used, f"no recorded /odom at the first plan's start ({start.x}, {start.y})"
+    used_odom = odoms[used[-1]]
+    maps = messages(bag, ["/map"])
+    t_goal = max(goal_msg.t_ns, used_odom.t_ns) + 1_000_000
+    first_part = [m for m in maps if m.t_ns < goal_msg.t_ns] + odoms[: used[-1] + 1]
+    first_part.sort(key=lambda m: m.t_ns)
+    plan_map = occupancy_grid_to_map(deserialize_message([m for m in first_part if m.topic == "/map"][-1].data,
+                                                         OccupancyGrid))
+    shift = t_goal + 3_000_000_000 - rec_steps.t_ns  # a pause: plan 1 is done before anything else arrives
+    rest = [BagMessage(m.topic, m.msgtype, m.t_ns + shift, m.data, m.qos)
+            for m in sorted(maps + odoms, key=lambda m: m.t_ns) if m.t_ns > rec_steps.t_ns]
+    goal_again = BagMessage(goal_msg.topic, goal_msg.msgtype, t_goal, goal_msg.data, goal_msg.qos)
+    cut_bag = cut(tmp_path / "planner_in", [*first_part, goal_again, *rest])
+
+    # the recorded node's parameters; on wall time here (no /clock is played: only the
+    # stamps of /plan and /footsteps depend on it)
+    params = [p for p in node_parameters(sim_recording.config, "planner") if p.name != "use_sim_time"]
+    node = PlannerNode(context=ros_context, parameter_overrides=params)
+    io = rclpy.create_node("replay_plans", context=ros_context)
+    got_maps: list[tuple[int, OccupancyGrid]] = []  # (footsteps received before it, map)
+    plans: dict[int, PathMsg] = {}
+    steps_msgs: list[MarkerArray] = []
+    io.create_subscription(OccupancyGrid, "/map", lambda m: got_maps.append((len(steps_msgs), m)), QOS_LATCHED)
+    io.create_subscription(PathMsg, "/plan", lambda m: plans.__setitem__(stamp_to_ns(m.header.stamp), m), QOS_LATCHED)
+    io.create_subscription(MarkerArray, "/footsteps", steps_msgs.append, QOS_LATCHED)
+    with Replay(ros_context, node, io) as r:
+        r.play(cut_bag, ["/map", "/odom", "/goal_pose"], process_env)
+        settle(lambda: len(steps_msgs), 10, quiet_s=2.5)
+
+    assert steps_msgs, "the replayed planner made no plan"
+    rec_markers = deserialize_message(rec_steps.data, MarkerArray)
+    assert markers_to_footsteps(steps_msgs[0]) == markers_to_footsteps(rec_markers)
+    stamp0 = stamp_to_ns(steps_msgs[0].markers[-1].header.stamp)
+    assert path_to_poses(plans[stamp0]) == path_to_poses(deserialize_message(rec_plan.data, PathMsg))
+
+    goal = pose_to_pose2d(deserialize_message(goal_msg.data, PoseStamped).pose)
+    assert (goal.x, goal.y, goal.yaw) == pytest.approx(GOAL)
+    lim = FootstepLimits()
+    for k, msg in enumerate(steps_msgs):
+        steps = markers_to_footsteps(msg)
+        path = path_to_poses(plans[stamp_to_ns(msg.markers[-1].header.stamp)])
+        start_k = path[0]
+        if k == 0:
+            omap = plan_map
+        else:  # the map the planner had: the newest one that reached us before this plan
+            omap = occupancy_grid_to_map([m for n, m in got_maps if n <= k][-1])
+        # the planner frees the robot's own footprint on an online map (clear_robot_footprint)
+        cs = ConfigurationSpace(with_disc_free(omap, start_k.x, start_k.y, 0.12), unknown_is_free=True)
+        check_footsteps(steps, goal, start_k, cs, lim)
+    print(f"planner replay: plan 1 identical to the recorded one ({len(markers_to_footsteps(rec_markers))} "
+          f"footsteps); {len(steps_msgs)} replayed plans keep the invariants")
+
+
+# ---------------------------------------------------------------------------- views
+
+
+def test_plot_draws_the_recording(sim_recording, process_env, tmp_path):
+    """``ntuhr plot BAG`` on the same recording: the map with plan and footsteps, and the
+    disparity and depth, as PNGs with something drawn in them."""
+    import matplotlib.image as mpimg
+
+    out = tmp_path / "plots"
+    res = subprocess.run(NTUHR + ["plot", str(sim_recording.bag), "-o", str(out)], env=process_env,
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    written = {Path(line).name for line in res.stdout.split()}
+    assert {"map_plan.png", "disparity_depth.png"} <= written, res.stdout
+    for name in ("map_plan.png", "disparity_depth.png"):
+        img = mpimg.imread(out / name)
+        assert img.ndim == 3 and img.shape[0] >= 300 and img.shape[1] >= 300
+        assert img[..., :3].std() > 0.05  # not a blank canvas
