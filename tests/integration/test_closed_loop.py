@@ -1,0 +1,152 @@
+"""The whole robot, end to end: bringup against the simulated NTUHR-II, a goal, and the robot
+walking there round what its own stereo cameras saw.
+
+Nothing is given the world's map: the sim builds the world from a map file, the stack builds
+its own /map from /depth, the planner plans (and replans as the map grows), the sim walks
+the /footsteps.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from ntuhr_bringup.config_schema import resolve_package_uri
+from tests.helpers import spin_until
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+NTUHR = [sys.executable, "-m", "ntuhr_bringup.cli"]
+WORLDS = Path(resolve_package_uri("package://ntuhr_description/worlds/default.yaml")).parent
+#: the obstacle world's box (ntuhr_description/worlds/generate.py): xmin, ymin, xmax, ymax [m]
+BOX = (0.75, -0.35, 1.05, 0.35)
+
+
+class Watcher:
+    """Records what the stack publishes (own rclpy context, same domain as the bringup)."""
+
+    def __init__(self, ctx) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from nav_msgs.msg import Odometry
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import Image
+        from visualization_msgs.msg import MarkerArray
+
+        from ntuhr_bringup.ros import QOS_DEFAULT, QOS_LATCHED
+
+        self.node = rclpy.create_node("closed_loop_watcher", context=ctx)
+        self.ex = SingleThreadedExecutor(context=ctx)
+        self.ex.add_node(self.node)
+        self.odom: list[tuple[float, float]] = []
+        self.footsteps = 0
+        self.depth = 0
+        self.sim_values: dict[str, str] = {}
+        self.diag_messages: list[str] = []
+        best_effort = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self.node.create_subscription(Odometry, "/odom", self._on_odom, QOS_DEFAULT)
+        self.node.create_subscription(MarkerArray, "/footsteps", self._on_steps, QOS_LATCHED)
+        self.node.create_subscription(Image, "/depth", self._on_depth, best_effort)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
+
+    def _on_odom(self, msg) -> None:
+        p = msg.pose.pose.position
+        self.odom.append((p.x, p.y))
+
+    def _on_steps(self, msg) -> None:
+        if any(m.action == 0 for m in msg.markers):
+            self.footsteps += 1
+
+    def _on_depth(self, _msg) -> None:
+        self.depth += 1
+
+    def _on_diag(self, msg) -> None:
+        for s in msg.status:
+            self.diag_messages.append(f"{s.name}: {s.message}")
+            if s.name.startswith("ntuhr_sim"):
+                self.sim_values.update({kv.key: kv.value for kv in s.values})
+
+    def distance_to(self, x: float, y: float) -> float:
+        if not self.odom:
+            return math.inf
+        px, py = self.odom[-1]
+        return math.hypot(px - x, py - y)
+
+    def close(self) -> None:
+        self.ex.shutdown()
+        self.node.destroy_node()
+
+
+def _clearance_to_box(xy: tuple[float, float]) -> float:
+    """Distance [m] from a base position to the box (0 inside)."""
+    x, y = xy
+    dx = max(BOX[0] - x, 0.0, x - BOX[2])
+    dy = max(BOX[1] - y, 0.0, y - BOX[3])
+    return math.hypot(dx, dy)
+
+
+def _bringup(processes, process_env, tmp_path, world: str):
+    cfg = tmp_path / "world.yaml"
+    cfg.write_text(f"nodes: {{sim: {{parameters: {{map_file: {WORLDS / (world + '.yaml')}}}}}}}\n")
+    proc = processes.start(
+        NTUHR + ["bringup", "--only", "sim", "stereo", "mapping", "planner", "--config", str(cfg), "--duration", "400"],
+        process_env,
+    )
+    lines: list[str] = []
+    threading.Thread(target=lambda: [lines.append(line.rstrip()) for line in proc.stdout], daemon=True).start()
+    deadline = time.monotonic() + 120
+    while not any("4/4 nodes up" in line for line in lines):
+        assert proc.poll() is None, "\n".join(lines[-40:])
+        assert time.monotonic() < deadline, "bringup did not come up:\n" + "\n".join(lines[-40:])
+        time.sleep(0.2)
+    return proc, lines
+
+
+def _goal(process_env, x: float, y: float, yaw: float = 0.0) -> None:
+    res = subprocess.run(NTUHR + ["goal", str(x), str(y), str(yaw), "--timeout", "30"], env=process_env,
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+
+
+def _walk_to(watcher: Watcher, lines: list[str], x: float, y: float, timeout_s: float) -> None:
+    try:
+        spin_until(watcher.ex, lambda: watcher.distance_to(x, y) < 0.15, timeout_s, f"the robot at ({x}, {y})")
+    except AssertionError as exc:
+        tail = "\n".join(line for line in lines if "[planner]" in line or "[sim]" in line)[-4000:]
+        raise AssertionError(f"{exc}; last odom {watcher.odom[-1:]}\n{tail}") from None
+
+
+def test_the_robot_walks_round_an_obstacle_it_has_seen(processes, process_env, tmp_path, ros_context):
+    proc, lines = _bringup(processes, process_env, tmp_path, "obstacle")
+    watcher = Watcher(ros_context)
+    try:
+        spin_until(watcher.ex, lambda: len(watcher.odom) > 0, 60, "/odom")
+        _goal(process_env, 1.7, 0.0)  # behind the box, which the robot has never been told about
+        _walk_to(watcher, lines, 1.7, 0.0, timeout_s=300)
+        assert watcher.footsteps >= 1 and watcher.depth >= 1
+        assert "obstacle_contacts" not in watcher.sim_values, watcher.sim_values
+        assert watcher.sim_values.get("fell", "False") != "True"
+        # the base kept out of the box (the contact check above covers the limbs)
+        assert min(_clearance_to_box(p) for p in watcher.odom) > 0.05
+    finally:
+        watcher.close()
+
+
+def test_a_goal_one_metre_ahead_in_the_default_world_is_reached(processes, process_env, tmp_path, ros_context):
+    proc, lines = _bringup(processes, process_env, tmp_path, "default")
+    watcher = Watcher(ros_context)
+    try:
+        spin_until(watcher.ex, lambda: len(watcher.odom) > 0, 60, "/odom")
+        _goal(process_env, 1.0, 0.0)
+        _walk_to(watcher, lines, 1.0, 0.0, timeout_s=200)
+        assert watcher.footsteps >= 1 and watcher.depth >= 1
+        assert "obstacle_contacts" not in watcher.sim_values
+    finally:
+        watcher.close()
