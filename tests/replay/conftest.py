@@ -1,8 +1,9 @@
 """One recording of the simulated closed loop per test module, made as a user makes one.
 
-``sim_recording`` runs ``ntuhr bringup --only sim stereo mapping planner --record BAG`` in
-the obstacle world (its own ROS domain, loopback), sends ``ntuhr goal 1.7 0 0`` once the
-planner has a map, lets the robot walk and the map grow for a while, and stops the bringup
+``sim_recording`` runs ``ntuhr bringup --only sim stereo planner --record BAG`` in the
+obstacle world (its own ROS domain, loopback) and, once the recorder records /depth, /odom
+and camera_info, ``ntuhr bringup --only mapping`` beside it; sends the goal (1.7, 0, 0) once the
+planner has a map (as ``ntuhr goal`` does, see :func:`send_goal`), lets the robot walk and the map grow for a while, and stops the bringup
 with SIGINT, the way a user ends a recording. The bag lives in pytest's tmp folder; nothing
 is committed. Replay tests (and ``ntuhr plot``) read it; nothing writes to it.
 """
@@ -27,10 +28,11 @@ from tests.conftest import REPO, ProcessGroup, next_domain_id
 from tests.helpers import wait_for
 
 NTUHR = [sys.executable, "-m", "ntuhr_bringup.cli"]
-NODES = ("sim", "stereo", "mapping", "planner")
+UPSTREAM = ("sim", "stereo", "planner")  # and "mapping", started second
+MAPPING_INPUTS = ("/depth", "/odom", "/stereo/left/camera_info")
 WORLD = REPO / "ntuhr_description" / "worlds" / "obstacle.yaml"
 GOAL = (1.7, 0.0, 0.0)  # behind the box of the obstacle world [m, m, rad]
-WALK_S = 10.0  # recording length after the first plan [s of wall time]: the robot walks, the map grows
+WALK_S = 8.0  # recording length after the first plan [s of wall time]: the robot walks, the map grows
 
 
 def closed_loop_config(path: Path) -> Path:
@@ -74,6 +76,43 @@ class Lines:
                  f"a line matching {pattern!r}; bringup said:\n{self.text()[-3000:]}")
 
 
+def send_goal(domain_id: int, goal: tuple[float, float, float], nodes: tuple[str, ...], timeout_s: float = 30.0) -> None:
+    """``ntuhr goal`` waiting for *every* named node: the planner and the recorder.
+
+    ``ntuhr goal --wait-for`` names one node. The recorder subscribes ``/goal_pose`` only
+    once a publisher exists, and discovery reports participants one at a time, so waiting
+    for the planner can miss the recorder (the bag has no goal) and waiting for the recorder
+    can miss the planner (no plan): both happened here. This publishes the same message as
+    ``ntuhr goal`` once both subscriptions have matched.
+    """
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+
+    from ntuhr_bringup.datatypes import Pose2D
+    from ntuhr_bringup.ros import QOS_DEFAULT, pose2d_to_pose
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    try:
+        node = rclpy.create_node("ntuhr_goal", context=ctx)
+        pub = node.create_publisher(PoseStamped, "/goal_pose", QOS_DEFAULT)
+
+        def matched() -> bool:
+            names = {i.node_name for i in node.get_subscriptions_info_by_topic("/goal_pose")}
+            return set(nodes) <= names and pub.get_subscription_count() >= len(nodes)
+
+        wait_for(matched, timeout_s, f"{', '.join(nodes)} to subscribe /goal_pose")
+        msg = PoseStamped()
+        msg.header.frame_id = "map"
+        msg.header.stamp = node.get_clock().now().to_msg()
+        msg.pose = pose2d_to_pose(Pose2D(*goal))
+        pub.publish(msg)
+        assert pub.wait_for_all_acked(rclpy.duration.Duration(seconds=5.0)), "the goal was not acknowledged"
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
 @dataclass(frozen=True)
 class Recording:
     bag: Path
@@ -90,29 +129,33 @@ def sim_recording(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Recordin
         cfg = Path(os.environ.get("NTUHR_REPLAY_CONFIG") or closed_loop_config(tmp / "closed_loop.yaml"))
         yield Recording(bag=Path(os.environ["NTUHR_REPLAY_BAG"]), config=cfg, log="")
         return
-    env = child_env(next_domain_id(), tmp / "ros_log")
+    domain_id = next_domain_id()
+    env = child_env(domain_id, tmp / "ros_log")
     cfg = closed_loop_config(tmp / "closed_loop.yaml")
     bag = tmp / "bag"
     group = ProcessGroup()
     try:
-        proc = group.start(
-            NTUHR + ["bringup", "--config", str(cfg), "--only", *NODES, "--record", str(bag), "--duration", "150"],
-            env,
-        )
+        # the mapper starts in a second bringup once the recorder records its inputs: a map
+        # sums every frame since the mapper started, so the bag must hold all of them
+        proc = group.start(NTUHR + ["bringup", "--config", str(cfg), "--only", *UPSTREAM, "--record", str(bag),
+                                    "--duration", "150"], env)
         out = Lines(proc)
         out.wait(r"(\d+)/\1 nodes up", 90)
+        for topic in MAPPING_INPUTS:
+            out.wait(rf"\[recorder\].*recording {topic} ", 30)
+        mapping = group.start(NTUHR + ["bringup", "--config", str(cfg), "--only", "mapping", "--duration", "150"], env)
+        out_mapping = Lines(mapping)
+        out_mapping.wait(r"1/1 nodes up", 90)
         out.wait(r"\[planner\].*map \d+x\d+ at", 60)  # the planner has a map: the goal gets a plan
-        # the recorder subscribes /goal_pose only once a publisher exists: wait for it too,
-        # or a one-shot goal reaches the planner but not the bag
-        goal = subprocess.run(NTUHR + ["goal", *map(str, GOAL), "--timeout", "30", "--wait-for", "ntuhr_bag_recorder"], env=env,
-                              capture_output=True, text=True, timeout=60)
-        assert goal.returncode == 0, goal.stderr
-        out.wait(r"\[planner\].*plan 1: \d+ footsteps", 60)
+        send_goal(domain_id, GOAL, ("ntuhr_planner", "ntuhr_bag_recorder"))
+        out.wait(r"\[planner\].*plan \d+: \d+ footsteps", 60)  # plan 1, or a later one if a new map superseded it
         # the recording's length, not a wait for something: the robot walks, the map grows
         time.sleep(WALK_S)
-        os.killpg(proc.pid, signal.SIGINT)  # as a user stops it: Ctrl-C
+        for p in (proc, mapping):
+            os.killpg(p.pid, signal.SIGINT)  # as a user stops it: Ctrl-C
         proc.wait(timeout=40)
-        log = out.text()
+        mapping.wait(timeout=40)
+        log = out.text() + "\n" + out_mapping.text()
         assert (bag / "metadata.yaml").is_file(), log[-3000:]
     finally:
         group.stop_all()

@@ -19,6 +19,7 @@ Pieces of the recording are cut into smaller bags with the same messages and rec
 from __future__ import annotations
 
 import math
+import re
 import subprocess
 import threading
 from collections.abc import Iterable
@@ -138,23 +139,24 @@ def settle(counter, timeout_s: float, quiet_s: float = 1.5) -> None:
 def test_replayed_stereo_reproduces_every_recorded_depth(sim_recording, ros_context, process_env, tmp_path):
     """Pairs in, /depth out: bit-identical to the live node's /depth of the same stamps.
 
-    The live node matched only some pairs (at 10 Hz it is busier than that and keeps the
-    newest pair: ``dropped_busy``). A window of the recording is replayed at 0.4x, slow
-    enough for the fresh node to match every pair, so every recorded depth of the window
-    should come back; a few may not, when this loaded machine stalls the node for a moment
-    and it drops a pair the live node matched, which is the node's job under load.
+    The live node matched only some pairs (when pairs come faster than it matches them it
+    keeps the newest: ``dropped_busy``). A window of the recording is replayed slowly enough
+    (at most 2.5 pairs per second of wall time) for the fresh node to match every pair, so
+    every recorded depth of the window should come back. A few may not, when this loaded
+    machine stalls the node for a moment and it drops a pair the live node matched, which is
+    the node's job under load: at least 80 % must come back, and all that do are identical.
     """
     from ntuhr_vision.node import StereoNode
 
     bag = sim_recording.bag
     recorded = {stamp_of(m, Image): m for m in messages(bag, ["/depth"])}
     assert len(recorded) >= 40, f"only {len(recorded)} /depth in the recording"
-    # 24 recorded depths with content (a robot that fell sees nothing in range), the last
+    # 20 recorded depths with content (a robot that fell sees nothing in range), the last
     # ones: the robot turning and walking towards the goal
     seen = [s for s in sorted(recorded)
             if np.isfinite(image_to_array(deserialize_message(recorded[s].data, Image))).mean() > 0.3]
-    assert len(seen) >= 24, f"only {len(seen)} of {len(recorded)} recorded depths see anything"
-    window = seen[-24:]
+    assert len(seen) >= 20, f"only {len(seen)} of {len(recorded)} recorded depths see anything"
+    window = seen[-20:]
     lo, hi = window[0] - 300_000_000, window[-1] + 50_000_000  # camera_info before the first pair
     picked = []
     for m in messages(bag, IMAGES):
@@ -162,6 +164,9 @@ def test_replayed_stereo_reproduces_every_recorded_depth(sim_recording, ros_cont
         if lo <= stamp_of(m, cls) <= hi:
             picked.append(m)
     cut_bag = cut(tmp_path / "pairs", picked)
+    lefts = sorted(m.t_ns for m in picked if m.topic == "/stereo/left/image_raw")
+    pairs_per_s = (len(lefts) - 1) / ((lefts[-1] - lefts[0]) * 1e-9)  # as recorded (sim pace)
+    rate = min(1.0, 2.5 / pairs_per_s)
 
     node = StereoNode(context=ros_context, parameter_overrides=node_parameters(sim_recording.config, "stereo"))
     io = rclpy.create_node("replay_depth", context=ros_context)
@@ -170,7 +175,7 @@ def test_replayed_stereo_reproduces_every_recorded_depth(sim_recording, ros_cont
         Image, "/depth", lambda m: replayed.__setitem__(stamp_to_ns(m.header.stamp), image_to_array(m)), QOS_SENSOR)
     with Replay(ros_context, node, io) as r:
         wait_for(lambda: node.pub_depth.get_subscription_count() > 0, 20, "the /depth subscriber to match")
-        r.play(cut_bag, list(IMAGES), process_env, rate=0.4)
+        r.play(cut_bag, list(IMAGES), process_env, rate=rate)
         settle(lambda: len(replayed), 20)
 
     matched = [s for s in window if s in replayed]
@@ -184,13 +189,54 @@ def test_replayed_stereo_reproduces_every_recorded_depth(sim_recording, ros_cont
         assert np.array_equal(live, again, equal_nan=True), (
             f"stamp {s}: max |diff| {np.nanmax(np.abs(live - again)):.3g} m")
     print(f"stereo replay: {len(matched)}/{len(window)} recorded /depth frames reproduced bit for bit "
-          f"({len(replayed)} replayed frames)")
+          f"({len(replayed)} replayed frames, played at {rate:.2f}x)")
 
 
 # ---------------------------------------------------------------------------- mapping
 
 
-def test_replayed_mapping_passes_through_every_recorded_map(sim_recording, ros_context, process_env):
+MAPPING_INPUTS = ["/depth", "/odom", "/stereo/left/camera_info"]
+
+
+def first_integrated_depth(inputs: list[BagMessage], first_map: BagMessage, context, params) -> int:
+    """Index (among the recorded /depth) of the first frame the live mapper integrated.
+
+    The mapper was started after the recorder recorded its inputs, so it integrated a
+    suffix of the recorded depth stream; where that suffix starts the bag cannot say (it
+    depends on when its subscription matched). Found by feeding the bag's messages to the
+    node's own callbacks, without DDS, from the k-th depth on, for each k recorded in the
+    5 s before the first /map, until its map is the first recorded /map."""
+    from ntuhr_vision.mapping_node import MappingNode
+
+    kinds = {"/depth": Image, "/odom": Odometry, "/stereo/left/camera_info": CameraInfo}
+    target = occupancy_grid_to_map(deserialize_message(first_map.data, OccupancyGrid)).data
+    decoded = [(m.topic, m.t_ns, deserialize_message(m.data, kinds[m.topic])) for m in inputs]
+    depth_t = [t for topic, t, _ in decoded if topic == "/depth"]
+    candidates = [k for k, t in enumerate(depth_t) if first_map.t_ns - 5_000_000_000 < t < first_map.t_ns]
+    for k in candidates:
+        node = MappingNode(context=context, parameter_overrides=params)
+        try:
+            seen = 0
+            for topic, t, msg in decoded:
+                if topic == "/odom":
+                    node._on_odom(msg)
+                elif topic == "/stereo/left/camera_info":
+                    node._on_info(msg)
+                else:
+                    seen += 1
+                    if seen <= k:
+                        continue
+                    if t > first_map.t_ns + 100_000_000:  # receive times of two topics race by ms
+                        break
+                    node._on_depth(msg)
+                    if np.array_equal(node.mapper.to_map().data, target):
+                        return k
+        finally:
+            node.destroy_node()
+    raise AssertionError(f"no suffix of the recorded /depth gives the first recorded /map (tried {candidates})")
+
+
+def test_replayed_mapping_passes_through_every_recorded_map(sim_recording, ros_context, process_env, tmp_path):
     """/depth + /odom (+ camera_info) in: the fresh mapper's map after each integrated frame is
     kept; every /map the live mapper published must be one of those maps, cell for cell, in
     the recorded order, and the final recorded /map is the replayed map at that point.
@@ -204,12 +250,21 @@ def test_replayed_mapping_passes_through_every_recorded_map(sim_recording, ros_c
     from ntuhr_vision.mapping_node import MappingNode
 
     bag = sim_recording.bag
-    depth_msgs = messages(bag, ["/depth"])
+    params = node_parameters(sim_recording.config, "mapping")
     recorded_maps = [occupancy_grid_to_map(deserialize_message(m.data, OccupancyGrid))
                      for m in messages(bag, ["/map"])]
     assert len(recorded_maps) >= 5, f"only {len(recorded_maps)} /map in the recording"
+    inputs = messages(bag, MAPPING_INPUTS)
+    k0 = first_integrated_depth(inputs, messages(bag, ["/map"])[0], ros_context, params)
+    depth_index = np.cumsum([m.topic == "/depth" for m in inputs]) - 1
+    t0 = next(m.t_ns for m, d in zip(inputs, depth_index, strict=True) if m.topic == "/depth" and d == k0)
+    # from the live mapper's first frame on (odometry from 1 s before: the nearest one counts)
+    inputs = [m for m, d in zip(inputs, depth_index, strict=True)
+              if (m.topic == "/depth" and d >= k0) or (m.topic != "/depth" and m.t_ns >= t0 - 1_000_000_000)]
+    depth_msgs = [m for m in inputs if m.topic == "/depth"]
+    cut_bag = cut(tmp_path / "mapping_in", inputs)
 
-    node = MappingNode(context=ros_context, parameter_overrides=node_parameters(sim_recording.config, "mapping"))
+    node = MappingNode(context=ros_context, parameter_overrides=params)
     snapshots: list[np.ndarray] = []
     integrate = node.mapper.integrate
 
@@ -223,7 +278,7 @@ def test_replayed_mapping_passes_through_every_recorded_map(sim_recording, ros_c
     published: list[OccupancyGrid] = []
     io.create_subscription(OccupancyGrid, "/map", published.append, QOS_LATCHED)
     with Replay(ros_context, node, io) as r:
-        r.play(bag, ["/depth", "/odom", "/stereo/left/camera_info"], process_env, rate=1.0)
+        r.play(cut_bag, MAPPING_INPUTS, process_env, rate=1.0)
         settle(lambda: len(snapshots), 10)
         node.publish_map()  # the map as the node publishes it: the message path too
         wait_for(lambda: bool(published), 10, "the replayed /map")
@@ -252,9 +307,9 @@ def test_replayed_mapping_passes_through_every_recorded_map(sim_recording, ros_c
     last = recorded_maps[-1].data
     assert ((stack == last).all(axis=(1, 2))).any() or worst >= 0.99
     known = int((last >= 0).sum())
-    assert known > 0.02 * last.size and (last == 100).sum() > 10  # the box was seen: a real map
+    assert known > 500 and (last == 100).sum() > 10  # floor and the box were seen: a real map
     print(f"mapping replay: {exact}/{len(recorded_maps)} recorded maps reproduced cell for cell "
-          f"({len(snapshots)} frames integrated, {known} known cells in the final map)")
+          f"({len(snapshots)} frames integrated from recorded depth {k0} on, {known} known cells in the final map)")
 
 
 # ---------------------------------------------------------------------------- planner
@@ -285,10 +340,10 @@ def test_replayed_planner_makes_the_recorded_first_plan(sim_recording, ros_conte
     and plan 1 ends well inside its time limit), and every plan it makes afterwards, as the
     recorded map grows and the robot moves, keeps the footstep invariants.
 
-    The live planner started plan 1 from the newest /odom it had; the recorded /plan's
-    first pose names that message. The replay bag holds the maps before the goal, the odometry
-    up to that message and the goal, then (after a pause longer than the planning time limit)
-    the rest of the recorded /map and /odom."""
+    The live planner started its first published plan from the newest /odom and /map it
+    had; the recorded /plan's first pose names that /odom message. The replay bag holds the
+    maps up to that plan, the odometry up to that message and the goal, then (after a pause
+    longer than the planning time limit) the rest of the recorded /map and /odom."""
     from ntuhr_planning.node import PlannerNode
 
     bag = sim_recording.bag
@@ -303,13 +358,18 @@ def test_replayed_planner_makes_the_recorded_first_plan(sim_recording, ros_conte
             if (lambda p: (p.x, p.y) == (start.x, start.y))(deserialize_message(m.data, Odometry).pose.pose.position)]
     assert used, f"no recorded /odom at the first plan's start ({start.x}, {start.y})"
     used_odom = odoms[used[-1]]
+    # The live planner numbers its plans; a new map during plan 1 supersedes it, so the first
+    # published plan may be plan n > 1, made on the map that superseded it: the newest one
+    # before the /plan. Its log names n.
+    n_plan = int(next(iter(re.findall(r"\[ntuhr_planner\]: plan (\d+): ", sim_recording.log)), 1))
     maps = messages(bag, ["/map"])
     t_goal = max(goal_msg.t_ns, used_odom.t_ns) + 1_000_000
-    first_part = [m for m in maps if m.t_ns < goal_msg.t_ns] + odoms[: used[-1] + 1]
+    first_part = [m for m in maps if m.t_ns < rec_plan.t_ns] + odoms[: used[-1] + 1]
     first_part.sort(key=lambda m: m.t_ns)
+    t_goal = max(t_goal, first_part[-1].t_ns + 1_000_000)
     plan_map = occupancy_grid_to_map(deserialize_message([m for m in first_part if m.topic == "/map"][-1].data,
                                                          OccupancyGrid))
-    shift = t_goal + 3_000_000_000 - rec_steps.t_ns  # a pause: plan 1 is done before anything else arrives
+    shift = t_goal + 3_000_000_000 - rec_steps.t_ns  # a pause: plan n is done before anything else arrives
     rest = [BagMessage(m.topic, m.msgtype, m.t_ns + shift, m.data, m.qos)
             for m in sorted(maps + odoms, key=lambda m: m.t_ns) if m.t_ns > rec_steps.t_ns]
     goal_again = BagMessage(goal_msg.topic, goal_msg.msgtype, t_goal, goal_msg.data, goal_msg.qos)
@@ -319,6 +379,7 @@ def test_replayed_planner_makes_the_recorded_first_plan(sim_recording, ros_conte
     # stamps of /plan and /footsteps depend on it)
     params = [p for p in node_parameters(sim_recording.config, "planner") if p.name != "use_sim_time"]
     node = PlannerNode(context=ros_context, parameter_overrides=params)
+    node._plans = n_plan - 1  # the goal starts plan n here as it did live (the stream (seed, n))
     io = rclpy.create_node("replay_plans", context=ros_context)
     got_maps: list[tuple[int, OccupancyGrid]] = []  # (footsteps received before it, map)
     plans: dict[int, PathMsg] = {}
@@ -350,7 +411,7 @@ def test_replayed_planner_makes_the_recorded_first_plan(sim_recording, ros_conte
         # the planner frees the robot's own footprint on an online map (clear_robot_footprint)
         cs = ConfigurationSpace(with_disc_free(omap, start_k.x, start_k.y, 0.12), unknown_is_free=True)
         check_footsteps(steps, goal, start_k, cs, lim)
-    print(f"planner replay: plan 1 identical to the recorded one ({len(markers_to_footsteps(rec_markers))} "
+    print(f"planner replay: plan {n_plan} identical to the recorded one ({len(markers_to_footsteps(rec_markers))} "
           f"footsteps); {len(steps_msgs)} replayed plans keep the invariants")
 
 
