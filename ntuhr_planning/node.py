@@ -321,6 +321,8 @@ class PlannerNode(Node):
             if superseded():
                 return  # a newer request is queued; its result will speak
             self._reject(f"no plan: {exc}", "failed_plans")
+            if active is not None:
+                self._stop_robot(f"the current plan is blocked and no new one was found ({exc})")
             return
         if superseded():
             return
@@ -346,6 +348,18 @@ class PlannerNode(Node):
             f"plan {plan_index}: {len(plan.footsteps)} footsteps, {r.path_length_m:.2f} m, "
             f"{r.tree_size} nodes, {r.planning_time_s * 1e3:.1f} ms"
         )
+
+    def _stop_robot(self, reason: str) -> None:
+        """Withdraw the plan: an empty /footsteps (DELETEALL only) stops the walk at the next
+        safe point, an empty /plan clears it. The goal stays: the next map update tries again."""
+        with self._lock:
+            self._active_path = None
+        now = self.get_clock().now().to_msg()
+        self.steps_pub.publish(footsteps_to_markers([], frame_id=self.map_frame, stamp=now))
+        self.plan_pub.publish(poses_to_path([], self.map_frame, now))
+        self.diag.count("stops")
+        self.get_logger().warn(f"stopping the robot: {reason}")
+        self.diag.warn(f"stopped: {reason}")
 
     def shutdown(self) -> None:
         with self._lock:

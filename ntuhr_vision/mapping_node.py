@@ -65,6 +65,8 @@ PARAMETERS: dict[str, tuple[Any, str, dict]] = {
     "min_points_per_hit": (2, "obstacle points a cell needs in one frame to count as hit",
                            {"integer_range": [IntegerRange(from_value=1, to_value=100, step=1)],
                             "read_only": True}),
+    "occupied_probability": (0.65, "occupancy probability above which a cell is reported occupied (one frame's hit gives 0.70, two 0.85)",
+                             {**_fr(0.51, 0.99), "read_only": True}),
     "publish_rate_hz": (1.0, "/map publication rate [Hz]", {**_fr(0.05, 20.0), "read_only": True}),
     "odom_tolerance_s": (0.1, "max stamp difference between a depth image and its odometry [s]",
                          _fr(0.0, 5.0)),
@@ -91,7 +93,8 @@ class MappingNode(Node):
                          obstacle_min_height_m=v["obstacle_min_height_m"],
                          obstacle_max_height_m=v["obstacle_max_height_m"], max_range_m=v["max_range_m"],
                          pixel_stride=int(v["pixel_stride"]),
-                         min_points_per_hit=int(v["min_points_per_hit"])),
+                         min_points_per_hit=int(v["min_points_per_hit"]),
+                         occupied_threshold=float(v["occupied_probability"])),
             CameraMount(tuple(float(a) for a in xyz), tuple(float(a) for a in rpy)))
         self.diag = Diagnostics(self, "mapping")
         self._lock = threading.Lock()

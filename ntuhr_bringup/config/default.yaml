@@ -79,9 +79,10 @@ nodes:
       frame_id: map
       height_m: 6.0
       max_range_m: 1.6
-      min_points_per_hit: 2
+      min_points_per_hit: 3
       obstacle_max_height_m: 0.6
       obstacle_min_height_m: 0.05
+      occupied_probability: 0.8
       odom_tolerance_s: 0.1
       origin_x_m: -3.0
       origin_y_m: -3.0

@@ -157,10 +157,12 @@ def test_keeps_a_plan_that_a_map_update_does_not_block_and_stops_at_the_goal(har
     assert len(harness.footsteps) == 1
     # an obstacle under the robot (a wrong match, its own feet) must not stop it either
     under = grown.copy()
-    under[28:33, 8:12] = 100
+    under[29:31, 9:11] = 100  # x 0.45..0.55, y 1.45..1.55: within the footprint
+    kept = sum("still collision-free" in d for d in harness.diags)
     harness.send_odom(Pose2D(0.5, 1.5, 0.0))
     harness.send_map(OccupancyMap(under, 0.05))
-    harness.wait_diag("still collision-free")
+    spin_until(harness.ex, lambda: sum("still collision-free" in d for d in harness.diags) > kept, 10,
+               "the plan kept on the map with an obstacle under the robot")
     # the robot arrives: the goal is done, later map updates plan nothing
     harness.send_odom(Pose2D(2.47, 1.52, 0.0))
     harness.wait_diag("goal (2.50, 1.50) reached")
@@ -170,6 +172,24 @@ def test_keeps_a_plan_that_a_map_update_does_not_block_and_stops_at_the_goal(har
     for _ in range(20):
         harness.ex.spin_once(timeout_sec=0.05)
     assert len(harness.footsteps) == 1
+
+
+def test_stops_the_robot_when_the_map_blocks_the_plan_and_no_other_exists(harness: Harness) -> None:
+    data = np.zeros((60, 60), dtype=np.int8)
+    harness.wait_matched()
+    harness.send_map(OccupancyMap(data, 0.05))
+    harness.send_odom(Pose2D(0.5, 1.5, 0.0))
+    harness.send_goal(2.5, 1.5, 0.0)
+    spin_until(harness.ex, lambda: len(harness.footsteps) >= 1, 30, "/footsteps")
+    walled = data.copy()
+    walled[:, 28:32] = 100  # a wall right across the room: the goal is cut off
+    harness.send_map(OccupancyMap(walled, 0.05))
+    spin_until(harness.ex, lambda: len(harness.footsteps) >= 2, 30, "the stop")
+    assert markers_to_footsteps(harness.footsteps[-1]) == []  # DELETEALL only: stop walking
+    harness.wait_diag("stopped: the current plan is blocked")
+    harness.send_map(OccupancyMap(data, 0.05))  # the wall was a mistake of the map: walk again
+    spin_until(harness.ex, lambda: len(harness.footsteps) >= 3, 30, "a new plan")
+    assert len(markers_to_footsteps(harness.footsteps[-1])) > 2
 
 
 @pytest.mark.parametrize(
