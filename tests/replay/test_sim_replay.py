@@ -198,42 +198,66 @@ def test_replayed_stereo_reproduces_every_recorded_depth(sim_recording, ros_cont
 MAPPING_INPUTS = ["/depth", "/odom", "/stereo/left/camera_info"]
 
 
-def first_integrated_depth(inputs: list[BagMessage], first_map: BagMessage, context, params) -> int:
-    """Index (among the recorded /depth) of the first frame the live mapper integrated.
+def live_mapper_start(inputs: list[BagMessage], first_map: BagMessage, context, params) -> tuple[int, int]:
+    """Where the live mapper's inputs began: (index among the recorded /depth of the first
+    frame it integrated, index among the recorded /odom of the first odometry it had).
 
-    The mapper was started after the recorder recorded its inputs, so it integrated a
-    suffix of the recorded depth stream; where that suffix starts the bag cannot say (it
-    depends on when its subscription matched). Found by feeding the bag's messages to the
-    node's own callbacks, without DDS, from the k-th depth on, for each k recorded in the
-    5 s before the first /map, until its map is the first recorded /map."""
+    The mapper was started after the recorder recorded its inputs, so it saw a suffix of
+    each recorded stream; where the suffixes start the bag cannot say (it depends on when
+    its subscriptions matched), and a map sums every frame since the start. Found by feeding
+    the bag's messages to the node's own callbacks, without DDS, from the k-th depth (and
+    the j-th odometry) on, until its map is the first recorded /map: first with all the
+    odometry, then for the best k's with the odometry starting near frame k's stamp (the
+    only starts that change which odometry frame k is integrated with)."""
     from ntuhr_vision.mapping_node import MappingNode
 
     kinds = {"/depth": Image, "/odom": Odometry, "/stereo/left/camera_info": CameraInfo}
     target = occupancy_grid_to_map(deserialize_message(first_map.data, OccupancyGrid)).data
     decoded = [(m.topic, m.t_ns, deserialize_message(m.data, kinds[m.topic])) for m in inputs]
     depth_t = [t for topic, t, _ in decoded if topic == "/depth"]
+    depth_stamp = [stamp_to_ns(msg.header.stamp) for topic, _, msg in decoded if topic == "/depth"]
+    odom_stamp = [stamp_to_ns(msg.header.stamp) for topic, _, msg in decoded if topic == "/odom"]
     candidates = [k for k, t in enumerate(depth_t) if first_map.t_ns - 5_000_000_000 < t < first_map.t_ns]
-    for k in candidates:
+
+    def agreement(k: int, j: int) -> float:
         node = MappingNode(context=context, parameter_overrides=params)
+        best = 0.0
         try:
-            seen = 0
+            n_depth = n_odom = 0
             for topic, t, msg in decoded:
                 if topic == "/odom":
-                    node._on_odom(msg)
+                    n_odom += 1
+                    if n_odom > j:
+                        node._on_odom(msg)
                 elif topic == "/stereo/left/camera_info":
                     node._on_info(msg)
                 else:
-                    seen += 1
-                    if seen <= k:
+                    n_depth += 1
+                    if n_depth <= k:
                         continue
                     if t > first_map.t_ns + 100_000_000:  # receive times of two topics race by ms
                         break
                     node._on_depth(msg)
-                    if np.array_equal(node.mapper.to_map().data, target):
-                        return k
+                    data = node.mapper.to_map().data
+                    known = (data >= 0) | (target >= 0)
+                    best = max(best, float(((data == target) & known).sum() / max(1, known.sum())))
+                    if best == 1.0:
+                        break
         finally:
             node.destroy_node()
-    raise AssertionError(f"no suffix of the recorded /depth gives the first recorded /map (tried {candidates})")
+        return best
+
+    scores = {k: agreement(k, 0) for k in candidates}
+    for k, score in scores.items():
+        if score == 1.0:
+            return k, 0
+    for k in sorted(scores, key=scores.get)[-3:]:
+        tol = 100_000_000  # odom_tolerance_s
+        for j in [j for j, st in enumerate(odom_stamp) if abs(st - depth_stamp[k]) <= tol]:
+            if agreement(k, j) == 1.0:
+                return k, j
+    raise AssertionError(f"no suffix of the recorded inputs gives the first recorded /map "
+                         f"(best agreement {max(scores.values(), default=0):.4f})")
 
 
 def test_replayed_mapping_passes_through_every_recorded_map(sim_recording, ros_context, process_env, tmp_path):
@@ -255,12 +279,14 @@ def test_replayed_mapping_passes_through_every_recorded_map(sim_recording, ros_c
                      for m in messages(bag, ["/map"])]
     assert len(recorded_maps) >= 5, f"only {len(recorded_maps)} /map in the recording"
     inputs = messages(bag, MAPPING_INPUTS)
-    k0 = first_integrated_depth(inputs, messages(bag, ["/map"])[0], ros_context, params)
+    k0, j0 = live_mapper_start(inputs, messages(bag, ["/map"])[0], ros_context, params)
     depth_index = np.cumsum([m.topic == "/depth" for m in inputs]) - 1
+    odom_index = np.cumsum([m.topic == "/odom" for m in inputs]) - 1
     t0 = next(m.t_ns for m, d in zip(inputs, depth_index, strict=True) if m.topic == "/depth" and d == k0)
-    # from the live mapper's first frame on (odometry from 1 s before: the nearest one counts)
-    inputs = [m for m, d in zip(inputs, depth_index, strict=True)
-              if (m.topic == "/depth" and d >= k0) or (m.topic != "/depth" and m.t_ns >= t0 - 1_000_000_000)]
+    # what the live mapper saw: depth from frame k0, odometry from j0 (camera_info from 1 s before)
+    inputs = [m for m, d, o in zip(inputs, depth_index, odom_index, strict=True)
+              if (m.topic == "/depth" and d >= k0) or (m.topic == "/odom" and o >= j0 and m.t_ns >= t0 - 1_000_000_000)
+              or (m.topic == "/stereo/left/camera_info" and m.t_ns >= t0 - 1_000_000_000)]
     depth_msgs = [m for m in inputs if m.topic == "/depth"]
     cut_bag = cut(tmp_path / "mapping_in", inputs)
 
@@ -309,7 +335,7 @@ def test_replayed_mapping_passes_through_every_recorded_map(sim_recording, ros_c
     known = int((last >= 0).sum())
     assert known > 500 and (last == 100).sum() > 10  # floor and the box were seen: a real map
     print(f"mapping replay: {exact}/{len(recorded_maps)} recorded maps reproduced cell for cell "
-          f"({len(snapshots)} frames integrated from recorded depth {k0} on, {known} known cells in the final map)")
+          f"({len(snapshots)} frames integrated from recorded depth {k0} and odometry {j0} on, {known} known cells in the final map)")
 
 
 # ---------------------------------------------------------------------------- planner
@@ -366,7 +392,9 @@ def test_replayed_planner_makes_the_recorded_first_plan(sim_recording, ros_conte
     t_goal = max(goal_msg.t_ns, used_odom.t_ns) + 1_000_000
     first_part = [m for m in maps if m.t_ns < rec_plan.t_ns] + odoms[: used[-1] + 1]
     first_part.sort(key=lambda m: m.t_ns)
-    t_goal = max(t_goal, first_part[-1].t_ns + 1_000_000)
+    # the goal well after the last odometry: the executor may serve two subscriptions that
+    # became ready together in either order
+    t_goal = max(t_goal, first_part[-1].t_ns + 300_000_000)
     plan_map = occupancy_grid_to_map(deserialize_message([m for m in first_part if m.topic == "/map"][-1].data,
                                                          OccupancyGrid))
     shift = t_goal + 3_000_000_000 - rec_steps.t_ns  # a pause: plan n is done before anything else arrives
