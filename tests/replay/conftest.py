@@ -2,10 +2,12 @@
 
 ``sim_recording`` runs ``ntuhr bringup --only sim stereo planner --record BAG`` in the
 obstacle world (its own ROS domain, loopback) and, once the recorder records /depth, /odom
-and camera_info, ``ntuhr bringup --only mapping`` beside it; sends the goal (1.7, 0, 0) once the
-planner has a map (as ``ntuhr goal`` does, see :func:`send_goal`), lets the robot walk and the map grow for a while, and stops the bringup
-with SIGINT, the way a user ends a recording. The bag lives in pytest's tmp folder; nothing
-is committed. Replay tests (and ``ntuhr plot``) read it; nothing writes to it.
+and camera_info, ``ntuhr bringup --only mapping`` beside it (a map sums every frame since
+the mapper started: the bag must hold them all). It sends the goal (1.7, 0, 0) once the
+planner has a map (as ``ntuhr goal`` does, see :func:`send_goal`), lets the robot walk and
+the map grow for ``WALK_S``, and stops both bringups with SIGINT, as a user ends a
+recording. The bag lives in pytest's tmp folder; nothing is committed. Replay tests (and
+``ntuhr plot``) read it; nothing writes to it.
 """
 
 from __future__ import annotations
