@@ -378,8 +378,11 @@ def test_replayed_planner_makes_the_recorded_first_plan(sim_recording, ros_conte
     goals = messages(bag, ["/goal_pose"])
     assert goals, "the recording has no /goal_pose"
     goal_msg = goals[0]
-    rec_plan = next(m for m in messages(bag, ["/plan"]) if m.t_ns > goal_msg.t_ns)
-    rec_steps = next(m for m in messages(bag, ["/footsteps"]) if m.t_ns > goal_msg.t_ns)
+    # (an empty /plan and /footsteps is the planner stopping the robot: not a plan)
+    rec_plan = next(m for m in messages(bag, ["/plan"])
+                    if m.t_ns > goal_msg.t_ns and deserialize_message(m.data, PathMsg).poses)
+    rec_steps = next(m for m in messages(bag, ["/footsteps"])
+                     if m.t_ns > goal_msg.t_ns and markers_to_footsteps(deserialize_message(m.data, MarkerArray)))
     start = path_to_poses(deserialize_message(rec_plan.data, PathMsg))[0]
     odoms = messages(bag, ["/odom"])
     used = [i for i, m in enumerate(odoms)
@@ -431,9 +434,14 @@ def test_replayed_planner_makes_the_recorded_first_plan(sim_recording, ros_conte
     goal = pose_to_pose2d(deserialize_message(goal_msg.data, PoseStamped).pose)
     assert (goal.x, goal.y, goal.yaw) == pytest.approx(GOAL)
     lim = FootstepLimits()
+    stops = 0
     for k, msg in enumerate(steps_msgs):
         steps = markers_to_footsteps(msg)
         path = path_to_poses(plans[stamp_to_ns(msg.markers[-1].header.stamp)])
+        if not steps:  # the planner stopped the robot (the map blocks the plan, no other exists)
+            assert k > 0 and not path
+            stops += 1
+            continue
         start_k = path[0]
         if k == 0:
             omap = plan_map
@@ -443,7 +451,7 @@ def test_replayed_planner_makes_the_recorded_first_plan(sim_recording, ros_conte
         cs = ConfigurationSpace(with_disc_free(omap, start_k.x, start_k.y, 0.12), unknown_is_free=True)
         check_footsteps(steps, goal, start_k, cs, lim)
     print(f"planner replay: plan {n_plan} identical to the recorded one ({len(markers_to_footsteps(rec_markers))} "
-          f"footsteps); {len(steps_msgs)} replayed plans keep the invariants")
+          f"footsteps); {len(steps_msgs) - stops} replayed plans keep the invariants ({stops} stops)")
 
 
 # ---------------------------------------------------------------------------- views
