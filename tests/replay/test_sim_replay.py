@@ -309,10 +309,13 @@ def test_replayed_mapping_passes_through_every_recorded_map(sim_recording, ros_c
         r.play(cut_bag, MAPPING_INPUTS, process_env, rate=1.0)
         settle(lambda: len(snapshots), 10)
         node.publish_map()  # the map as the node publishes it: the message path too
-        wait_for(lambda: bool(published), 10, "the replayed /map")
+        # (only maps of this mapper's grid: another test run on this machine may share the
+        # domain id and publish its own /map)
+        ours = lambda: [m for m in published if (m.info.height, m.info.width) == snapshots[-1].shape]  # noqa: E731
+        wait_for(lambda: bool(ours()), 10, "the replayed /map")
 
     assert len(snapshots) >= 0.95 * len(depth_msgs), f"{len(snapshots)} of {len(depth_msgs)} depths integrated"
-    final = occupancy_grid_to_map(published[-1])
+    final = occupancy_grid_to_map(ours()[-1])
     assert np.array_equal(final.data, snapshots[-1])
     assert (final.resolution, final.origin_x, final.origin_y) == (
         recorded_maps[-1].resolution, recorded_maps[-1].origin_x, recorded_maps[-1].origin_y)
@@ -334,8 +337,8 @@ def test_replayed_mapping_passes_through_every_recorded_map(sim_recording, ros_c
     last = recorded_maps[-1].data
     known = int((last >= 0).sum())
     assert known > 500 and (last == 100).sum() > 10  # floor and the box were seen: a real map
-    print(f"mapping replay: {exact}/{len(recorded_maps)} recorded maps reproduced cell for cell, the others "
-          f"on >= {100 * worst:.2f} % of the known cells "
+    rest = f", the others on >= {100 * worst:.2f} % of the known cells" if exact < len(recorded_maps) else ""
+    print(f"mapping replay: {exact}/{len(recorded_maps)} recorded maps reproduced cell for cell{rest} "
           f"({len(snapshots)} frames integrated from recorded depth {k0} and odometry {j0} on, {known} known cells in the final map)")
 
 
