@@ -83,6 +83,8 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
     "clear_robot_footprint": (True, ParameterDescriptor(
         description="plan on the map with the robot's own footprint free (an online map can show an obstacle under the robot)")),
     "arrival_tolerance_m": (0.10, _float("the robot within this of the goal has arrived: no more replanning [m]", 0.0, 5.0)),
+    "stop_to_replan": (True, ParameterDescriptor(
+        description="replace a plan only from standing: stop the walk, wait until /odom is still, then plan (a plan switched mid-step is the walk's riskiest moment)")),
     "replan_when_invalid_only": (True, ParameterDescriptor(
         description="on a changed map keep the current plan while its remaining path stays collision-free")),
     "step_max1_m": (0.06, _float("L_max1: longest sub-step of an interpolated segment [m]", 0.005, 0.5)),
@@ -149,6 +151,8 @@ class PlannerNode(Node):
         self._planner: FootstepPlanner | None = None
         self._planner_key: tuple | None = None
         self._active_path: np.ndarray | None = None  # the published plan's path, (N, 3) [m, rad]
+        self._awaiting_stop = False  # stopped the walk to replan; waiting for /odom to be still
+        self._still_count = 0
         self._map_shape: tuple | None = None
         self._worker = threading.Thread(target=self._work, name="planner-worker", daemon=True)
         self._worker.start()
@@ -200,6 +204,16 @@ class PlannerNode(Node):
         except (ValueError, MessageError) as exc:
             self._reject(f"rejected /odom: {exc}", "rejected_odom")
             return
+        tw = msg.twist.twist
+        still = math.hypot(tw.linear.x, tw.linear.y) < 0.01 and abs(tw.angular.z) < 0.02
+        resume = False
+        with self._lock:
+            self._still_count = self._still_count + 1 if still else 0
+            if self._awaiting_stop and self._still_count >= 10:
+                self._awaiting_stop = False
+                resume = self._goal is not None
+        if resume:
+            self._request("robot stopped")
         with self._lock:
             first = self._pose is None
             self._pose = pose
@@ -236,7 +250,6 @@ class PlannerNode(Node):
             return
         with self._lock:
             self._goal = goal
-            self._active_path = None  # a new goal always gets a new plan
         self.get_logger().info(f"goal ({goal.x:.2f}, {goal.y:.2f}, {goal.yaw:.2f})")
         self._request("new goal")
 
@@ -301,12 +314,20 @@ class PlannerNode(Node):
         if self._planner is None or self._planner_key != (key, config):
             self._planner = FootstepPlanner(omap, config)  # C-space and NF1 graph of this map
             self._planner_key = (key, config)
+        if self._awaiting_stop and why != "robot stopped":
+            return  # the walk is being stopped; the plan follows once the robot stands
         if why == "map changed" and active is not None and values["replan_when_invalid_only"]:
             if remaining_path_free(self._planner.cspace, active, (start.x, start.y)):
                 self.diag.count("plans_kept")
                 self.diag.ok("map updated; the current plan is still collision-free")
                 return
             self.get_logger().info("the updated map blocks the current plan: replanning")
+        if active is not None and values["stop_to_replan"] and why != "robot stopped":
+            with self._lock:
+                self._awaiting_stop = True
+                self._still_count = 0
+            self._stop_robot(f"{why}: stopping to plan again from standing")
+            return
         rng = np.random.default_rng([int(values["seed"]), plan_index])
 
         def superseded() -> bool:

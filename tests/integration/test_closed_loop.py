@@ -20,7 +20,7 @@ import pytest
 from ntuhr_bringup.config_schema import resolve_package_uri
 from tests.helpers import spin_until
 
-pytestmark = [pytest.mark.integration, pytest.mark.slow]
+pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(480)]
 
 NTUHR = [sys.executable, "-m", "ntuhr_bringup.cli"]
 WORLDS = Path(resolve_package_uri("package://ntuhr_description/worlds/default.yaml")).parent
@@ -129,7 +129,7 @@ def test_the_robot_walks_round_an_obstacle_it_has_seen(processes, process_env, t
     try:
         spin_until(watcher.ex, lambda: len(watcher.odom) > 0, 60, "/odom")
         _goal(process_env, 1.7, 0.0)  # behind the box, which the robot has never been told about
-        _walk_to(watcher, lines, 1.7, 0.0, timeout_s=300)
+        _walk_to(watcher, lines, 1.7, 0.0, timeout_s=240)
         assert watcher.footsteps >= 1 and watcher.depth >= 1
         assert "obstacle_contacts" not in watcher.sim_values, watcher.sim_values
         assert watcher.sim_values.get("fell", "False") != "True"

@@ -124,7 +124,13 @@ def test_plans_then_replans_on_a_new_goal(harness: Harness) -> None:
     # a second goal: a second plan that ends there
     goal2 = Pose2D(0.5, 0.5, math.pi / 2)
     harness.send_goal(goal2.x, goal2.y, goal2.yaw)
-    spin_until(harness.ex, lambda: len(harness.footsteps) >= 2, 30, "the second /footsteps")
+
+    def odom_and_plan() -> bool:  # the walk stops first; the plan follows once /odom is still
+        harness.send_odom(start)
+        return len(harness.footsteps) >= 3
+
+    spin_until(harness.ex, odom_and_plan, 30, "the second /footsteps")
+    assert markers_to_footsteps(harness.footsteps[1]) == []
     check_footsteps(markers_to_footsteps(harness.footsteps[-1]), cs, goal2)
 
 
@@ -139,7 +145,16 @@ def test_replans_when_the_map_changes(harness: Harness) -> None:
     blocked = data.copy()
     blocked[10:50, 28:32] = 100  # a wall across the straight line
     harness.send_map(OccupancyMap(blocked, 0.05))
-    spin_until(harness.ex, lambda: len(harness.footsteps) >= 2, 30, "a replanned /footsteps")
+    # the walk is stopped first (an empty /footsteps), the new plan comes once /odom is still
+    spin_until(harness.ex, lambda: len(harness.footsteps) >= 2, 30, "the stop")
+    assert markers_to_footsteps(harness.footsteps[1]) == []
+    harness.wait_diag("stopping to plan again from standing")
+
+    def odom_and_replan() -> bool:
+        harness.send_odom(Pose2D(0.5, 1.5, 0.0))
+        return len(harness.footsteps) >= 3
+
+    spin_until(harness.ex, odom_and_replan, 30, "a replanned /footsteps")
     check_footsteps(markers_to_footsteps(harness.footsteps[-1]), ConfigurationSpace(OccupancyMap(blocked, 0.05)), Pose2D(2.5, 1.5, 0))
 
 
@@ -174,7 +189,15 @@ def test_keeps_a_plan_that_a_map_update_does_not_block_and_stops_at_the_goal(har
     assert len(harness.footsteps) == 1
 
 
-def test_stops_the_robot_when_the_map_blocks_the_plan_and_no_other_exists(harness: Harness) -> None:
+def test_stops_the_robot_when_the_map_blocks_the_plan_and_no_other_exists(ros_context) -> None:
+    harness = Harness(ros_context, time_limit_s=2.0, stop_to_replan=False)
+    try:
+        _blocked_then_clear(harness)
+    finally:
+        harness.close()
+
+
+def _blocked_then_clear(harness: Harness) -> None:
     data = np.zeros((60, 60), dtype=np.int8)
     harness.wait_matched()
     harness.send_map(OccupancyMap(data, 0.05))

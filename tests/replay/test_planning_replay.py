@@ -46,13 +46,16 @@ TYPES = {
 def write_input_bag(path: Path, omap, start: Pose2D, goals: list[Pose2D]) -> None:
     with BagWriter(path) as w:
         w.write("/map", TYPES["/map"][1], 0, serialize_message(map_to_occupancy_grid(omap)), qos=TopicQos(transient_local=True, depth=1))
+        odom = Odometry()
+        odom.header.frame_id = "odom"
+        odom.pose.pose = pose2d_to_pose(start)
         for i in range(5):  # the robot stands at the start
-            odom = Odometry()
-            odom.header.frame_id = "odom"
-            odom.pose.pose = pose2d_to_pose(start)
             w.write("/odom", TYPES["/odom"][1], 100_000_000 * (i + 1), serialize_message(odom))
         for k, g in enumerate(goals):
-            w.write("/goal_pose", TYPES["/goal_pose"][1], 1_000_000_000 * (k + 1), serialize_message(pose2d_to_pose_stamped(g, "map")))
+            t_goal = 1_000_000_000 * (k + 1)
+            w.write("/goal_pose", TYPES["/goal_pose"][1], t_goal, serialize_message(pose2d_to_pose_stamped(g, "map")))
+            for i in range(1, 16):  # and goes on standing (the planner replans from a still robot)
+                w.write("/odom", TYPES["/odom"][1], t_goal + 20_000_000 * i, serialize_message(odom))
 
 
 def test_bag_in_footsteps_out(ros_context, tmp_path: Path) -> None:
@@ -70,20 +73,23 @@ def test_bag_in_footsteps_out(ros_context, tmp_path: Path) -> None:
     received: list[tuple[int, bytes]] = []
     io.create_subscription(
         MarkerArray, "/footsteps",
-        lambda raw: received.append((io.get_clock().now().nanoseconds, raw)), QOS_LATCHED, raw=True,
+        # plans only: a stop (an empty /footsteps before a replan) is not an answer to a goal
+        lambda raw: received.append((io.get_clock().now().nanoseconds, raw))
+        if markers_to_footsteps(deserialize_message(raw, MarkerArray)) else None,
+        QOS_LATCHED, raw=True,
     )
     try:
         spin_until(ex, lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), 10, "discovery")
         n_goals = 0
         for msg in read_messages(in_bag):
             cls, _ = TYPES[msg.topic]
-            pubs[msg.topic].publish(deserialize_message(msg.data, cls))
-            if msg.topic == "/goal_pose":
-                n_goals += 1
-                # replay pace: the next goal once this one has been answered
+            if msg.topic == "/goal_pose" and n_goals:
+                # replay pace: the next goal once the previous one has been answered
                 spin_until(ex, lambda n=n_goals: len(received) >= n, 30, f"/footsteps for goal {n_goals}")
-            else:
-                ex.spin_once(timeout_sec=0.01)
+            pubs[msg.topic].publish(deserialize_message(msg.data, cls))
+            n_goals += msg.topic == "/goal_pose"
+            ex.spin_once(timeout_sec=0.01)
+        spin_until(ex, lambda: len(received) >= n_goals, 30, f"/footsteps for goal {n_goals}")
         with BagWriter(out_bag) as w:
             for t_ns, raw in received:
                 w.write("/footsteps", "visualization_msgs/msg/MarkerArray", t_ns, raw, qos=TopicQos(transient_local=True, depth=1))
