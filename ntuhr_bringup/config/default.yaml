@@ -116,6 +116,7 @@ nodes:
       sole_width_m: 0.06
       step_max1_m: 0.06
       step_max2_m: 0.08
+      stop_to_replan: true
       time_limit_s: 2.0
       turn_in_place: true
       turn_max1_rad: 0.2
@@ -152,3 +153,4 @@ nodes:
       pyramid_levels: 1
       vote_frames: 7
       use_sim_time: true
+
