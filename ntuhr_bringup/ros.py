@@ -587,8 +587,14 @@ def run_node(
         try:
             node = node_factory()
         except (ValueError, TypeError, FileNotFoundError) as exc:
+            if not rclpy.ok():
+                return 0  # a stop signal came while the node was being built
             print(f"error: {exc}", file=sys.stderr)
             return 2
+        except Exception:
+            if not rclpy.ok():
+                return 0  # the signal handler shut the context down under the constructor
+            raise
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

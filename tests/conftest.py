@@ -23,22 +23,65 @@ from ntuhr_bringup.env import configure_environment
 configure_environment()
 
 REPO = Path(__file__).resolve().parent.parent
-_WORKER = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
-_WORKER_INDEX = int(_WORKER[2:]) if _WORKER.startswith("gw") and _WORKER[2:].isdigit() else 0
-# Domain ids 0..101 and 215..232 are usable by Fast DDS with default ports; keep to 1..100.
-_BASE = 1 + (os.getppid() * 7 + _WORKER_INDEX * 23) % 50
-_counter = [0]
+LOCK_DIR = Path(os.environ.get("NTUHR_TEST_LOCKS", "/tmp/ntuhr-test-domains"))
+# Domain ids 0..101 and 215..232 work with Fast DDS's default ports; tests use 1..100.
+DOMAIN_IDS = range(1, 101)
+_start = [os.getpid() % len(DOMAIN_IDS)]
 
 
-def next_domain_id() -> int:
-    """A domain id not used by another test of this run (cycles through 1..100)."""
-    _counter[0] += 1
-    return 1 + (_BASE + _WORKER_INDEX * 25 + _counter[0]) % 100
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def acquire_domain_id() -> int:
+    """A domain id no other test on this machine holds (any run, any xdist worker).
+
+    Each id is claimed with a lock file created exclusively; a lock whose process is gone is
+    taken over. Released by :func:`release_domain_id`.
+    """
+    LOCK_DIR.mkdir(parents=True, exist_ok=True)
+    n = len(DOMAIN_IDS)
+    for k in range(n):
+        did = DOMAIN_IDS[(_start[0] + k) % n]
+        lock = LOCK_DIR / f"{did}.lock"
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            try:
+                owner = int(lock.read_text() or "0")
+            except (OSError, ValueError):
+                continue
+            if owner and _pid_alive(owner):
+                continue
+            lock.unlink(missing_ok=True)  # stale: its test process died
+            try:
+                fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            except FileExistsError:
+                continue
+        os.write(fd, str(os.getpid()).encode())
+        os.close(fd)
+        _start[0] = (_start[0] + k + 1) % n  # the next test starts after this id
+        return did
+    raise RuntimeError(f"all ROS domain ids {DOMAIN_IDS.start}..{DOMAIN_IDS.stop - 1} are in use by tests")
+
+
+def release_domain_id(did: int) -> None:
+    (LOCK_DIR / f"{did}.lock").unlink(missing_ok=True)
 
 
 @pytest.fixture
-def domain_id() -> int:
-    return next_domain_id()
+def domain_id() -> Iterator[int]:
+    did = acquire_domain_id()
+    try:
+        yield did
+    finally:
+        release_domain_id(did)
 
 
 @pytest.fixture

@@ -91,6 +91,16 @@ class Harness:
         spin_until(self.ex, lambda: self.goal_pub.get_subscription_count() > 0 and self.odom_pub.get_subscription_count() > 0
                    and self.map_pub.get_subscription_count() > 0, 10, "discovery")
 
+    def first_plan_in_an_empty_room(self) -> np.ndarray:
+        """A 3 m x 3 m free map, the robot at (0.5, 1.5), a goal at (2.5, 1.5): its first plan."""
+        data = np.zeros((60, 60), dtype=np.int8)
+        self.wait_matched()
+        self.send_map(OccupancyMap(data, 0.05))
+        self.send_odom(Pose2D(0.5, 1.5, 0.0))
+        self.send_goal(2.5, 1.5, 0.0)
+        spin_until(self.ex, lambda: len(self.footsteps) >= 1, 30, "/footsteps")
+        return data
+
     def wait_diag(self, text: str, timeout_s: float = 10) -> None:
         spin_until(self.ex, lambda: any(text in d for d in self.diags), timeout_s, f"diagnostics saying {text!r}")
 
@@ -135,13 +145,7 @@ def test_plans_then_replans_on_a_new_goal(harness: Harness) -> None:
 
 
 def test_replans_when_the_map_changes(harness: Harness) -> None:
-    data = np.zeros((60, 60), dtype=np.int8)
-    omap = OccupancyMap(data, 0.05)
-    harness.wait_matched()
-    harness.send_map(omap)
-    harness.send_odom(Pose2D(0.5, 1.5, 0.0))
-    harness.send_goal(2.5, 1.5, 0.0)
-    spin_until(harness.ex, lambda: len(harness.footsteps) >= 1, 30, "/footsteps")
+    data = harness.first_plan_in_an_empty_room()
     blocked = data.copy()
     blocked[10:50, 28:32] = 100  # a wall across the straight line
     harness.send_map(OccupancyMap(blocked, 0.05))
@@ -159,12 +163,7 @@ def test_replans_when_the_map_changes(harness: Harness) -> None:
 
 
 def test_keeps_a_plan_that_a_map_update_does_not_block_and_stops_at_the_goal(harness: Harness) -> None:
-    data = np.zeros((60, 60), dtype=np.int8)
-    harness.wait_matched()
-    harness.send_map(OccupancyMap(data, 0.05))
-    harness.send_odom(Pose2D(0.5, 1.5, 0.0))
-    harness.send_goal(2.5, 1.5, 0.0)
-    spin_until(harness.ex, lambda: len(harness.footsteps) >= 1, 30, "/footsteps")
+    data = harness.first_plan_in_an_empty_room()
     grown = data.copy()
     grown[2:6, 2:6] = 100  # an obstacle far from the path: the walk goes on with the same plan
     harness.send_map(OccupancyMap(grown, 0.05))
@@ -198,12 +197,7 @@ def test_stops_the_robot_when_the_map_blocks_the_plan_and_no_other_exists(ros_co
 
 
 def _blocked_then_clear(harness: Harness) -> None:
-    data = np.zeros((60, 60), dtype=np.int8)
-    harness.wait_matched()
-    harness.send_map(OccupancyMap(data, 0.05))
-    harness.send_odom(Pose2D(0.5, 1.5, 0.0))
-    harness.send_goal(2.5, 1.5, 0.0)
-    spin_until(harness.ex, lambda: len(harness.footsteps) >= 1, 30, "/footsteps")
+    data = harness.first_plan_in_an_empty_room()
     walled = data.copy()
     walled[:, 28:32] = 100  # a wall right across the room: the goal is cut off
     harness.send_map(OccupancyMap(walled, 0.05))

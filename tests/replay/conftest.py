@@ -26,7 +26,7 @@ from pathlib import Path
 import pytest
 
 from ntuhr_bringup.env import configure_environment
-from tests.conftest import REPO, ProcessGroup, next_domain_id
+from tests.conftest import REPO, ProcessGroup, acquire_domain_id, release_domain_id
 from tests.helpers import wait_for
 
 NTUHR = [sys.executable, "-m", "ntuhr_bringup.cli"]
@@ -131,7 +131,7 @@ def sim_recording(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Recordin
         cfg = Path(os.environ.get("NTUHR_REPLAY_CONFIG") or closed_loop_config(tmp / "closed_loop.yaml"))
         yield Recording(bag=Path(os.environ["NTUHR_REPLAY_BAG"]), config=cfg, log="")
         return
-    domain_id = next_domain_id()
+    domain_id = acquire_domain_id()
     env = child_env(domain_id, tmp / "ros_log")
     cfg = closed_loop_config(tmp / "closed_loop.yaml")
     bag = tmp / "bag"
@@ -161,6 +161,7 @@ def sim_recording(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Recordin
         assert (bag / "metadata.yaml").is_file(), log[-3000:]
     finally:
         group.stop_all()
+        release_domain_id(domain_id)
         from ntuhr_bringup.shm import clean_stale_shm
 
         clean_stale_shm()
