@@ -325,8 +325,12 @@ class PlannerNode(Node):
         if active is not None and values["stop_to_replan"] and why != "robot stopped":
             with self._lock:
                 self._awaiting_stop = True
-                self._still_count = 0
+                standing = self._still_count >= 10  # already still (its plan was done): no wait
             self._stop_robot(f"{why}: stopping to plan again from standing")
+            if standing:
+                with self._lock:
+                    self._awaiting_stop = False
+                self._request("robot stopped")
             return
         rng = np.random.default_rng([int(values["seed"]), plan_index])
 

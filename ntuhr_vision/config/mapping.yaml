@@ -14,6 +14,7 @@ ntuhr_mapping:
     max_range_m: 2.0
     pixel_stride: 4
     min_points_per_hit: 2               # an isolated wrong match raises no obstacle
+    occupied_probability: 0.65          # reported occupied above this (0.8: two frames of evidence)
     publish_rate_hz: 1.0
     odom_tolerance_s: 0.1
     use_default_camera_info: false
