@@ -15,13 +15,13 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from ntuhr_bringup.bags import BagError, BagWriter, TopicQos, bag_topics, read_messages
-from ntuhr_bringup.ros import ns_to_stamp
-
-import rclpy  # noqa: E402  (ntuhr_bringup.ros configured the environment first)
+import rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
+
+from ntuhr_bringup.bags import BagError, BagWriter, TopicQos, bag_topics, read_messages
+from ntuhr_bringup.ros import ns_to_stamp
 
 
 def import_message_type(msgtype: str):

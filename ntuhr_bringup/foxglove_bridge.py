@@ -13,14 +13,13 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ntuhr_bringup.ros import Diagnostics, run_node
-
 import foxglove  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 
 from ntuhr_bringup.bag_ros import import_message_type  # noqa: E402
 from ntuhr_bringup.bags import BagError, typestore  # noqa: E402
+from ntuhr_bringup.ros import Diagnostics, run_node
 
 
 class FoxgloveBridge(Node):

@@ -119,9 +119,9 @@ def _plot_map(c: BagContent, out: Path, plt) -> Path | None:
                 continue
             n_steps += 1
             yaw = _yaw(mk.pose.orientation)
-            l, w = mk.scale.x / 2, mk.scale.y / 2
+            hl, hw = mk.scale.x / 2, mk.scale.y / 2
             cs, sn = math.cos(yaw), math.sin(yaw)
-            corners = [(mk.pose.position.x + cs * dx - sn * dy, mk.pose.position.y + sn * dx + cs * dy) for dx, dy in ((l, w), (-l, w), (-l, -w), (l, -w))]
+            corners = [(mk.pose.position.x + cs * dx - sn * dy, mk.pose.position.y + sn * dx + cs * dy) for dx, dy in ((hl, hw), (-hl, hw), (-hl, -hw), (hl, -hw))]
             color = "tab:blue" if mk.ns == "left" else "tab:orange"
             ax.add_patch(Polygon(corners, closed=True, fc=color, ec="k", lw=0.3, alpha=0.8))
     if c.odom:

@@ -108,7 +108,7 @@ def test_foxglove_bridge_serves_a_topic_on_loopback(ros_context):
                 pub.publish(msg)
                 try:
                     frame = await asyncio.wait_for(ws.recv(), 0.5)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     continue
                 if isinstance(frame, bytes) and frame[0] == 1:
                     sub_id, _t = struct.unpack_from("<IQ", frame, 1)

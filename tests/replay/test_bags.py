@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from tests.helpers import spin_until, wait_for
 
 pytestmark = [pytest.mark.replay]
@@ -105,7 +106,6 @@ def test_latched_map_is_recorded_as_transient_local_in_sqlite3(ros_context, proc
 
 
 def _write_bag(path: Path, n: int, rng: np.random.Generator) -> list[tuple[int, object]]:
-    from geometry_msgs.msg import PoseStamped
     from rclpy.serialization import serialize_message
 
     from ntuhr_bringup.bags import BagWriter

@@ -8,6 +8,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import Image
+from visualization_msgs.msg import Marker, MarkerArray
 
 from ntuhr_bringup.datatypes import FaceObservation, Footstep, OccupancyMap, Pose2D
 from ntuhr_bringup.ros import (
@@ -29,9 +32,6 @@ from ntuhr_bringup.ros import (
     poses_to_path,
     stamp_to_ns,
 )
-from rclpy.serialization import deserialize_message, serialize_message
-from sensor_msgs.msg import Image
-from visualization_msgs.msg import Marker, MarkerArray
 
 pytestmark = pytest.mark.unit
 

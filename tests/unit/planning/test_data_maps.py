@@ -8,11 +8,14 @@ import math
 import numpy as np
 import pytest
 
-from ntuhr_planning.footsteps import MAX_WIDENING_M  # noqa: E402  (a landing sole may move outward this much)
-
 from ntuhr_bringup.datapath import data_dir
 from ntuhr_bringup.datatypes import Pose2D
-from ntuhr_planning.footsteps import FootstepLimits, sole_points, step_metrics
+from ntuhr_planning.footsteps import (
+    MAX_WIDENING_M,  # noqa: E402  (a landing sole may move outward this much)
+    FootstepLimits,
+    sole_points,
+    step_metrics,
+)
 from ntuhr_planning.grid import ConfigurationSpace, load_map, load_scenarios
 from ntuhr_planning.nf1 import GridGraph
 from ntuhr_planning.planner import FootstepPlanner, PlannerConfig, heading_along_nf

@@ -6,14 +6,13 @@ import math
 
 import numpy as np
 import pytest
-
-from ntuhr_planning.footsteps import MAX_WIDENING_M  # noqa: E402  (a landing sole may move outward this much)
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ntuhr_bringup.datatypes import OccupancyMap
 from ntuhr_planning.errors import FootstepError
 from ntuhr_planning.footsteps import (
+    MAX_WIDENING_M,  # noqa: E402  (a landing sole may move outward this much)
     FootstepLimits,
     generate_footsteps,
     sole_corners,
