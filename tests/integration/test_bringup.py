@@ -88,8 +88,7 @@ def test_a_typed_parameter_of_the_wrong_type_is_rejected(tmp_path, process_env):
 
     params = load_config().nodes[NODE].parameters
     typed = {k: v for k, v in params.items() if isinstance(v, (int, float, bool)) and not isinstance(v, bool)}
-    if not typed:
-        pytest.skip("the node declares no numeric parameter")
+    assert typed, f"{NODE} declares no numeric parameter to test with"
     key = sorted(typed)[0]
     cfg = tmp_path / "bad.yaml"
     cfg.write_text(f"nodes: {{{NODE}: {{parameters: {{{key}: not-a-number}}}}}}")

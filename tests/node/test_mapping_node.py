@@ -91,7 +91,6 @@ def test_depth_and_odom_make_a_latched_map(ros_context) -> None:
 def test_stereo_and_mapping_nodes_chain_on_simulated_images(ros_context) -> None:
     """Simulated head pair + camera_info + odometry -> stereo node -> /depth -> mapping node
     -> /map with the box in it: the two nodes' contract, end to end."""
-    pytest.importorskip("pybullet")
     from sensor_msgs.msg import CameraInfo
 
     from ntuhr_description.sim import Simulation

@@ -11,8 +11,7 @@ from ntuhr_planning.footsteps import MAX_WIDENING_M  # noqa: E402  (a landing so
 
 pytestmark = pytest.mark.node
 
-rclpy = pytest.importorskip("rclpy")
-
+import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from nav_msgs.msg import OccupancyGrid, Odometry, Path  # noqa: E402

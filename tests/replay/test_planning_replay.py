@@ -12,8 +12,7 @@ from ntuhr_planning.footsteps import MAX_WIDENING_M  # noqa: E402  (a landing so
 
 pytestmark = pytest.mark.replay
 
-rclpy = pytest.importorskip("rclpy")
-
+import rclpy  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from nav_msgs.msg import OccupancyGrid, Odometry  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402

@@ -30,8 +30,7 @@ import pytest
 
 pytestmark = [pytest.mark.replay, pytest.mark.slow]
 
-rclpy = pytest.importorskip("rclpy")
-
+import rclpy  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from nav_msgs.msg import OccupancyGrid, Odometry  # noqa: E402
 from nav_msgs.msg import Path as PathMsg  # noqa: E402

@@ -11,8 +11,7 @@ import pytest
 
 pytestmark = pytest.mark.replay
 
-rclpy = pytest.importorskip("rclpy")
-
+import rclpy  # noqa: E402
 from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402

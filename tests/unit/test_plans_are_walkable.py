@@ -18,7 +18,6 @@ pytestmark = pytest.mark.unit
 
 
 def _node_config():
-    pytest.importorskip("rclpy")
     from ntuhr_planning.node import PARAMETERS, config_from
 
     return config_from({k: v[0] for k, v in PARAMETERS.items()})

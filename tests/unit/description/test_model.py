@@ -39,7 +39,7 @@ TABLE5 = {  # name: (DOF, height [m], mass [kg])
 @pytest.fixture(scope="module")
 def bullet():
     """A DIRECT PyBullet client with both robots loaded at their zero pose (never stepped)."""
-    p = pytest.importorskip("pybullet")
+    import pybullet as p
     cid = p.connect(p.DIRECT)
     bodies = {}
     for name in TABLE5:

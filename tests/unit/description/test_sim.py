@@ -13,8 +13,10 @@ from ntuhr_description.model import pose_xyz_rpy
 from ntuhr_description.world import Box
 
 pytestmark = pytest.mark.unit
-cv2 = pytest.importorskip("cv2")
-sim_mod = pytest.importorskip("ntuhr_description.sim")
+import cv2  # noqa: E402
+
+import ntuhr_description.sim as sim_mod  # noqa: E402
+
 Simulation, SimConfig, CameraConfig = sim_mod.Simulation, sim_mod.SimConfig, sim_mod.CameraConfig
 
 G = 9.81

@@ -12,7 +12,7 @@ from ntuhr_planning.grid import ConfigurationSpace
 from ntuhr_planning.rrt import DEFAULT_CONTROLS
 
 pytestmark = pytest.mark.unit
-pytest.importorskip("ompl")
+import ompl  # noqa: E402,F401  (a hard dependency: a missing one must fail, not skip)
 
 from ntuhr_planning.ompl_reference import PLANNERS, plan_ompl, seed_ompl  # noqa: E402
 

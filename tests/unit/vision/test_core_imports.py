@@ -36,9 +36,9 @@ def test_core_module_imports_no_ros(path: Path) -> None:
 @pytest.mark.parametrize("name", ["stereo.yaml", "mapping.yaml"])
 def test_shipped_parameter_files_name_only_declared_parameters(name: str) -> None:
     """The config files list exactly the parameters the nodes declare, with valid values."""
+    import rclpy  # noqa: F401  (the node modules import it)
     import yaml
 
-    rclpy = pytest.importorskip("rclpy")  # noqa: F841  (the node modules import it)
     from ntuhr_vision import mapping_node, node
 
     doc = yaml.safe_load((PKG / "config" / name).read_text())

@@ -6,9 +6,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pybullet  # noqa: E402,F401
 import pytest
-
-pytest.importorskip("pybullet")
 
 from ntuhr_bringup.datatypes import Pose2D  # noqa: E402
 from ntuhr_vision.depth import StereoCamera, disparity_to_depth  # noqa: E402
