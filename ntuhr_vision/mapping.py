@@ -2,8 +2,8 @@
 robot planning").
 
 Each depth image is back-projected into the left optical frame, moved into ``map`` with the
-camera pose (the planar base pose from odometry composed with the fixed camera-in-base
-transform: head height, neck pitch), and classified by height above the floor ``z = 0``:
+camera pose (the base pose from odometry, its height and tilt included, composed with the
+fixed camera-in-base transform), and classified by height above the floor ``z = 0``:
 
 * a point higher than ``obstacle_min_height_m`` (and below ``obstacle_max_height_m``, the
   robot's own height: overhangs above it do not block a 450 mm robot) marks its cell
@@ -44,30 +44,85 @@ def rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
                      [-sp, cp * sr, cp * cr]])
 
 
+def pose_matrix(x: float, y: float, z: float, qx: float, qy: float, qz: float, qw: float) -> np.ndarray:
+    """(4, 4) rigid transform from a position and a unit quaternion (normalised here)."""
+    n = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+    if not (math.isfinite(n) and n > 1e-9) or not all(math.isfinite(v) for v in (x, y, z)):
+        raise MappingError(f"pose ({x}, {y}, {z}) / quaternion ({qx}, {qy}, {qz}, {qw}) is not valid")
+    qx, qy, qz, qw = qx / n, qy / n, qz / n, qw / n
+    T = np.eye(4)
+    T[:3, :3] = [[1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qz * qw), 2 * (qx * qz + qy * qw)],
+                 [2 * (qx * qy + qz * qw), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qx * qw)],
+                 [2 * (qx * qz - qy * qw), 2 * (qy * qz + qx * qw), 1 - 2 * (qx * qx + qy * qy)]]
+    T[:3, 3] = (x, y, z)
+    return T
+
+
+def interpolate_pose(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
+    """The rigid transform a fraction ``t`` in [0, 1] of the way from ``a`` to ``b`` (4, 4):
+    position linear, rotation along the geodesic (axis-angle of a^-1 b scaled by t)."""
+    t = min(max(float(t), 0.0), 1.0)
+    rel = a[:3, :3].T @ b[:3, :3]
+    angle = math.acos(min(max((np.trace(rel) - 1.0) / 2.0, -1.0), 1.0))
+    out = np.eye(4)
+    out[:3, 3] = (1.0 - t) * a[:3, 3] + t * b[:3, 3]
+    if angle < 1e-9:
+        out[:3, :3] = a[:3, :3]
+        return out
+    axis = np.array([rel[2, 1] - rel[1, 2], rel[0, 2] - rel[2, 0], rel[1, 0] - rel[0, 1]])
+    norm = np.linalg.norm(axis)
+    if norm < 1e-9:  # a half turn between two odometry samples: no sensible blend
+        out[:3, :3] = (a if t < 0.5 else b)[:3, :3]
+        return out
+    k = axis / norm
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    th = t * angle
+    out[:3, :3] = a[:3, :3] @ (np.eye(3) + math.sin(th) * K + (1.0 - math.cos(th)) * K @ K)
+    return out
+
+
 @dataclass(frozen=True)
 class CameraMount:
-    """Pose of the left camera link relative to the floor point under ``base_link``.
+    """Pose of the left camera link relative to ``base_link`` (the pelvis).
 
-    xyz_m [m] (x forward, y left, z up: ``z`` is the camera height above the floor when
-    standing); rpy_rad [rad] (a positive pitch looks down). NTUHR-II defaults (as the URDF
-    and the simulation place it): 4 cm ahead of the pelvis, 0.42 m high,
-    25 deg down, the left camera half a baseline left of the head centre.
+    xyz_m [m] (x forward, y left, z up); rpy_rad [rad] (a positive pitch looks down).
+    NTUHR-II defaults: the URDF's ``left_camera_link`` in ``base_link`` with the neck at its
+    standing pitch (25 deg down, which the walking controller holds): 4 cm ahead of the
+    pelvis, 3 cm left (half the baseline), 15.2 cm above it.
+
+    The camera pose in ``map`` is the base pose composed with this. A full (4, 4) base pose
+    (odometry's position and orientation: the pelvis's height, its sway and tilt while
+    walking) is used as it is; a planar :class:`Pose2D` puts ``base_link`` upright at
+    ``base_height_m`` above the floor (NTUHR-II in its walking stance, knees bent: 0.24 m).
     """
 
-    xyz_m: tuple[float, float, float] = (0.04, 0.03, 0.42)
+    xyz_m: tuple[float, float, float] = (0.0399, 0.03, 0.1515)
     rpy_rad: tuple[float, float, float] = (0.0, math.radians(25.0), 0.0)
+    base_height_m: float = 0.24
 
     def __post_init__(self) -> None:
         if len(self.xyz_m) != 3 or len(self.rpy_rad) != 3:
             raise ConfigError("camera mount needs xyz_m and rpy_rad of 3 values each")
-        if not all(math.isfinite(v) for v in (*self.xyz_m, *self.rpy_rad)):
-            raise ConfigError(f"camera mount {self.xyz_m} {self.rpy_rad} is not finite")
+        if not all(math.isfinite(v) for v in (*self.xyz_m, *self.rpy_rad, self.base_height_m)):
+            raise ConfigError(f"camera mount {self.xyz_m} {self.rpy_rad} {self.base_height_m} is not finite")
 
-    def optical_in_map(self, base: Pose2D) -> tuple[np.ndarray, np.ndarray]:
+    def base_matrix(self, base: Pose2D | np.ndarray) -> np.ndarray:
+        """(4, 4) pose of ``base_link`` in ``map``: a full pose as given, a planar one upright."""
+        if isinstance(base, Pose2D):
+            T = np.eye(4)
+            T[:3, :3] = rpy_matrix(0.0, 0.0, base.yaw)
+            T[:3, 3] = (base.x, base.y, self.base_height_m)
+            return T
+        T = np.asarray(base, dtype=float)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise MappingError(f"a base pose must be a Pose2D or a finite (4, 4) matrix, got shape {T.shape}")
+        return T
+
+    def optical_in_map(self, base: Pose2D | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Rotation (3, 3) and position (3,) of the optical frame in ``map`` for a base pose."""
-        r_base = rpy_matrix(0.0, 0.0, base.yaw)
-        r_cam = r_base @ rpy_matrix(*self.rpy_rad) @ _LINK_FROM_OPTICAL
-        pos = np.array([base.x, base.y, 0.0]) + r_base @ np.asarray(self.xyz_m)
+        T = self.base_matrix(base)
+        r_cam = T[:3, :3] @ rpy_matrix(*self.rpy_rad) @ _LINK_FROM_OPTICAL
+        pos = T[:3, 3] + T[:3, :3] @ np.asarray(self.xyz_m)
         return r_cam, pos
 
 
@@ -146,8 +201,9 @@ class OccupancyMapper:
         inside = (row >= 0) & (row < self.rows) & (col >= 0) & (col < self.cols)
         return row, col, inside
 
-    def integrate(self, depth: np.ndarray, camera: StereoCamera, base: Pose2D) -> dict[str, int]:
-        """Add one depth image taken with the base at ``base`` (in the map frame).
+    def integrate(self, depth: np.ndarray, camera: StereoCamera, base: Pose2D | np.ndarray) -> dict[str, int]:
+        """Add one depth image taken with the base at ``base`` (in the map frame): a (4, 4)
+        pose of ``base_link`` (from odometry) or a planar pose (see :class:`CameraMount`).
 
         depth : (H, W) float32 [m], NaN = unknown. Returns counts of the points used
         (``points``, ``obstacle_points``, ``floor_points``) for diagnostics.

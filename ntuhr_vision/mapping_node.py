@@ -1,9 +1,11 @@
 """Mapping node: ``/depth`` + ``/odom`` (+ camera_info) -> ``/map`` for the planner.
 
 Each depth image (32FC1 [m], NaN unknown) is integrated into a log-odds occupancy grid
-(:class:`ntuhr_vision.mapping.OccupancyMapper`) at the base pose from the odometry message
-nearest in time (within ``odom_tolerance_s``); the camera pose is that base pose composed
-with the fixed camera mount (``camera_xyz_m``, ``camera_rpy_rad``). Intrinsics come from
+(:class:`ntuhr_vision.mapping.OccupancyMapper`) at the base pose of the depth image's stamp:
+the full odometry pose (``base_link``'s height, sway and tilt included) interpolated between
+the two odometry messages around the stamp, or the nearest one within ``odom_tolerance_s``.
+The camera pose is that base pose composed with the fixed camera mount (``camera_xyz_m``,
+``camera_rpy_rad``: the left camera link in ``base_link``). Intrinsics come from
 ``/stereo/left/camera_info`` (or NTUHR-II's nominal head camera when
 ``use_default_camera_info``). The grid is published on ``/map`` (nav_msgs/OccupancyGrid,
 transient-local) every ``1 / publish_rate_hz`` seconds once it has data. The map is built
@@ -32,13 +34,12 @@ from ntuhr_bringup.ros import (
     Diagnostics,
     image_to_array,
     map_to_occupancy_grid,
-    pose_to_pose2d,
     run_node,
     stamp_to_ns,
 )
 from ntuhr_vision.depth import StereoCamera
 from ntuhr_vision.errors import CameraInfoError, MappingError, VisionError
-from ntuhr_vision.mapping import CameraMount, MapperConfig, OccupancyMapper
+from ntuhr_vision.mapping import CameraMount, MapperConfig, OccupancyMapper, interpolate_pose, pose_matrix
 
 
 def _fr(lo: float, hi: float) -> dict:
@@ -52,9 +53,9 @@ PARAMETERS: dict[str, tuple[Any, str, dict]] = {
     "origin_x_m": (-3.0, "world x of the lower-left corner [m]", {"read_only": True}),
     "origin_y_m": (-3.0, "world y of the lower-left corner [m]", {"read_only": True}),
     "frame_id": ("map", "frame of /map", {"read_only": True}),
-    "camera_xyz_m": ([0.04, 0.03, 0.42], "left camera link in base_link's floor frame [m] (x fwd, y left, z up)",
+    "camera_xyz_m": ([0.0399, 0.03, 0.1515], "left camera link in base_link [m] (x fwd, y left, z up)",
                      {"read_only": True}),
-    "camera_rpy_rad": ([0.0, 0.4363, 0.0], "left camera link roll, pitch (down > 0), yaw [rad]",
+    "camera_rpy_rad": ([0.0, 0.4363, 0.0], "left camera link in base_link: roll, pitch (down > 0), yaw [rad]",
                        {"read_only": True}),
     "obstacle_min_height_m": (0.03, "points higher than this above the floor are obstacles [m]",
                               {**_fr(0.005, 1.0), "read_only": True}),
@@ -98,8 +99,9 @@ class MappingNode(Node):
             CameraMount(tuple(float(a) for a in xyz), tuple(float(a) for a in rpy)))
         self.diag = Diagnostics(self, "mapping")
         self._lock = threading.Lock()
+        self._map_lock = threading.Lock()  # integrate (depth callback) vs to_map (timer)
         self._odom_stamps: list[int] = []
-        self._odom_poses: list = []
+        self._odom_poses: list[np.ndarray] = []  # (4, 4) base_link in odom
         self._camera: StereoCamera | None = StereoCamera() if v["use_default_camera_info"] else None
         group = MutuallyExclusiveCallbackGroup()
         self.create_subscription(Image, "/depth", self._on_depth, QOS_SENSOR, callback_group=group)
@@ -122,7 +124,14 @@ class MappingNode(Node):
 
     def _on_odom(self, msg: Odometry) -> None:
         ns = stamp_to_ns(msg.header.stamp)
-        pose = pose_to_pose2d(msg.pose.pose)
+        p, q = msg.pose.pose.position, msg.pose.pose.orientation
+        try:
+            pose = pose_matrix(p.x, p.y, p.z, q.x, q.y, q.z, q.w)
+        except MappingError as exc:
+            self.get_logger().warn(f"/odom: {exc}", throttle_duration_sec=2.0)
+            self.diag.warn(f"/odom: {exc}")
+            self.diag.count("bad_input")
+            return
         with self._lock:
             if self._odom_stamps and ns < self._odom_stamps[-1]:
                 self._odom_stamps.clear()  # time went back (bag loop, sim reset): start over
@@ -133,16 +142,21 @@ class MappingNode(Node):
                 del self._odom_stamps[:200]
                 del self._odom_poses[:200]
 
-    def _pose_at(self, ns: int):
+    def _pose_at(self, ns: int) -> np.ndarray:
+        """base_link in odom at ``ns``: interpolated between the odometry around it, else the
+        nearest odometry within ``odom_tolerance_s``."""
+        tol = float(self.get_parameter("odom_tolerance_s").value)
         with self._lock:
             if not self._odom_stamps:
                 raise MappingError("no odometry received on /odom yet")
-            i = bisect.bisect_left(self._odom_stamps, ns)
-            cands = [j for j in (i - 1, i) if 0 <= j < len(self._odom_stamps)]
-            j = min(cands, key=lambda j: abs(self._odom_stamps[j] - ns))
-            dt = abs(self._odom_stamps[j] - ns) * 1e-9
-            pose = self._odom_poses[j]
-        tol = float(self.get_parameter("odom_tolerance_s").value)
+            stamps, poses = self._odom_stamps, self._odom_poses
+            i = bisect.bisect_left(stamps, ns)
+            if 0 < i < len(stamps) and (stamps[i] - stamps[i - 1]) * 1e-9 <= max(tol, 0.25):
+                a = (ns - stamps[i - 1]) / max(stamps[i] - stamps[i - 1], 1)
+                return interpolate_pose(poses[i - 1], poses[i], a)
+            j = min((j for j in (i - 1, i) if 0 <= j < len(stamps)), key=lambda j: abs(stamps[j] - ns))
+            dt = abs(stamps[j] - ns) * 1e-9
+            pose = poses[j]
         if dt > tol:
             raise MappingError(f"nearest odometry is {dt:.3f} s from the depth image (tolerance {tol} s)")
         return pose
@@ -157,7 +171,8 @@ class MappingNode(Node):
             if camera is None:
                 raise CameraInfoError("no camera_info received on /stereo/left/camera_info yet")
             pose = self._pose_at(stamp_to_ns(msg.header.stamp))
-            stats = self.mapper.integrate(depth, camera, pose)
+            with self._map_lock:
+                stats = self.mapper.integrate(depth, camera, pose)
         except (VisionError, ValueError) as exc:
             self.get_logger().warn(str(exc), throttle_duration_sec=2.0)
             self.diag.warn(str(exc))
@@ -168,9 +183,11 @@ class MappingNode(Node):
         self.diag.ok("mapping", **{k: str(v) for k, v in stats.items()})
 
     def publish_map(self) -> None:
-        if self.mapper.frames == 0:
-            return
-        grid = map_to_occupancy_grid(self.mapper.to_map(), stamp=self.get_clock().now().to_msg())
+        with self._map_lock:
+            if self.mapper.frames == 0:
+                return
+            m = self.mapper.to_map()
+        grid = map_to_occupancy_grid(m, stamp=self.get_clock().now().to_msg())
         self.pub_map.publish(grid)
 
 

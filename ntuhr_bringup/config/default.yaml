@@ -73,9 +73,9 @@ nodes:
       - 0.4363
       - 0.0
       camera_xyz_m:
-      - 0.04
+      - 0.0399
       - 0.03
-      - 0.42
+      - 0.1515
       frame_id: map
       height_m: 6.0
       max_range_m: 1.6

@@ -7,8 +7,8 @@ ntuhr_mapping:
     origin_x_m: -3.0
     origin_y_m: -3.0
     frame_id: map
-    camera_xyz_m: [0.04, 0.03, 0.42]    # left camera link above the floor point under base_link [m]
-    camera_rpy_rad: [0.0, 0.4363, 0.0]  # 25 deg down
+    camera_xyz_m: [0.0399, 0.03, 0.1515]  # left camera link in base_link [m] (URDF, neck at its standing pitch)
+    camera_rpy_rad: [0.0, 0.4363, 0.0]    # 25 deg down
     obstacle_min_height_m: 0.03
     obstacle_max_height_m: 0.6
     max_range_m: 2.0

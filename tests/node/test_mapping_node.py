@@ -31,7 +31,7 @@ from tests.helpers import spin_until
 pytestmark = pytest.mark.node
 
 CAM = StereoCamera()
-MOUNT = CameraMount((0.04, 0.03, 0.42), (0.0, 0.4363, 0.0))
+MOUNT = CameraMount()  # the node's defaults
 
 
 def odom(pose: Pose2D, ns: int) -> Odometry:
@@ -39,7 +39,20 @@ def odom(pose: Pose2D, ns: int) -> Odometry:
     m.header.stamp = ns_to_stamp(ns)
     m.header.frame_id = "odom"
     m.child_frame_id = "base_link"
-    m.pose.pose = pose2d_to_pose(pose)
+    m.pose.pose = pose2d_to_pose(pose, z=MOUNT.base_height_m)  # base_link in the walking stance
+    return m
+
+
+def odom_from_matrix(T: np.ndarray, ns: int) -> Odometry:
+    from ntuhr_description.sim import matrix_to_quaternion
+
+    m = Odometry()
+    m.header.stamp = ns_to_stamp(ns)
+    m.header.frame_id = "odom"
+    m.child_frame_id = "base_link"
+    p, o = m.pose.pose.position, m.pose.pose.orientation
+    p.x, p.y, p.z = (float(v) for v in T[:3, 3])
+    o.x, o.y, o.z, o.w = (float(v) for v in matrix_to_quaternion(T[:3, :3]))
     return m
 
 
@@ -102,6 +115,7 @@ def test_stereo_and_mapping_nodes_chain_on_simulated_images(ros_context) -> None
         sim.reset_pose(0.0, 0.0, 0.0)
         left, right = sim.render_stereo()
         info = sim.camera_info()
+        base_T = sim.base_pose()  # the odometry the sim would publish: the pelvis's true pose
     stereo = StereoNode(context=ros_context)
     mapping = MappingNode(context=ros_context, parameter_overrides=[Parameter("publish_rate_hz", value=10.0)])
     io = Node("chain_test_io", context=ros_context)
@@ -120,7 +134,7 @@ def test_stereo_and_mapping_nodes_chain_on_simulated_images(ros_context) -> None
         for k in range(2):
             ns = (k + 1) * 1_000_000_000
             stamp = ns_to_stamp(ns)
-            pub_odom.publish(odom(Pose2D(0.0, 0.0, 0.0), ns))
+            pub_odom.publish(odom_from_matrix(base_T, ns))
             for side in ("left", "right"):
                 msg = CameraInfo()
                 msg.header.stamp = stamp

@@ -10,13 +10,20 @@ import pytest
 from ntuhr_bringup.datatypes import Pose2D
 from ntuhr_vision.depth import StereoCamera
 from ntuhr_vision.errors import ConfigError, MappingError
-from ntuhr_vision.mapping import CameraMount, MapperConfig, OccupancyMapper, rpy_matrix
+from ntuhr_vision.mapping import (
+    CameraMount,
+    MapperConfig,
+    OccupancyMapper,
+    interpolate_pose,
+    pose_matrix,
+    rpy_matrix,
+)
 from ntuhr_vision.synthetic import raycast_depth
 
 pytestmark = pytest.mark.unit
 
 CAM = StereoCamera()
-MOUNT = CameraMount(xyz_m=(0.0, 0.0, 0.42), rpy_rad=(0.0, math.radians(25.0), 0.0))
+MOUNT = CameraMount(xyz_m=(0.0, 0.0, 0.18), rpy_rad=(0.0, math.radians(25.0), 0.0), base_height_m=0.24)
 
 
 def render_depth(mount: CameraMount, base: Pose2D, box: tuple[float, float, float, float, float] | None
@@ -101,3 +108,63 @@ def test_errors() -> None:
         MapperConfig(width_m=1000, height_m=1000, resolution_m=0.01)
     with pytest.raises(ConfigError, match="not finite"):
         CameraMount(xyz_m=(0, 0, math.nan))
+
+
+def _matrix(x: float, y: float, z: float, roll: float = 0.0, pitch: float = 0.0, yaw: float = 0.0) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = rpy_matrix(roll, pitch, yaw)
+    T[:3, 3] = (x, y, z)
+    return T
+
+
+def test_a_full_base_pose_carries_its_height_and_tilt_to_the_camera() -> None:
+    # upright at the nominal height: the same camera as the planar pose
+    rot2, pos2 = MOUNT.optical_in_map(Pose2D(0.3, -0.2, 0.5))
+    rot3, pos3 = MOUNT.optical_in_map(_matrix(0.3, -0.2, 0.24, yaw=0.5))
+    assert np.allclose(rot2, rot3) and np.allclose(pos2, pos3)
+    # the pelvis 3 cm lower and pitched 2 deg forward: the camera follows both
+    rot, pos = MOUNT.optical_in_map(_matrix(0.0, 0.0, 0.21, pitch=math.radians(2.0)))
+    forward = rot @ np.array([0.0, 0.0, 1.0])
+    assert forward[2] == pytest.approx(-math.sin(math.radians(27.0)), abs=1e-9)
+    assert pos[2] == pytest.approx(0.21 + 0.18 * math.cos(math.radians(2.0)), abs=1e-9)
+    with pytest.raises(MappingError, match="4, 4"):
+        MOUNT.optical_in_map(np.eye(3))
+
+
+def test_a_floor_seen_from_a_lowered_pelvis_stays_free_when_the_pose_says_so() -> None:
+    """The walking stance lowers the camera: mapped with the true (lowered) base pose the floor
+    is free; mapped as if the camera stood at its nominal height, the far floor rises above
+    the obstacle height and turns into a wall of false obstacles (the bug this guards)."""
+    lowered = _matrix(0.0, 0.0, 0.24 - 0.03)
+    depth = render_depth(MOUNT, lowered, None)  # raycast_depth takes the full pose too
+    cfg = MapperConfig(obstacle_min_height_m=0.03, max_range_m=2.0)
+    right = OccupancyMapper(cfg, MOUNT)
+    wrong = OccupancyMapper(cfg, MOUNT)
+    for _ in range(3):
+        right.integrate(depth, CAM, lowered)
+        wrong.integrate(depth, CAM, Pose2D(0.0, 0.0, 0.0))
+    assert (right.to_map().data == 100).sum() == 0
+    assert (right.to_map().data == 0).sum() > 1000
+    assert (wrong.to_map().data == 100).sum() > 100
+
+
+def test_poses_interpolate_along_position_and_rotation() -> None:
+    a = _matrix(0.0, 0.0, 0.24, yaw=0.0)
+    b = _matrix(0.1, 0.02, 0.22, pitch=0.1, yaw=0.4)
+    assert np.allclose(interpolate_pose(a, b, 0.0), a) and np.allclose(interpolate_pose(a, b, 1.0), b)
+    mid = interpolate_pose(a, b, 0.5)
+    assert mid[:3, 3] == pytest.approx([0.05, 0.01, 0.23])
+    R = mid[:3, :3]
+    assert np.allclose(R @ R.T, np.eye(3), atol=1e-12)
+    # half way along the geodesic: the same rotation from a to mid as from mid to b
+    assert np.allclose(a[:3, :3].T @ R, R.T @ b[:3, :3], atol=1e-12)
+    assert np.allclose(interpolate_pose(a, a, 0.3), a)
+
+
+def test_pose_matrix_normalises_and_rejects_nonsense() -> None:
+    T = pose_matrix(1.0, 2.0, 0.24, 0.0, 0.0, 2 * math.sin(0.25), 2 * math.cos(0.25))  # yaw 0.5, scaled
+    assert np.allclose(T, _matrix(1.0, 2.0, 0.24, yaw=0.5))
+    with pytest.raises(MappingError, match="not valid"):
+        pose_matrix(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    with pytest.raises(MappingError, match="not valid"):
+        pose_matrix(math.nan, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
