@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 
@@ -27,9 +28,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--timeout", type=float, default=10.0, help="wait this long for the subscribers [s]")
     g.add_argument(
         "--wait-for",
-        default="ntuhr_planner",
+        nargs="+",
+        default=["ntuhr_planner"],
         metavar="NODE",
-        help="node that must have matched before the goal is sent ('' = any subscriber)",
+        help="nodes that must all have matched before the goal is sent, e.g. ntuhr_planner ntuhr_bag_recorder "
+        "('' = any subscriber)",
     )
     g.set_defaults(func=_goal)
 
@@ -75,12 +78,27 @@ def _bringup(args: argparse.Namespace) -> int:
     return sup.run(args.duration)
 
 
+def missing_subscribers(wanted: Sequence[str], subscribers: Iterable[tuple[str, str]]) -> list[str]:
+    """The names of ``wanted`` that are none of ``subscribers`` ((node name, namespace) pairs).
+
+    A wanted name is a plain node name (``ntuhr_planner``) or a fully qualified one
+    (``/robot/ntuhr_planner``); the order of ``wanted`` is kept.
+    """
+    known: set[str] = set()
+    for name, namespace in subscribers:
+        known.add(name)
+        known.add(f"{namespace.rstrip('/')}/{name}")
+    return [w for w in wanted if w not in known]
+
+
 def _goal(args: argparse.Namespace) -> int:
     from ntuhr_bringup.cli import CliError
 
     if not all(math.isfinite(v) for v in (args.x, args.y, args.yaw)):
         raise CliError("goal coordinates must be finite numbers")
-    args.wait_for = args.wait_for or None
+    if isinstance(args.wait_for, str):  # a caller building the namespace by hand
+        args.wait_for = [args.wait_for]
+    wanted = list(dict.fromkeys(n for n in (args.wait_for or []) if n))  # '' = any subscriber
     import time
 
     import rclpy
@@ -97,15 +115,22 @@ def _goal(args: argparse.Namespace) -> int:
         # may match first: discovery takes 5 ms or 1-2 s, one subscriber at a time).
         deadline = time.monotonic() + args.timeout
 
-        def ready() -> bool:
+        def not_ready() -> str:
+            """'' once every wanted node subscribes and the publisher matched them all, else why not."""
             infos = node.get_subscriptions_info_by_topic("/goal_pose")
-            has_wanted = args.wait_for is None or any(i.node_name == args.wait_for for i in infos)
-            return bool(infos) and has_wanted and pub.get_subscription_count() >= len(infos)
+            missing = missing_subscribers(wanted, ((i.node_name, i.node_namespace) for i in infos))
+            if missing:
+                return f"{', '.join(missing)} {'does' if len(missing) == 1 else 'do'} not subscribe /goal_pose"
+            if not infos:
+                return "nobody subscribes /goal_pose"
+            matched = pub.get_subscription_count()
+            if matched < len(infos):
+                return f"matched {matched} of the {len(infos)} subscribers of /goal_pose"
+            return ""
 
-        while not ready():
+        while reason := not_ready():
             if time.monotonic() > deadline:
-                who = f"{args.wait_for} does not" if args.wait_for else "nobody does"
-                print(f"ntuhr goal: error: {who} subscribe /goal_pose after {args.timeout:g} s", file=sys.stderr)
+                print(f"ntuhr goal: error: {reason} after {args.timeout:g} s", file=sys.stderr)
                 return 1
             time.sleep(0.05)
         msg = PoseStamped()
