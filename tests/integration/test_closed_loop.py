@@ -15,6 +15,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ntuhr_bringup.config_schema import resolve_package_uri
@@ -34,7 +35,7 @@ class Watcher:
     def __init__(self, ctx) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
-        from nav_msgs.msg import Odometry
+        from nav_msgs.msg import OccupancyGrid, Odometry
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import Image
@@ -55,6 +56,8 @@ class Watcher:
         self.node.create_subscription(MarkerArray, "/footsteps", self._on_steps, QOS_LATCHED)
         self.node.create_subscription(Image, "/depth", self._on_depth, best_effort)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
+        self.map = None
+        self.node.create_subscription(OccupancyGrid, "/map", self._on_map, QOS_LATCHED)
 
     def _on_odom(self, msg) -> None:
         p = msg.pose.pose.position
@@ -63,6 +66,11 @@ class Watcher:
     def _on_steps(self, msg) -> None:
         if any(m.action == 0 for m in msg.markers):
             self.footsteps += 1
+
+    def _on_map(self, msg) -> None:
+        from ntuhr_bringup.ros import occupancy_grid_to_map
+
+        self.map = occupancy_grid_to_map(msg)
 
     def _on_depth(self, _msg) -> None:
         self.depth += 1
@@ -90,6 +98,36 @@ def _clearance_to_box(xy: tuple[float, float]) -> float:
     dx = max(BOX[0] - x, 0.0, x - BOX[2])
     dy = max(BOX[1] - y, 0.0, y - BOX[3])
     return math.hypot(dx, dy)
+
+
+def _assert_map_true_to_the_world(online, world: str) -> None:
+    """The map the robot built from its own eyes holds nothing the world does not: at most a
+    stray cell or two of stereo noise (1 % of the occupied cells), none near the goal."""
+    assert online is not None, "no /map received"
+    occupied = int((online.data == 100).sum())
+    false = _false_obstacles(online, world)
+    print(f"online map of {world}: {occupied} occupied cells, {len(false)} false: {false[:20]}")
+    assert len(false) <= max(2, occupied // 100), f"obstacles in the online map where the world has none: {false[:20]}"
+
+
+def _false_obstacles(online, world: str, tolerance_m: float = 0.1) -> list[tuple[float, float]]:
+    """Centres [m] of the cells the online map calls occupied farther than ``tolerance_m`` from
+    any obstacle of the world the sim was built from."""
+    from scipy.ndimage import distance_transform_edt
+
+    from ntuhr_planning.grid import load_ros_map
+
+    truth = load_ros_map(WORLDS / f"{world}.yaml")
+    dist = distance_transform_edt(truth.data != 100) * truth.resolution  # to the nearest true obstacle
+    rows, cols = np.nonzero(online.data == 100)
+    xs = online.origin_x + (cols + 0.5) * online.resolution
+    ys = online.origin_y + (rows + 0.5) * online.resolution
+    tc = np.floor((xs - truth.origin_x) / truth.resolution).astype(int)
+    tr = np.floor((ys - truth.origin_y) / truth.resolution).astype(int)
+    inside = (tr >= 0) & (tr < truth.data.shape[0]) & (tc >= 0) & (tc < truth.data.shape[1])
+    far = np.ones(xs.shape, bool)  # outside the world's room: false too
+    far[inside] = dist[tr[inside], tc[inside]] > tolerance_m + truth.resolution
+    return [(round(float(x), 2), round(float(y), 2)) for x, y in zip(xs[far], ys[far])]
 
 
 def _bringup(processes, process_env, tmp_path, world: str):
@@ -141,6 +179,9 @@ def test_the_robot_walks_round_an_obstacle_it_has_seen(processes, process_env, t
         assert watcher.sim_values.get("fell", "False") != "True"
         # the base kept out of the box (the contact check above covers the limbs)
         assert min(_clearance_to_box(p) for p in watcher.odom) > 0.05
+        _assert_map_true_to_the_world(watcher.map, "obstacle")
+        box_cells = [watcher.map.world_to_cell(0.76, y) for y in (-0.2, 0.0, 0.2)]
+        assert any(watcher.map.data[c] == 100 for c in box_cells), "the box's front face is not in the map"
     finally:
         watcher.close()
 
@@ -154,5 +195,6 @@ def test_a_goal_one_metre_ahead_in_the_default_world_is_reached(processes, proce
         _walk_to(watcher, lines, 1.0, 0.0, timeout_s=200)
         assert watcher.footsteps >= 1 and watcher.depth >= 1
         assert "obstacle_contacts" not in watcher.sim_values
+        _assert_map_true_to_the_world(watcher.map, "default")
     finally:
         watcher.close()
