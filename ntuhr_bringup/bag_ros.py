@@ -1,10 +1,17 @@
 """Record live topics into a bag, and play a bag back onto the graph (rclpy side).
 
-The recorder subscribes with ``raw=True`` (no deserialisation) and a reliable KEEP_ALL
-profile, matching each topic's publishers' durability so that a latched ``/map`` is
-caught; it writes from one thread and closes the bag on SIGINT/SIGTERM, so an interrupted
-recording stays readable. The player publishes the stored bytes at their recorded times
-(scaled by ``rate``), with each topic's recorded QoS, optionally publishing ``/clock``.
+The recorder subscribes with ``raw=True`` (no deserialisation) and a KEEP_ALL profile. The
+topics of the interface contract (``bags.CONTRACT_TOPICS``) among the requested ones are
+subscribed at once, with their contract type and QoS (reliable; transient_local for the
+latched ``/map``, ``/plan``, ``/footsteps``), so that the first messages of a publisher that
+appears later are not lost to discovery; every other topic is subscribed when discovery
+(every ``discovery_period_s``) shows a publisher, with the QoS its publishers offer. Either
+way the subscription is made to match every publisher: a best-effort or a volatile
+publisher makes the recorder re-subscribe best-effort or volatile (a latched ``/map`` from
+volatile publishers cannot be latched). It writes from one thread and closes the bag on
+SIGINT/SIGTERM, so an interrupted recording stays readable. The player publishes the
+stored bytes at their recorded times (scaled by ``rate``), with each topic's recorded QoS,
+optionally publishing ``/clock``.
 """
 
 from __future__ import annotations
@@ -20,7 +27,15 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from ntuhr_bringup.bags import BagError, BagWriter, TopicQos, bag_topics, read_messages
+from ntuhr_bringup.bags import (
+    CONTRACT_TOPICS,
+    BagError,
+    BagWriter,
+    TopicQos,
+    bag_topics,
+    read_messages,
+    typestore,
+)
 from ntuhr_bringup.ros import ns_to_stamp
 
 
@@ -42,8 +57,32 @@ def _qos_for(tq: TopicQos, *, subscriber: bool) -> QoSProfile:
     )
 
 
+def publishers_qos(infos) -> tuple[TopicQos, TopicQos]:
+    """(what a subscription must request to match all these publishers, what to store as offered).
+
+    A reader matches a writer only if it asks no more than the writer offers: reliable only if
+    every publisher is reliable, transient_local only if every one is. The bag keeps the
+    strongest offer (any reliable, any transient_local), which serves every subscriber on
+    playback and latches a ``/map`` that one of the publishers latched.
+    """
+    reliable = [i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos]
+    latched = [i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos]
+    depth = max(1, max(int(i.qos_profile.depth) for i in infos))
+    return (
+        TopicQos(reliable=all(reliable), transient_local=all(latched), depth=depth),
+        TopicQos(reliable=any(reliable), transient_local=any(latched), depth=depth),
+    )
+
+
+def _qos_name(tq: TopicQos) -> str:
+    return f"{'reliable' if tq.reliable else 'best_effort'}, {'transient_local' if tq.transient_local else 'volatile'}"
+
+
 class Recorder(Node):
-    """Subscribes to the chosen topics (or all) as they appear and writes them to a bag."""
+    """Subscribes to the chosen topics (or all) and writes them to a bag.
+
+    Contract topics are subscribed at construction, the others as they appear.
+    """
 
     def __init__(
         self,
@@ -58,16 +97,94 @@ class Recorder(Node):
         self._writer = BagWriter(output, storage)
         self._wanted = set(topics) if topics else None
         self._subs: dict[str, object] = {}
+        self._sub_qos: dict[str, TopicQos] = {}  # what each subscription requests
+        self._offered: dict[str, TopicQos] = {}  # what the bag stores as the topic's offered QoS
+        self._types: dict[str, str] = {}
+        self._warned: set[str] = set()
         self._lock = threading.Lock()
         self.counts: dict[str, int] = {}
         self.skipped: dict[str, str] = {}
         self._closed = False
+        self._subscribe_contract_topics()
         self._discover()
         self._timer = self.create_timer(discovery_period_s, self._discover)
 
+    # ------------------------------------------------------------------ subscriptions
+    def _subscribe(self, topic: str, msgtype: str, cls, qos: TopicQos) -> None:
+        self._subs[topic] = self.create_subscription(
+            cls, topic, self._make_callback(topic, msgtype), _qos_for(qos, subscriber=True), raw=True
+        )
+        self._sub_qos[topic] = qos
+
+    def _subscribe_contract_topics(self) -> None:
+        for topic, (msgtype, tq) in CONTRACT_TOPICS.items():
+            if self._wanted is not None and topic not in self._wanted:
+                continue
+            try:
+                cls = import_message_type(msgtype)
+            except BagError:
+                continue  # left to discovery, which says why it is not recorded
+            if msgtype not in typestore().fielddefs:
+                continue
+            self._types[topic] = msgtype
+            self._offered[topic] = tq
+            self._subscribe(topic, msgtype, cls, tq)
+            self.get_logger().info(f"recording {topic} ({msgtype}, {_qos_name(tq)}, subscribed before its publishers)")
+
+    def _add_topic(self, topic: str) -> bool:
+        """The bag's connection for ``topic``; False (and the topic skipped) if it cannot have one."""
+        try:
+            with self._lock:
+                if not self._writer.has_topic(topic):
+                    self._writer.add_topic(topic, self._types[topic], self._offered[topic])
+                    self.counts.setdefault(topic, 0)
+        except BagError as exc:
+            self.skipped[topic] = str(exc)
+            self.get_logger().warn(f"not recording {topic}: {exc}")
+            return False
+        return True
+
+    def _warn_once(self, key: str, text: str) -> None:
+        if key not in self._warned:
+            self._warned.add(key)
+            self.get_logger().warn(text)
+
+    def _follow_publishers(self, topic: str, types: list[str]) -> None:
+        """A subscribed topic's publishers now: the bag gets its connection (a contract topic's
+        first publisher), and the subscription is weakened if one of them would not match."""
+        msgtype = self._types[topic]
+        if types != [msgtype]:
+            self._warn_once(
+                f"type {topic} {types}",
+                f"{topic} is published as {types}: only {msgtype} (the contract's type) is recorded",
+            )
+        infos = [i for i in self.get_publishers_info_by_topic(topic) if i.topic_type == msgtype]
+        if not infos:
+            return
+        need, offered = publishers_qos(infos)
+        if not self._writer.has_topic(topic):
+            self._offered[topic] = offered  # the publishers' own offer goes into the bag
+            if not self._add_topic(topic):
+                return
+        have = self._sub_qos[topic]
+        weaker = TopicQos(
+            reliable=have.reliable and need.reliable,
+            transient_local=have.transient_local and need.transient_local,
+            depth=have.depth,
+        )
+        if weaker != have:
+            # the old subscription does not match some publisher; the new one matches them all
+            # (a message arriving while they are swapped can be lost)
+            self.destroy_subscription(self._subs.pop(topic))
+            self._subscribe(topic, msgtype, import_message_type(msgtype), weaker)
+            self.get_logger().warn(f"re-subscribed {topic} {_qos_name(weaker)} to match its publishers")
+
     def _discover(self) -> None:
         for topic, types in self.get_topic_names_and_types():
-            if topic in self._subs or topic in self.skipped:
+            if topic in self.skipped:
+                continue
+            if topic in self._subs:
+                self._follow_publishers(topic, list(types))
                 continue
             if self._wanted is not None and topic not in self._wanted:
                 continue
@@ -86,24 +203,12 @@ class Recorder(Node):
             infos = self.get_publishers_info_by_topic(topic)
             if not infos:
                 continue
-            tq = TopicQos(
-                reliable=any(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos),
-                transient_local=any(
-                    i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos
-                ),
-                depth=max(1, max(int(i.qos_profile.depth) for i in infos)),
-            )
-            try:
-                with self._lock:
-                    self._writer.add_topic(topic, msgtype, tq)
-            except BagError as exc:
-                self.skipped[topic] = str(exc)
-                self.get_logger().warn(f"not recording {topic}: {exc}")
+            need, offered = publishers_qos(infos)
+            self._types[topic] = msgtype
+            self._offered[topic] = offered
+            if not self._add_topic(topic):
                 continue
-            self.counts[topic] = 0
-            self._subs[topic] = self.create_subscription(
-                cls, topic, self._make_callback(topic, msgtype), _qos_for(tq, subscriber=True), raw=True
-            )
+            self._subscribe(topic, msgtype, cls, need)
             self.get_logger().info(f"recording {topic} ({msgtype})")
 
     def _make_callback(self, topic: str, msgtype: str) -> Callable[[bytes], None]:
@@ -112,6 +217,9 @@ class Recorder(Node):
             with self._lock:
                 if self._closed:
                     return
+                if not self._writer.has_topic(topic):  # a contract topic's first message
+                    self._writer.add_topic(topic, msgtype, self._offered[topic])
+                    self.counts.setdefault(topic, 0)
                 self._writer.write(topic, msgtype, t_ns, data)
                 self.counts[topic] += 1
 

@@ -76,6 +76,34 @@ class TopicQos:
 #: Topics that are latched by contract.
 LATCHED_TOPICS = frozenset({"/map", "/robot_description"})
 
+_SENSOR = TopicQos(reliable=True, transient_local=False, depth=5)
+_DEFAULT = TopicQos(reliable=True, transient_local=False, depth=10)
+_LATCHED = TopicQos(reliable=True, transient_local=True, depth=1)
+
+#: The interface contract (README, "Interface contract"): topic -> (type, the QoS its
+#: publishers offer: QOS_SENSOR, QOS_DEFAULT or QOS_LATCHED of ``ntuhr_bringup.ros``).
+#: The recorder subscribes these before any publisher appears.
+CONTRACT_TOPICS: dict[str, tuple[str, TopicQos]] = {
+    "/clock": ("rosgraph_msgs/msg/Clock", _DEFAULT),
+    "/joint_states": ("sensor_msgs/msg/JointState", _SENSOR),
+    "/odom": ("nav_msgs/msg/Odometry", _DEFAULT),
+    "/stereo/left/image_raw": ("sensor_msgs/msg/Image", _SENSOR),
+    "/stereo/right/image_raw": ("sensor_msgs/msg/Image", _SENSOR),
+    "/stereo/left/camera_info": ("sensor_msgs/msg/CameraInfo", _SENSOR),
+    "/stereo/right/camera_info": ("sensor_msgs/msg/CameraInfo", _SENSOR),
+    "/joint_commands": ("trajectory_msgs/msg/JointTrajectory", _DEFAULT),
+    "/disparity": ("stereo_msgs/msg/DisparityImage", _SENSOR),
+    "/depth": ("sensor_msgs/msg/Image", _SENSOR),
+    "/points": ("sensor_msgs/msg/PointCloud2", _SENSOR),
+    "/map": ("nav_msgs/msg/OccupancyGrid", _LATCHED),
+    "/goal_pose": ("geometry_msgs/msg/PoseStamped", _DEFAULT),
+    "/plan": ("nav_msgs/msg/Path", _LATCHED),
+    "/footsteps": ("visualization_msgs/msg/MarkerArray", _LATCHED),
+    "/faces": ("visualization_msgs/msg/MarkerArray", _DEFAULT),
+    "/faces/image": ("sensor_msgs/msg/Image", _SENSOR),
+    "/diagnostics": ("diagnostic_msgs/msg/DiagnosticArray", _DEFAULT),
+}
+
 
 def default_qos(topic: str) -> TopicQos:
     return TopicQos(transient_local=topic in LATCHED_TOPICS, depth=1 if topic in LATCHED_TOPICS else 10)
