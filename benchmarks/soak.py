@@ -1,14 +1,20 @@
 """Soak: run the full bringup for a while; report each node's CPU and RSS over time,
 restarts, and message drops per topic.
 
-    python benchmarks/soak.py [--duration 600] [--sample 5] [--out DIR] [--goal X Y YAW]
+    python benchmarks/soak.py [--duration 600] [--sample 5] [--out DIR]
+                              [--goal X Y YAW ...] [--goal-period 60] [--config FILE]
+
+The robot is kept busy: the goals (default: 1 m ahead in the default world, then back to the
+start) are sent in turn, one every ``--goal-period`` seconds from the 30th second on, so the
+soak covers walking, mapping as the view changes and replanning, not a robot standing still.
+A node's CPU and RSS include its child processes (the sim's render workers).
 
 Reference: flat memory. For each node the JSON holds the RSS at the start of the second
 minute (after warm-up) and at the end, their ratio and the least-squares slope [MiB/min];
 CPU is the mean and p90 of the per-sample CPU percent. Per topic: messages received by a
 monitor subscriber, the mean rate, and gaps (an interval above 3x the median interval counts
 the messages that should have been there); nodes' own counters named ``dropped*`` or
-``unmatched*`` on /diagnostics are reported beside. A PNG plots RSS and CPU over time.
+``unmatched*`` (and rejected input, goals reached, plans) on /diagnostics are reported beside. A PNG plots RSS and CPU over time.
 """
 
 from __future__ import annotations
@@ -28,6 +34,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import emit, out_dir, summary  # noqa: E402
 
+#: /diagnostics counters reported (prefixes): losses, rejected input, and what the robot did
+COUNTERS = ("dropped", "unmatched", "bad_input", "goals_reached", "plans", "replans", "obstacle_contacts", "camera_frames")
 NODE_RX = re.compile(r"-m\s+(ntuhr_[a-z_]+\.[a-z_]+)")
 
 
@@ -98,7 +106,7 @@ class Monitor:
     def _diag(self, msg):
         for s in msg.status:
             for kv in s.values:
-                if kv.key.startswith(("dropped", "unmatched")):
+                if kv.key.startswith(COUNTERS):
                     try:
                         self.counters.setdefault(s.name, {})[kv.key] = int(float(kv.value))
                     except ValueError:
@@ -139,7 +147,10 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=600.0, help="seconds of bringup")
     ap.add_argument("--sample", type=float, default=5.0, help="seconds between samples")
     ap.add_argument("--out", default=None)
-    ap.add_argument("--goal", type=float, nargs=3, default=None, metavar=("X", "Y", "YAW"))
+    ap.add_argument("--goal", type=float, nargs=3, action="append", default=None, metavar=("X", "Y", "YAW"),
+                    help="a goal of the tour (repeat; default: 1 0 0 and 0 0 0)")
+    ap.add_argument("--goal-period", type=float, default=60.0, help="seconds between goals")
+    ap.add_argument("--no-goals", action="store_true", help="leave the robot standing")
     ap.add_argument("--config", default=None)
     args = ap.parse_args()
 
@@ -157,22 +168,34 @@ def main() -> int:
     proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     monitor = Monitor()
     samples: dict[str, list[tuple[float, float, float]]] = {}
+    tracked: dict[int, psutil.Process] = {}  # cpu_percent needs the same object between samples
     t0 = time.monotonic()
-    goal_sent = False
+    tour = [] if args.no_goals else (args.goal or [[1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    goals_sent: list[dict] = []
+    next_goal_at = 30.0
     try:
         while proc.poll() is None:
             now = time.monotonic() - t0
             for name, p in node_processes(proc.pid).items():
+                cpu = rss = 0.0
                 try:
-                    with p.oneshot():
-                        rss = p.memory_info().rss / 2**20
-                        cpu = p.cpu_percent(None)
+                    family = [p, *p.children(recursive=True)]
                 except psutil.Error:
                     continue
+                for q in family:
+                    try:
+                        with q.oneshot():
+                            rss += q.memory_info().rss / 2**20
+                            cpu += tracked.setdefault(q.pid, q).cpu_percent(None)
+                    except psutil.Error:
+                        continue
                 samples.setdefault(name, []).append((now, cpu, rss))
-            if args.goal and not goal_sent and now > 30:
-                subprocess.run([sys.executable, "-m", "ntuhr_bringup.cli", "goal", *map(str, args.goal)], env=env, timeout=30)
-                goal_sent = True
+            if tour and now >= next_goal_at:
+                goal = tour[len(goals_sent) % len(tour)]
+                res = subprocess.run([sys.executable, "-m", "ntuhr_bringup.cli", "goal", *map(str, goal)], env=env,
+                                     timeout=60, capture_output=True, text=True)
+                goals_sent.append({"t_s": round(now, 1), "goal": goal, "accepted": res.returncode == 0})
+                next_goal_at += args.goal_period
             sys.stderr.write(f"\rsoak {now:6.0f}/{args.duration:.0f} s, {len(samples)} nodes")
             sys.stderr.flush()
             time.sleep(args.sample)
@@ -229,6 +252,8 @@ def main() -> int:
             "ratio": {n: v["rss_growth_ratio"] for n, v in nodes.items()},
             "nodes": nodes,
             "restarts": restarts,
+            "goals": goals_sent,
+            "goals_reached": sum(c.get("goals_reached", 0) for c in monitor.counters.values()),
             "topics": monitor.topic_report(),
             "node_counters": monitor.counters,
             "plot": str(out / "soak.png"),
