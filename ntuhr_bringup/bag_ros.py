@@ -101,6 +101,7 @@ class Recorder(Node):
         self._offered: dict[str, TopicQos] = {}  # what the bag stores as the topic's offered QoS
         self._types: dict[str, str] = {}
         self._warned: set[str] = set()
+        self._seen: set[str] = set()  # topics whose publishers the recorder has seen
         self._lock = threading.Lock()
         self.counts: dict[str, int] = {}
         self.skipped: dict[str, str] = {}
@@ -129,7 +130,7 @@ class Recorder(Node):
             self._types[topic] = msgtype
             self._offered[topic] = tq
             self._subscribe(topic, msgtype, cls, tq)
-            self.get_logger().info(f"recording {topic} ({msgtype}, {_qos_name(tq)}, subscribed before its publishers)")
+            self.get_logger().info(f"subscribed {topic} ({msgtype}, {_qos_name(tq)}) before its publishers")
 
     def _add_topic(self, topic: str) -> bool:
         """The bag's connection for ``topic``; False (and the topic skipped) if it cannot have one."""
@@ -162,6 +163,9 @@ class Recorder(Node):
         if not infos:
             return
         need, offered = publishers_qos(infos)
+        if topic not in self._seen:  # its first publisher: the line users wait for, as for other topics
+            self._seen.add(topic)
+            self.get_logger().info(f"recording {topic} ({msgtype})")
         if not self._writer.has_topic(topic):
             self._offered[topic] = offered  # the publishers' own offer goes into the bag
             if not self._add_topic(topic):
@@ -209,6 +213,7 @@ class Recorder(Node):
             if not self._add_topic(topic):
                 continue
             self._subscribe(topic, msgtype, cls, need)
+            self._seen.add(topic)
             self.get_logger().info(f"recording {topic} ({msgtype})")
 
     def _make_callback(self, topic: str, msgtype: str) -> Callable[[bytes], None]:
