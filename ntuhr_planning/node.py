@@ -12,6 +12,13 @@ Every bad input (a goal outside the map or in an obstacle, NaN, an empty map, a 
 mismatch, no pose yet) becomes a ``/diagnostics`` status with the reason and a log line;
 the node keeps running.
 
+Plans are numbered: every planning request takes the next ``plan_index`` k, and plan k
+draws from the random stream ``(seed, k)``. The ``/diagnostics`` values carry the last
+published plan's ``plan_index`` and ``plan_reason`` (why it was made: ``new goal``,
+``first robot pose``, ``map changed``, ...; a plan made after stopping the walk names what
+stopped it, ``... (planned from standing)``), and, once the node has planned again for a
+goal it already had a plan for, the ``replan_reason`` of the last such replan.
+
 There is no localisation in the stack: the ``/odom`` pose is taken as the pose in the map
 frame (``odom_is_map``, the simulator starts its odometry at the map pose).
 
@@ -154,6 +161,8 @@ class PlannerNode(Node):
         self._awaiting_stop = False  # stopped the walk to replan; waiting for /odom to be still
         self._still_count = 0
         self._map_shape: tuple | None = None
+        self._planned_goal: Pose2D | None = None  # the goal of the last published plan
+        self._stop_cause = ""  # why the walk was stopped to plan again (worker thread only)
         self._worker = threading.Thread(target=self._work, name="planner-worker", daemon=True)
         self._worker.start()
         self.diag.warn("waiting for /map, /odom and /goal_pose")
@@ -227,6 +236,7 @@ class PlannerNode(Node):
             if arrived:
                 self._goal = None  # nothing left to plan for
                 self._active_path = None
+                self._planned_goal = None  # a goal sent again later is a new goal, not a replan
                 self._generation += 1  # a plan in progress is moot
         if arrived:
             msg = f"goal ({goal.x:.2f}, {goal.y:.2f}) reached: robot at ({pose.x:.2f}, {pose.y:.2f})"
@@ -316,13 +326,18 @@ class PlannerNode(Node):
             self._planner_key = (key, config)
         if self._awaiting_stop and why != "robot stopped":
             return  # the walk is being stopped; the plan follows once the robot stands
+        cause = why  # what this plan answers, for /diagnostics
+        if why == "robot stopped" and self._stop_cause:
+            cause = f"{self._stop_cause} (planned from standing)"
         if why == "map changed" and active is not None and values["replan_when_invalid_only"]:
             if remaining_path_free(self._planner.cspace, active, (start.x, start.y)):
                 self.diag.count("plans_kept")
                 self.diag.ok("map updated; the current plan is still collision-free")
                 return
             self.get_logger().info("the updated map blocks the current plan: replanning")
+            cause = "map changed: the updated map blocks the current plan"
         if active is not None and values["stop_to_replan"] and why != "robot stopped":
+            self._stop_cause = cause
             with self._lock:
                 self._awaiting_stop = True
                 standing = self._still_count >= 10  # already still (its plan was done): no wait
@@ -355,6 +370,9 @@ class PlannerNode(Node):
             if self._generation != gen:
                 return
             self._active_path = np.asarray(plan.result.path)
+        replan = self._planned_goal is not None and self._planned_goal == goal
+        self._planned_goal = goal
+        self._stop_cause = ""
         now = self.get_clock().now().to_msg()
         self.plan_pub.publish(poses_to_path(plan.result.poses(), self.map_frame, now))
         lim = config.footsteps
@@ -364,10 +382,12 @@ class PlannerNode(Node):
         )
         r = plan.result
         self.diag.count("plans")
+        reasons = {"plan_reason": cause, **({"replan_reason": cause} if replan else {})}
         self.diag.ok(
             f"plan: {len(plan.footsteps)} footsteps, {r.path_length_m:.2f} m in {r.planning_time_s:.3f} s",
             metric=r.metric, tree_size=r.tree_size, planning_time_s=f"{r.planning_time_s:.4f}",
-            path_length_m=f"{r.path_length_m:.3f}", footsteps=len(plan.footsteps),
+            path_length_m=f"{r.path_length_m:.3f}", footsteps=len(plan.footsteps), plan_index=plan_index,
+            **reasons,
         )
         self.get_logger().info(
             f"plan {plan_index}: {len(plan.footsteps)} footsteps, {r.path_length_m:.2f} m, "

@@ -16,20 +16,24 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from nav_msgs.msg import OccupancyGrid, Odometry, Path  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 from ntuhr_bringup.datatypes import OccupancyMap, Pose2D  # noqa: E402
 from ntuhr_bringup.ros import (  # noqa: E402
     QOS_DEFAULT,
     QOS_LATCHED,
+    footsteps_to_markers,
     map_to_occupancy_grid,
     markers_to_footsteps,
+    occupancy_grid_to_map,
     path_to_poses,
     pose2d_to_pose,
 )
 from ntuhr_planning.footsteps import FootstepLimits, step_metrics  # noqa: E402
 from ntuhr_planning.grid import ConfigurationSpace  # noqa: E402
 from ntuhr_planning.node import PlannerNode  # noqa: E402
+from ntuhr_planning.planner import FootstepPlanner, with_disc_free  # noqa: E402
 from ntuhr_planning.synthetic import bug_trap  # noqa: E402
 from tests.helpers import spin_until  # noqa: E402
 
@@ -62,11 +66,23 @@ class Harness:
         self.footsteps: list[MarkerArray] = []
         self.plans: list[Path] = []
         self.diags: list[str] = []
+        self.statuses: list[tuple[str, dict[str, str]]] = []  # (message, values) of the planner's status
         self.io.create_subscription(MarkerArray, "/footsteps", self.footsteps.append, QOS_LATCHED)
         self.io.create_subscription(Path, "/plan", self.plans.append, QOS_LATCHED)
-        self.io.create_subscription(
-            DiagnosticArray, "/diagnostics", lambda m: self.diags.extend(s.message for s in m.status), QOS_DEFAULT
-        )
+        self.io.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, QOS_DEFAULT)
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        self.diags.extend(s.message for s in msg.status)
+        self.statuses.extend((s.message, {kv.key: kv.value for kv in s.values}) for s in msg.status
+                             if s.name == "planner")
+
+    def plan_statuses(self) -> list[dict[str, str]]:
+        """The values of every distinct published-plan status, in order (it is republished each second)."""
+        out: list[dict[str, str]] = []
+        for message, values in self.statuses:
+            if message.startswith("plan: ") and (not out or out[-1]["plan_index"] != values["plan_index"]):
+                out.append(values)
+        return out
 
     def send_map(self, omap: OccupancyMap, frame: str = "map") -> None:
         msg = map_to_occupancy_grid(omap)
@@ -159,6 +175,56 @@ def test_replans_when_the_map_changes(harness: Harness) -> None:
 
     spin_until(harness.ex, odom_and_replan, 30, "a replanned /footsteps")
     check_footsteps(markers_to_footsteps(harness.footsteps[-1]), ConfigurationSpace(OccupancyMap(blocked, 0.05)), Pose2D(2.5, 1.5, 0))
+
+
+def _core_footsteps(harness: Harness, data: np.ndarray, start: Pose2D, goal: Pose2D, plan_index: int):
+    """The footsteps the core plans from the stream (seed, plan_index), as /footsteps carries them."""
+    config = harness.node.config
+    sent = serialize_message(map_to_occupancy_grid(OccupancyMap(data, 0.05)))
+    omap = occupancy_grid_to_map(deserialize_message(sent, OccupancyGrid))  # as the node got it: resolution float32
+    omap = with_disc_free(omap, start.x, start.y, config.footprint_radius_m)
+    seed = harness.node.get_parameter("seed").value
+    plan = FootstepPlanner(omap, config).plan(start, goal, rng=np.random.default_rng([seed, plan_index]),
+                                              time_limit_s=10.0)
+    return markers_to_footsteps(footsteps_to_markers(plan.footsteps))
+
+
+def test_diagnostics_carry_the_plan_index_and_the_replan_reason(harness: Harness) -> None:
+    """plan_index k names the random stream (seed, k) the published plan was drawn from; a
+    replan for the same goal says why."""
+    start, goal = Pose2D(0.5, 1.5, 0.0), Pose2D(2.5, 1.5, 0.0)
+    data = harness.first_plan_in_an_empty_room()
+    spin_until(harness.ex, lambda: len(harness.plan_statuses()) >= 1, 10, "the plan's status")
+    (first,) = harness.plan_statuses()
+    # (the goal and the first /odom are served in either order: the later one triggers the plan)
+    assert first["plan_reason"] in ("new goal", "first robot pose") and "replan_reason" not in first
+    k1 = int(first["plan_index"])
+    assert markers_to_footsteps(harness.footsteps[-1]) == _core_footsteps(harness, data, start, goal, k1)
+
+    blocked = data.copy()
+    blocked[10:50, 28:32] = 100  # a wall across the straight line: stop, then plan again from standing
+
+    def odom_and_replan() -> bool:
+        harness.send_odom(start)
+        return len(harness.plan_statuses()) >= 2
+
+    harness.send_map(OccupancyMap(blocked, 0.05))
+    spin_until(harness.ex, odom_and_replan, 30, "the replan's status")
+    second = harness.plan_statuses()[1]
+    k2 = int(second["plan_index"])
+    assert k2 > k1
+    assert second["replan_reason"] == second["plan_reason"] == (
+        "map changed: the updated map blocks the current plan (planned from standing)"
+    )
+    assert markers_to_footsteps(harness.footsteps[-1]) == _core_footsteps(harness, blocked, start, goal, k2)
+    # a status that is not a plan keeps the values of the plan the robot is on
+    harness.send_map(OccupancyMap(blocked, 0.05))
+    grown = blocked.copy()
+    grown[2:6, 2:6] = 100
+    harness.send_map(OccupancyMap(grown, 0.05))
+    harness.wait_diag("the current plan is still collision-free")
+    kept = next(v for m, v in reversed(harness.statuses) if "still collision-free" in m)
+    assert kept["plan_index"] == str(k2) and kept["replan_reason"] == second["replan_reason"]
 
 
 def test_keeps_a_plan_that_a_map_update_does_not_block_and_stops_at_the_goal(harness: Harness) -> None:
