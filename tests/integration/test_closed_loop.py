@@ -161,12 +161,6 @@ def _walk_to(watcher: Watcher, lines: list[str], x: float, y: float, timeout_s: 
         raise AssertionError(f"{exc}; last odom {watcher.odom[-1:]}\n{tail}") from None
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="known open problem (issue 7): in some runs the online map holds a wrong obstacle at the "
-    "goal (cell 150, 235) so no plan reaches it, or the walk falls after a plan replacement; "
-    "it passes in most runs. Kept running so that every run reports which way it went.",
-)
 def test_the_robot_walks_round_an_obstacle_it_has_seen(processes, process_env, tmp_path, ros_context):
     proc, lines = _bringup(processes, process_env, tmp_path, "obstacle")
     watcher = Watcher(ros_context)
