@@ -4,7 +4,10 @@ Writes up to three PNGs into the output folder:
 
 * ``map_plan.png``: the last ``/map`` with the last ``/plan``, its ``/footsteps`` (sole
   rectangles, left blue, right orange) and the robot's ``/odom`` trace;
-* ``disparity_depth.png``: the left image, ``/disparity`` and ``/depth`` of one frame;
+* ``disparity_depth.png``: the left image, ``/disparity`` and ``/depth`` of one frame: the
+  newest depth image (by header stamp; the newest disparity if there is no depth), with the
+  disparity and the left image of the same stamp, or of the nearest stamp if none has it
+  (the title names the stamps used);
 * ``face_tracks.png``: the left image with the latest ``/faces`` boxes, and every track's
   box centre over time.
 
@@ -15,6 +18,7 @@ as well as one of ours.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -56,6 +60,51 @@ def _image(msg) -> np.ndarray:
     return arr[:, :, 0] if ch == 1 else arr
 
 
+def _stamp_ns(msg) -> int:
+    stamp = msg.header.stamp
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def nearest_stamp(candidates: list[tuple[int, object]], stamp_ns: int) -> tuple[int, object] | None:
+    """The (stamp, message) of ``candidates`` with ``stamp_ns`` exactly, else with the nearest
+    stamp (the earlier one on a tie); None if there are none."""
+    if not candidates:
+        return None
+    return min(candidates, key=lambda c: (abs(c[0] - stamp_ns), c[0]))
+
+
+@dataclass(frozen=True)
+class DepthFrame:
+    """What ``disparity_depth.png`` shows: one message per panel (None: not in the bag), and
+    their header stamps [ns]."""
+
+    stamp_ns: int  # the reference: the newest /depth (or /disparity) stamp
+    depth: object | None
+    disparity: object | None
+    disparity_stamp_ns: int | None
+    left: object | None
+    left_stamp_ns: int | None
+
+    def title(self) -> str:
+        def which(name: str, stamp: int | None) -> str:
+            if stamp is None:
+                return f"no {name}"
+            if stamp == self.stamp_ns:
+                return f"{name} same stamp"
+            return f"{name} nearest stamp {_fmt_stamp(stamp)} ({(stamp - self.stamp_ns) / 1e6:+.1f} ms)"
+
+        ref = "/depth" if self.depth is not None else "/disparity"
+        parts = [f"{ref} stamp {_fmt_stamp(self.stamp_ns)}"]
+        if self.depth is not None:
+            parts.append(which("/disparity", self.disparity_stamp_ns))
+        parts.append(which("left image", self.left_stamp_ns))
+        return "; ".join(parts)
+
+
+def _fmt_stamp(ns: int) -> str:
+    return f"{ns // 1_000_000_000}.{ns % 1_000_000_000:09d} s"
+
+
 class BagContent:
     """The latest (and, for tracks and odometry, every) message of the plotted topics."""
 
@@ -64,7 +113,9 @@ class BagContent:
         self.last: dict[str, object] = {}
         self.odom: list[tuple[float, float]] = []
         self.tracks: dict[int, list[tuple[int, float, float]]] = {}
-        self.frames: list[tuple[int, object]] = []  # (t, left image) kept sparse
+        self.frames: list[tuple[int, object]] = []  # (receive time, left image), the latest 50
+        # (header stamp, message), the latest 50 received: candidates for the depth frame
+        self.left_by_stamp: list[tuple[int, object]] = []
         self.disparities: list[tuple[int, object]] = []
         self.depths: list[tuple[int, object]] = []
         for m in read_messages(bag, PLOT_TOPICS):
@@ -81,10 +132,33 @@ class BagContent:
                         self.tracks.setdefault(mk.id, []).append((m.t_ns, float(np.mean(xs)), float(np.mean(ys))))
             elif m.topic == "/stereo/left/image_raw":
                 self.frames = (self.frames + [(m.t_ns, msg)])[-50:]
+                self.left_by_stamp = (self.left_by_stamp + [(_stamp_ns(msg), msg)])[-50:]
             elif m.topic == "/disparity":
-                self.disparities = (self.disparities + [(m.t_ns, msg)])[-5:]
+                self.disparities = (self.disparities + [(_stamp_ns(msg), msg)])[-50:]
             elif m.topic == "/depth":
-                self.depths = (self.depths + [(m.t_ns, msg)])[-5:]
+                self.depths = (self.depths + [(_stamp_ns(msg), msg)])[-50:]
+
+    def depth_frame(self) -> DepthFrame | None:
+        """The newest depth image by stamp, with the disparity and left image of its stamp
+        (or the nearest stamps); the newest disparity when there is no depth."""
+        ref_list = self.depths or self.disparities
+        if not ref_list:
+            return None
+        stamp, ref = max(ref_list, key=lambda c: c[0])  # the newest frame, whatever order it came in
+        depth = ref if self.depths else None
+        if depth is not None:
+            disp = nearest_stamp(self.disparities, stamp)
+        else:
+            disp = (stamp, ref)
+        left = nearest_stamp(self.left_by_stamp, stamp)
+        return DepthFrame(
+            stamp_ns=stamp,
+            depth=depth,
+            disparity=disp[1] if disp else None,
+            disparity_stamp_ns=disp[0] if disp else None,
+            left=left[1] if left else None,
+            left_stamp_ns=left[0] if left else None,
+        )
 
     def frame_near(self, t_ns: int):
         if not self.frames:
@@ -144,21 +218,21 @@ def _plot_map(c: BagContent, out: Path, plt) -> Path | None:
 
 
 def _plot_depth(c: BagContent, out: Path, plt) -> Path | None:
-    if not c.depths and not c.disparities:
+    frame = c.depth_frame()
+    if frame is None:
         return None
     panels = []
-    t_ref = (c.depths or c.disparities)[-1][0]
-    frame = c.frame_near(t_ref)
-    if frame is not None:
-        panels.append(("left image", _image(frame), None))
-    if c.disparities:
-        d = c.disparities[-1][1]
+    if frame.left is not None:
+        panels.append(("left image", _image(frame.left), None))
+    if frame.disparity is not None:
+        d = frame.disparity
         disp = _image(d.image).astype(np.float32)
         disp[disp < d.min_disparity] = np.nan
         panels.append((f"/disparity [px] ({d.min_disparity:.0f}-{d.max_disparity:.0f})", disp, "viridis"))
-    if c.depths:
-        panels.append(("/depth [m]", _image(c.depths[-1][1]), "magma_r"))
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6))
+    if frame.depth is not None:
+        panels.append(("/depth [m]", _image(frame.depth), "magma_r"))
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.9))
+    fig.suptitle(frame.title(), fontsize=9, wrap=True)
     axes = np.atleast_1d(axes)
     for ax, (title, img, cmap) in zip(axes, panels, strict=True):
         im = ax.imshow(img, cmap=cmap)

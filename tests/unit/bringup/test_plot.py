@@ -83,3 +83,78 @@ def test_plot_of_a_bag_without_those_topics_exits_1(tmp_path):
     assert res.returncode == 1 and "nothing to draw" in res.stderr
     res = subprocess.run([sys.executable, "-m", "ntuhr_bringup.cli", "plot", str(tmp_path / "nope")], capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and "does not exist" in res.stderr
+
+
+S = 100 * 10**9  # a stamp [ns]
+MS = 10**6
+COLOURS = [(200, 20, 60), (30, 60, 220), (240, 150, 10), (90, 230, 200)]  # left image k: one colour each
+
+
+def _stamped_bag(path, left_stamps, depth_stamps, disparity_stamps):
+    """Messages written in the order given (the receive order); stamps S + 100 ms * k."""
+    from rclpy.serialization import serialize_message
+    from stereo_msgs.msg import DisparityImage
+
+    from ntuhr_bringup.bags import BagWriter
+    from ntuhr_bringup.ros import array_to_image, ns_to_stamp
+
+    t = 10**18
+    with BagWriter(path) as w:
+        for k in left_stamps:
+            t += 7 * MS
+            img = np.empty((60, 80, 3), np.uint8)
+            img[:] = COLOURS[k]
+            w.write("/stereo/left/image_raw", "sensor_msgs/msg/Image", t,
+                    serialize_message(array_to_image(img, "rgb8", stamp=ns_to_stamp(S + 100 * MS * k))))
+        for k in depth_stamps:
+            t += 7 * MS
+            depth = np.full((60, 80), 1.0 + k, np.float32)
+            w.write("/depth", "sensor_msgs/msg/Image", t,
+                    serialize_message(array_to_image(depth, "32FC1", stamp=ns_to_stamp(S + 100 * MS * k))))
+        for k in disparity_stamps:
+            t += 7 * MS
+            d = DisparityImage(min_disparity=0.0, max_disparity=64.0, f=277.0, t=0.06)
+            d.header.stamp = ns_to_stamp(S + 100 * MS * k)
+            d.image = array_to_image(np.full((60, 80), 10.0 + k, np.float32), "32FC1", stamp=d.header.stamp)
+            w.write("/disparity", "stereo_msgs/msg/DisparityImage", t, serialize_message(d))
+
+
+def _colour_pixels(png, colour) -> int:
+    import matplotlib.image as mpimg
+
+    img = np.round(mpimg.imread(png)[:, :, :3] * 255).astype(int)
+    return int((np.abs(img - np.array(colour)).max(axis=2) <= 1).sum())
+
+
+def test_depth_frame_pairs_by_header_stamp_not_by_receive_order(tmp_path):
+    """The newest depth (stamp 2) came first, an older one last; the disparities and left images
+    came in another order again: the figure shows the disparity and left image of stamp 2."""
+    from ntuhr_bringup.plot import BagContent, plot_bag
+
+    bag = tmp_path / "shuffled"
+    # receive order: left 2, 0, 3, 1 | depth 2, 1 | disparity 2, 1
+    _stamped_bag(bag, left_stamps=[2, 0, 3, 1], depth_stamps=[2, 1], disparity_stamps=[2, 1])
+    written = plot_bag(bag, tmp_path / "pics")
+    png = next(p for p in written if p.name == "disparity_depth.png")
+    assert _colour_pixels(png, COLOURS[2]) > 1000  # the left image of stamp 2 is drawn...
+    assert all(_colour_pixels(png, COLOURS[k]) == 0 for k in (0, 1, 3))  # ...and no other
+    frame = BagContent(bag).depth_frame()
+    assert (frame.stamp_ns, frame.disparity_stamp_ns, frame.left_stamp_ns) == (S + 200 * MS,) * 3
+    assert float(np.asarray(frame.depth.data).view(np.float32)[0]) == 3.0  # the depth of stamp 2
+    assert float(np.asarray(frame.disparity.image.data).view(np.float32)[0]) == 12.0  # the disparity of stamp 2
+    assert frame.title() == "/depth stamp 100.200000000 s; /disparity same stamp; left image same stamp"
+
+
+def test_depth_frame_falls_back_to_the_nearest_stamp(tmp_path):
+    from ntuhr_bringup.plot import BagContent, plot_bag
+
+    bag = tmp_path / "gaps"
+    # no left image and no disparity of stamp 2 (the newest depth); the left image of stamp 3
+    # is the nearest (100 ms after) and was received first, that of stamp 0 last
+    _stamped_bag(bag, left_stamps=[3, 0], depth_stamps=[2, 0], disparity_stamps=[1, 0])
+    png = next(p for p in plot_bag(bag, tmp_path / "pics") if p.name == "disparity_depth.png")
+    assert _colour_pixels(png, COLOURS[3]) > 1000 and _colour_pixels(png, COLOURS[0]) == 0
+    frame = BagContent(bag).depth_frame()
+    assert (frame.stamp_ns, frame.disparity_stamp_ns, frame.left_stamp_ns) == (S + 200 * MS, S + 100 * MS, S + 300 * MS)
+    assert frame.title() == ("/depth stamp 100.200000000 s; /disparity nearest stamp 100.100000000 s (-100.0 ms); "
+                             "left image nearest stamp 100.300000000 s (+100.0 ms)")
