@@ -91,6 +91,17 @@ def _quiet() -> None:
     ou.setLogLevel(ou.LOG_NONE)
 
 
+def _solve(ss, time_limit_s: float, t0: float):
+    """Run a SimpleSetup's planner: (elapsed [s] since t0, exact?, (N, 3) x/y/yaw path, OMPL path)."""
+    ss.solve(float(time_limit_s))
+    elapsed = time.perf_counter() - t0
+    if not ss.haveExactSolutionPath():
+        return elapsed, False, np.empty((0, 3)), None
+    p = ss.getSolutionPath()
+    states = [p.getState(i) for i in range(p.getStateCount())]
+    return elapsed, True, np.array([[st.getX(), st.getY(), st.getYaw()] for st in states]), p
+
+
 def _state(space, pose: Pose2D):
     s = space.allocState()
     s.setX(float(pose.x))
@@ -127,15 +138,8 @@ def plan_ompl(
         si.setStateValidityCheckingResolution(cspace.resolution / 3.0 / extent)
         ss.setStartAndGoalStates(_state(space, start), _state(space, goal), goal_tolerance_m)
         ss.setPlanner(og.RRT(si) if planner == "RRT" else og.RRTConnect(si))
-        ss.solve(float(time_limit_s))
-        elapsed = time.perf_counter() - t0
-        ok = bool(ss.haveExactSolutionPath())
-        path = np.empty((0, 3))
-        length = math.nan
-        if ok:
-            p = ss.getSolutionPath()
-            path = np.array([[p.getState(i).getX(), p.getState(i).getY(), p.getState(i).getYaw()] for i in range(p.getStateCount())])
-            length = float(np.hypot(*np.diff(path[:, :2], axis=0).T).sum())
+        elapsed, ok, path, p = _solve(ss, time_limit_s, t0)
+        length = float(np.hypot(*np.diff(path[:, :2], axis=0).T).sum()) if ok else math.nan
     else:
         sweeps = control_sweeps(tuple(controls), cspace.resolution / 3.0)
         cspace_u = oc.RealVectorControlSpace(space, 1)
@@ -165,15 +169,9 @@ def plan_ompl(
         si.setMinMaxControlDuration(1, 1)
         ss.setStartAndGoalStates(_state(space, start), _state(space, goal), goal_tolerance_m)
         ss.setPlanner(oc.RRT(si))
-        ss.solve(float(time_limit_s))
-        elapsed = time.perf_counter() - t0
-        ok = bool(ss.haveExactSolutionPath())
-        path = np.empty((0, 3))
-        length = math.nan
-        if ok:
-            p = ss.getSolutionPath()
-            path = np.array([[p.getState(i).getX(), p.getState(i).getY(), p.getState(i).getYaw()] for i in range(p.getStateCount())])
-            length = float(sum(controls[min(int(p.getControl(i)[0]), len(controls) - 1)][0] for i in range(p.getControlCount())))
+        elapsed, ok, path, p = _solve(ss, time_limit_s, t0)
+        length = (float(sum(controls[min(int(p.getControl(i)[0]), len(controls) - 1)][0]
+                            for i in range(p.getControlCount()))) if ok else math.nan)
     pd = ob.PlannerData(si)
     ss.getPlannerData(pd)
     return OmplResult(planner, ok, elapsed, int(pd.numVertices()), length, path)
