@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from ntuhr_bringup.config_schema import resolve_package_uri
 from tests.helpers import spin_until
@@ -118,7 +119,16 @@ def _false_obstacles(online, world: str, tolerance_m: float = 0.1) -> list[tuple
     from ntuhr_planning.grid import load_ros_map
 
     truth = load_ros_map(WORLDS / f"{world}.yaml")
-    dist = distance_transform_edt(truth.data != 100) * truth.resolution  # to the nearest true obstacle
+    blocked = truth.data == 100
+    # the world file's face billboards are real (thin) obstacles in the sim too
+    for face in yaml.safe_load((WORLDS / f"{world}.yaml").read_text()).get("faces") or []:
+        half = float(face.get("width_m", 0.2)) / 2
+        ux, uy = -math.sin(float(face["yaw"])), math.cos(float(face["yaw"]))
+        for t in np.linspace(-half, half, 25):
+            r, c = truth.world_to_cell(float(face["x"]) + t * ux, float(face["y"]) + t * uy)
+            if 0 <= r < blocked.shape[0] and 0 <= c < blocked.shape[1]:
+                blocked[r, c] = True
+    dist = distance_transform_edt(~blocked) * truth.resolution  # to the nearest true obstacle
     rows, cols = np.nonzero(online.data == 100)
     xs = online.origin_x + (cols + 0.5) * online.resolution
     ys = online.origin_y + (rows + 0.5) * online.resolution
@@ -127,7 +137,7 @@ def _false_obstacles(online, world: str, tolerance_m: float = 0.1) -> list[tuple
     inside = (tr >= 0) & (tr < truth.data.shape[0]) & (tc >= 0) & (tc < truth.data.shape[1])
     far = np.ones(xs.shape, bool)  # outside the world's room: false too
     far[inside] = dist[tr[inside], tc[inside]] > tolerance_m + truth.resolution
-    return [(round(float(x), 2), round(float(y), 2)) for x, y in zip(xs[far], ys[far])]
+    return [(round(float(x), 2), round(float(y), 2)) for x, y in zip(xs[far], ys[far], strict=True)]
 
 
 def _bringup(processes, process_env, tmp_path, world: str):
