@@ -73,8 +73,8 @@ class TopicQos:
         )
 
 
-#: Topics that are latched by contract.
-LATCHED_TOPICS = frozenset({"/map", "/robot_description"})
+#: Topics that are latched by contract (README, "Interface contract").
+LATCHED_TOPICS = frozenset({"/map", "/plan", "/footsteps", "/robot_description"})
 
 _SENSOR = TopicQos(reliable=True, transient_local=False, depth=5)
 _DEFAULT = TopicQos(reliable=True, transient_local=False, depth=10)

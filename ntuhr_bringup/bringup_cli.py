@@ -138,9 +138,12 @@ def _goal(args: argparse.Namespace) -> int:
         msg.header.stamp = node.get_clock().now().to_msg()
         msg.pose = pose2d_to_pose(Pose2D(args.x, args.y, args.yaw))
         pub.publish(msg)
-        pub.wait_for_all_acked(rclpy.duration.Duration(seconds=3.0))
-        print(f"goal ({args.x:g}, {args.y:g}, {args.yaw:g}) sent in frame {args.frame}")
+        acked = pub.wait_for_all_acked(rclpy.duration.Duration(seconds=max(3.0, min(args.timeout, 10.0))))
         node.destroy_node()
+        if not acked:
+            print("ntuhr goal: error: the goal was sent but not every subscriber acknowledged it", file=sys.stderr)
+            return 1
+        print(f"goal ({args.x:g}, {args.y:g}, {args.yaw:g}) sent in frame {args.frame}")
     finally:
         rclpy.try_shutdown()
     return 0

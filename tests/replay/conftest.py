@@ -4,7 +4,7 @@
 obstacle world (its own ROS domain, loopback) and, once the recorder records /depth, /odom
 and camera_info, ``ntuhr bringup --only mapping`` beside it (a map sums every frame since
 the mapper started: the bag must hold them all). It sends the goal (1.7, 0, 0) once the
-planner has a map (as ``ntuhr goal`` does, see :func:`send_goal`), lets the robot walk and
+planner has a map (with ``ntuhr goal --wait-for`` the planner and the recorder), lets the robot walk and
 the map grow for ``WALK_S``, and stops both bringups with SIGINT, as a user ends a
 recording. The bag lives in pytest's tmp folder; nothing is committed. Replay tests (and
 ``ntuhr plot``) read it; nothing writes to it.
@@ -78,41 +78,14 @@ class Lines:
                  f"a line matching {pattern!r}; bringup said:\n{self.text()[-3000:]}")
 
 
-def send_goal(domain_id: int, goal: tuple[float, float, float], nodes: tuple[str, ...], timeout_s: float = 30.0) -> None:
-    """``ntuhr goal`` waiting for *every* named node: the planner and the recorder.
-
-    ``ntuhr goal --wait-for`` names one node. The recorder subscribes ``/goal_pose`` only
-    once a publisher exists, and discovery reports participants one at a time, so waiting
-    for the planner can miss the recorder (the bag has no goal) and waiting for the recorder
-    can miss the planner (no plan): both happened here. This publishes the same message as
-    ``ntuhr goal`` once both subscriptions have matched.
-    """
-    import rclpy
-    from geometry_msgs.msg import PoseStamped
-
-    from ntuhr_bringup.datatypes import Pose2D
-    from ntuhr_bringup.ros import QOS_DEFAULT, pose2d_to_pose
-
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain_id)
-    try:
-        node = rclpy.create_node("ntuhr_goal", context=ctx)
-        pub = node.create_publisher(PoseStamped, "/goal_pose", QOS_DEFAULT)
-
-        def matched() -> bool:
-            names = {i.node_name for i in node.get_subscriptions_info_by_topic("/goal_pose")}
-            return set(nodes) <= names and pub.get_subscription_count() >= len(nodes)
-
-        wait_for(matched, timeout_s, f"{', '.join(nodes)} to subscribe /goal_pose")
-        msg = PoseStamped()
-        msg.header.frame_id = "map"
-        msg.header.stamp = node.get_clock().now().to_msg()
-        msg.pose = pose2d_to_pose(Pose2D(*goal))
-        pub.publish(msg)
-        assert pub.wait_for_all_acked(rclpy.duration.Duration(seconds=5.0)), "the goal was not acknowledged"
-        node.destroy_node()
-    finally:
-        rclpy.try_shutdown(context=ctx)
+def send_goal(env: dict[str, str], goal: tuple[float, float, float], nodes: tuple[str, ...],
+              timeout_s: float = 30.0) -> None:
+    """``ntuhr goal``, as a user sends it, waiting for *every* named node (the planner and the
+    recorder) to subscribe ``/goal_pose`` first: discovery reports participants one at a time,
+    so waiting for one of them alone can miss the other (no goal in the bag, or no plan)."""
+    res = subprocess.run(NTUHR + ["goal", *map(str, goal), "--wait-for", *nodes, "--timeout", str(timeout_s)],
+                         env=env, capture_output=True, text=True, timeout=timeout_s + 30)
+    assert res.returncode == 0, res.stderr
 
 
 @dataclass(frozen=True)
@@ -149,7 +122,7 @@ def sim_recording(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Recordin
         out_mapping = Lines(mapping)
         out_mapping.wait(r"1/1 nodes up", 90)
         out.wait(r"\[planner\].*map \d+x\d+ at", 60)  # the planner has a map: the goal gets a plan
-        send_goal(domain_id, GOAL, ("ntuhr_planner", "ntuhr_bag_recorder"))
+        send_goal(env, GOAL, ("ntuhr_planner", "ntuhr_bag_recorder"))
         out.wait(r"\[planner\].*plan \d+: \d+ footsteps", 60)  # plan 1, or a later one if a new map superseded it
         # the recording's length, not a wait for something: the robot walks, the map grows
         time.sleep(WALK_S)
