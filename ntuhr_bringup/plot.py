@@ -254,8 +254,16 @@ def _plot_faces(c: BagContent, out: Path, plt) -> Path | None:
     from matplotlib.patches import Rectangle
 
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 4))
-    t_ref = max((pts[-1][0] for pts in c.tracks.values()), default=0)
-    frame = c.frame_near(t_ref)
+    boxes = [mk for mk in (faces.markers if faces is not None else []) if mk.action == 0]
+    title = "latest /faces"
+    if boxes:  # the image the boxes were found in: the left image of their header stamp
+        stamp = _stamp_ns(boxes[0])
+        near = nearest_stamp(c.left_by_stamp, stamp)
+        frame = near[1] if near else None
+        if near is not None and near[0] != stamp:
+            title += f" (left image {(near[0] - stamp) / 1e6:+.1f} ms from their stamp)"
+    else:
+        frame = c.frame_near(max((pts[-1][0] for pts in c.tracks.values()), default=0))
     if frame is not None:
         ax0.imshow(_image(frame))
     if faces is not None:
@@ -267,7 +275,7 @@ def _plot_faces(c: BagContent, out: Path, plt) -> Path | None:
             ax0.add_patch(Rectangle((min(xs), min(ys)), max(xs) - min(xs), max(ys) - min(ys), fill=False, ec="lime", lw=1.5))
             label = mk.text.split(";")[0].removeprefix("identity=")
             ax0.text(min(xs), min(ys) - 2, f"#{mk.id} {label}", color="lime", fontsize=8)
-    ax0.set_title("latest /faces")
+    ax0.set_title(title, fontsize=9)
     ax0.axis("off")
     for tid, pts in sorted(c.tracks.items()):
         arr = np.array(pts)

@@ -90,8 +90,9 @@ MS = 10**6
 COLOURS = [(200, 20, 60), (30, 60, 220), (240, 150, 10), (90, 230, 200)]  # left image k: one colour each
 
 
-def _stamped_bag(path, left_stamps, depth_stamps, disparity_stamps):
-    """Messages written in the order given (the receive order); stamps S + 100 ms * k."""
+def _stamped_bag(path, left_stamps, depth_stamps, disparity_stamps, then=None):
+    """Messages written in the order given (the receive order); stamps S + 100 ms * k;
+    ``then(writer, t)`` writes more after them."""
     from rclpy.serialization import serialize_message
     from stereo_msgs.msg import DisparityImage
 
@@ -117,6 +118,8 @@ def _stamped_bag(path, left_stamps, depth_stamps, disparity_stamps):
             d.header.stamp = ns_to_stamp(S + 100 * MS * k)
             d.image = array_to_image(np.full((60, 80), 10.0 + k, np.float32), "32FC1", stamp=d.header.stamp)
             w.write("/disparity", "stereo_msgs/msg/DisparityImage", t, serialize_message(d))
+        if then is not None:
+            then(w, t + 7 * MS)
 
 
 def _colour_pixels(png, colour) -> int:
@@ -158,3 +161,24 @@ def test_depth_frame_falls_back_to_the_nearest_stamp(tmp_path):
     assert (frame.stamp_ns, frame.disparity_stamp_ns, frame.left_stamp_ns) == (S + 200 * MS, S + 100 * MS, S + 300 * MS)
     assert frame.title() == ("/depth stamp 100.200000000 s; /disparity nearest stamp 100.100000000 s (-100.0 ms); "
                              "left image nearest stamp 100.300000000 s (+100.0 ms)")
+
+
+def test_face_boxes_are_drawn_on_the_left_image_of_their_stamp(tmp_path):
+    """/faces of stamp 1 arrives after the left images of stamps 0..3: the face picture shows
+    the image the boxes were found in (stamp 1), not the last one received."""
+    from rclpy.serialization import serialize_message
+
+    from ntuhr_bringup.datatypes import FaceObservation
+    from ntuhr_bringup.plot import plot_bag
+    from ntuhr_bringup.ros import faces_to_markers, ns_to_stamp
+
+    def faces(w, t):
+        markers = faces_to_markers([FaceObservation(4, (10, 10, 20, 24), "alice", 0.9, "front")],
+                                   frame_id="left_camera_optical_frame", stamp=ns_to_stamp(S + 100 * MS * 1))
+        w.write("/faces", "visualization_msgs/msg/MarkerArray", t, serialize_message(markers))
+
+    bag = tmp_path / "faces"
+    _stamped_bag(bag, left_stamps=[0, 1, 3, 2], depth_stamps=[], disparity_stamps=[], then=faces)
+    png = next(p for p in plot_bag(bag, tmp_path / "pics") if p.name == "face_tracks.png")
+    assert _colour_pixels(png, COLOURS[1]) > 1000
+    assert all(_colour_pixels(png, COLOURS[k]) == 0 for k in (0, 2, 3))
