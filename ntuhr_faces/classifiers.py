@@ -89,6 +89,13 @@ class StageConfig:
         return cls(**d)
 
 
+def check_identity_name(name: str) -> None:
+    """TrainingError unless ``name`` can be enrolled (not empty, not ``unknown``, no ``;``,
+    ``=`` or newline: the /faces marker text is ``identity=<name>;...``)."""
+    if not name or name in (UNKNOWN, STRANGERS) or any(ch in name for ch in ";=\n"):
+        raise TrainingError(f"identity name {name!r} is not allowed")
+
+
 def _as_gray(crop: np.ndarray) -> np.ndarray:
     g = np.asarray(crop)
     if g.ndim == 3 and g.shape[2] == 3:
@@ -388,8 +395,7 @@ class IdentityBank:
         return features(list(crops), self.config)
 
     def _check_name(self, name: str) -> None:
-        if not name or name in (UNKNOWN, STRANGERS) or any(ch in name for ch in ";=\n"):
-            raise TrainingError(f"identity name {name!r} is not allowed")
+        check_identity_name(name)
 
     def _recogniser(self, view: str) -> _Recogniser:
         if view not in self._rec:
@@ -606,5 +612,6 @@ __all__ = [
     "Recognition",
     "StageConfig",
     "augment",
+    "check_identity_name",
     "features",
 ]

@@ -8,6 +8,8 @@ Examples::
     ntuhr faces track --frames ../shared/data/faces/girl_sequence/img \\
         --truth ../shared/data/faces/girl_sequence/groundtruth_rect.txt --json
     ntuhr faces enrol --name alice --crops ~/alice_crops
+    ntuhr faces gallery ~/people --out ~/people.model      # ~/people/<name>/<photos>
+    ntuhr faces gallery 'bob=~/photos/bob_*.jpg' --json
     ntuhr faces info
 
 Without ``--model`` the default model is used (trained from the shared data on first use and
@@ -65,6 +67,14 @@ def register(subparsers) -> None:
     en.add_argument("--out", type=Path, help="where to write the model (default: overwrite --model)")
     common(en)
     en.set_defaults(func=cmd_enrol)
+
+    g = sub.add_parser("gallery", help="enrol people from photos into a model (the node's gallery parameter)")
+    g.add_argument("entries", nargs="+", metavar="ENTRY",
+                   help="DIR (DIR/<name>/<photos>) or name=PATH (a folder, a file or a pattern with * ? [] "
+                        "and {0001..0020}); data://... lies inside $NTUHR_DATA")
+    g.add_argument("--out", type=Path, help="where to write the model (default: overwrite --model)")
+    common(g)
+    g.set_defaults(func=cmd_gallery)
 
     i = sub.add_parser("info", help="print a model file's header (format, provenance, people)")
     common(i)
@@ -292,6 +302,36 @@ def cmd_enrol(args) -> int:
               "views": {v: views.count(v) for v in sorted(set(views))},
               "identities": model.identities.names}
     return _emit(args, result, [f"enrolled {args.name} from {len(crops)} crops into {out}"])
+
+
+def cmd_gallery(args) -> int:
+    import numpy as np
+
+    from ntuhr_faces.errors import FacesError
+    from ntuhr_faces.gallery import enrol_gallery, parse_gallery
+    from ntuhr_faces.model import default_model_path
+
+    try:
+        gallery = parse_gallery(args.entries)
+    except FacesError as exc:
+        _fail(str(exc))
+    for entry in gallery.absent:
+        _log(f"skipped {entry!r}: no such shared data (NTUHR_DATA)")
+    if not gallery.people:
+        _fail("the gallery names no photos")
+    model = _load_model(args)
+    try:
+        report = enrol_gallery(model, gallery, np.random.default_rng(args.seed))
+    except FacesError as exc:
+        _fail(str(exc))
+    if not report.used:
+        _fail(f"no face found in any photo of {', '.join(gallery.names)}")
+    out = args.out or args.model or default_model_path()
+    model.save(out)
+    result = {"model": str(out), "enrolled": {n: len(v) for n, v in report.used.items()},
+              "rejected": report.rejected, "absent": list(gallery.absent),
+              "identities": model.identities.names, "seconds": round(report.seconds, 2)}
+    return _emit(args, result, [f"enrolled {report.summary()} into {out} in {report.seconds:.1f} s"])
 
 
 def cmd_info(args) -> int:

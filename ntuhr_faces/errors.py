@@ -29,3 +29,7 @@ class ModelFormatError(FacesError):
 
 class NoTrainingData(FacesError, FileNotFoundError):
     """No data set was found to build the default model from."""
+
+
+class GalleryError(FacesError, ValueError):
+    """A gallery entry is malformed or names photos that do not exist."""

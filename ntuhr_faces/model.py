@@ -21,14 +21,20 @@ import os
 import pickle
 import platform
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ntuhr_faces import datasets
-from ntuhr_faces.classifiers import UNKNOWN, FaceDetector, IdentityBank, PoseClassifier
+from ntuhr_faces.classifiers import (
+    UNKNOWN,
+    FaceDetector,
+    IdentityBank,
+    PoseClassifier,
+    check_identity_name,
+)
 from ntuhr_faces.errors import ModelFormatError, NoTrainingData, TrainingError
 from ntuhr_faces.skin import SkinModel
 
@@ -110,6 +116,35 @@ class FaceModel:
             {"name": name, "crops": len(crops), "time": _now()}
         )
         return views
+
+    def enrol_gallery(
+        self, crops_by_name: Mapping[str, Sequence[np.ndarray]], rng: np.random.Generator
+    ) -> dict[str, list[str]]:
+        """Enrol several people at once (views from the pose stage); returns each one's views.
+
+        People already enrolled under one of these names are replaced (the gallery is the
+        truth for its names); each view's face space is refitted to its gallery and the
+        strangers (:meth:`IdentityBank.enrol_many`).
+        """
+        if self.identities is None:
+            raise TrainingError("this model has no identity stage")
+        for name, crops in crops_by_name.items():
+            check_identity_name(name)
+            if len(crops) == 0:
+                raise TrainingError(f"no face crops to enrol {name!r} from")
+        for name in crops_by_name:
+            if name in self.identities.names:
+                self.identities.forget(name)
+        gallery = {}
+        for name, crops in crops_by_name.items():
+            views = self.pose.predict(list(crops)) if self.pose is not None else ["unknown"] * len(crops)
+            gallery[name] = (list(crops), views)
+        self.identities.enrol_many(gallery, rng)
+        for name, (crops, _) in gallery.items():
+            self.provenance.setdefault("enrolled", []).append(
+                {"name": name, "crops": len(crops), "time": _now(), "from": "gallery"}
+            )
+        return {name: views for name, (_, views) in gallery.items()}
 
     # -- persistence ------------------------------------------------------------------
     def save(self, path: Path | str) -> Path:

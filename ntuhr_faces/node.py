@@ -16,8 +16,11 @@ Publishes
   counters ``frames``, ``bad_frames``, ``faces`` and the mean processing time.
 
 The model: ``model_path`` empty loads the cached default model, training it from
-``$NTUHR_DATA/faces`` on first use (in a background thread: the node tracks, tracking-only,
-meanwhile); ``"none"`` runs tracking-only on the generic skin prior. Bad input (an
+``$NTUHR_DATA/faces`` on first use (in a child process: the node tracks, tracking-only,
+meanwhile); ``"none"`` runs tracking-only on the generic skin prior. ``gallery`` names people
+to know from the start (photos, see :mod:`ntuhr_faces.gallery`): they are enrolled into the
+model in a child process (``ntuhr faces gallery``) whose result is cached beside the default
+model, so later starts load it; a stop of the node ends the child. Bad input (an
 unsupported encoding, an empty image) is logged and reported; the node keeps running.
 """
 
@@ -26,6 +29,7 @@ from __future__ import annotations
 import sys
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -92,6 +96,9 @@ PARAMETERS: dict[str, tuple[Any, str, dict]] = {
                    "(0 = fixed skin model)", {"floating_point_range": _frange(0.0, 1.0)}),
     "identity_margin": (0.3, "best identity must beat the runner-up by this SVM margin, else 'unknown'",
                         {"floating_point_range": _frange(0.0, 10.0)}),
+    "gallery": ([""], "people enrolled at start from photos: entries 'DIR' (DIR/<name>/<photos>) or "
+                "'name=PATH' (a folder, a file or a pattern with * ? [] {0001..0020}); data://... lies in "
+                "$NTUHR_DATA and is skipped when absent; [''] = nobody", {"read_only": True}),
     "enrol_name": ("", "set to a name to enrol the nearest confirmed face from the next enrol_crops crops "
                    "(its SVMs only); the model file is then saved", {}),
     "enrol_crops": (8, "face crops collected for an enrolment", {"integer_range": _irange(1, 200)}),
@@ -146,9 +153,12 @@ class FacesNode(Node):
         self._loader: threading.Thread | None = None
         self._closing = threading.Event()
         self._trainer = None
+        self._gallery_note = ""  # what became of the gallery, for the ready status
         path = str(self._values["model_path"])
         if path.lower() == "none":
             self.diag.warn("tracking-only (model_path is 'none'): identities and views are 'unknown'")
+            if any(self._values["gallery"]):
+                self.get_logger().warn("gallery not enrolled: model_path is 'none' (tracking-only)")
         else:
             self.diag.warn("loading the face model; tracking-only until it is ready")
             self._loader = threading.Thread(target=self._load_model, args=(path,), daemon=True)
@@ -159,12 +169,16 @@ class FacesNode(Node):
         from ntuhr_faces.model import FaceModel, default_model, default_model_path
 
         try:
-            if path:
-                model = FaceModel.load(path)
-            else:
-                if not default_model_path().is_file() and not self._train_default_model():
-                    return
-                model = default_model(np.random.default_rng(0), log=self.get_logger().info)
+            if not path and not default_model_path().is_file() and not self._train_default_model():
+                return
+            base = Path(path) if path else default_model_path()
+            gallery = self._gallery()
+            model = self._gallery_model(base, gallery) if gallery is not None and base.is_file() else None
+            if self._closing.is_set():
+                return
+            if model is None:
+                model = FaceModel.load(path) if path else default_model(np.random.default_rng(0),
+                                                                        log=self.get_logger().info)
         except (FacesError, OSError) as exc:
             self.get_logger().warn(f"face model unavailable: {exc}")
             self.diag.warn(f"tracking-only: {exc}")
@@ -177,21 +191,79 @@ class FacesNode(Node):
             self._mode = "recognising"
         who = ", ".join(model.identities.names) if model.identities is not None else ""
         self.get_logger().info(f"face model ready (views {list(model.views)}; enrolled: {who or 'nobody'})")
-        self.diag.ok("face model ready", enrolled=len(model.identities.names) if model.identities else 0)
+        note = f"; {self._gallery_note}" if self._gallery_note else ""
+        self.diag.ok(f"face model ready{note}", enrolled=len(model.identities.names) if model.identities else 0)
+
+    def _gallery(self):
+        """The parsed ``gallery`` parameter (None: empty, absent data or bad, each said once)."""
+        from ntuhr_bringup.datapath import data_dir
+        from ntuhr_faces.gallery import parse_gallery
+
+        entries = [e for e in self._values["gallery"] if e]
+        if not entries:
+            return None
+        try:
+            gallery = parse_gallery(entries)
+        except FacesError as exc:
+            self._gallery_note = f"gallery not enrolled: {exc}"
+            self.get_logger().warn(self._gallery_note)
+            return None
+        if gallery.absent:
+            what = "nobody enrolled" if not gallery.people else f"enrolling only {', '.join(gallery.names)}"
+            more = f" and {len(gallery.absent) - 1} more" if len(gallery.absent) > 1 else ""
+            self.get_logger().warn(f"gallery: {what}: {gallery.absent[0]!r}{more} not found "
+                                   f"(the shared data are not at {data_dir()}; set NTUHR_DATA)")
+            self._gallery_note = f"gallery: {what} (no shared data)"
+        return gallery if gallery.people else None
+
+    def _gallery_model(self, base: Path, gallery):
+        """The base model with the gallery enrolled: from the cache, else enrolled in a child
+        process (``ntuhr faces gallery``) that writes the cache. None if that failed."""
+        from ntuhr_faces.gallery import cached_model_path, prune_cache
+        from ntuhr_faces.model import FaceModel
+
+        cache = cached_model_path(base, gallery)
+        cached = cache.is_file()
+        if not cached:
+            self.get_logger().info(f"enrolling the gallery ({', '.join(gallery.names)}) from their photos")
+            entries = [e for e in self._values["gallery"] if e]
+            args = ["faces", "gallery", "--model", str(base), "--out", str(cache), "--", *entries]
+            if not self._run_child(args, "enrolling the gallery"):
+                self._gallery_note = "gallery not enrolled (see the log)"
+                return None
+            prune_cache()
+        try:
+            model = FaceModel.load(cache)
+        except FacesError as exc:
+            self._gallery_note = f"gallery not enrolled: {exc}"
+            self.get_logger().warn(self._gallery_note)
+            return None
+        report = model.provenance.get("gallery", {})
+        used, rejected = report.get("used", {}), report.get("rejected", {})
+        people = ", ".join(f"{n} ({len(used.get(n, []))} of {len(used.get(n, [])) + len(rejected.get(n, []))} photos)"
+                           for n in sorted(set(used) | set(rejected)))
+        self._gallery_note = f"gallery: {people or 'nobody'}"
+        self.get_logger().info(f"gallery enrolled: {people or 'nobody'}" + (" (cached)" if cached else ""))
+        return model
 
     def _train_default_model(self) -> bool:
         """Train the default model in a child process (``ntuhr faces train``), so that a node
         stopped meanwhile ends the training instead of dying inside it. True when it worked."""
-        import subprocess
-
         from ntuhr_bringup.datapath import data_dir
         from ntuhr_faces.model import default_model_path
 
         if not (data_dir() / "faces").is_dir():
             return True  # default_model() says what is missing
         self.get_logger().info(f"no face model at {default_model_path()}: training it from the shared data")
+        return self._run_child(["faces", "train"], "training the default face model")
+
+    def _run_child(self, args: list[str], what: str) -> bool:
+        """Run ``ntuhr <args>`` in a child process that a stop of the node terminates.
+        True when it exited 0; otherwise the reason is logged and reported."""
+        import subprocess
+
         self._trainer = subprocess.Popen(
-            [sys.executable, "-m", "ntuhr_bringup.cli", "faces", "train"],
+            [sys.executable, "-m", "ntuhr_bringup.cli", *args],
             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
         )
         while self._trainer.poll() is None:
@@ -201,8 +273,8 @@ class FacesNode(Node):
                 return False
         if self._trainer.returncode != 0:
             reason = (self._trainer.stderr.read().strip().splitlines() or ["unknown error"])[-1]
-            self.get_logger().warn(f"training the default face model failed: {reason}")
-            self.diag.warn(f"tracking-only: training the default face model failed: {reason}")
+            self.get_logger().warn(f"{what} failed: {reason}")
+            self.diag.warn(f"{what} failed: {reason}")
             return False
         return True
 

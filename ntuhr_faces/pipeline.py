@@ -301,6 +301,49 @@ def _vote(ids: deque) -> tuple[str, float]:
     return name, n / len(ids) * mean_conf
 
 
+def photo_face_crop(
+    model: FaceModel,
+    photo_bgr: np.ndarray,
+    config: PipelineConfig | None = None,
+    settle_frames: int = 5,
+    max_side_px: int = 640,
+) -> tuple[np.ndarray, float] | None:
+    """The grey crop :meth:`FacePipeline.process` would classify for the largest face of a
+    still photo, and its face score (None when the skin model finds no face region).
+
+    The photo (shrunk to ``max_side_px`` at most) is tracked as ``settle_frames`` identical
+    frames, so CamShift's window settles; the face-mask box and the window then compete as
+    in the pipeline (the higher face score wins). Enrolling from these crops frames a
+    gallery's faces the way the live camera's faces are framed.
+
+    Parameters
+    ----------
+    photo_bgr : (H, W, 3) uint8 BGR photo of one person (the face its largest skin region).
+    """
+    img = check_colour_image(photo_bgr, "photo")
+    if settle_frames < 1:
+        raise ValueError(f"settle_frames {settle_frames} must be positive")
+    c = config or PipelineConfig()
+    scale = max_side_px / max(img.shape[:2])
+    if scale < 1.0:
+        img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    prob = model.skin.probability(img)
+    tracker = MultiCamShift(c.tracker)
+    for _ in range(settle_frames):
+        tracks = [t for t in tracker.step(prob) if t.state != "coasting"]
+    if not tracks:
+        return None
+    t = max(tracks, key=lambda tr: tr.box[2] * tr.box[3])
+    gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    fb = face_box(prob, t.box, c.mask) or t.box
+    crops = [cr for cr in (FacePipeline._crop(gray, b, c.crop_margin) for b in (fb, t.box)) if cr is not None]
+    if not crops:
+        return None
+    scores = model.face.score(crops) if model.face is not None else np.zeros(len(crops))
+    j = int(np.argmax(scores))
+    return crops[j], float(scores[j])
+
+
 def annotate(frame_bgr: np.ndarray, faces: list[FaceObservation]) -> np.ndarray:
     """A copy of the frame with each face's box, track id, identity and view drawn."""
     out = check_colour_image(frame_bgr).copy()

@@ -175,3 +175,63 @@ def test_live_enrolment_from_the_camera(harness, tmp_path):
 
     assert "carol" in read_header(path)["identities"]
     assert markers_to_faces(h.faces[-1])[0].identity == "carol"
+
+
+def _photos(folder, identity: int, n: int, rng) -> None:
+    """Colour photos of one synthetic person (the face pasted at random places)."""
+    import cv2
+
+    folder.mkdir(parents=True)
+    for k in range(n):
+        img = render_blobs((120, 160), [], rng)
+        paste_face(img, synthetic_face(identity, rng), int(rng.integers(10, 100)), int(rng.integers(8, 56)))
+        cv2.imwrite(str(folder / f"{k:02d}.png"), img)
+
+
+def test_a_gallery_is_enrolled_at_start_and_named_on_faces(harness, tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))  # the child process writes it
+    rng = np.random.default_rng(8)
+    _photos(tmp_path / "people" / "alice", 3, 6, rng)
+    _photos(tmp_path / "people" / "bob", 11, 6, rng)
+    base = synthetic_model(np.random.default_rng(7)).save(tmp_path / "m.model")
+    h = harness(model_path=str(base), classify_every=1, gallery=[str(tmp_path / "people")])
+    assert h.node.wait_for_model(120.0)
+    assert sorted(h.node._pipeline.model.identities.names) == ["alice", "bob"]
+    cached = list((tmp_path / "cache" / "ntuhr" / "faces").glob("gallery-*.model"))
+    assert len(cached) == 1
+    from ntuhr_faces.model import read_header
+
+    assert read_header(base)["identities"] == []  # the model file itself is left as it was
+    got = []
+    for _ in range(8):
+        frame = render_blobs((160, 240), [], rng)
+        paste_face(frame, synthetic_face(3, rng), 60, 50)
+        n = len(h.faces)
+        h.send(frame)
+        spin_until(h.ex, lambda n=n: len(h.faces) > n, 10.0, "/faces")
+        got = markers_to_faces(h.faces[-1])
+    assert [f.identity for f in got] == ["alice"]
+    spin_until(h.ex, lambda: any(s.level == DiagnosticStatus.OK and "gallery: alice (6 of 6 photos)" in s.message
+                                 for s in h.diag), 10.0, "the gallery in the status")
+    # a second start loads the cached enrolment instead of enrolling again
+    h2 = harness(model_path=str(base), gallery=[str(tmp_path / "people")])
+    assert h2.node.wait_for_model(60.0) and h2.node._trainer is None
+    assert sorted(h2.node._pipeline.model.identities.names) == ["alice", "bob"]
+
+
+def test_a_gallery_of_absent_shared_data_is_skipped_and_said(harness, tmp_path, monkeypatch):
+    monkeypatch.setenv("NTUHR_DATA", str(tmp_path / "no_data"))
+    base = synthetic_model(np.random.default_rng(7)).save(tmp_path / "m.model")
+    h = harness(model_path=str(base), gallery=["eve=data://faces/eve/*.jpg"])
+    assert h.node.wait_for_model(60.0)
+    assert h.node._pipeline.model.identities.names == [] and h.node._trainer is None
+    spin_until(h.ex, lambda: any(s.level == DiagnosticStatus.OK and "gallery: nobody enrolled (no shared data)"
+                                 in s.message for s in h.diag), 10.0, "the skipped gallery in the status")
+
+
+def test_a_bad_gallery_is_reported_and_the_model_still_serves(harness, tmp_path):
+    base = synthetic_model(np.random.default_rng(7)).save(tmp_path / "m.model")
+    h = harness(model_path=str(base), gallery=[f"eve={tmp_path}/nothing_*.png"])
+    assert h.node.wait_for_model(60.0)
+    spin_until(h.ex, lambda: any("gallery not enrolled" in s.message and "names no image" in s.message
+                                 for s in h.diag), 10.0, "the bad gallery in the status")
