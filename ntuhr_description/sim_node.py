@@ -33,7 +33,6 @@ import sys
 import threading
 import time
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 from builtin_interfaces.msg import Time  # noqa: E402
@@ -270,22 +269,30 @@ class SimNode(Node):
         return SetParametersResult(successful=True)
 
     def _billboards(self, p: dict) -> tuple:
-        images = [s for s in p["face_images"] if s]
-        if not images:
-            return ()
-        poses = list(p["face_poses"])
-        if len(poses) != 4 * len(images):
-            raise ValueError(f"face_poses holds {len(poses)} numbers; {len(images)} images need {4 * len(images)} (x, y, z, yaw each)")
-        import cv2
+        """The face billboards: the world file's ``faces:`` list, then ``face_images``.
 
-        out = []
-        for i, path in enumerate(images):
-            bgr = cv2.imread(str(Path(path).expanduser()), cv2.IMREAD_COLOR)
-            if bgr is None:
-                raise FileNotFoundError(f"face image {path} cannot be read")
-            x, y, z, yaw = poses[4 * i:4 * i + 4]
-            out.append((bgr[..., ::-1].copy(), float(x), float(y), float(z), float(yaw), float(p["face_width_m"])))
-        return tuple(out)
+        A ``data://`` image whose shared data are absent is left out, with one warning; any
+        other image that cannot be read stops the node (a wrong path in the user's world).
+        """
+        from ntuhr_bringup.datapath import data_dir
+        from ntuhr_description.world import FaceBillboard, load_billboard_images, read_world_faces
+
+        images = [s for s in p["face_images"] if s]
+        poses = list(p["face_poses"])
+        if images and len(poses) != 4 * len(images):
+            raise ValueError(f"face_poses holds {len(poses)} numbers; {len(images)} images need {4 * len(images)} (x, y, z, yaw each)")
+        wanted = list(read_world_faces(p["map_file"])) if p["map_file"] else []
+        wanted += [FaceBillboard(path, *(float(v) for v in poses[4 * i:4 * i + 4]), float(p["face_width_m"]))
+                   for i, path in enumerate(images)]
+        placed, absent = load_billboard_images(wanted)
+        if absent:
+            what = "no faces placed" if not placed else f"{len(absent)} of {len(wanted)} face billboards left out"
+            more = f" and {len(absent) - 1} more" if len(absent) > 1 else ""
+            self.get_logger().warn(f"{what}: {absent[0].image}{more} not found "
+                                   f"(the shared data are not at {data_dir()}; set NTUHR_DATA)")
+        elif placed:
+            self.get_logger().info(f"{len(placed)} face billboards placed")
+        return tuple((rgb, f.x, f.y, f.z, f.yaw, f.width_m) for rgb, f in placed)
 
     def _start_cameras(self, p: dict) -> None:
         info = self.sim.camera_info()

@@ -1,5 +1,8 @@
 """The simulated world: a textured floor, obstacles from an occupancy map, face billboards.
 
+A world file is a ROS map YAML (+ PGM); its optional ``faces:`` list places face billboards
+(:func:`read_world_faces`).
+
 Two layers:
 
 * pure numpy (testable without a physics engine): :func:`procedural_texture` (a periodic
@@ -315,6 +318,105 @@ def billboard_mesh(width_m: float, height_m: float, thickness_m: float = 0.01) -
         mesh.quad(n_ * float(np.abs(n_) @ half), u_, v_, float(np.abs(u_) @ half),
                   float(np.abs(v_) @ half), mid, mid)
     return mesh
+
+
+@dataclass(frozen=True)
+class FaceBillboard:
+    """A photo on a thin upright panel, as a world file's ``faces:`` list places it.
+
+    image : the image file; ``data://...`` names a file of the shared data (``$NTUHR_DATA``),
+        resolved by whoever builds the world (the data may be absent).
+    x, y, z : the panel's centre in the map [m].
+    yaw : the direction the photo faces [rad] (a viewer standing along it sees it upright).
+    width_m : panel width [m]; its height follows the image's aspect ratio.
+    name : who the photo shows ('' = not said): the truth a test or a plot compares the
+        faces node's answer with; the simulation does not use it.
+    """
+
+    image: str
+    x: float
+    y: float
+    z: float
+    yaw: float
+    width_m: float
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.image:
+            raise ValueError("a face billboard needs an image")
+        for name in ("x", "y", "z", "yaw", "width_m"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"face billboard {self.image}: {name} {getattr(self, name)} must be finite")
+        if not (0.0 < self.width_m <= 5.0):
+            raise ValueError(f"face billboard {self.image}: width_m {self.width_m} must lie in (0, 5] m")
+
+
+_FACE_KEYS = ("image", "x", "y", "z", "yaw", "width_m")
+_FACE_OPTIONAL = ("name",)
+
+
+def read_world_faces(world_file: str | Path) -> tuple[FaceBillboard, ...]:
+    """The face billboards of a world file: the optional ``faces:`` list of a ROS map YAML.
+
+    Each entry is a mapping with the keys ``image, x, y, z, yaw, width_m`` and optionally
+    ``name`` (see :class:`FaceBillboard`); a relative ``image`` is relative to the world file, as the
+    map's own ``image:`` is. Other map formats (Moving AI ``.map``) hold no faces: ``()``.
+    map_server and :func:`ntuhr_planning.grid.load_map` ignore the key.
+
+    Raises ValueError naming the entry and key for a malformed list.
+    """
+    import yaml  # lazy: only the simulation reads world files
+
+    path = Path(world_file)
+    if path.suffix.lower() not in (".yaml", ".yml"):
+        return ()
+    try:
+        meta = yaml.safe_load(path.read_text()) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ValueError(f"world file {path} cannot be read: {exc}") from None
+    faces = meta.get("faces") if isinstance(meta, dict) else None
+    if faces is None:
+        return ()
+    if not isinstance(faces, list):
+        raise ValueError(f"{path}: faces must be a list of {{{', '.join(_FACE_KEYS)}}} mappings")
+    out = []
+    for k, entry in enumerate(faces):
+        if not isinstance(entry, dict):
+            raise ValueError(f"{path}: faces[{k}] must be a mapping with {', '.join(_FACE_KEYS)}")
+        unknown = sorted(set(entry) - set(_FACE_KEYS) - set(_FACE_OPTIONAL))
+        missing = [key for key in _FACE_KEYS if key not in entry]
+        if unknown or missing:
+            raise ValueError(f"{path}: faces[{k}]: unknown keys {unknown}, missing keys {missing}")
+        image = str(entry["image"])
+        if not image.startswith("data://") and not Path(image).expanduser().is_absolute():
+            image = str(path.parent / image)
+        try:
+            nums = {key: float(entry[key]) for key in _FACE_KEYS[1:]}
+        except (TypeError, ValueError):
+            raise ValueError(f"{path}: faces[{k}]: x, y, z, yaw and width_m must be numbers") from None
+        out.append(FaceBillboard(image, **nums, name=str(entry.get("name", ""))))
+    return tuple(out)
+
+
+def load_billboard_images(
+    faces: list[FaceBillboard] | tuple[FaceBillboard, ...],
+) -> tuple[list[tuple[np.ndarray, FaceBillboard]], list[FaceBillboard]]:
+    """The (H, W, 3) uint8 RGB image of each billboard, and the billboards left out.
+
+    A ``data://`` image whose file does not exist (the shared data are optional) is left
+    out: returned in the second list. Any other image that cannot be read raises
+    SimulationError (a wrong path in the user's own world).
+    """
+    from ntuhr_bringup.datapath import is_data_uri, resolve_data_uri
+
+    placed, absent = [], []
+    for f in faces:
+        path = resolve_data_uri(f.image)
+        if is_data_uri(f.image) and not Path(path).exists():
+            absent.append(f)
+            continue
+        placed.append((load_image_rgb(path), f))
+    return placed, absent
 
 
 def load_image_rgb(path: str | Path) -> np.ndarray:

@@ -140,6 +140,12 @@ nodes:
       enrol_crops: 8
       enrol_name: ''
       face_threshold: -0.25
+      # the people of the default world (ntuhr_description/worlds/default.yaml), enrolled from
+      # photos other than the ones the world shows; skipped when $NTUHR_DATA is absent
+      gallery:
+      - 'caltech_215=data://faces/caltech101/Faces_easy/image_{0215..0238}.jpg'
+      - 'caltech_286=data://faces/caltech101/Faces_easy/image_{0286..0288}.jpg'
+      - 'caltech_286=data://faces/caltech101/Faces_easy/image_{0290..0300}.jpg'
       head_refine: false
       identity_margin: 0.3
       image_topic: /stereo/left/image_raw

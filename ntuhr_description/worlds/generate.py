@@ -3,7 +3,10 @@
     python -m ntuhr_description.worlds.generate
 
 * ``default``: a 6 m x 6 m room around the start pose (0, 0, 0) with three textured boxes;
-  the 1 m straight ahead of the robot is free (the bringup's first goal).
+  the 1 m straight ahead of the robot is free (the bringup's first goal). Two photos of real
+  people stand 1.3 m ahead, 0.45 m to either side, facing the start pose, where the head
+  camera sees them from the start (``faces:``, photos of the shared data set
+  ``data://faces/caltech101/Faces_easy``, read in place; see docs/faces.md).
 * ``obstacle``: a 4 m x 3 m room with one box between the start and the goal (1.7, 0): the
   end-to-end test's world, where the robot must see the box with its cameras and walk round.
 
@@ -13,6 +16,7 @@ stack is never given these maps: it builds its own from stereo depth.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -34,13 +38,26 @@ def _room(width_m: float, height_m: float, origin: tuple[float, float], boxes: l
     return occ
 
 
-def _write(name: str, occ: np.ndarray, origin: tuple[float, float]) -> None:
+def _faces_yaml(faces: list[tuple[str, str, float, float, float, float]]) -> str:
+    """The ``faces:`` block of a world file: (name, image, x, y, z, width) each, facing the origin."""
+    if not faces:
+        return ""
+    lines = ["# face billboards (ntuhr sim): the panel's centre x, y, z [m], the way the photo faces [rad],",
+             "# its width [m] and who it shows (the truth tests compare /faces with)",
+             "faces:"]
+    for name, image, x, y, z, width in faces:
+        yaw = math.atan2(-y, -x)  # towards the start pose
+        lines.append(f"- {{name: {name}, image: {image}, x: {x}, y: {y}, z: {z}, yaw: {yaw:.4f}, width_m: {width}}}")
+    return "\n".join(lines) + "\n"
+
+
+def _write(name: str, occ: np.ndarray, origin: tuple[float, float], faces=()) -> None:
     img = np.where(occ, 0, 254).astype(np.uint8)[::-1]  # PGM row 0 is the top
     h, w = img.shape
     (HERE / f"{name}.pgm").write_bytes(f"P5\n{w} {h}\n255\n".encode() + img.tobytes())
     (HERE / f"{name}.yaml").write_text(
         f"image: {name}.pgm\nresolution: {RES}\norigin: [{origin[0]}, {origin[1]}, 0.0]\n"
-        "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\nmode: trinary\n"
+        "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\nmode: trinary\n" + _faces_yaml(list(faces))
     )
 
 
@@ -53,11 +70,22 @@ WORLDS = {
     ),
     "obstacle": (4.0, 3.0, (-1.0, -1.5), [(0.75, -0.35, 1.05, 0.35)]),
 }
+#: face billboards per world: (name, image, x, y, z, width [m]). Two people of Caltech
+#: Faces_easy 201-300 (photos the default face model never trained on; the photos of each were
+#: checked by eye to show one person: 0215-0239 and 0286-0300), named by their first photo. The
+#: gallery of the faces node (ntuhr_bringup/config/default.yaml) enrols them from their other photos.
+CALTECH = "data://faces/caltech101/Faces_easy"
+FACES = {
+    "default": [
+        ("caltech_215", f"{CALTECH}/image_0239.jpg", 1.3, 0.45, 0.18, 0.28),
+        ("caltech_286", f"{CALTECH}/image_0289.jpg", 1.3, -0.45, 0.18, 0.28),
+    ],
+}
 
 
 def main() -> None:
     for name, (w, h, origin, boxes) in WORLDS.items():
-        _write(name, _room(w, h, origin, boxes), origin)
+        _write(name, _room(w, h, origin, boxes), origin, FACES.get(name, ()))
         print(HERE / f"{name}.yaml")
 
 
