@@ -3,9 +3,10 @@
 NF1 assigns every free cell its shortest-path cost to the goal over the free cells; cells
 the wave cannot reach get ``inf``. Here the wave is an exact Dijkstra: 8-connected with
 Euclidean step costs (1 and sqrt 2; a diagonal step may not cut an obstacle corner, the
-Moving AI convention) or 4-connected with unit costs (Latombe's original NF1). The graph of
-free cells is built with array shifts, not a loop over cells, and kept per grid
-(:class:`GridGraph`) so that a new goal on the same map costs one Dijkstra
+Moving AI convention) or 4-connected with unit costs (Latombe's original NF1, computed as
+a breadth-first search: several times faster than the weighted wave). The graph of free
+cells is built with array shifts, not a loop over cells, and kept per grid
+(:class:`GridGraph`) so that a new goal on the same map costs one wave
 (``scipy.sparse.csgraph``, compiled) and nothing else.
 """
 
@@ -107,10 +108,36 @@ class GridGraph:
         h, w = self.shape
         if not limit >= 0:
             raise ValueError(f"limit {limit} must be >= 0 [cells]")
-        dist = csgraph.dijkstra(self.matrix, directed=True, indices=nodes, min_only=True, limit=limit)
+        if self.connectivity == 4 and len(nodes) == 1:
+            dist = self._bfs_levels(nodes[0])  # unit costs: the wave is a breadth-first search
+            if limit < np.inf:
+                dist[dist > limit] = np.inf
+        else:
+            dist = csgraph.dijkstra(self.matrix, directed=True, indices=nodes, min_only=True, limit=limit)
         out = np.full(h * w, np.inf)
         out[self.cell_ids] = dist
         return out.reshape(h, w)
+
+
+    def _bfs_levels(self, root: int) -> np.ndarray:
+        """Hop count from ``root`` to every node (inf where unreachable): Latombe's NF1 wave.
+
+        ``breadth_first_order`` (compiled) visits the nodes level by level; every node's parent
+        was visited before it, and the parents' positions in the visit order never decrease
+        (a FIFO queue). So level k + 1 is the run of nodes whose parents lie in level k, and
+        its end is one binary search: one Python step per level, not per node.
+        """
+        order, pred = csgraph.breadth_first_order(self.matrix, root, directed=True, return_predecessors=True)
+        position = np.empty(self.matrix.shape[0], np.int64)
+        position[order] = np.arange(order.size)
+        parent_pos = position[pred[order[1:]]]  # non-decreasing
+        ends = [1]
+        while ends[-1] < order.size:
+            ends.append(1 + int(np.searchsorted(parent_pos, ends[-1], side="left")))
+        sizes = np.diff([0, *ends])
+        dist = np.full(self.matrix.shape[0], np.inf)
+        dist[order] = np.repeat(np.arange(sizes.size, dtype=np.float64), sizes)
+        return dist
 
 
 def navigation_function(

@@ -98,7 +98,7 @@ def heading_along_nf(
         return straight
     nf = planner.rrt.graph.navigation_function((grow, gcol))
     try:
-        cells = descend(nf, (srow, scol))
+        cells = descend(nf, (srow, scol), connectivity=planner.rrt.graph.connectivity)
     except ValueError:
         return straight
     if len(cells) < 2:

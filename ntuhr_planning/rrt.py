@@ -107,7 +107,7 @@ class RRTConfig:
     heading_bins: int = 24  # heading bins for duplicate detection
     sweep_step_m: float | None = None  # collision-check spacing along a control [m]; None: r / 4 (1/3 cell if r = 0)
     max_nodes: int = 500_000
-    connectivity: int = 8  # NF1 graph
+    connectivity: int = 4  # NF1 graph: 4 = Latombe's NF1 (unit steps, a breadth-first wave); 8 = octile Dijkstra
     nf_band: float = 3.0  # the NF1 wave first runs to this many times the octile distance; <= 0: whole grid
     nf_band_min_cells: int = 100_000  # grids with fewer free cells always get the whole wave
     check_every: int = 32  # iterations between clock checks
@@ -266,8 +266,9 @@ class RRTPlanner:
         srow, scol = cs.omap.world_to_cell(start.x, start.y)
         dr, dc = abs(srow - row), abs(scol - col)
         limit = self.config.nf_band * (max(dr, dc) + (math.sqrt(2.0) - 1) * min(dr, dc)) + 8.0
-        if self.config.nf_band <= 0 or self.graph.cell_ids.size < self.config.nf_band_min_cells:
-            limit = np.inf  # a small grid: the whole wave costs less than a retry would
+        if (self.config.nf_band <= 0 or self.graph.cell_ids.size < self.config.nf_band_min_cells
+                or self.graph.connectivity == 4):
+            limit = np.inf  # a small grid, or a breadth-first wave (it costs the same whatever its limit)
         full = math.sqrt(2.0) * self.graph.cell_ids.size + 1.0  # no shortest path is longer
         if cs.free[row, col]:
             seeds = [(row, col)]
