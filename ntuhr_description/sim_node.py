@@ -287,9 +287,9 @@ class SimNode(Node):
         placed, absent = load_billboard_images(wanted)
         if absent:
             what = "no faces placed" if not placed else f"{len(absent)} of {len(wanted)} face billboards left out"
-            more = f" and {len(absent) - 1} more" if len(absent) > 1 else ""
-            self.get_logger().warn(f"{what}: {absent[0].image}{more} not found "
-                                   f"(the shared data are not at {data_dir()}; set NTUHR_DATA)")
+            where = (f"the shared data are not at {data_dir()}; set NTUHR_DATA" if not data_dir().is_dir()
+                     else f"e.g. {absent[0].image} is not under {data_dir()}")
+            self.get_logger().warn(f"{what}: {len(absent)} data:// image{'s' if len(absent) > 1 else ''} missing ({where})")
         elif placed:
             self.get_logger().info(f"{len(placed)} face billboards placed")
         return tuple((rgb, f.x, f.y, f.z, f.yaw, f.width_m) for rgb, f in placed)

@@ -186,8 +186,10 @@ class FacesNode(Node):
         if model.identities is not None:
             model.identities.margin = float(self._values["identity_margin"])
         with self._lock:
-            self._pipeline.model = model
-            self._pipeline.skin = self._pipeline.base_skin = model.skin
+            # a fresh tracker: the tracking-only members (any skin blob) would otherwise keep
+            # their slots, and a face first seen meanwhile could never get one
+            old = self._pipeline
+            self._pipeline = FacePipeline(model, old.config, background=old.background)
             self._mode = "recognising"
         who = ", ".join(model.identities.names) if model.identities is not None else ""
         self.get_logger().info(f"face model ready (views {list(model.views)}; enrolled: {who or 'nobody'})")
@@ -210,9 +212,11 @@ class FacesNode(Node):
             return None
         if gallery.absent:
             what = "nobody enrolled" if not gallery.people else f"enrolling only {', '.join(gallery.names)}"
-            more = f" and {len(gallery.absent) - 1} more" if len(gallery.absent) > 1 else ""
-            self.get_logger().warn(f"gallery: {what}: {gallery.absent[0]!r}{more} not found "
-                                   f"(the shared data are not at {data_dir()}; set NTUHR_DATA)")
+            n = len(gallery.absent)
+            where = (f"the shared data are not at {data_dir()}; set NTUHR_DATA" if not data_dir().is_dir()
+                     else f"e.g. {gallery.absent[0]!r}")
+            self.get_logger().warn(f"gallery: {what}: {n} data:// {'entry finds' if n == 1 else 'entries find'} "
+                                   f"no photos ({where})")
             self._gallery_note = f"gallery: {what} (no shared data)"
         return gallery if gallery.people else None
 
