@@ -325,10 +325,13 @@ class Simulation:
         self._feet = {s: self._link_index[self.model.chain(self.model.leg(s).sole_link)[-1].parent]
                       for s in SIDES}
         self._soles = {s: self._link_index[self.model.leg(s).sole_link] for s in SIDES}
+        # frictionAnchor: a sole in stick contact stays where it touched down. Without it the
+        # solver's residual slip creeps: standing still, NTUHR-II turned 0.19 rad in 40 s at 30
+        # solver iterations (0.07 at 50); with it, 0.000 at either.
         for s in SIDES:
             pb.changeDynamics(self.robot, self._feet[s], lateralFriction=cfg.foot_friction,
                               spinningFriction=0.005, rollingFriction=0.0, restitution=0.0,
-                              physicsClientId=cid)
+                              frictionAnchor=1, physicsClientId=cid)
         # no joint is left with PyBullet's default velocity motor: all run position control
         self._targets = np.zeros(m.dof)
         self._steps = 0

@@ -338,3 +338,24 @@ def test_closed_loop_with_perfect_feet_reproduces_the_plan_across_yaw_pi(model):
         measured = {s: (f[s][0], f[s][1], math.remainder(f[s][3], 2 * math.pi)) for s in f}
         worst = max(worst, float(np.abs(ctrl.step(measured) - plan.leg_targets[k]).max()))
     assert worst < 1e-6
+
+
+def test_standing_still_the_robot_stays_where_it_stands():
+    """No creep: 30 s of standing (the node's 30 solver iterations) leave the pelvis within
+    1 mm and 0.005 rad of where it stood (without friction anchors on the soles it turned
+    0.19 rad in 40 s)."""
+    from ntuhr_description.sim_cli import CONTROL_DT_S, SimWalker, WorldSpec, build_simulation
+
+    sim = build_simulation(WorldSpec(sim_kwargs={"solver_iterations": 30}))
+    try:
+        walker = SimWalker(sim, WalkingController(sim.model))
+        sim.step(100)
+        T0 = sim.base_pose()
+        for _ in range(int(round(30.0 / CONTROL_DT_S))):
+            walker.tick()
+        T = sim.base_pose()
+    finally:
+        sim.close()
+    turned = math.atan2(T[1, 0], T[0, 0]) - math.atan2(T0[1, 0], T0[0, 0])
+    assert abs(turned) < 0.005
+    assert np.linalg.norm(T[:2, 3] - T0[:2, 3]) < 0.001
