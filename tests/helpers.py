@@ -22,3 +22,52 @@ def wait_for(predicate: Callable[[], bool], timeout_s: float, what: str = "condi
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out after {timeout_s:.1f} s waiting for {what}")
         time.sleep(poll_s)
+
+
+class NodeHarness:
+    """A node under test and an ``io`` node (the test's publishers and subscriptions) on one
+    executor, in the test's own rclpy context. Subclasses build the node, then call
+    ``super().__init__``; :meth:`close` shuts the executor down and destroys both nodes."""
+
+    def __init__(self, ctx, node, io_name: str, *, threads: int = 2) -> None:
+        from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+        from rclpy.node import Node
+
+        self.node = node
+        self.io = Node(io_name, context=ctx)
+        self.ex = (MultiThreadedExecutor(num_threads=threads, context=ctx) if threads > 1
+                   else SingleThreadedExecutor(context=ctx))
+        self.ex.add_node(self.node)
+        self.ex.add_node(self.io)
+
+    def spin_until(self, predicate: Callable[[], bool], timeout_s: float, what: str = "condition") -> None:
+        spin_until(self.ex, predicate, timeout_s, what)
+
+    def close(self) -> None:
+        self.ex.shutdown()
+        self.node.destroy_node()
+        self.io.destroy_node()
+
+
+def parameter_overrides(params: dict) -> list:
+    """``Node(parameter_overrides=...)`` from a {name: value} dict."""
+    from rclpy.parameter import Parameter
+
+    return [Parameter(k, value=v) for k, v in params.items()]
+
+
+def harness_factory(cls, ctx):
+    """Generator body of a fixture that makes harnesses of ``cls(ctx, **params)`` on demand
+    and closes every one of them afterwards: ``yield from harness_factory(Harness, ros_context)``."""
+    made: list = []
+
+    def make(**params):
+        h = cls(ctx, **params)
+        made.append(h)
+        return h
+
+    try:
+        yield make
+    finally:
+        for h in made:
+            h.close()

@@ -6,8 +6,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.executors import MultiThreadedExecutor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image
 from visualization_msgs.msg import MarkerArray
@@ -22,21 +20,16 @@ from ntuhr_bringup.ros import (
 from ntuhr_faces.datasets import jitter
 from ntuhr_faces.node import FacesNode
 from ntuhr_faces.synthetic import paste_face, render_blobs, synthetic_face, synthetic_model
-from tests.helpers import spin_until
+from tests.helpers import NodeHarness, harness_factory, parameter_overrides, spin_until
 
 pytestmark = pytest.mark.node
 
 FRAME = "left_camera_optical_frame"
 
 
-class Harness:
+class Harness(NodeHarness):
     def __init__(self, ctx, **params) -> None:
-        overrides = [Parameter(k, value=v) for k, v in params.items()]
-        self.node = FacesNode(context=ctx, parameter_overrides=overrides)
-        self.io = Node("faces_test_io", context=ctx)
-        self.ex = MultiThreadedExecutor(num_threads=2, context=ctx)
-        self.ex.add_node(self.node)
-        self.ex.add_node(self.io)
+        super().__init__(ctx, FacesNode(context=ctx, parameter_overrides=parameter_overrides(params)), "faces_test_io")
         self.faces: list[MarkerArray] = []
         self.images: list[Image] = []
         self.diag: list[DiagnosticStatus] = []
@@ -53,24 +46,11 @@ class Harness:
         stamp = self.node.get_clock().now().to_msg()
         self.pub.publish(array_to_image(arr, encoding, stamp=stamp, frame_id=FRAME))
 
-    def close(self) -> None:
-        self.ex.shutdown()
-        self.node.destroy_node()
-        self.io.destroy_node()
 
 
 @pytest.fixture
 def harness(ros_context):
-    made = []
-
-    def make(**params):
-        h = Harness(ros_context, **params)
-        made.append(h)
-        return h
-
-    yield make
-    for h in made:
-        h.close()
+    yield from harness_factory(Harness, ros_context)
 
 
 def test_tracking_only_publishes_the_faces_contract(harness):

@@ -11,11 +11,9 @@ from ntuhr_planning.footsteps import MAX_WIDENING_M  # noqa: E402  (a landing so
 
 pytestmark = pytest.mark.node
 
-import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from nav_msgs.msg import OccupancyGrid, Odometry, Path  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
@@ -35,7 +33,7 @@ from ntuhr_planning.grid import ConfigurationSpace  # noqa: E402
 from ntuhr_planning.node import PlannerNode  # noqa: E402
 from ntuhr_planning.planner import FootstepPlanner, with_disc_free  # noqa: E402
 from ntuhr_planning.synthetic import bug_trap  # noqa: E402
-from tests.helpers import spin_until  # noqa: E402
+from tests.helpers import NodeHarness, parameter_overrides, spin_until  # noqa: E402
 
 
 def check_footsteps(steps, cs: ConfigurationSpace, goal: Pose2D) -> None:
@@ -52,14 +50,10 @@ def check_footsteps(steps, cs: ConfigurationSpace, goal: Pose2D) -> None:
     assert ((a.x + b.x) / 2, (a.y + b.y) / 2) == pytest.approx((goal.x, goal.y), abs=1e-6)
 
 
-class Harness:
+class Harness(NodeHarness):
     def __init__(self, ctx, **params) -> None:
-        overrides = [rclpy.parameter.Parameter(k, value=v) for k, v in params.items()]
-        self.node = PlannerNode(context=ctx, parameter_overrides=overrides)
-        self.io = rclpy.create_node("planner_test_io", context=ctx)
-        self.ex = SingleThreadedExecutor(context=ctx)
-        self.ex.add_node(self.node)
-        self.ex.add_node(self.io)
+        node = PlannerNode(context=ctx, parameter_overrides=parameter_overrides(params))
+        super().__init__(ctx, node, "planner_test_io", threads=1)
         self.map_pub = self.io.create_publisher(OccupancyGrid, "/map", QOS_LATCHED)
         self.goal_pub = self.io.create_publisher(PoseStamped, "/goal_pose", QOS_DEFAULT)
         self.odom_pub = self.io.create_publisher(Odometry, "/odom", QOS_DEFAULT)
@@ -118,11 +112,6 @@ class Harness:
 
     def wait_diag(self, text: str, timeout_s: float = 10) -> None:
         spin_until(self.ex, lambda: any(text in d for d in self.diags), timeout_s, f"diagnostics saying {text!r}")
-
-    def close(self) -> None:
-        self.ex.shutdown()
-        self.node.destroy_node()
-        self.io.destroy_node()
 
 
 @pytest.fixture

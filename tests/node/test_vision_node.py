@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from rclpy.executors import MultiThreadedExecutor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from stereo_msgs.msg import DisparityImage
@@ -15,7 +13,7 @@ from ntuhr_vision.calibration import ideal_camera_infos
 from ntuhr_vision.depth import StereoCamera
 from ntuhr_vision.node import StereoNode
 from ntuhr_vision.synthetic import step_pair
-from tests.helpers import spin_until
+from tests.helpers import NodeHarness, harness_factory, parameter_overrides, spin_until
 
 pytestmark = pytest.mark.node
 
@@ -35,14 +33,9 @@ def info_msg(info, stamp) -> CameraInfo:
     return m
 
 
-class Harness:
+class Harness(NodeHarness):
     def __init__(self, ctx, **params) -> None:
-        overrides = [Parameter(k, value=v) for k, v in params.items()]
-        self.node = StereoNode(context=ctx, parameter_overrides=overrides)
-        self.io = Node("vision_test_io", context=ctx)
-        self.ex = MultiThreadedExecutor(num_threads=2, context=ctx)
-        self.ex.add_node(self.node)
-        self.ex.add_node(self.io)
+        super().__init__(ctx, StereoNode(context=ctx, parameter_overrides=parameter_overrides(params)), "vision_test_io")
         self.got: dict[str, list] = {"disparity": [], "depth": [], "points": []}
         self.io.create_subscription(DisparityImage, "/disparity", self.got["disparity"].append, QOS_SENSOR)
         self.io.create_subscription(Image, "/depth", self.got["depth"].append, QOS_SENSOR)
@@ -64,24 +57,11 @@ class Harness:
         self.pub["left"].publish(array_to_image(left, encoding, stamp=stamp_l, frame_id=frame))
         self.pub["right"].publish(array_to_image(right, encoding, stamp=stamp_r or stamp_l, frame_id=frame))
 
-    def close(self) -> None:
-        self.ex.shutdown()
-        self.node.destroy_node()
-        self.io.destroy_node()
 
 
 @pytest.fixture
 def harness(ros_context):
-    made = []
-
-    def make(**params):
-        h = Harness(ros_context, **params)
-        made.append(h)
-        return h
-
-    yield make
-    for h in made:
-        h.close()
+    yield from harness_factory(Harness, ros_context)
 
 
 def test_pair_in_depth_out_matches_truth(harness) -> None:
