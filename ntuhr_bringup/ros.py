@@ -34,6 +34,7 @@ from builtin_interfaces.msg import Time  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
 from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion  # noqa: E402
 from nav_msgs.msg import OccupancyGrid, Path  # noqa: E402
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor  # noqa: E402
 from rclpy.clock import Clock, ClockType  # noqa: E402
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
@@ -559,6 +560,30 @@ class Diagnostics:
             self._pub.publish(msg)
         except Exception:  # context shut down while a worker reports: nothing to tell
             pass
+
+
+# --------------------------------------------------------------------------------------
+# Parameters
+# --------------------------------------------------------------------------------------
+
+
+def float_range(lo: float, hi: float) -> list[FloatingPointRange]:
+    """``ParameterDescriptor.floating_point_range`` for [lo, hi]."""
+    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+
+
+def int_range(lo: int, hi: int) -> list[IntegerRange]:
+    """``ParameterDescriptor.integer_range`` for [lo, hi] in steps of 1."""
+    return [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+
+
+def declare_parameters(node: Node, table: dict[str, tuple[Any, str, dict]]) -> dict[str, Any]:
+    """Declare a node's parameters from its table {name: (default, description, descriptor
+    extras such as ``read_only`` or ``floating_point_range``)}; returns {name: value}, the
+    values the node was started with (overrides and parameter files applied)."""
+    for name, (default, text, extra) in table.items():
+        node.declare_parameter(name, default, ParameterDescriptor(description=text, **extra))
+    return {name: node.get_parameter(name).value for name in table}
 
 
 # --------------------------------------------------------------------------------------

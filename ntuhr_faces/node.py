@@ -33,12 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from sensor_msgs.msg import Image
@@ -50,23 +45,17 @@ from ntuhr_bringup.ros import (
     Diagnostics,
     ImageConversionError,
     array_to_image,
+    declare_parameters,
     faces_to_markers,
+    float_range,
     image_to_array,
+    int_range,
     run_node,
 )
 from ntuhr_faces.background import BackgroundConfig, BackgroundModel
 from ntuhr_faces.camshift import MultiCamShiftConfig
 from ntuhr_faces.errors import BadImage, FacesError
 from ntuhr_faces.pipeline import FacePipeline, PipelineConfig, annotate
-
-
-def _frange(lo: float, hi: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-
-
-def _irange(lo: int, hi: int) -> list[IntegerRange]:
-    return [IntegerRange(from_value=lo, to_value=hi, step=1)]
-
 
 # name -> (default, description, descriptor extras)
 PARAMETERS: dict[str, tuple[Any, str, dict]] = {
@@ -75,36 +64,36 @@ PARAMETERS: dict[str, tuple[Any, str, dict]] = {
                    "'none' = tracking-only", {"read_only": True}),
     "optical_frame": ("", "frame_id of /faces; '' = the image's frame_id (else left_camera_optical_frame)", {}),
     "publish_image": (True, "publish the annotated frame on /faces/image", {}),
-    "max_faces": (6, "most faces tracked at once", {"integer_range": _irange(1, 32)}),
+    "max_faces": (6, "most faces tracked at once", {"integer_range": int_range(1, 32)}),
     "pyramid_levels": (1, "coarse search level of Multi-CAMSHIFT (0 = full resolution only)",
-                       {"integer_range": _irange(0, 3)}),
+                       {"integer_range": int_range(0, 3)}),
     "detect_threshold": (96, "skin probability (0..255) that seeds a new face track",
-                         {"integer_range": _irange(1, 255)}),
+                         {"integer_range": int_range(1, 255)}),
     "min_blob_area_px": (60, "smallest skin region accepted as a new face [px]",
-                         {"integer_range": _irange(1, 100000)}),
+                         {"integer_range": int_range(1, 100000)}),
     "min_density": (0.10, "mean probability / 255 below which a track is lost",
-                    {"floating_point_range": _frange(0.0, 0.99)}),
-    "max_missed_frames": (8, "frames a lost track coasts before it is removed", {"integer_range": _irange(0, 1000)}),
-    "classify_every": (3, "run face / pose / identity on a track every N frames", {"integer_range": _irange(1, 1000)}),
-    "vote_frames": (7, "answers per track voted over for identity and view", {"integer_range": _irange(1, 1000)}),
+                    {"floating_point_range": float_range(0.0, 0.99)}),
+    "max_missed_frames": (8, "frames a lost track coasts before it is removed", {"integer_range": int_range(0, 1000)}),
+    "classify_every": (3, "run face / pose / identity on a track every N frames", {"integer_range": int_range(1, 1000)}),
+    "vote_frames": (7, "answers per track voted over for identity and view", {"integer_range": int_range(1, 1000)}),
     "head_refine": (False, "refine tracks with the elliptical head model (keeps heads that turn away; "
                     "about 5-7 ms per face at 320x240)", {}),
     "face_threshold": (-0.25, "face / non-face decision value above which a crop counts as a face",
-                       {"floating_point_range": _frange(-5.0, 5.0)}),
-    "confirm_votes": (2, "face answers that confirm a track as a face", {"integer_range": _irange(1, 1000)}),
+                       {"floating_point_range": float_range(-5.0, 5.0)}),
+    "confirm_votes": (2, "face answers that confirm a track as a face", {"integer_range": int_range(1, 1000)}),
     "adapt_skin": (0.1, "weight of confirmed faces' skin colour merged into the skin model every 10 frames "
-                   "(0 = fixed skin model)", {"floating_point_range": _frange(0.0, 1.0)}),
+                   "(0 = fixed skin model)", {"floating_point_range": float_range(0.0, 1.0)}),
     "identity_margin": (0.3, "best identity must beat the runner-up by this SVM margin, else 'unknown'",
-                        {"floating_point_range": _frange(0.0, 10.0)}),
+                        {"floating_point_range": float_range(0.0, 10.0)}),
     "gallery": ([""], "people enrolled at start from photos: entries 'DIR' (DIR/<name>/<photos>) or "
                 "'name=PATH' (a folder, a file or a pattern with * ? [] {0001..0020}); data://... lies in "
                 "$NTUHR_DATA and is skipped when absent; [''] = nobody", {"read_only": True}),
     "enrol_name": ("", "set to a name to enrol the nearest confirmed face from the next enrol_crops crops "
                    "(its SVMs only); the model file is then saved", {}),
-    "enrol_crops": (8, "face crops collected for an enrolment", {"integer_range": _irange(1, 200)}),
+    "enrol_crops": (8, "face crops collected for an enrolment", {"integer_range": int_range(1, 200)}),
     "background_frames": (0, "learn a background model from the first N frames (0 = off)",
-                          {"integer_range": _irange(0, 1000), "read_only": True}),
-    "background_alpha": (0.02, "background update rate per frame", {"floating_point_range": _frange(0.0, 1.0)}),
+                          {"integer_range": int_range(0, 1000), "read_only": True}),
+    "background_alpha": (0.02, "background update rate per frame", {"floating_point_range": float_range(0.0, 1.0)}),
 }
 
 
@@ -132,9 +121,7 @@ def pipeline_config_from(v: dict[str, Any]) -> PipelineConfig:
 class FacesNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("ntuhr_faces", **kwargs)
-        for name, (default, text, extra) in PARAMETERS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(description=text, **extra))
-        self._values = {n: self.get_parameter(n).value for n in PARAMETERS}
+        self._values = declare_parameters(self, PARAMETERS)
         config = pipeline_config_from(self._values)  # bad parameters: the node refuses to start
         self.diag = Diagnostics(self, "faces")
         self._lock = threading.Lock()

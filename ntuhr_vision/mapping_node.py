@@ -22,7 +22,6 @@ from typing import Any
 
 import numpy as np
 from nav_msgs.msg import OccupancyGrid, Odometry
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
@@ -32,18 +31,27 @@ from ntuhr_bringup.ros import (
     QOS_LATCHED,
     QOS_SENSOR,
     Diagnostics,
+    declare_parameters,
+    float_range,
     image_to_array,
+    int_range,
     map_to_occupancy_grid,
     run_node,
     stamp_to_ns,
 )
 from ntuhr_vision.depth import StereoCamera
 from ntuhr_vision.errors import CameraInfoError, MappingError, VisionError
-from ntuhr_vision.mapping import CameraMount, MapperConfig, OccupancyMapper, interpolate_pose, pose_matrix
+from ntuhr_vision.mapping import (
+    CameraMount,
+    MapperConfig,
+    OccupancyMapper,
+    interpolate_pose,
+    pose_matrix,
+)
 
 
 def _fr(lo: float, hi: float) -> dict:
-    return {"floating_point_range": [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]}
+    return {"floating_point_range": float_range(lo, hi)}
 
 
 PARAMETERS: dict[str, tuple[Any, str, dict]] = {
@@ -62,10 +70,9 @@ PARAMETERS: dict[str, tuple[Any, str, dict]] = {
     "obstacle_max_height_m": (0.6, "points higher than this are ignored [m]", {**_fr(0.01, 5.0), "read_only": True}),
     "max_range_m": (2.0, "farther points are ignored [m]", {**_fr(0.2, 20.0), "read_only": True}),
     "pixel_stride": (4, "use every n-th depth pixel per axis",
-                     {"integer_range": [IntegerRange(from_value=1, to_value=16, step=1)], "read_only": True}),
+                     {"integer_range": int_range(1, 16), "read_only": True}),
     "min_points_per_hit": (2, "obstacle points a cell needs in one frame to count as hit",
-                           {"integer_range": [IntegerRange(from_value=1, to_value=100, step=1)],
-                            "read_only": True}),
+                           {"integer_range": int_range(1, 100), "read_only": True}),
     "occupied_probability": (0.65, "occupancy probability above which a cell is reported occupied (one frame's hit gives 0.70, two 0.85)",
                              {**_fr(0.51, 0.99), "read_only": True}),
     "publish_rate_hz": (1.0, "/map publication rate [Hz]", {**_fr(0.05, 20.0), "read_only": True}),
@@ -81,9 +88,7 @@ class MappingNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("ntuhr_mapping", **kwargs)
-        for name, (default, text, extra) in PARAMETERS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(description=text, **extra))
-        v = {name: self.get_parameter(name).value for name in PARAMETERS}
+        v = declare_parameters(self, PARAMETERS)
         self._v = v
         xyz, rpy = list(v["camera_xyz_m"]), list(v["camera_rpy_rad"])
         if len(xyz) != 3 or len(rpy) != 3:

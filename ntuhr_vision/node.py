@@ -29,12 +29,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -45,7 +40,10 @@ from ntuhr_bringup.ros import (
     QOS_SENSOR,
     Diagnostics,
     array_to_image,
+    declare_parameters,
+    float_range,
     image_to_array,
+    int_range,
     run_node,
     stamp_to_ns,
 )
@@ -60,31 +58,22 @@ from ntuhr_vision.rectify import (
     shift_vertical,
 )
 
-
-def _float_range(lo: float, hi: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-
-
-def _int_range(lo: int, hi: int) -> list[IntegerRange]:
-    return [IntegerRange(from_value=lo, to_value=hi, step=1)]
-
-
 # name -> (default, description, ParameterDescriptor extras)
 PARAMETERS: dict[str, tuple[Any, str, dict]] = {
     "method": ("asw", "matcher: 'asw' (the report's colour-weighted pipeline) or 'sgbm' (OpenCV)", {}),
     "aggregation": ("recursive", "support-weight aggregation: 'recursive', 'guided' or 'exact' (slow)", {}),
-    "num_disparities": (64, "disparities searched [px]", {"integer_range": _int_range(2, 256)}),
-    "min_disparity": (0, "first disparity searched [px]", {"integer_range": _int_range(0, 256)}),
-    "levels": (0, "pyramid levels of the coarse-to-fine winner-update search", {"integer_range": _int_range(0, 4)}),
+    "num_disparities": (64, "disparities searched [px]", {"integer_range": int_range(2, 256)}),
+    "min_disparity": (0, "first disparity searched [px]", {"integer_range": int_range(0, 256)}),
+    "levels": (0, "pyramid levels of the coarse-to-fine winner-update search", {"integer_range": int_range(0, 4)}),
     "lr_mode": ("shift", "right-view disparity of the left-right check: 'shift' or 'mirror'", {}),
     "fill_occlusions": (True, "fill occluded / mismatched pixels of /disparity from the background", {}),
     "depth_from_filled": (False, "true: /depth and /points include filled pixels; false: checked matches only", {}),
-    "max_depth_m": (5.0, "farther depths are published as NaN [m]", {"floating_point_range": _float_range(0.1, 100.0)}),
-    "points_stride": (2, "keep every n-th pixel per axis in /points", {"integer_range": _int_range(1, 16)}),
+    "max_depth_m": (5.0, "farther depths are published as NaN [m]", {"floating_point_range": float_range(0.1, 100.0)}),
+    "points_stride": (2, "keep every n-th pixel per axis in /points", {"integer_range": int_range(1, 16)}),
     "sync_tolerance_s": (0.005, "max stamp difference of a left/right pair [s]",
-                         {"floating_point_range": _float_range(0.0, 1.0)}),
+                         {"floating_point_range": float_range(0.0, 1.0)}),
     "max_age_s": (0.0, "drop pairs older than this relative to the node clock [s]; 0 = off",
-                  {"floating_point_range": _float_range(0.0, 60.0)}),
+                  {"floating_point_range": float_range(0.0, 60.0)}),
     "rectify": ("calibration", "'calibration' (undistort + rectify from camera_info when it is not "
                 "already rectified), 'vertical_offset' (estimate and remove the residual row offset) "
                 "or 'none'", {}),
@@ -166,9 +155,7 @@ class StereoNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("ntuhr_stereo", **kwargs)
-        for name, (default, text, extra) in PARAMETERS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(description=text, **extra))
-        self._values = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self._values = declare_parameters(self, PARAMETERS)
         self._check_choices(self._values)
         self._config = matcher_config_from(self._values)  # ConfigError(ValueError): exit 2
         self.add_on_set_parameters_callback(self._on_set_parameters)
