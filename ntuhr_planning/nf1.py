@@ -133,7 +133,7 @@ class GridGraph:
         parent_pos = position[pred[order[1:]]]  # non-decreasing
         ends = [1]
         while ends[-1] < order.size:
-            ends.append(1 + int(np.searchsorted(parent_pos, ends[-1], side="left")))
+            ends.append(1 + int(parent_pos.searchsorted(ends[-1])))
         sizes = np.diff([0, *ends])
         dist = np.full(self.matrix.shape[0], np.inf)
         dist[order] = np.repeat(np.arange(sizes.size, dtype=np.float64), sizes)
