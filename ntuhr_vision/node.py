@@ -66,6 +66,10 @@ PARAMETERS: dict[str, tuple[Any, str, dict]] = {
     "min_disparity": (0, "first disparity searched [px]", {"integer_range": int_range(0, 256)}),
     "levels": (0, "pyramid levels of the coarse-to-fine winner-update search", {"integer_range": int_range(0, 4)}),
     "lr_mode": ("shift", "right-view disparity of the left-right check: 'shift' or 'mirror'", {}),
+    "uniqueness": (0.15, "a match's cost must be below the runner-up's * (1 - uniqueness); 0 = off. "
+                   "Keeps surfaces nearer than the search range reaches (disparity > num_disparities) out "
+                   "of /depth: their best match is no better than the rest",
+                   {"floating_point_range": float_range(0.0, 0.9)}),
     "fill_occlusions": (True, "fill occluded / mismatched pixels of /disparity from the background", {}),
     "depth_from_filled": (False, "true: /depth and /points include filled pixels; false: checked matches only", {}),
     "max_depth_m": (5.0, "farther depths are published as NaN [m]", {"floating_point_range": float_range(0.1, 100.0)}),
@@ -89,7 +93,7 @@ def matcher_config_from(values: dict[str, Any]) -> MatcherConfig:
         method=str(values["method"]), aggregation=str(values["aggregation"]),
         num_disparities=int(values["num_disparities"]), min_disparity=int(values["min_disparity"]),
         levels=int(values["levels"]), lr_mode=str(values["lr_mode"]),
-        fill_occlusions=bool(values["fill_occlusions"]))
+        uniqueness=float(values["uniqueness"]), fill_occlusions=bool(values["fill_occlusions"]))
 
 
 def camera_info_from_msg(msg: CameraInfo) -> CameraInfoData:

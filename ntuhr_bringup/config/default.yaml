@@ -58,6 +58,7 @@ nodes:
       points_stride: 2
       rectify: calibration
       sync_tolerance_s: 0.005
+      uniqueness: 0.15
       use_default_camera_info: false
       use_sim_time: true
   mapping:

@@ -8,6 +8,7 @@ ntuhr_stereo:
     min_disparity: 0            # [px]
     levels: 0                   # pyramid levels of the winner-update coarse-to-fine search
     lr_mode: shift              # shift (cheap) | mirror (right view matched on its own)
+    uniqueness: 0.15            # best cost below runner-up * 0.85: nothing nearer than the search range is invented
     fill_occlusions: true       # /disparity: occluded and mismatched pixels filled
     depth_from_filled: false    # /depth, /points: checked matches only (NaN elsewhere)
     max_depth_m: 5.0

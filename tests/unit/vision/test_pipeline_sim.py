@@ -39,7 +39,7 @@ def views():
             link = sim.camera_poses()[0]  # left_camera_link in the world, x forward
             rb = np.array([[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1]])
             rel = rb.T @ (link[:3, 3] - np.array([x, y, 0.0]))
-            mount = CameraMount(tuple(rel), tuple(matrix_to_rpy(rb.T @ link[:3, :3])))
+            mount = CameraMount(tuple(rel), tuple(matrix_to_rpy(rb.T @ link[:3, :3])), base_height_m=0.0)  # rel: from the floor
             left, right = sim.render_stereo()
             out.append((Pose2D(x, y, yaw), mount, left, right, sim.render_depth("left")))
     return cam, out
@@ -84,3 +84,30 @@ def test_map_shows_the_boxes_and_the_free_floor(views) -> None:
         assert np.unique(np.round(ys[face] / m.resolution)).size > 0.6 * sy / m.resolution
     assert m.data[m.world_to_cell(0.5, 0.0)] == 0  # the floor in front of the robot is free
     assert m.data[m.world_to_cell(1.2, 0.0)] == -1  # hidden behind the first box
+
+
+def test_a_surface_nearer_than_the_search_range_gives_no_depth_with_the_node_config() -> None:
+    """A box face 0.2 m from the head cameras needs a disparity of ~83 px; the node searches 64.
+    Without the uniqueness test half the image got depths anyway, all wrong (and the mapper
+    turned them into obstacles behind the box); with the node's config nearly none are left,
+    while a face at 0.5 m keeps its depth."""
+    from ntuhr_description.sim import Simulation
+    from ntuhr_description.world import Box
+    from ntuhr_vision.node import PARAMETERS, matcher_config_from
+
+    config = matcher_config_from({k: v[0] for k, v in PARAMETERS.items()})
+    with Simulation() as sim:
+        sim.add_box(Box((1.0, 0.0, 0.15), (0.2, 0.8, 0.3)))  # front face at x = 0.9
+        info = sim.camera_info()
+        fx, b = info.fx, info.baseline_m
+        out = {}
+        for gap in (0.2, 0.5):
+            sim.reset_pose(0.9 - gap - 0.04, 0.0, 0.0)  # the camera 4 cm ahead of the pelvis
+            left, right = sim.render_stereo()
+            truth = fx * b / sim.render_depth("left")
+            res = compute_disparity(left, right, config)
+            ok = np.isfinite(res.raw) & np.isfinite(truth)
+            out[gap] = (ok.mean(), float(np.mean(np.abs(res.raw[ok] - truth[ok]) > 2)) if ok.any() else 0.0)
+    near_valid, near_bad = out[0.2]
+    assert near_valid < 0.03 or near_bad < 0.05, out
+    assert out[0.5][0] > 0.5 and out[0.5][1] < 0.05, out
