@@ -86,6 +86,9 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
     "random_control_probability": (0.0, _float("probability of a random-control extension (completeness option) [-]", 0.0, 1.0)),
     "turn_in_place": (True, ParameterDescriptor(description="add turning in place by +-pi/6 to the report's controls U")),
     "footprint_radius_m": (0.12, _float("robot footprint radius for obstacle inflation [m]", 0.0, 2.0)),
+    "goal_search_radius_m": (0.1, _float("a goal the map blocks is moved to the nearest free point within this "
+                                         "(navfn's tolerance; a stray cell next to the goal does not refuse it) [m]; 0 = off",
+                                         0.0, 2.0)),
     "unknown_is_free": (False, ParameterDescriptor(description="treat unknown map cells (-1) as free")),
     "clear_robot_footprint": (True, ParameterDescriptor(
         description="plan on the map with the robot's own footprint free (an online map can show an obstacle under the robot)")),
@@ -110,6 +113,7 @@ def config_from(values: dict[str, Any]) -> PlannerConfig:
     return PlannerConfig(
         footprint_radius_m=float(values["footprint_radius_m"]),
         unknown_is_free=bool(values["unknown_is_free"]),
+        goal_search_radius_m=float(values["goal_search_radius_m"]),
         rrt=RRTConfig(
             metric=str(values["metric"]),  # type: ignore[arg-type]
             controls=controls,
@@ -162,6 +166,7 @@ class PlannerNode(Node):
         self._still_count = 0
         self._map_shape: tuple | None = None
         self._planned_goal: Pose2D | None = None  # the goal of the last published plan
+        self._planned_target: Pose2D | None = None  # where that plan ends (the goal, or a free point near it)
         self._stop_cause = ""  # why the walk was stopped to plan again (worker thread only)
         self._worker = threading.Thread(target=self._work, name="planner-worker", daemon=True)
         self._worker.start()
@@ -228,15 +233,18 @@ class PlannerNode(Node):
             self._pose = pose
             waiting = first and self._goal is not None
             goal = self._goal
+            tol = float(self._values["arrival_tolerance_m"])
+            # at the goal, or at the free point the plan moved it to (goal_search_radius_m)
+            targets = [t for t in (goal, self._planned_target) if t is not None and goal is not None]
             arrived = (
-                goal is not None
-                and self._active_path is not None
-                and math.hypot(goal.x - pose.x, goal.y - pose.y) <= float(self._values["arrival_tolerance_m"])
+                self._active_path is not None
+                and any(math.hypot(t.x - pose.x, t.y - pose.y) <= tol for t in targets)
             )
             if arrived:
                 self._goal = None  # nothing left to plan for
                 self._active_path = None
                 self._planned_goal = None  # a goal sent again later is a new goal, not a replan
+                self._planned_target = None
                 self._generation += 1  # a plan in progress is moot
         if arrived:
             msg = f"goal ({goal.x:.2f}, {goal.y:.2f}) reached: robot at ({pose.x:.2f}, {pose.y:.2f})"
@@ -260,6 +268,8 @@ class PlannerNode(Node):
             return
         with self._lock:
             self._goal = goal
+            if goal != self._planned_goal:
+                self._planned_target = None  # the last plan's end is not this goal's
         self.get_logger().info(f"goal ({goal.x:.2f}, {goal.y:.2f}, {goal.yaw:.2f})")
         self._request("new goal")
 
@@ -372,6 +382,7 @@ class PlannerNode(Node):
             self._active_path = np.asarray(plan.result.path)
         replan = self._planned_goal is not None and self._planned_goal == goal
         self._planned_goal = goal
+        self._planned_target = plan.goal or goal
         self._stop_cause = ""
         now = self.get_clock().now().to_msg()
         self.plan_pub.publish(poses_to_path(plan.result.poses(), self.map_frame, now))
@@ -383,6 +394,8 @@ class PlannerNode(Node):
         r = plan.result
         self.diag.count("plans")
         reasons = {"plan_reason": cause, **({"replan_reason": cause} if replan else {})}
+        if plan.goal_moved_m > 0:
+            reasons["goal_moved_m"] = f"{plan.goal_moved_m:.3f}"
         self.diag.ok(
             f"plan: {len(plan.footsteps)} footsteps, {r.path_length_m:.2f} m in {r.planning_time_s:.3f} s",
             metric=r.metric, tree_size=r.tree_size, planning_time_s=f"{r.planning_time_s:.4f}",

@@ -27,12 +27,17 @@ class PlannerConfig:
 
     footprint_radius_m: float = 0.12
     unknown_is_free: bool = False
+    #: a goal the C-space blocks is moved to the nearest free point within this [m] (navfn's
+    #: ``tolerance``): a stray cell of a sensed map next to the goal must not refuse it; 0 = off
+    goal_search_radius_m: float = 0.0
     rrt: RRTConfig = field(default_factory=RRTConfig)
     footsteps: FootstepLimits = field(default_factory=FootstepLimits)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.footprint_radius_m) and self.footprint_radius_m >= 0):
             raise ValueError(f"footprint radius {self.footprint_radius_m} m must be finite and >= 0")
+        if not (math.isfinite(self.goal_search_radius_m) and self.goal_search_radius_m >= 0):
+            raise ValueError(f"goal search radius {self.goal_search_radius_m} m must be finite and >= 0")
         # The C-space must keep the soles off obstacles wherever the path goes.
         lim = self.footsteps
         reach = math.hypot(lim.foot_separation_m / 2 + lim.sole_width_m / 2, lim.sole_length_m / 2)
@@ -47,6 +52,8 @@ class PlannerConfig:
 class FootstepPlan:
     result: PlanResult
     footsteps: list[Footstep]
+    goal: Pose2D | None = None  #: the goal planned to (the requested one, or where it was moved)
+    goal_moved_m: float = 0.0  #: how far the requested goal was moved to a free point [m]
 
     @property
     def path(self) -> np.ndarray:
@@ -74,12 +81,37 @@ class FootstepPlanner:
         clock: Callable[[], float] = time.perf_counter,
         should_stop: Callable[[], bool] | None = None,
     ) -> FootstepPlan:
-        """Plan a path and its footsteps; raises the :mod:`ntuhr_planning.errors` family."""
+        """Plan a path and its footsteps; raises the :mod:`ntuhr_planning.errors` family.
+
+        A goal the C-space blocks is first moved to the nearest free point within
+        ``goal_search_radius_m`` (when there is one; else the planner's GoalOccupied stands)."""
+        target = self.free_goal_near(goal)
         result = self.rrt.plan(
-            start, goal, rng=rng, time_limit_s=time_limit_s, clock=clock, should_stop=should_stop
+            start, target, rng=rng, time_limit_s=time_limit_s, clock=clock, should_stop=should_stop
         )
         steps = generate_footsteps(result.path, self.config.footsteps, self.cspace)
-        return FootstepPlan(result, steps)
+        return FootstepPlan(result, steps, target, math.hypot(target.x - goal.x, target.y - goal.y))
+
+    def free_goal_near(self, goal: Pose2D) -> Pose2D:
+        """``goal`` if the C-space has it free, else the nearest free cell centre within
+        ``goal_search_radius_m`` (same heading), else ``goal`` (the search will say why)."""
+        cs, r = self.cspace, self.config.goal_search_radius_m
+        if r <= 0 or not cs.omap.contains(goal.x, goal.y) or cs.point_free(goal.x, goal.y):
+            return goal
+        res = cs.omap.resolution
+        n = int(math.ceil(r / res))
+        row, col = cs.omap.world_to_cell(goal.x, goal.y)
+        best: tuple[float, float, float] | None = None
+        for dr in range(-n, n + 1):
+            for dc in range(-n, n + 1):
+                rr, cc = row + dr, col + dc
+                if not (0 <= rr < cs.shape[0] and 0 <= cc < cs.shape[1]) or not cs.free[rr, cc]:
+                    continue
+                x, y = cs.omap.cell_to_world(rr, cc)
+                d = math.hypot(x - goal.x, y - goal.y)
+                if d <= r and (best is None or d < best[0]) and cs.point_free(x, y):
+                    best = (d, x, y)
+        return goal if best is None else Pose2D(best[1], best[2], goal.yaw)
 
 
 def heading_along_nf(

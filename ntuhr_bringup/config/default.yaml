@@ -106,6 +106,7 @@ nodes:
       foot_separation_m: 0.08
       footprint_radius_m: 0.12
       goal_bias: -1.0
+      goal_search_radius_m: 0.1
       goal_tolerance_m: 0.1
       map_frame: map
       metric: nf

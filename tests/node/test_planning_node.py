@@ -313,3 +313,23 @@ def test_parameter_changes_are_validated(harness: Harness) -> None:
     assert not bad.successful and "metric 'manhattan'" in bad.reason
     ok = harness.node.set_parameters([Parameter("metric", value="l2")])[0]
     assert ok.successful and harness.node.config.rrt.metric == "l2"
+
+
+def test_a_goal_beside_a_stray_cell_is_planned_to_a_free_point_and_reached_there(harness: Harness) -> None:
+    data = np.zeros((60, 60), dtype=np.int8)
+    data[30, 51] = 100  # a stray cell 0.075 m beside the goal (2.5, 1.5): the goal itself is blocked
+    harness.wait_matched()
+    harness.send_map(OccupancyMap(data, 0.05))
+    harness.send_odom(Pose2D(0.5, 1.5, 0.0))
+    harness.send_goal(2.5, 1.5, 0.0)
+    spin_until(harness.ex, lambda: any("goal_moved_m" in v for _, v in harness.statuses), 30,
+               "a plan to a free point near the goal")
+    values = next(v for _, v in harness.statuses if "goal_moved_m" in v)
+    assert 0 < float(values["goal_moved_m"]) <= 0.1
+    end = path_to_poses(harness.plans[-1])[-1]
+    # standing at the plan's end is arriving, even when that is farther than arrival_tolerance_m
+    # from the goal itself
+    moved = math.hypot(end.x - 2.5, end.y - 1.5)
+    harness.node.set_parameters(parameter_overrides({"arrival_tolerance_m": moved / 2}))
+    harness.send_odom(Pose2D(end.x, end.y, 0.0))
+    harness.wait_diag("goal (2.50, 1.50) reached")

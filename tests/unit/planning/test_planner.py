@@ -92,3 +92,28 @@ def test_with_disc_free_clears_only_around_the_robot() -> None:
     assert data.min() == 100  # the input is not modified
     edge = with_disc_free(OccupancyMap(data, 0.05), 0.0, 0.0, 0.12)  # at the map's corner: no index error
     assert edge.data[0, 0] == 0
+
+
+def test_a_goal_beside_a_stray_obstacle_cell_is_moved_to_the_nearest_free_point() -> None:
+    """A sensed map's stray cell 0.1 m from the goal blocks it (footprint 0.12 m): with a goal
+    search radius the plan ends at the nearest free point, without one the goal is refused."""
+    from ntuhr_planning.errors import GoalOccupied
+
+    data = np.zeros((40, 60), dtype=np.int8)
+    data[20, 51] = 100  # one cell, its centre 0.075 m from the goal (2.5, 1.0)
+    omap = OccupancyMap(data, 0.05)
+    goal = Pose2D(2.5, 1.0, 0.0)
+    with pytest.raises(GoalOccupied, match="footprint radius"):
+        FootstepPlanner(omap).plan(Pose2D(0.5, 1.0, 0.0), goal, rng=np.random.default_rng(0), time_limit_s=10)
+    planner = FootstepPlanner(omap, PlannerConfig(goal_search_radius_m=0.1))
+    plan = planner.plan(Pose2D(0.5, 1.0, 0.0), goal, rng=np.random.default_rng(0), time_limit_s=10)
+    assert 0 < plan.goal_moved_m <= 0.1
+    assert planner.cspace.point_free(plan.goal.x, plan.goal.y)
+    a, b = plan.footsteps[-2:]
+    assert math.hypot((a.x + b.x) / 2 - plan.goal.x, (a.y + b.y) / 2 - plan.goal.y) < 1e-6
+    # a free goal is not moved; a goal deep in an obstacle is still refused
+    assert planner.free_goal_near(Pose2D(1.5, 1.0, 0.3)) == Pose2D(1.5, 1.0, 0.3)
+    data[10:30, 40:58] = 100
+    walled = FootstepPlanner(OccupancyMap(data, 0.05), PlannerConfig(goal_search_radius_m=0.1))
+    with pytest.raises(GoalOccupied):
+        walled.plan(Pose2D(0.5, 1.0, 0.0), Pose2D(2.45, 1.0, 0.0), rng=np.random.default_rng(0), time_limit_s=10)
