@@ -8,8 +8,9 @@ Writes up to three PNGs into the output folder:
   newest depth image (by header stamp; the newest disparity if there is no depth), with the
   disparity and the left image of the same stamp, or of the nearest stamp if none has it
   (the title names the stamps used);
-* ``face_tracks.png``: the left image with the latest ``/faces`` boxes, and every track's
-  box centre over time.
+* ``face_tracks.png``: the ``/faces`` boxes that name the most people (the latest such
+  message; the latest one when nobody is named) on the left image of their stamp, and every
+  track's box centre over time with the names it was given.
 
 Messages are decoded with the ``rosbags`` Jazzy type store, so a bag from a real robot works
 as well as one of ours.
@@ -114,6 +115,11 @@ class BagContent:
         self.odom: list[tuple[float, float]] = []
         self.tracks: dict[int, list[tuple[int, float, float]]] = {}
         self.frames: list[tuple[int, object]] = []  # (receive time, left image), the latest 50
+        self.best_faces = None  # the /faces message naming the most people (the latest of those)
+        self.best_faces_score: tuple[int, int] = (-1, -1)
+        self.best_faces_stamp: int | None = None
+        self.best_faces_frame: tuple[int, object] | None = None  # (stamp, left image) nearest it
+        self.names: dict[int, set[str]] = {}  # track id -> identities reported for it
         # (header stamp, message), the latest 50 received: candidates for the depth frame
         self.left_by_stamp: list[tuple[int, object]] = []
         self.disparities: list[tuple[int, object]] = []
@@ -125,6 +131,14 @@ class BagContent:
                 p = msg.pose.pose.position
                 self.odom.append((p.x, p.y))
             elif m.topic == "/faces":
+                boxes = [mk for mk in msg.markers if mk.action == 0 and len(mk.points) == 5]
+                named = sum(not _identity(mk).startswith("unknown") for mk in boxes)
+                if (named, len(boxes)) >= self.best_faces_score and boxes:  # most people named, latest on a tie
+                    self.best_faces, self.best_faces_score = msg, (named, len(boxes))
+                    self.best_faces_stamp = _stamp_ns(boxes[0])
+                    self.best_faces_frame = nearest_stamp(self.left_by_stamp, self.best_faces_stamp)
+                for mk in boxes:
+                    self.names.setdefault(mk.id, set()).add(_identity(mk))
                 for mk in msg.markers:
                     if mk.action == 0 and len(mk.points) == 5:
                         xs = [p.x for p in mk.points[:4]]
@@ -132,7 +146,12 @@ class BagContent:
                         self.tracks.setdefault(mk.id, []).append((m.t_ns, float(np.mean(xs)), float(np.mean(ys))))
             elif m.topic == "/stereo/left/image_raw":
                 self.frames = (self.frames + [(m.t_ns, msg)])[-50:]
-                self.left_by_stamp = (self.left_by_stamp + [(_stamp_ns(msg), msg)])[-50:]
+                stamp = _stamp_ns(msg)
+                self.left_by_stamp = (self.left_by_stamp + [(stamp, msg)])[-50:]
+                if self.best_faces_stamp is not None:  # an image received after its /faces
+                    best = self.best_faces_frame
+                    if best is None or abs(stamp - self.best_faces_stamp) < abs(best[0] - self.best_faces_stamp):
+                        self.best_faces_frame = (stamp, msg)
             elif m.topic == "/disparity":
                 self.disparities = (self.disparities + [(_stamp_ns(msg), msg)])[-50:]
             elif m.topic == "/depth":
@@ -247,18 +266,22 @@ def _plot_depth(c: BagContent, out: Path, plt) -> Path | None:
     return path
 
 
+def _identity(marker) -> str:
+    return marker.text.split(";")[0].removeprefix("identity=")
+
+
 def _plot_faces(c: BagContent, out: Path, plt) -> Path | None:
-    faces = c.last.get("/faces")
+    faces = c.best_faces
     if faces is None and not c.tracks:
         return None
     from matplotlib.patches import Rectangle
 
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 4))
     boxes = [mk for mk in (faces.markers if faces is not None else []) if mk.action == 0]
-    title = "latest /faces"
+    title = "/faces naming the most people" if c.best_faces_score[0] > 0 else "/faces with the most faces"
     if boxes:  # the image the boxes were found in: the left image of their header stamp
         stamp = _stamp_ns(boxes[0])
-        near = nearest_stamp(c.left_by_stamp, stamp)
+        near = c.best_faces_frame
         frame = near[1] if near else None
         if near is not None and near[0] != stamp:
             title += f" (left image {(near[0] - stamp) / 1e6:+.1f} ms from their stamp)"
@@ -273,13 +296,14 @@ def _plot_faces(c: BagContent, out: Path, plt) -> Path | None:
             xs = [p.x for p in mk.points[:4]]
             ys = [p.y for p in mk.points[:4]]
             ax0.add_patch(Rectangle((min(xs), min(ys)), max(xs) - min(xs), max(ys) - min(ys), fill=False, ec="lime", lw=1.5))
-            label = mk.text.split(";")[0].removeprefix("identity=")
+            label = _identity(mk)
             ax0.text(min(xs), min(ys) - 2, f"#{mk.id} {label}", color="lime", fontsize=8)
     ax0.set_title(title, fontsize=9)
     ax0.axis("off")
     for tid, pts in sorted(c.tracks.items()):
         arr = np.array(pts)
-        ax1.plot((arr[:, 0] - arr[0, 0]) / 1e9 if len(arr) else [], arr[:, 1], label=f"track {tid} x")
+        names = sorted(c.names.get(tid, set()) - {"unknown"}) or ["unknown"]
+        ax1.plot((arr[:, 0] - arr[0, 0]) / 1e9 if len(arr) else [], arr[:, 1], label=f"track {tid}: {', '.join(names)}")
     ax1.set_xlabel("time since first sighting [s]")
     ax1.set_ylabel("box centre x [px]")
     ax1.set_title(f"{len(c.tracks)} face tracks")

@@ -19,7 +19,7 @@ the nearest confirmed face.
 from __future__ import annotations
 
 from collections import Counter, deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -282,7 +282,20 @@ class FacePipeline:
                     extra={"density": float(t.density), "age": float(t.age)},
                 )
             )
-        return out
+        return _one_place_per_person(out)
+
+
+def _one_place_per_person(faces: list[FaceObservation]) -> list[FaceObservation]:
+    """A person is in one place at a time: when several tracks carry the same name in one
+    frame, the most confident keeps it and the others become ``unknown`` (a skin-coloured
+    patch voted into someone's name must not put them in two places)."""
+    best: dict[str, FaceObservation] = {}
+    for f in faces:
+        if f.identity != UNKNOWN and (f.identity not in best or f.confidence > best[f.identity].confidence):
+            best[f.identity] = f
+    return [f if f.identity == UNKNOWN or best[f.identity] is f
+            else replace(f, identity=UNKNOWN, extra={**f.extra, "name_taken_by": float(best[f.identity].track_id)})
+            for f in faces]
 
 
 def _push(q: deque, value, n: int) -> None:

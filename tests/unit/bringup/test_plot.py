@@ -182,3 +182,23 @@ def test_face_boxes_are_drawn_on_the_left_image_of_their_stamp(tmp_path):
     png = next(p for p in plot_bag(bag, tmp_path / "pics") if p.name == "face_tracks.png")
     assert _colour_pixels(png, COLOURS[1]) > 1000
     assert all(_colour_pixels(png, COLOURS[k]) == 0 for k in (0, 2, 3))
+
+
+def test_the_face_picture_shows_the_moment_most_people_were_named(tmp_path):
+    from rclpy.serialization import serialize_message
+
+    from ntuhr_bringup.datatypes import FaceObservation
+    from ntuhr_bringup.plot import BagContent
+    from ntuhr_bringup.ros import faces_to_markers, ns_to_stamp
+
+    def faces(w, t):
+        for k, people in enumerate([["unknown"], ["alice", "bob"], ["alice", "unknown"], []]):
+            obs = [FaceObservation(i, (10 + 30 * i, 10, 20, 24), name, 0.9, "front") for i, name in enumerate(people)]
+            msg = faces_to_markers(obs, frame_id="left_camera_optical_frame", stamp=ns_to_stamp(S + 100 * MS * k))
+            w.write("/faces", "visualization_msgs/msg/MarkerArray", t + k, serialize_message(msg))
+
+    bag = tmp_path / "named"
+    _stamped_bag(bag, left_stamps=[0, 1, 2, 3], depth_stamps=[], disparity_stamps=[], then=faces)
+    c = BagContent(bag)
+    assert c.best_faces_score == (2, 2)
+    assert c.names[0] == {"unknown", "alice"} and c.names[1] == {"bob", "unknown"}

@@ -124,3 +124,14 @@ def test_live_enrolment_collects_crops_of_the_confirmed_face(small_model, tmp_pa
     assert pipe.enrolment is None and model.identities.names == ["dave"]
     with pytest.raises(TrainingError, match="tracking-only"):
         FacePipeline(None).start_enrolment("eve")
+
+
+def test_a_person_is_named_in_one_place_at_a_time() -> None:
+    from ntuhr_bringup.datatypes import FaceObservation
+    from ntuhr_faces.pipeline import _one_place_per_person
+
+    faces = [FaceObservation(1, (10, 10, 20, 20), "alice", 0.9), FaceObservation(2, (200, 150, 30, 30), "alice", 0.4),
+             FaceObservation(3, (100, 10, 20, 20), "bob", 0.5), FaceObservation(4, (50, 50, 20, 20), "unknown", 0.1)]
+    out = _one_place_per_person(faces)
+    assert [f.identity for f in out] == ["alice", "unknown", "bob", "unknown"]
+    assert out[1].extra["name_taken_by"] == 1 and out[1].box == faces[1].box
