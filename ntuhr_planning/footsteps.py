@@ -164,6 +164,28 @@ def sole_points(steps: list[Footstep], limits: FootstepLimits, spacing_m: float)
     return np.stack([px, py], axis=-1)
 
 
+def with_stance_pair(steps: list[Footstep], start: tuple[float, float, float],
+                     limits: FootstepLimits | None = None) -> list[Footstep]:
+    """``steps`` led by the stance pair they were planned from: the ``/footsteps`` contract.
+
+    The pair is the two soles W/2 either side of the start pose (x, y, yaw), ordered so that
+    sides still alternate (the foot that steps first comes first). A walker compares that
+    pair with where the robot's feet are and moves the plan by the difference; without it,
+    the first steps of a turn in place (a few millimetres and up to 0.35 rad from the feet)
+    would pass for the stance, and the whole plan would be turned by their heading."""
+    if not steps:
+        return []
+    limits = limits or FootstepLimits()
+    x, y, yaw = (float(v) for v in start)
+    half = limits.foot_separation_m / 2
+    nx, ny = -math.sin(yaw), math.cos(yaw)
+    feet = {"left": Footstep("left", x + half * nx, y + half * ny, yaw),
+            "right": Footstep("right", x - half * nx, y - half * ny, yaw)}
+    first = steps[0].side
+    other = "right" if first == "left" else "left"
+    return [feet[first], feet[other], *steps]
+
+
 def generate_footsteps(
     path: np.ndarray,
     limits: FootstepLimits | None = None,

@@ -61,7 +61,7 @@ from ntuhr_bringup.ros import (
 )
 
 from .errors import PlanningError
-from .footsteps import FootstepLimits
+from .footsteps import FootstepLimits, with_stance_pair
 from .planner import FootstepPlanner, PlannerConfig, remaining_path_free, with_disc_free
 from .rrt import DEFAULT_CONTROLS, TURN_IN_PLACE, RRTConfig
 
@@ -388,7 +388,8 @@ class PlannerNode(Node):
         self.plan_pub.publish(poses_to_path(plan.result.poses(), self.map_frame, now))
         lim = config.footsteps
         self.steps_pub.publish(
-            footsteps_to_markers(plan.footsteps, frame_id=self.map_frame, stamp=now,
+            footsteps_to_markers(with_stance_pair(plan.footsteps, (start.x, start.y, start.yaw), lim),
+                                 frame_id=self.map_frame, stamp=now,
                                  sole_size=(lim.sole_length_m, lim.sole_width_m, 0.01))
         )
         r = plan.result

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -28,7 +29,7 @@ from ntuhr_bringup.ros import (  # noqa: E402
     path_to_poses,
     pose2d_to_pose,
 )
-from ntuhr_planning.footsteps import FootstepLimits, step_metrics  # noqa: E402
+from ntuhr_planning.footsteps import FootstepLimits, step_metrics, with_stance_pair  # noqa: E402
 from ntuhr_planning.grid import ConfigurationSpace  # noqa: E402
 from ntuhr_planning.node import PlannerNode  # noqa: E402
 from ntuhr_planning.planner import FootstepPlanner, with_disc_free  # noqa: E402
@@ -89,6 +90,15 @@ class Harness(NodeHarness):
         msg.pose.pose = pose2d_to_pose(pose)
         self.odom_pub.publish(msg)
 
+    def send_still_odom(self, pose: Pose2D) -> None:
+        """One /odom of a robot standing at ``pose``, at most every 20 ms (an odometry rate,
+        not a flood: a spin loop publishing as fast as it can starves the planner's worker
+        thread of the GIL, and a replan then took 10-25 s instead of milliseconds)."""
+        now = time.monotonic()
+        if now - getattr(self, "_last_still_odom", 0.0) >= 0.02:
+            self._last_still_odom = now
+            self.send_odom(pose)
+
     def send_goal(self, x: float, y: float, yaw: float, frame: str = "map") -> None:
         msg = PoseStamped()
         msg.header.frame_id = frame
@@ -140,7 +150,7 @@ def test_plans_then_replans_on_a_new_goal(harness: Harness) -> None:
     harness.send_goal(goal2.x, goal2.y, goal2.yaw)
 
     def odom_and_plan() -> bool:  # the walk stops first; the plan follows once /odom is still
-        harness.send_odom(start)
+        harness.send_still_odom(start)
         return len(harness.footsteps) >= 3
 
     spin_until(harness.ex, odom_and_plan, 30, "the second /footsteps")
@@ -159,7 +169,7 @@ def test_replans_when_the_map_changes(harness: Harness) -> None:
     harness.wait_diag("stopping to plan again from standing")
 
     def odom_and_replan() -> bool:
-        harness.send_odom(Pose2D(0.5, 1.5, 0.0))
+        harness.send_still_odom(Pose2D(0.5, 1.5, 0.0))
         return len(harness.footsteps) >= 3
 
     spin_until(harness.ex, odom_and_replan, 30, "a replanned /footsteps")
@@ -167,7 +177,8 @@ def test_replans_when_the_map_changes(harness: Harness) -> None:
 
 
 def _core_footsteps(harness: Harness, data: np.ndarray, start: Pose2D, goal: Pose2D, plan_index: int):
-    """The footsteps the core plans from the stream (seed, plan_index), as /footsteps carries them."""
+    """The footsteps the core plans from the stream (seed, plan_index), as /footsteps carries them
+    (led by the stance pair they were planned from)."""
     config = harness.node.config
     sent = serialize_message(map_to_occupancy_grid(OccupancyMap(data, 0.05)))
     omap = occupancy_grid_to_map(deserialize_message(sent, OccupancyGrid))  # as the node got it: resolution float32
@@ -175,7 +186,8 @@ def _core_footsteps(harness: Harness, data: np.ndarray, start: Pose2D, goal: Pos
     seed = harness.node.get_parameter("seed").value
     plan = FootstepPlanner(omap, config).plan(start, goal, rng=np.random.default_rng([seed, plan_index]),
                                               time_limit_s=10.0)
-    return markers_to_footsteps(footsteps_to_markers(plan.footsteps))
+    steps = with_stance_pair(plan.footsteps, (start.x, start.y, start.yaw), config.footsteps)
+    return markers_to_footsteps(footsteps_to_markers(steps))
 
 
 def test_diagnostics_carry_the_plan_index_and_the_replan_reason(harness: Harness) -> None:
@@ -194,7 +206,7 @@ def test_diagnostics_carry_the_plan_index_and_the_replan_reason(harness: Harness
     blocked[10:50, 28:32] = 100  # a wall across the straight line: stop, then plan again from standing
 
     def odom_and_replan() -> bool:
-        harness.send_odom(start)
+        harness.send_still_odom(start)
         return len(harness.plan_statuses()) >= 2
 
     harness.send_map(OccupancyMap(blocked, 0.05))

@@ -67,3 +67,27 @@ def test_a_goal_beside_the_robot_is_reached_by_side_steps():
     start, goal = Pose2D(1.5, 1.5, 0.0), Pose2D(1.55, 1.42, 0.0)  # 8 cm to the right, 5 cm ahead
     plan = planner.plan(start, goal, rng=np.random.default_rng(0), time_limit_s=5.0)
     check_footsteps(_stance(start), plan.footsteps)
+
+
+@pytest.mark.parametrize("goal", [Pose2D(-1.0, 0.0, 0.0), Pose2D(0.0, 0.0, math.pi), Pose2D(1.0, 0.3, 0.0)])
+def test_the_walker_takes_the_plan_where_it_was_planned(goal):
+    """/footsteps (the node's form: led by the stance pair) walked by the controller's own
+    re-anchoring lands where the planner put it. Without the stance pair, the first steps of
+    a turn in place (millimetres and up to 0.35 rad from the feet) passed for the stance and
+    the whole plan was turned by their heading: a walk back to the start ended 0.26 m aside."""
+    from ntuhr_description.walking import WalkingConfig, reanchor
+    from ntuhr_planning.footsteps import with_stance_pair
+
+    config = _node_config()
+    planner = FootstepPlanner(OccupancyMap(np.zeros((120, 120), np.int8), 0.05, -3.0, -3.0), config)
+    start = Pose2D(0.0, 0.0, 0.0)
+    plan = planner.plan(start, goal, rng=np.random.default_rng(0), time_limit_s=5.0)
+    sent = with_stance_pair(plan.footsteps, (start.x, start.y, start.yaw), config.footsteps)
+    walking = WalkingConfig()
+    steps, offset = reanchor(sent, _stance(start), tolerance_m=walking.anchor_tolerance_m,
+                             tolerance_rad=walking.anchor_tolerance_rad, limits=walking.limits)
+    assert offset is not None and np.abs(offset).max() < 1e-9
+    assert len(steps) == len(plan.footsteps)
+    for got, want in zip(steps, plan.footsteps, strict=True):
+        assert got.side == want.side
+        assert (got.x, got.y, got.yaw) == pytest.approx((want.x, want.y, want.yaw), abs=1e-9)
