@@ -48,6 +48,19 @@ class Harness(NodeHarness):
 
 
 
+def show_face(h: Harness, k: int, rng, frames: int = 8):
+    """Show synthetic person ``k`` for ``frames`` frames; the faces of the last /faces."""
+    got = []
+    for _ in range(frames):
+        frame = render_blobs((160, 240), [], rng)
+        paste_face(frame, synthetic_face(k, rng), 60, 50)
+        n = len(h.faces)
+        h.send(frame)
+        spin_until(h.ex, lambda n=n: len(h.faces) > n, 10.0, "/faces")
+        got = markers_to_faces(h.faces[-1])
+    return got
+
+
 @pytest.fixture
 def harness(ros_context):
     yield from harness_factory(Harness, ros_context)
@@ -100,14 +113,7 @@ def test_recognises_an_enrolled_person(harness, tmp_path):
     path = model.save(tmp_path / "m.model")
     h = harness(model_path=str(path), classify_every=1)
     assert h.node.wait_for_model(30.0)
-    got = []
-    for _ in range(8):
-        frame = render_blobs((160, 240), [], rng)
-        paste_face(frame, synthetic_face(3, rng), 60, 50)
-        n = len(h.faces)
-        h.send(frame)
-        spin_until(h.ex, lambda n=n: len(h.faces) > n, 10.0, "/faces")
-        got = markers_to_faces(h.faces[-1])
+    got = show_face(h, 3, rng)
     assert len(got) == 1 and got[0].identity == "alice"
     assert got[0].view in ("straight", "left", "right", "up")
     spin_until(h.ex, lambda: any(s.level == DiagnosticStatus.OK for s in h.diag), 10.0, "ok status")
@@ -182,14 +188,7 @@ def test_a_gallery_is_enrolled_at_start_and_named_on_faces(harness, tmp_path, mo
     from ntuhr_faces.model import read_header
 
     assert read_header(base)["identities"] == []  # the model file itself is left as it was
-    got = []
-    for _ in range(8):
-        frame = render_blobs((160, 240), [], rng)
-        paste_face(frame, synthetic_face(3, rng), 60, 50)
-        n = len(h.faces)
-        h.send(frame)
-        spin_until(h.ex, lambda n=n: len(h.faces) > n, 10.0, "/faces")
-        got = markers_to_faces(h.faces[-1])
+    got = show_face(h, 3, rng)
     assert [f.identity for f in got] == ["alice"]
     spin_until(h.ex, lambda: any(s.level == DiagnosticStatus.OK and "gallery: alice (6 of 6 photos)" in s.message
                                  for s in h.diag), 10.0, "the gallery in the status")
