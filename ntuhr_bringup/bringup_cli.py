@@ -39,6 +39,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("plot", help="draw a bag: map with plan and footsteps, disparity and depth, face tracks")
     p.add_argument("bag", type=Path)
     p.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: <bag>_plots)")
+    p.add_argument("--depth-at", type=float, default=None, metavar="S",
+                   help="draw the depth frame of S seconds into the bag (default: the newest)")
     p.set_defaults(func=_plot)
 
 
@@ -156,7 +158,9 @@ def _plot(args: argparse.Namespace) -> int:
 
     out = args.out or args.bag.with_name(args.bag.name + "_plots")
     try:
-        written = plot_bag(args.bag, out)
+        if args.depth_at is not None and not (args.depth_at >= 0):
+            raise CliError(f"--depth-at {args.depth_at}: give seconds >= 0 since the bag's start")
+        written = plot_bag(args.bag, out, args.depth_at)
     except BagError as exc:
         raise CliError(str(exc)) from None
     if not written:

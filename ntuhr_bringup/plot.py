@@ -109,7 +109,9 @@ def _fmt_stamp(ns: int) -> str:
 class BagContent:
     """The latest (and, for tracks and odometry, every) message of the plotted topics."""
 
-    def __init__(self, bag: Path) -> None:
+    def __init__(self, bag: Path, depth_at_s: float | None = None) -> None:
+        """``depth_at_s``: draw the depth frame of that time [s since the bag's first message]
+        (the newest one up to it) instead of the bag's newest."""
         ts = typestore()
         self.last: dict[str, object] = {}
         self.odom: list[tuple[float, float]] = []
@@ -124,7 +126,11 @@ class BagContent:
         self.left_by_stamp: list[tuple[int, object]] = []
         self.disparities: list[tuple[int, object]] = []
         self.depths: list[tuple[int, object]] = []
+        self.depth_left: list[tuple[int, object]] = []  # left images for the depth picture
+        t_first: int | None = None
         for m in read_messages(bag, PLOT_TOPICS):
+            t_first = m.t_ns if t_first is None else t_first
+            for_depth = depth_at_s is None or m.t_ns - t_first <= depth_at_s * 1e9
             msg = ts.deserialize_cdr(m.data, m.msgtype)
             self.last[m.topic] = msg
             if m.topic == "/odom":
@@ -148,13 +154,15 @@ class BagContent:
                 self.frames = (self.frames + [(m.t_ns, msg)])[-50:]
                 stamp = _stamp_ns(msg)
                 self.left_by_stamp = (self.left_by_stamp + [(stamp, msg)])[-50:]
+                if for_depth:
+                    self.depth_left = (self.depth_left + [(stamp, msg)])[-50:]
                 if self.best_faces_stamp is not None:  # an image received after its /faces
                     best = self.best_faces_frame
                     if best is None or abs(stamp - self.best_faces_stamp) < abs(best[0] - self.best_faces_stamp):
                         self.best_faces_frame = (stamp, msg)
-            elif m.topic == "/disparity":
+            elif m.topic == "/disparity" and for_depth:
                 self.disparities = (self.disparities + [(_stamp_ns(msg), msg)])[-50:]
-            elif m.topic == "/depth":
+            elif m.topic == "/depth" and for_depth:
                 self.depths = (self.depths + [(_stamp_ns(msg), msg)])[-50:]
 
     def depth_frame(self) -> DepthFrame | None:
@@ -169,7 +177,7 @@ class BagContent:
             disp = nearest_stamp(self.disparities, stamp)
         else:
             disp = (stamp, ref)
-        left = nearest_stamp(self.left_by_stamp, stamp)
+        left = nearest_stamp(self.depth_left, stamp)
         return DepthFrame(
             stamp_ns=stamp,
             depth=depth,
@@ -316,14 +324,15 @@ def _plot_faces(c: BagContent, out: Path, plt) -> Path | None:
     return path
 
 
-def plot_bag(bag: Path, out_dir: Path) -> list[Path]:
-    """Draw every picture the bag has data for; return the files written."""
+def plot_bag(bag: Path, out_dir: Path, depth_at_s: float | None = None) -> list[Path]:
+    """Draw every picture the bag has data for; return the files written. ``depth_at_s``:
+    the depth picture's time [s since the bag's first message] (default: its newest frame)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    content = BagContent(Path(bag))
+    content = BagContent(Path(bag), depth_at_s)
     out_dir.mkdir(parents=True, exist_ok=True)
     written = [p for p in (_plot_map(content, out_dir, plt), _plot_depth(content, out_dir, plt), _plot_faces(content, out_dir, plt)) if p]
     return written

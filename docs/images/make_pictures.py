@@ -1,10 +1,11 @@
 """Makes the README's pictures: one recorded run of the default bringup, drawn by ``ntuhr plot``.
 
     .venv/bin/python docs/images/make_pictures.py [--goal X Y YAW] [--out docs/images] [--keep BAG]
+                                                  [--depth-at S]
 
 What it does is what a user does: ``ntuhr bringup --record BAG`` (the default world and
 every node), ``ntuhr goal X Y YAW`` once the planner has a map, a wait until the planner
-says the goal is reached (or ``--timeout``), Ctrl-C, then ``ntuhr plot BAG -o OUT``. The
+says the goal is reached (or ``--timeout``), Ctrl-C, then ``ntuhr plot BAG -o OUT --depth-at S``. The
 default goal lies behind the box 1.8 m ahead of the robot, past the two people: the robot
 has to see the box with its stereo cameras and walk round it. Exits non-zero with the
 reason if the run did not reach the goal (the pictures are still drawn).
@@ -34,6 +35,9 @@ def main() -> int:
     ap.add_argument("--out", type=Path, default=REPO / "docs" / "images")
     ap.add_argument("--timeout", type=float, default=300.0, help="longest wait for arrival [s]")
     ap.add_argument("--keep", type=Path, help="keep the bag here (default: a temporary folder)")
+    ap.add_argument("--depth-at", type=float, default=20.0, metavar="S",
+                    help="the depth picture's frame: S seconds into the bag (the robot on its way, the box and "
+                         "the people in view; default 20)")
     args = ap.parse_args()
 
     sys.path.insert(0, str(REPO))
@@ -80,7 +84,8 @@ def main() -> int:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGINT)  # as a user stops it
         proc.wait(timeout=60)
-    res = subprocess.run(NTUHR + ["plot", str(bag), "-o", str(args.out)], env=env, capture_output=True, text=True)
+    res = subprocess.run(NTUHR + ["plot", str(bag), "-o", str(args.out), "--depth-at", str(args.depth_at)],
+                         env=env, capture_output=True, text=True)
     print(res.stdout, end="")
     if res.returncode != 0:
         print(f"make_pictures: ntuhr plot failed: {res.stderr.strip()}", file=sys.stderr)

@@ -202,3 +202,18 @@ def test_the_face_picture_shows_the_moment_most_people_were_named(tmp_path):
     c = BagContent(bag)
     assert c.best_faces_score == (2, 2)
     assert c.names[0] == {"unknown", "alice"} and c.names[1] == {"bob", "unknown"}
+
+
+def test_depth_at_draws_the_frame_of_that_time(tmp_path):
+    """Frames k = 0..3 received 7 ms apart from the bag's start: --depth-at 0.010 s draws the
+    frame received by then (stamp 1), not the newest (stamp 3)."""
+    from ntuhr_bringup.plot import plot_bag
+
+    bag = tmp_path / "timed"
+    _stamped_bag(bag, left_stamps=[0, 1, 2, 3], depth_stamps=[], disparity_stamps=[0, 1, 2, 3])
+    # receive times: left 0..3 at 7..28 ms, disparity 0..3 at 35..56 ms after the first message at 7 ms
+    png = next(p for p in plot_bag(bag, tmp_path / "at", depth_at_s=0.035) if p.name == "disparity_depth.png")
+    assert _colour_pixels(png, COLOURS[1]) > 1000 and _colour_pixels(png, COLOURS[3]) == 0
+    res = subprocess.run([sys.executable, "-m", "ntuhr_bringup.cli", "plot", str(bag), "--depth-at", "-1"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "--depth-at" in res.stderr
