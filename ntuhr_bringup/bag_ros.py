@@ -227,6 +227,9 @@ class Recorder(Node):
                     self.counts.setdefault(topic, 0)
                 self._writer.write(topic, msgtype, t_ns, data)
                 self.counts[topic] += 1
+                first = self.counts[topic] == 1
+            if first:  # what a script waits for before starting what the bag must see from its start
+                self.get_logger().info(f"first message on {topic}")
 
         return callback
 

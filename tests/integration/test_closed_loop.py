@@ -184,8 +184,11 @@ def test_the_robot_walks_round_an_obstacle_it_has_seen(processes, process_env, t
         # the base kept out of the box (the contact check above covers the limbs)
         assert min(_clearance_to_box(p) for p in watcher.odom) > 0.05
         _assert_map_true_to_the_world(watcher.map, "obstacle")
-        box_cells = [watcher.map.world_to_cell(0.76, y) for y in (-0.2, 0.0, 0.2)]
-        assert any(watcher.map.data[c] == 100 for c in box_cells), "the box's front face is not in the map"
+        m = watcher.map
+        rows, cols = np.nonzero(m.data == 100)
+        xs, ys = m.origin_x + (cols + 0.5) * m.resolution, m.origin_y + (rows + 0.5) * m.resolution
+        near_box = (xs > BOX[0] - 0.04) & (xs < BOX[2] + 0.04) & (ys > BOX[1] - 0.04) & (ys < BOX[3] + 0.04)
+        assert near_box.sum() >= 10, f"the box is not in the map ({near_box.sum()} occupied cells on it)"
     finally:
         watcher.close()
 

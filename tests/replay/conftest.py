@@ -116,8 +116,8 @@ def sim_recording(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Recordin
                                     "--duration", "150"], env)
         out = Lines(proc)
         out.wait(r"(\d+)/\1 nodes up", 90)
-        for topic in MAPPING_INPUTS:
-            out.wait(rf"\[recorder\].*recording {topic} ", 30)
+        for topic in MAPPING_INPUTS:  # in the bag already: the mapper must not see a frame the bag lacks
+            out.wait(rf"\[recorder\].*first message on {topic}$", 30)
         mapping = group.start(NTUHR + ["bringup", "--config", str(cfg), "--only", "mapping", "--duration", "150"], env)
         out_mapping = Lines(mapping)
         out_mapping.wait(r"1/1 nodes up", 90)

@@ -21,7 +21,7 @@ from ntuhr_bringup.bags import BagWriter  # noqa: E402
 from ntuhr_bringup.ros import QOS_SENSOR, array_to_image, image_to_array, ns_to_stamp, stamp_to_ns  # noqa: E402
 from ntuhr_vision.calibration import ideal_camera_infos  # noqa: E402
 from ntuhr_vision.depth import StereoCamera, disparity_to_depth  # noqa: E402
-from ntuhr_vision.matching import MatcherConfig, compute_disparity  # noqa: E402
+from ntuhr_vision.matching import compute_disparity  # noqa: E402
 from ntuhr_vision.node import StereoNode  # noqa: E402
 from ntuhr_vision.synthetic import step_pair  # noqa: E402
 from tests.helpers import spin_until  # noqa: E402
@@ -82,7 +82,9 @@ def test_stereo_bag_in_depth_out_equals_core(ros_context, tmp_path: Path) -> Non
         io.destroy_node()
 
     assert sorted(depths) == stamps
-    cfg = MatcherConfig()
+    from ntuhr_vision.node import PARAMETERS, matcher_config_from
+
+    cfg = matcher_config_from({k: v[0] for k, v in PARAMETERS.items()})  # the node's matcher, as started
     for t, pair in zip(stamps, pairs, strict=True):
         core = disparity_to_depth(compute_disparity(pair.left, pair.right, cfg).raw, CAM, max_depth_m=5.0)
         got = depths[t]
