@@ -118,7 +118,6 @@ class GridGraph:
         out[self.cell_ids] = dist
         return out.reshape(h, w)
 
-
     def _bfs_levels(self, root: int) -> np.ndarray:
         """Hop count from ``root`` to every node (inf where unreachable): Latombe's NF1 wave.
 

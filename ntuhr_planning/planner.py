@@ -98,20 +98,19 @@ class FootstepPlanner:
         cs, r = self.cspace, self.config.goal_search_radius_m
         if r <= 0 or not cs.omap.contains(goal.x, goal.y) or cs.point_free(goal.x, goal.y):
             return goal
-        res = cs.omap.resolution
-        n = int(math.ceil(r / res))
+        n = int(math.ceil(r / cs.omap.resolution))
         row, col = cs.omap.world_to_cell(goal.x, goal.y)
-        best: tuple[float, float, float] | None = None
-        for dr in range(-n, n + 1):
-            for dc in range(-n, n + 1):
-                rr, cc = row + dr, col + dc
-                if not (0 <= rr < cs.shape[0] and 0 <= cc < cs.shape[1]) or not cs.free[rr, cc]:
-                    continue
-                x, y = cs.omap.cell_to_world(rr, cc)
-                d = math.hypot(x - goal.x, y - goal.y)
-                if d <= r and (best is None or d < best[0]) and cs.point_free(x, y):
-                    best = (d, x, y)
-        return goal if best is None else Pose2D(best[1], best[2], goal.yaw)
+        rr, cc = np.mgrid[max(row - n, 0) : min(row + n + 1, cs.shape[0]), max(col - n, 0) : min(col + n + 1, cs.shape[1])]
+        keep = cs.free[rr, cc]
+        xs, ys = cs.omap.cell_to_world(rr[keep], cc[keep])  # the free cell centres around it
+        d = np.hypot(xs - goal.x, ys - goal.y)
+        for i in np.argsort(d, kind="stable"):  # nearest first
+            if d[i] > r:
+                break
+            x, y = float(xs[i]), float(ys[i])
+            if cs.point_free(x, y):
+                return Pose2D(x, y, goal.yaw)
+        return goal
 
 
 def heading_along_nf(

@@ -22,6 +22,7 @@ probability in between with ``trinary=False``).
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -79,6 +80,50 @@ def interpolate_pose(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
     th = t * angle
     out[:3, :3] = a[:3, :3] @ (np.eye(3) + math.sin(th) * K + (1.0 - math.cos(th)) * K @ K)
     return out
+
+
+class PoseHistory:
+    """Recent base poses by stamp, read back at any stamp between them.
+
+    :meth:`pose_at` interpolates between the two poses around the stamp (when they are at
+    most ``max_gap_s`` apart), else returns the nearest one within the tolerance. A stamp
+    older than the newest clears the history (time went back: a bag loop, a sim reset).
+    """
+
+    def __init__(self, max_len: int = 400, max_gap_s: float = 0.25) -> None:
+        self.max_len = max_len
+        self.max_gap_s = max_gap_s
+        self._stamps: list[int] = []
+        self._poses: list[np.ndarray] = []
+
+    def __len__(self) -> int:
+        return len(self._stamps)
+
+    def add(self, stamp_ns: int, pose: np.ndarray) -> None:
+        if self._stamps and stamp_ns < self._stamps[-1]:
+            self._stamps.clear()
+            self._poses.clear()
+        self._stamps.append(int(stamp_ns))
+        self._poses.append(pose)
+        if len(self._stamps) > self.max_len:
+            drop = len(self._stamps) - self.max_len // 2
+            del self._stamps[:drop]
+            del self._poses[:drop]
+
+    def pose_at(self, stamp_ns: int, tolerance_s: float) -> np.ndarray:
+        """(4, 4) pose at ``stamp_ns``; MappingError when there is none near enough."""
+        stamps, poses = self._stamps, self._poses
+        if not stamps:
+            raise MappingError("no odometry received on /odom yet")
+        i = bisect.bisect_left(stamps, stamp_ns)
+        if 0 < i < len(stamps) and (stamps[i] - stamps[i - 1]) * 1e-9 <= max(tolerance_s, self.max_gap_s):
+            a = (stamp_ns - stamps[i - 1]) / max(stamps[i] - stamps[i - 1], 1)
+            return interpolate_pose(poses[i - 1], poses[i], a)
+        j = min((j for j in (i - 1, i) if 0 <= j < len(stamps)), key=lambda j: abs(stamps[j] - stamp_ns))
+        dt = abs(stamps[j] - stamp_ns) * 1e-9
+        if dt > tolerance_s:
+            raise MappingError(f"nearest odometry is {dt:.3f} s from the depth image (tolerance {tolerance_s} s)")
+        return poses[j]
 
 
 @dataclass(frozen=True)

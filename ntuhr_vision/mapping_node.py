@@ -15,7 +15,6 @@ until a localiser runs).
 
 from __future__ import annotations
 
-import bisect
 import sys
 import threading
 from typing import Any
@@ -45,7 +44,7 @@ from ntuhr_vision.mapping import (
     CameraMount,
     MapperConfig,
     OccupancyMapper,
-    interpolate_pose,
+    PoseHistory,
     pose_matrix,
 )
 
@@ -105,8 +104,7 @@ class MappingNode(Node):
         self.diag = Diagnostics(self, "mapping")
         self._lock = threading.Lock()
         self._map_lock = threading.Lock()  # integrate (depth callback) vs to_map (timer)
-        self._odom_stamps: list[int] = []
-        self._odom_poses: list[np.ndarray] = []  # (4, 4) base_link in odom
+        self._odom = PoseHistory()  # (4, 4) base_link in odom by stamp
         self._camera: StereoCamera | None = StereoCamera() if v["use_default_camera_info"] else None
         group = MutuallyExclusiveCallbackGroup()
         self.create_subscription(Image, "/depth", self._on_depth, QOS_SENSOR, callback_group=group)
@@ -138,33 +136,13 @@ class MappingNode(Node):
             self.diag.count("bad_input")
             return
         with self._lock:
-            if self._odom_stamps and ns < self._odom_stamps[-1]:
-                self._odom_stamps.clear()  # time went back (bag loop, sim reset): start over
-                self._odom_poses.clear()
-            self._odom_stamps.append(ns)
-            self._odom_poses.append(pose)
-            if len(self._odom_stamps) > 400:
-                del self._odom_stamps[:200]
-                del self._odom_poses[:200]
+            self._odom.add(ns, pose)
 
     def _pose_at(self, ns: int) -> np.ndarray:
-        """base_link in odom at ``ns``: interpolated between the odometry around it, else the
-        nearest odometry within ``odom_tolerance_s``."""
+        """base_link in odom at ``ns`` (:meth:`PoseHistory.pose_at`)."""
         tol = float(self.get_parameter("odom_tolerance_s").value)
         with self._lock:
-            if not self._odom_stamps:
-                raise MappingError("no odometry received on /odom yet")
-            stamps, poses = self._odom_stamps, self._odom_poses
-            i = bisect.bisect_left(stamps, ns)
-            if 0 < i < len(stamps) and (stamps[i] - stamps[i - 1]) * 1e-9 <= max(tol, 0.25):
-                a = (ns - stamps[i - 1]) / max(stamps[i] - stamps[i - 1], 1)
-                return interpolate_pose(poses[i - 1], poses[i], a)
-            j = min((j for j in (i - 1, i) if 0 <= j < len(stamps)), key=lambda j: abs(stamps[j] - ns))
-            dt = abs(stamps[j] - ns) * 1e-9
-            pose = poses[j]
-        if dt > tol:
-            raise MappingError(f"nearest odometry is {dt:.3f} s from the depth image (tolerance {tol} s)")
-        return pose
+            return self._odom.pose_at(ns, tol)
 
     def _on_depth(self, msg: Image) -> None:
         try:

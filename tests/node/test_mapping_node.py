@@ -74,7 +74,7 @@ def test_depth_and_odom_make_a_latched_map(ros_context) -> None:
         for i in range(3):
             ns = (i + 1) * 1_000_000_000
             pub_odom.publish(odom(base, ns - 20_000_000))
-            spin_until(ex, lambda i=i: len(node._odom_stamps) > i, 5.0, "odometry")
+            spin_until(ex, lambda i=i: len(node._odom) > i, 5.0, "odometry")
             pub_depth.publish(array_to_image(depth, "32FC1", stamp=ns_to_stamp(ns)))
             spin_until(ex, lambda i=i: node.integrated > i, 10.0, "integration")
 
@@ -98,10 +98,10 @@ def test_depth_and_odom_make_a_latched_map(ros_context) -> None:
         # odometry with no rotation in it (a zero quaternion): refused, the history kept
         bad = odom(base, 4_000_000_000)
         bad.pose.pose.orientation.z = bad.pose.pose.orientation.w = 0.0
-        kept = len(node._odom_stamps)
+        kept = len(node._odom)
         pub_odom.publish(bad)
         spin_until(ex, lambda: node.diag.counter("bad_input") >= 3, 5.0, "odometry check")
-        assert "quaternion" in node.diag.message and len(node._odom_stamps) == kept
+        assert "quaternion" in node.diag.message and len(node._odom) == kept
     finally:
         ex.shutdown()
         node.destroy_node()

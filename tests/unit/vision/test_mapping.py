@@ -14,6 +14,7 @@ from ntuhr_vision.mapping import (
     CameraMount,
     MapperConfig,
     OccupancyMapper,
+    PoseHistory,
     interpolate_pose,
     pose_matrix,
     rpy_matrix,
@@ -168,3 +169,20 @@ def test_pose_matrix_normalises_and_rejects_nonsense() -> None:
         pose_matrix(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     with pytest.raises(MappingError, match="not valid"):
         pose_matrix(math.nan, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+
+
+def test_pose_history_interpolates_between_odometry_and_refuses_stale_stamps() -> None:
+    h = PoseHistory(max_len=8)
+    with pytest.raises(MappingError, match="no odometry"):
+        h.pose_at(0, 0.1)
+    for k in range(5):  # 20 ms apart, moving 2 cm along x each
+        h.add(k * 20_000_000, _matrix(0.02 * k, 0.0, 0.24))
+    assert h.pose_at(30_000_000, 0.1)[0, 3] == pytest.approx(0.03)  # between two: interpolated
+    assert h.pose_at(100_000_000, 0.1)[0, 3] == pytest.approx(0.08)  # after the newest: nearest
+    with pytest.raises(MappingError, match="nearest odometry is 0.120 s"):
+        h.pose_at(200_000_000, 0.1)
+    for k in range(5, 12):
+        h.add(k * 20_000_000, _matrix(0.02 * k, 0.0, 0.24))
+    assert len(h) <= 8  # trimmed to the recent poses
+    h.add(0, _matrix(0.0, 0.0, 0.24))  # time went back (a bag loop): the history starts over
+    assert len(h) == 1
