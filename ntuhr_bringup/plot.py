@@ -138,7 +138,7 @@ class BagContent:
                 self.odom.append((p.x, p.y))
             elif m.topic == "/faces":
                 boxes = [mk for mk in msg.markers if mk.action == 0 and len(mk.points) == 5]
-                named = sum(not _identity(mk).startswith("unknown") for mk in boxes)
+                named = sum(_identity(mk) != "unknown" for mk in boxes)
                 if (named, len(boxes)) >= self.best_faces_score and boxes:  # most people named, latest on a tie
                     self.best_faces, self.best_faces_score = msg, (named, len(boxes))
                     self.best_faces_stamp = _stamp_ns(boxes[0])
