@@ -303,21 +303,31 @@ def soles_gap(a: np.ndarray, b: np.ndarray) -> float:
 def _keep_soles_apart(steps: list[Footstep], limits: FootstepLimits) -> list[Footstep]:
     """Move a landing sole outward (along its own normal) until it keeps ``SOLE_CLEARANCE_M``
     from the stance sole: in a turn the inner sole's toe swings towards the other foot."""
+
+    def outward(f: Footstep, d: float) -> Footstep:
+        sign = 1.0 if f.side == "left" else -1.0
+        return Footstep(f.side, f.x - d * math.sin(f.yaw) * sign, f.y + d * math.cos(f.yaw) * sign, f.yaw)
+
     out = list(steps[:1])
+    widened = [0.0]  # how far each sole was moved outward [m]
     for s in steps[1:]:
-        sign = 1.0 if s.side == "left" else -1.0
-        nx, ny = -math.sin(s.yaw) * sign, math.cos(s.yaw) * sign
-        stance = sole_corners([out[-1]], limits)[0]
         moved = 0.0
-        while out[-1].side != s.side and soles_gap(sole_corners([s], limits)[0], stance) < SOLE_CLEARANCE_M:
+        while out[-1].side != s.side and soles_gap(sole_corners([s], limits)[0],
+                                                   sole_corners([out[-1]], limits)[0]) < SOLE_CLEARANCE_M:
             if moved >= MAX_WIDENING_M - 1e-12:
                 raise FootstepError(
                     f"footstep {len(out)} ({s.side} sole at ({s.x:.3f}, {s.y:.3f}), yaw {s.yaw:.3f}) "
                     f"overlaps the stance sole even {MAX_WIDENING_M * 1000:.0f} mm further out: the turn is too sharp"
                 )
-            s = Footstep(s.side, s.x + 0.002 * nx, s.y + 0.002 * ny, s.yaw)
+            s = outward(s, 0.002)
             moved += 0.002
         out.append(s)
+        widened.append(moved)
+    if len(out) >= 2 and widened[-1] != widened[-2]:
+        # the goal pair stays centred on the goal: the less widened sole moves out as far as the
+        # other (outward only takes a sole farther from the other foot and from its own stance)
+        w = max(widened[-2:])
+        out[-2], out[-1] = outward(out[-2], w - widened[-2]), outward(out[-1], w - widened[-1])
     return out
 
 

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from ntuhr_bringup.datatypes import OccupancyMap
@@ -41,7 +41,10 @@ def check_invariants(steps, limits: FootstepLimits, path: np.ndarray) -> None:
     for foot in (left, right):
         assert abs((foot.yaw - gyaw + math.pi) % (2 * math.pi) - math.pi) < 1e-9
     assert ((left.x + right.x) / 2, (left.y + right.y) / 2) == pytest.approx((gx, gy))
-    assert math.hypot(left.x - right.x, left.y - right.y) == pytest.approx(limits.foot_separation_m)
+    # W apart, or wider by what kept the soles apart in a tight turn (both widened alike, so the
+    # pair stays centred on the goal)
+    sep = math.hypot(left.x - right.x, left.y - right.y)
+    assert limits.foot_separation_m - 1e-9 <= sep <= limits.foot_separation_m + 2 * MAX_WIDENING_M + 1e-9
     # left foot on the left: normal (-sin, cos) points from the right sole to the left one
     assert (left.x - right.x) * -math.sin(gyaw) + (left.y - right.y) * math.cos(gyaw) > 0
 
@@ -89,6 +92,7 @@ def test_single_pose_path_gives_the_pair() -> None:
 
 
 @settings(max_examples=60, deadline=None)
+@example(seed=18888921, n=2, max_len=0.0, max_turn=0.625)  # the goal pair's sole widened on one side only
 @given(
     seed=st.integers(0, 2**31),
     n=st.integers(2, 12),
