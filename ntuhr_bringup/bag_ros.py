@@ -132,13 +132,17 @@ class Recorder(Node):
             self._subscribe(topic, msgtype, cls, tq)
             self.get_logger().info(f"subscribed {topic} ({msgtype}, {_qos_name(tq)}) before its publishers")
 
+    def _ensure_topic_locked(self, topic: str) -> None:
+        """The bag's connection for ``topic``, made if it has none yet (``self._lock`` held)."""
+        if not self._writer.has_topic(topic):
+            self._writer.add_topic(topic, self._types[topic], self._offered[topic])
+            self.counts.setdefault(topic, 0)
+
     def _add_topic(self, topic: str) -> bool:
         """The bag's connection for ``topic``; False (and the topic skipped) if it cannot have one."""
         try:
             with self._lock:
-                if not self._writer.has_topic(topic):
-                    self._writer.add_topic(topic, self._types[topic], self._offered[topic])
-                    self.counts.setdefault(topic, 0)
+                self._ensure_topic_locked(topic)
         except BagError as exc:
             self.skipped[topic] = str(exc)
             self.get_logger().warn(f"not recording {topic}: {exc}")
@@ -222,9 +226,7 @@ class Recorder(Node):
             with self._lock:
                 if self._closed:
                     return
-                if not self._writer.has_topic(topic):  # a contract topic's first message
-                    self._writer.add_topic(topic, msgtype, self._offered[topic])
-                    self.counts.setdefault(topic, 0)
+                self._ensure_topic_locked(topic)  # a contract topic's first message makes its connection
                 self._writer.write(topic, msgtype, t_ns, data)
                 self.counts[topic] += 1
                 first = self.counts[topic] == 1
