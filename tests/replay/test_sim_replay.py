@@ -282,11 +282,15 @@ def test_replayed_mapping_passes_through_every_recorded_map(sim_recording, ros_c
 
     bag = sim_recording.bag
     params = node_parameters(sim_recording.config, "mapping")
-    recorded_maps = [occupancy_grid_to_map(deserialize_message(m.data, OccupancyGrid))
-                     for m in messages(bag, ["/map"])]
+    # a /map published before any frame gave a point knows no cell and says nothing of the
+    # frames behind it (a depth image with no valid pixel still counts as integrated): the
+    # comparison starts at the first map that knows something
+    map_msgs = [m for m in messages(bag, ["/map"])
+                if (occupancy_grid_to_map(deserialize_message(m.data, OccupancyGrid)).data >= 0).any()]
+    recorded_maps = [occupancy_grid_to_map(deserialize_message(m.data, OccupancyGrid)) for m in map_msgs]
     assert len(recorded_maps) >= 5, f"only {len(recorded_maps)} /map in the recording"
     inputs = messages(bag, MAPPING_INPUTS)
-    k0, j0 = live_mapper_start(inputs, messages(bag, ["/map"])[0], ros_context, params)
+    k0, j0 = live_mapper_start(inputs, map_msgs[0], ros_context, params)
     depth_index = np.cumsum([m.topic == "/depth" for m in inputs]) - 1
     odom_index = np.cumsum([m.topic == "/odom" for m in inputs]) - 1
     t0 = next(m.t_ns for m, d in zip(inputs, depth_index, strict=True) if m.topic == "/depth" and d == k0)
