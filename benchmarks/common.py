@@ -67,9 +67,43 @@ def machine() -> dict[str, Any]:
     return {"python": platform.python_version(), "cpus": os.cpu_count(), "machine": platform.machine()}
 
 
-def emit(result: dict[str, Any]) -> None:
-    """Print the benchmark's JSON object on stdout."""
+RESULTS_DIR = Path(__file__).resolve().parent / "results"
+
+
+def provenance() -> dict[str, Any]:
+    """Where and when a result was measured: commit (and whether the tree was dirty), UTC date,
+    machine, and the load average at the end of the run (timings on a loaded machine are
+    upper bounds)."""
+    import datetime
+    import os
+    import subprocess
+
+    root = Path(__file__).resolve().parent.parent
+
+    def git(*args: str) -> str:
+        try:
+            return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True,
+                                  timeout=10).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return ""
+
+    return {
+        "commit": git("rev-parse", "HEAD") or "unknown",
+        "dirty": bool(git("status", "--porcelain", "--untracked-files=no")),
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "machine": machine(),
+        "loadavg": list(os.getloadavg()),
+    }
+
+
+def emit(result: dict[str, Any], name: str | None = None) -> None:
+    """Print the benchmark's JSON object on stdout; with ``name``, also write it (with its
+    provenance) to ``benchmarks/results/<name>.json``, the file README figures come from."""
     result.setdefault("machine", machine())
+    if name is not None:
+        result.setdefault("provenance", provenance())
+        RESULTS_DIR.mkdir(parents=True, exist_ok=True)
+        (RESULTS_DIR / f"{name}.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
     print(json.dumps(result, indent=2, default=float))
 
 
