@@ -6,6 +6,7 @@ Each node runs as ``python -m <module> --ros-args --params-file <file>`` in its 
 * waits, with a bound, until each node appears on the ROS graph, then prints a status table;
 * prefixes and forwards every line a node prints (``[planner] ...``);
 * restarts a node that exits, with a doubling back-off, up to ``max_restarts``, and says so;
+  a node that exits 2 (bad parameters: it would fail the same way again) is not restarted;
   a required node that cannot be kept up stops the bringup with exit code 1;
 * on SIGINT/SIGTERM, or when ``--duration`` ends, sends SIGINT to every process group,
   SIGKILLs what is left after the grace period, removes stale Fast DDS shared-memory files,
@@ -32,6 +33,8 @@ from ntuhr_bringup.env import LOOPBACK_PROFILE, LOOPBACK_UDP_PROFILE, child_envi
 from ntuhr_bringup.shm import clean_stale_shm
 
 Printer = Callable[[str], None]
+#: a node's exit code for bad parameters (``ntuhr_bringup.ros.run_node``): restarting cannot help
+BAD_INPUT_EXIT = 2
 
 
 def _default_print(line: str) -> None:
@@ -263,6 +266,15 @@ class Supervisor:
             child.reader.join(timeout=1)
         if child.up_since is not None and time.monotonic() - child.up_since > 60:
             child.restarts = 0  # a node that ran a minute earned a fresh budget
+        if code == BAD_INPUT_EXIT:
+            child.state = "failed"
+            reason = next((ln for ln in reversed(child.log_tail) if ln.startswith("error:")), "")
+            self.print(f"[bringup] {child.spec.name} exited with code 2 (bad parameters"
+                       f"{': ' + reason.removeprefix('error: ') if reason else ''}): not restarting it")
+            if child.spec.required:
+                self.failed_required = child.spec.name
+                self._stop.set()
+            return
         if child.restarts >= child.spec.max_restarts:
             child.state = "failed"
             what = "required" if child.spec.required else "optional"

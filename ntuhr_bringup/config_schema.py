@@ -2,7 +2,9 @@
 
 A user's YAML overrides it: it may disable nodes, change ``required``/restart settings, and
 set parameters. A node name that the default does not list, a parameter it does not list,
-or a value of another type is an error naming the key, before anything is started.
+a value of another type, or a value outside the range the node declares for that parameter
+(its ``ParameterDescriptor``, read from the node's module without starting it) is an error
+naming the key, before anything is started.
 
 Format::
 
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import copy
 import importlib.util
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -130,6 +133,37 @@ def _check_keys(section: dict, allowed: dict[str, type], where: str) -> None:
             )
 
 
+def _check_numbers(section: dict, where: str) -> None:
+    """Timeouts and restart settings: finite, and not negative (a NaN back-off would make
+    every restart wait forever, a negative one start at once)."""
+    for key in ("startup_timeout_s", "stop_timeout_s"):
+        if key in section and not (math.isfinite(section[key]) and section[key] > 0):
+            raise ConfigError(f"{where}{key}: {section[key]!r} must be a positive number of seconds")
+    if "restart_backoff_s" in section and not (
+        math.isfinite(section["restart_backoff_s"]) and section["restart_backoff_s"] >= 0
+    ):
+        raise ConfigError(f"{where}restart_backoff_s: {section['restart_backoff_s']!r} must be a finite number >= 0")
+    if "max_restarts" in section and section["max_restarts"] < 0:
+        raise ConfigError(f"{where}max_restarts: {section['max_restarts']!r} must be >= 0")
+
+
+def check_parameter_ranges(name: str, module: str, values: dict[str, Any]) -> None:
+    """Raise ConfigError naming the first of ``values`` outside the range the node in
+    ``module`` declares for it (the same check rclpy makes when the node starts)."""
+    from ntuhr_bringup.validate import declared_parameters, descriptor_range
+
+    declared = declared_parameters(module)
+    for key, value in values.items():
+        if key not in declared or isinstance(value, (bool, list, str)):
+            continue
+        bounds = descriptor_range(declared[key][1])
+        if bounds is None:
+            continue
+        lo, hi = bounds
+        if not lo <= value <= hi:
+            raise ConfigError(f"nodes.{name}.parameters.{key}: {value!r} is outside its range [{lo:g}, {hi:g}]")
+
+
 def load_config(path: Path | None = None) -> BringupConfig:
     """The default configuration, overridden by ``path`` if given."""
     base = _load_yaml(DEFAULT_CONFIG)
@@ -137,6 +171,7 @@ def load_config(path: Path | None = None) -> BringupConfig:
     if path is not None:
         user = _load_yaml(Path(path))
         _check_keys(user, _TOP_KEYS, "")
+        _check_numbers(user, "")
         for key, value in user.items():
             if key != "nodes":
                 merged[key] = value
@@ -150,6 +185,7 @@ def load_config(path: Path | None = None) -> BringupConfig:
             if not isinstance(override, dict):
                 raise ConfigError(f"nodes.{name}: expected a mapping, got {_type_name(override)}")
             _check_keys(override, _NODE_KEYS, f"nodes.{name}.")
+            _check_numbers(override, f"nodes.{name}.")
             if "module" in override and override["module"] != base["nodes"][name]["module"]:
                 raise ConfigError(f"nodes.{name}.module: cannot be changed (it is {base['nodes'][name]['module']})")
             defaults = base["nodes"][name].get("parameters") or {}
@@ -168,6 +204,11 @@ def load_config(path: Path | None = None) -> BringupConfig:
                         f"nodes.{name}.parameters.{pkey}: expected {_type_name(defaults[pkey])},"
                         f" got {_type_name(pval)} {pval!r}"
                     )
+            checked = {k: v for k, v in (override.get("parameters") or {}).items() if k != "use_sim_time"}
+            module = base["nodes"][name]["module"]
+            if checked and NodeSpec(name, module, "").installed():
+                # the shipped values are in range (a test checks that): only a user's are read
+                check_parameter_ranges(name, module, checked)
             node = merged["nodes"][name]
             for key, value in override.items():
                 if key == "parameters":

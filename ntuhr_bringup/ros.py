@@ -608,13 +608,15 @@ def run_node(
     node: Node | None = None
     executor = MultiThreadedExecutor(num_threads=num_threads)
     code = 0
+    from rclpy.exceptions import ParameterException  # a value outside its declared range, ...
+
     try:
         try:
             node = node_factory()
-        except (ValueError, TypeError, FileNotFoundError) as exc:
+        except (ValueError, TypeError, FileNotFoundError, ParameterException) as exc:
             if not rclpy.ok():
                 return 0  # a stop signal came while the node was being built
-            print(f"error: {exc}", file=sys.stderr)
+            print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)  # one line
             return 2
         except Exception:
             if not rclpy.ok():

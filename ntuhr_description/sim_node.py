@@ -39,6 +39,7 @@ from builtin_interfaces.msg import Time  # noqa: E402
 from nav_msgs.msg import OccupancyGrid, Odometry  # noqa: E402
 from rcl_interfaces.msg import (  # noqa: E402
     FloatingPointRange,
+    IntegerRange,
     ParameterDescriptor,
     ParameterType,
     SetParametersResult,
@@ -63,6 +64,7 @@ from ntuhr_bringup.ros import (
     occupancy_grid_to_map,
     run_node,
 )
+from ntuhr_bringup.validate import InputGuard, check_count, check_grid
 from ntuhr_description.errors import DescriptionError  # noqa: E402
 from ntuhr_description.gait import GaitConfig  # noqa: E402
 from ntuhr_description.sim_cli import (  # noqa: E402
@@ -135,6 +137,7 @@ class SimNode(Node):
         self._declare_parameters()
         p = self._params()
         self.diag = Diagnostics(self, "ntuhr_sim: simulation")
+        self.guard = InputGuard(self, self.diag, level="error")
         self._lock = threading.Lock()
         self._stop = threading.Event()
 
@@ -171,11 +174,15 @@ class SimNode(Node):
                         for s in ("left", "right")}
         self.pub_info = {s: self.create_publisher(CameraInfo, f"/stereo/{s}/camera_info", QOS_SENSOR)
                          for s in ("left", "right")}
-        self.create_subscription(MarkerArray, "/footsteps", self._on_footsteps, QOS_DEFAULT)
-        self.create_subscription(JointTrajectory, "/joint_commands", self._on_joint_commands, QOS_DEFAULT)
+        g = self.guard.guarded
+        self.create_subscription(MarkerArray, "/footsteps", g("/footsteps", self._on_footsteps, counter="rejected"),
+                                 QOS_DEFAULT)
+        self.create_subscription(JointTrajectory, "/joint_commands",
+                                 g("/joint_commands", self._on_joint_commands, counter="rejected"), QOS_DEFAULT)
         self.create_service(Trigger, "~/reset", self._on_reset)
         if p["map_topic"]:
-            self.create_subscription(OccupancyGrid, p["map_topic"], self._on_map, QOS_LATCHED)
+            self.create_subscription(OccupancyGrid, p["map_topic"],
+                                     g(p["map_topic"], self._on_map, counter="rejected"), QOS_LATCHED)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self._rates = {"clock": p["clock_rate_hz"], "joints": p["joint_state_rate_hz"],
@@ -220,7 +227,9 @@ class SimNode(Node):
         def d(desc: str, *, lo: float | None = None, hi: float | None = None, read_only: bool = False,
               ptype: int | None = None) -> ParameterDescriptor:
             kw = {}
-            if lo is not None:
+            if isinstance(lo, int):
+                kw["integer_range"] = [IntegerRange(from_value=lo, to_value=int(hi), step=1)]
+            elif lo is not None:
                 kw["floating_point_range"] = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
             if ptype is not None:
                 kw["type"] = ptype
@@ -251,13 +260,20 @@ class SimNode(Node):
         self.declare_parameter("joint_command_max_velocity", 1.0, d("fastest commanded joint motion [rad/s] (changes are ramped)", lo=0.05, hi=6.0))
         self.declare_parameter("solver_iterations", 30, d("physics constraint solver iterations per 1 ms step (30 walks as well as 50 and costs a third less)", read_only=True))
         self.declare_parameter("torso_mass_scale", 1.0, d("scale of the torso mass in the physics (model-error tests)", lo=0.5, hi=2.0, read_only=True))
+        self.declare_parameter("max_footsteps", 1000, d("longest /footsteps plan accepted [steps]; a longer one is refused (its gait is computed under the simulation's lock)",
+                                                        lo=1, hi=100_000, ptype=ParameterType.PARAMETER_INTEGER))
+        self.declare_parameter("max_joint_command_points", 1000, d("most points of a /joint_commands trajectory accepted; a longer one is refused",
+                                                                   lo=1, hi=100_000, ptype=ParameterType.PARAMETER_INTEGER))
+        self.declare_parameter("max_map_cells", 4_000_000, d("largest map_topic grid accepted, width x height [cells]",
+                                                             lo=1, hi=100_000_000, read_only=True, ptype=ParameterType.PARAMETER_INTEGER))
 
     def _params(self) -> dict:
         names = ["map_file", "map_topic", "world_seed", "face_images", "face_poses", "face_width_m",
                  "start_x", "start_y", "start_yaw", "real_time", "camera_rate_hz", "render_process",
                  "clock_rate_hz", "joint_state_rate_hz", "odom_rate_hz", "step_period_s",
                  "swing_height_m", "foot_feedback", "joint_command_max_velocity", "torso_mass_scale",
-                 "solver_iterations", "render_processes"]
+                 "solver_iterations", "render_processes", "max_footsteps", "max_joint_command_points",
+                 "max_map_cells"]
         return {n: self.get_parameter(n).value for n in names}
 
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -322,6 +338,8 @@ class SimNode(Node):
     # ---- callbacks (executor threads) ------------------------------------------------------
     def _on_footsteps(self, msg: MarkerArray) -> None:
         try:
+            # one DELETEALL marker, then the steps
+            check_count(len(msg.markers), int(self.get_parameter("max_footsteps").value) + 1, "footstep markers")
             steps = markers_to_footsteps(msg)
         except (MessageError, ValueError) as exc:
             self._reject(f"/footsteps rejected: {exc}")
@@ -353,6 +371,12 @@ class SimNode(Node):
 
     def _on_joint_commands(self, msg: JointTrajectory) -> None:
         model = self.sim.model
+        try:
+            check_count(len(msg.points), int(self.get_parameter("max_joint_command_points").value), "trajectory points")
+            check_count(len(msg.joint_names), len(model.index), "joint names")
+        except MessageError as exc:
+            self._reject(f"/joint_commands rejected: {exc}")
+            return
         names = list(msg.joint_names)
         unknown = [n for n in names if n not in model.index]
         if unknown:
@@ -402,6 +426,7 @@ class SimNode(Node):
         if getattr(self, "_map_built", False):
             return
         try:
+            check_grid(msg, max_cells=int(self.get_parameter("max_map_cells").value), min_resolution_m=1e-3)
             omap = occupancy_grid_to_map(msg)
             with self._lock:
                 self.sim.build_world(omap)
@@ -425,9 +450,10 @@ class SimNode(Node):
         self.diag.ok(f"world built from {msg.info.width}x{msg.info.height} map")
 
     def _reject(self, text: str) -> None:
-        self.get_logger().warn(text)
+        self.get_logger().warn(text, throttle_duration_sec=2.0)
         self.diag.count("rejected")
-        self.diag.error(text)
+        self.diag.count("rejected_messages")
+        self.diag.error(text, last_rejected=text)
 
     # ---- the physics thread ------------------------------------------------------------------
     def _run(self) -> None:

@@ -52,6 +52,7 @@ from ntuhr_bringup.ros import (
     int_range,
     run_node,
 )
+from ntuhr_bringup.validate import InputGuard, check_image
 from ntuhr_faces.background import BackgroundConfig, BackgroundModel
 from ntuhr_faces.camshift import MultiCamShiftConfig
 from ntuhr_faces.errors import BadImage, FacesError
@@ -91,14 +92,21 @@ PARAMETERS: dict[str, tuple[Any, str, dict]] = {
     "enrol_name": ("", "set to a name to enrol the nearest confirmed face from the next enrol_crops crops "
                    "(its SVMs only); the model file is then saved", {}),
     "enrol_crops": (8, "face crops collected for an enrolment", {"integer_range": int_range(1, 200)}),
-    "background_frames": (0, "learn a background model from the first N frames (0 = off)",
+    "background_frames": (0, "learn a background model from the first N frames (0 = off; else at least "
+                          f"{BackgroundConfig.min_frames})",
                           {"integer_range": int_range(0, 1000), "read_only": True}),
     "background_alpha": (0.02, "background update rate per frame", {"floating_point_range": float_range(0.0, 1.0)}),
+    "max_image_pixels": (4_000_000, "largest image accepted [px]; larger ones are refused",
+                         {"integer_range": int_range(1, 100_000_000)}),
 }
 
 
 def pipeline_config_from(v: dict[str, Any]) -> PipelineConfig:
     """The pipeline config of a parameter dict (raises ValueError with the reason)."""
+    n_bg = int(v["background_frames"])
+    if 0 < n_bg < BackgroundConfig.min_frames:
+        raise ValueError(f"background_frames {n_bg}: 0 (off) or at least {BackgroundConfig.min_frames} "
+                         "(the background median needs them)")
     tracker = MultiCamShiftConfig(
         max_members=int(v["max_faces"]),
         pyramid_levels=int(v["pyramid_levels"]),
@@ -124,6 +132,7 @@ class FacesNode(Node):
         self._values = declare_parameters(self, PARAMETERS)
         config = pipeline_config_from(self._values)  # bad parameters: the node refuses to start
         self.diag = Diagnostics(self, "faces")
+        self.guard = InputGuard(self, self.diag, level="error", throttle_s=5.0)
         self._lock = threading.Lock()
         self._pipeline = FacePipeline(None, config)
         self._bg_frames: list[np.ndarray] = []
@@ -133,7 +142,8 @@ class FacesNode(Node):
         self.pub_faces = self.create_publisher(MarkerArray, "/faces", QOS_DEFAULT)
         self.pub_image = self.create_publisher(Image, "/faces/image", QOS_SENSOR)
         self.sub = self.create_subscription(
-            Image, str(self._values["image_topic"]), self._on_image, QOS_SENSOR,
+            Image, str(self._values["image_topic"]),
+            self.guard.guarded(str(self._values["image_topic"]), self._on_image, counter="bad_frames"), QOS_SENSOR,
             callback_group=MutuallyExclusiveCallbackGroup(),
         )
         self.add_on_set_parameters_callback(self._on_parameters)
@@ -336,6 +346,7 @@ class FacesNode(Node):
                 f"image encoding {msg.encoding!r} is not supported: the skin model needs colour "
                 "(rgb8 or bgr8)"
             )
+        check_image(msg, max_pixels=int(self._values["max_image_pixels"]), encodings=("rgb8", "bgr8"))
         arr = image_to_array(msg)
         return np.ascontiguousarray(arr[:, :, ::-1]) if msg.encoding == "rgb8" else arr
 
@@ -344,14 +355,17 @@ class FacesNode(Node):
         try:
             frame = self._to_bgr(msg)
         except (ImageConversionError, BadImage) as exc:
-            self.diag.count("bad_frames")
-            self.get_logger().warn(str(exc), throttle_duration_sec=5.0)
-            self.diag.error(str(exc))
+            self.guard.reject(self.sub.topic_name, str(exc), counter="bad_frames")
             return
         n_bg = int(self._values["background_frames"])
         with self._lock:
             pipeline = self._pipeline
             if n_bg > 0 and pipeline.background is None and len(self._bg_frames) < n_bg:
+                if self._bg_frames and self._bg_frames[0].shape != frame.shape:
+                    # the camera changed resolution while the background was learnt: start again
+                    self.get_logger().warn(f"frame size changed to {frame.shape[1]}x{frame.shape[0]}: "
+                                           "learning the background again")
+                    self._bg_frames = []
                 self._bg_frames.append(frame)
                 if len(self._bg_frames) == n_bg:
                     pipeline.background = BackgroundModel.from_frames(
@@ -362,9 +376,7 @@ class FacesNode(Node):
             try:
                 faces = pipeline.process(frame)
             except FacesError as exc:
-                self.diag.count("bad_frames")
-                self.get_logger().warn(str(exc), throttle_duration_sec=5.0)
-                self.diag.error(str(exc))
+                self.guard.reject(self.sub.topic_name, str(exc), counter="bad_frames")
                 return
             dt = time.perf_counter() - t0
         self._times = (self._times + [dt])[-50:]

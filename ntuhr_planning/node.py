@@ -60,6 +60,8 @@ from ntuhr_bringup.ros import (
     run_node,
 )
 
+from ntuhr_bringup.validate import InputGuard, TimeJump, check_grid
+
 from .errors import PlanningError
 from .footsteps import FootstepLimits, with_stance_pair
 from .planner import FootstepPlanner, PlannerConfig, remaining_path_free, with_disc_free
@@ -104,6 +106,18 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
     "foot_separation_m": (0.08, _float("W: lateral distance between the sole centres [m]", 0.01, 1.0)),
     "sole_length_m": (0.10, _float("sole length [m]", 0.01, 1.0)),
     "sole_width_m": (0.06, _float("sole width [m]", 0.01, 1.0)),
+    "max_map_cells": (4_000_000, ParameterDescriptor(
+        description="largest /map accepted, width x height [cells]; a larger one is refused and the old map kept",
+        integer_range=[IntegerRange(from_value=1, to_value=100_000_000, step=1)])),
+    "min_map_resolution_m": (0.005, _float("finest /map resolution accepted [m/cell]; a finer one is refused "
+                                           "and the old map kept", 1e-4, 1.0)),
+    "max_inflation_cells": (100, ParameterDescriptor(
+        description="largest footprint radius in cells of a /map (footprint_radius_m / resolution): the obstacle "
+                    "dilation kernel is 2 R + 1 cells wide; a map needing more is refused [cells]",
+        integer_range=[IntegerRange(from_value=1, to_value=2000, step=1)])),
+    "time_jump_tolerance_s": (1.0, _float("/odom stamps going back by more than this are a new time line (a "
+                                          "restarted simulation, a looped bag): the plan is withdrawn and made "
+                                          "again [s]", 0.0, 3600.0)),
 }
 
 
@@ -144,11 +158,16 @@ class PlannerNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.diag = Diagnostics(self, "planner")
+        self.guard = InputGuard(self, self.diag, level="error")
+        self._time = TimeJump(float(self._values["time_jump_tolerance_s"]))
         self.plan_pub = self.create_publisher(Path, "/plan", QOS_LATCHED)
         self.steps_pub = self.create_publisher(MarkerArray, "/footsteps", QOS_LATCHED)
-        self.create_subscription(OccupancyGrid, "/map", self._on_map, QOS_LATCHED)
-        self.create_subscription(PoseStamped, "/goal_pose", self._on_goal, QOS_DEFAULT)
-        self.create_subscription(Odometry, "/odom", self._on_odom, QOS_DEFAULT)
+        g = self.guard.guarded
+        self.create_subscription(OccupancyGrid, "/map", g("/map", self._on_map, counter="rejected_maps"),
+                                 QOS_LATCHED)
+        self.create_subscription(PoseStamped, "/goal_pose", g("/goal_pose", self._on_goal, counter="rejected_goals"),
+                                 QOS_DEFAULT)
+        self.create_subscription(Odometry, "/odom", g("/odom", self._on_odom, counter="rejected_odom"), QOS_DEFAULT)
 
         self._lock = threading.Condition()
         self._map: OccupancyMap | None = None
@@ -174,15 +193,34 @@ class PlannerNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def _reject(self, reason: str, counter: str) -> None:
+        if counter.startswith("rejected_"):  # a refused message: counted with every other one
+            self.get_logger().warn(reason, throttle_duration_sec=2.0)
+            self.diag.count(counter)
+            self.diag.count("rejected_messages")
+            self.diag.error(reason, last_rejected=reason)
+            return
         self.get_logger().warn(reason)
         self.diag.count(counter)
         self.diag.error(reason)
 
+    def _map_limits(self, msg: OccupancyGrid) -> None:
+        """Refuse a map that would make the planner allocate or loop beyond its limits: the
+        C-space dilation kernel and the robot's footprint disc grow as 1 / resolution^2."""
+        v = self._values
+        check_grid(msg, max_cells=int(v["max_map_cells"]), min_resolution_m=float(v["min_map_resolution_m"]))
+        radius_cells = float(v["footprint_radius_m"]) / float(msg.info.resolution)
+        if radius_cells > int(v["max_inflation_cells"]):
+            raise MessageError(
+                f"occupancy grid resolution {msg.info.resolution} m makes the {v['footprint_radius_m']} m footprint "
+                f"{radius_cells:.0f} cells wide, more than max_inflation_cells {v['max_inflation_cells']}")
+
     def _on_map(self, msg: OccupancyGrid) -> None:
         try:
+            self._map_limits(msg)
             omap = occupancy_grid_to_map(msg)
         except MessageError as exc:
-            self._reject(f"rejected /map: {exc}", "rejected_maps")
+            kept = " (the previous map is kept)" if self._map is not None else ""
+            self.guard.reject("/map", f"{exc}{kept}", counter="rejected_maps", level="error")
             return
         if msg.header.frame_id and msg.header.frame_id != self.map_frame:
             self._reject(f"rejected /map: frame '{msg.header.frame_id}' is not '{self.map_frame}'", "rejected_maps")
@@ -218,6 +256,8 @@ class PlannerNode(Node):
         except (ValueError, MessageError) as exc:
             self._reject(f"rejected /odom: {exc}", "rejected_odom")
             return
+        if self._time.update(int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)):
+            self._on_time_jump(msg)
         tw = msg.twist.twist
         still = math.hypot(tw.linear.x, tw.linear.y) < 0.01 and abs(tw.angular.z) < 0.02
         resume = False
@@ -253,6 +293,24 @@ class PlannerNode(Node):
             self.diag.ok(msg)
         elif waiting:
             self._request("first robot pose")
+
+    def _on_time_jump(self, msg: Odometry) -> None:
+        """Time went back (the simulation restarted, a looped bag): the plan belongs to the
+        old run. Withdraw it, forget the stop in progress, and plan again for the goal."""
+        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        with self._lock:
+            had_plan = self._active_path is not None
+            self._awaiting_stop = False
+            self._still_count = 0
+            self._pose = None  # the next pose (this message) is a first pose again
+            replan = self._goal is not None
+        if had_plan:
+            self._stop_robot(f"time jumped back to {t:.3f} s on /odom")
+        self._stop_cause = ""
+        self.diag.count("time_jumps")
+        text = f"time jumped back to {t:.3f} s on /odom: plan withdrawn" + ("; planning again" if replan else "")
+        self.get_logger().warn(text)
+        self.diag.warn(text)
 
     def _on_goal(self, msg: PoseStamped) -> None:
         if msg.header.frame_id != self.map_frame:

@@ -38,6 +38,7 @@ from ntuhr_bringup.ros import (
     run_node,
     stamp_to_ns,
 )
+from ntuhr_bringup.validate import InputGuard, TimeJump, camera_intrinsics, check_image
 from ntuhr_vision.depth import StereoCamera
 from ntuhr_vision.errors import CameraInfoError, MappingError, VisionError
 from ntuhr_vision.mapping import (
@@ -79,6 +80,11 @@ PARAMETERS: dict[str, tuple[Any, str, dict]] = {
                          _fr(0.0, 5.0)),
     "use_default_camera_info": (False, "use NTUHR-II's nominal head camera without camera_info",
                                 {"read_only": True}),
+    "max_image_pixels": (4_000_000, "largest /depth image (and camera_info size) accepted [px]; larger ones are refused",
+                         {"integer_range": int_range(1, 100_000_000), "read_only": True}),
+    "time_jump_tolerance_s": (1.0, "/odom or /depth stamps going back by more than this are a new time line "
+                              "(a restarted simulation, a looped bag): the odometry history is reset [s]",
+                              _fr(0.0, 3600.0)),
 }
 
 
@@ -106,35 +112,45 @@ class MappingNode(Node):
         self._map_lock = threading.Lock()  # integrate (depth callback) vs to_map (timer)
         self._odom = PoseHistory()  # (4, 4) base_link in odom by stamp
         self._camera: StereoCamera | None = StereoCamera() if v["use_default_camera_info"] else None
+        self._time = TimeJump(float(v["time_jump_tolerance_s"]))
+        self.guard = InputGuard(self, self.diag)
         group = MutuallyExclusiveCallbackGroup()
-        self.create_subscription(Image, "/depth", self._on_depth, QOS_SENSOR, callback_group=group)
-        self.create_subscription(Odometry, "/odom", self._on_odom, QOS_DEFAULT)
-        self.create_subscription(CameraInfo, "/stereo/left/camera_info", self._on_info, QOS_SENSOR)
+        g = self.guard.guarded
+        self.create_subscription(Image, "/depth", g("/depth", self._on_depth, counter="bad_input"), QOS_SENSOR,
+                                 callback_group=group)
+        self.create_subscription(Odometry, "/odom", g("/odom", self._on_odom, counter="bad_input"), QOS_DEFAULT)
+        self.create_subscription(CameraInfo, "/stereo/left/camera_info",
+                                 g("/stereo/left/camera_info", self._on_info, counter="bad_input"), QOS_SENSOR)
         self.pub_map = self.create_publisher(OccupancyGrid, "/map", QOS_LATCHED)
         self.create_timer(1.0 / float(v["publish_rate_hz"]), self.publish_map)
         self.integrated = 0
         self.diag.ok("waiting for depth and odometry")
 
     def _on_info(self, msg: CameraInfo) -> None:
-        k = np.asarray(msg.k, float)
-        if k[0] <= 0:
-            self.diag.warn("left camera_info is uncalibrated (K[0] = 0)")
-            return
+        c = camera_intrinsics(msg, max_pixels=int(self._v["max_image_pixels"]))
         # back-projection needs the intrinsics only; the baseline is not used here
-        cam = StereoCamera(fx=k[0], fy=k[4], cx=k[2], cy=k[5], width=int(msg.width), height=int(msg.height))
+        cam = StereoCamera(fx=c.fx, fy=c.fy, cx=c.cx, cy=c.cy, width=c.width, height=c.height)
         with self._lock:
             self._camera = cam
+
+    def _check_time(self, ns: int, topic: str) -> None:
+        """A stamp far behind the newest one starts a new time line: the odometry of the
+        old one would place depth images at poses of another run."""
+        with self._lock:
+            jumped = self._time.update(ns)
+            if jumped:
+                self._odom = PoseHistory()
+        if jumped:
+            self.diag.count("time_jumps")
+            text = f"time jumped back to {ns * 1e-9:.3f} s on {topic}: odometry history reset"
+            self.get_logger().warn(text)
+            self.diag.warn(text)
 
     def _on_odom(self, msg: Odometry) -> None:
         ns = stamp_to_ns(msg.header.stamp)
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
-        try:
-            pose = pose_matrix(p.x, p.y, p.z, q.x, q.y, q.z, q.w)
-        except MappingError as exc:
-            self.get_logger().warn(f"/odom: {exc}", throttle_duration_sec=2.0)
-            self.diag.warn(f"/odom: {exc}")
-            self.diag.count("bad_input")
-            return
+        pose = pose_matrix(p.x, p.y, p.z, q.x, q.y, q.z, q.w)  # MappingError (a ValueError): refused
+        self._check_time(ns, "/odom")
         with self._lock:
             self._odom.add(ns, pose)
 
@@ -148,6 +164,8 @@ class MappingNode(Node):
         try:
             if msg.encoding != "32FC1":
                 raise MappingError(f"/depth encoding {msg.encoding!r}: expected 32FC1 metres")
+            check_image(msg, max_pixels=int(self._v["max_image_pixels"]), encodings=("32FC1",))
+            self._check_time(stamp_to_ns(msg.header.stamp), "/depth")
             depth = image_to_array(msg)
             with self._lock:
                 camera = self._camera
@@ -157,9 +175,7 @@ class MappingNode(Node):
             with self._map_lock:
                 stats = self.mapper.integrate(depth, camera, pose)
         except (VisionError, ValueError) as exc:
-            self.get_logger().warn(str(exc), throttle_duration_sec=2.0)
-            self.diag.warn(str(exc))
-            self.diag.count("bad_input")
+            self.guard.reject("/depth", str(exc), counter="bad_input")
             return
         self.integrated += 1
         self.diag.count("frames")

@@ -47,6 +47,7 @@ from ntuhr_bringup.ros import (
     run_node,
     stamp_to_ns,
 )
+from ntuhr_bringup.validate import InputGuard, camera_intrinsics, check_image
 from ntuhr_vision.calibration import CameraInfoData, ideal_camera_infos, stereo_camera
 from ntuhr_vision.depth import StereoCamera, depth_to_points, disparity_to_depth
 from ntuhr_vision.errors import CameraInfoError, InvalidImageError, VisionError
@@ -84,7 +85,15 @@ PARAMETERS: dict[str, tuple[Any, str, dict]] = {
     "use_default_camera_info": (False, "use NTUHR-II's nominal head cameras when no camera_info arrives",
                                 {"read_only": True}),
     "optical_frame": ("", "frame_id of the outputs; empty = the left image's frame_id", {}),
+    "max_image_pixels": (4_000_000, "largest image (and camera_info size) accepted [px]; larger ones are refused",
+                         {"integer_range": int_range(1, 100_000_000)}),
+    "time_jump_tolerance_s": (1.0, "an image stamped this much before the last pair starts a new time line "
+                              "(a restarted simulation, a looped bag): the pairing is reset [s]",
+                              {"floating_point_range": float_range(0.0, 3600.0)}),
 }
+
+#: image encodings the matcher takes (colour or grey, 8 bit)
+IMAGE_ENCODINGS = ("rgb8", "bgr8", "rgba8", "bgra8", "mono8", "8UC1", "8UC3")
 
 
 def matcher_config_from(values: dict[str, Any]) -> MatcherConfig:
@@ -96,8 +105,13 @@ def matcher_config_from(values: dict[str, Any]) -> MatcherConfig:
         uniqueness=float(values["uniqueness"]), fill_occlusions=bool(values["fill_occlusions"]))
 
 
-def camera_info_from_msg(msg: CameraInfo) -> CameraInfoData:
-    """sensor_msgs/CameraInfo -> CameraInfoData (raises CameraInfoError when uncalibrated)."""
+def camera_info_from_msg(msg: CameraInfo, *, max_pixels: int = 100_000_000) -> CameraInfoData:
+    """sensor_msgs/CameraInfo -> CameraInfoData (raises CameraInfoError when uncalibrated or
+    malformed: see :func:`ntuhr_bringup.validate.camera_intrinsics`)."""
+    try:
+        camera_intrinsics(msg, max_pixels=max_pixels)
+    except ValueError as exc:
+        raise CameraInfoError(f"camera_info for {msg.header.frame_id or '?'}: {exc}") from None
     k = np.asarray(msg.k, float).reshape(3, 3)
     if k[0, 0] <= 0:
         raise CameraInfoError(f"camera_info for {msg.header.frame_id or '?'} is uncalibrated (K[0] = 0)")
@@ -165,6 +179,7 @@ class StereoNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.diag = Diagnostics(self, "stereo")
+        self.guard = InputGuard(self, self.diag, level="error")
         self._lock = threading.Lock()
         self._frames: dict[str, deque[_Frame]] = {"left": deque(), "right": deque()}
         self._infos: dict[str, CameraInfoData | None] = {"left": None, "right": None}
@@ -177,12 +192,11 @@ class StereoNode(Node):
 
         group = MutuallyExclusiveCallbackGroup()
         for side in ("left", "right"):
-            self.create_subscription(Image, f"/stereo/{side}/image_raw",
-                                     lambda m, s=side: self._on_image(s, m), QOS_SENSOR,
-                                     callback_group=group)
-            self.create_subscription(CameraInfo, f"/stereo/{side}/camera_info",
-                                     lambda m, s=side: self._on_info(s, m), QOS_SENSOR,
-                                     callback_group=group)
+            image, info = f"/stereo/{side}/image_raw", f"/stereo/{side}/camera_info"
+            self.create_subscription(Image, image, self.guard.guarded(
+                image, lambda m, s=side: self._on_image(s, m), counter="bad_input"), QOS_SENSOR, callback_group=group)
+            self.create_subscription(CameraInfo, info, self.guard.guarded(
+                info, lambda m, s=side: self._on_info(s, m), counter="bad_input"), QOS_SENSOR, callback_group=group)
         self.pub_disparity = self.create_publisher(DisparityImage, "/disparity", QOS_SENSOR)
         self.pub_depth = self.create_publisher(Image, "/depth", QOS_SENSOR)
         self.pub_points = self.create_publisher(PointCloud2, "/points", QOS_SENSOR)
@@ -219,7 +233,7 @@ class StereoNode(Node):
 
     def _on_info(self, side: str, msg: CameraInfo) -> None:
         try:
-            info = camera_info_from_msg(msg)
+            info = camera_info_from_msg(msg, max_pixels=int(self._values["max_image_pixels"]))
         except VisionError as exc:
             self._report_bad(str(exc))
             return
@@ -227,11 +241,25 @@ class StereoNode(Node):
             self._infos[side] = info
 
     def _on_image(self, side: str, msg: Image) -> None:
+        try:
+            check_image(msg, max_pixels=int(self._values["max_image_pixels"]), encodings=IMAGE_ENCODINGS)
+        except ValueError as exc:
+            self._report_bad(f"/stereo/{side}/image_raw rejected: {exc}")
+            return
         frame = _Frame(stamp_to_ns(msg.header.stamp), msg)
         tol_ns = int(float(self._values["sync_tolerance_s"]) * 1e9)
+        jump_ns = int(float(self._values["time_jump_tolerance_s"]) * 1e9)
         other = "right" if side == "left" else "left"
         pair = None
+        jumped = False
         with self._lock:
+            if frame.stamp_ns < self._last_pair_ns - jump_ns:
+                # a new time line (the simulation restarted, a looped bag): nothing of the
+                # old one can pair with it, and its last pair must not hold every frame back
+                jumped, last = True, self._last_pair_ns
+                self._last_pair_ns = -1
+                for q in self._frames.values():
+                    q.clear()
             if frame.stamp_ns <= self._last_pair_ns:
                 stale = True
             else:
@@ -262,6 +290,12 @@ class StereoNode(Node):
                     while len(mine) > 8:
                         mine.popleft()
                         older += 1
+        if jumped:
+            self.diag.count("time_jumps")
+            text = (f"time jumped back from {last * 1e-9:.3f} s to {frame.stamp_ns * 1e-9:.3f} s "
+                    f"({side} image): pairing reset")
+            self.get_logger().warn(text)
+            self.diag.warn(text)
         if stale:
             self._report_bad(f"{side} image stamped {frame.stamp_ns * 1e-9:.3f} s is not newer than the "
                              f"last pair ({self._last_pair_ns * 1e-9:.3f} s): dropped", level="warn")
@@ -296,8 +330,9 @@ class StereoNode(Node):
 
     def _report_bad(self, text: str, level: str = "error") -> None:
         self.get_logger().warn(text, throttle_duration_sec=2.0)
-        getattr(self.diag, level)(text)
         self.diag.count("bad_input")
+        self.diag.count("rejected_messages")
+        self.diag.set(level, text, last_rejected=text)
 
     def _cameras(self, width: int, height: int) -> tuple[CameraInfoData, CameraInfoData]:
         with self._lock:

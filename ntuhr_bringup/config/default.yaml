@@ -24,6 +24,9 @@ nodes:
       joint_state_rate_hz: 50.0
       map_file: package://ntuhr_description/worlds/default.yaml
       map_topic: ''
+      max_footsteps: 1000
+      max_joint_command_points: 1000
+      max_map_cells: 4000000
       odom_rate_hz: 50.0
       real_time: true
       render_process: true
@@ -51,6 +54,7 @@ nodes:
       lr_mode: shift
       max_age_s: 0.0
       max_depth_m: 5.0
+      max_image_pixels: 4000000
       method: asw
       min_disparity: 0
       num_disparities: 64
@@ -58,6 +62,7 @@ nodes:
       points_stride: 2
       rectify: calibration
       sync_tolerance_s: 0.005
+      time_jump_tolerance_s: 1.0
       uniqueness: 0.15
       use_default_camera_info: false
       use_sim_time: true
@@ -79,6 +84,7 @@ nodes:
       - 0.1515
       frame_id: map
       height_m: 6.0
+      max_image_pixels: 4000000
       max_range_m: 1.6
       min_points_per_hit: 3
       obstacle_max_height_m: 0.6
@@ -90,6 +96,7 @@ nodes:
       pixel_stride: 4
       publish_rate_hz: 1.0
       resolution_m: 0.02
+      time_jump_tolerance_s: 1.0
       use_default_camera_info: false
       width_m: 6.0
       use_sim_time: true
@@ -109,7 +116,10 @@ nodes:
       goal_search_radius_m: 0.1
       goal_tolerance_m: 0.1
       map_frame: map
+      max_inflation_cells: 100
+      max_map_cells: 4000000
       metric: nf
+      min_map_resolution_m: 0.005
       odom_is_map: true
       random_control_probability: 0.0
       replan_when_invalid_only: true
@@ -119,6 +129,7 @@ nodes:
       step_max1_m: 0.06
       step_max2_m: 0.08
       stop_to_replan: true
+      time_jump_tolerance_s: 1.0
       time_limit_s: 2.0
       turn_in_place: true
       turn_max1_rad: 0.2
@@ -152,6 +163,7 @@ nodes:
       identity_margin: 0.3
       image_topic: /stereo/left/image_raw
       max_faces: 6
+      max_image_pixels: 4000000
       max_missed_frames: 8
       min_blob_area_px: 60
       min_density: 0.1
