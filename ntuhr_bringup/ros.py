@@ -522,6 +522,11 @@ class Diagnostics:
         with self._lock:
             return self._counters.get(key, 0)
 
+    def value(self, key: str) -> str | None:
+        """The latest value published under ``key`` (None: never set)."""
+        with self._lock:
+            return self._values.get(key)
+
     def ok(self, message: str, **values: Any) -> None:
         self.set("ok", message, **values)
 

@@ -223,10 +223,10 @@ class PlannerNode(Node):
             self.guard.reject("/map", f"{exc}{kept}", counter="rejected_maps", level="error")
             return
         if msg.header.frame_id and msg.header.frame_id != self.map_frame:
-            self._reject(f"rejected /map: frame '{msg.header.frame_id}' is not '{self.map_frame}'", "rejected_maps")
+            self._reject(f"/map rejected: frame '{msg.header.frame_id}' is not '{self.map_frame}'", "rejected_maps")
             return
         if abs(omap.origin_yaw) > 1e-6:
-            self._reject(f"rejected /map: origin yaw {omap.origin_yaw:.3f} rad is not 0 (unsupported)", "rejected_maps")
+            self._reject(f"/map rejected: origin yaw {omap.origin_yaw:.3f} rad is not 0 (unsupported)", "rejected_maps")
             return
         key = hashlib.sha1(
             np.ascontiguousarray(omap.data).tobytes()
@@ -249,12 +249,12 @@ class PlannerNode(Node):
     def _on_odom(self, msg: Odometry) -> None:
         frame = msg.header.frame_id
         if frame != self.map_frame and not (self._values["odom_is_map"] and frame in ("odom", "")):
-            self._reject(f"rejected /odom: frame '{frame}' is neither '{self.map_frame}' nor odom", "rejected_odom")
+            self._reject(f"/odom rejected: frame '{frame}' is neither '{self.map_frame}' nor odom", "rejected_odom")
             return
         try:
             pose = pose_to_pose2d(msg.pose.pose)
         except (ValueError, MessageError) as exc:
-            self._reject(f"rejected /odom: {exc}", "rejected_odom")
+            self._reject(f"/odom rejected: {exc}", "rejected_odom")
             return
         if self._time.update(int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)):
             self._on_time_jump(msg)
@@ -315,14 +315,14 @@ class PlannerNode(Node):
     def _on_goal(self, msg: PoseStamped) -> None:
         if msg.header.frame_id != self.map_frame:
             self._reject(
-                f"rejected goal: frame '{msg.header.frame_id}' is not '{self.map_frame}' (send goals in the map frame)",
+                f"/goal_pose rejected: frame '{msg.header.frame_id}' is not '{self.map_frame}' (send goals in the map frame)",
                 "rejected_goals",
             )
             return
         try:
             goal = pose_to_pose2d(msg.pose)
         except (ValueError, MessageError) as exc:
-            self._reject(f"rejected goal: {exc}", "rejected_goals")
+            self._reject(f"/goal_pose rejected: {exc}", "rejected_goals")
             return
         with self._lock:
             self._goal = goal
