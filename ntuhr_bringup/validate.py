@@ -30,7 +30,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from ntuhr_bringup.ros import SUPPORTED_ENCODINGS, MessageError, _ENCODINGS
+from ntuhr_bringup.ros import _ENCODINGS, SUPPORTED_ENCODINGS, MessageError
 
 __all__ = [
     "CameraIntrinsics",

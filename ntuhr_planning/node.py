@@ -59,7 +59,6 @@ from ntuhr_bringup.ros import (
     poses_to_path,
     run_node,
 )
-
 from ntuhr_bringup.validate import InputGuard, TimeJump, check_grid
 
 from .errors import PlanningError
