@@ -148,11 +148,12 @@ def test_duration_ends_the_bringup_with_exit_0(processes, process_env):
     assert not _descendants(proc.pid)
 
 
-def test_a_required_node_that_keeps_crashing_fails_the_bringup(processes, process_env, tmp_path):
+def test_a_required_node_that_refuses_its_parameters_fails_the_bringup_unrestarted(processes, process_env, tmp_path):
     from ntuhr_bringup.config_schema import load_config
 
-    # a value of the right type that the node itself rejects: it exits at start, every time
-    bad = {"planner": ("step_max1_m", -1.0)}[NODE]
+    # values in their ranges (the schema passes them) that the node's config rejects: it exits
+    # 2 at start, and would every time, so bringup does not restart it
+    bad = {"planner": ("step_max1_m", 0.09)}[NODE]  # longer than step_max2_m 0.08
     assert bad[0] in load_config().nodes[NODE].parameters
     cfg = tmp_path / "crashy.yaml"
     cfg.write_text(
@@ -163,5 +164,6 @@ def test_a_required_node_that_keeps_crashing_fails_the_bringup(processes, proces
     proc.wait(timeout=90)
     text = out.text()
     assert proc.returncode == 1, text[-3000:]
-    assert "restart 2/2" in text and "giving up on this required node" in text
+    assert "exited with code 2 (bad parameters: " in text and "L_max1 < L_max2" in text and "not restarting" in text
+    assert "restarting in" not in text
     assert f"required node {NODE} could not be kept up" in text
