@@ -7,7 +7,11 @@ Each node runs as ``python -m <module> --ros-args --params-file <file>`` in its 
 * prefixes and forwards every line a node prints (``[planner] ...``);
 * restarts a node that exits, with a doubling back-off, up to ``max_restarts``, and says so;
   a required node that cannot be kept up stops the bringup with exit code 1;
-* on SIGINT/SIGTERM, or when ``--duration`` ends, sends SIGINT to every process group,
+* before it restarts a node, kills what is left of the dead node's process group (a child
+  the node started, such as the faces trainer);
+* gives every child a parent-death signal (SIGTERM), so that a bringup killed with SIGKILL
+  leaves no process behind;
+* on SIGINT/SIGTERM/SIGHUP, or when ``--duration`` ends, sends SIGINT to every process group,
   SIGKILLs what is left after the grace period, removes stale Fast DDS shared-memory files,
   and exits 0.
 
@@ -29,6 +33,7 @@ from pathlib import Path
 
 from ntuhr_bringup.config_schema import BringupConfig, NodeSpec, params_file_text
 from ntuhr_bringup.env import LOOPBACK_PROFILE, LOOPBACK_UDP_PROFILE, child_environment
+from ntuhr_bringup.lifetime import die_with_parent, kill_group
 from ntuhr_bringup.shm import clean_stale_shm
 
 Printer = Callable[[str], None]
@@ -124,6 +129,8 @@ class Supervisor:
             start_new_session=True,
             text=True,
             bufsize=1,
+            # children are started from the supervisor's main thread, which lives as long as it
+            preexec_fn=die_with_parent(signal.SIGTERM),
         )
         child.state = "starting"
         child.started_at = time.monotonic()
@@ -259,6 +266,11 @@ class Supervisor:
 
     def _on_exit(self, child: Child, code: int) -> None:
         child.last_exit = code
+        if child.proc is not None:
+            # what the dead node started (the faces trainer) must not outlive it, nor run
+            # beside its restarted copy
+            kill_group(child.proc.pid, signal.SIGKILL)
+            _wait_group_gone(child.proc.pid, timeout_s=2.0)
         if child.reader is not None:
             child.reader.join(timeout=1)
         if child.up_since is not None and time.monotonic() - child.up_since > 60:
@@ -298,7 +310,8 @@ class Supervisor:
 
     def run(self, duration_s: float | None = None) -> int:
         """Run until stopped; return the exit code (0 clean stop, 1 a required node failed)."""
-        old = {s: signal.signal(s, self.request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+        stops = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # SIGHUP: the terminal closed
+        old = {s: signal.signal(s, self.request_stop) for s in stops}
         t_end = time.monotonic() + duration_s if duration_s else None
         reported = False
         try:

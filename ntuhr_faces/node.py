@@ -251,19 +251,10 @@ class FacesNode(Node):
     def _run_child(self, args: list[str], what: str) -> bool:
         """Run ``ntuhr <args>`` in a child process that a stop of the node terminates.
         True when it exited 0; otherwise the reason is logged and reported."""
-        import subprocess
-
-        self._trainer = subprocess.Popen(
-            [sys.executable, "-m", "ntuhr_bringup.cli", *args],
-            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-        )
-        while self._trainer.poll() is None:
-            if self._closing.wait(0.2):
-                self._trainer.terminate()
-                self._trainer.wait(timeout=5)
-                return False
-        if self._trainer.returncode != 0:
-            reason = (self._trainer.stderr.read().strip().splitlines() or ["unknown error"])[-1]
+        code, reason = run_child([sys.executable, "-m", "ntuhr_bringup.cli", *args], self._closing, self)
+        if code is None:
+            return False
+        if code != 0:
             self.get_logger().warn(f"{what} failed: {reason}")
             self.diag.warn(f"{what} failed: {reason}")
             return False
@@ -387,6 +378,42 @@ class FacesNode(Node):
                 mode=self._mode,
             )
 
+
+
+def run_child(cmd: list[str], closing: threading.Event, holder=None) -> tuple[int | None, str]:
+    """Run ``cmd``; (exit code, its last stderr line), or (None, "") when ``closing`` was set.
+
+    The child dies with the calling thread (a parent-death signal), stays in this process's
+    group (bringup kills the group before a restart), and its stderr is read as it comes (a
+    chatty child must not block on a full pipe); only the last lines are kept. ``holder``
+    gets the running process as ``holder._trainer``.
+    """
+    import collections
+    import subprocess
+
+    from ntuhr_bringup.lifetime import die_with_parent
+
+    proc = subprocess.Popen(
+        cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+        text=True, errors="replace", preexec_fn=die_with_parent(),
+    )
+    if holder is not None:
+        holder._trainer = proc
+    tail: collections.deque[str] = collections.deque(maxlen=20)
+    drain = threading.Thread(target=tail.extend, args=(proc.stderr,), daemon=True)
+    drain.start()
+    while proc.poll() is None:
+        if closing.wait(0.2):
+            proc.terminate()
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+            return None, ""
+    drain.join(timeout=2)
+    lines = [ln.strip() for ln in tail if ln.strip()]
+    return proc.returncode, (lines[-1] if lines else f"exit code {proc.returncode}")
 
 def main(args: list[str] | None = None) -> int:
     return run_node(FacesNode, args)
