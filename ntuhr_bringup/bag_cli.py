@@ -1,4 +1,8 @@
-"""``ntuhr bag record | play | info``: rosbag2 bags without the ros2 CLI."""
+"""``ntuhr bag record | play | info | recover``: rosbag2 bags without the ros2 CLI.
+
+Exit codes: 0 done; 1 the job failed midway (a full disk while recording, a corrupt chunk met
+while playing); 2 bad input (one line; a bag that cannot be opened counts as input).
+"""
 
 from __future__ import annotations
 
@@ -10,6 +14,8 @@ import threading
 import time
 from pathlib import Path
 
+from ntuhr_bringup import argtypes
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     bag = sub.add_parser("bag", help="record, play and inspect rosbag2 bags (MCAP or sqlite3)")
@@ -20,19 +26,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     rec.add_argument("topics", nargs="*", help="topics to record")
     rec.add_argument("--all", action="store_true", help="record every topic (except /rosout, /parameter_events)")
     rec.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
-    rec.add_argument("--duration", type=float, default=None, help="stop after S seconds")
-    rec.add_argument("--max-messages", type=int, default=None, help="stop after N messages")
+    rec.add_argument("--duration", type=argtypes.positive_float, default=None, help="stop after S seconds")
+    rec.add_argument("--max-messages", type=argtypes.positive_int, default=None, help="stop after N messages")
     rec.set_defaults(func=_record)
 
     play = bsub.add_parser("play", help="publish a bag's messages at their recorded pace")
     play.add_argument("bag", type=Path)
-    play.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
+    play.add_argument("--rate", type=argtypes.positive_float, default=1.0, help="playback speed factor")
     play.add_argument("--loop", action="store_true", help="play again and again until interrupted")
     play.add_argument("--clock", action="store_true", help="publish /clock with the bag's time")
     play.add_argument("--topics", nargs="+", default=None, help="play only these topics")
     play.add_argument(
         "--wait-for-subscribers",
-        type=float,
+        type=argtypes.non_negative_float,
         default=0.0,
         metavar="S",
         help="wait up to S seconds until every played topic has a subscriber",
@@ -43,6 +49,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     info.add_argument("bag", type=Path)
     info.add_argument("--json", action="store_true")
     info.set_defaults(func=_info)
+
+    recover = bsub.add_parser(
+        "recover",
+        help="rebuild metadata.yaml and the index of a bag whose recording was cut short",
+        description="Rebuild a bag from what its recorder flushed before it was killed "
+        "(MCAP chunks, sqlite3 commits, about every second). The old file is kept as <file>.orig.",
+    )
+    recover.add_argument("bag", type=Path)
+    recover.add_argument("--no-keep", action="store_true", help="delete the old storage file")
+    recover.add_argument("--json", action="store_true")
+    recover.set_defaults(func=_recover)
 
     bag.set_defaults(func=lambda args: (bag.print_help(), 2)[1])
 
@@ -86,7 +103,7 @@ def _record(args: argparse.Namespace) -> int:
         ex.add_node(rec)
         t_end = time.monotonic() + args.duration if args.duration else None
         try:
-            while not stop.is_set():
+            while not stop.is_set() and not rec.failure:
                 ex.spin_once(timeout_sec=0.05)
                 if t_end is not None and time.monotonic() >= t_end:
                     break
@@ -94,13 +111,21 @@ def _record(args: argparse.Namespace) -> int:
                     break
         finally:
             rec.close()
-            counts = dict(rec.counts)
+            counts, lost, failure = dict(rec.counts), rec.lost, rec.failure
+            not_kept = {t: rec.dropped.get(t, 0) + rec.unwritten.get(t, 0) for t in set(rec.dropped) | set(rec.unwritten)}
             ex.shutdown()
             rec.destroy_node()
     finally:
         rclpy.try_shutdown()
     summary = ", ".join(f"{t}: {n}" for t, n in sorted(counts.items())) or "nothing"
     print(f"recorded {sum(counts.values())} messages into {args.output} ({summary})", file=sys.stderr)
+    if lost:
+        detail = ", ".join(f"{t}: {n}" for t, n in sorted(not_kept.items()) if n)
+        print(f"could not keep {lost} messages ({detail})", file=sys.stderr)
+    if failure:
+        from ntuhr_bringup.cli import JobFailed
+
+        raise JobFailed(failure)
     return 0
 
 
@@ -117,6 +142,15 @@ def _play(args: argparse.Namespace) -> int:
 
     stop = threading.Event()
     _install_stop_handlers(stop)
+    from ntuhr_bringup.bags import bag_topics
+
+    try:
+        present = bag_topics(args.bag)
+    except BagError as exc:
+        raise CliError(str(exc)) from None
+    absent = [t for t in args.topics or [] if t not in present]
+    if absent:
+        raise CliError(f"--topics: {', '.join(absent)} not in {args.bag} (it has {', '.join(sorted(present)) or 'no topic'})")
     rclpy.init(args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     try:
         try:
@@ -138,6 +172,10 @@ def _play(args: argparse.Namespace) -> int:
         watcher.start()
         try:
             n = player.play()
+        except BagError as exc:
+            from ntuhr_bringup.cli import JobFailed
+
+            raise JobFailed(f"{exc} (after {player.published} messages)") from None
         finally:
             stop.set()
             spinner.join(timeout=2)
@@ -177,4 +215,26 @@ def _info(args: argparse.Namespace) -> int:
     print("Topics:")
     for topic, t in sorted(info["topics"].items()):
         print(f"  {topic:<32} {t['type']:<36} {t['count']:>8}  {t['reliability']}, {t['durability']}")
+    return 0
+
+
+def _recover(args: argparse.Namespace) -> int:
+    from ntuhr_bringup.bag_recover import recover_bag
+    from ntuhr_bringup.bags import BagError
+    from ntuhr_bringup.cli import CliError
+
+    try:
+        rec = recover_bag(args.bag, keep_original=not args.no_keep)
+    except BagError as exc:
+        raise CliError(str(exc)) from None
+    if args.json:
+        print(json.dumps({"path": str(rec.path), "storage": rec.storage, "message_count": rec.total,
+                          "topics": rec.counts, "skipped_topics": rec.skipped_topics, "stopped": rec.stopped}))
+    else:
+        summary = ", ".join(f"{t}: {n}" for t, n in sorted(rec.counts.items())) or "nothing"
+        print(f"recovered {rec.total} messages into {rec.path} ({summary})")
+        if rec.stopped:
+            print(f"the file was read up to its last whole record ({rec.stopped})")
+        for topic, why in sorted(rec.skipped_topics.items()):
+            print(f"not recovered: {topic}: {why}")
     return 0

@@ -8,14 +8,22 @@ appears later are not lost to discovery; every other topic is subscribed when di
 (every ``discovery_period_s``) shows a publisher, with the QoS its publishers offer. Either
 way the subscription is made to match every publisher: a best-effort or a volatile
 publisher makes the recorder re-subscribe best-effort or volatile (a latched ``/map`` from
-volatile publishers cannot be latched). It writes from one thread and closes the bag on
-SIGINT/SIGTERM, so an interrupted recording stays readable. The player publishes the
+volatile publishers cannot be latched). The callbacks only stamp each message and put it on
+a bounded queue (``max_queue_messages``, ``max_queue_bytes``); a writer thread empties it into
+the bag, which it flushes about every second (``BagWriter.flush``), so a stall of the disk
+does not make the subscriptions fall behind publishers that keep only 5-10 samples. What the
+recorder cannot keep (queue full, a write that failed) is counted per topic, reported on
+``/diagnostics`` and in the summary at exit. A write that fails (a full disk) stops the
+recording: the bag is closed as far as the disk allows (``failure`` says why), and what was
+flushed stays recoverable (``ntuhr bag recover``). On SIGINT/SIGTERM the queue is drained and
+the bag closed, so an interrupted recording stays readable. The player publishes the
 stored bytes at their recorded times (scaled by ``rate``), with each topic's recorded QoS,
 optionally publishing ``/clock``.
 """
 
 from __future__ import annotations
 
+import collections
 import importlib
 import threading
 import time
@@ -30,13 +38,14 @@ from rosgraph_msgs.msg import Clock
 from ntuhr_bringup.bags import (
     CONTRACT_TOPICS,
     BagError,
+    BagWriteError,
     BagWriter,
     TopicQos,
     bag_topics,
     read_messages,
     typestore,
 )
-from ntuhr_bringup.ros import ns_to_stamp
+from ntuhr_bringup.ros import Diagnostics, ns_to_stamp
 
 
 def import_message_type(msgtype: str):
@@ -91,10 +100,16 @@ class Recorder(Node):
         *,
         storage: str = "mcap",
         discovery_period_s: float = 0.25,
+        flush_period_s: float = 1.0,
+        max_queue_messages: int = 100_000,
+        max_queue_bytes: int = 1 << 30,
         **kwargs,
     ) -> None:
         super().__init__("ntuhr_bag_recorder", **kwargs)
-        self._writer = BagWriter(output, storage)
+        if not (max_queue_messages >= 1 and max_queue_bytes >= 1):
+            raise BagError(f"queue bounds {max_queue_messages} messages, {max_queue_bytes} bytes must be >= 1")
+        self._writer = BagWriter(output, storage, flush_period_s=flush_period_s)
+        self.output = Path(output)
         self._wanted = set(topics) if topics else None
         self._subs: dict[str, object] = {}
         self._sub_qos: dict[str, TopicQos] = {}  # what each subscription requests
@@ -103,9 +118,21 @@ class Recorder(Node):
         self._warned: set[str] = set()
         self._seen: set[str] = set()  # topics whose publishers the recorder has seen
         self._lock = threading.Lock()
-        self.counts: dict[str, int] = {}
+        self.counts: dict[str, int] = {}  # messages written, per topic
+        self.dropped: dict[str, int] = {}  # not kept: the queue was full
+        self.unwritten: dict[str, int] = {}  # not kept: the write failed, or came after a failure
+        self.failure = ""  # why writing stopped ("" = it did not)
         self.skipped: dict[str, str] = {}
         self._closed = False
+        self._queue: collections.deque[tuple[str, str, int, bytes]] = collections.deque()
+        self._queued_bytes = 0
+        self._max_queue = (int(max_queue_messages), int(max_queue_bytes))
+        self._qcond = threading.Condition()
+        self._closing = False
+        self.diag = Diagnostics(self)
+        self.diag.ok(f"recording into {self.output}", written=0)
+        self._thread = threading.Thread(target=self._write_loop, name="bag-writer", daemon=True)
+        self._thread.start()
         self._subscribe_contract_topics()
         self._discover()
         self._timer = self.create_timer(discovery_period_s, self._discover)
@@ -223,27 +250,116 @@ class Recorder(Node):
     def _make_callback(self, topic: str, msgtype: str) -> Callable[[bytes], None]:
         def callback(data: bytes) -> None:
             t_ns = time.time_ns()
-            with self._lock:
+            with self._qcond:
                 if self._closed:
                     return
-                self._ensure_topic_locked(topic)  # a contract topic's first message makes its connection
-                self._writer.write(topic, msgtype, t_ns, data)
-                self.counts[topic] += 1
-                first = self.counts[topic] == 1
-            if first:  # what a script waits for before starting what the bag must see from its start
-                self.get_logger().info(f"first message on {topic}")
+                if self.failure:
+                    self.unwritten[topic] = self.unwritten.get(topic, 0) + 1
+                    return
+                n, nbytes = self._max_queue
+                if len(self._queue) >= n or self._queued_bytes + len(data) > nbytes:
+                    self.dropped[topic] = self.dropped.get(topic, 0) + 1
+                    dropped = self.dropped[topic]
+                else:
+                    self._queue.append((topic, msgtype, t_ns, data))
+                    self._queued_bytes += len(data)
+                    self._qcond.notify()
+                    return
+            if dropped == 1 or dropped % 1000 == 0:
+                self.get_logger().warn(f"{topic}: the write queue is full: {dropped} messages dropped so far")
+            self.diag.count("dropped_queue_full")
+            self.diag.warn(f"dropped {sum(self.dropped.values())} messages (write queue full)")
 
         return callback
+
+    def _write_loop(self) -> None:
+        """Empty the queue into the bag, flushing about every ``flush_period_s``."""
+        period = self._writer.flush_period_s
+        while True:
+            with self._qcond:
+                if not self._queue and not self._closing:
+                    self._qcond.wait(timeout=period / 2)
+                if not self._queue:
+                    if self._closing:
+                        return
+                    batch = []
+                else:
+                    batch = list(self._queue)
+                    self._queue.clear()
+                    self._queued_bytes = 0
+            done, in_write = 0, False
+            try:
+                for topic, msgtype, t_ns, data in batch:
+                    done += 1
+                    if topic in self.skipped or not self._add_topic(topic):  # a contract topic's first message makes its connection
+                        self.unwritten[topic] = self.unwritten.get(topic, 0) + 1
+                        continue
+                    with self._lock:
+                        in_write = True
+                        self._writer.write(topic, msgtype, t_ns, data)
+                        in_write = False
+                        self.counts[topic] += 1
+                        first = self.counts[topic] == 1
+                    if first:  # what a script waits for before starting what the bag must see from its start
+                        self.get_logger().info(f"first message on {topic}")
+                with self._lock:
+                    self._writer.flush_if_due()
+            except BagWriteError as exc:  # a full disk: the message being written is lost too
+                self._fail(exc, batch[done - 1:] if in_write else batch[done:])
+                return
+
+    def _fail(self, exc: Exception, lost: list[tuple[str, str, int, bytes]]) -> None:
+        """A write failed (a full disk): count what is lost, stop, close the bag as far as possible."""
+        with self._qcond:
+            self.failure = str(exc)
+            for topic, *_ in [*lost, *self._queue]:
+                self.unwritten[topic] = self.unwritten.get(topic, 0) + 1
+            self._queue.clear()
+            self._queued_bytes = 0
+        self.get_logger().error(f"{self.failure}: recording stopped")
+        self.diag.count("write_failures")
+        self.diag.error(f"{self.failure}: recording stopped", written=self.total)
+        self._close_writer()
+
+    def _close_writer(self) -> None:
+        with self._lock:
+            try:
+                self._writer.close()
+            except BagWriteError as exc:
+                why = self.failure or str(exc)
+                self.failure = (
+                    f"{why}; the bag could not be closed: `ntuhr bag recover {self.output}` rebuilds it "
+                    f"from the {self._writer.flushed} messages flushed"
+                )
 
     @property
     def total(self) -> int:
         return sum(self.counts.values())
 
+    @property
+    def lost(self) -> int:
+        """Messages received but not kept (queue full, write failure)."""
+        return sum(self.dropped.values()) + sum(self.unwritten.values())
+
     def close(self) -> None:
-        with self._lock:
-            if not self._closed:
-                self._closed = True
-                self._writer.close()
+        """Write what is queued, close the bag (once; later messages are ignored)."""
+        with self._qcond:
+            if self._closed:
+                return
+            self._closed = True
+            self._closing = True
+            self._qcond.notify_all()
+        self._thread.join()
+        if not self.failure:
+            self._close_writer()
+        lost = self.lost
+        text = f"closed {self.output}: {self.total} messages written, {lost} not kept"
+        if self.failure:
+            self.diag.error(self.failure, written=self.total, not_kept=lost)
+        elif lost:
+            self.diag.warn(text, written=self.total, not_kept=lost)
+        else:
+            self.diag.ok(text, written=self.total, not_kept=0)
 
     shutdown = close  # run by the node runner on exit
 
@@ -274,7 +390,11 @@ class Player(Node):
         self.timing_errors_s: list[float] = []
         self._stop = threading.Event()
         self._pubs = {}
-        for topic, (msgtype, tq) in bag_topics(self.bag).items():
+        present = bag_topics(self.bag)
+        absent = [t for t in self.topics or [] if t not in present]
+        if absent:
+            raise BagError(f"{', '.join(absent)} not in {self.bag}")
+        for topic, (msgtype, tq) in present.items():
             if self.topics is not None and topic not in self.topics:
                 continue
             cls = import_message_type(msgtype)
@@ -325,7 +445,7 @@ class Player(Node):
                 self._pubs[msg.topic].publish(msg.data)
                 self.timing_errors_s.append(time.monotonic() - due)
                 self.published += 1
-            if not self.loop:
+            if not self.loop or t0_bag is None:  # nothing to play: looping would only spin
                 break
         for p in self._pubs.values():
             p.wait_for_all_acked(rclpy.duration.Duration(seconds=2.0))

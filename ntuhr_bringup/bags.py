@@ -5,10 +5,19 @@ and sqlite3 on request. Messages are stored as the CDR bytes rclpy gives
 (``serialize_message`` or a ``raw=True`` subscription), with the Jazzy type store's message
 definitions and type hashes, and with the QoS profile each topic was offered with, so that a
 real ``ros2 bag play`` latches ``/map`` (transient_local) just as our player does.
+
+Crash safety: :meth:`BagWriter.flush` (called by :meth:`BagWriter.write` about every
+``flush_period_s``) ends the pending MCAP chunk, writes it and fsyncs the file, or commits
+the sqlite3 transaction. metadata.yaml and the MCAP summary are written only at close, so a
+recorder killed mid-bag leaves a file whose flushed chunks :mod:`ntuhr_bringup.bag_recover`
+turns back into a whole bag (``ntuhr bag recover DIR``).
 """
 
 from __future__ import annotations
 
+import os
+import sqlite3
+import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +40,14 @@ _TYPESTORE = None
 
 class BagError(Exception):
     """A bag that cannot be written or read: the text names the path and the reason."""
+
+
+class BagWriteError(BagError):
+    """Writing to an open bag failed (a full disk, an I/O error): the bag must be closed."""
+
+
+#: what a storage raises when the disk fails it (sqlite3 reports a full disk as its own error)
+_WRITE_ERRORS = (OSError, sqlite3.Error)
 
 
 def typestore():
@@ -116,16 +133,33 @@ class BagWriter:
     ...     w.write("/map", "nav_msgs/msg/OccupancyGrid", t_ns, cdr, qos=TopicQos(transient_local=True))
     """
 
-    def __init__(self, path: Path | str, storage: str = "mcap") -> None:
+    def __init__(self, path: Path | str, storage: str = "mcap", *, flush_period_s: float = 1.0) -> None:
         if storage not in STORAGES:
             raise BagError(f"unknown bag storage {storage!r} (use one of {', '.join(STORAGES)})")
+        if not (flush_period_s > 0):
+            raise BagError(f"flush period {flush_period_s} s must be positive")
         self.path = Path(path)
         if self.path.exists():
             raise BagError(f"{self.path} exists already: choose a new output folder")
-        self._writer = Writer(self.path, version=METADATA_VERSION, storage_plugin=STORAGES[storage])
-        self._writer.open()
+        self.storage = storage
+        self.flush_period_s = float(flush_period_s)
+        try:
+            self._writer = Writer(self.path, version=METADATA_VERSION, storage_plugin=STORAGES[storage])
+            self._writer.open()
+        except Exception as exc:  # an unwritable or missing parent folder
+            raise BagError(f"cannot create the bag {self.path}: {exc}") from None
+        storage_obj = self._writer.storage
+        if hasattr(storage_obj, "conn"):
+            # a recorder writes from its own thread: the connection may not be bound to this one
+            # (every use is serialised by the caller)
+            storage_obj.conn.close()
+            storage_obj.conn = sqlite3.connect(f"file:{storage_obj.path}", uri=True, check_same_thread=False)
+            storage_obj.cursor = storage_obj.conn.cursor()
         self._connections: dict[str, object] = {}
         self.count = 0
+        #: messages made durable by the last flush
+        self.flushed = 0
+        self._last_flush = time.monotonic()
 
     def add_topic(self, topic: str, msgtype: str, qos: TopicQos | None = None) -> None:
         if topic in self._connections:
@@ -145,15 +179,58 @@ class BagWriter:
         return topic in self._connections
 
     def write(self, topic: str, msgtype: str, t_ns: int, data: bytes | memoryview, qos: TopicQos | None = None) -> None:
+        """Append one message (BagWriteError when the disk is full); flushes when one is due."""
         if topic not in self._connections:
             self.add_topic(topic, msgtype, qos)
-        self._writer.write(self._connections[topic], int(t_ns), data)
+        try:
+            self._writer.write(self._connections[topic], int(t_ns), data)
+        except _WRITE_ERRORS as exc:
+            raise BagWriteError(f"writing {self.path} failed: {exc}") from None
         self.count += 1
+        self.flush_if_due()
+
+    def flush_if_due(self) -> None:
+        if time.monotonic() - self._last_flush >= self.flush_period_s:
+            self.flush()
+
+    def flush(self) -> None:
+        """Make every message written so far durable (BagWriteError when the disk is full).
+
+        MCAP: the pending chunk is ended and written, the file fsynced. sqlite3: the
+        transaction is committed (sqlite syncs its journal on commit).
+        """
+        self._last_flush = time.monotonic()
+        storage = self._writer.storage if self._writer is not None else None
+        if storage is None or self.flushed == self.count:
+            return
+        try:
+            if hasattr(storage, "conn"):  # rosbags' Sqlite3Writer
+                storage.conn.commit()
+            else:  # rosbags' McapWriter: channels and messages go into the pending chunk
+                if storage.chunk.msgs:
+                    storage.close_chunk()
+                storage.bio.flush()
+                os.fsync(storage.bio.fileno())
+        except _WRITE_ERRORS as exc:
+            raise BagWriteError(f"writing {self.path} failed: {exc}") from None
+        self.flushed = self.count
 
     def close(self) -> None:
+        """Write the index, the summary and metadata.yaml (BagWriteError when the disk is
+        full: what was flushed stays recoverable, see :mod:`ntuhr_bringup.bag_recover`)."""
         if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+            writer, self._writer = self._writer, None
+            try:
+                writer.close()
+            except BaseException as exc:
+                try:
+                    writer.abort()  # release the file; the flushed chunks stay on disk
+                except _WRITE_ERRORS:
+                    pass
+                if isinstance(exc, _WRITE_ERRORS):
+                    raise BagWriteError(f"closing {self.path} failed: {exc}") from None
+                raise
+            self.flushed = self.count
 
     def __enter__(self) -> BagWriter:
         return self
@@ -176,6 +253,11 @@ def _open_reader(path: Path | str) -> Reader:
     if not path.exists():
         raise BagError(f"{path} does not exist")
     if not (path / "metadata.yaml").is_file():
+        if path.is_dir() and (any(path.glob("*.mcap")) or any(path.glob("*.db3"))):
+            raise BagError(
+                f"{path} has no metadata.yaml (its recording did not end cleanly): "
+                f"`ntuhr bag recover {path}` rebuilds it"
+            )
         raise BagError(f"{path} is not a rosbag2 bag (no metadata.yaml)")
     try:
         reader = Reader(path)
@@ -201,7 +283,14 @@ def read_messages(path: Path | str, topics: Iterable[str] | None = None) -> Iter
         if not conns:
             return  # rosbags reads every connection when given none
         qos = {c.id: _connection_qos(c) for c in conns}
-        for conn, t_ns, raw in reader.messages(connections=conns):
+        messages = reader.messages(connections=conns)
+        while True:
+            try:
+                conn, t_ns, raw = next(messages)
+            except StopIteration:
+                return
+            except Exception as exc:  # a corrupt chunk, a file cut short under an index
+                raise BagError(f"{path} cannot be read further: {exc}") from None
             yield BagMessage(conn.topic, conn.msgtype, int(t_ns), bytes(raw), qos[conn.id])
     finally:
         reader.close()

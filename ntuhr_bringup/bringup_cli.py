@@ -8,24 +8,26 @@ import sys
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
+from ntuhr_bringup import argtypes
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     b = sub.add_parser("bringup", help="start the robot stack (default: against the simulated NTUHR-II)")
     b.add_argument("--config", type=Path, default=None, help="YAML overriding config/default.yaml")
     b.add_argument("--only", nargs="+", metavar="NODE", default=None, help="start only these nodes")
-    b.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
+    b.add_argument("--duration", type=argtypes.positive_float, default=None, metavar="S", help="stop after S seconds")
     b.add_argument("--record", type=Path, default=None, metavar="BAG", help="record every topic into BAG")
     b.add_argument("--foxglove", action="store_true", help="serve every topic on 127.0.0.1 for the Foxglove app")
-    b.add_argument("--foxglove-port", type=int, default=8765)
+    b.add_argument("--foxglove-port", type=argtypes.port, default=8765)
     b.add_argument("--list", action="store_true", help="list the configured nodes and exit")
     b.set_defaults(func=_bringup)
 
     g = sub.add_parser("goal", help="send a goal pose on /goal_pose (map frame)")
-    g.add_argument("x", type=float, help="[m]")
-    g.add_argument("y", type=float, help="[m]")
-    g.add_argument("yaw", type=float, nargs="?", default=0.0, help="[rad]")
+    g.add_argument("x", type=argtypes.finite_float, help="[m]")
+    g.add_argument("y", type=argtypes.finite_float, help="[m]")
+    g.add_argument("yaw", type=argtypes.finite_float, nargs="?", default=0.0, help="[rad]")
     g.add_argument("--frame", default="map")
-    g.add_argument("--timeout", type=float, default=10.0, help="wait this long for the subscribers [s]")
+    g.add_argument("--timeout", type=argtypes.positive_float, default=10.0, help="wait this long for the subscribers [s]")
     g.add_argument(
         "--wait-for",
         nargs="+",
@@ -39,7 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("plot", help="draw a bag: map with plan and footsteps, disparity and depth, face tracks")
     p.add_argument("bag", type=Path)
     p.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: <bag>_plots)")
-    p.add_argument("--depth-at", type=float, default=None, metavar="S",
+    p.add_argument("--depth-at", type=argtypes.non_negative_float, default=None, metavar="S",
                    help="draw the depth frame of S seconds into the bag (default: the newest)")
     p.set_defaults(func=_plot)
 

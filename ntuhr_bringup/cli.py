@@ -6,7 +6,8 @@ taking the parsed ``argparse.Namespace`` and returning an exit code). Modules ar
 lazily so that ``ntuhr plan`` does not pay for pybullet or rclpy.
 
 Exit codes: 0 success, 1 the job ran but failed (no plan found, a node could not be kept
-up), 2 bad input (a one-line reason on stderr).
+up, a full disk), 2 bad input (a one-line reason on stderr, argument errors included; the
+shared argument types are in :mod:`ntuhr_bringup.argtypes`).
 """
 
 from __future__ import annotations
@@ -33,8 +34,19 @@ class CliError(Exception):
     """Bad input to a subcommand: printed as one line, exit code 2."""
 
 
+class JobFailed(Exception):
+    """The job ran and failed (a full disk, a corrupt file met midway): one line, exit code 1."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """Argument errors as one line naming the subcommand (the usage is one ``--help`` away)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="ntuhr", description="The NTUHR-II robot stack (ROS 2 Jazzy)."
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -65,6 +77,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CliError as exc:
         print(f"ntuhr {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except (JobFailed, OSError) as exc:  # OSError: a full disk, a folder that went away
+        print(f"ntuhr {args.command}: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         return 130
 

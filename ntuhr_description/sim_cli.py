@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from ntuhr_bringup import argtypes
 from ntuhr_bringup.datatypes import Footstep
 
 CONTROL_DT_S = 0.005  # 200 Hz control over the simulation's physics step
@@ -471,20 +472,6 @@ def _start_stance(steps: Sequence[Footstep], width_m: float,
 # --------------------------------------------------------------------------------------
 
 
-def _positive(text: str) -> float:
-    v = float(text)
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"{text} must be a positive number")
-    return v
-
-
-def _finite(text: str) -> float:
-    v = float(text)
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"{text} must be a finite number")
-    return v
-
-
 def register(subparsers) -> None:
     """Add ``ntuhr sim`` (subcommand ``walk``)."""
     sim = subparsers.add_parser("sim", help="the PyBullet simulation of NTUHR-II",
@@ -497,15 +484,15 @@ def register(subparsers) -> None:
     )
     src = walk.add_argument_group("plan (scripted unless --footsteps)")
     src.add_argument("--steps", type=int, default=20, help="number of steps [default 20]")
-    src.add_argument("--length", type=_finite, default=0.06, help="step length [m, default 0.06]")
-    src.add_argument("--period", type=_positive, default=0.4, help="step period [s, default 0.4]")
-    src.add_argument("--arc", type=_finite, default=0.0, metavar="RAD_PER_STEP",
+    src.add_argument("--length", type=argtypes.finite_float, default=0.06, help="step length [m, default 0.06]")
+    src.add_argument("--period", type=argtypes.positive_float, default=0.4, help="step period [s, default 0.4]")
+    src.add_argument("--arc", type=argtypes.finite_float, default=0.0, metavar="RAD_PER_STEP",
                      help="turn per step [rad] (walk on an arc)")
     src.add_argument("--side", action="store_true",
                      help="side steps: --length sideways (to the left; negative: right)")
     src.add_argument("--footsteps", metavar="FILE",
                      help="JSON footsteps: a list of {side, x, y, yaw} or an object with 'footsteps'")
-    walk.add_argument("--cameras", type=_positive, metavar="HZ",
+    walk.add_argument("--cameras", type=argtypes.positive_float, metavar="HZ",
                       help="render the head stereo pair at HZ while walking")
     walk.add_argument("--render-processes", type=int, choices=(1, 2), default=2,
                       help="processes rendering the pair: 2 = one per camera [default 2]")
@@ -517,7 +504,7 @@ def register(subparsers) -> None:
                       help="no foot-placement feedback: the plan's joint targets only")
     walk.add_argument("--solver-iterations", type=int, default=30, metavar="N",
                       help="physics solver iterations per step [default 30]")
-    walk.add_argument("--torso-mass-scale", type=_positive, default=1.0, metavar="S",
+    walk.add_argument("--torso-mass-scale", type=argtypes.positive_float, default=1.0, metavar="S",
                       help="scale the torso's mass in the physics only (model error)")
     walk.add_argument("--json", action="store_true", help="print the result as JSON")
     walk.set_defaults(func=cmd_walk)

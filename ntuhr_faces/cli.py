@@ -23,6 +23,8 @@ import sys
 import time
 from pathlib import Path
 
+from ntuhr_bringup import argtypes
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("faces", help="face tracking and recognition (train, eval, track)")
@@ -33,19 +35,19 @@ def register(subparsers) -> None:
         if model:
             q.add_argument("--model", type=Path, help="model file (default: the cached default model)")
         q.add_argument("--json", action="store_true", help="print one JSON object")
-        q.add_argument("--seed", type=int, default=0, help="random seed")
+        q.add_argument("--seed", type=argtypes.seed, default=0, help="random seed")
 
     t = sub.add_parser("train", help="build a model from the shared face data")
     t.add_argument("--data", type=Path, help="faces data folder (default: $NTUHR_DATA/faces)")
     t.add_argument("--out", type=Path, help="model file to write (default: the cache path)")
-    t.add_argument("--pose-subjects", type=int, default=8,
+    t.add_argument("--pose-subjects", type=argtypes.non_negative_int, default=8,
                    help="train pose on the first N CMU subjects (0: all), the rest stay unseen")
     common(t, model=False)
     t.set_defaults(func=cmd_train)
 
     e = sub.add_parser("eval", help="identity accuracy: enrol the first half of each identity, test the rest")
     e.add_argument("--identities", type=Path, required=True, help="DIR/<identity>/<image>")
-    e.add_argument("--margin", type=float, help="unknown margin (default: the model's)")
+    e.add_argument("--margin", type=argtypes.non_negative_float, help="unknown margin (default: the model's)")
     common(e)
     e.set_defaults(func=cmd_eval)
 

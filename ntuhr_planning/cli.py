@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from ntuhr_bringup import argtypes
 from ntuhr_bringup.cli import CliError
 from ntuhr_bringup.datatypes import Pose2D
 
@@ -48,17 +49,17 @@ def register(subparsers: Any) -> None:
     p.add_argument("--goal", type=_pose, help="goal X,Y,YAW [m, m, rad]")
     p.add_argument("--scen", type=Path, help="Moving AI .scen file: run its scenarios instead of one query")
     p.add_argument("--metric", choices=("nf", "l2"), default="nf", help="RRT DISTANCE (default nf)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--time-limit", type=float, default=5.0, help="planning time limit per query [s] (default 5)")
-    p.add_argument("--resolution", type=float, default=None, help="Moving AI cell size [m/cell] (default 0.05)")
-    p.add_argument("--footprint-radius", type=float, default=0.12, help="robot footprint radius [m] (default 0.12)")
+    p.add_argument("--seed", type=argtypes.seed, default=0, help="random seed (default 0)")
+    p.add_argument("--time-limit", type=argtypes.positive_float, default=5.0, help="planning time limit per query [s] (default 5)")
+    p.add_argument("--resolution", type=argtypes.finite_float, default=None, help="Moving AI cell size [m/cell] (default 0.05)")
+    p.add_argument("--footprint-radius", type=argtypes.finite_float, default=0.12, help="robot footprint radius [m] (default 0.12)")
     p.add_argument("--unknown-free", action="store_true", help="treat unknown map cells as free")
-    p.add_argument("--random-control-prob", type=float, default=0.0,
+    p.add_argument("--random-control-prob", type=argtypes.finite_float, default=0.0,
                    help="probability of a random-control extension (completeness option, default 0)")
     p.add_argument("--turn-in-place", action="store_true",
                    help="add turning in place by +-pi/6 to the report's control set U")
-    p.add_argument("--goal-bias", type=float, default=None, help="probability of targeting the goal (default 0.9 for nf, 0.1 for l2)")
-    p.add_argument("--max-scenarios", type=int, default=20,
+    p.add_argument("--goal-bias", type=argtypes.finite_float, default=None, help="probability of targeting the goal (default 0.9 for nf, 0.1 for l2)")
+    p.add_argument("--max-scenarios", type=argtypes.non_negative_int, default=20,
                    help="--scen: number of scenarios, evenly spread over the file (default 20; 0 = all)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--plot", type=Path, help="write a PNG of the map, tree, path and footsteps")
