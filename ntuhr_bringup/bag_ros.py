@@ -129,6 +129,7 @@ class Recorder(Node):
         self._max_queue = (int(max_queue_messages), int(max_queue_bytes))
         self._qcond = threading.Condition()
         self._closing = False
+        self._drop_reported = 0.0
         self.diag = Diagnostics(self)
         self.diag.ok(f"recording into {self.output}", written=0)
         self._thread = threading.Thread(target=self._write_loop, name="bag-writer", daemon=True)
@@ -268,7 +269,10 @@ class Recorder(Node):
             if dropped == 1 or dropped % 1000 == 0:
                 self.get_logger().warn(f"{topic}: the write queue is full: {dropped} messages dropped so far")
             self.diag.count("dropped_queue_full")
-            self.diag.warn(f"dropped {sum(self.dropped.values())} messages (write queue full)")
+            now = time.monotonic()
+            if now - self._drop_reported >= 1.0:  # the recorder may record its own /diagnostics
+                self._drop_reported = now
+                self.diag.warn(f"dropped {sum(self.dropped.values())} messages (write queue full)")
 
         return callback
 

@@ -50,7 +50,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--scen", type=Path, help="Moving AI .scen file: run its scenarios instead of one query")
     p.add_argument("--metric", choices=("nf", "l2"), default="nf", help="RRT DISTANCE (default nf)")
     p.add_argument("--seed", type=argtypes.seed, default=0, help="random seed (default 0)")
-    p.add_argument("--time-limit", type=argtypes.positive_float, default=5.0, help="planning time limit per query [s] (default 5)")
+    p.add_argument("--time-limit", type=float, default=5.0, help="planning time limit per query [s] (default 5)")
     p.add_argument("--resolution", type=argtypes.finite_float, default=None, help="Moving AI cell size [m/cell] (default 0.05)")
     p.add_argument("--footprint-radius", type=argtypes.finite_float, default=0.12, help="robot footprint radius [m] (default 0.12)")
     p.add_argument("--unknown-free", action="store_true", help="treat unknown map cells as free")
