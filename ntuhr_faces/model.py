@@ -1,15 +1,20 @@
 """The face model file: skin model + face/non-face + pose + identity bank, with provenance.
 
 File format (``FORMAT_VERSION``): the magic line ``NTUHR-FACES-MODEL``, one JSON header line
-(format version, creation time, library versions, what it was trained on), then a pickle of
-the classifier state. The header is checked *before* anything is unpickled, so a file of
-another format version is rejected with a message naming both versions. Model files are
-trusted input (pickle): load only files you made.
+(format version, creation time, library versions, what it was trained on), then the classifier
+state as a `skops <https://skops.readthedocs.io>`_ archive (arrays and JSON in a zip, no
+pickle). The header is checked first, so a file of another format version (version 1 was a
+pickle) is rejected with a message naming both versions. Loading runs no code from the file:
+the archive may name only classes of ``ntuhr_faces``, scikit-learn and numpy (each checked by
+name *before* anything is imported or built); a file naming any other type or function is
+rejected as planted or forged.
 
 Default model: :func:`default_model` loads ``$NTUHR_FACES_MODEL`` if set, else the cache
 ``~/.cache/ntuhr/faces/default-v<FORMAT_VERSION>.model`` (``$XDG_CACHE_HOME`` respected); when
-neither exists it trains one from the shared data (``$NTUHR_DATA/faces``, about a minute)
-and caches it. With no data at all it raises :class:`NoTrainingData`, and the node runs
+neither exists, or the cached file is rejected, it trains one from the shared data
+(``$NTUHR_DATA/faces``, about a minute) and caches it. The cache folder is created 0700; one
+that belongs to another user is refused, and a cached file that is not the user's own is
+retrained. With no data at all it raises :class:`NoTrainingData`, and the node runs
 tracking-only. Nothing trained on the data is committed to the repository.
 """
 
@@ -18,8 +23,8 @@ from __future__ import annotations
 import io
 import json
 import os
-import pickle
 import platform
+import stat
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -39,7 +44,9 @@ from ntuhr_faces.errors import ModelFormatError, NoTrainingData, TrainingError
 from ntuhr_faces.skin import SkinModel
 
 MAGIC = b"NTUHR-FACES-MODEL\n"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: the only modules whose classes a model file may name (checked before any import)
+_TRUSTED_MODULES = ("ntuhr_faces.", "sklearn.", "numpy.")
 CMU_VIEWS = ("straight", "left", "right", "up")
 SKIN_FIT_WEIGHT = 0.3
 CMU_MIRROR = {"left": "right", "right": "left", "straight": "straight", "up": "up"}
@@ -148,8 +155,13 @@ class FaceModel:
 
     # -- persistence ------------------------------------------------------------------
     def save(self, path: Path | str) -> Path:
+        import skops.io as sio
+
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
+        if path.parent == cache_dir():
+            private_cache_dir()
+        else:
+            path.parent.mkdir(parents=True, exist_ok=True)
         header = {
             "format_version": FORMAT_VERSION,
             "created": self.provenance.get("created", _now()),
@@ -169,14 +181,18 @@ class FaceModel:
         buf = io.BytesIO()
         buf.write(MAGIC)
         buf.write(json.dumps(header, sort_keys=True).encode() + b"\n")
-        pickle.dump(payload, buf, protocol=pickle.HIGHEST_PROTOCOL)
+        buf.write(sio.dumps(payload))
         tmp = path.with_suffix(path.suffix + ".tmp")
-        tmp.write_bytes(buf.getvalue())
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "wb") as f:
+            f.write(buf.getvalue())
         tmp.replace(path)  # atomic: a crash never leaves half a model
         return path
 
     @classmethod
     def load(cls, path: Path | str) -> FaceModel:
+        """Read a model file without running anything from it (ModelFormatError if it is not
+        a compatible, well-formed model)."""
         path = Path(path)
         if not path.is_file():
             raise ModelFormatError(f"model file {path} does not exist")
@@ -184,10 +200,8 @@ class FaceModel:
         with path.open("rb") as f:
             f.readline()
             f.readline()
-            try:
-                payload = pickle.load(f)
-            except Exception as exc:  # corrupt or written by an incompatible library
-                raise ModelFormatError(f"model file {path} cannot be read: {exc}") from None
+            blob = f.read()
+        payload = _load_payload(path, blob)
         try:
             ids = payload["identities"]
             model = cls(
@@ -204,6 +218,43 @@ class FaceModel:
             ) from None
         model.provenance["header"] = header
         return model
+
+
+def _trusted_type(name: str) -> bool:
+    """``name`` (``module.Class``) is a class of a trusted module. The module is imported only
+    after its name passed the check (an import runs the module's code)."""
+    import importlib
+
+    if not name.startswith(_TRUSTED_MODULES):
+        return False
+    module, _, attr = name.rpartition(".")
+    try:
+        obj = getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError):
+        return False
+    return isinstance(obj, type)  # a class; never a function, a method or a module
+
+
+def _load_payload(path: Path, blob: bytes) -> dict:
+    import skops.io as sio
+
+    try:
+        types = sio.get_untrusted_types(data=blob)
+    except Exception as exc:  # not a skops archive: corrupt, truncated, or another format
+        raise ModelFormatError(f"model file {path} cannot be read: {exc}") from None
+    bad = [t for t in types if not _trusted_type(t)]
+    if bad:
+        raise ModelFormatError(
+            f"model file {path} names {bad[0]!r}, which no face model holds: refusing to load it "
+            f"(a planted or forged file?); retrain with `ntuhr faces train --out {path}`"
+        )
+    try:
+        payload = sio.loads(blob, trusted=types)
+    except Exception as exc:
+        raise ModelFormatError(f"model file {path} cannot be read: {exc}") from None
+    if not isinstance(payload, dict):
+        raise ModelFormatError(f"model file {path} holds a {type(payload).__name__}, not a model")
+    return payload
 
 
 def read_header(path: Path | str) -> dict:
@@ -347,6 +398,35 @@ def cache_dir() -> Path:
     return Path(base) / "ntuhr" / "faces"
 
 
+def private_cache_dir() -> Path:
+    """:func:`cache_dir`, created 0700 if needed; ModelFormatError if it belongs to another
+    user (its files could be anybody's), made 0700 if others may write to it."""
+    d = cache_dir()
+    d.mkdir(mode=0o700, parents=True, exist_ok=True)
+    st = d.lstat()
+    if not stat.S_ISDIR(st.st_mode):
+        raise ModelFormatError(f"the face model cache {d} is not a folder: remove it or set XDG_CACHE_HOME")
+    if st.st_uid != os.getuid():
+        raise ModelFormatError(
+            f"the face model cache {d} belongs to uid {st.st_uid}, not to you (uid {os.getuid()}): "
+            "remove it or set XDG_CACHE_HOME"
+        )
+    if st.st_mode & 0o077:
+        os.chmod(d, 0o700)
+    return d
+
+
+def check_own_file(path: Path) -> None:
+    """ModelFormatError unless ``path`` is a regular file of this user that others cannot write."""
+    st = path.lstat()
+    if not stat.S_ISREG(st.st_mode):
+        raise ModelFormatError(f"{path} is not a regular file")
+    if st.st_uid != os.getuid():
+        raise ModelFormatError(f"{path} belongs to uid {st.st_uid}, not to you: not loading it")
+    if st.st_mode & 0o022:
+        raise ModelFormatError(f"{path} may be written by others (mode {stat.S_IMODE(st.st_mode):o}): not loading it")
+
+
 def default_model_path() -> Path:
     env = os.environ.get("NTUHR_FACES_MODEL")
     if env:
@@ -369,8 +449,12 @@ def default_model(rng: np.random.Generator | None = None, log=None) -> FaceModel
     """
     path = default_model_path()
     from_env = bool(os.environ.get("NTUHR_FACES_MODEL"))
-    if path.is_file():
+    if not from_env:
+        private_cache_dir()
+    if path.is_file() or path.is_symlink():
         try:
+            if not from_env:
+                check_own_file(path)
             return FaceModel.load(path)
         except ModelFormatError as exc:
             if from_env:

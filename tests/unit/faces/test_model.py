@@ -33,7 +33,7 @@ def test_incompatible_version_is_rejected_with_a_clear_message(small_model, tmp_
     header = json.loads(raw[1])
     header["format_version"] = 99
     path.write_bytes(b"\n".join([raw[0], json.dumps(header).encode(), raw[2]]))
-    with pytest.raises(ModelFormatError, match=r"format version 99, this ntuhr reads version 1"):
+    with pytest.raises(ModelFormatError, match=rf"format version 99, this ntuhr reads version {model_mod.FORMAT_VERSION}"):
         FaceModel.load(path)
 
 
@@ -46,7 +46,7 @@ def test_bad_files(tmp_path):
     (tmp_path / "y.model").write_bytes(MAGIC + b"{not json\n")
     with pytest.raises(ModelFormatError, match="not valid JSON"):
         FaceModel.load(tmp_path / "y.model")
-    (tmp_path / "z.model").write_bytes(MAGIC + b'{"format_version": 1}\n' + b"garbage")
+    (tmp_path / "z.model").write_bytes(MAGIC + json.dumps({"format_version": model_mod.FORMAT_VERSION}).encode() + b"\n" + b"garbage")
     with pytest.raises(ModelFormatError, match="cannot be read"):
         FaceModel.load(tmp_path / "z.model")
 
