@@ -591,6 +591,19 @@ def declare_parameters(node: Node, table: dict[str, tuple[Any, str, dict]]) -> d
 # --------------------------------------------------------------------------------------
 
 
+def _interrupt_until(ros_up: threading.Event) -> None:
+    """Python's SIGINT handler in a node process: a ``KeyboardInterrupt`` until rclpy is up.
+
+    Afterwards rclpy's own handler (installed by ``rclpy.init``, it calls this one) shuts the
+    context down, which ends the spin, as it does for SIGTERM. A ``KeyboardInterrupt`` on top
+    would be raised wherever the main thread happens to be when Python gets to it: in the
+    clean-up, even inside the ``signal.signal`` call that ignores further signals, and the
+    process then dies by SIGINT (-2) instead of exiting 0.
+    """
+    if not ros_up.is_set():
+        raise KeyboardInterrupt
+
+
 def run_node(
     node_factory: Callable[[], Node],
     args: Sequence[str] | None = None,
@@ -604,7 +617,11 @@ def run_node(
     reason on stderr.
     """
     configure_environment()
+    ros_up = threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, lambda *_: _interrupt_until(ros_up))
     rclpy.init(args=list(args) if args is not None else sys.argv)
+    ros_up.set()
     node: Node | None = None
     executor = MultiThreadedExecutor(num_threads=num_threads)
     code = 0

@@ -27,14 +27,70 @@ def _free_port() -> int:
 def test_node_runner_exits_0_on_signal(processes, process_env, ros_context, sig):
     import rclpy
 
+    """One signal to a node that is fully up (its /diagnostics carry its pid, its Foxglove
+    server accepts connections, the server's threads run) ends it with exit 0. A name on the
+    graph is not "up": the node is still being built then."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+
     port = _free_port()
     proc = processes.start([sys.executable, "-m", "ntuhr_bringup.foxglove_bridge", "--port", str(port)], process_env)
     probe = rclpy.create_node("probe", context=ros_context)
-    wait_for(lambda: "ntuhr_foxglove" in probe.get_node_names(), 30, "the bridge on the graph")
+    pids: set[str] = set()
+    probe.create_subscription(
+        DiagnosticArray, "/diagnostics",
+        lambda m: pids.update(kv.value for s in m.status if s.name == "foxglove_bridge" for kv in s.values
+                              if kv.key == "pid"), 10)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(probe)
+
+    def accepting() -> bool:
+        with socket.socket() as s:
+            return s.connect_ex(("127.0.0.1", port)) == 0
+
+    spin_until(ex, lambda: str(proc.pid) in pids and accepting(), 30, "the bridge's /diagnostics and its port")
     proc.send_signal(sig)
     out, _ = proc.communicate(timeout=15)
     assert proc.returncode == 0, out
+    ex.shutdown()
     probe.destroy_node()
+
+
+NODE_SIGNALLED_WHILE_BUILT = """
+import os, signal, sys, time
+import rclpy
+from rclpy.node import Node
+from ntuhr_bringup.ros import run_node
+
+def build():
+    node = Node("signalled_while_built")
+    os.kill(os.getpid(), signal.SIGINT)
+    try:
+        t_end = time.monotonic() + 1.0
+        while time.monotonic() < t_end:  # Python code: a pending Python signal handler runs here
+            sum(range(1000))
+    except KeyboardInterrupt:
+        print("KeyboardInterrupt while the node was built", flush=True)
+        raise
+    print("context ok after the signal:", rclpy.ok(), flush=True)
+    return node
+
+sys.exit(run_node(build, ["signalled_while_built"]))
+"""
+
+
+def test_a_sigint_after_rclpy_is_up_owes_no_keyboard_interrupt(processes, process_env):
+    """Once rclpy is up, SIGINT stops a node only through rclpy's handler (the context is
+    shut down, the spin ends): no KeyboardInterrupt is raised on top. One used to be raised
+    wherever the main thread was when Python got to it, also inside the clean-up's
+    ``signal.signal`` call, and the process then died by SIGINT (-2) instead of exiting 0:
+    the Foxglove bridge did so 5 times in 16 when signalled as soon as its name was on the
+    graph, on this loaded machine."""
+    proc = processes.start([sys.executable, "-c", NODE_SIGNALLED_WHILE_BUILT], process_env)
+    out, _ = proc.communicate(timeout=60)
+    assert "KeyboardInterrupt" not in out, out
+    assert "context ok after the signal: False" in out, out
+    assert proc.returncode == 0, out
 
 
 def test_diagnostics_helper_publishes_levels_and_counters(ros_context):
