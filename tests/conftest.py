@@ -7,20 +7,32 @@ parallel runs never hear each other. Discovery stays on loopback (``ntuhr_bringu
 
 from __future__ import annotations
 
+import fcntl
 import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, settings
 
 from ntuhr_bringup.datapath import data_dir
 from ntuhr_bringup.env import configure_environment
 
 configure_environment()
+
+# Hypothesis: in CI (CI set, as .ci/run does) every property test draws the same examples on
+# every run (derandomize) and no example fails for having taken long on a loaded machine
+# (deadline, too_slow); a failure prints the blob that reproduces it. HYPOTHESIS_PROFILE=ci
+# gives the same locally, HYPOTHESIS_PROFILE=dev the randomised search.
+settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True, database=None,
+                          suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile("dev", deadline=None, print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE") or ("ci" if os.environ.get("CI") else "dev"))
 
 REPO = Path(__file__).resolve().parent.parent
 LOCK_DIR = Path(os.environ.get("NTUHR_TEST_LOCKS", "/tmp/ntuhr-test-domains"))
@@ -39,35 +51,70 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
+def _lock_owner(lock: Path) -> int | None:
+    """The pid in a lock file; None when it names none (yet): an old-style claim between its
+    O_CREAT|O_EXCL and its write, which is held, not stale."""
+    try:
+        text = lock.read_text().strip()
+    except FileNotFoundError:
+        return 0  # released meanwhile: free
+    try:
+        return int(text) if text else None
+    except ValueError:
+        return None
+
+
+def _claim(lock: Path) -> bool:
+    """Create ``lock`` holding this process's pid, atomically: the pid is written to a file of
+    our own, which is then hard-linked to the lock's name (``link`` fails if the name exists),
+    so a lock file is never seen without its owner in it."""
+    tmp = lock.with_name(f".{lock.name}.{os.getpid()}.{threading.get_ident()}")
+    tmp.write_text(str(os.getpid()))
+    try:
+        os.link(tmp, lock)
+        return True
+    except FileExistsError:
+        return False
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _take_over_if_stale(lock: Path) -> bool:
+    """Replace ``lock`` with our claim if its owner is dead; one process at a time decides (a
+    flock on the lock folder), so two processes that both saw it stale cannot both take it."""
+    with open(LOCK_DIR / ".takeover", "a") as mutex:
+        fcntl.flock(mutex, fcntl.LOCK_EX)
+        try:
+            owner = _lock_owner(lock)
+            if owner is None:
+                try:  # nameless for a minute: its writer died between create and write
+                    if time.time() - lock.stat().st_mtime < 60:
+                        return False
+                except FileNotFoundError:
+                    pass
+            elif owner and _pid_alive(owner):
+                return False
+            lock.unlink(missing_ok=True)  # stale: its test process died
+            return _claim(lock)
+        finally:
+            fcntl.flock(mutex, fcntl.LOCK_UN)
+
+
 def acquire_domain_id() -> int:
     """A domain id no other test on this machine holds (any run, any xdist worker).
 
-    Each id is claimed with a lock file created exclusively; a lock whose process is gone is
-    taken over. Released by :func:`release_domain_id`.
+    Each id is claimed with a lock file that appears atomically with its owner's pid in it
+    (:func:`_claim`); a lock whose process is gone is taken over. Released by
+    :func:`release_domain_id`.
     """
     LOCK_DIR.mkdir(parents=True, exist_ok=True)
     n = len(DOMAIN_IDS)
     for k in range(n):
         did = DOMAIN_IDS[(_start[0] + k) % n]
         lock = LOCK_DIR / f"{did}.lock"
-        try:
-            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-        except FileExistsError:
-            try:
-                owner = int(lock.read_text() or "0")
-            except (OSError, ValueError):
-                continue
-            if owner and _pid_alive(owner):
-                continue
-            lock.unlink(missing_ok=True)  # stale: its test process died
-            try:
-                fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-            except FileExistsError:
-                continue
-        os.write(fd, str(os.getpid()).encode())
-        os.close(fd)
-        _start[0] = (_start[0] + k + 1) % n  # the next test starts after this id
-        return did
+        if _claim(lock) or _take_over_if_stale(lock):
+            _start[0] = (_start[0] + k + 1) % n  # the next test starts after this id
+            return did
     raise RuntimeError(f"all ROS domain ids {DOMAIN_IDS.start}..{DOMAIN_IDS.stop - 1} are in use by tests")
 
 
