@@ -6,6 +6,7 @@ import json
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -85,14 +86,14 @@ def test_latched_map_is_recorded_as_transient_local_in_sqlite3(ros_context, proc
     bag = tmp_path / "map"
     rec = processes.start(NTUHR + ["bag", "record", "-o", str(bag), "--storage", "sqlite3", "/map"], process_env)
     wait_for(lambda: pub.get_subscription_count() > 0, 20, "the recorder to subscribe")
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline:  # the latched sample travels after matching
-        ex.spin_once(timeout_sec=0.1)
-        if pub.wait_for_all_acked(__import__("rclpy").duration.Duration(seconds=0.1)):
-            break
-    time.sleep(0.5)
+    # the latched sample travels after matching; the recorder says when it has written it
+    lines: list[str] = []
+    threading.Thread(target=lambda: [lines.append(line) for line in rec.stdout], daemon=True).start()
+    wait_for(lambda: any("first message on /map" in line for line in list(lines)), 20,
+             "the recorder to write the latched /map")
     rec.send_signal(signal.SIGINT)
-    out, _ = rec.communicate(timeout=20)
+    rec.wait(timeout=20)
+    out = "".join(lines)
     assert rec.returncode == 0, out
     assert bag_info(bag)["storage"] == "sqlite3"
     msgtype, qos = bag_topics(bag)["/map"]

@@ -11,7 +11,6 @@ import pytest
 
 from ntuhr_bringup.datatypes import Footstep, OccupancyMap, Pose2D
 from ntuhr_description.gait import check_footsteps
-from ntuhr_planning.errors import PlanningError
 from ntuhr_planning.planner import FootstepPlanner
 
 pytestmark = pytest.mark.unit
@@ -41,20 +40,23 @@ def _world(rng: np.random.Generator) -> OccupancyMap:
 
 @pytest.mark.parametrize("seed", range(12))
 def test_planned_footsteps_are_walkable(seed):
+    """Three queries per world, start and goal drawn in the same connected part of the free
+    space (so each has a plan: a PlanningError fails the test), every plan checked."""
+    from scipy import ndimage
+
     config = _node_config()
     rng = np.random.default_rng(seed)
     omap = _world(rng)
     planner = FootstepPlanner(omap, config)
-    free = planner.cspace.free
-    cells = np.argwhere(free)
+    labels, n = ndimage.label(planner.cspace.free)  # 4-connected, as the planner's NF1 wave
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)[1:]
+    cells = np.argwhere(labels == 1 + int(np.argmax(sizes)))  # the largest part
     for _ in range(3):
         (r0, c0), (r1, c1) = cells[rng.choice(len(cells), 2, replace=False)]
         start = Pose2D(*omap.cell_to_world(r0, c0), float(rng.uniform(-math.pi, math.pi)))
         goal = Pose2D(*omap.cell_to_world(r1, c1), float(rng.uniform(-math.pi, math.pi)))
-        try:
-            plan = planner.plan(start, goal, rng=rng, time_limit_s=5.0)
-        except PlanningError:
-            continue  # unreachable pairs are the planner's business, not this test's
+        # a generous time limit: the outcome is the planner's, not the loaded test machine's
+        plan = planner.plan(start, goal, rng=rng, time_limit_s=60.0)
         check_footsteps(_stance(start), plan.footsteps)
         a, b = plan.footsteps[-2:]
         assert ((a.x + b.x) / 2, (a.y + b.y) / 2) == pytest.approx((goal.x, goal.y), abs=1e-6)

@@ -250,9 +250,44 @@ def test_turn_in_place_frees_a_robot_facing_a_wall() -> None:
     assert any(cfg.controls[k][0] == 0 for k in r.stats["controls"])
 
 
-def test_nf_band_gives_the_same_plan_as_the_full_wave(trap) -> None:
-    cs, start, goal = trap
-    a = RRTPlanner(cs, RRTConfig(nf_band=0.0)).plan(start, goal, rng=np.random.default_rng(4), time_limit_s=30)
-    b = RRTPlanner(cs, RRTConfig(nf_band=1.0, nf_band_min_cells=0)).plan(start, goal, rng=np.random.default_rng(4), time_limit_s=30)
+def _reference_navigation_function(cs: ConfigurationSpace, goal: Pose2D) -> np.ndarray:
+    """The whole NF1 wave as the planner extends it, from the plain heapq Dijkstra of
+    test_nf1.py (not the planner's csgraph wave): one diagonal step past the free cells."""
+    from scipy import ndimage
+
+    from tests.unit.planning.test_nf1 import reference_dijkstra
+
+    cell = cs.omap.world_to_cell(goal.x, goal.y)
+    assert cs.free[cell]
+    nf = reference_dijkstra(cs.free, cell, 8, False)
+    near = ndimage.minimum_filter(nf, size=3, mode="constant", cval=np.inf) + math.sqrt(2.0)
+    return np.where(np.isfinite(nf), nf, near)
+
+
+def test_nf_band_gives_the_same_plan_as_the_full_wave() -> None:
+    """The banded wave (run to 1x the octile distance, grown 4x until it covers the start)
+    leaves most of the grid unvalued, and the search makes, from the same random stream, the
+    plan it makes with the whole wave of an independent Dijkstra: it only ever needed values
+    inside the band."""
+    data = np.zeros((200, 200), np.int8)  # 10 m x 10 m, a pillar beside the way
+    data[104:108, 98:102] = 100
+    cs = ConfigurationSpace(OccupancyMap(data, 0.05))
+    start, goal = Pose2D(4.4, 5.0, 0.5), Pose2D(5.6, 5.0, 0.0)
+    # 8-connected: the band applies only to the octile Dijkstra wave (the default 4-connected
+    # breadth-first wave always runs whole, so a default config compares the whole wave with itself)
+    banded = RRTPlanner(cs, RRTConfig(connectivity=8, nf_band=1.0, nf_band_min_cells=0))
+    nf = banded._navigation_function(start, goal)
+    unvalued = np.isinf(nf[cs.free]).mean()
+    assert unvalued > 0.3, f"the band covers {1 - unvalued:.0%} of the free cells: it did not cut the wave"
+    full = RRTPlanner(cs, RRTConfig(connectivity=8, nf_band=0.0))
+    ref = _reference_navigation_function(cs, goal)
+    full._navigation_function = lambda s, g: ref  # the search itself is the planner's own
+    a = full.plan(start, goal, rng=np.random.default_rng(4), time_limit_s=30)
+    b = banded.plan(start, goal, rng=np.random.default_rng(4), time_limit_s=30)
     check_plan(b, cs, start, goal, RRTConfig())
-    np.testing.assert_array_equal(a.path, b.path)  # the search only ever needed values inside the band
+    np.testing.assert_array_equal(a.path, b.path)
+    # inside the band the exact values; on its rim (one step past it) never below them
+    finite = np.isfinite(nf) & cs.free
+    assert (nf[finite] >= ref[finite] - 1e-9).all()
+    inside = finite & (ref < 24 + 8 - 1)  # the band: 1x the octile distance (24 cells) + 8
+    np.testing.assert_allclose(nf[inside], ref[inside])
