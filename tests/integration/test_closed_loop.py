@@ -22,12 +22,19 @@ import yaml
 from ntuhr_bringup.config_schema import resolve_package_uri
 from tests.helpers import spin_until
 
-pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(480)]
+# the walks are bounded in sim seconds (read from /clock): on a loaded machine the sim runs
+# slower than the wall clock and a wall-clock bound would decide the outcome; the wall-clock
+# bounds below (and this timeout) only stop a stack that hangs
+pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(900)]
 
 NTUHR = [sys.executable, "-m", "ntuhr_bringup.cli"]
 WORLDS = Path(resolve_package_uri("package://ntuhr_description/worlds/default.yaml")).parent
 #: the obstacle world's box (ntuhr_description/worlds/generate.py): xmin, ymin, xmax, ymax [m]
 BOX = (0.75, -0.35, 1.05, 0.35)
+#: sim seconds allowed for each walk: about 3x and 7x the walks measured here (53 s round the
+#: box to (1.7, 0), 8.6 s to (1, 0), under a load of 10 on 2 cores)
+SIM_TIMEOUT_OBSTACLE_S = 150.0
+SIM_TIMEOUT_AHEAD_S = 60.0
 
 
 class Watcher:
@@ -37,6 +44,7 @@ class Watcher:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from nav_msgs.msg import OccupancyGrid, Odometry
+        from rosgraph_msgs.msg import Clock
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import Image
@@ -48,12 +56,14 @@ class Watcher:
         self.ex = SingleThreadedExecutor(context=ctx)
         self.ex.add_node(self.node)
         self.odom: list[tuple[float, float]] = []
+        self.sim_time_s = math.nan  # the newest /clock [s of sim time]
         self.footsteps = 0
         self.depth = 0
         self.sim_values: dict[str, str] = {}
         self.diag_messages: list[str] = []
         best_effort = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
         self.node.create_subscription(Odometry, "/odom", self._on_odom, QOS_DEFAULT)
+        self.node.create_subscription(Clock, "/clock", self._on_clock, QOS_DEFAULT)
         self.node.create_subscription(MarkerArray, "/footsteps", self._on_steps, QOS_LATCHED)
         self.node.create_subscription(Image, "/depth", self._on_depth, best_effort)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
@@ -63,6 +73,9 @@ class Watcher:
     def _on_odom(self, msg) -> None:
         p = msg.pose.pose.position
         self.odom.append((p.x, p.y))
+
+    def _on_clock(self, msg) -> None:
+        self.sim_time_s = msg.clock.sec + msg.clock.nanosec * 1e-9
 
     def _on_steps(self, msg) -> None:
         if any(m.action == 0 for m in msg.markers):
@@ -140,11 +153,21 @@ def _false_obstacles(online, world: str, tolerance_m: float = 0.1) -> list[tuple
     return [(round(float(x), 2), round(float(y), 2)) for x, y in zip(xs[far], ys[far], strict=True)]
 
 
+#: the planner's wall-clock time limit per plan in these tests [s]. Its default (2 s) is the
+#: robot's real-time budget on a machine the stack has to itself; here the stack shares two
+#: cores with other test workers, and a plan that takes 0.5 s on a quiet machine can take more
+#: than 2 s, time out and stop the robot: the budget is a fact of the test machine, not of
+#: the planner, so it is widened for the outcome to depend on the planner alone (plans are
+#: drawn from the stream (seed, plan number), so the plan made is the same either way).
+PLANNER_TIME_LIMIT_S = 30.0
+
+
 def _bringup(processes, process_env, tmp_path, world: str):
     cfg = tmp_path / "world.yaml"
-    cfg.write_text(f"nodes: {{sim: {{parameters: {{map_file: {WORLDS / (world + '.yaml')}}}}}}}\n")
+    cfg.write_text(f"nodes:\n  sim: {{parameters: {{map_file: '{WORLDS / (world + '.yaml')}'}}}}\n"
+                   f"  planner: {{parameters: {{time_limit_s: {PLANNER_TIME_LIMIT_S}}}}}\n")
     proc = processes.start(
-        NTUHR + ["bringup", "--only", "sim", "stereo", "mapping", "planner", "--config", str(cfg), "--duration", "400"],
+        NTUHR + ["bringup", "--only", "sim", "stereo", "mapping", "planner", "--config", str(cfg), "--duration", "880"],
         process_env,
     )
     lines: list[str] = []
@@ -163,12 +186,30 @@ def _goal(process_env, x: float, y: float, yaw: float = 0.0) -> None:
     assert res.returncode == 0, res.stderr
 
 
-def _walk_to(watcher: Watcher, lines: list[str], x: float, y: float, timeout_s: float) -> None:
+def _walk_to(watcher: Watcher, lines: list[str], x: float, y: float, sim_timeout_s: float,
+             wall_backstop_s: float = 600.0) -> float:
+    """Spin until the robot is within 0.15 m of (x, y); fail after ``sim_timeout_s`` seconds of
+    sim time (/clock) or, if the sim hangs, ``wall_backstop_s`` of wall time. Returns the sim
+    seconds the walk took."""
+    spin_until(watcher.ex, lambda: math.isfinite(watcher.sim_time_s), 30, "/clock")
+    t0 = watcher.sim_time_s
+
+    def arrived() -> bool:
+        if watcher.distance_to(x, y) < 0.15:
+            return True
+        if watcher.sim_time_s - t0 > sim_timeout_s:
+            raise AssertionError(f"the robot is not at ({x}, {y}) after {sim_timeout_s:.0f} s of sim time")
+        return False
+
     try:
-        spin_until(watcher.ex, lambda: watcher.distance_to(x, y) < 0.15, timeout_s, f"the robot at ({x}, {y})")
+        spin_until(watcher.ex, arrived, wall_backstop_s, f"the robot at ({x}, {y}) (the sim at "
+                   f"{watcher.sim_time_s - t0:.1f} s of its {sim_timeout_s:.0f} s)")
     except AssertionError as exc:
         tail = "\n".join(line for line in lines if "[planner]" in line or "[sim]" in line)[-4000:]
         raise AssertionError(f"{exc}; last odom {watcher.odom[-1:]}\n{tail}") from None
+    took = watcher.sim_time_s - t0
+    print(f"reached ({x}, {y}) in {took:.1f} s of sim time")
+    return took
 
 
 def test_the_robot_walks_round_an_obstacle_it_has_seen(processes, process_env, tmp_path, ros_context):
@@ -177,7 +218,7 @@ def test_the_robot_walks_round_an_obstacle_it_has_seen(processes, process_env, t
     try:
         spin_until(watcher.ex, lambda: len(watcher.odom) > 0, 60, "/odom")
         _goal(process_env, 1.7, 0.0)  # behind the box, which the robot has never been told about
-        _walk_to(watcher, lines, 1.7, 0.0, timeout_s=240)
+        _walk_to(watcher, lines, 1.7, 0.0, sim_timeout_s=SIM_TIMEOUT_OBSTACLE_S)
         assert watcher.footsteps >= 1 and watcher.depth >= 1
         assert "obstacle_contacts" not in watcher.sim_values, watcher.sim_values
         assert watcher.sim_values.get("fell", "False") != "True"
@@ -199,7 +240,7 @@ def test_a_goal_one_metre_ahead_in_the_default_world_is_reached(processes, proce
     try:
         spin_until(watcher.ex, lambda: len(watcher.odom) > 0, 60, "/odom")
         _goal(process_env, 1.0, 0.0)
-        _walk_to(watcher, lines, 1.0, 0.0, timeout_s=200)
+        _walk_to(watcher, lines, 1.0, 0.0, sim_timeout_s=SIM_TIMEOUT_AHEAD_S)
         assert watcher.footsteps >= 1 and watcher.depth >= 1
         assert "obstacle_contacts" not in watcher.sim_values
         _assert_map_true_to_the_world(watcher.map, "default")
