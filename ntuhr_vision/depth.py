@@ -2,8 +2,11 @@
 
 For a rectified pair with focal length ``f`` [px] and baseline ``B`` [m], a left pixel with
 disparity ``d`` [px] lies at depth ``Z = f B / (d + doffs)`` [m] in the left optical frame
-(REP 103: z forward, x right, y down); ``doffs`` is the principal-point offset between the
-two rectified cameras (0 for ROS camera_info, non-zero for some Middlebury sets). One pixel
+(REP 103: z forward, x right, y down); ``doffs = cx_right - cx_left`` is the principal-point
+offset between the two rectified cameras (0 for ROS camera_info, non-zero for some
+Middlebury sets, whose calib.txt gives it with this sign). With ``u_l = f X / Z + cx_l`` and
+``u_r = f (X - B) / Z + cx_r``, ``d = u_l - u_r = f B / Z + cx_l - cx_r``, so
+``Z = f B / (d - (cx_l - cx_r))``. One pixel
 of disparity spans ``dZ = Z^2 / (f B)`` of depth: the depth resolution of Table 4.
 """
 
@@ -58,7 +61,8 @@ class StereoCamera:
         """From the rectified 3x4 projection matrices of camera_info (``P``).
 
         ROS convention: ``P_right[0, 3] = -fx' * B``, so ``B = -P_right[0, 3] / P_right[0, 0]``;
-        the principal points of the two views may differ by ``doffs = cx_left - cx_right``.
+        the principal points of the two views may differ: ``doffs = cx_right - cx_left``, so that
+        ``Z = fx B / (d + doffs) = fx B / (d - (cx_left - cx_right))`` (module docstring).
         """
         pl = np.asarray(p_left, float).reshape(3, 4)
         pr = np.asarray(p_right, float).reshape(3, 4)
@@ -70,7 +74,7 @@ class StereoCamera:
                 f"right camera_info P[0,3] = {pr[0, 3]:.4g} gives baseline {baseline:.4g} m; "
                 "expected P[0,3] = -fx * B < 0 for the right camera")
         return cls(fx=pl[0, 0], fy=pl[1, 1], cx=pl[0, 2], cy=pl[1, 2], baseline_m=baseline,
-                   width=int(width), height=int(height), doffs=float(pl[0, 2] - pr[0, 2]))
+                   width=int(width), height=int(height), doffs=float(pr[0, 2] - pl[0, 2]))
 
     def scaled(self, width: int, height: int) -> StereoCamera:
         """The same rig seen at another image size (intrinsics scale with it)."""

@@ -88,3 +88,27 @@ def test_scaled_camera_keeps_the_field_of_view() -> None:
     half = CAM.scaled(160, 120)
     assert half.fx == pytest.approx(CAM.fx / 2)
     assert math.atan(half.width / 2 / half.fx) == pytest.approx(math.radians(30), abs=1e-3)
+
+
+@pytest.mark.parametrize("cx_left, cx_right", [(159.5, 165.0), (165.0, 159.5)])
+def test_unequal_principal_points_triangulate_to_the_projected_point(cx_left: float, cx_right: float) -> None:
+    # a geometric construction: project known points with the two rectified P matrices
+    # (ROS camera_info: P_right[0, 3] = -f B), measure d = u_left - u_right, triangulate back
+    f, b = 277.13, 0.06
+    p_left = np.array([[f, 0, cx_left, 0], [0, f, 119.5, 0], [0, 0, 1, 0]])
+    p_right = np.array([[f, 0, cx_right, -f * b], [0, f, 119.5, 0], [0, 0, 1, 0]])
+    cam = StereoCamera.from_projections(p_left, p_right, 320, 240)
+    assert cam.doffs == pytest.approx(cx_right - cx_left)
+    for x, y, z in [(0.1, -0.05, 0.4), (-0.2, 0.1, 1.0), (0.0, 0.0, 2.0)]:
+        ul, vl, wl = p_left @ np.array([x, y, z, 1.0])
+        ur = (p_right @ np.array([x, y, z, 1.0]))[0] / wl
+        d = ul / wl - ur
+        assert cam.depth_of(d) == pytest.approx(z, rel=1e-9)
+        assert cam.disparity_of(z) == pytest.approx(d, rel=1e-9)
+        disp = np.full((240, 320), np.nan, np.float32)
+        u, v = round(ul / wl), round(vl / wl)
+        disp[v, u] = d
+        depth = disparity_to_depth(disp, cam)
+        assert depth[v, u] == pytest.approx(z, rel=1e-5)
+        pts, _ = depth_to_points(depth, cam)
+        assert pts[0, 2] == pytest.approx(z, rel=1e-5)
