@@ -33,6 +33,9 @@ class OffsetConfig:
     min_std: float = 8.0  #: blocks flatter than this (grey-level std) are skipped
     min_blocks: int = 5  #: fewer confident blocks than this -> RectificationError
     max_score: float = 0.2  #: reject matches with normalised SSD above this (0 = identical)
+    #: reject ambiguous blocks: best score not below ``ambiguity_ratio`` x the best score of the matches
+    #: more than one pixel away from it (a repeated pattern matches in several places); 1 = off
+    ambiguity_ratio: float = 0.7
 
     def __post_init__(self) -> None:
         if not 4 <= self.block_px <= 128:
@@ -45,6 +48,8 @@ class OffsetConfig:
             raise ConfigError(f"max_disparity_px {self.max_disparity_px} must be >= 0")
         if self.min_blocks < 1:
             raise ConfigError(f"min_blocks {self.min_blocks} must be >= 1")
+        if not 0.0 < self.ambiguity_ratio <= 1.0:
+            raise ConfigError(f"ambiguity_ratio {self.ambiguity_ratio} must lie in (0, 1]")
 
 
 @dataclass(frozen=True)
@@ -73,7 +78,9 @@ def estimate_vertical_offset(left: np.ndarray, right: np.ndarray,
     left, right : (H, W[, 3]) uint8, same size. For each textured left block, the best
     normalised-SSD match in the right image over rows ``+- max_offset_px`` and columns
     ``0 .. max_disparity_px`` to the left gives one vertical offset (refined to sub-pixel
-    by a parabola along the vertical axis of the score); the result is their median.
+    by a parabola along the vertical axis of the score); the result is their median. A block
+    whose best match is not clearly better than every match more than one pixel away from it
+    (``ambiguity_ratio``: a repeated pattern, a stripe) is rejected before it votes.
     """
     cfg = config or OffsetConfig()
     gl, gr = _gray(np.asarray(left)), _gray(np.asarray(right))
@@ -98,7 +105,12 @@ def estimate_vertical_offset(left: np.ndarray, right: np.ndarray,
             best = float(score[iy, ix])
             if best > cfg.max_score:
                 continue
-            # reject ambiguous blocks: a clearly different column almost as good
+            # reject ambiguous blocks: a match more than a pixel away almost as good
+            if cfg.ambiguity_ratio < 1.0:
+                others = score.copy()
+                others[max(0, iy - 1) : iy + 2, max(0, ix - 1) : ix + 2] = np.inf
+                if others.size > 9 and not best < cfg.ambiguity_ratio * float(others.min()):
+                    continue
             col = score[:, ix]
             dy = float(iy)
             if 0 < iy < col.size - 1:

@@ -40,3 +40,22 @@ def test_errors() -> None:
         estimate_vertical_offset(flat, flat[:100])
     with pytest.raises(ConfigError, match="max_offset_px"):
         OffsetConfig(max_offset_px=0)
+
+
+def test_ambiguous_blocks_are_rejected_before_they_vote() -> None:
+    # rows repeat every 5 px over two thirds of the image: there each block matches at
+    # offset - 5, offset and offset + 5 alike, and the first of those is the argmin
+    rng = np.random.default_rng(3)
+    h, w = 144, 192
+    left = rng.integers(0, 255, (h, w)).astype(np.uint8)
+    period = rng.integers(0, 255, (5, w)).astype(np.uint8)
+    left[:, 64:] = np.tile(period, (h // 5 + 1, 1))[:h, 64:]
+    right = shift_vertical(left, -2.0)  # right row = left row + 2
+    kept = estimate_vertical_offset(left, right, OffsetConfig(max_disparity_px=0))
+    assert kept.offset_px == pytest.approx(2.0, abs=0.2)
+    assert kept.spread_px < 0.2  # only the unique blocks voted
+    naive = estimate_vertical_offset(left, right, OffsetConfig(max_disparity_px=0, ambiguity_ratio=1.0))
+    assert abs(naive.offset_px - 2.0) > 2.0  # without the check the repeated rows carry the median
+    assert naive.blocks > kept.blocks
+    with pytest.raises(ConfigError, match="ambiguity_ratio"):
+        OffsetConfig(ambiguity_ratio=0.0)
