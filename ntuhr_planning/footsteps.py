@@ -24,12 +24,28 @@ From a planned path of poses (x, y, heading) to alternating left/right sole pose
    each pair led by the foot on the side of travel (a biped's feet must not cross); in a
    tight turn the inner sole's toe swings towards the other foot: a landing sole is moved
    outward, by at most ``MAX_WIDENING_M`` (1 cm), to keep ``SOLE_CLEARANCE_M`` from the
-   stance sole (so a step's foot-to-foot distance may exceed L_max2 by that much);
+   stance sole (so a step's foot-to-foot distance may exceed its bound by that much);
 9. every sole rectangle is checked against the map's obstacles (the raw map, not the
    C-space): a footstep that cannot be placed raises :class:`FootstepError` naming it.
 
 Defaults are NTUHR-II's: W = 0.08 m, sole 0.10 x 0.06 m, L_max1 = 0.06 m, L_max2 = 0.08 m,
 theta_max1 = 0.2 rad, theta_max2 = 0.35 rad.
+
+``FootstepLimits(mode="report")`` (:meth:`FootstepLimits.report`) places the step centres as
+the report's steps 1-8 write them instead of steps 1-4 above (docs/report.md):
+
+* step 1: L_max1 and theta_max1 are the upper bounds of one step (the reading chosen: the
+  report's step 1 names them the maximum; our default above flips the roles), L_max2 <= L_max1
+  and theta_max2 <= theta_max1 the lengths up to which short segments are merged;
+* steps 2-6: from a *reference point* (the start, then each step placed), a *compared point*
+  moves along the path's poses while it stays within L_max2 and theta_max2 of the reference;
+  the last pose that does is the next step (several short segments merge into one step);
+* step 7: a next pose beyond L_max2 / theta_max2 but within L_max1 / theta_max1 is one step;
+* step 8: a next pose beyond L_max1 or theta_max1 is not reached in one step: the point of the
+  path exactly L_max1 (or theta_max1, whichever comes first) from the reference is the step,
+  and the scan continues from there;
+
+then the same tangent / normal, sides, goal pair and checks as above (5-9).
 """
 
 from __future__ import annotations
@@ -62,8 +78,34 @@ class FootstepLimits:
     sole_length_m: float = 0.10
     sole_width_m: float = 0.06
     first_side: Literal["left", "right", "auto"] = "auto"
+    #: "adapted": equal pieces per segment, L_max2 / theta_max2 the upper bounds (module steps 1-4);
+    #: "report": the report's reference / compared point scan, L_max1 / theta_max1 the upper bounds
+    mode: Literal["adapted", "report"] = "adapted"
+
+    @classmethod
+    def report(cls, **overrides: object) -> FootstepLimits:
+        """The report's generator with NTUHR-II's numbers in the report's roles: L_max1 = 0.08 m
+        and theta_max1 = 0.35 rad the most one step may do, L_max2 = 0.06 m and theta_max2 =
+        0.2 rad the merge lengths (the same four numbers as the default, each bound where step 1
+        puts it)."""
+        values: dict[str, object] = {"step_max1_m": 0.08, "step_max2_m": 0.06, "turn_max1_rad": 0.35,
+                                     "turn_max2_rad": 0.2, "mode": "report"}
+        values.update(overrides)
+        return cls(**values)  # type: ignore[arg-type]
+
+    @property
+    def step_bound_m(self) -> float:
+        """The longest step centre displacement the generator places [m] (before widening)."""
+        return self.step_max1_m if self.mode == "report" else self.step_max2_m
+
+    @property
+    def turn_bound_rad(self) -> float:
+        """The largest heading change of one step [rad]."""
+        return self.turn_max1_rad if self.mode == "report" else self.turn_max2_rad
 
     def __post_init__(self) -> None:
+        if self.mode not in ("adapted", "report"):
+            raise ValueError(f"footstep mode {self.mode!r} must be 'adapted' or 'report'")
         for name in (
             "step_max1_m",
             "step_max2_m",
@@ -76,12 +118,21 @@ class FootstepLimits:
             v = getattr(self, name)
             if not (isinstance(v, (int, float, np.floating, np.integer)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} {v!r} must be a positive number")
-        if not self.step_max1_m < self.step_max2_m:
-            raise ValueError(f"need L_max1 < L_max2, got {self.step_max1_m} >= {self.step_max2_m} m")
-        if not self.turn_max1_rad < self.turn_max2_rad:
-            raise ValueError(f"need theta_max1 < theta_max2, got {self.turn_max1_rad} >= {self.turn_max2_rad} rad")
-        if self.turn_max2_rad >= math.pi:
-            raise ValueError(f"theta_max2 {self.turn_max2_rad} rad must be below pi")
+        if self.mode == "report":
+            if not self.step_max2_m <= self.step_max1_m:
+                raise ValueError(f"report mode: L_max1 is the upper bound (step 1), need L_max2 <= L_max1, "
+                                 f"got {self.step_max2_m} > {self.step_max1_m} m")
+            if not self.turn_max2_rad <= self.turn_max1_rad:
+                raise ValueError(f"report mode: theta_max1 is the upper bound (step 1), need theta_max2 <= "
+                                 f"theta_max1, got {self.turn_max2_rad} > {self.turn_max1_rad} rad")
+        else:
+            if not self.step_max1_m < self.step_max2_m:
+                raise ValueError(f"need L_max1 < L_max2, got {self.step_max1_m} >= {self.step_max2_m} m")
+            if not self.turn_max1_rad < self.turn_max2_rad:
+                raise ValueError(f"need theta_max1 < theta_max2, got {self.turn_max1_rad} >= {self.turn_max2_rad} rad")
+        if self.turn_bound_rad >= math.pi:
+            which = "theta_max1" if self.mode == "report" else "theta_max2"
+            raise ValueError(f"{which} {self.turn_bound_rad} rad must be below pi")
         if self.foot_separation_m < self.sole_width_m:
             raise ValueError(
                 f"foot separation {self.foot_separation_m} m is less than the sole width "
@@ -108,6 +159,8 @@ def step_centres(path: np.ndarray, limits: FootstepLimits) -> np.ndarray:
         raise ValueError(f"path must be an (N, 3) array of (x, y, yaw) with N >= 1, got shape {path.shape}")
     if not np.isfinite(path).all():
         raise ValueError("path has non-finite values")
+    if limits.mode == "report":
+        return _report_centres(path, limits)
     out: list[tuple[float, float, float]] = []
     for (x0, y0, t0), (x1, y1, t1) in zip(path[:-1], path[1:], strict=True):
         length = math.hypot(x1 - x0, y1 - y0)
@@ -135,6 +188,92 @@ def step_centres(path: np.ndarray, limits: FootstepLimits) -> np.ndarray:
     if not out:
         out.append(tuple(path[-1]))  # type: ignore[arg-type]
     return np.asarray(out)
+
+
+def _segment_pose(p0: np.ndarray, p1: np.ndarray, f: float) -> tuple[float, float, float]:
+    """The pose a fraction ``f`` in [0, 1] along the path segment p0 -> p1: on its circular arc
+    when it is one (a chord along the mean heading: the planner's controls), on the chord
+    otherwise; the heading changes linearly."""
+    x0, y0, t0 = (float(v) for v in p0)
+    x1, y1, t1 = (float(v) for v in p1)
+    dtheta = _wrap(t1 - t0)
+    length = math.hypot(x1 - x0, y1 - y0)
+    chord = math.atan2(y1 - y0, x1 - x0)
+    if f >= 1.0:
+        return x1, y1, _wrap(t0 + dtheta)
+    if abs(dtheta) > 1e-6 and length > 1e-9 and abs(_wrap(chord - (t0 + dtheta / 2))) < 0.05:
+        radius = length / (2.0 * math.sin(dtheta / 2.0))
+        a = t0 + f * dtheta
+        return x0 + radius * (math.sin(a) - math.sin(t0)), y0 + radius * (math.cos(t0) - math.cos(a)), _wrap(a)
+    return x0 + f * (x1 - x0), y0 + f * (y1 - y0), _wrap(t0 + f * dtheta)
+
+
+def _is_control(p0: np.ndarray, p1: np.ndarray) -> bool:
+    """True for a segment the controls make: an arc or a straight stride (the chord along the
+    mean heading) or a turn in place."""
+    length = math.hypot(p1[0] - p0[0], p1[1] - p0[1])
+    if length < 1e-9:
+        return True
+    mean = p0[2] + _wrap(p1[2] - p0[2]) / 2
+    return abs(_wrap(math.atan2(p1[1] - p0[1], p1[0] - p0[0]) - mean)) < 0.05
+
+
+def _report_centres(path: np.ndarray, limits: FootstepLimits) -> np.ndarray:
+    """The report's steps 2-8 (module docstring): the reference / compared point scan."""
+    tol = 1e-12
+
+    def within(ref: tuple[float, float, float], p: tuple[float, float, float] | np.ndarray,
+               length: float, turn: float) -> bool:
+        return (math.hypot(p[0] - ref[0], p[1] - ref[1]) <= length + tol
+                and abs(_wrap(p[2] - ref[2])) <= turn + tol)
+
+    n = path.shape[0]
+    join: list[tuple[float, float, float]] = []
+    if n >= 2 and not _is_control(path[-2], path[-1]):
+        # the planner joins the goal from the tree's last node with a straight segment of any
+        # heading change (the report's tree ends in the goal region): equal pieces within the
+        # merge bounds, as the default cuts a segment, not steps of exactly theta_max1 that
+        # also move sideways (those close the soles on each other)
+        (x0, y0, t0), (x1, y1, t1) = path[-2], path[-1]
+        dtheta = _wrap(t1 - t0)
+        m = max(1, math.ceil(math.hypot(x1 - x0, y1 - y0) / limits.step_max2_m - 1e-9),
+                math.ceil(abs(dtheta) / limits.turn_max2_rad - 1e-9))
+        join = [(x0 + (x1 - x0) * j / m, y0 + (y1 - y0) * j / m, t0 + dtheta * j / m) for j in range(1, m + 1)]
+        path, n = path[:-1], n - 1
+    ref: tuple[float, float, float] = tuple(float(v) for v in path[0])  # type: ignore[assignment]
+    seg, frac = 0, 0.0  # the reference lies a fraction frac along segment seg (path[seg] -> path[seg + 1])
+    out: list[tuple[float, float, float]] = []
+    while seg < n - 1:
+        k = seg + 1  # steps 4-6: the compared point runs over the following poses while it can merge
+        last = None
+        while k < n and within(ref, path[k], limits.step_max2_m, limits.turn_max2_rad):
+            last, k = k, k + 1
+        if last is not None:
+            ref, seg, frac = tuple(float(v) for v in path[last]), last, 0.0  # type: ignore[assignment]
+        elif within(ref, path[seg + 1], limits.step_max1_m, limits.turn_max1_rad):  # step 7: one step
+            ref, seg, frac = tuple(float(v) for v in path[seg + 1]), seg + 1, 0.0  # type: ignore[assignment]
+        else:  # step 8: the point exactly L_max1 / theta_max1 from the reference, and on from there
+            def over(f: float, s: int = seg) -> bool:
+                return not within(ref, _segment_pose(path[s], path[s + 1], f), limits.step_max1_m,
+                                  limits.turn_max1_rad)
+
+            grid = np.linspace(frac, 1.0, 65)  # grid[0] is the reference (within), grid[-1] the pose (over)
+            i = next(i for i in range(1, grid.size) if over(float(grid[i])))
+            lo, hi = float(grid[i - 1]), float(grid[i])
+            for _ in range(60):  # bisection to where the bound is met exactly
+                mid = 0.5 * (lo + hi)
+                lo, hi = (lo, mid) if over(mid) else (mid, hi)
+            ref, frac = _segment_pose(path[seg], path[seg + 1], lo), lo
+            if frac >= 1.0 - 1e-12:
+                seg, frac = seg + 1, 0.0
+        if not out or any(abs(a - b) > 1e-12 for a, b in zip(out[-1], ref, strict=True)):
+            out.append(ref)
+    out.extend(join)
+    if not out:
+        out.append(tuple(float(v) for v in path[-1]))  # type: ignore[arg-type]
+    arr = np.asarray(out)
+    arr[:, 2] = (arr[:, 2] + math.pi) % (2 * math.pi) - math.pi
+    return arr
 
 
 def sole_corners(steps: list[Footstep], limits: FootstepLimits) -> np.ndarray:

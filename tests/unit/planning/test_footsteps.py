@@ -25,14 +25,15 @@ from ntuhr_planning.synthetic import bug_trap
 
 pytestmark = pytest.mark.unit
 LIM = FootstepLimits()
+REPORT = FootstepLimits.report()  # L_max1 0.08 m, L_max2 0.06 m, theta_max1 0.35 rad, theta_max2 0.2 rad
 
 
 def check_invariants(steps, limits: FootstepLimits, path: np.ndarray) -> None:
     sides = [s.side for s in steps]
     assert all(a != b for a, b in zip(sides, sides[1:], strict=False)), "sides must alternate"
     m = step_metrics(steps, limits)
-    assert (m[:, 0] <= limits.step_max2_m + MAX_WIDENING_M + 1e-9).all()
-    assert (m[:, 1] <= limits.turn_max2_rad + 1e-9).all()
+    assert (m[:, 0] <= limits.step_bound_m + MAX_WIDENING_M + 1e-9).all()
+    assert (m[:, 1] <= limits.turn_bound_rad + 1e-9).all()
     # the last pair stands side by side at the goal pose
     a, b = steps[-2], steps[-1]
     gx, gy, gyaw = path[-1]
@@ -99,7 +100,9 @@ def test_single_pose_path_gives_the_pair() -> None:
     max_len=st.floats(0.0, 0.5),
     max_turn=st.floats(0.0, 3.0),
 )
-def test_random_paths_keep_every_invariant(seed: int, n: int, max_len: float, max_turn: float) -> None:
+@pytest.mark.parametrize("limits", [LIM, REPORT], ids=["adapted", "report"])
+def test_random_paths_keep_every_invariant(limits: FootstepLimits, seed: int, n: int, max_len: float,
+                                           max_turn: float) -> None:
     rng = np.random.default_rng(seed)
     # paths like the planner's: arcs whose heading is their tangent (each chord points along
     # the mean of its end headings), which is what the generator's steps 1-7 assume
@@ -108,10 +111,10 @@ def test_random_paths_keep_every_invariant(seed: int, n: int, max_len: float, ma
     chord = (yaw[:-1] + yaw[1:]) / 2
     xy = np.vstack([[0.0, 0.0], np.cumsum(np.stack([step * np.cos(chord), step * np.sin(chord)], axis=1), axis=0)])
     path = np.column_stack([xy, yaw])
-    steps = generate_footsteps(path, LIM)
-    check_invariants(steps, LIM, path)
+    steps = generate_footsteps(path, limits)
+    check_invariants(steps, limits, path)
     # the centres follow the path: each centre lies on a path segment
-    centres = step_centres(path, LIM)
+    centres = step_centres(path, limits)
     assert centres[-1] == pytest.approx(path[-1][:2].tolist() + [float((path[-1, 2] + math.pi) % (2 * math.pi) - math.pi)])
 
 
@@ -168,3 +171,101 @@ def test_bad_limits(kwargs: dict, match: str) -> None:
 def test_bad_paths(path: np.ndarray, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         generate_footsteps(path, LIM)
+
+
+# ---- the report's generator (steps 1-8 as written; every count below is done on paper) ----
+
+
+def test_report_interpolates_to_exactly_l_max1_and_continues_from_there() -> None:
+    # one 0.20 m segment: 0.08 (exactly L_max1), 0.16 (again), then 0.04 <= L_max2 is one step
+    c = step_centres(np.array([[0, 0, 0], [0.2, 0, 0]]), REPORT)
+    np.testing.assert_allclose(c[:, 0], [0.08, 0.16, 0.20], atol=1e-9)
+    # the adapted default cuts it in ceil(0.20 / 0.06) = 4 equal pieces
+    np.testing.assert_allclose(step_centres(np.array([[0, 0, 0], [0.2, 0, 0]]), LIM)[:, 0], [0.05, 0.1, 0.15, 0.2])
+    # two 0.12 m strides (the report's straight control): 0.08, the remaining 0.04 to the pose
+    # (the next pose is 0.16 away: the compared point stops at the first), 0.20, 0.24
+    c = step_centres(np.array([[0, 0, 0], [0.12, 0, 0], [0.24, 0, 0]]), REPORT)
+    np.testing.assert_allclose(c[:, 0], [0.08, 0.12, 0.20, 0.24], atol=1e-9)
+
+
+def test_report_merges_short_segments_up_to_l_max2() -> None:
+    # 15 segments of 2 cm: the compared point runs to 6 cm (L_max2) each time: 5 steps
+    path = np.array([[0.02 * i, 0.0, 0.0] for i in range(16)])
+    c = step_centres(path, REPORT)
+    np.testing.assert_allclose(c[:, 0], [0.06, 0.12, 0.18, 0.24, 0.30], atol=1e-9)
+    assert step_centres(path, LIM).shape == (15, 3)  # the adapted default: one step per segment
+    steps = generate_footsteps(path, REPORT)
+    assert len(steps) == 6  # five steps, then the trailing foot joins the leading one
+    check_invariants(steps, REPORT, path)
+
+
+def test_report_merges_up_to_theta_max2() -> None:
+    # 2 cm and 0.08 rad per segment: 3 segments are 0.24 rad > theta_max2 = 0.2, so two merge
+    # (4 cm, 0.16 rad) into each step: 8 segments give 4 steps
+    yaw = 0.08 * np.arange(9)
+    mid = (yaw[:-1] + yaw[1:]) / 2  # arcs like the planner's: each chord along its mean heading
+    xy = np.vstack([[0.0, 0.0], np.cumsum(0.02 * np.stack([np.cos(mid), np.sin(mid)], axis=1), axis=0)])
+    path = np.column_stack([xy, yaw])
+    c = step_centres(path, REPORT)
+    assert c.shape == (4, 3)
+    np.testing.assert_allclose(c[:, 2], [0.16, 0.32, 0.48, 0.64], atol=1e-9)
+
+
+def test_report_turn_in_place_steps_by_theta_max1() -> None:
+    # 1.0 rad in place: 0.35, 0.70 (exactly theta_max1 each), then 0.30 <= theta_max1 is one step
+    c = step_centres(np.array([[1, 1, 0], [1, 1, 1.0]]), REPORT)
+    np.testing.assert_allclose(c[:, 2], [0.35, 0.70, 1.0], atol=1e-9)
+    np.testing.assert_allclose(c[:, :2], 1.0)
+
+
+def test_report_step_between_l_max2_and_l_max1_is_one_step() -> None:
+    # step 7: 7 cm is over L_max2 (no merge) but within L_max1: one step
+    c = step_centres(np.array([[0, 0, 0], [0.07, 0, 0], [0.14, 0, 0]]), REPORT)
+    np.testing.assert_allclose(c[:, 0], [0.07, 0.14], atol=1e-9)
+
+
+def test_report_steps_on_an_arc_stay_on_it() -> None:
+    # a 0.084 m arc turning pi/6 (a report control): over theta_max1 before it is over L_max1
+    # (0.35 rad come after 0.056 m), so the first step turns exactly theta_max1, on the arc,
+    # and the remaining 0.17 rad / 0.028 m merge into the second
+    dtheta, length = math.pi / 6, 0.084
+    radius = length / dtheta
+    chord = 2 * radius * math.sin(dtheta / 2)
+    path = np.array([[0, 0, 0], [chord * math.cos(dtheta / 2), chord * math.sin(dtheta / 2), dtheta]])
+    c = step_centres(path, REPORT)
+    assert c.shape == (2, 3)
+    x, y, t = c[0]
+    assert t == pytest.approx(0.35, abs=1e-9)
+    assert (x, y) == pytest.approx((radius * math.sin(t), radius * (1 - math.cos(t))), abs=1e-9)
+    assert c[1] == pytest.approx(path[1], abs=1e-9)
+
+
+def test_report_limits_keep_step_1_roles() -> None:
+    assert (REPORT.step_bound_m, REPORT.turn_bound_rad) == (0.08, 0.35)
+    assert (LIM.step_bound_m, LIM.turn_bound_rad) == (0.08, 0.35)
+    with pytest.raises(ValueError, match="L_max1 is the upper bound"):
+        FootstepLimits(mode="report")  # the adapted numbers (L_max1 0.06 < L_max2 0.08) in report mode
+    with pytest.raises(ValueError, match="theta_max1 is the upper bound"):
+        FootstepLimits.report(turn_max2_rad=0.4)
+    with pytest.raises(ValueError, match="footstep mode"):
+        FootstepLimits(mode="paper")  # type: ignore[arg-type]
+
+
+def test_report_planned_path_footsteps_are_free_and_within_bounds() -> None:
+    omap, start, goal = bug_trap(size_m=4.0, cavity_m=1.5, opening_m=0.6)
+    cs = ConfigurationSpace(omap)
+    result = RRTPlanner(cs).plan(start, goal, rng=np.random.default_rng(1), time_limit_s=30)
+    steps = generate_footsteps(result.path, REPORT, cs)
+    check_invariants(steps, REPORT, result.path)
+
+
+def test_report_goal_join_is_cut_in_equal_pieces_within_the_merge_bounds() -> None:
+    # the last segment is no control (its chord, 45 deg, is not along its mean heading, 57 deg):
+    # the planner's straight join to the goal; 2.0 rad are cut in ceil(2.0 / theta_max2) = 10
+    # equal pieces after the scan's 0.08 and 0.12 on the stride
+    path = np.array([[0, 0, 0], [0.12, 0, 0], [0.15, 0.03, 2.0]])
+    c = step_centres(path, REPORT)
+    assert c.shape == (12, 3)
+    np.testing.assert_allclose(c[:2, 0], [0.08, 0.12], atol=1e-9)
+    np.testing.assert_allclose(np.diff(c[1:, 2]), 0.2, atol=1e-9)
+    check_invariants(generate_footsteps(path, REPORT), REPORT, path)
