@@ -11,7 +11,8 @@ from pathlib import Path
 
 def register(sub: argparse._SubParsersAction) -> None:
     b = sub.add_parser("bringup", help="start the robot stack (default: against the simulated NTUHR-II)")
-    b.add_argument("--config", type=Path, default=None, help="YAML overriding config/default.yaml")
+    b.add_argument("--config", default=None,
+                   help="YAML overriding config/default.yaml, or a shipped name ('report': the report's methods)")
     b.add_argument("--only", nargs="+", metavar="NODE", default=None, help="start only these nodes")
     b.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     b.add_argument("--record", type=Path, default=None, metavar="BAG", help="record every topic into BAG")

@@ -130,12 +130,30 @@ def _check_keys(section: dict, allowed: dict[str, type], where: str) -> None:
             )
 
 
-def load_config(path: Path | None = None) -> BringupConfig:
-    """The default configuration, overridden by ``path`` if given."""
+def shipped_configs() -> list[str]:
+    """Names of the shipped override files (``config/<name>.yaml`` besides the default)."""
+    return sorted(p.stem for p in DEFAULT_CONFIG.parent.glob("*.yaml") if p != DEFAULT_CONFIG)
+
+
+def config_path(value: str | Path) -> Path:
+    """A config file: ``value`` itself when it names a file, else the shipped ``config/<value>.yaml``
+    (``report``: the report's methods, docs/report.md)."""
+    path = Path(value)
+    if path.is_file() or path.suffix or len(path.parts) > 1:
+        return path
+    shipped = DEFAULT_CONFIG.parent / f"{value}.yaml"
+    if shipped.is_file() and shipped != DEFAULT_CONFIG:
+        return shipped
+    raise ConfigError(f"config {value}: no such file and no shipped config of that name "
+                      f"(shipped: {', '.join(shipped_configs()) or 'none'})")
+
+
+def load_config(path: str | Path | None = None) -> BringupConfig:
+    """The default configuration, overridden by ``path`` (a file, or a shipped name) if given."""
     base = _load_yaml(DEFAULT_CONFIG)
     merged = copy.deepcopy(base)
     if path is not None:
-        user = _load_yaml(Path(path))
+        user = _load_yaml(config_path(path))
         _check_keys(user, _TOP_KEYS, "")
         for key, value in user.items():
             if key != "nodes":

@@ -55,8 +55,14 @@ def register(subparsers: Any) -> None:
     p.add_argument("--unknown-free", action="store_true", help="treat unknown map cells as free")
     p.add_argument("--random-control-prob", type=float, default=0.0,
                    help="probability of a random-control extension (completeness option, default 0)")
+    p.add_argument("--controls", choices=("report", "robot"), default=None,
+                   help="control set U: 'report' (the report's three arcs) or 'robot' (those and turning in "
+                        "place by +-pi/6, as the planner node; the default)")
     p.add_argument("--turn-in-place", action="store_true",
-                   help="add turning in place by +-pi/6 to the report's control set U")
+                   help="add turning in place by +-pi/6 to the report's U (the same as --controls robot)")
+    p.add_argument("--footsteps", choices=("adapted", "report"), default="adapted",
+                   help="footstep generator: 'adapted' (equal pieces per segment, the default) or 'report' "
+                        "(the report's reference / compared point scan, docs/report.md)")
     p.add_argument("--goal-bias", type=float, default=None, help="probability of targeting the goal (default 0.9 for nf, 0.1 for l2)")
     p.add_argument("--max-scenarios", type=int, default=20,
                    help="--scen: number of scenarios, evenly spread over the file (default 20; 0 = all)")
@@ -69,7 +75,9 @@ def _build(args: argparse.Namespace):
     from ntuhr_planning.errors import MapError
     from ntuhr_planning.grid import load_map
     from ntuhr_planning.planner import FootstepPlanner, PlannerConfig
-    from ntuhr_planning.rrt import WITH_TURN_IN_PLACE, RRTConfig
+    from ntuhr_planning.controls import control_set
+    from ntuhr_planning.footsteps import FootstepLimits
+    from ntuhr_planning.rrt import RRTConfig
 
     if not math.isfinite(args.time_limit) or args.time_limit <= 0:
         raise CliError(f"--time-limit {args.time_limit} must be a positive number of seconds")
@@ -80,11 +88,14 @@ def _build(args: argparse.Namespace):
     rrt_kw: dict[str, Any] = {"metric": args.metric, "random_control_probability": args.random_control_prob}
     if args.goal_bias is not None:
         rrt_kw["goal_bias"] = args.goal_bias
-    if args.turn_in_place:
-        rrt_kw["controls"] = WITH_TURN_IN_PLACE
+    if args.turn_in_place and args.controls == "report":
+        raise CliError("--turn-in-place adds turning in place to U: it contradicts --controls report")
+    rrt_kw["controls"] = control_set("robot" if args.turn_in_place else (args.controls or "robot"))
     try:
+        limits = FootstepLimits.report() if args.footsteps == "report" else FootstepLimits()
         config = PlannerConfig(
-            footprint_radius_m=args.footprint_radius, unknown_is_free=args.unknown_free, rrt=RRTConfig(**rrt_kw)
+            footprint_radius_m=args.footprint_radius, unknown_is_free=args.unknown_free, rrt=RRTConfig(**rrt_kw),
+            footsteps=limits,
         )
         planner = FootstepPlanner(omap, config)
     except ValueError as exc:

@@ -167,8 +167,10 @@ def step_centres(path: np.ndarray, limits: FootstepLimits) -> np.ndarray:
         dtheta = _wrap(t1 - t0)
         if length < 1e-9 and abs(dtheta) < 1e-9:
             continue
-        n_len = 1 if length <= limits.step_max2_m else math.ceil(length / limits.step_max1_m)
-        n_turn = 1 if abs(dtheta) <= limits.turn_max2_rad else math.ceil(abs(dtheta) / limits.turn_max1_rad)
+        # (1e-9 below: a 0.12 m stride measured between rounded poses is 0.12000000000000001 m,
+        # and must stay two 0.06 m steps, not become three)
+        n_len = 1 if length <= limits.step_max2_m else math.ceil(length / limits.step_max1_m - 1e-9)
+        n_turn = 1 if abs(dtheta) <= limits.turn_max2_rad else math.ceil(abs(dtheta) / limits.turn_max1_rad - 1e-9)
         n = max(n_len, n_turn)
         # A segment whose chord points along its mean heading is a circular arc (the
         # planner's controls): its steps are placed on the arc, each along its tangent.

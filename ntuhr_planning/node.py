@@ -63,7 +63,8 @@ from ntuhr_bringup.ros import (
 from .errors import PlanningError
 from .footsteps import FootstepLimits, with_stance_pair
 from .planner import FootstepPlanner, PlannerConfig, remaining_path_free, with_disc_free
-from .rrt import DEFAULT_CONTROLS, TURN_IN_PLACE, RRTConfig
+from .controls import control_set
+from .rrt import RRTConfig
 
 
 def _float(desc: str, lo: float, hi: float, *, read_only: bool = False) -> ParameterDescriptor:
@@ -84,7 +85,14 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
     "goal_bias": (-1.0, _float("probability of targeting the goal per RRT iteration [-]; < 0: the metric's default (nf 0.9, l2 0.1)", -1.0, 1.0)),
     "goal_tolerance_m": (0.10, _float("a tree node this close to the goal ends the search [m]", 0.001, 5.0)),
     "random_control_probability": (0.0, _float("probability of a random-control extension (completeness option) [-]", 0.0, 1.0)),
-    "turn_in_place": (True, ParameterDescriptor(description="add turning in place by +-pi/6 to the report's controls U")),
+    "controls": ("robot", ParameterDescriptor(
+        description="control set U: 'robot' (the report's arcs and turning in place by +-pi/6, as `ntuhr plan`) or 'report' "
+                    "(the report's three arcs only)")),
+    "turn_in_place": (True, ParameterDescriptor(
+        description="with controls 'robot': turning in place by +-pi/6 in U (false: the report's U)")),
+    "footstep_mode": ("adapted", ParameterDescriptor(
+        description="footstep generator: 'adapted' (L_max2 / theta_max2 the upper bounds, equal pieces) or 'report' "
+                    "(the report's scan; L_max1 / theta_max1 the upper bounds, docs/report.md)")),
     "footprint_radius_m": (0.12, _float("robot footprint radius for obstacle inflation [m]", 0.0, 2.0)),
     "goal_search_radius_m": (0.1, _float("a goal the map blocks is moved to the nearest free point within this "
                                          "(navfn's tolerance; a stray cell next to the goal does not refuse it) [m]; 0 = off",
@@ -109,7 +117,8 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
 
 def config_from(values: dict[str, Any]) -> PlannerConfig:
     """The core's config from parameter values; raises ValueError with the reason."""
-    controls = DEFAULT_CONTROLS + (TURN_IN_PLACE if values["turn_in_place"] else ())
+    name = str(values["controls"])
+    controls = control_set("report" if name == "robot" and not values["turn_in_place"] else name)
     return PlannerConfig(
         footprint_radius_m=float(values["footprint_radius_m"]),
         unknown_is_free=bool(values["unknown_is_free"]),
@@ -129,6 +138,7 @@ def config_from(values: dict[str, Any]) -> PlannerConfig:
             foot_separation_m=float(values["foot_separation_m"]),
             sole_length_m=float(values["sole_length_m"]),
             sole_width_m=float(values["sole_width_m"]),
+            mode=str(values["footstep_mode"]),  # type: ignore[arg-type]
         ),
     )
 

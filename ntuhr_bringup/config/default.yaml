@@ -103,8 +103,10 @@ nodes:
     parameters:
       arrival_tolerance_m: 0.1
       clear_robot_footprint: true
+      controls: robot
       foot_separation_m: 0.08
       footprint_radius_m: 0.12
+      footstep_mode: adapted
       goal_bias: -1.0
       goal_search_radius_m: 0.1
       goal_tolerance_m: 0.1

@@ -1,0 +1,15 @@
+# ntuhr bringup --config report: the NTUHR report's methods as it writes them (docs/report.md),
+# as overrides of default.yaml (validated by the same schema). Everything not listed here
+# stays at the adapted default.
+nodes:
+  planner:
+    parameters:
+      # the report's U: the three arcs {(2.0, 0), (1.4, +-pi/6)} x 0.06 m, no turning in place
+      controls: report
+      # the report's footstep generator (steps 1-8): L_max1 / theta_max1 the upper bounds,
+      # short segments merged up to L_max2 / theta_max2, long ones cut exactly at L_max1
+      footstep_mode: report
+      step_max1_m: 0.08
+      step_max2_m: 0.06
+      turn_max1_rad: 0.35
+      turn_max2_rad: 0.2
