@@ -46,6 +46,8 @@ MAPS: dict[str, tuple[str, float | None, str | None]] = {
     "maze512-32-0": ("maps/movingai/maze/maze512-32-0.map", 0.05, "maps/movingai/maze/maze512-32-0.map.scen"),
 }
 OMPL_PLANNERS = ("RRT", "RRTConnect", "cRRT")
+#: Figure 5's main row: the same goal bias for both metrics (docs/report.md)
+EQUAL_BIASES = (0.1, 0.5, 0.9)
 
 
 def run_ours(planner: FootstepPlanner, start: Pose2D, goal: Pose2D, seed: int, limit: float) -> dict[str, Any]:
@@ -68,10 +70,15 @@ def run_ours(planner: FootstepPlanner, start: Pose2D, goal: Pose2D, seed: int, l
 
 def run_ompl(planner: FootstepPlanner, start: Pose2D, goal: Pose2D, name: str, limit: float,
              controls) -> dict[str, Any]:
+    """One OMPL run with the same set-up as ours: map-level things (the C-space and its point
+    checker, whose cache of obstacle squares our RRTPlanner keeps warm across runs) outside
+    the clock, per-query things (space, SimpleSetup, planner; for ours the NF1 wave and the
+    tree) inside. Before, OMPL got a fresh checker per run and filled its cache on the clock."""
     from ntuhr_planning.ompl_reference import plan_ompl
 
     r = plan_ompl(planner.cspace, start, goal, name, time_limit_s=limit,
-                  goal_tolerance_m=planner.config.rrt.goal_tolerance_m, controls=controls)
+                  goal_tolerance_m=planner.config.rrt.goal_tolerance_m, controls=controls,
+                  checker=planner.rrt._exact)
     out = {"success": r.success, "time_s": r.planning_time_s, "tree_size": r.tree_size}
     if r.success:
         out["path_length_m"] = r.path_length_m
@@ -147,6 +154,75 @@ def map_problems(name: str, planner: FootstepPlanner, count: int, seed: int) -> 
     return problems, skipped
 
 
+def report_vs_adapted(omap, start: Pose2D, goal: Pose2D, args: argparse.Namespace) -> dict[str, Any]:
+    """The report's footstep generator and control set against the adapted defaults, on the
+    bug trap's NF-RRT plans (docs/report.md): steps per metre, how often the generator places
+    every sole, how often the walking controller's own check accepts the plan, and time."""
+    from ntuhr_description.errors import InfeasibleFootstep
+    from ntuhr_description.gait import check_footsteps
+    from ntuhr_planning.controls import control_set
+    from ntuhr_planning.footsteps import FootstepLimits, with_stance_pair
+
+    n = min(args.runs, 50)
+    out: dict[str, Any] = {"plans": n, "map": "bug trap", "planner": "NF-RRT, tuned bias"}
+    for cname in ("report", "robot"):
+        planner = FootstepPlanner(omap, PlannerConfig(rrt=RRTConfig(metric="nf", controls=control_set(cname))))
+        planner.rrt.graph  # noqa: B018
+        paths, times = [], []
+        for i in range(n):
+            try:
+                r = planner.rrt.plan(start, goal, rng=np.random.default_rng(args.seed * 7919 + i),
+                                     time_limit_s=args.time_limit)
+            except PlanningError:
+                continue
+            paths.append(r.path)
+            times.append(r.planning_time_s)
+        modes: dict[str, Any] = {}
+        for mode, limits in (("adapted", FootstepLimits()), ("report", FootstepLimits.report())):
+            per_m, walkable, placed, gen_t = [], 0, 0, []
+            for path in paths:
+                t0 = time.perf_counter()
+                try:
+                    steps = generate_footsteps(path, limits, planner.cspace)
+                except PlanningError:
+                    continue
+                gen_t.append(time.perf_counter() - t0)
+                placed += 1
+                length = float(np.hypot(*np.diff(path[:, :2], axis=0).T).sum())
+                per_m.append(len(steps) / max(length, 1e-9))
+                pair = with_stance_pair(steps, start.as_tuple(), limits)
+                try:
+                    check_footsteps({f.side: f for f in pair[:2]}, pair[2:])
+                    walkable += 1
+                except InfeasibleFootstep:
+                    pass
+            modes[mode] = {"placed_rate": placed / len(paths) if paths else None,
+                           "walkable_rate": walkable / len(paths) if paths else None,
+                           "steps_per_m": summary(per_m), "generator_time_s": summary(gen_t)}
+        out[f"controls_{cname}"] = {"success_rate": len(paths) / n, "planning_time_s": summary(times),
+                                    "footsteps": modes}
+    return out
+
+
+def figure5_rows(trap: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
+    """Figure 5's rows: L2 / NF median time at equal goal bias (main) and at the tuned biases."""
+    def row(nf: str, l2: str) -> dict[str, Any]:
+        a, b = trap[nf], trap[l2]
+        return {"nf": nf, "l2": l2, "nf_median_ms": a["time_s"]["median"] * 1e3,
+                "l2_median_ms": b["time_s"]["median"] * 1e3, "nf_success": a["success_rate"],
+                "l2_success": b["success_rate"], "ratio_l2_over_nf": b["time_s"]["median"] / a["time_s"]["median"]}
+
+    return {
+        "main_equal_bias": {f"{bias:g}": row(f"NF-RRT b{bias:g}", f"L2-RRT b{bias:g}") for bias in EQUAL_BIASES},
+        "tuned_bias": row("NF-RRT", "L2-RRT") | {"nf_bias": 0.9, "l2_bias": 0.1},
+        "runs": args.runs,
+        "time_limit_s": args.time_limit,
+        "timing": "per query inside the clock for every planner (ours: NF1 wave and tree; OMPL: space, "
+                  "SimpleSetup, planner, solve); the C-space, its point checker (warm cache) and the NF1 graph "
+                  "outside, shared by ours and OMPL",
+    }
+
+
 def boxplot(path: Path, groups: dict[str, list[float]], title: str, ylabel: str, log: bool = True) -> None:
     import matplotlib
 
@@ -191,14 +267,17 @@ def main() -> int:
 
     # ------------------------------------------------------------- the bug trap
     omap, start, goal = bug_trap()
-    ours = {
-        "NF-RRT": RRTConfig(metric="nf"),
-        "L2-RRT": RRTConfig(metric="l2"),
-        "NF-RRT bias1": RRTConfig(metric="nf", goal_bias=1.0),
-        "L2-RRT bias0.5": RRTConfig(metric="l2", goal_bias=0.5),
+    # Figure 5's main row: both metrics with the SAME goal bias, at three values (the ratio
+    # depends on it); the second row: each with its own tuned bias (0.9 for NF, 0.1 for L2),
+    # which mixes the metric with the bias (the 34x of docs/planning.md).
+    ours = {f"{m}-RRT b{b:g}": RRTConfig(metric=m.lower(), goal_bias=b)  # type: ignore[arg-type]
+            for b in EQUAL_BIASES for m in ("NF", "L2")}
+    ours.update({
+        "NF-RRT": RRTConfig(metric="nf"),  # tuned: 0.9
+        "L2-RRT": RRTConfig(metric="l2"),  # tuned: 0.1
         "NF-RRT+rc0.1": RRTConfig(metric="nf", random_control_probability=0.1),
         "L2-RRT+rc0.1": RRTConfig(metric="l2", random_control_probability=0.1),
-    }
+    })
     t0 = time.perf_counter()
     planners = {k: FootstepPlanner(omap, PlannerConfig(rrt=cfg)) for k, cfg in ours.items()}
     for p in planners.values():
@@ -232,6 +311,8 @@ def main() -> int:
         "fastest_ompl": fastest,
         "ratio_fastest_ompl_over_nf_median_time": (ompl_meds[fastest] / nf_med) if fastest else None,
     }
+    result["figure5"] = figure5_rows(trap, args)
+    result["report_vs_adapted"] = report_vs_adapted(omap, start, goal, args)
     boxplot(out / "figure5_bugtrap_time.png", {k: [r["time_s"] for r in v] for k, v in runs.items()},
             f"Bug trap: planning time, {args.runs} runs (limit {args.time_limit:g} s)", "planning time [s]")
     boxplot(out / "figure5_bugtrap_tree.png", {k: [r["tree_size"] for r in v if r["success"]] for k, v in runs.items()},
@@ -315,7 +396,7 @@ def main() -> int:
     result["ratio"] = l2_med / nf_med
     result["reference"] = "L2-RRT (Figure 5) and the fastest OMPL planner, same problems, same run"
     result["plots"] = sorted(str(p) for p in out.glob("*.png"))
-    emit(result)
+    emit(result, name="planning_fig5")
     return 0
 
 

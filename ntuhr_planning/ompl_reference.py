@@ -119,15 +119,22 @@ def plan_ompl(
     time_limit_s: float,
     goal_tolerance_m: float = 0.10,
     controls: tuple[tuple[float, float], ...] = DEFAULT_CONTROLS,
+    checker=None,
 ) -> OmplResult:
-    """Solve one problem with an OMPL planner; time measured around setup + solve."""
+    """Solve one problem with an OMPL planner; time measured around the per-query setup
+    (space, SimpleSetup, planner) and solve, as our RRT's time covers its per-query NF1 wave
+    and tree.
+
+    ``checker``: a ``cspace.point_checker()`` kept across queries on one map, as our
+    :class:`~ntuhr_planning.rrt.RRTPlanner` keeps its own (its cache of obstacle squares
+    warm); None builds a fresh one, outside the clock, whose cache then fills inside it."""
     if planner not in PLANNERS:
         raise ValueError(f"OMPL planner {planner!r} is not one of {PLANNERS}")
     from ompl import base as ob
     from ompl import control as oc
     from ompl import geometric as og
 
-    free_xy = _validity(cspace)
+    free_xy = checker if checker is not None else _validity(cspace)
     t0 = time.perf_counter()
     space = _se2(cspace)
     extent = space.getMaximumExtent()
