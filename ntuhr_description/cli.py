@@ -35,7 +35,8 @@ _ROWS: tuple[tuple[str, str, Any], ...] = (
     ("  neck", "dof_neck", str),
     ("thigh / shank", "segments", str),
     ("thigh = shank", "equal_segments", lambda v: "yes" if v else "no"),
-    ("pitch axes in line", "pitch_axes_aligned", lambda v: "yes" if v else "no"),
+    ("pitch axes in line", "pitch_axes", str),
+    ("leg IK", "leg_ik", str),
     ("knee range", "knee_range_deg", str),
     ("leg (hip to sole)", "leg_length_m", lambda v: f"{v * 1000:.0f} mm"),
     ("hip width", "hip_width_m", lambda v: f"{v * 1000:.0f} mm"),
@@ -59,6 +60,8 @@ def _facts(name: str) -> dict[str, Any]:
         out[f"dof_{part}"] = d.dof_per_part.get(part, 0)
     out["segments"] = f"{d.thigh_m * 1000:.0f} / {d.shank_m * 1000:.0f} mm"
     out["equal_segments"] = bool(abs(d.thigh_m - d.shank_m) < 1e-6)
+    out["pitch_axes"] = "yes" if d.pitch_axes_aligned else f"no ({d.pitch_axis_offset_m * 1000:.0f} mm apart)"
+    out["leg_ik"] = "closed form" if all(model.leg(s).closed_form for s in ("left", "right")) else "numeric"
     lo, hi = d.knee_range_rad
     out["knee_range_deg"] = f"{math.degrees(lo):.0f}..{math.degrees(hi):.0f} deg"
     out["sole_mm"] = " x ".join(f"{v * 1000:.0f}" for v in d.sole_size_m) + " mm"

@@ -241,6 +241,9 @@ class LegGeometry:
 
     ``hip`` is the point where the three hip axes meet, ``thigh`` the hip-knee length,
     ``shank`` the knee-ankle length, ``ankle_height`` the ankle point above the sole surface.
+    ``knee_offset_m`` / ``ankle_offset_m``: how far forward (x) of the hip point the knee axis
+    and the ankle point lie at q = 0; both 0 when the pitch axes are in line (Kajita's form,
+    closed-form IK), else :meth:`RobotModel.leg_ik` solves numerically.
     """
 
     side: str
@@ -250,6 +253,13 @@ class LegGeometry:
     shank: float
     ankle_height: float
     sole_link: str
+    knee_offset_m: float = 0.0
+    ankle_offset_m: float = 0.0
+
+    @property
+    def closed_form(self) -> bool:
+        """True when the hip, knee and ankle pitch axes lie on one vertical line at q = 0."""
+        return abs(self.knee_offset_m) < _TOL and abs(self.ankle_offset_m) < _TOL
 
 
 @dataclass(frozen=True)
@@ -618,34 +628,41 @@ class RobotModel:
         pos = {j.name: frames[j.child][:3, 3] for j in movable}
         n = [j.name for j in movable]
         hip = pos[n[1]]
+        # Kajita's form, except that the knee and ankle may sit fore or aft of the hip point
+        # (NTUHR-I: pitch axes not in line, report Fig. 22); then the IK is numeric.
         ok = (
             np.allclose(pos[n[0]][:2], hip[:2], atol=_TOL)  # yaw axis through the hip point
             and np.allclose(pos[n[2]], hip, atol=_TOL)  # roll and pitch meet
-            and np.allclose(pos[n[3]][:2], hip[:2], atol=_TOL)  # knee below the hip
-            and np.allclose(pos[n[4]][:2], hip[:2], atol=_TOL)  # ankle below the knee
+            and abs(pos[n[3]][1] - hip[1]) < _TOL  # knee in the hip's sagittal plane
+            and abs(pos[n[4]][1] - hip[1]) < _TOL  # ankle too
             and np.allclose(pos[n[5]], pos[n[4]], atol=_TOL)  # ankle pitch and roll meet
-            and np.allclose(frames[sole][:2, 3], hip[:2], atol=_TOL)  # sole below the ankle
+            and np.allclose(frames[sole][:2, 3], pos[n[4]][:2], atol=_TOL)  # sole below the ankle
         )
         if not ok:
             raise URDFError(
                 f"{self.name} {side} leg is not in Kajita's form (hip axes meeting in one "
-                "point, knee and ankle straight below it, ankle axes meeting)"
+                "point, knee and ankle in its sagittal plane, ankle axes meeting, the sole below them)"
             )
-        thigh = float(hip[2] - pos[n[3]][2])
-        shank = float(pos[n[3]][2] - pos[n[4]][2])
+        thigh = float(np.linalg.norm(hip - pos[n[3]]))
+        shank = float(np.linalg.norm(pos[n[3]] - pos[n[4]]))
         ankle_h = float(pos[n[5]][2] - frames[sole][2, 3])
-        if min(thigh, shank, ankle_h) <= 0:
+        if min(thigh, shank, ankle_h) <= 0 or hip[2] <= pos[n[3]][2] or pos[n[3]][2] <= pos[n[4]][2]:
             raise URDFError(f"{self.name} {side} leg: segment lengths must be positive")
         hip = hip.copy()
         _freeze(hip)
-        return LegGeometry(side, tuple(n), hip, thigh, shank, ankle_h, sole)
+        return LegGeometry(side, tuple(n), hip, thigh, shank, ankle_h, sole,
+                           knee_offset_m=float(pos[n[3]][0] - hip[0]),
+                           ankle_offset_m=float(pos[n[4]][0] - hip[0]))
 
     def leg_ik(self, side: str, T_base_sole: np.ndarray, *, check_limits: bool = True,
                reach_tol_m: float = 1e-9) -> np.ndarray:
         """Leg joint angles (6,) [rad] that put the sole frame at ``T_base_sole``.
 
         Kajita's closed form (hip yaw-roll-pitch, knee, ankle pitch-roll). A straight leg
-        (the ankle exactly at full reach, within ``reach_tol_m``) gives knee = 0.
+        (the ankle exactly at full reach, within ``reach_tol_m``) gives knee = 0. A leg whose
+        pitch axes are not in line (``LegGeometry.closed_form`` False: NTUHR-I) starts from
+        the closed form of the in-line leg with the same segment lengths and is solved by
+        damped Newton steps on the leg's FK to 1e-12 (:meth:`_refine_leg_ik`).
 
         Raises
         ------
@@ -687,6 +704,8 @@ class RobotModel:
         q3 = math.atan2(R[2, 1], -R[0, 1] * sz + R[1, 1] * cz)  # hip roll
         q4 = math.atan2(-R[2, 0], R[2, 2])  # hip pitch
         q = np.array([q2, q3, q4, q5, q6, q7])
+        if not leg.closed_form:
+            q = self._refine_leg_ik(side, T, q)
         if check_limits:
             for name, angle in zip(leg.joints, q, strict=True):
                 j = self.joints[name]
@@ -696,6 +715,39 @@ class RobotModel:
                         f"[{j.lower:.3f}, {j.upper:.3f}]",
                         joint=name, angle=float(angle),
                     )
+        return q
+
+    def _refine_leg_ik(self, side: str, T: np.ndarray, q0: np.ndarray, iters: int = 60) -> np.ndarray:
+        """Damped Newton on the leg's FK from ``q0`` to the sole pose ``T``; raises
+        LegOutOfReach when it does not converge (to 1e-10 m and rad)."""
+        leg = self.leg(side)
+        chain = self.chain(leg.sole_link)
+        q = np.array(q0, dtype=float)
+        for _ in range(iters):
+            vals = dict(zip(leg.joints, q, strict=True))
+            F = np.eye(4)
+            axes, points = [], []
+            for j in chain:
+                if j.movable:
+                    frame = F @ j.origin
+                    axes.append(frame[:3, :3] @ j.axis)
+                    points.append(frame[:3, 3])
+                F = F @ j.motion(float(vals.get(j.name, 0.0)))
+            e_p = T[:3, 3] - F[:3, 3]
+            R = T[:3, :3] @ F[:3, :3].T
+            angle = math.acos(min(1.0, max(-1.0, (np.trace(R) - 1.0) / 2.0)))
+            w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+            e_w = w * (0.5 if angle < 1e-9 else angle / (2.0 * math.sin(angle)))
+            err = np.concatenate([e_p, e_w])
+            if float(np.abs(err).max()) < 1e-12:
+                return q
+            A = np.array(axes)  # (6, 3) joint axes in base_link
+            J = np.vstack([np.cross(A, F[:3, 3] - np.array(points)).T, A.T])
+            lam = 1e-10 + float(err @ err)  # damped far from the solution, Newton near it
+            q = q + np.linalg.solve(J.T @ J + lam * np.eye(6), J.T @ err)
+        residual = float(np.abs(err).max())
+        if residual > 1e-10:
+            raise LegOutOfReach(f"{side} sole: numeric leg IK did not converge (residual {residual:.2e})")
         return q
 
     def leg_fk(self, side: str, q6: Sequence[float] | np.ndarray) -> np.ndarray:
@@ -714,15 +766,17 @@ class RobotModel:
                          neck_pitch_rad: float = DEFAULT_NECK_PITCH_RAD) -> dict[str, float]:
         """{joint: angle} standing on both soles, the pelvis lowered by ``pelvis_drop_m``.
 
-        Soles flat, straight below the hip points; arms down; head tilted down by
+        Soles flat, where they are at q = 0 (straight below the hip points on a leg with its
+        pitch axes in line), raised by the drop; arms down; head tilted down by
         ``neck_pitch_rad`` (if the robot has a ``neck_pitch`` joint).
         """
         if not (math.isfinite(pelvis_drop_m) and pelvis_drop_m >= 0):
             raise ValueError(f"pelvis drop {pelvis_drop_m} must be >= 0 [m]")
         q = dict.fromkeys(self.joint_names, 0.0)
+        frames = self.forward_kinematics()
         for side, leg in self._legs.items():
-            z = -(leg.thigh + leg.shank + leg.ankle_height) + pelvis_drop_m
-            T = transform(None, (leg.hip[0], leg.hip[1], leg.hip[2] + z))
+            x, y, z = frames[leg.sole_link][:3, 3]
+            T = transform(None, (x, y, z + pelvis_drop_m))
             q.update(zip(leg.joints, self.leg_ik(side, T).tolist(), strict=True))
         if "neck_pitch" in q:
             q["neck_pitch"] = float(neck_pitch_rad)

@@ -14,8 +14,10 @@ assumption chosen to meet those figures, written down in ``docs/description.md``
 * Legs (both robots): hip yaw -> hip roll -> hip pitch -> knee -> ankle pitch -> ankle roll,
   the three hip axes meet in one point (the hip point), the two ankle axes meet in one point
   (the ankle point), and in the zero pose the hip point, knee axis and ankle point lie on one
-  vertical line: this is the joint structure of Kajita's analytic leg IK. The sole centre is
-  directly below the ankle point.
+  vertical line on NTUHR-II: this is the joint structure of Kajita's analytic leg IK. NTUHR-I's
+  knee axis sits ``knee_dx`` ahead of that line (the report's Fig. 22: the alignment is
+  NTUHR-II's change), and its leg IK is numeric. The sole centre is directly below the ankle
+  point.
 * Axes, REP 103: x forward, y left, z up; yaw joints turn about +z, roll about +x, pitch about
   +y, for both sides (so +roll moves the left foot outwards and the right foot inwards; a
   positive knee angle bends the knee, a negative hip pitch swings the leg forward).
@@ -85,6 +87,9 @@ class RobotSpec:
     head_center: tuple[float, float, float]  # box centre in the head frame (neck pitch axis)
     camera_xyz: tuple[float, float, float]  # left camera origin in the head frame
     masses: dict[str, float]  # link role -> mass [kg]
+    # knee axis this far ahead (+x) of the hip point at q = 0, the ankle back below the hip:
+    # 0 = hip, knee and ankle pitch axes in line (NTUHR-II's design rule, report Fig. 22)
+    knee_dx: float = 0.0
 
 
 # NTUHR-II: 450 mm, 1.8 kg, 24 DOF (6 per leg, 4 per arm, 2 waist, 2 neck).
@@ -133,7 +138,9 @@ NTUHR2 = RobotSpec(
 )
 
 # NTUHR-I: 390 mm, 1.5 kg, 21 DOF (6 per leg, 3 per arm, 1 waist, 2 neck). It predates the
-# NTUHR-II design rules: unequal thigh and shank, a smaller knee range (assumptions).
+# NTUHR-II design rules: unequal thigh and shank, a smaller knee range, and pitch axes NOT in
+# line (report Fig. 22 presents the alignment as NTUHR-II's change): the knee axis sits 12 mm
+# ahead of the hip and ankle pitch axes (the offset is an assumption; none is published).
 NTUHR1 = RobotSpec(
     name="ntuhr1",
     long_name="NTUHR-I",
@@ -145,6 +152,7 @@ NTUHR1 = RobotSpec(
     hip_yaw_above=0.015,
     sole=(0.10, 0.065, 0.01),
     knee_range=(0.0, 2.0),
+    knee_dx=0.012,
     waist=("yaw",),
     waist_dz=0.022,
     waist_gap=0.0,
@@ -341,18 +349,19 @@ def build(spec: RobotSpec) -> tuple[ET.Element, dict[str, float]]:
         # thigh and shank collision boxes stop 15 mm short of each joint so neighbours
         # (thigh/shank of the other leg, the arms) never start in contact.
         L = spec.thigh
-        b.link(f"{s}_thigh_link", m["thigh"], (*seg_w, L), (0, 0, -L / 2), collision=True,
+        kx = spec.knee_dx
+        b.link(f"{s}_thigh_link", m["thigh"], (*seg_w, L), (kx / 2, 0, -L / 2), collision=True,
                collision_box=(*seg_w, L - 0.030))
         b.joint(f"{s}_hip_pitch", f"{s}_hip_roll_link", f"{s}_thigh_link", (0, 0, 0),
                 kind="pitch", limits=_side_limits("hip_pitch", s))
         L2 = spec.shank
-        b.link(f"{s}_shank_link", m["shank"], (*seg_w, L2), (0, 0, -L2 / 2), collision=True,
+        b.link(f"{s}_shank_link", m["shank"], (*seg_w, L2), (-kx / 2, 0, -L2 / 2), collision=True,
                collision_box=(*seg_w, L2 - 0.030))
-        b.joint(f"{s}_knee", f"{s}_thigh_link", f"{s}_shank_link", (0, 0, -spec.thigh),
+        b.joint(f"{s}_knee", f"{s}_thigh_link", f"{s}_shank_link", (kx, 0, -spec.thigh),
                 kind="pitch", limits=spec.knee_range)
         b.link(f"{s}_ankle_link", m["ankle"], (0.030, 0.030, 0.030), (0, 0, 0),
                material="servo")
-        b.joint(f"{s}_ankle_pitch", f"{s}_shank_link", f"{s}_ankle_link", (0, 0, -spec.shank),
+        b.joint(f"{s}_ankle_pitch", f"{s}_shank_link", f"{s}_ankle_link", (-kx, 0, -spec.shank),
                 kind="pitch", limits=_side_limits("ankle_pitch", s))
         sl, sw, st = spec.sole
         h = spec.ankle_height

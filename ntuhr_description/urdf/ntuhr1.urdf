@@ -94,19 +94,19 @@
   </joint>
   <link name="l_thigh_link">
     <inertial>
-      <origin xyz="0 0 -0.0425" rpy="0 0 0" />
+      <origin xyz="0.006 0 -0.0425" rpy="0 0 0" />
       <mass value="0.1" />
       <inertia ixx="6.7708333e-05" ixy="0" ixz="0" iyy="7.0416667e-05" iyz="0" izz="1.7708333e-05" />
     </inertial>
     <visual>
-      <origin xyz="0 0 -0.0425" rpy="0 0 0" />
+      <origin xyz="0.006 0 -0.0425" rpy="0 0 0" />
       <geometry>
         <box size="0.035 0.03 0.085" />
       </geometry>
       <material name="aluminium" />
     </visual>
     <collision>
-      <origin xyz="0 0 -0.0425" rpy="0 0 0" />
+      <origin xyz="0.006 0 -0.0425" rpy="0 0 0" />
       <geometry>
         <box size="0.035 0.03 0.055" />
       </geometry>
@@ -122,19 +122,19 @@
   </joint>
   <link name="l_shank_link">
     <inertial>
-      <origin xyz="0 0 -0.04" rpy="0 0 0" />
+      <origin xyz="-0.006 0 -0.04" rpy="0 0 0" />
       <mass value="0.08" />
       <inertia ixx="4.8666667e-05" ixy="0" ixz="0" iyy="5.0833333e-05" iyz="0" izz="1.4166667e-05" />
     </inertial>
     <visual>
-      <origin xyz="0 0 -0.04" rpy="0 0 0" />
+      <origin xyz="-0.006 0 -0.04" rpy="0 0 0" />
       <geometry>
         <box size="0.035 0.03 0.08" />
       </geometry>
       <material name="aluminium" />
     </visual>
     <collision>
-      <origin xyz="0 0 -0.04" rpy="0 0 0" />
+      <origin xyz="-0.006 0 -0.04" rpy="0 0 0" />
       <geometry>
         <box size="0.035 0.03 0.05" />
       </geometry>
@@ -143,7 +143,7 @@
   <joint name="l_knee" type="revolute">
     <parent link="l_thigh_link" />
     <child link="l_shank_link" />
-    <origin xyz="0 0 -0.085" rpy="0 0 0" />
+    <origin xyz="0.012 0 -0.085" rpy="0 0 0" />
     <axis xyz="0 1 0" />
     <limit lower="0" upper="2" effort="3" velocity="6" />
     <dynamics damping="0.02" friction="0.01" />
@@ -165,7 +165,7 @@
   <joint name="l_ankle_pitch" type="revolute">
     <parent link="l_shank_link" />
     <child link="l_ankle_link" />
-    <origin xyz="0 0 -0.08" rpy="0 0 0" />
+    <origin xyz="-0.012 0 -0.08" rpy="0 0 0" />
     <axis xyz="0 1 0" />
     <limit lower="-1.2" upper="1.2" effort="3" velocity="6" />
     <dynamics damping="0.02" friction="0.01" />
@@ -258,19 +258,19 @@
   </joint>
   <link name="r_thigh_link">
     <inertial>
-      <origin xyz="0 0 -0.0425" rpy="0 0 0" />
+      <origin xyz="0.006 0 -0.0425" rpy="0 0 0" />
       <mass value="0.1" />
       <inertia ixx="6.7708333e-05" ixy="0" ixz="0" iyy="7.0416667e-05" iyz="0" izz="1.7708333e-05" />
     </inertial>
     <visual>
-      <origin xyz="0 0 -0.0425" rpy="0 0 0" />
+      <origin xyz="0.006 0 -0.0425" rpy="0 0 0" />
       <geometry>
         <box size="0.035 0.03 0.085" />
       </geometry>
       <material name="aluminium" />
     </visual>
     <collision>
-      <origin xyz="0 0 -0.0425" rpy="0 0 0" />
+      <origin xyz="0.006 0 -0.0425" rpy="0 0 0" />
       <geometry>
         <box size="0.035 0.03 0.055" />
       </geometry>
@@ -286,19 +286,19 @@
   </joint>
   <link name="r_shank_link">
     <inertial>
-      <origin xyz="0 0 -0.04" rpy="0 0 0" />
+      <origin xyz="-0.006 0 -0.04" rpy="0 0 0" />
       <mass value="0.08" />
       <inertia ixx="4.8666667e-05" ixy="0" ixz="0" iyy="5.0833333e-05" iyz="0" izz="1.4166667e-05" />
     </inertial>
     <visual>
-      <origin xyz="0 0 -0.04" rpy="0 0 0" />
+      <origin xyz="-0.006 0 -0.04" rpy="0 0 0" />
       <geometry>
         <box size="0.035 0.03 0.08" />
       </geometry>
       <material name="aluminium" />
     </visual>
     <collision>
-      <origin xyz="0 0 -0.04" rpy="0 0 0" />
+      <origin xyz="-0.006 0 -0.04" rpy="0 0 0" />
       <geometry>
         <box size="0.035 0.03 0.05" />
       </geometry>
@@ -307,7 +307,7 @@
   <joint name="r_knee" type="revolute">
     <parent link="r_thigh_link" />
     <child link="r_shank_link" />
-    <origin xyz="0 0 -0.085" rpy="0 0 0" />
+    <origin xyz="0.012 0 -0.085" rpy="0 0 0" />
     <axis xyz="0 1 0" />
     <limit lower="0" upper="2" effort="3" velocity="6" />
     <dynamics damping="0.02" friction="0.01" />
@@ -329,7 +329,7 @@
   <joint name="r_ankle_pitch" type="revolute">
     <parent link="r_shank_link" />
     <child link="r_ankle_link" />
-    <origin xyz="0 0 -0.08" rpy="0 0 0" />
+    <origin xyz="-0.012 0 -0.08" rpy="0 0 0" />
     <axis xyz="0 1 0" />
     <limit lower="-1.2" upper="1.2" effort="3" velocity="6" />
     <dynamics damping="0.02" friction="0.01" />

@@ -244,14 +244,20 @@ def test_urdf_path_and_loader_errors(tmp_path):
         RobotModel('<robot name="x"><link name="a"><inertial><mass value="1"/></inertial></link>'
                    '<link name="b"/><joint name="j" type="revolute"><parent link="a"/>'
                    '<child link="b"/></joint></robot>')
-    # a leg that is not in Kajita's form is refused with the reason
+    # a leg that is not in Kajita's form is refused with the reason (a knee out of the hip's
+    # sagittal plane; one fore or aft of the hip, NTUHR-I's, is solved numerically)
     text = ntuhr2().urdf_text.replace('<origin xyz="0 0 -0.1" rpy="0 0 0" />',
-                                      '<origin xyz="0.01 0 -0.1" rpy="0 0 0" />', 1)
+                                      '<origin xyz="0 0.01 -0.1" rpy="0 0 0" />', 1)
     odd = RobotModel(text)  # still loads: FK, CoM and the facts work
     assert odd.dof == 24 and odd.dimensions.mass_kg == pytest.approx(ntuhr2().total_mass)
     with pytest.raises(URDFError, match="left leg is not in Kajita's form"):
         odd.leg_ik("left", np.eye(4))
     assert odd.leg("right").thigh == pytest.approx(0.1)
+    fore = RobotModel(ntuhr2().urdf_text.replace('<origin xyz="0 0 -0.1" rpy="0 0 0" />',
+                                                 '<origin xyz="0.01 0 -0.1" rpy="0 0 0" />', 1))
+    assert not fore.leg("left").closed_form and fore.leg("right").closed_form
+    T = fore.sole_poses(fore.standing_posture(0.02))["left"]
+    assert np.allclose(fore.leg_fk("left", fore.leg_ik("left", T)), T, atol=1e-9)
 
 
 def test_core_imports_no_middleware_or_pybullet():
@@ -288,3 +294,38 @@ def test_describe_urdf_prints_the_installed_path_last(capsys):
     assert any(line.startswith("l_knee") for line in lines)
     assert main(["describe", "--urdf", "ntuhr9"]) == 2
     assert "no URDF named 'ntuhr9'" in capsys.readouterr().err
+
+
+def test_the_two_robots_differ_in_the_pitch_axes_as_the_report_says():
+    """Report Fig. 22: NTUHR-II puts the hip, knee and ankle pitch axes on one line; NTUHR-I
+    did not (its knee 12 mm ahead, an assumption: no offset is published)."""
+    one, two = ntuhr1(), ntuhr2()
+    assert two.dimensions.pitch_axes_aligned and two.dimensions.pitch_axis_offset_m == 0.0
+    assert not one.dimensions.pitch_axes_aligned
+    assert one.dimensions.pitch_axis_offset_m == pytest.approx(0.012)
+    sides = ("left", "right")
+    assert all(two.leg(s).closed_form for s in sides) and not any(one.leg(s).closed_form for s in sides)
+    for model, straight in ((two, True), (one, False)):
+        leg = model.leg("left")
+        F = model.forward_kinematics()
+        ankle = F[model.chain(leg.sole_link)[-2].child][:3, 3]  # the ankle point at q = 0
+        reach = float(np.linalg.norm(leg.hip - ankle))
+        # in line: the zero pose is the straight leg; offset: the knee is bent at q = 0 already
+        assert (reach == pytest.approx(leg.thigh + leg.shank, abs=1e-9)) is straight
+        # crouching with flat soles: hip and ankle pitch share the knee bend equally only in line
+        q = model.standing_posture(0.025)
+        names = model.leg_joint_names("left")
+        hip_pitch, knee, ankle_pitch = (q[n] for n in names[2:5])
+        assert knee > 0 and hip_pitch + knee + ankle_pitch == pytest.approx(0.0, abs=1e-9)  # sole flat
+        assert (abs(hip_pitch - ankle_pitch) < 1e-9) is (straight and leg.thigh == leg.shank)
+        T = model.sole_poses(q)["left"]
+        assert np.allclose(model.leg_fk("left", model.leg_ik("left", T)), T, atol=1e-9)
+
+
+def test_describe_shows_the_pitch_axes_and_the_ik(capsys):
+    from ntuhr_bringup.cli import main
+
+    assert main(["describe"]) == 0
+    rows = {line[:20].strip(): line[20:].split() for line in capsys.readouterr().out.splitlines()}
+    assert rows["pitch axes in line"] == ["no", "(12", "mm", "apart)", "yes"]
+    assert rows["leg IK"] == ["numeric", "closed", "form"]

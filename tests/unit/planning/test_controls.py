@@ -6,6 +6,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ntuhr_bringup.cli import main
@@ -27,13 +28,18 @@ def test_control_sets() -> None:
 @pytest.mark.parametrize("robot", ["ntuhr2", "ntuhr1"])
 def test_forward_reach_is_the_straight_leg_triangle(robot: str) -> None:
     # the pelvis midway between the soles at the walking crouch: each leg reaches dx / 2 forward
-    # or back when hip-to-ankle is thigh + shank, so dx = 2 sqrt((A + B)^2 - h^2) with h the
-    # hip point's height above the ankle point (no joint limit binds first on these legs)
+    # or back when hip-to-ankle is as long as the knee allows, so dx = 2 sqrt(C^2 - h^2) with h
+    # the hip point's height above the ankle point. C = thigh + shank on NTUHR-II (straight at
+    # q = 0); NTUHR-I's knee, 12 mm off the line and stopped at 0, never straightens: C is its
+    # hip-ankle distance at q = 0 (no other joint limit binds first on these legs)
     legs = leg_limits(robot)
     model = load_model(robot)
     leg = model.leg("left")
+    ankle = model.forward_kinematics()[model.chain(leg.sole_link)[-2].child][:3, 3]
+    c = float(np.linalg.norm(leg.hip - ankle))
+    assert (c == pytest.approx(leg.thigh + leg.shank, abs=1e-9)) is leg.closed_form
     h = float(model.dimensions.base_height_m) - legs.pelvis_drop_m + float(leg.hip[2]) - leg.ankle_height
-    expected = 2 * math.sqrt((leg.thigh + leg.shank) ** 2 - h**2)
+    expected = 2 * math.sqrt(c**2 - h**2)
     assert legs.max_forward_m == pytest.approx(expected, abs=1e-6)
     assert legs.max_backward_m == pytest.approx(expected, abs=1e-6)
 
