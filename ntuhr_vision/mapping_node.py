@@ -82,7 +82,7 @@ PARAMETERS: dict[str, tuple[Any, str, dict]] = {
                                 {"read_only": True}),
     "max_image_pixels": (4_000_000, "largest /depth image (and camera_info size) accepted [px]; larger ones are refused",
                          {"integer_range": int_range(1, 100_000_000), "read_only": True}),
-    "time_jump_tolerance_s": (1.0, "/odom or /depth stamps going back by more than this are a new time line "
+    "time_jump_tolerance_s": (1.0, "/odom stamps going back by more than this are a new time line "
                               "(a restarted simulation, a looped bag): the odometry history is reset [s]",
                               _fr(0.0, 3600.0)),
 }
@@ -133,16 +133,17 @@ class MappingNode(Node):
         with self._lock:
             self._camera = cam
 
-    def _check_time(self, ns: int, topic: str) -> None:
-        """A stamp far behind the newest one starts a new time line: the odometry of the
-        old one would place depth images at poses of another run."""
+    def _check_time(self, ns: int) -> None:
+        """An /odom stamp far behind the newest one starts a new time line: the odometry of
+        the old one would place depth images at poses of another run. (Only /odom counts:
+        /depth lags behind it by the matching time, which a loaded machine makes long.)"""
         with self._lock:
             jumped = self._time.update(ns)
             if jumped:
                 self._odom = PoseHistory()
         if jumped:
             self.diag.count("time_jumps")
-            text = f"time jumped back to {ns * 1e-9:.3f} s on {topic}: odometry history reset"
+            text = f"time jumped back to {ns * 1e-9:.3f} s on /odom: odometry history reset"
             self.get_logger().warn(text)
             self.diag.warn(text)
 
@@ -150,7 +151,7 @@ class MappingNode(Node):
         ns = stamp_to_ns(msg.header.stamp)
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
         pose = pose_matrix(p.x, p.y, p.z, q.x, q.y, q.z, q.w)  # MappingError (a ValueError): refused
-        self._check_time(ns, "/odom")
+        self._check_time(ns)
         with self._lock:
             self._odom.add(ns, pose)
 
@@ -165,7 +166,6 @@ class MappingNode(Node):
             if msg.encoding != "32FC1":
                 raise MappingError(f"/depth encoding {msg.encoding!r}: expected 32FC1 metres")
             check_image(msg, max_pixels=int(self._v["max_image_pixels"]), encodings=("32FC1",))
-            self._check_time(stamp_to_ns(msg.header.stamp), "/depth")
             depth = image_to_array(msg)
             with self._lock:
                 camera = self._camera
