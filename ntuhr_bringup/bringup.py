@@ -269,7 +269,8 @@ class Supervisor:
         if code == BAD_INPUT_EXIT:
             child.state = "failed"
             reason = next((ln for ln in reversed(child.log_tail) if ln.startswith("error:")), "")
-            self.print(f"[bringup] {child.spec.name} exited with code 2 (bad parameters"
+            what = "bad parameters" if child.extra_cmd is None else "bad arguments"
+            self.print(f"[bringup] {child.spec.name} exited with code 2 ({what}"
                        f"{': ' + reason.removeprefix('error: ') if reason else ''}): not restarting it")
             if child.spec.required:
                 self.failed_required = child.spec.name

@@ -426,6 +426,7 @@ class SimNode(Node):
         if getattr(self, "_map_built", False):
             return
         try:
+            # a box per obstacle cell in the physics: 1 mm cells is already far finer than any world needs
             check_grid(msg, max_cells=int(self.get_parameter("max_map_cells").value), min_resolution_m=1e-3)
             omap = occupancy_grid_to_map(msg)
             with self._lock:
