@@ -58,6 +58,7 @@ from ntuhr_bringup.ros import (
     pose_to_pose2d,
     poses_to_path,
     run_node,
+    stamp_to_ns,
 )
 from ntuhr_bringup.validate import InputGuard, TimeJump, check_grid
 
@@ -255,7 +256,7 @@ class PlannerNode(Node):
         except (ValueError, MessageError) as exc:
             self._reject(f"/odom rejected: {exc}", "rejected_odom")
             return
-        if self._time.update(int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)):
+        if self._time.update(stamp_to_ns(msg.header.stamp)):
             self._on_time_jump(msg)
         tw = msg.twist.twist
         still = math.hypot(tw.linear.x, tw.linear.y) < 0.01 and abs(tw.angular.z) < 0.02
@@ -305,7 +306,6 @@ class PlannerNode(Node):
             replan = self._goal is not None
         if had_plan:
             self._stop_robot(f"time jumped back to {t:.3f} s on /odom")
-        self._stop_cause = ""
         self.diag.count("time_jumps")
         text = f"time jumped back to {t:.3f} s on /odom: plan withdrawn" + ("; planning again" if replan else "")
         self.get_logger().warn(text)
