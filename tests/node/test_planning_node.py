@@ -345,3 +345,23 @@ def test_a_goal_beside_a_stray_cell_is_planned_to_a_free_point_and_reached_there
     harness.node.set_parameters(parameter_overrides({"arrival_tolerance_m": moved / 2}))
     harness.send_odom(Pose2D(end.x, end.y, 0.0))
     harness.wait_diag("goal (2.50, 1.50) reached")
+
+
+def test_the_report_switches_are_parameters(harness: Harness) -> None:
+    from rclpy.parameter import Parameter
+
+    from ntuhr_planning.controls import control_set
+
+    assert harness.node.config.rrt.controls == control_set("robot")  # as `ntuhr plan`
+    bad = harness.node.set_parameters([Parameter("controls", value="wheels")])[0]
+    assert not bad.successful and "control set 'wheels'" in bad.reason
+    ok = harness.node.set_parameters([Parameter("controls", value="report")])[0]
+    assert ok.successful and harness.node.config.rrt.controls == control_set("report")
+    # the report's generator needs L_max1 / theta_max1 as the upper bounds: set together
+    bad = harness.node.set_parameters([Parameter("footstep_mode", value="report")])[0]
+    assert not bad.successful and "L_max1 is the upper bound" in bad.reason
+    ok = harness.node.set_parameters_atomically([
+        Parameter("footstep_mode", value="report"), Parameter("step_max1_m", value=0.08),
+        Parameter("step_max2_m", value=0.06), Parameter("turn_max1_rad", value=0.35),
+        Parameter("turn_max2_rad", value=0.2)])
+    assert ok.successful and harness.node.config.footsteps.mode == "report"
