@@ -246,6 +246,9 @@ class WalkReport:
     camera_frames: int = 0
     camera_hz: float = 0.0
     fell_at_s: float | None = None
+    feedback: str = "estimated"
+    odometry_error_m: float | None = None
+    odometry_heading_error_rad: float | None = None
     cpu_time_s: float = 0.0  # CPU time of this process during the walk (all threads)
     render_cpu_time_s: float = 0.0  # CPU time of the stereo worker processes (sum)
     render_max_cpu_time_s: float = 0.0  # ... of the busiest of them
@@ -268,6 +271,7 @@ class WalkReport:
         e = np.asarray(self.landing_errors_m) * 1000.0
         y = np.degrees(np.abs(self.landing_yaw_errors_rad))
         return {
+            "feedback": self.feedback,
             "fell": self.fell,
             "fell_at_s": self.fell_at_s,
             "steps": self.steps,
@@ -276,6 +280,10 @@ class WalkReport:
             "landing_yaw_error_deg": {"mean": round(float(y.mean()), 3) if y.size else None,
                                       "max": round(float(y.max()), 3) if y.size else None},
             "final_error_m": round(self.final_error_m, 5),
+            "odometry_error_m": (None if self.odometry_error_m is None
+                                 else round(self.odometry_error_m, 5)),
+            "odometry_heading_error_deg": (None if self.odometry_heading_error_rad is None
+                                           else round(math.degrees(self.odometry_heading_error_rad), 3)),
             "rtf": round(self.rtf, 3),
             "rtf_cpu": round(self.rtf_cpu, 3),
             "cpu_time_s": round(self.cpu_time_s, 3),
@@ -289,17 +297,37 @@ class WalkReport:
         }
 
 
+FEEDBACK_MODES = ("estimated", "open_loop", "ground_truth")
+
+
 class SimWalker:
     """A simulation and a walking controller stepped together (no ROS).
 
     One :meth:`tick` is one control period: the controller's leg targets and the upper-body
-    posture go to the motors, then ``CONTROL_DT_S / sim.dt`` physics steps run.
+    posture go to the motors, then ``CONTROL_DT_S / sim.dt`` physics steps run, then the
+    robot's sensors are read (:class:`~ntuhr_description.sensors.SimSensors`) and its state
+    estimator updated (:class:`~ntuhr_description.estimation.StateEstimator`).
+
+    feedback : where the closed-loop foot placement takes the sole poses from:
+        ``"estimated"`` (default: the estimator's, from the IMU, encoders and sole forces,
+        what the real robot has), ``"ground_truth"`` (the simulator's true sole poses: a
+        reference only a simulation has) or ``"open_loop"`` (none: the plan's joint
+        targets). ``True`` / ``False`` are read as ``"ground_truth"`` / ``"open_loop"``.
+    sensors : noise and bias of the simulated sensors; estimator : the estimator's gains.
     """
 
-    def __init__(self, sim, controller, *, feedback: bool = True) -> None:
+    def __init__(self, sim, controller, *, feedback: str | bool = "estimated",
+                 sensors=None, estimator=None) -> None:
+        from ntuhr_description.estimation import StateEstimator
+        from ntuhr_description.sensors import SimSensors
+
+        if feedback is True or feedback is False:
+            feedback = "ground_truth" if feedback else "open_loop"
+        if feedback not in FEEDBACK_MODES:
+            raise ValueError(f"feedback {feedback!r} is not one of {FEEDBACK_MODES}")
         self.sim = sim
         self.ctrl = controller
-        self.feedback = feedback
+        self.mode = feedback
         self._sole_links = tuple(sim.model.leg(s).sole_link for s in ("left", "right"))
         ratio = CONTROL_DT_S / sim.dt
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
@@ -307,18 +335,59 @@ class SimWalker:
         self.substeps = int(round(ratio))
         base = controller.standing_base()
         sim.reset_pose(base.x, base.y, base.yaw, q=controller.joint_vector())
+        self.sensors = SimSensors(sim, sensors)
+        feet = controller.feet
+        mid = ((feet["left"].x + feet["right"].x) / 2, (feet["left"].y + feet["right"].y) / 2,
+               feet["left"].yaw + math.remainder(feet["right"].yaw - feet["left"].yaw, 2 * math.pi) / 2)
+        self.estimator = StateEstimator(sim.model, estimator, start=mid)
+        self.reading = None
+        self.estimate = None
 
-    def measured_soles(self) -> dict[str, tuple[float, float, float]]:
+    @property
+    def feedback(self) -> bool:
+        """True when the foot placement is closed (on the estimate or the truth)."""
+        return self.mode != "open_loop"
+
+    def reset(self) -> None:
+        """After the robot was placed anew: restart the sensors and the odometry."""
+        self.sensors.reset()
+        self.estimator.reset()
+        self.reading = self.estimate = None
+
+    def sense(self):
+        """Read the sensors and update the estimator (once per control tick, after the
+        physics); returns the :class:`~ntuhr_description.sensors.SensorReading`."""
+        r = self.sensors.read()
+        self.reading = r
+        est = self.estimator.update(r.time_s, r.imu.angular_velocity, r.imu.linear_acceleration,
+                                    r.q, {s: float(w.force[2]) for s, w in r.wrenches.items()})
+        if est is not None:
+            self.estimate = est
+        return r
+
+    def true_soles(self) -> dict[str, tuple[float, float, float]]:
+        """The simulator's sole poses (x, y, yaw): ground truth, for scoring."""
         out = {}
         for side, link in zip(("left", "right"), self._sole_links, strict=True):
             T = self.sim.link_pose(link)
             out[side] = (float(T[0, 3]), float(T[1, 3]), math.atan2(T[1, 0], T[0, 0]))
         return out
 
+    def measured_soles(self) -> dict[str, tuple[float, float, float]] | None:
+        """The sole poses the foot placement closes on (None: open loop, or no estimate yet)."""
+        if self.mode == "ground_truth":
+            return self.true_soles()
+        if self.mode == "estimated" and self.estimate is not None:
+            return self.estimate.sole_xy_yaw()
+        return None
+
     def tick(self) -> None:
-        measured = self.measured_soles() if self.feedback else None
+        if self.reading is None:
+            self.sense()
+        measured = self.measured_soles()
         self.sim.set_joint_targets(self.ctrl.joint_vector(self.ctrl.step(measured)))
         self.sim.step(self.substeps)
+        self.sense()
 
 
 def walk_in_sim(
@@ -395,7 +464,13 @@ def walk_in_sim(
     want = np.array([(final["left"].x + final["right"].x) / 2, (final["left"].y + final["right"].y) / 2])
     got = (sim.link_pose(sole_link["left"])[:2, 3] + sim.link_pose(sole_link["right"])[:2, 3]) / 2
     fell = fell or sim.fallen()
+    odo = odo_yaw = None
+    if walker.estimate is not None:
+        from ntuhr_description.estimation import pose_error
+
+        odo, odo_yaw = pose_error(walker.estimate.base_pose, sim.base_pose())
     return WalkReport(
+        feedback=walker.mode, odometry_error_m=odo, odometry_heading_error_rad=odo_yaw,
         fell=fell, landing_errors_m=errors, landing_yaw_errors_rad=yaw_errors,
         final_error_m=float(np.linalg.norm(got - want)), sim_time_s=sim_time, wall_time_s=wall,
         plan_time_s=plan_time, steps=len(plan.steps), camera_frames=frames,
@@ -513,8 +588,11 @@ def register(subparsers) -> None:
                       help="pace the simulation to the wall clock, as the node does (RTF <= 1)")
     walk.add_argument("--in-process-cameras", action="store_true",
                       help="render in the physics process (default: a second process)")
-    walk.add_argument("--open-loop", action="store_true",
-                      help="no foot-placement feedback: the plan's joint targets only")
+    walk.add_argument("--feedback", choices=FEEDBACK_MODES, default="estimated",
+                      help="what the foot placement closes on: the state estimator's sole poses "
+                           "(IMU, encoders, sole forces), none, or the simulator's true ones "
+                           "[default estimated]")
+    walk.add_argument("--open-loop", action="store_true", help="the same as --feedback open_loop")
     walk.add_argument("--solver-iterations", type=int, default=30, metavar="N",
                       help="physics solver iterations per step [default 30]")
     walk.add_argument("--torso-mass-scale", type=_positive, default=1.0, metavar="S",
@@ -561,7 +639,7 @@ def cmd_walk(args: argparse.Namespace) -> int:
             else:
                 steps = scripted_footsteps(ctrl.feet, args.steps, length_m=args.length,
                                            turn_rad=args.arc)
-        walker = SimWalker(sim, ctrl, feedback=not args.open_loop)
+        walker = SimWalker(sim, ctrl, feedback="open_loop" if args.open_loop else args.feedback)
         walker.sim.step(200)  # let the contacts settle before walking
         if args.cameras and not args.in_process_cameras:
             stereo = StereoWorker(spec, processes=args.render_processes)

@@ -7,9 +7,14 @@ the wall clock (``real_time``) or as fast as it goes. It publishes simulated tim
 
 Topics
 ------
-published: ``/clock`` (rosgraph_msgs/Clock), ``/joint_states`` (sensor_msgs/JointState),
-``/odom`` (nav_msgs/Odometry, ``odom`` -> ``base_link``; the simulation starts with odom =
-map, and its odometry is the simulator's ground truth), ``/stereo/{left,right}/image_raw``
+published: ``/clock`` (rosgraph_msgs/Clock), the robot's senses
+(:mod:`ntuhr_description.sensors`, seeded noise and bias): ``/imu`` (sensor_msgs/Imu, frame
+``torso``, every control tick = 200 Hz of sim time; angular velocity and specific force, no
+orientation: ``orientation_covariance[0] = -1``), ``/joint_states`` (sensor_msgs/JointState,
+the encoders), ``/l_sole/wrench`` and ``/r_sole/wrench`` (geometry_msgs/WrenchStamped, in
+``l_sole`` / ``r_sole``, with the joint states); ``/ground_truth/odom`` (nav_msgs/Odometry,
+the simulator's true pose of ``base_link`` in ``odom`` = map: for scoring only, no node of the
+stack subscribes to it), ``/stereo/{left,right}/image_raw``
 (rgb8) and ``/stereo/{left,right}/camera_info`` (rendered by TinyRenderer in a second process
 that mirrors the robot, so rendering does not stall the physics), ``/diagnostics``.
 
@@ -21,6 +26,11 @@ reason; a new plan replaces the rest of the running one at its next double suppo
 ``/joint_commands`` (trajectory_msgs/JointTrajectory for the arms, waist and neck: unknown
 joints, leg joints and non-finite values reject the message with a status; values beyond the
 limits are clamped; every motion is ramped, at most ``joint_command_max_velocity``).
+
+The walking controller's closed-loop foot placement takes the sole poses from ``feedback``:
+``estimated`` (default: a :class:`~ntuhr_description.estimation.StateEstimator` run in this
+process on the very samples it publishes, at the control tick, as the robot's own control
+loop would), ``ground_truth`` (the simulator's: a reference only) or ``open_loop``.
 
 The node never dies of a bad message: each one is answered by a log line and a
 ``/diagnostics`` status.
@@ -45,7 +55,8 @@ from rcl_interfaces.msg import (  # noqa: E402
 )
 from rclpy.node import Node  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import CameraInfo, Image, JointState  # noqa: E402
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from sensor_msgs.msg import CameraInfo, Image, Imu, JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
@@ -166,7 +177,10 @@ class SimNode(Node):
         # ROS interfaces
         self.pub_clock = self.create_publisher(Clock, "/clock", QOS_DEFAULT)
         self.pub_joints = self.create_publisher(JointState, "/joint_states", QOS_SENSOR)
-        self.pub_odom = self.create_publisher(Odometry, "/odom", QOS_DEFAULT)
+        self.pub_imu = self.create_publisher(Imu, "/imu", QOS_SENSOR)
+        self.pub_wrench = {s: self.create_publisher(WrenchStamped, f"/{s[0]}_sole/wrench", QOS_SENSOR)
+                           for s in ("left", "right")}
+        self.pub_truth = self.create_publisher(Odometry, "/ground_truth/odom", QOS_DEFAULT)
         self.pub_img = {s: self.create_publisher(Image, f"/stereo/{s}/image_raw", QOS_SENSOR)
                         for s in ("left", "right")}
         self.pub_info = {s: self.create_publisher(CameraInfo, f"/stereo/{s}/camera_info", QOS_SENSOR)
@@ -179,7 +193,8 @@ class SimNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self._rates = {"clock": p["clock_rate_hz"], "joints": p["joint_state_rate_hz"],
-                       "odom": p["odom_rate_hz"], "camera": p["camera_rate_hz"]}
+                       "truth": p["ground_truth_rate_hz"], "imu": p["imu_rate_hz"],
+                       "camera": p["camera_rate_hz"]}
         self._real_time = p["real_time"]
         self._rtf = 0.0
         self.diag.ok("standing", rtf=0.0, sim_time_s=0.0)
@@ -196,7 +211,15 @@ class SimNode(Node):
         feet = {"left": Footstep("left", x - w * s, y + w * c, yaw),
                 "right": Footstep("right", x + w * s, y - w * c, yaw)}
         self.ctrl = WalkingController(self.sim.model, feet, config)
-        self.walker = SimWalker(self.sim, self.ctrl, feedback=p["foot_feedback"])
+        from ntuhr_description.sensors import SensorConfig
+
+        sensors = SensorConfig(
+            gyro_noise_rad_s=p["gyro_noise_rad_s"], gyro_bias_rad_s=p["gyro_bias_rad_s"],
+            accel_noise_m_s2=p["accel_noise_m_s2"], accel_bias_m_s2=p["accel_bias_m_s2"],
+            encoder_counts_per_rev=int(p["encoder_counts_per_rev"]),
+            encoder_noise_rad=p["encoder_noise_rad"], force_noise_n=p["force_noise_n"],
+            seed=int(p["sensor_seed"]))
+        self.walker = SimWalker(self.sim, self.ctrl, feedback=p["feedback"], sensors=sensors)
         self.sim.step(100)  # contacts settle
 
     def _on_reset(self, request, response):
@@ -244,10 +267,20 @@ class SimNode(Node):
                                                         ptype=ParameterType.PARAMETER_INTEGER))
         self.declare_parameter("clock_rate_hz", 100.0, d("/clock rate [Hz of sim time]", lo=1.0, hi=200.0, read_only=True))
         self.declare_parameter("joint_state_rate_hz", 50.0, d("/joint_states rate [Hz of sim time]", lo=1.0, hi=200.0, read_only=True))
-        self.declare_parameter("odom_rate_hz", 50.0, d("/odom rate [Hz of sim time]", lo=1.0, hi=200.0, read_only=True))
+        self.declare_parameter("ground_truth_rate_hz", 50.0, d("/ground_truth/odom rate [Hz of sim time] (scoring only)", lo=1.0, hi=200.0, read_only=True))
+        self.declare_parameter("imu_rate_hz", 200.0, d("/imu rate [Hz of sim time] (at most the 200 Hz control tick)", lo=1.0, hi=200.0, read_only=True))
+        self.declare_parameter("gyro_noise_rad_s", 0.002, d("IMU gyro white noise std per sample [rad/s]", lo=0.0, hi=1.0, read_only=True))
+        self.declare_parameter("gyro_bias_rad_s", 0.003, d("std of the IMU gyro's constant per-axis bias [rad/s]", lo=0.0, hi=1.0, read_only=True))
+        self.declare_parameter("accel_noise_m_s2", 0.03, d("IMU accelerometer white noise std per sample [m/s^2]", lo=0.0, hi=10.0, read_only=True))
+        self.declare_parameter("accel_bias_m_s2", 0.05, d("std of the accelerometer's constant per-axis bias [m/s^2]", lo=0.0, hi=10.0, read_only=True))
+        self.declare_parameter("encoder_counts_per_rev", 4096, d("joint encoder resolution [counts/rev] (0: exact)", read_only=True,
+                                                                 ptype=ParameterType.PARAMETER_INTEGER))
+        self.declare_parameter("encoder_noise_rad", 0.0, d("joint encoder white noise std [rad]", lo=0.0, hi=0.1, read_only=True))
+        self.declare_parameter("force_noise_n", 0.1, d("sole force sensor white noise std per component [N]", lo=0.0, hi=10.0, read_only=True))
+        self.declare_parameter("sensor_seed", 0, d("seed of the sensors' biases and noise", read_only=True))
         self.declare_parameter("step_period_s", 0.4, d("walking step period [s]", lo=0.25, hi=2.0, read_only=True))
         self.declare_parameter("swing_height_m", 0.02, d("swing foot lift [m]", lo=0.0, hi=0.06, read_only=True))
-        self.declare_parameter("foot_feedback", True, d("close the loop on foot placement with the simulated sole poses (false: open loop)", read_only=True))
+        self.declare_parameter("feedback", "estimated", d("what the foot placement closes on: estimated (the state estimator on the robot's sensors), ground_truth (the simulator's sole poses, a reference) or open_loop", read_only=True))
         self.declare_parameter("joint_command_max_velocity", 1.0, d("fastest commanded joint motion [rad/s] (changes are ramped)", lo=0.05, hi=6.0))
         self.declare_parameter("solver_iterations", 30, d("physics constraint solver iterations per 1 ms step (30 walks as well as 50 and costs a third less)", read_only=True))
         self.declare_parameter("torso_mass_scale", 1.0, d("scale of the torso mass in the physics (model-error tests)", lo=0.5, hi=2.0, read_only=True))
@@ -255,9 +288,11 @@ class SimNode(Node):
     def _params(self) -> dict:
         names = ["map_file", "map_topic", "world_seed", "face_images", "face_poses", "face_width_m",
                  "start_x", "start_y", "start_yaw", "real_time", "camera_rate_hz", "render_process",
-                 "clock_rate_hz", "joint_state_rate_hz", "odom_rate_hz", "step_period_s",
-                 "swing_height_m", "foot_feedback", "joint_command_max_velocity", "torso_mass_scale",
-                 "solver_iterations", "render_processes"]
+                 "clock_rate_hz", "joint_state_rate_hz", "ground_truth_rate_hz", "imu_rate_hz",
+                 "step_period_s", "swing_height_m", "feedback", "joint_command_max_velocity",
+                 "torso_mass_scale", "solver_iterations", "render_processes", "gyro_noise_rad_s",
+                 "gyro_bias_rad_s", "accel_noise_m_s2", "accel_bias_m_s2", "encoder_counts_per_rev",
+                 "encoder_noise_rad", "force_noise_n", "sensor_seed"]
         return {n: self.get_parameter(n).value for n in names}
 
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -450,23 +485,28 @@ class SimNode(Node):
         while not self._stop.is_set():
             with self._lock:
                 ctrl = self.ctrl  # replaced by ~/reset
-                measured = self.walker.measured_soles() if self.walker.feedback else None
-                legs = ctrl.step(measured)
+                walker = self.walker  # replaced by ~/reset
+                if walker.reading is None:
+                    walker.sense()
+                legs = ctrl.step(walker.measured_soles())
                 if self._ramps.apply(self._upper, sim.time_s) and not self._ramps.moving:
                     ctrl.set_upper_body({n_: float(self._upper[i]) for i, n_ in enumerate(sim.model.joint_names)
                                          if n_ not in self._legs})
                 q = self._upper.copy()
                 q[self._leg_idx] = legs
                 sim.set_joint_targets(q)
-                sim.step(self.walker.substeps)
+                sim.step(walker.substeps)
+                reading = walker.sense()
             n += 1
             t = sim.time_s
+            if every["imu"] and n % every["imu"] == 0:
+                self._publish_imu(reading)
             if every["clock"] and n % every["clock"] == 0:
                 self.pub_clock.publish(Clock(clock=_stamp(t)))
             if every["joints"] and n % every["joints"] == 0:
-                self._publish_joints(t)
-            if every["odom"] and n % every["odom"] == 0:
-                self._publish_odom(t)
+                self._publish_joints(reading)
+            if every["truth"] and n % every["truth"] == 0:
+                self._publish_ground_truth(t)
             if every["camera"] and t + 1e-9 >= camera_due:
                 if self._cameras(t):
                     camera_due += 1.0 / self._rates["camera"]
@@ -515,23 +555,46 @@ class SimNode(Node):
             self.pub_info[side].publish(info)
         self.diag.count("camera_frames")
 
-    def _publish_joints(self, t: float) -> None:
-        with self._lock:
-            q, dq, tau = self.sim.joint_state()
+    def _publish_joints(self, r) -> None:
+        """The encoders, and the sole wrenches of the same instant."""
+        stamp = _stamp(r.time_s)
         msg = JointState()
-        msg.header.stamp = _stamp(t)
-        msg.name = list(self.sim.joint_names)
-        msg.position, msg.velocity, msg.effort = q.tolist(), dq.tolist(), tau.tolist()
+        msg.header.stamp = stamp
+        msg.name = list(r.joint_names)
+        msg.position, msg.velocity, msg.effort = r.q.tolist(), r.dq.tolist(), r.effort.tolist()
         self.pub_joints.publish(msg)
+        for side, w in r.wrenches.items():
+            wm = WrenchStamped()
+            wm.header.stamp = stamp
+            wm.header.frame_id = self.sim.model.leg(side).sole_link
+            wm.wrench.force.x, wm.wrench.force.y, wm.wrench.force.z = (float(v) for v in w.force)
+            wm.wrench.torque.x, wm.wrench.torque.y, wm.wrench.torque.z = (float(v) for v in w.torque)
+            self.pub_wrench[side].publish(wm)
 
-    def _publish_odom(self, t: float) -> None:
+    def _publish_imu(self, r) -> None:
+        cfg = self.walker.sensors.config
+        msg = Imu()
+        msg.header.stamp = _stamp(r.time_s)
+        msg.header.frame_id = r.imu.frame
+        msg.orientation_covariance[0] = -1.0  # no orientation: the estimator's job
+        g, a = r.imu.angular_velocity, r.imu.linear_acceleration
+        msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = (float(v) for v in g)
+        msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = (float(v) for v in a)
+        vg = max(cfg.gyro_noise_rad_s ** 2 + cfg.gyro_bias_rad_s ** 2, 1e-12)
+        va = max(cfg.accel_noise_m_s2 ** 2 + cfg.accel_bias_m_s2 ** 2, 1e-12)
+        for i in (0, 4, 8):
+            msg.angular_velocity_covariance[i] = vg
+            msg.linear_acceleration_covariance[i] = va
+        self.pub_imu.publish(msg)
+
+    def _publish_ground_truth(self, t: float) -> None:
         with self._lock:
             T = self.sim.base_pose()
             lin, ang = self.sim.pb.getBaseVelocity(self.sim.robot, physicsClientId=self.sim.client)
         R = T[:3, :3]
         msg = Odometry()
         msg.header.stamp = _stamp(t)
-        msg.header.frame_id = "odom"
+        msg.header.frame_id = "map"  # the true pose in the world
         msg.child_frame_id = "base_link"
         p = msg.pose.pose
         p.position.x, p.position.y, p.position.z = (float(v) for v in T[:3, 3])
@@ -543,7 +606,7 @@ class SimNode(Node):
         tw.angular.x, tw.angular.y, tw.angular.z = (float(v) for v in w_b)
         # ground truth: tiny covariances, so consumers do not discard it
         msg.pose.covariance[0] = msg.pose.covariance[7] = msg.pose.covariance[35] = 1e-6
-        self.pub_odom.publish(msg)
+        self.pub_truth.publish(msg)
 
     def _check_fall(self, t: float) -> None:
         with self._lock:

@@ -5,7 +5,7 @@ startup_timeout_s: 60.0
 stop_timeout_s: 8.0
 nodes:
   sim:
-    description: PyBullet simulation of NTUHR-II (clock, joint states, odometry, head stereo pair, walking)
+    description: PyBullet simulation of NTUHR-II (clock, IMU, encoders, sole forces, ground truth, head stereo pair, walking)
     module: ntuhr_description.sim_node
     node_name: ntuhr_sim
     required: true
@@ -19,12 +19,21 @@ nodes:
       face_poses:
       - 0.0
       face_width_m: 0.2
-      foot_feedback: true
+      feedback: estimated
       joint_command_max_velocity: 1.0
-      joint_state_rate_hz: 50.0
+      joint_state_rate_hz: 100.0
+      imu_rate_hz: 200.0
+      gyro_noise_rad_s: 0.002
+      gyro_bias_rad_s: 0.003
+      accel_noise_m_s2: 0.03
+      accel_bias_m_s2: 0.05
+      encoder_counts_per_rev: 4096
+      encoder_noise_rad: 0.0
+      force_noise_n: 0.1
+      sensor_seed: 0
       map_file: package://ntuhr_description/worlds/default.yaml
       map_topic: ''
-      odom_rate_hz: 50.0
+      ground_truth_rate_hz: 50.0
       real_time: true
       render_process: true
       render_processes: 2
@@ -36,6 +45,29 @@ nodes:
       swing_height_m: 0.02
       torso_mass_scale: 1.0
       world_seed: 0
+  state:
+    description: state estimation (leg odometry + IMU) -> /odom, and the transform tree (/tf, /tf_static, /robot_description)
+    module: ntuhr_description.state_node
+    node_name: ntuhr_state
+    required: true
+    max_restarts: 3
+    restart_backoff_s: 1.0
+    parameters:
+      base_frame: base_link
+      bias_gain: 0.03
+      contact_force_n: 3.0
+      map_frame: map
+      model: ntuhr2
+      odom_frame: odom
+      odom_rate_hz: 50.0
+      start_x: 0.0
+      start_y: 0.0
+      start_yaw: 0.0
+      switch_margin_n: 2.0
+      tf_rate_hz: 50.0
+      tilt_gain: 0.1
+      yaw_gain: 3.0
+      use_sim_time: true
   stereo:
     description: stereo matching (disparity, depth, points)
     module: ntuhr_vision.node

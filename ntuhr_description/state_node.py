@@ -1,0 +1,244 @@
+"""The state node: where the robot is, from its own senses, and its transform tree.
+
+Two jobs in one process (``ntuhr_state``), both thin wrappers of pure cores:
+
+* **State estimation** (:class:`~ntuhr_description.estimation.StateEstimator`: leg odometry
+  from the encoders and the sole forces, fused with the torso IMU by a complementary
+  filter). Subscribes ``/imu`` (each sample propagates the orientation), ``/joint_states``
+  (each message runs the leg odometry, with the latest ``/l_sole/wrench`` and
+  ``/r_sole/wrench`` normal forces) and publishes ``/odom`` (nav_msgs/Odometry, ``odom`` ->
+  ``base_link``, at ``odom_rate_hz``) and the same transform on ``/tf``. The odometry starts
+  with the feet's mid-point at (``start_x``, ``start_y``, ``start_yaw``), the robot's start
+  pose in ``map``; map -> odom is the identity (``/tf_static``) until a localiser exists.
+* **robot_state_publisher's job** (:mod:`ntuhr_description.transforms`): ``/robot_description``
+  (std_msgs/String, transient_local: the URDF), ``/tf_static`` (transient_local: every fixed
+  joint, the camera mounts and optical frames, map -> odom) and ``/tf`` for every movable joint
+  from ``/joint_states`` (at ``tf_rate_hz``).
+
+``/tf`` and ``/tf_static`` need ``tf2_msgs``, which ``./run`` generates at install time
+(``ntuhr_bringup/tf2_msgs_build.py``); without it the node says so once and serves the rest.
+It never subscribes to ``/ground_truth/odom``. A malformed message is logged, counted on
+``/diagnostics`` (``rejected``) and dropped; the node keeps serving.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+from collections.abc import Sequence
+
+import numpy as np
+from geometry_msgs.msg import TransformStamped, WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import String
+
+from ntuhr_bringup.ros import (
+    QOS_DEFAULT,
+    QOS_LATCHED,
+    QOS_SENSOR,
+    Diagnostics,
+    declare_parameters,
+    float_range,
+    ns_to_stamp,
+    run_node,
+    stamp_to_ns,
+)
+from ntuhr_description.errors import DescriptionError
+from ntuhr_description.estimation import EstimatorConfig, StateEstimator
+from ntuhr_description.model import load_model
+from ntuhr_description.transforms import fixed_transforms, joint_transforms, quaternion_xyzw
+
+try:  # generated at install time by ./run (ntuhr_bringup/tf2_msgs_build.py)
+    from tf2_msgs.msg import TFMessage
+except ImportError:  # pragma: no cover - depends on the install
+    TFMessage = None
+
+# tf2_ros's profiles: /tf reliable volatile depth 100, /tf_static reliable transient_local
+QOS_TF = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.VOLATILE)
+QOS_TF_STATIC = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+PARAMETERS = {
+    "model": ("ntuhr2", "robot model: installed URDF name (ntuhr2, ntuhr1) or a path", {"read_only": True}),
+    "start_x": (0.0, "x [m] in map of the feet's mid-point at the start (the simulation's start_x)",
+                {"read_only": True, "floating_point_range": float_range(-1000.0, 1000.0)}),
+    "start_y": (0.0, "y [m] in map of the feet's mid-point at the start", {"read_only": True,
+                "floating_point_range": float_range(-1000.0, 1000.0)}),
+    "start_yaw": (0.0, "heading [rad] in map of the feet at the start", {"read_only": True,
+                  "floating_point_range": float_range(-math.pi, math.pi)}),
+    "tilt_gain": (0.1, "complementary filter: pull of roll/pitch towards the accelerometer's gravity [1/s]",
+                  {"read_only": True, "floating_point_range": float_range(0.0, 100.0)}),
+    "yaw_gain": (3.0, "complementary filter: pull of the yaw towards the stance foot's [1/s]",
+                 {"read_only": True, "floating_point_range": float_range(0.0, 100.0)}),
+    "bias_gain": (0.03, "complementary filter: integral gain of the gyro bias [1/s^2]",
+                  {"read_only": True, "floating_point_range": float_range(0.0, 100.0)}),
+    "contact_force_n": (3.0, "a foot carries weight above this normal force [N]",
+                        {"read_only": True, "floating_point_range": float_range(0.0, 1e4)}),
+    "switch_margin_n": (2.0, "the stance switches when the other foot carries this much more [N]",
+                        {"read_only": True, "floating_point_range": float_range(0.0, 1e4)}),
+    "odom_rate_hz": (50.0, "/odom and odom -> base_link rate [Hz of sim time]",
+                     {"read_only": True, "floating_point_range": float_range(1.0, 200.0)}),
+    "tf_rate_hz": (50.0, "/tf rate of the movable joints [Hz of sim time] (0: none)",
+                   {"read_only": True, "floating_point_range": float_range(0.0, 200.0)}),
+    "odom_frame": ("odom", "the odometry frame", {"read_only": True}),
+    "base_frame": ("base_link", "the robot's base frame", {"read_only": True}),
+    "map_frame": ("map", "the map frame (map -> odom: identity, on /tf_static)", {"read_only": True}),
+}
+
+
+class StateNode(Node):
+    """``ntuhr_state`` (see the module docstring)."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("ntuhr_state", **kwargs)
+        p = declare_parameters(self, PARAMETERS)
+        self.diag = Diagnostics(self, "ntuhr_state: state estimation and transforms")
+        try:
+            self.model = load_model(p["model"])
+        except (DescriptionError, OSError) as exc:
+            raise ValueError(f"model {p['model']!r}: {exc}") from None
+        config = EstimatorConfig(tilt_gain=p["tilt_gain"], yaw_gain=p["yaw_gain"], bias_gain=p["bias_gain"],
+                                 contact_force_n=p["contact_force_n"], switch_margin_n=p["switch_margin_n"])
+        self.est = StateEstimator(self.model, config, start=(p["start_x"], p["start_y"], p["start_yaw"]))
+        self._p = p
+        self._lock = threading.Lock()
+        self._forces = {"left": 0.0, "right": 0.0}
+        self._odom_period_ns = int(1e9 / p["odom_rate_hz"])
+        self._tf_period_ns = int(1e9 / p["tf_rate_hz"]) if p["tf_rate_hz"] > 0 else 0
+        self._next_odom_ns = 0
+        self._next_tf_ns = 0
+        self._last_imu_ns = -1
+
+        self.pub_odom = self.create_publisher(Odometry, "/odom", QOS_DEFAULT)
+        self.pub_description = self.create_publisher(String, "/robot_description", QOS_LATCHED)
+        self.pub_description.publish(String(data=self.model.urdf_text))
+        self.pub_tf = self.pub_tf_static = None
+        if TFMessage is not None:
+            self.pub_tf = self.create_publisher(TFMessage, "/tf", QOS_TF)
+            self.pub_tf_static = self.create_publisher(TFMessage, "/tf_static", QOS_TF_STATIC)
+            self._publish_static()
+        else:
+            self.get_logger().warn("tf2_msgs is not installed (./run generates it at install time; "
+                                   "a compiler is needed): no /tf or /tf_static, /odom and "
+                                   "/robot_description are served")
+        self.create_subscription(Imu, "/imu", self._on_imu, QOS_SENSOR)
+        self.create_subscription(JointState, "/joint_states", self._on_joints, QOS_SENSOR)
+        for side, topic in (("left", "/l_sole/wrench"), ("right", "/r_sole/wrench")):
+            self.create_subscription(WrenchStamped, topic, lambda m, s=side: self._on_wrench(s, m), QOS_SENSOR)
+        self.diag.ok("waiting for /imu, /joint_states and the sole wrenches", tf=TFMessage is not None)
+
+    # ---- inputs ----------------------------------------------------------------------------
+    def _reject(self, text: str) -> None:
+        self.get_logger().warn(text, throttle_duration_sec=2.0)
+        self.diag.count("rejected")
+        self.diag.warn(text)
+
+    def _on_imu(self, msg: Imu) -> None:
+        ns = stamp_to_ns(msg.header.stamp)
+        w, a = msg.angular_velocity, msg.linear_acceleration
+        with self._lock:
+            if ns <= self._last_imu_ns:
+                self.diag.count("imu_out_of_order")
+                return
+            try:
+                self.est.propagate(ns * 1e-9, (w.x, w.y, w.z), (a.x, a.y, a.z))
+            except ValueError as exc:
+                self._reject(f"/imu rejected: {exc}")
+                return
+            self._last_imu_ns = ns
+
+    def _on_wrench(self, side: str, msg: WrenchStamped) -> None:
+        fz = float(msg.wrench.force.z)
+        if not math.isfinite(fz):
+            self._reject(f"/{side[0]}_sole/wrench rejected: force.z {fz} is not finite")
+            return
+        with self._lock:
+            self._forces[side] = fz
+
+    def _on_joints(self, msg: JointState) -> None:
+        ns = stamp_to_ns(msg.header.stamp)
+        names, pos = list(msg.name), list(msg.position)
+        index = self.model.index
+        if len(names) != len(pos):
+            self._reject(f"/joint_states rejected: {len(names)} names but {len(pos)} positions")
+            return
+        q = np.full(self.model.dof, np.nan)
+        for n, v in zip(names, pos, strict=True):
+            i = index.get(n)
+            if i is not None:
+                q[i] = v
+        missing = [self.model.joint_names[i] for i in np.flatnonzero(np.isnan(q))]
+        if missing:
+            self._reject(f"/joint_states rejected: no position for {missing[:4]}{'...' if len(missing) > 4 else ''}")
+            return
+        with self._lock:
+            try:
+                est = self.est.correct(ns * 1e-9, q, self._forces)
+            except ValueError as exc:
+                self._reject(f"/joint_states rejected: {exc}")
+                return
+        transforms = []
+        stamp = ns_to_stamp(ns)
+        if est is not None and ns >= self._next_odom_ns:
+            self._next_odom_ns = ns + self._odom_period_ns
+            self._publish_odom(est, stamp)
+            transforms.append(self._transform(self._p["odom_frame"], self._p["base_frame"], est.base_pose, stamp))
+            self.diag.ok("estimating", stance=est.stance, x=round(float(est.base_pose[0, 3]), 3),
+                         y=round(float(est.base_pose[1, 3]), 3), stance_switches=self.est.stance_switches)
+        if self.pub_tf is not None and self._tf_period_ns and ns >= self._next_tf_ns:
+            self._next_tf_ns = ns + self._tf_period_ns
+            try:
+                transforms += [self._transform(a, b, T, stamp) for a, b, T in joint_transforms(self.model, names, pos)]
+            except ValueError as exc:
+                self._reject(f"/joint_states: no joint transforms: {exc}")
+        if transforms and self.pub_tf is not None:
+            self.pub_tf.publish(TFMessage(transforms=transforms))
+
+    # ---- outputs ---------------------------------------------------------------------------
+    @staticmethod
+    def _transform(parent: str, child: str, T: np.ndarray, stamp) -> TransformStamped:
+        t = TransformStamped()
+        t.header.stamp = stamp
+        t.header.frame_id, t.child_frame_id = parent, child
+        t.transform.translation.x, t.transform.translation.y, t.transform.translation.z = (float(v) for v in T[:3, 3])
+        r = t.transform.rotation
+        r.x, r.y, r.z, r.w = quaternion_xyzw(T[:3, :3])
+        return t
+
+    def _publish_static(self) -> None:
+        stamp = ns_to_stamp(0)
+        ts = [self._transform(a, b, T, stamp) for a, b, T in fixed_transforms(self.model)]
+        ts.append(self._transform(self._p["map_frame"], self._p["odom_frame"], np.eye(4), stamp))
+        self.pub_tf_static.publish(TFMessage(transforms=ts))
+
+    def _publish_odom(self, est, stamp) -> None:
+        T = est.base_pose
+        msg = Odometry()
+        msg.header.stamp = stamp
+        msg.header.frame_id = self._p["odom_frame"]
+        msg.child_frame_id = self._p["base_frame"]
+        pp = msg.pose.pose
+        pp.position.x, pp.position.y, pp.position.z = (float(v) for v in T[:3, 3])
+        o = pp.orientation
+        o.x, o.y, o.z, o.w = quaternion_xyzw(T[:3, :3])
+        tw = msg.twist.twist
+        tw.linear.x, tw.linear.y, tw.linear.z = (float(v) for v in est.twist[:3])
+        tw.angular.x, tw.angular.y, tw.angular.z = (float(v) for v in est.twist[3:])
+        # odometry: position uncertainty grows with the distance walked (~0.5 % measured);
+        # a fixed, honest order of magnitude rather than a tracked covariance
+        for i, v in ((0, 1e-4), (7, 1e-4), (14, 1e-4), (21, 1e-5), (28, 1e-5), (35, 1e-4)):
+            msg.pose.covariance[i] = v
+        self.pub_odom.publish(msg)
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    return run_node(StateNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
