@@ -54,8 +54,14 @@ class EstimatorConfig:
     """Gains and thresholds of the estimator (see the module docstring).
 
     tilt_gain : [1/s] pull of roll/pitch towards the accelerometer's gravity direction.
-    yaw_gain : [1/s] pull of the yaw towards the stance foot's kinematic yaw.
-    bias_gain : [1/s^2] integral gain of the gyro bias estimate (0: no bias estimate).
+    leg_gain : [1/s] pull of the orientation towards the stance foot's: the held sole is flat
+        on the floor, so the encoders' kinematics give the trunk's attitude (``leg_tilt``) and
+        its yaw (always).
+    leg_tilt : the stance foot corrects roll and pitch too (False: its yaw only, the tilt
+        then comes from the accelerometer alone).
+    bias_gain : [1/s^2] integral gain of the gyro bias estimate on the stance foot's yaw
+        (precise: learnt in ~10 s); tilt_bias_gain : the same on the accelerometer's tilt
+        (low: the trunk's sway reads as tilt while walking).
     accel_gate : the accelerometer corrects the tilt only while | |a| - g | < accel_gate * g.
     contact_force_n : [N] a foot carries weight above this normal force.
     switch_margin_n : [N] the stance switches when the other foot carries this much more.
@@ -65,8 +71,10 @@ class EstimatorConfig:
     """
 
     tilt_gain: float = 0.1
-    yaw_gain: float = 3.0
-    bias_gain: float = 0.03
+    leg_gain: float = 3.0
+    leg_tilt: bool = True
+    bias_gain: float = 0.3
+    tilt_bias_gain: float = 0.01
     accel_gate: float = 0.2
     contact_force_n: float = 3.0
     switch_margin_n: float = 2.0
@@ -75,7 +83,7 @@ class EstimatorConfig:
     imu_link: str = "torso"
 
     def __post_init__(self) -> None:
-        for name, hi in (("tilt_gain", 100.0), ("yaw_gain", 100.0), ("bias_gain", 100.0),
+        for name, hi in (("tilt_gain", 100.0), ("leg_gain", 100.0), ("bias_gain", 100.0), ("tilt_bias_gain", 100.0),
                          ("accel_gate", 10.0), ("contact_force_n", 1e4), ("switch_margin_n", 1e4),
                          ("velocity_time_constant_s", 10.0)):
             v = getattr(self, name)
@@ -117,6 +125,14 @@ def _exp_so3(w: np.ndarray) -> np.ndarray:
     if th < 1e-9:
         return np.eye(3) + K
     return np.eye(3) + (math.sin(th) / th) * K + ((1 - math.cos(th)) / (th * th)) * (K @ K)
+
+
+def _log_so3(R: np.ndarray) -> np.ndarray:
+    """Rotation vector (3,) of a rotation matrix."""
+    c = max(-1.0, min(1.0, (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) / 2))
+    th = math.acos(c)
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    return v * (0.5 if th < 1e-6 else th / (2 * math.sin(th)))
 
 
 def _yaw(R: np.ndarray) -> float:
@@ -182,7 +198,7 @@ class StateEstimator:
         self._gyro = np.zeros(3)
         self._stance: str | None = None
         self._held: dict[str, np.ndarray] = {}  # side -> (4, 4) sole pose held in odom
-        self._yaw_error = 0.0  # stance-foot yaw minus the estimate's, for the next propagation
+        self._leg_error = np.zeros(3)  # stance foot's orientation vs the estimate (IMU frame)
         self._base = np.eye(4)
         self._soles_T: dict[str, np.ndarray] = {}
         self._vel = np.zeros(3)  # odom frame
@@ -214,18 +230,18 @@ class StateEstimator:
         dt = min(dt, 0.1)  # a gap: integrate no more than 0.1 s of a stale rate
         R = self._R_imu
         e_tilt = np.zeros(3)
-        e_yaw = np.zeros(3)
+        e_leg = np.zeros(3)
         g = cfg.gravity_m_s2
         na = float(np.linalg.norm(a))
         if abs(na - g) < cfg.accel_gate * g:
             e_tilt = _cross(a / na, R[2, :])  # measured x predicted "up", in the IMU frame
         if self._stance is not None:
-            e_yaw = self._yaw_error * R[2, :]  # about the odom z axis, in the IMU frame
-        self._bias = self._bias - cfg.bias_gain * (e_tilt + e_yaw) * dt
-        e = cfg.tilt_gain * e_tilt + cfg.yaw_gain * e_yaw
+            e_leg = self._leg_error
+        self._bias = self._bias - (cfg.tilt_bias_gain * e_tilt + cfg.bias_gain * e_leg) * dt
+        e = cfg.tilt_gain * e_tilt + cfg.leg_gain * e_leg
         self._R_imu = R @ _exp_so3((w - self._bias + e) * dt)
         if self._stance is not None:
-            self._yaw_error *= max(0.0, 1.0 - cfg.yaw_gain * dt)  # the part just applied
+            self._leg_error = self._leg_error * max(0.0, 1.0 - cfg.leg_gain * dt)  # the part applied
         self._t, self._accel, self._gyro = t_s, a, w
 
     def _initial_orientation(self, a: np.ndarray) -> np.ndarray:
@@ -279,8 +295,12 @@ class StateEstimator:
             self.stance_switches += 1
         held = self._held[s]
         # the stance foot's view of the base yaw, for the filter's next propagations
-        yaw_leg = _yaw(held[:3, :3] @ T_bs[s][:3, :3].T)
-        self._yaw_error = _wrap(yaw_leg - _yaw(R_wb))
+        R_leg = held[:3, :3] @ T_bs[s][:3, :3].T  # base_link in odom, seen from the flat sole
+        if cfg.leg_tilt:
+            self._leg_error = _log_so3(R_wb.T @ R_leg)  # base frame
+            self._leg_error = self._R_bi.T @ self._leg_error  # IMU frame
+        else:
+            self._leg_error = _wrap(_yaw(R_leg) - _yaw(R_wb)) * self._R_imu[2, :]
         if self._t_legs is not None and t_s > self._t_legs:
             dt = t_s - self._t_legs
             v = (p - self._base[:3, 3]) / dt

@@ -73,10 +73,13 @@ PARAMETERS = {
                   "floating_point_range": float_range(-math.pi, math.pi)}),
     "tilt_gain": (0.1, "complementary filter: pull of roll/pitch towards the accelerometer's gravity [1/s]",
                   {"read_only": True, "floating_point_range": float_range(0.0, 100.0)}),
-    "yaw_gain": (3.0, "complementary filter: pull of the yaw towards the stance foot's [1/s]",
+    "leg_gain": (3.0, "complementary filter: pull of the orientation towards the stance foot's (flat sole + encoders) [1/s]",
                  {"read_only": True, "floating_point_range": float_range(0.0, 100.0)}),
-    "bias_gain": (0.03, "complementary filter: integral gain of the gyro bias [1/s^2]",
+    "leg_tilt": (True, "the stance foot corrects roll and pitch too (false: its yaw only)", {"read_only": True}),
+    "bias_gain": (0.3, "complementary filter: integral gain of the gyro bias on the stance foot's yaw [1/s^2]",
                   {"read_only": True, "floating_point_range": float_range(0.0, 100.0)}),
+    "tilt_bias_gain": (0.01, "complementary filter: integral gain of the gyro bias on the accelerometer's tilt [1/s^2]",
+                       {"read_only": True, "floating_point_range": float_range(0.0, 100.0)}),
     "contact_force_n": (3.0, "a foot carries weight above this normal force [N]",
                         {"read_only": True, "floating_point_range": float_range(0.0, 1e4)}),
     "switch_margin_n": (2.0, "the stance switches when the other foot carries this much more [N]",
@@ -102,7 +105,9 @@ class StateNode(Node):
             self.model = load_model(p["model"])
         except (DescriptionError, OSError) as exc:
             raise ValueError(f"model {p['model']!r}: {exc}") from None
-        config = EstimatorConfig(tilt_gain=p["tilt_gain"], yaw_gain=p["yaw_gain"], bias_gain=p["bias_gain"],
+        config = EstimatorConfig(tilt_gain=p["tilt_gain"], leg_gain=p["leg_gain"],
+                                 leg_tilt=p["leg_tilt"], bias_gain=p["bias_gain"],
+                                 tilt_bias_gain=p["tilt_bias_gain"],
                                  contact_force_n=p["contact_force_n"], switch_margin_n=p["switch_margin_n"])
         self.est = StateEstimator(self.model, config, start=(p["start_x"], p["start_y"], p["start_yaw"]))
         self._p = p

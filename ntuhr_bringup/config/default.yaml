@@ -54,8 +54,10 @@ nodes:
     restart_backoff_s: 1.0
     parameters:
       base_frame: base_link
-      bias_gain: 0.03
+      bias_gain: 0.3
       contact_force_n: 3.0
+      leg_gain: 3.0
+      leg_tilt: true
       map_frame: map
       model: ntuhr2
       odom_frame: odom
@@ -65,8 +67,8 @@ nodes:
       start_yaw: 0.0
       switch_margin_n: 2.0
       tf_rate_hz: 50.0
+      tilt_bias_gain: 0.01
       tilt_gain: 0.1
-      yaw_gain: 3.0
       use_sim_time: true
   stereo:
     description: stereo matching (disparity, depth, points)
