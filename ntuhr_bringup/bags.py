@@ -74,7 +74,7 @@ class TopicQos:
 
 
 #: Topics that are latched by contract (README, "Interface contract").
-LATCHED_TOPICS = frozenset({"/map", "/plan", "/footsteps", "/robot_description"})
+LATCHED_TOPICS = frozenset({"/map", "/plan", "/footsteps", "/robot_description", "/tf_static"})
 
 _SENSOR = TopicQos(reliable=True, transient_local=False, depth=5)
 _DEFAULT = TopicQos(reliable=True, transient_local=False, depth=10)
@@ -86,7 +86,14 @@ _LATCHED = TopicQos(reliable=True, transient_local=True, depth=1)
 CONTRACT_TOPICS: dict[str, tuple[str, TopicQos]] = {
     "/clock": ("rosgraph_msgs/msg/Clock", _DEFAULT),
     "/joint_states": ("sensor_msgs/msg/JointState", _SENSOR),
+    "/imu": ("sensor_msgs/msg/Imu", _SENSOR),
+    "/l_sole/wrench": ("geometry_msgs/msg/WrenchStamped", _SENSOR),
+    "/r_sole/wrench": ("geometry_msgs/msg/WrenchStamped", _SENSOR),
+    "/ground_truth/odom": ("nav_msgs/msg/Odometry", _DEFAULT),
     "/odom": ("nav_msgs/msg/Odometry", _DEFAULT),
+    "/tf": ("tf2_msgs/msg/TFMessage", TopicQos(reliable=True, transient_local=False, depth=100)),
+    "/tf_static": ("tf2_msgs/msg/TFMessage", _LATCHED),
+    "/robot_description": ("std_msgs/msg/String", _LATCHED),
     "/stereo/left/image_raw": ("sensor_msgs/msg/Image", _SENSOR),
     "/stereo/right/image_raw": ("sensor_msgs/msg/Image", _SENSOR),
     "/stereo/left/camera_info": ("sensor_msgs/msg/CameraInfo", _SENSOR),

@@ -112,8 +112,8 @@ def stamp_path(venv: Path | None = None) -> Path:
 
 
 def wanted_stamp() -> str:
-    """What a build made now would record: this file, the interpreter, the generator."""
-    h = hashlib.sha256(Path(__file__).read_bytes())
+    """What a build made now would record: the package's files, the interpreter, the generator."""
+    h = hashlib.sha256((TFMESSAGE_MSG + PACKAGE_XML + CMAKELISTS).encode())
     h.update(sys.version.encode())
     gen = _site_packages() / "rosidl_generator_py"
     h.update(str(sorted(p.name for p in _site_packages().glob("ros_rosidl_generator_py-*"))).encode())
@@ -181,6 +181,17 @@ def fix_cmake_paths(venv: Path) -> int:
     return changed
 
 
+RETRY = "retry: python -m ntuhr_bringup.tf2_msgs_build --force"
+
+
+def _mark_skipped(reason: str) -> None:
+    """A stamp that is not a build's: ./run does not try again on every start (``--force`` does)."""
+    try:
+        stamp_path().write_text(f"skipped: {reason}\n")
+    except OSError:
+        pass
+
+
 def build(*, force: bool = False, quiet: bool = False) -> int:
     """Build tf2_msgs into this venv unless it is there; see the module docstring."""
     def say(text: str) -> None:
@@ -188,13 +199,15 @@ def build(*, force: bool = False, quiet: bool = False) -> int:
             print(f"[tf2_msgs] {text}", file=sys.stderr)
 
     if not force and is_built():
+        stamp_path().touch()  # newer than this file again: ./run skips without Python
         return 0
     if sys.prefix == sys.base_prefix:
         print("[tf2_msgs] not in a venv: tf2_msgs not built (the stack runs without /tf)", file=sys.stderr)
         return 0
     if compiler() is None:
-        print("[tf2_msgs] no C compiler found (cc/gcc/clang): tf2_msgs not built, the stack runs without /tf",
+        print(f"[tf2_msgs] no C compiler found (cc/gcc/clang): tf2_msgs not built, the stack runs without /tf ({RETRY})",
               file=sys.stderr)
+        _mark_skipped("no C compiler")
         return 0
     venv = _venv()
     work = Path(tempfile.mkdtemp(prefix="ntuhr-tf2-msgs-"))
@@ -224,7 +237,9 @@ def build(*, force: bool = False, quiet: bool = False) -> int:
                      "assert len(deserialize_message(serialize_message(m), TFMessage).transforms) == 1")
             _run([sys.executable, "-c", check], log, env)
     except (BuildError, OSError) as exc:
-        print(f"[tf2_msgs] build failed: {exc} (log: {log_path}); the stack runs without /tf", file=sys.stderr)
+        print(f"[tf2_msgs] build failed: {exc} (log: {log_path}); the stack runs without /tf ({RETRY})",
+              file=sys.stderr)
+        _mark_skipped(f"build failed: {exc}")
         return 1
     stamp_path().write_text(wanted_stamp() + "\n")
     shutil.rmtree(work, ignore_errors=True)

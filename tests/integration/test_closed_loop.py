@@ -48,12 +48,14 @@ class Watcher:
         self.ex = SingleThreadedExecutor(context=ctx)
         self.ex.add_node(self.node)
         self.odom: list[tuple[float, float]] = []
+        self.truth: list[tuple[float, float]] = []  # /ground_truth/odom: scoring only
         self.footsteps = 0
         self.depth = 0
         self.sim_values: dict[str, str] = {}
         self.diag_messages: list[str] = []
         best_effort = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
         self.node.create_subscription(Odometry, "/odom", self._on_odom, QOS_DEFAULT)
+        self.node.create_subscription(Odometry, "/ground_truth/odom", self._on_truth, QOS_DEFAULT)
         self.node.create_subscription(MarkerArray, "/footsteps", self._on_steps, QOS_LATCHED)
         self.node.create_subscription(Image, "/depth", self._on_depth, best_effort)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
@@ -63,6 +65,10 @@ class Watcher:
     def _on_odom(self, msg) -> None:
         p = msg.pose.pose.position
         self.odom.append((p.x, p.y))
+
+    def _on_truth(self, msg) -> None:
+        p = msg.pose.pose.position
+        self.truth.append((p.x, p.y))
 
     def _on_steps(self, msg) -> None:
         if any(m.action == 0 for m in msg.markers):
@@ -83,9 +89,11 @@ class Watcher:
                 self.sim_values.update({kv.key: kv.value for kv in s.values})
 
     def distance_to(self, x: float, y: float) -> float:
-        if not self.odom:
+        """The true pose's distance to (x, y): the stack steers on its estimate, it is scored
+        on the simulator's truth."""
+        if not self.truth:
             return math.inf
-        px, py = self.odom[-1]
+        px, py = self.truth[-1]
         return math.hypot(px - x, py - y)
 
     def close(self) -> None:
@@ -144,13 +152,13 @@ def _bringup(processes, process_env, tmp_path, world: str):
     cfg = tmp_path / "world.yaml"
     cfg.write_text(f"nodes: {{sim: {{parameters: {{map_file: {WORLDS / (world + '.yaml')}}}}}}}\n")
     proc = processes.start(
-        NTUHR + ["bringup", "--only", "sim", "stereo", "mapping", "planner", "--config", str(cfg), "--duration", "400"],
+        NTUHR + ["bringup", "--only", "sim", "state", "stereo", "mapping", "planner", "--config", str(cfg), "--duration", "400"],
         process_env,
     )
     lines: list[str] = []
     threading.Thread(target=lambda: [lines.append(line.rstrip()) for line in proc.stdout], daemon=True).start()
     deadline = time.monotonic() + 120
-    while not any("4/4 nodes up" in line for line in lines):
+    while not any("5/5 nodes up" in line for line in lines):
         assert proc.poll() is None, "\n".join(lines[-40:])
         assert time.monotonic() < deadline, "bringup did not come up:\n" + "\n".join(lines[-40:])
         time.sleep(0.2)
@@ -165,10 +173,10 @@ def _goal(process_env, x: float, y: float, yaw: float = 0.0) -> None:
 
 def _walk_to(watcher: Watcher, lines: list[str], x: float, y: float, timeout_s: float) -> None:
     try:
-        spin_until(watcher.ex, lambda: watcher.distance_to(x, y) < 0.15, timeout_s, f"the robot at ({x}, {y})")
+        spin_until(watcher.ex, lambda: watcher.distance_to(x, y) < 0.1, timeout_s, f"the robot truly at ({x}, {y})")
     except AssertionError as exc:
         tail = "\n".join(line for line in lines if "[planner]" in line or "[sim]" in line)[-4000:]
-        raise AssertionError(f"{exc}; last odom {watcher.odom[-1:]}\n{tail}") from None
+        raise AssertionError(f"{exc}; last odom {watcher.odom[-1:]}, truth {watcher.truth[-1:]}\n{tail}") from None
 
 
 def test_the_robot_walks_round_an_obstacle_it_has_seen(processes, process_env, tmp_path, ros_context):
@@ -182,7 +190,7 @@ def test_the_robot_walks_round_an_obstacle_it_has_seen(processes, process_env, t
         assert "obstacle_contacts" not in watcher.sim_values, watcher.sim_values
         assert watcher.sim_values.get("fell", "False") != "True"
         # the base kept out of the box (the contact check above covers the limbs)
-        assert min(_clearance_to_box(p) for p in watcher.odom) > 0.05
+        assert min(_clearance_to_box(p) for p in watcher.truth) > 0.05
         _assert_map_true_to_the_world(watcher.map, "obstacle")
         m = watcher.map
         rows, cols = np.nonzero(m.data == 100)

@@ -46,7 +46,16 @@ class Probe:
         self.infos: list = []
         self.diag: list[str] = []
         n = self.node
-        n.create_subscription(Odometry, "/odom", self.odom.append, QOS_DEFAULT)
+        # the simulator's truth (the stack's /odom is the state node's estimate)
+        n.create_subscription(Odometry, "/ground_truth/odom", self.odom.append, QOS_DEFAULT)
+        from geometry_msgs.msg import WrenchStamped
+        from sensor_msgs.msg import Imu
+
+        self.imu: list = []
+        self.wrench: dict[str, list] = {"l": [], "r": []}
+        n.create_subscription(Imu, "/imu", self.imu.append, QOS_SENSOR)
+        for side in "lr":
+            n.create_subscription(WrenchStamped, f"/{side}_sole/wrench", self.wrench[side].append, QOS_SENSOR)
         n.create_subscription(JointState, "/joint_states", self.joints.append, QOS_SENSOR)
         n.create_subscription(Clock, "/clock", self.clock.append, QOS_DEFAULT)
         n.create_subscription(Image, "/stereo/left/image_raw", self.images.append, QOS_SENSOR)
@@ -87,7 +96,15 @@ def test_sim_node_walks_footsteps_and_rejects_bad_commands(ros_context, tmp_path
     try:
         spin_until(ex, lambda: len(probe.odom) > 2 and len(probe.joints) > 2 and len(probe.clock) > 2,
                    20.0, "state topics")
-        assert probe.odom[-1].header.frame_id == "odom" and probe.odom[-1].child_frame_id == "base_link"
+        assert probe.odom[-1].header.frame_id == "map" and probe.odom[-1].child_frame_id == "base_link"
+        spin_until(ex, lambda: probe.imu and probe.wrench["l"] and probe.wrench["r"], 20.0, "the senses")
+        imu = probe.imu[-1]
+        assert imu.header.frame_id == "torso" and imu.orientation_covariance[0] == -1.0
+        a = imu.linear_acceleration
+        assert math.sqrt(a.x ** 2 + a.y ** 2 + a.z ** 2) == pytest.approx(9.81, abs=0.3)
+        fz = probe.wrench["l"][-1].wrench.force.z + probe.wrench["r"][-1].wrench.force.z
+        assert fz == pytest.approx(node.sim.total_mass() * 9.81, rel=0.1)
+        assert probe.wrench["l"][-1].header.frame_id == "l_sole"
         assert abs(probe.odom[-1].pose.pose.position.x) < 0.02  # starts at the map origin
         assert len(probe.joints[-1].name) == 24
 

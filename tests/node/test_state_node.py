@@ -1,0 +1,126 @@
+"""``ntuhr_state`` in-process: synthetic senses in, /odom, /tf, /tf_static and
+/robot_description out; bad messages answered on /diagnostics."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ntuhr_description.model import load_model
+from ntuhr_description.state_node import QOS_TF, QOS_TF_STATIC, StateNode, TFMessage
+from ntuhr_description.walking import WalkingController
+from tests.helpers import NodeHarness, harness_factory, parameter_overrides
+
+pytestmark = pytest.mark.node
+
+
+class Harness(NodeHarness):
+    def __init__(self, ctx, **params) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import WrenchStamped
+        from nav_msgs.msg import Odometry
+        from sensor_msgs.msg import Imu, JointState
+        from std_msgs.msg import String
+
+        from ntuhr_bringup.ros import QOS_DEFAULT, QOS_LATCHED, QOS_SENSOR
+
+        node = StateNode(context=ctx, parameter_overrides=parameter_overrides(params))
+        super().__init__(ctx, node, "state_io")
+        io = self.io
+        self.pub_imu = io.create_publisher(Imu, "/imu", QOS_SENSOR)
+        self.pub_js = io.create_publisher(JointState, "/joint_states", QOS_SENSOR)
+        self.pub_w = {s: io.create_publisher(WrenchStamped, f"/{s}_sole/wrench", QOS_SENSOR) for s in "lr"}
+        self.odom, self.tf, self.tf_static, self.urdf, self.diag = [], [], [], [], []
+        io.create_subscription(Odometry, "/odom", self.odom.append, QOS_DEFAULT)
+        io.create_subscription(String, "/robot_description", self.urdf.append, QOS_LATCHED)
+        io.create_subscription(DiagnosticArray, "/diagnostics", self.diag.append, 50)
+        if TFMessage is not None:
+            io.create_subscription(TFMessage, "/tf", self.tf.append, QOS_TF)
+            io.create_subscription(TFMessage, "/tf_static", self.tf_static.append, QOS_TF_STATIC)
+
+
+@pytest.fixture
+def harness(ros_context):
+    yield from harness_factory(Harness, ros_context)
+
+
+def _send_standing(h: Harness, model, q, k: int, *, fz: float = 8.8) -> None:
+    from geometry_msgs.msg import WrenchStamped
+    from sensor_msgs.msg import Imu, JointState
+
+    from ntuhr_bringup.ros import ns_to_stamp
+
+    stamp = ns_to_stamp(int(1e9) + k * 5_000_000)
+    R = model.link_pose(q, "torso")[:3, :3]
+    imu = Imu()
+    imu.header.stamp, imu.header.frame_id = stamp, "torso"
+    a = R.T @ [0.0, 0.0, 9.81]
+    imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z = (float(v) for v in a)
+    h.pub_imu.publish(imu)
+    if k % 2 == 0:
+        for s in "lr":
+            w = WrenchStamped()
+            w.header.stamp, w.header.frame_id = stamp, f"{s}_sole"
+            w.wrench.force.z = fz
+            h.pub_w[s].publish(w)
+        js = JointState()
+        js.header.stamp = stamp
+        js.name, js.position = list(model.joint_names), [float(v) for v in q]
+        h.pub_js.publish(js)
+
+
+def test_standing_robot_gets_odometry_and_its_transform_tree(harness):
+    h = harness(start_x=0.5, start_y=-0.25, start_yaw=0.5)
+    model = load_model("ntuhr2")
+    q = WalkingController(model).joint_vector()
+    h.spin_until(lambda: h.pub_js.get_subscription_count() > 0 and h.pub_imu.get_subscription_count() > 0,
+                 20, "the node's subscriptions")
+    k = 0
+
+    def feed() -> bool:
+        nonlocal k
+        _send_standing(h, model, q, k)
+        k += 1
+        return len(h.odom) >= 5 and (TFMessage is None or (h.tf and h.tf_static))
+
+    h.spin_until(feed, 30, "/odom and /tf")
+    o = h.odom[-1]
+    assert (o.header.frame_id, o.child_frame_id) == ("odom", "base_link")
+    # the feet's mid-point is at the start pose, facing start_yaw
+    base = np.array([o.pose.pose.position.x, o.pose.pose.position.y])
+    feet = [model.link_pose(q, model.leg(s).sole_link)[:2, 3] for s in ("left", "right")]
+    c, s = math.cos(0.5), math.sin(0.5)
+    mid = base + np.array([[c, -s], [s, c]]) @ ((feet[0] + feet[1]) / 2)
+    assert mid == pytest.approx([0.5, -0.25], abs=1e-3)
+    h.spin_until(lambda: bool(h.urdf), 10, "/robot_description")
+    assert "<robot" in h.urdf[0].data and 'name="left_camera_optical_frame"' in h.urdf[0].data
+    if TFMessage is None:
+        pytest.skip("tf2_msgs is not built here: /odom and /robot_description checked")
+    static = {(t.header.frame_id, t.child_frame_id) for t in h.tf_static[-1].transforms}
+    assert {("map", "odom"), ("base_link", "pelvis"), ("head", "left_camera_link"),
+            ("left_camera_link", "left_camera_optical_frame")} <= static
+    moving = {(t.header.frame_id, t.child_frame_id) for m in h.tf for t in m.transforms}
+    assert ("odom", "base_link") in moving
+    assert len([p for p in moving if p[0] != "odom"]) == model.dof  # every movable joint
+
+
+def test_malformed_joint_states_are_counted_and_the_node_keeps_serving(harness):
+    from sensor_msgs.msg import JointState
+
+    h = harness()
+    h.spin_until(lambda: h.pub_js.get_subscription_count() > 0, 20, "subscription")
+    bad = JointState()
+    bad.name, bad.position = ["l_knee", "r_knee"], [0.1]
+    h.pub_js.publish(bad)
+
+    def counted() -> bool:
+        for m in h.diag:
+            for st in m.status:
+                if st.name.startswith("ntuhr_state") and any(kv.key == "rejected" for kv in st.values):
+                    return True
+        return False
+
+    h.spin_until(counted, 20, "a 'rejected' counter on /diagnostics")
+    assert any("2 names but 1 positions" in st.message for m in h.diag for st in m.status)
