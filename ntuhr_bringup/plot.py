@@ -3,7 +3,8 @@
 Writes up to three PNGs into the output folder:
 
 * ``map_plan.png``: the last ``/map`` with the last ``/plan``, its ``/footsteps`` (sole
-  rectangles, left blue, right orange) and the robot's ``/odom`` trace;
+  rectangles, left blue, right orange), the robot's ``/odom`` trace (its estimate) and, when
+  the bag has it, the simulator's ``/ground_truth/odom``;
 * ``disparity_depth.png``: the left image, ``/disparity`` and ``/depth`` of one frame: the
   newest depth image (by header stamp; the newest disparity if there is no depth), with the
   disparity and the left image of the same stamp, or of the nearest stamp if none has it
@@ -31,6 +32,7 @@ PLOT_TOPICS = (
     "/plan",
     "/footsteps",
     "/odom",
+    "/ground_truth/odom",
     "/goal_pose",
     "/disparity",
     "/depth",
@@ -115,6 +117,7 @@ class BagContent:
         ts = typestore()
         self.last: dict[str, object] = {}
         self.odom: list[tuple[float, float]] = []
+        self.truth: list[tuple[float, float]] = []  # /ground_truth/odom, when the bag has it
         self.tracks: dict[int, list[tuple[int, float, float]]] = {}
         self.frames: list[tuple[int, object]] = []  # (receive time, left image), the latest 50
         self.best_faces = None  # the /faces message naming the most people (the latest of those)
@@ -136,6 +139,9 @@ class BagContent:
             if m.topic == "/odom":
                 p = msg.pose.pose.position
                 self.odom.append((p.x, p.y))
+            elif m.topic == "/ground_truth/odom":
+                p = msg.pose.pose.position
+                self.truth.append((p.x, p.y))
             elif m.topic == "/faces":
                 boxes = [mk for mk in msg.markers if mk.action == 0 and len(mk.points) == 5]
                 named = sum(_identity(mk) != "unknown" for mk in boxes)
@@ -227,7 +233,10 @@ def _plot_map(c: BagContent, out: Path, plt) -> Path | None:
             ax.add_patch(Polygon(corners, closed=True, fc=color, ec="k", lw=0.3, alpha=0.8))
     if c.odom:
         o = np.array(c.odom)
-        ax.plot(o[:, 0], o[:, 1], ":", color="tab:red", lw=1.2, label="/odom")
+        ax.plot(o[:, 0], o[:, 1], ":", color="tab:red", lw=1.2, label="/odom (estimate)")
+    if c.truth:
+        g = np.array(c.truth)
+        ax.plot(g[:, 0], g[:, 1], "-", color="tab:green", lw=0.8, alpha=0.7, label="/ground_truth/odom")
     goal = c.last.get("/goal_pose")
     if goal is not None:
         ax.plot(goal.pose.position.x, goal.pose.position.y, "*", color="gold", ms=14, mec="k", label="goal")

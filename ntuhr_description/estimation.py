@@ -44,7 +44,7 @@ from ntuhr_description.model import RobotModel
 SIDES = ("left", "right")
 
 
-def _cross(a, b) -> np.ndarray:
+def cross3(a, b) -> np.ndarray:
     """a x b of two 3-vectors (numpy's cross costs ~20x more on this size)."""
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
@@ -127,7 +127,7 @@ def _exp_so3(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + (math.sin(th) / th) * K + ((1 - math.cos(th)) / (th * th)) * (K @ K)
 
 
-def _log_so3(R: np.ndarray) -> np.ndarray:
+def log_so3(R: np.ndarray) -> np.ndarray:
     """Rotation vector (3,) of a rotation matrix."""
     c = max(-1.0, min(1.0, (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) / 2))
     th = math.acos(c)
@@ -234,7 +234,7 @@ class StateEstimator:
         g = cfg.gravity_m_s2
         na = float(np.linalg.norm(a))
         if abs(na - g) < cfg.accel_gate * g:
-            e_tilt = _cross(a / na, R[2, :])  # measured x predicted "up", in the IMU frame
+            e_tilt = cross3(a / na, R[2, :])  # measured x predicted "up", in the IMU frame
         if self._stance is not None:
             e_leg = self._leg_error
         self._bias = self._bias - (cfg.tilt_bias_gain * e_tilt + cfg.bias_gain * e_leg) * dt
@@ -252,7 +252,7 @@ class StateEstimator:
         if np.linalg.norm(x) < 1e-6:
             x = np.array([0.0, 1.0, 0.0]) - z[1] * z
         x /= np.linalg.norm(x)
-        y = _cross(z, x)
+        y = cross3(z, x)
         return np.vstack([x, y, z])  # rows: odom axes in the IMU frame -> R_odom_imu
 
     # ---- encoders and contacts -----------------------------------------------------------------
@@ -297,7 +297,7 @@ class StateEstimator:
         # the stance foot's view of the base yaw, for the filter's next propagations
         R_leg = held[:3, :3] @ T_bs[s][:3, :3].T  # base_link in odom, seen from the flat sole
         if cfg.leg_tilt:
-            self._leg_error = _log_so3(R_wb.T @ R_leg)  # base frame
+            self._leg_error = log_so3(R_wb.T @ R_leg)  # base frame
             self._leg_error = self._R_bi.T @ self._leg_error  # IMU frame
         else:
             self._leg_error = _wrap(_yaw(R_leg) - _yaw(R_wb)) * self._R_imu[2, :]

@@ -28,20 +28,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ntuhr_description.estimation import cross3 as _cross
+from ntuhr_description.estimation import log_so3 as _log_so3
+
 SIDES = ("left", "right")
 
 
-def _cross(a, b) -> np.ndarray:
-    """a x b of two 3-vectors (numpy's cross costs ~20x more on this size)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
-def _log_so3(R: np.ndarray) -> np.ndarray:
-    """Rotation vector (3,) of a rotation matrix (small and moderate angles)."""
-    c = max(-1.0, min(1.0, (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) / 2))
-    th = math.acos(c)
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    return v * (0.5 if th < 1e-6 else th / (2 * math.sin(th)))
 
 
 @dataclass(frozen=True)

@@ -46,6 +46,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time  # noqa: E402
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from nav_msgs.msg import OccupancyGrid, Odometry  # noqa: E402
 from rcl_interfaces.msg import (  # noqa: E402
     FloatingPointRange,
@@ -55,7 +56,6 @@ from rcl_interfaces.msg import (  # noqa: E402
 )
 from rclpy.node import Node  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
-from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from sensor_msgs.msg import CameraInfo, Image, Imu, JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402

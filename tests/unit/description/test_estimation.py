@@ -30,10 +30,11 @@ def plan(model):
     return ctrl, ctrl.plan(scripted_footsteps(ctrl.feet, 12, length_m=0.06, turn_rad=0.1))
 
 
-def _synthetic_walk(model, ctrl, plan, rng, gyro_bias=np.zeros(3), gyro_noise=0.0):
+def _synthetic_walk(model, ctrl, plan, rng, gyro_bias=(0.0, 0.0, 0.0), gyro_noise=0.0):
     """Per tick: (t, gyro, accel, q, forces, true base pose) of a robot that follows the plan
     exactly (the truth is the plan's pelvis, upright)."""
     dt = ctrl.dt_s
+    gyro_bias = np.asarray(gyro_bias, dtype=float)
     P = plan.pelvis
     T = [pose_xyz_rpy(p[0], p[1], p[2], 0.0, 0.0, p[3]) for p in P]
     qs = [ctrl.joint_vector(legs) for legs in plan.leg_targets]
@@ -105,9 +106,10 @@ def test_gyro_bias_is_learnt_and_cancelled_by_the_stance_foot(model, plan):
     plain = StateEstimator(model, EstimatorConfig(leg_gain=0.0, bias_gain=0.0, tilt_gain=0.0), start=_start(ctrl))
     fused = StateEstimator(model, start=_start(ctrl))
     samples = _synthetic_walk(model, ctrl, p, np.random.default_rng(1), gyro_bias=bias, gyro_noise=0.002)
-    for t, gyro, accel, q, forces, truth in samples:
+    for t, gyro, accel, q, forces, _ in samples:
         a = plain.update(t, gyro, accel, q, forces)
         b = fused.update(t, gyro, accel, q, forces)
+    truth = samples[-1][5]
     yaw_plain = abs(pose_error(a.base_pose, truth)[1])
     pos_fused, yaw_fused = pose_error(b.base_pose, truth)
     assert yaw_plain > math.radians(1.0)  # the gyro alone: 0.006 rad/s over the walk
