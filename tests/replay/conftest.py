@@ -1,6 +1,6 @@
 """One recording of the simulated closed loop per test module, made as a user makes one.
 
-``sim_recording`` runs ``ntuhr bringup --only sim stereo planner --record BAG`` in the
+``sim_recording`` runs ``ntuhr bringup --only sim state stereo planner --record BAG`` in the
 obstacle world (its own ROS domain, loopback) and, once the recorder records /depth, /odom
 and camera_info, ``ntuhr bringup --only mapping`` beside it (a map sums every frame since
 the mapper started: the bag must hold them all). It sends the goal (1.7, 0, 0) once the
@@ -30,7 +30,7 @@ from tests.conftest import REPO, ProcessGroup, acquire_domain_id, release_domain
 from tests.helpers import wait_for
 
 NTUHR = [sys.executable, "-m", "ntuhr_bringup.cli"]
-UPSTREAM = ("sim", "stereo", "planner")  # and "mapping", started second
+UPSTREAM = ("sim", "state", "stereo", "planner")  # and "mapping", started second (/odom: state)
 MAPPING_INPUTS = ("/depth", "/odom", "/stereo/left/camera_info")
 WORLD = REPO / "ntuhr_description" / "worlds" / "obstacle.yaml"
 GOAL = (1.7, 0.0, 0.0)  # behind the box of the obstacle world [m, m, rad]
