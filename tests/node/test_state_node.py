@@ -124,3 +124,69 @@ def test_malformed_joint_states_are_counted_and_the_node_keeps_serving(harness):
 
     h.spin_until(counted, 20, "a 'rejected' counter on /diagnostics")
     assert any("2 names but 1 positions" in st.message for m in h.diag for st in m.status)
+
+
+def test_foxglove_bridge_serves_the_transform_tree_and_the_description(ros_context):
+    import asyncio
+    import json
+    import socket
+    import struct
+    import threading
+    import time
+
+    import websockets
+    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.serialization import deserialize_message
+
+    from ntuhr_bringup.foxglove_bridge import FoxgloveBridge
+    from tests.helpers import spin_until
+
+    if TFMessage is None:
+        pytest.skip("tf2_msgs is not built here")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    state = StateNode(context=ros_context)
+    bridge = FoxgloveBridge(port=port, context=ros_context)
+    ex = MultiThreadedExecutor(context=ros_context)
+    ex.add_node(state)
+    ex.add_node(bridge)
+    wanted = {"/tf": "tf2_msgs/TFMessage", "/tf_static": "tf2_msgs/TFMessage", "/robot_description": "std_msgs/String"}
+    spin_until(ex, lambda: set(wanted) <= set(bridge._channels), 30, "the bridge's channels")  # noqa: SLF001
+    stop = threading.Event()
+    spinner = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05) for _ in iter(stop.is_set, True)])
+    spinner.start()
+
+    async def client():
+        async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"]) as ws:
+            ids: dict[str, int] = {}
+            deadline = time.monotonic() + 20
+            while len(ids) < len(wanted) and time.monotonic() < deadline:
+                frame = json.loads(await asyncio.wait_for(ws.recv(), 10))
+                if frame.get("op") == "advertise":
+                    for ch in frame["channels"]:
+                        if ch["topic"] in wanted:
+                            assert ch["schemaName"] == wanted[ch["topic"]] and ch["encoding"] == "cdr"
+                            ids[ch["topic"]] = ch["id"]
+            assert set(ids) == set(wanted), ids
+            await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 3, "channelId": ids["/tf_static"]}]}))
+            while time.monotonic() < deadline:
+                try:
+                    frame = await asyncio.wait_for(ws.recv(), 0.5)
+                except TimeoutError:
+                    state._publish_static()  # noqa: SLF001 - a latched message reaches late subscribers once
+                    continue
+                if isinstance(frame, bytes) and frame[0] == 1 and struct.unpack_from("<I", frame, 1)[0] == 3:
+                    return frame[13:]
+            raise AssertionError("no /tf_static through the bridge")
+
+    try:
+        payload = asyncio.run(client())
+    finally:
+        stop.set()
+        spinner.join(timeout=5)
+        bridge.shutdown()
+        bridge.destroy_node()
+        state.destroy_node()
+    msg = deserialize_message(payload, TFMessage)
+    assert ("head", "left_camera_link") in {(t.header.frame_id, t.child_frame_id) for t in msg.transforms}
