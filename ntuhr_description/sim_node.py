@@ -645,7 +645,7 @@ class SimNode(Node):
         level = "warn" if (self._real_time and self._rtf < 0.95) else None
         values = dict(rtf=round(self._rtf, 3), sim_time_s=round(t, 2),
                       walking=walking, steps_remaining=self.ctrl.remaining_steps(),
-                      feedback_failures=self.ctrl.feedback_failures)
+                      feedback_failures=self.ctrl.feedback_failures, feedback=self.walker.mode)
         if level and self.diag.level == 0:
             self.diag.warn(f"{self._walk_status}; running slower than real time (RTF {self._rtf:.2f})", **values)
         elif self.diag.level in (0, 1):
