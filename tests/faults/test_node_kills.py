@@ -76,7 +76,6 @@ def test_each_node_killed_in_turn_is_restarted_and_the_goal_is_reached(processes
     node.create_subscription(MarkerArray, "/footsteps",
                              lambda m: steps.__setitem__(0, steps[0] + any(k.action == 0 for k in m.markers)), QOS_LATCHED)
 
-
     def kill(name: str) -> None:
         pid = _node_pid(proc.pid, NODES[name])
         before = seen(rf"\[bringup\] {name} is up again")
