@@ -3,6 +3,7 @@ restarts, and message drops per topic.
 
     python benchmarks/soak.py [--duration 600] [--sample 5] [--out DIR]
                               [--goal X Y YAW ...] [--goal-period 60] [--config FILE]
+                              [--chaos [--chaos-period 60] [--seed 0]]
 
 The robot is kept busy: the goals (default: 1 m ahead in the default world, then back to the
 start) are sent in turn, one every ``--goal-period`` seconds from the 30th second on, so the
@@ -15,6 +16,14 @@ CPU is the mean and p90 of the per-sample CPU percent. Per topic: messages recei
 monitor subscriber, the mean rate, and gaps (an interval above 3x the median interval counts
 the messages that should have been there); nodes' own counters named ``dropped*`` or
 ``unmatched*`` (and rejected input, goals reached, plans) on /diagnostics are reported beside. A PNG plots RSS and CPU over time.
+
+``--chaos`` (see ``chaos.py``): the bringup records every topic into a bag, a random node is
+SIGKILLed every ``--chaos-period`` seconds (15 s before a goal is sent, so that each goal
+meets a stack that has just recovered), the recorder itself is SIGKILLed 15 s before the end,
+and the bag is rebuilt with ``ntuhr bag recover``. The JSON's ``chaos`` part lists the kills,
+the restarts bringup reported, per reliable topic the messages a witness subscriber got before
+the last flush and how many of them the bag lost (reference: 0), and each goal reached or not.
+Written to ``benchmarks/results/soak_chaos.json``.
 """
 
 from __future__ import annotations
@@ -152,6 +161,9 @@ def main() -> int:
     ap.add_argument("--goal-period", type=float, default=60.0, help="seconds between goals")
     ap.add_argument("--no-goals", action="store_true", help="leave the robot standing")
     ap.add_argument("--config", default=None)
+    ap.add_argument("--chaos", action="store_true", help="SIGKILL a random node every --chaos-period, record and check a bag")
+    ap.add_argument("--chaos-period", type=float, default=60.0, help="seconds between kills")
+    ap.add_argument("--seed", type=int, default=0, help="which node is killed when (--chaos)")
     args = ap.parse_args()
 
     import psutil
@@ -163,10 +175,23 @@ def main() -> int:
     cmd = [sys.executable, "-m", "ntuhr_bringup.cli", "bringup", "--duration", str(args.duration)]
     if args.config:
         cmd += ["--config", args.config]
+    chaos = witness = None
+    bag = out / "chaos_bag"
+    if args.chaos:
+        import shutil
+
+        from chaos import Chaos, Witness
+
+        shutil.rmtree(bag, ignore_errors=True)
+        cmd += ["--record", str(bag)]
+        chaos = Chaos(args.seed, args.chaos_period, first_at_s=30.0 + args.goal_period - 15.0)
+        witness = Witness()
+        recorder_killed_at = None
     log_path = out / "bringup.log"
     log = open(log_path, "w")
     proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     monitor = Monitor()
+    t0_mono = time.monotonic()
     samples: dict[str, list[tuple[float, float, float]]] = {}
     tracked: dict[int, psutil.Process] = {}  # cpu_percent needs the same object between samples
     t0 = time.monotonic()
@@ -196,6 +221,12 @@ def main() -> int:
                                      timeout=60, capture_output=True, text=True)
                 goals_sent.append({"t_s": round(now, 1), "goal": goal, "accepted": res.returncode == 0})
                 next_goal_at += args.goal_period
+            if chaos is not None:
+                chaos.maybe_kill(now, time.monotonic(), node_processes(proc.pid))
+                if recorder_killed_at is None and now >= args.duration - 15.0:
+                    from chaos import kill_recorder
+
+                    recorder_killed_at = kill_recorder(proc.pid) or time.monotonic()
             sys.stderr.write(f"\rsoak {now:6.0f}/{args.duration:.0f} s, {len(samples)} nodes")
             sys.stderr.flush()
             time.sleep(args.sample)
@@ -204,6 +235,8 @@ def main() -> int:
     finally:
         proc.wait(timeout=30)
         monitor.close()
+        if witness is not None:
+            witness.close()
         log.close()
     sys.stderr.write("\n")
     text = log_path.read_text()
@@ -243,6 +276,31 @@ def main() -> int:
         fig.savefig(out / "soak.png", dpi=110)
     except Exception as exc:  # a plot is a convenience; the JSON is the result
         print(f"plot failed: {exc}", file=sys.stderr)
+    chaos_report = None
+    if chaos is not None:
+        from chaos import check_bag, goals_reached, recover
+
+        rec = recover(bag, env)
+        restarts_at: dict[str, list[float]] = {}
+        for k in chaos.kills:
+            restarts_at.setdefault(k["module"].split(".")[0].removeprefix("ntuhr_"), []).append(k["t_mono"])
+        # the witnessed topics' publishers by node name: sim (description), mapping, planner
+        by_node = {"sim": restarts_at.get("description", []), "mapping": restarts_at.get("vision", []),
+                   "planner": restarts_at.get("planning", [])}
+        topics = check_bag(bag, witness, recorder_killed_at - 2.0, by_node, grace_s=20.0) if rec["ok"] else {}
+        goals = goals_reached(goals_sent, witness, t0_mono)
+        chaos_report = {
+            "seed": args.seed,
+            "period_s": args.chaos_period,
+            "kills": [{k: v for k, v in kill.items() if k != "t_mono"} for kill in chaos.kills],
+            "recorder_killed_at_s": round(recorder_killed_at - t0_mono, 1),
+            "recovery": {k: v for k, v in rec.items() if k != "topics"},
+            "topics": topics,
+            "lost_before_last_flush": sum(v["lost"] for v in topics.values()),
+            "reference": "0 messages lost before the last flush (the witness's messages older than 2 s at the recorder's kill)",
+            "goals": goals,
+            "goals_reached": sum(g["reached"] for g in goals),
+        }
     emit(
         {
             "benchmark": "soak",
@@ -258,7 +316,9 @@ def main() -> int:
             "node_counters": monitor.counters,
             "plot": str(out / "soak.png"),
             "log": str(log_path),
-        }
+            **({"chaos": chaos_report} if chaos_report is not None else {}),
+        },
+        name="soak_chaos" if chaos_report is not None else None,
     )
     return 0
 
