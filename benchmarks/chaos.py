@@ -164,12 +164,16 @@ def check_bag(bag: Path, witness: Witness, cutoff_mono: float, restarts: dict[st
     return out
 
 
-def goals_reached(goals_sent: list[dict], witness: Witness, t0_mono: float) -> list[dict]:
-    """Each goal sent, with whether the planner reported it reached before the next was sent."""
+def goals_reached(goals_sent: list[dict], witness: Witness, t0_mono: float, kills: list[dict] = ()) -> list[dict]:
+    """Each goal sent, with whether the planner reported it reached before the next was sent,
+    and (when not) the nodes killed meanwhile (a restarted sim starts the robot afresh)."""
     out = []
     for i, g in enumerate(goals_sent):
         start = t0_mono + g["t_s"]
         end = t0_mono + goals_sent[i + 1]["t_s"] if i + 1 < len(goals_sent) else float("inf")
         hits = [msg for t, msg in witness.reached if start <= t < end]
-        out.append({**g, "reached": bool(hits), "status": hits[0] if hits else ""})
+        row = {**g, "reached": bool(hits), "status": hits[0] if hits else ""}
+        if not hits:
+            row["killed_meanwhile"] = [k["module"] for k in kills if start <= k["t_mono"] < end]
+        out.append(row)
     return out

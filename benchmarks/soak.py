@@ -215,7 +215,7 @@ def main() -> int:
                     except psutil.Error:
                         continue
                 samples.setdefault(name, []).append((now, cpu, rss))
-            if tour and now >= next_goal_at:
+            if tour and next_goal_at <= now < args.duration - 5.0:  # not into the stop
                 goal = tour[len(goals_sent) % len(tour)]
                 res = subprocess.run([sys.executable, "-m", "ntuhr_bringup.cli", "goal", *map(str, goal)], env=env,
                                      timeout=60, capture_output=True, text=True)
@@ -288,7 +288,7 @@ def main() -> int:
         by_node = {"sim": restarts_at.get("description", []), "mapping": restarts_at.get("vision", []),
                    "planner": restarts_at.get("planning", [])}
         topics = check_bag(bag, witness, recorder_killed_at - 2.0, by_node, grace_s=20.0) if rec["ok"] else {}
-        goals = goals_reached(goals_sent, witness, t0_mono)
+        goals = goals_reached(goals_sent, witness, t0_mono, chaos.kills)
         chaos_report = {
             "seed": args.seed,
             "period_s": args.chaos_period,
