@@ -273,31 +273,36 @@ SOLE_CLEARANCE_M = 0.004
 MAX_WIDENING_M = 0.01
 
 
-def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
-    ab = b - a
-    t = float(np.clip(np.dot(p - a, ab) / max(float(np.dot(ab, ab)), 1e-18), 0.0, 1.0))
-    return float(np.hypot(*(p - (a + t * ab))))
-
-
 def soles_gap(a: np.ndarray, b: np.ndarray) -> float:
-    """Distance [m] between two convex sole rectangles ((4, 2) corners); <= 0 if they overlap."""
-    for poly in (a, b):  # separating axis test on the edge normals
+    """Distance [m] between two convex sole rectangles ((4, 2) corners); <= 0 if they overlap.
+
+    Separating axis test on the edge normals, then the nearest corner-to-edge distance. In
+    plain floats: a long plan asks this once per footstep (more in turns), and numpy's
+    per-call overhead on (4, 2) arrays cost seconds there."""
+    pa, pb = [tuple(map(float, p)) for p in a], [tuple(map(float, p)) for p in b]
+    for poly in (pa, pb):
         for i in range(4):
-            e = poly[(i + 1) % 4] - poly[i]
-            n = np.array([-e[1], e[0]])
-            pa, pb = a @ n, b @ n
-            if pa.max() < pb.min() or pb.max() < pa.min():
+            (x0, y0), (x1, y1) = poly[i], poly[(i + 1) % 4]
+            nx, ny = y0 - y1, x1 - x0
+            ka = [x * nx + y * ny for x, y in pa]
+            kb = [x * nx + y * ny for x, y in pb]
+            if max(ka) < min(kb) or max(kb) < min(ka):
                 break
         else:
             continue
         break
     else:
         return 0.0
-    return min(
-        min(_segment_distance(p, q[i], q[(i + 1) % 4]) for i in range(4))
-        for p_set, q in ((a, b), (b, a))
-        for p in p_set
-    )
+    best = math.inf
+    for pts, q in ((pa, pb), (pb, pa)):
+        for i in range(4):
+            (ax, ay), (bx, by) = q[i], q[(i + 1) % 4]
+            ex, ey = bx - ax, by - ay
+            ee = max(ex * ex + ey * ey, 1e-18)
+            for px, py in pts:
+                t = min(max(((px - ax) * ex + (py - ay) * ey) / ee, 0.0), 1.0)
+                best = min(best, math.hypot(px - (ax + t * ex), py - (ay + t * ey)))
+    return best
 
 
 def _keep_soles_apart(steps: list[Footstep], limits: FootstepLimits) -> list[Footstep]:

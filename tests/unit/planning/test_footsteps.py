@@ -9,13 +9,14 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from ntuhr_bringup.datatypes import OccupancyMap
+from ntuhr_bringup.datatypes import Footstep, OccupancyMap
 from ntuhr_planning.errors import FootstepError
 from ntuhr_planning.footsteps import (
     MAX_WIDENING_M,  # noqa: E402  (a landing sole may move outward this much)
     FootstepLimits,
     generate_footsteps,
     sole_corners,
+    soles_gap,
     step_centres,
     step_metrics,
 )
@@ -168,3 +169,37 @@ def test_bad_limits(kwargs: dict, match: str) -> None:
 def test_bad_paths(path: np.ndarray, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         generate_footsteps(path, LIM)
+
+
+def _gap_by_sampling(a: np.ndarray, b: np.ndarray, n: int = 200) -> float:
+    """The gap of two rectangles the slow way: the nearest pair of boundary
+    points (0.5 mm apart at most), 0 when a corner of one lies inside the other (they overlap) or edges cross."""
+    def boundary(p):
+        t = np.linspace(0, 1, n, endpoint=False)[:, None]
+        return np.concatenate([p[i] + t * (p[(i + 1) % 4] - p[i]) for i in range(4)])
+
+    def inside(pts, p):  # convex, corners in order: on the inner side of all four edges
+        e = np.roll(p, -1, axis=0) - p
+        cross = e[None, :, 0] * (pts[:, None, 1] - p[None, :, 1]) - e[None, :, 1] * (pts[:, None, 0] - p[None, :, 0])
+        return ((cross >= 0).all(axis=1) | (cross <= 0).all(axis=1)).any()
+
+    pa, pb = boundary(a), boundary(b)
+    if inside(pa, b) or inside(pb, a):
+        return 0.0
+    return float(np.sqrt(((pa[:, None, :] - pb[None, :, :]) ** 2).sum(axis=2)).min())
+
+
+def test_soles_gap_is_the_distance_between_the_soles() -> None:
+    rng = np.random.default_rng(3)
+    overlaps = 0
+    for _ in range(40):
+        a = sole_corners([Footstep("left", 0.0, 0.0, float(rng.uniform(-3, 3)))], LIM)[0]
+        b = sole_corners([Footstep("right", *rng.normal(0, 0.07, 2), float(rng.uniform(-3, 3)))], LIM)[0]
+        want = _gap_by_sampling(a, b)
+        got = soles_gap(a, b)
+        overlaps += want == 0
+        if want == 0:
+            assert got == 0
+        else:  # the samples are <= 0.5 mm apart on the soles' edges: within that of the exact gap
+            assert got == pytest.approx(want, abs=5e-4) and got <= want + 1e-12
+    assert 5 <= overlaps <= 35
