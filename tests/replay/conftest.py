@@ -5,8 +5,9 @@ obstacle world (its own ROS domain, loopback) and, once the recorder records /de
 and camera_info, ``ntuhr bringup --only mapping`` beside it (a map sums every frame since
 the mapper started: the bag must hold them all). It sends the goal (1.7, 0, 0) once the
 planner has a map (with ``ntuhr goal --wait-for`` the planner and the recorder), lets the robot walk and
-the map grow for ``WALK_S``, and stops both bringups with SIGINT, as a user ends a
-recording. The bag lives in pytest's tmp folder; nothing is committed. Replay tests (and
+the map grow until the mapper has published ``WALK_MAPS`` more maps that know a cell (it
+publishes on a sim-time timer: a number of maps is a length in sim time, whatever the
+machine's load), and stops both bringups with SIGINT, as a user ends a recording. The bag lives in pytest's tmp folder; nothing is committed. Replay tests (and
 ``ntuhr plot``) read it; nothing writes to it.
 """
 
@@ -18,7 +19,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,15 +34,23 @@ UPSTREAM = ("sim", "stereo", "planner")  # and "mapping", started second
 MAPPING_INPUTS = ("/depth", "/odom", "/stereo/left/camera_info")
 WORLD = REPO / "ntuhr_description" / "worlds" / "obstacle.yaml"
 GOAL = (1.7, 0.0, 0.0)  # behind the box of the obstacle world [m, m, rad]
-WALK_S = 8.0  # recording length after the first plan [s of wall time]: the robot walks, the map grows
+#: recording length after the first plan, in /map messages that know a cell (1 per sim second
+#: at the default publish_rate_hz): the robot walks, the map grows; the mapping replay test
+#: needs >= 5 of them in the bag
+WALK_MAPS = 8
 
 
 def closed_loop_config(path: Path) -> Path:
-    """The user config of the closed loop in the obstacle world (sim time everywhere)."""
+    """The user config of the closed loop in the obstacle world (sim time everywhere).
+
+    The planner's wall-clock time limit per plan is widened from its 2 s: on this shared test
+    machine a plan can take longer than on a robot that has its cores to itself, and a plan
+    that times out (live or replayed) is a fact of the machine's load, not of the planner
+    (tests/integration/test_closed_loop.py: PLANNER_TIME_LIMIT_S)."""
     path.write_text(
         "nodes:\n"
         f"  sim: {{parameters: {{map_file: '{WORLD}'}}}}\n"
-        "  planner: {parameters: {unknown_is_free: true, use_sim_time: true}}\n"
+        "  planner: {parameters: {unknown_is_free: true, use_sim_time: true, time_limit_s: 30.0}}\n"
         "  stereo: {parameters: {use_sim_time: true}}\n"
         "  mapping: {parameters: {use_sim_time: true}}\n"
     )
@@ -88,6 +96,39 @@ def send_goal(env: dict[str, str], goal: tuple[float, float, float], nodes: tupl
     assert res.returncode == 0, res.stderr
 
 
+class MapCounter:
+    """Counts the /map messages that know a cell, in its own rclpy context on ``domain_id``."""
+
+    def __init__(self, domain_id: int) -> None:
+        import numpy as np
+        import rclpy
+        from nav_msgs.msg import OccupancyGrid
+        from rclpy.executors import SingleThreadedExecutor
+
+        from ntuhr_bringup.ros import QOS_LATCHED
+
+        self.count = 0
+        self._ctx = rclpy.Context()
+        rclpy.init(context=self._ctx, domain_id=domain_id)
+        self._node = rclpy.create_node("recording_map_counter", context=self._ctx)
+
+        def on_map(msg) -> None:
+            if (np.asarray(msg.data, dtype=np.int8) >= 0).any():
+                self.count += 1
+
+        self._node.create_subscription(OccupancyGrid, "/map", on_map, QOS_LATCHED)
+        self._ex = SingleThreadedExecutor(context=self._ctx)
+        self._ex.add_node(self._node)
+        self._thread = threading.Thread(target=self._ex.spin, daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._ex.shutdown(timeout_sec=5)
+        self._thread.join(timeout=5)
+        self._node.destroy_node()
+        self._ctx.try_shutdown()
+
+
 @dataclass(frozen=True)
 class Recording:
     bag: Path
@@ -123,9 +164,14 @@ def sim_recording(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Recordin
         out_mapping.wait(r"1/1 nodes up", 90)
         out.wait(r"\[planner\].*map \d+x\d+ at", 60)  # the planner has a map: the goal gets a plan
         send_goal(env, GOAL, ("ntuhr_planner", "ntuhr_bag_recorder"))
-        out.wait(r"\[planner\].*plan \d+: \d+ footsteps", 60)  # plan 1, or a later one if a new map superseded it
-        # the recording's length, not a wait for something: the robot walks, the map grows
-        time.sleep(WALK_S)
+        maps = MapCounter(domain_id)
+        try:
+            out.wait(r"\[planner\].*plan \d+: \d+ footsteps", 60)  # plan 1, or a later one if a new map superseded it
+            n0 = maps.count
+            # the recording's length: the robot walks, the map grows (the bound only stops a hung sim)
+            wait_for(lambda: maps.count >= n0 + WALK_MAPS, 240, f"{WALK_MAPS} more /map that know a cell")
+        finally:
+            maps.close()
         for p in (proc, mapping):
             os.killpg(p.pid, signal.SIGINT)  # as a user stops it: Ctrl-C
         proc.wait(timeout=40)

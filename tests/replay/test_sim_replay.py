@@ -22,6 +22,7 @@ import math
 import re
 import subprocess
 import threading
+import time
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -119,8 +120,6 @@ def settle(counter, timeout_s: float, quiet_s: float = 1.5) -> None:
     """Wait (bounded) until ``counter()`` has stopped changing for ``quiet_s``: the node has
     worked off what the player sent. Returns at the timeout without failing; the test's
     assertions judge what arrived."""
-    import time
-
     deadline = time.monotonic() + timeout_s
     last, since = counter(), time.monotonic()
     while time.monotonic() < deadline:
@@ -139,11 +138,12 @@ def test_replayed_stereo_reproduces_every_recorded_depth(sim_recording, ros_cont
     """Pairs in, /depth out: bit-identical to the live node's /depth of the same stamps.
 
     The live node matched only some pairs (when pairs come faster than it matches them it
-    keeps the newest: ``dropped_busy``). A window of the recording is replayed slowly enough
-    (at most 2.5 pairs per second of wall time) for the fresh node to match every pair, so
-    every recorded depth of the window should come back. A few may not, when this loaded
-    machine stalls the node for a moment and it drops a pair the live node matched, which is
-    the node's job under load: at least 80 % must come back, and all that do are identical.
+    keeps the newest: ``dropped_busy``). The pairs of the last 20 recorded depths that see
+    something are replayed slowly enough (one pair per three times the node's matching time
+    on this machine, measured first) for the fresh node to match every one, so every one of
+    those depths should come back. A few may not, when this loaded machine stalls the node for a moment and it drops a
+    pair the live node matched, which is the node's job under load: at least 80 % must come
+    back, and all that do are identical.
     """
     from ntuhr_vision.node import StereoNode
 
@@ -155,25 +155,43 @@ def test_replayed_stereo_reproduces_every_recorded_depth(sim_recording, ros_cont
             if np.isfinite(image_to_array(deserialize_message(recorded[s].data, Image))).mean() > 0.3]
     assert len(seen) >= 20, f"only {len(seen)} of {len(recorded)} recorded depths see anything"
     window = seen[-20:]
-    lo, hi = window[0] - 300_000_000, window[-1] + 50_000_000  # camera_info before the first pair
-    picked = []
+    # the pairs of those depths, each with the newest camera_info before it (as recorded)
+    wanted, latest = set(window), {}
+    pairs: dict[int, dict[str, BagMessage]] = {}
     for m in messages(bag, IMAGES):
-        cls = Image if m.topic.endswith("image_raw") else CameraInfo
-        if lo <= stamp_of(m, cls) <= hi:
-            picked.append(m)
-    cut_bag = cut(tmp_path / "pairs", picked)
-    lefts = sorted(m.t_ns for m in picked if m.topic == "/stereo/left/image_raw")
-    pairs_per_s = (len(lefts) - 1) / ((lefts[-1] - lefts[0]) * 1e-9)  # as recorded (sim pace)
-    rate = min(1.0, 2.5 / pairs_per_s)
+        if m.topic.endswith("camera_info"):
+            latest[m.topic] = m
+        elif (st := stamp_of(m, Image)) in wanted:
+            pairs.setdefault(st, dict(latest))[m.topic] = m
 
     node = StereoNode(context=ros_context, parameter_overrides=node_parameters(sim_recording.config, "stereo"))
+    # The node keeps only the newest pair while it matches one: the pairs must come slower
+    # than it matches them on this machine now (a fixed pace is outrun on a loaded one). One
+    # match of the window's first pair, timed here, sets the pace: a pair per 3 matching times
+    # (the bag's receive times only pace the player; the node reads the header stamps).
+    from ntuhr_vision.matching import compute_disparity
+    from ntuhr_vision.node import to_rgb
+
+    first = pairs[window[0]]
+    left, right = (to_rgb(deserialize_message(first[f"/stereo/{side}/image_raw"].data, Image))
+                   for side in ("left", "right"))
+    compute_disparity(left, right, node._config)  # once untimed: first-use costs are paid once
+    t0 = time.perf_counter()
+    compute_disparity(left, right, node._config)
+    gap_ns = int(3.0 * (time.perf_counter() - t0) * 1e9)
+    paced = []
+    for k, st in enumerate(window):
+        # the camera_infos first, then the images
+        for n, m in enumerate(sorted(pairs[st].values(), key=lambda m: (m.topic.endswith("image_raw"), m.topic))):
+            paced.append(BagMessage(m.topic, m.msgtype, window[0] + k * gap_ns + n * 1_000_000, m.data, m.qos))
+    cut_bag = cut(tmp_path / "pairs", paced)
     io = rclpy.create_node("replay_depth", context=ros_context)
     replayed: dict[int, np.ndarray] = {}
     io.create_subscription(
         Image, "/depth", lambda m: replayed.__setitem__(stamp_to_ns(m.header.stamp), image_to_array(m)), QOS_SENSOR)
     with Replay(ros_context, node, io) as r:
         wait_for(lambda: node.pub_depth.get_subscription_count() > 0, 20, "the /depth subscriber to match")
-        r.play(cut_bag, list(IMAGES), process_env, rate=rate)
+        r.play(cut_bag, list(IMAGES), process_env)
         settle(lambda: len(replayed), 20)
 
     matched = [s for s in window if s in replayed]
@@ -187,7 +205,7 @@ def test_replayed_stereo_reproduces_every_recorded_depth(sim_recording, ros_cont
         assert np.array_equal(live, again, equal_nan=True), (
             f"stamp {s}: max |diff| {np.nanmax(np.abs(live - again)):.3g} m")
     print(f"stereo replay: {len(matched)}/{len(window)} recorded /depth frames reproduced bit for bit "
-          f"({len(replayed)} replayed frames, played at {rate:.2f}x)")
+          f"({len(replayed)} replayed frames, a pair every {gap_ns * 1e-9:.2f} s)")
 
 
 # ---------------------------------------------------------------------------- mapping
@@ -196,9 +214,11 @@ def test_replayed_stereo_reproduces_every_recorded_depth(sim_recording, ros_cont
 MAPPING_INPUTS = ["/depth", "/odom", "/stereo/left/camera_info"]
 
 
-def live_mapper_start(inputs: list[BagMessage], first_map: BagMessage, context, params) -> tuple[int, int]:
+def live_mapper_start(inputs: list[BagMessage], first_map: BagMessage, context, params) -> tuple[int, int, float]:
     """Where the live mapper's inputs began: (index among the recorded /depth of the first
-    frame it integrated, index among the recorded /odom of the first odometry it had).
+    frame it integrated, index among the recorded /odom of the first odometry it had, the
+    fraction of known cells on which the map from there agrees with the first recorded /map:
+    1.0 when it is that map).
 
     The mapper was started after the recorder recorded its inputs, so it saw a suffix of
     each recorded stream; where the suffixes start the bag cannot say (it depends on when
@@ -248,18 +268,18 @@ def live_mapper_start(inputs: list[BagMessage], first_map: BagMessage, context, 
     scores = {k: agreement(k, 0) for k in candidates}
     for k, score in scores.items():
         if score == 1.0:
-            return k, 0
+            return k, 0, 1.0
     for k in sorted(scores, key=scores.get)[-3:]:
         tol = 100_000_000  # odom_tolerance_s
         for j in [j for j, st in enumerate(odom_stamp) if abs(st - depth_stamp[k]) <= tol]:
             if agreement(k, j) == 1.0:
-                return k, j
+                return k, j, 1.0
     # no exact start: the live node interpolated a frame's pose between odometry messages it
     # had in another order than the recorder (two processes); the best start agrees on >= 99 %
     # of the known cells, as later maps must
     best = max(scores, key=scores.get, default=None)
     if best is not None and scores[best] >= 0.99:
-        return best, 0
+        return best, 0, scores[best]
     raise AssertionError(f"no suffix of the recorded inputs gives the first recorded /map "
                          f"(best agreement {max(scores.values(), default=0):.4f})")
 
@@ -290,7 +310,7 @@ def test_replayed_mapping_passes_through_every_recorded_map(sim_recording, ros_c
     recorded_maps = [occupancy_grid_to_map(deserialize_message(m.data, OccupancyGrid)) for m in map_msgs]
     assert len(recorded_maps) >= 5, f"only {len(recorded_maps)} /map in the recording"
     inputs = messages(bag, MAPPING_INPUTS)
-    k0, j0 = live_mapper_start(inputs, map_msgs[0], ros_context, params)
+    k0, j0, start_agreement = live_mapper_start(inputs, map_msgs[0], ros_context, params)
     depth_index = np.cumsum([m.topic == "/depth" for m in inputs]) - 1
     odom_index = np.cumsum([m.topic == "/odom" for m in inputs]) - 1
     t0 = next(m.t_ns for m, d in zip(inputs, depth_index, strict=True) if m.topic == "/depth" and d == k0)
@@ -342,7 +362,9 @@ def test_replayed_mapping_passes_through_every_recorded_map(sim_recording, ros_c
         agree = ((stack[k_prev:] == rec.data) & known).sum(axis=(1, 2)) / np.maximum(known.sum(axis=(1, 2)), 1)
         worst = min(worst, float(agree.max()))
         assert agree.max() >= 0.99, f"recorded /map {i} matches no replayed map (best {agree.max():.4f})"
-    assert exact >= 1  # the first one at least: the start was found from it
+    if start_agreement == 1.0:
+        assert exact >= 1  # the first one at least: the start was found from it, cell for cell
+    # (a start found on >= 99 % of the cells gives the first map on >= 99 %, checked above)
     last = recorded_maps[-1].data
     known = int((last >= 0).sum())
     assert known > 500 and (last == 100).sum() > 10  # floor and the box were seen: a real map
@@ -381,9 +403,10 @@ def test_replayed_planner_makes_the_recorded_first_plan(sim_recording, ros_conte
 
     The live planner started its first published plan from the newest /odom and /map it
     had; the recorded /plan's first pose names that /odom message. The replay bag holds the
-    maps up to that plan, the odometry up to that message and the goal, then (after a pause
-    longer than the planning time limit) the rest of the recorded /map and /odom, at twice
-    the recorded pace."""
+    maps up to that plan, the odometry up to that message and the goal; once the replayed
+    planner has published its plan for them (a wait on that, not a pause that a loaded machine
+    could outlast), a second bag holds the rest of the recorded /map and /odom, at twice the
+    recorded pace."""
     from ntuhr_planning.node import PlannerNode
 
     bag = sim_recording.bag
@@ -414,12 +437,13 @@ def test_replayed_planner_makes_the_recorded_first_plan(sim_recording, ros_conte
     t_goal = max(t_goal, first_part[-1].t_ns + 300_000_000)
     plan_map = occupancy_grid_to_map(deserialize_message([m for m in first_part if m.topic == "/map"][-1].data,
                                                          OccupancyGrid))
-    # after a pause (plan n is done before anything else arrives) the rest at twice the pace:
-    # later plans are checked for their invariants only
-    rest = [BagMessage(m.topic, m.msgtype, t_goal + 3_000_000_000 + (m.t_ns - rec_steps.t_ns) // 2, m.data, m.qos)
+    # once plan n is out, the rest at twice the pace: later plans are checked for their
+    # invariants only
+    rest = [BagMessage(m.topic, m.msgtype, t_goal + (m.t_ns - rec_steps.t_ns) // 2, m.data, m.qos)
             for m in sorted(maps + odoms, key=lambda m: m.t_ns) if m.t_ns > rec_steps.t_ns]
     goal_again = BagMessage(goal_msg.topic, goal_msg.msgtype, t_goal, goal_msg.data, goal_msg.qos)
-    cut_bag = cut(tmp_path / "planner_in", [*first_part, goal_again, *rest])
+    first_bag = cut(tmp_path / "planner_in", [*first_part, goal_again])
+    rest_bag = cut(tmp_path / "planner_rest", rest)
 
     # the recorded node's parameters; on wall time here (no /clock is played: only the
     # stamps of /plan and /footsteps depend on it)
@@ -434,7 +458,10 @@ def test_replayed_planner_makes_the_recorded_first_plan(sim_recording, ros_conte
     io.create_subscription(PathMsg, "/plan", lambda m: plans.__setitem__(stamp_to_ns(m.header.stamp), m), QOS_LATCHED)
     io.create_subscription(MarkerArray, "/footsteps", steps_msgs.append, QOS_LATCHED)
     with Replay(ros_context, node, io) as r:
-        r.play(cut_bag, ["/map", "/odom", "/goal_pose"], process_env)
+        r.play(first_bag, ["/map", "/odom", "/goal_pose"], process_env)
+        wait_for(lambda: bool(steps_msgs), 60, "the replayed planner's first plan")
+        if rest:
+            r.play(rest_bag, ["/map", "/odom"], process_env)
         settle(lambda: len(steps_msgs), 10, quiet_s=2.5)
 
     assert steps_msgs, "the replayed planner made no plan"
