@@ -44,9 +44,9 @@ class Watcher:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from nav_msgs.msg import OccupancyGrid, Odometry
-        from rosgraph_msgs.msg import Clock
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import Image
         from visualization_msgs.msg import MarkerArray
 

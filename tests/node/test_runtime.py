@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from tests.helpers import spin_until, wait_for
+from tests.helpers import spin_until
 
 pytestmark = pytest.mark.node
 
