@@ -84,17 +84,27 @@ class Witness:
         self.ex.add_node(self.node)
         self.seen: dict[str, list[tuple[float, bytes]]] = {t: [] for t in WITNESSED}
         self.reached: list[tuple[float, str]] = []
+        self.odom: list[tuple[float, float, float]] = []  # (arrival, x, y)
         for topic in WITNESSED:
             msgtype, tq = CONTRACT_TOPICS[topic]
             qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if tq.transient_local else DurabilityPolicy.VOLATILE)
             self.node.create_subscription(import_message_type(msgtype), topic,
-                                          lambda d, t=topic: self.seen[t].append((time.monotonic(), _digest(d))),
-                                          qos, raw=True)
+                                          lambda d, t=topic: self._on_message(t, d), qos, raw=True)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._diag, 50)
         self._stop = threading.Event()
         self._t = threading.Thread(target=self._spin, daemon=True)
         self._t.start()
+
+    def _on_message(self, topic: str, data: bytes) -> None:
+        now = time.monotonic()
+        self.seen[topic].append((now, _digest(data)))
+        if topic == "/odom":
+            from nav_msgs.msg import Odometry
+            from rclpy.serialization import deserialize_message
+
+            p = deserialize_message(data, Odometry).pose.pose.position
+            self.odom.append((now, p.x, p.y))
 
     def _spin(self) -> None:
         while not self._stop.is_set():
@@ -164,15 +174,21 @@ def check_bag(bag: Path, witness: Witness, cutoff_mono: float, restarts: dict[st
     return out
 
 
-def goals_reached(goals_sent: list[dict], witness: Witness, t0_mono: float, kills: list[dict] = ()) -> list[dict]:
-    """Each goal sent, with whether the planner reported it reached before the next was sent,
-    and (when not) the nodes killed meanwhile (a restarted sim starts the robot afresh)."""
+def goals_reached(goals_sent: list[dict], witness: Witness, t0_mono: float, kills: list[dict] = (),
+                  tolerance_m: float = 0.15) -> list[dict]:
+    """Each goal sent, with whether the planner reported it reached before the next was sent
+    (``reached``; a planner killed meanwhile forgets its goal and reports nothing), whether
+    ``/odom`` came within ``tolerance_m`` of it (``robot_within_tolerance``), and when it was
+    not reached the nodes killed meanwhile (a restarted sim starts the robot afresh)."""
     out = []
     for i, g in enumerate(goals_sent):
         start = t0_mono + g["t_s"]
         end = t0_mono + goals_sent[i + 1]["t_s"] if i + 1 < len(goals_sent) else float("inf")
         hits = [msg for t, msg in witness.reached if start <= t < end]
-        row = {**g, "reached": bool(hits), "status": hits[0] if hits else ""}
+        gx, gy = g["goal"][0], g["goal"][1]
+        near = any(start <= t < end and ((x - gx) ** 2 + (y - gy) ** 2) ** 0.5 <= tolerance_m
+                   for t, x, y in witness.odom)
+        row = {**g, "reached": bool(hits), "robot_within_tolerance": near, "status": hits[0] if hits else ""}
         if not hits:
             row["killed_meanwhile"] = [k["module"] for k in kills if start <= k["t_mono"] < end]
         out.append(row)

@@ -300,6 +300,7 @@ def main() -> int:
             "reference": "0 messages lost before the last flush (the witness's messages older than 2 s at the recorder's kill)",
             "goals": goals,
             "goals_reached": sum(g["reached"] for g in goals),
+            "goals_with_the_robot_there": sum(g["robot_within_tolerance"] for g in goals),
         }
     emit(
         {
