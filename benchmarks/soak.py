@@ -18,8 +18,9 @@ the messages that should have been there); nodes' own counters named ``dropped*`
 ``unmatched*`` (and rejected input, goals reached, plans) on /diagnostics are reported beside. A PNG plots RSS and CPU over time.
 
 ``--chaos`` (see ``chaos.py``): the bringup records every topic into a bag, a random node is
-SIGKILLed every ``--chaos-period`` seconds (15 s before a goal is sent, so that each goal
-meets a stack that has just recovered), the recorder itself is SIGKILLed 15 s before the end,
+SIGKILLed every ``--chaos-period`` seconds from 15 s before the second goal (with the default
+periods, 60 s both, each kill comes 15 s before a goal, which then meets a stack that has just
+recovered), the recorder itself is SIGKILLed 15 s before the end,
 and the bag is rebuilt with ``ntuhr bag recover``. The JSON's ``chaos`` part lists the kills,
 the restarts bringup reported, per reliable topic the messages a witness subscriber got before
 the last flush and how many of them the bag lost (reference: 0), and each goal reached or not.
