@@ -11,6 +11,10 @@ Each node runs as ``python -m <module> --ros-args --params-file <file>`` in its 
   the node started, such as the faces trainer);
 * gives every child a parent-death signal (SIGTERM), so that a bringup killed with SIGKILL
   leaves no process behind;
+* remembers the last ``/goal_pose`` until a node reports it reached on ``/diagnostics``; when
+  a node of the goal's chain (one that subscribes ``/goal_pose`` or ``/footsteps``: the
+  planner, the sim) is up again after a restart, it sends that goal again, so a planner that
+  forgot it or a sim that starts the robot afresh still gets the robot there;
 * on SIGINT/SIGTERM/SIGHUP, or when ``--duration`` ends, sends SIGINT to every process group,
   SIGKILLs what is left after the grace period, removes stale Fast DDS shared-memory files,
   and exits 0.
@@ -21,6 +25,7 @@ It watches the graph through a small rclpy node of its own; it never imports nod
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -37,6 +42,10 @@ from ntuhr_bringup.lifetime import die_with_parent, kill_group
 from ntuhr_bringup.shm import clean_stale_shm
 
 Printer = Callable[[str], None]
+#: what a planner says on /diagnostics when a goal is reached (ntuhr_planning.node)
+GOAL_REACHED = re.compile(r"^goal \(.*\) reached")
+#: topics whose subscribers carry a goal out: a restarted one gets the pending goal again
+GOAL_CHAIN_TOPICS = ("/goal_pose", "/footsteps")
 
 
 def _default_print(line: str) -> None:
@@ -103,6 +112,8 @@ class Supervisor:
         self._lock = threading.Lock()
         self._monitor = None
         self._diag_by_pid: dict[int, tuple[int, str]] = {}
+        self._pending_goal = None  # the last /goal_pose not reported reached
+        self._goal_pub = None
         self.failed_required: str | None = None
 
     # ------------------------------------------------------------------ processes
@@ -176,6 +187,12 @@ class Supervisor:
         from diagnostic_msgs.msg import DiagnosticArray
 
         self._monitor.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 50)
+        from geometry_msgs.msg import PoseStamped
+
+        from ntuhr_bringup.ros import QOS_DEFAULT
+
+        self._monitor.create_subscription(PoseStamped, "/goal_pose", self._on_goal, QOS_DEFAULT)
+        self._goal_pub = self._monitor.create_publisher(PoseStamped, "/goal_pose", QOS_DEFAULT)
         self._executor = SingleThreadedExecutor(context=self._ctx)
         self._executor.add_node(self._monitor)
         self._spin_thread = threading.Thread(target=self._spin, daemon=True)
@@ -208,8 +225,15 @@ class Supervisor:
                     break
             time.sleep(0.02)
 
+    def _on_goal(self, msg) -> None:
+        with self._lock:
+            self._pending_goal = msg
+
     def _on_diagnostics(self, msg) -> None:
         for status in msg.status:
+            if GOAL_REACHED.match(status.message):
+                with self._lock:
+                    self._pending_goal = None
             pid = next((kv.value for kv in status.values if kv.key == "pid"), None)
             if pid is not None and pid.isdigit():
                 level = status.level[0] if isinstance(status.level, bytes) else int(status.level)
@@ -253,6 +277,7 @@ class Supervisor:
                     child.up_since = now
                     if child.restarts:
                         self.print(f"[bringup] {child.spec.name} is up again (pid {child.pid})")
+                        self._resend_goal_to(child)
                 elif now - child.started_at > self.config.startup_timeout_s:
                     self.print(
                         f"[bringup] {child.spec.name} did not appear on the graph within "
@@ -294,6 +319,41 @@ class Supervisor:
             f"[bringup] {child.spec.name} exited with code {code}: restarting in {backoff:.1f} s "
             f"(restart {child.restarts}/{child.spec.max_restarts})"
         )
+
+    def _resend_goal_to(self, child: Child) -> None:
+        """Send the pending goal again if ``child`` carries goals out (in a thread: it waits,
+        with a bound, until the child's subscription shows and every /goal_pose subscriber
+        has matched the supervisor's publisher)."""
+        with self._lock:
+            goal = self._pending_goal
+        if goal is None or self._monitor is None or not child.spec.node_name:
+            return
+        threading.Thread(target=self._resend_goal, args=(child.spec, goal), daemon=True).start()
+
+    def _resend_goal(self, spec: NodeSpec, goal) -> None:
+        def chain_nodes() -> set[str]:
+            return {i.node_name for t in GOAL_CHAIN_TOPICS for i in self._monitor.get_subscriptions_info_by_topic(t)}
+
+        deadline = time.monotonic() + 10.0
+        try:
+            while spec.node_name not in chain_nodes():
+                if time.monotonic() > deadline or self._stop.is_set():
+                    return  # not a node of the goal's chain
+                time.sleep(0.1)
+            while not self._stop.is_set() and time.monotonic() < deadline:
+                subs = len(self._monitor.get_subscriptions_info_by_topic("/goal_pose"))
+                if subs and self._goal_pub.get_subscription_count() >= subs:
+                    break
+                time.sleep(0.1)
+            with self._lock:
+                if self._pending_goal is not goal:  # reached, or replaced by a newer goal meanwhile
+                    return
+            goal.header.stamp = self._monitor.get_clock().now().to_msg()
+            self._goal_pub.publish(goal)
+        except Exception:  # the monitor shut down meanwhile
+            return
+        p = goal.pose.position
+        self.print(f"[bringup] {spec.name} restarted with a goal pending: sent goal ({p.x:.2f}, {p.y:.2f}) again")
 
     def status_table(self) -> str:
         rows = [("node", "module", "pid", "state", "restarts", "status")]

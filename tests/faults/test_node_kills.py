@@ -1,5 +1,7 @@
 """Every node SIGKILLed in turn under one running bringup with a goal sent: each is restarted
-(its process group gone first), the bringup keeps running, and the goal is still reached."""
+(its process group gone first), the bringup keeps running, and the goal is still reached: the
+restarted planner (which forgot it) and the restarted sim (which starts the robot afresh) are
+sent the pending goal again by bringup."""
 
 from __future__ import annotations
 
@@ -21,7 +23,7 @@ pytestmark = [pytest.mark.faults, pytest.mark.integration, pytest.mark.slow, pyt
 NTUHR = [sys.executable, "-m", "ntuhr_bringup.cli"]
 NODES = {"sim": "ntuhr_description.sim_node", "stereo": "ntuhr_vision.node",
          "mapping": "ntuhr_vision.mapping_node", "planner": "ntuhr_planning.node"}
-GOAL = (0.6, 0.0)
+GOAL = (0.5, 0.0)
 
 
 def _node_pid(bringup: int, module: str) -> int:
@@ -87,14 +89,16 @@ def test_each_node_killed_in_turn_is_restarted_and_the_goal_is_reached(processes
         assert seen(rf"{name} exited with code -9: restarting"), tail()
 
     try:
-        kill("sim")  # first: a restarted sim starts the robot afresh
-        spin_until(ex, lambda: len(odom) > 0, 60, "/odom from the restarted sim")
+        spin_until(ex, lambda: len(odom) > 0, 60, "/odom")
         res = subprocess.run(NTUHR + ["goal", str(GOAL[0]), str(GOAL[1]), "--timeout", "30"], env=process_env,
                              capture_output=True, text=True, timeout=60)
         assert res.returncode == 0, res.stderr
         spin_until(ex, lambda: steps[0] >= 1, 90, "footsteps for the goal")
-        for name in ("stereo", "mapping", "planner"):  # while the robot walks its footsteps
+        for name in ("sim", "stereo", "mapping", "planner"):  # while the robot walks its footsteps
             kill(name)
+            if name in ("sim", "planner"):  # it starts the robot afresh / it forgot the goal
+                wait_for(lambda n=name: seen(rf"\[bringup\] {n} restarted with a goal pending: sent goal \({GOAL[0]:.2f}, "
+                                             rf"{GOAL[1]:.2f}\) again"), 30, f"the goal sent again to the restarted {name}")
         try:
             spin_until(ex, lambda: bool(odom) and math.hypot(odom[-1][0] - GOAL[0], odom[-1][1] - GOAL[1]) < 0.15,
                        150, f"the robot at {GOAL}")
