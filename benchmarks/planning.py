@@ -69,7 +69,7 @@ def run_ours(planner: FootstepPlanner, start: Pose2D, goal: Pose2D, seed: int, l
 
 
 def run_ompl(planner: FootstepPlanner, start: Pose2D, goal: Pose2D, name: str, limit: float,
-             controls) -> dict[str, Any]:
+             controls, fresh_checker: bool = False) -> dict[str, Any]:
     """One OMPL run with the same set-up as ours: map-level things (the C-space and its point
     checker, whose cache of obstacle squares our RRTPlanner keeps warm across runs) outside
     the clock, per-query things (space, SimpleSetup, planner; for ours the NF1 wave and the
@@ -78,7 +78,7 @@ def run_ompl(planner: FootstepPlanner, start: Pose2D, goal: Pose2D, name: str, l
 
     r = plan_ompl(planner.cspace, start, goal, name, time_limit_s=limit,
                   goal_tolerance_m=planner.config.rrt.goal_tolerance_m, controls=controls,
-                  checker=planner.rrt._exact)
+                  checker=None if fresh_checker else planner.rrt._exact)
     out = {"success": r.success, "time_s": r.planning_time_s, "tree_size": r.tree_size}
     if r.success:
         out["path_length_m"] = r.path_length_m
@@ -289,6 +289,8 @@ def main() -> int:
     n_ompl = (args.ompl_runs if args.ompl_runs is not None else args.runs) if ompl else 0
     for name in OMPL_PLANNERS if ompl else ():
         runs[f"OMPL {name}"] = []
+    if ompl:  # the old set-up, for the difference it made: a fresh checker per run, its cache cold
+        runs["OMPL RRTConnect fresh checker"] = []
     for i in progress(range(max(args.runs, n_ompl)), label="bug trap (every planner)"):
         if i < args.runs:
             for name, p in planners.items():
@@ -298,10 +300,13 @@ def main() -> int:
                 runs[f"OMPL {name}"].append(
                     run_ompl(planners["NF-RRT"], start, goal, name, args.time_limit, DEFAULT_CONTROLS)
                 )
+            runs["OMPL RRTConnect fresh checker"].append(
+                run_ompl(planners["NF-RRT"], start, goal, "RRTConnect", args.time_limit, DEFAULT_CONTROLS,
+                         fresh_checker=True))
     trap = {k: stats(v, args.time_limit) for k, v in runs.items()}
     nf_med = trap["NF-RRT"]["time_s"]["median"]
     l2_med = trap["L2-RRT"]["time_s"]["median"]
-    ompl_meds = {k: v["time_s"]["median"] for k, v in trap.items() if k.startswith("OMPL")}
+    ompl_meds = {k: v["time_s"]["median"] for k, v in trap.items() if k.startswith("OMPL") and "fresh" not in k}
     fastest = min(ompl_meds, key=ompl_meds.get) if ompl_meds else None
     result["bug_trap"] = {
         "map": f"{omap.width}x{omap.height} cells at {omap.resolution} m, start {start.as_tuple()}, goal {goal.as_tuple()}",

@@ -205,8 +205,12 @@ def _segment_pose(p0: np.ndarray, p1: np.ndarray, f: float) -> tuple[float, floa
         return x1, y1, _wrap(t0 + dtheta)
     if abs(dtheta) > 1e-6 and length > 1e-9 and abs(_wrap(chord - (t0 + dtheta / 2))) < 0.05:
         radius = length / (2.0 * math.sin(dtheta / 2.0))
-        a = t0 + f * dtheta
-        return x0 + radius * (math.sin(a) - math.sin(t0)), y0 + radius * (math.cos(t0) - math.cos(a)), _wrap(a)
+        a, a1 = t0 + f * dtheta, t0 + dtheta
+        # the arc from p0's heading, with the (small) miss of p1 at its end spread along it
+        ex = x1 - (x0 + radius * (math.sin(a1) - math.sin(t0)))
+        ey = y1 - (y0 + radius * (math.cos(t0) - math.cos(a1)))
+        return (x0 + radius * (math.sin(a) - math.sin(t0)) + f * ex,
+                y0 + radius * (math.cos(t0) - math.cos(a)) + f * ey, _wrap(a))
     return x0 + f * (x1 - x0), y0 + f * (y1 - y0), _wrap(t0 + f * dtheta)
 
 
