@@ -34,7 +34,7 @@ def leg_and_controls() -> dict[str, Any]:
     from ntuhr_planning.controls import controls_table, leg_limits
 
     legs = {r: leg_limits(r).__dict__ for r in ("ntuhr2", "ntuhr1")}
-    return {"leg_limits": legs, "controls": controls_table(leg_limits("ntuhr2"))}
+    return {"leg_limits": legs, "controls": controls_table()}
 
 
 def footsteps_on_hand_paths() -> dict[str, Any]:

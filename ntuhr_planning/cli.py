@@ -72,11 +72,11 @@ def register(subparsers: Any) -> None:
 
 
 def _build(args: argparse.Namespace):
+    from ntuhr_planning.controls import control_set
     from ntuhr_planning.errors import MapError
+    from ntuhr_planning.footsteps import FootstepLimits
     from ntuhr_planning.grid import load_map
     from ntuhr_planning.planner import FootstepPlanner, PlannerConfig
-    from ntuhr_planning.controls import control_set
-    from ntuhr_planning.footsteps import FootstepLimits
     from ntuhr_planning.rrt import RRTConfig
 
     if not math.isfinite(args.time_limit) or args.time_limit <= 0:

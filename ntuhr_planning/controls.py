@@ -26,14 +26,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Literal
 
 import numpy as np
 
-from .footsteps import FootstepLimits, sole_corners, soles_gap
-from .rrt import DEFAULT_CONTROLS, TURN_IN_PLACE
+from ntuhr_bringup.datatypes import Footstep
 
-ControlSetName = Literal["report", "robot"]
+from .footsteps import FootstepLimits, sole_corners, soles_gap, step_centres
+from .rrt import DEFAULT_CONTROLS, NOMINAL_STEP_M, TURN_IN_PLACE
+
 CONTROL_SETS: tuple[str, ...] = ("report", "robot")
 #: the walking controller's crouch (ntuhr_description.walking.WalkingConfig.pelvis_drop_m) [m]
 WALKING_PELVIS_DROP_M = 0.025
@@ -124,8 +124,6 @@ def leg_limits(robot: str = "ntuhr2", pelvis_drop_m: float = WALKING_PELVIS_DROP
     sl = float(dims.sole_size_m[0]) if sole_length_m is None else sole_length_m
     sw = float(dims.sole_size_m[1]) if sole_width_m is None else sole_width_m
     soles = FootstepLimits(foot_separation_m=max(w, sw), sole_length_m=sl, sole_width_m=sw)
-    from ntuhr_bringup.datatypes import Footstep
-
     def in_place(a: float) -> bool:
         stance = Footstep("right", 0.0, -w / 2, 0.0)
         swing = Footstep("left", 0.0, w / 2, a)
@@ -154,11 +152,9 @@ def check_controls(limits: FootstepLimits, legs: LegLimits) -> None:
             f"or the soles in place ({legs.max_turn_in_place_rad:.2f} rad) allow")
 
 
-def controls_table(legs: LegLimits) -> list[dict[str, object]]:
+def controls_table() -> list[dict[str, object]]:
     """The rows of docs/report.md's control table: each control of the two sets, in metres
-    and radians, with the footsteps the default generator cuts it into."""
-    from .footsteps import step_centres
-
+    and radians, with the footsteps each generator cuts it into."""
     rows: list[dict[str, object]] = []
     robot = control_set("robot")
     for length, turn in robot:
@@ -172,7 +168,7 @@ def controls_table(legs: LegLimits) -> list[dict[str, object]]:
         path = np.vstack([np.zeros(3), end])
         rows.append({
             "length_m": round(length, 4), "turn_rad": round(turn, 4),
-            "units": f"({length / 0.06:.1f}, {turn / math.pi * 180:+.0f} deg)",
+            "units": f"({length / NOMINAL_STEP_M:.1f}, {turn / math.pi * 180:+.0f} deg)",
             "in_report": (length, turn) in control_set("report"),
             "footsteps_adapted": int(step_centres(path, FootstepLimits()).shape[0]),
             "footsteps_report": int(step_centres(path, FootstepLimits.report()).shape[0]),

@@ -259,8 +259,8 @@ def _report_centres(path: np.ndarray, limits: FootstepLimits) -> np.ndarray:
         elif within(ref, path[seg + 1], limits.step_max1_m, limits.turn_max1_rad):  # step 7: one step
             ref, seg, frac = tuple(float(v) for v in path[seg + 1]), seg + 1, 0.0  # type: ignore[assignment]
         else:  # step 8: the point exactly L_max1 / theta_max1 from the reference, and on from there
-            def over(f: float, s: int = seg) -> bool:
-                return not within(ref, _segment_pose(path[s], path[s + 1], f), limits.step_max1_m,
+            def over(f: float, s: int = seg, r: tuple[float, float, float] = ref) -> bool:
+                return not within(r, _segment_pose(path[s], path[s + 1], f), limits.step_max1_m,
                                   limits.turn_max1_rad)
 
             grid = np.linspace(frac, 1.0, 65)  # grid[0] is the reference (within), grid[-1] the pose (over)

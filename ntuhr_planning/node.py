@@ -60,10 +60,10 @@ from ntuhr_bringup.ros import (
     run_node,
 )
 
+from .controls import control_set
 from .errors import PlanningError
 from .footsteps import FootstepLimits, with_stance_pair
 from .planner import FootstepPlanner, PlannerConfig, remaining_path_free, with_disc_free
-from .controls import control_set
 from .rrt import RRTConfig
 
 

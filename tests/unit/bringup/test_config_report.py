@@ -7,7 +7,13 @@ from pathlib import Path
 import pytest
 import yaml
 
-from ntuhr_bringup.config_schema import DEFAULT_CONFIG, ConfigError, config_path, load_config, shipped_configs
+from ntuhr_bringup.config_schema import (
+    DEFAULT_CONFIG,
+    ConfigError,
+    config_path,
+    load_config,
+    shipped_configs,
+)
 
 pytestmark = pytest.mark.unit
 

@@ -56,7 +56,7 @@ def test_every_footstep_bound_lies_within_the_leg_limits() -> None:
 
 
 def test_controls_table_counts_the_footsteps_of_each_control() -> None:
-    rows = {(r["length_m"], r["turn_rad"]): r for r in controls_table(leg_limits("ntuhr2"))}
+    rows = {(r["length_m"], r["turn_rad"]): r for r in controls_table()}
     stride = rows[(0.12, 0.0)]
     assert stride["in_report"] and stride["footsteps_adapted"] == 2 and stride["footsteps_report"] == 2
     turn = rows[(0.0, round(math.pi / 6, 4))]
