@@ -151,7 +151,9 @@ def run(args: argparse.Namespace) -> int:
             tree_size=r.tree_size,
             path_length_m=round(r.path_length_m, 4),
             path=[[round(float(v), 5) for v in p] for p in r.path],
-            footsteps=[{k: (round(v, 5) if isinstance(v, float) else v) for k, v in s.to_dict().items()} for s in steps],
+            # full precision: the report generator's steps turn exactly theta_max1, the walking
+            # controller's limit too, and a yaw rounded to 5 decimals crossed it
+            footsteps=[s.to_dict() for s in steps],
         )
     if args.plot is not None:
         from ntuhr_planning.plot import plot_plan
