@@ -5,7 +5,8 @@ from benchmarks/planning.py's Figure 5 run, benchmarks/results/planning_fig5.jso
 
 * the leg limits of NTUHR-II and NTUHR-I from their URDFs (ntuhr_planning.controls) and the
   control sets with the footsteps each control is cut into;
-* the footstep generators on hand-made paths (steps per metre);
+* the footstep generators on hand-made paths (steps per metre), and a plan of each walked
+  in the PyBullet simulation;
 * the vertical-offset estimate (report Fig. 11) with and without rejecting ambiguous blocks,
   on the shared Middlebury pairs shifted by a known offset;
 * triangulation with unequal principal points: the depth of the old and the fixed formula
@@ -63,6 +64,48 @@ def footsteps_on_hand_paths() -> dict[str, Any]:
     return out
 
 
+WALKS = {  # (start, goal) [m, m, rad] on an open 2 m x 1 m floor
+    "a curve to the left": ((0.3, 0.5, 0.0), (1.3, 0.8, 0.8)),
+    "1.2 m straight": ((0.3, 0.5, 0.0), (1.5, 0.5, 0.0)),
+}
+
+
+def walks_in_sim(tmp: Path) -> dict[str, Any]:
+    """Plan with each footstep generator (`ntuhr plan --footsteps`) and walk the plan in the
+    PyBullet simulation (`ntuhr sim walk --footsteps`, closed loop), as a user would."""
+    import contextlib
+    import io
+    import json
+
+    from ntuhr_bringup.cli import main as cli
+
+    floor = tmp / "floor.map"
+    floor.write_text("\n".join(["type octile", "height 20", "width 40", "map"] + ["." * 40] * 20) + "\n")
+    out: dict[str, Any] = {}
+    for name, (start, goal) in WALKS.items():
+        row = {}
+        for mode in ("adapted", "report"):
+            buf = io.StringIO()
+            with contextlib.redirect_stdout(buf):
+                code = cli(["plan", "--map", str(floor), "--resolution", "0.05", "--start", ",".join(map(str, start)),
+                            "--goal", ",".join(map(str, goal)), "--footsteps", mode, "--seed", "2", "--json"])
+            plan = json.loads(buf.getvalue())
+            if code != 0:
+                row[mode] = {"planned": False, "error": plan["error"]}
+                continue
+            steps_file = tmp / f"steps_{mode}.json"
+            steps_file.write_text(json.dumps({"start": plan["path"][0], "footsteps": plan["footsteps"]}))
+            buf = io.StringIO()
+            with contextlib.redirect_stdout(buf):
+                code = cli(["sim", "walk", "--footsteps", str(steps_file), "--json"])
+            walk = json.loads(buf.getvalue())
+            row[mode] = {"planned": True, "path_length_m": plan["path_length_m"], "footsteps": len(plan["footsteps"]),
+                         "fell": walk["fell"], "landing_error_mm": walk["landing_error_mm"],
+                         "final_error_m": walk["final_error_m"], "walk_sim_time_s": walk["sim_time_s"]}
+        out[name] = row
+    return out
+
+
 def rectify_ambiguity(shift_px: float = 2.0) -> dict[str, Any]:
     import cv2
 
@@ -106,10 +149,15 @@ def triangulation() -> dict[str, Any]:
 
 
 def main() -> int:
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        walks = walks_in_sim(Path(tmp))
     result = {
         "benchmark": "report",
         "legs": leg_and_controls(),
         "footsteps_hand_paths": footsteps_on_hand_paths(),
+        "footsteps_walked_in_sim": walks,
         "rectify_vertical_offset": rectify_ambiguity(),
         "triangulation_unequal_principal_points": triangulation(),
         "reference": "the adapted default beside each report method, same inputs, same run",
