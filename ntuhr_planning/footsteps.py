@@ -205,8 +205,12 @@ def _segment_pose(p0: np.ndarray, p1: np.ndarray, f: float) -> tuple[float, floa
         return x1, y1, _wrap(t0 + dtheta)
     if abs(dtheta) > 1e-6 and length > 1e-9 and abs(_wrap(chord - (t0 + dtheta / 2))) < 0.05:
         radius = length / (2.0 * math.sin(dtheta / 2.0))
-        a = t0 + f * dtheta
-        return x0 + radius * (math.sin(a) - math.sin(t0)), y0 + radius * (math.cos(t0) - math.cos(a)), _wrap(a)
+        a, a1 = t0 + f * dtheta, t0 + dtheta
+        # the arc from p0's heading, with the (small) miss of p1 at its end spread along it
+        ex = x1 - (x0 + radius * (math.sin(a1) - math.sin(t0)))
+        ey = y1 - (y0 + radius * (math.cos(t0) - math.cos(a1)))
+        return (x0 + radius * (math.sin(a) - math.sin(t0)) + f * ex,
+                y0 + radius * (math.cos(t0) - math.cos(a)) + f * ey, _wrap(a))
     return x0 + f * (x1 - x0), y0 + f * (y1 - y0), _wrap(t0 + f * dtheta)
 
 
@@ -255,8 +259,8 @@ def _report_centres(path: np.ndarray, limits: FootstepLimits) -> np.ndarray:
         elif within(ref, path[seg + 1], limits.step_max1_m, limits.turn_max1_rad):  # step 7: one step
             ref, seg, frac = tuple(float(v) for v in path[seg + 1]), seg + 1, 0.0  # type: ignore[assignment]
         else:  # step 8: the point exactly L_max1 / theta_max1 from the reference, and on from there
-            def over(f: float, s: int = seg) -> bool:
-                return not within(ref, _segment_pose(path[s], path[s + 1], f), limits.step_max1_m,
+            def over(f: float, s: int = seg, r: tuple[float, float, float] = ref) -> bool:
+                return not within(r, _segment_pose(path[s], path[s + 1], f), limits.step_max1_m,
                                   limits.turn_max1_rad)
 
             grid = np.linspace(frac, 1.0, 65)  # grid[0] is the reference (within), grid[-1] the pose (over)

@@ -62,10 +62,10 @@ from ntuhr_bringup.ros import (
 )
 from ntuhr_bringup.validate import InputGuard, TimeJump, check_grid
 
+from .controls import control_set
 from .errors import PlanningError
 from .footsteps import FootstepLimits, with_stance_pair
 from .planner import FootstepPlanner, PlannerConfig, remaining_path_free, with_disc_free
-from .controls import control_set
 from .rrt import RRTConfig
 
 
