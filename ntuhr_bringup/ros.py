@@ -36,7 +36,12 @@ from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion  # noqa: E402
 from nav_msgs.msg import OccupancyGrid, Path  # noqa: E402
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor  # noqa: E402
 from rclpy.clock import Clock, ClockType  # noqa: E402
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor  # noqa: E402
+from rclpy.executors import (  # noqa: E402
+    Executor,
+    ExternalShutdownException,
+    MultiThreadedExecutor,
+    SingleThreadedExecutor,
+)
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import (  # noqa: E402
     DurabilityPolicy,
@@ -71,6 +76,7 @@ __all__ = [
     "pose_to_pose2d",
     "poses_to_path",
     "quaternion_to_yaw",
+    "make_executor",
     "run_node",
     "stamp_to_ns",
     "yaw_to_quaternion",
@@ -591,22 +597,66 @@ def declare_parameters(node: Node, table: dict[str, tuple[Any, str, dict]]) -> d
 # --------------------------------------------------------------------------------------
 
 
+#: names the executor every node of this runner spins in (see :func:`executor_kind`)
+EXECUTOR_VAR = "NTUHR_EXECUTOR"
+EXECUTORS = ("single", "events", "multi")
+
+
+def executor_kind(kind: str | None = None) -> str:
+    """The executor a node spins in: ``kind``, else ``$NTUHR_EXECUTOR``, else ``single``.
+
+    ``single``: rclpy's SingleThreadedExecutor. Callbacks run one at a time in the spinning
+    thread; every ntuhr node keeps its callbacks short and does its heavy work (physics,
+    matching, face tracking, planning) in its own worker thread.
+    ``multi``: the MultiThreadedExecutor. In the installed rclpy it busy-yields (ros2/rclpy
+    issue 1452, fixed upstream by PR 1547): while a submitted callback has not started in its
+    pool thread, ``_wait_for_ready_callbacks`` returns it again at once instead of waiting. In
+    a node whose worker holds the GIL most of the time (the physics, the matcher) a pool
+    thread waits milliseconds for the GIL before it starts, and the spinning thread burned
+    40-80 % of a core in the simulation and stereo nodes that way.
+    ``events``: ``rclpy.experimental.EventsExecutor`` (single-threaded, C++ event queue).
+    """
+    value = (kind if kind is not None else os.environ.get(EXECUTOR_VAR, "")).strip().lower() or "single"
+    if value not in EXECUTORS:
+        raise ValueError(f"executor {value!r} (${EXECUTOR_VAR}) must be one of {', '.join(EXECUTORS)}")
+    return value
+
+
+def make_executor(kind: str | None = None, *, num_threads: int = 2, context: Any = None) -> Executor:
+    """A new executor of :func:`executor_kind` (``num_threads`` is for ``multi``)."""
+    value = executor_kind(kind)
+    if value == "multi":
+        return MultiThreadedExecutor(num_threads=num_threads, context=context)
+    if value == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
 def run_node(
     node_factory: Callable[[], Node],
     args: Sequence[str] | None = None,
     *,
     num_threads: int = 2,
+    executor_name: str | None = None,
 ) -> int:
     """The Jazzy-safe main: init, build the node, spin, and always clean up.
 
-    SIGINT and SIGTERM end the spin (``KeyboardInterrupt`` / ``ExternalShutdownException``)
-    and the process exits 0. A node that fails to build (bad parameters) exits 2 with the
-    reason on stderr.
+    The node spins in :func:`make_executor` (``executor_name``, default ``$NTUHR_EXECUTOR``
+    or ``single``). SIGINT and SIGTERM end the spin (``KeyboardInterrupt`` /
+    ``ExternalShutdownException``) and the process exits 0. A node that fails to build (bad
+    parameters) exits 2 with the reason on stderr.
     """
     configure_environment()
+    try:
+        kind = executor_kind(executor_name)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     rclpy.init(args=list(args) if args is not None else sys.argv)
     node: Node | None = None
-    executor = MultiThreadedExecutor(num_threads=num_threads)
+    executor = make_executor(kind, num_threads=num_threads)
     code = 0
     try:
         try:

@@ -303,6 +303,21 @@ def box_mesh(size: tuple[float, float, float], tile_m: float,
     return Mesh(v.tolist(), nrm.tolist(), uv.tolist(), idx.tolist())
 
 
+def floor_mesh(size: tuple[float, float], tile_m: float) -> Mesh:
+    """The floor's visual: the top face (z = 0) of a ``size`` [m] slab centred at the origin,
+    the texture tiled every ``tile_m`` metres.
+
+    Only the top face: the head cameras never see below the floor, and TinyRenderer shades
+    every pixel a triangle covers before the depth test, so the bottom face of a slab
+    (the whole image again) cost ~15 % of each picture for nothing; the images are the same
+    pixel for pixel (tests/unit/description/test_render_cost.py)."""
+    sx, sy = (float(v) for v in size)
+    slab = box_mesh((sx, sy, 0.02), tile_m)
+    k = 4 * 4  # _FACES[4] is the +z face: its 4 vertices, UVs as on the slab
+    return Mesh([[x, y, 0.0] for x, y, _ in slab.vertices[k:k + 4]], slab.normals[k:k + 4],
+                slab.uvs[k:k + 4], [0, 1, 2, 0, 2, 3])
+
+
 def billboard_mesh(width_m: float, height_m: float, thickness_m: float = 0.01) -> Mesh:
     """A thin panel facing +x: the whole texture on the +x face, upright for a viewer
     looking along -x; the other faces take the texture's centre colour."""
@@ -544,9 +559,7 @@ class WorldBuilder:
 
     def _floor_slab(self, extent: tuple[float, float, float, float]) -> None:
         x0, y0, x1, y1 = extent
-        mesh = box_mesh((x1 - x0, y1 - y0, 0.02), self._floor_tile)
-        # the slab's top face is z = 0
-        mesh.vertices = [[x, y, z - 0.01] for x, y, z in mesh.vertices]
+        mesh = floor_mesh((x1 - x0, y1 - y0), self._floor_tile)
         if self.floor_visual >= 0:
             self.pb.removeBody(self.floor_visual, physicsClientId=self.client)
             self.bodies.remove(self.floor_visual)

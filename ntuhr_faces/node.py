@@ -1,7 +1,10 @@
 """Face node: a camera image in, ``/faces`` (and ``/faces/image``, ``/diagnostics``) out.
 
 Subscribes ``image_topic`` (default the left head camera ``/stereo/left/image_raw``; rgb8
-or bgr8) and runs :class:`ntuhr_faces.pipeline.FacePipeline` on every frame: skin
+or bgr8) and runs :class:`ntuhr_faces.pipeline.FacePipeline` on every frame it can, in a
+worker thread (the callback only hands the newest frame over; a frame replaced before the
+worker took it counts as ``dropped_busy``, and a rate below the camera's is said on
+``/diagnostics`` with the rate reached): skin
 probability (optionally gated by a background model learnt from the first frames),
 Multi-CAMSHIFT, the face-mask rule, and the model's face / pose / identity stages.
 
@@ -39,6 +42,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image
 from visualization_msgs.msg import MarkerArray
 
+from ntuhr_bringup.rate import RateCheck
 from ntuhr_bringup.ros import (
     QOS_DEFAULT,
     QOS_SENSOR,
@@ -51,6 +55,7 @@ from ntuhr_bringup.ros import (
     image_to_array,
     int_range,
     run_node,
+    stamp_to_ns,
 )
 from ntuhr_faces.background import BackgroundConfig, BackgroundModel
 from ntuhr_faces.camshift import MultiCamShiftConfig
@@ -139,6 +144,11 @@ class FacesNode(Node):
         self.add_on_set_parameters_callback(self._on_parameters)
         self._loader: threading.Thread | None = None
         self._closing = threading.Event()
+        self.rate = RateCheck("faces")  # frames tracked vs frames arriving, per second of their stamps
+        self._pending: Image | None = None
+        self._wake = threading.Condition()
+        self._worker = threading.Thread(target=self._work, name="faces-worker", daemon=True)
+        self._worker.start()
         self._trainer = None
         self._gallery_note = ""  # what became of the gallery, for the ready status
         path = str(self._values["model_path"])
@@ -270,10 +280,20 @@ class FacesNode(Node):
         return True
 
     def shutdown(self) -> None:
-        """Stop a running model training (called by the node runner before destroy)."""
+        """Stop the frame worker and a running model training (called by the node runner
+        before destroy)."""
         self._closing.set()
+        with self._wake:
+            self._wake.notify_all()
+        if self._worker.is_alive() and self._worker is not threading.current_thread():
+            self._worker.join(timeout=5)
         if self._loader is not None:
             self._loader.join(timeout=10)
+
+    def destroy_node(self) -> None:
+        if not self._closing.is_set():
+            self.shutdown()
+        super().destroy_node()
 
     def _save_enrolled(self, pipeline: FacePipeline) -> None:
         from ntuhr_faces.model import default_model_path
@@ -340,7 +360,32 @@ class FacesNode(Node):
         return np.ascontiguousarray(arr[:, :, ::-1]) if msg.encoding == "rgb8" else arr
 
     def _on_image(self, msg: Image) -> None:
+        """Hand the frame to the worker (the newest one wins)."""
         self.diag.count("frames")
+        self.rate.arrived(stamp_to_ns(msg.header.stamp) * 1e-9)
+        with self._wake:
+            if self._pending is not None:
+                self.diag.count("dropped_busy")
+            self._pending = msg
+            self._wake.notify()
+
+    def _work(self) -> None:
+        while True:
+            with self._wake:
+                while self._pending is None and not self._closing.is_set():
+                    self._wake.wait(timeout=0.5)
+                if self._closing.is_set():
+                    return
+                msg, self._pending = self._pending, None
+            try:
+                self._process(msg)
+            except Exception as exc:  # noqa: BLE001 - a bug must not kill the worker silently
+                if self._closing.is_set():
+                    return
+                self.get_logger().error(f"faces worker: {type(exc).__name__}: {exc}")
+                self.diag.error(f"internal error: {type(exc).__name__}: {exc}")
+
+    def _process(self, msg: Image) -> None:
         try:
             frame = self._to_bgr(msg)
         except (ImageConversionError, BadImage) as exc:
@@ -376,15 +421,20 @@ class FacesNode(Node):
             out = array_to_image(annotate(frame, faces), "bgr8", stamp=msg.header.stamp, frame_id=frame_id)
             self.pub_image.publish(out)
         self.diag.count("faces", len(faces))
+        t_msg = stamp_to_ns(msg.header.stamp) * 1e-9
+        self.rate.done(t_msg)
         now = time.monotonic()
         # the status is refreshed once a second (and at once after an error), not per frame
         if now - self._status_t >= 1.0 or self.diag.level >= 2:
             self._status_t = now
-            status = self.diag.ok if pipeline.model is not None else self.diag.warn
+            rate = self.rate.report(t_msg)
+            status = self.diag.ok if pipeline.model is not None and rate.ok else self.diag.warn
+            text = f"{self._mode}: {len(faces)} faces, {len(pipeline.last_tracks)} tracks"
             status(
-                f"{self._mode}: {len(faces)} faces, {len(pipeline.last_tracks)} tracks",
+                text if rate.ok else f"{text}; {rate.text}",
                 mean_ms=f"{1000 * float(np.mean(self._times)):.1f}",
                 mode=self._mode,
+                **rate.values,
             )
 
 

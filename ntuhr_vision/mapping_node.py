@@ -25,6 +25,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
+from ntuhr_bringup.rate import RateCheck
 from ntuhr_bringup.ros import (
     QOS_DEFAULT,
     QOS_LATCHED,
@@ -113,6 +114,7 @@ class MappingNode(Node):
         self.pub_map = self.create_publisher(OccupancyGrid, "/map", QOS_LATCHED)
         self.create_timer(1.0 / float(v["publish_rate_hz"]), self.publish_map)
         self.integrated = 0
+        self.rate = RateCheck("integrate")  # depth frames integrated vs arriving, per second of their stamps
         self.diag.ok("waiting for depth and odometry")
 
     def _on_info(self, msg: CameraInfo) -> None:
@@ -145,6 +147,8 @@ class MappingNode(Node):
             return self._odom.pose_at(ns, tol)
 
     def _on_depth(self, msg: Image) -> None:
+        t = stamp_to_ns(msg.header.stamp) * 1e-9
+        self.rate.arrived(t)
         try:
             if msg.encoding != "32FC1":
                 raise MappingError(f"/depth encoding {msg.encoding!r}: expected 32FC1 metres")
@@ -163,7 +167,10 @@ class MappingNode(Node):
             return
         self.integrated += 1
         self.diag.count("frames")
-        self.diag.ok("mapping", **{k: str(v) for k, v in stats.items()})
+        self.rate.done(t)
+        rate = self.rate.report(t)
+        (self.diag.ok if rate.ok else self.diag.warn)("mapping" if rate.ok else f"mapping; {rate.text}",
+                                                      **rate.values, **{k: str(v) for k, v in stats.items()})
 
     def publish_map(self) -> None:
         with self._map_lock:

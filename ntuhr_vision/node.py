@@ -36,6 +36,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField
 from stereo_msgs.msg import DisparityImage
 
+from ntuhr_bringup.rate import RateCheck
 from ntuhr_bringup.ros import (
     QOS_SENSOR,
     Diagnostics,
@@ -174,6 +175,7 @@ class StereoNode(Node):
         self._offset_frames = 0
         self.last_result: StereoResult | None = None
         self.processed = 0
+        self.rate = RateCheck("depth")  # pairs matched vs pairs formed, per second of their stamps
 
         group = MutuallyExclusiveCallbackGroup()
         for side in ("left", "right"):
@@ -270,6 +272,7 @@ class StereoNode(Node):
         if older:
             self.diag.count("unmatched_frames", older)
         if pair is not None:
+            self.rate.arrived(pair[0].stamp_ns * 1e-9)
             with self._wake:
                 if self._pending is not None:
                     self.diag.count("dropped_busy")
@@ -393,7 +396,11 @@ class StereoNode(Node):
         self.processed += 1
         self.diag.count("frames")
         ms = (time.perf_counter() - t0) * 1e3
-        self.diag.ok(f"matching {w}x{h}, {cfg.num_disparities} disparities",
+        self.rate.done(lf.stamp_ns * 1e-9)
+        rate = self.rate.report(lf.stamp_ns * 1e-9)
+        status = f"matching {w}x{h}, {cfg.num_disparities} disparities"
+        (self.diag.ok if rate.ok else self.diag.warn)(
+                     status if rate.ok else f"{status}; {rate.text}", **rate.values,
                      last_ms=f"{ms:.1f}", match_ms=f"{res.timings_ms.get('total', 0.0):.1f}",
                      valid_percent=f"{100 * res.valid_fraction:.1f}",
                      depth_percent=f"{100 * float(np.isfinite(depth).mean()):.1f}")
