@@ -11,6 +11,8 @@ its walking crouch, walks a footstep plan with the
 * ``final_error_m``: the simulated feet's mid-point at the end versus the plan's;
 * ``rtf``: simulated time over wall-clock time of the walk, with the head stereo pair
   rendered at ``--cameras`` Hz (in a second process, as the simulation node does);
+  ``rtf_physics``: simulated time over the wall-clock time of the control ticks alone
+  (controller + physics steps) in the same run, the reference the cameras' cost shows against;
   ``rtf_cpu``: simulated time over the CPU time of the busier process (physics or renderer),
   the factor with a free core per process, whatever else loads the machine.
 
@@ -249,6 +251,12 @@ class WalkReport:
     cpu_time_s: float = 0.0  # CPU time of this process during the walk (all threads)
     render_cpu_time_s: float = 0.0  # CPU time of the stereo worker processes (sum)
     render_max_cpu_time_s: float = 0.0  # ... of the busiest of them
+    physics_wall_time_s: float = 0.0  # wall time inside the control ticks (controller + physics)
+
+    @property
+    def rtf_physics(self) -> float:
+        """Sim time over the wall time of the control ticks alone, measured in the same walk."""
+        return self.sim_time_s / self.physics_wall_time_s if self.physics_wall_time_s > 0 else math.inf
 
     @property
     def rtf_cpu(self) -> float:
@@ -277,6 +285,7 @@ class WalkReport:
                                       "max": round(float(y.max()), 3) if y.size else None},
             "final_error_m": round(self.final_error_m, 5),
             "rtf": round(self.rtf, 3),
+            "rtf_physics": round(self.rtf_physics, 3),
             "rtf_cpu": round(self.rtf_cpu, 3),
             "cpu_time_s": round(self.cpu_time_s, 3),
             "render_cpu_time_s": round(self.render_cpu_time_s, 3),
@@ -358,9 +367,13 @@ def walk_in_sim(
     render0 = stereo.cpu_time_s() if stereo is not None else 0.0
     render_max0 = stereo.max_cpu_time_s() if stereo is not None else 0.0
     sim0 = sim.time_s
+    physics_wall = 0.0
+    clock = time.perf_counter
     while ctrl.tick < end_tick:
         tick = ctrl.tick
+        t_tick = clock()
         walker.tick()
+        physics_wall += clock() - t_tick
         for i in measure.get(tick, ()):
             step = plan.steps[i]
             T = sim.link_pose(sole_link[step.side])
@@ -401,6 +414,7 @@ def walk_in_sim(
         plan_time_s=plan_time, steps=len(plan.steps), camera_frames=frames,
         camera_hz=frames / sim_time if sim_time > 0 else 0.0, fell_at_s=fell_at,
         cpu_time_s=cpu, render_cpu_time_s=render_cpu, render_max_cpu_time_s=render_max,
+        physics_wall_time_s=physics_wall,
     )
 
 

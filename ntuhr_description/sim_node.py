@@ -29,6 +29,7 @@ The node never dies of a bad message: each one is answered by a log line and a
 from __future__ import annotations
 
 import math
+import queue
 import sys
 import threading
 import time
@@ -51,6 +52,7 @@ from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 from ntuhr_bringup.datatypes import Footstep
+from ntuhr_bringup.rate import RateCheck
 from ntuhr_bringup.ros import (
     QOS_DEFAULT,
     QOS_LATCHED,
@@ -182,6 +184,12 @@ class SimNode(Node):
                        "odom": p["odom_rate_hz"], "camera": p["camera_rate_hz"]}
         self._real_time = p["real_time"]
         self._rtf = 0.0
+        # camera pairs published per simulated second against camera_rate_hz
+        self._camera_rate = RateCheck("camera", target_hz=p["camera_rate_hz"]) if p["camera_rate_hz"] > 0 else None
+        # messages are built and published by their own thread, off the physics loop's hot path
+        self._outbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._publisher = threading.Thread(target=self._publish_loop, name="ntuhr-sim-publish", daemon=True)
+        self._publisher.start()
         self.diag.ok("standing", rtf=0.0, sim_time_s=0.0)
         self._thread = threading.Thread(target=self._run, name="ntuhr-sim-physics", daemon=True)
         self._thread.start()
@@ -462,11 +470,15 @@ class SimNode(Node):
             n += 1
             t = sim.time_s
             if every["clock"] and n % every["clock"] == 0:
-                self.pub_clock.publish(Clock(clock=_stamp(t)))
+                self._outbox.put(("clock", t))
             if every["joints"] and n % every["joints"] == 0:
-                self._publish_joints(t)
+                with self._lock:
+                    self._outbox.put(("joints", t, *self.sim.joint_state()))
             if every["odom"] and n % every["odom"] == 0:
-                self._publish_odom(t)
+                with self._lock:
+                    T = self.sim.base_pose()
+                    lin, ang = self.sim.pb.getBaseVelocity(self.sim.robot, physicsClientId=self.sim.client)
+                self._outbox.put(("odom", t, T, lin, ang))
             if every["camera"] and t + 1e-9 >= camera_due:
                 if self._cameras(t):
                     camera_due += 1.0 / self._rates["camera"]
@@ -494,7 +506,7 @@ class SimNode(Node):
         if self._stereo is None:
             with self._lock:
                 left, right = self.sim.render_stereo()
-            self._publish_stereo(t, left, right)
+            self._outbox.put(("stereo", t, left, right))
             return True
         self._collect_frame()
         with self._lock:
@@ -504,7 +516,24 @@ class SimNode(Node):
     def _collect_frame(self) -> None:
         res = self._stereo.poll() if self._stereo is not None else None
         if res is not None:
-            self._publish_stereo(*res)
+            self._outbox.put(("stereo", *res))
+
+    def _publish_loop(self) -> None:
+        """Build and publish what the physics thread queued, in its order."""
+        handlers = {"clock": lambda t: self.pub_clock.publish(Clock(clock=_stamp(t))),
+                    "joints": self._publish_joints, "odom": self._publish_odom,
+                    "stereo": self._publish_stereo}
+        while True:
+            item = self._outbox.get()
+            if item is None:
+                return
+            try:
+                handlers[item[0]](*item[1:])
+            except Exception as exc:  # noqa: BLE001 - shutting down, or a bug: say it, keep serving
+                if self._stop.is_set() or not self.context.ok():
+                    return
+                self.get_logger().error(f"publishing {item[0]} failed: {type(exc).__name__}: {exc}")
+                self.diag.count("publish_errors")
 
     def _publish_stereo(self, t: float, left: np.ndarray, right: np.ndarray) -> None:
         stamp = _stamp(t)
@@ -514,20 +543,17 @@ class SimNode(Node):
             info.header.stamp = stamp
             self.pub_info[side].publish(info)
         self.diag.count("camera_frames")
+        if self._camera_rate is not None:
+            self._camera_rate.done(t)
 
-    def _publish_joints(self, t: float) -> None:
-        with self._lock:
-            q, dq, tau = self.sim.joint_state()
+    def _publish_joints(self, t: float, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> None:
         msg = JointState()
         msg.header.stamp = _stamp(t)
         msg.name = list(self.sim.joint_names)
         msg.position, msg.velocity, msg.effort = q.tolist(), dq.tolist(), tau.tolist()
         self.pub_joints.publish(msg)
 
-    def _publish_odom(self, t: float) -> None:
-        with self._lock:
-            T = self.sim.base_pose()
-            lin, ang = self.sim.pb.getBaseVelocity(self.sim.robot, physicsClientId=self.sim.client)
+    def _publish_odom(self, t: float, T: np.ndarray, lin, ang) -> None:
         R = T[:3, :3]
         msg = Odometry()
         msg.header.stamp = _stamp(t)
@@ -583,8 +609,16 @@ class SimNode(Node):
         values = dict(rtf=round(self._rtf, 3), sim_time_s=round(t, 2),
                       walking=walking, steps_remaining=self.ctrl.remaining_steps(),
                       feedback_failures=self.ctrl.feedback_failures)
-        if level and self.diag.level == 0:
-            self.diag.warn(f"{self._walk_status}; running slower than real time (RTF {self._rtf:.2f})", **values)
+        behind = []
+        if level:
+            behind.append(f"running slower than real time (RTF {self._rtf:.2f})")
+        if self._camera_rate is not None:
+            rate = self._camera_rate.report(t)
+            values.update(rate.values)
+            if not rate.ok:
+                behind.append(rate.text)
+        if behind and self.diag.level == 0:
+            self.diag.warn(f"{self._walk_status}; {'; '.join(behind)}", **values)
         elif self.diag.level in (0, 1):
             self.diag.ok(self._walk_status, **values)
         else:
@@ -595,6 +629,9 @@ class SimNode(Node):
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout=5.0)
+        self._outbox.put(None)
+        if self._publisher.is_alive():
+            self._publisher.join(timeout=5.0)
         if self._stereo is not None:
             self._stereo.close()
             self._stereo = None

@@ -34,6 +34,7 @@ import threading
 import time
 from typing import Any
 
+import cv2  # noqa: F401 - the C-space needs it: loaded at start, not on the first goal (0.1-0.2 s)
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path

@@ -68,6 +68,7 @@ from .errors import (
 from .grid import ConfigurationSpace
 from .nf1 import GridGraph
 
+_SQUARE3 = np.ones((3, 3), np.uint8)
 NOMINAL_STEP_M = 0.06
 # The report's control set {(2.0, 0), (1.4, +pi/6), (1.4, -pi/6)}, one unit = one nominal step.
 DEFAULT_CONTROLS: tuple[tuple[float, float], ...] = (
@@ -259,7 +260,7 @@ class RRTPlanner:
           lie in a cell whose centre is blocked (near an obstacle edge), and it gets its best
           neighbour's value plus one diagonal step.
         """
-        from scipy import ndimage
+        import cv2  # imported with the C-space already; scipy.ndimage cost the first plan 0.4 s to import
 
         cs = self.cspace
         row, col = cs.omap.world_to_cell(goal.x, goal.y)
@@ -284,7 +285,8 @@ class RRTPlanner:
                     f"goal ({goal.x:.3f}, {goal.y:.3f}) lies in a gap narrower than the planning grid "
                     f"({cs.resolution} m): no free cell centre next to it"
                 ) from None
-            near = ndimage.minimum_filter(nf, size=3, mode="constant", cval=np.inf) + math.sqrt(2.0)
+            # the 3x3 minimum (an erosion), inf beyond the border
+            near = cv2.erode(nf, _SQUARE3, borderType=cv2.BORDER_CONSTANT, borderValue=np.inf) + math.sqrt(2.0)
             nf = np.where(np.isfinite(nf), nf, near)
             if math.isfinite(nf[srow, scol]) or limit == np.inf:
                 return nf

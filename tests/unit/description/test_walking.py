@@ -230,6 +230,8 @@ def test_cli_walks_a_footsteps_file_and_reports_json(tmp_path, capsys):
     assert set(out["landing_error_mm"]) == {"mean", "max"}
     assert out["landing_error_mm"]["max"] < 5.0
     assert out["final_error_m"] < 0.005 and out["rtf"] > 0
+    # the physics-only reference of the same run: the ticks alone are never slower than the walk
+    assert out["rtf_physics"] >= out["rtf"] > 0
 
 
 @pytest.mark.parametrize(
