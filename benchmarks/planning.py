@@ -167,6 +167,88 @@ def boxplot(path: Path, groups: dict[str, list[float]], title: str, ylabel: str,
     plt.close(fig)
 
 
+# ------------------------------------------------------------- map preparation and replanning
+def map_preparation(map_name: str = "willow", repeats: int = 5, radius_m: float = 0.12) -> dict[str, Any]:
+    """What a new map costs before the search starts, beside scipy's Dijkstra on the same grid.
+
+    Ours: the C-space (obstacles inflated by the footprint, cv2) and the whole NF1 field from
+    a goal in the middle of the free space (:class:`GridGraph` and its compiled wave), from
+    the map array, as ``ntuhr plan`` does for a new map. Reference, same run, same grid:
+    ``scipy.sparse.csgraph.dijkstra`` on the 8-connected graph of the same free cells (the
+    graph prebuilt and not timed: the Dijkstra alone), and that graph's construction beside.
+    Median of ``repeats`` CPU times (less sensitive than wall time to the load of a shared
+    machine, which both sides share alike); the first call of the compiled wave (compile or
+    cache load) is timed on its own.
+    """
+    from scipy.sparse import csgraph
+
+    from ntuhr_planning.grid import ConfigurationSpace
+    from ntuhr_planning.nf1 import GridGraph
+
+    path, resolution, _ = MAPS[map_name]
+    omap = load_map(data_dir() / path, resolution=resolution)
+    cs = ConfigurationSpace(omap, footprint_radius_m=radius_m)
+    graph = GridGraph(cs.free)
+    goal = tuple(int(v) for v in np.unravel_index(graph.cell_ids[graph.cell_ids.size // 2], cs.shape))
+    t0 = time.perf_counter()
+    graph.navigation_function(goal)
+    first_s = time.perf_counter() - t0
+
+    def ours() -> np.ndarray:
+        c = ConfigurationSpace(omap, footprint_radius_m=radius_m)
+        return GridGraph(c.free).navigation_function(goal)
+
+    def cpu(fn) -> float:
+        t = time.process_time()
+        fn()
+        return time.process_time() - t
+
+    built = []
+    matrix = GridGraph(cs.free).matrix
+    node = int(graph.node_of[goal[0] * cs.shape[1] + goal[1]])
+    ours_s, ref_s = [], []
+    for _ in range(repeats):  # interleaved, so both see the same moments of load
+        ours_s.append(cpu(ours))
+        ref_s.append(cpu(lambda: csgraph.dijkstra(matrix, directed=True, indices=[node], min_only=True)))
+        built.append(cpu(lambda: GridGraph(cs.free).matrix))
+    field = ours()
+    ref = csgraph.dijkstra(matrix, directed=True, indices=[node], min_only=True)
+    same = bool(np.allclose(field.ravel()[graph.cell_ids], ref, rtol=1e-12, atol=1e-9))
+    med = float(np.median(ours_s))
+    ref_med = float(np.median(ref_s))
+    return {
+        "map": map_name, "cells": int(omap.data.size), "free_cells": int(graph.free_count),
+        "ours_cpu_s": summary(ours_s), "scipy_dijkstra_cpu_s": summary(ref_s),
+        "scipy_graph_build_cpu_s": summary(built), "first_wave_wall_s": first_s,
+        "ratio_ours_over_dijkstra": med / ref_med, "same_field_as_dijkstra": same,
+        "met": med <= ref_med and same,
+    }
+
+
+def replan_latency(runs: int = 10) -> dict[str, Any]:
+    """A replan on the default bringup's map (300 x 300 cells at 0.02 m, mostly unknown, the
+    first goal 1 m ahead): C-space with the robot's footprint cleared, NF1, RRT and footsteps,
+    as the planner node does for each goal. Wall times (the target is a wall-clock 100 ms)."""
+    from ntuhr_bringup.datatypes import OccupancyMap
+    from ntuhr_planning.planner import with_disc_free
+
+    data = np.full((300, 300), -1, np.int8)
+    data[100:200, 150:250] = 0  # what the head cameras have seen ahead
+    data[120:128, 205:212] = 100
+    omap = OccupancyMap(data=data, resolution=0.02, origin_x=-3.0, origin_y=-3.0)
+    config = PlannerConfig(unknown_is_free=True)
+    times, nodes = [], []
+    for k in range(runs):
+        start, goal = Pose2D(0.01 * k, 0.0, 0.0), Pose2D(1.0, 0.0, 0.0)
+        t0 = time.perf_counter()
+        planner = FootstepPlanner(with_disc_free(omap, start.x, start.y, config.footprint_radius_m), config)
+        plan = planner.plan(start, goal, rng=np.random.default_rng([0, k]), time_limit_s=2.0)
+        times.append(time.perf_counter() - t0)
+        nodes.append(plan.result.tree_size)
+    return {"map": "300x300 at 0.02 m, 1 m goal", "wall_s": summary(times), "tree_size": summary(nodes),
+            "met": float(np.median(times)) <= 0.1}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--runs", type=int, default=500, help="bug-trap runs per planner (default 500, as Figure 5)")
@@ -178,7 +260,13 @@ def main() -> int:
     ap.add_argument("--no-ompl", action="store_true", help="skip the OMPL reference")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--prep-only", action="store_true",
+                    help="only the map preparation and replan timings (writes benchmarks/results/planning.json)")
     args = ap.parse_args()
+    if args.prep_only:
+        emit({"benchmark": "planning", "map_preparation": map_preparation(), "replan": replan_latency(),
+              "reference": "scipy.sparse.csgraph.dijkstra on the same grid graph, same run"}, name="planning")
+        return 0
     out = out_dir(args.out, "planning")
     ompl = not args.no_ompl
     if ompl:
@@ -312,6 +400,8 @@ def main() -> int:
             **{k: v["ratio_fastest_ompl_over_nf_median_time"] for k, v in real.items()},
         },
     }
+    result["map_preparation"] = map_preparation()
+    result["replan"] = replan_latency()
     result["ratio"] = l2_med / nf_med
     result["reference"] = "L2-RRT (Figure 5) and the fastest OMPL planner, same problems, same run"
     result["plots"] = sorted(str(p) for p in out.glob("*.png"))

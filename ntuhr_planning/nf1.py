@@ -3,11 +3,10 @@
 NF1 assigns every free cell its shortest-path cost to the goal over the free cells; cells
 the wave cannot reach get ``inf``. Here the wave is an exact Dijkstra: 8-connected with
 Euclidean step costs (1 and sqrt 2; a diagonal step may not cut an obstacle corner, the
-Moving AI convention) or 4-connected with unit costs (Latombe's original NF1, computed as
-a breadth-first search: several times faster than the weighted wave). The graph of free
-cells is built with array shifts, not a loop over cells, and kept per grid
-(:class:`GridGraph`) so that a new goal on the same map costs one wave
-(``scipy.sparse.csgraph``, compiled) and nothing else.
+Moving AI convention), run on the grid itself by the compiled wave of
+:mod:`ntuhr_planning.wave` (no graph to build), or 4-connected with unit costs (Latombe's
+original NF1, a breadth-first search of ``scipy.sparse.csgraph`` over the free cells' graph,
+built with array shifts on first use and kept per grid, :class:`GridGraph`).
 """
 
 from __future__ import annotations
@@ -17,6 +16,8 @@ import math
 import numpy as np
 from scipy import sparse
 from scipy.sparse import csgraph
+
+from .wave import grid_wave
 
 SQRT2 = math.sqrt(2.0)
 
@@ -46,29 +47,54 @@ class GridGraph:
         self.shape: tuple[int, int] = free.shape  # type: ignore[assignment]
         self.connectivity = connectivity
         self.corner_cutting = corner_cutting
-        h, w = free.shape
-        flat = free.ravel()
-        self.cell_ids = np.flatnonzero(flat)  # graph node -> flat cell index
-        self.node_of = np.full(h * w, -1, dtype=np.int64)  # flat cell index -> graph node
-        self.node_of[self.cell_ids] = np.arange(self.cell_ids.size)
-        node_grid = self.node_of.reshape(h, w)
+        self.free_count = int(np.count_nonzero(free))
+        self._cell_ids: np.ndarray | None = None
+        self._node_of: np.ndarray | None = None
+        self._matrix: sparse.csr_matrix | None = None
 
+    @property
+    def cell_ids(self) -> np.ndarray:
+        """(n,) flat cell index of each graph node (built on first use)."""
+        if self._cell_ids is None:
+            self._cell_ids = np.flatnonzero(self.free.ravel())
+        return self._cell_ids
+
+    @property
+    def node_of(self) -> np.ndarray:
+        """(H*W,) graph node of each flat cell index, -1 where blocked (built on first use)."""
+        if self._node_of is None:
+            node_of = np.full(self.free.size, -1, dtype=np.int64)
+            node_of[self.cell_ids] = np.arange(self.cell_ids.size)
+            self._node_of = node_of
+        return self._node_of
+
+    @property
+    def matrix(self) -> sparse.csr_matrix:
+        """The (n, n) CSR adjacency of the free cells (built on first use: the 8-connected
+        wave runs on the grid itself and never needs it)."""
+        if self._matrix is None:
+            self._matrix = self._build_matrix()
+        return self._matrix
+
+    def _build_matrix(self) -> sparse.csr_matrix:
+        h, w = self.shape
         # Neighbour table (n, K): row i lists node i's neighbours in a fixed direction order, so
-        # the CSR arrays come straight out of a boolean mask, with no COO sort.
+        # the CSR arrays come straight out of a boolean mask, with no COO sort. Flat indices
+        # into a padded grid (1-D takes, several times faster than 2-D fancy indexing).
         dirs = [(0, 1), (1, 0), (0, -1), (-1, 0)]
-        if connectivity == 8:
+        if self.connectivity == 8:
             dirs += [(1, 1), (1, -1), (-1, 1), (-1, -1)]
-        padded = np.full((h + 2, w + 2), -1, dtype=np.int64)
-        padded[1:-1, 1:-1] = node_grid
+        wp = w + 2
+        padded = np.full((h + 2) * wp, -1, dtype=np.int64)
         rr, cc = np.divmod(self.cell_ids, w)
-        rr += 1
-        cc += 1
+        at = (rr + 1) * wp + (cc + 1)
+        padded[at] = np.arange(self.cell_ids.size)
         nbr = np.empty((self.cell_ids.size, len(dirs)), dtype=np.int64)
         for k, (dr, dc) in enumerate(dirs):
-            col = padded[rr + dr, cc + dc]
-            if dr and dc and not corner_cutting:
+            col = padded.take(at + dr * wp + dc)
+            if dr and dc and not self.corner_cutting:
                 # both orthogonal neighbours must be free
-                col = np.where((padded[rr + dr, cc] >= 0) & (padded[rr, cc + dc] >= 0), col, -1)
+                col = np.where((padded.take(at + dr * wp) >= 0) & (padded.take(at + dc) >= 0), col, -1)
             nbr[:, k] = col
         weights = np.array([SQRT2 if dr and dc else 1.0 for dr, dc in dirs])
         valid = nbr >= 0
@@ -76,7 +102,7 @@ class GridGraph:
         np.cumsum(valid.sum(axis=1), out=indptr[1:])
         data = np.broadcast_to(weights, nbr.shape)[valid]
         n = self.cell_ids.size
-        self.matrix = sparse.csr_matrix((data, nbr[valid], indptr), shape=(n, n))
+        return sparse.csr_matrix((data, nbr[valid], indptr), shape=(n, n))
 
     def navigation_function(self, goal_cell: tuple[int, int], *, limit: float = np.inf) -> np.ndarray:
         """NF1 from ``goal_cell`` (row, col): (H, W) float64 [cells], inf where unreachable or blocked.
@@ -88,35 +114,33 @@ class GridGraph:
         r, c = int(goal_cell[0]), int(goal_cell[1])
         if not (0 <= r < h and 0 <= c < w):
             raise ValueError(f"goal cell {goal_cell} lies outside the {h}x{w} grid")
-        node = self.node_of[r * w + c]
-        if node < 0:
+        if not self.free[r, c]:
             raise ValueError(f"goal cell {goal_cell} is not free")
-        return self._field([int(node)], limit)
+        return self._field([r * w + c], limit)
 
     def navigation_function_from(self, cells: list[tuple[int, int]], *, limit: float = np.inf) -> np.ndarray:
         """NF1 with several goal cells (the distance to the nearest); blocked or outside cells are ignored.
         Raises ValueError when none is free."""
         h, w = self.shape
-        nodes = sorted(
-            {int(self.node_of[r * w + c]) for r, c in cells if 0 <= r < h and 0 <= c < w and self.node_of[r * w + c] >= 0}
-        )
-        if not nodes:
+        flat = sorted({int(r) * w + int(c) for r, c in cells if 0 <= r < h and 0 <= c < w and self.free[r, c]})
+        if not flat:
             raise ValueError(f"none of the goal cells {cells} is free")
-        return self._field(nodes, limit)
+        return self._field(flat, limit)
 
-    def _field(self, nodes: list[int], limit: float = np.inf) -> np.ndarray:
+    def _field(self, cells: list[int], limit: float = np.inf) -> np.ndarray:
+        """The field from free flat cell indices ``cells``."""
         h, w = self.shape
         if not limit >= 0:
             raise ValueError(f"limit {limit} must be >= 0 [cells]")
-        if self.connectivity == 4 and len(nodes) == 1:
-            dist = self._bfs_levels(nodes[0])  # unit costs: the wave is a breadth-first search
+        if self.connectivity == 4 and len(cells) == 1:
+            dist = self._bfs_levels(int(self.node_of[cells[0]]))  # unit costs: a breadth-first search
             if limit < np.inf:
                 dist[dist > limit] = np.inf
-        else:
-            dist = csgraph.dijkstra(self.matrix, directed=True, indices=nodes, min_only=True, limit=limit)
-        out = np.full(h * w, np.inf)
-        out[self.cell_ids] = dist
-        return out.reshape(h, w)
+            out = np.full(h * w, np.inf)
+            out[self.cell_ids] = dist
+            return out.reshape(h, w)
+        return grid_wave(self.free, np.asarray(cells, dtype=np.int64), limit=limit,
+                         connectivity=self.connectivity, corner_cutting=self.corner_cutting)
 
     def _bfs_levels(self, root: int) -> np.ndarray:
         """Hop count from ``root`` to every node (inf where unreachable): Latombe's NF1 wave.

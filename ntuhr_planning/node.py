@@ -298,6 +298,11 @@ class PlannerNode(Node):
 
     # ------------------------------------------------------------------ worker
     def _work(self) -> None:
+        from .wave import warm_up
+
+        took = warm_up()  # the compiled NF1 wave: paid here, not on the first goal
+        if took > 0.5:
+            self.get_logger().info(f"NF1 wave compiled in {took:.1f} s (cached for later starts)")
         while True:
             with self._lock:
                 while not self._pending and not self._stop:

@@ -267,10 +267,10 @@ class RRTPlanner:
         srow, scol = cs.omap.world_to_cell(start.x, start.y)
         dr, dc = abs(srow - row), abs(scol - col)
         limit = self.config.nf_band * (max(dr, dc) + (math.sqrt(2.0) - 1) * min(dr, dc)) + 8.0
-        if (self.config.nf_band <= 0 or self.graph.cell_ids.size < self.config.nf_band_min_cells
+        if (self.config.nf_band <= 0 or self.graph.free_count < self.config.nf_band_min_cells
                 or self.graph.connectivity == 4):
             limit = np.inf  # a small grid, or a breadth-first wave (it costs the same whatever its limit)
-        full = math.sqrt(2.0) * self.graph.cell_ids.size + 1.0  # no shortest path is longer
+        full = math.sqrt(2.0) * self.graph.free_count + 1.0  # no shortest path is longer
         if cs.free[row, col]:
             seeds = [(row, col)]
         else:  # the goal point is free but its cell centre is not: seed from the free neighbours
