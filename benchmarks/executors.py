@@ -146,6 +146,9 @@ def main() -> int:
         for kind in args.kinds:
             res = run_child(kind, args.duration, root, env)
             res["worker_ratio"] = res["worker_per_s"] / reference["worker_per_s"]
+            # per callback served: independent of how much CPU the loaded machine gave the process
+            res["executor_cpu_ms_per_callback"] = (10.0 * res["executor_threads_cpu_percent"] / res["callbacks_per_s"]
+                                                   if res["callbacks_per_s"] > 0 else None)
             results[kind] = res
             print(f"{kind}: {json.dumps(res)}", file=sys.stderr)
     finally:

@@ -9,6 +9,12 @@ start) are sent in turn, one every ``--goal-period`` seconds from the 30th secon
 soak covers walking, mapping as the view changes and replanning, not a robot standing still.
 A node's CPU and RSS include its child processes (the sim's render workers).
 
+Real time: ``rtf`` is simulated seconds (``/clock``) over wall seconds, over the whole run and
+from the first goal on (``rtf_walking``); every topic's rate is given per wall second and per
+simulated second (messages over the span of ``/clock`` they arrived in); ``targets`` checks
+the stack's budget: rtf >= 1.0 paced to the wall clock, ``/depth`` >= 9 and ``/faces`` >= 9
+per simulated second (the 10 Hz head pair). Short runs: ``--duration 90``.
+
 Reference: flat memory. For each node the JSON holds the RSS at the start of the second
 minute (after warm-up) and at the end, their ratio and the least-squares slope [MiB/min];
 CPU is the mean and p90 of the per-sample CPU percent. Per topic: messages received by a
@@ -75,13 +81,36 @@ class Monitor:
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
         self.times: dict[str, list[float]] = {}
+        self.sim_times: dict[str, list[float]] = {}  # the latest /clock [s] when each message came
+        self.clock: list[tuple[float, float]] = []  # (wall, sim) per /clock message
+        self.sim_now = float("nan")
         self.counters: dict[str, dict[str, int]] = {}
+        self.status: dict[str, dict] = {}
+        self.behind: dict[str, int] = {}  # statuses that said "cannot keep the rate", per node
         self.subs = {}
+        from rosgraph_msgs.msg import Clock
+
+        self.node.create_subscription(Clock, "/clock", self._clock, 100)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._diag, 50)
         self.node.create_timer(1.0, self._discover)
         self._stop = threading.Event()
         self._t = threading.Thread(target=self._spin, daemon=True)
         self._t.start()
+
+    def _clock(self, msg):
+        self.sim_now = msg.clock.sec + msg.clock.nanosec * 1e-9
+        self.clock.append((time.monotonic(), self.sim_now))
+
+    def _arrived(self, topic: str) -> None:
+        self.times[topic].append(time.monotonic())
+        self.sim_times[topic].append(self.sim_now)
+
+    def rtf(self, from_wall: float | None = None) -> float | None:
+        """Sim seconds over wall seconds of the /clock messages (from ``from_wall`` on)."""
+        c = [(w, s) for w, s in self.clock if from_wall is None or w >= from_wall]
+        if len(c) < 2 or c[-1][0] <= c[0][0]:
+            return None
+        return (c[-1][1] - c[0][1]) / (c[-1][0] - c[0][0])
 
     def _spin(self):
         while not self._stop.is_set():
@@ -98,13 +127,20 @@ class Monitor:
             except Exception:
                 continue
             self.times[topic] = []
+            self.sim_times[topic] = []
             qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT)
             self.subs[topic] = self.node.create_subscription(
-                cls, topic, lambda _m, t=topic: self.times[t].append(time.monotonic()), qos, raw=True
+                cls, topic, lambda _m, t=topic: self._arrived(t), qos, raw=True
             )
 
     def _diag(self, msg):
         for s in msg.status:
+            # the last status of each node, with the rates it says it reaches (ntuhr_bringup.rate)
+            rates = {kv.key: kv.value for kv in s.values if kv.key.endswith(("_rate_hz", "_expected_hz", "rtf"))}
+            level = int.from_bytes(s.level, "little") if isinstance(s.level, bytes) else int(s.level)
+            self.status[s.name] = {"level": level, "message": s.message, **rates}
+            if level >= 1 and "cannot keep the rate" in s.message:
+                self.behind[s.name] = self.behind.get(s.name, 0) + 1
             for kv in s.values:
                 if kv.key.startswith(COUNTERS):
                     try:
@@ -132,9 +168,14 @@ class Monitor:
             med = float(np.median(dt))
             gaps = dt[dt > 3 * med]
             missing = int(np.sum(np.round(gaps / med) - 1)) if med > 0 else 0
+            st = np.asarray(self.sim_times[topic])
+            st = st[np.isfinite(st)]
+            sim_span = float(st[-1] - st[0]) if st.size >= 2 else 0.0
             rep[topic] = {
                 "received": int(t.size),
                 "rate_hz": float((t.size - 1) / (t[-1] - t[0])) if t[-1] > t[0] else 0.0,
+                "per_wall_s": float((t.size - 1) / (t[-1] - t[0])) if t[-1] > t[0] else 0.0,
+                "per_sim_s": float((st.size - 1) / sim_span) if sim_span > 0 else None,
                 "median_interval_s": med,
                 "gaps": int(gaps.size),
                 "estimated_dropped": missing,
@@ -170,6 +211,8 @@ def main() -> int:
     samples: dict[str, list[tuple[float, float, float]]] = {}
     tracked: dict[int, psutil.Process] = {}  # cpu_percent needs the same object between samples
     t0 = time.monotonic()
+    load_start = list(os.getloadavg())
+    first_goal_wall: float | None = None
     tour = [] if args.no_goals else (args.goal or [[1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
     goals_sent: list[dict] = []
     next_goal_at = 30.0
@@ -195,6 +238,8 @@ def main() -> int:
                 res = subprocess.run([sys.executable, "-m", "ntuhr_bringup.cli", "goal", *map(str, goal)], env=env,
                                      timeout=60, capture_output=True, text=True)
                 goals_sent.append({"t_s": round(now, 1), "goal": goal, "accepted": res.returncode == 0})
+                if first_goal_wall is None:
+                    first_goal_wall = time.monotonic()
                 next_goal_at += args.goal_period
             sys.stderr.write(f"\rsoak {now:6.0f}/{args.duration:.0f} s, {len(samples)} nodes")
             sys.stderr.flush()
@@ -243,10 +288,31 @@ def main() -> int:
         fig.savefig(out / "soak.png", dpi=110)
     except Exception as exc:  # a plot is a convenience; the JSON is the result
         print(f"plot failed: {exc}", file=sys.stderr)
+    topics = monitor.topic_report()
+
+    def sim_rate(topic: str):
+        return topics.get(topic, {}).get("per_sim_s")
+
+    rtf_all, rtf_walk = monitor.rtf(), monitor.rtf(first_goal_wall)
+    cams = [t for t in topics if t.startswith("/stereo/") and t.endswith("image_raw")]
+    targets = {
+        "rtf_paced_at_least_1": {"value": rtf_walk if rtf_walk is not None else rtf_all,
+                                 "met": (rtf_walk if rtf_walk is not None else (rtf_all or 0.0)) >= 0.99},
+        "depth_per_sim_s_at_least_9": {"value": sim_rate("/depth"), "met": (sim_rate("/depth") or 0.0) >= 9.0},
+        "faces_per_sim_s_at_least_9": {"value": sim_rate("/faces"), "met": (sim_rate("/faces") or 0.0) >= 9.0},
+    }
     emit(
         {
             "benchmark": "soak",
             "duration_s": args.duration,
+            "rtf": rtf_all,
+            "rtf_walking": rtf_walk,
+            "rates_per_sim_s": {t: sim_rate(t) for t in ("/clock", "/depth", "/faces", "/map", "/footsteps", *cams)},
+            "rates_per_wall_s": {t: topics.get(t, {}).get("per_wall_s")
+                                 for t in ("/clock", "/depth", "/faces", "/map", "/footsteps", *cams)},
+            "targets": targets,
+            "loadavg_start": load_start,
+            "loadavg_end": list(os.getloadavg()),
             "bringup_exit_code": proc.returncode,
             "reference": "flat memory: rss_growth_ratio 1.0, slope 0 MiB/min",
             "ratio": {n: v["rss_growth_ratio"] for n, v in nodes.items()},
@@ -254,11 +320,14 @@ def main() -> int:
             "restarts": restarts,
             "goals": goals_sent,
             "goals_reached": sum(c.get("goals_reached", 0) for c in monitor.counters.values()),
-            "topics": monitor.topic_report(),
+            "topics": topics,
             "node_counters": monitor.counters,
+            "node_status": monitor.status,
+            "rate_warnings": monitor.behind,
             "plot": str(out / "soak.png"),
             "log": str(log_path),
-        }
+        },
+        name="soak",
     )
     return 0
 
