@@ -185,7 +185,7 @@ class SimNode(Node):
         self._real_time = p["real_time"]
         self._rtf = 0.0
         # camera pairs published per simulated second against camera_rate_hz
-        self._camera_rate = RateCheck("camera", target_hz=p["camera_rate_hz"]) if p["camera_rate_hz"] > 0 else None
+        self._camera_rate = RateCheck("camera_pairs", target_hz=p["camera_rate_hz"]) if p["camera_rate_hz"] > 0 else None
         # messages are built and published by their own thread, off the physics loop's hot path
         self._outbox: queue.SimpleQueue = queue.SimpleQueue()
         self._publisher = threading.Thread(target=self._publish_loop, name="ntuhr-sim-publish", daemon=True)

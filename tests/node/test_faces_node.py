@@ -214,3 +214,39 @@ def test_a_bad_gallery_is_reported_and_the_model_still_serves(harness, tmp_path)
     assert h.node.wait_for_model(60.0)
     spin_until(h.ex, lambda: any("gallery not enrolled" in s.message and "names no image" in s.message
                                  for s in h.diag), 10.0, "the bad gallery in the status")
+
+
+def test_the_rate_reached_is_on_diagnostics(harness):
+    """Frames stamped 0.1 s apart, each tracked: the status carries ~10 Hz reached of ~10 Hz."""
+    import time
+
+    from builtin_interfaces.msg import Time
+
+    h = harness(model_path="none")
+    rng = np.random.default_rng(1)
+
+    def send_at(k: int) -> None:
+        n = len(h.faces)
+        msg = array_to_image(render_blobs((120, 160), [(60, 60)], rng), "bgr8", frame_id=FRAME)
+        msg.header.stamp = Time(sec=100 + k // 10, nanosec=(k % 10) * 100_000_000)
+        h.pub.publish(msg)
+        spin_until(h.ex, lambda: len(h.faces) > n, 10.0, "/faces")
+
+    for k in range(12):
+        send_at(k)
+    deadline = time.monotonic() + 1.2  # the status is refreshed once a second
+    while time.monotonic() < deadline:
+        h.ex.spin_once(timeout_sec=0.05)
+    send_at(12)
+
+    def rates():
+        for s in reversed(h.diag):
+            v = {kv.key: kv.value for kv in s.values}
+            if v.get("faces_rate_hz"):
+                return float(v["faces_rate_hz"]), float(v["faces_expected_hz"]), s
+        return None
+
+    spin_until(h.ex, lambda: rates() is not None, 10.0, "a status with the rate reached")
+    reached, expected, status = rates()
+    assert reached == pytest.approx(10.0, rel=0.05) and expected == pytest.approx(10.0, rel=0.05)
+    assert "cannot keep the rate" not in status.message
