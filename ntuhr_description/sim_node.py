@@ -188,6 +188,7 @@ class SimNode(Node):
         self._camera_rate = RateCheck("camera_pairs", target_hz=p["camera_rate_hz"]) if p["camera_rate_hz"] > 0 else None
         # messages are built and published by their own thread, off the physics loop's hot path
         self._outbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._pairs_queued = threading.Semaphore(2)  # image pairs waiting in the outbox, at most 2
         self._publisher = threading.Thread(target=self._publish_loop, name="ntuhr-sim-publish", daemon=True)
         self._publisher.start()
         self.diag.ok("standing", rtf=0.0, sim_time_s=0.0)
@@ -506,7 +507,7 @@ class SimNode(Node):
         if self._stereo is None:
             with self._lock:
                 left, right = self.sim.render_stereo()
-            self._outbox.put(("stereo", t, left, right))
+            self._queue_pair(t, left, right)
             return True
         self._collect_frame()
         with self._lock:
@@ -516,7 +517,15 @@ class SimNode(Node):
     def _collect_frame(self) -> None:
         res = self._stereo.poll() if self._stereo is not None else None
         if res is not None:
-            self._outbox.put(("stereo", *res))
+            self._queue_pair(*res)
+
+    def _queue_pair(self, t: float, left: np.ndarray, right: np.ndarray) -> None:
+        """Queue a pair for publishing; while two wait already (the publisher is starved of
+        CPU) the new one is dropped and counted, so the outbox cannot grow without bound."""
+        if self._pairs_queued.acquire(blocking=False):
+            self._outbox.put(("stereo", t, left, right))
+        else:
+            self.diag.count("camera_frames_dropped")
 
     def _publish_loop(self) -> None:
         """Build and publish what the physics thread queued, in its order."""
@@ -534,6 +543,9 @@ class SimNode(Node):
                     return
                 self.get_logger().error(f"publishing {item[0]} failed: {type(exc).__name__}: {exc}")
                 self.diag.count("publish_errors")
+            finally:
+                if item[0] == "stereo":
+                    self._pairs_queued.release()
 
     def _publish_stereo(self, t: float, left: np.ndarray, right: np.ndarray) -> None:
         stamp = _stamp(t)
