@@ -34,6 +34,7 @@ import threading
 import time
 from typing import Any
 
+import cv2  # noqa: F401 - the C-space needs it: loaded at start, not on the first goal (0.1-0.2 s)
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
@@ -364,6 +365,11 @@ class PlannerNode(Node):
 
     # ------------------------------------------------------------------ worker
     def _work(self) -> None:
+        from .wave import warm_up
+
+        took = warm_up()  # the compiled NF1 wave: paid here, not on the first goal
+        if took > 0.5:
+            self.get_logger().info(f"NF1 wave compiled in {took:.1f} s (cached for later starts)")
         while True:
             with self._lock:
                 while not self._pending and not self._stop:
