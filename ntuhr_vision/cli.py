@@ -26,8 +26,13 @@ def _add_matcher_args(p: argparse.ArgumentParser) -> None:
                    help="support-weight aggregation (default recursive; exact = Yoon-Kweon window, slow)")
     g.add_argument("--lr-mode", choices=("shift", "mirror"), default=None,
                    help="right-view disparity for the left-right check (default shift)")
+    g.add_argument("--search", choices=("full", "wus"), default=None,
+                   help="candidate search: every disparity (default) or the winner-update search's "
+                        "k best by block SAD (the report's multilevel search)")
     g.add_argument("--levels", type=int, default=None,
-                   help="pyramid levels for the coarse-to-fine winner-update search (default 0)")
+                   help="winner-update pyramid levels: SAD block 2**levels px (default 2)")
+    g.add_argument("--candidates", type=int, default=None,
+                   help="disparities the winner-update search passes to the aggregation (default 4)")
 
 
 def _matcher_config(args: argparse.Namespace, num_disparities: int):
@@ -35,7 +40,7 @@ def _matcher_config(args: argparse.Namespace, num_disparities: int):
     from ntuhr_vision.matching import MatcherConfig
 
     kw: dict = {"num_disparities": int(num_disparities), "method": args.method}
-    for name in ("aggregation", "lr_mode", "levels"):
+    for name in ("aggregation", "lr_mode", "search", "levels", "candidates"):
         v = getattr(args, name, None)
         if v is not None:
             kw[name] = v
@@ -135,23 +140,27 @@ def evaluate_set(folder: str, cfg_factory, runs: int, baseline: str | None) -> d
         out["cpu_ms_per_frame"] = round(native["cpu_median"], 2)
         out["cpu_ms_per_frame_320x240"] = round(fixed["cpu_median"], 2)
         out["valid_before_fill"] = round(100.0 * res.valid_fraction, 2)
+        if "search_fraction" in res.stats:
+            out["search_fraction"] = round(res.stats["search_fraction"], 4)
         return out
 
     cfg = cfg_factory(s.ndisp)
-    entry: dict = {"name": s.name, "size": [int(s.left.shape[1]), int(s.left.shape[0])],
-                   "ndisp": s.ndisp, "method": {"config": _describe(cfg), **block(cfg)}}
+    entry: dict = {"name": s.name, "label": s.label, "size": [int(s.left.shape[1]), int(s.left.shape[0])],
+                   "ndisp": s.ndisp, "masks": s.masks, "method": {"config": _describe(cfg), **block(cfg)}}
     if baseline == "sgbm":
-        # the baseline as named: OpenCV's output, holes filled per scanline (no median)
-        sg = replace(cfg, method="sgbm", sgbm_mode="hh", median_size=0)
+        # like with like: the same pixels (SGBM's surplus left band covered, see _sgbm) and
+        # the same post-processing (holes filled per scanline, then our median)
+        sg = replace(cfg, method="sgbm", sgbm_mode="hh")
         entry["sgbm"] = {"config": "OpenCV StereoSGBM HH, stereo_match sample parameters, "
-                                   "holes filled per scanline", **block(sg)}
+                                   "holes filled per scanline + the same median as ours", **block(sg)}
     return entry
 
 
 def _describe(cfg) -> str:
     if cfg.method == "sgbm":
         return f"sgbm-{cfg.sgbm_mode}"
-    return f"asw aggregation={cfg.aggregation} levels={cfg.levels} lr={cfg.lr_mode}"
+    search = f"wus levels={cfg.levels} candidates={cfg.candidates}" if cfg.search == "wus" else "full"
+    return f"asw aggregation={cfg.aggregation} search={search} lr={cfg.lr_mode}"
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
@@ -172,12 +181,15 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         json.dump({"sets": sets}, sys.stdout, indent=2)
         print()
         return 0
-    keys = ("bad1_nonocc", "bad1_all", "bad2_nonocc", "ms_per_frame", "ms_per_frame_320x240")
-    print(f"{'set':<12} {'matcher':<8} " + " ".join(f"{k:>20}" for k in keys))
+    keys = ("bad1_nonocc", "bad1_all", "bad1_disc", "bad2_nonocc", "ms_per_frame", "ms_per_frame_320x240")
+    print(f"{'set':<12} {'matcher':<8} {'masks':<9}" + " ".join(f"{k:>20}" for k in keys))
     for e in sets:
         for label in ("method", "sgbm"):
             if label in e:
-                print(f"{e['name']:<12} {label:<8} " + " ".join(f"{e[label][k]:>20}" for k in keys))
+                print(f"{e['name']:<12} {label:<8} {e['masks']:<9}"
+                      + " ".join(f"{e[label].get(k, '-'):>20}" for k in keys))
+        if e["label"] != e["name"]:
+            print(f"  ({e['label']})")
     return 0
 
 

@@ -3,9 +3,17 @@
 A set folder holds ``meta.json`` (``left``, ``right``, ``gt``, ``gt_scale``, ``gt_invalid``,
 ``ndisp``), the colour pair, the left ground truth and ``mask_all.png`` /
 ``mask_nonocc.png`` (255 = counted), the layout of ``../shared/data/stereo/<set>/``.
+Where meta.json names Middlebury's own v2 masks (``mask_nonocc_official``,
+``mask_all_official``, ``mask_disc_official``; palette PNGs, read as greyscale, 255 =
+counted) they are used instead and the set says ``masks == "official"``; otherwise the
+masks are derived from the ground truth (``"derived"``) and no discontinuity region exists.
 
 Metric: bad-k = percentage of masked pixels with ``|d - gt| > k`` px; pixels without an
 estimate (NaN) count as bad.
+
+A set smaller than its source (Motorcycle here is Middlebury 2014's 2964 px wide pair at 1/4
+size) says so in :attr:`StereoSet.label`: one pixel of disparity there is four at full size,
+so its bad-1 is about the published tables' bad-4.
 """
 
 from __future__ import annotations
@@ -34,6 +42,11 @@ class StereoSet:
     mask_all: np.ndarray  # (H, W) bool
     mask_nonocc: np.ndarray  # (H, W) bool
     ndisp: int
+    masks: str = "derived"  #: "official" (Middlebury's v2 masks) or "derived" (from the ground truth)
+    mask_disc: np.ndarray | None = None  #: (H, W) bool, near depth discontinuities (official only)
+    downsampled: int = 1  #: the pair is its source at 1/downsampled size
+    label: str = ""  #: the name, with the size it is at when that is not the source's
+
 
 
 def _read_rgb(path: Path) -> np.ndarray:
@@ -43,11 +56,17 @@ def _read_rgb(path: Path) -> np.ndarray:
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
-def _read_mask(path: Path) -> np.ndarray:
+def _read_mask(path: Path, official: bool = False) -> np.ndarray:
+    """255 = counted. Middlebury's disc.png also holds 128 (non-occluded, away from
+    discontinuities) and 0: only 255 counts there."""
     img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if img is None:
         raise InvalidImageError(f"cannot read mask {path}")
-    return img > 127
+    return img == 255 if official else img > 127
+
+
+# Width [px] of the full-size source of sets that are shipped smaller (Middlebury 2014).
+_SOURCE_WIDTH = {"motorcycle": 2964}
 
 
 def load_set(folder: str | Path) -> StereoSet:
@@ -73,14 +92,32 @@ def load_set(folder: str | Path) -> StereoSet:
     invalid = str(meta.get("gt_invalid", "0"))
     bad = ~np.isfinite(gt) if invalid == "inf" else (gt == float(invalid)) | ~np.isfinite(gt)
     gt = np.where(bad, np.nan, gt / float(meta.get("gt_scale", 1))).astype(np.float32)
-    mask_all = _read_mask(folder / "mask_all.png") if (folder / "mask_all.png").exists() else ~bad
-    mask_nonocc = (_read_mask(folder / "mask_nonocc.png")
-                   if (folder / "mask_nonocc.png").exists() else mask_all)
+    official = all(meta.get(f"mask_{k}_official") for k in ("nonocc", "all"))
+    if official:
+        mask_all = _read_mask(folder / meta["mask_all_official"], True)
+        mask_nonocc = _read_mask(folder / meta["mask_nonocc_official"], True)
+        disc = meta.get("mask_disc_official")
+        mask_disc = _read_mask(folder / disc, True) if disc else None
+    else:
+        mask_all = _read_mask(folder / "mask_all.png") if (folder / "mask_all.png").exists() else ~bad
+        mask_nonocc = (_read_mask(folder / "mask_nonocc.png")
+                       if (folder / "mask_nonocc.png").exists() else mask_all)
+        mask_disc = None
     if left.shape != right.shape or gt.shape != left.shape[:2]:
         raise InvalidImageError(f"{folder}: image and ground-truth sizes differ")
+    for m in (mask_all, mask_nonocc) + ((mask_disc,) if mask_disc is not None else ()):
+        if m.shape != gt.shape:
+            raise InvalidImageError(f"{folder}: a mask is {m.shape[1]}x{m.shape[0]}, the images "
+                                    f"{gt.shape[1]}x{gt.shape[0]}")
     ndisp = int(meta.get("ndisp", int(np.nanmax(gt)) + 1))
-    return StereoSet(meta.get("name", folder.name), left, right, gt, mask_all & ~bad,
-                     mask_nonocc & ~bad, ndisp)
+    name = meta.get("name", folder.name)
+    src = meta.get("source_width", _SOURCE_WIDTH.get(name))
+    down = max(1, round(int(src) / left.shape[1])) if src else 1
+    label = name if down == 1 else f"{name} (1/{down} size: bad-1 here is about bad-{down} at full size)"
+    return StereoSet(name, left, right, gt, mask_all & ~bad, mask_nonocc & ~bad, ndisp,
+                     masks="official" if official else "derived",
+                     mask_disc=None if mask_disc is None else mask_disc & ~bad,
+                     downsampled=down, label=label)
 
 
 def bad_pixels(disp: np.ndarray, gt: np.ndarray, mask: np.ndarray, threshold: float = 1.0) -> float:
@@ -94,13 +131,22 @@ def bad_pixels(disp: np.ndarray, gt: np.ndarray, mask: np.ndarray, threshold: fl
     return float(100.0 * np.count_nonzero(~(err <= threshold)) / n)
 
 
-def score(disp: np.ndarray, s: StereoSet) -> dict[str, float]:
-    """bad1_nonocc, bad1_all, bad2_nonocc [%] of a disparity map on a set."""
-    return {
-        "bad1_nonocc": round(bad_pixels(disp, s.gt, s.mask_nonocc, 1.0), 3),
-        "bad1_all": round(bad_pixels(disp, s.gt, s.mask_all, 1.0), 3),
-        "bad2_nonocc": round(bad_pixels(disp, s.gt, s.mask_nonocc, 2.0), 3),
+def score(disp: np.ndarray, s: StereoSet, mask: np.ndarray | None = None) -> dict:
+    """bad1_nonocc, bad1_all, bad1_disc (official masks only), bad2_nonocc [%] of a disparity
+    map on a set, and which masks they were counted on (``masks``).
+
+    ``mask`` (H, W) bool, optional: count only these pixels too (to score two matchers on
+    the same pixels, e.g. without a band one of them leaves empty)."""
+    keep = np.ones(s.gt.shape, bool) if mask is None else mask
+    out: dict = {
+        "bad1_nonocc": round(bad_pixels(disp, s.gt, s.mask_nonocc & keep, 1.0), 3),
+        "bad1_all": round(bad_pixels(disp, s.gt, s.mask_all & keep, 1.0), 3),
     }
+    if s.mask_disc is not None:
+        out["bad1_disc"] = round(bad_pixels(disp, s.gt, s.mask_disc & keep, 1.0), 3)
+    out["bad2_nonocc"] = round(bad_pixels(disp, s.gt, s.mask_nonocc & keep, 2.0), 3)
+    out["masks"] = s.masks
+    return out
 
 
 def time_ms(fn: Callable[[], object], runs: int = 5, warmup: int = 1) -> dict[str, float]:

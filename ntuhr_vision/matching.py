@@ -54,13 +54,15 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Literal
 
 import cv2
 import numpy as np
 
+from ntuhr_vision import compiled
 from ntuhr_vision.errors import ConfigError, InvalidImageError
+from ntuhr_vision.wus import wus_candidates
 
 # Labels of StereoResult.labels (uint8).
 VALID = 0
@@ -98,11 +100,12 @@ class MatcherConfig:
     # recursive aggregation (colour links along scanlines)
     recursive_gamma_c: float = 20.0  #: colour falloff of one link [grey levels]
     recursive_gamma_p: float = 16.5  #: spatial falloff [px]
-    # multilevel search
-    levels: int = 0  #: pyramid levels below full resolution (0 = full search)
-    candidates: int = 2  #: coarse winners kept per pixel on the next level
-    refine_radius: int = 2  #: disparities tested either side of 2 * coarse winner [px]
-    prune_margin: float = 0.5  #: a runner-up survives if cost <= winner * (1 + margin)
+    # candidate search (ntuhr_vision.wus)
+    #: "full": every disparity is a candidate; "wus": the winner-update search selects the
+    #: ``candidates`` best disparities by block SAD (exactly), the aggregation decides among them
+    search: Literal["full", "wus"] = "full"
+    levels: int = 2  #: winner-update pyramid levels: SAD block side 2**levels [px]
+    candidates: int = 4  #: disparities the winner-update search hands to the aggregation
     # constraints and post-processing
     uniqueness: float = 0.0  #: best must be below second-best * (1 - uniqueness); 0 = off
     photometric_threshold: float = 60.0  #: max |dY| between matched pixels; 0 = off
@@ -149,10 +152,9 @@ class MatcherConfig:
         need(1 <= self.radius <= 64, f"radius {self.radius} must lie in 1..64 px")
         need(self.window % 2 == 1 and 3 <= self.window <= 101,
              f"window {self.window} must be odd, 3..101 px")
-        need(0 <= self.levels <= 4, f"levels {self.levels} must lie in 0..4")
-        need(1 <= self.candidates <= 4, f"candidates {self.candidates} must lie in 1..4")
-        need(1 <= self.refine_radius <= 4, f"refine_radius {self.refine_radius} must lie in 1..4")
-        need(self.prune_margin >= 0, f"prune_margin {self.prune_margin} must be >= 0")
+        need(self.search in ("full", "wus"), f"search {self.search!r} is not 'full' or 'wus'")
+        need(1 <= self.levels <= 4, f"levels {self.levels} must lie in 1..4 (SAD block 2..16 px)")
+        need(1 <= self.candidates <= 16, f"candidates {self.candidates} must lie in 1..16")
         need(0 <= self.uniqueness < 1, f"uniqueness {self.uniqueness} must lie in [0, 1)")
         need(self.photometric_threshold >= 0 and self.chromatic_threshold >= 0,
              "photometric/chromatic thresholds must be >= 0")
@@ -185,12 +187,16 @@ class StereoResult:
         (occluded, mismatched, out of view, or part of a small speckle region).
     labels : (H, W) uint8, VALID / OCCLUDED / MISMATCHED / OUT_OF_VIEW.
     timings_ms : stage name -> wall time [ms].
+    stats : ``search_fraction``: full-resolution candidate costs the search evaluated /
+        (pixels x disparities), 1 for the full search (ntuhr_vision.wus); the mean of both
+        views with ``lr_mode="mirror"``. Empty for ``method="sgbm"``.
     """
 
     disparity: np.ndarray
     raw: np.ndarray
     labels: np.ndarray
     timings_ms: dict[str, float] = field(default_factory=dict)
+    stats: dict[str, float] = field(default_factory=dict)
 
     @property
     def valid_fraction(self) -> float:
@@ -288,28 +294,6 @@ def cost_volume(fl: np.ndarray, fr: np.ndarray, dmin: int, ndisp: int, cfg: Matc
     return vol
 
 
-def cost_planes(fl: np.ndarray, fr: np.ndarray, disps: np.ndarray, cfg: MatcherConfig) -> np.ndarray:
-    """The raw cost volume as disparity planes (D, H, W) float32 (contiguous row writes),
-    plane k for disparity ``disps[k]`` [px] (any increasing list, not only a range)."""
-    h, w = fl.shape[1:]
-    vol = np.empty((len(disps), h, w), np.float32)
-    cl, cr = np.ascontiguousarray(fl[:3].transpose(1, 2, 0)), np.ascontiguousarray(fr[:3].transpose(1, 2, 0))
-    gl, gr = fl[3], fr[3]
-    a = float(cfg.alpha)
-    mix = np.full((1, 3), (1 - a) / 3.0, np.float32)
-    tc, tg = float((1 - a) * cfg.tau_color), float(cfg.tau_grad)
-    border = _border_cost(cfg)
-    for k, d in enumerate(int(v) for v in disps):
-        plane = vol[k]
-        plane[:, : min(d, w)] = border
-        if d >= w:
-            continue
-        color = cv2.min(cv2.transform(cv2.absdiff(cl[:, d:], cr[:, : w - d]), mix), tc)
-        grad = cv2.min(cv2.absdiff(gl[:, d:], gr[:, : w - d]), tg)
-        plane[:, d:] = cv2.scaleAdd(grad, a, color)
-    return vol
-
-
 # --------------------------------------------------------------------------- aggregation
 
 
@@ -394,29 +378,6 @@ def _recursive_pass(vol: np.ndarray, a: np.ndarray) -> np.ndarray:
     return out
 
 
-def _recursive_pass_planes(vol: np.ndarray, a: np.ndarray, inv_norm: np.ndarray) -> np.ndarray:
-    """:func:`_recursive_pass` along axis 1 of (D, N, M) planes, normalised on the fly.
-
-    ``a`` (N, M) links, ``inv_norm`` (N, M) the reciprocal of the same sweep of a ones
-    image. The memory-bound loop touches each (D, M) slab while it is in cache: no copy of
-    the volume and no separate normalisation pass.
-    """
-    n = vol.shape[1]
-    out = np.empty_like(vol)
-    out[:, 0] = vol[:, 0]
-    tmp = np.empty((vol.shape[0], vol.shape[2]), np.float32)
-    for i in range(1, n):
-        np.multiply(out[:, i - 1], a[i], out=out[:, i])
-        out[:, i] += vol[:, i]
-    for i in range(n - 2, -1, -1):
-        np.multiply(vol[:, i + 1], a[i + 1], out=tmp)
-        vol[:, i] += tmp
-        out[:, i] += tmp
-        out[:, i + 1] *= inv_norm[i + 1]  # complete: nothing more is added to slab i + 1
-    out[:, 0] *= inv_norm[0]
-    return out
-
-
 class RecursiveFilter:
     """Separable edge-aware recursive aggregation (Yang, "Recursive bilateral filtering", 2012).
 
@@ -442,20 +403,6 @@ class RecursiveFilter:
         self.norm_v = _recursive_pass(np.ones((h, w, 1), np.float32), self.av)
         self.inv_norm_h = (1.0 / self.norm_h[:, :, 0]).astype(np.float32)  # (W, H)
         self.inv_norm_v = (1.0 / self.norm_v[:, :, 0]).astype(np.float32)  # (H, W)
-
-    def filter_planes(self, vol: np.ndarray) -> np.ndarray:
-        """Disparity planes (D, H, W) float32 (consumed) -> aggregated planes (D, W, H).
-
-        The vertical sweep runs down the rows of each plane, the planes are transposed one
-        by one (``cv2.transpose``), and the horizontal sweep runs along their rows: every
-        numpy operation touches whole contiguous rows, and no 3-D transpose is needed.
-        """
-        v = _recursive_pass_planes(vol, self.av[:, :, 0], self.inv_norm_v)
-        t = np.empty((v.shape[0], v.shape[2], v.shape[1]), np.float32)
-        for k in range(v.shape[0]):
-            cv2.transpose(v[k], t[k])
-        del v
-        return _recursive_pass_planes(t, self.ah_t[:, :, 0], self.inv_norm_h)
 
     def filter(self, vol: np.ndarray) -> np.ndarray:
         """vol : (H, W, C) float32 (consumed) -> (H, W, C) float32 aggregated.
@@ -514,163 +461,33 @@ def aggregate_exact(vol: np.ndarray, ycc_l: np.ndarray, ycc_r: np.ndarray, dmin:
 
 @dataclass
 class _Level:
-    """Per-level search state: candidate disparities and their aggregated costs."""
+    """An aggregated cost volume (guided or exact aggregation): cost (H, W, D) float32 for
+    disparities ``dmin .. dmin + D - 1`` (impossible ones = ``_BIG``)."""
 
-    disp: np.ndarray  # (H, W, M) int32 disparities of the slots
-    cost: np.ndarray  # (H, W, M) float32 aggregated costs (pruned slots = _BIG)
-
-
-@dataclass
-class _Planes:
-    """An aggregated volume as disparity planes: cost (D, W, H), plane k for ``disps[k]``.
-
-    ``disps`` (D,) int32 increasing: a full range, or the planes some pixel still needs
-    after coarse-to-fine pruning (a pixel's pruned planes cost ``_BIG``).
-    """
-
-    disps: np.ndarray
+    dmin: int
     cost: np.ndarray
-
-    def to_level(self) -> _Level:
-        d, w, h = self.cost.shape
-        disp = np.broadcast_to(self.disps.astype(np.int32)[None, None, :], (h, w, d))
-        return _Level(disp=disp, cost=np.ascontiguousarray(self.cost.transpose(2, 1, 0)))
 
 
 def _guide01(rgb: np.ndarray) -> np.ndarray:
     return rgb.astype(np.float32) * np.float32(1.0 / 255.0)
 
 
-def _aggregator(rgb: np.ndarray, cfg: MatcherConfig) -> GuidedFilter | RecursiveFilter:
-    if cfg.aggregation == "recursive":
-        return RecursiveFilter(rgb_to_ycc(rgb), cfg.recursive_gamma_c, cfg.recursive_gamma_p)
-    return GuidedFilter(_guide01(rgb), cfg.radius, cfg.eps)
-
-
-def _search_full(rgb_l: np.ndarray, rgb_r: np.ndarray, dmin: int, ndisp: int,
-                 cfg: MatcherConfig) -> _Level | _Planes:
+def _search_volume(rgb_l: np.ndarray, rgb_r: np.ndarray, cfg: MatcherConfig) -> _Level:
+    """The full aggregated volume with the guided filter or the exact window sum."""
+    dmin, ndisp = cfg.min_disparity, cfg.num_disparities
     fl, fr = _features(rgb_l, cfg.chroma_weight), _features(rgb_r, cfg.chroma_weight)
-    if cfg.aggregation == "recursive":
-        disps = dmin + np.arange(ndisp, dtype=np.int32)
-        planes = RecursiveFilter(rgb_to_ycc(rgb_l), cfg.recursive_gamma_c, cfg.recursive_gamma_p
-                                 ).filter_planes(cost_planes(fl, fr, disps, cfg))
-        w = planes.shape[1]
-        for k in range(ndisp):  # column x admits d <= x only
-            planes[k, : min(dmin + k, w)] = _BIG
-        return _Planes(disps, planes)
     vol = cost_volume(fl, fr, dmin, ndisp, cfg)
     if cfg.aggregation == "exact":
         agg = aggregate_exact(vol, rgb_to_ycc(rgb_l), rgb_to_ycc(rgb_r), dmin, cfg)
     else:
-        agg = _aggregator(rgb_l, cfg).filter(vol)
-    h, w = agg.shape[:2]
-    disp = np.broadcast_to((dmin + np.arange(ndisp, dtype=np.int32))[None, None, :], (h, w, ndisp))
+        agg = GuidedFilter(_guide01(rgb_l), cfg.radius, cfg.eps).filter(vol)
+    w = agg.shape[1]
     # a disparity whose match leaves the right image is impossible, not merely expensive:
     # column x admits d <= x only (written column by column in a column-major volume)
     cols = agg.transpose(1, 0, 2)
     for x in range(min(w, dmin + ndisp - 1)):
         cols[x, :, max(0, x - dmin + 1):] = _BIG
-    return _Level(disp=disp, cost=agg)
-
-
-def _top_candidates(level: _Level, k: int, margin: float) -> tuple[np.ndarray, np.ndarray]:
-    """Winner and up to k-1 runners-up per pixel (distinct, non-adjacent disparities).
-
-    Returns cand (H, W, k) int32 and alive (H, W, k) bool: a runner-up stays alive only if
-    its cost is within (1 + margin) of the winner's (winner-update pruning).
-    """
-    cost = level.cost.copy()
-    disp = level.disp
-    h, w, _ = cost.shape
-    cands = np.zeros((h, w, k), np.int32)
-    alive = np.zeros((h, w, k), bool)
-    best_cost = None
-    for i in range(k):
-        j = np.argmin(cost, axis=2)
-        c = np.take_along_axis(cost, j[..., None], axis=2)[..., 0]
-        d = np.take_along_axis(disp, j[..., None], axis=2)[..., 0]
-        cands[..., i] = d
-        if i == 0:
-            best_cost = c
-            alive[..., 0] = True
-        else:
-            alive[..., i] = (c < _BIG) & (c <= best_cost * np.float32(1 + margin) + np.float32(1e-6))
-        # suppress this candidate and its immediate neighbours for the next round
-        cost = np.where(np.abs(disp - d[..., None]) <= 1, _BIG, cost)
-    return cands, alive
-
-
-def _upsample_nearest(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    h, w = shape
-    ys = np.minimum(np.arange(h) // 2, a.shape[0] - 1)
-    xs = np.minimum(np.arange(w) // 2, a.shape[1] - 1)
-    return a[ys][:, xs]
-
-
-def _search_refine(rgb_l: np.ndarray, rgb_r: np.ndarray, coarse: _Level | _Planes, dmin: int,
-                   dmax: int, cfg: MatcherConfig) -> _Level | _Planes:
-    """One finer level: each pixel keeps ``2 d +- refine_radius`` around its surviving coarse
-    candidates; only the disparity planes some pixel still needs are computed (exactly, over
-    the whole image, so the support weights see the same disparity everywhere), and every
-    pixel's pruned planes are set to ``_BIG`` before the winner is taken."""
-    h, w = rgb_l.shape[:2]
-    if isinstance(coarse, _Planes):
-        coarse = coarse.to_level()
-    cands, alive = _top_candidates(coarse, cfg.candidates, cfg.prune_margin)
-    cands = _upsample_nearest(cands, (h, w))
-    alive = _upsample_nearest(alive, (h, w))
-    offs = np.arange(-cfg.refine_radius, cfg.refine_radius + 1, dtype=np.int32)
-    disp = (2 * cands[..., :, None] + offs).reshape(h, w, -1)
-    alive = np.repeat(alive, offs.size, axis=2)
-    alive &= (disp >= dmin) & (disp <= dmax) & (np.arange(w)[None, :, None] - disp >= 0)
-    union = np.unique(disp[alive]).astype(np.int32)
-    if union.size == 0:
-        union = np.array([dmin], np.int32)
-    # allowed[k, x, y]: plane k survives at pixel (y, x)
-    allowed = np.zeros((union.size, w, h), bool)
-    ys, xs, _ = np.nonzero(alive)
-    allowed[np.searchsorted(union, disp[alive]), xs, ys] = True
-    fl, fr = _features(rgb_l, cfg.chroma_weight), _features(rgb_r, cfg.chroma_weight)
-    raw = cost_planes(fl, fr, union, cfg)
-    if cfg.aggregation == "recursive":
-        planes = RecursiveFilter(rgb_to_ycc(rgb_l), cfg.recursive_gamma_c, cfg.recursive_gamma_p
-                                 ).filter_planes(raw)
-    else:
-        vol = _aggregator(rgb_l, cfg).filter(np.ascontiguousarray(raw.transpose(1, 2, 0)))
-        planes = np.ascontiguousarray(vol.transpose(2, 1, 0))
-    np.copyto(planes, _BIG, where=~allowed)
-    return _Planes(union, planes)
-
-
-def _pyramid(rgb: np.ndarray, levels: int) -> list[np.ndarray]:
-    pyr = [rgb]
-    for _ in range(levels):
-        prev = pyr[-1]
-        size = ((prev.shape[1] + 1) // 2, (prev.shape[0] + 1) // 2)
-        pyr.append(cv2.resize(prev, size, interpolation=cv2.INTER_AREA))
-    return pyr
-
-
-def _search(rgb_l: np.ndarray, rgb_r: np.ndarray, cfg: MatcherConfig) -> _Level | _Planes:
-    """Aggregated costs of the candidates left after the (multilevel) search."""
-    levels = cfg.levels if cfg.aggregation != "exact" else 0
-    # never go so coarse that the range collapses or the image gets tiny
-    while levels > 0 and (cfg.num_disparities >> levels < 4 or min(rgb_l.shape[:2]) >> levels < 16):
-        levels -= 1
-    pyr_l, pyr_r = _pyramid(rgb_l, levels), _pyramid(rgb_r, levels)
-    s = 2**levels
-    c_min = cfg.min_disparity // s
-    c_max = -(-cfg.max_disparity // s)
-    coarse_cfg = cfg if levels == 0 else replace(cfg, radius=max(2, cfg.radius // s),
-                                                 recursive_gamma_p=cfg.recursive_gamma_p / s)
-    level = _search_full(pyr_l[levels], pyr_r[levels], c_min, c_max - c_min + 1, coarse_cfg)
-    for lv in range(levels - 1, -1, -1):
-        sc = 2**lv
-        lcfg = replace(cfg, radius=max(2, cfg.radius // sc), recursive_gamma_p=cfg.recursive_gamma_p / sc)
-        lo = cfg.min_disparity // sc
-        hi = -(-cfg.max_disparity // sc)
-        level = _search_refine(pyr_l[lv], pyr_r[lv], level, lo, hi, lcfg)
-    return level
+    return _Level(dmin=dmin, cost=agg)
 
 
 def _subpixel_delta(c0: np.ndarray, cm: np.ndarray, cp: np.ndarray, ok: np.ndarray,
@@ -686,66 +503,79 @@ def _subpixel_delta(c0: np.ndarray, cm: np.ndarray, cp: np.ndarray, ok: np.ndarr
     return np.clip(delta, -0.5, 0.5)
 
 
-def _wta_planes(planes: _Planes, cfg: MatcherConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`_wta` on disparity planes: a running minimum over the planes (no transposes)."""
-    vol = planes.cost
-    nd = vol.shape[0]
-    best = vol[0].copy()
-    arg = np.zeros(best.shape, np.int32)
-    better = np.empty(best.shape, bool)
-    for k in range(1, nd):
-        np.less(vol[k], best, out=better)
-        np.copyto(best, vol[k], where=better)
-        np.copyto(arg, k, where=better)
-    flat = vol.reshape(nd, -1)
-    idx = np.arange(flat.shape[1])
-    not_unique = np.zeros(best.shape, bool)
-    if cfg.uniqueness > 0:
-        second = np.full(best.shape, _BIG, np.float32)
-        for k in range(nd):
-            far = np.abs(arg - k) > 1
-            np.copyto(second, np.minimum(second, vol[k]), where=far)
-        not_unique = (second < _BIG) & (best >= second * np.float32(1 - cfg.uniqueness))
-    dv = planes.disps.astype(np.int64)
-    d0 = dv[arg]
-    disp = d0.astype(np.float32)
-    if cfg.subpixel:
-        jm, jp = np.maximum(arg - 1, 0), np.minimum(arg + 1, nd - 1)
-        cm = flat[jm.ravel(), idx].reshape(best.shape)
-        cp = flat[jp.ravel(), idx].reshape(best.shape)
-        # the neighbouring planes must hold d -+ 1 (a pruned list may have gaps)
-        ok = (dv[jm] == d0 - 1) & (dv[jp] == d0 + 1) & (cm < _BIG) & (cp < _BIG)
-        disp += _subpixel_delta(best, cm, cp, ok, cfg)
-    return disp.T.copy(), best.T.copy(), not_unique.T.copy()
+def _wta(level: _Level, cfg: MatcherConfig,
+         cand: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Winner-takes-all with sub-pixel refinement and the uniqueness test, on a volume.
 
-
-def _wta(level: _Level | _Planes, cfg: MatcherConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Winner-takes-all with sub-pixel refinement and the uniqueness test.
-
+    ``cand`` (H, W, K) int32 disparities (-1 = none): the winner is taken among them only
+    (the sub-pixel fit and the uniqueness test still see every disparity).
     Returns disparity (H, W) float32, winner cost (H, W) and a bool mask of uniqueness failures.
     """
-    if isinstance(level, _Planes):
-        return _wta_planes(level, cfg)
-    j = np.argmin(level.cost, axis=2)[..., None]
-    c0 = np.take_along_axis(level.cost, j, axis=2)[..., 0]
-    d0 = np.take_along_axis(level.disp, j, axis=2)[..., 0]
-    disp = d0.astype(np.float32)
-    not_unique = np.zeros(d0.shape, bool)
+    vol = level.cost
+    nd = vol.shape[2]
+    if cand is None:
+        j = np.argmin(vol, axis=2)[..., None]
+    else:
+        k = cand - level.dmin
+        ok = (k >= 0) & (k < nd)
+        ck = np.where(ok, np.take_along_axis(vol, np.clip(k, 0, nd - 1), axis=2), _BIG)
+        j = np.take_along_axis(np.clip(k, 0, nd - 1), np.argmin(ck, axis=2)[..., None], axis=2)
+    c0 = np.take_along_axis(vol, j, axis=2)[..., 0]
+    j = j[..., 0]
+    disp = (level.dmin + j).astype(np.float32)
+    not_unique = np.zeros(j.shape, bool)
     if cfg.uniqueness > 0:
-        dist = np.abs(level.disp - d0[..., None])
-        second = np.where(dist > 1, level.cost, _BIG).min(axis=2)
+        far = np.abs(np.arange(nd)[None, None, :] - j[..., None]) > 1
+        second = np.where(far, vol, _BIG).min(axis=2)
         not_unique = (second < _BIG) & (c0 >= second * np.float32(1 - cfg.uniqueness))
     if cfg.subpixel:
-        m = level.cost.shape[2]
-        jm, jp = np.maximum(j - 1, 0), np.minimum(j + 1, m - 1)
-        cm = np.take_along_axis(level.cost, jm, axis=2)[..., 0]
-        cp = np.take_along_axis(level.cost, jp, axis=2)[..., 0]
-        # neighbouring slots hold d0 -+ 1 in a full volume and inside a candidate's group
-        ok = ((np.take_along_axis(level.disp, jm, axis=2)[..., 0] == d0 - 1)
-              & (np.take_along_axis(level.disp, jp, axis=2)[..., 0] == d0 + 1)
-              & (cm < _BIG) & (cp < _BIG))
+        jm, jp = np.maximum(j - 1, 0), np.minimum(j + 1, nd - 1)
+        cm = np.take_along_axis(vol, jm[..., None], axis=2)[..., 0]
+        cp = np.take_along_axis(vol, jp[..., None], axis=2)[..., 0]
+        ok = (j > 0) & (j < nd - 1) & (cm < _BIG) & (cp < _BIG)
         disp = disp + _subpixel_delta(c0, cm, cp, ok, cfg)
     return disp, c0, not_unique
+
+
+def _recursive_links(rgb: np.ndarray, cfg: MatcherConfig) -> tuple[np.ndarray, ...]:
+    return compiled.recursive_links(rgb_to_ycc(rgb), np.float32(math.exp(-1.0 / cfg.recursive_gamma_p)),
+                                    np.float32(1.0 / cfg.recursive_gamma_c))
+
+
+def _candidates(rgb_l: np.ndarray, rgb_r: np.ndarray, cfg: MatcherConfig) -> tuple[np.ndarray | None, float]:
+    """The winner-update search's candidates (H, W, K) and its search fraction (None, 1.0
+    for the full search)."""
+    if cfg.search == "full":
+        return None, 1.0
+    res = wus_candidates(rgb_l, rgb_r, cfg.min_disparity, cfg.num_disparities, cfg.levels, cfg.candidates)
+    return res.disparities, res.search_fraction
+
+
+def _match_one_view(rgb_l: np.ndarray, rgb_r: np.ndarray, cfg: MatcherConfig, want_right: bool
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, float]:
+    """Search, aggregation and winners of the left view of a pair.
+
+    Returns disparity, winner cost, uniqueness failures (H, W), the right view's winners
+    read off the left volume (when ``want_right`` and the volume is a full one, else None)
+    and the search fraction.
+    """
+    compiled.ensure_compiled()
+    cand, fraction = _candidates(rgb_l, rgb_r, cfg)
+    if cfg.aggregation == "recursive":
+        fl, fr = _features(rgb_l, cfg.chroma_weight), _features(rgb_r, cfg.chroma_weight)
+        av, ah, inv_nv, inv_nh = _recursive_links(rgb_l, cfg)
+        a = np.float32(cfg.alpha)
+        h, w = rgb_l.shape[:2]
+        disp, cost, not_unique, disp_r = compiled.aggregate_wta(
+            fl, fr, int(cfg.min_disparity), int(cfg.num_disparities), a,
+            np.float32((1 - cfg.alpha) * cfg.tau_color), np.float32(cfg.tau_grad), _border_cost(cfg),
+            av, inv_nv, ah, inv_nh, cand if cand is not None else np.zeros((h, w, 0), np.int32),
+            np.float32(cfg.uniqueness), bool(cfg.subpixel), cfg.subpixel_fit == "equiangular",
+            bool(want_right))
+        return disp, cost, not_unique, (disp_r if want_right else None), fraction
+    level = _search_volume(rgb_l, rgb_r, cfg)
+    disp, cost, not_unique = _wta(level, cfg, cand)
+    return disp, cost, not_unique, (_right_from_left(level) if want_right else None), fraction
 
 
 # --------------------------------------------------------------------------- constraints
@@ -854,28 +684,10 @@ def fill_invalid(disp: np.ndarray, invalid: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- front ends
 
 
-def _right_from_left(level: _Level | _Planes) -> np.ndarray:
+def _right_from_left(level: _Level) -> np.ndarray:
     """Right-view WTA disparity read off a full left cost volume: C_R(x, d) = C_L(x + d, d)."""
-    if isinstance(level, _Planes):
-        vol = level.cost  # (D, W, H): plane k shifted left by its disparity
-        nd, w, h = vol.shape
-        best = np.full((w, h), _BIG, np.float32)
-        arg = np.zeros((w, h), np.float32)
-        for k in range(nd):
-            d = int(level.disps[k])
-            if d >= w:
-                break
-            c, b = vol[k, d:], best[: w - d]
-            better = np.less(c, b)
-            np.copyto(b, c, where=better)
-            np.copyto(arg[: w - d], np.float32(d), where=better)
-        return arg.T.copy()
     h, w, nd = level.cost.shape
-    dvals_all = level.disp[0, 0]
-    dmin = int(dvals_all[0])
-    if not np.array_equal(dvals_all, dmin + np.arange(nd)):  # not a contiguous range
-        return _right_from_left(_Planes(dvals_all.astype(np.int32),
-                                        np.ascontiguousarray(level.cost.transpose(2, 1, 0))))
+    dmin = level.dmin
     # column-major (W, H, D): free when the aggregator left the volume in that layout
     cols = np.ascontiguousarray(level.cost.transpose(1, 0, 2))
     # right pixel xr gets C_L(xr + d, d) from left column x = xr + d: column x feeds the
@@ -896,8 +708,15 @@ def _right_from_left(level: _Level | _Planes) -> np.ndarray:
 
 
 def _sgbm(rgb_l: np.ndarray, rgb_r: np.ndarray, cfg: MatcherConfig) -> tuple[np.ndarray, np.ndarray]:
-    """OpenCV SGBM with the parameters of OpenCV's stereo_match sample; NaN = no estimate."""
+    """OpenCV SGBM with the parameters of OpenCV's stereo_match sample; NaN = no estimate.
+
+    SGBM searches a multiple of 16 disparities and leaves the band left of its largest one
+    empty. So that it covers the same pixels as our matcher (whose band ends at
+    ``max_disparity``), the pair is extended on the left by the surplus (edge replication)
+    and cropped back; estimates beyond ``max_disparity`` count as none.
+    """
     nd = int(math.ceil(cfg.num_disparities / 16.0) * 16)
+    surplus = nd - cfg.num_disparities
     bs = cfg.sgbm_block_size
     mode = {"hh": cv2.STEREO_SGBM_MODE_HH, "sgbm": cv2.STEREO_SGBM_MODE_SGBM,
             "3way": cv2.STEREO_SGBM_MODE_SGBM_3WAY}[cfg.sgbm_mode]
@@ -905,10 +724,10 @@ def _sgbm(rgb_l: np.ndarray, rgb_r: np.ndarray, cfg: MatcherConfig) -> tuple[np.
         minDisparity=cfg.min_disparity, numDisparities=nd, blockSize=bs,
         P1=8 * 3 * bs * bs, P2=32 * 3 * bs * bs, disp12MaxDiff=1, preFilterCap=63,
         uniquenessRatio=10, speckleWindowSize=100, speckleRange=32, mode=mode)
-    bgr_l = cv2.cvtColor(rgb_l, cv2.COLOR_RGB2BGR)
-    bgr_r = cv2.cvtColor(rgb_r, cv2.COLOR_RGB2BGR)
-    raw = sgbm.compute(bgr_l, bgr_r).astype(np.float32) / 16.0
-    invalid = raw < cfg.min_disparity
+    bgr = [cv2.copyMakeBorder(cv2.cvtColor(im, cv2.COLOR_RGB2BGR), 0, 0, surplus, 0, cv2.BORDER_REPLICATE)
+           for im in (rgb_l, rgb_r)]
+    raw = sgbm.compute(bgr[0], bgr[1])[:, surplus:].astype(np.float32) / 16.0
+    invalid = (raw < cfg.min_disparity) | (raw > cfg.max_disparity)
     return np.where(invalid, np.nan, raw).astype(np.float32), invalid
 
 
@@ -928,6 +747,7 @@ def compute_disparity(left: np.ndarray, right: np.ndarray,
     cfg = config or MatcherConfig()
     rgb_l, rgb_r = check_pair(left, right)
     timings: dict[str, float] = {}
+    stats: dict[str, float] = {}
     t0 = time.perf_counter()
     h, w = rgb_l.shape[:2]
     labels = np.zeros((h, w), np.uint8)
@@ -937,9 +757,9 @@ def compute_disparity(left: np.ndarray, right: np.ndarray,
         dense = raw
         timings["match"] = (time.perf_counter() - t0) * 1e3
     else:
-        level = _search(rgb_l, rgb_r, cfg)
-        full_volume = isinstance(level, _Planes) or level.disp.strides[:2] == (0, 0)
-        disp, cost, not_unique = _wta(level, cfg)
+        shift = cfg.lr_check and cfg.lr_mode == "shift"
+        disp, cost, not_unique, disp_r, fraction = _match_one_view(rgb_l, rgb_r, cfg, shift)
+        stats["search_fraction"] = fraction
         timings["match_left"] = (time.perf_counter() - t0) * 1e3
         xs = np.arange(w)[None, :]
         out_of_view = xs - np.rint(disp) < 0
@@ -949,13 +769,12 @@ def compute_disparity(left: np.ndarray, right: np.ndarray,
         occluded = np.zeros((h, w), bool)
         if cfg.lr_check:
             t1 = time.perf_counter()
-            if cfg.lr_mode == "shift" and full_volume:
-                disp_r = _right_from_left(level)
-            else:
+            if disp_r is None:
                 # the right-reference disparity: the same pipeline on the mirrored pair
-                mirrored = _search(np.ascontiguousarray(rgb_r[:, ::-1]),
-                                   np.ascontiguousarray(rgb_l[:, ::-1]), cfg)
-                disp_r = _wta(mirrored, cfg)[0][:, ::-1]
+                mirrored = _match_one_view(np.ascontiguousarray(rgb_r[:, ::-1]),
+                                           np.ascontiguousarray(rgb_l[:, ::-1]), cfg, False)
+                disp_r = mirrored[0][:, ::-1]
+                stats["search_fraction"] = (fraction + mirrored[4]) / 2
             occluded = lr_consistency(disp, disp_r, cfg.lr_tolerance)
             timings["match_right"] = (time.perf_counter() - t1) * 1e3
         labels[mismatched] = MISMATCHED
@@ -980,4 +799,5 @@ def compute_disparity(left: np.ndarray, right: np.ndarray,
             out = np.where(where, med, out)
     timings["postprocess"] = (time.perf_counter() - t2) * 1e3
     timings["total"] = (time.perf_counter() - t0) * 1e3
-    return StereoResult(disparity=out.astype(np.float32), raw=raw, labels=labels, timings_ms=timings)
+    return StereoResult(disparity=out.astype(np.float32), raw=raw, labels=labels, timings_ms=timings,
+                        stats=stats)

@@ -64,7 +64,8 @@ PARAMETERS: dict[str, tuple[Any, str, dict]] = {
     "aggregation": ("recursive", "support-weight aggregation: 'recursive', 'guided' or 'exact' (slow)", {}),
     "num_disparities": (64, "disparities searched [px]", {"integer_range": int_range(2, 256)}),
     "min_disparity": (0, "first disparity searched [px]", {"integer_range": int_range(0, 256)}),
-    "levels": (0, "pyramid levels of the coarse-to-fine winner-update search", {"integer_range": int_range(0, 4)}),
+    "levels": (0, "pyramid levels of the winner-update candidate search (SAD block 2**levels px); "
+                  "0 = full search", {"integer_range": int_range(0, 4)}),
     "lr_mode": ("shift", "right-view disparity of the left-right check: 'shift' or 'mirror'", {}),
     "uniqueness": (0.15, "a match's cost must be below the runner-up's * (1 - uniqueness); 0 = off. "
                    "Keeps surfaces nearer than the search range reaches (disparity > num_disparities) out "
@@ -89,10 +90,12 @@ PARAMETERS: dict[str, tuple[Any, str, dict]] = {
 
 def matcher_config_from(values: dict[str, Any]) -> MatcherConfig:
     """The MatcherConfig of a parameter dict (raises ConfigError with the reason)."""
+    levels = int(values["levels"])
+    wus = {"search": "wus", "levels": levels} if levels > 0 else {"search": "full"}
     return MatcherConfig(
         method=str(values["method"]), aggregation=str(values["aggregation"]),
         num_disparities=int(values["num_disparities"]), min_disparity=int(values["min_disparity"]),
-        levels=int(values["levels"]), lr_mode=str(values["lr_mode"]),
+        **wus, lr_mode=str(values["lr_mode"]),
         uniqueness=float(values["uniqueness"]), fill_occlusions=bool(values["fill_occlusions"]))
 
 

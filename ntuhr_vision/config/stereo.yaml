@@ -6,7 +6,7 @@ ntuhr_stereo:
     aggregation: recursive      # recursive | guided | exact (slow, reference only)
     num_disparities: 64         # [px]: 0.26 m is the nearest depth at 320x240, B = 6 cm
     min_disparity: 0            # [px]
-    levels: 0                   # pyramid levels of the winner-update coarse-to-fine search
+    levels: 0                   # winner-update candidate search, SAD block 2**levels px; 0 = full search
     lr_mode: shift              # shift (cheap) | mirror (right view matched on its own)
     uniqueness: 0.15            # best cost below runner-up * 0.85: nothing nearer than the search range is invented
     fill_occlusions: true       # /disparity: occluded and mismatched pixels filled

@@ -58,20 +58,40 @@ def test_eval_json_has_the_documented_fields(tmp_path, capsys) -> None:
     cv2.imwrite(str(d / "gt.png"), np.rint(pair.disparity * 4).astype(np.uint16))
     cv2.imwrite(str(d / "mask_all.png"), np.full(pair.disparity.shape, 255, np.uint8))
     cv2.imwrite(str(d / "mask_nonocc.png"), np.where(pair.occluded, 0, 255).astype(np.uint8))
-    (d / "meta.json").write_text(json.dumps({"name": "synthetic", "left": "left.png", "right": "right.png",
-                                             "gt": "gt.png", "gt_scale": 4, "gt_invalid": "0", "ndisp": 20}))
+    meta = {"name": "synthetic", "left": "left.png", "right": "right.png",
+            "gt": "gt.png", "gt_scale": 4, "gt_invalid": "0", "ndisp": 20}
+    (d / "meta.json").write_text(json.dumps(meta))
     assert main(["stereo", "eval", str(d), "--baseline", "sgbm", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     (entry,) = doc["sets"]
-    assert entry["name"] == "synthetic"
+    assert entry["name"] == "synthetic" and entry["masks"] == "derived"
     for block in ("method", "sgbm"):
         for key in ("bad1_nonocc", "bad1_all", "bad2_nonocc", "ms_per_frame", "ms_per_frame_320x240"):
             assert key in entry[block]
+        assert entry[block]["masks"] == "derived" and "bad1_disc" not in entry[block]
         assert 0 <= entry[block]["bad2_nonocc"] <= entry[block]["bad1_nonocc"] <= 100
         assert entry[block]["ms_per_frame"] > 0
     assert entry["method"]["bad1_nonocc"] < 2.0
+    assert entry["method"]["search_fraction"] == 1.0 and "search_fraction" not in entry["sgbm"]
+    # official masks named in meta.json win; disc.png-style 0 / 128 / 255 values: 255 counts
+    disc = np.full(pair.disparity.shape, 128, np.uint8)
+    disc[:, 40:52] = 255
+    disc[pair.occluded] = 0
+    cv2.imwrite(str(d / "disc.png"), disc)
+    cv2.imwrite(str(d / "nonocc.png"), np.where(pair.occluded, 0, 255).astype(np.uint8))
+    cv2.imwrite(str(d / "all.png"), np.full(pair.disparity.shape, 255, np.uint8))
+    meta.update(mask_nonocc_official="nonocc.png", mask_all_official="all.png", mask_disc_official="disc.png")
+    (d / "meta.json").write_text(json.dumps(meta))
+    assert main(["stereo", "eval", str(d), "--baseline", "none", "--search", "wus", "--json"]) == 0
+    (entry,) = json.loads(capsys.readouterr().out)["sets"]
+    block = entry["method"]
+    assert entry["masks"] == block["masks"] == "official" and "search=wus" in block["config"]
+    assert 0 < block["search_fraction"] < 1
+    assert 0 <= block["bad1_disc"] <= 100 and block["bad1_nonocc"] < 2.0
     assert main(["stereo", "eval", str(tmp_path)]) == 2
     assert "no meta.json" in capsys.readouterr().err
+    assert main(["stereo", "eval", str(d), "--search", "wus", "--levels", "7"]) == 2
+    assert "levels 7" in capsys.readouterr().err
 
 
 def test_offset_reports_the_shift(tmp_path, capsys) -> None:

@@ -83,13 +83,15 @@ def test_disparity_stays_in_search_range() -> None:
     assert np.isfinite(res.raw[res.labels == VALID]).all()
 
 
-def test_mirror_lr_and_pyramid_agree_with_truth() -> None:
+def test_mirror_lr_and_winner_update_agree_with_truth() -> None:
     pair = step_pair(8.0, 20.0, rng=np.random.default_rng(11))
     visible = ~pair.occluded
-    for cfg in (replace(FAST, lr_mode="mirror"), replace(FAST, levels=1, lr_mode="mirror"),
-                replace(FAST, levels=1, candidates=1)):
+    for cfg in (replace(FAST, lr_mode="mirror"), replace(FAST, search="wus", lr_mode="mirror"),
+                replace(FAST, search="wus", candidates=1), replace(FAST, search="wus", aggregation="guided")):
         res = compute_disparity(pair.left, pair.right, cfg)
         assert _bad(res.disparity, pair.disparity, visible) < 0.03, cfg
+        assert 0 < res.stats["search_fraction"] <= 1 and (res.stats["search_fraction"] < 1) == (
+            cfg.search == "wus"), cfg
 
 
 def test_exact_support_weights_on_a_small_pair() -> None:
@@ -135,6 +137,9 @@ def test_bad_inputs_raise() -> None:
         ({"alpha": 1.5}, "alpha"),
         ({"gamma_c": 0.0}, "gamma_c"),
         ({"levels": 9}, "levels"),
+        ({"levels": 0}, "levels"),
+        ({"search": "tss"}, "search"),
+        ({"candidates": 17}, "candidates"),
         ({"median_size": 4}, "median_size"),
         ({"lr_mode": "both"}, "lr_mode"),
         ({"uniqueness": 1.0}, "uniqueness"),
@@ -257,19 +262,17 @@ def test_left_band_pixels_of_a_far_surface_are_out_of_view() -> None:
     assert left_band_out_of_view(disp, valid, 20)[1].tolist() == [True] * 3 + [False] * 37
 
 
-def test_multilevel_search_prunes_planes_per_pixel() -> None:
-    from ntuhr_vision.matching import _BIG, _Planes, _search
+def test_winner_update_hands_its_candidates_to_the_aggregation() -> None:
+    """With search="wus" every winner is one of the k best block-SAD disparities."""
+    from ntuhr_vision.wus import wus_candidates
 
     pair = plane_pair(20.0, size=(160, 120), rng=np.random.default_rng(8))
-    cfg = MatcherConfig(num_disparities=48, levels=1, candidates=2)
-    level = _search(pair.left, pair.right, cfg)
-    assert isinstance(level, _Planes)
-    # only planes some pixel still needs are computed (here the left band's pixels, whose
-    # search is cut short, still ask for most of them)
-    assert level.disps.size <= 48 and {18, 19, 20, 21, 22} <= set(level.disps.tolist())
-    alive = level.cost < _BIG  # (D, W, H): the planes each pixel still considers
-    assert alive.sum(axis=0).max() <= cfg.candidates * (2 * cfg.refine_radius + 1)
-    k20 = int(np.searchsorted(level.disps, 20))
-    assert alive[k20, 40:].mean() > 0.99  # the true disparity survived the pruning
+    cfg = MatcherConfig(num_disparities=48, search="wus", levels=2, candidates=3, subpixel=False,
+                        fill_occlusions=False, lr_check=False)
     res = compute_disparity(pair.left, pair.right, cfg)
+    cand = wus_candidates(pair.left, pair.right, 0, 48, 2, 3).disparities
+    ok = np.isfinite(res.disparity) & (cand[:, :, 0] >= 0)
+    assert (res.disparity[..., None] == cand).any(axis=2)[ok].all()
     assert np.median(res.disparity[:, 40:]) == pytest.approx(20.0, abs=0.2)
+    assert res.stats["search_fraction"] < 0.5
+    assert compute_disparity(pair.left, pair.right, replace(cfg, search="full")).stats == {"search_fraction": 1.0}
