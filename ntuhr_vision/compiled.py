@@ -21,6 +21,7 @@ under ``$XDG_CACHE_HOME/ntuhr/numba`` (``NUMBA_CACHE_DIR`` set by the user wins)
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import tempfile
@@ -59,78 +60,23 @@ BIG = np.float32(1e6)  # cost of an impossible candidate (same as matching._BIG)
 
 
 @njit(cache=True, fastmath=True)
-def _raw_row(fl, fr_rev, y, dmin, nd, a, tc, tg, border, out):
-    """Raw costs of row y into out (W, nd): truncated colour + gradient differences of left
-    (y, x) and right (y, x - dmin - k); ``fr_rev`` holds the right planes mirrored so that
-    the k loop reads forward (and vectorises). Matches outside the right image cost border."""
+def _raw_row(fl, fr, y, dmin, nd, a, tc, tg, border, out):
+    """Raw costs of row y into out (nd, W): truncated colour + gradient differences of left
+    (y, x) and right (y, x - d), d = dmin + k; matches outside the right image cost border."""
     w = fl.shape[2]
     mix = (np.float32(1.0) - a) / np.float32(3.0)
-    for x in range(w):
-        l0, l1, l2, l3 = fl[0, y, x], fl[1, y, x], fl[2, y, x], fl[3, y, x]
-        kmax = min(nd, x - dmin + 1)
-        j0 = w - 1 - x + dmin  # mirrored column of xr = x - dmin (k = 0)
-        r0, r1, r2, r3 = fr_rev[0, y], fr_rev[1, y], fr_rev[2, y], fr_rev[3, y]
-        o = out[x]
-        for k in range(max(kmax, 0)):
-            j = j0 + k
-            c = (abs(l0 - r0[j]) + abs(l1 - r1[j]) + abs(l2 - r2[j])) * mix
+    l0, l1, l2, l3 = fl[0, y], fl[1, y], fl[2, y], fl[3, y]
+    r0, r1, r2, r3 = fr[0, y], fr[1, y], fr[2, y], fr[3, y]
+    for k in range(nd):
+        d = dmin + k
+        o = out[k]
+        for x in range(min(d, w)):
+            o[x] = border
+        for x in range(d, w):
+            c = (abs(l0[x] - r0[x - d]) + abs(l1[x] - r1[x - d]) + abs(l2[x] - r2[x - d])) * mix
             c = min(c, tc)
-            g = min(abs(l3 - r3[j]), tg)
-            o[k] = g * a + c
-        for k in range(max(kmax, 0), nd):
-            o[k] = border
-
-
-@njit(cache=True, fastmath=True, inline="always")
-def _winner(c, cand, dmin, uniqueness, subpixel, equiangular):
-    """Winner of one pixel's aggregated costs c (nd,): (disparity [px], cost, not unique).
-
-    cand (K,) int32 candidate disparities (-1 = none; K = 0: every disparity)."""
-    nd = c.shape[0]
-    arg = 0
-    best = c[0]
-    if cand.shape[0] == 0:
-        for k in range(1, nd):  # a min reduction (vectorised), then its first index
-            if c[k] < best:
-                best = c[k]
-        for k in range(nd):
-            if c[k] == best:
-                arg = k
-                break
-    else:
-        best = BIG
-        for j in range(cand.shape[0]):
-            k = cand[j] - dmin
-            if k >= 0 and k < nd and (c[k] < best or (c[k] == best and k < arg)):
-                best = c[k]
-                arg = k
-    nu = False
-    if uniqueness > 0:
-        second = BIG
-        for k in range(0, arg - 1):
-            if c[k] < second:
-                second = c[k]
-        for k in range(arg + 2, nd):
-            if c[k] < second:
-                second = c[k]
-        nu = second < BIG and best >= second * (np.float32(1.0) - uniqueness)
-    dv = np.float32(dmin + arg)
-    if subpixel and arg > 0 and arg < nd - 1:
-        cm = c[arg - 1]
-        cp = c[arg + 1]
-        if cm < BIG and cp < BIG:
-            if equiangular:
-                den = np.float32(2.0) * (max(cm, cp) - best)
-            else:
-                den = np.float32(2.0) * (cm - np.float32(2.0) * best + cp)
-            if den > 1e-9:
-                delta = (cm - cp) / den
-                if delta > 0.5:
-                    delta = np.float32(0.5)
-                elif delta < -0.5:
-                    delta = np.float32(-0.5)
-                dv += delta
-    return dv, best, nu
+            g = min(abs(l3[x] - r3[x - d]), tg)
+            o[x] = g * a + c
 
 
 @njit(cache=True, fastmath=True)
@@ -147,83 +93,142 @@ def aggregate_wta(fl, fr, dmin, nd, a, tc, tg, border, av, inv_nv, ah, inv_nh,
         below (1 - uniqueness) times the best one more than 1 px from it.
     Returns disp (H, W) float32 [px] (sub-pixel when asked), best cost (H, W) float32,
     not_unique (H, W) bool and the right view's integer winners (H, W) float32.
+
+    Rows are held as (nd, W) slabs, so that every loop but the row recursion runs along
+    contiguous columns (the winner search and the right view's minimum included).
     """
     nch, h, w = fl.shape
-    fr_rev = np.ascontiguousarray(fr[:, :, ::-1])
-    e = np.empty((w, nd), np.float32)  # raw costs of one row
-    c_down = np.empty((h, w, nd), np.float32)
+    e = np.empty((nd, w), np.float32)  # raw costs of one row
+    c_down = np.empty((h, nd, w), np.float32)  # the downward sweep's running sums
     for y in range(h):
-        _raw_row(fl, fr_rev, y, dmin, nd, a, tc, tg, border, e)
+        _raw_row(fl, fr, y, dmin, nd, a, tc, tg, border, e)
         if y == 0:
             c_down[0] = e
             continue
-        for x in range(w):
-            link = av[y, x]
-            prev = c_down[y - 1, x]
-            cur = c_down[y, x]
-            ex = e[x]
-            for k in range(nd):
-                cur[k] = prev[k] * link + ex[k]
-    up = np.empty((w, nd), np.float32)  # the upward sweep's running sums, one row
-    row = np.empty((w, nd), np.float32)  # the column-aggregated row (then its right-to-left sums)
-    fwd = np.empty((w, nd), np.float32)  # its left-to-right sums, then the final costs
+        link = av[y]
+        for k in range(nd):
+            prev, cur, ek = c_down[y - 1, k], c_down[y, k], e[k]
+            for x in range(w):
+                cur[x] = prev[x] * link[x] + ek[x]
+    up = np.empty((nd, w), np.float32)  # the upward sweep's running sums, one row
+    row = np.empty((nd, w), np.float32)  # the column-aggregated row (then its right-to-left sums)
+    fwd = np.empty((nd, w), np.float32)  # its left-to-right sums, then the final costs
     disp = np.empty((h, w), np.float32)
     best_out = np.empty((h, w), np.float32)
     not_unique = np.zeros((h, w), np.bool_)
     disp_r = np.zeros((h, w), np.float32)
+    best = np.empty(w, np.float32)
+    second = np.empty(w, np.float32)
+    arg = np.empty(w, np.int64)
     best_r = np.empty(w, np.float32)
+    ncand = cand.shape[2]
+    one = np.float32(1.0)
     for y in range(h - 1, -1, -1):
-        _raw_row(fl, fr_rev, y, dmin, nd, a, tc, tg, border, e)
+        _raw_row(fl, fr, y, dmin, nd, a, tc, tg, border, e)
         # finish the column recursion of row y
-        for x in range(w):
-            nv = inv_nv[y, x]
-            cd = c_down[y, x]
-            ux, rx, ex = up[x], row[x], e[x]
-            if y == h - 1:
-                for k in range(nd):
-                    ux[k] = ex[k]
-                    rx[k] = cd[k] * nv
-            else:
-                link = av[y + 1, x]
-                for k in range(nd):
-                    t = ux[k] * link
-                    ux[k] = ex[k] + t
-                    rx[k] = (cd[k] + t) * nv
-        # the row recursion: left to right, then right to left completing each pixel
-        fwd[0] = row[0]
-        for x in range(1, w):
-            link = ah[y, x]
-            fp, fx, rx = fwd[x - 1], fwd[x], row[x]
+        nv = inv_nv[y]
+        if y == h - 1:
             for k in range(nd):
-                fx[k] = fp[k] * link + rx[k]
-        for x in range(w - 1, -1, -1):
-            fx = fwd[x]
-            if x < w - 1:
-                link = ah[y, x + 1]
-                rn, rx = row[x + 1], row[x]
-                for k in range(nd):
-                    t = rn[k] * link
-                    rx[k] += t
-                    fx[k] += t
-            nh = inv_nh[y, x]
-            lim = max(min(x - dmin + 1, nd), 0)  # column x admits d <= x only
-            for k in range(lim):
-                fx[k] *= nh
-            for k in range(lim, nd):
-                fx[k] = BIG
+                cd, uk, rk, ek = c_down[y, k], up[k], row[k], e[k]
+                for x in range(w):
+                    uk[x] = ek[x]
+                    rk[x] = cd[x] * nv[x]
+        else:
+            link = av[y + 1]
+            for k in range(nd):
+                cd, uk, rk, ek = c_down[y, k], up[k], row[k], e[k]
+                for x in range(w):
+                    t = uk[x] * link[x]
+                    uk[x] = ek[x] + t
+                    rk[x] = (cd[x] + t) * nv[x]
+        # the row recursion, left to right then right to left (independent across k)
+        lh = ah[y]
+        for k in range(nd):
+            fwd[k, 0] = row[k, 0]
+        for x in range(1, w):
+            lx = lh[x]
+            for k in range(nd):
+                fwd[k, x] = fwd[k, x - 1] * lx + row[k, x]
+        for x in range(w - 2, -1, -1):
+            lx = lh[x + 1]
+            for k in range(nd):
+                t = row[k, x + 1] * lx
+                row[k, x] += t
+                fwd[k, x] += t
+        nh = inv_nh[y]
+        for k in range(nd):
+            fk = fwd[k]
+            lim = min(dmin + k, w)  # column x admits d <= x only
+            for x in range(lim):
+                fk[x] = BIG
+            for x in range(lim, w):
+                fk[x] *= nh[x]
+        # winners: a running minimum over the slabs, vectorised along the row
+        if ncand == 0:
+            for x in range(w):
+                best[x] = fwd[0, x]
+                arg[x] = 0
+            for k in range(1, nd):
+                fk = fwd[k]
+                for x in range(w):
+                    if fk[x] < best[x]:
+                        best[x] = fk[x]
+                        arg[x] = k
+        else:
+            for x in range(w):
+                b = BIG
+                ab = 0
+                for j in range(ncand):
+                    k = cand[y, x, j] - dmin
+                    if k >= 0 and k < nd and (fwd[k, x] < b or (fwd[k, x] == b and k < ab)):
+                        b = fwd[k, x]
+                        ab = k
+                best[x] = b
+                arg[x] = ab
+        if uniqueness > 0:
+            for x in range(w):
+                second[x] = BIG
+            for k in range(nd):
+                fk = fwd[k]
+                for x in range(w):
+                    if abs(k - arg[x]) > 1 and fk[x] < second[x]:
+                        second[x] = fk[x]
+            for x in range(w):
+                not_unique[y, x] = second[x] < BIG and best[x] >= second[x] * (one - uniqueness)
         for x in range(w):
-            disp[y, x], best_out[y, x], not_unique[y, x] = _winner(
-                fwd[x], cand[y, x], dmin, uniqueness, subpixel, equiangular)
+            ab = arg[x]
+            b = best[x]
+            best_out[y, x] = b
+            dv = np.float32(dmin + ab)
+            if subpixel and ab > 0 and ab < nd - 1:
+                cm = fwd[ab - 1, x]
+                cp = fwd[ab + 1, x]
+                if cm < BIG and cp < BIG:
+                    if equiangular:
+                        den = np.float32(2.0) * (max(cm, cp) - b)
+                    else:
+                        den = np.float32(2.0) * (cm - np.float32(2.0) * b + cp)
+                    if den > 1e-9:
+                        delta = (cm - cp) / den
+                        if delta > 0.5:
+                            delta = np.float32(0.5)
+                        elif delta < -0.5:
+                            delta = np.float32(-0.5)
+                        dv += delta
+            disp[y, x] = dv
         if want_right:
+            # right pixel xr gets C(xr + d, d); k ascending and a strict < keep the smaller d
             for x in range(w):
                 best_r[x] = BIG
-            for x in range(w):
-                fx = fwd[x]
-                for k in range(min(nd, x - dmin + 1)):
-                    xr = x - dmin - k  # right pixel xr gets C(x, d); ties keep the smaller d
-                    if fx[k] < best_r[xr]:
-                        best_r[xr] = fx[k]
-                        disp_r[y, xr] = np.float32(dmin + k)
+            dr = disp_r[y]
+            for k in range(nd):
+                d = dmin + k
+                fk = fwd[k]
+                for xr in range(0, w - d):
+                    v = fk[xr + d]
+                    if v < best_r[xr]:
+                        best_r[xr] = v
+                        dr[xr] = np.float32(d)
     return disp, best_out, not_unique, disp_r
 
 
@@ -271,6 +276,93 @@ def recursive_links(ycc, lam, inv_gamma_c):
     return av, ah, inv_nv, inv_nh
 
 
+@njit(cache=True)
+def lr_check(disp_l, disp_r, tolerance):
+    """Bool (H, W): left pixels whose match x - d lies outside the right image or whose
+    right-view disparity there differs by more than ``tolerance`` [px] (NaN fails)."""
+    h, w = disp_l.shape
+    bad = np.ones((h, w), np.bool_)
+    for y in range(h):
+        for x in range(w):
+            d = disp_l[y, x]
+            if not np.isfinite(d):
+                continue
+            xr = int(np.rint(x - d))
+            if 0 <= xr < w and abs(d - disp_r[y, xr]) <= tolerance:
+                bad[y, x] = False
+    return bad
+
+
+@njit(cache=True)
+def fill_scanlines(disp, invalid):
+    """Each invalid run of a row takes the smaller (background) of its two valid neighbours
+    on the row, or the one it has at a border; rows with no valid pixel stay NaN."""
+    h, w = disp.shape
+    out = np.empty((h, w), np.float32)
+    for y in range(h):
+        last = np.float32(np.nan)  # the valid value left of the current run
+        x = 0
+        while x < w:
+            if not invalid[y, x]:
+                out[y, x] = disp[y, x]
+                last = disp[y, x]
+                x += 1
+                continue
+            end = x
+            while end < w and invalid[y, end]:
+                end += 1
+            nxt = disp[y, end] if end < w else np.float32(np.nan)
+            if np.isnan(last):
+                v = nxt
+            elif np.isnan(nxt):
+                v = last
+            else:
+                v = min(last, nxt)
+            for i in range(x, end):
+                out[y, i] = v
+            x = end
+    return out
+
+
+@njit(cache=True)
+def photo_chroma_fail(yl, yr, disp, photometric, chromatic):
+    """Matched pixels whose (blurred) luma differ by more than ``photometric`` or chroma by
+    more than ``chromatic`` (0 = that test off). yl, yr (H, W, 3) Y, Cb, Cr."""
+    h, w = disp.shape
+    bad = np.zeros((h, w), np.bool_)
+    for y in range(h):
+        for x in range(w):
+            xr = min(max(int(np.rint(x - disp[y, x])), 0), w - 1)
+            if photometric > 0 and abs(yl[y, x, 0] - yr[y, xr, 0]) > photometric:
+                bad[y, x] = True
+            elif chromatic > 0:
+                db = yl[y, x, 1] - yr[y, xr, 1]
+                dr = yl[y, x, 2] - yr[y, xr, 2]
+                bad[y, x] = math.sqrt(db * db + dr * dr) > chromatic
+    return bad
+
+
+@njit(cache=True)
+def ordering_check(disp, cost, span):
+    """Pixels of crossing match pairs on a row: x1 < x2 <= x1 + span cross when
+    x1 - d1 > x2 - d2 + 1; of each pair the one with the larger cost is flagged."""
+    h, w = disp.shape
+    bad = np.zeros((h, w), np.bool_)
+    for y in range(h):
+        for x in range(w):
+            m1 = x - disp[y, x]
+            for j in range(1, min(span, w - 1) + 1):
+                x2 = x + j
+                if x2 >= w:
+                    break
+                if m1 > x2 - disp[y, x2] + 1.0:
+                    if cost[y, x] > cost[y, x2]:
+                        bad[y, x] = True
+                    else:
+                        bad[y, x2] = True
+    return bad
+
+
 _KERNELS: list = []  # filled by the modules that define kernels, for ensure_compiled
 _compiled_once = False
 
@@ -300,7 +392,8 @@ def ensure_compiled() -> float:
 
 
 def _all_dispatchers() -> list:
-    return [aggregate_wta, recursive_links, *_KERNELS]
+    return [aggregate_wta, recursive_links, lr_check, fill_scanlines, photo_chroma_fail, ordering_check,
+            *_KERNELS]
 
 
 def _warm_aggregate() -> None:
@@ -313,4 +406,13 @@ def _warm_aggregate() -> None:
                       av, nv, ah, nh, cand, np.float32(0.1), True, True, True)
 
 
-_WARMUPS: list = [_warm_aggregate]
+def _warm_post() -> None:
+    d = np.array([[1.0, np.nan, 2.0, 0.5]], np.float32)
+    lr_check(d, d, 1.0)
+    fill_scanlines(d, np.isnan(d))
+    ycc = np.zeros((1, 4, 3), np.float32)
+    photo_chroma_fail(ycc, ycc, d, 60.0, 40.0)
+    ordering_check(d, d, 4)
+
+
+_WARMUPS: list = [_warm_aggregate, _warm_post]

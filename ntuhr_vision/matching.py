@@ -240,9 +240,10 @@ def rgb_to_ycc(rgb: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- raw cost
 
 
-def _features(rgb: np.ndarray, chroma_weight: float) -> np.ndarray:
-    """(4, H, W) float32 planes: Y, w*Cb, w*Cr, d/dx Y (central difference), 0..255 scale."""
-    ycc = rgb_to_ycc(rgb)
+def _features(rgb: np.ndarray, chroma_weight: float, ycc: np.ndarray | None = None) -> np.ndarray:
+    """(4, H, W) float32 planes: Y, w*Cb, w*Cr, d/dx Y (central difference), 0..255 scale
+    (``ycc``: the image's :func:`rgb_to_ycc`, when already at hand)."""
+    ycc = rgb_to_ycc(rgb) if ycc is None else ycc
     feat = np.empty((4,) + ycc.shape[:2], np.float32)
     feat[0] = ycc[:, :, 0]
     feat[1] = ycc[:, :, 1] * np.float32(chroma_weight)
@@ -537,8 +538,8 @@ def _wta(level: _Level, cfg: MatcherConfig,
     return disp, c0, not_unique
 
 
-def _recursive_links(rgb: np.ndarray, cfg: MatcherConfig) -> tuple[np.ndarray, ...]:
-    return compiled.recursive_links(rgb_to_ycc(rgb), np.float32(math.exp(-1.0 / cfg.recursive_gamma_p)),
+def _recursive_links(ycc: np.ndarray, cfg: MatcherConfig) -> tuple[np.ndarray, ...]:
+    return compiled.recursive_links(ycc, np.float32(math.exp(-1.0 / cfg.recursive_gamma_p)),
                                     np.float32(1.0 / cfg.recursive_gamma_c))
 
 
@@ -551,9 +552,10 @@ def _candidates(rgb_l: np.ndarray, rgb_r: np.ndarray, cfg: MatcherConfig) -> tup
     return res.disparities, res.search_fraction
 
 
-def _match_one_view(rgb_l: np.ndarray, rgb_r: np.ndarray, cfg: MatcherConfig, want_right: bool
+def _match_one_view(rgb_l: np.ndarray, rgb_r: np.ndarray, ycc_l: np.ndarray, ycc_r: np.ndarray,
+                    cfg: MatcherConfig, want_right: bool
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, float]:
-    """Search, aggregation and winners of the left view of a pair.
+    """Search, aggregation and winners of the left view of a pair (ycc: their rgb_to_ycc).
 
     Returns disparity, winner cost, uniqueness failures (H, W), the right view's winners
     read off the left volume (when ``want_right`` and the volume is a full one, else None)
@@ -562,8 +564,8 @@ def _match_one_view(rgb_l: np.ndarray, rgb_r: np.ndarray, cfg: MatcherConfig, wa
     compiled.ensure_compiled()
     cand, fraction = _candidates(rgb_l, rgb_r, cfg)
     if cfg.aggregation == "recursive":
-        fl, fr = _features(rgb_l, cfg.chroma_weight), _features(rgb_r, cfg.chroma_weight)
-        av, ah, inv_nv, inv_nh = _recursive_links(rgb_l, cfg)
+        fl, fr = _features(rgb_l, cfg.chroma_weight, ycc_l), _features(rgb_r, cfg.chroma_weight, ycc_r)
+        av, ah, inv_nv, inv_nh = _recursive_links(ycc_l, cfg)
         a = np.float32(cfg.alpha)
         h, w = rgb_l.shape[:2]
         disp, cost, not_unique, disp_r = compiled.aggregate_wta(
@@ -581,23 +583,16 @@ def _match_one_view(rgb_l: np.ndarray, rgb_r: np.ndarray, cfg: MatcherConfig, wa
 # --------------------------------------------------------------------------- constraints
 
 
-def _photo_chroma_fail(rgb_l: np.ndarray, rgb_r: np.ndarray, disp: np.ndarray,
+def _photo_chroma_fail(ycc_l: np.ndarray, ycc_r: np.ndarray, disp: np.ndarray,
                        cfg: MatcherConfig) -> np.ndarray:
-    """Matched pixels whose luma (photometric) or chroma (chromatic) differ too much."""
+    """Matched pixels whose luma (photometric) or chroma (chromatic) differ too much.
+
+    ycc_l, ycc_r : (H, W, 3) float32 Y, Cb, Cr of the pair."""
     if cfg.photometric_threshold <= 0 and cfg.chromatic_threshold <= 0:
         return np.zeros(disp.shape, bool)
-    h, w = disp.shape
-    yl, yr = rgb_to_ycc(rgb_l), rgb_to_ycc(rgb_r)  # (H, W, 3) Y, Cb, Cr
     # compare small neighbourhood means: single pixels alias at edges
-    yl, yr = cv2.blur(yl, (3, 3)), cv2.blur(yr, (3, 3))
-    xr = np.clip(np.rint(np.arange(w)[None, :] - disp).astype(np.int64), 0, w - 1)
-    m = yr[np.arange(h)[:, None], xr]
-    bad = np.zeros(disp.shape, bool)
-    if cfg.photometric_threshold > 0:
-        bad |= np.abs(yl[..., 0] - m[..., 0]) > cfg.photometric_threshold
-    if cfg.chromatic_threshold > 0:
-        bad |= np.hypot(yl[..., 1] - m[..., 1], yl[..., 2] - m[..., 2]) > cfg.chromatic_threshold
-    return bad
+    return compiled.photo_chroma_fail(cv2.blur(ycc_l, (3, 3)), cv2.blur(ycc_r, (3, 3)), disp,
+                                      float(cfg.photometric_threshold), float(cfg.chromatic_threshold))
 
 
 def ordering_violations(disp: np.ndarray, cost: np.ndarray, span: int) -> np.ndarray:
@@ -606,24 +601,14 @@ def ordering_violations(disp: np.ndarray, cost: np.ndarray, span: int) -> np.nda
     Left pixels x1 < x2 (within ``span``) cross when x1 - d1 > x2 - d2 + 1; of each crossing
     pair the one with the larger aggregated cost is flagged. disp, cost : (H, W).
     """
-    h, w = disp.shape
-    m = np.arange(w, dtype=np.float32)[None, :] - disp
-    bad = np.zeros(disp.shape, bool)
-    for j in range(1, min(span, w - 1) + 1):
-        cross = m[:, :-j] > m[:, j:] + 1.0  # pixel x crosses pixel x + j
-        worse_left = cost[:, :-j] > cost[:, j:]
-        bad[:, :-j] |= cross & worse_left
-        bad[:, j:] |= cross & ~worse_left
-    return bad
+    return compiled.ordering_check(np.ascontiguousarray(disp, np.float32),
+                                   np.ascontiguousarray(cost, np.float32), int(span))
 
 
 def lr_consistency(disp_l: np.ndarray, disp_r: np.ndarray, tolerance: float) -> np.ndarray:
     """Bool (H, W): left pixels whose right-view disparity disagrees (occluded)."""
-    h, w = disp_l.shape
-    xr = np.rint(np.arange(w)[None, :] - disp_l).astype(np.int64)
-    inside = (xr >= 0) & (xr < w)
-    back = disp_r[np.arange(h)[:, None], np.clip(xr, 0, w - 1)]
-    return ~inside | ~(np.abs(disp_l - back) <= tolerance)
+    return compiled.lr_check(np.ascontiguousarray(disp_l, np.float32),
+                             np.ascontiguousarray(disp_r, np.float32), float(tolerance))
 
 
 def left_band_out_of_view(disp: np.ndarray, valid: np.ndarray, max_disparity: int) -> np.ndarray:
@@ -666,19 +651,10 @@ def fill_invalid(disp: np.ndarray, invalid: np.ndarray) -> np.ndarray:
     """Fill each invalid run with the smaller (background) of its valid neighbours on the row.
 
     Runs touching the border take the one neighbour they have; rows with no valid pixel stay
-    NaN. Vectorised with running max / min of valid indices.
+    NaN (compiled: one pass per row).
     """
-    h, w = disp.shape
-    d = np.where(invalid, np.nan, disp).astype(np.float32)
-    idx = np.where(~invalid, np.arange(w)[None, :], -1)
-    left_idx = np.maximum.accumulate(idx, axis=1)
-    idx_r = np.where(~invalid, np.arange(w)[None, :], w)
-    right_idx = np.minimum.accumulate(idx_r[:, ::-1], axis=1)[:, ::-1]
-    rows = np.arange(h)[:, None]
-    left_val = np.where(left_idx >= 0, d[rows, np.clip(left_idx, 0, w - 1)], np.nan)
-    right_val = np.where(right_idx < w, d[rows, np.clip(right_idx, 0, w - 1)], np.nan)
-    filled = np.fmin(left_val, right_val)
-    return np.where(invalid, filled, d).astype(np.float32)
+    return compiled.fill_scanlines(np.ascontiguousarray(disp, np.float32),
+                                   np.ascontiguousarray(invalid, bool))
 
 
 # --------------------------------------------------------------------------- front ends
@@ -758,12 +734,13 @@ def compute_disparity(left: np.ndarray, right: np.ndarray,
         timings["match"] = (time.perf_counter() - t0) * 1e3
     else:
         shift = cfg.lr_check and cfg.lr_mode == "shift"
-        disp, cost, not_unique, disp_r, fraction = _match_one_view(rgb_l, rgb_r, cfg, shift)
+        ycc_l, ycc_r = rgb_to_ycc(rgb_l), rgb_to_ycc(rgb_r)
+        disp, cost, not_unique, disp_r, fraction = _match_one_view(rgb_l, rgb_r, ycc_l, ycc_r, cfg, shift)
         stats["search_fraction"] = fraction
         timings["match_left"] = (time.perf_counter() - t0) * 1e3
         xs = np.arange(w)[None, :]
         out_of_view = xs - np.rint(disp) < 0
-        mismatched = not_unique | _photo_chroma_fail(rgb_l, rgb_r, disp, cfg)
+        mismatched = not_unique | _photo_chroma_fail(ycc_l, ycc_r, disp, cfg)
         if cfg.ordering:
             mismatched |= ordering_violations(disp, cost, cfg.ordering_span)
         occluded = np.zeros((h, w), bool)
@@ -772,7 +749,9 @@ def compute_disparity(left: np.ndarray, right: np.ndarray,
             if disp_r is None:
                 # the right-reference disparity: the same pipeline on the mirrored pair
                 mirrored = _match_one_view(np.ascontiguousarray(rgb_r[:, ::-1]),
-                                           np.ascontiguousarray(rgb_l[:, ::-1]), cfg, False)
+                                           np.ascontiguousarray(rgb_l[:, ::-1]),
+                                           np.ascontiguousarray(ycc_r[:, ::-1]),
+                                           np.ascontiguousarray(ycc_l[:, ::-1]), cfg, False)
                 disp_r = mirrored[0][:, ::-1]
                 stats["search_fraction"] = (fraction + mirrored[4]) / 2
             occluded = lr_consistency(disp, disp_r, cfg.lr_tolerance)

@@ -51,7 +51,7 @@ def test_fused_aggregation_and_winners_equal_the_numpy_recursion(kw: dict) -> No
     cfg = MatcherConfig(num_disparities=kw.pop("num_disparities", 24), **kw)
     level, fl, fr = _numpy_reference(pair, cfg)
     want_disp, want_cost, want_nu = _wta(level, cfg)
-    av, ah, nv, nh = _recursive_links(pair.left, cfg)
+    av, ah, nv, nh = _recursive_links(rgb_to_ycc(pair.left), cfg)
     h, w = want_disp.shape
     disp, cost, nu, disp_r = compiled.aggregate_wta(
         fl, fr, cfg.min_disparity, cfg.num_disparities, np.float32(cfg.alpha),
@@ -71,7 +71,7 @@ def test_winners_among_candidates_only() -> None:
     level, fl, fr = _numpy_reference(pair, cfg)
     h, w = level.cost.shape[:2]
     cand = np.stack([np.full((h, w), 3), np.full((h, w), 11), np.full((h, w), -1)], axis=2).astype(np.int32)
-    av, ah, nv, nh = _recursive_links(pair.left, cfg)
+    av, ah, nv, nh = _recursive_links(rgb_to_ycc(pair.left), cfg)
     disp, cost, _, _ = compiled.aggregate_wta(
         fl, fr, 0, 24, np.float32(cfg.alpha), np.float32((1 - cfg.alpha) * cfg.tau_color),
         np.float32(cfg.tau_grad), _border_cost(cfg), av, nv, ah, nh, cand, np.float32(0), False, True, False)
