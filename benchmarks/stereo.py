@@ -1,120 +1,177 @@
-"""Stereo matching on the Middlebury sets against OpenCV SGBM, measured in the same run.
+"""Stereo matching on the Middlebury sets beside OpenCV SGBM, measured in the same run.
 
-    .venv/bin/python benchmarks/stereo.py [--sets tsukuba venus motorcycle] [--runs 5]
-        [--exact tsukuba,venus] [--out /tmp/ntuhr-bench]
+    .venv/bin/python benchmarks/stereo.py [--sets tsukuba venus motorcycle] [--runs 9]
+        [--exact tsukuba] [--before REV] [--out /tmp/ntuhr-bench/stereo]
 
-For every set of ``$NTUHR_DATA/stereo`` (or ``--sets``), each matcher variant is scored
-(bad-1 / bad-2 non-occluded and all, no-estimate pixels counted bad) at the native size
-with the set's disparity range, and timed (median, min, max of ``--runs`` runs after a
-warm-up) at the native size and on the pair resized to 320x240 with 64 disparities (the
-robot's head cameras). Variants:
+Two parts, both in one process:
 
-* ``asw`` -- the default: recursive colour-weighted aggregation, LR check by volume shift;
-* ``asw_mirror`` -- the same with the right view matched on its own (mirrored pair);
-* ``asw_guided`` -- guided-filter aggregation (colour-guided box windows);
-* ``asw_pyramid`` -- the multilevel search: full search on a half-size pyramid level, then
-  each pixel keeps only 2 d +- 2 around its winner and a close runner-up (winner-update
-  pruning) at full size; ``asw_pyramid_mirror`` the same with the mirrored LR check;
-* ``asw_exact`` -- Yoon-Kweon's window sum (33x33, gamma_c = 10, the report's values),
-  the reference the approximations are judged against; slow, so only on ``--exact`` sets
-  and timed once;
-* ``sgbm`` -- OpenCV StereoSGBM HH with the stereo_match sample parameters, its holes filled
-  per scanline from the background (the baseline, as in ../shared/notes/ompl-opencv.md);
-* ``sgbm_median`` -- the same plus our 5x5 median post-processing (same post-processing as
-  ``asw``, for a like-for-like view).
+* **Time per frame at 320x240 with 64 disparities** (the robot's head cameras): each set's
+  pair resized, our default matcher, OpenCV StereoSGBM 3-way and HH (the same OpenCV
+  sample parameters) run round-robin ``--runs`` times after a warm-up; median wall and
+  process-CPU time, and the ratios ours / SGBM. SGBM is timed twice: OpenCV's ``compute``
+  alone, and inside our pipeline with the same hole filling and median as ours (like with
+  like: both produce a dense map).
+* **Accuracy** at the native size and range (bad-1 / bad-2 %, no-estimate pixels counted
+  bad, Middlebury's official masks where the set has them, else derived ones -- see the
+  ``masks`` field; Motorcycle is the 1/4-size copy), for each variant:
 
-Prints JSON (with ratios against ``sgbm``) and writes ``stereo.png`` (disparity maps) under
-``--out``. The machine's load average is recorded: timings on a shared machine are upper
-bounds.
+  * ``asw`` -- the default: compiled recursive colour-weighted aggregation, LR by shift;
+  * ``asw_mirror`` -- the right view matched on its own (mirrored pair);
+  * ``asw_guided`` -- guided-filter aggregation;
+  * ``asw_wus`` / ``asw_wus_mirror`` -- the winner-update search hands its 4 best
+    disparities by 4x4 block SAD to the aggregation (``search_fraction`` = full-resolution
+    candidate costs it evaluated / pixels x disparities);
+  * ``asw_exact`` -- Yoon-Kweon's window sum (33x33, gamma_c = 10), only on ``--exact`` sets;
+  * ``sgbm_hh`` / ``sgbm_3way`` -- OpenCV, holes filled per scanline; ``*_median`` the same
+    plus our 5x5 median (the post-processing ours has), all on the pixels ours covers;
+  * ``before`` (with ``--before REV``) -- the default matcher of commit REV (its
+    ``ntuhr_vision/matching.py`` loaded from git), scored in the same run.
+
+Also measures numba's first-use compile time (a fresh cache in a child process) and the
+time to load the cached kernels (a second child). Prints JSON and writes
+``benchmarks/results/stereo.json`` (via ``benchmarks/common.py: emit``).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import importlib.util
 import os
+import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
 
-from ntuhr_bringup.datapath import data_dir
-from ntuhr_vision.evaluation import load_set, resized_pair, score, time_ms
-from ntuhr_vision.matching import MatcherConfig, compute_disparity
+import cv2
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import emit, out_dir  # noqa: E402
+
+from ntuhr_bringup.datapath import data_dir  # noqa: E402
+from ntuhr_vision.evaluation import load_set, resized_pair, score  # noqa: E402
+from ntuhr_vision.matching import MatcherConfig, compute_disparity  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
 
 VARIANTS = {
     "asw": {},
     "asw_mirror": {"lr_mode": "mirror"},
     "asw_guided": {"aggregation": "guided"},
-    "asw_pyramid": {"levels": 1},
-    "asw_pyramid_mirror": {"levels": 1, "lr_mode": "mirror"},
+    "asw_wus": {"search": "wus"},
+    "asw_wus_mirror": {"search": "wus", "lr_mode": "mirror"},
     "asw_exact": {"aggregation": "exact"},
-    "sgbm": {"method": "sgbm", "sgbm_mode": "hh", "median_size": 0},
-    "sgbm_median": {"method": "sgbm", "sgbm_mode": "hh"},
+    "sgbm_hh": {"method": "sgbm", "sgbm_mode": "hh", "median_size": 0},
+    "sgbm_hh_median": {"method": "sgbm", "sgbm_mode": "hh"},
+    "sgbm_3way": {"method": "sgbm", "sgbm_mode": "3way", "median_size": 0},
+    "sgbm_3way_median": {"method": "sgbm", "sgbm_mode": "3way"},
 }
 
 
-def run_set(folder: Path, runs: int, with_exact: bool, variants: set[str]) -> tuple[dict, dict]:
-    s = load_set(folder)
-    small = resized_pair(s)
-    out: dict = {"name": s.name, "size": [int(s.left.shape[1]), int(s.left.shape[0])], "ndisp": s.ndisp,
-                 "variants": {}}
-    maps = {}
-    for name, kw in VARIANTS.items():
-        if (name == "asw_exact" and not with_exact) or name not in variants | {"asw", "sgbm"}:
-            continue
-        cfg = replace(MatcherConfig(num_disparities=s.ndisp), **kw)
-        t0 = time.perf_counter()
-        res = compute_disparity(s.left, s.right, cfg)
-        first_ms = (time.perf_counter() - t0) * 1e3
-        entry = score(res.disparity, s)
-        entry["valid_before_fill"] = round(100 * res.valid_fraction, 2)
-        if name == "asw_exact":
-            entry["ms_per_frame"] = {"median": round(first_ms, 1), "runs": 1}
-        else:
-            t = time_ms(lambda cfg=cfg: compute_disparity(s.left, s.right, cfg), runs)
-            entry["ms_per_frame"] = {k: round(v, 2) for k, v in t.items()}
-            cfg64 = replace(cfg, num_disparities=64)
-            t = time_ms(lambda cfg64=cfg64: compute_disparity(small[0], small[1], cfg64), runs)
-            entry["ms_per_frame_320x240"] = {k: round(v, 2) for k, v in t.items()}
-        out["variants"][name] = entry
-        maps[name] = res.disparity
-        print(f"{s.name:<11} {name:<12} bad1_nonocc {entry['bad1_nonocc']:6.2f}%  "
-              f"{entry['ms_per_frame']['median']:9.1f} ms", file=sys.stderr)
-    ref = out["variants"]["sgbm"]
-    out["ratios_vs_sgbm"] = {
-        name: {
-            "bad1_nonocc": round(v["bad1_nonocc"] / max(ref["bad1_nonocc"], 1e-9), 3),
-            **({"time_320x240": round(v["ms_per_frame_320x240"]["median"]
-                                      / ref["ms_per_frame_320x240"]["median"], 2)}
-               if "ms_per_frame_320x240" in v else {}),
-        }
-        for name, v in out["variants"].items() if name not in ("sgbm",)
+def _opencv_sgbm(mode: int):
+    """OpenCV StereoSGBM at 64 disparities with the stereo_match sample parameters."""
+    bs = 3
+    return cv2.StereoSGBM_create(minDisparity=0, numDisparities=64, blockSize=bs, P1=8 * 3 * bs * bs,
+                                 P2=32 * 3 * bs * bs, disp12MaxDiff=1, preFilterCap=63, uniquenessRatio=10,
+                                 speckleWindowSize=100, speckleRange=32, mode=mode)
+
+
+def time_320(s, runs: int) -> dict:
+    """Round-robin timing of ours and SGBM on the pair resized to 320x240, 64 disparities."""
+    left, right = resized_pair(s)
+    bgr = [cv2.cvtColor(im, cv2.COLOR_RGB2BGR) for im in (left, right)]
+    ours = MatcherConfig(num_disparities=64)
+    sg3, sghh = _opencv_sgbm(cv2.STEREO_SGBM_MODE_SGBM_3WAY), _opencv_sgbm(cv2.STEREO_SGBM_MODE_HH)
+    cfg3, cfghh = replace(ours, method="sgbm", sgbm_mode="3way"), replace(ours, method="sgbm", sgbm_mode="hh")
+    jobs = {
+        "asw": lambda: compute_disparity(left, right, ours),
+        "sgbm_3way_opencv": lambda: sg3.compute(*bgr),
+        "sgbm_hh_opencv": lambda: sghh.compute(*bgr),
+        "sgbm_3way_pipeline": lambda: compute_disparity(left, right, cfg3),
+        "sgbm_hh_pipeline": lambda: compute_disparity(left, right, cfghh),
     }
-    return out, {"set": s, "maps": maps}
+    wall: dict[str, list[float]] = {k: [] for k in jobs}
+    cpu: dict[str, list[float]] = {k: [] for k in jobs}
+    for fn in jobs.values():
+        fn()  # warm-up
+    for _ in range(runs):
+        for name, fn in jobs.items():
+            c, t = time.process_time(), time.perf_counter()
+            fn()
+            wall[name].append((time.perf_counter() - t) * 1e3)
+            cpu[name].append((time.process_time() - c) * 1e3)
+    out = {name: {"wall_ms_median": round(statistics.median(wall[name]), 2),
+                  "wall_ms_min": round(min(wall[name]), 2),
+                  "cpu_ms_median": round(statistics.median(cpu[name]), 2)} for name in jobs}
+    ratios = {}
+    for ref in ("sgbm_3way_opencv", "sgbm_hh_opencv", "sgbm_3way_pipeline", "sgbm_hh_pipeline"):
+        ratios[f"asw_vs_{ref}"] = {
+            k: round(out["asw"][k] / out[ref][k], 2) for k in ("wall_ms_median", "cpu_ms_median")}
+    return {"runs": runs, "ms": out, "ratios": ratios}
 
 
-def plot(results: list[dict], path: Path) -> None:
+def load_before(rev: str):
+    """The matching module of commit ``rev`` (read from git), imported under another name."""
+    text = subprocess.run(["git", "show", f"{rev}:ntuhr_vision/matching.py"], cwd=ROOT, check=True,
+                          capture_output=True, text=True).stdout
+    path = Path(tempfile.mkdtemp(prefix="ntuhr-before-")) / "matching_before.py"
+    path.write_text(text)
+    spec = importlib.util.spec_from_file_location("matching_before", path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # its dataclasses look their module up
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def accuracy(s, variants: list[str], with_exact: bool, before) -> dict:
+    out = {}
+    for name in variants:
+        if name == "asw_exact" and not with_exact:
+            continue
+        cfg = replace(MatcherConfig(num_disparities=s.ndisp), **VARIANTS[name])
+        t = time.perf_counter()
+        res = compute_disparity(s.left, s.right, cfg)
+        entry = {**score(res.disparity, s), "valid_before_fill": round(100 * res.valid_fraction, 2),
+                 "ms_native": round((time.perf_counter() - t) * 1e3, 1)}
+        if "search_fraction" in res.stats:
+            entry["search_fraction"] = round(res.stats["search_fraction"], 4)
+        out[name] = entry
+        print(f"{s.name:<11} {name:<17} bad1_nonocc {entry['bad1_nonocc']:6.2f}%", file=sys.stderr)
+    if before is not None:
+        res = before.compute_disparity(s.left, s.right, before.MatcherConfig(num_disparities=s.ndisp))
+        out["before"] = score(res.disparity, s)
+    return out
+
+
+def compile_times() -> dict:
+    """numba: seconds to compile every kernel into a fresh cache, then to load them from it."""
+    code = "from ntuhr_vision import compiled; print(compiled.ensure_compiled())"
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache, "PYTHONPATH": str(ROOT)}
+        runs = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                               check=True, timeout=600) for _ in range(2)]
+    return {"first_use_compile_s": round(float(runs[0].stdout), 2),
+            "cached_load_s": round(float(runs[1].stdout), 2),
+            "first_use_message": runs[0].stderr.strip().splitlines()[-1] if runs[0].stderr else ""}
+
+
+def plot(sets: list, maps: dict, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    cols = ["left", "truth", "asw", "sgbm"]
-    fig, axes = plt.subplots(len(results), len(cols), figsize=(3.2 * len(cols), 2.6 * len(results)),
-                             squeeze=False)
-    for row, r in enumerate(results):
-        s = r["set"]
+    cols = ["left", "truth", "asw", "sgbm_hh_median"]
+    fig, axes = plt.subplots(len(sets), len(cols), figsize=(3.2 * len(cols), 2.6 * len(sets)), squeeze=False)
+    for row, s in enumerate(sets):
         vmax = float(np.nanmax(s.gt))
         for c, name in enumerate(cols):
             ax = axes[row, c]
-            if name == "left":
-                ax.imshow(s.left)
-            elif name == "truth":
-                ax.imshow(s.gt, cmap="turbo", vmin=0, vmax=vmax)
-            else:
-                ax.imshow(r["maps"][name], cmap="turbo", vmin=0, vmax=vmax)
+            img = s.left if name == "left" else s.gt if name == "truth" else maps[s.name][name]
+            ax.imshow(img, **({} if name == "left" else {"cmap": "turbo", "vmin": 0, "vmax": vmax}))
             ax.set_title(f"{s.name}: {name}", fontsize=9)
             ax.axis("off")
     fig.tight_layout()
@@ -125,39 +182,64 @@ def plot(results: list[dict], path: Path) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sets", nargs="*", default=None, help="set names under $NTUHR_DATA/stereo")
-    ap.add_argument("--runs", type=int, default=5)
-    ap.add_argument("--variants", default=",".join(VARIANTS),
-                    help="comma list of variants to run (asw and sgbm are always run)")
-    ap.add_argument("--exact", default="tsukuba,venus",
-                    help="comma list of sets to run the (slow) exact Yoon-Kweon reference on; '' = none")
-    ap.add_argument("--out", default="/tmp/ntuhr-bench")
+    ap.add_argument("--runs", type=int, default=9, help="timed round-robin runs at 320x240 (>= 5)")
+    ap.add_argument("--variants", default=",".join(VARIANTS), help="comma list of accuracy variants")
+    ap.add_argument("--exact", default="", help="comma list of sets to run the slow exact reference on")
+    ap.add_argument("--before", default=None, metavar="REV",
+                    help="also score the default matcher of git commit REV in this run")
+    ap.add_argument("--no-compile-time", action="store_true", help="skip the numba compile measurement")
+    ap.add_argument("--out", default=None, help="folder for stereo.png")
     args = ap.parse_args()
     root = data_dir() / "stereo"
     if not root.is_dir():
         print(f"no stereo data at {root} (set NTUHR_DATA)", file=sys.stderr)
         return 2
+    if args.runs < 5:
+        print(f"--runs {args.runs}: need at least 5", file=sys.stderr)
+        return 2
     names = args.sets or sorted(p.name for p in root.iterdir() if (p / "meta.json").is_file())
+    variants = [v for v in args.variants.split(",") if v]
+    unknown = set(variants) - set(VARIANTS)
+    if unknown:
+        print(f"unknown variants {sorted(unknown)}; known: {', '.join(VARIANTS)}", file=sys.stderr)
+        return 2
+    compile_info = None if args.no_compile_time else compile_times()
+    before = load_before(args.before) if args.before else None
     exact = {n for n in args.exact.split(",") if n}
-    results, extras = [], []
+    results, sets, maps = [], [], {}
+    load_start = list(os.getloadavg())
     for name in names:
-        r, extra = run_set(root / name, max(5, args.runs), name in exact, set(args.variants.split(",")))
-        results.append(r)
-        extras.append(extra)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    plot(extras, out / "stereo.png")
+        s = load_set(root / name)
+        sets.append(s)
+        timing = time_320(s, args.runs)
+        acc = accuracy(s, variants, name in exact, before)
+        maps[s.name] = {v: compute_disparity(s.left, s.right, replace(MatcherConfig(num_disparities=s.ndisp),
+                                                                       **VARIANTS[v])).disparity
+                        for v in ("asw", "sgbm_hh_median")}
+        results.append({"name": s.name, "label": s.label, "masks": s.masks, "size": list(s.left.shape[1::-1]),
+                        "ndisp": s.ndisp, "time_320x240x64": timing, "accuracy": acc})
+    png = out_dir(args.out, "stereo") / "stereo.png"
+    plot(sets, maps, png)
+    worst = max(r["time_320x240x64"]["ratios"]["asw_vs_sgbm_3way_pipeline"]["wall_ms_median"] for r in results)
     summary = {
-        "targets": {"bad1_nonocc_below_sgbm_on_every_set": all(
-            r["variants"]["asw"]["bad1_nonocc"] < r["variants"]["sgbm"]["bad1_nonocc"] for r in results),
-            "ms_per_frame_320x240_max": max(r["variants"]["asw"]["ms_per_frame_320x240"]["median"]
-                                            for r in results)},
-        "load_average": [round(v, 2) for v in os.getloadavg()],
+        "what": "ms per frame at 320x240x64 (our default matcher vs OpenCV SGBM timed round-robin in this "
+                "process) and bad-pixel rates at native size (official Middlebury masks where present)",
+        "targets": {
+            "asw_vs_sgbm_3way_max_ratio": worst,
+            "at_most_3x_sgbm_3way": worst <= 3.0,
+            "bad1_nonocc_below_sgbm_hh_median_on_every_set": all(
+                r["accuracy"]["asw"]["bad1_nonocc"] < r["accuracy"]["sgbm_hh_median"]["bad1_nonocc"]
+                for r in results if "sgbm_hh_median" in r["accuracy"]),
+        },
+        "numba": compile_info,
+        "load_average_start": [round(v, 2) for v in load_start],
+        "load_average_end": [round(v, 2) for v in os.getloadavg()],
         "cpu_count": os.cpu_count(),
+        "before_rev": args.before,
         "sets": results,
-        "plot": str(out / "stereo.png"),
+        "plot": str(png),
     }
-    json.dump(summary, sys.stdout, indent=2)
-    print()
+    emit(summary, name="stereo")
     return 0
 
 
