@@ -47,6 +47,7 @@ from ntuhr_bringup.ros import (
     run_node,
     stamp_to_ns,
 )
+from ntuhr_vision import compiled
 from ntuhr_vision.calibration import CameraInfoData, ideal_camera_infos, stereo_camera
 from ntuhr_vision.depth import StereoCamera, depth_to_points, disparity_to_depth
 from ntuhr_vision.errors import CameraInfoError, InvalidImageError, VisionError
@@ -166,6 +167,11 @@ class StereoNode(Node):
         self._check_choices(self._values)
         self._config = matcher_config_from(self._values)  # ConfigError(ValueError): exit 2
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        # the matcher's compiled loops: built on first use and cached (numba); paid here,
+        # before the first pair, rather than by it
+        spent = compiled.ensure_compiled()
+        if spent > 1.0:
+            self.get_logger().info(f"matcher kernels ready in {spent:.1f} s (numba, cached)")
 
         self.diag = Diagnostics(self, "stereo")
         self._lock = threading.Lock()
