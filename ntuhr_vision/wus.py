@@ -69,6 +69,9 @@ def _bound(cl, cr, lev, b, r0, c0, c1):
     return acc
 
 
+DONE = np.iinfo(np.int64).max  # the bound of a candidate already taken out
+
+
 @njit(cache=True)
 def _wus_kernel(cl, cr, pad_top, pad_left, h, w, dmin, nd, levels, k):
     b = 1 << levels
@@ -95,14 +98,18 @@ def _wus_kernel(cl, cr, pad_top, pad_left, h, w, dmin, nd, levels, k):
                 evals += m
             found = 0
             while found < k and found < m:
-                jb = -1
-                for j in range(m):  # the winner: smallest bound, then smallest disparity
-                    if lev[j] >= 0 and (jb < 0 or bnd[j] < bnd[jb]):
-                        jb = j
+                # the winner: smallest bound, then smallest disparity (a min reduction, then
+                # its first index; taken-out candidates hold DONE)
+                b_min = bnd[0]
+                for j in range(1, m):
+                    b_min = min(b_min, bnd[j])
+                jb = 0
+                while bnd[jb] != b_min:
+                    jb += 1
                 if lev[jb] == 0:  # complete: nothing left can beat it
                     cand[y, x, found] = dmin + jb
-                    cost[y, x, found] = bnd[jb]
-                    lev[jb] = -1
+                    cost[y, x, found] = b_min
+                    bnd[jb] = DONE
                     found += 1
                 else:
                     lev[jb] -= 1
