@@ -8,9 +8,10 @@ Two parts, both in one process:
 * **Time per frame at 320x240 with 64 disparities** (the robot's head cameras): each set's
   pair resized, our default matcher, OpenCV StereoSGBM 3-way and HH (the same OpenCV
   sample parameters) run round-robin ``--runs`` times after a warm-up; median wall and
-  process-CPU time, and the ratios ours / SGBM. SGBM is timed twice: OpenCV's ``compute``
-  alone, and inside our pipeline with the same hole filling and median as ours (like with
-  like: both produce a dense map).
+  process-CPU time, and the ratios ours / SGBM. SGBM is timed as OpenCV's ``compute``
+  alone (with OpenCV's default thread count, and 3-way also on one thread as ours runs),
+  and inside our pipeline with the same hole filling and median as ours (like with like:
+  both produce a dense map).
 * **Accuracy** at the native size and range (bad-1 / bad-2 %, no-estimate pixels counted
   bad, Middlebury's official masks where the set has them, else derived ones -- see the
   ``masks`` field; Motorcycle is the 1/4-size copy), for each variant:
@@ -78,6 +79,16 @@ def _opencv_sgbm(mode: int):
                                  speckleWindowSize=100, speckleRange=32, mode=mode)
 
 
+def _one_thread(fn):
+    """Run fn with OpenCV limited to one thread (ours runs on one; OpenCV's default uses all)."""
+    n = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        return fn()
+    finally:
+        cv2.setNumThreads(n)
+
+
 def time_320(s, runs: int) -> dict:
     """Round-robin timing of ours and SGBM on the pair resized to 320x240, 64 disparities."""
     left, right = resized_pair(s)
@@ -89,6 +100,7 @@ def time_320(s, runs: int) -> dict:
         "asw": lambda: compute_disparity(left, right, ours),
         "sgbm_3way_opencv": lambda: sg3.compute(*bgr),
         "sgbm_hh_opencv": lambda: sghh.compute(*bgr),
+        "sgbm_3way_opencv_1thread": lambda: _one_thread(lambda: sg3.compute(*bgr)),
         "sgbm_3way_pipeline": lambda: compute_disparity(left, right, cfg3),
         "sgbm_hh_pipeline": lambda: compute_disparity(left, right, cfghh),
     }
@@ -106,10 +118,11 @@ def time_320(s, runs: int) -> dict:
                   "wall_ms_min": round(min(wall[name]), 2),
                   "cpu_ms_median": round(statistics.median(cpu[name]), 2)} for name in jobs}
     ratios = {}
-    for ref in ("sgbm_3way_opencv", "sgbm_hh_opencv", "sgbm_3way_pipeline", "sgbm_hh_pipeline"):
+    for ref in ("sgbm_3way_opencv", "sgbm_hh_opencv", "sgbm_3way_pipeline", "sgbm_hh_pipeline",
+                "sgbm_3way_opencv_1thread"):
         ratios[f"asw_vs_{ref}"] = {
             k: round(out["asw"][k] / out[ref][k], 2) for k in ("wall_ms_median", "cpu_ms_median")}
-    return {"runs": runs, "ms": out, "ratios": ratios}
+    return {"runs": runs, "opencv_threads": cv2.getNumThreads(), "ms": out, "ratios": ratios}
 
 
 def load_before(rev: str):
