@@ -276,6 +276,107 @@ def recursive_links(ycc, lam, inv_gamma_c):
     return av, ah, inv_nv, inv_nh
 
 
+@njit(cache=True, fastmath=True)
+def _window_weights(ycc, y, half, inv_gc, out):
+    """out (2h+1, W, 2h+1): exp(-|c(q) - c(p)|_2 / gamma_c) for p = (y, x) and every q of its
+    window (coordinates clamped to the image: edge replication)."""
+    h, w, _ = ycc.shape
+    for i in range(2 * half + 1):
+        qy = min(max(y + i - half, 0), h - 1)
+        for x in range(w):
+            c0, c1, c2 = ycc[y, x, 0], ycc[y, x, 1], ycc[y, x, 2]
+            o = out[i, x]
+            for j in range(2 * half + 1):
+                qx = min(max(x + j - half, 0), w - 1)
+                d0 = ycc[qy, qx, 0] - c0
+                d1 = ycc[qy, qx, 1] - c1
+                d2 = ycc[qy, qx, 2] - c2
+                o[j] = np.exp(-math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) * inv_gc)
+
+
+@njit(cache=True, fastmath=True)
+def _window_cost(fl, fr, wl, wr, sp, y, x, d, half, a, tc, tg, border):
+    """Yoon-Kweon aggregated cost of left (y, x) at disparity d: the raw costs of its window,
+    weighted by both views' colour weights and the spatial term (sp), normalised."""
+    nch, h, w = fl.shape
+    xr = max(x - d, 0)
+    mix = (np.float32(1.0) - a) / np.float32(3.0)
+    num = np.float32(0.0)
+    den = np.float32(0.0)
+    for i in range(2 * half + 1):
+        qy = min(max(y + i - half, 0), h - 1)
+        wli, wri, spi = wl[i, x], wr[i, xr], sp[i]
+        for j in range(2 * half + 1):
+            qx = min(max(x + j - half, 0), w - 1)
+            q2 = qx - d
+            if q2 < 0:
+                e = border
+            else:
+                c = (abs(fl[0, qy, qx] - fr[0, qy, q2]) + abs(fl[1, qy, qx] - fr[1, qy, q2])
+                     + abs(fl[2, qy, qx] - fr[2, qy, q2])) * mix
+                e = min(abs(fl[3, qy, qx] - fr[3, qy, q2]), tg) * a + min(c, tc)
+            wgt = wli[j] * wri[j] * spi[j]
+            num += wgt * e
+            den += wgt
+    return num / den
+
+
+@njit(cache=True)
+def asw_at_candidates(ycc_l, ycc_r, fl, fr, cand, dmin, nd, half, inv_gc, sp, a, tc, tg, border,
+                      uniqueness, subpixel, equiangular):
+    """The exact support-weight sum (Yoon & Kweon) evaluated only where it decides: at each
+    pixel's candidate disparities (cand (H, W, K), -1 = none), then at the winner's two
+    neighbours for the sub-pixel fit. Returns disp (H, W) float32 [px], the winner's cost
+    and the uniqueness failures (against the best candidate more than 1 px away)."""
+    h, w, _ = ycc_l.shape
+    n = 2 * half + 1
+    wl = np.empty((n, w, n), np.float32)
+    wr = np.empty((n, w, n), np.float32)
+    disp = np.zeros((h, w), np.float32)
+    best_out = np.full((h, w), BIG, np.float32)
+    not_unique = np.zeros((h, w), np.bool_)
+    ncand = cand.shape[2]
+    costs = np.empty(ncand, np.float32)
+    for y in range(h):
+        _window_weights(ycc_l, y, half, inv_gc, wl)
+        _window_weights(ycc_r, y, half, inv_gc, wr)
+        for x in range(w):
+            best = BIG
+            arg = -1
+            for j in range(ncand):
+                d = cand[y, x, j]
+                costs[j] = BIG
+                if d < dmin or d > x or d >= dmin + nd:
+                    continue
+                c = _window_cost(fl, fr, wl, wr, sp, y, x, d, half, a, tc, tg, border)
+                costs[j] = c
+                if c < best or (c == best and d < arg):
+                    best = c
+                    arg = d
+            if arg < 0:
+                continue
+            best_out[y, x] = best
+            if uniqueness > 0:
+                second = BIG
+                for j in range(ncand):
+                    if abs(cand[y, x, j] - arg) > 1 and costs[j] < second:
+                        second = costs[j]
+                not_unique[y, x] = second < BIG and best >= second * (np.float32(1.0) - uniqueness)
+            dv = np.float32(arg)
+            if subpixel and arg - 1 >= dmin and arg + 1 < dmin + nd and arg + 1 <= x:
+                cm = _window_cost(fl, fr, wl, wr, sp, y, x, arg - 1, half, a, tc, tg, border)
+                cp = _window_cost(fl, fr, wl, wr, sp, y, x, arg + 1, half, a, tc, tg, border)
+                if equiangular:
+                    den = np.float32(2.0) * (max(cm, cp) - best)
+                else:
+                    den = np.float32(2.0) * (cm - np.float32(2.0) * best + cp)
+                if den > 1e-9:
+                    delta = (cm - cp) / den
+                    dv += min(max(delta, np.float32(-0.5)), np.float32(0.5))
+            disp[y, x] = dv
+    return disp, best_out, not_unique
+
+
 @njit(cache=True)
 def lr_check(disp_l, disp_r, tolerance):
     """Bool (H, W): left pixels whose match x - d lies outside the right image or whose
@@ -393,7 +494,7 @@ def ensure_compiled() -> float:
 
 def _all_dispatchers() -> list:
     return [aggregate_wta, recursive_links, lr_check, fill_scanlines, photo_chroma_fail, ordering_check,
-            *_KERNELS]
+            asw_at_candidates, *_KERNELS]
 
 
 def _warm_aggregate() -> None:
@@ -413,6 +514,13 @@ def _warm_post() -> None:
     ycc = np.zeros((1, 4, 3), np.float32)
     photo_chroma_fail(ycc, ycc, d, 60.0, 40.0)
     ordering_check(d, d, 4)
+    rng = np.random.default_rng(0)
+    ycc = rng.random((5, 7, 3), dtype=np.float32)
+    feat = rng.random((4, 5, 7), dtype=np.float32)
+    sp = np.ones((3, 3), np.float32)
+    asw_at_candidates(ycc, ycc, feat, feat, np.zeros((5, 7, 2), np.int32), 0, 3, 1, np.float32(0.1), sp,
+                      np.float32(0.9), np.float32(0.7), np.float32(2.0), np.float32(2.5), np.float32(0.1),
+                      True, True)
 
 
 _WARMUPS: list = [_warm_aggregate, _warm_post]

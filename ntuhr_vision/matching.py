@@ -575,6 +575,19 @@ def _match_one_view(rgb_l: np.ndarray, rgb_r: np.ndarray, ycc_l: np.ndarray, ycc
             np.float32(cfg.uniqueness), bool(cfg.subpixel), cfg.subpixel_fit == "equiangular",
             bool(want_right))
         return disp, cost, not_unique, (disp_r if want_right else None), fraction
+    if cfg.aggregation == "exact" and cand is not None:
+        # the report's order: the winner-update search selects, the exact support-weight
+        # window sum decides, evaluated at the candidates (and the winner's neighbours) only
+        half = cfg.window // 2
+        off = np.arange(-half, half + 1)
+        sp = np.exp(-2.0 * np.hypot(off[:, None], off[None, :]) / cfg.gamma_p).astype(np.float32)
+        fl, fr = _features(rgb_l, cfg.chroma_weight, ycc_l), _features(rgb_r, cfg.chroma_weight, ycc_r)
+        disp, cost, not_unique = compiled.asw_at_candidates(
+            ycc_l, ycc_r, fl, fr, cand, int(cfg.min_disparity), int(cfg.num_disparities), half,
+            np.float32(1.0 / cfg.gamma_c), sp, np.float32(cfg.alpha),
+            np.float32((1 - cfg.alpha) * cfg.tau_color), np.float32(cfg.tau_grad), _border_cost(cfg),
+            np.float32(cfg.uniqueness), bool(cfg.subpixel), cfg.subpixel_fit == "equiangular")
+        return disp, cost, not_unique, None, fraction
     level = _search_volume(rgb_l, rgb_r, cfg)
     disp, cost, not_unique = _wta(level, cfg, cand)
     return disp, cost, not_unique, (_right_from_left(level) if want_right else None), fraction

@@ -82,6 +82,29 @@ def test_winners_among_candidates_only() -> None:
     np.testing.assert_array_equal(_wta(level, cfg, cand)[0][:, 11:], disp[:, 11:])
 
 
+def test_exact_weights_at_candidates_equal_the_full_window_sum() -> None:
+    """search="wus" with aggregation="exact" evaluates Yoon-Kweon's sum at the candidates only:
+    handed every disparity, it must find the full volume's winners and costs."""
+    from ntuhr_vision.matching import aggregate_exact
+
+    pair = step_pair(4.0, 9.0, size=(64, 48), rng=np.random.default_rng(2))
+    cfg = MatcherConfig(num_disparities=12, min_disparity=2, aggregation="exact", window=7, gamma_p=4.5)
+    fl, fr = _features(pair.left, 1.0), _features(pair.right, 1.0)
+    yl, yr = rgb_to_ycc(pair.left), rgb_to_ycc(pair.right)
+    ref = aggregate_exact(cost_volume(fl, fr, 2, 12, cfg), yl, yr, 2, cfg)
+    h, w = ref.shape[:2]
+    off = np.arange(-3, 4)
+    sp = np.exp(-2 * np.hypot(off[:, None], off[None, :]) / cfg.gamma_p).astype(np.float32)
+    cand = np.broadcast_to(np.arange(2, 14, dtype=np.int32), (h, w, 12)).copy()
+    disp, cost, _ = compiled.asw_at_candidates(
+        yl, yr, fl, fr, cand, 2, 12, 3, np.float32(1 / cfg.gamma_c), sp, np.float32(cfg.alpha),
+        np.float32((1 - cfg.alpha) * cfg.tau_color), np.float32(cfg.tau_grad), _border_cost(cfg),
+        np.float32(0), False, True)
+    admitted = np.where(2 + np.arange(12)[None, None, :] <= np.arange(w)[None, :, None], ref, np.inf)
+    np.testing.assert_allclose(cost[:, 13:], admitted.min(axis=2)[:, 13:], rtol=1e-4)
+    assert np.mean(disp[:, 13:] == (2 + admitted.argmin(axis=2))[:, 13:]) > 0.999
+
+
 def test_recursive_links_equal_the_numpy_filter() -> None:
     rgb = np.random.default_rng(4).integers(0, 256, (30, 41, 3), dtype=np.uint8)
     ref = RecursiveFilter(rgb_to_ycc(rgb), 20.0, 16.5)

@@ -87,7 +87,8 @@ def test_mirror_lr_and_winner_update_agree_with_truth() -> None:
     pair = step_pair(8.0, 20.0, rng=np.random.default_rng(11))
     visible = ~pair.occluded
     for cfg in (replace(FAST, lr_mode="mirror"), replace(FAST, search="wus", lr_mode="mirror"),
-                replace(FAST, search="wus", candidates=1), replace(FAST, search="wus", aggregation="guided")):
+                replace(FAST, search="wus", candidates=1), replace(FAST, search="wus", aggregation="guided"),
+                MatcherConfig(num_disparities=48, search="wus", aggregation="exact", window=9, gamma_p=4.5)):
         res = compute_disparity(pair.left, pair.right, cfg)
         assert _bad(res.disparity, pair.disparity, visible) < 0.03, cfg
         assert 0 < res.stats["search_fraction"] <= 1 and (res.stats["search_fraction"] < 1) == (
