@@ -159,15 +159,18 @@ def accuracy(s, variants: list[str], with_exact: bool, before) -> dict:
 
 
 def compile_times() -> dict:
-    """numba: seconds to compile every kernel into a fresh cache, then to load them from it."""
-    code = "from ntuhr_vision import compiled; print(compiled.ensure_compiled())"
+    """numba: seconds to compile the default matcher's kernels into a fresh cache (and all
+    groups: + the winner-update search and the exact window sum), then to load them from it."""
+    code = ("from ntuhr_vision import compiled; m = compiled.ensure_compiled(); "
+            "print(m, m + compiled.ensure_compiled('wus') + compiled.ensure_compiled('exact'))")
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache, "PYTHONPATH": str(ROOT)}
         runs = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                                check=True, timeout=600) for _ in range(2)]
-    return {"first_use_compile_s": round(float(runs[0].stdout), 2),
-            "cached_load_s": round(float(runs[1].stdout), 2),
-            "first_use_message": runs[0].stderr.strip().splitlines()[-1] if runs[0].stderr else ""}
+    (m0, a0), (m1, a1) = (tuple(float(v) for v in r.stdout.split()) for r in runs)
+    return {"first_use_compile_s": round(m0, 2), "cached_load_s": round(m1, 2),
+            "all_groups_first_use_compile_s": round(a0, 2), "all_groups_cached_load_s": round(a1, 2),
+            "first_use_message": runs[0].stderr.strip().splitlines()[0] if runs[0].stderr else ""}
 
 
 def plot(sets: list, maps: dict, path: Path) -> None:

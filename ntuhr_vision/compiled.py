@@ -13,8 +13,9 @@ The loops that numpy cannot vectorise without touching the whole cost volume sev
   support-weight window sum (:func:`asw_at_candidates`).
 
 numba compiles each kernel the first time it is used in a fresh environment (measured in
-docs/vision.md) and caches the machine code; :func:`ensure_compiled` compiles them all on
-tiny inputs, says so on stderr when it had to compile, and returns the time it took. The
+docs/vision.md) and caches the machine code; :func:`ensure_compiled` compiles a group of
+them on tiny inputs (the default matcher's, the winner-update search's, the exact window
+sum's), says so on stderr when it had to compile, and returns the time it took. The
 cache lives beside this file, or, when that folder is not writable (a read-only install),
 under ``$XDG_CACHE_HOME/ntuhr/numba`` (``NUMBA_CACHE_DIR`` set by the user wins).
 """
@@ -464,40 +465,33 @@ def ordering_check(disp, cost, span):
     return bad
 
 
-_KERNELS: list = []  # filled by the modules that define kernels, for ensure_compiled
-_compiled_once = False
+def ensure_compiled(group: str = "matcher") -> float:
+    """Compile (or load from the cache) a group of kernels on tiny inputs; return the seconds.
 
-
-def ensure_compiled() -> float:
-    """Compile (or load from the cache) every kernel on tiny inputs; return the seconds spent.
-
-    The first call in a process does the work; when numba had to compile (nothing cached
-    yet, or the code changed) one line on stderr says so and how long it took.
+    Groups: ``"matcher"`` (the default pipeline: recursive aggregation, checks, filling),
+    ``"wus"`` (the winner-update search), ``"exact"`` (the support-weight window sum at
+    candidates). The first call for a group in a process does the work; when numba had to
+    compile (nothing cached yet, or the code changed) one line on stderr says so and how
+    long it took.
     """
-    global _compiled_once
-    if _compiled_once:
+    if group in _ready:
         return 0.0
     t0 = time.perf_counter()
     from ntuhr_vision import matching  # noqa: F401  (imports the kernel-defining modules)
 
-    for warm in _WARMUPS:
-        warm()
+    kernels, warm = _GROUPS[group]
+    _ready.add(group)  # first: a warm-up may call back into ensure_compiled(group)
+    warm()
     dt = time.perf_counter() - t0
-    misses = sum(sum(f.stats.cache_misses.values()) for f in _all_dispatchers())
-    _compiled_once = True
+    misses = sum(sum(f.stats.cache_misses.values()) for f in kernels)
     if misses:
         where = os.environ.get("NUMBA_CACHE_DIR") or str(Path(__file__).resolve().parent / "__pycache__")
-        print(f"ntuhr_vision: compiled {misses} matcher kernels with numba in {dt:.1f} s "
+        print(f"ntuhr_vision: compiled {misses} {group} kernels with numba in {dt:.1f} s "
               f"(cached in {where}; later runs load them)", file=sys.stderr, flush=True)
     return dt
 
 
-def _all_dispatchers() -> list:
-    return [aggregate_wta, recursive_links, lr_check, fill_scanlines, photo_chroma_fail, ordering_check,
-            asw_at_candidates, *_KERNELS]
-
-
-def _warm_aggregate() -> None:
+def _warm_matcher() -> None:
     rng = np.random.default_rng(0)
     fl = rng.random((4, 6, 9), dtype=np.float32)
     ycc = rng.random((6, 9, 3), dtype=np.float32)
@@ -505,22 +499,26 @@ def _warm_aggregate() -> None:
     for cand in (np.zeros((6, 9, 0), np.int32), np.zeros((6, 9, 2), np.int32)):
         aggregate_wta(fl, fl, 0, 4, np.float32(0.9), np.float32(0.7), np.float32(2.0), np.float32(2.5),
                       av, nv, ah, nh, cand, np.float32(0.1), True, True, True)
-
-
-def _warm_post() -> None:
     d = np.array([[1.0, np.nan, 2.0, 0.5]], np.float32)
     lr_check(d, d, 1.0)
     fill_scanlines(d, np.isnan(d))
-    ycc = np.zeros((1, 4, 3), np.float32)
-    photo_chroma_fail(ycc, ycc, d, 60.0, 40.0)
+    photo_chroma_fail(np.zeros((1, 4, 3), np.float32), np.zeros((1, 4, 3), np.float32), d, 60.0, 40.0)
     ordering_check(d, d, 4)
+
+
+def _warm_exact() -> None:
     rng = np.random.default_rng(0)
     ycc = rng.random((5, 7, 3), dtype=np.float32)
     feat = rng.random((4, 5, 7), dtype=np.float32)
-    sp = np.ones((3, 3), np.float32)
-    asw_at_candidates(ycc, ycc, feat, feat, np.zeros((5, 7, 2), np.int32), 0, 3, 1, np.float32(0.1), sp,
-                      np.float32(0.9), np.float32(0.7), np.float32(2.0), np.float32(2.5), np.float32(0.1),
-                      True, True)
+    asw_at_candidates(ycc, ycc, feat, feat, np.zeros((5, 7, 2), np.int32), 0, 3, 1, np.float32(0.1),
+                      np.ones((3, 3), np.float32), np.float32(0.9), np.float32(0.7), np.float32(2.0),
+                      np.float32(2.5), np.float32(0.1), True, True)
 
 
-_WARMUPS: list = [_warm_aggregate, _warm_post]
+_ready: set[str] = set()
+#: group -> (its dispatchers, a warm-up calling each on tiny inputs); ntuhr_vision.wus adds "wus"
+_GROUPS: dict = {
+    "matcher": ([aggregate_wta, recursive_links, lr_check, fill_scanlines, photo_chroma_fail,
+                 ordering_check], _warm_matcher),
+    "exact": ([asw_at_candidates], _warm_exact),
+}

@@ -578,6 +578,7 @@ def _match_one_view(rgb_l: np.ndarray, rgb_r: np.ndarray, ycc_l: np.ndarray, ycc
     if cfg.aggregation == "exact" and cand is not None:
         # the report's order: the winner-update search selects, the exact support-weight
         # window sum decides, evaluated at the candidates (and the winner's neighbours) only
+        compiled.ensure_compiled("exact")
         half = cfg.window // 2
         off = np.arange(-half, half + 1)
         sp = np.exp(-2.0 * np.hypot(off[:, None], off[None, :]) / cfg.gamma_p).astype(np.float32)

@@ -158,6 +158,7 @@ def wus_candidates(rgb_l: np.ndarray, rgb_r: np.ndarray, min_disparity: int, num
     if not (1 <= k and num_disparities >= 1 and min_disparity >= 0):
         raise ConfigError(f"k {k}, num_disparities {num_disparities}, min_disparity {min_disparity}: "
                           "need k >= 1, num_disparities >= 1, min_disparity >= 0")
+    compiled.ensure_compiled("wus")
     h, w = rgb_l.shape[:2]
     pad = wus_padding(levels, min_disparity + num_disparities - 1)
     cl, cr = cell_sums(rgb_l, levels, pad), cell_sums(rgb_r, levels, pad)
@@ -172,5 +173,4 @@ def _warm() -> None:
     wus_candidates(img, img, 0, 4, 1, 2)
 
 
-compiled._KERNELS.append(_wus_kernel)
-compiled._WARMUPS.append(_warm)
+compiled._GROUPS["wus"] = ([_wus_kernel], _warm)
