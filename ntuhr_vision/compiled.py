@@ -80,6 +80,19 @@ def _raw_row(fl, fr, y, dmin, nd, a, tc, tg, border, out):
             o[x] = g * a + c
 
 
+@njit(cache=True, inline="always")
+def _subpixel(c0, cm, cp, equiangular):
+    """Offset [px] of the minimum through the costs at d - 1, d, d + 1: an equiangular (V)
+    or a parabolic fit, within +-0.5 (0 when the fit is flat)."""
+    if equiangular:
+        den = np.float32(2.0) * (max(cm, cp) - c0)
+    else:
+        den = np.float32(2.0) * (cm - np.float32(2.0) * c0 + cp)
+    if den > 1e-9:
+        return min(max((cm - cp) / den, np.float32(-0.5)), np.float32(0.5))
+    return np.float32(0.0)
+
+
 @njit(cache=True, fastmath=True)
 def aggregate_wta(fl, fr, dmin, nd, a, tc, tg, border, av, inv_nv, ah, inv_nh,
                   cand, uniqueness, subpixel, equiangular, want_right):
@@ -205,17 +218,7 @@ def aggregate_wta(fl, fr, dmin, nd, a, tc, tg, border, av, inv_nv, ah, inv_nh,
                 cm = fwd[ab - 1, x]
                 cp = fwd[ab + 1, x]
                 if cm < BIG and cp < BIG:
-                    if equiangular:
-                        den = np.float32(2.0) * (max(cm, cp) - b)
-                    else:
-                        den = np.float32(2.0) * (cm - np.float32(2.0) * b + cp)
-                    if den > 1e-9:
-                        delta = (cm - cp) / den
-                        if delta > 0.5:
-                            delta = np.float32(0.5)
-                        elif delta < -0.5:
-                            delta = np.float32(-0.5)
-                        dv += delta
+                    dv += _subpixel(b, cm, cp, equiangular)
             disp[y, x] = dv
         if want_right:
             # right pixel xr gets C(xr + d, d); k ascending and a strict < keep the smaller d
@@ -231,6 +234,21 @@ def aggregate_wta(fl, fr, dmin, nd, a, tc, tg, border, av, inv_nv, ah, inv_nh,
                         best_r[xr] = v
                         dr[xr] = np.float32(d)
     return disp, best_out, not_unique, disp_r
+
+
+@njit(cache=True, inline="always")
+def _inv_sweep_of_ones(links, buf, out):
+    """out[i] = 1 / (two-sided recursion of ones along a line with links[i] between i-1, i)."""
+    n = links.shape[0]
+    buf[0] = 1.0
+    for i in range(1, n):
+        buf[i] = buf[i - 1] * links[i] + np.float32(1.0)
+    back = np.float32(1.0)
+    out[n - 1] = np.float32(1.0) / buf[n - 1]
+    for i in range(n - 2, -1, -1):
+        t = back * links[i + 1]
+        back = np.float32(1.0) + t
+        out[i] = np.float32(1.0) / (buf[i] + t)
 
 
 @njit(cache=True)
@@ -252,28 +270,11 @@ def recursive_links(ycc, lam, inv_gamma_c):
                 ah[y, x] = lam * np.exp(-m * inv_gamma_c)
     inv_nv = np.empty((h, w), np.float32)
     inv_nh = np.empty((h, w), np.float32)
-    down = np.empty(h, np.float32)
+    buf = np.empty(max(h, w), np.float32)
     for x in range(w):
-        down[0] = 1.0
-        for y in range(1, h):
-            down[y] = down[y - 1] * av[y, x] + np.float32(1.0)
-        upv = np.float32(1.0)
-        inv_nv[h - 1, x] = np.float32(1.0) / down[h - 1]
-        for y in range(h - 2, -1, -1):
-            t = upv * av[y + 1, x]
-            upv = np.float32(1.0) + t
-            inv_nv[y, x] = np.float32(1.0) / (down[y] + t)
-    right = np.empty(w, np.float32)
+        _inv_sweep_of_ones(av[:, x], buf, inv_nv[:, x])
     for y in range(h):
-        right[0] = 1.0
-        for x in range(1, w):
-            right[x] = right[x - 1] * ah[y, x] + np.float32(1.0)
-        lft = np.float32(1.0)
-        inv_nh[y, w - 1] = np.float32(1.0) / right[w - 1]
-        for x in range(w - 2, -1, -1):
-            t = lft * ah[y, x + 1]
-            lft = np.float32(1.0) + t
-            inv_nh[y, x] = np.float32(1.0) / (right[x] + t)
+        _inv_sweep_of_ones(ah[y], buf, inv_nh[y])
     return av, ah, inv_nv, inv_nh
 
 
@@ -367,13 +368,7 @@ def asw_at_candidates(ycc_l, ycc_r, fl, fr, cand, dmin, nd, half, inv_gc, sp, a,
             if subpixel and arg - 1 >= dmin and arg + 1 < dmin + nd and arg + 1 <= x:
                 cm = _window_cost(fl, fr, wl, wr, sp, y, x, arg - 1, half, a, tc, tg, border)
                 cp = _window_cost(fl, fr, wl, wr, sp, y, x, arg + 1, half, a, tc, tg, border)
-                if equiangular:
-                    den = np.float32(2.0) * (max(cm, cp) - best)
-                else:
-                    den = np.float32(2.0) * (cm - np.float32(2.0) * best + cp)
-                if den > 1e-9:
-                    delta = (cm - cp) / den
-                    dv += min(max(delta, np.float32(-0.5)), np.float32(0.5))
+                dv += _subpixel(best, cm, cp, equiangular)
             disp[y, x] = dv
     return disp, best_out, not_unique
 
