@@ -1,4 +1,4 @@
-"""Dense stereo matching: the NTUHR report's pipeline (section 3, Fig. 8), vectorised.
+"""Dense stereo matching: the NTUHR report's pipeline (section 3, Fig. 8), in compiled loops.
 
 The pipeline, for a rectified pair (left is the reference view):
 
@@ -14,20 +14,20 @@ The pipeline, for a rectified pair (left is the reference view):
      columns (Yang, "Recursive bilateral filtering", ECCV 2012): the weight of a neighbour
      is the product of ``exp(-1 / gamma_p) exp(-|dc| / gamma_c)`` links between it and the
      centre, i.e. colour similarity times spatial proximity measured along the path.
-     O(N D); the cost volume is kept as disparity planes so every numpy operation runs
-     over whole contiguous rows.
+     O(N D); one compiled kernel computes the raw costs, both recursions and the winners
+     (:func:`ntuhr_vision.compiled.aggregate_wta`); :class:`RecursiveFilter` is the numpy
+     definition the tests hold it to.
    * ``aggregation="guided"``: the guided filter with the colour image as guide (He et al.,
      ECCV 2010; cost-volume filtering, Hosni et al., CVPR 2011), from box filters (OpenCV).
    * ``aggregation="exact"``: the Yoon-Kweon sum ``sum w(p,q) w(p_d,q_d) e(q,q_d) /
      sum w(p,q) w(p_d,q_d)`` with ``w = exp(-(|dc| / gamma_c + |dq| / gamma_p))``, looped
      over window offsets and vectorised over pixels and disparities. Tens of seconds per
-     frame: the reference the approximations are judged against.
-3. **Multilevel images with winner-update pruning.** With ``levels > 0`` the disparity
-   search runs in full only on the coarsest pyramid level; on each finer level a pixel keeps
-   the ``candidates`` best coarse winners (a runner-up survives only while its cost is
-   within ``prune_margin`` of the winner's: the winner-update rule) and tests just
-   ``2 d +- refine_radius`` around each. The planes some pixel still needs are aggregated
-   exactly; each pixel's pruned planes are discarded before its winner is taken.
+     frame: the reference the approximations are judged against. With ``search="wus"``
+     it is evaluated at the candidates only (compiled).
+3. **Multilevel images for the winner-update strategy.** With ``search="wus"`` the
+   ``candidates`` best disparities of each pixel by block SAD are found exactly from the
+   lower bounds of a cell-sum pyramid (:mod:`ntuhr_vision.wus`), and the aggregated
+   colour-weighted cost decides among them.
 4. **Winner-takes-all** with the **uniqueness** constraint (best cost clearly below the
    best one away from it; off by default), the **photometric** and **chromatic**
    constraints (the matched pixels' luma and chroma must agree within a bound) and the
@@ -47,7 +47,8 @@ The pipeline, for a rectified pair (left is the reference view):
 ``method="sgbm"`` runs OpenCV's semi-global matcher (Hirschmueller 2008) instead, with the
 same filling, for comparison.
 
-Everything here is numpy / OpenCV; no rclpy and no message types.
+Everything here is numpy / OpenCV / numba (:mod:`ntuhr_vision.compiled`); no rclpy and no
+message types.
 """
 
 from __future__ import annotations
