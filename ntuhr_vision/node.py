@@ -49,6 +49,7 @@ from ntuhr_bringup.ros import (
     stamp_to_ns,
 )
 from ntuhr_bringup.validate import InputGuard, camera_intrinsics, check_image
+from ntuhr_vision import compiled
 from ntuhr_vision.calibration import CameraInfoData, ideal_camera_infos, stereo_camera
 from ntuhr_vision.depth import StereoCamera, depth_to_points, disparity_to_depth
 from ntuhr_vision.errors import CameraInfoError, InvalidImageError, VisionError
@@ -66,7 +67,8 @@ PARAMETERS: dict[str, tuple[Any, str, dict]] = {
     "aggregation": ("recursive", "support-weight aggregation: 'recursive', 'guided' or 'exact' (slow)", {}),
     "num_disparities": (64, "disparities searched [px]", {"integer_range": int_range(2, 256)}),
     "min_disparity": (0, "first disparity searched [px]", {"integer_range": int_range(0, 256)}),
-    "levels": (0, "pyramid levels of the coarse-to-fine winner-update search", {"integer_range": int_range(0, 4)}),
+    "levels": (0, "pyramid levels of the winner-update candidate search (SAD block 2**levels px); "
+                  "0 = full search", {"integer_range": int_range(0, 4)}),
     "lr_mode": ("shift", "right-view disparity of the left-right check: 'shift' or 'mirror'", {}),
     "uniqueness": (0.15, "a match's cost must be below the runner-up's * (1 - uniqueness); 0 = off. "
                    "Keeps surfaces nearer than the search range reaches (disparity > num_disparities) out "
@@ -99,10 +101,12 @@ IMAGE_ENCODINGS = ("rgb8", "bgr8", "rgba8", "bgra8", "mono8", "8UC1", "8UC3")
 
 def matcher_config_from(values: dict[str, Any]) -> MatcherConfig:
     """The MatcherConfig of a parameter dict (raises ConfigError with the reason)."""
+    levels = int(values["levels"])
+    wus = {"search": "wus", "levels": levels} if levels > 0 else {"search": "full"}
     return MatcherConfig(
         method=str(values["method"]), aggregation=str(values["aggregation"]),
         num_disparities=int(values["num_disparities"]), min_disparity=int(values["min_disparity"]),
-        levels=int(values["levels"]), lr_mode=str(values["lr_mode"]),
+        **wus, lr_mode=str(values["lr_mode"]),
         uniqueness=float(values["uniqueness"]), fill_occlusions=bool(values["fill_occlusions"]))
 
 
@@ -178,6 +182,11 @@ class StereoNode(Node):
         self._check_choices(self._values)
         self._config = matcher_config_from(self._values)  # ConfigError(ValueError): exit 2
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        # the matcher's compiled loops: built on first use and cached (numba); paid here,
+        # before the first pair, rather than by it
+        spent = compiled.ensure_compiled()
+        if spent > 1.0:
+            self.get_logger().info(f"matcher kernels ready in {spent:.1f} s (numba, cached)")
 
         self.diag = Diagnostics(self, "stereo")
         self.guard = InputGuard(self, self.diag, level="error")

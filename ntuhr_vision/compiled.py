@@ -1,0 +1,519 @@
+"""Compiled loops of the matcher (numba, ``@njit(cache=True)``).
+
+The loops that numpy cannot vectorise without touching the whole cost volume several times:
+
+* :func:`aggregate_wta` -- the raw cost, the two-sided edge-aware recursion down the columns
+  and along the rows (Yang 2012, :class:`ntuhr_vision.matching.RecursiveFilter`), the
+  winner-takes-all with uniqueness and sub-pixel fit, and the right view's winners read off
+  the left volume, fused so that the (H, W, D) volume is written once and read once: the
+  downward sweep stores its running sums, the upward sweep recomputes the raw cost, finishes
+  the column recursion one row at a time, runs the row recursion on that row (in cache) and
+  takes its winners at once.
+* the winner-update search's refinement (:mod:`ntuhr_vision.wus`) and the candidate-only
+  support-weight window sum (:func:`asw_at_candidates`).
+
+numba compiles each kernel the first time it is used in a fresh environment (measured in
+docs/vision.md) and caches the machine code; :func:`ensure_compiled` compiles a group of
+them on tiny inputs (the default matcher's, the winner-update search's, the exact window
+sum's), says so on stderr when it had to compile, and returns the time it took. The
+cache lives beside this file, or, when that folder is not writable (a read-only install),
+under ``$XDG_CACHE_HOME/ntuhr/numba`` (``NUMBA_CACHE_DIR`` set by the user wins).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def _cache_dir() -> str | None:
+    """NUMBA_CACHE_DIR to use, or None when numba's default (beside the source) is writable."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return None
+    here = Path(__file__).resolve().parent
+    pycache = here / "__pycache__"
+    if os.access(pycache if pycache.is_dir() else here, os.W_OK):
+        return None
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    for root in (Path(base), Path(tempfile.gettempdir())):
+        target = root / "ntuhr" / "numba"
+        try:
+            target.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            continue
+        if os.access(target, os.W_OK):
+            return str(target)
+    return None
+
+
+_fallback = _cache_dir()
+if _fallback is not None:  # must be set before numba reads its configuration
+    os.environ["NUMBA_CACHE_DIR"] = _fallback
+
+import numpy as np  # noqa: E402
+from numba import njit  # noqa: E402
+
+BIG = np.float32(1e6)  # cost of an impossible candidate (same as matching._BIG)
+
+
+@njit(cache=True, fastmath=True)
+def _raw_row(fl, fr, y, dmin, nd, a, tc, tg, border, out):
+    """Raw costs of row y into out (nd, W): truncated colour + gradient differences of left
+    (y, x) and right (y, x - d), d = dmin + k; matches outside the right image cost border."""
+    w = fl.shape[2]
+    mix = (np.float32(1.0) - a) / np.float32(3.0)
+    l0, l1, l2, l3 = fl[0, y], fl[1, y], fl[2, y], fl[3, y]
+    r0, r1, r2, r3 = fr[0, y], fr[1, y], fr[2, y], fr[3, y]
+    for k in range(nd):
+        d = dmin + k
+        o = out[k]
+        for x in range(min(d, w)):
+            o[x] = border
+        for x in range(d, w):
+            c = (abs(l0[x] - r0[x - d]) + abs(l1[x] - r1[x - d]) + abs(l2[x] - r2[x - d])) * mix
+            c = min(c, tc)
+            g = min(abs(l3[x] - r3[x - d]), tg)
+            o[x] = g * a + c
+
+
+@njit(cache=True, inline="always")
+def _subpixel(c0, cm, cp, equiangular):
+    """Offset [px] of the minimum through the costs at d - 1, d, d + 1: an equiangular (V)
+    or a parabolic fit, within +-0.5 (0 when the fit is flat)."""
+    if equiangular:
+        den = np.float32(2.0) * (max(cm, cp) - c0)
+    else:
+        den = np.float32(2.0) * (cm - np.float32(2.0) * c0 + cp)
+    if den > 1e-9:
+        return min(max((cm - cp) / den, np.float32(-0.5)), np.float32(0.5))
+    return np.float32(0.0)
+
+
+@njit(cache=True, fastmath=True)
+def aggregate_wta(fl, fr, dmin, nd, a, tc, tg, border, av, inv_nv, ah, inv_nh,
+                  cand, uniqueness, subpixel, equiangular, want_right):
+    """Aggregated costs and their winners, left view (and the right view's, read off them).
+
+    fl, fr : (4, H, W) float32 feature planes (Y, Cb, Cr, d/dx Y); disparities dmin..dmin+nd-1.
+    a, tc, tg, border : float32 gradient weight, (1 - a) tau_color, tau_grad, cost of a match
+        outside the right image. av / ah : (H, W) float32 links to the pixel above / left,
+        inv_nv / inv_nh : (H, W) their normalisers (reciprocal of the sweeps of a ones image).
+    cand : (H, W, K) int32 candidate disparities (-1 = none): the winner is taken among them
+        only; K = 0 means every disparity. uniqueness : 0 = off, else the best cost must lie
+        below (1 - uniqueness) times the best one more than 1 px from it.
+    Returns disp (H, W) float32 [px] (sub-pixel when asked), best cost (H, W) float32,
+    not_unique (H, W) bool and the right view's integer winners (H, W) float32.
+
+    Rows are held as (nd, W) slabs, so that every loop but the row recursion runs along
+    contiguous columns (the winner search and the right view's minimum included).
+    """
+    nch, h, w = fl.shape
+    e = np.empty((nd, w), np.float32)  # raw costs of one row
+    c_down = np.empty((h, nd, w), np.float32)  # the downward sweep's running sums
+    for y in range(h):
+        _raw_row(fl, fr, y, dmin, nd, a, tc, tg, border, e)
+        if y == 0:
+            c_down[0] = e
+            continue
+        link = av[y]
+        for k in range(nd):
+            prev, cur, ek = c_down[y - 1, k], c_down[y, k], e[k]
+            for x in range(w):
+                cur[x] = prev[x] * link[x] + ek[x]
+    up = np.empty((nd, w), np.float32)  # the upward sweep's running sums, one row
+    row = np.empty((nd, w), np.float32)  # the column-aggregated row (then its right-to-left sums)
+    fwd = np.empty((nd, w), np.float32)  # its left-to-right sums, then the final costs
+    disp = np.empty((h, w), np.float32)
+    best_out = np.empty((h, w), np.float32)
+    not_unique = np.zeros((h, w), np.bool_)
+    disp_r = np.zeros((h, w), np.float32)
+    best = np.empty(w, np.float32)
+    second = np.empty(w, np.float32)
+    arg = np.empty(w, np.int64)
+    best_r = np.empty(w, np.float32)
+    ncand = cand.shape[2]
+    one = np.float32(1.0)
+    for y in range(h - 1, -1, -1):
+        _raw_row(fl, fr, y, dmin, nd, a, tc, tg, border, e)
+        # finish the column recursion of row y
+        nv = inv_nv[y]
+        if y == h - 1:
+            for k in range(nd):
+                cd, uk, rk, ek = c_down[y, k], up[k], row[k], e[k]
+                for x in range(w):
+                    uk[x] = ek[x]
+                    rk[x] = cd[x] * nv[x]
+        else:
+            link = av[y + 1]
+            for k in range(nd):
+                cd, uk, rk, ek = c_down[y, k], up[k], row[k], e[k]
+                for x in range(w):
+                    t = uk[x] * link[x]
+                    uk[x] = ek[x] + t
+                    rk[x] = (cd[x] + t) * nv[x]
+        # the row recursion, left to right then right to left (independent across k)
+        lh = ah[y]
+        for k in range(nd):
+            fwd[k, 0] = row[k, 0]
+        for x in range(1, w):
+            lx = lh[x]
+            for k in range(nd):
+                fwd[k, x] = fwd[k, x - 1] * lx + row[k, x]
+        for x in range(w - 2, -1, -1):
+            lx = lh[x + 1]
+            for k in range(nd):
+                t = row[k, x + 1] * lx
+                row[k, x] += t
+                fwd[k, x] += t
+        nh = inv_nh[y]
+        for k in range(nd):
+            fk = fwd[k]
+            lim = min(dmin + k, w)  # column x admits d <= x only
+            for x in range(lim):
+                fk[x] = BIG
+            for x in range(lim, w):
+                fk[x] *= nh[x]
+        # winners: a running minimum over the slabs, vectorised along the row
+        if ncand == 0:
+            for x in range(w):
+                best[x] = fwd[0, x]
+                arg[x] = 0
+            for k in range(1, nd):
+                fk = fwd[k]
+                for x in range(w):
+                    if fk[x] < best[x]:
+                        best[x] = fk[x]
+                        arg[x] = k
+        else:
+            for x in range(w):
+                b = BIG
+                ab = 0
+                for j in range(ncand):
+                    k = cand[y, x, j] - dmin
+                    if k >= 0 and k < nd and (fwd[k, x] < b or (fwd[k, x] == b and k < ab)):
+                        b = fwd[k, x]
+                        ab = k
+                best[x] = b
+                arg[x] = ab
+        if uniqueness > 0:
+            for x in range(w):
+                second[x] = BIG
+            for k in range(nd):
+                fk = fwd[k]
+                for x in range(w):
+                    if abs(k - arg[x]) > 1 and fk[x] < second[x]:
+                        second[x] = fk[x]
+            for x in range(w):
+                not_unique[y, x] = second[x] < BIG and best[x] >= second[x] * (one - uniqueness)
+        for x in range(w):
+            ab = arg[x]
+            b = best[x]
+            best_out[y, x] = b
+            dv = np.float32(dmin + ab)
+            if subpixel and ab > 0 and ab < nd - 1:
+                cm = fwd[ab - 1, x]
+                cp = fwd[ab + 1, x]
+                if cm < BIG and cp < BIG:
+                    dv += _subpixel(b, cm, cp, equiangular)
+            disp[y, x] = dv
+        if want_right:
+            # right pixel xr gets C(xr + d, d); k ascending and a strict < keep the smaller d
+            for x in range(w):
+                best_r[x] = BIG
+            dr = disp_r[y]
+            for k in range(nd):
+                d = dmin + k
+                fk = fwd[k]
+                for xr in range(0, w - d):
+                    v = fk[xr + d]
+                    if v < best_r[xr]:
+                        best_r[xr] = v
+                        dr[xr] = np.float32(d)
+    return disp, best_out, not_unique, disp_r
+
+
+@njit(cache=True, inline="always")
+def _inv_sweep_of_ones(links, buf, out):
+    """out[i] = 1 / (two-sided recursion of ones along a line with links[i] between i-1, i)."""
+    n = links.shape[0]
+    buf[0] = 1.0
+    for i in range(1, n):
+        buf[i] = buf[i - 1] * links[i] + np.float32(1.0)
+    back = np.float32(1.0)
+    out[n - 1] = np.float32(1.0) / buf[n - 1]
+    for i in range(n - 2, -1, -1):
+        t = back * links[i + 1]
+        back = np.float32(1.0) + t
+        out[i] = np.float32(1.0) / (buf[i] + t)
+
+
+@njit(cache=True)
+def recursive_links(ycc, lam, inv_gamma_c):
+    """Links to the pixel above / to the left, ``lam exp(-max_c |dc| / gamma_c)``, and the
+    reciprocals of the two-sided sweeps of a ones image (the normalisers). ycc (H, W, 3)."""
+    h, w, _ = ycc.shape
+    av = np.zeros((h, w), np.float32)
+    ah = np.zeros((h, w), np.float32)
+    for y in range(h):
+        for x in range(w):
+            if y > 0:
+                m = max(abs(ycc[y, x, 0] - ycc[y - 1, x, 0]), abs(ycc[y, x, 1] - ycc[y - 1, x, 1]),
+                        abs(ycc[y, x, 2] - ycc[y - 1, x, 2]))
+                av[y, x] = lam * np.exp(-m * inv_gamma_c)
+            if x > 0:
+                m = max(abs(ycc[y, x, 0] - ycc[y, x - 1, 0]), abs(ycc[y, x, 1] - ycc[y, x - 1, 1]),
+                        abs(ycc[y, x, 2] - ycc[y, x - 1, 2]))
+                ah[y, x] = lam * np.exp(-m * inv_gamma_c)
+    inv_nv = np.empty((h, w), np.float32)
+    inv_nh = np.empty((h, w), np.float32)
+    buf = np.empty(max(h, w), np.float32)
+    for x in range(w):
+        _inv_sweep_of_ones(av[:, x], buf, inv_nv[:, x])
+    for y in range(h):
+        _inv_sweep_of_ones(ah[y], buf, inv_nh[y])
+    return av, ah, inv_nv, inv_nh
+
+
+@njit(cache=True, fastmath=True)
+def _window_weights(ycc, y, half, inv_gc, out):
+    """out (2h+1, W, 2h+1): exp(-|c(q) - c(p)|_2 / gamma_c) for p = (y, x) and every q of its
+    window (coordinates clamped to the image: edge replication)."""
+    h, w, _ = ycc.shape
+    for i in range(2 * half + 1):
+        qy = min(max(y + i - half, 0), h - 1)
+        for x in range(w):
+            c0, c1, c2 = ycc[y, x, 0], ycc[y, x, 1], ycc[y, x, 2]
+            o = out[i, x]
+            for j in range(2 * half + 1):
+                qx = min(max(x + j - half, 0), w - 1)
+                d0 = ycc[qy, qx, 0] - c0
+                d1 = ycc[qy, qx, 1] - c1
+                d2 = ycc[qy, qx, 2] - c2
+                o[j] = np.exp(-math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) * inv_gc)
+
+
+@njit(cache=True, fastmath=True)
+def _window_cost(fl, fr, wl, wr, sp, y, x, d, half, a, tc, tg, border):
+    """Yoon-Kweon aggregated cost of left (y, x) at disparity d: the raw costs of its window,
+    weighted by both views' colour weights and the spatial term (sp), normalised."""
+    nch, h, w = fl.shape
+    xr = max(x - d, 0)
+    mix = (np.float32(1.0) - a) / np.float32(3.0)
+    num = np.float32(0.0)
+    den = np.float32(0.0)
+    for i in range(2 * half + 1):
+        qy = min(max(y + i - half, 0), h - 1)
+        wli, wri, spi = wl[i, x], wr[i, xr], sp[i]
+        for j in range(2 * half + 1):
+            qx = min(max(x + j - half, 0), w - 1)
+            q2 = qx - d
+            if q2 < 0:
+                e = border
+            else:
+                c = (abs(fl[0, qy, qx] - fr[0, qy, q2]) + abs(fl[1, qy, qx] - fr[1, qy, q2])
+                     + abs(fl[2, qy, qx] - fr[2, qy, q2])) * mix
+                e = min(abs(fl[3, qy, qx] - fr[3, qy, q2]), tg) * a + min(c, tc)
+            wgt = wli[j] * wri[j] * spi[j]
+            num += wgt * e
+            den += wgt
+    return num / den
+
+
+@njit(cache=True)
+def asw_at_candidates(ycc_l, ycc_r, fl, fr, cand, dmin, nd, half, inv_gc, sp, a, tc, tg, border,
+                      uniqueness, subpixel, equiangular):
+    """The exact support-weight sum (Yoon & Kweon) evaluated only where it decides: at each
+    pixel's candidate disparities (cand (H, W, K), -1 = none), then at the winner's two
+    neighbours for the sub-pixel fit. Returns disp (H, W) float32 [px], the winner's cost
+    and the uniqueness failures (against the best candidate more than 1 px away)."""
+    h, w, _ = ycc_l.shape
+    n = 2 * half + 1
+    wl = np.empty((n, w, n), np.float32)
+    wr = np.empty((n, w, n), np.float32)
+    disp = np.zeros((h, w), np.float32)
+    best_out = np.full((h, w), BIG, np.float32)
+    not_unique = np.zeros((h, w), np.bool_)
+    ncand = cand.shape[2]
+    costs = np.empty(ncand, np.float32)
+    for y in range(h):
+        _window_weights(ycc_l, y, half, inv_gc, wl)
+        _window_weights(ycc_r, y, half, inv_gc, wr)
+        for x in range(w):
+            best = BIG
+            arg = -1
+            for j in range(ncand):
+                d = cand[y, x, j]
+                costs[j] = BIG
+                if d < dmin or d > x or d >= dmin + nd:
+                    continue
+                c = _window_cost(fl, fr, wl, wr, sp, y, x, d, half, a, tc, tg, border)
+                costs[j] = c
+                if c < best or (c == best and d < arg):
+                    best = c
+                    arg = d
+            if arg < 0:
+                continue
+            best_out[y, x] = best
+            if uniqueness > 0:
+                second = BIG
+                for j in range(ncand):
+                    if abs(cand[y, x, j] - arg) > 1 and costs[j] < second:
+                        second = costs[j]
+                not_unique[y, x] = second < BIG and best >= second * (np.float32(1.0) - uniqueness)
+            dv = np.float32(arg)
+            if subpixel and arg - 1 >= dmin and arg + 1 < dmin + nd and arg + 1 <= x:
+                cm = _window_cost(fl, fr, wl, wr, sp, y, x, arg - 1, half, a, tc, tg, border)
+                cp = _window_cost(fl, fr, wl, wr, sp, y, x, arg + 1, half, a, tc, tg, border)
+                dv += _subpixel(best, cm, cp, equiangular)
+            disp[y, x] = dv
+    return disp, best_out, not_unique
+
+
+@njit(cache=True)
+def lr_check(disp_l, disp_r, tolerance):
+    """Bool (H, W): left pixels whose match x - d lies outside the right image or whose
+    right-view disparity there differs by more than ``tolerance`` [px] (NaN fails)."""
+    h, w = disp_l.shape
+    bad = np.ones((h, w), np.bool_)
+    for y in range(h):
+        for x in range(w):
+            d = disp_l[y, x]
+            if not np.isfinite(d):
+                continue
+            xr = int(np.rint(x - d))
+            if 0 <= xr < w and abs(d - disp_r[y, xr]) <= tolerance:
+                bad[y, x] = False
+    return bad
+
+
+@njit(cache=True)
+def fill_scanlines(disp, invalid):
+    """Each invalid run of a row takes the smaller (background) of its two valid neighbours
+    on the row, or the one it has at a border; rows with no valid pixel stay NaN."""
+    h, w = disp.shape
+    out = np.empty((h, w), np.float32)
+    for y in range(h):
+        last = np.float32(np.nan)  # the valid value left of the current run
+        x = 0
+        while x < w:
+            if not invalid[y, x]:
+                out[y, x] = disp[y, x]
+                last = disp[y, x]
+                x += 1
+                continue
+            end = x
+            while end < w and invalid[y, end]:
+                end += 1
+            nxt = disp[y, end] if end < w else np.float32(np.nan)
+            if np.isnan(last):
+                v = nxt
+            elif np.isnan(nxt):
+                v = last
+            else:
+                v = min(last, nxt)
+            for i in range(x, end):
+                out[y, i] = v
+            x = end
+    return out
+
+
+@njit(cache=True)
+def photo_chroma_fail(yl, yr, disp, photometric, chromatic):
+    """Matched pixels whose (blurred) luma differ by more than ``photometric`` or chroma by
+    more than ``chromatic`` (0 = that test off). yl, yr (H, W, 3) Y, Cb, Cr."""
+    h, w = disp.shape
+    bad = np.zeros((h, w), np.bool_)
+    for y in range(h):
+        for x in range(w):
+            xr = min(max(int(np.rint(x - disp[y, x])), 0), w - 1)
+            if photometric > 0 and abs(yl[y, x, 0] - yr[y, xr, 0]) > photometric:
+                bad[y, x] = True
+            elif chromatic > 0:
+                db = yl[y, x, 1] - yr[y, xr, 1]
+                dr = yl[y, x, 2] - yr[y, xr, 2]
+                bad[y, x] = math.sqrt(db * db + dr * dr) > chromatic
+    return bad
+
+
+@njit(cache=True)
+def ordering_check(disp, cost, span):
+    """Pixels of crossing match pairs on a row: x1 < x2 <= x1 + span cross when
+    x1 - d1 > x2 - d2 + 1; of each pair the one with the larger cost is flagged."""
+    h, w = disp.shape
+    bad = np.zeros((h, w), np.bool_)
+    for y in range(h):
+        for x in range(w):
+            m1 = x - disp[y, x]
+            for j in range(1, min(span, w - 1) + 1):
+                x2 = x + j
+                if x2 >= w:
+                    break
+                if m1 > x2 - disp[y, x2] + 1.0:
+                    if cost[y, x] > cost[y, x2]:
+                        bad[y, x] = True
+                    else:
+                        bad[y, x2] = True
+    return bad
+
+
+def ensure_compiled(group: str = "matcher") -> float:
+    """Compile (or load from the cache) a group of kernels on tiny inputs; return the seconds.
+
+    Groups: ``"matcher"`` (the default pipeline: recursive aggregation, checks, filling),
+    ``"wus"`` (the winner-update search), ``"exact"`` (the support-weight window sum at
+    candidates). The first call for a group in a process does the work; when numba had to
+    compile (nothing cached yet, or the code changed) one line on stderr says so and how
+    long it took.
+    """
+    if group in _ready:
+        return 0.0
+    t0 = time.perf_counter()
+    from ntuhr_vision import matching  # noqa: F401  (imports the kernel-defining modules)
+
+    kernels, warm = _GROUPS[group]
+    _ready.add(group)  # first: a warm-up may call back into ensure_compiled(group)
+    warm()
+    dt = time.perf_counter() - t0
+    misses = sum(sum(f.stats.cache_misses.values()) for f in kernels)
+    if misses:
+        where = os.environ.get("NUMBA_CACHE_DIR") or str(Path(__file__).resolve().parent / "__pycache__")
+        print(f"ntuhr_vision: compiled {misses} {group} kernels with numba in {dt:.1f} s "
+              f"(cached in {where}; later runs load them)", file=sys.stderr, flush=True)
+    return dt
+
+
+def _warm_matcher() -> None:
+    rng = np.random.default_rng(0)
+    fl = rng.random((4, 6, 9), dtype=np.float32)
+    ycc = rng.random((6, 9, 3), dtype=np.float32)
+    av, ah, nv, nh = recursive_links(ycc, np.float32(0.9), np.float32(0.1))
+    for cand in (np.zeros((6, 9, 0), np.int32), np.zeros((6, 9, 2), np.int32)):
+        aggregate_wta(fl, fl, 0, 4, np.float32(0.9), np.float32(0.7), np.float32(2.0), np.float32(2.5),
+                      av, nv, ah, nh, cand, np.float32(0.1), True, True, True)
+    d = np.array([[1.0, np.nan, 2.0, 0.5]], np.float32)
+    lr_check(d, d, 1.0)
+    fill_scanlines(d, np.isnan(d))
+    photo_chroma_fail(np.zeros((1, 4, 3), np.float32), np.zeros((1, 4, 3), np.float32), d, 60.0, 40.0)
+    ordering_check(d, d, 4)
+
+
+def _warm_exact() -> None:
+    rng = np.random.default_rng(0)
+    ycc = rng.random((5, 7, 3), dtype=np.float32)
+    feat = rng.random((4, 5, 7), dtype=np.float32)
+    asw_at_candidates(ycc, ycc, feat, feat, np.zeros((5, 7, 2), np.int32), 0, 3, 1, np.float32(0.1),
+                      np.ones((3, 3), np.float32), np.float32(0.9), np.float32(0.7), np.float32(2.0),
+                      np.float32(2.5), np.float32(0.1), True, True)
+
+
+_ready: set[str] = set()
+#: group -> (its dispatchers, a warm-up calling each on tiny inputs); ntuhr_vision.wus adds "wus"
+_GROUPS: dict = {
+    "matcher": ([aggregate_wta, recursive_links, lr_check, fill_scanlines, photo_chroma_fail,
+                 ordering_check], _warm_matcher),
+    "exact": ([asw_at_candidates], _warm_exact),
+}
