@@ -15,8 +15,12 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-from numba import njit
+from ntuhr_bringup.numba_cache import configure
+
+configure(__file__)  # a read-only install caches under $XDG_CACHE_HOME (before numba loads)
+
+import numpy as np  # noqa: E402
+from numba import njit  # noqa: E402
 
 SQRT2 = math.sqrt(2.0)
 

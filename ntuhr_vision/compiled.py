@@ -25,34 +25,12 @@ from __future__ import annotations
 import math
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
+from ntuhr_bringup.numba_cache import configure
 
-def _cache_dir() -> str | None:
-    """NUMBA_CACHE_DIR to use, or None when numba's default (beside the source) is writable."""
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return None
-    here = Path(__file__).resolve().parent
-    pycache = here / "__pycache__"
-    if os.access(pycache if pycache.is_dir() else here, os.W_OK):
-        return None
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    for root in (Path(base), Path(tempfile.gettempdir())):
-        target = root / "ntuhr" / "numba"
-        try:
-            target.mkdir(parents=True, exist_ok=True)
-        except OSError:
-            continue
-        if os.access(target, os.W_OK):
-            return str(target)
-    return None
-
-
-_fallback = _cache_dir()
-if _fallback is not None:  # must be set before numba reads its configuration
-    os.environ["NUMBA_CACHE_DIR"] = _fallback
+configure(__file__)  # a read-only install caches under $XDG_CACHE_HOME (before numba loads)
 
 import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402

@@ -117,17 +117,6 @@ def test_recursive_links_equal_the_numpy_filter() -> None:
     np.testing.assert_allclose(nh, ref.inv_norm_h.T, rtol=1e-5)
 
 
-def test_cache_dir_falls_back_when_the_package_is_read_only(monkeypatch, tmp_path: Path) -> None:
-    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
-    here = Path(compiled.__file__).resolve().parent
-    real = os.access
-    monkeypatch.setattr(os, "access", lambda p, mode: False if Path(p).is_relative_to(here) else real(p, mode))
-    assert compiled._cache_dir() == str(tmp_path / "ntuhr" / "numba")
-    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "mine"))
-    assert compiled._cache_dir() is None  # the user's choice stands
-
-
 @pytest.mark.slow
 def test_compiling_is_said_once_and_cached(tmp_path: Path) -> None:
     """A fresh cache: the first process compiles and says so on stderr; the next one loads."""
