@@ -220,7 +220,9 @@ def map_preparation(map_name: str = "willow", repeats: int = 5, radius_m: float 
         "map": map_name, "cells": int(omap.data.size), "free_cells": int(graph.free_count),
         "ours_cpu_s": summary(ours_s), "scipy_dijkstra_cpu_s": summary(ref_s),
         "scipy_graph_build_cpu_s": summary(built), "first_wave_wall_s": first_s,
-        "ratio_ours_over_dijkstra": med / ref_med, "same_field_as_dijkstra": same,
+        "ratio_ours_over_dijkstra": med / ref_med,
+        "ratio_ours_over_graph_and_dijkstra": med / (ref_med + float(np.median(built))),
+        "same_field_as_dijkstra": same,
         "met": med <= ref_med and same,
     }
 
@@ -228,7 +230,8 @@ def map_preparation(map_name: str = "willow", repeats: int = 5, radius_m: float 
 def replan_latency(runs: int = 10) -> dict[str, Any]:
     """A replan on the default bringup's map (300 x 300 cells at 0.02 m, mostly unknown, the
     first goal 1 m ahead): C-space with the robot's footprint cleared, NF1, RRT and footsteps,
-    as the planner node does for each goal. Wall times (the target is a wall-clock 100 ms)."""
+    as the planner node does for each goal. Wall times (the target is a wall-clock 100 ms) and
+    CPU times (the work itself, whatever the machine's load)."""
     from ntuhr_bringup.datatypes import OccupancyMap
     from ntuhr_planning.planner import with_disc_free
 
@@ -237,16 +240,17 @@ def replan_latency(runs: int = 10) -> dict[str, Any]:
     data[120:128, 205:212] = 100
     omap = OccupancyMap(data=data, resolution=0.02, origin_x=-3.0, origin_y=-3.0)
     config = PlannerConfig(unknown_is_free=True)
-    times, nodes = [], []
+    times, cpu, nodes = [], [], []
     for k in range(runs):
         start, goal = Pose2D(0.01 * k, 0.0, 0.0), Pose2D(1.0, 0.0, 0.0)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         planner = FootstepPlanner(with_disc_free(omap, start.x, start.y, config.footprint_radius_m), config)
         plan = planner.plan(start, goal, rng=np.random.default_rng([0, k]), time_limit_s=2.0)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
         nodes.append(plan.result.tree_size)
-    return {"map": "300x300 at 0.02 m, 1 m goal", "wall_s": summary(times), "tree_size": summary(nodes),
-            "met": float(np.median(times)) <= 0.1}
+    return {"map": "300x300 at 0.02 m, 1 m goal", "wall_s": summary(times), "cpu_s": summary(cpu),
+            "tree_size": summary(nodes), "met": float(np.median(times)) <= 0.1}
 
 
 def main() -> int:
