@@ -120,9 +120,14 @@ def _goal(args: argparse.Namespace) -> int:
         deadline = time.monotonic() + args.timeout
 
         def not_ready() -> str:
-            """'' once every wanted node subscribes and the publisher matched them all, else why not."""
+            """'' once every wanted node subscribes and the publisher matched them all, else why not.
+
+            A running bringup's supervisor is waited for too when it is on the graph: it keeps
+            the goal to send it again to a planner or sim it restarts."""
             infos = node.get_subscriptions_info_by_topic("/goal_pose")
-            missing = missing_subscribers(wanted, ((i.node_name, i.node_namespace) for i in infos))
+            names = {n for n, _ns in node.get_node_names_and_namespaces()}
+            also = ["ntuhr_bringup"] if "ntuhr_bringup" in names and "ntuhr_bringup" not in wanted else []
+            missing = missing_subscribers(wanted + also, ((i.node_name, i.node_namespace) for i in infos))
             if missing:
                 return f"{', '.join(missing)} {'does' if len(missing) == 1 else 'do'} not subscribe /goal_pose"
             if not infos:
