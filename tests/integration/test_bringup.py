@@ -13,7 +13,7 @@ import time
 import psutil
 import pytest
 
-from ntuhr_bringup.shm import ntuhr_shm_files
+from ntuhr_bringup.shm import stale_shm_files
 from tests.helpers import wait_for
 
 pytestmark = pytest.mark.integration
@@ -133,8 +133,10 @@ def test_bringup_runs_reports_restarts_and_stops_clean(processes, process_env, t
     time.sleep(0.2)
     alive = [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
     assert not alive, f"orphans left: {alive}"
-    # every segment bringup's nodes used is gone (other programs' files are not ours to judge)
-    leftovers = {p.name for p in ntuhr_shm_files()} & ours
+    # every segment bringup's nodes used is gone, or still used by another live process (a
+    # port segment is shared by every participant on the port, other test runs' too): none
+    # is left behind unused (other programs' files are not ours to judge)
+    leftovers = {p.name for p in stale_shm_files()} & ours
     assert not leftovers, (leftovers, sorted(ours), out.text()[-800:])
 
 

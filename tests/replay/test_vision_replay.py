@@ -4,6 +4,7 @@ it publishes equals the core's depth for the same pair, and the truth within tol
 from __future__ import annotations
 
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +33,9 @@ IMG = "sensor_msgs/msg/Image"
 INFO = "sensor_msgs/msg/CameraInfo"
 
 
-def write_stereo_bag(path: Path, pairs) -> list[int]:
+def write_stereo_bag(path: Path, pairs, period_ns: int = 400_000_000) -> list[int]:
+    """A bag of these pairs, one per ``period_ns`` (slower than the node matches them: it
+    keeps only the newest pair while it matches one)."""
     left_info, right_info = ideal_camera_infos()
     stamps = []
     with BagWriter(path) as w:
@@ -40,7 +43,7 @@ def write_stereo_bag(path: Path, pairs) -> list[int]:
         w.write("/stereo/left/camera_info", INFO, 500_000_000, serialize_message(info_msg(left_info, st0)))
         w.write("/stereo/right/camera_info", INFO, 500_000_000, serialize_message(info_msg(right_info, st0)))
         for k, pair in enumerate(pairs):
-            t = 1_000_000_000 + k * 400_000_000  # 2.5 Hz: the node keeps up, no pair is dropped
+            t = 1_000_000_000 + k * period_ns
             st = ns_to_stamp(t)
             w.write("/stereo/left/camera_info", INFO, t, serialize_message(info_msg(left_info, st)))
             w.write("/stereo/right/camera_info", INFO, t, serialize_message(info_msg(right_info, st)))
@@ -55,7 +58,16 @@ def test_stereo_bag_in_depth_out_equals_core(ros_context, tmp_path: Path) -> Non
     rng = np.random.default_rng(7)
     pairs = [step_pair(CAM.disparity_of(zb), CAM.disparity_of(zf), rng=rng)
              for zb, zf in ((1.2, 0.5), (0.9, 0.4), (1.5, 0.7))]
-    stamps = write_stereo_bag(tmp_path / "stereo", pairs)
+    from ntuhr_vision.node import PARAMETERS, matcher_config_from
+
+    cfg = matcher_config_from({k: v[0] for k, v in PARAMETERS.items()})  # the node's matcher, as started
+    # a pair per 3 matching times on this machine now (at least 2.5 Hz): the node keeps up and
+    # drops none, however loaded the machine (a fixed 2.5 Hz was outrun under load)
+    compute_disparity(pairs[0].left, pairs[0].right, cfg)  # once untimed: first-use costs are paid once
+    t0 = time.perf_counter()
+    compute_disparity(pairs[0].left, pairs[0].right, cfg)
+    period_ns = max(400_000_000, int(3e9 * (time.perf_counter() - t0)))
+    stamps = write_stereo_bag(tmp_path / "stereo", pairs, period_ns)
 
     node = StereoNode(context=ros_context)
     player = Player(tmp_path / "stereo", context=ros_context, wait_for_subscribers_s=10.0)
@@ -72,7 +84,7 @@ def test_stereo_bag_in_depth_out_equals_core(ros_context, tmp_path: Path) -> Non
                    10.0, "discovery")
         thread = threading.Thread(target=player.play, daemon=True)
         thread.start()
-        spin_until(ex, lambda: len(depths) == len(pairs), 30.0, "one /depth per pair")
+        spin_until(ex, lambda: len(depths) == len(pairs), 30.0 + len(pairs) * period_ns * 1e-9, "one /depth per pair")
         thread.join(timeout=10.0)
     finally:
         player.stop()
@@ -82,9 +94,6 @@ def test_stereo_bag_in_depth_out_equals_core(ros_context, tmp_path: Path) -> Non
         io.destroy_node()
 
     assert sorted(depths) == stamps
-    from ntuhr_vision.node import PARAMETERS, matcher_config_from
-
-    cfg = matcher_config_from({k: v[0] for k, v in PARAMETERS.items()})  # the node's matcher, as started
     for t, pair in zip(stamps, pairs, strict=True):
         core = disparity_to_depth(compute_disparity(pair.left, pair.right, cfg).raw, CAM, max_depth_m=5.0)
         got = depths[t]
