@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import subprocess
 import sys
-import textwrap
 
 import pytest
 from hypothesis import given, settings
@@ -57,35 +57,31 @@ def test_a_live_owner_keeps_its_id_and_a_dead_one_loses_it(locks):
         harness.acquire_domain_id()
 
 
-def test_processes_claiming_at_once_never_share_an_id(locks):
-    """Six processes race for three ids, one of them stale: three win, each a different id."""
-    (locks / "2.lock").write_text(str(_dead_pid()))
-    script = textwrap.dedent(f"""
-        import sys
-        import tests.conftest as h
-        from pathlib import Path
-        h.LOCK_DIR = Path({str(locks)!r}); h.DOMAIN_IDS = range(1, 4)
-        sys.stdin.readline()  # start together
-        try:
-            print(h.acquire_domain_id(), flush=True)
-        except RuntimeError:
-            print("none", flush=True)
-        sys.stdin.readline()  # hold it until the test has seen every claim
-    """)
-    env = {**os.environ, "PYTHONPATH": str(harness.REPO)}
-    procs = [subprocess.Popen([sys.executable, "-c", script], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                              text=True, env=env, cwd=harness.REPO) for _ in range(6)]
+def _claim_and_hold(start, results, release) -> None:
+    start.wait()  # all together
     try:
-        for p in procs:
-            p.stdin.write("go\n")
-            p.stdin.flush()
-        got = [p.stdout.readline().strip() for p in procs]
+        results.put(harness.acquire_domain_id())
+    except RuntimeError:
+        results.put(None)
+    release.wait()  # hold the id until the test has seen every claim
+
+
+def test_processes_claiming_at_once_never_share_an_id(locks):
+    """Six processes race for three ids, one of them stale: three win, each a different id.
+    (Forked: each has its own pid, and the lock folder patched above.)"""
+    (locks / "2.lock").write_text(str(_dead_pid()))
+    mp = multiprocessing.get_context("fork")
+    start, release, results = mp.Barrier(6), mp.Event(), mp.Queue()
+    procs = [mp.Process(target=_claim_and_hold, args=(start, results, release)) for _ in range(6)]
+    for p in procs:
+        p.start()
+    try:
+        got = [results.get(timeout=30) for _ in procs]
     finally:
+        release.set()
         for p in procs:
-            p.stdin.close()
-            p.wait(timeout=30)
-    ids = [g for g in got if g != "none"]
-    assert sorted(ids) == ["1", "2", "3"], got
+            p.join(timeout=30)
+    assert sorted(g for g in got if g is not None) == [1, 2, 3], got
 
 
 def test_the_ci_profile_draws_the_same_examples_every_run():
