@@ -79,19 +79,20 @@ LATCHED_TOPICS = frozenset({"/map", "/plan", "/footsteps", "/robot_description",
 _SENSOR = TopicQos(reliable=True, transient_local=False, depth=5)
 _DEFAULT = TopicQos(reliable=True, transient_local=False, depth=10)
 _LATCHED = TopicQos(reliable=True, transient_local=True, depth=1)
+_STREAM = TopicQos(reliable=True, transient_local=False, depth=100)
 
 #: The interface contract (README, "Interface contract"): topic -> (type, the QoS its
 #: publishers offer: QOS_SENSOR, QOS_DEFAULT or QOS_LATCHED of ``ntuhr_bringup.ros``).
 #: The recorder subscribes these before any publisher appears.
 CONTRACT_TOPICS: dict[str, tuple[str, TopicQos]] = {
     "/clock": ("rosgraph_msgs/msg/Clock", _DEFAULT),
-    "/joint_states": ("sensor_msgs/msg/JointState", _SENSOR),
-    "/imu": ("sensor_msgs/msg/Imu", _SENSOR),
-    "/l_sole/wrench": ("geometry_msgs/msg/WrenchStamped", _SENSOR),
-    "/r_sole/wrench": ("geometry_msgs/msg/WrenchStamped", _SENSOR),
+    "/joint_states": ("sensor_msgs/msg/JointState", _STREAM),
+    "/imu": ("sensor_msgs/msg/Imu", _STREAM),
+    "/l_sole/wrench": ("geometry_msgs/msg/WrenchStamped", _STREAM),
+    "/r_sole/wrench": ("geometry_msgs/msg/WrenchStamped", _STREAM),
     "/ground_truth/odom": ("nav_msgs/msg/Odometry", _DEFAULT),
     "/odom": ("nav_msgs/msg/Odometry", _DEFAULT),
-    "/tf": ("tf2_msgs/msg/TFMessage", TopicQos(reliable=True, transient_local=False, depth=100)),
+    "/tf": ("tf2_msgs/msg/TFMessage", _STREAM),
     "/tf_static": ("tf2_msgs/msg/TFMessage", _LATCHED),
     "/robot_description": ("std_msgs/msg/String", _LATCHED),
     "/stereo/left/image_raw": ("sensor_msgs/msg/Image", _SENSOR),

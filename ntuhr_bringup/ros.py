@@ -101,6 +101,14 @@ QOS_DEFAULT = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
+#: /tf (tf2_ros's depth) and the robot's senses (/imu, /joint_states, the sole wrenches, at
+#: 100-200 Hz): deep enough that a reader busy for half a second loses nothing.
+QOS_STREAM = QoSProfile(
+    depth=100,
+    history=HistoryPolicy.KEEP_LAST,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
 #: A recorder loses nothing (measured: reliable KEEP_ALL lost nothing at 1 kHz).
 QOS_RECORD = QoSProfile(
     depth=1000,

@@ -66,6 +66,7 @@ from ntuhr_bringup.ros import (
     QOS_DEFAULT,
     QOS_LATCHED,
     QOS_SENSOR,
+    QOS_STREAM,
     Diagnostics,
     MessageError,
     array_to_image,
@@ -176,9 +177,10 @@ class SimNode(Node):
 
         # ROS interfaces
         self.pub_clock = self.create_publisher(Clock, "/clock", QOS_DEFAULT)
-        self.pub_joints = self.create_publisher(JointState, "/joint_states", QOS_SENSOR)
-        self.pub_imu = self.create_publisher(Imu, "/imu", QOS_SENSOR)
-        self.pub_wrench = {s: self.create_publisher(WrenchStamped, f"/{s[0]}_sole/wrench", QOS_SENSOR)
+        # the senses: deep queues, the state estimator must lose none of them
+        self.pub_joints = self.create_publisher(JointState, "/joint_states", QOS_STREAM)
+        self.pub_imu = self.create_publisher(Imu, "/imu", QOS_STREAM)
+        self.pub_wrench = {s: self.create_publisher(WrenchStamped, f"/{s[0]}_sole/wrench", QOS_STREAM)
                            for s in ("left", "right")}
         self.pub_truth = self.create_publisher(Odometry, "/ground_truth/odom", QOS_DEFAULT)
         self.pub_img = {s: self.create_publisher(Image, f"/stereo/{s}/image_raw", QOS_SENSOR)

@@ -23,6 +23,7 @@ It never subscribes to ``/ground_truth/odom``. A malformed message is logged, co
 
 from __future__ import annotations
 
+import collections
 import math
 import sys
 import threading
@@ -32,14 +33,13 @@ import numpy as np
 from geometry_msgs.msg import TransformStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
 from ntuhr_bringup.ros import (
     QOS_DEFAULT,
     QOS_LATCHED,
-    QOS_SENSOR,
+    QOS_STREAM,
     Diagnostics,
     declare_parameters,
     float_range,
@@ -58,10 +58,8 @@ except ImportError:  # pragma: no cover - depends on the install
     TFMessage = None
 
 # tf2_ros's profiles: /tf reliable volatile depth 100, /tf_static reliable transient_local
-QOS_TF = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                    durability=DurabilityPolicy.VOLATILE)
-QOS_TF_STATIC = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
+QOS_TF = QOS_STREAM
+QOS_TF_STATIC = QOS_LATCHED
 
 PARAMETERS = {
     "model": ("ntuhr2", "robot model: installed URDF name (ntuhr2, ntuhr1) or a path", {"read_only": True}),
@@ -112,7 +110,12 @@ class StateNode(Node):
         self.est = StateEstimator(self.model, config, start=(p["start_x"], p["start_y"], p["start_yaw"]))
         self._p = p
         self._lock = threading.Lock()
-        self._forces = {"left": 0.0, "right": 0.0}
+        # encoder samples wait until the IMU and both force sensors have reached their stamp:
+        # the sim publishes them together, DDS delivers them in any order, and a stance switch
+        # decided on a stale force holds a foot that has already lifted
+        self._pending: collections.deque = collections.deque()
+        self._forces_at: dict[str, collections.OrderedDict[int, float]] = {
+            "left": collections.OrderedDict(), "right": collections.OrderedDict()}
         self._odom_period_ns = int(1e9 / p["odom_rate_hz"])
         self._tf_period_ns = int(1e9 / p["tf_rate_hz"]) if p["tf_rate_hz"] > 0 else 0
         self._next_odom_ns = 0
@@ -131,10 +134,13 @@ class StateNode(Node):
             self.get_logger().warn("tf2_msgs is not installed (./run generates it at install time; "
                                    "a compiler is needed): no /tf or /tf_static, /odom and "
                                    "/robot_description are served")
-        self.create_subscription(Imu, "/imu", self._on_imu, QOS_SENSOR)
-        self.create_subscription(JointState, "/joint_states", self._on_joints, QOS_SENSOR)
+        # deep queues: a busy executor must not lose samples (a lost IMU sample is a gap in
+        # the orientation, a lost force sample a late stance switch)
+        qos_in = QOS_STREAM
+        self.create_subscription(Imu, "/imu", self._on_imu, qos_in)
+        self.create_subscription(JointState, "/joint_states", self._on_joints, qos_in)
         for side, topic in (("left", "/l_sole/wrench"), ("right", "/r_sole/wrench")):
-            self.create_subscription(WrenchStamped, topic, lambda m, s=side: self._on_wrench(s, m), QOS_SENSOR)
+            self.create_subscription(WrenchStamped, topic, lambda m, s=side: self._on_wrench(s, m), qos_in)
         self.diag.ok("waiting for /imu, /joint_states and the sole wrenches", tf=TFMessage is not None)
 
     # ---- inputs ----------------------------------------------------------------------------
@@ -155,7 +161,10 @@ class StateNode(Node):
             except ValueError as exc:
                 self._reject(f"/imu rejected: {exc}")
                 return
+            if ns - self._last_imu_ns > 20_000_000 and self._last_imu_ns >= 0:
+                self.diag.count("imu_gaps")  # more than 20 ms without a sample
             self._last_imu_ns = ns
+        self._drain()
 
     def _on_wrench(self, side: str, msg: WrenchStamped) -> None:
         fz = float(msg.wrench.force.z)
@@ -163,7 +172,42 @@ class StateNode(Node):
             self._reject(f"/{side[0]}_sole/wrench rejected: force.z {fz} is not finite")
             return
         with self._lock:
-            self._forces[side] = fz
+            f = self._forces_at[side]
+            f[stamp_to_ns(msg.header.stamp)] = fz
+            while len(f) > 200:
+                f.popitem(last=False)
+        self._drain()
+
+    def _force_at(self, side: str, ns: int) -> float:
+        """The force sample of stamp ``ns``, else the newest before it (0 before any)."""
+        f = self._forces_at[side]
+        if ns in f:
+            return f[ns]
+        older = [t for t in f if t <= ns]
+        return f[older[-1]] if older else 0.0
+
+    def _drain(self) -> None:
+        """Run the leg odometry on every pending encoder sample the IMU and both force sensors
+        have caught up with (the oldest anyway once 50 wait: a sensor that stays silent)."""
+        while True:
+            with self._lock:
+                if not self._pending:
+                    return
+                ns = self._pending[0][0]
+                caught_up = self._last_imu_ns >= ns and all(
+                    f and next(reversed(f)) >= ns for f in self._forces_at.values())
+                if not caught_up and len(self._pending) < 50:
+                    return
+                if not caught_up:
+                    self.diag.count("unsynchronised_samples")
+                ns, names, pos, q = self._pending.popleft()
+                forces = {s: self._force_at(s, ns) for s in ("left", "right")}
+                try:
+                    est = self.est.correct(ns * 1e-9, q, forces)
+                except ValueError as exc:
+                    self._reject(f"/joint_states rejected: {exc}")
+                    continue
+            self._publish(ns, names, pos, est)
 
     def _on_joints(self, msg: JointState) -> None:
         ns = stamp_to_ns(msg.header.stamp)
@@ -182,11 +226,10 @@ class StateNode(Node):
             self._reject(f"/joint_states rejected: no position for {missing[:4]}{'...' if len(missing) > 4 else ''}")
             return
         with self._lock:
-            try:
-                est = self.est.correct(ns * 1e-9, q, self._forces)
-            except ValueError as exc:
-                self._reject(f"/joint_states rejected: {exc}")
-                return
+            self._pending.append((ns, names, pos, q))
+        self._drain()
+
+    def _publish(self, ns: int, names: list[str], pos: list[float], est) -> None:
         transforms = []
         stamp = ns_to_stamp(ns)
         if est is not None and ns >= self._next_odom_ns:

@@ -190,3 +190,39 @@ def test_foxglove_bridge_serves_the_transform_tree_and_the_description(ros_conte
         state.destroy_node()
     msg = deserialize_message(payload, TFMessage)
     assert ("head", "left_camera_link") in {(t.header.frame_id, t.child_frame_id) for t in msg.transforms}
+
+
+def test_encoder_samples_wait_for_the_force_samples_of_their_stamp(harness):
+    """DDS delivers the senses in any order: the leg odometry of an instant runs once the
+    IMU and both sole forces of that instant are in."""
+    from geometry_msgs.msg import WrenchStamped
+    from sensor_msgs.msg import Imu, JointState
+
+    from ntuhr_bringup.ros import ns_to_stamp
+
+    h = harness()
+    model = load_model("ntuhr2")
+    q = WalkingController(model).joint_vector()
+    h.spin_until(lambda: all(p.get_subscription_count() > 0 for p in (h.pub_js, h.pub_imu, *h.pub_w.values())),
+                 20, "the node's subscriptions")
+    R = model.link_pose(q, "torso")[:3, :3]
+    a = R.T @ [0.0, 0.0, 9.81]
+    stamps = [ns_to_stamp(int(1e9) + k * 10_000_000) for k in range(10)]
+    for st in stamps:
+        imu = Imu()
+        imu.header.stamp = st
+        imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z = (float(v) for v in a)
+        h.pub_imu.publish(imu)
+        js = JointState()
+        js.header.stamp = st
+        js.name, js.position = list(model.joint_names), [float(v) for v in q]
+        h.pub_js.publish(js)
+    h.spin_until(lambda: len(h.node._pending) == len(stamps), 10, "the encoder samples queued")  # noqa: SLF001
+    assert h.odom == []
+    for st in stamps:
+        for s in "lr":
+            w = WrenchStamped()
+            w.header.stamp = st
+            w.wrench.force.z = 8.8
+            h.pub_w[s].publish(w)
+    h.spin_until(lambda: not h.node._pending and h.odom, 10, "the odometry once the forces came")  # noqa: SLF001

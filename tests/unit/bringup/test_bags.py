@@ -15,7 +15,7 @@ QOS_NAMES = {
     "sensor": TopicQos(reliable=True, transient_local=False, depth=5),
     "default": TopicQos(reliable=True, transient_local=False, depth=10),
     "latched": TopicQos(reliable=True, transient_local=True, depth=1),
-    "tf": TopicQos(reliable=True, transient_local=False, depth=100),
+    "stream": TopicQos(reliable=True, transient_local=False, depth=100),
 }
 
 
