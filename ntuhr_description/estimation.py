@@ -71,9 +71,9 @@ class EstimatorConfig:
     """
 
     tilt_gain: float = 0.1
-    leg_gain: float = 3.0
+    leg_gain: float = 10.0
     leg_tilt: bool = True
-    bias_gain: float = 0.3
+    bias_gain: float = 1.0
     tilt_bias_gain: float = 0.01
     accel_gate: float = 0.2
     contact_force_n: float = 3.0

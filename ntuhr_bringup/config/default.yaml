@@ -54,9 +54,9 @@ nodes:
     restart_backoff_s: 1.0
     parameters:
       base_frame: base_link
-      bias_gain: 0.3
+      bias_gain: 1.0
       contact_force_n: 3.0
-      leg_gain: 3.0
+      leg_gain: 10.0
       leg_tilt: true
       map_frame: map
       model: ntuhr2
