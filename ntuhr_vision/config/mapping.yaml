@@ -17,4 +17,6 @@ ntuhr_mapping:
     occupied_probability: 0.65          # reported occupied above this (0.8: two frames of evidence)
     publish_rate_hz: 1.0
     odom_tolerance_s: 0.1
+    max_image_pixels: 4000000           # larger /depth images (and camera_info sizes) are refused [px]
+    time_jump_tolerance_s: 1.0          # /odom stamps going back by more than this start a new time line [s]
     use_default_camera_info: false

@@ -15,6 +15,8 @@ ntuhr_stereo:
     points_stride: 2
     sync_tolerance_s: 0.005     # left/right stamps further apart are not a pair
     max_age_s: 0.0              # > 0: drop pairs older than this w.r.t. the node clock
+    max_image_pixels: 4000000   # larger images (and camera_info sizes) are refused [px]
+    time_jump_tolerance_s: 1.0  # an image stamped this much before the last pair starts a new time line [s]
     rectify: calibration        # calibration | vertical_offset | none
     use_default_camera_info: false
     optical_frame: ""           # empty: the left image's frame_id
