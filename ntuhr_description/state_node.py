@@ -47,6 +47,7 @@ from ntuhr_bringup.ros import (
     run_node,
     stamp_to_ns,
 )
+from ntuhr_bringup.validate import TimeJump
 from ntuhr_description.errors import DescriptionError
 from ntuhr_description.estimation import EstimatorConfig, StateEstimator
 from ntuhr_description.model import load_model
@@ -89,6 +90,9 @@ PARAMETERS = {
     "odom_frame": ("odom", "the odometry frame", {"read_only": True}),
     "base_frame": ("base_link", "the robot's base frame", {"read_only": True}),
     "map_frame": ("map", "the map frame (map -> odom: identity, on /tf_static)", {"read_only": True}),
+    "time_jump_tolerance_s": (1.0, "sensor stamps going back by more than this are a new time line (the simulation "
+                              "restarted, a bag looped): the estimate starts again from the start pose [s]",
+                              {"read_only": True, "floating_point_range": float_range(0.0, 3600.0)}),
 }
 
 
@@ -107,7 +111,9 @@ class StateNode(Node):
                                  leg_tilt=p["leg_tilt"], bias_gain=p["bias_gain"],
                                  tilt_bias_gain=p["tilt_bias_gain"],
                                  contact_force_n=p["contact_force_n"], switch_margin_n=p["switch_margin_n"])
+        self._est_config = config
         self.est = StateEstimator(self.model, config, start=(p["start_x"], p["start_y"], p["start_yaw"]))
+        self._time = TimeJump(float(p["time_jump_tolerance_s"]))
         self._p = p
         self._lock = threading.Lock()
         # encoder samples wait until the IMU and both force sensors have reached their stamp:
@@ -149,8 +155,39 @@ class StateNode(Node):
         self.diag.count("rejected")
         self.diag.warn(text)
 
+    def _check_time(self, ns: int) -> None:
+        """An IMU stamp far behind the newest one starts a new time line: the simulation
+        restarted (with the robot on its start pose) or a bag looped. Without this every later
+        IMU sample would be 'out of order' and the estimate would stand still for good. The
+        IMU (200 Hz, one ordered stream) is the estimator's clock: the other senses do not
+        decide, since at the turn of the time line their last old samples may still arrive
+        after the first new ones (see :meth:`_stale`)."""
+        with self._lock:
+            if not self._time.update(ns):
+                return
+            p = self._p
+            self.est = StateEstimator(self.model, self._est_config, start=(p["start_x"], p["start_y"], p["start_yaw"]))
+            self._pending.clear()
+            for f in self._forces_at.values():
+                f.clear()
+            self._last_imu_ns = -1
+            self._next_odom_ns = self._next_tf_ns = 0
+        self.diag.count("time_jumps")
+        text = f"time went back to {ns * 1e-9:.2f} s: the estimate starts again from the start pose"
+        self.get_logger().warn(text)
+        self.diag.warn(text)
+
+    def _stale(self, ns: int) -> bool:
+        """A force or encoder sample stamped far ahead of the IMU: one of the old time line's
+        last samples, arriving after the new line began. Dropped and counted."""
+        if self._last_imu_ns >= 0 and ns > self._last_imu_ns + self._time.tolerance_ns:
+            self.diag.count("stale_samples")
+            return True
+        return False
+
     def _on_imu(self, msg: Imu) -> None:
         ns = stamp_to_ns(msg.header.stamp)
+        self._check_time(ns)
         w, a = msg.angular_velocity, msg.linear_acceleration
         with self._lock:
             if ns <= self._last_imu_ns:
@@ -171,9 +208,12 @@ class StateNode(Node):
         if not math.isfinite(fz):
             self._reject(f"/{side[0]}_sole/wrench rejected: force.z {fz} is not finite")
             return
+        ns = stamp_to_ns(msg.header.stamp)
+        if self._stale(ns):
+            return
         with self._lock:
             f = self._forces_at[side]
-            f[stamp_to_ns(msg.header.stamp)] = fz
+            f[ns] = fz
             while len(f) > 200:
                 f.popitem(last=False)
         self._drain()
@@ -211,6 +251,8 @@ class StateNode(Node):
 
     def _on_joints(self, msg: JointState) -> None:
         ns = stamp_to_ns(msg.header.stamp)
+        if self._stale(ns):
+            return
         names, pos = list(msg.name), list(msg.position)
         index = self.model.index
         if len(names) != len(pos):

@@ -72,6 +72,7 @@ nodes:
       tf_rate_hz: 50.0
       tilt_bias_gain: 0.01
       tilt_gain: 0.1
+      time_jump_tolerance_s: 1.0
       use_sim_time: true
   stereo:
     description: stereo matching (disparity, depth, points)

@@ -21,7 +21,7 @@ from tests.helpers import spin_until, wait_for
 pytestmark = [pytest.mark.faults, pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(400)]
 
 NTUHR = [sys.executable, "-m", "ntuhr_bringup.cli"]
-NODES = {"sim": "ntuhr_description.sim_node", "stereo": "ntuhr_vision.node",
+NODES = {"sim": "ntuhr_description.sim_node", "state": "ntuhr_description.state_node", "stereo": "ntuhr_vision.node",
          "mapping": "ntuhr_vision.mapping_node", "planner": "ntuhr_planning.node"}
 GOAL = (0.5, 0.0)
 
@@ -64,8 +64,8 @@ def test_each_node_killed_in_turn_is_restarted_and_the_goal_is_reached(processes
     def tail() -> str:
         return "\n".join(lines[-60:])
 
-    wait_for(lambda: seen(r"4/4 nodes up") or proc.poll() is not None, 150, "the bringup to come up")
-    assert proc.poll() is None and seen(r"4/4 nodes up"), tail()
+    wait_for(lambda: seen(r"5/5 nodes up") or proc.poll() is not None, 150, "the bringup to come up")
+    assert proc.poll() is None and seen(r"5/5 nodes up"), tail()
 
     import rclpy
 
@@ -94,7 +94,10 @@ def test_each_node_killed_in_turn_is_restarted_and_the_goal_is_reached(processes
                              capture_output=True, text=True, timeout=60)
         assert res.returncode == 0, res.stderr
         spin_until(ex, lambda: steps[0] >= 1, 90, "footsteps for the goal")
-        for name in ("sim", "stereo", "mapping", "planner"):  # while the robot walks its footsteps
+        # while the robot walks its footsteps; the estimator right after the sim: a restarted
+        # estimator starts from the start pose (no localiser yet, docs/state.md), which is where
+        # the restarted simulation put the robot
+        for name in ("sim", "state", "stereo", "mapping", "planner"):
             kill(name)
             if name in ("sim", "planner"):  # it starts the robot afresh / it forgot the goal
                 wait_for(lambda n=name: seen(rf"\[bringup\] {n} restarted with a goal pending: sent goal \({GOAL[0]:.2f}, "

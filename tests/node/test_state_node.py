@@ -226,3 +226,32 @@ def test_encoder_samples_wait_for_the_force_samples_of_their_stamp(harness):
             w.wrench.force.z = 8.8
             h.pub_w[s].publish(w)
     h.spin_until(lambda: not h.node._pending and h.odom, 10, "the odometry once the forces came")  # noqa: SLF001
+
+
+def test_a_restarted_simulation_starts_the_estimate_again_from_the_start_pose(harness):
+    """Sim time going back (the simulation restarted by bringup, a looped bag) made every
+    later IMU sample 'out of order': the estimate stood still for good. Now it is a new time
+    line, said on /diagnostics, and the odometry goes on from the start pose."""
+    from ntuhr_bringup.ros import stamp_to_ns
+
+    h = harness(start_x=0.5)
+    model = load_model("ntuhr2")
+    q = WalkingController(model).joint_vector()
+    h.spin_until(lambda: all(p.get_subscription_count() > 0 for p in (h.pub_js, h.pub_imu, *h.pub_w.values())),
+                 20, "the node's subscriptions")
+    k = 2000  # 11 s of sim time
+
+    def feed(until) -> bool:
+        nonlocal k
+        _send_standing(h, model, q, k)
+        k += 1
+        return until()
+
+    h.spin_until(lambda: feed(lambda: len(h.odom) >= 3), 30, "/odom on the first time line")
+    assert stamp_to_ns(h.odom[-1].header.stamp) > 10_000_000_000
+    k = 0  # the simulation restarted: 1 s of sim time
+    n = len(h.odom)
+    h.spin_until(lambda: feed(lambda: len(h.odom) >= n + 3 and stamp_to_ns(h.odom[-1].header.stamp) < 5_000_000_000),
+                 30, "/odom on the new time line")
+    assert h.node.diag.counter("time_jumps") == 1
+    assert h.odom[-1].pose.pose.position.x == pytest.approx(0.5, abs=0.05)
