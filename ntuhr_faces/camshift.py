@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ntuhr_faces.appearance import AppearanceModel
 from ntuhr_faces.errors import BadImage
 from ntuhr_faces.head import HeadModel
 
@@ -61,6 +62,11 @@ class MultiCamShiftConfig:
         intersection of its best ellipse falls below this.
     mask_margin : a member's window is zeroed for later members and for detection grown by
         this fraction of its size on each side (blob fringes do not spawn ghost members).
+    divergence : what step 4 keeps of a divergent member. ``"keep"`` (default): it coasts on
+        its velocity and is re-initialised at its old size. ``"report"`` (the report: "wrong
+        information ... position, size" is discarded): it stops where it was last tracked,
+        its velocity is dropped and it is re-initialised with the new blob's CAMSHIFT
+        window (position and size).
     """
 
     max_members: int = 6
@@ -79,8 +85,11 @@ class MultiCamShiftConfig:
     detect_every: int = 1
     mask_margin: float = 0.25
     head_min_similarity: float = 0.05
+    divergence: str = "keep"
 
     def __post_init__(self) -> None:
+        if self.divergence not in ("keep", "report"):
+            raise ValueError(f"divergence {self.divergence!r} must be 'keep' or 'report'")
         if self.max_members < 1:
             raise ValueError(f"max_members {self.max_members} must be at least 1")
         if not (0 <= self.pyramid_levels <= 3):
@@ -147,6 +156,7 @@ class _Member:
     missed: int = 0
     state: str = "new"
     head: HeadModel | None = None
+    appearance: AppearanceModel | None = None
 
     def predicted(self) -> tuple[float, float, float, float]:
         return self.cx + self.vx, self.cy + self.vy, self.w, self.h
@@ -199,18 +209,27 @@ class MultiCamShift:
         """Forget all members (track ids keep increasing)."""
         self._members.clear()
 
-    def add(self, box: tuple[float, float, float, float], head: HeadModel | None = None) -> int:
+    def add(
+        self,
+        box: tuple[float, float, float, float],
+        head: HeadModel | None = None,
+        appearance: AppearanceModel | None = None,
+    ) -> int:
         """Start a member on ``box`` (x, y, w, h) [px]; returns its track id.
 
         ``head``: an optional :class:`~ntuhr_faces.head.HeadModel`; such a member is refined
         every frame by the elliptical head search (pass ``frame`` to :meth:`step`).
+        ``appearance``: an optional :class:`~ntuhr_faces.appearance.AppearanceModel`; such a
+        member is moved on its own target-vs-surround back-projection and grey template
+        instead of the shared probability image (pass ``frame`` to :meth:`step`).
         """
         x, y, w, h = (float(v) for v in box)
         if not (w > 0 and h > 0) or not np.all(np.isfinite([x, y, w, h])):
             raise ValueError(f"initial box {box} must be finite with positive width and height")
         if len(self._members) >= self.config.max_members:
             raise ValueError(f"already tracking max_members={self.config.max_members} targets")
-        m = _Member(self._next_id, len(self._members), x + w / 2, y + h / 2, w, h, head=head)
+        m = _Member(self._next_id, len(self._members), x + w / 2, y + h / 2, w, h, head=head,
+                    appearance=appearance)
         self._next_id += 1
         self._members.append(m)
         return m.track_id
@@ -259,6 +278,7 @@ class MultiCamShift:
         predicted = [m.predicted() for m in self._members]
         if frame is not None and np.asarray(frame).shape[:2] != (H, W):
             raise BadImage(f"frame {np.asarray(frame).shape} does not match the probability {p.shape}")
+        self._claimed: list[Box] = []
         for i, m in enumerate(self._members):  # sorted by order
             self._track_member(m, i, predicted, work, coarse, scale, frame)
         # step 5: removal and sort-index compaction
@@ -287,6 +307,7 @@ class MultiCamShift:
         x, y, w, h = box
         mx, my = int(self.config.mask_margin * w), int(self.config.mask_margin * h)
         x, y, w, h = max(0, x - mx), max(0, y - my), w + 2 * mx, h + 2 * my
+        self._claimed.append((x, y, w, h))
         work[y : y + h, x : x + w] = 0
         x0, y0 = x // scale, y // scale
         x1, y1 = -(-(x + w) // scale), -(-(y + h) // scale)
@@ -312,6 +333,9 @@ class MultiCamShift:
             for j, q in enumerate(predicted)
             if j != index
         )
+        if m.appearance is not None and frame is not None:
+            self._track_appearance(m, pcx, pcy, occluded, work, coarse, scale, frame)
+            return
         # multi-resolution: locate on the coarse level, refine at full resolution
         if scale > 1:
             cb = (
@@ -364,14 +388,57 @@ class MultiCamShift:
             m.missed = 0
             m.state = "occluded" if occluded else ("new" if m.age == 0 else "tracking")
             self._zero(work, coarse, box, scale)
-        else:  # divergent or vanished: coast on the prediction, wait for re-initialisation
+        else:
+            self._diverge(m, pcx, pcy)
+        m.age += 1
+
+    def _diverge(self, m: _Member, pcx: float, pcy: float) -> None:
+        """Step 3/4: a divergent or vanished member waits for re-initialisation.
+
+        ``divergence="keep"``: it coasts on its prediction with a decaying velocity;
+        ``"report"``: its velocity is wrong information and is dropped, it stays where it
+        was last tracked (its size is replaced at re-initialisation, see :meth:`_detect`).
+        """
+        H, W = self._shape
+        if self.config.divergence == "report":
+            m.vx = m.vy = 0.0
+        else:
             m.cx = float(np.clip(pcx, 0, W - 1))
             m.cy = float(np.clip(pcy, 0, H - 1))
             m.vx *= 0.8
             m.vy *= 0.8
-            m.density = 0.0
-            m.missed += 1
-            m.state = "coasting"
+        m.density = 0.0
+        m.missed += 1
+        m.state = "coasting"
+
+    def _track_appearance(
+        self, m: _Member, pcx: float, pcy: float, occluded: bool,
+        work: np.ndarray, coarse: np.ndarray, scale: int, frame: np.ndarray,
+    ) -> None:
+        """Steps 2-3 for a member with its own appearance model (masking kept: the windows
+        claimed by earlier members are zeroed in its back-projection)."""
+        c = self.config
+        H, W = work.shape
+        app = m.appearance
+        ncx, ncy, nw, nh = app.locate(frame, pcx, pcy, m.w, tuple(self._claimed))
+        box = _box(ncx, ncy, nw, nh, (H, W))
+        area = box[2] * box[3]
+        ok = (
+            (app.last_ncc >= app.config.min_ncc or app.last_density >= c.min_density)
+            and 4 <= area <= c.max_area_fraction * H * W
+        )
+        if ok:
+            if not occluded:
+                a = c.velocity_gain
+                m.vx = (1 - a) * m.vx + a * (ncx - m.cx)
+                m.vy = (1 - a) * m.vy + a * (ncy - m.cy)
+            m.cx, m.cy, m.w, m.h = ncx, ncy, nw, nh
+            m.density = max(0.0, app.last_ncc)
+            m.missed = 0
+            m.state = "occluded" if occluded else ("new" if m.age == 0 else "tracking")
+            self._zero(work, coarse, box, scale)
+        else:
+            self._diverge(m, pcx, pcy)
         m.age += 1
 
     def _detect(self, coarse: np.ndarray, scale: int, work: np.ndarray, add_new: bool) -> None:
@@ -402,8 +469,11 @@ class MultiCamShift:
                     best, best_d = k, d
             if best >= 0:
                 used[best] = True
-                _, cx, cy, _ = blobs[best]
-                self._settle(m, _box(cx, cy, m.w, m.h, work.shape), work, keep_size=True)
+                _, cx, cy, blob_box = blobs[best]
+                if c.divergence == "keep":
+                    self._settle(m, _box(cx, cy, m.w, m.h, work.shape), work, keep_size=True)
+                else:  # the report: the old position and size are wrong information
+                    self._settle(m, blob_box, work, keep_size=False)
                 m.state = "tracking"
                 m.missed = 0
         if not add_new:

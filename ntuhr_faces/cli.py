@@ -5,8 +5,7 @@ Examples::
     ntuhr faces train --out ~/faces.model            # from $NTUHR_DATA/faces
     ntuhr faces eval --identities ../shared/data/faces/orl_att --json
     ntuhr faces eval-pose --data ../shared/data/faces/cmu_pose --json
-    ntuhr faces track --frames ../shared/data/faces/girl_sequence/img \\
-        --truth ../shared/data/faces/girl_sequence/groundtruth_rect.txt --json
+    ntuhr faces track ../shared/data/faces/tracking/David --json   # OTB layout, one-pass
     ntuhr faces enrol --name alice --crops ~/alice_crops
     ntuhr faces gallery ~/people --out ~/people.model      # ~/people/<name>/<photos>
     ntuhr faces gallery 'bob=~/photos/bob_*.jpg' --json
@@ -22,6 +21,8 @@ import json
 import sys
 import time
 from pathlib import Path
+
+METHODS = ("adaptive", "multicamshift", "camshift", "opencv-camshift", "mil")  # ntuhr_faces.sequence
 
 
 def register(subparsers) -> None:
@@ -54,10 +55,14 @@ def register(subparsers) -> None:
     common(ep)
     ep.set_defaults(func=cmd_eval_pose)
 
-    tr = sub.add_parser("track", help="track one face through a sequence from its first truth box")
-    tr.add_argument("--frames", type=Path, required=True, help="folder of frames (sorted order)")
-    tr.add_argument("--truth", type=Path, required=True, help="line k: x y w h of frame k")
-    tr.add_argument("--method", choices=("multicamshift", "camshift"), default="multicamshift")
+    tr = sub.add_parser("track", help="track one face through an OTB-layout sequence from its first truth box")
+    tr.add_argument("sequence", type=Path, nargs="?",
+                    help="OTB folder: img/*.jpg and groundtruth_rect.txt (line k: x,y,w,h of the k-th image)")
+    tr.add_argument("--frames", type=Path, help="instead of SEQUENCE: a folder of frames (sorted order)")
+    tr.add_argument("--truth", type=Path, help="with --frames: line k is x y w h of frame k")
+    tr.add_argument("--method", choices=METHODS, default="adaptive",
+                    help="adaptive (default), multicamshift (skin + head), camshift (CbCr skin), "
+                         "opencv-camshift (hue of the first box), mil (cv2.TrackerMIL)")
     common(tr)
     tr.set_defaults(func=cmd_track)
 
@@ -241,11 +246,15 @@ def cmd_track(args) -> int:
 
     from ntuhr_faces import datasets
     from ntuhr_faces.errors import FacesError
-    from ntuhr_faces.sequence import success_rate, track_sequence
-    from ntuhr_faces.skin import SkinModel
+    from ntuhr_faces.sequence import SKIN_METHODS, is_grey, otb_scores, track_sequence
 
+    if (args.sequence is None) == (args.frames is None) or (args.frames is None) != (args.truth is None):
+        _fail("give either an OTB folder SEQUENCE or both --frames and --truth")
     try:
-        paths, truth = datasets.load_sequence(args.frames, args.truth)
+        if args.sequence is not None:
+            paths, truth = datasets.load_otb(args.sequence)
+        else:
+            paths, truth = datasets.load_sequence(args.frames, args.truth)
     except (FacesError, OSError, ValueError) as exc:
         _fail(str(exc))
     if truth is None or len(truth) == 0:
@@ -257,25 +266,37 @@ def cmd_track(args) -> int:
     bad = [str(p) for p, f in zip(paths, frames, strict=False) if f is None]
     if bad:
         _fail(f"cannot read frame {bad[0]}")
-    if args.model is not None:
-        skin = _load_model(args).skin
-    else:
-        from ntuhr_faces.model import FaceModel, default_model_path
+    grey = is_grey(frames[0])
+    if grey and args.method in SKIN_METHODS:
+        _fail(f"--method {args.method} needs colour and the sequence is grey: use --method adaptive")
+    if grey:
+        _log("grey video: the colour histograms fall back to intensity")
+    skin = None
+    if args.method in SKIN_METHODS:
+        if args.model is not None:
+            skin = _load_model(args).skin
+        else:
+            from ntuhr_faces.model import FaceModel, default_model_path
+            from ntuhr_faces.skin import SkinModel
 
-        path = default_model_path()
-        skin = FaceModel.load(path).skin if path.is_file() else SkinModel()
+            path = default_model_path()
+            skin = FaceModel.load(path).skin if path.is_file() else SkinModel()
     try:
         res = track_sequence(frames, truth[0], skin, args.method)
     except (FacesError, ValueError) as exc:
         _fail(str(exc))
     result = {
-        "success_rate": success_rate(res.boxes, truth[:n]),
+        **otb_scores(res.boxes, truth[:n]),
         "fps": res.fps,
         "n_frames": n,
         "method": args.method,
         "frame_size": [int(frames[0].shape[1]), int(frames[0].shape[0])],
+        "grey": grey,
     }
-    return _emit(args, result, [f"success rate {result['success_rate']:.3f} at {result['fps']:.0f} fps ({args.method}, {n} frames)"])
+    return _emit(args, result, [
+        f"success rate {result['success_rate']:.3f}, success AUC {result['success_auc']:.3f}, "
+        f"precision@20px {result['precision_20px']:.3f} at {result['fps']:.0f} fps ({args.method}, {n} frames)"
+    ])
 
 
 def cmd_enrol(args) -> int:

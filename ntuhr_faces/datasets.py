@@ -134,11 +134,38 @@ def load_sequence(frames_dir: Path, truth_file: Path | None) -> tuple[list[Path]
     for k, line in enumerate(Path(truth_file).read_text().splitlines()):
         if not line.strip():
             continue
-        vals = [float(v) for v in re.split(r"[\s,]+", line.strip())]
+        try:
+            vals = [float(v) for v in re.split(r"[\s,]+", line.strip())]
+        except ValueError:
+            raise ValueError(f"{truth_file}:{k + 1}: expected 'x y w h', got {line!r}") from None
         if len(vals) != 4:
             raise ValueError(f"{truth_file}:{k + 1}: expected 'x y w h', got {line!r}")
         rows.append(vals)
     return frames, np.asarray(rows, dtype=float)
+
+
+def load_otb(folder: Path) -> tuple[list[Path], np.ndarray]:
+    """An OTB sequence folder: ``img/*.jpg`` in sorted order and ``groundtruth_rect.txt``
+    (line k: ``x y w h`` of the k-th image, comma, tab or space separated).
+
+    Raises :class:`NoTrainingData` (a missing folder, image or truth file) or ``ValueError``
+    (a malformed line, a box that is not finite with positive size) naming the problem.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise NoTrainingData(f"sequence folder {folder} does not exist")
+    truth_file = folder / "groundtruth_rect.txt"
+    if not (folder / "img").is_dir():
+        raise NoTrainingData(f"{folder} has no img/ folder (OTB layout: img/*.jpg, groundtruth_rect.txt)")
+    if not truth_file.is_file():
+        raise NoTrainingData(f"{folder} has no groundtruth_rect.txt")
+    paths, truth = load_sequence(folder / "img", truth_file)
+    if truth is None or len(truth) == 0:
+        raise ValueError(f"{truth_file} holds no boxes")
+    bad = np.flatnonzero(~np.all(np.isfinite(truth), axis=1) | (truth[:, 2] <= 0) | (truth[:, 3] <= 0))
+    if bad.size:
+        raise ValueError(f"{truth_file}:{bad[0] + 1}: box {truth[bad[0]].tolist()} must be finite with positive size")
+    return paths, truth
 
 
 def jitter(img: np.ndarray, rng: np.random.Generator, n: int, min_scale: float = 0.7) -> list[np.ndarray]:

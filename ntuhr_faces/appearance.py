@@ -1,0 +1,222 @@
+"""A member's own adaptive appearance: target-vs-surround colour back-projection + grey template.
+
+The shared skin probability of Multi-CAMSHIFT (report 4.2) answers "is this skin?", which a
+dim room, a yellow shirt or a 20 px face on a beach answer badly. A member that carries an
+:class:`AppearanceModel` is instead moved on a probability image of its *own*:
+
+1. **Discriminative colour back-projection.** RGB quantised to ``bits`` per channel; the
+   histogram of the target box ``H_o`` and of its surround (the box grown ``surround``
+   times, minus the box) ``H_s`` give per colour ``P(target | c) = H_o / (H_o + H_s)``
+   (raw counts, so the larger surround is the prior; unseen colours 0.5). The map is made
+   only in a region ``roi`` times the box around the prediction and CAMSHIFT's mean-shift
+   step (``cv2.meanShift``) moves the window on it: colours of the face that the
+   surroundings lack pull, colours it shares with them (a skin-coloured shirt, the dark
+   room) do not.
+2. **Scale and position from a grey template.** Colour mass says little about size (a
+   face's map shrinks to its brightest skin). A grey template of the target, resampled to
+   ``template_px`` wide, is matched (normalised cross-correlation) around the mean-shift
+   answer at the scales ``scales`` with a margin of ``search_margin`` box sizes; the best
+   match sets the new centre and size.
+3. **Adaptation from confident frames.** When the match scores at least ``update_ncc`` the
+   template is blended with the new patch (rate ``template_rate``); when the box's mean
+   probability is at least ``update_density`` the two histograms are blended with the new
+   ones (rate ``colour_rate``). Below ``min_ncc`` the match is not trusted: the member keeps
+   the mean-shift centre and its size.
+
+Grey video (all channels equal) needs no special case: the quantised "colour" is then the
+intensity and the template is grey anyway (:attr:`AppearanceModel.grey` says so).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ntuhr_faces.errors import BadImage
+from ntuhr_faces.skin import check_colour_image
+
+
+@dataclass(frozen=True)
+class AppearanceConfig:
+    """Parameters of :class:`AppearanceModel` (sizes relative to the target box).
+
+    bits : colour quantisation per channel (RGB, 2**(3 bits) bins).
+    surround : the surround histogram covers the box grown this many times.
+    roi : the back-projection is computed over the box grown this many times (+ 8 px).
+    template_px : width the grey template is resampled to [px].
+    search_margin : the template is searched this many box sizes around the mean-shift answer.
+    scales : box scale changes tried per frame.
+    min_ncc : a template match below this is not trusted (keep the colour answer).
+    update_ncc, template_rate : template blended with rate ``template_rate`` when matched >= update_ncc.
+    update_density, colour_rate : histograms blended when the box's mean probability >= update_density.
+    max_iterations, epsilon_px : mean-shift termination.
+    """
+
+    bits: int = 4
+    surround: float = 3.0
+    roi: float = 3.0
+    template_px: int = 24
+    search_margin: float = 0.2
+    scales: tuple[float, ...] = (0.96, 1.0, 1.04)
+    min_ncc: float = 0.3
+    update_ncc: float = 0.5
+    template_rate: float = 0.05
+    update_density: float = 0.4
+    colour_rate: float = 0.05
+    max_iterations: int = 10
+    epsilon_px: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (2 <= self.bits <= 6):
+            raise ValueError(f"bits {self.bits} must lie in 2..6")
+        if not (self.surround > 1.0 and self.roi >= 1.0):
+            raise ValueError(f"surround {self.surround} must be > 1 and roi {self.roi} >= 1")
+        if not (8 <= self.template_px <= 128):
+            raise ValueError(f"template_px {self.template_px} must lie in 8..128")
+        if not (0.0 <= self.search_margin <= 1.0):
+            raise ValueError(f"search_margin {self.search_margin} must lie in [0, 1]")
+        if not self.scales or min(self.scales) <= 0:
+            raise ValueError(f"scales {self.scales} must be non-empty and positive")
+        for name in ("min_ncc", "update_ncc"):
+            if not (-1.0 <= getattr(self, name) <= 1.0):
+                raise ValueError(f"{name} {getattr(self, name)} must lie in [-1, 1]")
+        for name in ("template_rate", "colour_rate", "update_density"):
+            if not (0.0 <= getattr(self, name) <= 1.0):
+                raise ValueError(f"{name} {getattr(self, name)} must lie in [0, 1]")
+        if self.max_iterations < 1 or not (self.epsilon_px > 0):
+            raise ValueError("max_iterations must be >= 1 and epsilon_px > 0")
+
+
+def _clip(x0: float, y0: float, x1: float, y1: float, W: int, H: int) -> tuple[int, int, int, int]:
+    return max(0, int(x0)), max(0, int(y0)), min(W, int(x1)), min(H, int(y1))
+
+
+class AppearanceModel:
+    """One target's adaptive colour histograms and grey template (see the module docstring)."""
+
+    def __init__(self, frame_bgr: np.ndarray, box: tuple[float, float, float, float],
+                 config: AppearanceConfig | None = None):
+        self.config = config or AppearanceConfig()
+        img = check_colour_image(frame_bgr, "appearance frame")
+        x, y, w, h = (float(v) for v in box)
+        H, W = img.shape[:2]
+        if not (w >= 2 and h >= 2) or not np.all(np.isfinite([x, y, w, h])):
+            raise BadImage(f"appearance box {box} must be finite and at least 2x2 px")
+        if x + w <= 0 or y + h <= 0 or x >= W or y >= H:
+            raise BadImage(f"appearance box {box} lies outside the {W}x{H} frame")
+        self.aspect = h / w
+        cx, cy = x + w / 2, y + h / 2
+        self.h_target, self.h_surround = self._histograms(img, cx, cy, w, h)
+        self.template = self._patch(self._grey(img), cx, cy, w)
+        self.grey = bool(np.array_equal(img[..., 0], img[..., 1]) and np.array_equal(img[..., 1], img[..., 2]))
+        self.last_ncc = 1.0
+        self.last_density = 1.0
+        c = self.config
+        self._criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, c.max_iterations, c.epsilon_px)
+
+    # -- pieces -------------------------------------------------------------------------
+    def _index(self, img: np.ndarray) -> np.ndarray:
+        b = self.config.bits
+        q = (img >> (8 - b)).astype(np.int32)
+        return (q[..., 0] << (2 * b)) | (q[..., 1] << b) | q[..., 2]
+
+    def _histograms(self, img: np.ndarray, cx: float, cy: float, w: float, h: float):
+        H, W = img.shape[:2]
+        n = 1 << (3 * self.config.bits)
+        k = self.config.surround
+        ox0, oy0, ox1, oy1 = _clip(cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2, W, H)
+        sx0, sy0, sx1, sy1 = _clip(cx - k * w / 2, cy - k * h / 2, cx + k * w / 2, cy + k * h / 2, W, H)
+        target = np.bincount(self._index(img[oy0:oy1, ox0:ox1]).ravel(), minlength=n).astype(np.float64)
+        whole = np.bincount(self._index(img[sy0:sy1, sx0:sx1]).ravel(), minlength=n).astype(np.float64)
+        return target, whole - target
+
+    def lut(self) -> np.ndarray:
+        """(2**(3 bits),) float32 table of P(target | colour)."""
+        t, s = self.h_target, self.h_surround
+        tot = t + s
+        return np.where(tot > 0, t / np.maximum(tot, 1e-12), 0.5).astype(np.float32)
+
+    @staticmethod
+    def _grey(img: np.ndarray) -> np.ndarray:
+        return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).astype(np.float32)
+
+    def _patch(self, grey: np.ndarray, cx: float, cy: float, w: float, margin: float = 0.0) -> np.ndarray:
+        """The box of width ``w`` (aspect kept) centred on (cx, cy), grown by ``margin`` box
+        sizes on each side, resampled so the box is ``template_px`` wide."""
+        t = self.config.template_px
+        f = t / w
+        h = w * self.aspect
+        x0, y0 = cx - w / 2 - margin * w, cy - h / 2 - margin * h
+        m = np.float32([[f, 0, -x0 * f], [0, f, -y0 * f]])
+        size = (int(round(t * (1 + 2 * margin))), int(round(t * self.aspect * (1 + 2 * margin))))
+        return cv2.warpAffine(grey, m, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+    def probability(self, frame_bgr: np.ndarray, region: tuple[int, int, int, int]) -> np.ndarray:
+        """(h, w) uint8 P(target | colour) * 255 of ``region`` (x0, y0, x1, y1) of the frame."""
+        x0, y0, x1, y1 = region
+        return (self.lut()[self._index(frame_bgr[y0:y1, x0:x1])] * 255.0).astype(np.uint8)
+
+    # -- one frame ----------------------------------------------------------------------
+    def locate(
+        self, frame_bgr: np.ndarray, cx: float, cy: float, w: float,
+        exclude: tuple[tuple[int, int, int, int], ...] = (),
+    ) -> tuple[float, float, float, float]:
+        """Move a box of width ``w`` predicted at (cx, cy) onto the target.
+
+        ``exclude``: (x, y, w, h) windows already claimed by other members this frame; they
+        are zeroed in the back-projection (Multi-CAMSHIFT's masking, step 2).
+
+        Returns (cx, cy, w, h) [px]; :attr:`last_ncc` and :attr:`last_density` hold the
+        template match and the box's mean target probability (the member's confidence).
+        The models adapt when the frame is confident (module docstring, step 3).
+        """
+        c = self.config
+        img = frame_bgr
+        H, W = img.shape[:2]
+        h = w * self.aspect
+        r = c.roi
+        region = _clip(cx - r * w / 2 - 8, cy - r * h / 2 - 8, cx + r * w / 2 + 8, cy + r * h / 2 + 8, W, H)
+        x0, y0, x1, y1 = region
+        if x1 - x0 < 2 or y1 - y0 < 2:
+            self.last_ncc = self.last_density = 0.0
+            return cx, cy, w, h
+        prob = self.probability(img, region)
+        for ex, ey, ew, eh in exclude:
+            prob[max(0, ey - y0) : max(0, ey + eh - y0), max(0, ex - x0) : max(0, ex + ew - x0)] = 0
+        win = (int(cx - w / 2 - x0), int(cy - h / 2 - y0), max(2, int(w)), max(2, int(h)))
+        _, win = cv2.meanShift(prob, win, self._criteria)
+        ncx, ncy = win[0] + win[2] / 2 + x0, win[1] + win[3] / 2 + y0
+        grey = self._grey(img)
+        best = (-2.0, 1.0, ncx, ncy)
+        m = c.search_margin
+        for s in c.scales:
+            ws = w * s
+            patch = self._patch(grey, ncx, ncy, ws, m)
+            if patch.shape[0] < self.template.shape[0] or patch.shape[1] < self.template.shape[1]:
+                continue
+            res = cv2.matchTemplate(patch, self.template, cv2.TM_CCOEFF_NORMED)
+            _, v, _, loc = cv2.minMaxLoc(res)
+            if v > best[0]:
+                f = c.template_px / ws
+                hs = ws * self.aspect
+                best = (float(v), s, ncx - ws / 2 - m * ws + loc[0] / f + ws / 2,
+                        ncy - hs / 2 - m * hs + loc[1] / f + hs / 2)
+        ncc, s, tx, ty = best
+        if ncc >= c.min_ncc:
+            ncx, ncy, w = tx, ty, w * s
+        h = w * self.aspect
+        bx0, by0, bx1, by1 = _clip(ncx - w / 2 - x0, ncy - h / 2 - y0, ncx + w / 2 - x0, ncy + h / 2 - y0,
+                                   prob.shape[1], prob.shape[0])
+        density = float(prob[by0:by1, bx0:bx1].mean()) / 255.0 if bx1 > bx0 and by1 > by0 else 0.0
+        self.last_ncc, self.last_density = float(ncc), density
+        if ncc >= c.update_ncc and c.template_rate > 0:
+            a = c.template_rate
+            self.template = (1 - a) * self.template + a * self._patch(grey, ncx, ncy, w)
+        if density >= c.update_density and c.colour_rate > 0:
+            a = c.colour_rate
+            t, sur = self._histograms(img, ncx, ncy, w, h)
+            self.h_target = (1 - a) * self.h_target + a * t
+            self.h_surround = (1 - a) * self.h_surround + a * sur
+        return float(ncx), float(ncy), float(w), float(h)

@@ -1,0 +1,114 @@
+"""The adaptive appearance member and the OTB one-pass protocol on generated video."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from ntuhr_bringup.cli import main
+from ntuhr_faces.appearance import AppearanceConfig, AppearanceModel
+from ntuhr_faces.errors import BadImage
+from ntuhr_faces.sequence import otb_scores, track_sequence
+
+pytestmark = pytest.mark.unit
+
+SKIN = (122, 138, 184)  # BGR
+
+
+def video(n=40, grey=False, seed=0):
+    """A textured face that moves right and grows, beside a skin-coloured hand that does not
+    move, on a noisy background: frames and the true boxes."""
+    rng = np.random.default_rng(seed)
+    frames, truth = [], []
+    for k in range(n):
+        img = rng.integers(60, 110, (120, 160, 3)).astype(np.uint8)
+        cv2.ellipse(img, (125, 80), (11, 14), 0, 0, 360, SKIN, -1)  # the hand
+        s = 1.0 + 0.01 * k
+        cx, cy, a, b = 35 + 1.5 * k, 55, 12 * s, 15 * s
+        cv2.ellipse(img, (int(cx), int(cy)), (int(a + 3), int(b + 3)), 0, 0, 360, (30, 30, 40), -1)  # hair
+        cv2.ellipse(img, (int(cx), int(cy + 2)), (int(a), int(b)), 0, 0, 360, SKIN, -1)
+        for ex in (-0.4, 0.4):  # eyes and mouth: structure for the grey template
+            cv2.circle(img, (int(cx + ex * a), int(cy - 0.2 * b)), max(1, int(0.15 * a)), (40, 40, 40), -1)
+        cv2.line(img, (int(cx - 0.3 * a), int(cy + 0.5 * b)), (int(cx + 0.3 * a), int(cy + 0.5 * b)), (60, 60, 120), 2)
+        if grey:
+            img = cv2.cvtColor(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR)
+        frames.append(img)
+        truth.append((cx - a - 3, cy - b - 3, 2 * a + 6, 2 * b + 6))
+    return frames, np.asarray(truth)
+
+
+def test_otb_scores_by_hand():
+    truth = np.array([[0, 0, 10, 10]] * 4, float)
+    boxes = truth.copy()
+    boxes[1] = (5, 0, 10, 10)  # IoU 1/3, centre 5 px off
+    boxes[2] = (30, 30, 10, 10)  # IoU 0, 42 px off
+    s = otb_scores(boxes[:3], truth)  # frame 4 has no box: a failure
+    assert s["success_rate"] == pytest.approx(1 / 4)
+    assert s["precision_20px"] == pytest.approx(2 / 4)
+    # threshold 0: frames 1, 2 count; 0.05..0.3 (6 thresholds): frames 1, 2; 0.35..0.95: frame 1; 1.0: none
+    assert s["success_auc"] == pytest.approx((2 * 7 + 1 * 13) / 4 / 21)
+    with pytest.raises(ValueError, match="non-empty"):
+        otb_scores(boxes, np.zeros((0, 4)))
+
+
+@pytest.mark.parametrize("grey", [False, True])
+def test_adaptive_member_follows_a_growing_face_past_a_skin_coloured_hand(grey):
+    frames, truth = video(grey=grey)
+    res = track_sequence(frames, truth[0], None, "adaptive")
+    s = otb_scores(res.boxes, truth)
+    assert s["success_rate"] >= 0.9 and s["precision_20px"] == 1.0
+    assert res.boxes[-1, 2] > truth[0, 2] * 1.15  # it grew with the face
+
+
+def test_appearance_rejects_bad_boxes_and_configs():
+    frames, _ = video(2)
+    with pytest.raises(BadImage, match="outside"):
+        AppearanceModel(frames[0], (500, 500, 10, 10))
+    with pytest.raises(BadImage, match="2x2"):
+        AppearanceModel(frames[0], (5, 5, 1, 10))
+    with pytest.raises(BadImage, match="colour"):
+        AppearanceModel(frames[0][..., 0], (5, 5, 10, 10))
+    with pytest.raises(ValueError, match="bits"):
+        AppearanceConfig(bits=9)
+    with pytest.raises(ValueError, match="scales"):
+        AppearanceConfig(scales=())
+
+
+def write_otb(root, frames, truth, sep=","):
+    (root / "img").mkdir(parents=True)
+    for k, f in enumerate(frames):
+        cv2.imwrite(str(root / "img" / f"{k + 1:04d}.jpg"), f, [cv2.IMWRITE_JPEG_QUALITY, 95])
+    (root / "groundtruth_rect.txt").write_text("\n".join(sep.join(f"{v:.1f}" for v in b) for b in truth) + "\n")
+
+
+def test_track_cli_on_an_otb_folder(tmp_path, capsys):
+    frames, truth = video(30)
+    write_otb(tmp_path / "Seq", frames, truth, sep="\t")
+    assert main(["faces", "track", str(tmp_path / "Seq"), "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert set(r) >= {"success_rate", "success_auc", "precision_20px", "fps", "n_frames"}
+    assert r["n_frames"] == 30 and r["success_rate"] >= 0.9 and r["grey"] is False
+    assert main(["faces", "track", str(tmp_path / "Seq"), "--method", "opencv-camshift", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["method"] == "opencv-camshift"
+
+
+def test_track_cli_bad_folders_exit_2(tmp_path, capsys):
+    def fails(*argv, match):
+        assert main(["faces", "track", *argv]) == 2
+        err = capsys.readouterr().err.strip()
+        assert match in err and "\n" not in err
+
+    fails(str(tmp_path / "none"), match="does not exist")
+    (tmp_path / "empty").mkdir()
+    fails(str(tmp_path / "empty"), match="no img/ folder")
+    frames, truth = video(3)
+    write_otb(tmp_path / "bad", frames, truth)
+    (tmp_path / "bad" / "groundtruth_rect.txt").write_text("1,2,3\n")
+    fails(str(tmp_path / "bad"), match="expected 'x y w h'")
+    (tmp_path / "bad" / "groundtruth_rect.txt").write_text("1,2,0,4\n")
+    fails(str(tmp_path / "bad"), match="positive size")
+    fails(match="either an OTB folder")
+    grey, gtruth = video(3, grey=True)
+    write_otb(tmp_path / "grey", grey, gtruth)
+    fails(str(tmp_path / "grey"), "--method", "camshift", match="needs colour")
