@@ -60,6 +60,14 @@ class AppearanceConfig:
     template_px: int = 24
     search_margin: float = 0.2
     scales: tuple[float, ...] = (0.96, 1.0, 1.04)
+    scale_penalty: float = 0.0
+    seg_rate: float = 0.0
+    vote_scales: tuple[float, ...] = ()
+    vote_tau: float = -1.0
+    vote_rate: float = 1.0
+    context: float = 1.0
+    anchor_ncc: float = 1.1
+    anchor_margin: float = 0.1
     min_ncc: float = 0.3
     update_ncc: float = 0.5
     template_rate: float = 0.05
@@ -110,6 +118,9 @@ class AppearanceModel:
         cx, cy = x + w / 2, y + h / 2
         self.h_target, self.h_surround = self._histograms(img, cx, cy, w, h)
         self.template = self._patch(self._grey(img), cx, cy, w)
+        self.first_template = self.template.copy()
+        self._seg_ratio = None
+        self._tau = None
         self.grey = bool(np.array_equal(img[..., 0], img[..., 1]) and np.array_equal(img[..., 1], img[..., 2]))
         self.last_ncc = 1.0
         self.last_density = 1.0
@@ -146,12 +157,62 @@ class AppearanceModel:
         """The box of width ``w`` (aspect kept) centred on (cx, cy), grown by ``margin`` box
         sizes on each side, resampled so the box is ``template_px`` wide."""
         t = self.config.template_px
+        w = w * self.config.context
         f = t / w
         h = w * self.aspect
         x0, y0 = cx - w / 2 - margin * w, cy - h / 2 - margin * h
         m = np.float32([[f, 0, -x0 * f], [0, f, -y0 * f]])
         size = (int(round(t * (1 + 2 * margin))), int(round(t * self.aspect * (1 + 2 * margin))))
         return cv2.warpAffine(grey, m, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+    @staticmethod
+    def _segment(prob, cx, cy, w, h):
+        """Size (sqrt of the area) of the target region of the back-projection around the
+        box: pixels above the midpoint of the box core's and the ring's mean probability."""
+        H, W = prob.shape
+        k = max(1, int(w / 6)) | 1
+        p = cv2.blur(prob, (k, k)).astype(np.float32)
+        a0, b0, a1, b1 = _clip(cx - w / 4, cy - h / 4, cx + w / 4, cy + h / 4, W, H)
+        o0, q0, o1, q1 = _clip(cx - w, cy - h, cx + w, cy + h, W, H)
+        if a1 <= a0 or b1 <= b0:
+            return None
+        core = float(p[b0:b1, a0:a1].mean())
+        region = p[q0:q1, o0:o1]
+        i0, j0, i1, j1 = _clip(cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2, W, H)
+        inner_sum = float(p[j0:j1, i0:i1].sum())
+        ring_n = region.size - (i1 - i0) * (j1 - j0)
+        if ring_n <= 0:
+            return None
+        ring = (float(region.sum()) - inner_sum) / ring_n
+        if core - ring < 20:
+            return None
+        mask = (region > 0.5 * (core + ring)).astype(np.uint8)
+        n, lab, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        cl = lab[min(lab.shape[0] - 1, max(0, int(cy) - q0)), min(lab.shape[1] - 1, max(0, int(cx) - o0))]
+        if cl == 0:
+            return None
+        return float(np.sqrt(stats[cl, cv2.CC_STAT_AREA]))
+
+    def _match(self, grey, template, cx, cy, w, margin, scales):
+        """Best (ncc, scale, cx, cy) of ``template`` around (cx, cy) over box scales ``scales``."""
+        c = self.config
+        best = (-2.0, 1.0, cx, cy)
+        for s in scales:
+            ws = w * s
+            patch = self._patch(grey, cx, cy, ws, margin)
+            if patch.shape[0] < template.shape[0] or patch.shape[1] < template.shape[1]:
+                continue
+            res = cv2.matchTemplate(patch, template, cv2.TM_CCOEFF_NORMED)
+            _, v, _, loc = cv2.minMaxLoc(res)
+            if s != 1.0:
+                v -= c.scale_penalty
+            if v > best[0]:
+                wc = ws * c.context
+                f = c.template_px / wc
+                hc = wc * self.aspect
+                best = (float(v), s, cx - wc / 2 - margin * wc + loc[0] / f + wc / 2,
+                        cy - hc / 2 - margin * hc + loc[1] / f + hc / 2)
+        return best
 
     def probability(self, frame_bgr: np.ndarray, region: tuple[int, int, int, int]) -> np.ndarray:
         """(h, w) uint8 P(target | colour) * 255 of ``region`` (x0, y0, x1, y1) of the frame."""
@@ -189,23 +250,47 @@ class AppearanceModel:
         _, win = cv2.meanShift(prob, win, self._criteria)
         ncx, ncy = win[0] + win[2] / 2 + x0, win[1] + win[3] / 2 + y0
         grey = self._grey(img)
-        best = (-2.0, 1.0, ncx, ncy)
-        m = c.search_margin
-        for s in c.scales:
-            ws = w * s
-            patch = self._patch(grey, ncx, ncy, ws, m)
-            if patch.shape[0] < self.template.shape[0] or patch.shape[1] < self.template.shape[1]:
-                continue
-            res = cv2.matchTemplate(patch, self.template, cv2.TM_CCOEFF_NORMED)
-            _, v, _, loc = cv2.minMaxLoc(res)
-            if v > best[0]:
-                f = c.template_px / ws
-                hs = ws * self.aspect
-                best = (float(v), s, ncx - ws / 2 - m * ws + loc[0] / f + ws / 2,
-                        ncy - hs / 2 - m * hs + loc[1] / f + hs / 2)
+        best = self._match(grey, self.template, ncx, ncy, w, c.search_margin, c.scales)
+        if c.anchor_ncc <= 1.0 and best[0] >= c.min_ncc:
+            # drift correction (Matthews et al., PAMI 2004): the first frame's template
+            # re-aligns the adapted template's answer when it still recognises the target
+            first = self._match(grey, self.first_template, best[2], best[3], w * best[1], c.anchor_margin,
+                                (1.0 / 1.02, 1.0, 1.02))
+            if first[0] >= c.anchor_ncc:
+                best = (best[0], best[1] * first[1], first[2], first[3])
         ncc, s, tx, ty = best
         if ncc >= c.min_ncc:
             ncx, ncy, w = tx, ty, w * s
+        if c.vote_scales:
+            ii = cv2.integral(prob.astype(np.float32) / 255.0)
+            PH, PW = prob.shape
+
+            def box_sum(bw):
+                bh = bw * self.aspect
+                a0, b0, a1, b1 = _clip(ncx - x0 - bw / 2, ncy - y0 - bh / 2, ncx - x0 + bw / 2, ncy - y0 + bh / 2, PW, PH)
+                return float(ii[b1, a1] - ii[b0, a1] - ii[b1, a0] + ii[b0, a0]), max(0, (a1 - a0) * (b1 - b0))
+
+            if self._tau is None:
+                if c.vote_tau >= 0:
+                    self._tau = c.vote_tau
+                else:  # the mean probability of the band just inside/outside the first box
+                    s_out, a_out = box_sum(w * 1.1)
+                    s_in, a_in = box_sum(w / 1.1)
+                    self._tau = (s_out - s_in) / max(1, a_out - a_in)
+            sums = []
+            for vs in c.vote_scales:
+                sm, ar = box_sum(w * vs)
+                sums.append(sm - self._tau * ar)
+            vs = c.vote_scales[int(np.argmax(sums))]
+            w = w * vs ** c.vote_rate
+        if c.seg_rate > 0:
+            seg = self._segment(prob, ncx - x0, ncy - y0, w, w * self.aspect)
+            if seg is not None:
+                if self._seg_ratio is None:
+                    self._seg_ratio = seg / w
+                else:
+                    est = seg / self._seg_ratio
+                    w = w * float(np.clip(1 + c.seg_rate * (est / w - 1), 0.97, 1.03))
         h = w * self.aspect
         bx0, by0, bx1, by1 = _clip(ncx - w / 2 - x0, ncy - h / 2 - y0, ncx + w / 2 - x0, ncy + h / 2 - y0,
                                    prob.shape[1], prob.shape[0])

@@ -44,6 +44,9 @@ class StageConfig:
     n_components : PCA dimensions (capped by the number of samples).
     whiten : scale the PCA coefficients to unit variance.
     C, gamma : RBF SVM parameters (gamma "scale" or a positive number).
+    mask : "none", or "ellipse": the pixels outside the ellipse inscribed in the normalised
+        crop are set to zero before the features are taken (the report's Fig. 16: eigenfaces
+        of background-masked faces, so hair and background do not enter the face space).
     """
 
     features: str = "pixels"
@@ -54,8 +57,11 @@ class StageConfig:
     whiten: bool = True
     C: float = 10.0
     gamma: str | float = "scale"
+    mask: str = "none"
 
     def __post_init__(self) -> None:
+        if self.mask not in ("none", "ellipse"):
+            raise ValueError(f"mask {self.mask!r} must be 'none' or 'ellipse'")
         if self.features not in ("pixels", "hog"):
             raise ValueError(f"features {self.features!r} must be 'pixels' or 'hog'")
         w, h = self.size
@@ -80,6 +86,7 @@ class StageConfig:
             "whiten": self.whiten,
             "C": self.C,
             "gamma": self.gamma,
+            "mask": self.mask,
         }
 
     @classmethod
@@ -114,13 +121,35 @@ def features(crops: Sequence[np.ndarray], config: StageConfig) -> np.ndarray:
         cell = config.hog_cell
         hog = cv2.HOGDescriptor((w, h), (2 * cell, 2 * cell), (cell, cell), (cell, cell), 9)
     out = []
+    keep = _ellipse_mask(config.size) if config.mask == "ellipse" else None
     for c in crops:
         g = normalise_crop(_as_gray(c), None, config.size, config.equalize)
+        if keep is not None:
+            g = g * keep
         if config.features == "hog":
             out.append(hog.compute(g).ravel())
         else:
             out.append(g.astype(np.float32).ravel() / 255.0)
     return np.asarray(out, dtype=np.float32)
+
+
+def _ellipse_mask(size: tuple[int, int]) -> np.ndarray:
+    """(h, w) uint8 1 inside the ellipse inscribed in a (w, h) crop, 0 outside."""
+    w, h = size
+    m = np.zeros((h, w), np.uint8)
+    cv2.ellipse(m, (((w - 1) / 2, (h - 1) / 2), (w, h), 0.0), 1, -1)
+    return m
+
+
+def report_face_config() -> StageConfig:
+    """The report's face / non-face stage (section 4.4): eigenfaces of grey patterns
+    (equalised pixels, PCA) with an SVM, on background-masked crops; the default uses HOG."""
+    return StageConfig(features="pixels", size=(24, 24), equalize=True, n_components=40, mask="ellipse")
+
+
+def report_identity_config() -> StageConfig:
+    """The report's identity eigenfaces: the default identity stage on background-masked crops."""
+    return StageConfig(features="pixels", size=(23, 28), equalize=True, n_components=50, C=10.0, mask="ellipse")
 
 
 def augment(crop: np.ndarray, shift: float = 0.04, mirror: bool = True) -> list[np.ndarray]:

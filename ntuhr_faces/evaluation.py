@@ -27,16 +27,25 @@ from ntuhr_faces.classifiers import (
 from ntuhr_faces.model import CMU_MIRROR, CMU_VIEWS, FaceModel, pose_training_set
 
 
-def orl_split(root: Path, n_train: int = 5):
+def orl_split(root: Path, n_train: int = 5, split_rng: np.random.Generator | None = None):
+    """ORL gallery {person: crops} and test [(person, crop)]: images 1..n_train enrolled
+    (the fixed split), or, with ``split_rng``, a random n_train of each person's ten."""
     people = datasets.load_identities(Path(root) / "orl_att")
-    gallery = {n: [g for _, g in items[:n_train]] for n, items in people.items()}
-    test = [(n, g) for n, items in people.items() for _, g in items[n_train:]]
+    gallery, test = {}, []
+    for n, items in people.items():
+        order = np.arange(len(items)) if split_rng is None else split_rng.permutation(len(items))
+        gallery[n] = [items[k][1] for k in order[:n_train]]
+        test += [(n, items[k][1]) for k in order[n_train:]]
     return gallery, test
 
 
-def identity_fixed_split(model: FaceModel, root: Path, rng: np.random.Generator, use_pose: bool = True) -> dict:
-    """ORL 1-5 enrolled / 6-10 tested with the model's identity stage (and pose routing)."""
-    gallery, test = orl_split(root)
+def identity_fixed_split(
+    model: FaceModel, root: Path, rng: np.random.Generator, use_pose: bool = True,
+    split_rng: np.random.Generator | None = None,
+) -> dict:
+    """ORL 1-5 enrolled / 6-10 tested with the model's identity stage (and pose routing);
+    with ``split_rng`` a random 5 / 5 split of each person instead."""
+    gallery, test = orl_split(root, split_rng=split_rng)
     bank = IdentityBank.from_state(model.identities.state())
     views_of = (lambda cs: model.pose.predict(cs)) if use_pose else (lambda cs: [CMU_VIEWS[0]] * len(cs))
     t0 = time.perf_counter()
@@ -54,6 +63,30 @@ def identity_fixed_split(model: FaceModel, root: Path, rng: np.random.Generator,
         "n_test": len(test),
         "ms_per_face": ms,
         "enrol_seconds": enrol_s,
+    }
+
+
+def identity_random_splits(model: FaceModel, root: Path, n_splits: int = 10, seed: int = 0) -> dict:
+    """ORL over ``n_splits`` random 5 / 5 splits (split k drawn with seed ``seed + k``) beside
+    the fixed 1-5 / 6-10 one: closed-set accuracy per split, their mean and spread."""
+    fixed = identity_fixed_split(model, root, np.random.default_rng(seed))
+    runs = [
+        identity_fixed_split(model, root, np.random.default_rng(seed + k), split_rng=np.random.default_rng(seed + k))
+        for k in range(n_splits)
+    ]
+    acc = np.array([r["closed_set_accuracy"] for r in runs])
+    rej = np.array([r["accuracy"] for r in runs])
+    return {
+        "fixed_split_closed_set_accuracy": fixed["closed_set_accuracy"],
+        "fixed_split_accuracy_with_unknown_rejection": fixed["accuracy"],
+        "random_splits_closed_set_accuracy": acc.tolist(),
+        "mean": float(acc.mean()),
+        "std": float(acc.std(ddof=1)) if len(acc) > 1 else 0.0,
+        "min": float(acc.min()),
+        "max": float(acc.max()),
+        "mean_accuracy_with_unknown_rejection": float(rej.mean()),
+        "n_splits": n_splits,
+        "split_seeds": [seed + k for k in range(n_splits)],
     }
 
 
@@ -132,6 +165,78 @@ def pose_cross_subject(root: Path, rng: np.random.Generator, n_folds: int = 3, b
         pred = pc.predict([g for _, g in test])
         accs.append(float(np.mean([p == q for (p, _), q in zip(test, pred, strict=True)])))
     return {"fold_accuracy": accs, "accuracy": float(np.mean(accs)), "folds": n_folds}
+
+
+# Caltech-101 Faces_easy comes grouped by person: the first image of each person's run in
+# image_0001..0300 (found by eye on a contact sheet of the photos; 17 people, the last run
+# continues past 0300). Image numbers are 1-based.
+CALTECH_PERSON_STARTS = (1, 22, 42, 69, 90, 113, 133, 159, 164, 169, 174, 194, 215, 240, 262, 267, 286)
+
+
+def caltech_people(n_photos: int) -> list[list[int]]:
+    """0-based photo indices of each person among the first ``n_photos`` Faces_easy images."""
+    starts = [s - 1 for s in CALTECH_PERSON_STARTS if s - 1 < n_photos]
+    ends = starts[1:] + [n_photos]
+    return [list(range(a, b)) for a, b in zip(starts, ends, strict=True)]
+
+
+def face_nonface_by_person(
+    root: Path, rng: np.random.Generator, test_every: int = 3, max_fpr: float = 0.01,
+    pipeline_threshold: float = -0.25,
+) -> dict:
+    """Face / non-face with Caltech split by person: every ``test_every``-th person (the
+    2nd, 5th, ...) is held out; a detector is trained on the other people's face crops (plus
+    the model's CMU subjects and jittered copies, as ``train_from_data`` does), random crops
+    of the first half of each non-face class and their own photos' backgrounds; it is tested
+    on the held-out people's faces against random crops of the second half of each non-face
+    class and of the held-out people's backgrounds (their offices).
+
+    True-positive and false-positive rates are reported apart at the detector's threshold
+    (0) and at the pipeline's ``face_threshold`` (``pipeline_threshold``), both fixed before
+    testing; ``oracle_true_positive_rate_at_fpr`` is the rate at the threshold that gives a
+    false-positive rate <= ``max_fpr`` on the test negatives themselves (an upper bound).
+    """
+    root = Path(root)
+    photos = datasets.load_caltech_faces(root / "caltech101")
+    people = caltech_people(len(photos))
+    test_people = [p for k, p in enumerate(people) if k % test_every == test_every - 1]
+    train_people = [p for k, p in enumerate(people) if k % test_every != test_every - 1]
+    tr = [photos[i][1] for p in train_people for i in p]
+    te = [photos[i][1] for p in test_people for i in p]
+    cmu = datasets.load_cmu_pose(root / "cmu_pose")
+    users = sorted({u for u, _, _ in cmu})[:8]
+    pos = [datasets.caltech_face_crop(p) for p in tr] + [g for u, _, g in cmu if u in users]
+    pos += [j for g in pos for j in datasets.jitter(g, rng, 1, 0.7)]
+    nonfaces = datasets.load_caltech_nonfaces(root / "caltech101")
+    neg_tr_imgs = [img for items in nonfaces.values() for _, img in items[: len(items) // 2]]
+    neg_te_imgs = [img for items in nonfaces.values() for _, img in items[len(items) // 2 :]]
+    neg = datasets.random_crops(neg_tr_imgs, 8 * len(neg_tr_imgs), rng)
+    neg += datasets.random_crops([p[: p.shape[0] // 3] for p in tr[::4]], 2 * len(tr[::4]), rng)
+    detector = FaceDetector().fit(pos, neg, rng)
+    test_rng = np.random.default_rng(12345)
+    test_neg = datasets.random_crops(neg_te_imgs, 4 * len(neg_te_imgs), test_rng)
+    test_neg += datasets.random_crops([p[: p.shape[0] // 3] for p in te], 2 * len(te), test_rng)
+    s_pos = detector.score([datasets.caltech_face_crop(p) for p in te])
+    s_neg = detector.score(test_neg)
+    at = {}
+    for name, thr in (("detector", 0.0), ("pipeline", pipeline_threshold)):
+        at[name] = {"threshold": thr, "true_positive_rate": float(np.mean(s_pos > thr)),
+                    "false_positive_rate": float(np.mean(s_neg > thr))}
+    # the best operating point with FPR <= max_fpr, its threshold read off the test negatives
+    # themselves: an upper bound on what a threshold chosen beforehand could give
+    k = int(np.floor(max_fpr * len(s_neg)))
+    thr_test = float(np.sort(s_neg)[::-1][k]) if k < len(s_neg) else float(s_neg.min())
+    return {
+        "true_positive_rate": at["detector"]["true_positive_rate"],
+        "false_positive_rate": at["detector"]["false_positive_rate"],
+        "at_threshold": at,
+        "oracle_true_positive_rate_at_fpr": float(np.mean(s_pos > thr_test)),
+        "oracle_fpr": max_fpr,
+        "n_test_faces": len(s_pos),
+        "n_test_nonfaces": len(s_neg),
+        "test_people": [f"image_{p[0] + 1:04d}-{p[-1] + 1:04d}" for p in test_people],
+        "train_people": [f"image_{p[0] + 1:04d}-{p[-1] + 1:04d}" for p in train_people],
+    }
 
 
 def face_nonface(root: Path, rng: np.random.Generator, detector: FaceDetector | None = None) -> dict:

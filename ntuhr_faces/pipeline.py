@@ -67,6 +67,17 @@ class PipelineConfig:
     adapt_every: int = 10
     adapt_max_distance: float = 3.0
 
+    @classmethod
+    def report(cls, **overrides) -> PipelineConfig:
+        """The report's face pipeline (section 4; docs/faces.md "Report mode"):
+        Multi-CAMSHIFT step 4 discards a divergent member's position, size and velocity
+        (``divergence="report"``); no elliptical head refinement and no skin adaptation
+        (the report has neither). The report's classifier stages (grey-pattern eigenfaces
+        face / non-face, background-masked eigenfaces) are a model's, not the pipeline's:
+        see :func:`ntuhr_faces.classifiers.report_face_config`."""
+        base = {"tracker": MultiCamShiftConfig(divergence="report"), "head_refine": False, "adapt_skin": 0.0}
+        return cls(**{**base, **overrides})
+
     def __post_init__(self) -> None:
         if self.classify_every < 1:
             raise ValueError(f"classify_every {self.classify_every} must be >= 1")

@@ -148,3 +148,33 @@ def test_bad_inputs():
         MultiCamShiftConfig(pyramid_levels=5)
     with pytest.raises(KeyError, match="no member"):
         mc.attach_head(99, None)
+
+
+@pytest.mark.parametrize("divergence", ["keep", "report"])
+def test_report_divergence_discards_position_size_and_velocity(divergence):
+    """Step 4: a member whose target vanishes coasts on its velocity and comes back at its
+    old size ("keep"), or stays where it was last tracked and takes the new blob's CAMSHIFT
+    window ("report": "wrong information ... position, size")."""
+    mc = MultiCamShift(MultiCamShiftConfig(max_missed_frames=5, velocity_gain=1.0, divergence=divergence))
+    tid = mc.add((100 - 14, 100 - 18, 28, 36))
+    for x in (104, 108, 112, 116):
+        (t,) = mc.step(frame([(x, 100)]))
+    last_cx = t.box[0] + t.box[2] / 2
+    (lost,) = mc.step(np.zeros(SHAPE, np.uint8))
+    assert lost.state == "coasting"
+    lost_cx = lost.box[0] + lost.box[2] / 2
+    if divergence == "keep":
+        assert lost_cx > last_cx + 2  # coasted on
+    else:
+        assert abs(lost_cx - last_cx) < 1  # stays put, velocity dropped
+    (back,) = mc.step(frame([(178, 100)], r=24))  # back, larger, beyond CamShift's reach
+    assert back.track_id == tid and back.state == "tracking"
+    if divergence == "keep":
+        assert back.box[2] == t.box[2]
+    else:
+        assert back.box[2] > t.box[2] * 1.4
+
+
+def test_divergence_policy_is_checked():
+    with pytest.raises(ValueError, match="divergence"):
+        MultiCamShiftConfig(divergence="forget")

@@ -103,3 +103,34 @@ def test_bad_inputs(rng):
         StageConfig(features="sift")
     with pytest.raises(ValueError, match="multiple"):
         StageConfig(features="hog", size=(30, 30), hog_cell=8)
+
+
+def test_ellipse_mask_removes_the_background_from_the_features():
+    """The report's Fig. 16: eigenfaces of background-masked crops. Two crops that differ only
+    outside the inscribed ellipse give the same masked features."""
+    from ntuhr_faces.classifiers import features, report_face_config, report_identity_config
+
+    a = np.full((56, 46), 120, np.uint8)
+    b = a.copy()
+    b[:6, :6] = 255  # a corner: background
+    b[-6:, -6:] = 0
+    plain = StageConfig(features="pixels", size=(23, 28), equalize=False)
+    masked = StageConfig(features="pixels", size=(23, 28), equalize=False, mask="ellipse")
+    assert not np.allclose(features([a], plain), features([b], plain))
+    assert np.allclose(features([a], masked), features([b], masked))
+    assert report_face_config().features == "pixels" and report_face_config().mask == "ellipse"
+    assert report_identity_config().mask == "ellipse"
+    assert StageConfig.from_dict(masked.to_dict()) == masked
+    with pytest.raises(ValueError, match="mask"):
+        StageConfig(mask="box")
+
+
+def test_report_grey_pattern_face_stage_separates_faces_from_textures(rng):
+    from ntuhr_faces.classifiers import report_face_config
+
+    faces = [synthetic_face(int(rng.integers(0, 30)), rng) for _ in range(60)]
+    nonfaces = [nonface_crop(rng) for _ in range(60)]
+    fd = FaceDetector(report_face_config()).fit(faces, nonfaces, rng)
+    tf = [synthetic_face(int(rng.integers(30, 60)), rng) for _ in range(30)]
+    tn = [nonface_crop(rng) for _ in range(30)]
+    assert fd.is_face(tf).mean() >= 0.9 and fd.is_face(tn).mean() <= 0.1

@@ -135,3 +135,12 @@ def test_a_person_is_named_in_one_place_at_a_time() -> None:
     out = _one_place_per_person(faces)
     assert [f.identity for f in out] == ["alice", "unknown", "bob", "unknown"]
     assert out[1].extra["name_taken_by"] == 1 and out[1].box == faces[1].box
+
+
+def test_report_preset_selects_the_reports_methods():
+    from ntuhr_faces.pipeline import PipelineConfig
+
+    r = PipelineConfig.report()
+    assert r.tracker.divergence == "report" and not r.head_refine and r.adapt_skin == 0.0
+    assert PipelineConfig().tracker.divergence == "keep"
+    assert PipelineConfig.report(classify_every=1).classify_every == 1
