@@ -1,17 +1,21 @@
 #!/usr/bin/env python
-"""Benchmark of ntuhr_faces against the issue's targets, baselines measured in the same run.
+"""Benchmark of ntuhr_faces against the issues' targets, baselines measured in the same run.
 
-Figures (data read in place from $NTUHR_DATA/faces):
+Figures (data read in place from $NTUHR_DATA/faces); written to benchmarks/results/faces.json:
 
-- identity: ORL images 1-5 enrolled / 6-10 tested (closed-set; and with unknown rejection),
-  baseline eigenfaces + linear SVM; open-set: 30 people enrolled, the other 10 must be
-  rejected as unknown;
+- tracking, OTB one-pass protocol (first box given, never re-initialised) on every shared
+  sequence (Girl 1-250, David, KiteSurf): success rate (IoU > 0.5), success AUC, precision at
+  20 px and fps of ours (Multi-CAMSHIFT member with its adaptive appearance), the former
+  skin + head tracker, OpenCV's CamShift sample (hue histogram of the first box) and
+  ``cv2.TrackerMIL``, all in this run;
+- identity: ORL images 1-5 enrolled / 6-10 tested and the mean and spread of 10 random 5/5
+  splits; the report's background-masked eigenfaces on the fixed split; baseline eigenfaces +
+  linear SVM; open-set: 30 people enrolled, the other 10 must be rejected as unknown;
 - pose: CMU 4 views, 3-fold cross-subject (4 held-out subjects per fold), baseline
   eigenfaces + RBF SVM;
-- face / non-face: Caltech Faces_easy 201-300 vs random crops of the second half of each
-  non-face class (the detector is trained on the disjoint first parts);
-- tracking: Girl sequence success rate (IoU > 0.5), Multi-CAMSHIFT with head refinement vs
-  plain CamShift on CbCr skin;
+- face / non-face: Caltech split by person (5 of 17 people held out, with their offices),
+  true-positive and false-positive rates apart, HOG + PCA + SVM (default) beside the report's
+  grey-pattern eigenfaces; and the former split (Faces_easy 201-300, shares one person);
 - speed: 320x240 frames with 3 tracked targets (generated), tracking pipeline fps, with and
   without the classifier stages, vs 3 plain CamShift trackers.
 
@@ -32,7 +36,37 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-TARGETS = {"identity": 0.95, "pose": 0.85, "face_nonface": 0.98, "girl": 0.8, "fps_3_targets": 60.0}
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import emit  # noqa: E402
+
+TARGETS = {"identity_orl_random_mean": 0.98, "pose": 0.85, "face_tpr_by_person": 0.98, "face_fpr_by_person_max": 0.01,
+           "tracking_success": 0.75, "tracking_fps_320x240": 30.0, "fps_3_targets": 60.0}
+SEQUENCES = {"Girl": "girl_sequence", "David": "tracking/David", "KiteSurf": "tracking/KiteSurf"}
+TRACKERS = ("adaptive", "multicamshift", "opencv-camshift", "mil")
+
+
+def tracking_benchmark(root: Path, skin, runs: int) -> dict:
+    """Every shared sequence, every tracker, in this run (fps: median of ``runs``)."""
+    from ntuhr_faces import datasets
+    from ntuhr_faces.sequence import otb_scores, track_sequence
+
+    out: dict = {}
+    for name, rel in SEQUENCES.items():
+        paths, truth = datasets.load_otb(root / rel)
+        n = min(len(paths), len(truth))
+        frames = [cv2.imread(str(p)) for p in paths[:n]]
+        seq: dict = {"n_frames": n, "frame_size": [int(frames[0].shape[1]), int(frames[0].shape[0])]}
+        for method in TRACKERS:
+            rr = [track_sequence(frames, truth[0], skin, method) for _ in range(runs if method != "mil" else 1)]
+            seq[method] = {**otb_scores(rr[0].boxes, truth[:n]), "fps": stats([r.fps for r in rr])}
+        ours = seq["adaptive"]
+        seq["ours_meets"] = {
+            "success_rate": ours["success_rate"] >= TARGETS["tracking_success"],
+            "auc_above_both_opencv": ours["success_auc"] > max(seq["mil"]["success_auc"],
+                                                                seq["opencv-camshift"]["success_auc"]),
+        }
+        out[name] = seq
+    return out
 
 
 def stats(values: list[float]) -> dict:
@@ -105,7 +139,9 @@ def main(argv=None) -> int:
         return 2
     t_start = time.perf_counter()
     models = [train_from_data(root, np.random.default_rng(seed)) for seed in range(runs)]
-    res: dict = {"targets": TARGETS, "data": str(root)}
+    res: dict = {"targets": TARGETS, "data": str(root), "runs": runs}
+
+    res["tracking_otb_one_pass"] = tracking_benchmark(root, models[0].skin, runs)
 
     ident = [evaluation.identity_fixed_split(m, root, np.random.default_rng(s)) for s, m in enumerate(models)]
     res["identity_orl_fixed_split"] = {
@@ -115,7 +151,11 @@ def main(argv=None) -> int:
         "ms_per_face": stats([r["ms_per_face"] for r in ident]),
         "enrol_seconds_40_people": stats([r["enrol_seconds"] for r in ident]),
         "baseline_eigenfaces_linear_svm": evaluation.eigenfaces_linear_svm(root),
+        "report_masked_eigenfaces_closed_set_accuracy": evaluation.identity_fixed_split(
+            models[0], root, np.random.default_rng(0),
+            bank=evaluation.report_identity_bank(root, np.random.default_rng(0)))["closed_set_accuracy"],
     }
+    res["identity_orl_random_splits"] = evaluation.identity_random_splits(models[0], root, n_splits=10)
     opn = [evaluation.identity_open_set(m, root, np.random.default_rng(s)) for s, m in enumerate(models)]
     res["identity_orl_open_set_30_known_10_strangers"] = {
         "known_accuracy": stats([r["known_accuracy"] for r in opn]),
@@ -130,70 +170,76 @@ def main(argv=None) -> int:
         "fold_accuracy_run0": pose[0]["fold_accuracy"],
         "baseline_eigenfaces_svm": base["accuracy"],
         "baseline_fold_accuracy": base["fold_accuracy"],
+        "views": 4,
     }
-    fnf = [evaluation.face_nonface(root, np.random.default_rng(s), m.face) for s, m in enumerate(models)]
-    res["face_nonface_caltech"] = {k: stats([r[k] for r in fnf]) for k in ("accuracy", "true_positive_rate", "true_negative_rate")}
-    res["face_nonface_caltech"]["n_faces"], res["face_nonface_caltech"]["n_nonfaces"] = fnf[0]["n_faces"], fnf[0]["n_nonfaces"]
+    from ntuhr_faces.classifiers import report_face_config
 
-    paths, truth = datasets.load_sequence(root / "girl_sequence" / "img", root / "girl_sequence" / "groundtruth_rect.txt")
-    frames = [cv2.imread(str(p)) for p in paths]
-    girl = {}
-    for method in ("multicamshift", "camshift"):
-        rr = [track_sequence(frames, truth[0], models[0].skin, method) for _ in range(runs)]
-        girl[method] = {"success_rate": success_rate(rr[0].boxes, truth), "fps": stats([r.fps for r in rr])}
-    res["girl_sequence"] = {"ours_multicamshift_head": girl["multicamshift"], "baseline_plain_camshift_cbcr": girl["camshift"],
-                            "frame_size": [int(frames[0].shape[1]), int(frames[0].shape[0])]}
+    byp = [evaluation.face_nonface_by_person(root, np.random.default_rng(s)) for s in range(runs)]
+    res["face_nonface_caltech_by_person"] = {
+        k: stats([r[k] for r in byp]) for k in ("true_positive_rate", "false_positive_rate")
+    }
+    res["face_nonface_caltech_by_person"].update({
+        "pipeline_threshold_run0": byp[0]["at_threshold"]["pipeline"],
+        "oracle_true_positive_rate_at_fpr_1pct_run0": byp[0]["oracle_true_positive_rate_at_fpr"],
+        "n_test_faces": byp[0]["n_test_faces"], "n_test_nonfaces": byp[0]["n_test_nonfaces"],
+        "test_people": byp[0]["test_people"],
+    })
+    rep = evaluation.face_nonface_by_person(root, np.random.default_rng(0), detector_config=report_face_config())
+    res["face_nonface_caltech_by_person"]["report_grey_pattern_eigenfaces_run0"] = {
+        "true_positive_rate": rep["true_positive_rate"], "false_positive_rate": rep["false_positive_rate"]}
+    fnf = [evaluation.face_nonface(root, np.random.default_rng(s), m.face) for s, m in enumerate(models)]
+    res["face_nonface_caltech_former_split_201_300"] = {
+        k: stats([r[k] for r in fnf]) for k in ("accuracy", "true_positive_rate", "true_negative_rate")}
     res["speed_320x240_3_targets"] = fps_benchmark(models[0], runs)
 
-    ours = {
-        "identity": res["identity_orl_fixed_split"]["closed_set_accuracy"]["median"],
-        "pose": res["pose_cmu_cross_subject"]["accuracy"]["median"],
-        "face_nonface": res["face_nonface_caltech"]["accuracy"]["median"],
-        "girl": res["girl_sequence"]["ours_multicamshift_head"]["success_rate"],
-        "fps_3_targets": res["speed_320x240_3_targets"]["tracking_only"]["fps"]["median"],
-    }
-    baselines = {
-        "identity": res["identity_orl_fixed_split"]["baseline_eigenfaces_linear_svm"],
-        "pose": res["pose_cmu_cross_subject"]["baseline_eigenfaces_svm"],
-        "girl": res["girl_sequence"]["baseline_plain_camshift_cbcr"]["success_rate"],
-        "fps_3_targets": res["speed_320x240_3_targets"]["baseline_3_plain_camshift"]["fps"]["median"],
-    }
+    trk = res["tracking_otb_one_pass"]
+    byp_s = res["face_nonface_caltech_by_person"]
     res["summary"] = {
-        k: {"ours": ours[k], "target": TARGETS[k], "meets_target": bool(ours[k] >= TARGETS[k]),
-            "baseline": baselines.get(k), "ratio_to_baseline": (ours[k] / baselines[k]) if baselines.get(k) else None}
-        for k in TARGETS
+        "identity_orl_random_mean": {"ours": res["identity_orl_random_splits"]["mean"],
+                                     "std": res["identity_orl_random_splits"]["std"],
+                                     "target": TARGETS["identity_orl_random_mean"],
+                                     "baseline_fixed_split": res["identity_orl_fixed_split"]["baseline_eigenfaces_linear_svm"]},
+        "pose": {"ours": res["pose_cmu_cross_subject"]["accuracy"]["median"], "target": TARGETS["pose"],
+                 "baseline": base["accuracy"]},
+        "face_by_person": {"tpr": byp_s["true_positive_rate"]["median"], "fpr": byp_s["false_positive_rate"]["median"],
+                           "target_tpr": TARGETS["face_tpr_by_person"], "target_fpr_max": TARGETS["face_fpr_by_person_max"]},
+        "tracking": {n: {"success_rate": t["adaptive"]["success_rate"], "success_auc": t["adaptive"]["success_auc"],
+                         "mil_auc": t["mil"]["success_auc"], "opencv_camshift_auc": t["opencv-camshift"]["success_auc"],
+                         "fps": t["adaptive"]["fps"]["median"], **t["ours_meets"]} for n, t in trk.items()},
+        "fps_3_targets": {"ours": res["speed_320x240_3_targets"]["tracking_only"]["fps"]["median"],
+                          "baseline_3_plain_camshift": res["speed_320x240_3_targets"]["baseline_3_plain_camshift"]["fps"]["median"],
+                          "target": TARGETS["fps_3_targets"]},
     }
     res["seconds"] = round(time.perf_counter() - t_start, 1)
     args.out.mkdir(parents=True, exist_ok=True)
     try:
-        res["plot"] = str(plot(res["summary"], args.out / "faces.png"))
+        res["plot"] = str(plot(res["tracking_otb_one_pass"], args.out / "faces.png"))
     except Exception as exc:  # a plot is a convenience, the JSON is the result
         res["plot_error"] = str(exc)
-    print(json.dumps(res, indent=1, sort_keys=True))
+    emit(res, name="faces")
     return 0
 
 
-def plot(summary: dict, path: Path) -> Path:
+def plot(tracking: dict, path: Path) -> Path:
+    """Success AUC and success rate per shared sequence, ours beside the OpenCV baselines."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    keys = [k for k in summary if k != "fps_3_targets"]
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 4), gridspec_kw={"width_ratios": [4, 1]})
-    x = np.arange(len(keys))
-    ax.bar(x - 0.2, [summary[k]["ours"] for k in keys], 0.4, label="ntuhr_faces")
-    ax.bar(x + 0.2, [summary[k]["baseline"] or 0 for k in keys], 0.4, label="baseline")
-    ax.scatter(x, [summary[k]["target"] for k in keys], marker="_", s=800, c="k", label="target")
-    ax.set_xticks(x, keys)
-    ax.set_ylim(0, 1.05)
-    ax.legend(loc="lower right")
-    ax.set_title("accuracy / success rate")
-    f = summary["fps_3_targets"]
-    ax2.bar([0, 1], [f["ours"], f["baseline"] or 0], color=["C0", "C1"])
-    ax2.axhline(f["target"], c="k")
-    ax2.set_xticks([0, 1], ["ours", "3 x CamShift"])
-    ax2.set_title("fps, 320x240, 3 targets")
+    names = list(tracking)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    x = np.arange(len(names))
+    for ax, key in zip(axes, ("success_auc", "success_rate"), strict=True):
+        for k, (method, label) in enumerate((("adaptive", "ours (Multi-CAMSHIFT, adaptive)"), ("mil", "cv2.TrackerMIL"),
+                                             ("opencv-camshift", "OpenCV CamShift (first-box hue)"))):
+            ax.bar(x + (k - 1) * 0.27, [tracking[n][method][key] for n in names], 0.27, label=label)
+        if key == "success_rate":
+            ax.axhline(TARGETS["tracking_success"], c="k", lw=1)
+        ax.set_xticks(x, names)
+        ax.set_ylim(0, 1.05)
+        ax.set_title(key.replace("_", " ") + " (OTB one-pass)")
+    axes[0].legend(loc="upper right", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)

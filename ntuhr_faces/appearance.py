@@ -17,6 +17,12 @@ dim room, a yellow shirt or a 20 px face on a beach answer badly. A member that 
    ``template_px`` wide, is matched (normalised cross-correlation) around the mean-shift
    answer at the scales ``scales`` with a margin of ``search_margin`` box sizes; the best
    match sets the new centre and size.
+   **Size check from the colour region.** The template's scale search drifts (a slightly
+   smaller box matches a little better, frame after frame). The target's region of the
+   back-projection (pixels above the midpoint of the box core's and the surrounding ring's
+   mean probability, the connected part under the centre) has a size whose ratio to the box
+   is learnt on the first frame; each frame the box is pulled ``seg_rate`` of the way
+   towards the size that ratio implies (at most 3 %).
 3. **Adaptation from confident frames.** When the match scores at least ``update_ncc`` the
    template is blended with the new patch (rate ``template_rate``); when the box's mean
    probability is at least ``update_density`` the two histograms are blended with the new
@@ -48,6 +54,7 @@ class AppearanceConfig:
     template_px : width the grey template is resampled to [px].
     search_margin : the template is searched this many box sizes around the mean-shift answer.
     scales : box scale changes tried per frame.
+    seg_rate : share of the way the box size is pulled towards the colour region's size.
     min_ncc : a template match below this is not trusted (keep the colour answer).
     update_ncc, template_rate : template blended with rate ``template_rate`` when matched >= update_ncc.
     update_density, colour_rate : histograms blended when the box's mean probability >= update_density.
@@ -57,17 +64,10 @@ class AppearanceConfig:
     bits: int = 4
     surround: float = 3.0
     roi: float = 3.0
-    template_px: int = 24
+    template_px: int = 16
     search_margin: float = 0.2
     scales: tuple[float, ...] = (0.96, 1.0, 1.04)
-    scale_penalty: float = 0.0
-    seg_rate: float = 0.0
-    vote_scales: tuple[float, ...] = ()
-    vote_tau: float = -1.0
-    vote_rate: float = 1.0
-    context: float = 1.0
-    anchor_ncc: float = 1.1
-    anchor_margin: float = 0.1
+    seg_rate: float = 0.1
     min_ncc: float = 0.3
     update_ncc: float = 0.5
     template_rate: float = 0.05
@@ -90,7 +90,7 @@ class AppearanceConfig:
         for name in ("min_ncc", "update_ncc"):
             if not (-1.0 <= getattr(self, name) <= 1.0):
                 raise ValueError(f"{name} {getattr(self, name)} must lie in [-1, 1]")
-        for name in ("template_rate", "colour_rate", "update_density"):
+        for name in ("template_rate", "colour_rate", "update_density", "seg_rate"):
             if not (0.0 <= getattr(self, name) <= 1.0):
                 raise ValueError(f"{name} {getattr(self, name)} must lie in [0, 1]")
         if self.max_iterations < 1 or not (self.epsilon_px > 0):
@@ -118,9 +118,7 @@ class AppearanceModel:
         cx, cy = x + w / 2, y + h / 2
         self.h_target, self.h_surround = self._histograms(img, cx, cy, w, h)
         self.template = self._patch(self._grey(img), cx, cy, w)
-        self.first_template = self.template.copy()
-        self._seg_ratio = None
-        self._tau = None
+        self._seg_ratio: float | None = None  # colour region size / box width, first frame
         self.grey = bool(np.array_equal(img[..., 0], img[..., 1]) and np.array_equal(img[..., 1], img[..., 2]))
         self.last_ncc = 1.0
         self.last_density = 1.0
@@ -157,7 +155,6 @@ class AppearanceModel:
         """The box of width ``w`` (aspect kept) centred on (cx, cy), grown by ``margin`` box
         sizes on each side, resampled so the box is ``template_px`` wide."""
         t = self.config.template_px
-        w = w * self.config.context
         f = t / w
         h = w * self.aspect
         x0, y0 = cx - w / 2 - margin * w, cy - h / 2 - margin * h
@@ -204,14 +201,11 @@ class AppearanceModel:
                 continue
             res = cv2.matchTemplate(patch, template, cv2.TM_CCOEFF_NORMED)
             _, v, _, loc = cv2.minMaxLoc(res)
-            if s != 1.0:
-                v -= c.scale_penalty
             if v > best[0]:
-                wc = ws * c.context
-                f = c.template_px / wc
-                hc = wc * self.aspect
-                best = (float(v), s, cx - wc / 2 - margin * wc + loc[0] / f + wc / 2,
-                        cy - hc / 2 - margin * hc + loc[1] / f + hc / 2)
+                f = c.template_px / ws
+                hs = ws * self.aspect
+                best = (float(v), s, cx - ws / 2 - margin * ws + loc[0] / f + ws / 2,
+                        cy - hs / 2 - margin * hs + loc[1] / f + hs / 2)
         return best
 
     def probability(self, frame_bgr: np.ndarray, region: tuple[int, int, int, int]) -> np.ndarray:
@@ -251,38 +245,9 @@ class AppearanceModel:
         ncx, ncy = win[0] + win[2] / 2 + x0, win[1] + win[3] / 2 + y0
         grey = self._grey(img)
         best = self._match(grey, self.template, ncx, ncy, w, c.search_margin, c.scales)
-        if c.anchor_ncc <= 1.0 and best[0] >= c.min_ncc:
-            # drift correction (Matthews et al., PAMI 2004): the first frame's template
-            # re-aligns the adapted template's answer when it still recognises the target
-            first = self._match(grey, self.first_template, best[2], best[3], w * best[1], c.anchor_margin,
-                                (1.0 / 1.02, 1.0, 1.02))
-            if first[0] >= c.anchor_ncc:
-                best = (best[0], best[1] * first[1], first[2], first[3])
         ncc, s, tx, ty = best
         if ncc >= c.min_ncc:
             ncx, ncy, w = tx, ty, w * s
-        if c.vote_scales:
-            ii = cv2.integral(prob.astype(np.float32) / 255.0)
-            PH, PW = prob.shape
-
-            def box_sum(bw):
-                bh = bw * self.aspect
-                a0, b0, a1, b1 = _clip(ncx - x0 - bw / 2, ncy - y0 - bh / 2, ncx - x0 + bw / 2, ncy - y0 + bh / 2, PW, PH)
-                return float(ii[b1, a1] - ii[b0, a1] - ii[b1, a0] + ii[b0, a0]), max(0, (a1 - a0) * (b1 - b0))
-
-            if self._tau is None:
-                if c.vote_tau >= 0:
-                    self._tau = c.vote_tau
-                else:  # the mean probability of the band just inside/outside the first box
-                    s_out, a_out = box_sum(w * 1.1)
-                    s_in, a_in = box_sum(w / 1.1)
-                    self._tau = (s_out - s_in) / max(1, a_out - a_in)
-            sums = []
-            for vs in c.vote_scales:
-                sm, ar = box_sum(w * vs)
-                sums.append(sm - self._tau * ar)
-            vs = c.vote_scales[int(np.argmax(sums))]
-            w = w * vs ** c.vote_rate
         if c.seg_rate > 0:
             seg = self._segment(prob, ncx - x0, ncy - y0, w, w * self.aspect)
             if seg is not None:

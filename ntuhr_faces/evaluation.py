@@ -41,12 +41,13 @@ def orl_split(root: Path, n_train: int = 5, split_rng: np.random.Generator | Non
 
 def identity_fixed_split(
     model: FaceModel, root: Path, rng: np.random.Generator, use_pose: bool = True,
-    split_rng: np.random.Generator | None = None,
+    split_rng: np.random.Generator | None = None, bank: IdentityBank | None = None,
 ) -> dict:
     """ORL 1-5 enrolled / 6-10 tested with the model's identity stage (and pose routing);
-    with ``split_rng`` a random 5 / 5 split of each person instead."""
+    with ``split_rng`` a random 5 / 5 split of each person instead; with ``bank`` that
+    (un-enrolled) identity stage instead of the model's."""
     gallery, test = orl_split(root, split_rng=split_rng)
-    bank = IdentityBank.from_state(model.identities.state())
+    bank = IdentityBank.from_state((bank or model.identities).state())
     views_of = (lambda cs: model.pose.predict(cs)) if use_pose else (lambda cs: [CMU_VIEWS[0]] * len(cs))
     t0 = time.perf_counter()
     bank.enrol_many({n: (cs, views_of(cs)) for n, cs in gallery.items()}, rng)
@@ -88,6 +89,22 @@ def identity_random_splits(model: FaceModel, root: Path, n_splits: int = 10, see
         "n_splits": n_splits,
         "split_seeds": [seed + k for k in range(n_splits)],
     }
+
+
+def report_identity_bank(root: Path, rng: np.random.Generator, n_stranger_subjects: int = 8) -> IdentityBank:
+    """An identity stage of the report's kind (eigenfaces of background-masked crops), with
+    the default model's strangers (the first CMU subjects), nobody enrolled."""
+    from ntuhr_faces.classifiers import report_identity_config
+
+    cmu = datasets.load_cmu_pose(Path(root) / "cmu_pose")
+    users = sorted({u for u, _, _ in cmu})[:n_stranger_subjects]
+    strangers: dict[str, list[np.ndarray]] = {}
+    for u, p, g in cmu:
+        if u in users:
+            strangers.setdefault(p, []).append(g)
+    bank = IdentityBank(CMU_VIEWS, config=report_identity_config())
+    bank.set_strangers(strangers, rng)
+    return bank
 
 
 def identity_open_set(
@@ -182,7 +199,7 @@ def caltech_people(n_photos: int) -> list[list[int]]:
 
 def face_nonface_by_person(
     root: Path, rng: np.random.Generator, test_every: int = 3, max_fpr: float = 0.01,
-    pipeline_threshold: float = -0.25,
+    pipeline_threshold: float = -0.25, detector_config: StageConfig | None = None,
 ) -> dict:
     """Face / non-face with Caltech split by person: every ``test_every``-th person (the
     2nd, 5th, ...) is held out; a detector is trained on the other people's face crops (plus
@@ -191,6 +208,8 @@ def face_nonface_by_person(
     on the held-out people's faces against random crops of the second half of each non-face
     class and of the held-out people's backgrounds (their offices).
 
+    ``detector_config``: the detector's stage (default HOG + PCA + SVM; the report's
+    grey-pattern eigenfaces: :func:`~ntuhr_faces.classifiers.report_face_config`).
     True-positive and false-positive rates are reported apart at the detector's threshold
     (0) and at the pipeline's ``face_threshold`` (``pipeline_threshold``), both fixed before
     testing; ``oracle_true_positive_rate_at_fpr`` is the rate at the threshold that gives a
@@ -212,7 +231,7 @@ def face_nonface_by_person(
     neg_te_imgs = [img for items in nonfaces.values() for _, img in items[len(items) // 2 :]]
     neg = datasets.random_crops(neg_tr_imgs, 8 * len(neg_tr_imgs), rng)
     neg += datasets.random_crops([p[: p.shape[0] // 3] for p in tr[::4]], 2 * len(tr[::4]), rng)
-    detector = FaceDetector().fit(pos, neg, rng)
+    detector = FaceDetector(detector_config).fit(pos, neg, rng)
     test_rng = np.random.default_rng(12345)
     test_neg = datasets.random_crops(neg_te_imgs, 4 * len(neg_te_imgs), test_rng)
     test_neg += datasets.random_crops([p[: p.shape[0] // 3] for p in te], 2 * len(te), test_rng)

@@ -11,7 +11,7 @@ import pytest
 from ntuhr_bringup.datapath import data_dir
 from ntuhr_faces import datasets, evaluation
 from ntuhr_faces.model import train_from_data
-from ntuhr_faces.sequence import success_rate, track_sequence
+from ntuhr_faces.sequence import otb_scores, success_rate, track_sequence
 
 ROOT = data_dir() / "faces"
 pytestmark = [
@@ -51,3 +51,29 @@ def test_girl_sequence_beats_plain_camshift(model):
     base = success_rate(track_sequence(frames, truth[0], model.skin, "camshift").boxes, truth)
     assert ours >= 0.9  # measured 0.932
     assert base < 0.6 < ours  # plain CamShift on CbCr skin: 0.48
+
+
+def test_caltech_people_partition_the_photos_and_the_split_is_by_person():
+    people = evaluation.caltech_people(300)
+    assert len(people) == 17
+    assert sorted(i for p in people for i in p) == list(range(300))
+    r = evaluation.face_nonface_by_person(ROOT, np.random.default_rng(0))
+    held = {i for name in r["test_people"] for i in range(int(name[6:10]), int(name[11:15]) + 1)}
+    trained = {i for name in r["train_people"] for i in range(int(name[6:10]), int(name[11:15]) + 1)}
+    assert held and not held & trained
+    assert r["true_positive_rate"] >= 0.95  # measured 0.974 (target 0.98)
+    assert r["false_positive_rate"] <= 0.02  # measured 0.009
+
+
+def test_orl_random_splits_are_5_5_partitions():
+    gallery, test = evaluation.orl_split(ROOT, split_rng=np.random.default_rng(3))
+    fixed, _ = evaluation.orl_split(ROOT)
+    assert all(len(v) == 5 for v in gallery.values()) and len(test) == 200
+    assert any(not all(np.array_equal(a, b) for a, b in zip(gallery[n], fixed[n], strict=True)) for n in gallery)
+
+
+def test_adaptive_tracker_on_david():
+    paths, truth = datasets.load_otb(ROOT / "tracking" / "David")
+    frames = [cv2.imread(str(p)) for p in paths]
+    s = otb_scores(track_sequence(frames, truth[0]).boxes, truth)
+    assert s["success_rate"] >= 0.7 and s["precision_20px"] >= 0.95
