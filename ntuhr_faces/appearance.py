@@ -66,8 +66,8 @@ class AppearanceConfig:
     roi: float = 3.0
     template_px: int = 16
     search_margin: float = 0.2
-    scales: tuple[float, ...] = (0.96, 1.0, 1.04)
-    seg_rate: float = 0.1
+    scales: tuple[float, ...] = (0.96, 0.98, 1.0, 1.02, 1.04)
+    seg_rate: float = 0.05
     min_ncc: float = 0.3
     update_ncc: float = 0.5
     template_rate: float = 0.05
