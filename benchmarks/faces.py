@@ -129,9 +129,8 @@ def main(argv=None) -> int:
     runs = 1 if args.quick else max(1, args.runs)
 
     from ntuhr_bringup.datapath import data_dir
-    from ntuhr_faces import datasets, evaluation
+    from ntuhr_faces import evaluation
     from ntuhr_faces.model import train_from_data
-    from ntuhr_faces.sequence import success_rate, track_sequence
 
     root = data_dir() / "faces"
     if not root.is_dir():
@@ -205,7 +204,9 @@ def main(argv=None) -> int:
                            "target_tpr": TARGETS["face_tpr_by_person"], "target_fpr_max": TARGETS["face_fpr_by_person_max"]},
         "tracking": {n: {"success_rate": t["adaptive"]["success_rate"], "success_auc": t["adaptive"]["success_auc"],
                          "mil_auc": t["mil"]["success_auc"], "opencv_camshift_auc": t["opencv-camshift"]["success_auc"],
-                         "fps": t["adaptive"]["fps"]["median"], **t["ours_meets"]} for n, t in trk.items()},
+                         "fps": t["adaptive"]["fps"]["median"], "mil_fps": t["mil"]["fps"]["median"],
+                         "meets_success_target": t["ours_meets"]["success_rate"],
+                         "auc_above_both_opencv": t["ours_meets"]["auc_above_both_opencv"]} for n, t in trk.items()},
         "fps_3_targets": {"ours": res["speed_320x240_3_targets"]["tracking_only"]["fps"]["median"],
                           "baseline_3_plain_camshift": res["speed_320x240_3_targets"]["baseline_3_plain_camshift"]["fps"]["median"],
                           "target": TARGETS["fps_3_targets"]},

@@ -245,6 +245,17 @@ class MultiCamShift:
     def has_head(self, track_id: int) -> bool:
         return any(m.track_id == track_id and m.head is not None for m in self._members)
 
+    def attach_appearance(self, track_id: int, appearance: AppearanceModel | None) -> None:
+        """Give (or take away) a member's own appearance model (see :meth:`add`)."""
+        for m in self._members:
+            if m.track_id == track_id:
+                m.appearance = appearance
+                return
+        raise KeyError(f"no member with track id {track_id}")
+
+    def has_appearance(self, track_id: int) -> bool:
+        return any(m.track_id == track_id and m.appearance is not None for m in self._members)
+
     def step(
         self, prob: np.ndarray, detect: bool = True, frame: np.ndarray | None = None
     ) -> list[Track]:

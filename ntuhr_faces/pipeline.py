@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 
 from ntuhr_bringup.datatypes import FaceObservation
+from ntuhr_faces.appearance import AppearanceConfig, AppearanceModel
 from ntuhr_faces.background import BackgroundModel
 from ntuhr_faces.camshift import MultiCamShift, MultiCamShiftConfig, Track
 from ntuhr_faces.classifiers import UNKNOWN
@@ -42,6 +43,10 @@ class PipelineConfig:
     classify_every : run the classifier stages on a track every N frames.
     vote_frames : identity / view / face votes kept per track.
     head_refine : give new members an elliptical head model (robust to turning heads).
+    appearance_refine : give a track its own adaptive appearance
+        (:mod:`ntuhr_faces.appearance`) once the face stage has confirmed it (tracking-only:
+        when it starts); it then no longer follows the shared skin image (dim light,
+        skin-coloured surroundings, small faces). ``appearance`` holds its parameters.
     crop_margin : the face box is enlarged by this fraction on each side for the crop.
     face_threshold : face / non-face decision value above which a crop counts as a face
         (below the detector's own 0: the vote over frames does the rest).
@@ -60,6 +65,8 @@ class PipelineConfig:
     classify_every: int = 3
     vote_frames: int = 7
     head_refine: bool = False
+    appearance_refine: bool = False
+    appearance: AppearanceConfig = field(default_factory=AppearanceConfig)
     crop_margin: float = 0.1
     face_threshold: float = -0.25
     confirm_votes: int = 2
@@ -213,7 +220,7 @@ class FacePipeline:
                 prob[~fg] = 0
                 self.background.update(img, fg)
         c = self.config
-        tracks = self.tracker.step(prob, frame=img if c.head_refine else None)
+        tracks = self.tracker.step(prob, frame=img if c.head_refine or c.appearance_refine else None)
         self.last_tracks = tracks
         self.last_probability = prob
         live = {t.track_id for t in tracks}
@@ -268,6 +275,15 @@ class FacePipeline:
                         self._skin_samples.append(inner.reshape(-1, 3))
                 elif len(mem.faces) == c.vote_frames and not any(mem.faces):
                     mem.confirmed = False  # a whole window of rejections: not a face after all
+        if c.appearance_refine:
+            for t in tracks:
+                mem = self._memory[t.track_id]
+                if (t.state != "coasting" and (mem.confirmed or self.model is None)
+                        and not self.tracker.has_appearance(t.track_id)):
+                    try:
+                        self.tracker.attach_appearance(t.track_id, AppearanceModel(img, t.box, c.appearance))
+                    except ValueError:
+                        pass  # a degenerate window: it keeps following the skin image
         if self._frame % c.adapt_every == 0 and self._skin_samples:
             self._adapt_skin(np.concatenate(self._skin_samples))
             self._skin_samples = []

@@ -152,3 +152,32 @@ def synthetic_model(rng: np.random.Generator, n_train: int = 60):
     px = np.clip(px[rng.integers(0, len(px), 400)] + rng.normal(0, 5, (400, 3)), 0, 255)
     skin = SkinModel.fit(px.astype(np.uint8))
     return FaceModel(skin, face, pose, bank, {"trained_on": {"synthetic": n_train}})
+
+
+SKIN_BGR = (122, 138, 184)
+
+
+def face_video(
+    n: int = 40, grey: bool = False, seed: int = 0, size: tuple[int, int] = (160, 120)
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """A textured face (hair, eyes, mouth) that moves right and grows by 1 % a frame, beside a
+    skin-coloured hand that stays put, on a noisy background: ``n`` (H, W, 3) uint8 BGR frames
+    and the (n, 4) true boxes (x, y, w, h) [px] of the head. ``grey``: all channels equal."""
+    rng = np.random.default_rng(seed)
+    W, H = size
+    frames, truth = [], []
+    for k in range(n):
+        img = rng.integers(60, 110, (H, W, 3)).astype(np.uint8)
+        cv2.ellipse(img, (int(0.78 * W), int(0.67 * H)), (11, 14), 0, 0, 360, SKIN_BGR, -1)  # the hand
+        s = 1.0 + 0.01 * k
+        cx, cy, a, b = 35 + 1.5 * k, 55, 12 * s, 15 * s
+        cv2.ellipse(img, (int(cx), int(cy)), (int(a + 3), int(b + 3)), 0, 0, 360, (30, 30, 40), -1)  # hair
+        cv2.ellipse(img, (int(cx), int(cy + 2)), (int(a), int(b)), 0, 0, 360, SKIN_BGR, -1)
+        for ex in (-0.4, 0.4):  # eyes and mouth: structure for a grey template
+            cv2.circle(img, (int(cx + ex * a), int(cy - 0.2 * b)), max(1, int(0.15 * a)), (40, 40, 40), -1)
+        cv2.line(img, (int(cx - 0.3 * a), int(cy + 0.5 * b)), (int(cx + 0.3 * a), int(cy + 0.5 * b)), (60, 60, 120), 2)
+        if grey:
+            img = cv2.cvtColor(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR)
+        frames.append(img)
+        truth.append((cx - a - 3, cy - b - 3, 2 * a + 6, 2 * b + 6))
+    return frames, np.asarray(truth)

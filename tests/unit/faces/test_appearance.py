@@ -10,32 +10,12 @@ from ntuhr_bringup.cli import main
 from ntuhr_faces.appearance import AppearanceConfig, AppearanceModel
 from ntuhr_faces.errors import BadImage
 from ntuhr_faces.sequence import otb_scores, track_sequence
+from ntuhr_faces.synthetic import face_video
 
 pytestmark = pytest.mark.unit
 
-SKIN = (122, 138, 184)  # BGR
-
-
 def video(n=40, grey=False, seed=0):
-    """A textured face that moves right and grows, beside a skin-coloured hand that does not
-    move, on a noisy background: frames and the true boxes."""
-    rng = np.random.default_rng(seed)
-    frames, truth = [], []
-    for k in range(n):
-        img = rng.integers(60, 110, (120, 160, 3)).astype(np.uint8)
-        cv2.ellipse(img, (125, 80), (11, 14), 0, 0, 360, SKIN, -1)  # the hand
-        s = 1.0 + 0.01 * k
-        cx, cy, a, b = 35 + 1.5 * k, 55, 12 * s, 15 * s
-        cv2.ellipse(img, (int(cx), int(cy)), (int(a + 3), int(b + 3)), 0, 0, 360, (30, 30, 40), -1)  # hair
-        cv2.ellipse(img, (int(cx), int(cy + 2)), (int(a), int(b)), 0, 0, 360, SKIN, -1)
-        for ex in (-0.4, 0.4):  # eyes and mouth: structure for the grey template
-            cv2.circle(img, (int(cx + ex * a), int(cy - 0.2 * b)), max(1, int(0.15 * a)), (40, 40, 40), -1)
-        cv2.line(img, (int(cx - 0.3 * a), int(cy + 0.5 * b)), (int(cx + 0.3 * a), int(cy + 0.5 * b)), (60, 60, 120), 2)
-        if grey:
-            img = cv2.cvtColor(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR)
-        frames.append(img)
-        truth.append((cx - a - 3, cy - b - 3, 2 * a + 6, 2 * b + 6))
-    return frames, np.asarray(truth)
+    return face_video(n, grey, seed)
 
 
 def test_otb_scores_by_hand():

@@ -144,3 +144,20 @@ def test_report_preset_selects_the_reports_methods():
     assert r.tracker.divergence == "report" and not r.head_refine and r.adapt_skin == 0.0
     assert PipelineConfig().tracker.divergence == "keep"
     assert PipelineConfig.report(classify_every=1).classify_every == 1
+
+
+def test_appearance_refine_keeps_a_track_on_a_face_beside_a_skin_coloured_hand():
+    """Tracking-only, with and without a track's own appearance, on generated video: a
+    textured face moving right and growing past a skin-coloured hand that stays put."""
+    from ntuhr_faces.camshift import iou
+    from ntuhr_faces.pipeline import FacePipeline, PipelineConfig
+    from ntuhr_faces.synthetic import face_video
+
+    frames, truth = face_video(40)
+    pipe = FacePipeline(None, PipelineConfig(appearance_refine=True))
+    hits = 0
+    for f, b in zip(frames, truth, strict=True):
+        pipe.process(f)
+        hits += any(iou(t.box, tuple(b)) > 0.5 for t in pipe.last_tracks)
+    assert hits >= 0.9 * len(frames)
+    assert any(pipe.tracker.has_appearance(t.track_id) for t in pipe.last_tracks)
