@@ -193,6 +193,7 @@ class MultiCamShift:
         self._next_id = 1
         self._frame = 0
         self._shape: tuple[int, int] = (1 << 30, 1 << 30)
+        self._claimed: list[Box] = []  # windows zeroed so far this frame (step 2's masking)
         c = self.config
         self._criteria = (
             cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT,
@@ -289,7 +290,7 @@ class MultiCamShift:
         predicted = [m.predicted() for m in self._members]
         if frame is not None and np.asarray(frame).shape[:2] != (H, W):
             raise BadImage(f"frame {np.asarray(frame).shape} does not match the probability {p.shape}")
-        self._claimed: list[Box] = []
+        self._claimed = []
         for i, m in enumerate(self._members):  # sorted by order
             self._track_member(m, i, predicted, work, coarse, scale, frame)
         # step 5: removal and sort-index compaction

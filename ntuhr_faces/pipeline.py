@@ -78,10 +78,10 @@ class PipelineConfig:
     def report(cls, **overrides) -> PipelineConfig:
         """The report's face pipeline (section 4; docs/faces.md "Report mode"):
         Multi-CAMSHIFT step 4 discards a divergent member's position, size and velocity
-        (``divergence="report"``); no elliptical head refinement and no skin adaptation
-        (the report has neither). The report's classifier stages (grey-pattern eigenfaces
-        face / non-face, background-masked eigenfaces) are a model's, not the pipeline's:
-        see :func:`ntuhr_faces.classifiers.report_face_config`."""
+        (``divergence="report"``); no elliptical head refinement and no online skin
+        adaptation (both additions of ours). The report's classifier stages (grey-pattern
+        eigenfaces face / non-face, background-masked eigenfaces) are a model's, not the
+        pipeline's: see :func:`ntuhr_faces.classifiers.report_face_config`."""
         base = {"tracker": MultiCamShiftConfig(divergence="report"), "head_refine": False, "adapt_skin": 0.0}
         return cls(**{**base, **overrides})
 
