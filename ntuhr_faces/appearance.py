@@ -163,9 +163,12 @@ class AppearanceModel:
         return cv2.warpAffine(grey, m, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
     @staticmethod
-    def _segment(prob, cx, cy, w, h):
-        """Size (sqrt of the area) of the target region of the back-projection around the
-        box: pixels above the midpoint of the box core's and the ring's mean probability."""
+    def _segment(prob: np.ndarray, cx: float, cy: float, w: float, h: float) -> float | None:
+        """Size [px] (square root of the area) of the target's region of the back-projection
+        ``prob`` (uint8) around the box centred on (cx, cy) in ``prob``'s coordinates: the
+        connected pixels under the centre above the midpoint of the box core's (inner half)
+        and the surrounding ring's (out to twice the box) mean probability. None when the
+        colours do not separate the target (core and ring closer than 20 of 255)."""
         H, W = prob.shape
         k = max(1, int(w / 6)) | 1
         p = cv2.blur(prob, (k, k)).astype(np.float32)
@@ -190,8 +193,12 @@ class AppearanceModel:
             return None
         return float(np.sqrt(stats[cl, cv2.CC_STAT_AREA]))
 
-    def _match(self, grey, template, cx, cy, w, margin, scales):
-        """Best (ncc, scale, cx, cy) of ``template`` around (cx, cy) over box scales ``scales``."""
+    def _match(
+        self, grey: np.ndarray, template: np.ndarray, cx: float, cy: float, w: float,
+        margin: float, scales: tuple[float, ...],
+    ) -> tuple[float, float, float, float]:
+        """Best (ncc, scale, cx, cy) of ``template`` within ``margin`` box sizes of (cx, cy),
+        over the box widths ``w * scales``."""
         c = self.config
         best = (-2.0, 1.0, cx, cy)
         for s in scales:
