@@ -11,7 +11,9 @@ Each node runs as ``python -m <module> --ros-args --params-file <file>`` in its 
   the node started, such as the faces trainer);
 * gives every child a parent-death signal (SIGTERM), so that a bringup killed with SIGKILL
   leaves no process behind;
-* remembers the last ``/goal_pose`` until a node reports it reached on ``/diagnostics``; when
+* remembers the last goal (from ``/goal_pose``, and from the line a node logs when it takes a
+  goal, ``goal (x, y, yaw)``: a goal sent before the supervisor's subscription matched is
+  still known) until a node reports it reached on ``/diagnostics``; when
   a node of the goal's chain (one that subscribes ``/goal_pose`` or ``/footsteps``: the
   planner, the sim) is up again after a restart, it sends that goal again, so a planner that
   forgot it or a sim that starts the robot afresh still gets the robot there;
@@ -44,6 +46,8 @@ from ntuhr_bringup.shm import clean_stale_shm
 Printer = Callable[[str], None]
 #: what a planner says on /diagnostics when a goal is reached (ntuhr_planning.node)
 GOAL_REACHED = re.compile(r"^goal \(.*\) reached")
+#: the line a node logs when it takes a goal (ntuhr_planning.node): x, y [m], yaw [rad]
+GOAL_TAKEN = re.compile(r"\]: goal \((-?[\d.]+), (-?[\d.]+), (-?[\d.]+)\)$")
 #: topics whose subscribers carry a goal out: a restarted one gets the pending goal again
 GOAL_CHAIN_TOPICS = ("/goal_pose", "/footsteps")
 
@@ -155,6 +159,25 @@ class Supervisor:
             line = line.rstrip("\n")
             child.log_tail = (child.log_tail + [line])[-20:]
             self.print(f"[{child.spec.name}] {line}")
+            m = GOAL_TAKEN.search(line)
+            if m:
+                self._goal_taken(child, *(float(v) for v in m.groups()))
+
+    def _goal_taken(self, child: Child, x: float, y: float, yaw: float) -> None:
+        """A node logged the goal it took: keep it unless the /goal_pose copy is that goal."""
+        if self._monitor is None:
+            return
+        from ntuhr_bringup.datatypes import Pose2D
+        from ntuhr_bringup.ros import pose2d_to_pose_stamped, pose_to_pose2d
+
+        with self._lock:
+            have = self._pending_goal
+            if have is not None:
+                p = pose_to_pose2d(have.pose)
+                if abs(p.x - x) < 0.006 and abs(p.y - y) < 0.006 and abs(p.yaw - yaw) < 0.006:
+                    return
+            frame = str(child.spec.parameters.get("map_frame", "map"))
+            self._pending_goal = pose2d_to_pose_stamped(Pose2D(x, y, yaw), frame, self._monitor.get_clock().now().to_msg())
 
     def _signal_group(self, child: Child, sig: int) -> None:
         if child.proc is None or child.proc.poll() is not None:

@@ -97,8 +97,12 @@ def test_each_node_killed_in_turn_is_restarted_and_the_goal_is_reached(processes
         for name in ("sim", "stereo", "mapping", "planner"):  # while the robot walks its footsteps
             kill(name)
             if name in ("sim", "planner"):  # it starts the robot afresh / it forgot the goal
-                wait_for(lambda n=name: seen(rf"\[bringup\] {n} restarted with a goal pending: sent goal \({GOAL[0]:.2f}, "
-                                             rf"{GOAL[1]:.2f}\) again"), 30, f"the goal sent again to the restarted {name}")
+                try:
+                    wait_for(lambda n=name: seen(rf"\[bringup\] {n} restarted with a goal pending: sent goal "
+                                                 rf"\({GOAL[0]:.2f}, {GOAL[1]:.2f}\) again"), 30,
+                             f"the goal sent again to the restarted {name}")
+                except AssertionError as exc:
+                    raise AssertionError(f"{exc}\n{tail()}") from None
         try:
             spin_until(ex, lambda: bool(odom) and math.hypot(odom[-1][0] - GOAL[0], odom[-1][1] - GOAL[1]) < 0.15,
                        150, f"the robot at {GOAL}")
