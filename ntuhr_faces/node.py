@@ -362,14 +362,42 @@ class FacesNode(Node):
         return np.ascontiguousarray(arr[:, :, ::-1]) if msg.encoding == "rgb8" else arr
 
     def _on_image(self, msg: Image) -> None:
-        """Hand the frame to the worker (the newest one wins)."""
+        """Check and convert the frame, learn the background from it while that lasts, and
+        hand it to the worker (the newest one wins). Checks and background run here, in the
+        callback, so that every frame counts: a bad one is refused as it comes, and the
+        background is learnt from the first ``background_frames`` frames, not from those the
+        worker happened to take."""
         self.diag.count("frames")
         self.rate.arrived(stamp_to_ns(msg.header.stamp) * 1e-9)
+        try:
+            frame = self._to_bgr(msg)
+        except (ImageConversionError, BadImage) as exc:
+            self.guard.reject(self.sub.topic_name, str(exc), counter="bad_frames")
+            return
+        self._learn_background(frame)
         with self._wake:
             if self._pending is not None:
                 self.diag.count("dropped_busy")
-            self._pending = msg
+            self._pending = (msg, frame)
             self._wake.notify()
+
+    def _learn_background(self, frame: np.ndarray) -> None:
+        n_bg = int(self._values["background_frames"])
+        with self._lock:
+            pipeline = self._pipeline
+            if n_bg <= 0 or pipeline.background is not None:
+                return
+            if self._bg_frames and self._bg_frames[0].shape != frame.shape:
+                # the camera changed resolution while the background was learnt: start again
+                self.get_logger().warn(f"frame size changed to {frame.shape[1]}x{frame.shape[0]}: "
+                                       "learning the background again")
+                self._bg_frames = []
+            self._bg_frames.append(frame)
+            if len(self._bg_frames) == n_bg:
+                pipeline.background = BackgroundModel.from_frames(
+                    self._bg_frames, BackgroundConfig(alpha=float(self._values["background_alpha"]))
+                )
+                self._bg_frames = []
 
     def _work(self) -> None:
         while True:
@@ -378,36 +406,18 @@ class FacesNode(Node):
                     self._wake.wait(timeout=0.5)
                 if self._closing.is_set():
                     return
-                msg, self._pending = self._pending, None
+                (msg, frame), self._pending = self._pending, None
             try:
-                self._process(msg)
+                self._process(msg, frame)
             except Exception as exc:  # noqa: BLE001 - a bug must not kill the worker silently
                 if self._closing.is_set():
                     return
                 self.get_logger().error(f"faces worker: {type(exc).__name__}: {exc}")
                 self.diag.error(f"internal error: {type(exc).__name__}: {exc}")
 
-    def _process(self, msg: Image) -> None:
-        try:
-            frame = self._to_bgr(msg)
-        except (ImageConversionError, BadImage) as exc:
-            self.guard.reject(self.sub.topic_name, str(exc), counter="bad_frames")
-            return
-        n_bg = int(self._values["background_frames"])
+    def _process(self, msg: Image, frame: np.ndarray) -> None:
         with self._lock:
             pipeline = self._pipeline
-            if n_bg > 0 and pipeline.background is None and len(self._bg_frames) < n_bg:
-                if self._bg_frames and self._bg_frames[0].shape != frame.shape:
-                    # the camera changed resolution while the background was learnt: start again
-                    self.get_logger().warn(f"frame size changed to {frame.shape[1]}x{frame.shape[0]}: "
-                                           "learning the background again")
-                    self._bg_frames = []
-                self._bg_frames.append(frame)
-                if len(self._bg_frames) == n_bg:
-                    pipeline.background = BackgroundModel.from_frames(
-                        self._bg_frames, BackgroundConfig(alpha=float(self._values["background_alpha"]))
-                    )
-                    self._bg_frames = []
             t0 = time.perf_counter()
             try:
                 faces = pipeline.process(frame)
