@@ -119,6 +119,7 @@ class Recorder(Node):
         self._seen: set[str] = set()  # topics whose publishers the recorder has seen
         self._lock = threading.Lock()
         self.counts: dict[str, int] = {}  # messages written, per topic
+        self.received: dict[str, int] = {}  # messages handed to the recorder, per topic (kept or not)
         self.dropped: dict[str, int] = {}  # not kept: the queue was full
         self.unwritten: dict[str, int] = {}  # not kept: the write failed, or came after a failure
         self.failure = ""  # why writing stopped ("" = it did not)
@@ -254,6 +255,7 @@ class Recorder(Node):
             with self._qcond:
                 if self._closed:
                     return
+                self.received[topic] = self.received.get(topic, 0) + 1
                 if self.failure:
                     self.unwritten[topic] = self.unwritten.get(topic, 0) + 1
                     return

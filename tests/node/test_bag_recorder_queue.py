@@ -39,10 +39,18 @@ class Rig:
         self.src.create_subscription(DiagnosticArray, "/diagnostics", self.diags.append, QOS_DEFAULT)
         spin_until(self.ex, lambda: self.pub.get_subscription_count() > 0, 20, "the recorder to match")
 
+    def received(self) -> int:
+        """/odom messages the recorder's callback has been handed (kept or not)."""
+        return self.rec.received.get("/odom", 0)
+
     def publish_fast(self, n: int) -> None:
+        """``n`` messages as fast as the recorder's callback takes them. The publisher keeps 5
+        samples: on a loaded machine a burst faster than the executor spins is lost in DDS,
+        before any recorder sees it; what is under test is what the recorder does with every
+        message it is handed while its disk stalls."""
         for i in range(n):
             self.pub.publish(_odom(i))
-            self.ex.spin_once(timeout_sec=0)
+            spin_until(self.ex, lambda i=i: self.received() > i, 10, f"the recorder's callback for message {i}")
 
     def close(self) -> None:
         self.rec.close()
@@ -68,7 +76,8 @@ def test_a_stalled_disk_loses_nothing_while_the_queue_has_room(ros_context, tmp_
     rig = Rig(ros_context, tmp_path / "bag")
     try:
         rig.publish_fast(500)
-        spin_until(rig.ex, lambda: len(rig.rec._queue) >= 450, 20, "the callbacks to queue what arrives (the writer holds a first batch)")
+        # the disk stalled all along: every message was handed over, none written, none dropped
+        assert rig.received() == 500 and rig.rec.counts.get("/odom", 0) == 0 and not rig.rec.dropped
         time.sleep(0.2)
         gate.set()
         spin_until(rig.ex, lambda: rig.rec.counts.get("/odom") == 500, 20, f"500 written, got {rig.rec.counts}")
@@ -86,8 +95,7 @@ def test_what_the_queue_cannot_hold_is_counted_and_reported(ros_context, tmp_pat
     rig = Rig(ros_context, tmp_path / "bag", max_queue_messages=50)
     try:
         rig.publish_fast(300)
-        spin_until(rig.ex, lambda: rig.rec.counts.get("/odom", 0) + len(rig.rec._queue) + rig.rec.dropped.get("/odom", 0) >= 299,
-                   20, "every message to be queued, written or counted")
+        assert rig.received() == 300
 
         def reported() -> bool:
             return any(kv.key == "dropped_queue_full" and int(kv.value) > 0
@@ -100,4 +108,4 @@ def test_what_the_queue_cannot_hold_is_counted_and_reported(ros_context, tmp_pat
         gate.set()
         rig.close()
     written, dropped = rig.rec.counts.get("/odom", 0), rig.rec.dropped.get("/odom", 0)
-    assert dropped > 0 and written + dropped >= 299 and rig.rec.lost == sum(rig.rec.dropped.values())
+    assert dropped > 0 and written + dropped == 300 and rig.rec.lost == sum(rig.rec.dropped.values())
