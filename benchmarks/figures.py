@@ -8,7 +8,7 @@ A figure in a Markdown file is a marker pair around its value::
     bad-1 <!--fig stereo:sets[name=tsukuba].variants.asw.bad1_nonocc:.2f-->2.76<!--/fig--> %
 
 ``stereo`` names ``benchmarks/results/stereo.json``; the path walks the JSON object: ``.key``
-for a member, ``[3]`` for a list element, ``[name=tsukuba]`` for the element of a list whose
+for a member (``[key.with.dots]`` for one whose name has dots), ``[3]`` for a list element, ``[name=tsukuba]`` for the element of a list whose
 ``name`` member equals ``tsukuba``. The optional last part is a Python format spec (``.2f``,
 ``.0%``, ``d``); without one a number prints with ``{:g}``. Markers render as nothing on GitHub
 and in most viewers, so a reader sees the number, and ``tests/unit/test_figures.py`` fails when
@@ -27,7 +27,8 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
 MARKER = re.compile(r"<!--fig (?P<spec>[^>]*?)-->(?P<value>.*?)<!--/fig-->", re.DOTALL)
-_STEP = re.compile(r"\.(?P<key>[A-Za-z0-9_\-]+)|\[(?P<index>-?\d+)\]|\[(?P<field>[A-Za-z0-9_]+)=(?P<match>[^\]]+)\]")
+_STEP = re.compile(r"\.(?P<key>[A-Za-z0-9_\-]+)|\[(?P<index>-?\d+)\]|\[(?P<field>[A-Za-z0-9_]+)=(?P<match>[^\]]+)\]"
+                   r"|\[(?P<literal>[^\]=]+)\]")
 
 
 class FigureError(ValueError):
@@ -48,8 +49,8 @@ def lookup(data: Any, path: str) -> Any:
         if m is None:
             raise FigureError(f"cannot read the path {path!r} at {path[pos:]!r}")
         try:
-            if m["key"] is not None:
-                node = node[m["key"]]
+            if m["key"] is not None or m["literal"] is not None:
+                node = node[m["key"] if m["key"] is not None else m["literal"]]
             elif m["index"] is not None:
                 node = node[int(m["index"])]
             else:
