@@ -42,6 +42,7 @@ from rclpy.executors import (  # noqa: E402
     MultiThreadedExecutor,
     SingleThreadedExecutor,
 )
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import (  # noqa: E402
     DurabilityPolicy,
@@ -703,7 +704,13 @@ def run_node(
                 return 0  # the signal handler shut the context down under the constructor
             raise
         executor.add_node(node)
-        executor.spin()
+        try:
+            executor.spin()
+        except _rclpy.RCLError:
+            # SIGTERM: rclpy's handler shut the context down while the SingleThreadedExecutor
+            # was building its wait set ("the given context is not valid"): a clean stop
+            if rclpy.ok():
+                raise
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -23,7 +23,7 @@ pytestmark = [pytest.mark.faults, pytest.mark.integration, pytest.mark.slow, pyt
 NTUHR = [sys.executable, "-m", "ntuhr_bringup.cli"]
 NODES = {"sim": "ntuhr_description.sim_node", "state": "ntuhr_description.state_node", "stereo": "ntuhr_vision.node",
          "mapping": "ntuhr_vision.mapping_node", "planner": "ntuhr_planning.node"}
-GOAL = (0.5, 0.0)
+GOAL = (1.0, 0.0)  # far enough that the robot is still walking when the last node is killed
 
 
 def _node_pid(bringup: int, module: str) -> int:
@@ -98,8 +98,10 @@ def test_each_node_killed_in_turn_is_restarted_and_the_goal_is_reached(processes
         # estimator starts from the start pose (no localiser yet, docs/state.md), which is where
         # the restarted simulation put the robot
         for name in ("sim", "state", "stereo", "mapping", "planner"):
+            # a goal already reached is not pending: there is nothing to send again (a fast machine)
+            reached = seen(rf"goal \({GOAL[0]:.2f}, {GOAL[1]:.2f}\) reached")
             kill(name)
-            if name in ("sim", "planner"):  # it starts the robot afresh / it forgot the goal
+            if name in ("sim", "planner") and not reached:  # it starts the robot afresh / it forgot the goal
                 try:
                     wait_for(lambda n=name: seen(rf"\[bringup\] {n} restarted with a goal pending: sent goal "
                                                  rf"\({GOAL[0]:.2f}, {GOAL[1]:.2f}\) again"), 30,
