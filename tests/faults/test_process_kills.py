@@ -7,6 +7,7 @@ import os
 import re
 import signal
 import sys
+from pathlib import Path
 
 import psutil
 import pytest
@@ -40,6 +41,20 @@ def _start_planner_bringup(processes, process_env, extra: list[str] = ()):
         return "nodes up" in line
 
     wait_for(up, 90, "the bringup's status table", poll_s=0)
+    if "--record" in extra:
+        # something is flushed to the bag before the kill (the recorder flushes about once a second)
+        from ntuhr_bringup.bag_recover import Recovery, _scan_mcap
+
+        bag = Path(extra[list(extra).index("--record") + 1])
+
+        def flushed() -> bool:
+            for f in bag.glob("*.mcap"):
+                _, messages = _scan_mcap(f, Recovery(bag, "mcap"))
+                if next(messages, None) is not None:
+                    return True
+            return False
+
+        wait_for(flushed, 60, "a first message flushed to the bag")
     children = psutil.Process(proc.pid).children(recursive=True)
     assert children, "".join(lines)
     return proc, children
