@@ -46,16 +46,20 @@ def test_stereo_node_pairs_again_after_time_jumps_back(ros_context) -> None:
 
 
 def test_planner_withdraws_its_plan_and_plans_again_after_time_jumps_back(ros_context) -> None:
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from visualization_msgs.msg import MarkerArray
 
-    from ntuhr_bringup.ros import QOS_LATCHED, markers_to_footsteps
+    from ntuhr_bringup.ros import markers_to_footsteps
     from ntuhr_planning.node import PlannerNode
 
     node = PlannerNode(context=ros_context)
     h = NodeHarness(ros_context, node, "planner_jump_io", threads=1)
     try:
         steps: list = []
-        h.io.create_subscription(MarkerArray, "/footsteps", steps.append, QOS_LATCHED)
+        # latched like the publisher, but deep: the withdrawal and the new plan come within
+        # milliseconds, and a depth-1 reader may keep only the newest of them
+        deep = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        h.io.create_subscription(MarkerArray, "/footsteps", steps.append, deep)
         on_map, on_odom, on_goal = (callback(node, t) for t in ("/map", "/odom", "/goal_pose"))
         on_map(m.good_grid(60))
         on_odom(m.good_odometry(Pose2D(0.5, 1.5, 0.0), ns=100 * S))
