@@ -52,7 +52,10 @@ GOAL_REACHED = re.compile(r"^goal \(.*\) reached")
 #: the line a node logs when it takes a goal (ntuhr_planning.node): x, y [m], yaw [rad]
 GOAL_TAKEN = re.compile(r"\]: goal \((-?[\d.]+), (-?[\d.]+), (-?[\d.]+)\)$")
 #: topics whose subscribers carry a goal out: a restarted one gets the pending goal again
-GOAL_CHAIN_TOPICS = ("/goal_pose", "/footsteps")
+#: (not /footsteps: a restarted simulation sends sim time back, and the planner replans on that
+#: time jump by itself; a goal sent again on top made it replace that plan while the robot had
+#: just started walking it, and the robot fell)
+GOAL_CHAIN_TOPICS = ("/goal_pose",)
 
 
 def _default_print(line: str) -> None:

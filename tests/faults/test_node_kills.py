@@ -101,7 +101,9 @@ def test_each_node_killed_in_turn_is_restarted_and_the_goal_is_reached(processes
             # a goal already reached is not pending: there is nothing to send again (a fast machine)
             reached = seen(rf"goal \({GOAL[0]:.2f}, {GOAL[1]:.2f}\) reached")
             kill(name)
-            if name in ("sim", "planner") and not reached:  # it starts the robot afresh / it forgot the goal
+            # the planner forgets its goal when it dies; after the sim's restart the planner replans
+            # by itself on the time jump, and bringup sends nothing
+            if name == "planner" and not reached:
                 try:
                     wait_for(lambda n=name: seen(rf"\[bringup\] {n} restarted with a goal pending: sent goal "
                                                  rf"\({GOAL[0]:.2f}, {GOAL[1]:.2f}\) again"), 30,
