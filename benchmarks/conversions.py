@@ -22,7 +22,7 @@ def main() -> int:
 
     from sensor_msgs.msg import Image
 
-    from ntuhr_bringup.ros import array_to_image, image_to_array
+    from ntuhr_bringup.conversions import array_to_image, image_to_array
 
     rng = np.random.default_rng(0)
     rgb = rng.integers(0, 256, (240, 320, 3), dtype=np.uint8)

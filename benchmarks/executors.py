@@ -7,7 +7,7 @@ callbacks and does its heavy work in a worker thread of the same process. This r
 that shape in one process per executor kind: a node subscribes to ``/clock``-like messages
 published at ``--rate`` Hz by a second process, while a worker thread runs pure-Python work
 that holds the GIL (as the physics loop and the matcher do). For each executor of
-``ntuhr_bringup.ros.make_executor`` (``multi``, ``single``, ``events``) it reports the CPU
+``ntuhr_bringup.runtime.make_executor`` (``multi``, ``single``, ``events``) it reports the CPU
 of the spinning thread(s) [% of a core], the callbacks served per second, and the worker's
 throughput.
 
@@ -48,7 +48,7 @@ except KeyboardInterrupt:
 CHILD = """
 import json, sys, threading, time
 sys.path.insert(0, sys.argv[3])
-from ntuhr_bringup.ros import make_executor
+from ntuhr_bringup.runtime import make_executor
 import psutil, rclpy
 from rosgraph_msgs.msg import Clock
 

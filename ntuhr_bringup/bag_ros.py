@@ -45,7 +45,8 @@ from ntuhr_bringup.bags import (
     read_messages,
     typestore,
 )
-from ntuhr_bringup.ros import Diagnostics, ns_to_stamp
+from ntuhr_bringup.conversions import ns_to_stamp
+from ntuhr_bringup.runtime import Diagnostics
 
 
 def import_message_type(msgtype: str):

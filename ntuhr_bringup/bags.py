@@ -99,7 +99,7 @@ _LATCHED = TopicQos(reliable=True, transient_local=True, depth=1)
 _STREAM = TopicQos(reliable=True, transient_local=False, depth=100)
 
 #: The interface contract (README, "Interface contract"): topic -> (type, the QoS its
-#: publishers offer: QOS_SENSOR, QOS_DEFAULT or QOS_LATCHED of ``ntuhr_bringup.ros``).
+#: publishers offer: QOS_SENSOR, QOS_DEFAULT or QOS_LATCHED of ``ntuhr_bringup.runtime``).
 #: The recorder subscribes these before any publisher appears.
 CONTRACT_TOPICS: dict[str, tuple[str, TopicQos]] = {
     "/clock": ("rosgraph_msgs/msg/Clock", _DEFAULT),

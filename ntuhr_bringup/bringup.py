@@ -45,7 +45,7 @@ from ntuhr_bringup.lifetime import die_with_parent, kill_group
 from ntuhr_bringup.shm import clean_stale_shm
 
 Printer = Callable[[str], None]
-#: a node's exit code for bad parameters (``ntuhr_bringup.ros.run_node``): restarting cannot help
+#: a node's exit code for bad parameters (``ntuhr_bringup.runtime.run_node``): restarting cannot help
 BAD_INPUT_EXIT = 2
 #: what a planner says on /diagnostics when a goal is reached (ntuhr_planning.node)
 GOAL_REACHED = re.compile(r"^goal \(.*\) reached")
@@ -173,8 +173,8 @@ class Supervisor:
         """A node logged the goal it took: keep it unless the /goal_pose copy is that goal."""
         if self._monitor is None:
             return
+        from ntuhr_bringup.conversions import pose2d_to_pose_stamped, pose_to_pose2d
         from ntuhr_bringup.datatypes import Pose2D
-        from ntuhr_bringup.ros import pose2d_to_pose_stamped, pose_to_pose2d
 
         with self._lock:
             have = self._pending_goal
@@ -218,7 +218,7 @@ class Supervisor:
         self._monitor.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 50)
         from geometry_msgs.msg import PoseStamped
 
-        from ntuhr_bringup.ros import QOS_DEFAULT
+        from ntuhr_bringup.runtime import QOS_DEFAULT
 
         self._monitor.create_subscription(PoseStamped, "/goal_pose", self._on_goal, QOS_DEFAULT)
         self._goal_pub = self._monitor.create_publisher(PoseStamped, "/goal_pose", QOS_DEFAULT)

@@ -109,8 +109,9 @@ def _goal(args: argparse.Namespace) -> int:
     import rclpy
     from geometry_msgs.msg import PoseStamped
 
+    from ntuhr_bringup.conversions import pose2d_to_pose
     from ntuhr_bringup.datatypes import Pose2D
-    from ntuhr_bringup.ros import QOS_DEFAULT, pose2d_to_pose
+    from ntuhr_bringup.runtime import QOS_DEFAULT
 
     rclpy.init(args=[])
     try:

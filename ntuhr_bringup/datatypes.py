@@ -1,7 +1,7 @@
 """Plain data types shared by the cores and the nodes.
 
 Nothing here imports ``rclpy`` or a message package: the cores exchange these frozen
-dataclasses and numpy arrays, and :mod:`ntuhr_bringup.ros` converts them to and from
+dataclasses and numpy arrays, and :mod:`ntuhr_bringup.conversions` converts them to and from
 messages in exactly one place.
 
 Conventions (REP 103): x forward, y left, z up, yaw counter-clockwise from +x [rad].

@@ -19,7 +19,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E
 
 from ntuhr_bringup.bag_ros import import_message_type  # noqa: E402
 from ntuhr_bringup.bags import BagError, typestore  # noqa: E402
-from ntuhr_bringup.ros import Diagnostics, run_node
+from ntuhr_bringup.runtime import Diagnostics, run_node
 
 
 class FoxgloveBridge(Node):

@@ -30,7 +30,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from ntuhr_bringup.ros import _ENCODINGS, SUPPORTED_ENCODINGS, MessageError
+from ntuhr_bringup.conversions import ENCODINGS, SUPPORTED_ENCODINGS, MessageError
 
 __all__ = [
     "CameraIntrinsics",
@@ -115,7 +115,7 @@ def check_image(msg, *, max_pixels: int, encodings: tuple[str, ...] = SUPPORTED_
         raise MessageError(f"image is empty ({w}x{h})")
     if h > MAX_IMAGE_SIDE_PX or w > MAX_IMAGE_SIDE_PX or h * w > max_pixels:
         raise MessageError(f"image {w}x{h} exceeds the limit of {max_pixels} pixels")
-    dtype, channels = _ENCODINGS[enc]
+    dtype, channels = ENCODINGS[enc]
     row = w * channels * dtype.itemsize
     if step < row or step > 16 * row:
         raise MessageError(f"image step {step} does not fit a {enc} row of width {w} ({row} bytes)")

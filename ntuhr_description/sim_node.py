@@ -63,19 +63,21 @@ from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
-from ntuhr_bringup.datatypes import Footstep
-from ntuhr_bringup.rate import RateCheck
-from ntuhr_bringup.ros import (
-    QOS_DEFAULT,
-    QOS_LATCHED,
-    QOS_SENSOR,
-    QOS_STREAM,
-    Diagnostics,
+from ntuhr_bringup.conversions import (
     MessageError,
     array_to_image,
     markers_to_footsteps,
     ns_to_stamp,
     occupancy_grid_to_map,
+)
+from ntuhr_bringup.datatypes import Footstep
+from ntuhr_bringup.rate import RateCheck
+from ntuhr_bringup.runtime import (
+    QOS_DEFAULT,
+    QOS_LATCHED,
+    QOS_SENSOR,
+    QOS_STREAM,
+    Diagnostics,
     run_node,
 )
 from ntuhr_bringup.validate import InputGuard, check_count, check_grid

@@ -36,16 +36,15 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
-from ntuhr_bringup.ros import (
+from ntuhr_bringup.conversions import ns_to_stamp, stamp_to_ns
+from ntuhr_bringup.runtime import (
     QOS_DEFAULT,
     QOS_LATCHED,
     QOS_STREAM,
     Diagnostics,
     declare_parameters,
     float_range,
-    ns_to_stamp,
     run_node,
-    stamp_to_ns,
 )
 from ntuhr_bringup.validate import TimeJump
 from ntuhr_description.errors import DescriptionError

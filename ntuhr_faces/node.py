@@ -10,7 +10,7 @@ Multi-CAMSHIFT, the face-mask rule, and the model's face / pose / identity stage
 
 Publishes
 
-* ``/faces`` ``visualization_msgs/MarkerArray`` via ``ntuhr_bringup.ros.faces_to_markers``:
+* ``/faces`` ``visualization_msgs/MarkerArray`` via ``ntuhr_bringup.conversions.faces_to_markers``:
   one LINE_STRIP per face in pixel coordinates of the camera's optical frame, ns "faces",
   id = track id, text ``identity=<name>;view=<v>;confidence=<c>``;
 * ``/faces/image`` ``sensor_msgs/Image`` bgr8, the frame with the faces drawn
@@ -42,20 +42,22 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image
 from visualization_msgs.msg import MarkerArray
 
+from ntuhr_bringup.conversions import (
+    ImageConversionError,
+    array_to_image,
+    faces_to_markers,
+    image_to_array,
+    stamp_to_ns,
+)
 from ntuhr_bringup.rate import RateCheck
-from ntuhr_bringup.ros import (
+from ntuhr_bringup.runtime import (
     QOS_DEFAULT,
     QOS_SENSOR,
     Diagnostics,
-    ImageConversionError,
-    array_to_image,
     declare_parameters,
-    faces_to_markers,
     float_range,
-    image_to_array,
     int_range,
     run_node,
-    stamp_to_ns,
 )
 from ntuhr_bringup.validate import InputGuard, check_image
 from ntuhr_faces.background import BackgroundConfig, BackgroundModel

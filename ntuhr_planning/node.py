@@ -4,7 +4,7 @@
   (``geometry_msgs/PoseStamped``, must be in the map frame) and ``/odom``
   (``nav_msgs/Odometry``: the robot's pose, the start of every plan);
 * publishes ``/plan`` (``nav_msgs/Path``), ``/footsteps`` (the MarkerArray contract of
-  :func:`ntuhr_bringup.ros.footsteps_to_markers`) and ``/diagnostics``.
+  :func:`ntuhr_bringup.conversions.footsteps_to_markers`) and ``/diagnostics``.
 
 Planning runs in a worker thread with the ``time_limit_s`` deadline, so the executor keeps
 serving; a new goal or a changed map supersedes (cancels) the plan in progress and replans.
@@ -48,19 +48,16 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from visualization_msgs.msg import MarkerArray
 
-from ntuhr_bringup.datatypes import OccupancyMap, Pose2D
-from ntuhr_bringup.ros import (
-    QOS_DEFAULT,
-    QOS_LATCHED,
-    Diagnostics,
+from ntuhr_bringup.conversions import (
     MessageError,
     footsteps_to_markers,
     occupancy_grid_to_map,
     pose_to_pose2d,
     poses_to_path,
-    run_node,
     stamp_to_ns,
 )
+from ntuhr_bringup.datatypes import OccupancyMap, Pose2D
+from ntuhr_bringup.runtime import QOS_DEFAULT, QOS_LATCHED, Diagnostics, run_node
 from ntuhr_bringup.validate import InputGuard, TimeJump, check_grid
 
 from .controls import control_set

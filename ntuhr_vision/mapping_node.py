@@ -25,19 +25,17 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
+from ntuhr_bringup.conversions import image_to_array, map_to_occupancy_grid, stamp_to_ns
 from ntuhr_bringup.rate import RateCheck
-from ntuhr_bringup.ros import (
+from ntuhr_bringup.runtime import (
     QOS_DEFAULT,
     QOS_LATCHED,
     QOS_SENSOR,
     Diagnostics,
     declare_parameters,
     float_range,
-    image_to_array,
     int_range,
-    map_to_occupancy_grid,
     run_node,
-    stamp_to_ns,
 )
 from ntuhr_bringup.validate import InputGuard, TimeJump, camera_intrinsics, check_image
 from ntuhr_vision.depth import StereoCamera

@@ -36,17 +36,15 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField
 from stereo_msgs.msg import DisparityImage
 
+from ntuhr_bringup.conversions import array_to_image, image_to_array, stamp_to_ns
 from ntuhr_bringup.rate import RateCheck
-from ntuhr_bringup.ros import (
+from ntuhr_bringup.runtime import (
     QOS_SENSOR,
     Diagnostics,
-    array_to_image,
     declare_parameters,
     float_range,
-    image_to_array,
     int_range,
     run_node,
-    stamp_to_ns,
 )
 from ntuhr_bringup.validate import InputGuard, camera_intrinsics, check_image
 from ntuhr_vision import compiled

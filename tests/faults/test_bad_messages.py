@@ -10,8 +10,8 @@ import time
 import numpy as np
 import pytest
 
+from ntuhr_bringup.conversions import map_to_occupancy_grid
 from ntuhr_bringup.datatypes import OccupancyMap, Pose2D
-from ntuhr_bringup.ros import map_to_occupancy_grid
 from tests.faults import messages as m
 from tests.faults.harness import assert_refused, callback, rejected
 from tests.helpers import NodeHarness, parameter_overrides
@@ -90,7 +90,7 @@ def test_planner_refuses_a_map_it_cannot_afford_and_keeps_planning_on_the_old_on
     meshgrids; 3000 x 3000 cells pass the 4M default only with the limit lowered here."""
     from visualization_msgs.msg import MarkerArray
 
-    from ntuhr_bringup.ros import QOS_LATCHED
+    from ntuhr_bringup.runtime import QOS_LATCHED
 
     h = PlannerHarness(ros_context, max_map_cells=1_000_000)
     try:
@@ -143,7 +143,7 @@ def test_faces_node_learns_the_background_again_when_the_frame_size_changes(ros_
     try:
         on_image = callback(node, "/stereo/left/image_raw")
         rng = np.random.default_rng(0)
-        from ntuhr_bringup.ros import array_to_image
+        from ntuhr_bringup.conversions import array_to_image
 
         for shape in ((120, 160), (120, 160), (60, 80), (60, 80), (60, 80)):
             on_image(array_to_image(render_blobs(shape, [], rng), "bgr8", frame_id="f"))

@@ -23,7 +23,7 @@ NTUHR = [sys.executable, "-m", "ntuhr_bringup.cli"]
 def _odom(i: int):
     from nav_msgs.msg import Odometry
 
-    from ntuhr_bringup.ros import ns_to_stamp
+    from ntuhr_bringup.conversions import ns_to_stamp
 
     m = Odometry()
     m.header.stamp = ns_to_stamp(1_000_000_000 + i)
@@ -40,7 +40,8 @@ def test_a_recorder_killed_mid_bag_is_recovered_with_all_it_flushed(ros_context,
     from rclpy.serialization import deserialize_message
 
     from ntuhr_bringup.bags import read_messages
-    from ntuhr_bringup.ros import QOS_DEFAULT, stamp_to_ns
+    from ntuhr_bringup.conversions import stamp_to_ns
+    from ntuhr_bringup.runtime import QOS_DEFAULT
 
     node = rclpy.create_node("odom_source", context=ros_context)
     ex = SingleThreadedExecutor(context=ros_context)
@@ -89,7 +90,7 @@ def test_a_full_disk_closes_the_bag_and_exits_1_with_one_line(ros_context, domai
 
     from ntuhr_bringup.bags import bag_info
     from ntuhr_bringup.cli import main
-    from ntuhr_bringup.ros import QOS_DEFAULT
+    from ntuhr_bringup.runtime import QOS_DEFAULT
 
     real = Writer.write
     written = []

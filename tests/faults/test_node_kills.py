@@ -50,7 +50,7 @@ def test_each_node_killed_in_turn_is_restarted_and_the_goal_is_reached(processes
     from rclpy.executors import SingleThreadedExecutor
     from visualization_msgs.msg import MarkerArray
 
-    from ntuhr_bringup.ros import QOS_DEFAULT, QOS_LATCHED
+    from ntuhr_bringup.runtime import QOS_DEFAULT, QOS_LATCHED
 
     cfg = tmp_path / "fast.yaml"
     cfg.write_text("nodes: {" + ", ".join(f"{n}: {{restart_backoff_s: 0.2}}" for n in NODES) + "}\n")

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ntuhr_bringup.conversions import array_to_image, ns_to_stamp
 from ntuhr_bringup.datatypes import Pose2D
-from ntuhr_bringup.ros import array_to_image, ns_to_stamp
 from tests.faults import messages as m
 from tests.faults.harness import callback
 from tests.helpers import NodeHarness, parameter_overrides, wait_for
@@ -49,7 +49,7 @@ def test_planner_withdraws_its_plan_and_plans_again_after_time_jumps_back(ros_co
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from visualization_msgs.msg import MarkerArray
 
-    from ntuhr_bringup.ros import markers_to_footsteps
+    from ntuhr_bringup.conversions import markers_to_footsteps
     from ntuhr_planning.node import PlannerNode
 
     node = PlannerNode(context=ros_context)

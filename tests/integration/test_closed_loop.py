@@ -50,7 +50,7 @@ class Watcher:
         from sensor_msgs.msg import Image
         from visualization_msgs.msg import MarkerArray
 
-        from ntuhr_bringup.ros import QOS_DEFAULT, QOS_LATCHED
+        from ntuhr_bringup.runtime import QOS_DEFAULT, QOS_LATCHED
 
         self.node = rclpy.create_node("closed_loop_watcher", context=ctx)
         self.ex = SingleThreadedExecutor(context=ctx)
@@ -88,7 +88,7 @@ class Watcher:
             self.footsteps += 1
 
     def _on_map(self, msg) -> None:
-        from ntuhr_bringup.ros import occupancy_grid_to_map
+        from ntuhr_bringup.conversions import occupancy_grid_to_map
 
         self.map = occupancy_grid_to_map(msg)
 

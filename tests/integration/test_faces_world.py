@@ -32,7 +32,8 @@ class FacesWatcher:
         from rclpy.executors import SingleThreadedExecutor
         from visualization_msgs.msg import MarkerArray
 
-        from ntuhr_bringup.ros import QOS_DEFAULT, markers_to_faces
+        from ntuhr_bringup.conversions import markers_to_faces
+        from ntuhr_bringup.runtime import QOS_DEFAULT
 
         self._to_faces = markers_to_faces
         self.node = rclpy.create_node("faces_world_watcher", context=ctx)

@@ -23,7 +23,7 @@ def test_no_node_of_the_stack_reads_the_ground_truth(processes, process_env, ros
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import String
 
-    from ntuhr_bringup.ros import QOS_LATCHED
+    from ntuhr_bringup.runtime import QOS_LATCHED
 
     proc = processes.start(NTUHR + ["bringup", "--duration", "200"], process_env)
     lines: list[str] = []

@@ -18,16 +18,14 @@ from std_msgs.msg import String  # noqa: E402
 
 from ntuhr_bringup.bag_ros import Recorder  # noqa: E402
 from ntuhr_bringup.bags import bag_topics, read_messages  # noqa: E402
-from ntuhr_bringup.datatypes import OccupancyMap  # noqa: E402
-from ntuhr_bringup.ros import (  # noqa: E402
-    QOS_DEFAULT,
-    QOS_LATCHED,
-    QOS_SENSOR,
+from ntuhr_bringup.conversions import (  # noqa: E402
     array_to_image,
     map_to_occupancy_grid,
     ns_to_stamp,
     stamp_to_ns,
 )
+from ntuhr_bringup.datatypes import OccupancyMap  # noqa: E402
+from ntuhr_bringup.runtime import QOS_DEFAULT, QOS_LATCHED, QOS_SENSOR  # noqa: E402
 from tests.helpers import spin_until  # noqa: E402
 
 N = 40

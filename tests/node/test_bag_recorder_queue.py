@@ -17,7 +17,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 
 from ntuhr_bringup.bag_ros import Recorder  # noqa: E402
 from ntuhr_bringup.bags import BagWriter, read_messages  # noqa: E402
-from ntuhr_bringup.ros import QOS_DEFAULT, QOS_SENSOR  # noqa: E402
+from ntuhr_bringup.runtime import QOS_DEFAULT, QOS_SENSOR  # noqa: E402
 from tests.helpers import spin_until  # noqa: E402
 
 

@@ -10,13 +10,8 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image
 from visualization_msgs.msg import MarkerArray
 
-from ntuhr_bringup.ros import (
-    QOS_DEFAULT,
-    QOS_SENSOR,
-    array_to_image,
-    image_to_array,
-    markers_to_faces,
-)
+from ntuhr_bringup.conversions import array_to_image, image_to_array, markers_to_faces
+from ntuhr_bringup.runtime import QOS_DEFAULT, QOS_SENSOR
 from ntuhr_faces.datasets import jitter
 from ntuhr_faces.node import FacesNode
 from ntuhr_faces.synthetic import paste_face, render_blobs, synthetic_face, synthetic_model

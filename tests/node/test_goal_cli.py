@@ -12,7 +12,8 @@ import rclpy  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 
-from ntuhr_bringup.ros import QOS_DEFAULT, pose_to_pose2d  # noqa: E402
+from ntuhr_bringup.conversions import pose_to_pose2d  # noqa: E402
+from ntuhr_bringup.runtime import QOS_DEFAULT  # noqa: E402
 from tests.helpers import spin_until  # noqa: E402
 
 NTUHR = [sys.executable, "-m", "ntuhr_bringup.cli"]

@@ -12,16 +12,14 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image
 
-from ntuhr_bringup.datatypes import Pose2D
-from ntuhr_bringup.ros import (
-    QOS_DEFAULT,
-    QOS_LATCHED,
-    QOS_SENSOR,
+from ntuhr_bringup.conversions import (
     array_to_image,
     ns_to_stamp,
     occupancy_grid_to_map,
     pose2d_to_pose,
 )
+from ntuhr_bringup.datatypes import Pose2D
+from ntuhr_bringup.runtime import QOS_DEFAULT, QOS_LATCHED, QOS_SENSOR
 from ntuhr_vision.depth import StereoCamera
 from ntuhr_vision.mapping import CameraMount
 from ntuhr_vision.mapping_node import MappingNode

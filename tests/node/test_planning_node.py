@@ -18,10 +18,7 @@ from nav_msgs.msg import OccupancyGrid, Odometry, Path  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
-from ntuhr_bringup.datatypes import OccupancyMap, Pose2D  # noqa: E402
-from ntuhr_bringup.ros import (  # noqa: E402
-    QOS_DEFAULT,
-    QOS_LATCHED,
+from ntuhr_bringup.conversions import (  # noqa: E402
     footsteps_to_markers,
     map_to_occupancy_grid,
     markers_to_footsteps,
@@ -29,6 +26,8 @@ from ntuhr_bringup.ros import (  # noqa: E402
     path_to_poses,
     pose2d_to_pose,
 )
+from ntuhr_bringup.datatypes import OccupancyMap, Pose2D  # noqa: E402
+from ntuhr_bringup.runtime import QOS_DEFAULT, QOS_LATCHED  # noqa: E402
 from ntuhr_planning.footsteps import FootstepLimits, step_metrics, with_stance_pair  # noqa: E402
 from ntuhr_planning.grid import ConfigurationSpace  # noqa: E402
 from ntuhr_planning.node import PlannerNode  # noqa: E402

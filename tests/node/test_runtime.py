@@ -60,7 +60,7 @@ NODE_SIGNALLED_WHILE_BUILT = """
 import os, signal, sys, time
 import rclpy
 from rclpy.node import Node
-from ntuhr_bringup.ros import run_node
+from ntuhr_bringup.runtime import run_node
 
 def build():
     node = Node("signalled_while_built")
@@ -98,7 +98,7 @@ def test_diagnostics_helper_publishes_levels_and_counters(ros_context):
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from rclpy.executors import SingleThreadedExecutor
 
-    from ntuhr_bringup.ros import Diagnostics
+    from ntuhr_bringup.runtime import Diagnostics
 
     node = rclpy.create_node("diag_test", context=ros_context)
     got: list[DiagnosticArray] = []
@@ -127,9 +127,10 @@ def test_foxglove_bridge_serves_a_topic_on_loopback(ros_context):
     from rclpy.executors import MultiThreadedExecutor
     from rclpy.serialization import deserialize_message
 
+    from ntuhr_bringup.conversions import pose2d_to_pose_stamped
     from ntuhr_bringup.datatypes import Pose2D
     from ntuhr_bringup.foxglove_bridge import FoxgloveBridge
-    from ntuhr_bringup.ros import QOS_DEFAULT, pose2d_to_pose_stamped
+    from ntuhr_bringup.runtime import QOS_DEFAULT
 
     port = _free_port()
     bridge = FoxgloveBridge(port=port, context=ros_context)

@@ -36,7 +36,7 @@ class Probe:
         from trajectory_msgs.msg import JointTrajectory
         from visualization_msgs.msg import MarkerArray
 
-        from ntuhr_bringup.ros import QOS_DEFAULT, QOS_SENSOR
+        from ntuhr_bringup.runtime import QOS_DEFAULT, QOS_SENSOR
 
         self.node = Node("sim_probe", context=ctx)
         self.odom: list = []
@@ -83,8 +83,8 @@ def test_sim_node_walks_footsteps_and_rejects_bad_commands(ros_context, tmp_path
     import cv2
     import numpy as np
 
+    from ntuhr_bringup.conversions import footsteps_to_markers, image_to_array
     from ntuhr_bringup.datatypes import Footstep
-    from ntuhr_bringup.ros import footsteps_to_markers, image_to_array
     from ntuhr_description.walking import scripted_footsteps
     from tests.helpers import spin_until
 

@@ -24,7 +24,7 @@ class Harness(NodeHarness):
         from sensor_msgs.msg import Imu, JointState
         from std_msgs.msg import String
 
-        from ntuhr_bringup.ros import QOS_DEFAULT, QOS_LATCHED, QOS_SENSOR
+        from ntuhr_bringup.runtime import QOS_DEFAULT, QOS_LATCHED, QOS_SENSOR
 
         node = StateNode(context=ctx, parameter_overrides=parameter_overrides(params))
         super().__init__(ctx, node, "state_io")
@@ -50,7 +50,7 @@ def _send_standing(h: Harness, model, q, k: int, *, fz: float = 8.8) -> None:
     from geometry_msgs.msg import WrenchStamped
     from sensor_msgs.msg import Imu, JointState
 
-    from ntuhr_bringup.ros import ns_to_stamp
+    from ntuhr_bringup.conversions import ns_to_stamp
 
     stamp = ns_to_stamp(int(1e9) + k * 5_000_000)
     R = model.link_pose(q, "torso")[:3, :3]
@@ -198,7 +198,7 @@ def test_encoder_samples_wait_for_the_force_samples_of_their_stamp(harness):
     from geometry_msgs.msg import WrenchStamped
     from sensor_msgs.msg import Imu, JointState
 
-    from ntuhr_bringup.ros import ns_to_stamp
+    from ntuhr_bringup.conversions import ns_to_stamp
 
     h = harness()
     model = load_model("ntuhr2")
@@ -232,7 +232,7 @@ def test_a_restarted_simulation_starts_the_estimate_again_from_the_start_pose(ha
     """Sim time going back (the simulation restarted by bringup, a looped bag) made every
     later IMU sample 'out of order': the estimate stood still for good. Now it is a new time
     line, said on /diagnostics, and the odometry goes on from the start pose."""
-    from ntuhr_bringup.ros import stamp_to_ns
+    from ntuhr_bringup.conversions import stamp_to_ns
 
     h = harness(start_x=0.5)
     model = load_model("ntuhr2")

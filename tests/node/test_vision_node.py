@@ -8,7 +8,8 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from stereo_msgs.msg import DisparityImage
 
-from ntuhr_bringup.ros import QOS_SENSOR, array_to_image, image_to_array, ns_to_stamp
+from ntuhr_bringup.conversions import array_to_image, image_to_array, ns_to_stamp
+from ntuhr_bringup.runtime import QOS_SENSOR
 from ntuhr_vision.calibration import ideal_camera_infos
 from ntuhr_vision.depth import StereoCamera
 from ntuhr_vision.node import StereoNode

@@ -105,7 +105,7 @@ class MapCounter:
         from nav_msgs.msg import OccupancyGrid
         from rclpy.executors import SingleThreadedExecutor
 
-        from ntuhr_bringup.ros import QOS_LATCHED
+        from ntuhr_bringup.runtime import QOS_LATCHED
 
         self.count = 0
         self._ctx = rclpy.Context()

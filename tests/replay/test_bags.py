@@ -36,7 +36,7 @@ def test_recording_2000_images_at_100hz_loses_nothing(ros_context, processes, pr
     from sensor_msgs.msg import Image
 
     from ntuhr_bringup.bags import bag_info, read_messages
-    from ntuhr_bringup.ros import array_to_image, image_to_array, ns_to_stamp
+    from ntuhr_bringup.conversions import array_to_image, image_to_array, ns_to_stamp
 
     bag = tmp_path / "images"
     rec = processes.start(NTUHR + ["bag", "record", "-o", str(bag), "/stereo/left/image_raw"], process_env)
@@ -76,8 +76,9 @@ def test_latched_map_is_recorded_as_transient_local_in_sqlite3(ros_context, proc
     from nav_msgs.msg import OccupancyGrid
 
     from ntuhr_bringup.bags import bag_info, bag_topics, read_messages
+    from ntuhr_bringup.conversions import map_to_occupancy_grid, occupancy_grid_to_map
     from ntuhr_bringup.datatypes import OccupancyMap
-    from ntuhr_bringup.ros import QOS_LATCHED, map_to_occupancy_grid, occupancy_grid_to_map
+    from ntuhr_bringup.runtime import QOS_LATCHED
 
     node, ex = _node(ros_context, "map_source")
     pub = node.create_publisher(OccupancyGrid, "/map", QOS_LATCHED)
@@ -110,8 +111,8 @@ def _write_bag(path: Path, n: int, rng: np.random.Generator) -> list[tuple[int, 
     from rclpy.serialization import serialize_message
 
     from ntuhr_bringup.bags import BagWriter
+    from ntuhr_bringup.conversions import ns_to_stamp, pose2d_to_pose_stamped
     from ntuhr_bringup.datatypes import Pose2D
-    from ntuhr_bringup.ros import ns_to_stamp, pose2d_to_pose_stamped
 
     t = 1_700_000_000_000_000_000
     sent = []
@@ -127,7 +128,7 @@ def _write_bag(path: Path, n: int, rng: np.random.Generator) -> list[tuple[int, 
 def test_play_reproduces_content_and_timing(ros_context, processes, process_env, tmp_path):
     from geometry_msgs.msg import PoseStamped
 
-    from ntuhr_bringup.ros import QOS_DEFAULT
+    from ntuhr_bringup.runtime import QOS_DEFAULT
 
     bag = tmp_path / "goals"
     sent = _write_bag(bag, 150, np.random.default_rng(3))

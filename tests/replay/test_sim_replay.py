@@ -43,9 +43,7 @@ from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 from ntuhr_bringup.bags import BagMessage, BagWriter, read_messages  # noqa: E402
 from ntuhr_bringup.config_schema import load_config  # noqa: E402
-from ntuhr_bringup.ros import (  # noqa: E402
-    QOS_LATCHED,
-    QOS_SENSOR,
+from ntuhr_bringup.conversions import (  # noqa: E402
     image_to_array,
     markers_to_footsteps,
     occupancy_grid_to_map,
@@ -53,6 +51,7 @@ from ntuhr_bringup.ros import (  # noqa: E402
     pose_to_pose2d,
     stamp_to_ns,
 )
+from ntuhr_bringup.runtime import QOS_LATCHED, QOS_SENSOR  # noqa: E402
 from ntuhr_planning.footsteps import FootstepLimits, sole_points, step_metrics  # noqa: E402
 from ntuhr_planning.grid import ConfigurationSpace  # noqa: E402
 from ntuhr_planning.planner import with_disc_free  # noqa: E402

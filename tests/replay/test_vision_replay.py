@@ -19,7 +19,8 @@ from sensor_msgs.msg import Image  # noqa: E402
 
 from ntuhr_bringup.bag_ros import Player  # noqa: E402
 from ntuhr_bringup.bags import BagWriter  # noqa: E402
-from ntuhr_bringup.ros import QOS_SENSOR, array_to_image, image_to_array, ns_to_stamp, stamp_to_ns  # noqa: E402
+from ntuhr_bringup.conversions import array_to_image, image_to_array, ns_to_stamp, stamp_to_ns  # noqa: E402
+from ntuhr_bringup.runtime import QOS_SENSOR  # noqa: E402
 from ntuhr_vision.calibration import ideal_camera_infos  # noqa: E402
 from ntuhr_vision.depth import StereoCamera, disparity_to_depth  # noqa: E402
 from ntuhr_vision.matching import compute_disparity  # noqa: E402

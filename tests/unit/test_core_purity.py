@@ -11,7 +11,14 @@ pytestmark = pytest.mark.unit
 
 REPO = Path(__file__).resolve().parents[2]
 CORE_PACKAGES = ("ntuhr_planning", "ntuhr_vision", "ntuhr_faces", "ntuhr_description")
-MIDDLEWARE = ("rclpy", "builtin_interfaces", "rosgraph_msgs", "ntuhr_bringup.ros", "ntuhr_bringup.bag_ros")
+MIDDLEWARE = (
+    "rclpy",
+    "builtin_interfaces",
+    "rosgraph_msgs",
+    "ntuhr_bringup.runtime",
+    "ntuhr_bringup.conversions",
+    "ntuhr_bringup.bag_ros",
+)
 
 
 def _is_node_module(path: Path) -> bool:

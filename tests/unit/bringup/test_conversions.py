@@ -1,4 +1,4 @@
-"""Message conversions of ntuhr_bringup.ros: round trips, padding, endianness, bad input."""
+"""Message conversions of ntuhr_bringup.conversions: round trips, padding, endianness, bad input."""
 
 from __future__ import annotations
 
@@ -12,8 +12,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Image
 from visualization_msgs.msg import Marker, MarkerArray
 
-from ntuhr_bringup.datatypes import FaceObservation, Footstep, OccupancyMap, Pose2D
-from ntuhr_bringup.ros import (
+from ntuhr_bringup.conversions import (
     ImageConversionError,
     MessageError,
     array_to_image,
@@ -32,6 +31,7 @@ from ntuhr_bringup.ros import (
     poses_to_path,
     stamp_to_ns,
 )
+from ntuhr_bringup.datatypes import FaceObservation, Footstep, OccupancyMap, Pose2D
 
 pytestmark = pytest.mark.unit
 

@@ -6,7 +6,7 @@ import pytest
 import rclpy
 from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 
-from ntuhr_bringup.ros import EXECUTOR_VAR, executor_kind, make_executor, run_node
+from ntuhr_bringup.runtime import EXECUTOR_VAR, executor_kind, make_executor, run_node
 
 pytestmark = pytest.mark.unit
 

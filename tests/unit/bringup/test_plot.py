@@ -17,14 +17,14 @@ def _bag(path):
     from stereo_msgs.msg import DisparityImage
 
     from ntuhr_bringup.bags import BagWriter, TopicQos
-    from ntuhr_bringup.datatypes import FaceObservation, Footstep, OccupancyMap, Pose2D
-    from ntuhr_bringup.ros import (
+    from ntuhr_bringup.conversions import (
         array_to_image,
         faces_to_markers,
         footsteps_to_markers,
         map_to_occupancy_grid,
         poses_to_path,
     )
+    from ntuhr_bringup.datatypes import FaceObservation, Footstep, OccupancyMap, Pose2D
 
     grid = np.zeros((40, 60), np.int8)
     grid[10:30, 28:32] = 100
@@ -97,7 +97,7 @@ def _stamped_bag(path, left_stamps, depth_stamps, disparity_stamps, then=None):
     from stereo_msgs.msg import DisparityImage
 
     from ntuhr_bringup.bags import BagWriter
-    from ntuhr_bringup.ros import array_to_image, ns_to_stamp
+    from ntuhr_bringup.conversions import array_to_image, ns_to_stamp
 
     t = 10**18
     with BagWriter(path) as w:
@@ -168,9 +168,9 @@ def test_face_boxes_are_drawn_on_the_left_image_of_their_stamp(tmp_path):
     the image the boxes were found in (stamp 1), not the last one received."""
     from rclpy.serialization import serialize_message
 
+    from ntuhr_bringup.conversions import faces_to_markers, ns_to_stamp
     from ntuhr_bringup.datatypes import FaceObservation
     from ntuhr_bringup.plot import plot_bag
-    from ntuhr_bringup.ros import faces_to_markers, ns_to_stamp
 
     def faces(w, t):
         markers = faces_to_markers([FaceObservation(4, (10, 10, 20, 24), "alice", 0.9, "front")],
@@ -187,9 +187,9 @@ def test_face_boxes_are_drawn_on_the_left_image_of_their_stamp(tmp_path):
 def test_the_face_picture_shows_the_moment_most_people_were_named(tmp_path):
     from rclpy.serialization import serialize_message
 
+    from ntuhr_bringup.conversions import faces_to_markers, ns_to_stamp
     from ntuhr_bringup.datatypes import FaceObservation
     from ntuhr_bringup.plot import BagContent
-    from ntuhr_bringup.ros import faces_to_markers, ns_to_stamp
 
     def faces(w, t):
         for k, people in enumerate([["unknown"], ["alice", "bob"], ["alice", "unknown"], []]):

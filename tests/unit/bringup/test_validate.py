@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from ntuhr_bringup.ros import MessageError, array_to_image
+from ntuhr_bringup.conversions import MessageError, array_to_image
 from ntuhr_bringup.validate import (
     InputGuard,
     TimeJump,

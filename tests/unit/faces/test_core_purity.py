@@ -21,5 +21,5 @@ def test_core_module_has_no_ros_import(path):
             names += [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom) and node.module:
             names.append(node.module)
-    bad = [n for n in names if n.split(".")[0] == "rclpy" or n.split(".")[0].endswith("_msgs") or n == "ntuhr_bringup.ros"]
+    bad = [n for n in names if n.split(".")[0] == "rclpy" or n.split(".")[0].endswith("_msgs") or n in ("ntuhr_bringup.runtime", "ntuhr_bringup.conversions")]
     assert bad == [], f"{path.name} imports {bad}"

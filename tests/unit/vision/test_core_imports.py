@@ -29,7 +29,7 @@ def _imports(path: Path) -> set[str]:
 def test_core_module_imports_no_ros(path: Path) -> None:
     bad = {n for n in _imports(path)
            if n.split(".")[0] == "rclpy" or n.split(".")[0].endswith("_msgs")
-           or n == "ntuhr_bringup.ros"}
+           or n in ("ntuhr_bringup.runtime", "ntuhr_bringup.conversions")}
     assert not bad, f"{path.name} imports {sorted(bad)}"
 
 

@@ -1,128 +1,81 @@
-"""The one place where ntuhr turns messages into numpy arrays and dataclasses, and back.
+"""Every message <-> plain-type conversion of ntuhr, written and tested once.
 
-Every node uses these helpers, so each conversion is written and tested once:
+Stateless functions, no node and no rclpy runtime (only message classes of the ``*_msgs``
+packages), so bags, plots and tests use the same decoders as the nodes:
 
-* ``sensor_msgs/Image`` <-> ndarray (there is no cv_bridge in the wheels);
-* ``nav_msgs/OccupancyGrid`` <-> :class:`~ntuhr_bringup.datatypes.OccupancyMap`;
+* stamps: ``builtin_interfaces/Time`` <-> ns;
+* ``sensor_msgs/Image`` <-> ndarray (there is no cv_bridge in the wheels), and an image as RGB;
+* ``sensor_msgs/CameraInfo`` <-> :class:`~ntuhr_vision.calibration.CameraInfoData` / arrays;
+* ``sensor_msgs/PointCloud2`` (x, y, z, rgb) and ``stereo_msgs/DisparityImage``;
 * ``geometry_msgs/Pose`` / ``PoseStamped`` <-> :class:`~ntuhr_bringup.datatypes.Pose2D`,
-  ``nav_msgs/Path``;
-* the ``/footsteps`` and ``/faces`` contracts (``visualization_msgs/MarkerArray``);
+  ``nav_msgs/Path``, ``nav_msgs/Odometry``, ``geometry_msgs/TransformStamped``;
+* ``nav_msgs/OccupancyGrid`` <-> :class:`~ntuhr_bringup.datatypes.OccupancyMap`;
+* the robot's senses: ``sensor_msgs/JointState``, ``sensor_msgs/Imu``,
+  ``geometry_msgs/WrenchStamped``;
+* the ``/footsteps`` and ``/faces`` contracts (``visualization_msgs/MarkerArray``).
 
-plus the Jazzy-safe node runner, the QoS profiles of the interface contract and the
-``/diagnostics`` helper.
+Decoders read fields only, so they also take the messages the ``rosbags`` type store
+deserialises. A message that cannot be converted raises :class:`MessageError` (a
+``ValueError``) naming the field.
 """
 
 from __future__ import annotations
 
 import math
-import os
-import signal
-import sys
-import threading
-from collections.abc import Callable, Iterable, Sequence
-from typing import Any
+from collections.abc import Iterable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, TransformStamped, WrenchStamped
+from nav_msgs.msg import OccupancyGrid, Odometry, Path
+from sensor_msgs.msg import CameraInfo, Image, Imu, JointState, PointCloud2, PointField
+from std_msgs.msg import ColorRGBA, Header
+from stereo_msgs.msg import DisparityImage
+from visualization_msgs.msg import Marker, MarkerArray
 
 from ntuhr_bringup.datatypes import FaceObservation, Footstep, OccupancyMap, Pose2D
-from ntuhr_bringup.env import configure_environment
 
-configure_environment()  # before rclpy creates any participant in this process
-
-import rclpy  # noqa: E402
-from builtin_interfaces.msg import Time  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
-from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion  # noqa: E402
-from nav_msgs.msg import OccupancyGrid, Path  # noqa: E402
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor  # noqa: E402
-from rclpy.clock import Clock, ClockType  # noqa: E402
-from rclpy.executors import (  # noqa: E402
-    Executor,
-    ExternalShutdownException,
-    MultiThreadedExecutor,
-    SingleThreadedExecutor,
-)
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.qos import (  # noqa: E402
-    DurabilityPolicy,
-    HistoryPolicy,
-    QoSProfile,
-    ReliabilityPolicy,
-)
-from sensor_msgs.msg import Image  # noqa: E402
-from std_msgs.msg import ColorRGBA, Header  # noqa: E402
-from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
+if TYPE_CHECKING:
+    from ntuhr_vision.calibration import CameraInfoData
 
 __all__ = [
-    "QOS_DEFAULT",
-    "QOS_LATCHED",
-    "QOS_SENSOR",
-    "QOS_RECORD",
-    "Diagnostics",
+    "ENCODINGS",
+    "SUPPORTED_ENCODINGS",
     "ImageConversionError",
     "MessageError",
     "array_to_image",
+    "camera_info_to_data",
+    "camera_info_to_msg",
+    "cloud_to_points",
+    "disparity_to_msg",
     "faces_to_markers",
     "footsteps_to_markers",
     "image_to_array",
+    "image_to_rgb",
+    "imu_to_arrays",
+    "imu_to_msg",
+    "joint_state_to_msg",
     "map_to_occupancy_grid",
     "markers_to_faces",
     "markers_to_footsteps",
     "ns_to_stamp",
     "occupancy_grid_to_map",
+    "odometry_to_arrays",
+    "odometry_to_msg",
     "path_to_poses",
+    "points_to_cloud",
     "pose2d_to_pose",
     "pose2d_to_pose_stamped",
     "pose_to_pose2d",
     "poses_to_path",
     "quaternion_to_yaw",
-    "make_executor",
-    "run_node",
+    "seconds_to_stamp",
     "stamp_to_ns",
+    "transform_to_msg",
+    "wrench_to_msg",
     "yaw_to_quaternion",
 ]
-
-# --------------------------------------------------------------------------------------
-# QoS of the interface contract
-# --------------------------------------------------------------------------------------
-
-#: /map, /robot_description: late subscribers get the last message.
-QOS_LATCHED = QoSProfile(
-    depth=1,
-    history=HistoryPolicy.KEEP_LAST,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-#: Images, depth, points, joint states. Reliable publishers serve both reliable and
-#: best-effort subscribers (the reverse matches nothing).
-QOS_SENSOR = QoSProfile(
-    depth=5,
-    history=HistoryPolicy.KEEP_LAST,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-QOS_DEFAULT = QoSProfile(
-    depth=10,
-    history=HistoryPolicy.KEEP_LAST,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-#: /tf (tf2_ros's depth) and the robot's senses (/imu, /joint_states, the sole wrenches, at
-#: 100-200 Hz): deep enough that a reader busy for half a second loses nothing.
-QOS_STREAM = QoSProfile(
-    depth=100,
-    history=HistoryPolicy.KEEP_LAST,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-#: A recorder loses nothing (measured: reliable KEEP_ALL lost nothing at 1 kHz).
-QOS_RECORD = QoSProfile(
-    depth=1000,
-    history=HistoryPolicy.KEEP_ALL,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
 
 
 class MessageError(ValueError):
@@ -139,6 +92,7 @@ class ImageConversionError(MessageError):
 
 
 def stamp_to_ns(stamp: Time) -> int:
+    """``builtin_interfaces/Time`` (or any object with ``sec``, ``nanosec``) -> ns."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
@@ -146,6 +100,11 @@ def ns_to_stamp(ns: int) -> Time:
     if ns < 0:
         raise ValueError(f"time {ns} ns is negative")
     return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+
+
+def seconds_to_stamp(t_s: float) -> Time:
+    """A time in seconds, rounded to the nearest nanosecond, as a stamp."""
+    return ns_to_stamp(int(round(t_s * 1e9)))
 
 
 def _header(frame_id: str, stamp: Time | None) -> Header:
@@ -157,7 +116,7 @@ def _header(frame_id: str, stamp: Time | None) -> Header:
 # --------------------------------------------------------------------------------------
 
 # encoding -> (dtype, channels)
-_ENCODINGS: dict[str, tuple[np.dtype, int]] = {
+ENCODINGS: dict[str, tuple[np.dtype, int]] = {
     "rgb8": (np.dtype(np.uint8), 3),
     "bgr8": (np.dtype(np.uint8), 3),
     "rgba8": (np.dtype(np.uint8), 4),
@@ -169,7 +128,7 @@ _ENCODINGS: dict[str, tuple[np.dtype, int]] = {
     "16UC1": (np.dtype(np.uint16), 1),
     "32FC1": (np.dtype(np.float32), 1),
 }
-SUPPORTED_ENCODINGS = tuple(_ENCODINGS)
+SUPPORTED_ENCODINGS = tuple(ENCODINGS)
 
 
 def image_to_array(msg: Image) -> np.ndarray:
@@ -188,11 +147,11 @@ def image_to_array(msg: Image) -> np.ndarray:
         match ``step * height``.
     """
     enc = msg.encoding
-    if enc not in _ENCODINGS:
+    if enc not in ENCODINGS:
         raise ImageConversionError(
             f"unsupported image encoding {enc!r} (supported: {', '.join(SUPPORTED_ENCODINGS)})"
         )
-    dtype, channels = _ENCODINGS[enc]
+    dtype, channels = ENCODINGS[enc]
     h, w, step = int(msg.height), int(msg.width), int(msg.step)
     if h <= 0 or w <= 0:
         raise ImageConversionError(f"image is empty ({w}x{h})")
@@ -229,11 +188,11 @@ def array_to_image(
     ``arr`` must have the encoding's dtype and channel count: (H, W) for single-channel
     encodings, (H, W, C) otherwise.
     """
-    if encoding not in _ENCODINGS:
+    if encoding not in ENCODINGS:
         raise ImageConversionError(
             f"unsupported image encoding {encoding!r} (supported: {', '.join(SUPPORTED_ENCODINGS)})"
         )
-    dtype, channels = _ENCODINGS[encoding]
+    dtype, channels = ENCODINGS[encoding]
     a = np.asarray(arr)
     if a.dtype != dtype:
         raise ImageConversionError(f"{encoding} needs a {dtype} array, got {a.dtype}")
@@ -255,6 +214,171 @@ def array_to_image(
     msg.step = int(a.shape[1] * channels * dtype.itemsize)
     msg.data = a.tobytes()
     return msg
+
+
+def image_to_rgb(msg: Image) -> np.ndarray:
+    """An 8-bit colour or grey image as (H, W, 3) RGB or (H, W) grey uint8.
+
+    bgr8 and bgra8 are reordered, the alpha channel of rgba8 / bgra8 dropped. Raises
+    :class:`ImageConversionError` for any other encoding (a depth image, 16-bit mono).
+    """
+    enc = msg.encoding
+    if enc not in ("rgb8", "8UC3", "bgr8", "rgba8", "bgra8", "mono8", "8UC1"):
+        raise ImageConversionError(f"image encoding {enc!r} is not a colour or mono8 image")
+    arr = image_to_array(msg)
+    if enc == "bgr8":
+        return np.ascontiguousarray(arr[:, :, ::-1])
+    if enc == "rgba8":
+        return np.ascontiguousarray(arr[:, :, :3])
+    if enc == "bgra8":
+        return np.ascontiguousarray(arr[:, :, 2::-1])
+    return arr
+
+
+# --------------------------------------------------------------------------------------
+# Cameras: CameraInfo, DisparityImage, PointCloud2
+# --------------------------------------------------------------------------------------
+
+_IDENTITY3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+
+
+def camera_info_to_msg(
+    width: int,
+    height: int,
+    k: np.ndarray,
+    p: np.ndarray,
+    *,
+    d: Sequence[float] = (0.0,) * 5,
+    r: np.ndarray | None = None,
+    distortion_model: str = "plumb_bob",
+    frame_id: str = "",
+    stamp: Time | None = None,
+) -> CameraInfo:
+    """A ``sensor_msgs/CameraInfo``: ``k`` (3, 3) and ``p`` (3, 4) [px], ``d`` the
+    distortion coefficients, ``r`` (3, 3) the rectifying rotation (None: identity)."""
+    msg = CameraInfo()
+    msg.header = _header(frame_id, stamp)
+    msg.width, msg.height = int(width), int(height)
+    msg.distortion_model = distortion_model
+    msg.d = [float(v) for v in d]
+    msg.k = [float(v) for v in np.asarray(k, float).ravel()]
+    msg.r = list(_IDENTITY3) if r is None else [float(v) for v in np.asarray(r, float).ravel()]
+    msg.p = [float(v) for v in np.asarray(p, float).ravel()]
+    return msg
+
+
+def camera_info_to_data(msg: CameraInfo, *, max_pixels: int = 100_000_000) -> CameraInfoData:
+    """``sensor_msgs/CameraInfo`` -> :class:`~ntuhr_vision.calibration.CameraInfoData`.
+
+    Every field is checked first (:func:`ntuhr_bringup.validate.camera_intrinsics`); an
+    all-zero R means none (identity), a P without focal length means K's. Raises
+    :class:`MessageError` naming the camera's frame and the field.
+    """
+    from ntuhr_bringup.validate import camera_intrinsics  # validate imports this module
+    from ntuhr_vision.calibration import CameraInfoData
+
+    frame = msg.header.frame_id or "?"
+    try:
+        camera_intrinsics(msg, max_pixels=max_pixels)
+    except ValueError as exc:
+        raise MessageError(f"camera_info for {frame}: {exc}") from None
+    k = np.asarray(msg.k, float).reshape(3, 3)
+    if k[0, 0] <= 0:
+        raise MessageError(f"camera_info for {frame} is uncalibrated (K[0] = 0)")
+    p = np.asarray(msg.p, float).reshape(3, 4)
+    r = np.asarray(msg.r, float).reshape(3, 3)
+    return CameraInfoData(int(msg.width), int(msg.height), k, d=np.asarray(msg.d, float),
+                          r=r if np.any(r) else np.eye(3), p=p if p[0, 0] > 0 else None,
+                          distortion_model=msg.distortion_model or "plumb_bob")
+
+
+def disparity_to_msg(
+    disparity: np.ndarray,
+    *,
+    focal_px: float,
+    baseline_m: float,
+    min_disparity: float,
+    max_disparity: float,
+    frame_id: str = "",
+    stamp: Time | None = None,
+) -> DisparityImage:
+    """A ``stereo_msgs/DisparityImage`` of a (H, W) disparity [px]: non-finite pixels are
+    written as ``min_disparity - 1`` (the message's "invalid"); the valid window leaves out
+    the left ``max_disparity`` columns, which no disparity of the range can reach."""
+    d = np.asarray(disparity, dtype=np.float32)
+    if d.ndim != 2:
+        raise ImageConversionError(f"disparity must be (H, W), got {d.shape}")
+    h, w = d.shape
+    invalid = np.float32(min_disparity - 1.0)
+    msg = DisparityImage()
+    msg.header = _header(frame_id, stamp)
+    msg.image = array_to_image(np.where(np.isfinite(d), d, invalid).astype(np.float32), "32FC1",
+                               stamp=stamp, frame_id=frame_id)
+    msg.f = float(focal_px)
+    msg.t = float(baseline_m)
+    msg.valid_window.x_offset = int(min(max_disparity, w - 1))
+    msg.valid_window.width = int(max(0, w - max_disparity))
+    msg.valid_window.height = int(h)
+    msg.min_disparity = float(min_disparity)
+    msg.max_disparity = float(max_disparity)
+    msg.delta_d = 1.0 / 16.0
+    return msg
+
+
+_CLOUD_DTYPE = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgb", "<u4")])
+
+
+def points_to_cloud(
+    points: np.ndarray,
+    colors: np.ndarray | None = None,
+    *,
+    frame_id: str = "",
+    stamp: Time | None = None,
+) -> PointCloud2:
+    """(N, 3) float [m] (+ (N, 3) RGB or (N,) grey uint8) -> an unorganised
+    ``sensor_msgs/PointCloud2`` with float32 x, y, z and rgb packed in a uint32 (0x00RRGGBB)."""
+    pts = np.asarray(points)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise MessageError(f"points must be (N, 3), got {pts.shape}")
+    n = pts.shape[0]
+    rec = np.zeros(n, dtype=_CLOUD_DTYPE)
+    rec["x"], rec["y"], rec["z"] = pts[:, 0], pts[:, 1], pts[:, 2]
+    if colors is not None:
+        c = np.asarray(colors).astype(np.uint32)
+        if c.ndim == 1:
+            c = np.repeat(c[:, None], 3, axis=1)
+        if c.shape != (n, 3):
+            raise MessageError(f"colors must be (N, 3) or (N,) for {n} points, got {c.shape}")
+        rec["rgb"] = (c[:, 0] << 16) | (c[:, 1] << 8) | c[:, 2]
+    msg = PointCloud2()
+    msg.header = _header(frame_id, stamp)
+    msg.height, msg.width = 1, n
+    msg.fields = [PointField(name=name, offset=4 * i, datatype=PointField.FLOAT32, count=1)
+                  for i, name in enumerate(("x", "y", "z", "rgb"))]
+    msg.is_bigendian = False
+    msg.point_step = _CLOUD_DTYPE.itemsize
+    msg.row_step = _CLOUD_DTYPE.itemsize * n
+    msg.data = rec.tobytes()
+    msg.is_dense = True
+    return msg
+
+
+def cloud_to_points(msg: PointCloud2) -> tuple[np.ndarray, np.ndarray]:
+    """A cloud of :func:`points_to_cloud`'s layout -> ((N, 3) float32 [m], (N, 3) uint8 RGB)."""
+    names = [(f.name, int(f.offset)) for f in msg.fields]
+    if names != [("x", 0), ("y", 4), ("z", 8), ("rgb", 12)] or int(msg.point_step) != _CLOUD_DTYPE.itemsize:
+        raise MessageError(f"point cloud fields {names} (point_step {msg.point_step}) are not x, y, z, rgb "
+                           "at offsets 0, 4, 8, 12 of 16 bytes")
+    if msg.is_bigendian:
+        raise MessageError("big-endian point clouds are not supported")
+    n = int(msg.width) * int(msg.height)
+    if len(msg.data) != n * _CLOUD_DTYPE.itemsize:
+        raise MessageError(f"point cloud data has {len(msg.data)} bytes, expected {n} points x 16")
+    rec = np.frombuffer(msg.data, dtype=_CLOUD_DTYPE)
+    xyz = np.stack([rec["x"], rec["y"], rec["z"]], axis=1).astype(np.float32)
+    rgb = rec["rgb"]
+    colors = np.stack([(rgb >> 16) & 255, (rgb >> 8) & 255, rgb & 255], axis=1).astype(np.uint8)
+    return xyz, colors
 
 
 # --------------------------------------------------------------------------------------
@@ -303,6 +427,138 @@ def poses_to_path(poses: Iterable[Pose2D], frame_id: str, stamp: Time | None = N
 
 def path_to_poses(msg: Path) -> list[Pose2D]:
     return [pose_to_pose2d(ps.pose) for ps in msg.poses]
+
+
+def _finite3(v, what: str) -> tuple[float, float, float]:
+    out = (float(v.x), float(v.y), float(v.z))
+    if not all(math.isfinite(a) for a in out):
+        raise MessageError(f"{what} {out} is not finite")
+    return out
+
+
+def odometry_to_msg(
+    position: Sequence[float],
+    orientation_xyzw: Sequence[float],
+    twist: Sequence[float],
+    *,
+    frame_id: str,
+    child_frame_id: str,
+    stamp: Time | None = None,
+    pose_variances: dict[int, float] | None = None,
+) -> Odometry:
+    """A ``nav_msgs/Odometry``: ``position`` (3,) [m] and ``orientation_xyzw`` (4,) of
+    ``child_frame_id`` in ``frame_id``, ``twist`` (6,) linear [m/s] then angular [rad/s] in
+    ``child_frame_id``; ``pose_variances`` {index of the 6x6 row-major covariance: value}."""
+    msg = Odometry()
+    msg.header = _header(frame_id, stamp)
+    msg.child_frame_id = child_frame_id
+    p = msg.pose.pose
+    p.position.x, p.position.y, p.position.z = (float(v) for v in position)
+    o = p.orientation
+    o.x, o.y, o.z, o.w = (float(v) for v in orientation_xyzw)
+    tw = msg.twist.twist
+    tw.linear.x, tw.linear.y, tw.linear.z = (float(v) for v in twist[:3])
+    tw.angular.x, tw.angular.y, tw.angular.z = (float(v) for v in twist[3:6])
+    for i, v in (pose_variances or {}).items():
+        msg.pose.covariance[i] = float(v)
+    return msg
+
+
+def odometry_to_arrays(msg: Odometry) -> tuple[np.ndarray, np.ndarray]:
+    """An odometry message's pose: ((3,) position [m], (4,) orientation x, y, z, w).
+    Raises :class:`MessageError` when a value is not finite."""
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    xyz = _finite3(p, "odometry position")
+    xyzw = (float(q.x), float(q.y), float(q.z), float(q.w))
+    if not all(math.isfinite(a) for a in xyzw):
+        raise MessageError(f"odometry orientation {xyzw} is not finite")
+    return np.array(xyz), np.array(xyzw)
+
+
+def transform_to_msg(
+    parent: str,
+    child: str,
+    translation: Sequence[float],
+    rotation_xyzw: Sequence[float],
+    stamp: Time | None = None,
+) -> TransformStamped:
+    """A ``geometry_msgs/TransformStamped``: ``child`` in ``parent``, translation [m]."""
+    t = TransformStamped()
+    t.header = _header(parent, stamp)
+    t.child_frame_id = child
+    tr, r = t.transform.translation, t.transform.rotation
+    tr.x, tr.y, tr.z = (float(v) for v in translation)
+    r.x, r.y, r.z, r.w = (float(v) for v in rotation_xyzw)
+    return t
+
+
+# --------------------------------------------------------------------------------------
+# The robot's senses: joint states, IMU, sole wrenches
+# --------------------------------------------------------------------------------------
+
+
+def joint_state_to_msg(
+    names: Sequence[str],
+    position: Sequence[float],
+    velocity: Sequence[float] = (),
+    effort: Sequence[float] = (),
+    *,
+    stamp: Time | None = None,
+) -> JointState:
+    """A ``sensor_msgs/JointState``: positions [rad], velocities [rad/s], efforts [N m]."""
+    msg = JointState()
+    msg.header = _header("", stamp)
+    msg.name = list(names)
+    msg.position = [float(v) for v in position]
+    msg.velocity = [float(v) for v in velocity]
+    msg.effort = [float(v) for v in effort]
+    return msg
+
+
+def imu_to_msg(
+    angular_velocity: Sequence[float],
+    linear_acceleration: Sequence[float],
+    *,
+    frame_id: str,
+    stamp: Time | None = None,
+    angular_velocity_variance: float = 0.0,
+    linear_acceleration_variance: float = 0.0,
+) -> Imu:
+    """A ``sensor_msgs/Imu`` without orientation (``orientation_covariance[0] = -1``):
+    angular velocity [rad/s], specific force [m/s^2], each with one variance per axis."""
+    msg = Imu()
+    msg.header = _header(frame_id, stamp)
+    msg.orientation_covariance[0] = -1.0
+    w, a = msg.angular_velocity, msg.linear_acceleration
+    w.x, w.y, w.z = (float(v) for v in angular_velocity)
+    a.x, a.y, a.z = (float(v) for v in linear_acceleration)
+    for i in (0, 4, 8):
+        msg.angular_velocity_covariance[i] = float(angular_velocity_variance)
+        msg.linear_acceleration_covariance[i] = float(linear_acceleration_variance)
+    return msg
+
+
+def imu_to_arrays(msg: Imu) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """An IMU sample: (angular velocity [rad/s], linear acceleration [m/s^2]), as read
+    (the estimator checks them)."""
+    w, a = msg.angular_velocity, msg.linear_acceleration
+    return (float(w.x), float(w.y), float(w.z)), (float(a.x), float(a.y), float(a.z))
+
+
+def wrench_to_msg(
+    force: Sequence[float],
+    torque: Sequence[float],
+    *,
+    frame_id: str,
+    stamp: Time | None = None,
+) -> WrenchStamped:
+    """A ``geometry_msgs/WrenchStamped``: force [N], torque [N m] in ``frame_id``."""
+    msg = WrenchStamped()
+    msg.header = _header(frame_id, stamp)
+    f, t = msg.wrench.force, msg.wrench.torque
+    f.x, f.y, f.z = (float(v) for v in force)
+    t.x, t.y, t.z = (float(v) for v in torque)
+    return msg
 
 
 # --------------------------------------------------------------------------------------
@@ -475,257 +731,3 @@ def markers_to_faces(msg: MarkerArray) -> list[FaceObservation]:
         box = (round(x0), round(y0), round(max(xs) - x0), round(max(ys) - y0))
         faces.append(FaceObservation(int(m.id), box, identity, confidence, view))
     return faces
-
-
-# --------------------------------------------------------------------------------------
-# /diagnostics
-# --------------------------------------------------------------------------------------
-
-_LEVELS = {
-    "ok": DiagnosticStatus.OK,
-    "warn": DiagnosticStatus.WARN,
-    "error": DiagnosticStatus.ERROR,
-    "stale": DiagnosticStatus.STALE,
-}
-
-
-_PID = os.getpid()
-
-
-class Diagnostics:
-    """The node's status on ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``).
-
-    The status is published at once when it is set and again every ``period_s``, with
-    the named counters (``count``) and the latest values among its key/values. Thread-safe:
-    workers set it too.
-    """
-
-    def __init__(
-        self,
-        node: Node,
-        name: str | None = None,
-        *,
-        hardware_id: str = "ntuhr",
-        period_s: float = 1.0,
-    ) -> None:
-        self._node = node
-        self._name = name or f"{node.get_name()}"
-        self._hardware_id = hardware_id
-        self._lock = threading.Lock()
-        self._level = DiagnosticStatus.OK
-        self._message = "starting"
-        self._values: dict[str, str] = {}
-        self._counters: dict[str, int] = {}
-        self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", QOS_DEFAULT)
-        # A steady clock: with use_sim_time and no /clock yet (or a paused simulation) the
-        # node's own clock stands still, and its status must still be heard.
-        self._timer = (
-            node.create_timer(period_s, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
-            if period_s > 0
-            else None
-        )
-
-    @property
-    def level(self) -> int:
-        return int.from_bytes(self._level, "little") if isinstance(self._level, bytes) else int(self._level)
-
-    @property
-    def message(self) -> str:
-        return self._message
-
-    def counter(self, key: str) -> int:
-        with self._lock:
-            return self._counters.get(key, 0)
-
-    def value(self, key: str) -> str | None:
-        """The latest value published under ``key`` (None: never set)."""
-        with self._lock:
-            return self._values.get(key)
-
-    def ok(self, message: str, **values: Any) -> None:
-        self.set("ok", message, **values)
-
-    def warn(self, message: str, **values: Any) -> None:
-        self.set("warn", message, **values)
-
-    def error(self, message: str, **values: Any) -> None:
-        self.set("error", message, **values)
-
-    def set(self, level: str, message: str, **values: Any) -> None:
-        with self._lock:
-            self._level = _LEVELS[level]
-            self._message = message
-            self._values.update({k: str(v) for k, v in values.items()})
-        self.publish()
-
-    def count(self, key: str, n: int = 1) -> int:
-        with self._lock:
-            self._counters[key] = self._counters.get(key, 0) + n
-            return self._counters[key]
-
-    def publish(self) -> None:
-        with self._lock:
-            # the pid lets bringup tell a restarted node from the stale graph entry of a dead one
-            values = {**self._values, **{k: str(v) for k, v in self._counters.items()}, "pid": str(_PID)}
-            status = DiagnosticStatus(
-                level=self._level,
-                name=self._name,
-                message=self._message,
-                hardware_id=self._hardware_id,
-                values=[KeyValue(key=k, value=v) for k, v in sorted(values.items())],
-            )
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self._node.get_clock().now().to_msg()
-        try:
-            self._pub.publish(msg)
-        except Exception:  # context shut down while a worker reports: nothing to tell
-            pass
-
-
-# --------------------------------------------------------------------------------------
-# Parameters
-# --------------------------------------------------------------------------------------
-
-
-def float_range(lo: float, hi: float) -> list[FloatingPointRange]:
-    """``ParameterDescriptor.floating_point_range`` for [lo, hi]."""
-    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
-
-
-def int_range(lo: int, hi: int) -> list[IntegerRange]:
-    """``ParameterDescriptor.integer_range`` for [lo, hi] in steps of 1."""
-    return [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
-
-
-def declare_parameters(node: Node, table: dict[str, tuple[Any, str, dict]]) -> dict[str, Any]:
-    """Declare a node's parameters from its table {name: (default, description, descriptor
-    extras such as ``read_only`` or ``floating_point_range``)}; returns {name: value}, the
-    values the node was started with (overrides and parameter files applied)."""
-    for name, (default, text, extra) in table.items():
-        node.declare_parameter(name, default, ParameterDescriptor(description=text, **extra))
-    return {name: node.get_parameter(name).value for name in table}
-
-
-# --------------------------------------------------------------------------------------
-# Node runner
-# --------------------------------------------------------------------------------------
-
-
-def _interrupt_until(ros_up: threading.Event) -> None:
-    """Python's SIGINT handler in a node process: a ``KeyboardInterrupt`` until rclpy is up.
-
-    Afterwards rclpy's own handler (installed by ``rclpy.init``, it calls this one) shuts the
-    context down, which ends the spin, as it does for SIGTERM. A ``KeyboardInterrupt`` on top
-    would be raised wherever the main thread happens to be when Python gets to it: in the
-    clean-up, even inside the ``signal.signal`` call that ignores further signals, and the
-    process then dies by SIGINT (-2) instead of exiting 0.
-    """
-    if not ros_up.is_set():
-        raise KeyboardInterrupt
-
-
-#: names the executor every node of this runner spins in (see :func:`executor_kind`)
-EXECUTOR_VAR = "NTUHR_EXECUTOR"
-EXECUTORS = ("single", "events", "multi")
-
-
-def executor_kind(kind: str | None = None) -> str:
-    """The executor a node spins in: ``kind``, else ``$NTUHR_EXECUTOR``, else ``single``.
-
-    ``single``: rclpy's SingleThreadedExecutor. Callbacks run one at a time in the spinning
-    thread; every ntuhr node keeps its callbacks short and does its heavy work (physics,
-    matching, face tracking, planning) in its own worker thread.
-    ``multi``: the MultiThreadedExecutor. In the installed rclpy it busy-yields (ros2/rclpy
-    issue 1452, fixed upstream by PR 1547): while a submitted callback has not started in its
-    pool thread, ``_wait_for_ready_callbacks`` returns it again at once instead of waiting. In
-    a node whose worker holds the GIL most of the time (the physics, the matcher) a pool
-    thread waits milliseconds for the GIL before it starts, and the spinning thread burned
-    40-80 % of a core in the simulation and stereo nodes that way.
-    ``events``: ``rclpy.experimental.EventsExecutor`` (single-threaded, C++ event queue).
-    """
-    value = (kind if kind is not None else os.environ.get(EXECUTOR_VAR, "")).strip().lower() or "single"
-    if value not in EXECUTORS:
-        raise ValueError(f"executor {value!r} (${EXECUTOR_VAR}) must be one of {', '.join(EXECUTORS)}")
-    return value
-
-
-def make_executor(kind: str | None = None, *, num_threads: int = 2, context: Any = None) -> Executor:
-    """A new executor of :func:`executor_kind` (``num_threads`` is for ``multi``)."""
-    value = executor_kind(kind)
-    if value == "multi":
-        return MultiThreadedExecutor(num_threads=num_threads, context=context)
-    if value == "events":
-        from rclpy.experimental import EventsExecutor
-
-        return EventsExecutor(context=context)
-    return SingleThreadedExecutor(context=context)
-
-
-def run_node(
-    node_factory: Callable[[], Node],
-    args: Sequence[str] | None = None,
-    *,
-    num_threads: int = 2,
-    executor_name: str | None = None,
-) -> int:
-    """The Jazzy-safe main: init, build the node, spin, and always clean up.
-
-    The node spins in :func:`make_executor` (``executor_name``, default ``$NTUHR_EXECUTOR``
-    or ``single``). SIGINT and SIGTERM end the spin (``KeyboardInterrupt`` /
-    ``ExternalShutdownException``) and the process exits 0. A node that fails to build (bad
-    parameters) exits 2 with the reason on stderr.
-    """
-    configure_environment()
-    try:
-        kind = executor_kind(executor_name)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    ros_up = threading.Event()
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, lambda *_: _interrupt_until(ros_up))
-    rclpy.init(args=list(args) if args is not None else sys.argv)
-    ros_up.set()
-    node: Node | None = None
-    executor = make_executor(kind, num_threads=num_threads)
-    code = 0
-    from rclpy.exceptions import ParameterException  # a value outside its declared range, ...
-
-    try:
-        try:
-            node = node_factory()
-        except (ValueError, TypeError, FileNotFoundError, ParameterException) as exc:
-            if not rclpy.ok():
-                return 0  # a stop signal came while the node was being built
-            print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)  # one line
-            return 2
-        except Exception:
-            if not rclpy.ok():
-                return 0  # the signal handler shut the context down under the constructor
-            raise
-        executor.add_node(node)
-        try:
-            executor.spin()
-        except _rclpy.RCLError:
-            # SIGTERM: rclpy's handler shut the context down while the SingleThreadedExecutor
-            # was building its wait set ("the given context is not valid"): a clean stop
-            if rclpy.ok():
-                raise
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        # One signal stops the node; a second one (or the KeyboardInterrupt that Python
-        # still owes for the first) must not cut the clean-up short.
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, signal.SIG_IGN)
-        try:
-            executor.shutdown(timeout_sec=2.0)
-            if node is not None:
-                shutdown = getattr(node, "shutdown", None)
-                if callable(shutdown):
-                    shutdown()
-                node.destroy_node()
-        except KeyboardInterrupt:
-            pass
-        rclpy.try_shutdown()
-    return code
