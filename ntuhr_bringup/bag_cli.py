@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 import threading
 import time
@@ -64,14 +63,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     bag.set_defaults(func=lambda args: (bag.print_help(), 2)[1])
 
 
-def _install_stop_handlers(stop: threading.Event) -> None:
-    def handler(signum, frame):
-        stop.set()
-
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
-
-
 def _record(args: argparse.Namespace) -> int:
     from ntuhr_bringup.bags import BagError
     from ntuhr_bringup.cli import CliError
@@ -86,20 +77,15 @@ def _record(args: argparse.Namespace) -> int:
     if bad:
         raise CliError(f"topic {bad[0]!r} must be absolute (start with '/')")
 
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
     from ntuhr_bringup.bag_ros import Recorder
+    from ntuhr_bringup.runtime import cli_session
 
     stop = threading.Event()
-    _install_stop_handlers(stop)
-    rclpy.init(args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    try:
+    with cli_session(stop) as ex:
         try:
             rec = Recorder(args.output, args.topics or None, storage=args.storage)
         except BagError as exc:
             raise CliError(str(exc)) from None
-        ex = SingleThreadedExecutor()
         ex.add_node(rec)
         t_end = time.monotonic() + args.duration if args.duration else None
         try:
@@ -113,10 +99,6 @@ def _record(args: argparse.Namespace) -> int:
             rec.close()
             counts, lost, failure = dict(rec.counts), rec.lost, rec.failure
             not_kept = {t: rec.dropped.get(t, 0) + rec.unwritten.get(t, 0) for t in set(rec.dropped) | set(rec.unwritten)}
-            ex.shutdown()
-            rec.destroy_node()
-    finally:
-        rclpy.try_shutdown()
     summary = ", ".join(f"{t}: {n}" for t, n in sorted(counts.items())) or "nothing"
     print(f"recorded {sum(counts.values())} messages into {args.output} ({summary})", file=sys.stderr)
     if lost:
@@ -135,14 +117,9 @@ def _play(args: argparse.Namespace) -> int:
 
     if not (args.rate > 0):
         raise CliError(f"--rate {args.rate} must be positive")
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
     from ntuhr_bringup.bag_ros import Player
-
-    stop = threading.Event()
-    _install_stop_handlers(stop)
     from ntuhr_bringup.bags import bag_topics
+    from ntuhr_bringup.runtime import cli_session, spin_until
 
     try:
         present = bag_topics(args.bag)
@@ -151,8 +128,8 @@ def _play(args: argparse.Namespace) -> int:
     absent = [t for t in args.topics or [] if t not in present]
     if absent:
         raise CliError(f"--topics: {', '.join(absent)} not in {args.bag} (it has {', '.join(sorted(present)) or 'no topic'})")
-    rclpy.init(args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    try:
+    stop = threading.Event()
+    with cli_session(stop) as ex:
         try:
             player = Player(
                 args.bag,
@@ -164,9 +141,8 @@ def _play(args: argparse.Namespace) -> int:
             )
         except BagError as exc:
             raise CliError(str(exc)) from None
-        ex = SingleThreadedExecutor()
         ex.add_node(player)
-        spinner = threading.Thread(target=lambda: _spin_until(ex, stop), daemon=True)
+        spinner = threading.Thread(target=spin_until, args=(ex, stop), daemon=True)
         spinner.start()
         watcher = threading.Thread(target=lambda: (stop.wait(), player.stop()), daemon=True)
         watcher.start()
@@ -179,22 +155,10 @@ def _play(args: argparse.Namespace) -> int:
         finally:
             stop.set()
             spinner.join(timeout=2)
-            ex.shutdown()
             errors = sorted(abs(e) for e in player.timing_errors_s)
-            player.destroy_node()
-    finally:
-        rclpy.try_shutdown()
     median_ms = errors[len(errors) // 2] * 1e3 if errors else 0.0
     print(f"played {n} messages from {args.bag} (median timing error {median_ms:.2f} ms)", file=sys.stderr)
     return 0
-
-
-def _spin_until(ex, stop: threading.Event) -> None:
-    while not stop.is_set():
-        try:
-            ex.spin_once(timeout_sec=0.05)
-        except Exception:
-            return
 
 
 def _info(args: argparse.Namespace) -> int:

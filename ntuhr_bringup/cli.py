@@ -20,7 +20,9 @@ from collections.abc import Sequence
 # (module, subcommands it registers): the module is imported only when one of them is used
 # or when the full help is asked for.
 SUBCOMMAND_MODULES: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("ntuhr_bringup.bringup_cli", ("bringup", "goal", "plot")),
+    ("ntuhr_bringup.bringup_cli", ("bringup",)),
+    ("ntuhr_bringup.goal_cli", ("goal",)),
+    ("ntuhr_bringup.plot_cli", ("plot",)),
     ("ntuhr_bringup.bag_cli", ("bag",)),
     ("ntuhr_planning.cli", ("plan",)),
     ("ntuhr_vision.cli", ("stereo",)),

@@ -14,7 +14,8 @@ Writes up to three PNGs into the output folder:
   track's box centre over time with the names it was given.
 
 Messages are decoded with the ``rosbags`` Jazzy type store, so a bag from a real robot works
-as well as one of ours.
+as well as one of ours; images and poses are read by the nodes' own decoders
+(:mod:`ntuhr_bringup.conversions`).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ntuhr_bringup.bags import read_messages, typestore
+from ntuhr_bringup.conversions import image_to_array, image_to_rgb, quaternion_to_yaw, stamp_to_ns
 
 PLOT_TOPICS = (
     "/map",
@@ -41,31 +43,8 @@ PLOT_TOPICS = (
 )
 
 
-def _yaw(q) -> float:
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-
-
-def _image(msg) -> np.ndarray:
-    enc = msg.encoding
-    dtype, ch = {
-        "rgb8": (np.uint8, 3),
-        "bgr8": (np.uint8, 3),
-        "mono8": (np.uint8, 1),
-        "32FC1": (np.float32, 1),
-        "16UC1": (np.uint16, 1),
-    }[enc]
-    itemsize = np.dtype(dtype).itemsize
-    rows = np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.step)[:, : msg.width * ch * itemsize]
-    arr = np.ascontiguousarray(rows).view(np.dtype(dtype).newbyteorder(">" if msg.is_bigendian else "<"))
-    arr = arr.reshape(msg.height, msg.width, ch).astype(dtype)
-    if enc == "bgr8":
-        arr = arr[:, :, ::-1]
-    return arr[:, :, 0] if ch == 1 else arr
-
-
 def _stamp_ns(msg) -> int:
-    stamp = msg.header.stamp
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+    return stamp_to_ns(msg.header.stamp)
 
 
 def nearest_stamp(candidates: list[tuple[int, object]], stamp_ns: int) -> tuple[int, object] | None:
@@ -225,7 +204,7 @@ def _plot_map(c: BagContent, out: Path, plt) -> Path | None:
             if mk.action != 0:
                 continue
             n_steps += 1
-            yaw = _yaw(mk.pose.orientation)
+            yaw = quaternion_to_yaw(mk.pose.orientation)
             hl, hw = mk.scale.x / 2, mk.scale.y / 2
             cs, sn = math.cos(yaw), math.sin(yaw)
             corners = [(mk.pose.position.x + cs * dx - sn * dy, mk.pose.position.y + sn * dx + cs * dy) for dx, dy in ((hl, hw), (-hl, hw), (-hl, -hw), (hl, -hw))]
@@ -259,14 +238,14 @@ def _plot_depth(c: BagContent, out: Path, plt) -> Path | None:
         return None
     panels = []
     if frame.left is not None:
-        panels.append(("left image", _image(frame.left), None))
+        panels.append(("left image", image_to_rgb(frame.left), None))
     if frame.disparity is not None:
         d = frame.disparity
-        disp = _image(d.image).astype(np.float32)
+        disp = image_to_array(d.image).astype(np.float32)
         disp[disp < d.min_disparity] = np.nan
         panels.append((f"/disparity [px] ({d.min_disparity:.0f}-{d.max_disparity:.0f})", disp, "viridis"))
     if frame.depth is not None:
-        panels.append(("/depth [m]", _image(frame.depth), "magma_r"))
+        panels.append(("/depth [m]", image_to_array(frame.depth), "magma_r"))
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.9))
     fig.suptitle(frame.title(), fontsize=9, wrap=True)
     axes = np.atleast_1d(axes)
@@ -305,7 +284,7 @@ def _plot_faces(c: BagContent, out: Path, plt) -> Path | None:
     else:
         frame = c.frame_near(max((pts[-1][0] for pts in c.tracks.values()), default=0))
     if frame is not None:
-        ax0.imshow(_image(frame))
+        ax0.imshow(image_to_rgb(frame))
     if faces is not None:
         for mk in faces.markers:
             if mk.action != 0 or len(mk.points) != 5:

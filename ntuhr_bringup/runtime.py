@@ -15,12 +15,13 @@ Message conversions live in :mod:`ntuhr_bringup.conversions`.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import sys
 import threading
 import traceback
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from typing import Any, Generic, TypeVar
 
@@ -58,6 +59,7 @@ __all__ = [
     "Diagnostics",
     "LatestWorker",
     "cli_session",
+    "config_from_parameters",
     "declare_parameters",
     "executor_kind",
     "float_range",
@@ -236,6 +238,34 @@ def declare_parameters(node: Node, table: dict[str, tuple[Any, str, dict]]) -> d
     for name, (default, text, extra) in table.items():
         node.declare_parameter(name, default, ParameterDescriptor(description=text, **extra))
     return {name: node.get_parameter(name).value for name in table}
+
+
+C = TypeVar("C")
+
+_CASTS: dict[type, Callable[[Any], Any]] = {bool: bool, int: int, float: float, str: str}
+
+
+def config_from_parameters(cls: type[C], values: Mapping[str, Any], names: Iterable[str] = (), *,
+                renamed: Mapping[str, str] | None = None, **given: Any) -> C:
+    """A core's frozen config dataclass from a node's parameter values.
+
+    ``names``: fields that take the parameter of their own name; ``renamed``: {field:
+    parameter} for the others; ``given``: fields set directly (nested configs, values the
+    node derives). A value is cast to the type of its field's default (a ROS integer into a
+    float field, ``numpy`` scalars), so the config compares and prints as the core's own
+    defaults do. The config's ``__post_init__`` checks the values: its error (a
+    ``ValueError`` naming the value) is the node's refusal to start or to take a change.
+    """
+    defaults = {f.name: f.default for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    fields = {**{n: n for n in names}, **(renamed or {})}
+    unknown = sorted(set(fields) - set(defaults))
+    if unknown:
+        raise TypeError(f"{cls.__name__} has no field {', '.join(unknown)}")
+    kwargs = {}
+    for field, param in fields.items():
+        cast = _CASTS.get(type(defaults[field]))
+        kwargs[field] = cast(values[param]) if cast is not None else values[param]
+    return cls(**kwargs, **given)
 
 
 # --------------------------------------------------------------------------------------
@@ -456,7 +486,8 @@ def cli_session(stop: threading.Event) -> Iterator[SingleThreadedExecutor]:
     """rclpy for a CLI command that owns its process: SIGINT / SIGTERM set ``stop`` (rclpy
     installs no handler of its own, so the command finishes its job, e.g. closes a bag,
     before it exits), and the executor it yields is shut down, and rclpy with it, on the way
-    out whatever happened."""
+    out whatever happened, the nodes added to it destroyed after it (in this order, as
+    :func:`run_node` does)."""
 
     def handler(signum, frame):  # noqa: ARG001 - signal handler signature
         stop.set()
@@ -469,7 +500,10 @@ def cli_session(stop: threading.Event) -> Iterator[SingleThreadedExecutor]:
     try:
         yield executor
     finally:
+        nodes = executor.get_nodes()
         executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
         rclpy.try_shutdown()
 
 

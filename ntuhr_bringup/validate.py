@@ -251,42 +251,23 @@ class TimeJump:
 # --------------------------------------------------------------------------------------
 
 
-class _Recorder:
-    """Stands in for a Node in a node's declaration code and keeps what it declares."""
-
-    def __init__(self) -> None:
-        self.declared: dict[str, tuple[Any, Any]] = {}
-
-    def declare_parameter(self, name: str, value: Any = None, descriptor: Any = None, **_: Any) -> None:
-        self.declared[name] = (value, descriptor)
-
-
 def declared_parameters(module_name: str) -> dict[str, tuple[Any, Any]]:
     """{name: (default, ParameterDescriptor)} of the node in ``module_name``, read from its
-    ``PARAMETERS`` table ((default, text, extras) or (default, descriptor) rows) or, for a
-    node that declares in code, by running its ``_declare_parameters`` against a recorder.
-    Nothing is started."""
+    ``PARAMETERS`` table ((default, text, extras) or (default, descriptor) rows). Nothing is
+    started; a module without a table declares nothing."""
     from rcl_interfaces.msg import ParameterDescriptor
-    from rclpy.node import Node
 
-    module = importlib.import_module(module_name)
-    table = getattr(module, "PARAMETERS", None)
-    if isinstance(table, dict):
-        out = {}
-        for name, row in table.items():
-            if len(row) == 3:
-                default, text, extra = row
-                out[name] = (default, ParameterDescriptor(description=text, **extra))
-            else:
-                out[name] = (row[0], row[1])
-        return out
-    for value in vars(module).values():
-        declare = getattr(value, "_declare_parameters", None)
-        if isinstance(value, type) and issubclass(value, Node) and value.__module__ == module_name and declare:
-            rec = _Recorder()
-            declare(rec)
-            return rec.declared
-    return {}
+    table = getattr(importlib.import_module(module_name), "PARAMETERS", None)
+    if not isinstance(table, dict):
+        return {}
+    out = {}
+    for name, row in table.items():
+        if len(row) == 3:
+            default, text, extra = row
+            out[name] = (default, ParameterDescriptor(description=text, **extra))
+        else:
+            out[name] = (row[0], row[1])
+    return out
 
 
 def descriptor_range(descriptor) -> tuple[float, float] | None:

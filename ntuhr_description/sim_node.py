@@ -44,18 +44,12 @@ import sys
 import threading
 import time
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
-from builtin_interfaces.msg import Time  # noqa: E402
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from nav_msgs.msg import OccupancyGrid, Odometry  # noqa: E402
-from rcl_interfaces.msg import (  # noqa: E402
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import ParameterType, SetParametersResult  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import CameraInfo, Image, Imu, JointState  # noqa: E402
@@ -66,9 +60,14 @@ from visualization_msgs.msg import MarkerArray  # noqa: E402
 from ntuhr_bringup.conversions import (
     MessageError,
     array_to_image,
+    camera_info_to_msg,
+    imu_to_msg,
+    joint_state_to_msg,
     markers_to_footsteps,
-    ns_to_stamp,
     occupancy_grid_to_map,
+    odometry_to_msg,
+    seconds_to_stamp,
+    wrench_to_msg,
 )
 from ntuhr_bringup.datatypes import Footstep
 from ntuhr_bringup.rate import RateCheck
@@ -78,6 +77,9 @@ from ntuhr_bringup.runtime import (
     QOS_SENSOR,
     QOS_STREAM,
     Diagnostics,
+    declare_parameters,
+    float_range,
+    int_range,
     run_node,
 )
 from ntuhr_bringup.validate import InputGuard, check_count, check_grid
@@ -92,9 +94,77 @@ from ntuhr_description.sim_cli import (  # noqa: E402
 )
 from ntuhr_description.walking import WalkingConfig, WalkingController  # noqa: E402
 
-
-def _stamp(t_s: float) -> Time:
-    return ns_to_stamp(int(round(t_s * 1e9)))
+# name -> (default, description, ParameterDescriptor extras)
+PARAMETERS: dict[str, tuple[Any, str, dict]] = {
+    "map_file": ("", "map file for the world (ROS .yaml or Moving AI .map); obstacles become textured boxes",
+                {"read_only": True}),
+    "map_topic": ("", "OccupancyGrid topic to build the world from (first message; '' = off)",
+                 {"read_only": True}),
+    "world_seed": (0, "seed of the world's procedural textures",
+                  {"read_only": True}),
+    "face_images": ([""], "image files of face billboards ('' = none)",
+                   {"read_only": True, "type": ParameterType.PARAMETER_STRING_ARRAY}),
+    "face_poses": ([0.0], "billboard poses, 4 numbers per image: x, y, z [m] of the centre, yaw [rad] it faces",
+                  {"read_only": True, "type": ParameterType.PARAMETER_DOUBLE_ARRAY}),
+    "face_width_m": (0.2, "billboard width [m]",
+                    {"read_only": True, "floating_point_range": float_range(0.02, 2.0)}),
+    "start_x": (0.0, "start position x in map [m]",
+               {"read_only": True, "floating_point_range": float_range(-1000.0, 1000.0)}),
+    "start_y": (0.0, "start position y in map [m]",
+               {"read_only": True, "floating_point_range": float_range(-1000.0, 1000.0)}),
+    "start_yaw": (0.0, "start heading in map [rad]",
+                 {"read_only": True, "floating_point_range": float_range(-math.pi, math.pi)}),
+    "real_time": (True, "pace the physics to the wall clock (false: as fast as possible)",
+                 {}),
+    "camera_rate_hz": (10.0, "head stereo pair rate [Hz] (0 = no cameras)",
+                      {"read_only": True, "floating_point_range": float_range(0.0, 60.0)}),
+    "render_process": (True, "render the stereo pair in other processes mirroring the robot (keeps the physics real time)",
+                      {"read_only": True}),
+    "render_processes": (2, "processes rendering the pair: 2 = one per camera, in parallel; 1 = both in one",
+                        {"read_only": True, "type": ParameterType.PARAMETER_INTEGER}),
+    "clock_rate_hz": (100.0, "/clock rate [Hz of sim time]",
+                     {"read_only": True, "floating_point_range": float_range(1.0, 200.0)}),
+    "joint_state_rate_hz": (50.0, "/joint_states rate [Hz of sim time]",
+                           {"read_only": True, "floating_point_range": float_range(1.0, 200.0)}),
+    "ground_truth_rate_hz": (50.0, "/ground_truth/odom rate [Hz of sim time] (scoring only)",
+                            {"read_only": True, "floating_point_range": float_range(1.0, 200.0)}),
+    "imu_rate_hz": (200.0, "/imu rate [Hz of sim time] (at most the 200 Hz control tick)",
+                   {"read_only": True, "floating_point_range": float_range(1.0, 200.0)}),
+    "gyro_noise_rad_s": (0.002, "IMU gyro white noise std per sample [rad/s]",
+                        {"read_only": True, "floating_point_range": float_range(0.0, 1.0)}),
+    "gyro_bias_rad_s": (0.003, "std of the IMU gyro's constant per-axis bias [rad/s]",
+                       {"read_only": True, "floating_point_range": float_range(0.0, 1.0)}),
+    "accel_noise_m_s2": (0.03, "IMU accelerometer white noise std per sample [m/s^2]",
+                        {"read_only": True, "floating_point_range": float_range(0.0, 10.0)}),
+    "accel_bias_m_s2": (0.05, "std of the accelerometer's constant per-axis bias [m/s^2]",
+                       {"read_only": True, "floating_point_range": float_range(0.0, 10.0)}),
+    "encoder_counts_per_rev": (4096, "joint encoder resolution [counts/rev] (0: exact)",
+                              {"read_only": True, "type": ParameterType.PARAMETER_INTEGER}),
+    "encoder_noise_rad": (0.0, "joint encoder white noise std [rad]",
+                         {"read_only": True, "floating_point_range": float_range(0.0, 0.1)}),
+    "force_noise_n": (0.1, "sole force sensor white noise std per component [N]",
+                     {"read_only": True, "floating_point_range": float_range(0.0, 10.0)}),
+    "sensor_seed": (0, "seed of the sensors' biases and noise",
+                   {"read_only": True}),
+    "step_period_s": (0.4, "walking step period [s]",
+                     {"read_only": True, "floating_point_range": float_range(0.25, 2.0)}),
+    "swing_height_m": (0.02, "swing foot lift [m]",
+                      {"read_only": True, "floating_point_range": float_range(0.0, 0.06)}),
+    "feedback": ("estimated", "what the foot placement closes on: estimated (the state estimator on the robot's sensors), ground_truth (the simulator's sole poses, a reference) or open_loop",
+                {"read_only": True}),
+    "joint_command_max_velocity": (1.0, "fastest commanded joint motion [rad/s] (changes are ramped)",
+                                  {"floating_point_range": float_range(0.05, 6.0)}),
+    "solver_iterations": (30, "physics constraint solver iterations per 1 ms step (30 walks as well as 50 and costs a third less)",
+                         {"read_only": True}),
+    "torso_mass_scale": (1.0, "scale of the torso mass in the physics (model-error tests)",
+                        {"read_only": True, "floating_point_range": float_range(0.5, 2.0)}),
+    "max_footsteps": (1000, "longest /footsteps plan accepted [steps]; a longer one is refused (its gait is computed under the simulation's lock)",
+                     {"integer_range": int_range(1, 100_000), "type": ParameterType.PARAMETER_INTEGER}),
+    "max_joint_command_points": (1000, "most points of a /joint_commands trajectory accepted; a longer one is refused",
+                                {"integer_range": int_range(1, 100_000), "type": ParameterType.PARAMETER_INTEGER}),
+    "max_map_cells": (4_000_000, "largest map_topic grid accepted, width x height [cells]",
+                     {"read_only": True, "integer_range": int_range(1, 100_000_000), "type": ParameterType.PARAMETER_INTEGER}),
+}
 
 
 class JointRamps:
@@ -150,8 +220,7 @@ class SimNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("ntuhr_sim", **kwargs)
-        self._declare_parameters()
-        p = self._params()
+        p = declare_parameters(self, PARAMETERS)
         self.diag = Diagnostics(self, "ntuhr_sim: simulation")
         self.guard = InputGuard(self, self.diag, level="error")
         self._lock = threading.Lock()
@@ -259,70 +328,8 @@ class SimNode(Node):
         return response
 
     # ---- parameters -----------------------------------------------------------------------
-    def _declare_parameters(self) -> None:
-        def d(desc: str, *, lo: float | None = None, hi: float | None = None, read_only: bool = False,
-              ptype: int | None = None) -> ParameterDescriptor:
-            kw = {}
-            if isinstance(lo, int):
-                kw["integer_range"] = [IntegerRange(from_value=lo, to_value=int(hi), step=1)]
-            elif lo is not None:
-                kw["floating_point_range"] = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-            if ptype is not None:
-                kw["type"] = ptype
-            return ParameterDescriptor(description=desc, read_only=read_only, **kw)
-
-        self.declare_parameter("map_file", "", d("map file for the world (ROS .yaml or Moving AI .map); obstacles become textured boxes", read_only=True))
-        self.declare_parameter("map_topic", "", d("OccupancyGrid topic to build the world from (first message; '' = off)", read_only=True))
-        self.declare_parameter("world_seed", 0, d("seed of the world's procedural textures", read_only=True))
-        self.declare_parameter("face_images", [""], d("image files of face billboards ('' = none)", read_only=True,
-                                                      ptype=ParameterType.PARAMETER_STRING_ARRAY))
-        self.declare_parameter("face_poses", [0.0], d("billboard poses, 4 numbers per image: x, y, z [m] of the centre, yaw [rad] it faces", read_only=True,
-                                                      ptype=ParameterType.PARAMETER_DOUBLE_ARRAY))
-        self.declare_parameter("face_width_m", 0.2, d("billboard width [m]", lo=0.02, hi=2.0, read_only=True))
-        self.declare_parameter("start_x", 0.0, d("start position x in map [m]", lo=-1000.0, hi=1000.0, read_only=True))
-        self.declare_parameter("start_y", 0.0, d("start position y in map [m]", lo=-1000.0, hi=1000.0, read_only=True))
-        self.declare_parameter("start_yaw", 0.0, d("start heading in map [rad]", lo=-math.pi, hi=math.pi, read_only=True))
-        self.declare_parameter("real_time", True, d("pace the physics to the wall clock (false: as fast as possible)"))
-        self.declare_parameter("camera_rate_hz", 10.0, d("head stereo pair rate [Hz] (0 = no cameras)", lo=0.0, hi=60.0, read_only=True))
-        self.declare_parameter("render_process", True, d("render the stereo pair in other processes mirroring the robot (keeps the physics real time)", read_only=True))
-        self.declare_parameter("render_processes", 2, d("processes rendering the pair: 2 = one per camera, in parallel; 1 = both in one", read_only=True,
-                                                        ptype=ParameterType.PARAMETER_INTEGER))
-        self.declare_parameter("clock_rate_hz", 100.0, d("/clock rate [Hz of sim time]", lo=1.0, hi=200.0, read_only=True))
-        self.declare_parameter("joint_state_rate_hz", 50.0, d("/joint_states rate [Hz of sim time]", lo=1.0, hi=200.0, read_only=True))
-        self.declare_parameter("ground_truth_rate_hz", 50.0, d("/ground_truth/odom rate [Hz of sim time] (scoring only)", lo=1.0, hi=200.0, read_only=True))
-        self.declare_parameter("imu_rate_hz", 200.0, d("/imu rate [Hz of sim time] (at most the 200 Hz control tick)", lo=1.0, hi=200.0, read_only=True))
-        self.declare_parameter("gyro_noise_rad_s", 0.002, d("IMU gyro white noise std per sample [rad/s]", lo=0.0, hi=1.0, read_only=True))
-        self.declare_parameter("gyro_bias_rad_s", 0.003, d("std of the IMU gyro's constant per-axis bias [rad/s]", lo=0.0, hi=1.0, read_only=True))
-        self.declare_parameter("accel_noise_m_s2", 0.03, d("IMU accelerometer white noise std per sample [m/s^2]", lo=0.0, hi=10.0, read_only=True))
-        self.declare_parameter("accel_bias_m_s2", 0.05, d("std of the accelerometer's constant per-axis bias [m/s^2]", lo=0.0, hi=10.0, read_only=True))
-        self.declare_parameter("encoder_counts_per_rev", 4096, d("joint encoder resolution [counts/rev] (0: exact)", read_only=True,
-                                                                 ptype=ParameterType.PARAMETER_INTEGER))
-        self.declare_parameter("encoder_noise_rad", 0.0, d("joint encoder white noise std [rad]", lo=0.0, hi=0.1, read_only=True))
-        self.declare_parameter("force_noise_n", 0.1, d("sole force sensor white noise std per component [N]", lo=0.0, hi=10.0, read_only=True))
-        self.declare_parameter("sensor_seed", 0, d("seed of the sensors' biases and noise", read_only=True))
-        self.declare_parameter("step_period_s", 0.4, d("walking step period [s]", lo=0.25, hi=2.0, read_only=True))
-        self.declare_parameter("swing_height_m", 0.02, d("swing foot lift [m]", lo=0.0, hi=0.06, read_only=True))
-        self.declare_parameter("feedback", "estimated", d("what the foot placement closes on: estimated (the state estimator on the robot's sensors), ground_truth (the simulator's sole poses, a reference) or open_loop", read_only=True))
-        self.declare_parameter("joint_command_max_velocity", 1.0, d("fastest commanded joint motion [rad/s] (changes are ramped)", lo=0.05, hi=6.0))
-        self.declare_parameter("solver_iterations", 30, d("physics constraint solver iterations per 1 ms step (30 walks as well as 50 and costs a third less)", read_only=True))
-        self.declare_parameter("torso_mass_scale", 1.0, d("scale of the torso mass in the physics (model-error tests)", lo=0.5, hi=2.0, read_only=True))
-        self.declare_parameter("max_footsteps", 1000, d("longest /footsteps plan accepted [steps]; a longer one is refused (its gait is computed under the simulation's lock)",
-                                                        lo=1, hi=100_000, ptype=ParameterType.PARAMETER_INTEGER))
-        self.declare_parameter("max_joint_command_points", 1000, d("most points of a /joint_commands trajectory accepted; a longer one is refused",
-                                                                   lo=1, hi=100_000, ptype=ParameterType.PARAMETER_INTEGER))
-        self.declare_parameter("max_map_cells", 4_000_000, d("largest map_topic grid accepted, width x height [cells]",
-                                                             lo=1, hi=100_000_000, read_only=True, ptype=ParameterType.PARAMETER_INTEGER))
-
     def _params(self) -> dict:
-        names = ["map_file", "map_topic", "world_seed", "face_images", "face_poses", "face_width_m",
-                 "start_x", "start_y", "start_yaw", "real_time", "camera_rate_hz", "render_process",
-                 "clock_rate_hz", "joint_state_rate_hz", "ground_truth_rate_hz", "imu_rate_hz",
-                 "step_period_s", "swing_height_m", "feedback", "joint_command_max_velocity",
-                 "torso_mass_scale", "solver_iterations", "render_processes", "gyro_noise_rad_s",
-                 "gyro_bias_rad_s", "accel_noise_m_s2", "accel_bias_m_s2", "encoder_counts_per_rev",
-                 "encoder_noise_rad", "force_noise_n", "sensor_seed", "max_footsteps",
-                 "max_joint_command_points", "max_map_cells"]
-        return {n: self.get_parameter(n).value for n in names}
+        return {n: self.get_parameter(n).value for n in PARAMETERS}
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         for prm in params:
@@ -372,16 +379,9 @@ class SimNode(Node):
 
     @staticmethod
     def _camera_info_msg(info, side: str) -> CameraInfo:
-        msg = CameraInfo()
-        msg.header.frame_id = info.left_frame if side == "left" else info.right_frame
-        msg.width, msg.height = int(info.width), int(info.height)
-        msg.distortion_model = "plumb_bob"
-        msg.d = [0.0] * 5
-        msg.k = [float(v) for v in info.K.ravel()]
-        msg.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
-        P = info.P_left if side == "left" else info.P_right
-        msg.p = [float(v) for v in P.ravel()]
-        return msg
+        left = side == "left"
+        return camera_info_to_msg(info.width, info.height, info.K, info.P_left if left else info.P_right,
+                                  frame_id=info.left_frame if left else info.right_frame)
 
     # ---- callbacks (executor threads) ------------------------------------------------------
     def _on_footsteps(self, msg: MarkerArray) -> None:
@@ -599,7 +599,7 @@ class SimNode(Node):
 
     def _publish_loop(self) -> None:
         """Build and publish what the physics thread queued, in its order."""
-        handlers = {"clock": lambda t: self.pub_clock.publish(Clock(clock=_stamp(t))),
+        handlers = {"clock": lambda t: self.pub_clock.publish(Clock(clock=seconds_to_stamp(t))),
                     "joints": self._publish_joints, "imu": self._publish_imu,
                     "truth": self._publish_ground_truth,
                     "stereo": self._publish_stereo}
@@ -619,7 +619,7 @@ class SimNode(Node):
                     self._pairs_queued.release()
 
     def _publish_stereo(self, t: float, left: np.ndarray, right: np.ndarray) -> None:
-        stamp = _stamp(t)
+        stamp = seconds_to_stamp(t)
         for side, img in (("left", left), ("right", right)):
             info = self._camera_info[0 if side == "left" else 1]
             self.pub_img[side].publish(array_to_image(img, "rgb8", stamp=stamp, frame_id=info.header.frame_id))
@@ -631,53 +631,28 @@ class SimNode(Node):
 
     def _publish_joints(self, r) -> None:
         """The encoders, and the sole wrenches of the same instant."""
-        stamp = _stamp(r.time_s)
-        msg = JointState()
-        msg.header.stamp = stamp
-        msg.name = list(r.joint_names)
-        msg.position, msg.velocity, msg.effort = r.q.tolist(), r.dq.tolist(), r.effort.tolist()
-        self.pub_joints.publish(msg)
+        stamp = seconds_to_stamp(r.time_s)
+        self.pub_joints.publish(joint_state_to_msg(r.joint_names, r.q, r.dq, r.effort, stamp=stamp))
         for side, w in r.wrenches.items():
-            wm = WrenchStamped()
-            wm.header.stamp = stamp
-            wm.header.frame_id = self.sim.model.leg(side).sole_link
-            wm.wrench.force.x, wm.wrench.force.y, wm.wrench.force.z = (float(v) for v in w.force)
-            wm.wrench.torque.x, wm.wrench.torque.y, wm.wrench.torque.z = (float(v) for v in w.torque)
-            self.pub_wrench[side].publish(wm)
+            self.pub_wrench[side].publish(wrench_to_msg(w.force, w.torque, frame_id=self.sim.model.leg(side).sole_link,
+                                                        stamp=stamp))
 
     def _publish_imu(self, r) -> None:
         cfg = self.walker.sensors.config
-        msg = Imu()
-        msg.header.stamp = _stamp(r.time_s)
-        msg.header.frame_id = r.imu.frame
-        msg.orientation_covariance[0] = -1.0  # no orientation: the estimator's job
-        g, a = r.imu.angular_velocity, r.imu.linear_acceleration
-        msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = (float(v) for v in g)
-        msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = (float(v) for v in a)
         vg = max(cfg.gyro_noise_rad_s ** 2 + cfg.gyro_bias_rad_s ** 2, 1e-12)
         va = max(cfg.accel_noise_m_s2 ** 2 + cfg.accel_bias_m_s2 ** 2, 1e-12)
-        for i in (0, 4, 8):
-            msg.angular_velocity_covariance[i] = vg
-            msg.linear_acceleration_covariance[i] = va
-        self.pub_imu.publish(msg)
+        # no orientation: the estimator's job
+        self.pub_imu.publish(imu_to_msg(r.imu.angular_velocity, r.imu.linear_acceleration, frame_id=r.imu.frame,
+                                        stamp=seconds_to_stamp(r.time_s), angular_velocity_variance=vg,
+                                        linear_acceleration_variance=va))
 
     def _publish_ground_truth(self, t: float, T: np.ndarray, lin, ang) -> None:
         R = T[:3, :3]
-        msg = Odometry()
-        msg.header.stamp = _stamp(t)
-        msg.header.frame_id = "map"  # the true pose in the world
-        msg.child_frame_id = "base_link"
-        p = msg.pose.pose
-        p.position.x, p.position.y, p.position.z = (float(v) for v in T[:3, 3])
-        qx, qy, qz, qw = _quat(R)
-        p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = qx, qy, qz, qw
         v_b, w_b = R.T @ np.asarray(lin), R.T @ np.asarray(ang)  # twist in base_link
-        tw = msg.twist.twist
-        tw.linear.x, tw.linear.y, tw.linear.z = (float(v) for v in v_b)
-        tw.angular.x, tw.angular.y, tw.angular.z = (float(v) for v in w_b)
-        # ground truth: tiny covariances, so consumers do not discard it
-        msg.pose.covariance[0] = msg.pose.covariance[7] = msg.pose.covariance[35] = 1e-6
-        self.pub_truth.publish(msg)
+        # the true pose in the world; tiny covariances, so consumers do not discard it
+        self.pub_truth.publish(odometry_to_msg(
+            T[:3, 3], _quat(R), np.concatenate([v_b, w_b]), frame_id="map", child_frame_id="base_link",
+            stamp=seconds_to_stamp(t), pose_variances={0: 1e-6, 7: 1e-6, 35: 1e-6}))
 
     def _check_fall(self, t: float) -> None:
         with self._lock:

@@ -36,12 +36,19 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
-from ntuhr_bringup.conversions import ns_to_stamp, stamp_to_ns
+from ntuhr_bringup.conversions import (
+    imu_to_arrays,
+    ns_to_stamp,
+    odometry_to_msg,
+    stamp_to_ns,
+    transform_to_msg,
+)
 from ntuhr_bringup.runtime import (
     QOS_DEFAULT,
     QOS_LATCHED,
     QOS_STREAM,
     Diagnostics,
+    config_from_parameters,
     declare_parameters,
     float_range,
     run_node,
@@ -106,10 +113,8 @@ class StateNode(Node):
             self.model = load_model(p["model"])
         except (DescriptionError, OSError) as exc:
             raise ValueError(f"model {p['model']!r}: {exc}") from None
-        config = EstimatorConfig(tilt_gain=p["tilt_gain"], leg_gain=p["leg_gain"],
-                                 leg_tilt=p["leg_tilt"], bias_gain=p["bias_gain"],
-                                 tilt_bias_gain=p["tilt_bias_gain"],
-                                 contact_force_n=p["contact_force_n"], switch_margin_n=p["switch_margin_n"])
+        config = config_from_parameters(EstimatorConfig, p, ("tilt_gain", "leg_gain", "leg_tilt", "bias_gain",
+                                                             "tilt_bias_gain", "contact_force_n", "switch_margin_n"))
         self._est_config = config
         self.est = StateEstimator(self.model, config, start=(p["start_x"], p["start_y"], p["start_yaw"]))
         self._time = TimeJump(float(p["time_jump_tolerance_s"]))
@@ -187,13 +192,13 @@ class StateNode(Node):
     def _on_imu(self, msg: Imu) -> None:
         ns = stamp_to_ns(msg.header.stamp)
         self._check_time(ns)
-        w, a = msg.angular_velocity, msg.linear_acceleration
+        w, a = imu_to_arrays(msg)
         with self._lock:
             if ns <= self._last_imu_ns:
                 self.diag.count("imu_out_of_order")
                 return
             try:
-                self.est.propagate(ns * 1e-9, (w.x, w.y, w.z), (a.x, a.y, a.z))
+                self.est.propagate(ns * 1e-9, w, a)
             except ValueError as exc:
                 self._reject(f"/imu rejected: {exc}")
                 return
@@ -291,13 +296,7 @@ class StateNode(Node):
     # ---- outputs ---------------------------------------------------------------------------
     @staticmethod
     def _transform(parent: str, child: str, T: np.ndarray, stamp) -> TransformStamped:
-        t = TransformStamped()
-        t.header.stamp = stamp
-        t.header.frame_id, t.child_frame_id = parent, child
-        t.transform.translation.x, t.transform.translation.y, t.transform.translation.z = (float(v) for v in T[:3, 3])
-        r = t.transform.rotation
-        r.x, r.y, r.z, r.w = quaternion_xyzw(T[:3, :3])
-        return t
+        return transform_to_msg(parent, child, T[:3, 3], quaternion_xyzw(T[:3, :3]), stamp)
 
     def _publish_static(self) -> None:
         stamp = ns_to_stamp(0)
@@ -307,22 +306,12 @@ class StateNode(Node):
 
     def _publish_odom(self, est, stamp) -> None:
         T = est.base_pose
-        msg = Odometry()
-        msg.header.stamp = stamp
-        msg.header.frame_id = self._p["odom_frame"]
-        msg.child_frame_id = self._p["base_frame"]
-        pp = msg.pose.pose
-        pp.position.x, pp.position.y, pp.position.z = (float(v) for v in T[:3, 3])
-        o = pp.orientation
-        o.x, o.y, o.z, o.w = quaternion_xyzw(T[:3, :3])
-        tw = msg.twist.twist
-        tw.linear.x, tw.linear.y, tw.linear.z = (float(v) for v in est.twist[:3])
-        tw.angular.x, tw.angular.y, tw.angular.z = (float(v) for v in est.twist[3:])
         # odometry: position uncertainty grows with the distance walked (~0.5 % measured);
         # a fixed, honest order of magnitude rather than a tracked covariance
-        for i, v in ((0, 1e-4), (7, 1e-4), (14, 1e-4), (21, 1e-5), (28, 1e-5), (35, 1e-4)):
-            msg.pose.covariance[i] = v
-        self.pub_odom.publish(msg)
+        self.pub_odom.publish(odometry_to_msg(
+            T[:3, 3], quaternion_xyzw(T[:3, :3]), est.twist, frame_id=self._p["odom_frame"],
+            child_frame_id=self._p["base_frame"], stamp=stamp,
+            pose_variances={0: 1e-4, 7: 1e-4, 14: 1e-4, 21: 1e-5, 28: 1e-5, 35: 1e-4}))
 
 
 def main(args: Sequence[str] | None = None) -> int:

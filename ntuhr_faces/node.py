@@ -54,6 +54,8 @@ from ntuhr_bringup.runtime import (
     QOS_DEFAULT,
     QOS_SENSOR,
     Diagnostics,
+    LatestWorker,
+    config_from_parameters,
     declare_parameters,
     float_range,
     int_range,
@@ -114,23 +116,12 @@ def pipeline_config_from(v: dict[str, Any]) -> PipelineConfig:
     if 0 < n_bg < BackgroundConfig.min_frames:
         raise ValueError(f"background_frames {n_bg}: 0 (off) or at least {BackgroundConfig.min_frames} "
                          "(the background median needs them)")
-    tracker = MultiCamShiftConfig(
-        max_members=int(v["max_faces"]),
-        pyramid_levels=int(v["pyramid_levels"]),
-        detect_threshold=int(v["detect_threshold"]),
-        min_blob_area_px=int(v["min_blob_area_px"]),
-        min_density=float(v["min_density"]),
-        max_missed_frames=int(v["max_missed_frames"]),
-    )
-    return PipelineConfig(
-        tracker=tracker,
-        classify_every=int(v["classify_every"]),
-        vote_frames=int(v["vote_frames"]),
-        head_refine=bool(v["head_refine"]),
-        face_threshold=float(v["face_threshold"]),
-        confirm_votes=int(v["confirm_votes"]),
-        adapt_skin=float(v["adapt_skin"]),
-    )
+    tracker = config_from_parameters(
+        MultiCamShiftConfig, v, ("pyramid_levels", "detect_threshold", "min_blob_area_px", "min_density",
+                                 "max_missed_frames"), renamed={"max_members": "max_faces"})
+    return config_from_parameters(
+        PipelineConfig, v, ("classify_every", "vote_frames", "head_refine", "face_threshold", "confirm_votes",
+                            "adapt_skin"), tracker=tracker)
 
 
 class FacesNode(Node):
@@ -157,10 +148,8 @@ class FacesNode(Node):
         self._loader: threading.Thread | None = None
         self._closing = threading.Event()
         self.rate = RateCheck("faces")  # frames tracked vs frames arriving, per second of their stamps
-        self._pending: Image | None = None
-        self._wake = threading.Condition()
-        self._worker = threading.Thread(target=self._work, name="faces-worker", daemon=True)
-        self._worker.start()
+        self._worker: LatestWorker[tuple[Image, np.ndarray]] = LatestWorker(
+            lambda job: self._process(*job), name="faces-worker", on_error=self._internal_error)
         self._trainer = None
         self._gallery_note = ""  # what became of the gallery, for the ready status
         path = str(self._values["model_path"])
@@ -286,10 +275,7 @@ class FacesNode(Node):
         """Stop the frame worker and a running model training (called by the node runner
         before destroy)."""
         self._closing.set()
-        with self._wake:
-            self._wake.notify_all()
-        if self._worker.is_alive() and self._worker is not threading.current_thread():
-            self._worker.join(timeout=5)
+        self._worker.close()
         if self._loader is not None:
             self._loader.join(timeout=10)
 
@@ -377,11 +363,8 @@ class FacesNode(Node):
             self.guard.reject(self.sub.topic_name, str(exc), counter="bad_frames")
             return
         self._learn_background(frame)
-        with self._wake:
-            if self._pending is not None:
-                self.diag.count("dropped_busy")
-            self._pending = (msg, frame)
-            self._wake.notify()
+        if self._worker.submit((msg, frame)):
+            self.diag.count("dropped_busy")
 
     def _learn_background(self, frame: np.ndarray) -> None:
         n_bg = int(self._values["background_frames"])
@@ -401,21 +384,12 @@ class FacesNode(Node):
                 )
                 self._bg_frames = []
 
-    def _work(self) -> None:
-        while True:
-            with self._wake:
-                while self._pending is None and not self._closing.is_set():
-                    self._wake.wait(timeout=0.5)
-                if self._closing.is_set():
-                    return
-                (msg, frame), self._pending = self._pending, None
-            try:
-                self._process(msg, frame)
-            except Exception as exc:  # noqa: BLE001 - a bug must not kill the worker silently
-                if self._closing.is_set():
-                    return
-                self.get_logger().error(f"faces worker: {type(exc).__name__}: {exc}")
-                self.diag.error(f"internal error: {type(exc).__name__}: {exc}")
+    def _internal_error(self, exc: Exception) -> None:
+        """A bug in the worker: said (unless the node is closing), and the worker goes on."""
+        if self._closing.is_set():
+            return
+        self.get_logger().error(f"faces worker: {type(exc).__name__}: {exc}")
+        self.diag.error(f"internal error: {type(exc).__name__}: {exc}")
 
     def _process(self, msg: Image, frame: np.ndarray) -> None:
         with self._lock:

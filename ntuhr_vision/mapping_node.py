@@ -25,7 +25,13 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
-from ntuhr_bringup.conversions import image_to_array, map_to_occupancy_grid, stamp_to_ns
+from ntuhr_bringup.conversions import (
+    camera_info_to_data,
+    image_to_array,
+    map_to_occupancy_grid,
+    odometry_to_arrays,
+    stamp_to_ns,
+)
 from ntuhr_bringup.rate import RateCheck
 from ntuhr_bringup.runtime import (
     QOS_DEFAULT,
@@ -37,7 +43,7 @@ from ntuhr_bringup.runtime import (
     int_range,
     run_node,
 )
-from ntuhr_bringup.validate import InputGuard, TimeJump, camera_intrinsics, check_image
+from ntuhr_bringup.validate import InputGuard, TimeJump, check_image
 from ntuhr_vision.depth import StereoCamera
 from ntuhr_vision.errors import CameraInfoError, MappingError, VisionError
 from ntuhr_vision.mapping import (
@@ -127,9 +133,10 @@ class MappingNode(Node):
         self.diag.ok("waiting for depth and odometry")
 
     def _on_info(self, msg: CameraInfo) -> None:
-        c = camera_intrinsics(msg, max_pixels=int(self._v["max_image_pixels"]))
+        k = camera_info_to_data(msg, max_pixels=int(self._v["max_image_pixels"])).k
         # back-projection needs the intrinsics only; the baseline is not used here
-        cam = StereoCamera(fx=c.fx, fy=c.fy, cx=c.cx, cy=c.cy, width=c.width, height=c.height)
+        cam = StereoCamera(fx=float(k[0, 0]), fy=float(k[1, 1]), cx=float(k[0, 2]), cy=float(k[1, 2]),
+                           width=int(msg.width), height=int(msg.height))
         with self._lock:
             self._camera = cam
 
@@ -149,8 +156,8 @@ class MappingNode(Node):
 
     def _on_odom(self, msg: Odometry) -> None:
         ns = stamp_to_ns(msg.header.stamp)
-        p, q = msg.pose.pose.position, msg.pose.pose.orientation
-        pose = pose_matrix(p.x, p.y, p.z, q.x, q.y, q.z, q.w)  # MappingError (a ValueError): refused
+        xyz, xyzw = odometry_to_arrays(msg)  # MessageError (a ValueError): refused
+        pose = pose_matrix(*xyz, *xyzw)  # MappingError (a ValueError): refused
         self._check_time(ns)
         with self._lock:
             self._odom.add(ns, pose)

@@ -33,20 +33,29 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from stereo_msgs.msg import DisparityImage
 
-from ntuhr_bringup.conversions import array_to_image, image_to_array, stamp_to_ns
+from ntuhr_bringup.conversions import (
+    array_to_image,
+    camera_info_to_data,
+    disparity_to_msg,
+    image_to_rgb,
+    points_to_cloud,
+    stamp_to_ns,
+)
 from ntuhr_bringup.rate import RateCheck
 from ntuhr_bringup.runtime import (
     QOS_SENSOR,
     Diagnostics,
+    LatestWorker,
+    config_from_parameters,
     declare_parameters,
     float_range,
     int_range,
     run_node,
 )
-from ntuhr_bringup.validate import InputGuard, camera_intrinsics, check_image
+from ntuhr_bringup.validate import InputGuard, check_image
 from ntuhr_vision import compiled
 from ntuhr_vision.calibration import CameraInfoData, ideal_camera_infos, stereo_camera
 from ntuhr_vision.depth import StereoCamera, depth_to_points, disparity_to_depth
@@ -101,68 +110,8 @@ def matcher_config_from(values: dict[str, Any]) -> MatcherConfig:
     """The MatcherConfig of a parameter dict (raises ConfigError with the reason)."""
     levels = int(values["levels"])
     wus = {"search": "wus", "levels": levels} if levels > 0 else {"search": "full"}
-    return MatcherConfig(
-        method=str(values["method"]), aggregation=str(values["aggregation"]),
-        num_disparities=int(values["num_disparities"]), min_disparity=int(values["min_disparity"]),
-        **wus, lr_mode=str(values["lr_mode"]),
-        uniqueness=float(values["uniqueness"]), fill_occlusions=bool(values["fill_occlusions"]))
-
-
-def camera_info_from_msg(msg: CameraInfo, *, max_pixels: int = 100_000_000) -> CameraInfoData:
-    """sensor_msgs/CameraInfo -> CameraInfoData (raises CameraInfoError when uncalibrated or
-    malformed: see :func:`ntuhr_bringup.validate.camera_intrinsics`)."""
-    try:
-        camera_intrinsics(msg, max_pixels=max_pixels)
-    except ValueError as exc:
-        raise CameraInfoError(f"camera_info for {msg.header.frame_id or '?'}: {exc}") from None
-    k = np.asarray(msg.k, float).reshape(3, 3)
-    if k[0, 0] <= 0:
-        raise CameraInfoError(f"camera_info for {msg.header.frame_id or '?'} is uncalibrated (K[0] = 0)")
-    p = np.asarray(msg.p, float).reshape(3, 4)
-    r = np.asarray(msg.r, float).reshape(3, 3)
-    return CameraInfoData(int(msg.width), int(msg.height), k, d=np.asarray(msg.d, float),
-                          r=r if np.any(r) else np.eye(3), p=p if p[0, 0] > 0 else None,
-                          distortion_model=msg.distortion_model or "plumb_bob")
-
-
-def to_rgb(msg: Image) -> np.ndarray:
-    """An image message as (H, W, 3) RGB or (H, W) grey uint8."""
-    arr = image_to_array(msg)
-    enc = msg.encoding
-    if enc in ("rgb8", "8UC3"):
-        return arr
-    if enc == "bgr8":
-        return np.ascontiguousarray(arr[:, :, ::-1])
-    if enc == "rgba8":
-        return np.ascontiguousarray(arr[:, :, :3])
-    if enc == "bgra8":
-        return np.ascontiguousarray(arr[:, :, 2::-1])
-    if enc in ("mono8", "8UC1"):
-        return arr
-    raise InvalidImageError(f"image encoding {enc!r} is not a colour or mono8 image")
-
-
-def points_to_cloud(points: np.ndarray, colors: np.ndarray | None, header) -> PointCloud2:
-    """(N, 3) float32 [m] (+ (N, 3) uint8 RGB) -> unorganised PointCloud2 with x, y, z, rgb."""
-    n = points.shape[0]
-    rec = np.zeros(n, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgb", "<u4")])
-    rec["x"], rec["y"], rec["z"] = points[:, 0], points[:, 1], points[:, 2]
-    if colors is not None:
-        c = colors.astype(np.uint32)
-        if c.ndim == 1:
-            c = np.repeat(c[:, None], 3, axis=1)
-        rec["rgb"] = (c[:, 0] << 16) | (c[:, 1] << 8) | c[:, 2]
-    msg = PointCloud2()
-    msg.header = header
-    msg.height, msg.width = 1, n
-    msg.fields = [PointField(name=name, offset=4 * i, datatype=PointField.FLOAT32, count=1)
-                  for i, name in enumerate(("x", "y", "z", "rgb"))]
-    msg.is_bigendian = False
-    msg.point_step = 16
-    msg.row_step = 16 * n
-    msg.data = rec.tobytes()
-    msg.is_dense = True
-    return msg
+    return config_from_parameters(MatcherConfig, values, ("method", "aggregation", "num_disparities", "min_disparity",
+                                                          "lr_mode", "uniqueness", "fill_occlusions"), **wus)
 
 
 @dataclass
@@ -210,11 +159,8 @@ class StereoNode(Node):
         self.pub_depth = self.create_publisher(Image, "/depth", QOS_SENSOR)
         self.pub_points = self.create_publisher(PointCloud2, "/points", QOS_SENSOR)
 
-        self._pending: tuple[_Frame, _Frame] | None = None
-        self._wake = threading.Condition()
-        self._stop = False
-        self._worker = threading.Thread(target=self._work, name="stereo-matcher", daemon=True)
-        self._worker.start()
+        self._worker: LatestWorker[tuple[_Frame, _Frame]] = LatestWorker(
+            self._work, name="stereo-matcher", on_error=self._internal_error)
         self.diag.ok("waiting for images")
 
     # ------------------------------------------------------------------ parameters
@@ -242,8 +188,8 @@ class StereoNode(Node):
 
     def _on_info(self, side: str, msg: CameraInfo) -> None:
         try:
-            info = camera_info_from_msg(msg, max_pixels=int(self._values["max_image_pixels"]))
-        except VisionError as exc:
+            info = camera_info_to_data(msg, max_pixels=int(self._values["max_image_pixels"]))
+        except ValueError as exc:
             self._report_bad(str(exc))
             return
         with self._lock:
@@ -314,29 +260,21 @@ class StereoNode(Node):
             self.diag.count("unmatched_frames", older)
         if pair is not None:
             self.rate.arrived(pair[0].stamp_ns * 1e-9)
-            with self._wake:
-                if self._pending is not None:
-                    self.diag.count("dropped_busy")
-                self._pending = pair
-                self._wake.notify()
+            if self._worker.submit(pair):
+                self.diag.count("dropped_busy")
 
     # ------------------------------------------------------------------ worker
 
-    def _work(self) -> None:
-        while True:
-            with self._wake:
-                while self._pending is None and not self._stop:
-                    self._wake.wait(timeout=0.5)
-                if self._stop:
-                    return
-                pair, self._pending = self._pending, None
-            try:
-                self._process(*pair)
-            except (VisionError, ValueError) as exc:  # ImageConversionError is a ValueError
-                self._report_bad(str(exc))
-            except Exception as exc:  # a bug must not kill the worker silently
-                self.get_logger().error(f"stereo worker: {type(exc).__name__}: {exc}")
-                self.diag.error(f"internal error: {type(exc).__name__}: {exc}")
+    def _work(self, pair: tuple[_Frame, _Frame]) -> None:
+        try:
+            self._process(*pair)
+        except (VisionError, ValueError) as exc:  # ImageConversionError is a ValueError
+            self._report_bad(str(exc))
+
+    def _internal_error(self, exc: Exception) -> None:
+        """A bug in the worker: said, and the worker goes on with the next pair."""
+        self.get_logger().error(f"stereo worker: {type(exc).__name__}: {exc}")
+        self.diag.error(f"internal error: {type(exc).__name__}: {exc}")
 
     def _report_bad(self, text: str, level: str = "error") -> None:
         self.get_logger().warn(text, throttle_duration_sec=2.0)
@@ -397,7 +335,7 @@ class StereoNode(Node):
             if age > max_age:
                 self.diag.count("stale_frames")
                 raise InvalidImageError(f"pair is {age:.2f} s old (max_age_s {max_age}): dropped")
-        left, right = to_rgb(lf.msg), to_rgb(rf.msg)
+        left, right = image_to_rgb(lf.msg), image_to_rgb(rf.msg)
         if left.shape[:2] != right.shape[:2]:
             raise InvalidImageError(f"left image {left.shape[1]}x{left.shape[0]} and right image "
                                     f"{right.shape[1]}x{right.shape[0]} differ in size")
@@ -416,24 +354,12 @@ class StereoNode(Node):
         depth = disparity_to_depth(src, camera, min_disparity=max(0.0, cfg.min_disparity - 0.5),
                                    max_depth_m=float(self._values["max_depth_m"]))
 
-        invalid = np.float32(cfg.min_disparity - 1.0)
-        disp_img = np.where(np.isfinite(res.disparity), res.disparity, invalid).astype(np.float32)
-        dmsg = DisparityImage()
-        dmsg.header = header
-        dmsg.image = array_to_image(disp_img, "32FC1", stamp=header.stamp, frame_id=header.frame_id)
-        dmsg.f = float(camera.fx)
-        dmsg.t = float(camera.baseline_m)
-        dmsg.valid_window.x_offset = int(min(cfg.max_disparity, w - 1))
-        dmsg.valid_window.width = int(max(0, w - cfg.max_disparity))
-        dmsg.valid_window.height = int(h)
-        dmsg.min_disparity = float(cfg.min_disparity)
-        dmsg.max_disparity = float(cfg.max_disparity)
-        dmsg.delta_d = 1.0 / 16.0
-        self.pub_disparity.publish(dmsg)
+        self.pub_disparity.publish(disparity_to_msg(
+            res.disparity, focal_px=camera.fx, baseline_m=camera.baseline_m, min_disparity=cfg.min_disparity,
+            max_disparity=cfg.max_disparity, frame_id=header.frame_id, stamp=header.stamp))
         self.pub_depth.publish(array_to_image(depth, "32FC1", stamp=header.stamp, frame_id=header.frame_id))
-        colors = left if left.ndim == 3 else left
-        pts, col = depth_to_points(depth, camera, stride=int(self._values["points_stride"]), colors=colors)
-        self.pub_points.publish(points_to_cloud(pts, col, header))
+        pts, col = depth_to_points(depth, camera, stride=int(self._values["points_stride"]), colors=left)
+        self.pub_points.publish(points_to_cloud(pts, col, frame_id=header.frame_id, stamp=header.stamp))
 
         self.processed += 1
         self.diag.count("frames")
@@ -448,10 +374,7 @@ class StereoNode(Node):
                      depth_percent=f"{100 * float(np.isfinite(depth).mean()):.1f}")
 
     def shutdown(self) -> None:
-        with self._wake:
-            self._stop = True
-            self._wake.notify_all()
-        self._worker.join(timeout=5.0)
+        self._worker.close()
 
     def destroy_node(self) -> None:
         self.shutdown()

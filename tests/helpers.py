@@ -71,3 +71,23 @@ def harness_factory(cls, ctx):
     finally:
         for h in made:
             h.close()
+
+
+def assert_walkable_footsteps(steps, cs, goal, limits=None) -> None:
+    """The invariants of every footstep plan: the stance pair at least, sides that alternate,
+    every step within ``limits`` (default ``FootstepLimits()``; a landing sole may move
+    outward by ``MAX_WIDENING_M``), every sole on free ground of the configuration space
+    ``cs``, and the last pair centred on ``goal`` (x, y)."""
+    import pytest
+
+    from ntuhr_planning.footsteps import MAX_WIDENING_M, FootstepLimits, sole_points, step_metrics
+
+    lim = limits or FootstepLimits()
+    assert len(steps) >= 2
+    sides = [s.side for s in steps]
+    assert all(a != b for a, b in zip(sides, sides[1:], strict=False))
+    m = step_metrics(steps, lim)
+    assert (m[:, 0] <= lim.step_max2_m + MAX_WIDENING_M + 1e-6).all() and (m[:, 1] <= lim.turn_max2_rad + 1e-6).all()
+    assert cs.points_free(sole_points(steps, lim, cs.resolution / 3), raw=True).all()
+    a, b = steps[-2:]
+    assert ((a.x + b.x) / 2, (a.y + b.y) / 2) == pytest.approx((goal.x, goal.y), abs=1e-6)

@@ -8,8 +8,6 @@ import time
 import numpy as np
 import pytest
 
-from ntuhr_planning.footsteps import MAX_WIDENING_M  # noqa: E402  (a landing sole may move outward this much)
-
 pytestmark = pytest.mark.node
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
@@ -28,26 +26,12 @@ from ntuhr_bringup.conversions import (  # noqa: E402
 )
 from ntuhr_bringup.datatypes import OccupancyMap, Pose2D  # noqa: E402
 from ntuhr_bringup.runtime import QOS_DEFAULT, QOS_LATCHED  # noqa: E402
-from ntuhr_planning.footsteps import FootstepLimits, step_metrics, with_stance_pair  # noqa: E402
+from ntuhr_planning.footsteps import with_stance_pair  # noqa: E402
 from ntuhr_planning.grid import ConfigurationSpace  # noqa: E402
 from ntuhr_planning.node import PlannerNode  # noqa: E402
 from ntuhr_planning.planner import FootstepPlanner, with_disc_free  # noqa: E402
 from ntuhr_planning.synthetic import bug_trap  # noqa: E402
-from tests.helpers import NodeHarness, parameter_overrides, spin_until  # noqa: E402
-
-
-def check_footsteps(steps, cs: ConfigurationSpace, goal: Pose2D) -> None:
-    lim = FootstepLimits()
-    assert len(steps) >= 2
-    sides = [s.side for s in steps]
-    assert all(a != b for a, b in zip(sides, sides[1:], strict=False))
-    m = step_metrics(steps, lim)
-    assert (m[:, 0] <= lim.step_max2_m + MAX_WIDENING_M + 1e-6).all() and (m[:, 1] <= lim.turn_max2_rad + 1e-6).all()
-    from ntuhr_planning.footsteps import sole_points
-
-    assert cs.points_free(sole_points(steps, lim, cs.resolution / 3), raw=True).all()
-    a, b = steps[-2:]
-    assert ((a.x + b.x) / 2, (a.y + b.y) / 2) == pytest.approx((goal.x, goal.y), abs=1e-6)
+from tests.helpers import NodeHarness, assert_walkable_footsteps, parameter_overrides, spin_until  # noqa: E402
 
 
 class Harness(NodeHarness):
@@ -139,7 +123,7 @@ def test_plans_then_replans_on_a_new_goal(harness: Harness) -> None:
     harness.send_goal(goal.x, goal.y, goal.yaw)
     spin_until(harness.ex, lambda: len(harness.footsteps) >= 1 and len(harness.plans) >= 1, 30, "/footsteps")
     steps = markers_to_footsteps(harness.footsteps[-1])
-    check_footsteps(steps, cs, goal)
+    assert_walkable_footsteps(steps, cs, goal)
     poses = path_to_poses(harness.plans[-1])
     assert (poses[0].x, poses[0].y) == pytest.approx((start.x, start.y))
     assert (poses[-1].x, poses[-1].y) == pytest.approx((goal.x, goal.y))
@@ -154,7 +138,7 @@ def test_plans_then_replans_on_a_new_goal(harness: Harness) -> None:
 
     spin_until(harness.ex, odom_and_plan, 30, "the second /footsteps")
     assert markers_to_footsteps(harness.footsteps[1]) == []
-    check_footsteps(markers_to_footsteps(harness.footsteps[-1]), cs, goal2)
+    assert_walkable_footsteps(markers_to_footsteps(harness.footsteps[-1]), cs, goal2)
 
 
 def test_replans_when_the_map_changes(harness: Harness) -> None:
@@ -172,7 +156,7 @@ def test_replans_when_the_map_changes(harness: Harness) -> None:
         return len(harness.footsteps) >= 3
 
     spin_until(harness.ex, odom_and_replan, 30, "a replanned /footsteps")
-    check_footsteps(markers_to_footsteps(harness.footsteps[-1]), ConfigurationSpace(OccupancyMap(blocked, 0.05)), Pose2D(2.5, 1.5, 0))
+    assert_walkable_footsteps(markers_to_footsteps(harness.footsteps[-1]), ConfigurationSpace(OccupancyMap(blocked, 0.05)), Pose2D(2.5, 1.5, 0))
 
 
 def _core_footsteps(harness: Harness, data: np.ndarray, start: Pose2D, goal: Pose2D, plan_index: int):
@@ -301,7 +285,7 @@ def test_bad_inputs_are_reported_and_the_node_keeps_serving(harness: Harness, ac
     harness.send_odom(Pose2D(0.5, 0.5, 0.0))
     harness.send_goal(2.5, 2.5, 0.0)
     spin_until(harness.ex, lambda: len(harness.footsteps) >= 1, 30, "/footsteps after a bad input")
-    check_footsteps(markers_to_footsteps(harness.footsteps[-1]), ConfigurationSpace(omap), Pose2D(2.5, 2.5, 0))
+    assert_walkable_footsteps(markers_to_footsteps(harness.footsteps[-1]), ConfigurationSpace(omap), Pose2D(2.5, 2.5, 0))
 
 
 def test_goal_before_odom_waits_then_plans(harness: Harness) -> None:

@@ -8,7 +8,12 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from stereo_msgs.msg import DisparityImage
 
-from ntuhr_bringup.conversions import array_to_image, image_to_array, ns_to_stamp
+from ntuhr_bringup.conversions import (
+    array_to_image,
+    camera_info_to_msg,
+    image_to_array,
+    ns_to_stamp,
+)
 from ntuhr_bringup.runtime import QOS_SENSOR
 from ntuhr_vision.calibration import ideal_camera_infos
 from ntuhr_vision.depth import StereoCamera
@@ -22,16 +27,8 @@ CAM = StereoCamera()
 
 
 def info_msg(info, stamp) -> CameraInfo:
-    m = CameraInfo()
-    m.header.stamp = stamp
-    m.header.frame_id = "left_camera_optical_frame"
-    m.width, m.height = info.width, info.height
-    m.distortion_model = "plumb_bob"
-    m.d = [float(v) for v in info.d]
-    m.k = [float(v) for v in info.k.ravel()]
-    m.r = [float(v) for v in info.r.ravel()]
-    m.p = [float(v) for v in info.p.ravel()]
-    return m
+    return camera_info_to_msg(info.width, info.height, info.k, info.p, d=info.d, r=info.r,
+                              frame_id="left_camera_optical_frame", stamp=stamp)
 
 
 class Harness(NodeHarness):
@@ -161,30 +158,6 @@ def test_vertical_offset_rectification_restores_the_rows(harness) -> None:
     disp = image_to_array(h.got["disparity"][0].image)
     vis = ~pair.occluded
     assert np.mean(np.abs(disp[vis] - pair.disparity[vis]) <= 1) > 0.95
-
-
-def test_message_helpers_round_trip() -> None:
-    from std_msgs.msg import Header
-
-    from ntuhr_vision.node import camera_info_from_msg, points_to_cloud, to_rgb
-
-    rgb = np.zeros((2, 3, 3), np.uint8)
-    rgb[..., 0] = 200  # red
-    assert to_rgb(array_to_image(rgb[..., ::-1].copy(), "bgr8"))[0, 0].tolist() == [200, 0, 0]
-    assert to_rgb(array_to_image(rgb, "rgb8"))[0, 0].tolist() == [200, 0, 0]
-    pts = np.array([[0.1, -0.2, 1.5], [0.0, 0.0, 0.5]], np.float32)
-    cols = np.array([[255, 128, 1], [0, 0, 0]], np.uint8)
-    cloud = points_to_cloud(pts, cols, Header(frame_id="f"))
-    rec = np.frombuffer(bytes(cloud.data), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgb", "<u4")])
-    assert np.allclose(np.stack([rec["x"], rec["y"], rec["z"]], axis=1), pts)
-    assert rec["rgb"][0] == (255 << 16) | (128 << 8) | 1
-    left, right = ideal_camera_infos()
-    back = camera_info_from_msg(info_msg(right, ns_to_stamp(0)))
-    assert np.allclose(back.p, right.p) and np.allclose(back.k, right.k)
-    bad = info_msg(right, ns_to_stamp(0))
-    bad.k = [0.0] * 9
-    with pytest.raises(ValueError, match="uncalibrated"):
-        camera_info_from_msg(bad)
 
 
 def test_calibration_rectification_with_distorted_camera_info(harness) -> None:

@@ -8,8 +8,6 @@ from pathlib import Path
 
 import pytest
 
-from ntuhr_planning.footsteps import MAX_WIDENING_M  # noqa: E402  (a landing sole may move outward this much)
-
 pytestmark = pytest.mark.replay
 
 import rclpy  # noqa: E402
@@ -28,11 +26,11 @@ from ntuhr_bringup.conversions import (  # noqa: E402
 )
 from ntuhr_bringup.datatypes import Pose2D  # noqa: E402
 from ntuhr_bringup.runtime import QOS_DEFAULT, QOS_LATCHED  # noqa: E402
-from ntuhr_planning.footsteps import FootstepLimits, sole_points, step_metrics  # noqa: E402
+from ntuhr_planning.footsteps import FootstepLimits  # noqa: E402
 from ntuhr_planning.grid import ConfigurationSpace  # noqa: E402
 from ntuhr_planning.node import PlannerNode  # noqa: E402
 from ntuhr_planning.synthetic import bug_trap  # noqa: E402
-from tests.helpers import spin_until  # noqa: E402
+from tests.helpers import assert_walkable_footsteps, spin_until  # noqa: E402
 
 TYPES = {
     "/map": (OccupancyGrid, "nav_msgs/msg/OccupancyGrid"),
@@ -102,13 +100,8 @@ def test_bag_in_footsteps_out(ros_context, tmp_path: Path) -> None:
     lim = FootstepLimits()
     for msg, g in zip(out, goals, strict=True):
         steps = markers_to_footsteps(msg)
-        sides = [s.side for s in steps]
-        assert all(a != b for a, b in zip(sides, sides[1:], strict=False))
-        m = step_metrics(steps, lim)
-        assert (m[:, 0] <= lim.step_max2_m + MAX_WIDENING_M + 1e-6).all() and (m[:, 1] <= lim.turn_max2_rad + 1e-6).all()
-        assert cs.points_free(sole_points(steps, lim, cs.resolution / 3), raw=True).all()
-        a, b = steps[-2:]
-        assert ((a.x + b.x) / 2, (a.y + b.y) / 2) == pytest.approx((g.x, g.y), abs=1e-6)
+        assert_walkable_footsteps(steps, cs, g, lim)
+        a = steps[-2]
         assert abs(math.remainder(a.yaw - g.yaw, 2 * math.pi)) < 1e-6
         # the first step starts beside the robot: within one step of the start's stance
         first = steps[0]

@@ -168,11 +168,11 @@ def test_replayed_stereo_reproduces_every_recorded_depth(sim_recording, ros_cont
     # than it matches them on this machine now (a fixed pace is outrun on a loaded one). One
     # match of the window's first pair, timed here, sets the pace: a pair per 3 matching times
     # (the bag's receive times only pace the player; the node reads the header stamps).
+    from ntuhr_bringup.conversions import image_to_rgb
     from ntuhr_vision.matching import compute_disparity
-    from ntuhr_vision.node import to_rgb
 
     first = pairs[window[0]]
-    left, right = (to_rgb(deserialize_message(first[f"/stereo/{side}/image_raw"].data, Image))
+    left, right = (image_to_rgb(deserialize_message(first[f"/stereo/{side}/image_raw"].data, Image))
                    for side in ("left", "right"))
     compute_disparity(left, right, node._config)  # once untimed: first-use costs are paid once
     t0 = time.perf_counter()

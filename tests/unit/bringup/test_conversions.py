@@ -29,6 +29,7 @@ from ntuhr_bringup.conversions import (
     pose2d_to_pose_stamped,
     pose_to_pose2d,
     poses_to_path,
+    quaternion_to_yaw,
     stamp_to_ns,
 )
 from ntuhr_bringup.datatypes import FaceObservation, Footstep, OccupancyMap, Pose2D
@@ -255,3 +256,114 @@ def test_shared_types_validate():
         OccupancyMap(np.zeros((0, 2), np.int8), 0.1)
     with pytest.raises(ValueError, match="confidence 1.5"):
         FaceObservation(1, (0, 0, 1, 1), confidence=1.5)
+
+
+# --------------------------------------------------------------------------------------
+# Cameras, clouds, odometry, the senses
+# --------------------------------------------------------------------------------------
+
+
+def test_image_to_rgb_reorders_channels_and_refuses_depth():
+    from ntuhr_bringup.conversions import image_to_rgb
+
+    rgb = np.zeros((2, 3, 3), np.uint8)
+    rgb[..., 0] = 200  # red
+    for enc, arr in (("bgr8", rgb[..., ::-1].copy()), ("rgb8", rgb),
+                     ("bgra8", np.dstack([rgb[..., ::-1], np.full((2, 3), 9, np.uint8)]))):
+        assert image_to_rgb(array_to_image(arr, enc))[0, 0].tolist() == [200, 0, 0], enc
+    assert image_to_rgb(array_to_image(rgb[..., 0], "mono8")).shape == (2, 3)
+    with pytest.raises(ImageConversionError, match="not a colour or mono8"):
+        image_to_rgb(array_to_image(np.zeros((2, 3), np.float32), "32FC1"))
+
+
+def test_camera_info_round_trip_and_refusals():
+    from ntuhr_bringup.conversions import camera_info_to_data, camera_info_to_msg
+    from ntuhr_vision.calibration import ideal_camera_infos
+
+    _, right = ideal_camera_infos()
+    msg = camera_info_to_msg(right.width, right.height, right.k, right.p, d=right.d, r=right.r,
+                             frame_id="right_camera_optical_frame", stamp=ns_to_stamp(5))
+    back = camera_info_to_data(serialize_round_trip(msg))
+    assert np.allclose(back.p, right.p) and np.allclose(back.k, right.k) and np.allclose(back.r, np.eye(3))
+    assert (back.width, back.height) == (right.width, right.height)
+    msg.k = [0.0] * 9
+    with pytest.raises(MessageError, match="right_camera_optical_frame.*uncalibrated"):
+        camera_info_to_data(msg)
+    msg = camera_info_to_msg(right.width, right.height, right.k, right.p)
+    with pytest.raises(MessageError, match="exceeds the limit"):
+        camera_info_to_data(msg, max_pixels=100)
+
+
+def test_point_cloud_round_trip():
+    from ntuhr_bringup.conversions import cloud_to_points, points_to_cloud
+
+    pts = np.array([[0.1, -0.2, 1.5], [0.0, 0.0, 0.5]], np.float32)
+    cols = np.array([[255, 128, 1], [0, 0, 0]], np.uint8)
+    cloud = serialize_round_trip(points_to_cloud(pts, cols, frame_id="f", stamp=ns_to_stamp(3)))
+    assert (cloud.width, cloud.height, cloud.point_step, cloud.header.frame_id) == (2, 1, 16, "f")
+    xyz, rgb = cloud_to_points(cloud)
+    assert np.array_equal(xyz, pts) and np.array_equal(rgb, cols)
+    grey = cloud_to_points(points_to_cloud(pts, np.array([7, 9], np.uint8)))[1]
+    assert grey.tolist() == [[7, 7, 7], [9, 9, 9]]
+    with pytest.raises(MessageError, match=r"\(N, 3\)"):
+        points_to_cloud(pts[:, :2])
+    cloud.point_step = 12
+    with pytest.raises(MessageError, match="not x, y, z, rgb"):
+        cloud_to_points(cloud)
+
+
+def test_disparity_message_marks_invalid_pixels_below_the_range():
+    from ntuhr_bringup.conversions import disparity_to_msg
+
+    d = np.array([[np.nan, 3.5, 10.0], [4.0, np.inf, 2.0]], np.float32)
+    msg = serialize_round_trip(disparity_to_msg(d, focal_px=300.0, baseline_m=0.06, min_disparity=2,
+                                                max_disparity=66, frame_id="cam"))
+    img = image_to_array(msg.image)
+    assert img[0, 0] == 1.0 and img[1, 1] == 1.0 and img[0, 1] == 3.5
+    assert (msg.f, msg.t, msg.min_disparity, msg.max_disparity) == (300.0, pytest.approx(0.06), 2.0, 66.0)
+    assert (msg.valid_window.x_offset, msg.valid_window.width, msg.valid_window.height) == (2, 0, 2)
+    assert msg.image.header.frame_id == msg.header.frame_id == "cam"
+
+
+def test_odometry_transform_and_senses():
+    from ntuhr_bringup.conversions import (
+        imu_to_arrays,
+        imu_to_msg,
+        joint_state_to_msg,
+        odometry_to_arrays,
+        odometry_to_msg,
+        transform_to_msg,
+        wrench_to_msg,
+    )
+
+    q = (0.0, 0.0, math.sin(0.25), math.cos(0.25))
+    odom = serialize_round_trip(odometry_to_msg((1.0, 2.0, 0.3), q, (0.1, 0, 0, 0, 0, 0.2), frame_id="odom",
+                                                child_frame_id="base_link", stamp=ns_to_stamp(7),
+                                                pose_variances={0: 1e-4, 35: 2e-4}))
+    xyz, xyzw = odometry_to_arrays(odom)
+    assert xyz.tolist() == [1.0, 2.0, 0.3] and np.allclose(xyzw, q)
+    assert quaternion_to_yaw(odom.pose.pose.orientation) == pytest.approx(0.5)
+    assert (odom.twist.twist.linear.x, odom.twist.twist.angular.z) == (0.1, 0.2)
+    assert (odom.pose.covariance[0], odom.pose.covariance[35], odom.child_frame_id) == (1e-4, 2e-4, "base_link")
+    odom.pose.pose.position.x = math.nan
+    with pytest.raises(MessageError, match="not finite"):
+        odometry_to_arrays(odom)
+
+    tf = transform_to_msg("odom", "base_link", (1, 2, 3), q, ns_to_stamp(7))
+    assert (tf.header.frame_id, tf.child_frame_id, tf.transform.translation.z, tf.transform.rotation.w) == (
+        "odom", "base_link", 3.0, pytest.approx(q[3]))
+
+    imu = serialize_round_trip(imu_to_msg((0.1, 0.2, 0.3), (0, 0, 9.81), frame_id="torso", stamp=ns_to_stamp(1),
+                                          angular_velocity_variance=4e-6, linear_acceleration_variance=1e-3))
+    assert imu_to_arrays(imu) == ((0.1, 0.2, 0.3), (0.0, 0.0, 9.81))
+    assert imu.orientation_covariance[0] == -1.0 and imu.angular_velocity_covariance[8] == 4e-6
+    js = serialize_round_trip(joint_state_to_msg(["a", "b"], np.array([0.5, -1.0]), [0.0, 1.0], [2.0, 3.0],
+                                                 stamp=ns_to_stamp(2)))
+    assert list(js.name) == ["a", "b"] and list(js.position) == [0.5, -1.0] and list(js.effort) == [2.0, 3.0]
+    w = wrench_to_msg((1, 2, 300), (0.1, 0.2, 0.3), frame_id="l_sole", stamp=ns_to_stamp(2))
+    assert (w.header.frame_id, w.wrench.force.z, w.wrench.torque.x) == ("l_sole", 300.0, 0.1)
+
+
+def serialize_round_trip(msg):
+    """The message as a subscriber gets it (through the CDR serialisation)."""
+    return deserialize_message(serialize_message(msg), type(msg))

@@ -6,7 +6,7 @@ import argparse
 
 import pytest
 
-from ntuhr_bringup.bringup_cli import missing_subscribers, register
+from ntuhr_bringup.goal_cli import missing_subscribers, register
 
 pytestmark = pytest.mark.unit
 

@@ -1,0 +1,38 @@
+"""``ntuhr plot BAG``: draw a bag (map with plan and footsteps, disparity and depth, faces)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ntuhr_bringup import argtypes
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("plot", help="draw a bag: map with plan and footsteps, disparity and depth, face tracks")
+    p.add_argument("bag", type=Path)
+    p.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: <bag>_plots)")
+    p.add_argument("--depth-at", type=argtypes.non_negative_float, default=None, metavar="S",
+                   help="draw the depth frame of S seconds into the bag (default: the newest)")
+    p.set_defaults(func=_plot)
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from ntuhr_bringup.bags import BagError
+    from ntuhr_bringup.cli import CliError
+    from ntuhr_bringup.plot import plot_bag
+
+    out = args.out or args.bag.with_name(args.bag.name + "_plots")
+    try:
+        if args.depth_at is not None and not (args.depth_at >= 0):
+            raise CliError(f"--depth-at {args.depth_at}: give seconds >= 0 since the bag's start")
+        written = plot_bag(args.bag, out, args.depth_at)
+    except BagError as exc:
+        raise CliError(str(exc)) from None
+    if not written:
+        print(f"ntuhr plot: {args.bag} has none of /map, /depth, /disparity, /faces: nothing to draw", file=sys.stderr)
+        return 1
+    for path in written:
+        print(path)
+    return 0
