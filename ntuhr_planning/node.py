@@ -57,7 +57,7 @@ from ntuhr_bringup.conversions import (
     stamp_to_ns,
 )
 from ntuhr_bringup.datatypes import OccupancyMap, Pose2D
-from ntuhr_bringup.runtime import QOS_DEFAULT, QOS_LATCHED, Diagnostics, run_node
+from ntuhr_bringup.runtime import QOS_DEFAULT, QOS_LATCHED, Diagnostics, LatestWorker, run_node
 from ntuhr_bringup.validate import InputGuard, TimeJump, check_grid
 
 from .controls import control_set
@@ -183,7 +183,6 @@ class PlannerNode(Node):
         self._pose: Pose2D | None = None
         self._goal: Pose2D | None = None
         self._generation = 0  # bumped by every request: a running plan with an older one stops
-        self._pending = False
         self._plans = 0
         self._stop = False
         self._planner: FootstepPlanner | None = None
@@ -195,8 +194,8 @@ class PlannerNode(Node):
         self._planned_goal: Pose2D | None = None  # the goal of the last published plan
         self._planned_target: Pose2D | None = None  # where that plan ends (the goal, or a free point near it)
         self._stop_cause = ""  # why the walk was stopped to plan again (worker thread only)
-        self._worker = threading.Thread(target=self._work, name="planner-worker", daemon=True)
-        self._worker.start()
+        self._worker: LatestWorker[str] = LatestWorker(self._work, name="planner-worker", on_start=self._warm_up,
+                                                       on_error=self._internal_error)
         self.diag.warn("waiting for /map, /odom and /goal_pose")
 
     # ------------------------------------------------------------------ inputs
@@ -339,11 +338,11 @@ class PlannerNode(Node):
         self._request("new goal")
 
     def _request(self, why: str) -> None:
+        """Ask the worker for a plan; a request it has not started yet is replaced (and the
+        plan running is superseded: its generation is no longer the newest)."""
         with self._lock:
             self._generation += 1
-            self._pending = True
-            self._why = why
-            self._lock.notify_all()
+        self._worker.submit(why)
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         values = dict(self._values)
@@ -361,32 +360,28 @@ class PlannerNode(Node):
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ worker
-    def _work(self) -> None:
+    def _warm_up(self) -> None:
         from .wave import warm_up
 
         took = warm_up()  # the compiled NF1 wave: paid here, not on the first goal
         if took > 0.5:
             self.get_logger().info(f"NF1 wave compiled in {took:.1f} s (cached for later starts)")
-        while True:
-            with self._lock:
-                while not self._pending and not self._stop:
-                    self._lock.wait()
-                if self._stop:
-                    return
-                self._pending = False
-                gen = self._generation
-                omap, key, start, goal = self._map, self._map_key, self._pose, self._goal
-                why = getattr(self, "_why", "")
-                active = self._active_path
-                config = self.config
-                values = dict(self._values)
-                self._plans += 1
-                plan_index = self._plans
-            try:
-                self._plan_once(gen, omap, key, start, goal, config, values, plan_index, why, active)
-            except Exception as exc:  # a bug must not kill the worker: report it
-                self.get_logger().error(f"planner worker: {exc!r}")
-                self.diag.error(f"internal error: {exc!r}")
+
+    def _work(self, why: str) -> None:
+        with self._lock:
+            gen = self._generation
+            omap, key, start, goal = self._map, self._map_key, self._pose, self._goal
+            active = self._active_path
+            config = self.config
+            values = dict(self._values)
+            self._plans += 1
+            plan_index = self._plans
+        self._plan_once(gen, omap, key, start, goal, config, values, plan_index, why, active)
+
+    def _internal_error(self, exc: Exception) -> None:
+        """A bug must not kill the worker: said, and the next request is served."""
+        self.get_logger().error(f"planner worker: {exc!r}")
+        self.diag.error(f"internal error: {exc!r}")
 
     def _plan_once(self, gen, omap, key, start, goal, config, values, plan_index, why="", active=None) -> None:
         if goal is None:
@@ -492,9 +487,8 @@ class PlannerNode(Node):
 
     def shutdown(self) -> None:
         with self._lock:
-            self._stop = True
-            self._lock.notify_all()
-        self._worker.join(timeout=5.0)
+            self._stop = True  # a plan in progress stops (superseded)
+        self._worker.close()
 
     def destroy_node(self) -> None:
         self.shutdown()
