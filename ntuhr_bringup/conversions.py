@@ -464,15 +464,15 @@ def odometry_to_msg(
     return msg
 
 
-def odometry_to_arrays(msg: Odometry) -> tuple[np.ndarray, np.ndarray]:
-    """An odometry message's pose: ((3,) position [m], (4,) orientation x, y, z, w).
-    Raises :class:`MessageError` when a value is not finite."""
+def odometry_to_arrays(msg: Odometry) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
+    """An odometry message's pose: (position x, y, z [m], orientation x, y, z, w), Python
+    floats. Raises :class:`MessageError` when a value is not finite."""
     p, q = msg.pose.pose.position, msg.pose.pose.orientation
     xyz = _finite3(p, "odometry position")
     xyzw = (float(q.x), float(q.y), float(q.z), float(q.w))
     if not all(math.isfinite(a) for a in xyzw):
         raise MessageError(f"odometry orientation {xyzw} is not finite")
-    return np.array(xyz), np.array(xyzw)
+    return xyz, xyzw
 
 
 def transform_to_msg(

@@ -341,7 +341,7 @@ def test_odometry_transform_and_senses():
                                                 child_frame_id="base_link", stamp=ns_to_stamp(7),
                                                 pose_variances={0: 1e-4, 35: 2e-4}))
     xyz, xyzw = odometry_to_arrays(odom)
-    assert xyz.tolist() == [1.0, 2.0, 0.3] and np.allclose(xyzw, q)
+    assert xyz == (1.0, 2.0, 0.3) and np.allclose(xyzw, q)
     assert quaternion_to_yaw(odom.pose.pose.orientation) == pytest.approx(0.5)
     assert (odom.twist.twist.linear.x, odom.twist.twist.angular.z) == (0.1, 0.2)
     assert (odom.pose.covariance[0], odom.pose.covariance[35], odom.child_frame_id) == (1e-4, 2e-4, "base_link")
