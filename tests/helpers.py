@@ -91,3 +91,52 @@ def assert_walkable_footsteps(steps, cs, goal, limits=None) -> None:
     assert cs.points_free(sole_points(steps, lim, cs.resolution / 3), raw=True).all()
     a, b = steps[-2:]
     assert ((a.x + b.x) / 2, (a.y + b.y) / 2) == pytest.approx((goal.x, goal.y), abs=1e-6)
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def foxglove_message(port: int, wanted: dict[str, str], topic: str, poke: Callable[[], None],
+                     timeout_s: float = 20.0) -> bytes:
+    """Through a Foxglove WebSocket server on ``port``: wait until it advertises every topic of
+    ``wanted`` ({topic: schema name}, CDR-encoded), subscribe ``topic`` and return the CDR
+    payload of its first message. ``poke()`` runs before each wait (publish the message again:
+    the subscription may not be in place for the first one)."""
+    import asyncio
+    import json
+    import struct
+
+    import websockets
+
+    async def client() -> bytes:
+        protocols = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
+        async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=protocols) as ws:
+            ids: dict[str, int] = {}
+            deadline = time.monotonic() + timeout_s
+            while len(ids) < len(wanted) and time.monotonic() < deadline:
+                frame = json.loads(await asyncio.wait_for(ws.recv(), 10))
+                if frame.get("op") == "advertise":
+                    for ch in frame["channels"]:
+                        if ch["topic"] in wanted:
+                            assert ch["encoding"] == "cdr" and ch["schemaEncoding"] == "ros2msg", ch
+                            assert ch["schemaName"] == wanted[ch["topic"]], ch
+                            ids[ch["topic"]] = ch["id"]
+            assert set(ids) == set(wanted), ids
+            await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": ids[topic]}]}))
+            while time.monotonic() < deadline:
+                poke()
+                try:
+                    frame = await asyncio.wait_for(ws.recv(), 0.5)
+                except TimeoutError:
+                    continue
+                if isinstance(frame, bytes) and frame[0] == 1 and struct.unpack_from("<I", frame, 1)[0] == 7:
+                    return frame[13:]  # opcode, subscription id (u32), receive time (u64), payload
+            raise AssertionError(f"no {topic} message came through the bridge")
+
+    return asyncio.run(client())

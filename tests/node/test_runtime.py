@@ -2,25 +2,15 @@
 
 from __future__ import annotations
 
-import asyncio
-import json
 import signal
 import socket
-import struct
 import sys
-import time
 
 import pytest
 
-from tests.helpers import spin_until
+from tests.helpers import foxglove_message, free_port, spin_until
 
 pytestmark = pytest.mark.node
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
@@ -33,7 +23,7 @@ def test_node_runner_exits_0_on_signal(processes, process_env, ros_context, sig)
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
 
-    port = _free_port()
+    port = free_port()
     proc = processes.start([sys.executable, "-m", "ntuhr_bringup.foxglove_bridge", "--port", str(port)], process_env)
     probe = rclpy.create_node("probe", context=ros_context)
     pids: set[str] = set()
@@ -122,7 +112,6 @@ def test_diagnostics_helper_publishes_levels_and_counters(ros_context):
 
 def test_foxglove_bridge_serves_a_topic_on_loopback(ros_context):
     import rclpy
-    import websockets
     from geometry_msgs.msg import PoseStamped
     from rclpy.executors import MultiThreadedExecutor
     from rclpy.serialization import deserialize_message
@@ -132,7 +121,7 @@ def test_foxglove_bridge_serves_a_topic_on_loopback(ros_context):
     from ntuhr_bringup.foxglove_bridge import FoxgloveBridge
     from ntuhr_bringup.runtime import QOS_DEFAULT
 
-    port = _free_port()
+    port = free_port()
     bridge = FoxgloveBridge(port=port, context=ros_context)
     src = rclpy.create_node("pose_source", context=ros_context)
     pub = src.create_publisher(PoseStamped, "/goal_pose", QOS_DEFAULT)
@@ -146,35 +135,9 @@ def test_foxglove_bridge_serves_a_topic_on_loopback(ros_context):
     spinner = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05) for _ in iter(lambda: stop.is_set(), True)])
     spinner.start()
     msg = pose2d_to_pose_stamped(Pose2D(1.5, -0.5, 0.25), "map")
-
-    async def client():
-        async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"]) as ws:
-            channel_id = None
-            deadline = time.monotonic() + 20
-            while channel_id is None and time.monotonic() < deadline:
-                frame = json.loads(await asyncio.wait_for(ws.recv(), 10))
-                if frame.get("op") == "advertise":
-                    for ch in frame["channels"]:
-                        if ch["topic"] == "/goal_pose":
-                            assert ch["encoding"] == "cdr" and ch["schemaEncoding"] == "ros2msg"
-                            assert ch["schemaName"] == "geometry_msgs/PoseStamped"
-                            channel_id = ch["id"]
-            assert channel_id is not None
-            await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": channel_id}]}))
-            while time.monotonic() < deadline:
-                pub.publish(msg)
-                try:
-                    frame = await asyncio.wait_for(ws.recv(), 0.5)
-                except TimeoutError:
-                    continue
-                if isinstance(frame, bytes) and frame[0] == 1:
-                    sub_id, _t = struct.unpack_from("<IQ", frame, 1)
-                    assert sub_id == 7
-                    return frame[13:]
-            raise AssertionError("no message came through the bridge")
-
     try:
-        payload = asyncio.run(client())
+        payload = foxglove_message(port, {"/goal_pose": "geometry_msgs/PoseStamped"}, "/goal_pose",
+                                   lambda: pub.publish(msg))
     finally:
         stop.set()
         spinner.join(timeout=5)

@@ -127,25 +127,17 @@ def test_malformed_joint_states_are_counted_and_the_node_keeps_serving(harness):
 
 
 def test_foxglove_bridge_serves_the_transform_tree_and_the_description(ros_context):
-    import asyncio
-    import json
-    import socket
-    import struct
     import threading
-    import time
 
-    import websockets
     from rclpy.executors import MultiThreadedExecutor
     from rclpy.serialization import deserialize_message
 
     from ntuhr_bringup.foxglove_bridge import FoxgloveBridge
-    from tests.helpers import spin_until
+    from tests.helpers import foxglove_message, free_port, spin_until
 
     if TFMessage is None:
         pytest.skip("tf2_msgs is not built here")
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     state = StateNode(context=ros_context)
     bridge = FoxgloveBridge(port=port, context=ros_context)
     ex = MultiThreadedExecutor(context=ros_context)
@@ -157,31 +149,9 @@ def test_foxglove_bridge_serves_the_transform_tree_and_the_description(ros_conte
     spinner = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05) for _ in iter(stop.is_set, True)])
     spinner.start()
 
-    async def client():
-        async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"]) as ws:
-            ids: dict[str, int] = {}
-            deadline = time.monotonic() + 20
-            while len(ids) < len(wanted) and time.monotonic() < deadline:
-                frame = json.loads(await asyncio.wait_for(ws.recv(), 10))
-                if frame.get("op") == "advertise":
-                    for ch in frame["channels"]:
-                        if ch["topic"] in wanted:
-                            assert ch["schemaName"] == wanted[ch["topic"]] and ch["encoding"] == "cdr"
-                            ids[ch["topic"]] = ch["id"]
-            assert set(ids) == set(wanted), ids
-            await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 3, "channelId": ids["/tf_static"]}]}))
-            while time.monotonic() < deadline:
-                try:
-                    frame = await asyncio.wait_for(ws.recv(), 0.5)
-                except TimeoutError:
-                    state._publish_static()  # noqa: SLF001 - a latched message reaches late subscribers once
-                    continue
-                if isinstance(frame, bytes) and frame[0] == 1 and struct.unpack_from("<I", frame, 1)[0] == 3:
-                    return frame[13:]
-            raise AssertionError("no /tf_static through the bridge")
-
     try:
-        payload = asyncio.run(client())
+        # a latched message reaches late subscribers once: published again while waiting
+        payload = foxglove_message(port, wanted, "/tf_static", state._publish_static)  # noqa: SLF001
     finally:
         stop.set()
         spinner.join(timeout=5)
