@@ -21,6 +21,7 @@ import signal
 import sys
 import threading
 import traceback
+import typing
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from typing import Any, Generic, TypeVar
@@ -246,24 +247,28 @@ _CASTS: dict[type, Callable[[Any], Any]] = {bool: bool, int: int, float: float, 
 
 
 def config_from_parameters(cls: type[C], values: Mapping[str, Any], names: Iterable[str] = (), *,
-                renamed: Mapping[str, str] | None = None, **given: Any) -> C:
+                           renamed: Mapping[str, str] | None = None, **given: Any) -> C:
     """A core's frozen config dataclass from a node's parameter values.
 
     ``names``: fields that take the parameter of their own name; ``renamed``: {field:
     parameter} for the others; ``given``: fields set directly (nested configs, values the
-    node derives). A value is cast to the type of its field's default (a ROS integer into a
-    float field, ``numpy`` scalars), so the config compares and prints as the core's own
-    defaults do. The config's ``__post_init__`` checks the values: its error (a
+    node derives). A value is cast to its field's type where that is bool, int, float or str
+    (a ROS integer into a float field, ``numpy`` scalars), so the config compares and prints
+    as the core's own defaults do. The config's ``__post_init__`` checks the values: its error (a
     ``ValueError`` naming the value) is the node's refusal to start or to take a change.
     """
-    defaults = {f.name: f.default for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    try:
+        hints = typing.get_type_hints(cls)
+    except (NameError, TypeError):  # an annotation that does not resolve here: the defaults say
+        hints = {}
+    types = {f.name: hints.get(f.name, type(f.default)) for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     fields = {**{n: n for n in names}, **(renamed or {})}
-    unknown = sorted(set(fields) - set(defaults))
+    unknown = sorted(set(fields) - set(types))
     if unknown:
         raise TypeError(f"{cls.__name__} has no field {', '.join(unknown)}")
     kwargs = {}
     for field, param in fields.items():
-        cast = _CASTS.get(type(defaults[field]))
+        cast = _CASTS.get(types[field])
         kwargs[field] = cast(values[param]) if cast is not None else values[param]
     return cls(**kwargs, **given)
 

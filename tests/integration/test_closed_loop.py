@@ -229,16 +229,23 @@ def _walk_to(watcher: Watcher, lines: list[str], x: float, y: float, sim_timeout
     return took
 
 
+def _walk_there(watcher, lines, process_env, x: float, y: float, sim_timeout_s: float) -> None:
+    """Once /odom runs and the sim reads /footsteps, send the goal (x, y) and walk there; the
+    plan and depth images were seen on the way, and no obstacle was touched."""
+    spin_until(watcher.ex, lambda: len(watcher.odom) > 0, 60, "/odom")
+    _sim_listens_for_footsteps(watcher)
+    _goal(process_env, x, y)
+    _walk_to(watcher, lines, x, y, sim_timeout_s=sim_timeout_s)
+    assert watcher.footsteps >= 1 and watcher.depth >= 1
+    assert "obstacle_contacts" not in watcher.sim_values, watcher.sim_values
+
+
 def test_the_robot_walks_round_an_obstacle_it_has_seen(processes, process_env, tmp_path, ros_context):
     proc, lines = _bringup(processes, process_env, tmp_path, "obstacle")
     watcher = Watcher(ros_context)
     try:
-        spin_until(watcher.ex, lambda: len(watcher.odom) > 0, 60, "/odom")
-        _sim_listens_for_footsteps(watcher)
-        _goal(process_env, 1.7, 0.0)  # behind the box, which the robot has never been told about
-        _walk_to(watcher, lines, 1.7, 0.0, sim_timeout_s=SIM_TIMEOUT_OBSTACLE_S)
-        assert watcher.footsteps >= 1 and watcher.depth >= 1
-        assert "obstacle_contacts" not in watcher.sim_values, watcher.sim_values
+        # behind the box, which the robot has never been told about
+        _walk_there(watcher, lines, process_env, 1.7, 0.0, SIM_TIMEOUT_OBSTACLE_S)
         assert watcher.sim_values.get("fell", "False") != "True"
         # the base kept out of the box (the contact check above covers the limbs)
         assert min(_clearance_to_box(p) for p in watcher.truth) > 0.05
@@ -256,12 +263,7 @@ def test_a_goal_one_metre_ahead_in_the_default_world_is_reached(processes, proce
     proc, lines = _bringup(processes, process_env, tmp_path, "default")
     watcher = Watcher(ros_context)
     try:
-        spin_until(watcher.ex, lambda: len(watcher.odom) > 0, 60, "/odom")
-        _sim_listens_for_footsteps(watcher)
-        _goal(process_env, 1.0, 0.0)
-        _walk_to(watcher, lines, 1.0, 0.0, sim_timeout_s=SIM_TIMEOUT_AHEAD_S)
-        assert watcher.footsteps >= 1 and watcher.depth >= 1
-        assert "obstacle_contacts" not in watcher.sim_values
+        _walk_there(watcher, lines, process_env, 1.0, 0.0, SIM_TIMEOUT_AHEAD_S)
         _assert_map_true_to_the_world(watcher.map, "default")
     finally:
         watcher.close()

@@ -80,6 +80,7 @@ class _Config:
     count: int = 3
     name: str = "a"
     enabled: bool = True
+    gain: float = 1  # a float field with an integer default
 
     def __post_init__(self) -> None:
         if self.rate_hz <= 0:
@@ -87,9 +88,9 @@ class _Config:
 
 
 def test_config_from_parameters_casts_renames_and_lets_the_config_check():
-    values = {"rate_hz": 5, "count": 7, "label": "b", "enabled": 0, "other": 1}
-    cfg = config_from_parameters(_Config, values, ("rate_hz", "count", "enabled"), renamed={"name": "label"})
-    assert cfg == _Config(rate_hz=5.0, count=7, name="b", enabled=False)
+    values = {"rate_hz": 5, "count": 7, "label": "b", "enabled": 0, "other": 1, "gain": 0.5}
+    cfg = config_from_parameters(_Config, values, ("rate_hz", "count", "enabled", "gain"), renamed={"name": "label"})
+    assert cfg == _Config(rate_hz=5.0, count=7, name="b", enabled=False, gain=0.5)
     assert type(cfg.rate_hz) is float  # a ROS integer in a float field
     assert config_from_parameters(_Config, values, (), count=1) == _Config(count=1)
     with pytest.raises(TypeError, match="_Config has no field other"):
