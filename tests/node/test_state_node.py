@@ -24,7 +24,7 @@ class Harness(NodeHarness):
         from sensor_msgs.msg import Imu, JointState
         from std_msgs.msg import String
 
-        from ntuhr_bringup.ros import QOS_DEFAULT, QOS_LATCHED, QOS_SENSOR
+        from ntuhr_bringup.runtime import QOS_DEFAULT, QOS_LATCHED, QOS_SENSOR
 
         node = StateNode(context=ctx, parameter_overrides=parameter_overrides(params))
         super().__init__(ctx, node, "state_io")
@@ -50,7 +50,7 @@ def _send_standing(h: Harness, model, q, k: int, *, fz: float = 8.8) -> None:
     from geometry_msgs.msg import WrenchStamped
     from sensor_msgs.msg import Imu, JointState
 
-    from ntuhr_bringup.ros import ns_to_stamp
+    from ntuhr_bringup.conversions import ns_to_stamp
 
     stamp = ns_to_stamp(int(1e9) + k * 5_000_000)
     R = model.link_pose(q, "torso")[:3, :3]
@@ -127,25 +127,17 @@ def test_malformed_joint_states_are_counted_and_the_node_keeps_serving(harness):
 
 
 def test_foxglove_bridge_serves_the_transform_tree_and_the_description(ros_context):
-    import asyncio
-    import json
-    import socket
-    import struct
     import threading
-    import time
 
-    import websockets
     from rclpy.executors import MultiThreadedExecutor
     from rclpy.serialization import deserialize_message
 
     from ntuhr_bringup.foxglove_bridge import FoxgloveBridge
-    from tests.helpers import spin_until
+    from tests.helpers import foxglove_message, free_port, spin_until
 
     if TFMessage is None:
         pytest.skip("tf2_msgs is not built here")
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     state = StateNode(context=ros_context)
     bridge = FoxgloveBridge(port=port, context=ros_context)
     ex = MultiThreadedExecutor(context=ros_context)
@@ -157,31 +149,9 @@ def test_foxglove_bridge_serves_the_transform_tree_and_the_description(ros_conte
     spinner = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05) for _ in iter(stop.is_set, True)])
     spinner.start()
 
-    async def client():
-        async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"]) as ws:
-            ids: dict[str, int] = {}
-            deadline = time.monotonic() + 20
-            while len(ids) < len(wanted) and time.monotonic() < deadline:
-                frame = json.loads(await asyncio.wait_for(ws.recv(), 10))
-                if frame.get("op") == "advertise":
-                    for ch in frame["channels"]:
-                        if ch["topic"] in wanted:
-                            assert ch["schemaName"] == wanted[ch["topic"]] and ch["encoding"] == "cdr"
-                            ids[ch["topic"]] = ch["id"]
-            assert set(ids) == set(wanted), ids
-            await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 3, "channelId": ids["/tf_static"]}]}))
-            while time.monotonic() < deadline:
-                try:
-                    frame = await asyncio.wait_for(ws.recv(), 0.5)
-                except TimeoutError:
-                    state._publish_static()  # noqa: SLF001 - a latched message reaches late subscribers once
-                    continue
-                if isinstance(frame, bytes) and frame[0] == 1 and struct.unpack_from("<I", frame, 1)[0] == 3:
-                    return frame[13:]
-            raise AssertionError("no /tf_static through the bridge")
-
     try:
-        payload = asyncio.run(client())
+        # a latched message reaches late subscribers once: published again while waiting
+        payload = foxglove_message(port, wanted, "/tf_static", state._publish_static)  # noqa: SLF001
     finally:
         stop.set()
         spinner.join(timeout=5)
@@ -198,7 +168,7 @@ def test_encoder_samples_wait_for_the_force_samples_of_their_stamp(harness):
     from geometry_msgs.msg import WrenchStamped
     from sensor_msgs.msg import Imu, JointState
 
-    from ntuhr_bringup.ros import ns_to_stamp
+    from ntuhr_bringup.conversions import ns_to_stamp
 
     h = harness()
     model = load_model("ntuhr2")
@@ -232,7 +202,7 @@ def test_a_restarted_simulation_starts_the_estimate_again_from_the_start_pose(ha
     """Sim time going back (the simulation restarted by bringup, a looped bag) made every
     later IMU sample 'out of order': the estimate stood still for good. Now it is a new time
     line, said on /diagnostics, and the odometry goes on from the start pose."""
-    from ntuhr_bringup.ros import stamp_to_ns
+    from ntuhr_bringup.conversions import stamp_to_ns
 
     h = harness(start_x=0.5)
     model = load_model("ntuhr2")
