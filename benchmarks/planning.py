@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import emit, out_dir, progress, summary  # noqa: E402
 
 from ntuhr_bringup.datapath import data_dir  # noqa: E402
-from ntuhr_bringup.datatypes import Pose2D  # noqa: E402
+from ntuhr_common.types import Pose2D  # noqa: E402
 from ntuhr_planning.errors import PlanningError  # noqa: E402
 from ntuhr_planning.footsteps import generate_footsteps  # noqa: E402
 from ntuhr_planning.grid import load_map, load_scenarios  # noqa: E402
@@ -308,7 +308,7 @@ def replan_latency(runs: int = 10) -> dict[str, Any]:
     first goal 1 m ahead): C-space with the robot's footprint cleared, NF1, RRT and footsteps,
     as the planner node does for each goal. Wall times (the target is a wall-clock 100 ms) and
     CPU times (the work itself, whatever the machine's load)."""
-    from ntuhr_bringup.datatypes import OccupancyMap
+    from ntuhr_common.types import OccupancyMap
     from ntuhr_planning.planner import with_disc_free
 
     data = np.full((300, 300), -1, np.int8)

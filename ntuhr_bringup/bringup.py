@@ -173,8 +173,8 @@ class Supervisor:
         """A node logged the goal it took: keep it unless the /goal_pose copy is that goal."""
         if self._monitor is None:
             return
-        from ntuhr_bringup.datatypes import Pose2D
         from ntuhr_bringup.ros import pose2d_to_pose_stamped, pose_to_pose2d
+        from ntuhr_common.types import Pose2D
 
         with self._lock:
             have = self._pending_goal

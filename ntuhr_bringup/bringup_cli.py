@@ -49,7 +49,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _bringup(args: argparse.Namespace) -> int:
     from ntuhr_bringup.cli import CliError
-    from ntuhr_bringup.config_schema import ConfigError, load_config, select_nodes
+    from ntuhr_bringup.config_schema import load_config, select_nodes
+    from ntuhr_common.errors import ConfigError
 
     try:
         config = load_config(args.config)
@@ -109,8 +110,8 @@ def _goal(args: argparse.Namespace) -> int:
     import rclpy
     from geometry_msgs.msg import PoseStamped
 
-    from ntuhr_bringup.datatypes import Pose2D
     from ntuhr_bringup.ros import QOS_DEFAULT, pose2d_to_pose
+    from ntuhr_common.types import Pose2D
 
     rclpy.init(args=[])
     try:

@@ -32,6 +32,8 @@ from typing import Any
 
 import yaml
 
+from ntuhr_common.errors import ConfigError
+
 DEFAULT_CONFIG = Path(__file__).resolve().parent / "config" / "default.yaml"
 
 _NODE_KEYS = {
@@ -45,10 +47,6 @@ _NODE_KEYS = {
     "description": str,
 }
 _TOP_KEYS = {"startup_timeout_s": float, "stop_timeout_s": float, "nodes": dict}
-
-
-class ConfigError(ValueError):
-    """A bad bringup configuration; the message names the offending key."""
 
 
 @dataclass(frozen=True)

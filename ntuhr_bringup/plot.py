@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ntuhr_bringup.bags import read_messages, typestore
+from ntuhr_common.geometry import quaternion_to_yaw
 
 PLOT_TOPICS = (
     "/map",
@@ -39,10 +40,6 @@ PLOT_TOPICS = (
     "/stereo/left/image_raw",
     "/faces",
 )
-
-
-def _yaw(q) -> float:
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
 
 
 def _image(msg) -> np.ndarray:
@@ -225,7 +222,8 @@ def _plot_map(c: BagContent, out: Path, plt) -> Path | None:
             if mk.action != 0:
                 continue
             n_steps += 1
-            yaw = _yaw(mk.pose.orientation)
+            o = mk.pose.orientation
+            yaw = quaternion_to_yaw((o.x, o.y, o.z, o.w))
             hl, hw = mk.scale.x / 2, mk.scale.y / 2
             cs, sn = math.cos(yaw), math.sin(yaw)
             corners = [(mk.pose.position.x + cs * dx - sn * dy, mk.pose.position.y + sn * dx + cs * dy) for dx, dy in ((hl, hw), (-hl, hw), (-hl, -hw), (hl, -hw))]

@@ -3,8 +3,8 @@
 Every node uses these helpers, so each conversion is written and tested once:
 
 * ``sensor_msgs/Image`` <-> ndarray (there is no cv_bridge in the wheels);
-* ``nav_msgs/OccupancyGrid`` <-> :class:`~ntuhr_bringup.datatypes.OccupancyMap`;
-* ``geometry_msgs/Pose`` / ``PoseStamped`` <-> :class:`~ntuhr_bringup.datatypes.Pose2D`,
+* ``nav_msgs/OccupancyGrid`` <-> :class:`~ntuhr_common.types.OccupancyMap`;
+* ``geometry_msgs/Pose`` / ``PoseStamped`` <-> :class:`~ntuhr_common.types.Pose2D`,
   ``nav_msgs/Path``;
 * the ``/footsteps`` and ``/faces`` contracts (``visualization_msgs/MarkerArray``);
 
@@ -24,8 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from ntuhr_bringup.datatypes import FaceObservation, Footstep, OccupancyMap, Pose2D
 from ntuhr_bringup.env import configure_environment
+from ntuhr_common import geometry
+from ntuhr_common.types import FaceObservation, Footstep, OccupancyMap, Pose2D
 
 configure_environment()  # before rclpy creates any participant in this process
 
@@ -263,19 +264,16 @@ def array_to_image(
 
 
 def yaw_to_quaternion(yaw: float) -> Quaternion:
-    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0))
+    x, y, z, w = geometry.yaw_to_quaternion(yaw)
+    return Quaternion(x=x, y=y, z=z, w=w)
 
 
 def quaternion_to_yaw(q: Quaternion) -> float:
     """Heading [rad] of a quaternion (the rotation's projection on the z axis)."""
-    vals = (q.x, q.y, q.z, q.w)
-    if not all(math.isfinite(v) for v in vals):
-        raise MessageError(f"orientation {vals} is not finite")
-    norm = math.sqrt(sum(v * v for v in vals))
-    if norm < 1e-9:
-        raise MessageError("orientation quaternion has zero length")
-    x, y, z, w = (v / norm for v in vals)
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    try:
+        return geometry.quaternion_to_yaw((q.x, q.y, q.z, q.w))
+    except ValueError as exc:
+        raise MessageError(str(exc)) from None
 
 
 def pose_to_pose2d(pose: Pose) -> Pose2D:

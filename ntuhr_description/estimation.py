@@ -39,6 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ntuhr_common.geometry import wrap_angle
 from ntuhr_description.model import RobotModel
 
 SIDES = ("left", "right")
@@ -142,10 +143,6 @@ def _yaw(R: np.ndarray) -> float:
 def _rot_z(a: float) -> np.ndarray:
     c, s = math.cos(a), math.sin(a)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _wrap(a: float) -> float:
-    return math.remainder(a, 2 * math.pi)
 
 
 def _vector(v: Sequence[float] | np.ndarray, n: int, what: str) -> np.ndarray:
@@ -300,7 +297,7 @@ class StateEstimator:
             self._leg_error = log_so3(R_wb.T @ R_leg)  # base frame
             self._leg_error = self._R_bi.T @ self._leg_error  # IMU frame
         else:
-            self._leg_error = _wrap(_yaw(R_leg) - _yaw(R_wb)) * self._R_imu[2, :]
+            self._leg_error = wrap_angle(_yaw(R_leg) - _yaw(R_wb)) * self._R_imu[2, :]
         if self._t_legs is not None and t_s > self._t_legs:
             dt = t_s - self._t_legs
             v = (p - self._base[:3, 3]) / dt
@@ -321,7 +318,7 @@ class StateEstimator:
             return
         x, y, yaw = self._start
         R_wb = self._R_imu @ self._R_bi.T
-        yaw_feet = _yaw(R_wb @ T_bs["left"][:3, :3]) + 0.5 * _wrap(
+        yaw_feet = _yaw(R_wb @ T_bs["left"][:3, :3]) + 0.5 * wrap_angle(
             _yaw(R_wb @ T_bs["right"][:3, :3]) - _yaw(R_wb @ T_bs["left"][:3, :3]))
         self._R_imu = _rot_z(yaw - yaw_feet) @ self._R_imu
         R_wb = self._R_imu @ self._R_bi.T
@@ -363,6 +360,6 @@ def pose_error(estimate: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
     """(planar position error [m], heading error [rad]) between two (4, 4) poses."""
     e, t = np.asarray(estimate), np.asarray(truth)
     return (float(math.hypot(e[0, 3] - t[0, 3], e[1, 3] - t[1, 3])),
-            float(_wrap(_yaw(e[:3, :3]) - _yaw(t[:3, :3]))))
+            float(wrap_angle(_yaw(e[:3, :3]) - _yaw(t[:3, :3]))))
 
 

@@ -38,7 +38,8 @@ from functools import lru_cache
 import numpy as np
 import scipy.linalg
 
-from ntuhr_bringup.datatypes import Footstep
+from ntuhr_common.geometry import wrap_angle
+from ntuhr_common.types import Footstep
 from ntuhr_description.errors import InfeasibleFootstep
 
 GRAVITY_M_S2 = 9.80665
@@ -47,11 +48,6 @@ GRAVITY_M_S2 = 9.80665
 DOUBLE_SUPPORT = 0
 LEFT_SUPPORT = 1  # the left foot carries the robot, the right one swings
 RIGHT_SUPPORT = 2
-
-
-def wrap_angle(a: float | np.ndarray) -> float | np.ndarray:
-    """Wrap an angle [rad] (or an array of them) to [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _require_positive(name: str, value: float, *, allow_zero: bool = False) -> None:

@@ -32,7 +32,7 @@ API (stable; the walking core and the simulation build on it)
     ``dimensions`` -> :class:`RobotDimensions` (height, mass, DOF per part, segment lengths,
     pitch-axis alignment, stereo baseline, ...), read from the URDF, never hard-coded.
 
-Side names are ``"left"`` / ``"right"`` (``ntuhr_bringup.datatypes.SIDES``); link prefixes
+Side names are ``"left"`` / ``"right"`` (``ntuhr_common.types.SIDES``); link prefixes
 ``l_`` / ``r_``. Angles [rad], lengths [m], masses [kg]; frames follow REP 103 / REP 120.
 """
 

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ntuhr_common.geometry import quaternion_to_matrix
 from ntuhr_description.estimation import cross3 as _cross
 from ntuhr_description.estimation import log_so3 as _log_so3
 
@@ -141,8 +142,6 @@ class SimSensors:
     def _imu_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(R_world_imu (3, 3), linear velocity of the IMU point (3,), angular velocity (3,)),
         world frame."""
-        from ntuhr_description.sim import quaternion_to_matrix
-
         pb, sim = self.sim.pb, self.sim
         if self._imu < 0:
             pos, orn = pb.getBasePositionAndOrientation(sim.robot, physicsClientId=sim.client)

@@ -27,8 +27,8 @@ API (stable)
 ``sim.scale_link_mass(link, factor)`` model errors, ``sim.push(link, force_n, duration_s)``
     disturbances, for robustness tests; ``sim.close()``.
 ``sim.render_view(eye, target)`` an outside picture (shadows on).
-``sim.set_kinematic_state(base_pose, q)`` pose the robot without physics (render mirrors);
-    ``matrix_to_quaternion`` / ``quaternion_to_matrix`` PyBullet quaternion helpers.
+``sim.set_kinematic_state(base_pose, q)`` pose the robot without physics (render mirrors).
+PyBullet's quaternions are (x, y, z, w), the order of :mod:`ntuhr_common.geometry`.
 
 Control: PyBullet's position motor applies, per physics step, a force
 ``kp * (q* - q) / dt-like + kd * (0 - dq)`` clipped to the joint effort. ``positionGain`` is
@@ -46,7 +46,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ntuhr_bringup.datatypes import OccupancyMap
+from ntuhr_common.geometry import matrix_to_quaternion, quaternion_to_matrix
+from ntuhr_common.types import OccupancyMap
 from ntuhr_description.errors import SimulationError, UnknownJoint, UnknownLink
 from ntuhr_description.model import RobotModel, load_model, rpy_to_matrix, transform
 from ntuhr_description.world import (
@@ -222,38 +223,6 @@ class SimState:
 
     def joint_positions(self) -> dict[str, float]:
         return {n: float(v) for n, v in zip(self.joint_names, self.q, strict=True)}
-
-
-def quaternion_to_matrix(q: Sequence[float]) -> np.ndarray:
-    """(3, 3) rotation of a PyBullet quaternion (x, y, z, w)."""
-    x, y, z, w = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-def matrix_to_quaternion(R: np.ndarray) -> list[float]:
-    """PyBullet quaternion [x, y, z, w] of a (3, 3) rotation."""
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    if tr > 0:
-        s = math.sqrt(tr + 1.0) * 2
-        w, x, y, z = 0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2]) * 2
-        w, x, y, z = (R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s
-    elif R[1, 1] > R[2, 2]:
-        s = math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2]) * 2
-        w, x, y, z = (R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s
-    else:
-        s = math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1]) * 2
-        w, x, y, z = (R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s
-    return [float(x), float(y), float(z), float(w)]
-
-
-_quat_to_matrix = quaternion_to_matrix  # old private names, kept for existing callers
-_matrix_to_quat = matrix_to_quaternion
 
 
 class Simulation:

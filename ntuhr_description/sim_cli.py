@@ -37,7 +37,8 @@ from typing import Any
 import numpy as np
 
 from ntuhr_bringup import argtypes
-from ntuhr_bringup.datatypes import Footstep
+from ntuhr_common.geometry import matrix_to_quaternion, wrap_angle
+from ntuhr_common.types import Footstep
 
 CONTROL_DT_S = 0.005  # 200 Hz control over the simulation's physics step
 
@@ -61,7 +62,7 @@ class WorldSpec:
 
 def build_simulation(spec: WorldSpec):
     """A :class:`Simulation` with the world of ``spec`` (the same in every process)."""
-    from ntuhr_bringup.datatypes import OccupancyMap
+    from ntuhr_common.types import OccupancyMap
     from ntuhr_description.sim import SimConfig, Simulation
 
     sim = Simulation(SimConfig(**dict(spec.sim_kwargs)), rng=np.random.default_rng(spec.seed))
@@ -89,7 +90,6 @@ def _stereo_worker_main(conn, spec: WorldSpec, sides: tuple[str, ...]) -> None: 
         return
     pb, cid, robot = sim.pb, sim.client, sim.robot
     jidx = [sim._joint_index[n] for n in sim.joint_names]  # noqa: SLF001 - mirror by index
-    from ntuhr_description.sim import _matrix_to_quat
 
     while True:
         try:
@@ -99,7 +99,7 @@ def _stereo_worker_main(conn, spec: WorldSpec, sides: tuple[str, ...]) -> None: 
         if msg is None:
             break
         stamp, base, q = msg
-        pb.resetBasePositionAndOrientation(robot, base[:3, 3].tolist(), _matrix_to_quat(base[:3, :3]),
+        pb.resetBasePositionAndOrientation(robot, base[:3, 3].tolist(), matrix_to_quaternion(base[:3, :3]),
                                            physicsClientId=cid)
         for i, v in zip(jidx, q, strict=True):
             pb.resetJointState(robot, i, float(v), 0.0, physicsClientId=cid)
@@ -348,7 +348,7 @@ class SimWalker:
         self.sensors = SimSensors(sim, sensors)
         feet = controller.feet
         mid = ((feet["left"].x + feet["right"].x) / 2, (feet["left"].y + feet["right"].y) / 2,
-               feet["left"].yaw + math.remainder(feet["right"].yaw - feet["left"].yaw, 2 * math.pi) / 2)
+               feet["left"].yaw + wrap_angle(feet["right"].yaw - feet["left"].yaw) / 2)
         self.estimator = StateEstimator(sim.model, estimator, start=mid)
         self.reading = None
         self.estimate = None
@@ -449,7 +449,7 @@ def walk_in_sim(
             T = sim.link_pose(sole_link[step.side])
             errors.append(math.hypot(T[0, 3] - step.x, T[1, 3] - step.y))
             yaw = math.atan2(T[1, 0], T[0, 0])
-            yaw_errors.append(math.remainder(yaw - step.yaw, 2 * math.pi))
+            yaw_errors.append(wrap_angle(yaw - step.yaw))
         if period is not None and sim.time_s + 1e-9 >= next_frame:
             if stereo is not None:
                 if stereo.poll() is not None:
@@ -545,7 +545,7 @@ def _start_stance(steps: Sequence[Footstep], width_m: float,
     one right, side by side), else the given start pose, else the origin."""
     if len(steps) >= 2 and {steps[0].side, steps[1].side} == {"left", "right"}:
         a, b = steps[0], steps[1]
-        if math.hypot(a.x - b.x, a.y - b.y) < 0.2 and abs(math.remainder(a.yaw - b.yaw, 2 * math.pi)) < 0.4:
+        if math.hypot(a.x - b.x, a.y - b.y) < 0.2 and abs(wrap_angle(a.yaw - b.yaw)) < 0.4:
             c, sn = math.cos(a.yaw), math.sin(a.yaw)
             if abs(c * (b.x - a.x) + sn * (b.y - a.y)) <= 0.02:
                 return {a.side: a, b.side: b}

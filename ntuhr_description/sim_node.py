@@ -63,7 +63,6 @@ from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
-from ntuhr_bringup.datatypes import Footstep
 from ntuhr_bringup.rate import RateCheck
 from ntuhr_bringup.ros import (
     QOS_DEFAULT,
@@ -79,6 +78,8 @@ from ntuhr_bringup.ros import (
     run_node,
 )
 from ntuhr_bringup.validate import InputGuard, check_count, check_grid
+from ntuhr_common.geometry import matrix_to_quaternion
+from ntuhr_common.types import Footstep
 from ntuhr_description.errors import DescriptionError  # noqa: E402
 from ntuhr_description.gait import GaitConfig  # noqa: E402
 from ntuhr_description.sim_cli import (  # noqa: E402
@@ -667,7 +668,7 @@ class SimNode(Node):
         msg.child_frame_id = "base_link"
         p = msg.pose.pose
         p.position.x, p.position.y, p.position.z = (float(v) for v in T[:3, 3])
-        qx, qy, qz, qw = _quat(R)
+        qx, qy, qz, qw = matrix_to_quaternion(R)
         p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = qx, qy, qz, qw
         v_b, w_b = R.T @ np.asarray(lin), R.T @ np.asarray(ang)  # twist in base_link
         tw = msg.twist.twist
@@ -747,13 +748,6 @@ class SimNode(Node):
         if not self._stop.is_set():
             self.shutdown()
         super().destroy_node()
-
-
-def _quat(R: np.ndarray) -> tuple[float, float, float, float]:
-    from ntuhr_description.sim import _matrix_to_quat
-
-    x, y, z, w = _matrix_to_quat(R)
-    return x, y, z, w
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -48,10 +48,11 @@ from ntuhr_bringup.ros import (
     stamp_to_ns,
 )
 from ntuhr_bringup.validate import TimeJump
+from ntuhr_common.geometry import matrix_to_quaternion
 from ntuhr_description.errors import DescriptionError
 from ntuhr_description.estimation import EstimatorConfig, StateEstimator
 from ntuhr_description.model import load_model
-from ntuhr_description.transforms import fixed_transforms, joint_transforms, quaternion_xyzw
+from ntuhr_description.transforms import fixed_transforms, joint_transforms
 
 try:  # generated at install time by ./run (ntuhr_bringup/tf2_msgs_build.py)
     from tf2_msgs.msg import TFMessage
@@ -297,7 +298,7 @@ class StateNode(Node):
         t.header.frame_id, t.child_frame_id = parent, child
         t.transform.translation.x, t.transform.translation.y, t.transform.translation.z = (float(v) for v in T[:3, 3])
         r = t.transform.rotation
-        r.x, r.y, r.z, r.w = quaternion_xyzw(T[:3, :3])
+        r.x, r.y, r.z, r.w = matrix_to_quaternion(T[:3, :3])
         return t
 
     def _publish_static(self) -> None:
@@ -315,7 +316,7 @@ class StateNode(Node):
         pp = msg.pose.pose
         pp.position.x, pp.position.y, pp.position.z = (float(v) for v in T[:3, 3])
         o = pp.orientation
-        o.x, o.y, o.z, o.w = quaternion_xyzw(T[:3, :3])
+        o.x, o.y, o.z, o.w = matrix_to_quaternion(T[:3, :3])
         tw = msg.twist.twist
         tw.linear.x, tw.linear.y, tw.linear.z = (float(v) for v in est.twist[:3])
         tw.angular.x, tw.angular.y, tw.angular.z = (float(v) for v in est.twist[3:])

@@ -42,14 +42,6 @@ def joint_transforms(model: RobotModel, names: Sequence[str], positions: Sequenc
     return out
 
 
-def quaternion_xyzw(R: np.ndarray) -> tuple[float, float, float, float]:
-    """(x, y, z, w) unit quaternion of a (3, 3) rotation."""
-    from ntuhr_description.sim import matrix_to_quaternion  # pure helper; pybullet is lazy there
-
-    x, y, z, w = matrix_to_quaternion(np.asarray(R, dtype=float))
-    return x, y, z, w
-
-
 def resolve(transforms: Sequence[Transform], root: str, link: str) -> np.ndarray:
     """(4, 4) pose of ``link`` in ``root`` by chaining ``transforms`` (a tree): what a tf
     listener computes; for tests and scripts."""

@@ -35,7 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from ntuhr_bringup.datatypes import Footstep, Pose2D
+from ntuhr_common.geometry import wrap_angle
+from ntuhr_common.types import Footstep, Pose2D
 from ntuhr_description.errors import InfeasibleFootstep, KinematicsError
 from ntuhr_description.gait import (
     DOUBLE_SUPPORT,
@@ -49,7 +50,6 @@ from ntuhr_description.gait import (
     check_footsteps,
     min_jerk,
     run_preview,
-    wrap_angle,
 )
 from ntuhr_description.model import RobotModel, invert, pose_xyz_rpy
 

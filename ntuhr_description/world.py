@@ -15,7 +15,7 @@ Two layers:
   lazily by the caller that passes the module in; this module never connects on its own).
 
 Conventions: world frame = the map frame (REP 103, z up, floor at z = 0); an
-:class:`~ntuhr_bringup.datatypes.OccupancyMap` has row 0 at the bottom (y up).
+:class:`~ntuhr_common.types.OccupancyMap` has row 0 at the bottom (y up).
 TinyRenderer samples textures with wrap-around and without mip-mapping: textures are
 low-passed so that a texel pattern never falls below ~3 px at the distances the head cameras
 see (0.3-3 m), which keeps the left and right images consistent.
@@ -31,7 +31,8 @@ from typing import Any
 
 import numpy as np
 
-from ntuhr_bringup.datatypes import OccupancyMap
+from ntuhr_common.geometry import yaw_to_quaternion
+from ntuhr_common.types import OccupancyMap
 from ntuhr_description.errors import SimulationError
 
 
@@ -455,10 +456,6 @@ _BOX_TRIANGLES = [i for a, b, c, d in ((0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1),
                   for i in (a, b, c, a, c, d)]
 
 
-def _quat_yaw(yaw: float) -> list[float]:
-    return [0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]
-
-
 class WorldBuilder:
     """Adds textured bodies to one PyBullet client.
 
@@ -520,7 +517,7 @@ class WorldBuilder:
             raise SimulationError("PyBullet refused a world shape")
         # static bodies in maximal coordinates: plain static rigid bodies, which Bullet skips
         # in the per-step multibody work (measured: 3x cheaper steps with 1,000 bodies)
-        body = pb.createMultiBody(0.0, col, vis, list(position), _quat_yaw(yaw),
+        body = pb.createMultiBody(0.0, col, vis, list(position), yaw_to_quaternion(yaw),
                                   useMaximalCoordinates=True, physicsClientId=cid)
         pb.changeVisualShape(body, -1, textureUniqueId=texture, rgbaColor=[1, 1, 1, 1],
                              specularColor=[0, 0, 0], physicsClientId=cid)

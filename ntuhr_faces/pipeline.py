@@ -24,7 +24,7 @@ from dataclasses import dataclass, field, replace
 import cv2
 import numpy as np
 
-from ntuhr_bringup.datatypes import FaceObservation
+from ntuhr_common.types import FaceObservation
 from ntuhr_faces.appearance import AppearanceConfig, AppearanceModel
 from ntuhr_faces.background import BackgroundModel
 from ntuhr_faces.camshift import MultiCamShift, MultiCamShiftConfig, Track

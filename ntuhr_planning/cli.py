@@ -23,7 +23,7 @@ import numpy as np
 
 from ntuhr_bringup import argtypes
 from ntuhr_bringup.cli import CliError
-from ntuhr_bringup.datatypes import Pose2D
+from ntuhr_common.types import Pose2D
 
 
 def _pose(text: str) -> Pose2D:

@@ -29,7 +29,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from ntuhr_bringup.datatypes import Footstep
+from ntuhr_common.types import Footstep
 
 from .footsteps import FootstepLimits, sole_corners, soles_gap, step_centres
 from .rrt import DEFAULT_CONTROLS, NOMINAL_STEP_M, TURN_IN_PLACE

@@ -56,14 +56,11 @@ from typing import Literal
 
 import numpy as np
 
-from ntuhr_bringup.datatypes import Footstep
+from ntuhr_common.geometry import wrap_angle
+from ntuhr_common.types import Footstep
 
 from .errors import FootstepError
 from .grid import ConfigurationSpace
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 @dataclass(frozen=True)
@@ -164,7 +161,7 @@ def step_centres(path: np.ndarray, limits: FootstepLimits) -> np.ndarray:
     out: list[tuple[float, float, float]] = []
     for (x0, y0, t0), (x1, y1, t1) in zip(path[:-1], path[1:], strict=True):
         length = math.hypot(x1 - x0, y1 - y0)
-        dtheta = _wrap(t1 - t0)
+        dtheta = wrap_angle(t1 - t0)
         if length < 1e-9 and abs(dtheta) < 1e-9:
             continue
         # (1e-9 below: a 0.12 m stride measured between rounded poses is 0.12000000000000001 m,
@@ -177,16 +174,16 @@ def step_centres(path: np.ndarray, limits: FootstepLimits) -> np.ndarray:
         # Placed on the chord instead, the first steps of a sharp arc would move sideways
         # of their heading, and the feet would close in on each other.
         chord = math.atan2(y1 - y0, x1 - x0)
-        on_arc = abs(dtheta) > 1e-6 and length > 1e-9 and abs(_wrap(chord - (t0 + dtheta / 2))) < 0.05
+        on_arc = abs(dtheta) > 1e-6 and length > 1e-9 and abs(wrap_angle(chord - (t0 + dtheta / 2))) < 0.05
         radius = length / (2.0 * math.sin(dtheta / 2.0)) if on_arc else 0.0
         for j in range(1, n + 1):
             f = j / n
             if on_arc and j < n:
                 a = t0 + f * dtheta
                 out.append((x0 + radius * (math.sin(a) - math.sin(t0)),
-                            y0 + radius * (math.cos(t0) - math.cos(a)), _wrap(a)))
+                            y0 + radius * (math.cos(t0) - math.cos(a)), wrap_angle(a)))
             else:
-                out.append((x0 + f * (x1 - x0), y0 + f * (y1 - y0), _wrap(t0 + f * dtheta)))
+                out.append((x0 + f * (x1 - x0), y0 + f * (y1 - y0), wrap_angle(t0 + f * dtheta)))
     if not out:
         out.append(tuple(path[-1]))  # type: ignore[arg-type]
     return np.asarray(out)
@@ -198,20 +195,20 @@ def _segment_pose(p0: np.ndarray, p1: np.ndarray, f: float) -> tuple[float, floa
     otherwise; the heading changes linearly."""
     x0, y0, t0 = (float(v) for v in p0)
     x1, y1, t1 = (float(v) for v in p1)
-    dtheta = _wrap(t1 - t0)
+    dtheta = wrap_angle(t1 - t0)
     length = math.hypot(x1 - x0, y1 - y0)
     chord = math.atan2(y1 - y0, x1 - x0)
     if f >= 1.0:
-        return x1, y1, _wrap(t0 + dtheta)
-    if abs(dtheta) > 1e-6 and length > 1e-9 and abs(_wrap(chord - (t0 + dtheta / 2))) < 0.05:
+        return x1, y1, wrap_angle(t0 + dtheta)
+    if abs(dtheta) > 1e-6 and length > 1e-9 and abs(wrap_angle(chord - (t0 + dtheta / 2))) < 0.05:
         radius = length / (2.0 * math.sin(dtheta / 2.0))
         a, a1 = t0 + f * dtheta, t0 + dtheta
         # the arc from p0's heading, with the (small) miss of p1 at its end spread along it
         ex = x1 - (x0 + radius * (math.sin(a1) - math.sin(t0)))
         ey = y1 - (y0 + radius * (math.cos(t0) - math.cos(a1)))
         return (x0 + radius * (math.sin(a) - math.sin(t0)) + f * ex,
-                y0 + radius * (math.cos(t0) - math.cos(a)) + f * ey, _wrap(a))
-    return x0 + f * (x1 - x0), y0 + f * (y1 - y0), _wrap(t0 + f * dtheta)
+                y0 + radius * (math.cos(t0) - math.cos(a)) + f * ey, wrap_angle(a))
+    return x0 + f * (x1 - x0), y0 + f * (y1 - y0), wrap_angle(t0 + f * dtheta)
 
 
 def _is_control(p0: np.ndarray, p1: np.ndarray) -> bool:
@@ -220,8 +217,8 @@ def _is_control(p0: np.ndarray, p1: np.ndarray) -> bool:
     length = math.hypot(p1[0] - p0[0], p1[1] - p0[1])
     if length < 1e-9:
         return True
-    mean = p0[2] + _wrap(p1[2] - p0[2]) / 2
-    return abs(_wrap(math.atan2(p1[1] - p0[1], p1[0] - p0[0]) - mean)) < 0.05
+    mean = p0[2] + wrap_angle(p1[2] - p0[2]) / 2
+    return abs(wrap_angle(math.atan2(p1[1] - p0[1], p1[0] - p0[0]) - mean)) < 0.05
 
 
 def _report_centres(path: np.ndarray, limits: FootstepLimits) -> np.ndarray:
@@ -231,7 +228,7 @@ def _report_centres(path: np.ndarray, limits: FootstepLimits) -> np.ndarray:
     def within(ref: tuple[float, float, float], p: tuple[float, float, float] | np.ndarray,
                length: float, turn: float) -> bool:
         return (math.hypot(p[0] - ref[0], p[1] - ref[1]) <= length + tol
-                and abs(_wrap(p[2] - ref[2])) <= turn + tol)
+                and abs(wrap_angle(p[2] - ref[2])) <= turn + tol)
 
     n = path.shape[0]
     join: list[tuple[float, float, float]] = []
@@ -241,7 +238,7 @@ def _report_centres(path: np.ndarray, limits: FootstepLimits) -> np.ndarray:
         # merge bounds, as the default cuts a segment, not steps of exactly theta_max1 that
         # also move sideways (those close the soles on each other)
         (x0, y0, t0), (x1, y1, t1) = path[-2], path[-1]
-        dtheta = _wrap(t1 - t0)
+        dtheta = wrap_angle(t1 - t0)
         m = max(1, math.ceil(math.hypot(x1 - x0, y1 - y0) / limits.step_max2_m - 1e-9),
                 math.ceil(abs(dtheta) / limits.turn_max2_rad - 1e-9))
         join = [(x0 + (x1 - x0) * j / m, y0 + (y1 - y0) * j / m, t0 + dtheta * j / m) for j in range(1, m + 1)]
@@ -278,7 +275,7 @@ def _report_centres(path: np.ndarray, limits: FootstepLimits) -> np.ndarray:
     if not out:
         out.append(tuple(float(v) for v in path[-1]))  # type: ignore[arg-type]
     arr = np.asarray(out)
-    arr[:, 2] = (arr[:, 2] + math.pi) % (2 * math.pi) - math.pi
+    arr[:, 2] = wrap_angle(arr[:, 2])
     return arr
 
 
@@ -360,7 +357,7 @@ def generate_footsteps(
         px, py, pyaw = path[-2]
         lateral = -(gx - px) * math.sin(gyaw) + (gy - py) * math.cos(gyaw)
         chord = math.atan2(gy - py, gx - px)
-        arc = abs(_wrap(chord - (pyaw + _wrap(gyaw - pyaw) / 2))) < 0.05  # a control's arc: walkable
+        arc = abs(wrap_angle(chord - (pyaw + wrap_angle(gyaw - pyaw) / 2))) < 0.05  # a control's arc: walkable
         if abs(lateral) > LATERAL_TOLERANCE_M and not arc:
             mid = (gx + lateral * math.sin(gyaw), gy - lateral * math.cos(gyaw), gyaw)
             path = np.vstack([path[:-1], mid])
@@ -369,7 +366,7 @@ def generate_footsteps(
     centres = step_centres(path, limits)
     side = limits.first_side
     if side == "auto":
-        first_turn = next((_wrap(b - a) for a, b in zip(path[:-1, 2], path[1:, 2], strict=False) if abs(_wrap(b - a)) > 1e-6), 0.0)
+        first_turn = next((wrap_angle(b - a) for a, b in zip(path[:-1, 2], path[1:, 2], strict=False) if abs(wrap_angle(b - a)) > 1e-6), 0.0)
         side = "right" if first_turn < 0 else "left"
     half = limits.foot_separation_m / 2
     steps: list[Footstep] = []
@@ -493,5 +490,5 @@ def step_metrics(steps: list[Footstep], limits: FootstepLimits) -> np.ndarray:
         ]
     ).reshape(-1, 3)
     d = np.hypot(np.diff(c[:, 0]), np.diff(c[:, 1]))
-    t = (np.diff(c[:, 2]) + math.pi) % (2 * math.pi) - math.pi
+    t = wrap_angle(np.diff(c[:, 2]))
     return np.stack([d, np.abs(t)], axis=1)

@@ -1,7 +1,7 @@
 """Maps and the configuration space.
 
 Loaders for the two map formats the planners read, both returned as
-:class:`ntuhr_bringup.datatypes.OccupancyMap` (row 0 at the bottom, y up, ROS semantics):
+:class:`ntuhr_common.types.OccupancyMap` (row 0 at the bottom, y up, ROS semantics):
 
 * ROS ``map_server`` YAML + image (PGM read natively; other image types through OpenCV),
   ``trinary`` / ``scale`` / ``raw`` modes, ``negate``, thresholds, origin;
@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ntuhr_bringup.datatypes import OccupancyMap
+from ntuhr_common.types import OccupancyMap
 
 from .errors import MapError
 

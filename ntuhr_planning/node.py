@@ -48,7 +48,6 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from visualization_msgs.msg import MarkerArray
 
-from ntuhr_bringup.datatypes import OccupancyMap, Pose2D
 from ntuhr_bringup.ros import (
     QOS_DEFAULT,
     QOS_LATCHED,
@@ -62,6 +61,7 @@ from ntuhr_bringup.ros import (
     stamp_to_ns,
 )
 from ntuhr_bringup.validate import InputGuard, TimeJump, check_grid
+from ntuhr_common.types import OccupancyMap, Pose2D
 
 from .controls import control_set
 from .errors import PlanningError

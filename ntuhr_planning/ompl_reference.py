@@ -24,7 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ntuhr_bringup.datatypes import Pose2D
+from ntuhr_common.geometry import wrap_angle
+from ntuhr_common.types import Pose2D
 
 from .grid import ConfigurationSpace
 from .rrt import DEFAULT_CONTROLS, control_sweeps
@@ -106,7 +107,7 @@ def _state(space, pose: Pose2D):
     s = space.allocState()
     s.setX(float(pose.x))
     s.setY(float(pose.y))
-    s.setYaw((float(pose.yaw) + math.pi) % (2 * math.pi) - math.pi)  # SO2 bounds are [-pi, pi)
+    s.setYaw(wrap_angle(float(pose.yaw)))  # SO2 bounds are [-pi, pi)
     return s
 
 
@@ -166,7 +167,7 @@ def plan_ompl(
                 px, py = x + c * dx - s * dy, y + s * dx + c * dy
                 result.setX(px)
                 result.setY(py)
-                result.setYaw((t + dt + math.pi) % (2 * math.pi) - math.pi)
+                result.setYaw(wrap_angle(t + dt))
                 if not free_xy(px, py):
                     return  # the colliding point: the validity check rejects the motion
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ntuhr_bringup.datatypes import Footstep, OccupancyMap, Pose2D
+from ntuhr_common.types import Footstep, OccupancyMap, Pose2D
 
 from .footsteps import FootstepLimits, generate_footsteps
 from .grid import ConfigurationSpace

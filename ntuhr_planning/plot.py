@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ntuhr_bringup.datatypes import Footstep, Pose2D
+from ntuhr_common.types import Footstep, Pose2D
 
 from .footsteps import FootstepLimits, sole_corners
 from .grid import ConfigurationSpace

@@ -55,7 +55,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ntuhr_bringup.datatypes import Pose2D
+from ntuhr_common.geometry import wrap_angle
+from ntuhr_common.types import Pose2D
 
 from .errors import (
     GoalOccupied,
@@ -86,11 +87,6 @@ Metric = Literal["nf", "l2"]
 # keeps 10 % random exploration; L2 gets the textbook RRT bias (LaValle) -- each the best of
 # {0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9} for its metric in the bug trap (docs/planning.md).
 DEFAULT_GOAL_BIAS = {"nf": 0.9, "l2": 0.1}
-
-
-def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
-    """Wrap angles to [-pi, pi)."""
-    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ntuhr_bringup.datatypes import OccupancyMap, Pose2D
+from ntuhr_common.types import OccupancyMap, Pose2D
 
 
 def bug_trap(

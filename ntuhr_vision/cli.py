@@ -36,7 +36,7 @@ def _add_matcher_args(p: argparse.ArgumentParser) -> None:
 
 
 def _matcher_config(args: argparse.Namespace, num_disparities: int):
-    from ntuhr_vision.errors import ConfigError
+    from ntuhr_common.errors import ConfigError
     from ntuhr_vision.matching import MatcherConfig
 
     kw: dict = {"num_disparities": int(num_disparities), "method": args.method}

@@ -8,6 +8,8 @@ can catch what they already expect.
 
 from __future__ import annotations
 
+from ntuhr_common.errors import ConfigError
+
 
 class VisionError(Exception):
     """Base class of every error raised by the stereo cores."""
@@ -17,8 +19,8 @@ class InvalidImageError(VisionError, ValueError):
     """An image (or image pair) has the wrong shape, dtype or size for the operation."""
 
 
-class ConfigError(VisionError, ValueError):
-    """A configuration value is out of its range."""
+class VisionConfigError(VisionError, ConfigError):
+    """A stereo configuration value is out of its range (a :class:`ntuhr_common.errors.ConfigError`)."""
 
 
 class CalibrationError(VisionError):

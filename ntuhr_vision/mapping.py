@@ -16,7 +16,7 @@ fixed camera-in-base transform), and classified by height above the floor ``z = 
 
 Evidence accumulates in log-odds (clamped, so the map can change its mind when something
 moves); :meth:`OccupancyMapper.to_map` thresholds it into an
-:class:`ntuhr_bringup.datatypes.OccupancyMap` (0 free, 100 occupied, -1 unknown, or the
+:class:`ntuhr_common.types.OccupancyMap` (0 free, 100 occupied, -1 unknown, or the
 probability in between with ``trinary=False``).
 """
 
@@ -28,9 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ntuhr_bringup.datatypes import OccupancyMap, Pose2D
+from ntuhr_common.types import OccupancyMap, Pose2D
 from ntuhr_vision.depth import StereoCamera, depth_to_points
-from ntuhr_vision.errors import ConfigError, MappingError
+from ntuhr_vision.errors import MappingError, VisionConfigError
 
 # REP 103: optical frame (z forward, x right, y down) -> camera link (x forward, y left, z up)
 _LINK_FROM_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
@@ -147,9 +147,9 @@ class CameraMount:
 
     def __post_init__(self) -> None:
         if len(self.xyz_m) != 3 or len(self.rpy_rad) != 3:
-            raise ConfigError("camera mount needs xyz_m and rpy_rad of 3 values each")
+            raise VisionConfigError("camera mount needs xyz_m and rpy_rad of 3 values each")
         if not all(math.isfinite(v) for v in (*self.xyz_m, *self.rpy_rad, self.base_height_m)):
-            raise ConfigError(f"camera mount {self.xyz_m} {self.rpy_rad} {self.base_height_m} is not finite")
+            raise VisionConfigError(f"camera mount {self.xyz_m} {self.rpy_rad} {self.base_height_m} is not finite")
 
     def base_matrix(self, base: Pose2D | np.ndarray) -> np.ndarray:
         """(4, 4) pose of ``base_link`` in ``map``: a full pose as given, a planar one upright."""
@@ -200,24 +200,24 @@ class MapperConfig:
         for name in pos:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
-                raise ConfigError(f"{name} {v} must be a positive number")
+                raise VisionConfigError(f"{name} {v} must be a positive number")
         if not 0 <= self.min_range_m < self.max_range_m:
-            raise ConfigError(f"min_range_m {self.min_range_m} must lie in [0, max_range_m)")
+            raise VisionConfigError(f"min_range_m {self.min_range_m} must lie in [0, max_range_m)")
         if not 0 < self.obstacle_min_height_m < self.obstacle_max_height_m:
-            raise ConfigError("need 0 < obstacle_min_height_m < obstacle_max_height_m")
+            raise VisionConfigError("need 0 < obstacle_min_height_m < obstacle_max_height_m")
         if self.drop_min_depth_m < 0:
-            raise ConfigError(f"drop_min_depth_m {self.drop_min_depth_m} must be >= 0")
+            raise VisionConfigError(f"drop_min_depth_m {self.drop_min_depth_m} must be >= 0")
         if self.pixel_stride < 1:
-            raise ConfigError(f"pixel_stride {self.pixel_stride} must be >= 1")
+            raise VisionConfigError(f"pixel_stride {self.pixel_stride} must be >= 1")
         if self.min_points_per_hit < 1:
-            raise ConfigError(f"min_points_per_hit {self.min_points_per_hit} must be >= 1")
+            raise VisionConfigError(f"min_points_per_hit {self.min_points_per_hit} must be >= 1")
         if not self.log_odds_min < 0 < self.log_odds_max:
-            raise ConfigError("need log_odds_min < 0 < log_odds_max")
+            raise VisionConfigError("need log_odds_min < 0 < log_odds_max")
         if not 0 < self.free_threshold < 0.5 < self.occupied_threshold < 1:
-            raise ConfigError("need 0 < free_threshold < 0.5 < occupied_threshold < 1")
+            raise VisionConfigError("need 0 < free_threshold < 0.5 < occupied_threshold < 1")
         cells = (self.width_m / self.resolution_m) * (self.height_m / self.resolution_m)
         if cells > 25e6:
-            raise ConfigError(f"a {self.width_m}x{self.height_m} m map at {self.resolution_m} m is "
+            raise VisionConfigError(f"a {self.width_m}x{self.height_m} m map at {self.resolution_m} m is "
                               f"{cells:.3g} cells: too large")
 
 

@@ -62,7 +62,7 @@ import cv2
 import numpy as np
 
 from ntuhr_vision import compiled
-from ntuhr_vision.errors import ConfigError, InvalidImageError
+from ntuhr_vision.errors import InvalidImageError, VisionConfigError
 from ntuhr_vision.wus import wus_candidates
 
 # Labels of StereoResult.labels (uint8).
@@ -134,7 +134,7 @@ class MatcherConfig:
     def __post_init__(self) -> None:
         def need(cond: bool, msg: str) -> None:
             if not cond:
-                raise ConfigError(msg)
+                raise VisionConfigError(msg)
 
         need(int(self.num_disparities) == self.num_disparities and self.num_disparities >= 2,
              f"num_disparities {self.num_disparities} must be an integer >= 2")

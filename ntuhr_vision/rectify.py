@@ -19,7 +19,12 @@ import cv2
 import numpy as np
 
 from ntuhr_vision.calibration import CameraInfoData
-from ntuhr_vision.errors import CameraInfoError, ConfigError, InvalidImageError, RectificationError
+from ntuhr_vision.errors import (
+    CameraInfoError,
+    InvalidImageError,
+    RectificationError,
+    VisionConfigError,
+)
 
 
 @dataclass(frozen=True)
@@ -39,17 +44,17 @@ class OffsetConfig:
 
     def __post_init__(self) -> None:
         if not 4 <= self.block_px <= 128:
-            raise ConfigError(f"block_px {self.block_px} must lie in 4..128")
+            raise VisionConfigError(f"block_px {self.block_px} must lie in 4..128")
         if self.grid_step_px < 1:
-            raise ConfigError(f"grid_step_px {self.grid_step_px} must be >= 1")
+            raise VisionConfigError(f"grid_step_px {self.grid_step_px} must be >= 1")
         if not 1 <= self.max_offset_px <= 64:
-            raise ConfigError(f"max_offset_px {self.max_offset_px} must lie in 1..64")
+            raise VisionConfigError(f"max_offset_px {self.max_offset_px} must lie in 1..64")
         if self.max_disparity_px < 0:
-            raise ConfigError(f"max_disparity_px {self.max_disparity_px} must be >= 0")
+            raise VisionConfigError(f"max_disparity_px {self.max_disparity_px} must be >= 0")
         if self.min_blocks < 1:
-            raise ConfigError(f"min_blocks {self.min_blocks} must be >= 1")
+            raise VisionConfigError(f"min_blocks {self.min_blocks} must be >= 1")
         if not 0.0 < self.ambiguity_ratio <= 1.0:
-            raise ConfigError(f"ambiguity_ratio {self.ambiguity_ratio} must lie in (0, 1]")
+            raise VisionConfigError(f"ambiguity_ratio {self.ambiguity_ratio} must lie in (0, 1]")
 
 
 @dataclass(frozen=True)

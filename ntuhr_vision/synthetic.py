@@ -119,7 +119,7 @@ def raycast_depth(camera, mount, base, boxes: list[tuple[float, float, float, fl
     """Depth image [m] (optical z, NaN = nothing hit) of a flat floor z = 0 with boxes.
 
     camera : :class:`ntuhr_vision.depth.StereoCamera`; mount : :class:`ntuhr_vision.mapping.CameraMount`;
-    base : :class:`ntuhr_bringup.datatypes.Pose2D` or a (4, 4) base_link pose; boxes : (x0, x1, y0, y1, height) [m] in the
+    base : :class:`ntuhr_common.types.Pose2D` or a (4, 4) base_link pose; boxes : (x0, x1, y0, y1, height) [m] in the
     map frame, standing on the floor. For mapping tests and the simulated-rig benchmarks.
     """
     vs, us = np.mgrid[0 : camera.height, 0 : camera.width].astype(float)

@@ -34,7 +34,7 @@ import numpy as np
 from numba import njit
 
 from ntuhr_vision import compiled
-from ntuhr_vision.errors import ConfigError, InvalidImageError
+from ntuhr_vision.errors import InvalidImageError, VisionConfigError
 
 
 @dataclass(frozen=True)
@@ -154,9 +154,9 @@ def wus_candidates(rgb_l: np.ndarray, rgb_r: np.ndarray, min_disparity: int, num
         raise InvalidImageError(f"need two (H, W, 3) uint8 images of one size, got {rgb_l.shape} "
                                 f"{rgb_l.dtype} and {rgb_r.shape} {rgb_r.dtype}")
     if not 0 <= levels <= 4:
-        raise ConfigError(f"levels {levels} must lie in 0..4")
+        raise VisionConfigError(f"levels {levels} must lie in 0..4")
     if not (1 <= k and num_disparities >= 1 and min_disparity >= 0):
-        raise ConfigError(f"k {k}, num_disparities {num_disparities}, min_disparity {min_disparity}: "
+        raise VisionConfigError(f"k {k}, num_disparities {num_disparities}, min_disparity {min_disparity}: "
                           "need k >= 1, num_disparities >= 1, min_disparity >= 0")
     compiled.ensure_compiled("wus")
     h, w = rgb_l.shape[:2]

@@ -19,8 +19,8 @@ from sensor_msgs.msg import CameraInfo, Image
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
-from ntuhr_bringup.datatypes import OccupancyMap, Pose2D
 from ntuhr_bringup.ros import array_to_image, map_to_occupancy_grid, ns_to_stamp, pose2d_to_pose
+from ntuhr_common.types import OccupancyMap, Pose2D
 
 NON_FINITE = st.sampled_from([math.nan, math.inf, -math.inf])
 ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True, width=64)

@@ -10,8 +10,8 @@ import time
 import numpy as np
 import pytest
 
-from ntuhr_bringup.datatypes import OccupancyMap, Pose2D
 from ntuhr_bringup.ros import map_to_occupancy_grid
+from ntuhr_common.types import OccupancyMap, Pose2D
 from tests.faults import messages as m
 from tests.faults.harness import assert_refused, callback, rejected
 from tests.helpers import NodeHarness, parameter_overrides

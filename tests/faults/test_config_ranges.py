@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from ntuhr_bringup.config_schema import ConfigError, check_parameter_ranges, load_config
+from ntuhr_bringup.config_schema import check_parameter_ranges, load_config
+from ntuhr_common.errors import ConfigError
 
 pytestmark = pytest.mark.faults
 

@@ -17,8 +17,8 @@ from nav_msgs.msg import OccupancyGrid, Odometry
 from sensor_msgs.msg import CameraInfo, Image
 from visualization_msgs.msg import MarkerArray
 
-from ntuhr_bringup.datatypes import Pose2D
 from ntuhr_bringup.ros import QOS_DEFAULT, QOS_LATCHED, QOS_SENSOR, array_to_image, ns_to_stamp
+from ntuhr_common.types import Pose2D
 from tests.faults import messages as m
 from tests.faults.harness import assert_no_internal_error, assert_refused, callback, rejected
 from tests.helpers import NodeHarness, parameter_overrides

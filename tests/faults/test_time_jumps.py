@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ntuhr_bringup.datatypes import Pose2D
 from ntuhr_bringup.ros import array_to_image, ns_to_stamp
+from ntuhr_common.types import Pose2D
 from tests.faults import messages as m
 from tests.faults.harness import callback
 from tests.helpers import NodeHarness, parameter_overrides, wait_for

@@ -18,7 +18,6 @@ from std_msgs.msg import String  # noqa: E402
 
 from ntuhr_bringup.bag_ros import Recorder  # noqa: E402
 from ntuhr_bringup.bags import bag_topics, read_messages  # noqa: E402
-from ntuhr_bringup.datatypes import OccupancyMap  # noqa: E402
 from ntuhr_bringup.ros import (  # noqa: E402
     QOS_DEFAULT,
     QOS_LATCHED,
@@ -28,6 +27,7 @@ from ntuhr_bringup.ros import (  # noqa: E402
     ns_to_stamp,
     stamp_to_ns,
 )
+from ntuhr_common.types import OccupancyMap  # noqa: E402
 from tests.helpers import spin_until  # noqa: E402
 
 N = 40

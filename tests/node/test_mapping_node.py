@@ -12,7 +12,6 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image
 
-from ntuhr_bringup.datatypes import Pose2D
 from ntuhr_bringup.ros import (
     QOS_DEFAULT,
     QOS_LATCHED,
@@ -22,6 +21,7 @@ from ntuhr_bringup.ros import (
     occupancy_grid_to_map,
     pose2d_to_pose,
 )
+from ntuhr_common.types import Pose2D
 from ntuhr_vision.depth import StereoCamera
 from ntuhr_vision.mapping import CameraMount
 from ntuhr_vision.mapping_node import MappingNode
@@ -44,7 +44,7 @@ def odom(pose: Pose2D, ns: int) -> Odometry:
 
 
 def odom_from_matrix(T: np.ndarray, ns: int) -> Odometry:
-    from ntuhr_description.sim import matrix_to_quaternion
+    from ntuhr_common.geometry import matrix_to_quaternion
 
     m = Odometry()
     m.header.stamp = ns_to_stamp(ns)

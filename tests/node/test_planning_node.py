@@ -18,7 +18,6 @@ from nav_msgs.msg import OccupancyGrid, Odometry, Path  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
-from ntuhr_bringup.datatypes import OccupancyMap, Pose2D  # noqa: E402
 from ntuhr_bringup.ros import (  # noqa: E402
     QOS_DEFAULT,
     QOS_LATCHED,
@@ -29,6 +28,7 @@ from ntuhr_bringup.ros import (  # noqa: E402
     path_to_poses,
     pose2d_to_pose,
 )
+from ntuhr_common.types import OccupancyMap, Pose2D  # noqa: E402
 from ntuhr_planning.footsteps import FootstepLimits, step_metrics, with_stance_pair  # noqa: E402
 from ntuhr_planning.grid import ConfigurationSpace  # noqa: E402
 from ntuhr_planning.node import PlannerNode  # noqa: E402

@@ -127,9 +127,9 @@ def test_foxglove_bridge_serves_a_topic_on_loopback(ros_context):
     from rclpy.executors import MultiThreadedExecutor
     from rclpy.serialization import deserialize_message
 
-    from ntuhr_bringup.datatypes import Pose2D
     from ntuhr_bringup.foxglove_bridge import FoxgloveBridge
     from ntuhr_bringup.ros import QOS_DEFAULT, pose2d_to_pose_stamped
+    from ntuhr_common.types import Pose2D
 
     port = _free_port()
     bridge = FoxgloveBridge(port=port, context=ros_context)

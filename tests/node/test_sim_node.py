@@ -83,8 +83,8 @@ def test_sim_node_walks_footsteps_and_rejects_bad_commands(ros_context, tmp_path
     import cv2
     import numpy as np
 
-    from ntuhr_bringup.datatypes import Footstep
     from ntuhr_bringup.ros import footsteps_to_markers, image_to_array
+    from ntuhr_common.types import Footstep
     from ntuhr_description.walking import scripted_footsteps
     from tests.helpers import spin_until
 

@@ -76,8 +76,8 @@ def test_latched_map_is_recorded_as_transient_local_in_sqlite3(ros_context, proc
     from nav_msgs.msg import OccupancyGrid
 
     from ntuhr_bringup.bags import bag_info, bag_topics, read_messages
-    from ntuhr_bringup.datatypes import OccupancyMap
     from ntuhr_bringup.ros import QOS_LATCHED, map_to_occupancy_grid, occupancy_grid_to_map
+    from ntuhr_common.types import OccupancyMap
 
     node, ex = _node(ros_context, "map_source")
     pub = node.create_publisher(OccupancyGrid, "/map", QOS_LATCHED)
@@ -110,8 +110,8 @@ def _write_bag(path: Path, n: int, rng: np.random.Generator) -> list[tuple[int, 
     from rclpy.serialization import serialize_message
 
     from ntuhr_bringup.bags import BagWriter
-    from ntuhr_bringup.datatypes import Pose2D
     from ntuhr_bringup.ros import ns_to_stamp, pose2d_to_pose_stamped
+    from ntuhr_common.types import Pose2D
 
     t = 1_700_000_000_000_000_000
     sent = []

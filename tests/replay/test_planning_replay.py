@@ -20,7 +20,6 @@ from rclpy.serialization import deserialize_message, serialize_message  # noqa: 
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 from ntuhr_bringup.bags import BagWriter, TopicQos, read_messages  # noqa: E402
-from ntuhr_bringup.datatypes import Pose2D  # noqa: E402
 from ntuhr_bringup.ros import (  # noqa: E402
     QOS_DEFAULT,
     QOS_LATCHED,
@@ -29,6 +28,7 @@ from ntuhr_bringup.ros import (  # noqa: E402
     pose2d_to_pose,
     pose2d_to_pose_stamped,
 )
+from ntuhr_common.types import Pose2D  # noqa: E402
 from ntuhr_planning.footsteps import FootstepLimits, sole_points, step_metrics  # noqa: E402
 from ntuhr_planning.grid import ConfigurationSpace  # noqa: E402
 from ntuhr_planning.node import PlannerNode  # noqa: E402

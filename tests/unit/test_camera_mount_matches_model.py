@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from ntuhr_bringup.datatypes import Footstep
+from ntuhr_common.types import Footstep
 from ntuhr_description.model import load_model
 from ntuhr_vision.mapping import CameraMount
 

@@ -48,7 +48,7 @@ def test_core_module_does_not_import_middleware(path: Path):
 
 
 def test_shared_types_are_pure():
-    for name in ("datatypes.py", "datapath.py", "env.py", "bags.py", "config_schema.py", "shm.py",
+    for name in ("datapath.py", "env.py", "bags.py", "config_schema.py", "shm.py",
                  "bag_recover.py", "argtypes.py", "lifetime.py"):
         imports = _imports(REPO / "ntuhr_bringup" / name)
         assert not any(i.startswith("rclpy") or i.endswith("_msgs") for i in imports), name

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from ntuhr_bringup.datatypes import Footstep, OccupancyMap, Pose2D
+from ntuhr_common.types import Footstep, OccupancyMap, Pose2D
 from ntuhr_description.gait import check_footsteps
 from ntuhr_planning.planner import FootstepPlanner
 

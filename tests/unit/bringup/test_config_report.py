@@ -9,11 +9,11 @@ import yaml
 
 from ntuhr_bringup.config_schema import (
     DEFAULT_CONFIG,
-    ConfigError,
     config_path,
     load_config,
     shipped_configs,
 )
+from ntuhr_common.errors import ConfigError
 
 pytestmark = pytest.mark.unit
 

@@ -12,7 +12,6 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Image
 from visualization_msgs.msg import Marker, MarkerArray
 
-from ntuhr_bringup.datatypes import FaceObservation, Footstep, OccupancyMap, Pose2D
 from ntuhr_bringup.ros import (
     ImageConversionError,
     MessageError,
@@ -32,6 +31,7 @@ from ntuhr_bringup.ros import (
     poses_to_path,
     stamp_to_ns,
 )
+from ntuhr_common.types import FaceObservation, Footstep, OccupancyMap, Pose2D
 
 pytestmark = pytest.mark.unit
 

@@ -17,7 +17,6 @@ def _bag(path):
     from stereo_msgs.msg import DisparityImage
 
     from ntuhr_bringup.bags import BagWriter, TopicQos
-    from ntuhr_bringup.datatypes import FaceObservation, Footstep, OccupancyMap, Pose2D
     from ntuhr_bringup.ros import (
         array_to_image,
         faces_to_markers,
@@ -25,6 +24,7 @@ def _bag(path):
         map_to_occupancy_grid,
         poses_to_path,
     )
+    from ntuhr_common.types import FaceObservation, Footstep, OccupancyMap, Pose2D
 
     grid = np.zeros((40, 60), np.int8)
     grid[10:30, 28:32] = 100
@@ -168,9 +168,9 @@ def test_face_boxes_are_drawn_on_the_left_image_of_their_stamp(tmp_path):
     the image the boxes were found in (stamp 1), not the last one received."""
     from rclpy.serialization import serialize_message
 
-    from ntuhr_bringup.datatypes import FaceObservation
     from ntuhr_bringup.plot import plot_bag
     from ntuhr_bringup.ros import faces_to_markers, ns_to_stamp
+    from ntuhr_common.types import FaceObservation
 
     def faces(w, t):
         markers = faces_to_markers([FaceObservation(4, (10, 10, 20, 24), "alice", 0.9, "front")],
@@ -187,9 +187,9 @@ def test_face_boxes_are_drawn_on_the_left_image_of_their_stamp(tmp_path):
 def test_the_face_picture_shows_the_moment_most_people_were_named(tmp_path):
     from rclpy.serialization import serialize_message
 
-    from ntuhr_bringup.datatypes import FaceObservation
     from ntuhr_bringup.plot import BagContent
     from ntuhr_bringup.ros import faces_to_markers, ns_to_stamp
+    from ntuhr_common.types import FaceObservation
 
     def faces(w, t):
         for k, people in enumerate([["unknown"], ["alice", "bob"], ["alice", "unknown"], []]):

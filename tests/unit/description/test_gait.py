@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ntuhr_bringup.datatypes import Footstep
+from ntuhr_common.types import Footstep
 from ntuhr_description.errors import InfeasibleFootstep, WalkingError
 from ntuhr_description.gait import (
     DOUBLE_SUPPORT,

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from ntuhr_bringup.datatypes import Footstep
+from ntuhr_common.types import Footstep
 from ntuhr_description.errors import InfeasibleFootstep
 from ntuhr_description.gait import DOUBLE_SUPPORT, FootstepLimits
 from ntuhr_description.model import ntuhr2, pose_xyz_rpy

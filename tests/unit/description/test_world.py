@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from ntuhr_bringup.datatypes import OccupancyMap
+from ntuhr_common.types import OccupancyMap
 from ntuhr_description.errors import SimulationError
 from ntuhr_description.world import (
     WorldConfig,

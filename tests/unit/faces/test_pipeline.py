@@ -127,7 +127,7 @@ def test_live_enrolment_collects_crops_of_the_confirmed_face(small_model, tmp_pa
 
 
 def test_a_person_is_named_in_one_place_at_a_time() -> None:
-    from ntuhr_bringup.datatypes import FaceObservation
+    from ntuhr_common.types import FaceObservation
     from ntuhr_faces.pipeline import _one_place_per_person
 
     faces = [FaceObservation(1, (10, 10, 20, 20), "alice", 0.9), FaceObservation(2, (200, 150, 30, 30), "alice", 0.4),

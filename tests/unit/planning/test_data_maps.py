@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ntuhr_bringup.datapath import data_dir
-from ntuhr_bringup.datatypes import Pose2D
+from ntuhr_common.types import Pose2D
 from ntuhr_planning.footsteps import (
     MAX_WIDENING_M,  # noqa: E402  (a landing sole may move outward this much)
     FootstepLimits,

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from ntuhr_bringup.datatypes import Footstep, OccupancyMap
+from ntuhr_common.types import Footstep, OccupancyMap
 from ntuhr_planning.errors import FootstepError
 from ntuhr_planning.footsteps import (
     MAX_WIDENING_M,  # noqa: E402  (a landing sole may move outward this much)

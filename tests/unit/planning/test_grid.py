@@ -254,7 +254,7 @@ def test_inflate_rejects_3d() -> None:
 
 
 def test_cspace_points_and_segments() -> None:
-    from ntuhr_bringup.datatypes import OccupancyMap
+    from ntuhr_common.types import OccupancyMap
 
     data = np.zeros((20, 20), np.int8)
     data[:, 10] = 100
@@ -284,7 +284,7 @@ def brute_point_free(blocked: np.ndarray, res: float, radius: float, x: float, y
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 2**31), radius=st.one_of(st.just(0.0), st.floats(0.01, 0.4)), res=st.sampled_from([0.05, 0.1, 0.25]))
 def test_exact_footprint_check_equals_the_definition(seed: int, radius: float, res: float) -> None:
-    from ntuhr_bringup.datatypes import OccupancyMap
+    from ntuhr_common.types import OccupancyMap
 
     rng = np.random.default_rng(seed)
     data = np.where(rng.random((12, 14)) < 0.1, 100, 0).astype(np.int8)

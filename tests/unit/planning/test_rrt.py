@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from ntuhr_bringup.datatypes import OccupancyMap, Pose2D
+from ntuhr_common.geometry import wrap_angle
+from ntuhr_common.types import OccupancyMap, Pose2D
 from ntuhr_planning.errors import (
     GoalOccupied,
     GoalOutsideMap,
@@ -19,7 +20,7 @@ from ntuhr_planning.errors import (
     StartOutsideMap,
 )
 from ntuhr_planning.grid import ConfigurationSpace
-from ntuhr_planning.rrt import DEFAULT_CONTROLS, RRTConfig, RRTPlanner, control_sweeps, wrap_angle
+from ntuhr_planning.rrt import DEFAULT_CONTROLS, RRTConfig, RRTPlanner, control_sweeps
 from ntuhr_planning.synthetic import bug_trap
 
 pytestmark = pytest.mark.unit

@@ -7,9 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from ntuhr_bringup.datatypes import Pose2D
+from ntuhr_common.errors import ConfigError
+from ntuhr_common.types import Pose2D
 from ntuhr_vision.depth import StereoCamera
-from ntuhr_vision.errors import ConfigError, MappingError
+from ntuhr_vision.errors import MappingError
 from ntuhr_vision.mapping import (
     CameraMount,
     MapperConfig,

@@ -9,7 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ntuhr_vision.errors import ConfigError, InvalidImageError
+from ntuhr_common.errors import ConfigError
+from ntuhr_vision.errors import InvalidImageError
 from ntuhr_vision.matching import (
     MISMATCHED,
     OCCLUDED,

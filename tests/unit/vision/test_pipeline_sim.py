@@ -9,7 +9,7 @@ import numpy as np
 import pybullet  # noqa: E402,F401
 import pytest
 
-from ntuhr_bringup.datatypes import Pose2D  # noqa: E402
+from ntuhr_common.types import Pose2D  # noqa: E402
 from ntuhr_vision.depth import StereoCamera, disparity_to_depth  # noqa: E402
 from ntuhr_vision.mapping import CameraMount, MapperConfig, OccupancyMapper  # noqa: E402
 from ntuhr_vision.matching import MatcherConfig, compute_disparity  # noqa: E402

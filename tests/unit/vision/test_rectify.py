@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ntuhr_vision.errors import ConfigError, InvalidImageError, RectificationError
+from ntuhr_common.errors import ConfigError
+from ntuhr_vision.errors import InvalidImageError, RectificationError
 from ntuhr_vision.rectify import OffsetConfig, estimate_vertical_offset, shift_vertical
 from ntuhr_vision.synthetic import step_pair
 

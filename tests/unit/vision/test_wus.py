@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ntuhr_vision.errors import ConfigError, InvalidImageError
+from ntuhr_common.errors import ConfigError
+from ntuhr_vision.errors import InvalidImageError
 from ntuhr_vision.evaluation import load_set, resized_pair
 from ntuhr_vision.synthetic import plane_pair, step_pair
 from ntuhr_vision.wus import cell_sums, wus_candidates, wus_padding
