@@ -26,10 +26,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import emit, out_dir, progress, summary  # noqa: E402
 
 from ntuhr_bringup.datapath import data_dir  # noqa: E402
+from ntuhr_common.maps import load_map, load_scenarios  # noqa: E402
 from ntuhr_common.types import Pose2D  # noqa: E402
 from ntuhr_planning.errors import PlanningError  # noqa: E402
 from ntuhr_planning.footsteps import generate_footsteps  # noqa: E402
-from ntuhr_planning.grid import load_map, load_scenarios  # noqa: E402
 from ntuhr_planning.planner import FootstepPlanner, PlannerConfig, heading_along_nf  # noqa: E402
 from ntuhr_planning.rrt import DEFAULT_CONTROLS, WITH_TURN_IN_PLACE, RRTConfig  # noqa: E402
 from ntuhr_planning.synthetic import bug_trap  # noqa: E402

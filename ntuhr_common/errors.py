@@ -1,4 +1,4 @@
-"""The one error type for a bad configuration value, shared by every package.
+"""The errors every package shares: a bad configuration value, a map file that cannot be read.
 
 A package's own exception family keeps its base class (``VisionError``, ...) and adds the
 config case by deriving from both, so ``except VisionError`` and ``except ConfigError``
@@ -14,3 +14,7 @@ class ConfigError(ValueError):
 
     The message names the offending key and value.
     """
+
+
+class MapError(ValueError):
+    """A map file that cannot be read or makes no sense (bad header, size, thresholds)."""

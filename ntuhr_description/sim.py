@@ -47,6 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from ntuhr_common.geometry import matrix_to_quaternion, quaternion_to_matrix
+from ntuhr_common.maps import load_map
 from ntuhr_common.types import OccupancyMap
 from ntuhr_description.errors import SimulationError, UnknownJoint, UnknownLink
 from ntuhr_description.model import RobotModel, load_model, rpy_to_matrix, transform
@@ -366,9 +367,7 @@ class Simulation:
         """Build the world from a map file (ROS .yaml/.pgm or Moving AI .map, whose cell size
         is ``resolution`` [m/cell], default 0.05); returns the map.
 
-        Raises ``ntuhr_planning.errors.MapError`` for a file that cannot be read."""
-        from ntuhr_planning.grid import load_map  # the one map loader of the project
-
+        Raises :class:`ntuhr_common.errors.MapError` for a file that cannot be read."""
         omap = load_map(path, resolution=resolution)
         self.build_world(omap, config, rng)
         return omap

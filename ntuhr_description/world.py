@@ -377,7 +377,7 @@ def read_world_faces(world_file: str | Path) -> tuple[FaceBillboard, ...]:
     Each entry is a mapping with the keys ``image, x, y, z, yaw, width_m`` and optionally
     ``name`` (see :class:`FaceBillboard`); a relative ``image`` is relative to the world file, as the
     map's own ``image:`` is. Other map formats (Moving AI ``.map``) hold no faces: ``()``.
-    map_server and :func:`ntuhr_planning.grid.load_map` ignore the key.
+    map_server and :func:`ntuhr_common.maps.load_map` ignore the key.
 
     Raises ValueError naming the entry and key for a malformed list.
     """

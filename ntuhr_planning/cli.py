@@ -73,10 +73,10 @@ def register(subparsers: Any) -> None:
 
 
 def _build(args: argparse.Namespace):
+    from ntuhr_common.errors import MapError
+    from ntuhr_common.maps import load_map
     from ntuhr_planning.controls import control_set
-    from ntuhr_planning.errors import MapError
     from ntuhr_planning.footsteps import FootstepLimits
-    from ntuhr_planning.grid import load_map
     from ntuhr_planning.planner import FootstepPlanner, PlannerConfig
     from ntuhr_planning.rrt import RRTConfig
 
@@ -180,8 +180,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def run_scenarios(args: argparse.Namespace) -> int:
-    from ntuhr_planning.errors import MapError, PlanningError
-    from ntuhr_planning.grid import load_scenarios
+    from ntuhr_common.errors import MapError
+    from ntuhr_common.maps import load_scenarios
+    from ntuhr_planning.errors import PlanningError
     from ntuhr_planning.planner import heading_along_nf
 
     planner = _build(args)

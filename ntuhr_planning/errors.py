@@ -18,10 +18,6 @@ class PlanningError(Exception):
         self.stats: dict[str, Any] = dict(stats or {})
 
 
-class MapError(PlanningError, ValueError):
-    """A map file that cannot be read or makes no sense (bad header, size, thresholds)."""
-
-
 class StartOutsideMap(PlanningError, ValueError):
     """The start pose lies outside the map."""
 

@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ntuhr_common.maps import write_pgm
+
 HERE = Path(__file__).resolve().parent
 RES = 0.05
 
@@ -53,8 +55,7 @@ def _faces_yaml(faces: list[tuple[str, str, float, float, float, float]]) -> str
 
 def _write(name: str, occ: np.ndarray, origin: tuple[float, float], faces=()) -> None:
     img = np.where(occ, 0, 254).astype(np.uint8)[::-1]  # PGM row 0 is the top
-    h, w = img.shape
-    (HERE / f"{name}.pgm").write_bytes(f"P5\n{w} {h}\n255\n".encode() + img.tobytes())
+    write_pgm(HERE / f"{name}.pgm", img)
     (HERE / f"{name}.yaml").write_text(
         f"image: {name}.pgm\nresolution: {RES}\norigin: [{origin[0]}, {origin[1]}, 0.0]\n"
         "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\nmode: trinary\n" + _faces_yaml(list(faces))

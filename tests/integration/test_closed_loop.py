@@ -137,7 +137,7 @@ def _false_obstacles(online, world: str, tolerance_m: float = 0.1) -> list[tuple
     any obstacle of the world the sim was built from."""
     from scipy.ndimage import distance_transform_edt
 
-    from ntuhr_planning.grid import load_ros_map
+    from ntuhr_common.maps import load_ros_map
 
     truth = load_ros_map(WORLDS / f"{world}.yaml")
     blocked = truth.data == 100

@@ -251,7 +251,7 @@ def test_world_from_the_depot_map_region():
     path = data_dir() / "maps" / "ros" / "nav2_depot" / "depot.yaml"
     if not path.exists():
         pytest.skip(f"{path} is missing")
-    from ntuhr_planning.grid import load_map
+    from ntuhr_common.maps import load_map
 
     omap = load_map(path)
     # a 6 m x 6 m window around the map centre

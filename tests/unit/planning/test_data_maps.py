@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from ntuhr_bringup.datapath import data_dir
+from ntuhr_common.maps import load_map, load_scenarios
 from ntuhr_common.types import Pose2D
 from ntuhr_planning.footsteps import (
     MAX_WIDENING_M,  # noqa: E402  (a landing sole may move outward this much)
@@ -16,7 +17,7 @@ from ntuhr_planning.footsteps import (
     sole_points,
     step_metrics,
 )
-from ntuhr_planning.grid import ConfigurationSpace, load_map, load_scenarios
+from ntuhr_planning.grid import ConfigurationSpace
 from ntuhr_planning.nf1 import GridGraph
 from ntuhr_planning.planner import FootstepPlanner, PlannerConfig, heading_along_nf
 from ntuhr_planning.rrt import WITH_TURN_IN_PLACE, RRTConfig
