@@ -27,13 +27,12 @@ import functools
 import importlib
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 from ntuhr_bringup.ros import _ENCODINGS, SUPPORTED_ENCODINGS, MessageError
+from ntuhr_common.camera import PinholeCamera
 
 __all__ = [
-    "CameraIntrinsics",
     "InputGuard",
     "TimeJump",
     "camera_intrinsics",
@@ -129,19 +128,6 @@ def check_image(msg, *, max_pixels: int, encodings: tuple[str, ...] = SUPPORTED_
 # --------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class CameraIntrinsics:
-    """The checked pinhole intrinsics of a ``sensor_msgs/CameraInfo``: fx, fy, cx, cy [px],
-    width, height [px]."""
-
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    width: int
-    height: int
-
-
 def _finite(values, what: str) -> list[float]:
     try:
         out = [float(v) for v in values]
@@ -152,7 +138,7 @@ def _finite(values, what: str) -> list[float]:
     return out
 
 
-def camera_intrinsics(msg, *, max_pixels: int) -> CameraIntrinsics:
+def camera_intrinsics(msg, *, max_pixels: int) -> PinholeCamera:
     """Check every CameraInfo field a node relies on and return the intrinsics.
 
     K, R, P and D must be finite and of their sizes (9, 9, 12, at most 16); fx, fy > 0; the
@@ -180,7 +166,7 @@ def camera_intrinsics(msg, *, max_pixels: int) -> CameraIntrinsics:
         raise MessageError(f"camera_info focal lengths fx {fx}, fy {fy} must be positive")
     if not (-w <= cx <= 2 * w and -h <= cy <= 2 * h):
         raise MessageError(f"camera_info principal point ({cx}, {cy}) lies far outside the {w}x{h} image")
-    return CameraIntrinsics(fx, fy, cx, cy, w, h)
+    return PinholeCamera(fx=fx, fy=fy, cx=cx, cy=cy, width=w, height=h)
 
 
 # --------------------------------------------------------------------------------------

@@ -23,7 +23,7 @@ API (stable)
     sole contacts and normal forces. ``sim.link_pose(name)``, ``sim.fallen()``.
 ``sim.render_stereo() -> (left, right)`` two (240, 320, 3) uint8 RGB images from the head
     cameras (TinyRenderer, no shadows); ``sim.render_depth("left")`` metric depth [m];
-    ``sim.camera_info() -> CameraInfo`` (the intrinsics and the stereo projection matrices).
+    ``sim.camera_info() -> HeadCameras`` (the intrinsics and the stereo projection matrices).
 ``sim.scale_link_mass(link, factor)`` model errors, ``sim.push(link, force_n, duration_s)``
     disturbances, for robustness tests; ``sim.close()``.
 ``sim.render_view(eye, target)`` an outside picture (shadows on).
@@ -46,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ntuhr_common.camera import PinholeCamera
 from ntuhr_common.geometry import matrix_to_quaternion, quaternion_to_matrix
 from ntuhr_common.maps import load_map
 from ntuhr_common.types import OccupancyMap
@@ -98,20 +99,14 @@ class CameraConfig:
 
 
 @dataclass(frozen=True)
-class CameraInfo:
-    """Pinhole intrinsics of both (rectified, identical) head cameras.
+class HeadCameras(PinholeCamera):
+    """Pinhole intrinsics of both (rectified, identical) head cameras and their baseline [m].
 
     ``K`` (3, 3); ``P_left`` / ``P_right`` (3, 4) as in sensor_msgs/CameraInfo for a
     rectified pair (``P_right[0, 3] = -fx * baseline``). Pixel centres at integer
     coordinates, so the principal point of a 320x240 image is (159.5, 119.5).
     """
 
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
     baseline_m: float
     left_frame: str = "left_camera_optical_frame"
     right_frame: str = "right_camera_optical_frame"
@@ -127,10 +122,6 @@ class CameraInfo:
     def R(self) -> np.ndarray:
         """(3, 3) rectification rotation: identity, the pair is rendered rectified."""
         return np.eye(3)
-
-    @property
-    def K(self) -> np.ndarray:
-        return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1.0]])
 
     @property
     def P_left(self) -> np.ndarray:
@@ -315,8 +306,8 @@ class Simulation:
             self._cams = ()
             baseline = math.nan
         cc = cfg.camera
-        self._cam_info = CameraInfo(cc.width, cc.height, cc.fx, cc.fx, (cc.width - 1) / 2,
-                                    (cc.height - 1) / 2, baseline)
+        self._cam_info = HeadCameras(fx=cc.fx, fy=cc.fx, cx=(cc.width - 1) / 2, cy=(cc.height - 1) / 2,
+                                     width=cc.width, height=cc.height, baseline_m=baseline)
         self._proj = pb.computeProjectionMatrixFOV(cc.vfov_deg, cc.width / cc.height,
                                                    cc.near_m, cc.far_m)
         self.reset_pose()
@@ -650,7 +641,7 @@ class Simulation:
                                                                  physicsClientId=self.client))))
 
     # ---- cameras -----------------------------------------------------------------------
-    def camera_info(self) -> CameraInfo:
+    def camera_info(self) -> HeadCameras:
         return self._cam_info
 
     def camera_poses(self) -> tuple[np.ndarray, np.ndarray]:

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ntuhr_common.camera import PinholeCamera
 from ntuhr_vision.errors import CameraInfoError, InvalidImageError
 
 # NTUHR-II head cameras (shared robot numbers): 320x240, 60 deg HFOV, 6 cm baseline.
@@ -29,31 +30,33 @@ NTUHR_BASELINE_M = 0.06
 
 
 @dataclass(frozen=True)
-class StereoCamera:
-    """Rectified stereo geometry of the left (reference) camera.
+class StereoCamera(PinholeCamera):
+    """Rectified stereo geometry: the left (reference) camera's pinhole intrinsics and the pair's
+    baseline.
 
-    fx, fy [px]; cx, cy [px]; baseline_m [m] (> 0); doffs [px]; width, height [px].
+    fx, fy [px]; cx, cy [px]; width, height [px] (:class:`~ntuhr_common.camera.PinholeCamera`,
+    NTUHR-II head defaults); baseline_m [m] (> 0); doffs [px].
     """
 
     fx: float = NTUHR_FX
     fy: float = NTUHR_FX
     cx: float = NTUHR_CX
     cy: float = NTUHR_CY
-    baseline_m: float = NTUHR_BASELINE_M
     width: int = NTUHR_WIDTH
     height: int = NTUHR_HEIGHT
+    baseline_m: float = NTUHR_BASELINE_M
     doffs: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("fx", "fy", "cx", "cy", "baseline_m", "doffs"):
+        try:
+            super().__post_init__()
+        except ValueError as exc:
+            raise CameraInfoError(str(exc)) from None
+        for name in ("baseline_m", "doffs"):
             if not math.isfinite(getattr(self, name)):
                 raise CameraInfoError(f"camera {name} {getattr(self, name)} is not finite")
-        if self.fx <= 0 or self.fy <= 0:
-            raise CameraInfoError(f"focal lengths ({self.fx}, {self.fy}) px must be positive")
         if self.baseline_m <= 0:
             raise CameraInfoError(f"baseline {self.baseline_m} m must be positive")
-        if self.width <= 0 or self.height <= 0:
-            raise CameraInfoError(f"image size {self.width}x{self.height} must be positive")
 
     @classmethod
     def from_projections(cls, p_left: np.ndarray, p_right: np.ndarray, width: int,
@@ -79,9 +82,9 @@ class StereoCamera:
     def scaled(self, width: int, height: int) -> StereoCamera:
         """The same rig seen at another image size (intrinsics scale with it)."""
         sx, sy = width / self.width, height / self.height
-        return StereoCamera(self.fx * sx, self.fy * sy, (self.cx + 0.5) * sx - 0.5,
-                            (self.cy + 0.5) * sy - 0.5, self.baseline_m, int(width), int(height),
-                            self.doffs * sx)
+        return StereoCamera(fx=self.fx * sx, fy=self.fy * sy, cx=(self.cx + 0.5) * sx - 0.5,
+                            cy=(self.cy + 0.5) * sy - 0.5, width=int(width), height=int(height),
+                            baseline_m=self.baseline_m, doffs=self.doffs * sx)
 
     def depth_of(self, disparity_px: float) -> float:
         """Z [m] of one disparity [px] (inf for d + doffs <= 0)."""
