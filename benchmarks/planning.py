@@ -159,9 +159,10 @@ def report_vs_adapted(omap, start: Pose2D, goal: Pose2D, args: argparse.Namespac
     bug trap's NF-RRT plans (docs/report.md): steps per metre, how often the generator places
     every sole, how often the walking controller's own check accepts the plan, and time."""
     from ntuhr_description.errors import InfeasibleFootstep
+    from ntuhr_description.feet import FootstepLimits
     from ntuhr_description.gait import check_footsteps
     from ntuhr_planning.controls import control_set
-    from ntuhr_planning.footsteps import FootstepLimits, with_stance_pair
+    from ntuhr_planning.footsteps import with_stance_pair
 
     n = min(args.runs, 50)
     out: dict[str, Any] = {"plans": n, "map": "bug trap", "planner": "NF-RRT, tuned bias"}

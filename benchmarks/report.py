@@ -39,7 +39,8 @@ def leg_and_controls() -> dict[str, Any]:
 
 
 def footsteps_on_hand_paths() -> dict[str, Any]:
-    from ntuhr_planning.footsteps import FootstepLimits, generate_footsteps
+    from ntuhr_description.feet import FootstepLimits
+    from ntuhr_planning.footsteps import generate_footsteps
 
     def arcs(n: int, step_m: float, turn_rad: float) -> np.ndarray:
         yaw = turn_rad * np.arange(n + 1)

@@ -41,6 +41,7 @@ import scipy.linalg
 from ntuhr_common.geometry import wrap_angle
 from ntuhr_common.types import Footstep
 from ntuhr_description.errors import InfeasibleFootstep
+from ntuhr_description.feet import WALKER_SOLE_CLEARANCE_M, FootstepLimits, sole_corners, soles_gap
 
 GRAVITY_M_S2 = 9.80665
 
@@ -483,61 +484,6 @@ def build_pattern(
 # --------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class FootstepLimits:
-    """What one step may ask of the legs, in the stance sole's frame.
-
-    A step places the swing sole at (dx, dy, dyaw) relative to the stance sole (dy measured
-    towards the swing side, so it is positive for an uncrossed stance).
-
-    max_forward_m / max_backward_m : reach along the stance foot's x [m].
-    min_width_m / max_width_m : lateral distance of the sole centres [m] (towards the swing side).
-    max_turn_rad : |dyaw| between the swing target and the stance sole [rad].
-    sole_length_m / sole_width_m : sole size [m], for the overlap test.
-    clearance_m : gap the soles must keep from each other, at landing and along the swing [m].
-    """
-
-    max_forward_m: float = 0.12
-    max_backward_m: float = 0.08
-    min_width_m: float = 0.06
-    max_width_m: float = 0.16
-    max_turn_rad: float = 0.35
-    sole_length_m: float = 0.10
-    sole_width_m: float = 0.06
-    clearance_m: float = 0.002
-
-    def __post_init__(self) -> None:
-        for name in ("max_forward_m", "max_backward_m", "max_width_m", "max_turn_rad",
-                     "sole_length_m", "sole_width_m"):
-            _require_positive(name, float(getattr(self, name)))
-        _require_positive("min_width_m", float(self.min_width_m), allow_zero=True)
-        _require_positive("clearance_m", float(self.clearance_m), allow_zero=True)
-        if self.min_width_m >= self.max_width_m:
-            raise ValueError(f"min_width_m {self.min_width_m} must be below max_width_m {self.max_width_m}")
-        if self.max_turn_rad > math.pi / 2:
-            raise ValueError(f"max_turn_rad {self.max_turn_rad} must not exceed pi/2")
-
-
-def _sole_corners(x: float, y: float, yaw: float, length: float, width: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    hx, hy = length / 2.0, width / 2.0
-    local = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]])
-    return local @ np.array([[c, s], [-s, c]]) + (x, y)
-
-
-def soles_gap(a: np.ndarray, b: np.ndarray, length: float, width: float) -> float:
-    """Separation [m] along the best separating axis of two soles (x, y, yaw); <= 0 when
-    they overlap (separating-axis test on the two rectangles)."""
-    ca = _sole_corners(a[0], a[1], a[2], length, width)
-    cb = _sole_corners(b[0], b[1], b[2], length, width)
-    best = -math.inf
-    for yaw in (a[2], b[2]):
-        for axis in ((math.cos(yaw), math.sin(yaw)), (-math.sin(yaw), math.cos(yaw))):
-            pa, pb = ca @ axis, cb @ axis
-            best = max(best, pb.min() - pa.max(), pa.min() - pb.max())
-    return float(best)
-
-
 def relative_pose(stance: np.ndarray, target: np.ndarray) -> np.ndarray:
     """(dx, dy, dyaw) of ``target`` in the frame of ``stance`` (both (x, y, yaw))."""
     c, s = math.cos(stance[2]), math.sin(stance[2])
@@ -558,13 +504,13 @@ def check_footsteps(
     Checked for every step, against the stance foot it is taken from: sides alternate; the
     turn is within ``max_turn_rad``; the swing foot lands on its own side of the stance foot
     (no crossing); a side step is led by the foot on the side of travel; reach forward,
-    backward and sideways; the soles keep ``clearance_m`` from each other at landing and along
+    backward and sideways; the soles keep ``WALKER_SOLE_CLEARANCE_M`` from each other at landing and along
     the swing (sampled at ``swing_samples`` phases of the path the pattern uses, bowed out by
     ``swing_bulge_m``: pass ``GaitConfig.swing_bulge_m``).
     """
     feet = {side: _pose(feet0[side]) for side in ("left", "right")}
-    L, W, gap_min = limits.sole_length_m, limits.sole_width_m, limits.clearance_m
-    g0 = soles_gap(feet["left"], feet["right"], L, W)
+    L, W, gap_min = limits.sole_length_m, limits.sole_width_m, WALKER_SOLE_CLEARANCE_M
+    g0 = soles_gap(*sole_corners([feet["left"], feet["right"]], L, W))
     if g0 < gap_min:
         raise InfeasibleFootstep(f"the start stance has the soles {g0 * 1000:.1f} mm apart (overlapping)")
     rel0 = relative_pose(feet["right"], feet["left"])
@@ -625,7 +571,7 @@ def check_footsteps(
         start = feet[swing]
         phases = np.linspace(0.0, 1.0, swing_samples)[1:][::-1]  # the landing first
         for s, pose in zip(phases, swing_path(start, target, feet[stance], phases, swing_bulge_m), strict=True):
-            gap = soles_gap(feet[stance], pose, L, W)
+            gap = soles_gap(*sole_corners([feet[stance], pose], L, W))
             if gap < gap_min:
                 when = "at landing" if s == 1.0 else f"during the swing (phase {s:.2f})"
                 what = (f"overlap by {-gap * 1000:.1f} mm" if gap < 0

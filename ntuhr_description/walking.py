@@ -38,9 +38,9 @@ import numpy as np
 from ntuhr_common.geometry import wrap_angle
 from ntuhr_common.types import Footstep, Pose2D
 from ntuhr_description.errors import InfeasibleFootstep, KinematicsError
+from ntuhr_description.feet import FootstepLimits
 from ntuhr_description.gait import (
     DOUBLE_SUPPORT,
-    FootstepLimits,
     GaitConfig,
     GaitPattern,
     PreviewConfig,

@@ -75,8 +75,8 @@ def register(subparsers: Any) -> None:
 def _build(args: argparse.Namespace):
     from ntuhr_common.errors import MapError
     from ntuhr_common.maps import load_map
+    from ntuhr_description.feet import FootstepLimits
     from ntuhr_planning.controls import control_set
-    from ntuhr_planning.footsteps import FootstepLimits
     from ntuhr_planning.planner import FootstepPlanner, PlannerConfig
     from ntuhr_planning.rrt import RRTConfig
 

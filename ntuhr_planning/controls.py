@@ -30,15 +30,14 @@ from functools import lru_cache
 import numpy as np
 
 from ntuhr_common.types import Footstep
+from ntuhr_description.feet import WALKER_SOLE_CLEARANCE_M, FootstepLimits, sole_corners, soles_gap
 
-from .footsteps import FootstepLimits, sole_corners, soles_gap, step_centres
+from .footsteps import step_centres
 from .rrt import DEFAULT_CONTROLS, NOMINAL_STEP_M, TURN_IN_PLACE
 
 CONTROL_SETS: tuple[str, ...] = ("report", "robot")
 #: the walking controller's crouch (ntuhr_description.walking.WalkingConfig.pelvis_drop_m) [m]
 WALKING_PELVIS_DROP_M = 0.025
-#: gap the soles keep at landing in the walking controller's check [m]
-SOLE_CLEARANCE_M = 0.002
 
 
 def control_set(name: str) -> tuple[tuple[float, float], ...]:
@@ -57,7 +56,7 @@ class LegLimits:
     Displacements are the swing sole's relative to the stance sole, in the stance sole's
     frame; ``max_turn_rad`` the heading change both legs reach (hip yaw, IK);
     ``max_turn_in_place_rad`` the one the soles allow when the feet stay ``W`` apart (each
-    sole rotating about its centre keeps ``SOLE_CLEARANCE_M``)."""
+    sole rotating about its centre keeps ``WALKER_SOLE_CLEARANCE_M``, what the walker checks)."""
 
     robot: str
     pelvis_drop_m: float
@@ -123,12 +122,11 @@ def leg_limits(robot: str = "ntuhr2", pelvis_drop_m: float = WALKING_PELVIS_DROP
 
     sl = float(dims.sole_size_m[0]) if sole_length_m is None else sole_length_m
     sw = float(dims.sole_size_m[1]) if sole_width_m is None else sole_width_m
-    soles = FootstepLimits(foot_separation_m=max(w, sw), sole_length_m=sl, sole_width_m=sw)
+
     def in_place(a: float) -> bool:
         stance = Footstep("right", 0.0, -w / 2, 0.0)
         swing = Footstep("left", 0.0, w / 2, a)
-        ca, cb = sole_corners([stance, swing], soles)
-        return soles_gap(ca, cb) >= SOLE_CLEARANCE_M
+        return soles_gap(*sole_corners([stance, swing], sl, sw)) >= WALKER_SOLE_CLEARANCE_M
 
     return LegLimits(
         robot=robot,

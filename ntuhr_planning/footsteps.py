@@ -23,13 +23,14 @@ From a planned path of poses (x, y, heading) to alternating left/right sole pose
    joins it straight), the robot walks forward to beside the goal and side-steps the rest,
    each pair led by the foot on the side of travel (a biped's feet must not cross); in a
    tight turn the inner sole's toe swings towards the other foot: a landing sole is moved
-   outward, by at most ``MAX_WIDENING_M`` (1 cm), to keep ``SOLE_CLEARANCE_M`` from the
+   outward, by at most ``MAX_WIDENING_M`` (1 cm), to keep ``PLANNER_SOLE_CLEARANCE_M`` from the
    stance sole (so a step's foot-to-foot distance may exceed its bound by that much);
 9. every sole rectangle is checked against the map's obstacles (the raw map, not the
    C-space): a footstep that cannot be placed raises :class:`FootstepError` naming it.
 
-Defaults are NTUHR-II's: W = 0.08 m, sole 0.10 x 0.06 m, L_max1 = 0.06 m, L_max2 = 0.08 m,
-theta_max1 = 0.2 rad, theta_max2 = 0.35 rad.
+The bounds are :class:`ntuhr_description.feet.FootstepLimits` (the walker checks the same
+object), with NTUHR-II's defaults: W = 0.08 m, the URDF's sole 0.10 x 0.06 m, L_max1 =
+0.06 m, L_max2 = 0.08 m, theta_max1 = 0.2 rad, theta_max2 = 0.35 rad.
 
 ``FootstepLimits(mode="report")`` (:meth:`FootstepLimits.report`) places the step centres as
 the report's steps 1-8 write them instead of steps 1-4 above (docs/report.md):
@@ -51,93 +52,15 @@ then the same tangent / normal, sides, goal pair and checks as above (5-9).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
 from ntuhr_common.geometry import wrap_angle
 from ntuhr_common.types import Footstep
+from ntuhr_description.feet import PLANNER_SOLE_CLEARANCE_M, FootstepLimits, sole_corners, soles_gap
 
 from .errors import FootstepError
 from .grid import ConfigurationSpace
-
-
-@dataclass(frozen=True)
-class FootstepLimits:
-    """Step bounds and foot geometry [m, rad]; validated on construction."""
-
-    step_max1_m: float = 0.06  # L_max1: longest sub-step of an interpolated segment
-    step_max2_m: float = 0.08  # L_max2: longest step kept whole
-    turn_max1_rad: float = 0.2  # theta_max1
-    turn_max2_rad: float = 0.35  # theta_max2
-    foot_separation_m: float = 0.08  # W, between the two sole centres
-    sole_length_m: float = 0.10
-    sole_width_m: float = 0.06
-    first_side: Literal["left", "right", "auto"] = "auto"
-    #: "adapted": equal pieces per segment, L_max2 / theta_max2 the upper bounds (module steps 1-4);
-    #: "report": the report's reference / compared point scan, L_max1 / theta_max1 the upper bounds
-    mode: Literal["adapted", "report"] = "adapted"
-
-    @classmethod
-    def report(cls, **overrides: object) -> FootstepLimits:
-        """The report's generator with NTUHR-II's numbers in the report's roles: L_max1 = 0.08 m
-        and theta_max1 = 0.35 rad the most one step may do, L_max2 = 0.06 m and theta_max2 =
-        0.2 rad the merge lengths (the same four numbers as the default, each bound where step 1
-        puts it)."""
-        values: dict[str, object] = {"step_max1_m": 0.08, "step_max2_m": 0.06, "turn_max1_rad": 0.35,
-                                     "turn_max2_rad": 0.2, "mode": "report"}
-        values.update(overrides)
-        return cls(**values)  # type: ignore[arg-type]
-
-    @property
-    def step_bound_m(self) -> float:
-        """The longest step centre displacement the generator places [m] (before widening)."""
-        return self.step_max1_m if self.mode == "report" else self.step_max2_m
-
-    @property
-    def turn_bound_rad(self) -> float:
-        """The largest heading change of one step [rad]."""
-        return self.turn_max1_rad if self.mode == "report" else self.turn_max2_rad
-
-    def __post_init__(self) -> None:
-        if self.mode not in ("adapted", "report"):
-            raise ValueError(f"footstep mode {self.mode!r} must be 'adapted' or 'report'")
-        for name in (
-            "step_max1_m",
-            "step_max2_m",
-            "turn_max1_rad",
-            "turn_max2_rad",
-            "foot_separation_m",
-            "sole_length_m",
-            "sole_width_m",
-        ):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float, np.floating, np.integer)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} {v!r} must be a positive number")
-        if self.mode == "report":
-            if not self.step_max2_m <= self.step_max1_m:
-                raise ValueError(f"report mode: L_max1 is the upper bound (step 1), need L_max2 <= L_max1, "
-                                 f"got {self.step_max2_m} > {self.step_max1_m} m")
-            if not self.turn_max2_rad <= self.turn_max1_rad:
-                raise ValueError(f"report mode: theta_max1 is the upper bound (step 1), need theta_max2 <= "
-                                 f"theta_max1, got {self.turn_max2_rad} > {self.turn_max1_rad} rad")
-        else:
-            if not self.step_max1_m < self.step_max2_m:
-                raise ValueError(f"need L_max1 < L_max2, got {self.step_max1_m} >= {self.step_max2_m} m")
-            if not self.turn_max1_rad < self.turn_max2_rad:
-                raise ValueError(f"need theta_max1 < theta_max2, got {self.turn_max1_rad} >= {self.turn_max2_rad} rad")
-        if self.turn_bound_rad >= math.pi:
-            which = "theta_max1" if self.mode == "report" else "theta_max2"
-            raise ValueError(f"{which} {self.turn_bound_rad} rad must be below pi")
-        if self.foot_separation_m < self.sole_width_m:
-            raise ValueError(
-                f"foot separation {self.foot_separation_m} m is less than the sole width "
-                f"{self.sole_width_m} m: the soles would overlap"
-            )
-        if self.first_side not in ("left", "right", "auto"):
-            raise ValueError(f"first_side {self.first_side!r} must be 'left', 'right' or 'auto'")
-
 
 #: a goal this far beside the search's last pose is reached by side steps [m]
 LATERAL_TOLERANCE_M = 0.005
@@ -279,17 +202,6 @@ def _report_centres(path: np.ndarray, limits: FootstepLimits) -> np.ndarray:
     return arr
 
 
-def sole_corners(steps: list[Footstep], limits: FootstepLimits) -> np.ndarray:
-    """(M, 4, 2) corners [m] of each sole rectangle (for plots and checks)."""
-    hl, hw = limits.sole_length_m / 2, limits.sole_width_m / 2
-    local = np.array([[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]])
-    out = np.empty((len(steps), 4, 2))
-    for i, s in enumerate(steps):
-        c, sn = math.cos(s.yaw), math.sin(s.yaw)
-        out[i] = np.array([s.x, s.y]) + local @ np.array([[c, sn], [-sn, c]])
-    return out
-
-
 def sole_points(steps: list[Footstep], limits: FootstepLimits, spacing_m: float) -> np.ndarray:
     """(M, K, 2) points covering each sole rectangle, edges included, at most ``spacing_m`` apart."""
     nx = max(2, math.ceil(limits.sole_length_m / spacing_m) + 1)
@@ -409,46 +321,12 @@ def generate_footsteps(
     return steps
 
 
-#: gap a landing sole keeps from the stance sole [m] (the walking controller asks for 2 mm)
-SOLE_CLEARANCE_M = 0.004
 #: the most a landing sole is moved outward to keep that gap [m]
 MAX_WIDENING_M = 0.01
 
 
-def soles_gap(a: np.ndarray, b: np.ndarray) -> float:
-    """Distance [m] between two convex sole rectangles ((4, 2) corners); <= 0 if they overlap.
-
-    Separating axis test on the edge normals, then the nearest corner-to-edge distance. In
-    plain floats: a long plan asks this once per footstep (more in turns), and numpy's
-    per-call overhead on (4, 2) arrays cost seconds there."""
-    pa, pb = [tuple(map(float, p)) for p in a], [tuple(map(float, p)) for p in b]
-    for poly in (pa, pb):
-        for i in range(4):
-            (x0, y0), (x1, y1) = poly[i], poly[(i + 1) % 4]
-            nx, ny = y0 - y1, x1 - x0
-            ka = [x * nx + y * ny for x, y in pa]
-            kb = [x * nx + y * ny for x, y in pb]
-            if max(ka) < min(kb) or max(kb) < min(ka):
-                break
-        else:
-            continue
-        break
-    else:
-        return 0.0
-    best = math.inf
-    for pts, q in ((pa, pb), (pb, pa)):
-        for i in range(4):
-            (ax, ay), (bx, by) = q[i], q[(i + 1) % 4]
-            ex, ey = bx - ax, by - ay
-            ee = max(ex * ex + ey * ey, 1e-18)
-            for px, py in pts:
-                t = min(max(((px - ax) * ex + (py - ay) * ey) / ee, 0.0), 1.0)
-                best = min(best, math.hypot(px - (ax + t * ex), py - (ay + t * ey)))
-    return best
-
-
 def _keep_soles_apart(steps: list[Footstep], limits: FootstepLimits) -> list[Footstep]:
-    """Move a landing sole outward (along its own normal) until it keeps ``SOLE_CLEARANCE_M``
+    """Move a landing sole outward (along its own normal) until it keeps ``PLANNER_SOLE_CLEARANCE_M``
     from the stance sole: in a turn the inner sole's toe swings towards the other foot."""
 
     def outward(f: Footstep, d: float) -> Footstep:
@@ -459,8 +337,8 @@ def _keep_soles_apart(steps: list[Footstep], limits: FootstepLimits) -> list[Foo
     widened = [0.0]  # how far each sole was moved outward [m]
     for s in steps[1:]:
         moved = 0.0
-        while out[-1].side != s.side and soles_gap(sole_corners([s], limits)[0],
-                                                   sole_corners([out[-1]], limits)[0]) < SOLE_CLEARANCE_M:
+        while out[-1].side != s.side and soles_gap(*sole_corners([s, out[-1]], limits.sole_length_m,
+                                                                 limits.sole_width_m)) < PLANNER_SOLE_CLEARANCE_M:
             if moved >= MAX_WIDENING_M - 1e-12:
                 raise FootstepError(
                     f"footstep {len(out)} ({s.side} sole at ({s.x:.3f}, {s.y:.3f}), yaw {s.yaw:.3f}) "

@@ -62,10 +62,11 @@ from ntuhr_bringup.ros import (
 )
 from ntuhr_bringup.validate import InputGuard, TimeJump, check_grid
 from ntuhr_common.types import OccupancyMap, Pose2D
+from ntuhr_description.feet import FootstepLimits
 
 from .controls import control_set
 from .errors import PlanningError
-from .footsteps import FootstepLimits, with_stance_pair
+from .footsteps import with_stance_pair
 from .planner import FootstepPlanner, PlannerConfig, remaining_path_free, with_disc_free
 from .rrt import RRTConfig
 

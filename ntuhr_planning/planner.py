@@ -15,8 +15,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ntuhr_common.types import Footstep, OccupancyMap, Pose2D
+from ntuhr_description.feet import FootstepLimits
 
-from .footsteps import FootstepLimits, generate_footsteps
+from .footsteps import generate_footsteps
 from .grid import ConfigurationSpace
 from .rrt import PlanResult, RRTConfig, RRTPlanner
 

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from ntuhr_common.types import Footstep, Pose2D
+from ntuhr_description.feet import FootstepLimits, sole_corners
 
-from .footsteps import FootstepLimits, sole_corners
 from .grid import ConfigurationSpace
 from .rrt import Tree
 
@@ -50,7 +50,7 @@ def plot_plan(
         ax.plot(path[:, 0], path[:, 1], "-", color="tab:orange", linewidth=1.8, label="path")
     if footsteps:
         lim = limits or FootstepLimits()
-        corners = sole_corners(footsteps, lim)
+        corners = sole_corners(footsteps, lim.sole_length_m, lim.sole_width_m)
         colors = ["tab:blue" if s.side == "left" else "tab:red" for s in footsteps]
         ax.add_collection(PolyCollection(corners, facecolors="none", edgecolors=colors, linewidths=0.6))
     if start is not None:

@@ -29,7 +29,8 @@ from ntuhr_bringup.ros import (  # noqa: E402
     pose2d_to_pose,
 )
 from ntuhr_common.types import OccupancyMap, Pose2D  # noqa: E402
-from ntuhr_planning.footsteps import FootstepLimits, step_metrics, with_stance_pair  # noqa: E402
+from ntuhr_description.feet import FootstepLimits  # noqa: E402
+from ntuhr_planning.footsteps import step_metrics, with_stance_pair  # noqa: E402
 from ntuhr_planning.grid import ConfigurationSpace  # noqa: E402
 from ntuhr_planning.node import PlannerNode  # noqa: E402
 from ntuhr_planning.planner import FootstepPlanner, with_disc_free  # noqa: E402

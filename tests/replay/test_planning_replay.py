@@ -29,7 +29,8 @@ from ntuhr_bringup.ros import (  # noqa: E402
     pose2d_to_pose_stamped,
 )
 from ntuhr_common.types import Pose2D  # noqa: E402
-from ntuhr_planning.footsteps import FootstepLimits, sole_points, step_metrics  # noqa: E402
+from ntuhr_description.feet import FootstepLimits  # noqa: E402
+from ntuhr_planning.footsteps import sole_points, step_metrics  # noqa: E402
 from ntuhr_planning.grid import ConfigurationSpace  # noqa: E402
 from ntuhr_planning.node import PlannerNode  # noqa: E402
 from ntuhr_planning.synthetic import bug_trap  # noqa: E402

@@ -53,7 +53,8 @@ from ntuhr_bringup.ros import (  # noqa: E402
     pose_to_pose2d,
     stamp_to_ns,
 )
-from ntuhr_planning.footsteps import FootstepLimits, sole_points, step_metrics  # noqa: E402
+from ntuhr_description.feet import FootstepLimits  # noqa: E402
+from ntuhr_planning.footsteps import sole_points, step_metrics  # noqa: E402
 from ntuhr_planning.grid import ConfigurationSpace  # noqa: E402
 from ntuhr_planning.planner import with_disc_free  # noqa: E402
 from tests.helpers import wait_for  # noqa: E402

@@ -11,11 +11,11 @@ from hypothesis import strategies as st
 
 from ntuhr_common.types import Footstep
 from ntuhr_description.errors import InfeasibleFootstep, WalkingError
+from ntuhr_description.feet import FootstepLimits, sole_corners, soles_gap
 from ntuhr_description.gait import (
     DOUBLE_SUPPORT,
     LEFT_SUPPORT,
     RIGHT_SUPPORT,
-    FootstepLimits,
     GaitConfig,
     PreviewConfig,
     PreviewState,
@@ -24,7 +24,6 @@ from ntuhr_description.gait import (
     check_footsteps,
     preview_gains,
     run_preview,
-    soles_gap,
 )
 
 pytestmark = pytest.mark.unit
@@ -260,20 +259,7 @@ def test_arcs_within_the_limits_are_feasible_and_keep_the_soles_apart(length, tu
     check_footsteps(FEET0, steps)
     pattern = build_pattern(FEET0, steps, GaitConfig())
     gaps = [
-        soles_gap(pattern.feet["left"][k, [0, 1, 3]], pattern.feet["right"][k, [0, 1, 3]], 0.10, 0.06)
+        soles_gap(*sole_corners([pattern.feet["left"][k, [0, 1, 3]], pattern.feet["right"][k, [0, 1, 3]]]))
         for k in range(0, pattern.n_ticks, 5)
     ]
     assert min(gaps) > 0.0
-
-
-@pytest.mark.parametrize(
-    ("kwargs", "match"),
-    [
-        ({"max_forward_m": 0.0}, "max_forward_m"),
-        ({"min_width_m": 0.2}, "min_width_m"),
-        ({"max_turn_rad": 2.0}, "max_turn_rad"),
-    ],
-)
-def test_footstep_limits_validate(kwargs, match):
-    with pytest.raises(ValueError, match=match):
-        FootstepLimits(**kwargs)

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from ntuhr_bringup.cli import main
+from ntuhr_description.feet import FootstepLimits
 from ntuhr_description.model import load_model
 from ntuhr_planning.controls import check_controls, control_set, controls_table, leg_limits
-from ntuhr_planning.footsteps import FootstepLimits
 from ntuhr_planning.rrt import DEFAULT_CONTROLS, WITH_TURN_IN_PLACE
 
 pytestmark = pytest.mark.unit

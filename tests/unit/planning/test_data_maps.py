@@ -11,9 +11,9 @@ import pytest
 from ntuhr_bringup.datapath import data_dir
 from ntuhr_common.maps import load_map, load_scenarios
 from ntuhr_common.types import Pose2D
+from ntuhr_description.feet import FootstepLimits
 from ntuhr_planning.footsteps import (
     MAX_WIDENING_M,  # noqa: E402  (a landing sole may move outward this much)
-    FootstepLimits,
     sole_points,
     step_metrics,
 )

@@ -9,14 +9,12 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from ntuhr_common.types import Footstep, OccupancyMap
+from ntuhr_common.types import OccupancyMap
+from ntuhr_description.feet import FootstepLimits, sole_corners
 from ntuhr_planning.errors import FootstepError
 from ntuhr_planning.footsteps import (
     MAX_WIDENING_M,  # noqa: E402  (a landing sole may move outward this much)
-    FootstepLimits,
     generate_footsteps,
-    sole_corners,
-    soles_gap,
     step_centres,
     step_metrics,
 )
@@ -125,7 +123,7 @@ def test_planned_path_footsteps_are_free_and_within_bounds() -> None:
     result = RRTPlanner(cs).plan(start, goal, rng=np.random.default_rng(1), time_limit_s=30)
     steps = generate_footsteps(result.path, LIM, cs)
     check_invariants(steps, LIM, result.path)
-    pts = np.concatenate([sole_corners(steps, LIM).reshape(-1, 2)])
+    pts = np.concatenate([sole_corners(steps, LIM.sole_length_m, LIM.sole_width_m).reshape(-1, 2)])
     assert cs.points_free(pts, raw=True).all()
 
 
@@ -270,37 +268,3 @@ def test_report_goal_join_is_cut_in_equal_pieces_within_the_merge_bounds() -> No
     np.testing.assert_allclose(c[:2, 0], [0.08, 0.12], atol=1e-9)
     np.testing.assert_allclose(np.diff(c[1:, 2]), 0.2, atol=1e-9)
     check_invariants(generate_footsteps(path, REPORT), REPORT, path)
-
-
-def _gap_by_sampling(a: np.ndarray, b: np.ndarray, n: int = 200) -> float:
-    """The gap of two rectangles the slow way: the nearest pair of boundary
-    points (0.5 mm apart at most), 0 when a corner of one lies inside the other (they overlap) or edges cross."""
-    def boundary(p):
-        t = np.linspace(0, 1, n, endpoint=False)[:, None]
-        return np.concatenate([p[i] + t * (p[(i + 1) % 4] - p[i]) for i in range(4)])
-
-    def inside(pts, p):  # convex, corners in order: on the inner side of all four edges
-        e = np.roll(p, -1, axis=0) - p
-        cross = e[None, :, 0] * (pts[:, None, 1] - p[None, :, 1]) - e[None, :, 1] * (pts[:, None, 0] - p[None, :, 0])
-        return ((cross >= 0).all(axis=1) | (cross <= 0).all(axis=1)).any()
-
-    pa, pb = boundary(a), boundary(b)
-    if inside(pa, b) or inside(pb, a):
-        return 0.0
-    return float(np.sqrt(((pa[:, None, :] - pb[None, :, :]) ** 2).sum(axis=2)).min())
-
-
-def test_soles_gap_is_the_distance_between_the_soles() -> None:
-    rng = np.random.default_rng(3)
-    overlaps = 0
-    for _ in range(40):
-        a = sole_corners([Footstep("left", 0.0, 0.0, float(rng.uniform(-3, 3)))], LIM)[0]
-        b = sole_corners([Footstep("right", *rng.normal(0, 0.07, 2), float(rng.uniform(-3, 3)))], LIM)[0]
-        want = _gap_by_sampling(a, b)
-        got = soles_gap(a, b)
-        overlaps += want == 0
-        if want == 0:
-            assert got == 0
-        else:  # the samples are <= 0.5 mm apart on the soles' edges: within that of the exact gap
-            assert got == pytest.approx(want, abs=5e-4) and got <= want + 1e-12
-    assert 5 <= overlaps <= 35

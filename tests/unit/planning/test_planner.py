@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from ntuhr_common.types import OccupancyMap, Pose2D
+from ntuhr_description.feet import FootstepLimits
 from ntuhr_planning.errors import FootstepError
-from ntuhr_planning.footsteps import FootstepLimits
 from ntuhr_planning.planner import FootstepPlanner, PlannerConfig, heading_along_nf
 
 pytestmark = pytest.mark.unit
