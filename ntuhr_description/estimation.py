@@ -40,9 +40,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ntuhr_common.geometry import wrap_angle
+from ntuhr_common.types import SIDES
 from ntuhr_description.model import RobotModel
-
-SIDES = ("left", "right")
 
 
 def cross3(a, b) -> np.ndarray:

@@ -29,12 +29,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ntuhr_common.geometry import quaternion_to_matrix
+from ntuhr_common.types import SIDES
 from ntuhr_description.estimation import cross3 as _cross
 from ntuhr_description.estimation import log_so3 as _log_so3
-
-SIDES = ("left", "right")
-
-
 
 
 @dataclass(frozen=True)

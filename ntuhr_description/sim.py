@@ -49,7 +49,7 @@ import numpy as np
 from ntuhr_common.camera import PinholeCamera
 from ntuhr_common.geometry import matrix_to_quaternion, quaternion_to_matrix
 from ntuhr_common.maps import load_map
-from ntuhr_common.types import OccupancyMap
+from ntuhr_common.types import SIDES, OccupancyMap
 from ntuhr_description.errors import SimulationError, UnknownJoint, UnknownLink
 from ntuhr_description.model import RobotModel, load_model, rpy_to_matrix, transform
 from ntuhr_description.world import (
@@ -59,8 +59,6 @@ from ntuhr_description.world import (
     load_image_rgb,
     procedural_texture,
 )
-
-SIDES = ("left", "right")
 
 
 @dataclass(frozen=True)

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from ntuhr_common.geometry import wrap_angle
-from ntuhr_common.types import Footstep, Pose2D
+from ntuhr_common.types import SIDES, Footstep, Pose2D
 from ntuhr_description.errors import InfeasibleFootstep, KinematicsError
 from ntuhr_description.feet import FootstepLimits
 from ntuhr_description.gait import (
@@ -52,8 +52,6 @@ from ntuhr_description.gait import (
     run_preview,
 )
 from ntuhr_description.model import RobotModel, invert, pose_xyz_rpy
-
-SIDES = ("left", "right")
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ntuhr_common.geometry import quaternion_to_matrix
 from ntuhr_common.types import OccupancyMap, Pose2D
 from ntuhr_vision.depth import StereoCamera, depth_to_points
 from ntuhr_vision.errors import MappingError, VisionConfigError
@@ -50,11 +51,8 @@ def pose_matrix(x: float, y: float, z: float, qx: float, qy: float, qz: float, q
     n = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
     if not (math.isfinite(n) and n > 1e-9) or not all(math.isfinite(v) for v in (x, y, z)):
         raise MappingError(f"pose ({x}, {y}, {z}) / quaternion ({qx}, {qy}, {qz}, {qw}) is not valid")
-    qx, qy, qz, qw = qx / n, qy / n, qz / n, qw / n
     T = np.eye(4)
-    T[:3, :3] = [[1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qz * qw), 2 * (qx * qz + qy * qw)],
-                 [2 * (qx * qy + qz * qw), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qx * qw)],
-                 [2 * (qx * qz - qy * qw), 2 * (qy * qz + qx * qw), 1 - 2 * (qx * qx + qy * qy)]]
+    T[:3, :3] = quaternion_to_matrix((qx / n, qy / n, qz / n, qw / n))
     T[:3, 3] = (x, y, z)
     return T
 
