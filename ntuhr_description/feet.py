@@ -13,10 +13,12 @@ checks them against.
     planner's turn in place is bounded by it too (``ntuhr_planning.controls``), because it is
     what the walker will check;
   - :data:`PLANNER_SOLE_CLEARANCE_M` (4 mm): the footstep generator widens a landing sole
-    (2 mm at a time) until it is this far from the stance sole. It checks the landing only,
-    while the walker also checks the swing, in which the sole travels on a path bowed out
-    between lift-off and landing and may pass closer than where it lands; the 2 mm more than
-    the walker asks keep every plan walkable (``tests/unit/test_plans_are_walkable.py``).
+    (2 mm at a time) until it is this far from the stance sole. It looks at the corner gap at
+    landing only; the walker also checks the whole swing and the sideways distance of the sole
+    centres (a foot that moves towards the stance foot must land ``min_width_m`` beside it).
+    With the generator at 2 mm as well, a tight turn of ``tests/unit/test_plans_are_walkable.py``
+    lands 60 mm beside the stance foot after moving 17 mm towards it, and the walker refuses
+    the plan; the 2 mm more keep every plan of that test walkable.
 
 Pure: numpy and the URDF; no middleware, no simulator.
 """
@@ -37,7 +39,7 @@ SOLE_LENGTH_M, SOLE_WIDTH_M = (float(v) for v in load_model("ntuhr2").dimensions
 
 #: gap the walking controller asks of the soles, at landing and along the swing [m]
 WALKER_SOLE_CLEARANCE_M = 0.002
-#: gap the footstep generator leaves at landing: the walker's and a margin for the swing [m]
+#: gap the footstep generator leaves at landing: the walker's and a margin for its other checks [m]
 PLANNER_SOLE_CLEARANCE_M = 0.004
 
 
