@@ -211,3 +211,12 @@ def test_saved_map_reads_back_cell_for_cell(tmp_path: Path) -> None:
     assert (back.resolution, back.origin_x, back.origin_y) == (0.05, -1.25, 0.5)
     with pytest.raises(MapError, match="saved as a .yaml"):
         save_ros_map(omap, tmp_path / "saved.pgm")
+
+
+def test_write_pgm_refuses_what_is_not_an_8_bit_picture(tmp_path: Path) -> None:
+    from ntuhr_common.maps import write_pgm
+
+    with pytest.raises(MapError, match=r"uint8 array, got float64 \(2, 2\)"):
+        write_pgm(tmp_path / "x.pgm", np.zeros((2, 2)))
+    with pytest.raises(MapError, match=r"got uint8 \(2, 2, 3\)"):
+        write_pgm(tmp_path / "x.pgm", np.zeros((2, 2, 3), np.uint8))

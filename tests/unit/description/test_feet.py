@@ -61,6 +61,23 @@ def test_walker_reach_limits_validate(kwargs, match):
         FootstepLimits(**kwargs)
 
 
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"step_max1_m": 0.08, "step_max2_m": 0.06}, "need L_max1 < L_max2"),
+        ({"turn_max1_rad": 0.4}, "need theta_max1 < theta_max2"),
+        ({"turn_max2_rad": 4.0}, "theta_max2 4.0 rad must be below pi"),
+        ({"foot_separation_m": 0.05}, "less than the sole width"),
+        ({"sole_length_m": -0.1}, "sole_length_m -0.1 must be a positive number"),
+        ({"step_max1_m": math.nan}, "step_max1_m nan"),
+        ({"first_side": "middle"}, "first_side 'middle'"),
+    ],
+)
+def test_generator_bounds_validate(kwargs: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        FootstepLimits(**kwargs)
+
+
 def _gap_by_sampling(a: np.ndarray, b: np.ndarray, n: int = 200) -> float:
     """The gap of two rectangles the slow way: the nearest pair of boundary
     points (0.5 mm apart at most), 0 when a corner of one lies inside the other (they overlap) or edges cross."""

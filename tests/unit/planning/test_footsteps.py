@@ -143,23 +143,6 @@ def test_sole_leaving_the_map_names_the_step() -> None:
 
 
 @pytest.mark.parametrize(
-    ("kwargs", "match"),
-    [
-        ({"step_max1_m": 0.08, "step_max2_m": 0.06}, "need L_max1 < L_max2"),
-        ({"turn_max1_rad": 0.4}, "need theta_max1 < theta_max2"),
-        ({"turn_max2_rad": 4.0}, "theta_max2 4.0 rad must be below pi"),
-        ({"foot_separation_m": 0.05}, "less than the sole width"),
-        ({"sole_length_m": -0.1}, "sole_length_m -0.1 must be a positive number"),
-        ({"step_max1_m": math.nan}, "step_max1_m nan"),
-        ({"first_side": "middle"}, "first_side 'middle'"),
-    ],
-)
-def test_bad_limits(kwargs: dict, match: str) -> None:
-    with pytest.raises(ValueError, match=match):
-        FootstepLimits(**kwargs)
-
-
-@pytest.mark.parametrize(
     ("path", "match"),
     [
         (np.zeros((3, 2)), r"\(N, 3\) array"),
