@@ -26,10 +26,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import emit, out_dir, progress, summary  # noqa: E402
 
 from ntuhr_bringup.datapath import data_dir  # noqa: E402
-from ntuhr_bringup.datatypes import Pose2D  # noqa: E402
+from ntuhr_common.maps import load_map, load_scenarios  # noqa: E402
+from ntuhr_common.types import Pose2D  # noqa: E402
 from ntuhr_planning.errors import PlanningError  # noqa: E402
 from ntuhr_planning.footsteps import generate_footsteps  # noqa: E402
-from ntuhr_planning.grid import load_map, load_scenarios  # noqa: E402
 from ntuhr_planning.planner import FootstepPlanner, PlannerConfig, heading_along_nf  # noqa: E402
 from ntuhr_planning.rrt import DEFAULT_CONTROLS, WITH_TURN_IN_PLACE, RRTConfig  # noqa: E402
 from ntuhr_planning.synthetic import bug_trap  # noqa: E402
@@ -159,9 +159,10 @@ def report_vs_adapted(omap, start: Pose2D, goal: Pose2D, args: argparse.Namespac
     bug trap's NF-RRT plans (docs/report.md): steps per metre, how often the generator places
     every sole, how often the walking controller's own check accepts the plan, and time."""
     from ntuhr_description.errors import InfeasibleFootstep
+    from ntuhr_description.feet import FootstepLimits
     from ntuhr_description.gait import check_footsteps
     from ntuhr_planning.controls import control_set
-    from ntuhr_planning.footsteps import FootstepLimits, with_stance_pair
+    from ntuhr_planning.footsteps import with_stance_pair
 
     n = min(args.runs, 50)
     out: dict[str, Any] = {"plans": n, "map": "bug trap", "planner": "NF-RRT, tuned bias"}
@@ -308,7 +309,7 @@ def replan_latency(runs: int = 10) -> dict[str, Any]:
     first goal 1 m ahead): C-space with the robot's footprint cleared, NF1, RRT and footsteps,
     as the planner node does for each goal. Wall times (the target is a wall-clock 100 ms) and
     CPU times (the work itself, whatever the machine's load)."""
-    from ntuhr_bringup.datatypes import OccupancyMap
+    from ntuhr_common.types import OccupancyMap
     from ntuhr_planning.planner import with_disc_free
 
     data = np.full((300, 300), -1, np.int8)

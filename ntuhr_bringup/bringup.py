@@ -174,7 +174,7 @@ class Supervisor:
         if self._monitor is None:
             return
         from ntuhr_bringup.conversions import pose2d_to_pose_stamped, pose_to_pose2d
-        from ntuhr_bringup.datatypes import Pose2D
+        from ntuhr_common.types import Pose2D
 
         with self._lock:
             have = self._pending_goal

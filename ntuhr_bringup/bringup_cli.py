@@ -24,7 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _bringup(args: argparse.Namespace) -> int:
     from ntuhr_bringup.cli import CliError
-    from ntuhr_bringup.config_schema import ConfigError, load_config, select_nodes
+    from ntuhr_bringup.config_schema import load_config, select_nodes
+    from ntuhr_common.errors import ConfigError
 
     try:
         config = load_config(args.config)

@@ -7,9 +7,9 @@ packages), so bags, plots and tests use the same decoders as the nodes:
 * ``sensor_msgs/Image`` <-> ndarray (there is no cv_bridge in the wheels), and an image as RGB;
 * ``sensor_msgs/CameraInfo`` <-> :class:`~ntuhr_vision.calibration.CameraInfoData` / arrays;
 * ``sensor_msgs/PointCloud2`` (x, y, z, rgb) and ``stereo_msgs/DisparityImage``;
-* ``geometry_msgs/Pose`` / ``PoseStamped`` <-> :class:`~ntuhr_bringup.datatypes.Pose2D`,
+* ``geometry_msgs/Pose`` / ``PoseStamped`` <-> :class:`~ntuhr_common.types.Pose2D`,
   ``nav_msgs/Path``, ``nav_msgs/Odometry``, ``geometry_msgs/TransformStamped``;
-* ``nav_msgs/OccupancyGrid`` <-> :class:`~ntuhr_bringup.datatypes.OccupancyMap`;
+* ``nav_msgs/OccupancyGrid`` <-> :class:`~ntuhr_common.types.OccupancyMap`;
 * the robot's senses: ``sensor_msgs/JointState``, ``sensor_msgs/Imu``,
   ``geometry_msgs/WrenchStamped``;
 * the ``/footsteps`` and ``/faces`` contracts (``visualization_msgs/MarkerArray``).
@@ -34,7 +34,8 @@ from std_msgs.msg import ColorRGBA, Header
 from stereo_msgs.msg import DisparityImage
 from visualization_msgs.msg import Marker, MarkerArray
 
-from ntuhr_bringup.datatypes import FaceObservation, Footstep, OccupancyMap, Pose2D
+from ntuhr_common import geometry
+from ntuhr_common.types import FaceObservation, Footstep, OccupancyMap, Pose2D
 
 if TYPE_CHECKING:
     from ntuhr_vision.calibration import CameraInfoData
@@ -387,19 +388,16 @@ def cloud_to_points(msg: PointCloud2) -> tuple[np.ndarray, np.ndarray]:
 
 
 def yaw_to_quaternion(yaw: float) -> Quaternion:
-    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0))
+    x, y, z, w = geometry.yaw_to_quaternion(yaw)
+    return Quaternion(x=x, y=y, z=z, w=w)
 
 
 def quaternion_to_yaw(q: Quaternion) -> float:
     """Heading [rad] of a quaternion (the rotation's projection on the z axis)."""
-    vals = (q.x, q.y, q.z, q.w)
-    if not all(math.isfinite(v) for v in vals):
-        raise MessageError(f"orientation {vals} is not finite")
-    norm = math.sqrt(sum(v * v for v in vals))
-    if norm < 1e-9:
-        raise MessageError("orientation quaternion has zero length")
-    x, y, z, w = (v / norm for v in vals)
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    try:
+        return geometry.quaternion_to_yaw((q.x, q.y, q.z, q.w))
+    except ValueError as exc:
+        raise MessageError(str(exc)) from None
 
 
 def pose_to_pose2d(pose: Pose) -> Pose2D:

@@ -55,8 +55,8 @@ def _goal(args: argparse.Namespace) -> int:
     from geometry_msgs.msg import PoseStamped
 
     from ntuhr_bringup.conversions import pose2d_to_pose
-    from ntuhr_bringup.datatypes import Pose2D
     from ntuhr_bringup.runtime import QOS_DEFAULT
+    from ntuhr_common.types import Pose2D
 
     rclpy.init(args=[])
     try:

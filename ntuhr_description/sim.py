@@ -23,12 +23,12 @@ API (stable)
     sole contacts and normal forces. ``sim.link_pose(name)``, ``sim.fallen()``.
 ``sim.render_stereo() -> (left, right)`` two (240, 320, 3) uint8 RGB images from the head
     cameras (TinyRenderer, no shadows); ``sim.render_depth("left")`` metric depth [m];
-    ``sim.camera_info() -> CameraInfo`` (the intrinsics and the stereo projection matrices).
+    ``sim.camera_info() -> HeadCameras`` (the intrinsics and the stereo projection matrices).
 ``sim.scale_link_mass(link, factor)`` model errors, ``sim.push(link, force_n, duration_s)``
     disturbances, for robustness tests; ``sim.close()``.
 ``sim.render_view(eye, target)`` an outside picture (shadows on).
-``sim.set_kinematic_state(base_pose, q)`` pose the robot without physics (render mirrors);
-    ``matrix_to_quaternion`` / ``quaternion_to_matrix`` PyBullet quaternion helpers.
+``sim.set_kinematic_state(base_pose, q)`` pose the robot without physics (render mirrors).
+PyBullet's quaternions are (x, y, z, w), the order of :mod:`ntuhr_common.geometry`.
 
 Control: PyBullet's position motor applies, per physics step, a force
 ``kp * (q* - q) / dt-like + kd * (0 - dq)`` clipped to the joint effort. ``positionGain`` is
@@ -46,7 +46,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ntuhr_bringup.datatypes import OccupancyMap
+from ntuhr_common.camera import PinholeCamera
+from ntuhr_common.geometry import matrix_to_quaternion, quaternion_to_matrix
+from ntuhr_common.maps import load_map
+from ntuhr_common.types import SIDES, OccupancyMap
 from ntuhr_description.errors import SimulationError, UnknownJoint, UnknownLink
 from ntuhr_description.model import RobotModel, load_model, rpy_to_matrix, transform
 from ntuhr_description.world import (
@@ -56,8 +59,6 @@ from ntuhr_description.world import (
     load_image_rgb,
     procedural_texture,
 )
-
-SIDES = ("left", "right")
 
 
 @dataclass(frozen=True)
@@ -96,20 +97,14 @@ class CameraConfig:
 
 
 @dataclass(frozen=True)
-class CameraInfo:
-    """Pinhole intrinsics of both (rectified, identical) head cameras.
+class HeadCameras(PinholeCamera):
+    """Pinhole intrinsics of both (rectified, identical) head cameras and their baseline [m].
 
     ``K`` (3, 3); ``P_left`` / ``P_right`` (3, 4) as in sensor_msgs/CameraInfo for a
     rectified pair (``P_right[0, 3] = -fx * baseline``). Pixel centres at integer
     coordinates, so the principal point of a 320x240 image is (159.5, 119.5).
     """
 
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
     baseline_m: float
     left_frame: str = "left_camera_optical_frame"
     right_frame: str = "right_camera_optical_frame"
@@ -125,10 +120,6 @@ class CameraInfo:
     def R(self) -> np.ndarray:
         """(3, 3) rectification rotation: identity, the pair is rendered rectified."""
         return np.eye(3)
-
-    @property
-    def K(self) -> np.ndarray:
-        return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1.0]])
 
     @property
     def P_left(self) -> np.ndarray:
@@ -224,38 +215,6 @@ class SimState:
         return {n: float(v) for n, v in zip(self.joint_names, self.q, strict=True)}
 
 
-def quaternion_to_matrix(q: Sequence[float]) -> np.ndarray:
-    """(3, 3) rotation of a PyBullet quaternion (x, y, z, w)."""
-    x, y, z, w = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-def matrix_to_quaternion(R: np.ndarray) -> list[float]:
-    """PyBullet quaternion [x, y, z, w] of a (3, 3) rotation."""
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    if tr > 0:
-        s = math.sqrt(tr + 1.0) * 2
-        w, x, y, z = 0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2]) * 2
-        w, x, y, z = (R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s
-    elif R[1, 1] > R[2, 2]:
-        s = math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2]) * 2
-        w, x, y, z = (R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s
-    else:
-        s = math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1]) * 2
-        w, x, y, z = (R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s
-    return [float(x), float(y), float(z), float(w)]
-
-
-_quat_to_matrix = quaternion_to_matrix  # old private names, kept for existing callers
-_matrix_to_quat = matrix_to_quaternion
-
-
 class Simulation:
     """One simulated NTUHR robot in its own PyBullet DIRECT client.
 
@@ -345,8 +304,8 @@ class Simulation:
             self._cams = ()
             baseline = math.nan
         cc = cfg.camera
-        self._cam_info = CameraInfo(cc.width, cc.height, cc.fx, cc.fx, (cc.width - 1) / 2,
-                                    (cc.height - 1) / 2, baseline)
+        self._cam_info = HeadCameras(fx=cc.fx, fy=cc.fx, cx=(cc.width - 1) / 2, cy=(cc.height - 1) / 2,
+                                     width=cc.width, height=cc.height, baseline_m=baseline)
         self._proj = pb.computeProjectionMatrixFOV(cc.vfov_deg, cc.width / cc.height,
                                                    cc.near_m, cc.far_m)
         self.reset_pose()
@@ -397,9 +356,7 @@ class Simulation:
         """Build the world from a map file (ROS .yaml/.pgm or Moving AI .map, whose cell size
         is ``resolution`` [m/cell], default 0.05); returns the map.
 
-        Raises ``ntuhr_planning.errors.MapError`` for a file that cannot be read."""
-        from ntuhr_planning.grid import load_map  # the one map loader of the project
-
+        Raises :class:`ntuhr_common.errors.MapError` for a file that cannot be read."""
         omap = load_map(path, resolution=resolution)
         self.build_world(omap, config, rng)
         return omap
@@ -682,7 +639,7 @@ class Simulation:
                                                                  physicsClientId=self.client))))
 
     # ---- cameras -----------------------------------------------------------------------
-    def camera_info(self) -> CameraInfo:
+    def camera_info(self) -> HeadCameras:
         return self._cam_info
 
     def camera_poses(self) -> tuple[np.ndarray, np.ndarray]:

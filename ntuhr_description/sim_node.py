@@ -69,7 +69,6 @@ from ntuhr_bringup.conversions import (
     seconds_to_stamp,
     wrench_to_msg,
 )
-from ntuhr_bringup.datatypes import Footstep
 from ntuhr_bringup.rate import RateCheck
 from ntuhr_bringup.runtime import (
     QOS_DEFAULT,
@@ -83,6 +82,8 @@ from ntuhr_bringup.runtime import (
     run_node,
 )
 from ntuhr_bringup.validate import InputGuard, check_count, check_grid
+from ntuhr_common.geometry import matrix_to_quaternion
+from ntuhr_common.types import Footstep
 from ntuhr_description.errors import DescriptionError  # noqa: E402
 from ntuhr_description.gait import GaitConfig  # noqa: E402
 from ntuhr_description.sim_cli import (  # noqa: E402
@@ -651,7 +652,7 @@ class SimNode(Node):
         v_b, w_b = R.T @ np.asarray(lin), R.T @ np.asarray(ang)  # twist in base_link
         # the true pose in the world; tiny covariances, so consumers do not discard it
         self.pub_truth.publish(odometry_to_msg(
-            T[:3, 3], _quat(R), np.concatenate([v_b, w_b]), frame_id="map", child_frame_id="base_link",
+            T[:3, 3], matrix_to_quaternion(R), np.concatenate([v_b, w_b]), frame_id="map", child_frame_id="base_link",
             stamp=seconds_to_stamp(t), pose_variances={0: 1e-6, 7: 1e-6, 35: 1e-6}))
 
     def _check_fall(self, t: float) -> None:
@@ -724,13 +725,6 @@ class SimNode(Node):
         if not self._stop.is_set():
             self.shutdown()
         super().destroy_node()
-
-
-def _quat(R: np.ndarray) -> tuple[float, float, float, float]:
-    from ntuhr_description.sim import _matrix_to_quat
-
-    x, y, z, w = _matrix_to_quat(R)
-    return x, y, z, w
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -54,10 +54,11 @@ from ntuhr_bringup.runtime import (
     run_node,
 )
 from ntuhr_bringup.validate import TimeJump
+from ntuhr_common.geometry import matrix_to_quaternion
 from ntuhr_description.errors import DescriptionError
 from ntuhr_description.estimation import EstimatorConfig, StateEstimator
 from ntuhr_description.model import load_model
-from ntuhr_description.transforms import fixed_transforms, joint_transforms, quaternion_xyzw
+from ntuhr_description.transforms import fixed_transforms, joint_transforms
 
 try:  # generated at install time by ./run (ntuhr_bringup/tf2_msgs_build.py)
     from tf2_msgs.msg import TFMessage
@@ -296,7 +297,7 @@ class StateNode(Node):
     # ---- outputs ---------------------------------------------------------------------------
     @staticmethod
     def _transform(parent: str, child: str, T: np.ndarray, stamp) -> TransformStamped:
-        return transform_to_msg(parent, child, T[:3, 3], quaternion_xyzw(T[:3, :3]), stamp)
+        return transform_to_msg(parent, child, T[:3, 3], matrix_to_quaternion(T[:3, :3]), stamp)
 
     def _publish_static(self) -> None:
         stamp = ns_to_stamp(0)
@@ -309,7 +310,7 @@ class StateNode(Node):
         # odometry: position uncertainty grows with the distance walked (~0.5 % measured);
         # a fixed, honest order of magnitude rather than a tracked covariance
         self.pub_odom.publish(odometry_to_msg(
-            T[:3, 3], quaternion_xyzw(T[:3, :3]), est.twist, frame_id=self._p["odom_frame"],
+            T[:3, 3], matrix_to_quaternion(T[:3, :3]), est.twist, frame_id=self._p["odom_frame"],
             child_frame_id=self._p["base_frame"], stamp=stamp,
             pose_variances={0: 1e-4, 7: 1e-4, 14: 1e-4, 21: 1e-5, 28: 1e-5, 35: 1e-4}))
 

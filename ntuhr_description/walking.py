@@ -35,11 +35,12 @@ from typing import Any
 
 import numpy as np
 
-from ntuhr_bringup.datatypes import Footstep, Pose2D
+from ntuhr_common.geometry import wrap_angle
+from ntuhr_common.types import SIDES, Footstep, Pose2D
 from ntuhr_description.errors import InfeasibleFootstep, KinematicsError
+from ntuhr_description.feet import FootstepLimits
 from ntuhr_description.gait import (
     DOUBLE_SUPPORT,
-    FootstepLimits,
     GaitConfig,
     GaitPattern,
     PreviewConfig,
@@ -49,11 +50,8 @@ from ntuhr_description.gait import (
     check_footsteps,
     min_jerk,
     run_preview,
-    wrap_angle,
 )
 from ntuhr_description.model import RobotModel, invert, pose_xyz_rpy
-
-SIDES = ("left", "right")
 
 
 @dataclass(frozen=True)

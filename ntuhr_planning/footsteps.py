@@ -23,13 +23,14 @@ From a planned path of poses (x, y, heading) to alternating left/right sole pose
    joins it straight), the robot walks forward to beside the goal and side-steps the rest,
    each pair led by the foot on the side of travel (a biped's feet must not cross); in a
    tight turn the inner sole's toe swings towards the other foot: a landing sole is moved
-   outward, by at most ``MAX_WIDENING_M`` (1 cm), to keep ``SOLE_CLEARANCE_M`` from the
+   outward, by at most ``MAX_WIDENING_M`` (1 cm), to keep ``PLANNER_SOLE_CLEARANCE_M`` from the
    stance sole (so a step's foot-to-foot distance may exceed its bound by that much);
 9. every sole rectangle is checked against the map's obstacles (the raw map, not the
    C-space): a footstep that cannot be placed raises :class:`FootstepError` naming it.
 
-Defaults are NTUHR-II's: W = 0.08 m, sole 0.10 x 0.06 m, L_max1 = 0.06 m, L_max2 = 0.08 m,
-theta_max1 = 0.2 rad, theta_max2 = 0.35 rad.
+The bounds are :class:`ntuhr_description.feet.FootstepLimits` (the walker checks the same
+object), with NTUHR-II's defaults: W = 0.08 m, the URDF's sole 0.10 x 0.06 m, L_max1 =
+0.06 m, L_max2 = 0.08 m, theta_max1 = 0.2 rad, theta_max2 = 0.35 rad.
 
 ``FootstepLimits(mode="report")`` (:meth:`FootstepLimits.report`) places the step centres as
 the report's steps 1-8 write them instead of steps 1-4 above (docs/report.md):
@@ -51,96 +52,15 @@ then the same tangent / normal, sides, goal pair and checks as above (5-9).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
-from ntuhr_bringup.datatypes import Footstep
+from ntuhr_common.geometry import wrap_angle
+from ntuhr_common.types import Footstep
+from ntuhr_description.feet import PLANNER_SOLE_CLEARANCE_M, FootstepLimits, sole_corners, soles_gap
 
 from .errors import FootstepError
 from .grid import ConfigurationSpace
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
-@dataclass(frozen=True)
-class FootstepLimits:
-    """Step bounds and foot geometry [m, rad]; validated on construction."""
-
-    step_max1_m: float = 0.06  # L_max1: longest sub-step of an interpolated segment
-    step_max2_m: float = 0.08  # L_max2: longest step kept whole
-    turn_max1_rad: float = 0.2  # theta_max1
-    turn_max2_rad: float = 0.35  # theta_max2
-    foot_separation_m: float = 0.08  # W, between the two sole centres
-    sole_length_m: float = 0.10
-    sole_width_m: float = 0.06
-    first_side: Literal["left", "right", "auto"] = "auto"
-    #: "adapted": equal pieces per segment, L_max2 / theta_max2 the upper bounds (module steps 1-4);
-    #: "report": the report's reference / compared point scan, L_max1 / theta_max1 the upper bounds
-    mode: Literal["adapted", "report"] = "adapted"
-
-    @classmethod
-    def report(cls, **overrides: object) -> FootstepLimits:
-        """The report's generator with NTUHR-II's numbers in the report's roles: L_max1 = 0.08 m
-        and theta_max1 = 0.35 rad the most one step may do, L_max2 = 0.06 m and theta_max2 =
-        0.2 rad the merge lengths (the same four numbers as the default, each bound where step 1
-        puts it)."""
-        values: dict[str, object] = {"step_max1_m": 0.08, "step_max2_m": 0.06, "turn_max1_rad": 0.35,
-                                     "turn_max2_rad": 0.2, "mode": "report"}
-        values.update(overrides)
-        return cls(**values)  # type: ignore[arg-type]
-
-    @property
-    def step_bound_m(self) -> float:
-        """The longest step centre displacement the generator places [m] (before widening)."""
-        return self.step_max1_m if self.mode == "report" else self.step_max2_m
-
-    @property
-    def turn_bound_rad(self) -> float:
-        """The largest heading change of one step [rad]."""
-        return self.turn_max1_rad if self.mode == "report" else self.turn_max2_rad
-
-    def __post_init__(self) -> None:
-        if self.mode not in ("adapted", "report"):
-            raise ValueError(f"footstep mode {self.mode!r} must be 'adapted' or 'report'")
-        for name in (
-            "step_max1_m",
-            "step_max2_m",
-            "turn_max1_rad",
-            "turn_max2_rad",
-            "foot_separation_m",
-            "sole_length_m",
-            "sole_width_m",
-        ):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float, np.floating, np.integer)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} {v!r} must be a positive number")
-        if self.mode == "report":
-            if not self.step_max2_m <= self.step_max1_m:
-                raise ValueError(f"report mode: L_max1 is the upper bound (step 1), need L_max2 <= L_max1, "
-                                 f"got {self.step_max2_m} > {self.step_max1_m} m")
-            if not self.turn_max2_rad <= self.turn_max1_rad:
-                raise ValueError(f"report mode: theta_max1 is the upper bound (step 1), need theta_max2 <= "
-                                 f"theta_max1, got {self.turn_max2_rad} > {self.turn_max1_rad} rad")
-        else:
-            if not self.step_max1_m < self.step_max2_m:
-                raise ValueError(f"need L_max1 < L_max2, got {self.step_max1_m} >= {self.step_max2_m} m")
-            if not self.turn_max1_rad < self.turn_max2_rad:
-                raise ValueError(f"need theta_max1 < theta_max2, got {self.turn_max1_rad} >= {self.turn_max2_rad} rad")
-        if self.turn_bound_rad >= math.pi:
-            which = "theta_max1" if self.mode == "report" else "theta_max2"
-            raise ValueError(f"{which} {self.turn_bound_rad} rad must be below pi")
-        if self.foot_separation_m < self.sole_width_m:
-            raise ValueError(
-                f"foot separation {self.foot_separation_m} m is less than the sole width "
-                f"{self.sole_width_m} m: the soles would overlap"
-            )
-        if self.first_side not in ("left", "right", "auto"):
-            raise ValueError(f"first_side {self.first_side!r} must be 'left', 'right' or 'auto'")
-
 
 #: a goal this far beside the search's last pose is reached by side steps [m]
 LATERAL_TOLERANCE_M = 0.005
@@ -164,7 +84,7 @@ def step_centres(path: np.ndarray, limits: FootstepLimits) -> np.ndarray:
     out: list[tuple[float, float, float]] = []
     for (x0, y0, t0), (x1, y1, t1) in zip(path[:-1], path[1:], strict=True):
         length = math.hypot(x1 - x0, y1 - y0)
-        dtheta = _wrap(t1 - t0)
+        dtheta = wrap_angle(t1 - t0)
         if length < 1e-9 and abs(dtheta) < 1e-9:
             continue
         # (1e-9 below: a 0.12 m stride measured between rounded poses is 0.12000000000000001 m,
@@ -177,16 +97,16 @@ def step_centres(path: np.ndarray, limits: FootstepLimits) -> np.ndarray:
         # Placed on the chord instead, the first steps of a sharp arc would move sideways
         # of their heading, and the feet would close in on each other.
         chord = math.atan2(y1 - y0, x1 - x0)
-        on_arc = abs(dtheta) > 1e-6 and length > 1e-9 and abs(_wrap(chord - (t0 + dtheta / 2))) < 0.05
+        on_arc = abs(dtheta) > 1e-6 and length > 1e-9 and abs(wrap_angle(chord - (t0 + dtheta / 2))) < 0.05
         radius = length / (2.0 * math.sin(dtheta / 2.0)) if on_arc else 0.0
         for j in range(1, n + 1):
             f = j / n
             if on_arc and j < n:
                 a = t0 + f * dtheta
                 out.append((x0 + radius * (math.sin(a) - math.sin(t0)),
-                            y0 + radius * (math.cos(t0) - math.cos(a)), _wrap(a)))
+                            y0 + radius * (math.cos(t0) - math.cos(a)), wrap_angle(a)))
             else:
-                out.append((x0 + f * (x1 - x0), y0 + f * (y1 - y0), _wrap(t0 + f * dtheta)))
+                out.append((x0 + f * (x1 - x0), y0 + f * (y1 - y0), wrap_angle(t0 + f * dtheta)))
     if not out:
         out.append(tuple(path[-1]))  # type: ignore[arg-type]
     return np.asarray(out)
@@ -198,20 +118,20 @@ def _segment_pose(p0: np.ndarray, p1: np.ndarray, f: float) -> tuple[float, floa
     otherwise; the heading changes linearly."""
     x0, y0, t0 = (float(v) for v in p0)
     x1, y1, t1 = (float(v) for v in p1)
-    dtheta = _wrap(t1 - t0)
+    dtheta = wrap_angle(t1 - t0)
     length = math.hypot(x1 - x0, y1 - y0)
     chord = math.atan2(y1 - y0, x1 - x0)
     if f >= 1.0:
-        return x1, y1, _wrap(t0 + dtheta)
-    if abs(dtheta) > 1e-6 and length > 1e-9 and abs(_wrap(chord - (t0 + dtheta / 2))) < 0.05:
+        return x1, y1, wrap_angle(t0 + dtheta)
+    if abs(dtheta) > 1e-6 and length > 1e-9 and abs(wrap_angle(chord - (t0 + dtheta / 2))) < 0.05:
         radius = length / (2.0 * math.sin(dtheta / 2.0))
         a, a1 = t0 + f * dtheta, t0 + dtheta
         # the arc from p0's heading, with the (small) miss of p1 at its end spread along it
         ex = x1 - (x0 + radius * (math.sin(a1) - math.sin(t0)))
         ey = y1 - (y0 + radius * (math.cos(t0) - math.cos(a1)))
         return (x0 + radius * (math.sin(a) - math.sin(t0)) + f * ex,
-                y0 + radius * (math.cos(t0) - math.cos(a)) + f * ey, _wrap(a))
-    return x0 + f * (x1 - x0), y0 + f * (y1 - y0), _wrap(t0 + f * dtheta)
+                y0 + radius * (math.cos(t0) - math.cos(a)) + f * ey, wrap_angle(a))
+    return x0 + f * (x1 - x0), y0 + f * (y1 - y0), wrap_angle(t0 + f * dtheta)
 
 
 def _is_control(p0: np.ndarray, p1: np.ndarray) -> bool:
@@ -220,8 +140,8 @@ def _is_control(p0: np.ndarray, p1: np.ndarray) -> bool:
     length = math.hypot(p1[0] - p0[0], p1[1] - p0[1])
     if length < 1e-9:
         return True
-    mean = p0[2] + _wrap(p1[2] - p0[2]) / 2
-    return abs(_wrap(math.atan2(p1[1] - p0[1], p1[0] - p0[0]) - mean)) < 0.05
+    mean = p0[2] + wrap_angle(p1[2] - p0[2]) / 2
+    return abs(wrap_angle(math.atan2(p1[1] - p0[1], p1[0] - p0[0]) - mean)) < 0.05
 
 
 def _report_centres(path: np.ndarray, limits: FootstepLimits) -> np.ndarray:
@@ -231,7 +151,7 @@ def _report_centres(path: np.ndarray, limits: FootstepLimits) -> np.ndarray:
     def within(ref: tuple[float, float, float], p: tuple[float, float, float] | np.ndarray,
                length: float, turn: float) -> bool:
         return (math.hypot(p[0] - ref[0], p[1] - ref[1]) <= length + tol
-                and abs(_wrap(p[2] - ref[2])) <= turn + tol)
+                and abs(wrap_angle(p[2] - ref[2])) <= turn + tol)
 
     n = path.shape[0]
     join: list[tuple[float, float, float]] = []
@@ -241,7 +161,7 @@ def _report_centres(path: np.ndarray, limits: FootstepLimits) -> np.ndarray:
         # merge bounds, as the default cuts a segment, not steps of exactly theta_max1 that
         # also move sideways (those close the soles on each other)
         (x0, y0, t0), (x1, y1, t1) = path[-2], path[-1]
-        dtheta = _wrap(t1 - t0)
+        dtheta = wrap_angle(t1 - t0)
         m = max(1, math.ceil(math.hypot(x1 - x0, y1 - y0) / limits.step_max2_m - 1e-9),
                 math.ceil(abs(dtheta) / limits.turn_max2_rad - 1e-9))
         join = [(x0 + (x1 - x0) * j / m, y0 + (y1 - y0) * j / m, t0 + dtheta * j / m) for j in range(1, m + 1)]
@@ -278,19 +198,8 @@ def _report_centres(path: np.ndarray, limits: FootstepLimits) -> np.ndarray:
     if not out:
         out.append(tuple(float(v) for v in path[-1]))  # type: ignore[arg-type]
     arr = np.asarray(out)
-    arr[:, 2] = (arr[:, 2] + math.pi) % (2 * math.pi) - math.pi
+    arr[:, 2] = wrap_angle(arr[:, 2])
     return arr
-
-
-def sole_corners(steps: list[Footstep], limits: FootstepLimits) -> np.ndarray:
-    """(M, 4, 2) corners [m] of each sole rectangle (for plots and checks)."""
-    hl, hw = limits.sole_length_m / 2, limits.sole_width_m / 2
-    local = np.array([[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]])
-    out = np.empty((len(steps), 4, 2))
-    for i, s in enumerate(steps):
-        c, sn = math.cos(s.yaw), math.sin(s.yaw)
-        out[i] = np.array([s.x, s.y]) + local @ np.array([[c, sn], [-sn, c]])
-    return out
 
 
 def sole_points(steps: list[Footstep], limits: FootstepLimits, spacing_m: float) -> np.ndarray:
@@ -360,7 +269,7 @@ def generate_footsteps(
         px, py, pyaw = path[-2]
         lateral = -(gx - px) * math.sin(gyaw) + (gy - py) * math.cos(gyaw)
         chord = math.atan2(gy - py, gx - px)
-        arc = abs(_wrap(chord - (pyaw + _wrap(gyaw - pyaw) / 2))) < 0.05  # a control's arc: walkable
+        arc = abs(wrap_angle(chord - (pyaw + wrap_angle(gyaw - pyaw) / 2))) < 0.05  # a control's arc: walkable
         if abs(lateral) > LATERAL_TOLERANCE_M and not arc:
             mid = (gx + lateral * math.sin(gyaw), gy - lateral * math.cos(gyaw), gyaw)
             path = np.vstack([path[:-1], mid])
@@ -369,7 +278,7 @@ def generate_footsteps(
     centres = step_centres(path, limits)
     side = limits.first_side
     if side == "auto":
-        first_turn = next((_wrap(b - a) for a, b in zip(path[:-1, 2], path[1:, 2], strict=False) if abs(_wrap(b - a)) > 1e-6), 0.0)
+        first_turn = next((wrap_angle(b - a) for a, b in zip(path[:-1, 2], path[1:, 2], strict=False) if abs(wrap_angle(b - a)) > 1e-6), 0.0)
         side = "right" if first_turn < 0 else "left"
     half = limits.foot_separation_m / 2
     steps: list[Footstep] = []
@@ -412,46 +321,12 @@ def generate_footsteps(
     return steps
 
 
-#: gap a landing sole keeps from the stance sole [m] (the walking controller asks for 2 mm)
-SOLE_CLEARANCE_M = 0.004
 #: the most a landing sole is moved outward to keep that gap [m]
 MAX_WIDENING_M = 0.01
 
 
-def soles_gap(a: np.ndarray, b: np.ndarray) -> float:
-    """Distance [m] between two convex sole rectangles ((4, 2) corners); <= 0 if they overlap.
-
-    Separating axis test on the edge normals, then the nearest corner-to-edge distance. In
-    plain floats: a long plan asks this once per footstep (more in turns), and numpy's
-    per-call overhead on (4, 2) arrays cost seconds there."""
-    pa, pb = [tuple(map(float, p)) for p in a], [tuple(map(float, p)) for p in b]
-    for poly in (pa, pb):
-        for i in range(4):
-            (x0, y0), (x1, y1) = poly[i], poly[(i + 1) % 4]
-            nx, ny = y0 - y1, x1 - x0
-            ka = [x * nx + y * ny for x, y in pa]
-            kb = [x * nx + y * ny for x, y in pb]
-            if max(ka) < min(kb) or max(kb) < min(ka):
-                break
-        else:
-            continue
-        break
-    else:
-        return 0.0
-    best = math.inf
-    for pts, q in ((pa, pb), (pb, pa)):
-        for i in range(4):
-            (ax, ay), (bx, by) = q[i], q[(i + 1) % 4]
-            ex, ey = bx - ax, by - ay
-            ee = max(ex * ex + ey * ey, 1e-18)
-            for px, py in pts:
-                t = min(max(((px - ax) * ex + (py - ay) * ey) / ee, 0.0), 1.0)
-                best = min(best, math.hypot(px - (ax + t * ex), py - (ay + t * ey)))
-    return best
-
-
 def _keep_soles_apart(steps: list[Footstep], limits: FootstepLimits) -> list[Footstep]:
-    """Move a landing sole outward (along its own normal) until it keeps ``SOLE_CLEARANCE_M``
+    """Move a landing sole outward (along its own normal) until it keeps ``PLANNER_SOLE_CLEARANCE_M``
     from the stance sole: in a turn the inner sole's toe swings towards the other foot."""
 
     def outward(f: Footstep, d: float) -> Footstep:
@@ -462,8 +337,8 @@ def _keep_soles_apart(steps: list[Footstep], limits: FootstepLimits) -> list[Foo
     widened = [0.0]  # how far each sole was moved outward [m]
     for s in steps[1:]:
         moved = 0.0
-        while out[-1].side != s.side and soles_gap(sole_corners([s], limits)[0],
-                                                   sole_corners([out[-1]], limits)[0]) < SOLE_CLEARANCE_M:
+        while out[-1].side != s.side and soles_gap(*sole_corners([s, out[-1]], limits.sole_length_m,
+                                                                 limits.sole_width_m)) < PLANNER_SOLE_CLEARANCE_M:
             if moved >= MAX_WIDENING_M - 1e-12:
                 raise FootstepError(
                     f"footstep {len(out)} ({s.side} sole at ({s.x:.3f}, {s.y:.3f}), yaw {s.yaw:.3f}) "
@@ -493,5 +368,5 @@ def step_metrics(steps: list[Footstep], limits: FootstepLimits) -> np.ndarray:
         ]
     ).reshape(-1, 3)
     d = np.hypot(np.diff(c[:, 0]), np.diff(c[:, 1]))
-    t = (np.diff(c[:, 2]) + math.pi) % (2 * math.pi) - math.pi
+    t = wrap_angle(np.diff(c[:, 2]))
     return np.stack([d, np.abs(t)], axis=1)

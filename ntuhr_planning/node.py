@@ -56,13 +56,14 @@ from ntuhr_bringup.conversions import (
     poses_to_path,
     stamp_to_ns,
 )
-from ntuhr_bringup.datatypes import OccupancyMap, Pose2D
 from ntuhr_bringup.runtime import QOS_DEFAULT, QOS_LATCHED, Diagnostics, LatestWorker, run_node
 from ntuhr_bringup.validate import InputGuard, TimeJump, check_grid
+from ntuhr_common.types import OccupancyMap, Pose2D
+from ntuhr_description.feet import FootstepLimits
 
 from .controls import control_set
 from .errors import PlanningError
-from .footsteps import FootstepLimits, with_stance_pair
+from .footsteps import with_stance_pair
 from .planner import FootstepPlanner, PlannerConfig, remaining_path_free, with_disc_free
 from .rrt import RRTConfig
 

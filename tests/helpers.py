@@ -80,7 +80,8 @@ def assert_walkable_footsteps(steps, cs, goal, limits=None) -> None:
     ``cs``, and the last pair centred on ``goal`` (x, y)."""
     import pytest
 
-    from ntuhr_planning.footsteps import MAX_WIDENING_M, FootstepLimits, sole_points, step_metrics
+    from ntuhr_description.feet import FootstepLimits
+    from ntuhr_planning.footsteps import MAX_WIDENING_M, sole_points, step_metrics
 
     lim = limits or FootstepLimits()
     assert len(steps) >= 2

@@ -25,7 +25,7 @@ from ntuhr_bringup.conversions import (
     ns_to_stamp,
     pose2d_to_pose,
 )
-from ntuhr_bringup.datatypes import OccupancyMap, Pose2D
+from ntuhr_common.types import OccupancyMap, Pose2D
 
 NON_FINITE = st.sampled_from([math.nan, math.inf, -math.inf])
 ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True, width=64)

@@ -24,8 +24,8 @@ from ntuhr_bringup.conversions import (  # noqa: E402
     ns_to_stamp,
     stamp_to_ns,
 )
-from ntuhr_bringup.datatypes import OccupancyMap  # noqa: E402
 from ntuhr_bringup.runtime import QOS_DEFAULT, QOS_LATCHED, QOS_SENSOR  # noqa: E402
+from ntuhr_common.types import OccupancyMap  # noqa: E402
 from tests.helpers import spin_until  # noqa: E402
 
 N = 40

@@ -18,8 +18,8 @@ from ntuhr_bringup.conversions import (
     occupancy_grid_to_map,
     pose2d_to_pose,
 )
-from ntuhr_bringup.datatypes import Pose2D
 from ntuhr_bringup.runtime import QOS_DEFAULT, QOS_LATCHED, QOS_SENSOR
+from ntuhr_common.types import Pose2D
 from ntuhr_vision.depth import StereoCamera
 from ntuhr_vision.mapping import CameraMount
 from ntuhr_vision.mapping_node import MappingNode
@@ -42,7 +42,7 @@ def odom(pose: Pose2D, ns: int) -> Odometry:
 
 
 def odom_from_matrix(T: np.ndarray, ns: int) -> Odometry:
-    from ntuhr_description.sim import matrix_to_quaternion
+    from ntuhr_common.geometry import matrix_to_quaternion
 
     m = Odometry()
     m.header.stamp = ns_to_stamp(ns)

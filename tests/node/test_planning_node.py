@@ -24,8 +24,8 @@ from ntuhr_bringup.conversions import (  # noqa: E402
     path_to_poses,
     pose2d_to_pose,
 )
-from ntuhr_bringup.datatypes import OccupancyMap, Pose2D  # noqa: E402
 from ntuhr_bringup.runtime import QOS_DEFAULT, QOS_LATCHED  # noqa: E402
+from ntuhr_common.types import OccupancyMap, Pose2D  # noqa: E402
 from ntuhr_planning.footsteps import with_stance_pair  # noqa: E402
 from ntuhr_planning.grid import ConfigurationSpace  # noqa: E402
 from ntuhr_planning.node import PlannerNode  # noqa: E402

@@ -117,9 +117,9 @@ def test_foxglove_bridge_serves_a_topic_on_loopback(ros_context):
     from rclpy.serialization import deserialize_message
 
     from ntuhr_bringup.conversions import pose2d_to_pose_stamped
-    from ntuhr_bringup.datatypes import Pose2D
     from ntuhr_bringup.foxglove_bridge import FoxgloveBridge
     from ntuhr_bringup.runtime import QOS_DEFAULT
+    from ntuhr_common.types import Pose2D
 
     port = free_port()
     bridge = FoxgloveBridge(port=port, context=ros_context)

@@ -77,8 +77,8 @@ def test_latched_map_is_recorded_as_transient_local_in_sqlite3(ros_context, proc
 
     from ntuhr_bringup.bags import bag_info, bag_topics, read_messages
     from ntuhr_bringup.conversions import map_to_occupancy_grid, occupancy_grid_to_map
-    from ntuhr_bringup.datatypes import OccupancyMap
     from ntuhr_bringup.runtime import QOS_LATCHED
+    from ntuhr_common.types import OccupancyMap
 
     node, ex = _node(ros_context, "map_source")
     pub = node.create_publisher(OccupancyGrid, "/map", QOS_LATCHED)
@@ -112,7 +112,7 @@ def _write_bag(path: Path, n: int, rng: np.random.Generator) -> list[tuple[int, 
 
     from ntuhr_bringup.bags import BagWriter
     from ntuhr_bringup.conversions import ns_to_stamp, pose2d_to_pose_stamped
-    from ntuhr_bringup.datatypes import Pose2D
+    from ntuhr_common.types import Pose2D
 
     t = 1_700_000_000_000_000_000
     sent = []

@@ -24,9 +24,9 @@ from ntuhr_bringup.conversions import (  # noqa: E402
     pose2d_to_pose,
     pose2d_to_pose_stamped,
 )
-from ntuhr_bringup.datatypes import Pose2D  # noqa: E402
 from ntuhr_bringup.runtime import QOS_DEFAULT, QOS_LATCHED  # noqa: E402
-from ntuhr_planning.footsteps import FootstepLimits  # noqa: E402
+from ntuhr_common.types import Pose2D  # noqa: E402
+from ntuhr_description.feet import FootstepLimits  # noqa: E402
 from ntuhr_planning.grid import ConfigurationSpace  # noqa: E402
 from ntuhr_planning.node import PlannerNode  # noqa: E402
 from ntuhr_planning.synthetic import bug_trap  # noqa: E402

@@ -52,7 +52,8 @@ from ntuhr_bringup.conversions import (  # noqa: E402
     stamp_to_ns,
 )
 from ntuhr_bringup.runtime import QOS_LATCHED, QOS_SENSOR  # noqa: E402
-from ntuhr_planning.footsteps import FootstepLimits, sole_points, step_metrics  # noqa: E402
+from ntuhr_description.feet import FootstepLimits  # noqa: E402
+from ntuhr_planning.footsteps import sole_points, step_metrics  # noqa: E402
 from ntuhr_planning.grid import ConfigurationSpace  # noqa: E402
 from ntuhr_planning.planner import with_disc_free  # noqa: E402
 from tests.helpers import wait_for  # noqa: E402

@@ -32,7 +32,7 @@ from ntuhr_bringup.conversions import (
     quaternion_to_yaw,
     stamp_to_ns,
 )
-from ntuhr_bringup.datatypes import FaceObservation, Footstep, OccupancyMap, Pose2D
+from ntuhr_common.types import FaceObservation, Footstep, OccupancyMap, Pose2D
 
 pytestmark = pytest.mark.unit
 

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from ntuhr_bringup.datatypes import OccupancyMap
+from ntuhr_common.types import OccupancyMap
 from ntuhr_description.errors import SimulationError
 from ntuhr_description.world import (
     WorldConfig,
@@ -251,7 +251,7 @@ def test_world_from_the_depot_map_region():
     path = data_dir() / "maps" / "ros" / "nav2_depot" / "depot.yaml"
     if not path.exists():
         pytest.skip(f"{path} is missing")
-    from ntuhr_planning.grid import load_map
+    from ntuhr_common.maps import load_map
 
     omap = load_map(path)
     # a 6 m x 6 m window around the map centre
