@@ -28,6 +28,7 @@ Run: ``python -m ntuhr_planning.node --ros-args --params-file planner.yaml``.
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import sys
 import threading
@@ -38,14 +39,11 @@ import cv2  # noqa: F401 - the C-space needs it: loaded at start, not on the fir
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.event_handler import PublisherEventCallbacks, QoSPublisherMatchedInfo
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
 from ntuhr_bringup.datatypes import OccupancyMap, Pose2D
@@ -54,7 +52,10 @@ from ntuhr_bringup.ros import (
     QOS_LATCHED,
     Diagnostics,
     MessageError,
+    declare_parameters,
+    float_range,
     footsteps_to_markers,
+    int_range,
     occupancy_grid_to_map,
     pose_to_pose2d,
     poses_to_path,
@@ -66,67 +67,77 @@ from ntuhr_bringup.validate import InputGuard, TimeJump, check_grid
 from .controls import control_set
 from .errors import PlanningError
 from .footsteps import FootstepLimits, with_stance_pair
-from .planner import FootstepPlanner, PlannerConfig, remaining_path_free, with_disc_free
+from .planner import (
+    FootstepPlan,
+    FootstepPlanner,
+    PlannerConfig,
+    remaining_path_free,
+    with_disc_free,
+)
+from .replan import (
+    Arrived,
+    Job,
+    Keep,
+    Plan,
+    ReplanPolicy,
+    ReplanState,
+    Skip,
+    Wait,
+    Withdraw,
+)
 from .rrt import RRTConfig
 
-
-def _float(desc: str, lo: float, hi: float, *, read_only: bool = False) -> ParameterDescriptor:
-    return ParameterDescriptor(
-        description=desc,
-        floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi, step=0.0)],
-        read_only=read_only,
-    )
-
-
-PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
-    "map_frame": ("map", ParameterDescriptor(description="frame of /map and /goal_pose (plans are in it)", read_only=True)),
-    "odom_is_map": (True, ParameterDescriptor(description="take the /odom pose as the map-frame pose (no localisation)")),
-    "metric": ("nf", ParameterDescriptor(description="RRT DISTANCE: 'nf' (NF1, the report's) or 'l2'")),
-    "time_limit_s": (2.0, _float("planning time limit per plan [s]", 0.01, 120.0)),
-    "seed": (0, ParameterDescriptor(description="random seed; plan k uses the stream (seed, k)",
-                                    integer_range=[IntegerRange(from_value=0, to_value=2**31 - 1, step=1)])),
-    "goal_bias": (-1.0, _float("probability of targeting the goal per RRT iteration [-]; < 0: the metric's default (nf 0.9, l2 0.1)", -1.0, 1.0)),
-    "goal_tolerance_m": (0.10, _float("a tree node this close to the goal ends the search [m]", 0.001, 5.0)),
-    "random_control_probability": (0.0, _float("probability of a random-control extension (completeness option) [-]", 0.0, 1.0)),
-    "controls": ("robot", ParameterDescriptor(
-        description="control set U: 'robot' (the report's arcs and turning in place by +-pi/6, as `ntuhr plan`) or 'report' "
-                    "(the report's three arcs only)")),
-    "turn_in_place": (True, ParameterDescriptor(
-        description="with controls 'robot': turning in place by +-pi/6 in U (false: the report's U)")),
-    "footstep_mode": ("adapted", ParameterDescriptor(
-        description="footstep generator: 'adapted' (L_max2 / theta_max2 the upper bounds, equal pieces) or 'report' "
-                    "(the report's scan; L_max1 / theta_max1 the upper bounds, docs/report.md)")),
-    "footprint_radius_m": (0.12, _float("robot footprint radius for obstacle inflation [m]", 0.0, 2.0)),
-    "goal_search_radius_m": (0.1, _float("a goal the map blocks is moved to the nearest free point within this "
-                                         "(navfn's tolerance; a stray cell next to the goal does not refuse it) [m]; 0 = off",
-                                         0.0, 2.0)),
-    "unknown_is_free": (False, ParameterDescriptor(description="treat unknown map cells (-1) as free")),
-    "clear_robot_footprint": (True, ParameterDescriptor(
-        description="plan on the map with the robot's own footprint free (an online map can show an obstacle under the robot)")),
-    "arrival_tolerance_m": (0.10, _float("the robot within this of the goal has arrived: no more replanning [m]", 0.0, 5.0)),
-    "stop_to_replan": (True, ParameterDescriptor(
-        description="replace a plan only from standing: stop the walk, wait until /odom is still, then plan (a plan switched mid-step is the walk's riskiest moment)")),
-    "replan_when_invalid_only": (True, ParameterDescriptor(
-        description="on a changed map keep the current plan while its remaining path stays collision-free")),
-    "step_max1_m": (0.06, _float("L_max1: longest sub-step of an interpolated segment [m]", 0.005, 0.5)),
-    "step_max2_m": (0.08, _float("L_max2: longest step kept whole [m]", 0.005, 0.5)),
-    "turn_max1_rad": (0.2, _float("theta_max1: largest sub-turn of an interpolated segment [rad]", 0.01, 3.0)),
-    "turn_max2_rad": (0.35, _float("theta_max2: largest turn kept whole [rad]", 0.01, 3.0)),
-    "foot_separation_m": (0.08, _float("W: lateral distance between the sole centres [m]", 0.01, 1.0)),
-    "sole_length_m": (0.10, _float("sole length [m]", 0.01, 1.0)),
-    "sole_width_m": (0.06, _float("sole width [m]", 0.01, 1.0)),
-    "max_map_cells": (4_000_000, ParameterDescriptor(
-        description="largest /map accepted, width x height [cells]; a larger one is refused and the old map kept",
-        integer_range=[IntegerRange(from_value=1, to_value=100_000_000, step=1)])),
-    "min_map_resolution_m": (0.005, _float("finest /map resolution accepted [m/cell]; a finer one is refused "
-                                           "and the old map kept", 1e-4, 1.0)),
-    "max_inflation_cells": (100, ParameterDescriptor(
-        description="largest footprint radius in cells of a /map (footprint_radius_m / resolution): the obstacle "
-                    "dilation kernel is 2 R + 1 cells wide; a map needing more is refused [cells]",
-        integer_range=[IntegerRange(from_value=1, to_value=2000, step=1)])),
-    "time_jump_tolerance_s": (1.0, _float("/odom stamps going back by more than this are a new time line (a "
-                                          "restarted simulation, a looped bag): the plan is withdrawn and made "
-                                          "again [s]", 0.0, 3600.0)),
+PARAMETERS: dict[str, tuple[Any, str, dict]] = {
+    "map_frame": ("map", "frame of /map and /goal_pose (plans are in it)", {"read_only": True}),
+    "odom_is_map": (True, "take the /odom pose as the map-frame pose (no localisation)", {}),
+    "metric": ("nf", "RRT DISTANCE: 'nf' (NF1, the report's) or 'l2'", {}),
+    "time_limit_s": (2.0, "planning time limit per plan [s]", {"floating_point_range": float_range(0.01, 120.0)}),
+    "seed": (0, "random seed; plan k uses the stream (seed, k)", {"integer_range": int_range(0, 2**31 - 1)}),
+    "goal_bias": (-1.0, "probability of targeting the goal per RRT iteration [-]; < 0: the metric's default (nf 0.9, l2 0.1)",
+                  {"floating_point_range": float_range(-1.0, 1.0)}),
+    "goal_tolerance_m": (0.10, "a tree node this close to the goal ends the search [m]",
+                         {"floating_point_range": float_range(0.001, 5.0)}),
+    "random_control_probability": (0.0, "probability of a random-control extension (completeness option) [-]",
+                                   {"floating_point_range": float_range(0.0, 1.0)}),
+    "controls": ("robot", "control set U: 'robot' (the report's arcs and turning in place by +-pi/6, as `ntuhr plan`) or "
+                          "'report' (the report's three arcs only)", {}),
+    "turn_in_place": (True, "with controls 'robot': turning in place by +-pi/6 in U (false: the report's U)", {}),
+    "footstep_mode": ("adapted", "footstep generator: 'adapted' (L_max2 / theta_max2 the upper bounds, equal pieces) or "
+                                 "'report' (the report's scan; L_max1 / theta_max1 the upper bounds, docs/report.md)", {}),
+    "footprint_radius_m": (0.12, "robot footprint radius for obstacle inflation [m]",
+                           {"floating_point_range": float_range(0.0, 2.0)}),
+    "goal_search_radius_m": (0.1, "a goal the map blocks is moved to the nearest free point within this "
+                                  "(navfn's tolerance; a stray cell next to the goal does not refuse it) [m]; 0 = off",
+                             {"floating_point_range": float_range(0.0, 2.0)}),
+    "unknown_is_free": (False, "treat unknown map cells (-1) as free", {}),
+    "clear_robot_footprint": (True, "plan on the map with the robot's own footprint free (an online map can show an "
+                                    "obstacle under the robot)", {}),
+    "arrival_tolerance_m": (0.10, "the robot within this of the goal has arrived: no more replanning [m]",
+                            {"floating_point_range": float_range(0.0, 5.0)}),
+    "stop_to_replan": (True, "replace a plan only from standing: stop the walk, wait until /odom is still, then plan "
+                             "(a plan switched mid-step is the walk's riskiest moment)", {}),
+    "replan_when_invalid_only": (True, "on a changed map keep the current plan while its remaining path stays "
+                                       "collision-free", {}),
+    "step_max1_m": (0.06, "L_max1: longest sub-step of an interpolated segment [m]",
+                    {"floating_point_range": float_range(0.005, 0.5)}),
+    "step_max2_m": (0.08, "L_max2: longest step kept whole [m]", {"floating_point_range": float_range(0.005, 0.5)}),
+    "turn_max1_rad": (0.2, "theta_max1: largest sub-turn of an interpolated segment [rad]",
+                      {"floating_point_range": float_range(0.01, 3.0)}),
+    "turn_max2_rad": (0.35, "theta_max2: largest turn kept whole [rad]", {"floating_point_range": float_range(0.01, 3.0)}),
+    "foot_separation_m": (0.08, "W: lateral distance between the sole centres [m]",
+                          {"floating_point_range": float_range(0.01, 1.0)}),
+    "sole_length_m": (0.10, "sole length [m]", {"floating_point_range": float_range(0.01, 1.0)}),
+    "sole_width_m": (0.06, "sole width [m]", {"floating_point_range": float_range(0.01, 1.0)}),
+    "max_map_cells": (4_000_000, "largest /map accepted, width x height [cells]; a larger one is refused and the old "
+                                 "map kept", {"integer_range": int_range(1, 100_000_000)}),
+    "min_map_resolution_m": (0.005, "finest /map resolution accepted [m/cell]; a finer one is refused and the old map kept",
+                             {"floating_point_range": float_range(1e-4, 1.0)}),
+    "max_inflation_cells": (100, "largest footprint radius in cells of a /map (footprint_radius_m / resolution): the "
+                                 "obstacle dilation kernel is 2 R + 1 cells wide; a map needing more is refused [cells]",
+                            {"integer_range": int_range(1, 2000)}),
+    "time_jump_tolerance_s": (1.0, "/odom stamps going back by more than this are a new time line (a restarted "
+                                   "simulation, a looped bag): the plan is withdrawn and made again [s]",
+                              {"floating_point_range": float_range(0.0, 3600.0)}),
 }
 
 
@@ -158,12 +169,19 @@ def config_from(values: dict[str, Any]) -> PlannerConfig:
     )
 
 
+def policy_from(values: dict[str, Any]) -> ReplanPolicy:
+    """The replan policy from parameter values; raises ValueError with the reason."""
+    return ReplanPolicy(
+        arrival_tolerance_m=float(values["arrival_tolerance_m"]),
+        stop_to_replan=bool(values["stop_to_replan"]),
+        replan_when_invalid_only=bool(values["replan_when_invalid_only"]),
+    )
+
+
 class PlannerNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(kwargs.pop("node_name", "ntuhr_planner"), **kwargs)
-        for name, (default, desc) in PARAMETERS.items():
-            self.declare_parameter(name, default, desc)
-        self._values = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self._values = declare_parameters(self, PARAMETERS)
         self.config = config_from(self._values)  # bad parameters: ValueError, run_node exits 2
         self.map_frame = str(self._values["map_frame"])
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -171,8 +189,18 @@ class PlannerNode(Node):
         self.diag = Diagnostics(self, "planner")
         self.guard = InputGuard(self, self.diag, level="error")
         self._time = TimeJump(float(self._values["time_jump_tolerance_s"]))
+        # the replan policy's state; every access under _lock. Lock order: _publish_lock, then
+        # _lock (what is published and the state that says so change together)
+        self._lock = threading.Condition()
+        self._publish_lock = threading.Lock()
+        self.state = ReplanState(policy_from(self._values))
+        self._steps_msg: MarkerArray | None = None  # the last /footsteps published (sent again to a late reader)
+        self._status_text = ""
         self.plan_pub = self.create_publisher(Path, "/plan", QOS_LATCHED)
-        self.steps_pub = self.create_publisher(MarkerArray, "/footsteps", QOS_LATCHED)
+        self.steps_pub = self.create_publisher(
+            MarkerArray, "/footsteps", QOS_LATCHED,
+            event_callbacks=PublisherEventCallbacks(matched=self._on_footsteps_matched))
+        self.status_pub = self.create_publisher(String, "/planner/status", QOS_LATCHED)
         g = self.guard.guarded
         self.create_subscription(OccupancyGrid, "/map", g("/map", self._on_map, counter="rejected_maps"),
                                  QOS_LATCHED)
@@ -180,27 +208,16 @@ class PlannerNode(Node):
                                  QOS_DEFAULT)
         self.create_subscription(Odometry, "/odom", g("/odom", self._on_odom, counter="rejected_odom"), QOS_DEFAULT)
 
-        self._lock = threading.Condition()
         self._map: OccupancyMap | None = None
         self._map_key = ""
-        self._pose: Pose2D | None = None
-        self._goal: Pose2D | None = None
-        self._generation = 0  # bumped by every request: a running plan with an older one stops
-        self._pending = False
-        self._plans = 0
+        self._map_shape: tuple | None = None
         self._stop = False
         self._planner: FootstepPlanner | None = None
         self._planner_key: tuple | None = None
-        self._active_path: np.ndarray | None = None  # the published plan's path, (N, 3) [m, rad]
-        self._awaiting_stop = False  # stopped the walk to replan; waiting for /odom to be still
-        self._still_count = 0
-        self._map_shape: tuple | None = None
-        self._planned_goal: Pose2D | None = None  # the goal of the last published plan
-        self._planned_target: Pose2D | None = None  # where that plan ends (the goal, or a free point near it)
-        self._stop_cause = ""  # why the walk was stopped to plan again (worker thread only)
         self._worker = threading.Thread(target=self._work, name="planner-worker", daemon=True)
         self._worker.start()
         self.diag.warn("waiting for /map, /odom and /goal_pose")
+        self._publish_status()
 
     # ------------------------------------------------------------------ inputs
     def _reject(self, reason: str, counter: str) -> None:
@@ -247,15 +264,15 @@ class PlannerNode(Node):
             if key == self._map_key:
                 return  # the same map again (latched re-delivery): nothing to replan
             self._map, self._map_key = omap, key
-            replan = self._goal is not None
+            replan = self.state.map_changed()
+            self._lock.notify_all()
         shape = (omap.width, omap.height, round(omap.resolution, 6), omap.origin_x, omap.origin_y)
         if shape != self._map_shape:
             self._map_shape = shape
             self.get_logger().info(f"map {omap.width}x{omap.height} at {omap.resolution:.3f} m/cell")
-        if replan:
-            self._request("map changed")
-        else:
+        if not replan:
             self.diag.ok(f"map {omap.width}x{omap.height} received; waiting for a goal")
+        self._publish_status()
 
     def _on_odom(self, msg: Odometry) -> None:
         frame = msg.header.frame_id
@@ -270,53 +287,27 @@ class PlannerNode(Node):
         if self._time.update(stamp_to_ns(msg.header.stamp)):
             self._on_time_jump(msg)
         tw = msg.twist.twist
-        still = math.hypot(tw.linear.x, tw.linear.y) < 0.01 and abs(tw.angular.z) < 0.02
-        resume = False
         with self._lock:
-            self._still_count = self._still_count + 1 if still else 0
-            if self._awaiting_stop and self._still_count >= 10:
-                self._awaiting_stop = False
-                resume = self._goal is not None
-        if resume:
-            self._request("robot stopped")
-        with self._lock:
-            first = self._pose is None
-            self._pose = pose
-            waiting = first and self._goal is not None
-            goal = self._goal
-            tol = float(self._values["arrival_tolerance_m"])
-            # at the goal, or at the free point the plan moved it to (goal_search_radius_m)
-            targets = [t for t in (goal, self._planned_target) if t is not None and goal is not None]
-            arrived = (
-                self._active_path is not None
-                and any(math.hypot(t.x - pose.x, t.y - pose.y) <= tol for t in targets)
-            )
-            if arrived:
-                self._goal = None  # nothing left to plan for
-                self._active_path = None
-                self._planned_goal = None  # a goal sent again later is a new goal, not a replan
-                self._planned_target = None
-                self._generation += 1  # a plan in progress is moot
-        if arrived:
-            msg = f"goal ({goal.x:.2f}, {goal.y:.2f}) reached: robot at ({pose.x:.2f}, {pose.y:.2f})"
-            self.get_logger().info(msg)
+            arrived = self.state.odom(pose, math.hypot(tw.linear.x, tw.linear.y), tw.angular.z)
+            self._lock.notify_all()
+        if isinstance(arrived, Arrived):
+            goal = arrived.goal
+            text = f"goal ({goal.x:.2f}, {goal.y:.2f}) reached: robot at ({pose.x:.2f}, {pose.y:.2f})"
+            self.get_logger().info(text)
             self.diag.count("goals_reached")
-            self.diag.ok(msg)
-        elif waiting:
-            self._request("first robot pose")
+            self.diag.ok(text)
+        self._publish_status()
 
     def _on_time_jump(self, msg: Odometry) -> None:
         """Time went back (the simulation restarted, a looped bag): the plan belongs to the
         old run. Withdraw it, forget the stop in progress, and plan again for the goal."""
         t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        with self._lock:
-            had_plan = self._active_path is not None
-            self._awaiting_stop = False
-            self._still_count = 0
-            self._pose = None  # the next pose (this message) is a first pose again
-            replan = self._goal is not None
-        if had_plan:
-            self._stop_robot(f"time jumped back to {t:.3f} s on /odom")
+        with self._publish_lock:
+            with self._lock:
+                withdraw = self.state.time_jump()
+                replan = self.state.goal_pose is not None
+            if withdraw is not None:
+                self._withdraw(f"time jumped back to {t:.3f} s on /odom")
         self.diag.count("time_jumps")
         text = f"time jumped back to {t:.3f} s on /odom: plan withdrawn" + ("; planning again" if replan else "")
         self.get_logger().warn(text)
@@ -334,19 +325,25 @@ class PlannerNode(Node):
         except (ValueError, MessageError) as exc:
             self._reject(f"/goal_pose rejected: {exc}", "rejected_goals")
             return
-        with self._lock:
-            self._goal = goal
-            if goal != self._planned_goal:
-                self._planned_target = None  # the last plan's end is not this goal's
         self.get_logger().info(f"goal ({goal.x:.2f}, {goal.y:.2f}, {goal.yaw:.2f})")
-        self._request("new goal")
-
-    def _request(self, why: str) -> None:
         with self._lock:
-            self._generation += 1
-            self._pending = True
-            self._why = why
+            self.state.goal(goal)
             self._lock.notify_all()
+        self._publish_status()
+
+    def _on_footsteps_matched(self, info: QoSPublisherMatchedInfo) -> None:
+        """A new /footsteps reader: send it the plan nobody walks yet. A volatile reader (the
+        simulation's) whose subscription matched after the plan went out has not got it."""
+        if info.total_count_change <= 0:
+            return  # a reader left
+        with self._publish_lock:
+            with self._lock:
+                send = self.state.new_reader() and self._steps_msg is not None
+            if send:
+                self.steps_pub.publish(self._steps_msg)
+        if send:
+            self.diag.count("plans_sent_again")
+            self.get_logger().info("a new /footsteps reader: the current plan sent again")
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         values = dict(self._values)
@@ -356,12 +353,30 @@ class PlannerNode(Node):
             values[p.name] = p.value
         try:
             config = config_from(values)
+            policy = policy_from(values)
         except (ValueError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         with self._lock:
             self._values = values
             self.config = config
+            self.state.policy = policy
         return SetParametersResult(successful=True)
+
+    def _publish_status(self) -> None:
+        """``/planner/status`` (latched std_msgs/String, JSON): the policy's phase, the goal
+        (x, y, yaw in ``frame``), the last goal reached, the published plan's index; sent when
+        it changes. Bringup reads it to know the goal the planner has and when it was reached."""
+        with self._lock:
+            status = {**self.state.status(), "frame": self.map_frame}
+        text = json.dumps(status, sort_keys=True)
+        with self._publish_lock:
+            if text == self._status_text:
+                return
+            self._status_text = text
+            try:
+                self.status_pub.publish(String(data=text))
+            except Exception:  # the context shut down while the worker reports: nothing to tell
+                pass
 
     # ------------------------------------------------------------------ worker
     def _work(self) -> None:
@@ -372,122 +387,121 @@ class PlannerNode(Node):
             self.get_logger().info(f"NF1 wave compiled in {took:.1f} s (cached for later starts)")
         while True:
             with self._lock:
-                while not self._pending and not self._stop:
+                while self.state.pending is None and not self._stop:
                     self._lock.wait()
                 if self._stop:
                     return
-                self._pending = False
-                gen = self._generation
-                omap, key, start, goal = self._map, self._map_key, self._pose, self._goal
-                why = getattr(self, "_why", "")
-                active = self._active_path
-                config = self.config
-                values = dict(self._values)
-                self._plans += 1
-                plan_index = self._plans
+                job = self.state.take()
+                omap, key, config, values = self._map, self._map_key, self.config, dict(self._values)
             try:
-                self._plan_once(gen, omap, key, start, goal, config, values, plan_index, why, active)
+                if isinstance(job, Wait):
+                    if job.counter:
+                        self._reject(job.reason, job.counter)
+                    else:
+                        self.diag.warn(job.reason)
+                elif job is not None and omap is not None:
+                    self._plan_once(job, omap, key, config, values)
             except Exception as exc:  # a bug must not kill the worker: report it
                 self.get_logger().error(f"planner worker: {exc!r}")
                 self.diag.error(f"internal error: {exc!r}")
+            self._publish_status()
 
-    def _plan_once(self, gen, omap, key, start, goal, config, values, plan_index, why="", active=None) -> None:
-        if goal is None:
-            return
-        if omap is None:
-            self._reject("cannot plan: no /map received yet", "skipped_plans")
-            return
-        if start is None:
-            self.diag.warn("goal received; waiting for the robot pose on /odom")
-            return
-        if values["clear_robot_footprint"]:
+    def _planner_for(self, omap: OccupancyMap, key: str, start: Pose2D, config: PlannerConfig,
+                     clear_footprint: bool) -> FootstepPlanner:
+        """The planner (C-space and NF1 graph) of this map, with the robot's footprint free
+        when ``clear_footprint``; kept while map, start cell and config stay the same."""
+        full_key: tuple = (key,)
+        if clear_footprint:
             omap = with_disc_free(omap, start.x, start.y, config.footprint_radius_m)
-            srow, scol = omap.world_to_cell(start.x, start.y)
-            key = (key, srow, scol)
-        if self._planner is None or self._planner_key != (key, config):
-            self._planner = FootstepPlanner(omap, config)  # C-space and NF1 graph of this map
-            self._planner_key = (key, config)
-        if self._awaiting_stop and why != "robot stopped":
-            return  # the walk is being stopped; the plan follows once the robot stands
-        cause = why  # what this plan answers, for /diagnostics
-        if why == "robot stopped" and self._stop_cause:
-            cause = f"{self._stop_cause} (planned from standing)"
-        if why == "map changed" and active is not None and values["replan_when_invalid_only"]:
-            if remaining_path_free(self._planner.cspace, active, (start.x, start.y)):
-                self.diag.count("plans_kept")
-                self.diag.ok("map updated; the current plan is still collision-free")
-                return
-            self.get_logger().info("the updated map blocks the current plan: replanning")
-            cause = "map changed: the updated map blocks the current plan"
-        if active is not None and values["stop_to_replan"] and why != "robot stopped":
-            self._stop_cause = cause
+            full_key = (key, *omap.world_to_cell(start.x, start.y))
+        if self._planner is None or self._planner_key != (full_key, config):
+            self._planner = FootstepPlanner(omap, config)
+            self._planner_key = (full_key, config)
+        return self._planner
+
+    def _plan_once(self, job: Job, omap: OccupancyMap, key: str, config: PlannerConfig,
+                   values: dict[str, Any]) -> None:
+        start = job.start
+        planner = self._planner_for(omap, key, start, config, bool(values["clear_robot_footprint"]))
+        with self._publish_lock:
             with self._lock:
-                self._awaiting_stop = True
-                standing = self._still_count >= 10  # already still (its plan was done): no wait
-            self._stop_robot(f"{why}: stopping to plan again from standing")
-            if standing:
-                with self._lock:
-                    self._awaiting_stop = False
-                self._request("robot stopped")
+                verdict = self.state.review(
+                    job, lambda path: remaining_path_free(planner.cspace, path, (start.x, start.y)))
+                self._lock.notify_all()
+            if isinstance(verdict, Withdraw):
+                self._withdraw(verdict.reason)
+        if isinstance(verdict, (Skip, Withdraw)):
             return
-        rng = np.random.default_rng([int(values["seed"]), plan_index])
+        if isinstance(verdict, Keep):
+            self.diag.count("plans_kept")
+            self.diag.ok(verdict.reason)
+            return
+        assert isinstance(verdict, Plan)
+        if verdict.note:
+            self.get_logger().info(verdict.note)
+        rng = np.random.default_rng([int(values["seed"]), job.plan_index])
 
         def superseded() -> bool:
-            return self._generation != gen or self._stop
+            return self.state.superseded(job) or self._stop
 
         try:
-            plan = self._planner.plan(
-                start, goal, rng=rng, time_limit_s=float(values["time_limit_s"]), clock=time.perf_counter,
-                should_stop=superseded,
-            )
+            plan = planner.plan(start, job.goal, rng=rng, time_limit_s=float(values["time_limit_s"]),
+                                clock=time.perf_counter, should_stop=superseded)
         except PlanningError as exc:
-            if superseded():
-                return  # a newer request is queued; its result will speak
-            self._reject(f"no plan: {exc}", "failed_plans")
-            if active is not None:
-                self._stop_robot(f"the current plan is blocked and no new one was found ({exc})")
+            with self._publish_lock:
+                with self._lock:
+                    failed = self.state.failed(job, str(exc))
+                if failed is None:
+                    return  # a newer request is queued; its result will speak
+                self._reject(f"no plan: {exc}", "failed_plans")
+                if failed.withdraw is not None:
+                    self._withdraw(failed.withdraw.reason)
             return
-        if superseded():
+        if self._stop:
             return
-        with self._lock:
-            if self._generation != gen:
-                return
-            self._active_path = np.asarray(plan.result.path)
-        replan = self._planned_goal is not None and self._planned_goal == goal
-        self._planned_goal = goal
-        self._planned_target = plan.goal or goal
-        self._stop_cause = ""
+        self._publish_plan(job, plan, config, verdict.reason)
+
+    def _publish_plan(self, job: Job, plan: FootstepPlan, config: PlannerConfig, reason: str) -> None:
+        start, lim = job.start, config.footsteps
         now = self.get_clock().now().to_msg()
-        self.plan_pub.publish(poses_to_path(plan.result.poses(), self.map_frame, now))
-        lim = config.footsteps
-        self.steps_pub.publish(
-            footsteps_to_markers(with_stance_pair(plan.footsteps, (start.x, start.y, start.yaw), lim),
-                                 frame_id=self.map_frame, stamp=now,
-                                 sole_size=(lim.sole_length_m, lim.sole_width_m, 0.01))
-        )
+        path_msg = poses_to_path(plan.result.poses(), self.map_frame, now)
+        steps_msg = footsteps_to_markers(with_stance_pair(plan.footsteps, (start.x, start.y, start.yaw), lim),
+                                         frame_id=self.map_frame, stamp=now,
+                                         sole_size=(lim.sole_length_m, lim.sole_width_m, 0.01))
+        with self._publish_lock:
+            with self._lock:
+                published = self.state.planned(job, plan.result.path, plan.goal, reason)
+                if published is not None:
+                    self._steps_msg = steps_msg
+            if published is None:
+                return
+            self.plan_pub.publish(path_msg)
+            self.steps_pub.publish(steps_msg)
         r = plan.result
         self.diag.count("plans")
-        reasons = {"plan_reason": cause, **({"replan_reason": cause} if replan else {})}
+        reasons = {"plan_reason": reason, **({"replan_reason": reason} if published.replan else {})}
         if plan.goal_moved_m > 0:
             reasons["goal_moved_m"] = f"{plan.goal_moved_m:.3f}"
         self.diag.ok(
             f"plan: {len(plan.footsteps)} footsteps, {r.path_length_m:.2f} m in {r.planning_time_s:.3f} s",
             metric=r.metric, tree_size=r.tree_size, planning_time_s=f"{r.planning_time_s:.4f}",
-            path_length_m=f"{r.path_length_m:.3f}", footsteps=len(plan.footsteps), plan_index=plan_index,
+            path_length_m=f"{r.path_length_m:.3f}", footsteps=len(plan.footsteps), plan_index=job.plan_index,
             **reasons,
         )
         self.get_logger().info(
-            f"plan {plan_index}: {len(plan.footsteps)} footsteps, {r.path_length_m:.2f} m, "
+            f"plan {job.plan_index}: {len(plan.footsteps)} footsteps, {r.path_length_m:.2f} m, "
             f"{r.tree_size} nodes, {r.planning_time_s * 1e3:.1f} ms"
         )
 
-    def _stop_robot(self, reason: str) -> None:
-        """Withdraw the plan: an empty /footsteps (DELETEALL only) stops the walk at the next
-        safe point, an empty /plan clears it. The goal stays: the next map update tries again."""
-        with self._lock:
-            self._active_path = None
+    def _withdraw(self, reason: str) -> None:
+        """Publish the withdrawal the policy decided (the caller holds ``_publish_lock``): an
+        empty /footsteps (DELETEALL only) stops the walk at the next safe point, an empty /plan
+        clears it. The goal stays: the next map update tries again."""
         now = self.get_clock().now().to_msg()
-        self.steps_pub.publish(footsteps_to_markers([], frame_id=self.map_frame, stamp=now))
+        steps_msg = footsteps_to_markers([], frame_id=self.map_frame, stamp=now)
+        with self._lock:
+            self._steps_msg = steps_msg
+        self.steps_pub.publish(steps_msg)
         self.plan_pub.publish(poses_to_path([], self.map_frame, now))
         self.diag.count("stops")
         self.get_logger().warn(f"stopping the robot: {reason}")
