@@ -60,6 +60,8 @@ def test_planner_withdraws_its_plan_and_plans_again_after_time_jumps_back(ros_co
         # milliseconds, and a depth-1 reader may keep only the newest of them
         deep = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         h.io.create_subscription(MarkerArray, "/footsteps", steps.append, deep)
+        # matched before the first plan: a reader matched later is sent the plan again
+        h.spin_until(lambda: node.steps_pub.get_subscription_count() > 0, 10.0, "the /footsteps reader")
         on_map, on_odom, on_goal = (callback(node, t) for t in ("/map", "/odom", "/goal_pose"))
         on_map(m.good_grid(60))
         on_odom(m.good_odometry(Pose2D(0.5, 1.5, 0.0), ns=100 * S))

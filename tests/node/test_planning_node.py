@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import time
 
@@ -16,6 +17,7 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from nav_msgs.msg import OccupancyGrid, Odometry, Path  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 from ntuhr_bringup.datatypes import OccupancyMap, Pose2D  # noqa: E402
@@ -65,6 +67,9 @@ class Harness(NodeHarness):
         self.io.create_subscription(MarkerArray, "/footsteps", self.footsteps.append, QOS_LATCHED)
         self.io.create_subscription(Path, "/plan", self.plans.append, QOS_LATCHED)
         self.io.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, QOS_DEFAULT)
+        self.status: list[dict] = []  # /planner/status, decoded
+        self.io.create_subscription(String, "/planner/status", lambda m: self.status.append(json.loads(m.data)),
+                                    QOS_LATCHED)
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         self.diags.extend(s.message for s in msg.status)
@@ -84,10 +89,11 @@ class Harness(NodeHarness):
         msg.header.frame_id = frame
         self.map_pub.publish(msg)
 
-    def send_odom(self, pose: Pose2D, frame: str = "odom") -> None:
+    def send_odom(self, pose: Pose2D, frame: str = "odom", speed_mps: float = 0.0) -> None:
         msg = Odometry()
         msg.header.frame_id = frame
         msg.pose.pose = pose2d_to_pose(pose)
+        msg.twist.twist.linear.x = speed_mps
         self.odom_pub.publish(msg)
 
     def send_still_odom(self, pose: Pose2D) -> None:
@@ -108,7 +114,8 @@ class Harness(NodeHarness):
 
     def wait_matched(self) -> None:
         spin_until(self.ex, lambda: self.goal_pub.get_subscription_count() > 0 and self.odom_pub.get_subscription_count() > 0
-                   and self.map_pub.get_subscription_count() > 0, 10, "discovery")
+                   and self.map_pub.get_subscription_count() > 0
+                   and self.node.steps_pub.get_subscription_count() > 0, 10, "discovery")
 
     def first_plan_in_an_empty_room(self) -> np.ndarray:
         """A 3 m x 3 m free map, the robot at (0.5, 1.5), a goal at (2.5, 1.5): its first plan."""
@@ -243,15 +250,41 @@ def test_keeps_a_plan_that_a_map_update_does_not_block_and_stops_at_the_goal(har
     harness.send_map(OccupancyMap(under, 0.05))
     spin_until(harness.ex, lambda: sum("still collision-free" in d for d in harness.diags) > kept, 10,
                "the plan kept on the map with an obstacle under the robot")
+    assert harness.status[-1]["phase"] == "following" and harness.status[-1]["goal"] == [2.5, 1.5, 0.0]
     # the robot arrives: the goal is done, later map updates plan nothing
     harness.send_odom(Pose2D(2.47, 1.52, 0.0))
     harness.wait_diag("goal (2.50, 1.50) reached")
+    spin_until(harness.ex, lambda: harness.status[-1]["phase"] == "reached", 10, "the status saying reached")
+    assert harness.status[-1] == {"phase": "reached", "goal": None, "reached": [2.5, 1.5, 0.0], "plan_index": None,
+                                  "frame": "map"}
     blocked = under.copy()
     blocked[10:50, 28:32] = 100
     harness.send_map(OccupancyMap(blocked, 0.05))
     for _ in range(20):
         harness.ex.spin_once(timeout_sec=0.05)
     assert len(harness.footsteps) == 1
+
+
+def test_a_reader_that_matches_after_the_plan_was_published_gets_it(harness: Harness) -> None:
+    """The simulation's /footsteps subscription is volatile: a plan published before it matched
+    would be lost, and the robot would never walk. A new reader is sent the plan nobody walks."""
+    harness.first_plan_in_an_empty_room()
+    plan = markers_to_footsteps(harness.footsteps[-1])
+    late: list[MarkerArray] = []
+    harness.io.create_subscription(MarkerArray, "/footsteps", late.append, QOS_DEFAULT)
+    spin_until(harness.ex, lambda: len(late) >= 1, 10, "the plan on a reader that matched after it")
+    assert markers_to_footsteps(late[0]) == plan
+    spin_until(harness.ex, lambda: harness.node.diag.counter("plans_sent_again") == 1, 10, "the count")
+    # the robot walks it: a new reader is not sent it again (a walker on it would start it anew)
+    harness.send_odom(Pose2D(0.55, 1.5, 0.0), speed_mps=0.1)
+    spin_until(harness.ex, lambda: harness.node.state.moved_since_plan, 10, "the moving /odom")
+    later: list[MarkerArray] = []
+    readers = harness.node.steps_pub.get_subscription_count()
+    harness.io.create_subscription(MarkerArray, "/footsteps", later.append, QOS_DEFAULT)
+    spin_until(harness.ex, lambda: harness.node.steps_pub.get_subscription_count() > readers, 10, "the match")
+    for _ in range(10):
+        harness.ex.spin_once(timeout_sec=0.05)
+    assert later == [] and harness.node.diag.counter("plans_sent_again") == 1
 
 
 def test_stops_the_robot_when_the_map_blocks_the_plan_and_no_other_exists(ros_context) -> None:
