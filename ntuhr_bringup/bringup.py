@@ -12,9 +12,9 @@ Each node runs as ``python -m <module> --ros-args --params-file <file>`` in its 
   the node started, such as the faces trainer);
 * gives every child a parent-death signal (SIGTERM), so that a bringup killed with SIGKILL
   leaves no process behind;
-* remembers the last goal (from ``/goal_pose``, and from the line a node logs when it takes a
-  goal, ``goal (x, y, yaw)``: a goal sent before the supervisor's subscription matched is
-  still known) until a node reports it reached on ``/diagnostics``; when
+* remembers the last goal (from ``/goal_pose``, and from the planner's latched
+  ``/planner/status``, which names the goal the planner has: a goal sent before the
+  supervisor's subscription matched is still known) until that status says it was reached; when
   a node of the goal's chain (one that subscribes ``/goal_pose`` or ``/footsteps``: the
   planner, the sim) is up again after a restart, it sends that goal again, so a planner that
   forgot it or a sim that starts the robot afresh still gets the robot there;
@@ -27,8 +27,9 @@ It watches the graph through a small rclpy node of its own; it never imports nod
 
 from __future__ import annotations
 
+import json
+import math
 import os
-import re
 import signal
 import subprocess
 import sys
@@ -47,15 +48,47 @@ from ntuhr_bringup.shm import clean_stale_shm
 Printer = Callable[[str], None]
 #: a node's exit code for bad parameters (``ntuhr_bringup.ros.run_node``): restarting cannot help
 BAD_INPUT_EXIT = 2
-#: what a planner says on /diagnostics when a goal is reached (ntuhr_planning.node)
-GOAL_REACHED = re.compile(r"^goal \(.*\) reached")
-#: the line a node logs when it takes a goal (ntuhr_planning.node): x, y [m], yaw [rad]
-GOAL_TAKEN = re.compile(r"\]: goal \((-?[\d.]+), (-?[\d.]+), (-?[\d.]+)\)$")
+#: the planner's latched status (std_msgs/String, JSON; ntuhr_planning.node): its goal, and
+#: the goal it reached last
+PLANNER_STATUS_TOPIC = "/planner/status"
 #: topics whose subscribers carry a goal out: a restarted one gets the pending goal again
 #: (not /footsteps: a restarted simulation sends sim time back, and the planner replans on that
 #: time jump by itself; a goal sent again on top made it replace that plan while the robot had
 #: just started walking it, and the robot fell)
 GOAL_CHAIN_TOPICS = ("/goal_pose",)
+
+
+@dataclass(frozen=True)
+class PlannerStatus:
+    """What bringup reads from ``/planner/status``: the goal the planner plans for and the one it
+    reached last ((x [m], y [m], yaw [rad]) in ``frame``, or None)."""
+
+    goal: tuple[float, float, float] | None
+    reached: tuple[float, float, float] | None
+    frame: str
+
+
+def parse_planner_status(text: str) -> PlannerStatus | None:
+    """The status in ``text`` (the JSON of ``/planner/status``), or None when it is not one."""
+    try:
+        raw = json.loads(text)
+    except ValueError:
+        return None
+    if not isinstance(raw, dict):
+        return None
+
+    def pose(value: object) -> tuple[float, float, float] | None:
+        if (isinstance(value, list) and len(value) == 3
+                and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)):
+            return (float(value[0]), float(value[1]), float(value[2]))
+        return None
+
+    frame = raw.get("frame")
+    return PlannerStatus(pose(raw.get("goal")), pose(raw.get("reached")), frame if isinstance(frame, str) else "map")
+
+
+def _same_goal(pose: tuple[float, float, float], x: float, y: float, yaw: float) -> bool:
+    return abs(pose[0] - x) < 0.006 and abs(pose[1] - y) < 0.006 and abs(pose[2] - yaw) < 0.006
 
 
 def _default_print(line: str) -> None:
@@ -165,25 +198,28 @@ class Supervisor:
             line = line.rstrip("\n")
             child.log_tail = (child.log_tail + [line])[-20:]
             self.print(f"[{child.spec.name}] {line}")
-            m = GOAL_TAKEN.search(line)
-            if m:
-                self._goal_taken(child, *(float(v) for v in m.groups()))
 
-    def _goal_taken(self, child: Child, x: float, y: float, yaw: float) -> None:
-        """A node logged the goal it took: keep it unless the /goal_pose copy is that goal."""
-        if self._monitor is None:
+    def _on_planner_status(self, msg) -> None:
+        """The planner's status: the goal it reached is no longer pending; the goal it plans for
+        is kept unless the /goal_pose copy is that goal. A status without a goal (a planner
+        just restarted) changes nothing: that planner is sent the pending goal again."""
+        status = parse_planner_status(msg.data)
+        if status is None or self._monitor is None:
             return
         from ntuhr_bringup.datatypes import Pose2D
         from ntuhr_bringup.ros import pose2d_to_pose_stamped, pose_to_pose2d
 
         with self._lock:
             have = self._pending_goal
-            if have is not None:
-                p = pose_to_pose2d(have.pose)
-                if abs(p.x - x) < 0.006 and abs(p.y - y) < 0.006 and abs(p.yaw - yaw) < 0.006:
-                    return
-            frame = str(child.spec.parameters.get("map_frame", "map"))
-            self._pending_goal = pose2d_to_pose_stamped(Pose2D(x, y, yaw), frame, self._monitor.get_clock().now().to_msg())
+            p = pose_to_pose2d(have.pose) if have is not None else None
+            if status.goal is None:
+                if status.reached is not None and p is not None and _same_goal(status.reached, p.x, p.y, p.yaw):
+                    self._pending_goal = None
+                return
+            if p is not None and _same_goal(status.goal, p.x, p.y, p.yaw):
+                return
+            self._pending_goal = pose2d_to_pose_stamped(Pose2D(*status.goal), status.frame,
+                                                        self._monitor.get_clock().now().to_msg())
 
     def _signal_group(self, child: Child, sig: int) -> None:
         if child.proc is None or child.proc.poll() is not None:
@@ -217,10 +253,12 @@ class Supervisor:
 
         self._monitor.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 50)
         from geometry_msgs.msg import PoseStamped
+        from std_msgs.msg import String
 
-        from ntuhr_bringup.ros import QOS_DEFAULT
+        from ntuhr_bringup.ros import QOS_DEFAULT, QOS_LATCHED
 
         self._monitor.create_subscription(PoseStamped, "/goal_pose", self._on_goal, QOS_DEFAULT)
+        self._monitor.create_subscription(String, PLANNER_STATUS_TOPIC, self._on_planner_status, QOS_LATCHED)
         self._goal_pub = self._monitor.create_publisher(PoseStamped, "/goal_pose", QOS_DEFAULT)
         self._executor = SingleThreadedExecutor(context=self._ctx)
         self._executor.add_node(self._monitor)
@@ -260,9 +298,6 @@ class Supervisor:
 
     def _on_diagnostics(self, msg) -> None:
         for status in msg.status:
-            if GOAL_REACHED.match(status.message):
-                with self._lock:
-                    self._pending_goal = None
             pid = next((kv.value for kv in status.values if kv.key == "pid"), None)
             if pid is not None and pid.isdigit():
                 level = status.level[0] if isinstance(status.level, bytes) else int(status.level)
