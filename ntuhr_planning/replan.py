@@ -56,9 +56,12 @@ class ReplanPolicy:
     still_turn_rad_s: float = 0.02
     #: this many still /odom messages in a row: the robot stands [-]
     still_samples: int = 10
+    #: the robot this far from where its plan started is walking it (a displacement, not a
+    #: speed: a standing robot's estimated twist is noisy) [m]
+    walked_m: float = 0.02
 
     def __post_init__(self) -> None:
-        for name in ("arrival_tolerance_m", "still_speed_mps", "still_turn_rad_s"):
+        for name in ("arrival_tolerance_m", "still_speed_mps", "still_turn_rad_s", "walked_m"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} {value!r} must be a finite number >= 0")
@@ -165,7 +168,8 @@ class ReplanState:
         self.plan_index: int | None = None  #: plan_index of the published plan (None: none yet)
         self.awaiting_stop = False  #: the walk was stopped to plan again: waiting for /odom to be still
         self.still_count = 0  #: still /odom messages in a row
-        self.moved_since_plan = False  #: /odom moved since the plan was published (it is being walked)
+        self.plan_start: Pose2D | None = None  #: where the published plan starts
+        self.moved_since_plan = False  #: /odom left the plan's start (it is being walked)
         self.planned_goal: Pose2D | None = None  #: the goal of the last published plan
         self.planned_target: Pose2D | None = None  #: where that plan ends (the goal, or a free point near it)
         self.stop_cause = ""  #: what stopped the walk to plan again
@@ -199,7 +203,8 @@ class ReplanState:
         p = self.policy
         still = abs(speed_mps) < p.still_speed_mps and abs(turn_rad_s) < p.still_turn_rad_s
         self.still_count = self.still_count + 1 if still else 0
-        if not still and self.active_path is not None:
+        start = self.plan_start
+        if self.active_path is not None and start is not None and math.hypot(pose.x - start.x, pose.y - start.y) > p.walked_m:
             self.moved_since_plan = True
         if self.awaiting_stop and self.still_count >= p.still_samples:
             self.awaiting_stop = False
@@ -299,6 +304,7 @@ class ReplanState:
         replan = self.planned_goal is not None and self.planned_goal == job.goal
         self.active_path = np.asarray(path)
         self.plan_index = job.plan_index
+        self.plan_start = job.start
         self.moved_since_plan = False
         self.planned_goal = job.goal
         self.planned_target = target or job.goal

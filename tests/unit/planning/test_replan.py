@@ -66,7 +66,8 @@ def following(policy: ReplanPolicy | None = None) -> ReplanState:
 @pytest.mark.parametrize(
     ("field", "value", "match"),
     [("arrival_tolerance_m", -0.1, "arrival_tolerance_m -0.1"), ("still_speed_mps", float("nan"), "still_speed_mps nan"),
-     ("still_samples", 0, "still_samples 0"), ("still_samples", 2.5, "still_samples 2.5")],
+     ("still_samples", 0, "still_samples 0"), ("still_samples", 2.5, "still_samples 2.5"),
+     ("walked_m", -1.0, "walked_m -1.0")],
 )
 def test_the_policy_checks_itself(field: str, value: float, match: str) -> None:
     with pytest.raises(ValueError, match=match):
@@ -261,8 +262,9 @@ def test_a_time_jump_withdraws_the_plan_and_the_next_pose_plans_again() -> None:
 def test_a_new_reader_gets_the_plan_only_while_nobody_walks_it() -> None:
     s = following()
     stand(s)
+    s.odom(Pose2D(START.x + 0.01, START.y, 0.0), 0.2, 0.0)  # a noisy twist, the robot standing
     assert s.new_reader() is True
-    s.odom(START, 0.05, 0.0)
+    s.odom(Pose2D(START.x, START.y + 0.03, 0.0), 0.05, 0.0)  # the first weight shift
     assert s.new_reader() is False
     stand(s)
     assert s.new_reader() is False  # it was walked: a walker on it would start it again
