@@ -4,10 +4,19 @@
   (``geometry_msgs/PoseStamped``, must be in the map frame) and ``/odom``
   (``nav_msgs/Odometry``: the robot's pose, the start of every plan);
 * publishes ``/plan`` (``nav_msgs/Path``), ``/footsteps`` (the MarkerArray contract of
-  :func:`ntuhr_bringup.ros.footsteps_to_markers`) and ``/diagnostics``.
+  :func:`ntuhr_bringup.ros.footsteps_to_markers`), both latched, ``/planner/status``
+  (latched ``std_msgs/String``, JSON: ``phase``, ``goal`` and ``reached`` as [x, y, yaw] in
+  ``frame``, ``plan_index``; bringup reads it) and ``/diagnostics``.
 
-Planning runs in a worker thread with the ``time_limit_s`` deadline, so the executor keeps
-serving; a new goal or a changed map supersedes (cancels) the plan in progress and replans.
+When to plan, keep, withdraw or call a goal reached is the pure policy of
+:mod:`ntuhr_planning.replan`; this node converts messages, feeds it events and acts its
+decisions out. Planning runs in a worker thread with the ``time_limit_s`` deadline, so the
+executor keeps serving; a new goal or a changed map supersedes (cancels) the plan in progress.
+
+A reader of ``/footsteps`` that matches after the plan went out is sent it again while nobody
+walks it (the robot still within ``walked_m`` of its start): the simulation subscribes
+volatile, so a plan published before its subscription matched was lost and the robot never
+walked. A plan being walked is not sent again (a walker would start it anew from its stance).
 Every bad input (a goal outside the map or in an obstacle, NaN, an empty map, a frame
 mismatch, no pose yet) becomes a ``/diagnostics`` status with the reason and a log line;
 the node keeps running.
