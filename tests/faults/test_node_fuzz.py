@@ -127,7 +127,7 @@ def test_planner_node(ros_context) -> None:
         h.spin_until(lambda: node._map is not None and node._map.width == 40 and node._map.resolution == pytest.approx(0.05),
                      10.0, "a good /map")
         odom_pub.publish(m.good_odometry(Pose2D(0.5, 1.0, 0.0)))
-        h.spin_until(lambda: node._pose == Pose2D(0.5, 1.0, 0.0), 10.0, "a good /odom")
+        h.spin_until(lambda: node.state.pose == Pose2D(0.5, 1.0, 0.0), 10.0, "a good /odom")
         goal_pub.publish(m.good_goal(1.5, 1.0))
         h.spin_until(lambda: any(len(s.markers) > 2 for s in steps), 30.0, "/footsteps of a good goal")
     finally:

@@ -449,7 +449,7 @@ def test_replayed_planner_makes_the_recorded_first_plan(sim_recording, ros_conte
     # stamps of /plan and /footsteps depend on it)
     params = [p for p in node_parameters(sim_recording.config, "planner") if p.name != "use_sim_time"]
     node = PlannerNode(context=ros_context, parameter_overrides=params)
-    node._plans = n_plan - 1  # the goal starts plan n here as it did live (the stream (seed, n))
+    node.state.plans = n_plan - 1  # the goal starts plan n here as it did live (the stream (seed, n))
     io = rclpy.create_node("replay_plans", context=ros_context)
     got_maps: list[tuple[int, OccupancyGrid]] = []  # (footsteps received before it, map)
     plans: dict[int, PathMsg] = {}
