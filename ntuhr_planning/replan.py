@@ -8,8 +8,9 @@ The flow of one planning request:
 
 1. an event asks for a plan (:meth:`ReplanState.goal`, :meth:`~ReplanState.map_changed`, the
    first pose, the robot standing after a stop); the request is numbered by its generation;
-2. the worker :meth:`~ReplanState.take` s it: a :class:`Job` (goal, start, the current path and
-   ``plan_index`` k, the random stream ``(seed, k)``), or a :class:`Wait` (no map, no pose yet);
+2. the worker takes it (:meth:`~ReplanState.take`): a :class:`Job` (goal, start, the current
+   path and ``plan_index`` k, the random stream ``(seed, k)``), or a :class:`Wait` (no map or
+   no pose yet);
 3. the worker builds the C-space of its map and asks :meth:`~ReplanState.review`: :class:`Plan`
    (with the reason the status gives), :class:`Keep` (a changed map leaves the remaining path
    free), :class:`Withdraw` (stop the walk first; the plan follows from standing) or
