@@ -13,8 +13,9 @@ When to plan, keep, withdraw or call a goal reached is the pure policy of
 decisions out. Planning runs in a worker thread with the ``time_limit_s`` deadline, so the
 executor keeps serving; a new goal or a changed map supersedes (cancels) the plan in progress.
 
-A reader of ``/footsteps`` that matches after the plan went out is sent it again while nobody
-walks it (the robot still within ``walked_m`` of its start): the simulation subscribes
+A reader of ``/footsteps`` that matches after the plan went out is sent it again on the next
+``/odom`` while nobody walks it (the robot still within ``walked_m`` of its start; a restarted
+simulation's first pose is a time jump, which withdraws the plan instead): the simulation subscribes
 volatile, so a plan published before its subscription matched was lost and the robot never
 walked. A plan being walked is not sent again (a walker would start it anew from its stance).
 Every bad input (a goal outside the map or in an obstacle, NaN, an empty map, a frame
@@ -90,6 +91,7 @@ from .replan import (
     Plan,
     ReplanPolicy,
     ReplanState,
+    Resend,
     Skip,
     Wait,
     Withdraw,
@@ -296,11 +298,17 @@ class PlannerNode(Node):
         if self._time.update(stamp_to_ns(msg.header.stamp)):
             self._on_time_jump(msg)
         tw = msg.twist.twist
-        with self._lock:
-            arrived = self.state.odom(pose, math.hypot(tw.linear.x, tw.linear.y), tw.angular.z)
-            self._lock.notify_all()
-        if isinstance(arrived, Arrived):
-            goal = arrived.goal
+        with self._publish_lock:
+            with self._lock:
+                decision = self.state.odom(pose, math.hypot(tw.linear.x, tw.linear.y), tw.angular.z)
+                self._lock.notify_all()
+            if isinstance(decision, Resend) and self._steps_msg is not None:
+                self.steps_pub.publish(self._steps_msg)
+        if isinstance(decision, Resend):
+            self.diag.count("plans_sent_again")
+            self.get_logger().info("a new /footsteps reader: the current plan sent again")
+        if isinstance(decision, Arrived):
+            goal = decision.goal
             text = f"goal ({goal.x:.2f}, {goal.y:.2f}) reached: robot at ({pose.x:.2f}, {pose.y:.2f})"
             self.get_logger().info(text)
             self.diag.count("goals_reached")
@@ -341,18 +349,13 @@ class PlannerNode(Node):
         self._publish_status()
 
     def _on_footsteps_matched(self, info: QoSPublisherMatchedInfo) -> None:
-        """A new /footsteps reader: send it the plan nobody walks yet. A volatile reader (the
-        simulation's) whose subscription matched after the plan went out has not got it."""
+        """A new /footsteps reader: the next /odom sends it the plan nobody walks yet. A volatile
+        reader (the simulation's) whose subscription matched after the plan went out has not
+        got it."""
         if info.total_count_change <= 0:
             return  # a reader left
-        with self._publish_lock:
-            with self._lock:
-                send = self.state.new_reader() and self._steps_msg is not None
-            if send:
-                self.steps_pub.publish(self._steps_msg)
-        if send:
-            self.diag.count("plans_sent_again")
-            self.get_logger().info("a new /footsteps reader: the current plan sent again")
+        with self._lock:
+            self.state.new_reader()
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         values = dict(self._values)

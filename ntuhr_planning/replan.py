@@ -139,6 +139,11 @@ class Failed:
 
 
 @dataclass(frozen=True)
+class Resend:
+    """Send the current plan again (a new ``/footsteps`` reader matched since the last pose)."""
+
+
+@dataclass(frozen=True)
 class Arrived:
     """The robot at ``pose`` has reached ``goal``."""
 
@@ -171,6 +176,7 @@ class ReplanState:
         self.still_count = 0  #: still /odom messages in a row
         self.plan_start: Pose2D | None = None  #: where the published plan starts
         self.moved_since_plan = False  #: /odom left the plan's start (it is being walked)
+        self.new_reader_seen = False  #: a /footsteps reader matched since the last pose
         self.planned_goal: Pose2D | None = None  #: the goal of the last published plan
         self.planned_target: Pose2D | None = None  #: where that plan ends (the goal, or a free point near it)
         self.stop_cause = ""  #: what stopped the walk to plan again
@@ -199,8 +205,9 @@ class ReplanState:
         self._request(MAP_CHANGED)
         return True
 
-    def odom(self, pose: Pose2D, speed_mps: float, turn_rad_s: float) -> Arrived | None:
-        """The robot at ``pose``, moving at ``speed_mps`` and turning at ``turn_rad_s``."""
+    def odom(self, pose: Pose2D, speed_mps: float, turn_rad_s: float) -> Arrived | Resend | None:
+        """The robot at ``pose``, moving at ``speed_mps`` and turning at ``turn_rad_s``.
+        (A time jump on this pose is :meth:`time_jump`, called first.)"""
         p = self.policy
         still = abs(speed_mps) < p.still_speed_mps and abs(turn_rad_s) < p.still_turn_rad_s
         self.still_count = self.still_count + 1 if still else 0
@@ -228,6 +235,10 @@ class ReplanState:
                 return Arrived(goal, pose)
         if first and goal is not None:
             self._request(FIRST_POSE)
+        if self.new_reader_seen:
+            self.new_reader_seen = False
+            if self.active_path is not None and not self.moved_since_plan:
+                return Resend()
         return None
 
     def time_jump(self) -> Withdraw | None:
@@ -241,12 +252,13 @@ class ReplanState:
             return None
         return self._withdraw("time jumped back")
 
-    def new_reader(self) -> bool:
-        """A new subscription matched ``/footsteps``: True when the current plan should be sent
-        again. Only a plan nobody walks yet is: a walker that missed it (its subscription
-        matched after the plan was published) gets it; a walker already on it would start it
-        again from its first step."""
-        return self.active_path is not None and not self.moved_since_plan
+    def new_reader(self) -> None:
+        """A new subscription matched ``/footsteps``. The next pose decides (:class:`Resend`):
+        a plan nobody walks yet is sent again, so that a walker whose subscription matched
+        after the plan went out gets it; a walker already on it would start it again from its
+        first step. The next pose, not now: a restarted simulation matches before its first
+        pose shows the time jump, and the plan of the old run must not reach it."""
+        self.new_reader_seen = True
 
     def _withdraw(self, reason: str) -> Withdraw:
         self.active_path = None

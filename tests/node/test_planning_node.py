@@ -272,9 +272,14 @@ def test_a_reader_that_matches_after_the_plan_was_published_gets_it(harness: Har
     plan = markers_to_footsteps(harness.footsteps[-1])
     late: list[MarkerArray] = []
     harness.io.create_subscription(MarkerArray, "/footsteps", late.append, QOS_DEFAULT)
-    spin_until(harness.ex, lambda: len(late) >= 1, 10, "the plan on a reader that matched after it")
+
+    def odom_and_plan() -> bool:  # the next /odom after the match sends it
+        harness.send_still_odom(Pose2D(0.5, 1.5, 0.0))
+        return len(late) >= 1
+
+    spin_until(harness.ex, odom_and_plan, 10, "the plan on a reader that matched after it")
     assert markers_to_footsteps(late[0]) == plan
-    spin_until(harness.ex, lambda: harness.node.diag.counter("plans_sent_again") == 1, 10, "the count")
+    assert harness.node.diag.counter("plans_sent_again") == 1
     # the robot walks it: a new reader is not sent it again (a walker on it would start it anew)
     harness.send_odom(Pose2D(0.55, 1.5, 0.0), speed_mps=0.1)
     spin_until(harness.ex, lambda: harness.node.state.moved_since_plan, 10, "the moving /odom")
@@ -283,6 +288,7 @@ def test_a_reader_that_matches_after_the_plan_was_published_gets_it(harness: Har
     harness.io.create_subscription(MarkerArray, "/footsteps", later.append, QOS_DEFAULT)
     spin_until(harness.ex, lambda: harness.node.steps_pub.get_subscription_count() > readers, 10, "the match")
     for _ in range(10):
+        harness.send_odom(Pose2D(0.55, 1.5, 0.0))
         harness.ex.spin_once(timeout_sec=0.05)
     assert later == [] and harness.node.diag.counter("plans_sent_again") == 1
 

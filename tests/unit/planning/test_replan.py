@@ -22,6 +22,7 @@ from ntuhr_planning.replan import (
     Published,
     ReplanPolicy,
     ReplanState,
+    Resend,
     Skip,
     Wait,
     Withdraw,
@@ -108,8 +109,9 @@ def test_a_new_goal_while_walking_stops_first_then_plans_from_standing() -> None
     j = job(s)
     assert s.review(j, free) == Withdraw("new goal: stopping to plan again from standing")
     assert s.active_path is None and s.phase == "stopping" and s.pending is None
-    assert s.new_reader() is False  # nothing left to send again
-    stand(s, n=s.policy.still_samples - 1)
+    s.new_reader()
+    assert s.odom(START, 0.0, 0.0) is None  # nothing out to send again
+    stand(s, n=s.policy.still_samples - 2)
     assert s.pending is None  # not still long enough yet
     s.odom(START, 0.0, 0.0)
     assert s.pending == ROBOT_STOPPED
@@ -259,15 +261,23 @@ def test_a_time_jump_withdraws_the_plan_and_the_next_pose_plans_again() -> None:
     assert s.pending == FIRST_POSE
 
 
-def test_a_new_reader_gets_the_plan_only_while_nobody_walks_it() -> None:
+def test_a_new_reader_gets_the_plan_on_the_next_pose_only_while_nobody_walks_it() -> None:
     s = following()
     stand(s)
-    s.odom(Pose2D(START.x + 0.01, START.y, 0.0), 0.2, 0.0)  # a noisy twist, the robot standing
-    assert s.new_reader() is True
+    s.new_reader()
+    assert s.odom(Pose2D(START.x + 0.01, START.y, 0.0), 0.2, 0.0) == Resend()  # a noisy twist, the robot standing
+    assert s.odom(START, 0.0, 0.0) is None  # once per new reader
     s.odom(Pose2D(START.x, START.y + 0.03, 0.0), 0.05, 0.0)  # the first weight shift
-    assert s.new_reader() is False
+    s.new_reader()
+    assert s.odom(START, 0.0, 0.0) is None  # it was walked: a walker on it would start it again
+
+
+def test_a_restarted_simulation_is_not_sent_the_old_runs_plan() -> None:
+    s = following()
     stand(s)
-    assert s.new_reader() is False  # it was walked: a walker on it would start it again
+    s.new_reader()  # the restarted simulation's subscription, before its first pose
+    assert s.time_jump() == Withdraw("time jumped back")  # that first pose's stamp
+    assert s.odom(START, 0.0, 0.0) is None and s.pending == FIRST_POSE
 
 
 # ---------------------------------------------------------------------- property
@@ -317,11 +327,12 @@ def test_no_event_sequence_plans_without_a_goal_or_loops(events, stop_to_replan:
             free_path = event[1]
             s.map_changed()
         elif kind == "odom":
-            s.odom(event[1], event[2], 0.0)
+            if s.odom(event[1], event[2], 0.0) == Resend():
+                assert s.active_path is not None and not s.moved_since_plan
         elif kind == "jump":
             s.time_jump()
         else:
-            assert s.new_reader() == (s.active_path is not None and not s.moved_since_plan)
+            s.new_reader()
         if outcome != "later":
             _work(s, free_path, outcome)
         assert s.goal_pose is not None or s.active_path is None  # no plan out for a goal done
