@@ -188,15 +188,6 @@ def _bringup(processes, process_env, tmp_path, world: str):
     return proc, lines
 
 
-def _sim_listens_for_footsteps(watcher: Watcher) -> None:
-    """The sim's /footsteps subscription is volatile: a plan published before the planner
-    has matched it is not delivered (the first plan of a goal sent at once after "nodes up"
-    was lost once on a loaded machine: the robot never walked). Wait until the graph shows it."""
-    spin_until(watcher.ex, lambda: any(i.node_name == "ntuhr_sim"
-                                       for i in watcher.node.get_subscriptions_info_by_topic("/footsteps")),
-               60, "the sim's /footsteps subscription on the graph")
-
-
 def _goal(process_env, x: float, y: float, yaw: float = 0.0) -> None:
     res = subprocess.run(NTUHR + ["goal", str(x), str(y), str(yaw), "--timeout", "30"], env=process_env,
                          capture_output=True, text=True, timeout=60)
@@ -234,7 +225,6 @@ def test_the_robot_walks_round_an_obstacle_it_has_seen(processes, process_env, t
     watcher = Watcher(ros_context)
     try:
         spin_until(watcher.ex, lambda: len(watcher.odom) > 0, 60, "/odom")
-        _sim_listens_for_footsteps(watcher)
         _goal(process_env, 1.7, 0.0)  # behind the box, which the robot has never been told about
         _walk_to(watcher, lines, 1.7, 0.0, sim_timeout_s=SIM_TIMEOUT_OBSTACLE_S)
         assert watcher.footsteps >= 1 and watcher.depth >= 1
@@ -257,7 +247,6 @@ def test_a_goal_one_metre_ahead_in_the_default_world_is_reached(processes, proce
     watcher = Watcher(ros_context)
     try:
         spin_until(watcher.ex, lambda: len(watcher.odom) > 0, 60, "/odom")
-        _sim_listens_for_footsteps(watcher)
         _goal(process_env, 1.0, 0.0)
         _walk_to(watcher, lines, 1.0, 0.0, sim_timeout_s=SIM_TIMEOUT_AHEAD_S)
         assert watcher.footsteps >= 1 and watcher.depth >= 1
