@@ -188,15 +188,6 @@ def _bringup(processes, process_env, tmp_path, world: str):
     return proc, lines
 
 
-def _sim_listens_for_footsteps(watcher: Watcher) -> None:
-    """The sim's /footsteps subscription is volatile: a plan published before the planner
-    has matched it is not delivered (the first plan of a goal sent at once after "nodes up"
-    was lost once on a loaded machine: the robot never walked). Wait until the graph shows it."""
-    spin_until(watcher.ex, lambda: any(i.node_name == "ntuhr_sim"
-                                       for i in watcher.node.get_subscriptions_info_by_topic("/footsteps")),
-               60, "the sim's /footsteps subscription on the graph")
-
-
 def _goal(process_env, x: float, y: float, yaw: float = 0.0) -> None:
     res = subprocess.run(NTUHR + ["goal", str(x), str(y), str(yaw), "--timeout", "30"], env=process_env,
                          capture_output=True, text=True, timeout=60)
@@ -230,10 +221,10 @@ def _walk_to(watcher: Watcher, lines: list[str], x: float, y: float, sim_timeout
 
 
 def _walk_there(watcher, lines, process_env, x: float, y: float, sim_timeout_s: float) -> None:
-    """Once /odom runs and the sim reads /footsteps, send the goal (x, y) and walk there; the
+    """Once /odom runs, send the goal (x, y) and walk there (a plan made before the sim's
+    /footsteps reader matched reaches it: the planner sends it again on the match); the
     plan and depth images were seen on the way, and no obstacle was touched."""
     spin_until(watcher.ex, lambda: len(watcher.odom) > 0, 60, "/odom")
-    _sim_listens_for_footsteps(watcher)
     _goal(process_env, x, y)
     _walk_to(watcher, lines, x, y, sim_timeout_s=sim_timeout_s)
     assert watcher.footsteps >= 1 and watcher.depth >= 1
