@@ -249,9 +249,11 @@ def map_preparation(map_name: str = "willow", repeats: int = 5, radius_m: float 
 
     Ours: the C-space (obstacles inflated by the footprint, cv2) and the whole NF1 field from
     a goal in the middle of the free space (:class:`GridGraph` and its compiled wave), from
-    the map array, as ``ntuhr plan`` does for a new map. Reference, same run, same grid:
-    ``scipy.sparse.csgraph.dijkstra`` on the 8-connected graph of the same free cells (the
-    graph prebuilt and not timed: the Dijkstra alone), and that graph's construction beside.
+    the map array, as ``ntuhr plan`` does for a new map; for the octile field (8-connected,
+    the top-level keys) and for the planner's default, Latombe's 4-connected NF1
+    (``connectivity_4``). Reference, same run, same grid: ``scipy.sparse.csgraph.dijkstra``
+    on the graph of the same free cells with the same connectivity (the graph prebuilt and not
+    timed: the Dijkstra alone), and that graph's construction beside.
     Median of ``repeats`` CPU times (less sensitive than wall time to the load of a shared
     machine, which both sides share alike); the first call of the compiled wave (compile or
     cache load) is timed on its own.
@@ -264,43 +266,48 @@ def map_preparation(map_name: str = "willow", repeats: int = 5, radius_m: float 
     path, resolution, _ = MAPS[map_name]
     omap = load_map(data_dir() / path, resolution=resolution)
     cs = ConfigurationSpace(omap, footprint_radius_m=radius_m)
-    graph = GridGraph(cs.free)
-    goal = tuple(int(v) for v in np.unravel_index(graph.cell_ids[graph.cell_ids.size // 2], cs.shape))
-    t0 = time.perf_counter()
-    graph.navigation_function(goal)
-    first_s = time.perf_counter() - t0
-
-    def ours() -> np.ndarray:
-        c = ConfigurationSpace(omap, footprint_radius_m=radius_m)
-        return GridGraph(c.free).navigation_function(goal)
 
     def cpu(fn) -> float:
         t = time.process_time()
         fn()
         return time.process_time() - t
 
-    built = []
-    matrix = GridGraph(cs.free).matrix
-    node = int(graph.node_of[goal[0] * cs.shape[1] + goal[1]])
-    ours_s, ref_s = [], []
-    for _ in range(repeats):  # interleaved, so both see the same moments of load
-        ours_s.append(cpu(ours))
-        ref_s.append(cpu(lambda: csgraph.dijkstra(matrix, directed=True, indices=[node], min_only=True)))
-        built.append(cpu(lambda: GridGraph(cs.free).matrix))
-    field = ours()
-    ref = csgraph.dijkstra(matrix, directed=True, indices=[node], min_only=True)
-    same = bool(np.allclose(field.ravel()[graph.cell_ids], ref, rtol=1e-12, atol=1e-9))
-    med = float(np.median(ours_s))
-    ref_med = float(np.median(ref_s))
-    return {
-        "map": map_name, "cells": int(omap.data.size), "free_cells": int(graph.free_count),
-        "ours_cpu_s": summary(ours_s), "scipy_dijkstra_cpu_s": summary(ref_s),
-        "scipy_graph_build_cpu_s": summary(built), "first_wave_wall_s": first_s,
-        "ratio_ours_over_dijkstra": med / ref_med,
-        "ratio_ours_over_graph_and_dijkstra": med / (ref_med + float(np.median(built))),
-        "same_field_as_dijkstra": same,
-        "met": med <= ref_med and same,
-    }
+    def one(connectivity: int) -> dict[str, Any]:
+        graph = GridGraph(cs.free, connectivity=connectivity)
+        goal = tuple(int(v) for v in np.unravel_index(graph.cell_ids[graph.cell_ids.size // 2], cs.shape))
+        t0 = time.perf_counter()
+        graph.navigation_function(goal)
+        first_s = time.perf_counter() - t0
+
+        def ours() -> np.ndarray:
+            c = ConfigurationSpace(omap, footprint_radius_m=radius_m)
+            return GridGraph(c.free, connectivity=connectivity).navigation_function(goal)
+
+        matrix = graph.matrix
+        node = int(graph.node_of[goal[0] * cs.shape[1] + goal[1]])
+        ours_s, ref_s, built = [], [], []
+        for _ in range(repeats):  # interleaved, so both see the same moments of load
+            ours_s.append(cpu(ours))
+            ref_s.append(cpu(lambda: csgraph.dijkstra(matrix, directed=True, indices=[node], min_only=True)))
+            built.append(cpu(lambda: GridGraph(cs.free, connectivity=connectivity).matrix))
+        field = ours()
+        ref = csgraph.dijkstra(matrix, directed=True, indices=[node], min_only=True)
+        same = bool(np.allclose(field.ravel()[graph.cell_ids], ref, rtol=1e-12, atol=1e-9))
+        med = float(np.median(ours_s))
+        ref_med = float(np.median(ref_s))
+        return {
+            "free_cells": int(graph.free_count),
+            "ours_cpu_s": summary(ours_s), "scipy_dijkstra_cpu_s": summary(ref_s),
+            "scipy_graph_build_cpu_s": summary(built), "first_wave_wall_s": first_s,
+            "ratio_ours_over_dijkstra": med / ref_med,
+            "ratio_ours_over_graph_and_dijkstra": med / (ref_med + float(np.median(built))),
+            "same_field_as_dijkstra": same,
+            "met": med <= ref_med and same,
+        }
+
+    cspace_s = [cpu(lambda: ConfigurationSpace(omap, footprint_radius_m=radius_m)) for _ in range(repeats)]
+    return {"map": map_name, "cells": int(omap.data.size), "connectivity": 8, **one(8),
+            "connectivity_4": one(4), "cspace_cpu_s": summary(cspace_s)}
 
 
 def replan_latency(runs: int = 10) -> dict[str, Any]:

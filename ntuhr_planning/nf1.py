@@ -1,12 +1,12 @@
 """NF1, the wavefront navigation function (report, section 1, Table 3).
 
 NF1 assigns every free cell its shortest-path cost to the goal over the free cells; cells
-the wave cannot reach get ``inf``. Here the wave is an exact Dijkstra: 8-connected with
-Euclidean step costs (1 and sqrt 2; a diagonal step may not cut an obstacle corner, the
-Moving AI convention), run on the grid itself by the compiled wave of
-:mod:`ntuhr_planning.wave` (no graph to build), or 4-connected with unit costs (Latombe's
-original NF1, a breadth-first search of ``scipy.sparse.csgraph`` over the free cells' graph,
-built with array shifts on first use and kept per grid, :class:`GridGraph`).
+the wave cannot reach get ``inf``. The wave runs on the grid itself, compiled
+(:mod:`ntuhr_planning.wave`, no graph to build): 4-connected with unit costs (Latombe's
+original NF1, a breadth-first search), or an exact Dijkstra, 8-connected with Euclidean step
+costs (1 and sqrt 2; a diagonal step may not cut an obstacle corner, the Moving AI
+convention). :class:`GridGraph` also gives the free cells' sparse graph, built with array
+shifts on demand, for ``scipy.sparse.csgraph`` references in tests and benchmarks.
 """
 
 from __future__ import annotations
@@ -15,7 +15,6 @@ import math
 
 import numpy as np
 from scipy import sparse
-from scipy.sparse import csgraph
 
 from .wave import grid_wave
 
@@ -70,8 +69,8 @@ class GridGraph:
 
     @property
     def matrix(self) -> sparse.csr_matrix:
-        """The (n, n) CSR adjacency of the free cells (built on first use: the 8-connected
-        wave runs on the grid itself and never needs it)."""
+        """The (n, n) CSR adjacency of the free cells (built on first use: the waves run on the
+        grid itself and never need it; ``scipy.sparse.csgraph`` references do)."""
         if self._matrix is None:
             self._matrix = self._build_matrix()
         return self._matrix
@@ -129,38 +128,10 @@ class GridGraph:
 
     def _field(self, cells: list[int], limit: float = np.inf) -> np.ndarray:
         """The field from free flat cell indices ``cells``."""
-        h, w = self.shape
         if not limit >= 0:
             raise ValueError(f"limit {limit} must be >= 0 [cells]")
-        if self.connectivity == 4 and len(cells) == 1:
-            dist = self._bfs_levels(int(self.node_of[cells[0]]))  # unit costs: a breadth-first search
-            if limit < np.inf:
-                dist[dist > limit] = np.inf
-            out = np.full(h * w, np.inf)
-            out[self.cell_ids] = dist
-            return out.reshape(h, w)
         return grid_wave(self.free, np.asarray(cells, dtype=np.int64), limit=limit,
                          connectivity=self.connectivity, corner_cutting=self.corner_cutting)
-
-    def _bfs_levels(self, root: int) -> np.ndarray:
-        """Hop count from ``root`` to every node (inf where unreachable): Latombe's NF1 wave.
-
-        ``breadth_first_order`` (compiled) visits the nodes level by level; every node's parent
-        was visited before it, and the parents' positions in the visit order never decrease
-        (a FIFO queue). So level k + 1 is the run of nodes whose parents lie in level k, and
-        its end is one binary search: one Python step per level, not per node.
-        """
-        order, pred = csgraph.breadth_first_order(self.matrix, root, directed=True, return_predecessors=True)
-        position = np.empty(self.matrix.shape[0], np.int64)
-        position[order] = np.arange(order.size)
-        parent_pos = position[pred[order[1:]]]  # non-decreasing
-        ends = [1]
-        while ends[-1] < order.size:
-            ends.append(1 + int(parent_pos.searchsorted(ends[-1])))
-        sizes = np.diff([0, *ends])
-        dist = np.full(self.matrix.shape[0], np.inf)
-        dist[order] = np.repeat(np.arange(sizes.size, dtype=np.float64), sizes)
-        return dist
 
 
 def navigation_function(

@@ -1,14 +1,19 @@
-"""The NF1 wave on the grid itself, compiled: Dijkstra over free cells without a graph.
+"""The NF1 wave on the grid itself, compiled: shortest paths over free cells without a graph.
 
 :class:`~ntuhr_planning.nf1.GridGraph` used to build a sparse matrix of the free cells
-(a neighbour table and CSR arrays: most of a second on a 1 M-cell map) and run
-``scipy.sparse.csgraph.dijkstra`` on it. Here the neighbours of a cell are its 8 (or 4)
-grid neighbours, found by index arithmetic, and the wave is Dijkstra with Dial's buckets
-(exact here: the bucket width is the smallest step cost) in ``numba`` (``cache=True``:
-compiled once per machine, ~1-2 s, then loaded from the cache).
-The costs are the same graph's (1 straight, sqrt 2 diagonal; a diagonal step needs both
-orthogonal neighbours free unless ``corner_cutting``), so the field equals csgraph's up to
-the rounding of equal-length sums (tests/unit/planning/test_wave.py).
+(a neighbour table and CSR arrays: 0.1-0.2 s on a 1 M-cell map) and run
+``scipy.sparse.csgraph`` on it. Here the neighbours of a cell are its 4 (or 8) grid
+neighbours, flat offsets into a copy of the grid with a blocked border, and the wave is, in
+``numba`` (``cache=True``: compiled once per machine, a few seconds, then loaded from the
+cache; ``ntuhr_bringup.kernels`` warms it):
+
+* 4-connected, unit costs (Latombe's NF1): a breadth-first search with one flat int32 queue;
+* 8-connected, costs 1 and sqrt 2: Dijkstra with one FIFO queue per step cost, exact with no
+  heap (the labels pushed onto each queue never decrease).
+
+The costs are the same graph's (a diagonal step needs both orthogonal neighbours free unless
+``corner_cutting``), so the field equals csgraph's up to the rounding of equal-length sums
+(tests/unit/planning/test_wave.py).
 """
 
 from __future__ import annotations
@@ -25,83 +30,104 @@ from numba import njit  # noqa: E402
 SQRT2 = math.sqrt(2.0)
 
 
+def _padded(free: np.ndarray) -> np.ndarray:
+    """(H + 2) * (W + 2) flat uint8 copy of ``free`` with a blocked border of one cell, so that
+    the kernels need no bounds checks: a cell's neighbours are flat offsets."""
+    return np.pad(free.view(np.uint8), 1).ravel()
+
+
 @njit(cache=True, nogil=True)
-def _wave(free, seeds, limit, connectivity, corner_cutting):  # pragma: no cover - compiled
-    h, w = free.shape
-    # a blocked border of one cell: no bounds checks, neighbours are flat offsets
+def _bfs(ok, w, seeds, limit):  # pragma: no cover - compiled
+    # Unit step costs: Dijkstra is a breadth-first search, a cell's first label is final, and
+    # one flat FIFO holds every cell once (the queue is the visit order).
     wp = w + 2
-    n = (h + 2) * wp
-    ok = np.zeros(n, np.bool_)
-    for r in range(h):
-        base = (r + 1) * wp + 1
-        for q in range(w):
-            ok[base + q] = free[r, q]
-    dist = np.full(n, np.inf)
-    done = np.zeros(n, np.bool_)
-    # Dial's buckets of width 1, the smallest step cost: a cell of bucket k (cost in [k, k+1))
-    # got its final cost from a predecessor at least 1 cheaper, i.e. from an earlier bucket, so
-    # a whole bucket is final when its turn comes, in any order, and no heap is needed. A step
-    # from bucket k lands in bucket k+1 or k+2: three rotating buckets suffice.
-    cap = max(64, 2 * (h + w))
-    buckets = np.empty((3, cap), np.int64)
-    counts = np.zeros(3, np.int64)
-    off = np.array([1, wp, -1, -wp, wp + 1, wp - 1, -wp + 1, -wp - 1])
-    ortho_a = np.array([0, 0, 0, 0, wp, wp, -wp, -wp])  # the two orthogonal cells a diagonal passes
-    ortho_b = np.array([0, 0, 0, 0, 1, -1, 1, -1])
+    dist = np.full(ok.size, np.inf)
+    queue = np.empty(ok.size, np.int32)
+    tail = 0
     for s0 in seeds:
         s = (s0 // w + 1) * wp + s0 % w + 1
         if dist[s] == 0.0:
             continue
         dist[s] = 0.0
-        if counts[0] == cap:
-            grown = np.empty((3, 2 * cap), np.int64)
-            grown[:, :cap] = buckets
-            buckets, cap = grown, 2 * cap
-        buckets[0, counts[0]] = s
-        counts[0] += 1
-    k = 0
-    while counts[0] + counts[1] + counts[2] > 0:
-        if k > limit:
+        queue[tail] = s
+        tail += 1
+    head = 0
+    while head < tail:
+        c = queue[head]
+        head += 1
+        nd = dist[c] + 1.0
+        if nd > limit:  # labels leave the queue in order: every later one is larger
             break
-        slot = k % 3
-        i = 0
-        while i < counts[slot]:
-            c = buckets[slot, i]
-            i += 1
-            if done[c]:
+        for m in (c + 1, c - 1, c + wp, c - wp):
+            if ok[m] and dist[m] == np.inf:
+                dist[m] = nd
+                queue[tail] = m
+                tail += 1
+    return dist
+
+
+@njit(cache=True, nogil=True)
+def _octile(ok, w, seeds, limit, corner_cutting):  # pragma: no cover - compiled
+    # Two step costs (1 and sqrt 2): Dijkstra with one FIFO per cost. Labels leave the search
+    # in non-decreasing order, so the labels pushed onto each FIFO (label + its cost) never
+    # decrease: the least open label is at the head of one of the two, and no heap is needed.
+    # A cell is pushed only when its label improves; an entry whose label is no longer the
+    # cell's is stale and skipped. Each cell is settled once and pushes at most 4 per FIFO.
+    wp = w + 2
+    n = ok.size
+    dist = np.full(n, np.inf)
+    free_count = 0
+    for i in range(n):
+        free_count += ok[i]
+    q1 = np.empty(4 * free_count + seeds.size, np.int32)
+    d1 = np.empty(4 * free_count + seeds.size, np.float64)
+    q2 = np.empty(4 * free_count, np.int32)
+    d2 = np.empty(4 * free_count, np.float64)
+    h1 = t1 = h2 = t2 = 0
+    for s0 in seeds:
+        s = (s0 // w + 1) * wp + s0 % w + 1
+        if dist[s] == 0.0:
+            continue
+        dist[s] = 0.0
+        q1[t1] = s
+        d1[t1] = 0.0
+        t1 += 1
+    diagonal = (wp + 1, wp - 1, -wp + 1, -wp - 1)
+    while True:
+        if h1 < t1 and (h2 == t2 or d1[h1] <= d2[h2]):
+            c = q1[h1]
+            d = d1[h1]
+            h1 += 1
+        elif h2 < t2:
+            c = q2[h2]
+            d = d2[h2]
+            h2 += 1
+        else:
+            break
+        if d > dist[c]:  # stale: the cell was reached cheaper since
+            continue
+        if d > limit:  # every open label is at least this
+            break
+        nd = d + 1.0
+        for m in (c + 1, c - 1, c + wp, c - wp):
+            if ok[m] and nd < dist[m]:
+                dist[m] = nd
+                q1[t1] = m
+                d1[t1] = nd
+                t1 += 1
+        nd = d + SQRT2
+        for j in range(4):
+            m = c + diagonal[j]
+            if not ok[m] or nd >= dist[m]:
                 continue
-            d = dist[c]
-            if d > limit:
+            # the two orthogonal cells the diagonal passes: c + row step and c + column step
+            if not corner_cutting and not (ok[c + (wp if j < 2 else -wp)] and ok[c + (1 if j % 2 == 0 else -1)]):
                 continue
-            done[c] = True
-            for j in range(connectivity):
-                m = c + off[j]
-                if not ok[m]:
-                    continue
-                if j >= 4:
-                    if not corner_cutting and not (ok[c + ortho_a[j]] and ok[c + ortho_b[j]]):
-                        continue
-                    nd = d + SQRT2
-                else:
-                    nd = d + 1.0
-                if nd < dist[m]:  # never true for a final cell
-                    dist[m] = nd
-                    b = int(nd) % 3
-                    if counts[b] == cap:
-                        grown = np.empty((3, 2 * cap), np.int64)
-                        grown[:, :cap] = buckets
-                        buckets, cap = grown, 2 * cap
-                    buckets[b, counts[b]] = m
-                    counts[b] += 1
-        counts[slot] = 0
-        k += 1
-    out = np.empty((h, w), np.float64)
-    for r in range(h):
-        base = (r + 1) * wp + 1
-        for q in range(w):
-            v = dist[base + q]
-            out[r, q] = v if v <= limit else np.inf
-    return out
+            dist[m] = nd
+            q2[t2] = m
+            d2[t2] = nd
+            t2 += 1
+    return dist
 
 
 def grid_wave(free: np.ndarray, seeds: np.ndarray, *, limit: float = np.inf, connectivity: int = 8,
@@ -132,14 +158,24 @@ def grid_wave(free: np.ndarray, seeds: np.ndarray, *, limit: float = np.inf, con
         raise ValueError("every seed must be a free cell of the grid")
     if not limit >= 0:
         raise ValueError(f"limit {limit} must be >= 0 [cells]")
-    return _wave(free, seeds, float(limit), int(connectivity), bool(corner_cutting))
+    h, w = free.shape
+    ok = _padded(free)
+    if connectivity == 4:
+        dist = _bfs(ok, w, seeds, float(limit))
+    else:
+        dist = _octile(ok, w, seeds, float(limit), bool(corner_cutting))
+    out = dist.reshape(h + 2, w + 2)[1:-1, 1:-1].copy()
+    if limit < np.inf:
+        out[out > limit] = np.inf  # labels the search left open beyond the limit
+    return out
 
 
 def warm_up() -> float:
-    """Compile (first use on this machine) or load the wave from numba's cache, on a 3x3 grid;
-    returns the seconds it took, so that a node pays it at start and not on its first goal."""
+    """Compile (first use on this machine) or load both waves from numba's cache, on a 3x3
+    grid; returns the seconds it took, so that a node pays it at start and not on its first goal."""
     import time
 
     t0 = time.perf_counter()
-    grid_wave(np.ones((3, 3), bool), np.array([4]))
+    for connectivity in (4, 8):
+        grid_wave(np.ones((3, 3), bool), np.array([4]), connectivity=connectivity)
     return time.perf_counter() - t0
