@@ -49,7 +49,7 @@ from __future__ import annotations
 import heapq
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -328,6 +328,10 @@ class RRTPlanner:
     ) -> PlanResult:
         """Grow a tree from ``start`` until a node reaches ``goal`` (within ``goal_tolerance_m``).
 
+        BUILD_RRT (Table 1): each iteration draws a target (:meth:`_Search.target`), takes
+        the nearest live node (:meth:`_Search.nearest`), EXTENDs it (Table 2,
+        :meth:`_Search.extend`) and adds the chosen end (:meth:`_Search.add`).
+
         Raises
         ------
         StartOutsideMap, StartOccupied, GoalOutsideMap, GoalOccupied
@@ -344,262 +348,321 @@ class RRTPlanner:
         deadline = t0 + time_limit_s
         self.check_endpoints(start, goal)
         cfg = self.config
-        cs = self.cspace
-        res = cs.resolution
-        h, w = cs.shape
-        ox, oy = cs.omap.origin_x, cs.omap.origin_y
-        gx, gy = goal.x, goal.y
-
         nf: np.ndarray | None = None
         nf_time = 0.0
         if cfg.metric == "nf":
-            nf = self._navigation_function(start, goal) * res  # [m]
+            nf = self._navigation_function(start, goal) * self.cspace.resolution  # [m]
             nf_time = clock() - t0
-            srow, scol = cs.omap.world_to_cell(start.x, start.y)
-            if not math.isfinite(nf[srow, scol]):
-                raise NoPathFound(
-                    f"goal ({gx:.3f}, {gy:.3f}) is not reachable from start ({start.x:.3f}, {start.y:.3f}) "
-                    f"in the configuration space (footprint radius {cs.footprint_radius_m} m)",
-                    stats={"iterations": 0, "tree_size": 1, "nf_time_s": nf_time},
-                )
-            nf_flat = memoryview(np.ascontiguousarray(nf).ravel())  # fast scalar float reads, no copy
-
-        n_u = len(cfg.controls)
-        full_mask = (1 << n_u) - 1
-        # Scalars live in Python lists (fast element access); the nearest-node search runs on
-        # one (cap, 4) array of (x, y, w cos yaw, w sin yaw), where an exhausted node's row is
-        # set to +inf so that it can never be the nearest again, with no mask to apply.
-        X: list[float] = [start.x]
-        Y: list[float] = [start.y]
-        T: list[float] = [float(wrap_angle(start.yaw))]
-        P: list[int] = [-1]
-        U: list[int] = [-1]
-        tried: list[int] = [0]
-        hwt = cfg.heading_weight_m
-        cap = 1024
-        A = np.full((cap, 4), np.inf)
-        A[0] = (X[0], Y[0], hwt * math.cos(T[0]), hwt * math.sin(T[0]))
-        n = 1
-        dead = [False]
-        heap: list[tuple[float, int]] = []
-        seen: set[int] = set()
-        inv_bin = 1.0 / cfg.revisit_cell_m
-        bins = cfg.heading_bins
-        inv_bin_a = bins / (2 * math.pi)
-        a0 = T[0]
-        inv_res = 1.0 / res
-        cls = self._cls
-        exact = self._exact
-        floor = math.floor
-        two_pi = 2 * math.pi
-
-        def state_key(x: float, y: float, t: float) -> int:
-            b = floor((t - a0) * inv_bin_a + 0.5) % bins
-            return ((floor((x - ox) * inv_bin) * 1_000_003) + floor((y - oy) * inv_bin)) * 64 + b
-
-        if cfg.prune_revisits:
-            seen.add(state_key(X[0], Y[0], T[0]))
-
-        def nf_at(x: float, y: float, cell: int) -> float:
-            """NF1 [m] at a point: bilinear between the four nearest cell centres (a smooth
-            field inside coarse cells), the cell's own value where a neighbour is inf."""
-            u = (x - ox) * inv_res - 0.5
-            v = (y - oy) * inv_res - 0.5
-            c0 = floor(u)
-            r0 = floor(v)
-            if 0 <= r0 < h - 1 and 0 <= c0 < w - 1:
-                i = r0 * w + c0
-                a, b, c_, d = nf_flat[i], nf_flat[i + 1], nf_flat[i + w], nf_flat[i + w + 1]
-                if a < inf and b < inf and c_ < inf and d < inf:
-                    fx, fy = u - c0, v - r0
-                    return float((a * (1 - fx) + b * fx) * (1 - fy) + (c_ * (1 - fx) + d * fx) * fy)
-            val = float(nf_flat[cell])
-            if val < inf:
-                return val
-            # beyond the wave's band: far, ordered by the straight-line distance to the goal
-            return far + math.sqrt((x - gx) ** 2 + (y - gy) ** 2)
-
-        inf = math.inf
-        far = 1e9  # [m] above every NF1 value
-        if nf is not None:
-            heapq.heappush(heap, (nf_at(X[0], Y[0], _flat_cell(X[0], Y[0], ox, oy, res, w)), 0))
-
-        # per control: the swept samples as Python tuples, and the end's heading change
-        sweeps = [[(float(dx), float(dy)) for dx, dy, _ in sw] for sw in self._sweeps]
-        end_turn = [float(sw[-1, 2]) for sw in self._sweeps]
-        lengths = [c[0] for c in cfg.controls]
-        hw2 = hwt**2
-        tol2 = cfg.goal_tolerance_m**2
-        free_cells = self._free_cells
-        n_free = free_cells.size
-        goal_yaw = float(wrap_angle(goal.yaw))
+            self._check_reachable(nf, start, goal, nf_time)
+        search = _Search(self, start, goal, nf)
+        draws = _draws(rng)
         p_goal = float(cfg.goal_bias)  # type: ignore[arg-type]
         p_rand = cfg.random_control_probability
-        batch = 128  # doubles up to 4096: short plans draw little, long ones amortise
         it = 0
-        reached = -1
+        reached = 0 if search.at_goal(0) else -1  # the start itself may be at the goal
         stop_reason = ""
-
-        def arrays() -> Tree:
-            return Tree(np.array(X), np.array(Y), np.array(T), np.array(P, dtype=np.int64), np.array(U, dtype=np.int8))
-
-        def finish_stats() -> dict[str, Any]:
-            return {"iterations": it, "tree_size": n, "nf_time_s": nf_time, "tree": arrays()}
-
-        # The start itself may already be at the goal.
-        if (X[0] - gx) ** 2 + (Y[0] - gy) ** 2 <= tol2 and cs.segment_free((X[0], Y[0]), (gx, gy)):
-            reached = 0
-
-        draws = rng.random((0, 7)).tolist()
-        di = 0
         while reached < 0:
-            if di == len(draws):  # random numbers in batches: the same stream for the same seed
-                draws = rng.random((batch, 7)).tolist()
-                batch = min(2 * batch, 4096)
-                di = 0
-            d_goal, d_rand, d_cell, d_jx, d_jy, d_yaw, d_pick = draws[di]
-            di += 1
+            d_goal, d_rand, d_cell, d_jx, d_jy, d_yaw, d_pick = next(draws)
             it += 1
             if it % cfg.check_every == 0:
                 if clock() > deadline:
                     raise PlanningTimeout(
-                        f"no path within the time limit of {time_limit_s:g} s ({it} iterations, {n} nodes)",
-                        stats=finish_stats(),
+                        f"no path within the time limit of {time_limit_s:g} s ({it} iterations, {search.n} nodes)",
+                        stats=search.stats(it, nf_time),
                     )
                 if should_stop is not None and should_stop():
-                    raise NoPathFound("planning cancelled", stats=finish_stats())
+                    raise NoPathFound("planning cancelled", stats=search.stats(it, nf_time))
             random_input = d_rand < p_rand
             to_goal = (not random_input) and d_goal < p_goal
-            # ---- target
-            if to_goal:
-                tx, ty, tt = gx, gy, goal_yaw
-            else:
-                r_, c_ = divmod(int(free_cells[min(int(d_cell * n_free), n_free - 1)]), w)
-                tx = ox + (c_ + d_jx) * res
-                ty = oy + (r_ + d_jy) * res
-                tt = (d_yaw - 0.5) * two_pi
-            # ---- NEAREST (never an exhausted node)
-            if to_goal and nf is not None:
-                while heap and dead[-heap[0][1]]:
-                    heapq.heappop(heap)
-                if not heap:
-                    stop_reason = "every tree node is exhausted"
-                    break
-                near = -heap[0][1]  # least NF1; among equals the newest (depth first)
-            else:
-                if to_goal:  # the goal's heading is free: position only toward it
-                    d2 = (A[:n, 0] - tx) ** 2 + (A[:n, 1] - ty) ** 2
-                else:
-                    d2 = ((A[:n] - (tx, ty, hwt * math.cos(tt), hwt * math.sin(tt))) ** 2).sum(axis=1)
-                near = int(d2.argmin())
-                if d2[near] == np.inf:
-                    stop_reason = "every tree node is exhausted"
-                    break
-            # ---- EXTEND: every untried control, swept collision check
-            mask = tried[near]
-            x0, y0, th0 = X[near], Y[near], T[near]
-            c, s = math.cos(th0), math.sin(th0)
-            best_k = -1
-            best_score = math.inf
-            best = (0.0, 0.0, 0.0, 0, 0)
-            valid: list[tuple[int, tuple[float, float, float, int, int]]] = []
-            for k in range(n_u):
-                if (mask >> k) & 1:
-                    continue
-                px = py = 0.0
-                col = row = 0
-                hit = False
-                for dx, dy in sweeps[k]:
-                    px = x0 + c * dx - s * dy
-                    py = y0 + s * dx + c * dy
-                    col = floor((px - ox) * inv_res)
-                    row = floor((py - oy) * inv_res)
-                    if row < 0 or row >= h or col < 0 or col >= w:
-                        hit = True
-                        break
-                    cl = cls[row * w + col]
-                    if cl and (cl == 1 or not exact(px, py)):
-                        hit = True
-                        break
-                if hit:
-                    mask |= 1 << k  # memoised failure
-                    continue
-                et = (th0 + end_turn[k] + math.pi) % two_pi - math.pi
-                key = 0
-                if cfg.prune_revisits:
-                    key = state_key(px, py, et)
-                    if key in seen:
-                        mask |= 1 << k  # leads to a state the tree already has
-                        continue
-                if random_input:
-                    valid.append((k, (px, py, et, row * w + col, key)))
-                    continue
-                if to_goal and nf is not None:
-                    score = nf_at(px, py, row * w + col)
-                else:
-                    score = (px - tx) ** 2 + (py - ty) ** 2
-                    if not to_goal:
-                        score += hw2 * (2.0 - 2.0 * math.cos(et - tt))  # chord of the heading difference
-                if score < best_score:
-                    best_score, best_k, best = score, k, (px, py, et, row * w + col, key)
-            if valid:  # random-input extension: a uniformly chosen valid control
-                best_k, best = valid[min(int(d_pick * len(valid)), len(valid) - 1)]
-            if best_k >= 0:
-                mask |= 1 << best_k
-                ex, ey, et, cell_i, key = best
-                if n == cap:
-                    cap *= 2
-                    grown = np.full((cap, 4), np.inf)
-                    grown[:n] = A
-                    A = grown
-                X.append(ex)
-                Y.append(ey)
-                T.append(et)
-                P.append(near)
-                U.append(best_k)
-                tried.append(0)
-                dead.append(False)
-                A[n] = (ex, ey, hwt * math.cos(et), hwt * math.sin(et))
-                if cfg.prune_revisits:
-                    seen.add(key)
-                if nf is not None:
-                    heapq.heappush(heap, (nf_at(ex, ey, cell_i), -n))
-                new = n
-                n += 1
-                if (ex - gx) ** 2 + (ey - gy) ** 2 <= tol2 and cs.segment_free((ex, ey), (gx, gy)):
+            target = search.goal_pose if to_goal else search.sample(d_cell, d_jx, d_jy, d_yaw)
+            near = search.nearest(target, to_goal)
+            if near < 0:
+                stop_reason = "every tree node is exhausted"
+                break
+            k, end = search.extend(near, target, to_goal, random_input, d_pick)
+            if k >= 0:
+                new = search.add(near, k, end)
+                if search.at_goal(new):
                     reached = new
-            tried[near] = mask
-            if mask == full_mask:
-                dead[near] = True
-                A[near] = np.inf
-            if n >= cfg.max_nodes and reached < 0:
+            if search.n >= cfg.max_nodes and reached < 0:
                 stop_reason = f"the tree reached max_nodes = {cfg.max_nodes}"
                 break
-
         if reached < 0:
-            raise NoPathFound(f"no path: {stop_reason} ({it} iterations, {n} nodes)", stats=finish_stats())
+            raise NoPathFound(f"no path: {stop_reason} ({it} iterations, {search.n} nodes)",
+                              stats=search.stats(it, nf_time))
+        path, length, controls = search.path_to(reached)
+        return PlanResult(
+            path=path,
+            tree=search.tree(),
+            metric=cfg.metric,
+            planning_time_s=clock() - t0,
+            nf_time_s=nf_time,
+            iterations=it,
+            path_length_m=length,
+            stats={"controls": controls},
+        )
 
-        # ---- the path: root -> reached node, then the goal pose
+    def _check_reachable(self, nf: np.ndarray, start: Pose2D, goal: Pose2D, nf_time_s: float) -> None:
+        """Raise NoPathFound when the NF1 field of the goal does not reach the start."""
+        cs = self.cspace
+        srow, scol = cs.omap.world_to_cell(start.x, start.y)
+        if not math.isfinite(nf[srow, scol]):
+            raise NoPathFound(
+                f"goal ({goal.x:.3f}, {goal.y:.3f}) is not reachable from start ({start.x:.3f}, {start.y:.3f}) "
+                f"in the configuration space (footprint radius {cs.footprint_radius_m} m)",
+                stats={"iterations": 0, "tree_size": 1, "nf_time_s": nf_time_s},
+            )
+
+
+#: one EXTEND result: the end pose (x [m], y [m], heading [rad]), its flat cell, its revisit key
+_End = tuple[float, float, float, int, int]
+_FAR_M = 1e9  # above every NF1 value [m]: points beyond the wave's band
+
+
+def _draws(rng: np.random.Generator) -> Iterator[list[float]]:
+    """The search's random numbers, one row of seven per iteration: (goal, random input, cell,
+    jitter x, jitter y, heading, pick), each uniform in [0, 1). Drawn from ``rng`` in batches
+    (128 rows, doubling up to 4096: short plans draw little, long ones amortise the call), the
+    same stream for the same seed."""
+    batch = 128
+    while True:
+        yield from rng.random((batch, 7)).tolist()
+        batch = min(2 * batch, 4096)
+
+
+class _Search:
+    """One query's tree and the steps of BUILD_RRT / EXTEND on it (report, Tables 1 and 2).
+
+    Node scalars live in Python lists (fast element access in the loops). The nearest-node
+    search by L2 runs on one (capacity, 4) array of (x, y, w cos yaw, w sin yaw), where an
+    exhausted node's row is +inf, so that it is never the nearest again with no mask to apply;
+    with the NF metric, goal-directed nearest is a heap on NF1 (least first, newest among
+    equals: depth first).
+    """
+
+    def __init__(self, planner: RRTPlanner, start: Pose2D, goal: Pose2D, nf: np.ndarray | None) -> None:
+        cfg, cs = planner.config, planner.cspace
+        self.cfg, self.cs = cfg, cs
+        self.res = cs.resolution
+        self.inv_res = 1.0 / cs.resolution
+        self.h, self.w = cs.shape
+        self.ox, self.oy = cs.omap.origin_x, cs.omap.origin_y
+        self.gx, self.gy = goal.x, goal.y
+        self.goal_pose = (goal.x, goal.y, float(wrap_angle(goal.yaw)))
+        self.tol2 = cfg.goal_tolerance_m**2
+        self.hwt = cfg.heading_weight_m
+        self.cls = planner._cls
+        self.exact = planner._exact
+        self.free_cells = planner._free_cells
+        # per control: the swept samples as Python tuples, and the end's heading change
+        self.sweeps = [[(float(dx), float(dy)) for dx, dy, _ in sw] for sw in planner._sweeps]
+        self.end_turn = [float(sw[-1, 2]) for sw in planner._sweeps]
+        self.lengths = [c[0] for c in cfg.controls]
+        self.full_mask = (1 << len(cfg.controls)) - 1
+        self.inv_bin = 1.0 / cfg.revisit_cell_m
+        self.inv_bin_a = cfg.heading_bins / (2 * math.pi)
+        self.nf = nf
+        self.nf_flat = memoryview(np.ascontiguousarray(nf).ravel()) if nf is not None else None
+        # what the inner loops read, unpacked in one step per call
+        self._grid = (self.ox, self.oy, self.inv_res, self.h, self.w, self.cls, self.exact)
+        self._field = (self.nf_flat, self.ox, self.oy, self.inv_res, self.h, self.w, self.gx, self.gy)
+        yaw0 = float(wrap_angle(start.yaw))
+        # heading bins are centred on the start's heading
+        self._bins = (yaw0, self.inv_bin_a, cfg.heading_bins, self.ox, self.oy, self.inv_bin)
+        self.X: list[float] = [start.x]
+        self.Y: list[float] = [start.y]
+        self.T: list[float] = [yaw0]
+        self.P: list[int] = [-1]
+        self.U: list[int] = [-1]
+        self.tried: list[int] = [0]  # bit k: control k was tried from the node (failed or used)
+        self.dead: list[bool] = [False]
+        self.A = np.full((1024, 4), np.inf)
+        self.A[0] = (start.x, start.y, self.hwt * math.cos(yaw0), self.hwt * math.sin(yaw0))
+        self.n = 1
+        self.heap: list[tuple[float, int]] = []
+        self.seen: set[int] = set()
+        if cfg.prune_revisits:
+            self.seen.add(self.state_key(start.x, start.y, yaw0))
+        if nf is not None:
+            heapq.heappush(self.heap, (self.nf_at(start.x, start.y, _flat_cell(start.x, start.y, self.ox, self.oy,
+                                                                                self.res, self.w)), 0))
+
+    # ---------------------------------------------------------------- measures
+    def state_key(self, x: float, y: float, t: float) -> int:
+        """The (x, y, heading) bin of a pose, for ``prune_revisits``."""
+        a0, inv_bin_a, bins, ox, oy, inv_bin = self._bins
+        b = math.floor((t - a0) * inv_bin_a + 0.5) % bins
+        return ((math.floor((x - ox) * inv_bin) * 1_000_003) + math.floor((y - oy) * inv_bin)) * 64 + b
+
+    def nf_at(self, x: float, y: float, cell: int) -> float:
+        """NF1 [m] at a point: bilinear between the four nearest cell centres (a smooth field
+        inside coarse cells), the cell's own value where a neighbour is inf."""
+        nf, ox, oy, inv_res, h, w, gx, gy = self._field
+        u = (x - ox) * inv_res - 0.5
+        v = (y - oy) * inv_res - 0.5
+        c0 = math.floor(u)
+        r0 = math.floor(v)
+        inf = math.inf
+        if 0 <= r0 < h - 1 and 0 <= c0 < w - 1:
+            i = r0 * w + c0
+            a, b, c_, d = nf[i], nf[i + 1], nf[i + w], nf[i + w + 1]
+            if a < inf and b < inf and c_ < inf and d < inf:
+                fx, fy = u - c0, v - r0
+                return float((a * (1 - fx) + b * fx) * (1 - fy) + (c_ * (1 - fx) + d * fx) * fy)
+        val = float(nf[cell])
+        if val < inf:
+            return val
+        # beyond the wave's band: far, ordered by the straight-line distance to the goal
+        return _FAR_M + math.sqrt((x - gx) ** 2 + (y - gy) ** 2)
+
+    def at_goal(self, i: int) -> bool:
+        """Node ``i`` lies within the goal tolerance, with a free straight segment to the goal."""
+        x, y = self.X[i], self.Y[i]
+        return (x - self.gx) ** 2 + (y - self.gy) ** 2 <= self.tol2 and self.cs.segment_free((x, y), (self.gx, self.gy))
+
+    # ---------------------------------------------------------------- BUILD_RRT
+    def sample(self, d_cell: float, d_jx: float, d_jy: float, d_yaw: float) -> tuple[float, float, float]:
+        """A uniform target in the free C-space: a free cell, a point in it, a heading."""
+        n_free = self.free_cells.size
+        r_, c_ = divmod(int(self.free_cells[min(int(d_cell * n_free), n_free - 1)]), self.w)
+        return self.ox + (c_ + d_jx) * self.res, self.oy + (r_ + d_jy) * self.res, (d_yaw - 0.5) * 2 * math.pi
+
+    def nearest(self, target: tuple[float, float, float], to_goal: bool) -> int:
+        """The live node nearest ``target`` by DISTANCE: least NF1 toward the goal with the NF
+        metric, else L2 (position only toward the goal, whose heading is free); -1 when every
+        node is exhausted."""
+        if to_goal and self.nf is not None:
+            heap, dead = self.heap, self.dead
+            while heap and dead[-heap[0][1]]:
+                heapq.heappop(heap)
+            return -heap[0][1] if heap else -1  # least NF1; among equals the newest (depth first)
+        A, n = self.A, self.n
+        tx, ty, tt = target
+        if to_goal:
+            d2 = (A[:n, 0] - tx) ** 2 + (A[:n, 1] - ty) ** 2
+        else:
+            d2 = ((A[:n] - (tx, ty, self.hwt * math.cos(tt), self.hwt * math.sin(tt))) ** 2).sum(axis=1)
+        near = int(d2.argmin())
+        return -1 if d2[near] == np.inf else near
+
+    # ---------------------------------------------------------------- EXTEND
+    def extend(self, near: int, target: tuple[float, float, float], to_goal: bool, random_input: bool,
+               d_pick: float) -> tuple[int, _End]:
+        """EXTEND node ``near`` toward ``target`` with every untried control: (control, end)
+        of the end kept (nearest the target; with ``random_input`` a uniformly chosen valid
+        one, by ``d_pick``), control -1 when none is valid. Every control that fails or leads
+        to a state the tree has is marked tried; so is the one kept, and a node with every
+        control tried is exhausted."""
+        mask = self.tried[near]
+        x0, y0, th0 = self.X[near], self.Y[near], self.T[near]
+        c, s = math.cos(th0), math.sin(th0)
+        tx, ty, tt = target
+        use_nf = to_goal and self.nf is not None
+        hw2 = self.hwt**2
+        two_pi = 2 * math.pi
+        prune, seen, end_turn, nf_at = self.cfg.prune_revisits, self.seen, self.end_turn, self.nf_at
+        ox, oy, inv_res, h, w, cls, exact = self._grid
+        floor = math.floor
+        best_k = -1
+        best_score = math.inf
+        best: _End = (0.0, 0.0, 0.0, 0, 0)
+        valid: list[tuple[int, _End]] = []
+        for k, samples in enumerate(self.sweeps):
+            if (mask >> k) & 1:
+                continue
+            # the footprint swept along the arc: every sample free and inside the map
+            px = py = 0.0
+            col = row = 0
+            hit = False
+            for dx, dy in samples:
+                px = x0 + c * dx - s * dy
+                py = y0 + s * dx + c * dy
+                col = floor((px - ox) * inv_res)
+                row = floor((py - oy) * inv_res)
+                if row < 0 or row >= h or col < 0 or col >= w:
+                    hit = True
+                    break
+                cl = cls[row * w + col]
+                if cl and (cl == 1 or not exact(px, py)):
+                    hit = True
+                    break
+            if hit:
+                mask |= 1 << k  # memoised failure
+                continue
+            cell = row * w + col
+            et = (th0 + end_turn[k] + math.pi) % two_pi - math.pi
+            key = 0
+            if prune:
+                key = self.state_key(px, py, et)
+                if key in seen:
+                    mask |= 1 << k  # leads to a state the tree already has
+                    continue
+            if random_input:
+                valid.append((k, (px, py, et, cell, key)))
+                continue
+            if use_nf:
+                score = nf_at(px, py, cell)
+            else:
+                score = (px - tx) ** 2 + (py - ty) ** 2
+                if not to_goal:
+                    score += hw2 * (2.0 - 2.0 * math.cos(et - tt))  # chord of the heading difference
+            if score < best_score:
+                best_score, best_k, best = score, k, (px, py, et, cell, key)
+        if valid:  # random-input extension: a uniformly chosen valid control
+            best_k, best = valid[min(int(d_pick * len(valid)), len(valid) - 1)]
+        if best_k >= 0:
+            mask |= 1 << best_k
+        self.tried[near] = mask
+        if mask == self.full_mask:
+            self.dead[near] = True
+            self.A[near] = np.inf
+        return best_k, best
+
+    def add(self, parent: int, k: int, end: _End) -> int:
+        """Append the node ``end`` reached from ``parent`` by control ``k``; returns its index."""
+        ex, ey, et, cell, key = end
+        n = self.n
+        if n == self.A.shape[0]:
+            grown = np.full((2 * n, 4), np.inf)
+            grown[:n] = self.A
+            self.A = grown
+        self.X.append(ex)
+        self.Y.append(ey)
+        self.T.append(et)
+        self.P.append(parent)
+        self.U.append(k)
+        self.tried.append(0)
+        self.dead.append(False)
+        self.A[n] = (ex, ey, self.hwt * math.cos(et), self.hwt * math.sin(et))
+        if self.cfg.prune_revisits:
+            self.seen.add(key)
+        if self.nf is not None:
+            heapq.heappush(self.heap, (self.nf_at(ex, ey, cell), -n))
+        self.n = n + 1
+        return n
+
+    # ---------------------------------------------------------------- results
+    def tree(self) -> Tree:
+        return Tree(np.array(self.X), np.array(self.Y), np.array(self.T), np.array(self.P, dtype=np.int64),
+                    np.array(self.U, dtype=np.int8))
+
+    def stats(self, iterations: int, nf_time_s: float) -> dict[str, Any]:
+        """What a failed search reports (``PlanningError.stats``)."""
+        return {"iterations": iterations, "tree_size": self.n, "nf_time_s": nf_time_s, "tree": self.tree()}
+
+    def path_to(self, reached: int) -> tuple[np.ndarray, float, list[int]]:
+        """Root -> ``reached``, then the goal pose: the (N, 3) path, its length [m] (arcs plus
+        the straight tail to the goal) and the controls along it."""
         chain = []
         i = reached
         while i >= 0:
             chain.append(i)
-            i = P[i]
+            i = self.P[i]
         chain.reverse()
-        path = np.array([[X[i], Y[i], T[i]] for i in chain] + [[gx, gy, goal_yaw]])
-        tail = math.hypot(gx - X[reached], gy - Y[reached])
-        length = sum(lengths[U[i]] for i in chain[1:]) + tail
-        elapsed = clock() - t0
-        return PlanResult(
-            path=path,
-            tree=arrays(),
-            metric=cfg.metric,
-            planning_time_s=elapsed,
-            nf_time_s=nf_time,
-            iterations=it,
-            path_length_m=float(length),
-            stats={"controls": [U[i] for i in chain[1:]]},
-        )
+        path = np.array([[self.X[i], self.Y[i], self.T[i]] for i in chain] + [list(self.goal_pose)])
+        tail = math.hypot(self.gx - self.X[reached], self.gy - self.Y[reached])
+        controls = [self.U[i] for i in chain[1:]]
+        return path, float(sum(self.lengths[u] for u in controls) + tail), controls
 
 
 def _flat_cell(x: float, y: float, ox: float, oy: float, res: float, w: int) -> int:
