@@ -328,9 +328,9 @@ class RRTPlanner:
     ) -> PlanResult:
         """Grow a tree from ``start`` until a node reaches ``goal`` (within ``goal_tolerance_m``).
 
-        BUILD_RRT (Table 1): each iteration draws a target (:meth:`_Search.target`), takes
-        the nearest live node (:meth:`_Search.nearest`), EXTENDs it (Table 2,
-        :meth:`_Search.extend`) and adds the chosen end (:meth:`_Search.add`).
+        BUILD_RRT (Table 1): each iteration draws a target (:meth:`TreeSearch.sample`), takes
+        the nearest live node (:meth:`TreeSearch.nearest`), EXTENDs it (Table 2,
+        :meth:`TreeSearch.extend`) and adds the chosen end (:meth:`TreeSearch.add`).
 
         Raises
         ------
@@ -354,8 +354,8 @@ class RRTPlanner:
             nf = self._navigation_function(start, goal) * self.cspace.resolution  # [m]
             nf_time = clock() - t0
             self._check_reachable(nf, start, goal, nf_time)
-        search = _Search(self, start, goal, nf)
-        draws = _draws(rng)
+        search = TreeSearch(self, start, goal, nf)
+        draws = search_draws(rng)
         p_goal = float(cfg.goal_bias)  # type: ignore[arg-type]
         p_rand = cfg.random_control_probability
         it = 0
@@ -419,7 +419,7 @@ _End = tuple[float, float, float, int, int]
 _FAR_M = 1e9  # above every NF1 value [m]: points beyond the wave's band
 
 
-def _draws(rng: np.random.Generator) -> Iterator[list[float]]:
+def search_draws(rng: np.random.Generator) -> Iterator[list[float]]:
     """The search's random numbers, one row of seven per iteration: (goal, random input, cell,
     jitter x, jitter y, heading, pick), each uniform in [0, 1). Drawn from ``rng`` in batches
     (128 rows, doubling up to 4096: short plans draw little, long ones amortise the call), the
@@ -430,7 +430,7 @@ def _draws(rng: np.random.Generator) -> Iterator[list[float]]:
         batch = min(2 * batch, 4096)
 
 
-class _Search:
+class TreeSearch:
     """One query's tree and the steps of BUILD_RRT / EXTEND on it (report, Tables 1 and 2).
 
     Node scalars live in Python lists (fast element access in the loops). The nearest-node
