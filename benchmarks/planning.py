@@ -317,7 +317,9 @@ def replan_latency(runs: int = 10) -> dict[str, Any]:
     CPU times (the work itself, whatever the machine's load)."""
     from ntuhr_bringup.datatypes import OccupancyMap
     from ntuhr_planning.planner import with_disc_free
+    from ntuhr_planning.wave import warm_up
 
+    warm_up()  # the compiled wave from numba's cache, as the planner node does at its start
     data = np.full((300, 300), -1, np.int8)
     data[100:200, 150:250] = 0  # what the head cameras have seen ahead
     data[120:128, 205:212] = 100
@@ -333,7 +335,61 @@ def replan_latency(runs: int = 10) -> dict[str, Any]:
         cpu.append(time.process_time() - c0)
         nodes.append(plan.result.tree_size)
     return {"map": "300x300 at 0.02 m, 1 m goal", "wall_s": summary(times), "cpu_s": summary(cpu),
-            "tree_size": summary(nodes), "met": float(np.median(times)) <= 0.1}
+            "tree_size": summary(nodes), "met": float(np.median(times)) <= 0.1,
+            "wall_runs_s": times, "cpu_runs_s": cpu}
+
+
+def replan_while_bringup(duration_s: float = 150.0, runs: int = 10, goal=(1.0, 0.0, 0.0)) -> dict[str, Any]:
+    """:func:`replan_latency` while the default bringup runs and the robot walks to ``goal``,
+    beside the same measurement in the same run just before the stack starts (``idle``).
+
+    The bringup is started as ``ntuhr bringup`` (its ROS_DOMAIN_ID from the environment), the
+    goal sent once its nodes are up (25 s), and the replans timed in this process, one batch of
+    ``runs`` a second, until 10 s before the stack stops. The planner node's own plan lines
+    (``plan k: ... ms``: NF1 and RRT, from its log) are reported beside.
+    """
+    import os
+    import re
+    import signal
+    import subprocess
+
+    from ntuhr_bringup.env import child_environment
+
+    env = child_environment()
+    idle = replan_latency(runs)
+    log_path = out_dir(None, "planning") / "bringup.log"
+    busy_wall: list[float] = []
+    busy_cpu: list[float] = []
+    loads: list[float] = []
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen([sys.executable, "-m", "ntuhr_bringup.cli", "bringup", "--duration", str(duration_s)],
+                                env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        t0 = time.monotonic()
+        try:
+            time.sleep(25.0)
+            sent = subprocess.run([sys.executable, "-m", "ntuhr_bringup.cli", "goal", *map(str, goal)], env=env,
+                                  timeout=60, capture_output=True, text=True).returncode == 0
+            while proc.poll() is None and time.monotonic() - t0 < duration_s - 10.0:
+                r = replan_latency(runs)
+                busy_wall += r["wall_runs_s"]
+                busy_cpu += r["cpu_runs_s"]
+                loads.append(os.getloadavg()[0])
+                progress(f"replan while the stack runs: {len(busy_wall)} runs, median "
+                         f"{np.median(busy_wall) * 1e3:.1f} ms wall")
+                time.sleep(1.0)
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGINT)
+            proc.wait(timeout=60)
+    node_ms = [float(m) for m in re.findall(r"plan \d+: .* nodes, ([0-9.]+) ms", log_path.read_text())]
+    med = float(np.median(busy_wall)) if busy_wall else None
+    return {
+        "map": idle["map"], "goal_sent": sent, "idle": {k: idle[k] for k in ("wall_s", "cpu_s")},
+        "while_bringup": {"wall_s": summary(busy_wall), "cpu_s": summary(busy_cpu), "loadavg_1min": summary(loads)},
+        "planner_node_plan_ms": node_ms,
+        "ratio_busy_over_idle_wall": med / idle["wall_s"]["median"] if med is not None else None,
+        "met": med is not None and med <= 0.1,
+    }
 
 
 def main() -> int:
@@ -349,10 +405,15 @@ def main() -> int:
     ap.add_argument("--out", default=None)
     ap.add_argument("--prep-only", action="store_true",
                     help="only the map preparation and replan timings (writes benchmarks/results/planning.json)")
+    ap.add_argument("--while-bringup", type=float, default=0.0, metavar="S",
+                    help="with --prep-only: also time replans while the default bringup runs S seconds and walks")
     args = ap.parse_args()
     if args.prep_only:
-        emit({"benchmark": "planning", "map_preparation": map_preparation(), "replan": replan_latency(),
-              "reference": "scipy.sparse.csgraph.dijkstra on the same grid graph, same run"}, name="planning")
+        result = {"benchmark": "planning", "map_preparation": map_preparation(), "replan": replan_latency(),
+                  "reference": "scipy.sparse.csgraph.dijkstra on the same grid graph, same run"}
+        if args.while_bringup > 0:
+            result["replan_while_bringup"] = replan_while_bringup(args.while_bringup)
+        emit(result, name="planning")
         return 0
     out = out_dir(args.out, "planning")
     ompl = not args.no_ompl
