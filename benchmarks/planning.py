@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import sys
 import time
 from pathlib import Path
@@ -339,17 +340,39 @@ def replan_latency(runs: int = 10) -> dict[str, Any]:
             "wall_runs_s": times, "cpu_runs_s": cpu}
 
 
-def replan_while_bringup(duration_s: float = 150.0, runs: int = 10, goal=(1.0, 0.0, 0.0)) -> dict[str, Any]:
-    """:func:`replan_latency` while the default bringup runs and the robot walks to ``goal``,
-    beside the same measurement in the same run just before the stack starts (``idle``).
+def goal_to_plan_ms(log: str) -> list[float]:
+    """From a bringup log: for each goal the planner node logged, the wall time [ms] until its
+    next ``plan k:`` line (the plan published), when that comes before the next goal and the
+    node did not have to wait for something else first (``cannot plan``, ``waiting``)."""
+    rx = re.compile(r"^\[planner\] \[\w+\] \[(\d+\.\d+)\] \[[^]]+\]: (goal \(|plan \d+:|cannot plan|waiting)",
+                    re.M)
+    out: list[float] = []
+    since = None
+    for m in rx.finditer(log):
+        t = float(m.group(1))
+        if m.group(2) == "goal (":
+            since = t
+        elif m.group(2) in ("cannot plan", "waiting"):
+            since = None
+        elif since is not None:
+            out.append((t - since) * 1e3)
+            since = None
+    return out
 
-    The bringup is started as ``ntuhr bringup`` (its ROS_DOMAIN_ID from the environment), the
-    goal sent once its nodes are up (25 s), and the replans timed in this process, one batch of
-    ``runs`` a second, until 10 s before the stack stops. The planner node's own plan lines
-    (``plan k: ... ms``: NF1 and RRT, from its log) are reported beside.
+
+def replan_while_bringup(duration_s: float = 160.0, runs: int = 10, goal_period_s: float = 45.0) -> dict[str, Any]:
+    """:func:`replan_latency` while the default bringup runs and the robot walks, beside the
+    same measurement in the same run just before the stack starts (``idle``).
+
+    The bringup is started as ``ntuhr bringup`` (its ROS_DOMAIN_ID from the environment); from
+    its 25th second on, goals 1 m ahead and back to the start are sent in turn every
+    ``goal_period_s`` (the robot walks to each, then stands), and the replans are timed in this
+    process, one batch of ``runs`` a second, until 10 s before the stack stops. From the
+    bringup's log, beside: the planner node's own plan lines (``plan k: ... ms``: NF1 and RRT)
+    and, per goal, the node's wall time from the goal's arrival to its plan published
+    (:func:`goal_to_plan_ms`: C-space, NF1, RRT, footsteps, the worker's hand-off).
     """
     import os
-    import re
     import signal
     import subprocess
 
@@ -365,11 +388,19 @@ def replan_while_bringup(duration_s: float = 150.0, runs: int = 10, goal=(1.0, 0
         proc = subprocess.Popen([sys.executable, "-m", "ntuhr_bringup.cli", "bringup", "--duration", str(duration_s)],
                                 env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
         t0 = time.monotonic()
+        tour = [(1.0, 0.0, 0.0), (0.0, 0.0, 0.0)]
+        sent: list[bool] = []
         try:
-            time.sleep(25.0)
-            sent = subprocess.run([sys.executable, "-m", "ntuhr_bringup.cli", "goal", *map(str, goal)], env=env,
-                                  timeout=60, capture_output=True, text=True).returncode == 0
+            while proc.poll() is None and time.monotonic() - t0 < 90.0 and not re.search(
+                    r"\[planner\].*: map \d+x\d+", log_path.read_text()):
+                time.sleep(1.0)  # the first goal once the planner has a map
+            next_goal_s = time.monotonic() - t0
             while proc.poll() is None and time.monotonic() - t0 < duration_s - 10.0:
+                if time.monotonic() - t0 >= next_goal_s:
+                    goal = tour[len(sent) % 2]
+                    sent.append(subprocess.run([sys.executable, "-m", "ntuhr_bringup.cli", "goal", *map(str, goal)],
+                                               env=env, timeout=60, capture_output=True, text=True).returncode == 0)
+                    next_goal_s += goal_period_s
                 r = replan_latency(runs)
                 busy_wall += r["wall_runs_s"]
                 busy_cpu += r["cpu_runs_s"]
@@ -381,12 +412,15 @@ def replan_while_bringup(duration_s: float = 150.0, runs: int = 10, goal=(1.0, 0
             if proc.poll() is None:
                 os.killpg(proc.pid, signal.SIGINT)
             proc.wait(timeout=60)
-    node_ms = [float(m) for m in re.findall(r"plan \d+: .* nodes, ([0-9.]+) ms", log_path.read_text())]
+    text = log_path.read_text()
+    node_ms = [float(m) for m in re.findall(r"plan \d+: .* nodes, ([0-9.]+) ms", text)]
     med = float(np.median(busy_wall)) if busy_wall else None
     return {
-        "map": idle["map"], "goal_sent": sent, "idle": {k: idle[k] for k in ("wall_s", "cpu_s")},
+        "map": idle["map"], "goals_sent": len(sent), "goals_accepted": sum(sent),
+        "idle": {k: idle[k] for k in ("wall_s", "cpu_s")},
         "while_bringup": {"wall_s": summary(busy_wall), "cpu_s": summary(busy_cpu), "loadavg_1min": summary(loads)},
-        "planner_node_plan_ms": node_ms,
+        "planner_node_rrt_ms": node_ms,
+        "planner_node_goal_to_plan_ms": goal_to_plan_ms(text),
         "ratio_busy_over_idle_wall": med / idle["wall_s"]["median"] if med is not None else None,
         "met": med is not None and med <= 0.1,
     }
