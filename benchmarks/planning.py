@@ -360,7 +360,7 @@ def goal_to_plan_ms(log: str) -> list[float]:
     return out
 
 
-def replan_while_bringup(duration_s: float = 160.0, runs: int = 10, goal_period_s: float = 45.0) -> dict[str, Any]:
+def replan_while_bringup(duration_s: float = 200.0, runs: int = 10, goal_period_s: float = 40.0) -> dict[str, Any]:
     """:func:`replan_latency` while the default bringup runs and the robot walks, beside the
     same measurement in the same run just before the stack starts (``idle``).
 
