@@ -340,6 +340,43 @@ def replan_latency(runs: int = 10) -> dict[str, Any]:
             "wall_runs_s": times, "cpu_runs_s": cpu}
 
 
+_FIRST_PLAN = """
+import json, sys, time
+import numpy as np
+from ntuhr_bringup.datatypes import OccupancyMap, Pose2D
+from ntuhr_planning.planner import FootstepPlanner, PlannerConfig, with_disc_free
+import ntuhr_planning.{module} as warm
+warm.warm_up()
+data = np.full((300, 300), -1, np.int8)
+data[100:200, 150:250] = 0
+data[120:128, 205:212] = 100
+omap = OccupancyMap(data=data, resolution=0.02, origin_x=-3.0, origin_y=-3.0)
+t0, c0 = time.perf_counter(), time.process_time()
+config = PlannerConfig(unknown_is_free=True)
+FootstepPlanner(with_disc_free(omap, 0.0, 0.0, 0.12), config).plan(
+    Pose2D(0.0, 0.0, 0.0), Pose2D(1.0, 0.0, 0.0), rng=np.random.default_rng([0, 0]), time_limit_s=2.0)
+print(json.dumps({{"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}}))
+"""
+
+
+def first_plan(repeats: int = 3) -> dict[str, Any]:
+    """The first replan of a fresh process (the newcomer's first goal), after the warm-up the
+    planner node does today (``ntuhr_planning.wave.warm_up``: the compiled waves only) and after
+    ``ntuhr_planning.planner.warm_up`` (OpenCV's import, the C-space, RRT and footsteps once on
+    a small map), interleaved, ``repeats`` fresh processes each."""
+    import json
+    import subprocess
+
+    runs: dict[str, list[dict[str, float]]] = {"wave": [], "planner": []}
+    for _ in range(repeats):
+        for module in runs:
+            out = subprocess.run([sys.executable, "-c", _FIRST_PLAN.format(module=module)], capture_output=True,
+                                 text=True, timeout=120, check=True)
+            runs[module].append(json.loads(out.stdout.strip().splitlines()[-1]))
+    return {f"after_{m}_warm_up": {k: summary([r[k] for r in rs]) for k in ("wall_s", "cpu_s")}
+            for m, rs in runs.items()}
+
+
 def goal_to_plan_ms(log: str) -> list[float]:
     """From a bringup log: for each goal the planner node logged, the wall time [ms] until its
     next ``plan k:`` line (the plan published), when that comes before the next goal and the
@@ -444,6 +481,7 @@ def main() -> int:
     args = ap.parse_args()
     if args.prep_only:
         result = {"benchmark": "planning", "map_preparation": map_preparation(), "replan": replan_latency(),
+                  "first_plan": first_plan(),
                   "reference": "scipy.sparse.csgraph.dijkstra on the same grid graph, same run"}
         if args.while_bringup > 0:
             result["replan_while_bringup"] = replan_while_bringup(args.while_bringup)

@@ -182,3 +182,22 @@ def with_disc_free(omap: OccupancyMap, x: float, y: float, radius_m: float) -> O
     near = inside & (np.hypot(cx - x, cy - y) <= radius_m + res / 2)
     data[rr[near], cc[near]] = 0
     return OccupancyMap(data, res, omap.origin_x, omap.origin_y, omap.origin_yaw, omap.frame_id)
+
+
+def warm_up() -> float:
+    """Pay what the first plan of a process pays once, on a 1 m room: OpenCV's import (the
+    C-space), both compiled NF1 waves (from numba's cache, or compiled on a machine's first
+    use), the RRT and the footstep generator; returns the seconds it took. A node calls it at
+    start, so that its first goal costs what every later one does."""
+    from .nf1 import GridGraph
+    from .wave import warm_up as warm_waves
+
+    t0 = time.perf_counter()
+    warm_waves()
+    data = np.zeros((20, 20), np.int8)
+    data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
+    omap = OccupancyMap(data=data, resolution=0.05)
+    planner = FootstepPlanner(with_disc_free(omap, 0.3, 0.5, 0.12), PlannerConfig())
+    planner.plan(Pose2D(0.3, 0.5, 0.0), Pose2D(0.7, 0.5, 0.0), rng=np.random.default_rng(0), time_limit_s=10.0)
+    GridGraph(planner.cspace.free, connectivity=8).navigation_function((10, 10))
+    return time.perf_counter() - t0
