@@ -415,7 +415,8 @@ class RRTPlanner:
 
 
 #: one EXTEND result: the end pose (x [m], y [m], heading [rad]), its flat cell, its revisit key
-_End = tuple[float, float, float, int, int]
+#: and its NF1 value [m] when EXTEND scored it so (-1.0 when not: :meth:`TreeSearch.add` reads it)
+_End = tuple[float, float, float, int, int, float]
 _FAR_M = 1e9  # above every NF1 value [m]: points beyond the wave's band
 
 
@@ -565,7 +566,7 @@ class TreeSearch:
         floor = math.floor
         best_k = -1
         best_score = math.inf
-        best: _End = (0.0, 0.0, 0.0, 0, 0)
+        best: _End = (0.0, 0.0, 0.0, 0, 0, -1.0)
         valid: list[tuple[int, _End]] = []
         for k, samples in enumerate(self.sweeps):
             if (mask >> k) & 1:
@@ -598,7 +599,7 @@ class TreeSearch:
                     mask |= 1 << k  # leads to a state the tree already has
                     continue
             if random_input:
-                valid.append((k, (px, py, et, cell, key)))
+                valid.append((k, (px, py, et, cell, key, -1.0)))
                 continue
             if use_nf:
                 score = nf_at(px, py, cell)
@@ -607,7 +608,7 @@ class TreeSearch:
                 if not to_goal:
                     score += hw2 * (2.0 - 2.0 * math.cos(et - tt))  # chord of the heading difference
             if score < best_score:
-                best_score, best_k, best = score, k, (px, py, et, cell, key)
+                best_score, best_k, best = score, k, (px, py, et, cell, key, score if use_nf else -1.0)
         if valid:  # random-input extension: a uniformly chosen valid control
             best_k, best = valid[min(int(d_pick * len(valid)), len(valid) - 1)]
         if best_k >= 0:
@@ -620,7 +621,7 @@ class TreeSearch:
 
     def add(self, parent: int, k: int, end: _End) -> int:
         """Append the node ``end`` reached from ``parent`` by control ``k``; returns its index."""
-        ex, ey, et, cell, key = end
+        ex, ey, et, cell, key, nf_value = end
         n = self.n
         if n == self.A.shape[0]:
             grown = np.full((2 * n, 4), np.inf)
@@ -637,7 +638,7 @@ class TreeSearch:
         if self.cfg.prune_revisits:
             self.seen.add(key)
         if self.nf is not None:
-            heapq.heappush(self.heap, (self.nf_at(ex, ey, cell), -n))
+            heapq.heappush(self.heap, (nf_value if nf_value >= 0.0 else self.nf_at(ex, ey, cell), -n))
         self.n = n + 1
         return n
 
