@@ -478,7 +478,7 @@ class TreeSearch:
         self.tried: list[int] = [0]  # bit k: control k was tried from the node (failed or used)
         self.dead: list[bool] = [False]
         self.A = np.full((1024, 4), np.inf)
-        self.A[0] = (start.x, start.y, self.hwt * math.cos(yaw0), self.hwt * math.sin(yaw0))
+        self.synced = 0  # rows of A filled from the lists: A is brought up to date when L2 needs it
         self.n = 1
         self.heap: list[tuple[float, int]] = []
         self.seen: set[int] = set()
@@ -537,7 +537,7 @@ class TreeSearch:
             while heap and dead[-heap[0][1]]:
                 heapq.heappop(heap)
             return -heap[0][1] if heap else -1  # least NF1; among equals the newest (depth first)
-        A, n = self.A, self.n
+        A, n = self._synced_rows(), self.n
         tx, ty, tt = target
         if to_goal:
             d2 = (A[:n, 0] - tx) ** 2 + (A[:n, 1] - ty) ** 2
@@ -545,6 +545,31 @@ class TreeSearch:
             d2 = ((A[:n] - (tx, ty, self.hwt * math.cos(tt), self.hwt * math.sin(tt))) ** 2).sum(axis=1)
         near = int(d2.argmin())
         return -1 if d2[near] == np.inf else near
+
+    def _synced_rows(self) -> np.ndarray:
+        """A with every node's row, (x, y, w cos yaw, w sin yaw), +inf for exhausted nodes.
+        With the NF metric most iterations need no L2 search: rows are filled in batches."""
+        f, n, A = self.synced, self.n, self.A
+        if f < n:
+            if n > A.shape[0]:
+                grown = np.full((max(2 * A.shape[0], n), 4), np.inf)
+                grown[:f] = A[:f]
+                self.A = A = grown
+            hwt, T = self.hwt, self.T
+            if n - f == 1:  # the common case with L2: one new node since the last search
+                t = T[f]
+                A[f] = (self.X[f], self.Y[f], hwt * math.cos(t), hwt * math.sin(t)) if not self.dead[f] else np.inf
+                self.synced = n
+                return A
+            A[f:n, 0] = self.X[f:n]
+            A[f:n, 1] = self.Y[f:n]
+            A[f:n, 2] = [hwt * math.cos(t) for t in T[f:n]]
+            A[f:n, 3] = [hwt * math.sin(t) for t in T[f:n]]
+            dead = np.flatnonzero(self.dead[f:n])
+            if dead.size:
+                A[f + dead] = np.inf
+            self.synced = n
+        return A
 
     # ---------------------------------------------------------------- EXTEND
     def extend(self, near: int, target: tuple[float, float, float], to_goal: bool, random_input: bool,
@@ -616,17 +641,14 @@ class TreeSearch:
         self.tried[near] = mask
         if mask == self.full_mask:
             self.dead[near] = True
-            self.A[near] = np.inf
+            if near < self.synced:
+                self.A[near] = np.inf
         return best_k, best
 
     def add(self, parent: int, k: int, end: _End) -> int:
         """Append the node ``end`` reached from ``parent`` by control ``k``; returns its index."""
         ex, ey, et, cell, key, nf_value = end
         n = self.n
-        if n == self.A.shape[0]:
-            grown = np.full((2 * n, 4), np.inf)
-            grown[:n] = self.A
-            self.A = grown
         self.X.append(ex)
         self.Y.append(ey)
         self.T.append(et)
@@ -634,7 +656,6 @@ class TreeSearch:
         self.U.append(k)
         self.tried.append(0)
         self.dead.append(False)
-        self.A[n] = (ex, ey, self.hwt * math.cos(et), self.hwt * math.sin(et))
         if self.cfg.prune_revisits:
             self.seen.add(key)
         if self.nf is not None:
