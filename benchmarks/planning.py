@@ -380,16 +380,17 @@ def first_plan(repeats: int = 3) -> dict[str, Any]:
 def goal_to_plan_ms(log: str) -> list[float]:
     """From a bringup log: for each goal the planner node logged, the wall time [ms] until its
     next ``plan k:`` line (the plan published), when that comes before the next goal and the
-    node did not have to wait for something else first (``cannot plan``, ``waiting``)."""
-    rx = re.compile(r"^\[planner\] \[\w+\] \[(\d+\.\d+)\] \[[^]]+\]: (goal \(|plan \d+:|cannot plan|waiting)",
-                    re.M)
+    node did not have to wait for something else first (``cannot plan``, ``waiting``, or
+    ``stopping`` the walk to plan from standing)."""
+    rx = re.compile(r"^\[planner\] \[\w+\] \[(\d+\.\d+)\] \[[^]]+\]: "
+                    r"(goal \(|plan \d+:|cannot plan|waiting|stopping)", re.M)
     out: list[float] = []
     since = None
     for m in rx.finditer(log):
         t = float(m.group(1))
         if m.group(2) == "goal (":
             since = t
-        elif m.group(2) in ("cannot plan", "waiting"):
+        elif m.group(2) in ("cannot plan", "waiting", "stopping"):
             since = None
         elif since is not None:
             out.append((t - since) * 1e3)
@@ -397,7 +398,7 @@ def goal_to_plan_ms(log: str) -> list[float]:
     return out
 
 
-def replan_while_bringup(duration_s: float = 200.0, runs: int = 10, goal_period_s: float = 40.0) -> dict[str, Any]:
+def replan_while_bringup(duration_s: float = 240.0, runs: int = 10, goal_period_s: float = 60.0) -> dict[str, Any]:
     """:func:`replan_latency` while the default bringup runs and the robot walks, beside the
     same measurement in the same run just before the stack starts (``idle``).
 
