@@ -67,6 +67,28 @@ def test_graph_navigation_function_uses_the_wave_and_matches_the_reference():
     _same_field(nf, _reference(graph, [int(graph.cell_ids[5])]))
 
 
+@pytest.mark.parametrize("p_blocked", [0.0, 0.3, 0.5])
+def test_four_connected_wave_equals_csgraph_on_random_grids_with_and_without_a_limit(p_blocked):
+    rng = np.random.default_rng(int(100 * p_blocked) + 11)
+    free = _random_free(rng, (53, 41), p_blocked)
+    graph = GridGraph(free, connectivity=4)
+    seeds = rng.choice(graph.cell_ids, size=3, replace=False)
+    for k in (1, 3):
+        for limit in (np.inf, 9.0):
+            ours = grid_wave(free, seeds[:k], connectivity=4, limit=limit)
+            assert np.array_equal(ours, _reference(graph, list(seeds[:k]), limit=limit))  # integers: exact
+
+
+def test_four_connected_navigation_function_builds_no_graph():
+    free = np.ones((30, 20), bool)
+    free[10, 2:] = False
+    graph = GridGraph(free, connectivity=4)
+    nf = graph.navigation_function((0, 19))
+    assert graph._matrix is None
+    assert nf[11, 19] == 18 + 11 + 18  # round the wall's open end at column 1, not 11 straight down
+    assert np.isinf(nf[10, 5])  # in the wall
+
+
 def test_four_connected_fields_are_unit_step_counts():
     free = np.ones((9, 9), bool)
     nf = grid_wave(free, [4 * 9 + 4], connectivity=4)
