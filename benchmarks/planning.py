@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import sys
 import time
 from pathlib import Path
@@ -250,9 +251,11 @@ def map_preparation(map_name: str = "willow", repeats: int = 5, radius_m: float 
 
     Ours: the C-space (obstacles inflated by the footprint, cv2) and the whole NF1 field from
     a goal in the middle of the free space (:class:`GridGraph` and its compiled wave), from
-    the map array, as ``ntuhr plan`` does for a new map. Reference, same run, same grid:
-    ``scipy.sparse.csgraph.dijkstra`` on the 8-connected graph of the same free cells (the
-    graph prebuilt and not timed: the Dijkstra alone), and that graph's construction beside.
+    the map array, as ``ntuhr plan`` does for a new map; for the octile field (8-connected,
+    the top-level keys) and for the planner's default, Latombe's 4-connected NF1
+    (``connectivity_4``). Reference, same run, same grid: ``scipy.sparse.csgraph.dijkstra``
+    on the graph of the same free cells with the same connectivity (the graph prebuilt and not
+    timed: the Dijkstra alone), and that graph's construction beside.
     Median of ``repeats`` CPU times (less sensitive than wall time to the load of a shared
     machine, which both sides share alike); the first call of the compiled wave (compile or
     cache load) is timed on its own.
@@ -265,43 +268,48 @@ def map_preparation(map_name: str = "willow", repeats: int = 5, radius_m: float 
     path, resolution, _ = MAPS[map_name]
     omap = load_map(data_dir() / path, resolution=resolution)
     cs = ConfigurationSpace(omap, footprint_radius_m=radius_m)
-    graph = GridGraph(cs.free)
-    goal = tuple(int(v) for v in np.unravel_index(graph.cell_ids[graph.cell_ids.size // 2], cs.shape))
-    t0 = time.perf_counter()
-    graph.navigation_function(goal)
-    first_s = time.perf_counter() - t0
-
-    def ours() -> np.ndarray:
-        c = ConfigurationSpace(omap, footprint_radius_m=radius_m)
-        return GridGraph(c.free).navigation_function(goal)
 
     def cpu(fn) -> float:
         t = time.process_time()
         fn()
         return time.process_time() - t
 
-    built = []
-    matrix = GridGraph(cs.free).matrix
-    node = int(graph.node_of[goal[0] * cs.shape[1] + goal[1]])
-    ours_s, ref_s = [], []
-    for _ in range(repeats):  # interleaved, so both see the same moments of load
-        ours_s.append(cpu(ours))
-        ref_s.append(cpu(lambda: csgraph.dijkstra(matrix, directed=True, indices=[node], min_only=True)))
-        built.append(cpu(lambda: GridGraph(cs.free).matrix))
-    field = ours()
-    ref = csgraph.dijkstra(matrix, directed=True, indices=[node], min_only=True)
-    same = bool(np.allclose(field.ravel()[graph.cell_ids], ref, rtol=1e-12, atol=1e-9))
-    med = float(np.median(ours_s))
-    ref_med = float(np.median(ref_s))
-    return {
-        "map": map_name, "cells": int(omap.data.size), "free_cells": int(graph.free_count),
-        "ours_cpu_s": summary(ours_s), "scipy_dijkstra_cpu_s": summary(ref_s),
-        "scipy_graph_build_cpu_s": summary(built), "first_wave_wall_s": first_s,
-        "ratio_ours_over_dijkstra": med / ref_med,
-        "ratio_ours_over_graph_and_dijkstra": med / (ref_med + float(np.median(built))),
-        "same_field_as_dijkstra": same,
-        "met": med <= ref_med and same,
-    }
+    def one(connectivity: int) -> dict[str, Any]:
+        graph = GridGraph(cs.free, connectivity=connectivity)
+        goal = tuple(int(v) for v in np.unravel_index(graph.cell_ids[graph.cell_ids.size // 2], cs.shape))
+        t0 = time.perf_counter()
+        graph.navigation_function(goal)
+        first_s = time.perf_counter() - t0
+
+        def ours() -> np.ndarray:
+            c = ConfigurationSpace(omap, footprint_radius_m=radius_m)
+            return GridGraph(c.free, connectivity=connectivity).navigation_function(goal)
+
+        matrix = graph.matrix
+        node = int(graph.node_of[goal[0] * cs.shape[1] + goal[1]])
+        ours_s, ref_s, built = [], [], []
+        for _ in range(repeats):  # interleaved, so both see the same moments of load
+            ours_s.append(cpu(ours))
+            ref_s.append(cpu(lambda: csgraph.dijkstra(matrix, directed=True, indices=[node], min_only=True)))
+            built.append(cpu(lambda: GridGraph(cs.free, connectivity=connectivity).matrix))
+        field = ours()
+        ref = csgraph.dijkstra(matrix, directed=True, indices=[node], min_only=True)
+        same = bool(np.allclose(field.ravel()[graph.cell_ids], ref, rtol=1e-12, atol=1e-9))
+        med = float(np.median(ours_s))
+        ref_med = float(np.median(ref_s))
+        return {
+            "free_cells": int(graph.free_count),
+            "ours_cpu_s": summary(ours_s), "scipy_dijkstra_cpu_s": summary(ref_s),
+            "scipy_graph_build_cpu_s": summary(built), "first_wave_wall_s": first_s,
+            "ratio_ours_over_dijkstra": med / ref_med,
+            "ratio_ours_over_graph_and_dijkstra": med / (ref_med + float(np.median(built))),
+            "same_field_as_dijkstra": same,
+            "met": med <= ref_med and same,
+        }
+
+    cspace_s = [cpu(lambda: ConfigurationSpace(omap, footprint_radius_m=radius_m)) for _ in range(repeats)]
+    return {"map": map_name, "cells": int(omap.data.size), "connectivity": 8, **one(8),
+            "connectivity_4": one(4), "cspace_cpu_s": summary(cspace_s)}
 
 
 def replan_latency(runs: int = 10) -> dict[str, Any]:
@@ -311,7 +319,9 @@ def replan_latency(runs: int = 10) -> dict[str, Any]:
     CPU times (the work itself, whatever the machine's load)."""
     from ntuhr_common.types import OccupancyMap
     from ntuhr_planning.planner import with_disc_free
+    from ntuhr_planning.wave import warm_up
 
+    warm_up()  # the compiled wave from numba's cache, as the planner node does at its start
     data = np.full((300, 300), -1, np.int8)
     data[100:200, 150:250] = 0  # what the head cameras have seen ahead
     data[120:128, 205:212] = 100
@@ -327,7 +337,132 @@ def replan_latency(runs: int = 10) -> dict[str, Any]:
         cpu.append(time.process_time() - c0)
         nodes.append(plan.result.tree_size)
     return {"map": "300x300 at 0.02 m, 1 m goal", "wall_s": summary(times), "cpu_s": summary(cpu),
-            "tree_size": summary(nodes), "met": float(np.median(times)) <= 0.1}
+            "tree_size": summary(nodes), "met": float(np.median(times)) <= 0.1,
+            "wall_runs_s": times, "cpu_runs_s": cpu}
+
+
+_FIRST_PLAN = """
+import json, sys, time
+import numpy as np
+from ntuhr_bringup.datatypes import OccupancyMap, Pose2D
+from ntuhr_planning.planner import FootstepPlanner, PlannerConfig, with_disc_free
+import ntuhr_planning.{module} as warm
+warm.warm_up()
+data = np.full((300, 300), -1, np.int8)
+data[100:200, 150:250] = 0
+data[120:128, 205:212] = 100
+omap = OccupancyMap(data=data, resolution=0.02, origin_x=-3.0, origin_y=-3.0)
+t0, c0 = time.perf_counter(), time.process_time()
+config = PlannerConfig(unknown_is_free=True)
+FootstepPlanner(with_disc_free(omap, 0.0, 0.0, 0.12), config).plan(
+    Pose2D(0.0, 0.0, 0.0), Pose2D(1.0, 0.0, 0.0), rng=np.random.default_rng([0, 0]), time_limit_s=2.0)
+print(json.dumps({{"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}}))
+"""
+
+
+def first_plan(repeats: int = 3) -> dict[str, Any]:
+    """The first replan of a fresh process (the newcomer's first goal), after the warm-up the
+    planner node does today (``ntuhr_planning.wave.warm_up``: the compiled waves only) and after
+    ``ntuhr_planning.planner.warm_up`` (OpenCV's import, the C-space, RRT and footsteps once on
+    a small map), interleaved, ``repeats`` fresh processes each."""
+    import json
+    import subprocess
+
+    runs: dict[str, list[dict[str, float]]] = {"wave": [], "planner": []}
+    for _ in range(repeats):
+        for module in runs:
+            out = subprocess.run([sys.executable, "-c", _FIRST_PLAN.format(module=module)], capture_output=True,
+                                 text=True, timeout=120, check=True)
+            runs[module].append(json.loads(out.stdout.strip().splitlines()[-1]))
+    return {f"after_{m}_warm_up": {k: summary([r[k] for r in rs]) for k in ("wall_s", "cpu_s")}
+            for m, rs in runs.items()}
+
+
+def goal_to_plan_ms(log: str) -> list[float]:
+    """From a bringup log: for each goal the planner node logged, the wall time [ms] until its
+    next ``plan k:`` line (the plan published), when that comes before the next goal and the
+    node did not have to wait for something else first (``cannot plan``, ``waiting``, or
+    ``stopping`` the walk to plan from standing)."""
+    rx = re.compile(r"^\[planner\] \[\w+\] \[(\d+\.\d+)\] \[[^]]+\]: "
+                    r"(goal \(|plan \d+:|cannot plan|waiting|stopping)", re.M)
+    out: list[float] = []
+    since = None
+    for m in rx.finditer(log):
+        t = float(m.group(1))
+        if m.group(2) == "goal (":
+            since = t
+        elif m.group(2) in ("cannot plan", "waiting", "stopping"):
+            since = None
+        elif since is not None:
+            out.append((t - since) * 1e3)
+            since = None
+    return out
+
+
+def replan_while_bringup(duration_s: float = 240.0, runs: int = 10, goal_period_s: float = 60.0) -> dict[str, Any]:
+    """:func:`replan_latency` while the default bringup runs and the robot walks, beside the
+    same measurement in the same run just before the stack starts (``idle``).
+
+    The bringup is started as ``ntuhr bringup`` (its ROS_DOMAIN_ID from the environment); from
+    its 25th second on, goals 1 m ahead and back to the start are sent in turn every
+    ``goal_period_s`` (the robot walks to each, then stands), and the replans are timed in this
+    process, one batch of ``runs`` a second, until 10 s before the stack stops. From the
+    bringup's log, beside: the planner node's own plan lines (``plan k: ... ms``: NF1 and RRT)
+    and, per goal, the node's wall time from the goal's arrival to its plan published
+    (:func:`goal_to_plan_ms`: C-space, NF1, RRT, footsteps, the worker's hand-off).
+    """
+    import os
+    import signal
+    import subprocess
+
+    from ntuhr_bringup.env import child_environment
+
+    env = child_environment()
+    idle = replan_latency(runs)
+    log_path = out_dir(None, "planning") / "bringup.log"
+    busy_wall: list[float] = []
+    busy_cpu: list[float] = []
+    loads: list[float] = []
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen([sys.executable, "-m", "ntuhr_bringup.cli", "bringup", "--duration", str(duration_s)],
+                                env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        t0 = time.monotonic()
+        tour = [(1.0, 0.0, 0.0), (0.0, 0.0, 0.0)]
+        sent: list[bool] = []
+        try:
+            while proc.poll() is None and time.monotonic() - t0 < 90.0 and not re.search(
+                    r"\[planner\].*: map \d+x\d+", log_path.read_text()):
+                time.sleep(1.0)  # the first goal once the planner has a map
+            next_goal_s = time.monotonic() - t0
+            while proc.poll() is None and time.monotonic() - t0 < duration_s - 10.0:
+                if time.monotonic() - t0 >= next_goal_s:
+                    goal = tour[len(sent) % 2]
+                    sent.append(subprocess.run([sys.executable, "-m", "ntuhr_bringup.cli", "goal", *map(str, goal)],
+                                               env=env, timeout=60, capture_output=True, text=True).returncode == 0)
+                    next_goal_s += goal_period_s
+                r = replan_latency(runs)
+                busy_wall += r["wall_runs_s"]
+                busy_cpu += r["cpu_runs_s"]
+                loads.append(os.getloadavg()[0])
+                progress(f"replan while the stack runs: {len(busy_wall)} runs, median "
+                         f"{np.median(busy_wall) * 1e3:.1f} ms wall")
+                time.sleep(1.0)
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGINT)
+            proc.wait(timeout=60)
+    text = log_path.read_text()
+    node_ms = [float(m) for m in re.findall(r"plan \d+: .* nodes, ([0-9.]+) ms", text)]
+    med = float(np.median(busy_wall)) if busy_wall else None
+    return {
+        "map": idle["map"], "goals_sent": len(sent), "goals_accepted": sum(sent),
+        "idle": {k: idle[k] for k in ("wall_s", "cpu_s")},
+        "while_bringup": {"wall_s": summary(busy_wall), "cpu_s": summary(busy_cpu), "loadavg_1min": summary(loads)},
+        "planner_node_rrt_ms": node_ms,
+        "planner_node_goal_to_plan_ms": goal_to_plan_ms(text),
+        "ratio_busy_over_idle_wall": med / idle["wall_s"]["median"] if med is not None else None,
+        "met": med is not None and med <= 0.1,
+    }
 
 
 def main() -> int:
@@ -343,10 +478,16 @@ def main() -> int:
     ap.add_argument("--out", default=None)
     ap.add_argument("--prep-only", action="store_true",
                     help="only the map preparation and replan timings (writes benchmarks/results/planning.json)")
+    ap.add_argument("--while-bringup", type=float, default=0.0, metavar="S",
+                    help="with --prep-only: also time replans while the default bringup runs S seconds and walks")
     args = ap.parse_args()
     if args.prep_only:
-        emit({"benchmark": "planning", "map_preparation": map_preparation(), "replan": replan_latency(),
-              "reference": "scipy.sparse.csgraph.dijkstra on the same grid graph, same run"}, name="planning")
+        result = {"benchmark": "planning", "map_preparation": map_preparation(), "replan": replan_latency(),
+                  "first_plan": first_plan(),
+                  "reference": "scipy.sparse.csgraph.dijkstra on the same grid graph, same run"}
+        if args.while_bringup > 0:
+            result["replan_while_bringup"] = replan_while_bringup(args.while_bringup)
+        emit(result, name="planning")
         return 0
     out = out_dir(args.out, "planning")
     ompl = not args.no_ompl

@@ -394,12 +394,11 @@ class PlannerNode(Node):
                 pass
 
     # ------------------------------------------------------------------ worker
-    def _warm_up(self) -> None:
-        from .wave import warm_up
+    def _work(self) -> None:
+        from .planner import warm_up
 
-        took = warm_up()  # the compiled NF1 wave: paid here, not on the first goal
-        if took > 0.5:
-            self.get_logger().info(f"NF1 wave compiled in {took:.1f} s (cached for later starts)")
+        took = warm_up()  # a first plan on a 1 m room (compiled waves, RRT, footsteps): paid here, not on the first goal
+        self.get_logger().info(f"planner warmed up in {took:.2f} s (numba kernels from the cache or compiled)")
         while True:
             with self._lock:
                 while self.state.pending is None and not self._stop:
@@ -524,8 +523,9 @@ class PlannerNode(Node):
 
     def shutdown(self) -> None:
         with self._lock:
-            self._stop = True  # a plan in progress stops (superseded)
-        self._worker.close()
+            self._stop = True
+            self._lock.notify_all()
+        self._worker.join(timeout=5.0)
 
     def destroy_node(self) -> None:
         self.shutdown()
