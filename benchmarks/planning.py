@@ -344,7 +344,7 @@ def replan_latency(runs: int = 10) -> dict[str, Any]:
 _FIRST_PLAN = """
 import json, sys, time
 import numpy as np
-from ntuhr_bringup.datatypes import OccupancyMap, Pose2D
+from ntuhr_common.types import OccupancyMap, Pose2D
 from ntuhr_planning.planner import FootstepPlanner, PlannerConfig, with_disc_free
 import ntuhr_planning.{module} as warm
 warm.warm_up()

@@ -91,7 +91,7 @@ class TopicQos:
 
 
 #: Topics that are latched by contract (README, "Interface contract").
-LATCHED_TOPICS = frozenset({"/map", "/plan", "/footsteps", "/robot_description", "/tf_static"})
+LATCHED_TOPICS = frozenset({"/map", "/plan", "/footsteps", "/planner/status", "/robot_description", "/tf_static"})
 
 _SENSOR = TopicQos(reliable=True, transient_local=False, depth=5)
 _DEFAULT = TopicQos(reliable=True, transient_local=False, depth=10)
@@ -124,6 +124,7 @@ CONTRACT_TOPICS: dict[str, tuple[str, TopicQos]] = {
     "/goal_pose": ("geometry_msgs/msg/PoseStamped", _DEFAULT),
     "/plan": ("nav_msgs/msg/Path", _LATCHED),
     "/footsteps": ("visualization_msgs/msg/MarkerArray", _LATCHED),
+    "/planner/status": ("std_msgs/msg/String", _LATCHED),
     "/faces": ("visualization_msgs/msg/MarkerArray", _DEFAULT),
     "/faces/image": ("sensor_msgs/msg/Image", _SENSOR),
     "/diagnostics": ("diagnostic_msgs/msg/DiagnosticArray", _DEFAULT),

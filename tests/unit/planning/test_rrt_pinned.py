@@ -10,7 +10,7 @@ import itertools
 import numpy as np
 import pytest
 
-from ntuhr_bringup.datatypes import OccupancyMap, Pose2D
+from ntuhr_common.types import OccupancyMap, Pose2D
 from ntuhr_planning.errors import NoPathFound, PlanningError, PlanningTimeout
 from ntuhr_planning.grid import ConfigurationSpace
 from ntuhr_planning.planner import with_disc_free

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from ntuhr_bringup.datatypes import OccupancyMap, Pose2D
+from ntuhr_common.types import OccupancyMap, Pose2D
 from ntuhr_planning.grid import ConfigurationSpace
 from ntuhr_planning.rrt import WITH_TURN_IN_PLACE, RRTConfig, RRTPlanner, TreeSearch, search_draws
 
