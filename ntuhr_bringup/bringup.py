@@ -110,6 +110,9 @@ class Supervisor:
         self.print = printer
         self._env = child_environment(env)
         self._tmp = tempfile.TemporaryDirectory(prefix="ntuhr-bringup-")
+        # the run's state directory: what a node keeps across its own restarts (the state
+        # node's checkpoint), removed with the run
+        self._env["NTUHR_STATE_DIR"] = self._tmp.name
         self.children: dict[str, Child] = {}
         for spec in nodes:
             pfile = Path(self._tmp.name) / f"{spec.name}.yaml"

@@ -345,6 +345,71 @@ class StateEstimator:
         self.propagate(t_s, gyro, accel)
         return self.correct(t_s, q, sole_force_n)
 
+    # ---- checkpoint -------------------------------------------------------------------------
+    def state(self) -> dict:
+        """Everything the estimator has learnt, as plain JSON-able values (lists, floats,
+        strings): :meth:`restore` on an estimator of the same model and config continues
+        exactly where this one stands (the state node's crash-safe checkpoint)."""
+        def mat(a):
+            return None if a is None else np.asarray(a, dtype=float).tolist()
+
+        return {
+            "model": self.model.name, "start": list(self._start),
+            "R_imu": mat(self._R_imu), "bias": mat(self._bias), "t": self._t, "t_legs": self._t_legs,
+            "accel": mat(self._accel), "gyro": mat(self._gyro), "stance": self._stance,
+            "held": {s: mat(T) for s, T in self._held.items()}, "leg_error": mat(self._leg_error),
+            "base": mat(self._base), "soles": {s: mat(T) for s, T in self._soles_T.items()},
+            "vel": mat(self._vel), "R_bi": mat(self._R_bi), "stance_switches": self.stance_switches,
+        }
+
+    def restore(self, state: Mapping) -> None:
+        """Continue from :meth:`state`'s output. Checked first: a state of another model, a
+        wrong shape or a non-finite value raises ValueError and leaves the estimator as it was."""
+        def arr(key, shape, value=None, optional=False):
+            v = state.get(key) if value is None else value
+            if v is None:
+                if optional:
+                    return None
+                raise ValueError(f"checkpoint: {key} is missing")
+            a = np.asarray(v, dtype=float)
+            if a.shape != shape or not np.all(np.isfinite(a)):
+                raise ValueError(f"checkpoint: {key} is not a finite array of shape {shape}")
+            return a
+
+        def time(key):
+            v = state.get(key)
+            if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise ValueError(f"checkpoint: {key} {v!r} is not a finite time")
+            return None if v is None else float(v)
+
+        try:
+            if state.get("model") != self.model.name:
+                raise ValueError(f"checkpoint of model {state.get('model')!r}, this estimator runs {self.model.name!r}")
+            stance = state.get("stance")
+            if stance not in (None, *SIDES):
+                raise ValueError(f"checkpoint: stance {stance!r}")
+            held = {s: arr(f"held.{s}", (4, 4), T) for s, T in dict(state.get("held") or {}).items() if s in SIDES}
+            if (stance is None) != (not held) or (stance is not None and stance not in held):
+                raise ValueError("checkpoint: the held sole does not match the stance")
+            soles = {s: arr(f"soles.{s}", (4, 4), T) for s, T in dict(state.get("soles") or {}).items() if s in SIDES}
+            start = tuple(float(v) for v in arr("start", (3,)))
+            new = dict(R_imu=arr("R_imu", (3, 3), optional=True), bias=arr("bias", (3,)), t=time("t"),
+                       t_legs=time("t_legs"), accel=arr("accel", (3,), optional=True), gyro=arr("gyro", (3,)),
+                       leg_error=arr("leg_error", (3,)), base=arr("base", (4, 4)), vel=arr("vel", (3,)),
+                       R_bi=arr("R_bi", (3, 3)), switches=int(state.get("stance_switches", 0)))
+        except (TypeError, AttributeError) as exc:
+            raise ValueError(f"checkpoint: malformed ({exc})") from None
+        self._start = start
+        self._R_imu, self._bias, self._t, self._t_legs = new["R_imu"], new["bias"], new["t"], new["t_legs"]
+        self._accel, self._gyro, self._stance, self._held = new["accel"], new["gyro"], stance, held
+        self._leg_error, self._base, self._soles_T, self._vel = new["leg_error"], new["base"], soles, new["vel"]
+        self._R_bi, self.stance_switches = new["R_bi"], new["switches"]
+
+    @property
+    def time_s(self) -> float | None:
+        """Time of the last IMU sample (None before any)."""
+        return self._t
+
     # ---- output ------------------------------------------------------------------------------
     def estimate(self) -> Estimate | None:
         if not self.initialised or self._t_legs is None:

@@ -47,7 +47,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time  # noqa: E402
-from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from geometry_msgs.msg import PoseStamped, WrenchStamped  # noqa: E402
 from nav_msgs.msg import OccupancyGrid, Odometry  # noqa: E402
 from rcl_interfaces.msg import (  # noqa: E402
     FloatingPointRange,
@@ -198,6 +198,9 @@ class SimNode(Node):
         self.create_subscription(JointTrajectory, "/joint_commands",
                                  g("/joint_commands", self._on_joint_commands, counter="rejected"), QOS_DEFAULT)
         self.create_service(Trigger, "~/reset", self._on_reset)
+        # when and where ~/reset last put the robot (latched): the state node starts its
+        # estimate again there, from the samples after that stamp
+        self.pub_reset = self.create_publisher(PoseStamped, "~/last_reset", QOS_LATCHED)
         if p["map_topic"]:
             self.create_subscription(OccupancyGrid, p["map_topic"],
                                      g(p["map_topic"], self._on_map, counter="rejected"), QOS_LATCHED)
@@ -249,7 +252,14 @@ class SimNode(Node):
             self._ramps = JointRamps(self._ramps.max_velocity)
             self._fell = False
             self._walk_status = "standing"
-        t = self.sim.time_s
+            t = self.sim.time_s
+            p = self._params()
+            event = PoseStamped()
+            event.header.stamp, event.header.frame_id = ns_to_stamp(int(round(t * 1e9))), "map"
+            event.pose.position.x, event.pose.position.y = float(p["start_x"]), float(p["start_y"])
+            event.pose.orientation.z = math.sin(p["start_yaw"] / 2)
+            event.pose.orientation.w = math.cos(p["start_yaw"] / 2)
+            self.pub_reset.publish(event)
         self.get_logger().info(f"reset to the start pose at t = {t:.2f} s")
         self.diag.ok(f"reset to the start pose at t = {t:.2f} s")
         response.success = True

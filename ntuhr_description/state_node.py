@@ -17,6 +17,9 @@ Two jobs in one process (``ntuhr_state``), both thin wrappers of pure cores:
 
 ``/tf`` and ``/tf_static`` need ``tf2_msgs``, which ``./run`` generates at install time
 (``ntuhr_bringup/tf2_msgs_build.py``); without it the node says so once and serves the rest.
+The simulation's ``~/reset`` (announced, latched, on ``reset_topic``) starts the estimate again at
+the pose it put the robot on. A crash-safe checkpoint of the estimate (:mod:`ntuhr_description.checkpoint`,
+in the run's state directory) lets a restarted node continue where the killed one stood.
 It never subscribes to ``/ground_truth/odom``. A malformed message is logged, counted on
 ``/diagnostics`` (``rejected``) and dropped; the node keeps serving.
 """
@@ -25,12 +28,14 @@ from __future__ import annotations
 
 import collections
 import math
+import os
 import sys
 import threading
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
-from geometry_msgs.msg import TransformStamped, WrenchStamped
+from geometry_msgs.msg import PoseStamped, TransformStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
@@ -48,6 +53,7 @@ from ntuhr_bringup.ros import (
     stamp_to_ns,
 )
 from ntuhr_bringup.validate import TimeJump
+from ntuhr_description import checkpoint
 from ntuhr_description.errors import DescriptionError
 from ntuhr_description.estimation import EstimatorConfig, StateEstimator
 from ntuhr_description.model import load_model
@@ -93,6 +99,15 @@ PARAMETERS = {
     "time_jump_tolerance_s": (1.0, "sensor stamps going back by more than this are a new time line (the simulation "
                               "restarted, a bag looped): the estimate starts again from the start pose [s]",
                               {"read_only": True, "floating_point_range": float_range(0.0, 3600.0)}),
+    "reset_topic": ("/ntuhr_sim/last_reset", "where the simulation says when and to which pose ~/reset put the robot "
+                    "(latched): the estimate starts again there ('': not followed)", {"read_only": True}),
+    "checkpoint_dir": ("", "directory of the crash-safe checkpoint of the estimate ('': the run's state directory "
+                       "$NTUHR_STATE_DIR that bringup gives, none without it)", {"read_only": True}),
+    "checkpoint_period_s": (0.5, "the checkpoint is written every this much sim time (0: never) [s]",
+                            {"read_only": True, "floating_point_range": float_range(0.0, 60.0)}),
+    "checkpoint_max_age_s": (30.0, "a restarted node continues from a checkpoint at most this much sim time older "
+                             "than its first IMU sample [s]",
+                             {"read_only": True, "floating_point_range": float_range(0.0, 3600.0)}),
 }
 
 
@@ -127,6 +142,11 @@ class StateNode(Node):
         self._next_odom_ns = 0
         self._next_tf_ns = 0
         self._last_imu_ns = -1
+        self._reset_ns = -1  # samples stamped up to the simulation's last ~/reset are the old robot's
+        self._restored_ns = -1  # the stamp of the checkpoint this node continued from
+        self._checkpoint_path, self._checkpoint = self._find_checkpoint(p)
+        self._checkpoint_period_ns = int(p["checkpoint_period_s"] * 1e9)
+        self._next_checkpoint_ns = 0
 
         self.pub_odom = self.create_publisher(Odometry, "/odom", QOS_DEFAULT)
         self.pub_description = self.create_publisher(String, "/robot_description", QOS_LATCHED)
@@ -147,7 +167,96 @@ class StateNode(Node):
         self.create_subscription(JointState, "/joint_states", self._on_joints, qos_in)
         for side, topic in (("left", "/l_sole/wrench"), ("right", "/r_sole/wrench")):
             self.create_subscription(WrenchStamped, topic, lambda m, s=side: self._on_wrench(s, m), qos_in)
+        if p["reset_topic"]:
+            self.create_subscription(PoseStamped, p["reset_topic"], self._on_reset, QOS_LATCHED)
         self.diag.ok("waiting for /imu, /joint_states and the sole wrenches", tf=TFMessage is not None)
+
+    # ---- checkpoint and reset --------------------------------------------------------------
+    def _find_checkpoint(self, p: dict) -> tuple[Path | None, tuple[int, dict] | None]:
+        """The checkpoint file of this run (None: none kept) and what it holds, if anything."""
+        folder = p["checkpoint_dir"] or os.environ.get("NTUHR_STATE_DIR", "")
+        if not folder or p["checkpoint_period_s"] <= 0:
+            return None, None
+        if not Path(folder).is_dir():
+            raise ValueError(f"checkpoint_dir {folder!r} is not a directory")
+        path = Path(folder) / checkpoint.FILE_NAME
+        try:
+            found = checkpoint.read(path)
+        except checkpoint.CheckpointError as exc:
+            if path.exists():
+                self.get_logger().warn(f"{exc}: the estimate starts from the start pose")
+            return path, None
+        self.get_logger().info(f"checkpoint of {found[0] * 1e-9:.2f} s of sim time found: it is used if the "
+                               "first IMU sample belongs to the same simulation run")
+        return path, found
+
+    def _resume(self, ns: int) -> None:
+        """The first IMU sample of this node: continue from the checkpoint if it belongs to
+        this simulation run and is recent (called under the lock)."""
+        ckpt_ns, state = self._checkpoint
+        self._checkpoint = None
+        why = checkpoint.usable(ckpt_ns, ns, self._p["checkpoint_max_age_s"])
+        if why is None and ckpt_ns <= self._reset_ns:
+            why = "the simulation was reset since"
+        if why is None:
+            try:
+                self.est.restore(state)
+                self._restored_ns = ckpt_ns
+            except ValueError as exc:
+                why = str(exc)
+        if why is not None:
+            text = f"checkpoint not used ({why}): the estimate starts from the start pose"
+        else:
+            self.diag.count("checkpoint_restored")
+            text = (f"estimate continued from the checkpoint of {ckpt_ns * 1e-9:.2f} s of sim time "
+                    f"({(ns - ckpt_ns) * 1e-9:.2f} s ago: motion in between is not in the odometry)")
+        self.get_logger().info(text)
+
+    def _save_checkpoint(self, ns: int) -> None:
+        """Write the checkpoint when one is due (outside the lock: a file write)."""
+        with self._lock:
+            if self._checkpoint_path is None or ns < self._next_checkpoint_ns:
+                return
+            self._next_checkpoint_ns = ns + self._checkpoint_period_ns
+            state = self.est.state()
+        try:
+            checkpoint.write(self._checkpoint_path, ns, state)
+        except (OSError, ValueError) as exc:
+            self.diag.count("checkpoint_errors")
+            self.get_logger().warn(f"checkpoint not written: {exc}", throttle_duration_sec=10.0)
+
+    def _restart_estimate(self, start: tuple[float, float, float]) -> None:
+        """A fresh estimator at ``start``; samples waiting for it are dropped (under the lock)."""
+        self.est = StateEstimator(self.model, self._est_config, start=start)
+        self._pending.clear()
+        for f in self._forces_at.values():
+            f.clear()
+        self._next_odom_ns = self._next_tf_ns = self._next_checkpoint_ns = 0
+
+    def _on_reset(self, msg: PoseStamped) -> None:
+        """The simulation's ``~/reset`` put the robot at ``msg.pose`` at ``msg.header.stamp``:
+        the estimate starts again there from the samples after that stamp (older ones still on
+        their way are the robot before the reset, and dropped)."""
+        ns = stamp_to_ns(msg.header.stamp)
+        pos, o = msg.pose.position, msg.pose.orientation
+        start = (float(pos.x), float(pos.y), 2.0 * math.atan2(float(o.z), float(o.w)))
+        if not all(map(math.isfinite, start)):
+            self._reject(f"{self._p['reset_topic']} rejected: start pose {start} is not finite")
+            return
+        start = (start[0], start[1], math.remainder(start[2], 2 * math.pi))
+        with self._lock:
+            if ns <= self._reset_ns:
+                return  # the same event again
+            self._reset_ns = ns
+            if ns <= self._restored_ns:
+                return  # the checkpoint this node continued from is newer: the robot moved on since
+            self._restart_estimate(start)
+            self._last_imu_ns = max(self._last_imu_ns, ns)
+        self.diag.count("resets")
+        text = (f"the simulation reset the robot to ({start[0]:.2f}, {start[1]:.2f}, {start[2]:.2f}) at "
+                f"{ns * 1e-9:.2f} s: the estimate starts again there")
+        self.get_logger().info(text)
+        self.diag.ok(text)
 
     # ---- inputs ----------------------------------------------------------------------------
     def _reject(self, text: str) -> None:
@@ -166,22 +275,24 @@ class StateNode(Node):
             if not self._time.update(ns):
                 return
             p = self._p
-            self.est = StateEstimator(self.model, self._est_config, start=(p["start_x"], p["start_y"], p["start_yaw"]))
-            self._pending.clear()
-            for f in self._forces_at.values():
-                f.clear()
+            self._restart_estimate((p["start_x"], p["start_y"], p["start_yaw"]))
+            self._checkpoint = None  # of the old time line
             self._last_imu_ns = -1
-            self._next_odom_ns = self._next_tf_ns = 0
+            self._reset_ns = self._restored_ns = -1
         self.diag.count("time_jumps")
         text = f"time went back to {ns * 1e-9:.2f} s: the estimate starts again from the start pose"
         self.get_logger().warn(text)
         self.diag.warn(text)
 
     def _stale(self, ns: int) -> bool:
-        """A force or encoder sample stamped far ahead of the IMU: one of the old time line's
-        last samples, arriving after the new line began. Dropped and counted."""
+        """A force or encoder sample stamped far ahead of the IMU (one of the old time line's
+        last samples, arriving after the new line began) or not after the simulation's last
+        ``~/reset`` (the robot before it). Dropped and counted."""
         if self._last_imu_ns >= 0 and ns > self._last_imu_ns + self._time.tolerance_ns:
             self.diag.count("stale_samples")
+            return True
+        if ns <= self._reset_ns:  # the robot before the simulation's ~/reset
+            self.diag.count("pre_reset_samples")
             return True
         return False
 
@@ -191,8 +302,10 @@ class StateNode(Node):
         w, a = msg.angular_velocity, msg.linear_acceleration
         with self._lock:
             if ns <= self._last_imu_ns:
-                self.diag.count("imu_out_of_order")
+                self.diag.count("imu_out_of_order" if ns > self._reset_ns else "pre_reset_samples")
                 return
+            if self._checkpoint is not None:
+                self._resume(ns)
             try:
                 self.est.propagate(ns * 1e-9, (w.x, w.y, w.z), (a.x, a.y, a.z))
             except ValueError as exc:
@@ -248,6 +361,8 @@ class StateNode(Node):
                     self._reject(f"/joint_states rejected: {exc}")
                     continue
             self._publish(ns, names, pos, est)
+            if est is not None:
+                self._save_checkpoint(ns)
 
     def _on_joints(self, msg: JointState) -> None:
         ns = stamp_to_ns(msg.header.stamp)

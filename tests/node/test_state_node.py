@@ -255,3 +255,92 @@ def test_a_restarted_simulation_starts_the_estimate_again_from_the_start_pose(ha
                  30, "/odom on the new time line")
     assert h.node.diag.counter("time_jumps") == 1
     assert h.odom[-1].pose.pose.position.x == pytest.approx(0.5, abs=0.05)
+
+
+def _feed_until(h: Harness, model, q, k0: int, until, what: str) -> int:
+    k = k0
+
+    def feed() -> bool:
+        nonlocal k
+        _send_standing(h, model, q, k)
+        k += 1
+        return until()
+
+    h.spin_until(feed, 30, what)
+    return k
+
+
+def test_the_simulations_reset_starts_the_estimate_again_at_the_pose_it_announces(harness):
+    """The simulation's ~/reset puts the robot back on its start pose without sending time
+    back: the estimate used to go on from where the robot had been. Now the announced reset
+    starts it again there, and samples stamped before the reset are dropped."""
+    from geometry_msgs.msg import PoseStamped
+
+    from ntuhr_bringup.ros import QOS_LATCHED, ns_to_stamp, stamp_to_ns
+
+    h = harness(start_x=0.5)
+    model = load_model("ntuhr2")
+    q = WalkingController(model).joint_vector()
+    pub = h.io.create_publisher(PoseStamped, "/ntuhr_sim/last_reset", QOS_LATCHED)
+    h.spin_until(lambda: all(p.get_subscription_count() > 0 for p in (h.pub_js, h.pub_imu, *h.pub_w.values(), pub)),
+                 20, "the node's subscriptions")
+    k = _feed_until(h, model, q, 0, lambda: len(h.odom) >= 3, "/odom before the reset")
+    assert h.odom[-1].pose.pose.position.x == pytest.approx(0.5, abs=0.05)
+    reset_ns = int(1e9) + (k + 10) * 5_000_000
+    event = PoseStamped()
+    event.header.stamp = ns_to_stamp(reset_ns)
+    event.pose.position.x, event.pose.position.y = -0.3, 0.2
+    event.pose.orientation.z, event.pose.orientation.w = np.sin(0.25), np.cos(0.25)  # yaw 0.5
+    pub.publish(event)
+    k = _feed_until(h, model, q, k, lambda: h.node.diag.counter("resets") == 1, "the reset taken")
+    n = len(h.odom)
+    _feed_until(h, model, q, k, lambda: len(h.odom) >= n + 3, "/odom after the reset")
+    assert stamp_to_ns(h.odom[-1].header.stamp) > reset_ns
+    o = h.odom[-1].pose.pose
+    feet = [model.link_pose(q, model.leg(s).sole_link)[:2, 3] for s in ("left", "right")]
+    c, s = math.cos(0.5), math.sin(0.5)
+    mid = np.array([o.position.x, o.position.y]) + np.array([[c, -s], [s, c]]) @ ((feet[0] + feet[1]) / 2)
+    assert mid == pytest.approx([-0.3, 0.2], abs=1e-3)
+    assert 2 * math.atan2(o.orientation.z, o.orientation.w) == pytest.approx(0.5, abs=1e-3)
+    assert h.node.diag.counter("pre_reset_samples") > 0  # the samples sent after k but stamped before the reset
+
+
+def test_a_restarted_node_continues_from_the_checkpoint_of_its_run(ros_context, tmp_path):
+    """A restarted state node used to start again from the start pose wherever the robot
+    stood. A node of the same run (same state directory) now continues from the checkpoint
+    the killed one left, when its first IMU sample is of the same time line and recent;
+    a checkpoint of another run (sim time earlier than the checkpoint's) is not used."""
+    from ntuhr_bringup.ros import stamp_to_ns
+    from ntuhr_description import checkpoint
+
+    model = load_model("ntuhr2")
+    q = WalkingController(model).joint_vector()
+    def make(**params):
+        return Harness(ros_context, **params)
+
+    first = make(start_x=0.5, start_y=-0.2, checkpoint_dir=str(tmp_path), checkpoint_period_s=0.05)
+    first.spin_until(lambda: all(p.get_subscription_count() > 0 for p in (first.pub_js, first.pub_imu,
+                                                                          *first.pub_w.values())), 20, "subscriptions")
+    k = _feed_until(first, model, q, 0, lambda: len(first.odom) >= 10 and (tmp_path / checkpoint.FILE_NAME).exists(),
+                    "/odom and a checkpoint")
+    before = first.odom[-1].pose.pose.position
+    ckpt_ns, _ = checkpoint.read(tmp_path / checkpoint.FILE_NAME)
+    first.close()
+    # the same run: a node configured with the start pose (0, 0) goes on from (0.5, -0.2)
+    second = make(checkpoint_dir=str(tmp_path))
+    second.spin_until(lambda: all(p.get_subscription_count() > 0 for p in (second.pub_js, second.pub_imu,
+                                                                           *second.pub_w.values())), 20, "subscriptions")
+    k = _feed_until(second, model, q, k + 100, lambda: len(second.odom) >= 3, "/odom of the restarted node")
+    assert second.node.diag.counter("checkpoint_restored") == 1
+    after = second.odom[-1].pose.pose.position
+    assert (after.x, after.y, after.z) == pytest.approx((before.x, before.y, before.z), abs=1e-6)
+    assert stamp_to_ns(second.odom[-1].header.stamp) > ckpt_ns
+    second.close()
+    # another run: sim time before the checkpoint's; the start pose
+    third = make(checkpoint_dir=str(tmp_path))
+    third.spin_until(lambda: all(p.get_subscription_count() > 0 for p in (third.pub_js, third.pub_imu,
+                                                                          *third.pub_w.values())), 20, "subscriptions")
+    _feed_until(third, model, q, 0, lambda: len(third.odom) >= 3, "/odom of a node of another run")
+    assert third.node.diag.counter("checkpoint_restored") == 0
+    assert third.odom[-1].pose.pose.position.x == pytest.approx(0.0, abs=0.05)
+    third.close()
