@@ -58,6 +58,9 @@ nodes:
     parameters:
       base_frame: base_link
       bias_gain: 1.0
+      checkpoint_dir: ''
+      checkpoint_max_age_s: 30.0
+      checkpoint_period_s: 0.5
       contact_force_n: 3.0
       leg_gain: 10.0
       leg_tilt: true
@@ -65,6 +68,7 @@ nodes:
       model: ntuhr2
       odom_frame: odom
       odom_rate_hz: 50.0
+      reset_topic: /ntuhr_sim/last_reset
       start_x: 0.0
       start_y: 0.0
       start_yaw: 0.0

@@ -126,14 +126,20 @@ def _write_bag(path: Path, n: int, rng: np.random.Generator) -> list[tuple[int, 
 
 def test_play_reproduces_content_and_timing(ros_context, processes, process_env, tmp_path):
     from geometry_msgs.msg import PoseStamped
-
-    from ntuhr_bringup.ros import QOS_DEFAULT
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     bag = tmp_path / "goals"
     sent = _write_bag(bag, 150, np.random.default_rng(3))
     node, ex = _node(ros_context, "goal_sink")
     got: list[tuple[float, PoseStamped]] = []
-    node.create_subscription(PoseStamped, "/goal_pose", lambda m: got.append((time.monotonic(), m)), QOS_DEFAULT)
+    # keep every sample, as a recorder does: DDS receives on its own threads while this
+    # process's executor may not run for a while on a loaded machine, and a depth-10 reader
+    # (the old QOS_DEFAULT here) dropped what came in meanwhile: the player publishes ~44 a
+    # second, so a stall of 0.25 s lost messages and the wait for all of them timed out
+    # (reproduced by stopping this process for 0.3 s mid-play: 145 of 150; with KEEP_ALL 150,
+    # also with a 1 s stop)
+    qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+    node.create_subscription(PoseStamped, "/goal_pose", lambda m: got.append((time.monotonic(), m)), qos)
     play = processes.start(NTUHR + ["bag", "play", str(bag), "--wait-for-subscribers", "20"], process_env)
     spin_until(ex, lambda: len(got) == len(sent) or play.poll() is not None and len(got) >= len(sent), 40, "all messages")
     spin_until(ex, lambda: play.poll() is not None, 20, "the player to exit")
