@@ -33,6 +33,7 @@ import sys
 import threading
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, TransformStamped, WrenchStamped
@@ -53,11 +54,12 @@ from ntuhr_bringup.ros import (
     stamp_to_ns,
 )
 from ntuhr_bringup.validate import TimeJump
-from ntuhr_description import checkpoint
+from ntuhr_description import checkpoint, raw_senses
 from ntuhr_description.errors import DescriptionError
 from ntuhr_description.estimation import EstimatorConfig, StateEstimator
 from ntuhr_description.model import load_model
-from ntuhr_description.transforms import fixed_transforms, joint_transforms, quaternion_xyzw
+from ntuhr_description.raw_tf import TFBytes
+from ntuhr_description.transforms import JointTransforms, fixed_transforms, quaternion_xyzw
 
 try:  # generated at install time by ./run (ntuhr_bringup/tf2_msgs_build.py)
     from tf2_msgs.msg import TFMessage
@@ -111,6 +113,14 @@ PARAMETERS = {
 }
 
 
+class _Layout(NamedTuple):
+    """A /joint_states name list mapped onto the model (see :meth:`StateNode._layout`)."""
+
+    msg_idx: np.ndarray  # positions in the message of the model's joints...
+    model_idx: np.ndarray  # ...and their indices in the model's joint vector
+    frames: JointTransforms  # the movable joints' transforms from the message's positions
+
+
 class StateNode(Node):
     """``ntuhr_state`` (see the module docstring)."""
 
@@ -147,6 +157,10 @@ class StateNode(Node):
         self._checkpoint_path, self._checkpoint = self._find_checkpoint(p)
         self._checkpoint_period_ns = int(p["checkpoint_period_s"] * 1e9)
         self._next_checkpoint_ns = 0
+        self._layouts: dict[tuple[str, ...], _Layout] = {}
+        self._odom_msg = self._make_odom()
+        self._tf_bytes: dict[tuple[tuple[str, str], ...], TFBytes] = {}
+        self._diag_stance, self._next_diag_ns = None, 0
 
         self.pub_odom = self.create_publisher(Odometry, "/odom", QOS_DEFAULT)
         self.pub_description = self.create_publisher(String, "/robot_description", QOS_LATCHED)
@@ -163,10 +177,11 @@ class StateNode(Node):
         # deep queues: a busy executor must not lose samples (a lost IMU sample is a gap in
         # the orientation, a lost force sample a late stance switch)
         qos_in = QOS_STREAM
-        self.create_subscription(Imu, "/imu", self._on_imu, qos_in)
-        self.create_subscription(JointState, "/joint_states", self._on_joints, qos_in)
+        # raw: the few fields used are read from the bytes (raw_senses), not rclpy's message objects
+        self.create_subscription(Imu, "/imu", self._on_imu, qos_in, raw=True)
+        self.create_subscription(JointState, "/joint_states", self._on_joints, qos_in, raw=True)
         for side, topic in (("left", "/l_sole/wrench"), ("right", "/r_sole/wrench")):
-            self.create_subscription(WrenchStamped, topic, lambda m, s=side: self._on_wrench(s, m), qos_in)
+            self.create_subscription(WrenchStamped, topic, lambda m, s=side: self._on_wrench(s, m), qos_in, raw=True)
         if p["reset_topic"]:
             self.create_subscription(PoseStamped, p["reset_topic"], self._on_reset, QOS_LATCHED)
         self.diag.ok("waiting for /imu, /joint_states and the sole wrenches", tf=TFMessage is not None)
@@ -296,10 +311,13 @@ class StateNode(Node):
             return True
         return False
 
-    def _on_imu(self, msg: Imu) -> None:
-        ns = stamp_to_ns(msg.header.stamp)
+    def _on_imu(self, data: bytes) -> None:
+        try:
+            ns, w, a = raw_senses.imu(data)
+        except ValueError as exc:
+            self._reject(f"/imu rejected: {exc}")
+            return
         self._check_time(ns)
-        w, a = msg.angular_velocity, msg.linear_acceleration
         with self._lock:
             if ns <= self._last_imu_ns:
                 self.diag.count("imu_out_of_order" if ns > self._reset_ns else "pre_reset_samples")
@@ -307,7 +325,7 @@ class StateNode(Node):
             if self._checkpoint is not None:
                 self._resume(ns)
             try:
-                self.est.propagate(ns * 1e-9, (w.x, w.y, w.z), (a.x, a.y, a.z))
+                self.est.propagate(ns * 1e-9, w, a)
             except ValueError as exc:
                 self._reject(f"/imu rejected: {exc}")
                 return
@@ -316,12 +334,15 @@ class StateNode(Node):
             self._last_imu_ns = ns
         self._drain()
 
-    def _on_wrench(self, side: str, msg: WrenchStamped) -> None:
-        fz = float(msg.wrench.force.z)
+    def _on_wrench(self, side: str, data: bytes) -> None:
+        try:
+            ns, fz = raw_senses.wrench_force_z(data)
+        except ValueError as exc:
+            self._reject(f"/{side[0]}_sole/wrench rejected: {exc}")
+            return
         if not math.isfinite(fz):
             self._reject(f"/{side[0]}_sole/wrench rejected: force.z {fz} is not finite")
             return
-        ns = stamp_to_ns(msg.header.stamp)
         if self._stale(ns):
             return
         with self._lock:
@@ -353,64 +374,113 @@ class StateNode(Node):
                     return
                 if not caught_up:
                     self.diag.count("unsynchronised_samples")
-                ns, names, pos, q = self._pending.popleft()
+                ns, layout, pos, q = self._pending.popleft()
                 forces = {s: self._force_at(s, ns) for s in ("left", "right")}
                 try:
                     est = self.est.correct(ns * 1e-9, q, forces)
                 except ValueError as exc:
                     self._reject(f"/joint_states rejected: {exc}")
                     continue
-            self._publish(ns, names, pos, est)
+            self._publish(ns, layout, pos, est)
             if est is not None:
                 self._save_checkpoint(ns)
 
-    def _on_joints(self, msg: JointState) -> None:
-        ns = stamp_to_ns(msg.header.stamp)
+    def _layout(self, names: Sequence[str]) -> _Layout | str:
+        """How a /joint_states message that lists ``names`` maps onto the model (cached: the
+        simulation sends the same list every time), or why it cannot be used."""
+        key = tuple(names)
+        layout = self._layouts.get(key)
+        if layout is not None:
+            return layout
+        index = self.model.index
+        msg_idx = [k for k, n in enumerate(key) if n in index]
+        model_idx = [index[key[k]] for k in msg_idx]
+        missing = sorted(set(range(self.model.dof)) - set(model_idx))
+        if missing:
+            names_missing = [self.model.joint_names[i] for i in missing]
+            return f"no position for {names_missing[:4]}{'...' if len(names_missing) > 4 else ''}"
+        frames = JointTransforms(self.model, key)
+        if len(self._layouts) >= 8:  # a publisher that changes its list every time: keep a few
+            self._layouts.clear()
+        layout = _Layout(np.array(msg_idx, dtype=np.intp), np.array(model_idx, dtype=np.intp), frames)
+        self._layouts[key] = layout
+        return layout
+
+    def _on_joints(self, data: bytes) -> None:
+        try:
+            ns, names, pos = raw_senses.joint_state(data)
+        except ValueError as exc:
+            self._reject(f"/joint_states rejected: {exc}")
+            return
         if self._stale(ns):
             return
-        names, pos = list(msg.name), list(msg.position)
-        index = self.model.index
         if len(names) != len(pos):
             self._reject(f"/joint_states rejected: {len(names)} names but {len(pos)} positions")
             return
-        q = np.full(self.model.dof, np.nan)
-        for n, v in zip(names, pos, strict=True):
-            i = index.get(n)
-            if i is not None:
-                q[i] = v
-        missing = [self.model.joint_names[i] for i in np.flatnonzero(np.isnan(q))]
-        if missing:
-            self._reject(f"/joint_states rejected: no position for {missing[:4]}{'...' if len(missing) > 4 else ''}")
+        layout = self._layout(names)
+        if isinstance(layout, str):
+            self._reject(f"/joint_states rejected: {layout}")
+            return
+        q = np.empty(self.model.dof)
+        q[layout.model_idx] = pos[layout.msg_idx]
+        if np.isnan(q).any():
+            names = [self.model.joint_names[i] for i in np.flatnonzero(np.isnan(q))]
+            self._reject(f"/joint_states rejected: no position for {names[:4]}{'...' if len(names) > 4 else ''}")
             return
         with self._lock:
-            self._pending.append((ns, names, pos, q))
+            self._pending.append((ns, layout, pos, q))
         self._drain()
 
-    def _publish(self, ns: int, names: list[str], pos: list[float], est) -> None:
-        transforms = []
-        stamp = ns_to_stamp(ns)
+    def _publish(self, ns: int, layout: _Layout, pos: np.ndarray, est) -> None:
+        frames: list[tuple[str, str]] = []
+        numbers: list[list[float]] = []
         if est is not None and ns >= self._next_odom_ns:
             self._next_odom_ns = ns + self._odom_period_ns
+            stamp = ns_to_stamp(ns)
             self._publish_odom(est, stamp)
-            transforms.append(self._transform(self._p["odom_frame"], self._p["base_frame"], est.base_pose, stamp))
-            self.diag.ok("estimating", stance=est.stance, x=round(float(est.base_pose[0, 3]), 3),
-                         y=round(float(est.base_pose[1, 3]), 3), stance_switches=self.est.stance_switches)
+            frames.append((self._p["odom_frame"], self._p["base_frame"]))
+            numbers.append([*est.base_pose[:3, 3].tolist(), *quaternion_xyzw(est.base_pose[:3, :3])])
+            # the status when the stance changes, its values at most once a second of sim
+            # time (the diagnostics timer republishes them every second anyway)
+            if est.stance != self._diag_stance or ns >= self._next_diag_ns:
+                self._diag_stance, self._next_diag_ns = est.stance, ns + 1_000_000_000
+                self.diag.ok("estimating", stance=est.stance, x=round(float(est.base_pose[0, 3]), 3),
+                             y=round(float(est.base_pose[1, 3]), 3), stance_switches=self.est.stance_switches)
         if self.pub_tf is not None and self._tf_period_ns and ns >= self._next_tf_ns:
             self._next_tf_ns = ns + self._tf_period_ns
             try:
-                transforms += [self._transform(a, b, T, stamp) for a, b, T in joint_transforms(self.model, names, pos)]
+                t, quat = layout.frames(pos)
             except ValueError as exc:
                 self._reject(f"/joint_states: no joint transforms: {exc}")
-        if transforms and self.pub_tf is not None:
-            self.pub_tf.publish(TFMessage(transforms=transforms))
+            else:
+                frames += zip(layout.frames.parents, layout.frames.children, strict=True)
+                numbers += np.hstack([t, quat]).tolist()
+        if frames and self.pub_tf is not None:
+            key = tuple(frames)
+            tf = self._tf_bytes.get(key)
+            if tf is None:
+                if len(self._tf_bytes) >= 16:
+                    self._tf_bytes.clear()
+                tf = self._tf_bytes[key] = TFBytes(key)
+            self.pub_tf.publish(tf.pack(ns, numbers))
 
     # ---- outputs ---------------------------------------------------------------------------
+    # What is published at 50 Hz costs little: /tf goes out as bytes filled into a fixed
+    # layout (raw_tf: rclpy's conversion of 25 TransformStamped took ~0.4 ms a message), and
+    # the /odom message is built once, only its numbers change (rclpy serialises a message
+    # when publish() is called, so reusing it is safe).
     @staticmethod
-    def _transform(parent: str, child: str, T: np.ndarray, stamp) -> TransformStamped:
+    def _make_transform(parent: str, child: str) -> TransformStamped:
         t = TransformStamped()
-        t.header.stamp = stamp
         t.header.frame_id, t.child_frame_id = parent, child
-        t.transform.translation.x, t.transform.translation.y, t.transform.translation.z = (float(v) for v in T[:3, 3])
+        return t
+
+    @classmethod
+    def _transform(cls, parent: str, child: str, T: np.ndarray, stamp) -> TransformStamped:
+        t = cls._make_transform(parent, child)
+        t.header.stamp = stamp
+        v = t.transform.translation
+        v.x, v.y, v.z = (float(x) for x in T[:3, 3])
         r = t.transform.rotation
         r.x, r.y, r.z, r.w = quaternion_xyzw(T[:3, :3])
         return t
@@ -421,12 +491,20 @@ class StateNode(Node):
         ts.append(self._transform(self._p["map_frame"], self._p["odom_frame"], np.eye(4), stamp))
         self.pub_tf_static.publish(TFMessage(transforms=ts))
 
-    def _publish_odom(self, est, stamp) -> None:
-        T = est.base_pose
+    def _make_odom(self) -> Odometry:
         msg = Odometry()
-        msg.header.stamp = stamp
         msg.header.frame_id = self._p["odom_frame"]
         msg.child_frame_id = self._p["base_frame"]
+        # odometry: position uncertainty grows with the distance walked (~0.5 % measured);
+        # a fixed, honest order of magnitude rather than a tracked covariance
+        for i, v in ((0, 1e-4), (7, 1e-4), (14, 1e-4), (21, 1e-5), (28, 1e-5), (35, 1e-4)):
+            msg.pose.covariance[i] = v
+        return msg
+
+    def _publish_odom(self, est, stamp) -> None:
+        T = est.base_pose
+        msg = self._odom_msg
+        msg.header.stamp = stamp
         pp = msg.pose.pose
         pp.position.x, pp.position.y, pp.position.z = (float(v) for v in T[:3, 3])
         o = pp.orientation
@@ -434,10 +512,6 @@ class StateNode(Node):
         tw = msg.twist.twist
         tw.linear.x, tw.linear.y, tw.linear.z = (float(v) for v in est.twist[:3])
         tw.angular.x, tw.angular.y, tw.angular.z = (float(v) for v in est.twist[3:])
-        # odometry: position uncertainty grows with the distance walked (~0.5 % measured);
-        # a fixed, honest order of magnitude rather than a tracked covariance
-        for i, v in ((0, 1e-4), (7, 1e-4), (14, 1e-4), (21, 1e-5), (28, 1e-5), (35, 1e-4)):
-            msg.pose.covariance[i] = v
         self.pub_odom.publish(msg)
 
 

@@ -42,6 +42,78 @@ def joint_transforms(model: RobotModel, names: Sequence[str], positions: Sequenc
     return out
 
 
+class JointTransforms:
+    """:func:`joint_transforms` for one fixed list of joint names, batched in numpy (the state
+    node's ``/tf`` at 50 Hz: one call instead of a 4x4 matrix and a quaternion per joint).
+
+    ``names`` as a ``/joint_states`` message lists them; the movable ones the model has are
+    kept, in that order (:attr:`parents`, :attr:`children`, :attr:`index`: their positions in
+    ``names``). :meth:`__call__` gives their translations (n, 3) and quaternions (n, 4,
+    x y z w) at ``positions``: the same values as :func:`joint_transforms` followed by
+    :func:`quaternion_xyzw`, to rounding.
+    """
+
+    def __init__(self, model: RobotModel, names: Sequence[str]) -> None:
+        keep = [(i, model.joints[n]) for i, n in enumerate(names) if n in model.joints and model.joints[n].movable]
+        self.names = tuple(names)
+        self.index = np.array([i for i, _ in keep], dtype=np.intp)
+        joints = [j for _, j in keep]
+        self.parents = [j.parent for j in joints]
+        self.children = [j.child for j in joints]
+        origins = np.array([j.origin for j in joints], dtype=float).reshape(-1, 4, 4)
+        self._R0 = origins[:, :3, :3]
+        self._t0 = origins[:, :3, 3]
+        axes = np.array([j.axis for j in joints], dtype=float).reshape(-1, 3)
+        self._prismatic = np.array([j.type == "prismatic" for j in joints], dtype=bool)
+        self._axis_in_parent = np.einsum("nij,nj->ni", self._R0, axes)  # prismatic: motion direction
+        K = np.zeros((len(joints), 3, 3))
+        K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -axes[:, 2], axes[:, 1], -axes[:, 0]
+        K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = axes[:, 2], -axes[:, 1], axes[:, 0]
+        self._K = K
+        self._KK = K @ K
+
+    def __len__(self) -> int:
+        return len(self.children)
+
+    def __call__(self, positions: Sequence[float] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        q = np.asarray(positions, dtype=float)
+        if q.shape != (len(self.names),):
+            raise ValueError(f"{len(self.names)} joint names but {q.size} positions")
+        q = q[self.index]
+        if not np.all(np.isfinite(q)):
+            bad = [self.names[i] for i, v in zip(self.index, q, strict=True) if not math.isfinite(v)]
+            raise ValueError(f"joint {bad[0]!r} position is not finite")
+        angle = np.where(self._prismatic, 0.0, q)
+        R = np.eye(3) + np.sin(angle)[:, None, None] * self._K + (1.0 - np.cos(angle))[:, None, None] * self._KK
+        R = self._R0 @ R
+        t = self._t0 + np.where(self._prismatic, q, 0.0)[:, None] * self._axis_in_parent
+        return t, quaternions_xyzw(R)
+
+
+def quaternions_xyzw(R: np.ndarray) -> np.ndarray:
+    """(n, 4) quaternions (x, y, z, w) of (n, 3, 3) rotations: :func:`quaternion_xyzw` of each,
+    with the same choice of branch (and so of sign)."""
+    R = np.asarray(R, dtype=float)
+    r00, r11, r22 = R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]
+    tr = r00 + r11 + r22
+    out = np.empty((len(R), 4))
+    b0 = tr > 0
+    b1 = ~b0 & (r00 > r11) & (r00 > r22)
+    b2 = ~b0 & ~b1 & (r11 > r22)
+    b3 = ~(b0 | b1 | b2)
+    d21, d12, d02, d20, d10, d01 = R[:, 2, 1], R[:, 1, 2], R[:, 0, 2], R[:, 2, 0], R[:, 1, 0], R[:, 0, 1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.sqrt(tr + 1.0) * 2
+        out[b0] = np.stack([(d21 - d12) / s, (d02 - d20) / s, (d10 - d01) / s, 0.25 * s], axis=1)[b0]
+        s = np.sqrt(1.0 + r00 - r11 - r22) * 2
+        out[b1] = np.stack([0.25 * s, (d01 + d10) / s, (d02 + d20) / s, (d21 - d12) / s], axis=1)[b1]
+        s = np.sqrt(1.0 + r11 - r00 - r22) * 2
+        out[b2] = np.stack([(d01 + d10) / s, 0.25 * s, (d12 + d21) / s, (d02 - d20) / s], axis=1)[b2]
+        s = np.sqrt(1.0 + r22 - r00 - r11) * 2
+        out[b3] = np.stack([(d02 + d20) / s, (d12 + d21) / s, 0.25 * s, (d10 - d01) / s], axis=1)[b3]
+    return out
+
+
 def quaternion_xyzw(R: np.ndarray) -> tuple[float, float, float, float]:
     """(x, y, z, w) unit quaternion of a (3, 3) rotation."""
     from ntuhr_description.sim import matrix_to_quaternion  # pure helper; pybullet is lazy there
