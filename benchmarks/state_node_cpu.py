@@ -141,6 +141,111 @@ def measure(stream: Path, profile: bool) -> dict:
     return out
 
 
+def serve(stream: Path) -> dict:
+    """The node as bringup runs it (``run_node``'s executor, over DDS) until every message of
+    the stream is in: its process CPU from the first sense received to the last, the
+    executor's cycle included."""
+    import signal
+    import threading
+
+    import numpy as np
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    from ntuhr_bringup.ros import make_executor
+    from ntuhr_description.state_node import StateNode
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    node = StateNode(context=ctx)
+    marks: dict[str, float] = {}
+    count = [0]
+    for sub in node.subscriptions:
+        if sub.topic_name in ("/imu", "/joint_states", "/l_sole/wrench", "/r_sole/wrench"):
+            def counted(msg, cb=sub.callback):
+                if not count[0]:
+                    marks["first"] = time.process_time()
+                count[0] += 1
+                cb(msg)
+                marks["last"] = time.process_time()
+            sub.callback = counted
+    ex = make_executor(context=ctx)
+    ex.add_node(node)
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    total = len(np.load(stream)["lengths"])
+    print("ready", flush=True)
+    quiet_since = time.monotonic()
+    try:
+        # until every message is in (or nothing came for 20 s: what DDS dropped is reported)
+        while not stop.is_set() and count[0] < total and time.monotonic() - quiet_since < 20:
+            before = count[0]
+            ex.spin_once(timeout_sec=0.1)
+            if count[0] != before:
+                quiet_since = time.monotonic()
+    except ExternalShutdownException:
+        pass
+    est = node.est.estimate()
+    out = {"received": count[0], "cpu_s": marks.get("last", 0.0) - marks.get("first", 0.0),
+           "final_xy": [float(est.base_pose[0, 3]), float(est.base_pose[1, 3])] if est is not None else None}
+    ex.shutdown()
+    node.destroy_node()
+    rclpy.shutdown(context=ctx)
+    return out
+
+
+def _served(tree: Path, stream: Path, state_dir: str) -> dict:
+    """One over-DDS measurement: the node in a child process on ``tree``, the stream published
+    from this process at the pace of its stamps."""
+    import numpy as np
+    import rclpy
+    from geometry_msgs.msg import WrenchStamped
+    from sensor_msgs.msg import Imu, JointState
+
+    from ntuhr_bringup.ros import QOS_STREAM
+
+    env = dict(os.environ, PYTHONPATH=str(tree), NTUHR_STATE_DIR=state_dir)
+    child = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--serve", str(stream)], env=env,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "ready"
+        z = np.load(stream)
+        topics, stamps, lengths, data = z["topics"], z["stamps"], z["lengths"], z["data"].tobytes()
+        offsets = np.concatenate([[0], np.cumsum(lengths)])
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx)
+        node = rclpy.create_node("state_cpu_player", context=ctx)
+        types = {"/imu": Imu, "/joint_states": JointState, "/l_sole/wrench": WrenchStamped, "/r_sole/wrench": WrenchStamped}
+        pubs = {t: node.create_publisher(c, t, QOS_STREAM) for t, c in types.items()}
+        deadline = time.monotonic() + 30
+        while not all(p.get_subscription_count() > 0 for p in pubs.values()):
+            if time.monotonic() > deadline:
+                raise RuntimeError("the state node did not subscribe")
+            time.sleep(0.05)
+        time.sleep(1.0)  # both sides matched
+        t0, s0 = time.monotonic(), int(stamps[0])
+        for i in range(len(lengths)):
+            due = t0 + (int(stamps[i]) - s0) * 1e-9
+            delay = due - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            pubs[str(topics[i])].publish(data[offsets[i]:offsets[i + 1]])
+        for p in pubs.values():
+            p.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
+        out, err = child.communicate(timeout=120)
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    finally:
+        if child.poll() is None:
+            child.kill()
+    if child.returncode != 0:
+        raise RuntimeError(f"served node on {tree} failed:\n{err[-3000:]}")
+    res = json.loads(out.strip().splitlines()[-1])
+    sim_s = (int(stamps[-1]) - int(stamps[0])) * 1e-9
+    res.update(sim_s=sim_s, cpu_per_sim_s=res["cpu_s"] / sim_s, messages=int(len(lengths)))
+    return res
+
+
 def _child(tree: Path, stream: Path, profile: bool, state_dir: str) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree), NTUHR_STATE_DIR=state_dir)
     cmd = [sys.executable, str(Path(__file__).resolve()), "--measure", str(stream)] + (["--profile"] if profile else [])
@@ -159,9 +264,13 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=3, help="interleaved measurements of each tree")
     ap.add_argument("--profile", action="store_true", help="print a cProfile of each tree's first round on stderr")
     ap.add_argument("--measure", help=argparse.SUPPRESS)
+    ap.add_argument("--serve", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.measure:
         print(json.dumps(measure(Path(args.measure), args.profile)))
+        return 0
+    if args.serve:
+        print(json.dumps(serve(Path(args.serve))))
         return 0
     if not args.ref:
         print("state_node_cpu: --ref COMMIT is needed (the reference measured in the same run)", file=sys.stderr)
@@ -179,12 +288,17 @@ def main() -> int:
         record_stream(args.seconds, stream)
         sys.stderr.write(f"stream recorded in {time.perf_counter() - t0:.1f} s\n")
         runs: dict[str, list[dict]] = {"reference": [], "this_tree": []}
+        served: dict[str, list[dict]] = {"reference": [], "this_tree": []}
         for i in range(args.rounds):
             for name, tree in (("reference", ref_tree), ("this_tree", ROOT)):
                 state_dir = tmp / f"state-{name}-{i}"
                 state_dir.mkdir()
                 runs[name].append(_child(tree, stream, args.profile and i == 0, str(state_dir)))
                 sys.stderr.write(f"{name} round {i}: {runs[name][-1]['cpu_per_sim_s'] * 100:.1f} % of a core\n")
+                (state_dir / "dds").mkdir()
+                served[name].append(_served(tree, stream, str(state_dir / "dds")))
+                sys.stderr.write(f"{name} round {i} over DDS: {served[name][-1]['cpu_per_sim_s'] * 100:.1f} % of a core, "
+                                 f"{served[name][-1]['received']} of {served[name][-1]['messages']} received\n")
     ref = summary(r["cpu_per_sim_s"] for r in runs["reference"])
     new = summary(r["cpu_per_sim_s"] for r in runs["this_tree"])
     result = {
@@ -194,6 +308,15 @@ def main() -> int:
         "ref": args.ref, "seconds": args.seconds, "rounds": args.rounds,
         "reference_cpu_per_sim_s": ref, "this_tree_cpu_per_sim_s": new,
         "ratio_median": new["median"] / ref["median"],
+        "over_dds": {
+            "what": "the same stream published over DDS at the pace of its stamps (real time) to the node spinning "
+                    "in run_node's executor in its own process; process CPU from its first sense to its last",
+            "reference_cpu_per_sim_s": summary(r["cpu_per_sim_s"] for r in served["reference"]),
+            "this_tree_cpu_per_sim_s": summary(r["cpu_per_sim_s"] for r in served["this_tree"]),
+            "ratio_median": (summary(r["cpu_per_sim_s"] for r in served["this_tree"])["median"]
+                             / summary(r["cpu_per_sim_s"] for r in served["reference"])["median"]),
+            "runs": served,
+        },
         "same_estimate": all(r["final_xy"] == runs["reference"][0]["final_xy"] for r in runs["this_tree"]),
         "final_xy": {k: v[0]["final_xy"] for k, v in runs.items()},
         "runs": runs,
