@@ -44,6 +44,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: <bag>_plots)")
     p.add_argument("--depth-at", type=argtypes.non_negative_float, default=None, metavar="S",
                    help="draw the depth frame of S seconds into the bag (default: the newest)")
+    p.add_argument("--scene", action="store_true",
+                   help="draw the robot in its map with the footsteps and the point cloud, from /tf, /tf_static and "
+                   "/robot_description, into one PNG (-o: its path; default <bag>_plots/scene.png)")
+    p.add_argument("--scene-at", type=argtypes.non_negative_float, default=None, metavar="S",
+                   help="with --scene: the scene of the last /points up to S seconds into the bag")
     p.set_defaults(func=_plot)
 
 
@@ -159,11 +164,32 @@ def _goal(args: argparse.Namespace) -> int:
     return 0
 
 
+def _plot_scene(args: argparse.Namespace) -> int:
+    from ntuhr_bringup.bags import BagError
+    from ntuhr_bringup.cli import CliError
+    from ntuhr_bringup.plot_scene import plot_scene
+
+    out = args.out or args.bag.with_name(args.bag.name + "_plots") / "scene.png"
+    try:
+        if args.scene_at is not None and not (args.scene_at >= 0):
+            raise CliError(f"--scene-at {args.scene_at}: give seconds >= 0 since the bag's start")
+        plot_scene(args.bag, out, args.scene_at)
+    except BagError as exc:
+        raise CliError(str(exc)) from None
+    except ValueError as exc:
+        print(f"ntuhr plot: {exc}", file=sys.stderr)
+        return 1
+    print(out)
+    return 0
+
+
 def _plot(args: argparse.Namespace) -> int:
     from ntuhr_bringup.bags import BagError
     from ntuhr_bringup.cli import CliError
     from ntuhr_bringup.plot import plot_bag
 
+    if args.scene:
+        return _plot_scene(args)
     out = args.out or args.bag.with_name(args.bag.name + "_plots")
     try:
         if args.depth_at is not None and not (args.depth_at >= 0):
