@@ -242,7 +242,9 @@ def _served(tree: Path, stream: Path, state_dir: str) -> dict:
         raise RuntimeError(f"served node on {tree} failed:\n{err[-3000:]}")
     res = json.loads(out.strip().splitlines()[-1])
     sim_s = (int(stamps[-1]) - int(stamps[0])) * 1e-9
-    res.update(sim_s=sim_s, cpu_per_sim_s=res["cpu_s"] / sim_s, messages=int(len(lengths)))
+    # scaled to the whole stream when DDS dropped some (a loaded machine): CPU per message served
+    res.update(sim_s=sim_s, messages=int(len(lengths)),
+               cpu_per_sim_s=res["cpu_s"] / max(res["received"], 1) * len(lengths) / sim_s)
     return res
 
 
@@ -310,7 +312,8 @@ def main() -> int:
         "ratio_median": new["median"] / ref["median"],
         "over_dds": {
             "what": "the same stream published over DDS at the pace of its stamps (real time) to the node spinning "
-                    "in run_node's executor in its own process; process CPU from its first sense to its last",
+                    "in run_node's executor in its own process; process CPU from its first sense to its last, "
+                    "scaled to the whole stream when DDS dropped messages (CPU per message served)",
             "reference_cpu_per_sim_s": summary(r["cpu_per_sim_s"] for r in served["reference"]),
             "this_tree_cpu_per_sim_s": summary(r["cpu_per_sim_s"] for r in served["this_tree"]),
             "ratio_median": (summary(r["cpu_per_sim_s"] for r in served["this_tree"])["median"]
