@@ -211,7 +211,7 @@ def plot_scene(bag: Path | str, out: Path | str, at_s: float | None = None) -> S
     base = scene.links.get("base_link", next(iter(scene.links.values())))
     centre = base[:3, 3]
     # what is shown: a region around the robot and its footsteps
-    lo, hi = centre[:2] - 0.6, centre[:2] + 0.6
+    lo, hi = centre[:2] - 0.8, centre[:2] + 0.8
     steps = latest("/footsteps")
     for mk in (steps.markers if steps is not None else []):
         if mk.action != 0:
@@ -247,6 +247,11 @@ def plot_scene(bag: Path | str, out: Path | str, at_s: float | None = None) -> S
             every = max(1, len(pts) // MAX_POINTS)
             pts, rgb = pts[::every], (rgb[::every] if rgb is not None else None)
             p = pts @ T[:3, :3].T + T[:3, 3]
+            # what lies in the drawn region (matplotlib's 3-D axes do not clip)
+            span = float(max(hi - lo))
+            mid = (lo + hi) / 2
+            inside = np.all(np.abs(p[:, :2] - mid) <= span / 2, axis=1) & (p[:, 2] >= 0) & (p[:, 2] <= span * 0.6)
+            p, rgb = p[inside], (rgb[inside] if rgb is not None else None)
             ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=0.6, c=rgb if rgb is not None else "tab:green", depthshade=False)
             scene.points = int(len(p))
     if odom:

@@ -344,3 +344,55 @@ def test_a_restarted_node_continues_from_the_checkpoint_of_its_run(ros_context, 
     assert third.node.diag.counter("checkpoint_restored") == 0
     assert third.odom[-1].pose.pose.position.x == pytest.approx(0.0, abs=0.05)
     third.close()
+
+
+@pytest.mark.slow
+def test_the_estimate_follows_the_simulation_back_to_its_start_pose_on_reset(ros_context):
+    """The simulation and the state node in one process: the robot walks 3 steps, the sim's
+    ~/reset puts it back, and /odom comes back to the start pose with the ground truth (it
+    used to stay where the robot had walked to)."""
+    from nav_msgs.msg import Odometry
+    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.node import Node
+    from std_srvs.srv import Trigger
+    from visualization_msgs.msg import MarkerArray
+
+    from ntuhr_bringup.datatypes import Footstep
+    from ntuhr_bringup.ros import QOS_DEFAULT, footsteps_to_markers, stamp_to_ns
+    from ntuhr_description.sim_node import SimNode
+    from ntuhr_description.walking import scripted_footsteps
+    from tests.helpers import spin_until
+
+    sim = SimNode(context=ros_context, parameter_overrides=parameter_overrides(
+        {"real_time": False, "camera_rate_hz": 0.0, "render_process": False}))
+    state = StateNode(context=ros_context)
+    io = Node("reset_probe", context=ros_context)
+    ex = MultiThreadedExecutor(num_threads=3, context=ros_context)
+    for n in (sim, state, io):
+        ex.add_node(n)
+    odom, truth = [], []
+    io.create_subscription(Odometry, "/odom", odom.append, QOS_DEFAULT)
+    io.create_subscription(Odometry, "/ground_truth/odom", truth.append, QOS_DEFAULT)
+    steps = io.create_publisher(MarkerArray, "/footsteps", QOS_DEFAULT)
+    try:
+        spin_until(ex, lambda: len(odom) > 5 and steps.get_subscription_count() > 0, 30.0, "/odom")
+        stance = {"left": Footstep("left", 0.0, 0.04, 0.0), "right": Footstep("right", 0.0, -0.04, 0.0)}
+        steps.publish(footsteps_to_markers(scripted_footsteps(stance, 3, length_m=0.06)))
+        spin_until(ex, lambda: odom[-1].pose.pose.position.x > 0.12, 90.0, "/odom walking forward")
+        client = io.create_client(Trigger, "/ntuhr_sim/reset")
+        spin_until(ex, client.service_is_ready, 10.0, "the reset service")
+        future = client.call_async(Trigger.Request())
+        spin_until(ex, future.done, 20.0, "the reset answer")
+        assert future.result().success
+        spin_until(ex, lambda: state.diag.counter("resets") == 1, 20.0, "the state node taking the reset")
+        reset_ns = state._reset_ns  # noqa: SLF001
+        spin_until(ex, lambda: len([o for o in odom if stamp_to_ns(o.header.stamp) > reset_ns + int(5e8)]) > 3
+                   and stamp_to_ns(truth[-1].header.stamp) > reset_ns + int(5e8), 30.0, "/odom after the reset")
+        est, true = odom[-1].pose.pose.position, truth[-1].pose.pose.position
+        assert abs(est.x) < 0.01 and abs(est.y) < 0.01
+        assert math.hypot(est.x - true.x, est.y - true.y) < 0.005
+        assert state.diag.counter("time_jumps") == 0
+    finally:
+        ex.shutdown()
+        for n in (io, state, sim):
+            n.destroy_node()

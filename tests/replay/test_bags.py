@@ -139,7 +139,10 @@ def test_play_reproduces_content_and_timing(ros_context, processes, process_env,
     # (reproduced by stopping this process for 0.3 s mid-play: 145 of 150; with KEEP_ALL 150,
     # also with a 1 s stop)
     qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
-    node.create_subscription(PoseStamped, "/goal_pose", lambda m: got.append((time.monotonic(), m)), qos)
+    # the pace is read from when DDS received each message (its receive timestamp), not when
+    # this process's executor got round to the callback: a stall here is not the player's
+    node.create_subscription(PoseStamped, "/goal_pose",
+                             lambda m, info: got.append((info["received_timestamp"] * 1e-9, m)), qos)
     play = processes.start(NTUHR + ["bag", "play", str(bag), "--wait-for-subscribers", "20"], process_env)
     spin_until(ex, lambda: len(got) == len(sent) or play.poll() is not None and len(got) >= len(sent), 40, "all messages")
     spin_until(ex, lambda: play.poll() is not None, 20, "the player to exit")

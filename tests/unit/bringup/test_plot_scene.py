@@ -62,8 +62,11 @@ def scene_bag(tmp_path):
                 serialize_message(map_to_occupancy_grid(OccupancyMap(grid, 0.05, origin_x=-1.0, origin_y=-1.0))), latched)
         steps = footsteps_to_markers([Footstep("left", 0.5, 0.15, 0.3), Footstep("right", 0.55, 0.05, 0.3)])
         w.write("/footsteps", "visualization_msgs/msg/MarkerArray", ns, serialize_message(steps))
-        pts = np.random.default_rng(0).uniform([-0.3, -0.2, 0.3], [0.3, 0.2, 1.0], (100, 3)).astype(np.float32)
-        cloud = points_to_cloud(pts, np.full((100, 3), 200, np.uint8),
+        rng = np.random.default_rng(0)
+        near = rng.uniform([-0.05, -0.05, 0.2], [0.05, 0.05, 0.3], (100, 3))  # just in front of the head camera
+        far = rng.uniform([-0.2, -0.2, 4.0], [0.2, 0.2, 5.0], (10, 3))  # beyond the drawn region
+        pts = np.vstack([near, far]).astype(np.float32)
+        cloud = points_to_cloud(pts, np.full((110, 3), 200, np.uint8),
                                 Header(stamp=ns_to_stamp(ns), frame_id="left_camera_optical_frame"))
         w.write("/points", "sensor_msgs/msg/PointCloud2", ns + 1, serialize_message(cloud))
     return bag, model, q, base
@@ -79,7 +82,8 @@ def test_the_scene_places_every_link_by_the_transform_tree(scene_bag, tmp_path):
     assert set(scene.links) == set(model.links)  # every link reached from map
     for link in ("l_sole", "head", "left_camera_optical_frame"):
         np.testing.assert_allclose(scene.links[link], base @ model.link_pose(q, link), atol=1e-9)
-    assert scene.footsteps == 2 and scene.points == 100 and scene.occupied_cells == 16
+    assert scene.footsteps == 2 and scene.occupied_cells == 16
+    assert scene.points == 100  # the 10 far points lie outside the drawn region
     assert scene.boxes_drawn == sum(len(lk.visuals) for lk in model.links.values())
     assert math.isclose(scene.stamp_ns * 1e-9, 5.0)
 
