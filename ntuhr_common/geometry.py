@@ -55,6 +55,30 @@ def matrix_to_quaternion(R: np.ndarray) -> Quaternion:
     return (float(x), float(y), float(z), float(w))
 
 
+def matrices_to_quaternions(R: np.ndarray) -> np.ndarray:
+    """(n, 4) quaternions (x, y, z, w) of (n, 3, 3) rotations: :func:`matrix_to_quaternion` of each,
+    with the same choice of branch (and so of sign)."""
+    R = np.asarray(R, dtype=float)
+    r00, r11, r22 = R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]
+    tr = r00 + r11 + r22
+    out = np.empty((len(R), 4))
+    b0 = tr > 0
+    b1 = ~b0 & (r00 > r11) & (r00 > r22)
+    b2 = ~b0 & ~b1 & (r11 > r22)
+    b3 = ~(b0 | b1 | b2)
+    d21, d12, d02, d20, d10, d01 = R[:, 2, 1], R[:, 1, 2], R[:, 0, 2], R[:, 2, 0], R[:, 1, 0], R[:, 0, 1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.sqrt(tr + 1.0) * 2
+        out[b0] = np.stack([(d21 - d12) / s, (d02 - d20) / s, (d10 - d01) / s, 0.25 * s], axis=1)[b0]
+        s = np.sqrt(1.0 + r00 - r11 - r22) * 2
+        out[b1] = np.stack([0.25 * s, (d01 + d10) / s, (d02 + d20) / s, (d21 - d12) / s], axis=1)[b1]
+        s = np.sqrt(1.0 + r11 - r00 - r22) * 2
+        out[b2] = np.stack([(d01 + d10) / s, 0.25 * s, (d12 + d21) / s, (d02 - d20) / s], axis=1)[b2]
+        s = np.sqrt(1.0 + r22 - r00 - r11) * 2
+        out[b3] = np.stack([(d02 + d20) / s, (d12 + d21) / s, 0.25 * s, (d10 - d01) / s], axis=1)[b3]
+    return out
+
+
 def yaw_to_quaternion(yaw: float) -> Quaternion:
     """Quaternion (x, y, z, w) of a rotation by ``yaw`` [rad] about +z."""
     return (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))

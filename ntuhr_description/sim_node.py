@@ -47,7 +47,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from geometry_msgs.msg import PoseStamped, WrenchStamped  # noqa: E402
 from nav_msgs.msg import OccupancyGrid, Odometry  # noqa: E402
 from rcl_interfaces.msg import ParameterType, SetParametersResult  # noqa: E402
 from rclpy.node import Node  # noqa: E402
@@ -66,6 +66,7 @@ from ntuhr_bringup.conversions import (
     markers_to_footsteps,
     occupancy_grid_to_map,
     odometry_to_msg,
+    pose2d_to_pose_stamped,
     seconds_to_stamp,
     wrench_to_msg,
 )
@@ -83,7 +84,7 @@ from ntuhr_bringup.runtime import (
 )
 from ntuhr_bringup.validate import InputGuard, check_count, check_grid
 from ntuhr_common.geometry import matrix_to_quaternion
-from ntuhr_common.types import Footstep
+from ntuhr_common.types import Footstep, Pose2D
 from ntuhr_description.errors import DescriptionError  # noqa: E402
 from ntuhr_description.gait import GaitConfig  # noqa: E402
 from ntuhr_description.sim_cli import (  # noqa: E402
@@ -270,6 +271,9 @@ class SimNode(Node):
         self.create_subscription(JointTrajectory, "/joint_commands",
                                  g("/joint_commands", self._on_joint_commands, counter="rejected"), QOS_DEFAULT)
         self.create_service(Trigger, "~/reset", self._on_reset)
+        # when and where ~/reset last put the robot (latched): the state node starts its
+        # estimate again there, from the samples after that stamp
+        self.pub_reset = self.create_publisher(PoseStamped, "~/last_reset", QOS_LATCHED)
         if p["map_topic"]:
             self.create_subscription(OccupancyGrid, p["map_topic"],
                                      g(p["map_topic"], self._on_map, counter="rejected"), QOS_LATCHED)
@@ -321,7 +325,10 @@ class SimNode(Node):
             self._ramps = JointRamps(self._ramps.max_velocity)
             self._fell = False
             self._walk_status = "standing"
-        t = self.sim.time_s
+            t = self.sim.time_s
+            p = self._params()
+            start = Pose2D(float(p["start_x"]), float(p["start_y"]), float(p["start_yaw"]))
+            self.pub_reset.publish(pose2d_to_pose_stamped(start, "map", seconds_to_stamp(t)))
         self.get_logger().info(f"reset to the start pose at t = {t:.2f} s")
         self.diag.ok(f"reset to the start pose at t = {t:.2f} s")
         response.success = True

@@ -17,6 +17,9 @@ Two jobs in one process (``ntuhr_state``), both thin wrappers of pure cores:
 
 ``/tf`` and ``/tf_static`` need ``tf2_msgs``, which ``./run`` generates at install time
 (``ntuhr_bringup/tf2_msgs_build.py``); without it the node says so once and serves the rest.
+The simulation's ``~/reset`` (announced, latched, on ``reset_topic``) starts the estimate again at
+the pose it put the robot on. A crash-safe checkpoint of the estimate (:mod:`ntuhr_description.checkpoint`,
+in the run's state directory) lets a restarted node continue where the killed one stood.
 It never subscribes to ``/ground_truth/odom``. A malformed message is logged, counted on
 ``/diagnostics`` (``rejected``) and dropped; the node keeps serving.
 """
@@ -25,19 +28,21 @@ from __future__ import annotations
 
 import collections
 import math
+import os
 import sys
 import threading
 from collections.abc import Sequence
+from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
-from geometry_msgs.msg import TransformStamped, WrenchStamped
+from geometry_msgs.msg import PoseStamped, TransformStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
 from ntuhr_bringup.conversions import (
-    imu_to_arrays,
     ns_to_stamp,
     odometry_to_msg,
     stamp_to_ns,
@@ -55,10 +60,12 @@ from ntuhr_bringup.runtime import (
 )
 from ntuhr_bringup.validate import TimeJump
 from ntuhr_common.geometry import matrix_to_quaternion
+from ntuhr_description import checkpoint, raw_senses
 from ntuhr_description.errors import DescriptionError
 from ntuhr_description.estimation import EstimatorConfig, StateEstimator
 from ntuhr_description.model import load_model
-from ntuhr_description.transforms import fixed_transforms, joint_transforms
+from ntuhr_description.raw_tf import TFBytes
+from ntuhr_description.transforms import JointTransforms, fixed_transforms
 
 try:  # generated at install time by ./run (ntuhr_bringup/tf2_msgs_build.py)
     from tf2_msgs.msg import TFMessage
@@ -100,7 +107,24 @@ PARAMETERS = {
     "time_jump_tolerance_s": (1.0, "sensor stamps going back by more than this are a new time line (the simulation "
                               "restarted, a bag looped): the estimate starts again from the start pose [s]",
                               {"read_only": True, "floating_point_range": float_range(0.0, 3600.0)}),
+    "reset_topic": ("/ntuhr_sim/last_reset", "where the simulation says when and to which pose ~/reset put the robot "
+                    "(latched): the estimate starts again there ('': not followed)", {"read_only": True}),
+    "checkpoint_dir": ("", "directory of the crash-safe checkpoint of the estimate ('': the run's state directory "
+                       "$NTUHR_STATE_DIR that bringup gives, none without it)", {"read_only": True}),
+    "checkpoint_period_s": (0.5, "the checkpoint is written every this much sim time (0: never) [s]",
+                            {"read_only": True, "floating_point_range": float_range(0.0, 60.0)}),
+    "checkpoint_max_age_s": (30.0, "a restarted node continues from a checkpoint at most this much sim time older "
+                             "than its first IMU sample [s]",
+                             {"read_only": True, "floating_point_range": float_range(0.0, 3600.0)}),
 }
+
+
+class _Layout(NamedTuple):
+    """A /joint_states name list mapped onto the model (see :meth:`StateNode._layout`)."""
+
+    msg_idx: np.ndarray  # positions in the message of the model's joints...
+    model_idx: np.ndarray  # ...and their indices in the model's joint vector
+    frames: JointTransforms  # the movable joints' transforms from the message's positions
 
 
 class StateNode(Node):
@@ -132,6 +156,14 @@ class StateNode(Node):
         self._next_odom_ns = 0
         self._next_tf_ns = 0
         self._last_imu_ns = -1
+        self._reset_ns = -1  # samples stamped up to the simulation's last ~/reset are the old robot's
+        self._restored_ns = -1  # the stamp of the checkpoint this node continued from
+        self._checkpoint_path, self._checkpoint = self._find_checkpoint(p)
+        self._checkpoint_period_ns = int(p["checkpoint_period_s"] * 1e9)
+        self._next_checkpoint_ns = 0
+        self._layouts: dict[tuple[str, ...], _Layout] = {}
+        self._tf_bytes: dict[tuple[tuple[str, str], ...], TFBytes] = {}
+        self._diag_stance, self._next_diag_ns = None, 0
 
         self.pub_odom = self.create_publisher(Odometry, "/odom", QOS_DEFAULT)
         self.pub_description = self.create_publisher(String, "/robot_description", QOS_LATCHED)
@@ -148,11 +180,101 @@ class StateNode(Node):
         # deep queues: a busy executor must not lose samples (a lost IMU sample is a gap in
         # the orientation, a lost force sample a late stance switch)
         qos_in = QOS_STREAM
-        self.create_subscription(Imu, "/imu", self._on_imu, qos_in)
-        self.create_subscription(JointState, "/joint_states", self._on_joints, qos_in)
+        # raw: the few fields used are read from the bytes (raw_senses), not rclpy's message objects
+        self.create_subscription(Imu, "/imu", self._on_imu, qos_in, raw=True)
+        self.create_subscription(JointState, "/joint_states", self._on_joints, qos_in, raw=True)
         for side, topic in (("left", "/l_sole/wrench"), ("right", "/r_sole/wrench")):
-            self.create_subscription(WrenchStamped, topic, lambda m, s=side: self._on_wrench(s, m), qos_in)
+            self.create_subscription(WrenchStamped, topic, lambda m, s=side: self._on_wrench(s, m), qos_in, raw=True)
+        if p["reset_topic"]:
+            self.create_subscription(PoseStamped, p["reset_topic"], self._on_reset, QOS_LATCHED)
         self.diag.ok("waiting for /imu, /joint_states and the sole wrenches", tf=TFMessage is not None)
+
+    # ---- checkpoint and reset --------------------------------------------------------------
+    def _find_checkpoint(self, p: dict) -> tuple[Path | None, tuple[int, dict] | None]:
+        """The checkpoint file of this run (None: none kept) and what it holds, if anything."""
+        folder = p["checkpoint_dir"] or os.environ.get("NTUHR_STATE_DIR", "")
+        if not folder or p["checkpoint_period_s"] <= 0:
+            return None, None
+        if not Path(folder).is_dir():
+            raise ValueError(f"checkpoint_dir {folder!r} is not a directory")
+        path = Path(folder) / checkpoint.FILE_NAME
+        try:
+            found = checkpoint.read(path)
+        except checkpoint.CheckpointError as exc:
+            if path.exists():
+                self.get_logger().warn(f"{exc}: the estimate starts from the start pose")
+            return path, None
+        self.get_logger().info(f"checkpoint of {found[0] * 1e-9:.2f} s of sim time found: it is used if the "
+                               "first IMU sample belongs to the same simulation run")
+        return path, found
+
+    def _resume(self, ns: int) -> None:
+        """The first IMU sample of this node: continue from the checkpoint if it belongs to
+        this simulation run and is recent (called under the lock)."""
+        ckpt_ns, state = self._checkpoint
+        self._checkpoint = None
+        why = checkpoint.usable(ckpt_ns, ns, self._p["checkpoint_max_age_s"])
+        if why is None and ckpt_ns <= self._reset_ns:
+            why = "the simulation was reset since"
+        if why is None:
+            try:
+                self.est.restore(state)
+                self._restored_ns = ckpt_ns
+            except ValueError as exc:
+                why = str(exc)
+        if why is not None:
+            text = f"checkpoint not used ({why}): the estimate starts from the start pose"
+        else:
+            self.diag.count("checkpoint_restored")
+            text = (f"estimate continued from the checkpoint of {ckpt_ns * 1e-9:.2f} s of sim time "
+                    f"({(ns - ckpt_ns) * 1e-9:.2f} s ago: motion in between is not in the odometry)")
+        self.get_logger().info(text)
+
+    def _save_checkpoint(self, ns: int) -> None:
+        """Write the checkpoint when one is due (outside the lock: a file write)."""
+        with self._lock:
+            if self._checkpoint_path is None or ns < self._next_checkpoint_ns:
+                return
+            self._next_checkpoint_ns = ns + self._checkpoint_period_ns
+            state = self.est.state()
+        try:
+            checkpoint.write(self._checkpoint_path, ns, state)
+        except (OSError, ValueError) as exc:
+            self.diag.count("checkpoint_errors")
+            self.get_logger().warn(f"checkpoint not written: {exc}", throttle_duration_sec=10.0)
+
+    def _restart_estimate(self, start: tuple[float, float, float]) -> None:
+        """A fresh estimator at ``start``; samples waiting for it are dropped (under the lock)."""
+        self.est = StateEstimator(self.model, self._est_config, start=start)
+        self._pending.clear()
+        for f in self._forces_at.values():
+            f.clear()
+        self._next_odom_ns = self._next_tf_ns = self._next_checkpoint_ns = 0
+
+    def _on_reset(self, msg: PoseStamped) -> None:
+        """The simulation's ``~/reset`` put the robot at ``msg.pose`` at ``msg.header.stamp``:
+        the estimate starts again there from the samples after that stamp (older ones still on
+        their way are the robot before the reset, and dropped)."""
+        ns = stamp_to_ns(msg.header.stamp)
+        pos, o = msg.pose.position, msg.pose.orientation
+        start = (float(pos.x), float(pos.y), 2.0 * math.atan2(float(o.z), float(o.w)))
+        if not all(map(math.isfinite, start)):
+            self._reject(f"{self._p['reset_topic']} rejected: start pose {start} is not finite")
+            return
+        start = (start[0], start[1], math.remainder(start[2], 2 * math.pi))
+        with self._lock:
+            if ns <= self._reset_ns:
+                return  # the same event again
+            self._reset_ns = ns
+            if ns <= self._restored_ns:
+                return  # the checkpoint this node continued from is newer: the robot moved on since
+            self._restart_estimate(start)
+            self._last_imu_ns = max(self._last_imu_ns, ns)
+        self.diag.count("resets")
+        text = (f"the simulation reset the robot to ({start[0]:.2f}, {start[1]:.2f}, {start[2]:.2f}) at "
+                f"{ns * 1e-9:.2f} s: the estimate starts again there")
+        self.get_logger().info(text)
+        self.diag.ok(text)
 
     # ---- inputs ----------------------------------------------------------------------------
     def _reject(self, text: str) -> None:
@@ -171,33 +293,40 @@ class StateNode(Node):
             if not self._time.update(ns):
                 return
             p = self._p
-            self.est = StateEstimator(self.model, self._est_config, start=(p["start_x"], p["start_y"], p["start_yaw"]))
-            self._pending.clear()
-            for f in self._forces_at.values():
-                f.clear()
+            self._restart_estimate((p["start_x"], p["start_y"], p["start_yaw"]))
+            self._checkpoint = None  # of the old time line
             self._last_imu_ns = -1
-            self._next_odom_ns = self._next_tf_ns = 0
+            self._reset_ns = self._restored_ns = -1
         self.diag.count("time_jumps")
         text = f"time went back to {ns * 1e-9:.2f} s: the estimate starts again from the start pose"
         self.get_logger().warn(text)
         self.diag.warn(text)
 
     def _stale(self, ns: int) -> bool:
-        """A force or encoder sample stamped far ahead of the IMU: one of the old time line's
-        last samples, arriving after the new line began. Dropped and counted."""
+        """A force or encoder sample stamped far ahead of the IMU (one of the old time line's
+        last samples, arriving after the new line began) or not after the simulation's last
+        ``~/reset`` (the robot before it). Dropped and counted."""
         if self._last_imu_ns >= 0 and ns > self._last_imu_ns + self._time.tolerance_ns:
             self.diag.count("stale_samples")
             return True
+        if ns <= self._reset_ns:  # the robot before the simulation's ~/reset
+            self.diag.count("pre_reset_samples")
+            return True
         return False
 
-    def _on_imu(self, msg: Imu) -> None:
-        ns = stamp_to_ns(msg.header.stamp)
+    def _on_imu(self, data: bytes) -> None:
+        try:
+            ns, w, a = raw_senses.imu(data)
+        except ValueError as exc:
+            self._reject(f"/imu rejected: {exc}")
+            return
         self._check_time(ns)
-        w, a = imu_to_arrays(msg)
         with self._lock:
             if ns <= self._last_imu_ns:
-                self.diag.count("imu_out_of_order")
+                self.diag.count("imu_out_of_order" if ns > self._reset_ns else "pre_reset_samples")
                 return
+            if self._checkpoint is not None:
+                self._resume(ns)
             try:
                 self.est.propagate(ns * 1e-9, w, a)
             except ValueError as exc:
@@ -208,12 +337,15 @@ class StateNode(Node):
             self._last_imu_ns = ns
         self._drain()
 
-    def _on_wrench(self, side: str, msg: WrenchStamped) -> None:
-        fz = float(msg.wrench.force.z)
+    def _on_wrench(self, side: str, data: bytes) -> None:
+        try:
+            ns, fz = raw_senses.wrench_force_z(data)
+        except ValueError as exc:
+            self._reject(f"/{side[0]}_sole/wrench rejected: {exc}")
+            return
         if not math.isfinite(fz):
             self._reject(f"/{side[0]}_sole/wrench rejected: force.z {fz} is not finite")
             return
-        ns = stamp_to_ns(msg.header.stamp)
         if self._stale(ns):
             return
         with self._lock:
@@ -245,56 +377,101 @@ class StateNode(Node):
                     return
                 if not caught_up:
                     self.diag.count("unsynchronised_samples")
-                ns, names, pos, q = self._pending.popleft()
+                ns, layout, pos, q = self._pending.popleft()
                 forces = {s: self._force_at(s, ns) for s in ("left", "right")}
                 try:
                     est = self.est.correct(ns * 1e-9, q, forces)
                 except ValueError as exc:
                     self._reject(f"/joint_states rejected: {exc}")
                     continue
-            self._publish(ns, names, pos, est)
+            self._publish(ns, layout, pos, est)
+            if est is not None:
+                self._save_checkpoint(ns)
 
-    def _on_joints(self, msg: JointState) -> None:
-        ns = stamp_to_ns(msg.header.stamp)
+    def _layout(self, names: Sequence[str]) -> _Layout | str:
+        """How a /joint_states message that lists ``names`` maps onto the model (cached: the
+        simulation sends the same list every time), or why it cannot be used."""
+        key = tuple(names)
+        layout = self._layouts.get(key)
+        if layout is not None:
+            return layout
+        index = self.model.index
+        msg_idx = [k for k, n in enumerate(key) if n in index]
+        model_idx = [index[key[k]] for k in msg_idx]
+        missing = sorted(set(range(self.model.dof)) - set(model_idx))
+        if missing:
+            names_missing = [self.model.joint_names[i] for i in missing]
+            return f"no position for {names_missing[:4]}{'...' if len(names_missing) > 4 else ''}"
+        frames = JointTransforms(self.model, key)
+        if len(self._layouts) >= 8:  # a publisher that changes its list every time: keep a few
+            self._layouts.clear()
+        layout = _Layout(np.array(msg_idx, dtype=np.intp), np.array(model_idx, dtype=np.intp), frames)
+        self._layouts[key] = layout
+        return layout
+
+    def _on_joints(self, data: bytes) -> None:
+        try:
+            ns, names, pos = raw_senses.joint_state(data)
+        except ValueError as exc:
+            self._reject(f"/joint_states rejected: {exc}")
+            return
         if self._stale(ns):
             return
-        names, pos = list(msg.name), list(msg.position)
-        index = self.model.index
         if len(names) != len(pos):
             self._reject(f"/joint_states rejected: {len(names)} names but {len(pos)} positions")
             return
-        q = np.full(self.model.dof, np.nan)
-        for n, v in zip(names, pos, strict=True):
-            i = index.get(n)
-            if i is not None:
-                q[i] = v
-        missing = [self.model.joint_names[i] for i in np.flatnonzero(np.isnan(q))]
-        if missing:
-            self._reject(f"/joint_states rejected: no position for {missing[:4]}{'...' if len(missing) > 4 else ''}")
+        layout = self._layout(names)
+        if isinstance(layout, str):
+            self._reject(f"/joint_states rejected: {layout}")
+            return
+        q = np.empty(self.model.dof)
+        q[layout.model_idx] = pos[layout.msg_idx]
+        if np.isnan(q).any():
+            names = [self.model.joint_names[i] for i in np.flatnonzero(np.isnan(q))]
+            self._reject(f"/joint_states rejected: no position for {names[:4]}{'...' if len(names) > 4 else ''}")
             return
         with self._lock:
-            self._pending.append((ns, names, pos, q))
+            self._pending.append((ns, layout, pos, q))
         self._drain()
 
-    def _publish(self, ns: int, names: list[str], pos: list[float], est) -> None:
-        transforms = []
-        stamp = ns_to_stamp(ns)
+    def _publish(self, ns: int, layout: _Layout, pos: np.ndarray, est) -> None:
+        frames: list[tuple[str, str]] = []
+        numbers: list[list[float]] = []
         if est is not None and ns >= self._next_odom_ns:
             self._next_odom_ns = ns + self._odom_period_ns
+            stamp = ns_to_stamp(ns)
             self._publish_odom(est, stamp)
-            transforms.append(self._transform(self._p["odom_frame"], self._p["base_frame"], est.base_pose, stamp))
-            self.diag.ok("estimating", stance=est.stance, x=round(float(est.base_pose[0, 3]), 3),
-                         y=round(float(est.base_pose[1, 3]), 3), stance_switches=self.est.stance_switches)
+            frames.append((self._p["odom_frame"], self._p["base_frame"]))
+            numbers.append([*est.base_pose[:3, 3].tolist(), *matrix_to_quaternion(est.base_pose[:3, :3])])
+            # the status when the stance changes, its values at most once a second of sim
+            # time (the diagnostics timer republishes them every second anyway)
+            if est.stance != self._diag_stance or ns >= self._next_diag_ns:
+                self._diag_stance, self._next_diag_ns = est.stance, ns + 1_000_000_000
+                self.diag.ok("estimating", stance=est.stance, x=round(float(est.base_pose[0, 3]), 3),
+                             y=round(float(est.base_pose[1, 3]), 3), stance_switches=self.est.stance_switches)
         if self.pub_tf is not None and self._tf_period_ns and ns >= self._next_tf_ns:
             self._next_tf_ns = ns + self._tf_period_ns
             try:
-                transforms += [self._transform(a, b, T, stamp) for a, b, T in joint_transforms(self.model, names, pos)]
+                t, quat = layout.frames(pos)
             except ValueError as exc:
                 self._reject(f"/joint_states: no joint transforms: {exc}")
-        if transforms and self.pub_tf is not None:
-            self.pub_tf.publish(TFMessage(transforms=transforms))
+            else:
+                frames += zip(layout.frames.parents, layout.frames.children, strict=True)
+                numbers += np.hstack([t, quat]).tolist()
+        if frames and self.pub_tf is not None:
+            key = tuple(frames)
+            tf = self._tf_bytes.get(key)
+            if tf is None:
+                if len(self._tf_bytes) >= 16:
+                    self._tf_bytes.clear()
+                tf = self._tf_bytes[key] = TFBytes(key)
+            self.pub_tf.publish(tf.pack(ns, numbers))
 
     # ---- outputs ---------------------------------------------------------------------------
+    # What is published at 50 Hz costs little: /tf goes out as bytes filled into a fixed
+    # layout (raw_tf: rclpy's conversion of 25 TransformStamped took ~0.4 ms a message), and
+    # the /odom message is built once, only its numbers change (rclpy serialises a message
+    # when publish() is called, so reusing it is safe).
     @staticmethod
     def _transform(parent: str, child: str, T: np.ndarray, stamp) -> TransformStamped:
         return transform_to_msg(parent, child, T[:3, 3], matrix_to_quaternion(T[:3, :3]), stamp)
