@@ -38,7 +38,8 @@ from common import emit, out_dir, summary  # noqa: E402
 
 from ntuhr_description.estimation import EstimatorConfig, StateEstimator, pose_error  # noqa: E402
 from ntuhr_description.sensors import SensorConfig  # noqa: E402
-from ntuhr_description.sim_cli import SimWalker, WorldSpec, build_simulation, walk_in_sim  # noqa: E402
+from ntuhr_description.sim_cli import walk_in_sim  # noqa: E402
+from ntuhr_description.walker import SimWalker, WorldSpec, build_simulation  # noqa: E402
 from ntuhr_description.walking import WalkingController, scripted_footsteps  # noqa: E402
 
 SPEC = WorldSpec(sim_kwargs={"solver_iterations": 30})

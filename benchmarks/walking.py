@@ -36,13 +36,9 @@ import sys
 import time
 from pathlib import Path
 
-from ntuhr_description.sim_cli import (
-    SimWalker,
-    StereoWorker,
-    WorldSpec,
-    build_simulation,
-    walk_in_sim,
-)
+from ntuhr_description.render import StereoWorker
+from ntuhr_description.sim_cli import walk_in_sim
+from ntuhr_description.walker import SimWalker, WorldSpec, build_simulation
 from ntuhr_description.walking import WalkingController, scripted_footsteps
 
 # the simulation node's default physics (30 solver iterations per 1 ms step)

@@ -16,9 +16,8 @@ its walking crouch, walks a footstep plan with the
   ``rtf_cpu``: simulated time over the CPU time of the busier process (physics or renderer),
   the factor with a free core per process, whatever else loads the machine.
 
-This module also holds the two pieces the simulation node shares with the CLI (they need
-pybullet but not rclpy): :func:`walk_in_sim`-style stepping via :class:`SimWalker` and the
-out-of-process :class:`StereoWorker`.
+The simulation and its walker (:mod:`ntuhr_description.walker`) and the render workers
+(:mod:`ntuhr_description.render`) are shared with the simulation node.
 """
 
 from __future__ import annotations
@@ -26,11 +25,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import multiprocessing as mp
 import sys
 import time
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -38,196 +36,14 @@ import numpy as np
 
 from ntuhr_bringup import argtypes
 from ntuhr_bringup.datatypes import Footstep
-
-CONTROL_DT_S = 0.005  # 200 Hz control over the simulation's physics step
-
-
-# --------------------------------------------------------------------------------------
-# stereo rendering in a second process
-# --------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class WorldSpec:
-    """Everything needed to rebuild the same world in another process (same textures: the
-    same seed and the same order of construction)."""
-
-    seed: int = 0
-    map_path: str | None = None
-    map_data: tuple[np.ndarray, float, float, float] | None = None  # (data, resolution, ox, oy)
-    billboards: tuple[tuple[np.ndarray, float, float, float, float, float], ...] = ()
-    sim_kwargs: Mapping[str, Any] = field(default_factory=dict)
-
-
-def build_simulation(spec: WorldSpec):
-    """A :class:`Simulation` with the world of ``spec`` (the same in every process)."""
-    from ntuhr_bringup.datatypes import OccupancyMap
-    from ntuhr_description.sim import SimConfig, Simulation
-
-    sim = Simulation(SimConfig(**dict(spec.sim_kwargs)), rng=np.random.default_rng(spec.seed))
-    if spec.map_path:
-        sim.load_map_file(spec.map_path)
-    elif spec.map_data is not None:
-        data, res, ox, oy = spec.map_data
-        sim.build_world(OccupancyMap(data=data, resolution=res, origin_x=ox, origin_y=oy))
-    for image, x, y, z, yaw, width in spec.billboards:
-        sim.add_billboard(image, x, y, z, yaw, width)
-    return sim
-
-
-def _stereo_worker_main(conn, spec: WorldSpec, sides: tuple[str, ...]) -> None:  # pragma: no cover - child
-    import signal
-
-    # Ctrl-C (or bringup's SIGINT to the process group) is for the parent: it closes the pipe,
-    # which ends this loop; a worker whose parent died sees the pipe close the same way.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        sim = build_simulation(spec)
-        conn.send(("ready", sim.camera_info()))
-    except Exception as exc:  # noqa: BLE001 - report any failure to the parent
-        conn.send(("error", f"{type(exc).__name__}: {exc}"))
-        return
-    pb, cid, robot = sim.pb, sim.client, sim.robot
-    jidx = [sim._joint_index[n] for n in sim.joint_names]  # noqa: SLF001 - mirror by index
-    from ntuhr_description.sim import _matrix_to_quat
-
-    while True:
-        try:
-            msg = conn.recv()
-        except (EOFError, OSError):
-            break
-        if msg is None:
-            break
-        stamp, base, q = msg
-        pb.resetBasePositionAndOrientation(robot, base[:3, 3].tolist(), _matrix_to_quat(base[:3, :3]),
-                                           physicsClientId=cid)
-        for i, v in zip(jidx, q, strict=True):
-            pb.resetJointState(robot, i, float(v), 0.0, physicsClientId=cid)
-        if sides == ("left", "right"):
-            images = dict(zip(sides, sim.render_stereo(), strict=True))
-        else:
-            poses = dict(zip(("left", "right"), sim.camera_poses(), strict=True))
-            images = {side: sim._render(poses[side]) for side in sides}  # noqa: SLF001
-        conn.send((stamp, images))
-    sim.close()
-
-
-class StereoWorker:
-    """Renders the head stereo pair in other processes that mirror the robot's pose.
-
-    TinyRenderer costs ~25-70 ms per 320x240 image (more than the physics of a whole control
-    tick); rendered beside the physics (the machine has two cores), the physics keeps real
-    time. With ``processes=2`` the left and the right image are rendered by one process each,
-    in parallel. :meth:`request` sends the base pose and joint angles of one instant;
-    :meth:`poll` returns ``(stamp, left, right)`` once the pair is ready. One request is in
-    flight at a time (:attr:`busy`).
-    """
-
-    def __init__(self, spec: WorldSpec, *, processes: int = 1, start_timeout_s: float = 60.0) -> None:
-        if processes not in (1, 2):
-            raise ValueError(f"processes {processes} must be 1 or 2")
-        ctx = mp.get_context("spawn")  # fresh interpreters: no forked PyBullet state
-        groups = [("left", "right")] if processes == 1 else [("left",), ("right",)]
-        self._workers: list[tuple[Any, Any]] = []
-        for sides in groups:
-            conn, child = ctx.Pipe()
-            proc = ctx.Process(target=_stereo_worker_main, args=(child, spec, sides), daemon=True,
-                               name=f"ntuhr-stereo-{'-'.join(sides)}")
-            proc.start()
-            child.close()
-            self._workers.append((conn, proc))
-        self.camera_info = None
-        try:
-            for conn, proc in self._workers:
-                try:
-                    if not conn.poll(start_timeout_s):
-                        raise RuntimeError(f"the stereo worker did not start within {start_timeout_s:.0f} s")
-                    kind, payload = conn.recv()
-                except (EOFError, OSError) as exc:
-                    raise RuntimeError(f"the stereo worker died while starting ({type(exc).__name__}; "
-                                       f"exit code {proc.exitcode})") from None
-                if kind != "ready":
-                    raise RuntimeError(f"the stereo worker failed: {payload}")
-                self.camera_info = payload
-        except RuntimeError:
-            self.close()
-            raise
-        self._pending: dict[str, np.ndarray] = {}
-        self._waiting: set[int] = set()
-        self._stamp = 0.0
-        self.busy = False
-
-    def request(self, stamp: float, base_pose: np.ndarray, q: np.ndarray) -> bool:
-        if self.busy:
-            return False
-        msg = (stamp, np.asarray(base_pose), np.asarray(q))
-        for conn, _ in self._workers:
-            conn.send(msg)
-        self._stamp, self._pending = stamp, {}
-        self._waiting = set(range(len(self._workers)))
-        self.busy = True
-        return True
-
-    def poll(self, timeout_s: float = 0.0):
-        if not self.busy:
-            return None
-        deadline = time.monotonic() + timeout_s
-        for i in sorted(self._waiting):
-            conn = self._workers[i][0]
-            if conn.poll(max(0.0, deadline - time.monotonic())):
-                _, images = conn.recv()
-                self._pending.update(images)
-                self._waiting.discard(i)
-        if self._waiting:
-            return None
-        self.busy = False
-        return self._stamp, self._pending["left"], self._pending["right"]
-
-    def cpu_time_s(self) -> float:
-        """CPU time [s] the worker processes have used so far."""
-        try:
-            import psutil
-
-            total = 0.0
-            for _, proc in self._workers:
-                t = psutil.Process(proc.pid).cpu_times()
-                total += float(t.user + t.system)
-            return total
-        except Exception:  # noqa: BLE001 - psutil missing or a process gone
-            return 0.0
-
-    def max_cpu_time_s(self) -> float:
-        """CPU time [s] of the busiest worker process (they run in parallel)."""
-        try:
-            import psutil
-
-            return max(float(sum(psutil.Process(p.pid).cpu_times()[:2])) for _, p in self._workers)
-        except Exception:  # noqa: BLE001
-            return 0.0
-
-    def close(self) -> None:
-        for conn, _ in self._workers:
-            try:
-                conn.send(None)
-            except (OSError, BrokenPipeError, ValueError):
-                pass
-        # a pair in flight blocks a worker in send() (an image is larger than the pipe's
-        # buffer) until it is read: drain while they exit
-        deadline = time.monotonic() + 5.0
-        for conn, proc in self._workers:
-            while proc.is_alive() and time.monotonic() < deadline:
-                try:
-                    if conn.poll(0.05):
-                        conn.recv()
-                except (EOFError, OSError):
-                    break
-            proc.join(timeout=max(0.1, deadline - time.monotonic()))
-            if proc.is_alive():
-                proc.kill()
-                proc.join(timeout=2.0)
-            conn.close()
-        self._workers = []
-
+from ntuhr_description.render import StereoWorker
+from ntuhr_description.walker import (
+    CONTROL_DT_S,
+    FEEDBACK_MODES,
+    SimWalker,
+    WorldSpec,
+    build_simulation,
+)
 
 # --------------------------------------------------------------------------------------
 # walking in the simulation
@@ -305,99 +121,6 @@ class WalkReport:
             "camera_frames": self.camera_frames,
             "camera_hz": round(self.camera_hz, 2),
         }
-
-
-FEEDBACK_MODES = ("estimated", "open_loop", "ground_truth")
-
-
-class SimWalker:
-    """A simulation and a walking controller stepped together (no ROS).
-
-    One :meth:`tick` is one control period: the controller's leg targets and the upper-body
-    posture go to the motors, then ``CONTROL_DT_S / sim.dt`` physics steps run, then the
-    robot's sensors are read (:class:`~ntuhr_description.sensors.SimSensors`) and its state
-    estimator updated (:class:`~ntuhr_description.estimation.StateEstimator`).
-
-    feedback : where the closed-loop foot placement takes the sole poses from:
-        ``"estimated"`` (default: the estimator's, from the IMU, encoders and sole forces,
-        what the real robot has), ``"ground_truth"`` (the simulator's true sole poses: a
-        reference only a simulation has) or ``"open_loop"`` (none: the plan's joint
-        targets). ``True`` / ``False`` are read as ``"ground_truth"`` / ``"open_loop"``.
-    sensors : noise and bias of the simulated sensors; estimator : the estimator's gains.
-    """
-
-    def __init__(self, sim, controller, *, feedback: str | bool = "estimated",
-                 sensors=None, estimator=None) -> None:
-        from ntuhr_description.estimation import StateEstimator
-        from ntuhr_description.sensors import SimSensors
-
-        if feedback is True or feedback is False:
-            feedback = "ground_truth" if feedback else "open_loop"
-        if feedback not in FEEDBACK_MODES:
-            raise ValueError(f"feedback {feedback!r} is not one of {FEEDBACK_MODES}")
-        self.sim = sim
-        self.ctrl = controller
-        self.mode = feedback
-        self._sole_links = tuple(sim.model.leg(s).sole_link for s in ("left", "right"))
-        ratio = CONTROL_DT_S / sim.dt
-        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-            raise ValueError(f"the physics step {sim.dt} s must divide the control period {CONTROL_DT_S} s")
-        self.substeps = int(round(ratio))
-        base = controller.standing_base()
-        sim.reset_pose(base.x, base.y, base.yaw, q=controller.joint_vector())
-        self.sensors = SimSensors(sim, sensors)
-        feet = controller.feet
-        mid = ((feet["left"].x + feet["right"].x) / 2, (feet["left"].y + feet["right"].y) / 2,
-               feet["left"].yaw + math.remainder(feet["right"].yaw - feet["left"].yaw, 2 * math.pi) / 2)
-        self.estimator = StateEstimator(sim.model, estimator, start=mid)
-        self.reading = None
-        self.estimate = None
-
-    @property
-    def feedback(self) -> bool:
-        """True when the foot placement is closed (on the estimate or the truth)."""
-        return self.mode != "open_loop"
-
-    def reset(self) -> None:
-        """After the robot was placed anew: restart the sensors and the odometry."""
-        self.sensors.reset()
-        self.estimator.reset()
-        self.reading = self.estimate = None
-
-    def sense(self):
-        """Read the sensors and update the estimator (once per control tick, after the
-        physics); returns the :class:`~ntuhr_description.sensors.SensorReading`."""
-        r = self.sensors.read()
-        self.reading = r
-        est = self.estimator.update(r.time_s, r.imu.angular_velocity, r.imu.linear_acceleration,
-                                    r.q, {s: float(w.force[2]) for s, w in r.wrenches.items()})
-        if est is not None:
-            self.estimate = est
-        return r
-
-    def true_soles(self) -> dict[str, tuple[float, float, float]]:
-        """The simulator's sole poses (x, y, yaw): ground truth, for scoring."""
-        out = {}
-        for side, link in zip(("left", "right"), self._sole_links, strict=True):
-            T = self.sim.link_pose(link)
-            out[side] = (float(T[0, 3]), float(T[1, 3]), math.atan2(T[1, 0], T[0, 0]))
-        return out
-
-    def measured_soles(self) -> dict[str, tuple[float, float, float]] | None:
-        """The sole poses the foot placement closes on (None: open loop, or no estimate yet)."""
-        if self.mode == "ground_truth":
-            return self.true_soles()
-        if self.mode == "estimated" and self.estimate is not None:
-            return self.estimate.sole_xy_yaw()
-        return None
-
-    def tick(self) -> None:
-        if self.reading is None:
-            self.sense()
-        measured = self.measured_soles()
-        self.sim.set_joint_targets(self.ctrl.joint_vector(self.ctrl.step(measured)))
-        self.sim.step(self.substeps)
-        self.sense()
 
 
 def walk_in_sim(

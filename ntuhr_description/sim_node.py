@@ -81,13 +81,8 @@ from ntuhr_bringup.ros import (
 from ntuhr_bringup.validate import InputGuard, check_count, check_grid
 from ntuhr_description.errors import DescriptionError  # noqa: E402
 from ntuhr_description.gait import GaitConfig  # noqa: E402
-from ntuhr_description.sim_cli import (  # noqa: E402
-    CONTROL_DT_S,
-    SimWalker,
-    StereoWorker,
-    WorldSpec,
-    build_simulation,
-)
+from ntuhr_description.render import StereoWorker  # noqa: E402
+from ntuhr_description.walker import CONTROL_DT_S, SimWalker, WorldSpec, build_simulation  # noqa: E402
 from ntuhr_description.walking import WalkingConfig, WalkingController  # noqa: E402
 
 

@@ -35,7 +35,7 @@ def test_the_default_mount_is_the_urdf_camera_at_the_standing_neck_pitch() -> No
 
 def test_odometry_and_the_mount_give_the_simulated_camera_while_walking() -> None:
     from ntuhr_description.sim import Simulation
-    from ntuhr_description.sim_cli import SimWalker
+    from ntuhr_description.walker import SimWalker
     from ntuhr_description.walking import WalkingController
 
     mount = CameraMount()

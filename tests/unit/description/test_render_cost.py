@@ -13,7 +13,7 @@ pytestmark = pytest.mark.unit
 pytest.importorskip("pybullet")
 
 from ntuhr_description.model import rpy_to_matrix  # noqa: E402
-from ntuhr_description.sim_cli import WorldSpec, build_simulation  # noqa: E402
+from ntuhr_description.walker import WorldSpec, build_simulation  # noqa: E402
 from ntuhr_description.world import box_mesh, floor_mesh  # noqa: E402
 
 WORLD = Path(__file__).resolve().parents[3] / "ntuhr_description" / "worlds" / "default.yaml"

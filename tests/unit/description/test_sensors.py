@@ -9,7 +9,8 @@ import pytest
 
 from ntuhr_description.estimation import pose_error
 from ntuhr_description.sensors import SensorConfig, SimSensors
-from ntuhr_description.sim_cli import SimWalker, WorldSpec, build_simulation, walk_in_sim
+from ntuhr_description.sim_cli import walk_in_sim
+from ntuhr_description.walker import SimWalker, WorldSpec, build_simulation
 from ntuhr_description.walking import WalkingController, scripted_footsteps
 
 pytestmark = pytest.mark.unit

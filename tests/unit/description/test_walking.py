@@ -193,7 +193,8 @@ def test_scripted_side_steps_lead_with_the_foot_of_travel(ctrl):
 
 @pytest.fixture(scope="module")
 def sim_walk_report():
-    from ntuhr_description.sim_cli import SimWalker, WorldSpec, build_simulation, walk_in_sim
+    from ntuhr_description.sim_cli import walk_in_sim
+    from ntuhr_description.walker import SimWalker, WorldSpec, build_simulation
 
     sim = build_simulation(WorldSpec(sim_kwargs={"solver_iterations": 30}))
     try:
@@ -302,7 +303,8 @@ def test_a_stale_stance_pair_is_refused_not_walked_back_to(ctrl):
 def test_stereo_worker_renders_what_the_simulation_sees():
     # The render processes rebuild the same world (same seed, same order) and mirror the
     # robot: their pair equals the physics process's own rendering of the same instant.
-    from ntuhr_description.sim_cli import StereoWorker, WorldSpec, build_simulation
+    from ntuhr_description.render import StereoWorker
+    from ntuhr_description.walker import WorldSpec, build_simulation
 
     spec = WorldSpec(seed=3)
     sim = build_simulation(spec)
@@ -346,7 +348,7 @@ def test_standing_still_the_robot_stays_where_it_stands():
     """No creep: 30 s of standing (the node's 30 solver iterations) leave the pelvis within
     1 mm and 0.005 rad of where it stood (without friction anchors on the soles it turned
     0.19 rad in 40 s)."""
-    from ntuhr_description.sim_cli import CONTROL_DT_S, SimWalker, WorldSpec, build_simulation
+    from ntuhr_description.walker import CONTROL_DT_S, SimWalker, WorldSpec, build_simulation
 
     sim = build_simulation(WorldSpec(sim_kwargs={"solver_iterations": 30}))
     try:

@@ -53,7 +53,7 @@ def test_bad_faces_lists_are_rejected_naming_the_entry(tmp_path, text, message):
 def _start_camera():
     """The left head camera's world pose (x forward, z up) and K, the robot standing at the origin."""
     from ntuhr_description.sim import Simulation
-    from ntuhr_description.sim_cli import SimWalker
+    from ntuhr_description.walker import SimWalker
     from ntuhr_description.walking import WalkingController
 
     with Simulation() as sim:

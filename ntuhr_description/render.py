@@ -1,0 +1,170 @@
+"""The head stereo pair rendered in other processes that mirror the robot (pybullet, no rclpy).
+
+Used by the simulation node and by ``ntuhr sim walk --cameras``: each worker process
+builds the same world (:class:`~ntuhr_description.walker.WorldSpec`) and renders the images
+of one instant from the base pose and joint angles it is sent.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import time
+from typing import Any
+
+import numpy as np
+
+from ntuhr_description.walker import WorldSpec, build_simulation
+
+
+def _stereo_worker_main(conn, spec: WorldSpec, sides: tuple[str, ...]) -> None:  # pragma: no cover - child
+    import signal
+
+    # Ctrl-C (or bringup's SIGINT to the process group) is for the parent: it closes the pipe,
+    # which ends this loop; a worker whose parent died sees the pipe close the same way.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        sim = build_simulation(spec)
+        conn.send(("ready", sim.camera_info()))
+    except Exception as exc:  # noqa: BLE001 - report any failure to the parent
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+        return
+    pb, cid, robot = sim.pb, sim.client, sim.robot
+    jidx = [sim._joint_index[n] for n in sim.joint_names]  # noqa: SLF001 - mirror by index
+    from ntuhr_description.sim import _matrix_to_quat
+
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            break
+        if msg is None:
+            break
+        stamp, base, q = msg
+        pb.resetBasePositionAndOrientation(robot, base[:3, 3].tolist(), _matrix_to_quat(base[:3, :3]),
+                                           physicsClientId=cid)
+        for i, v in zip(jidx, q, strict=True):
+            pb.resetJointState(robot, i, float(v), 0.0, physicsClientId=cid)
+        if sides == ("left", "right"):
+            images = dict(zip(sides, sim.render_stereo(), strict=True))
+        else:
+            poses = dict(zip(("left", "right"), sim.camera_poses(), strict=True))
+            images = {side: sim._render(poses[side]) for side in sides}  # noqa: SLF001
+        conn.send((stamp, images))
+    sim.close()
+
+
+class StereoWorker:
+    """Renders the head stereo pair in other processes that mirror the robot's pose.
+
+    TinyRenderer costs ~25-70 ms per 320x240 image (more than the physics of a whole control
+    tick); rendered beside the physics (the machine has two cores), the physics keeps real
+    time. With ``processes=2`` the left and the right image are rendered by one process each,
+    in parallel. :meth:`request` sends the base pose and joint angles of one instant;
+    :meth:`poll` returns ``(stamp, left, right)`` once the pair is ready. One request is in
+    flight at a time (:attr:`busy`).
+    """
+
+    def __init__(self, spec: WorldSpec, *, processes: int = 1, start_timeout_s: float = 60.0) -> None:
+        if processes not in (1, 2):
+            raise ValueError(f"processes {processes} must be 1 or 2")
+        ctx = mp.get_context("spawn")  # fresh interpreters: no forked PyBullet state
+        groups = [("left", "right")] if processes == 1 else [("left",), ("right",)]
+        self._workers: list[tuple[Any, Any]] = []
+        for sides in groups:
+            conn, child = ctx.Pipe()
+            proc = ctx.Process(target=_stereo_worker_main, args=(child, spec, sides), daemon=True,
+                               name=f"ntuhr-stereo-{'-'.join(sides)}")
+            proc.start()
+            child.close()
+            self._workers.append((conn, proc))
+        self.camera_info = None
+        try:
+            for conn, proc in self._workers:
+                try:
+                    if not conn.poll(start_timeout_s):
+                        raise RuntimeError(f"the stereo worker did not start within {start_timeout_s:.0f} s")
+                    kind, payload = conn.recv()
+                except (EOFError, OSError) as exc:
+                    raise RuntimeError(f"the stereo worker died while starting ({type(exc).__name__}; "
+                                       f"exit code {proc.exitcode})") from None
+                if kind != "ready":
+                    raise RuntimeError(f"the stereo worker failed: {payload}")
+                self.camera_info = payload
+        except RuntimeError:
+            self.close()
+            raise
+        self._pending: dict[str, np.ndarray] = {}
+        self._waiting: set[int] = set()
+        self._stamp = 0.0
+        self.busy = False
+
+    def request(self, stamp: float, base_pose: np.ndarray, q: np.ndarray) -> bool:
+        if self.busy:
+            return False
+        msg = (stamp, np.asarray(base_pose), np.asarray(q))
+        for conn, _ in self._workers:
+            conn.send(msg)
+        self._stamp, self._pending = stamp, {}
+        self._waiting = set(range(len(self._workers)))
+        self.busy = True
+        return True
+
+    def poll(self, timeout_s: float = 0.0):
+        if not self.busy:
+            return None
+        deadline = time.monotonic() + timeout_s
+        for i in sorted(self._waiting):
+            conn = self._workers[i][0]
+            if conn.poll(max(0.0, deadline - time.monotonic())):
+                _, images = conn.recv()
+                self._pending.update(images)
+                self._waiting.discard(i)
+        if self._waiting:
+            return None
+        self.busy = False
+        return self._stamp, self._pending["left"], self._pending["right"]
+
+    def cpu_time_s(self) -> float:
+        """CPU time [s] the worker processes have used so far."""
+        try:
+            import psutil
+
+            total = 0.0
+            for _, proc in self._workers:
+                t = psutil.Process(proc.pid).cpu_times()
+                total += float(t.user + t.system)
+            return total
+        except Exception:  # noqa: BLE001 - psutil missing or a process gone
+            return 0.0
+
+    def max_cpu_time_s(self) -> float:
+        """CPU time [s] of the busiest worker process (they run in parallel)."""
+        try:
+            import psutil
+
+            return max(float(sum(psutil.Process(p.pid).cpu_times()[:2])) for _, p in self._workers)
+        except Exception:  # noqa: BLE001
+            return 0.0
+
+    def close(self) -> None:
+        for conn, _ in self._workers:
+            try:
+                conn.send(None)
+            except (OSError, BrokenPipeError, ValueError):
+                pass
+        # a pair in flight blocks a worker in send() (an image is larger than the pipe's
+        # buffer) until it is read: drain while they exit
+        deadline = time.monotonic() + 5.0
+        for conn, proc in self._workers:
+            while proc.is_alive() and time.monotonic() < deadline:
+                try:
+                    if conn.poll(0.05):
+                        conn.recv()
+                except (EOFError, OSError):
+                    break
+            proc.join(timeout=max(0.1, deadline - time.monotonic()))
+            if proc.is_alive():
+                proc.kill()
+                proc.join(timeout=2.0)
+            conn.close()
+        self._workers = []
