@@ -14,6 +14,7 @@ plus the Jazzy-safe node runner, the QoS profiles of the interface contract and 
 
 from __future__ import annotations
 
+import array
 import math
 import os
 import signal
@@ -253,7 +254,9 @@ def array_to_image(
     msg.encoding = encoding
     msg.is_bigendian = 0
     msg.step = int(a.shape[1] * channels * dtype.itemsize)
-    msg.data = a.tobytes()
+    data = array.array("B")
+    data.frombytes(a.reshape(-1).view(np.uint8))  # one copy (bytes are copied again, element by element)
+    msg.data = data
     return msg
 
 

@@ -2,13 +2,17 @@
 
 Used by the simulation node and by ``ntuhr sim walk --cameras``: each worker process
 builds the same world (:class:`~ntuhr_description.walker.WorldSpec`) and renders the images
-of one instant from the base pose and joint angles it is sent.
+of one instant from the base pose and joint angles it is sent. The images come back through
+shared memory (the pipe carries only the request and a short "done"): a 230 kB image sent
+through a pipe goes in 64 kB pieces, each waiting for the receiver to be scheduled, and is
+pickled and copied on both sides.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
 import time
+from multiprocessing import shared_memory
 from typing import Any
 
 import numpy as np
@@ -16,7 +20,13 @@ import numpy as np
 from ntuhr_description.walker import WorldSpec, build_simulation
 
 
-def _stereo_worker_main(conn, spec: WorldSpec, sides: tuple[str, ...]) -> None:  # pragma: no cover - child
+def _image_views(shm: shared_memory.SharedMemory, n: int, height: int, width: int) -> np.ndarray:
+    """(n, height, width, 3) uint8 images over the shared block."""
+    return np.ndarray((n, height, width, 3), dtype=np.uint8, buffer=shm.buf)
+
+
+def _stereo_worker_main(conn, spec: WorldSpec, sides: tuple[str, ...],
+                        shm_name: str) -> None:  # pragma: no cover - child
     import signal
 
     # Ctrl-C (or bringup's SIGINT to the process group) is for the parent: it closes the pipe,
@@ -24,6 +34,9 @@ def _stereo_worker_main(conn, spec: WorldSpec, sides: tuple[str, ...]) -> None: 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         sim = build_simulation(spec)
+        shm = shared_memory.SharedMemory(name=shm_name)
+        cc = sim.config.camera
+        out = _image_views(shm, len(sides), cc.height, cc.width)
         conn.send(("ready", sim.camera_info()))
     except Exception as exc:  # noqa: BLE001 - report any failure to the parent
         conn.send(("error", f"{type(exc).__name__}: {exc}"))
@@ -44,12 +57,12 @@ def _stereo_worker_main(conn, spec: WorldSpec, sides: tuple[str, ...]) -> None: 
                                            physicsClientId=cid)
         for i, v in zip(jidx, q, strict=True):
             pb.resetJointState(robot, i, float(v), 0.0, physicsClientId=cid)
-        if sides == ("left", "right"):
-            images = dict(zip(sides, sim.render_stereo(), strict=True))
-        else:
-            poses = dict(zip(("left", "right"), sim.camera_poses(), strict=True))
-            images = {side: sim._render(poses[side]) for side in sides}  # noqa: SLF001
-        conn.send((stamp, images))
+        poses = dict(zip(("left", "right"), sim.camera_poses(), strict=True))
+        for i, side in enumerate(sides):
+            out[i] = sim._render(poses[side])  # noqa: SLF001
+        conn.send(stamp)
+    del out
+    shm.close()
     sim.close()
 
 
@@ -67,12 +80,20 @@ class StereoWorker:
     def __init__(self, spec: WorldSpec, *, processes: int = 1, start_timeout_s: float = 60.0) -> None:
         if processes not in (1, 2):
             raise ValueError(f"processes {processes} must be 1 or 2")
+        from ntuhr_description.sim import SimConfig
+
+        cam = SimConfig(**dict(spec.sim_kwargs)).camera
         ctx = mp.get_context("spawn")  # fresh interpreters: no forked PyBullet state
         groups = [("left", "right")] if processes == 1 else [("left",), ("right",)]
         self._workers: list[tuple[Any, Any]] = []
+        self._shm: list[shared_memory.SharedMemory] = []
+        self._images: list[tuple[tuple[str, ...], np.ndarray]] = []  # per worker: its sides, their images
         for sides in groups:
+            shm = shared_memory.SharedMemory(create=True, size=len(sides) * cam.height * cam.width * 3)
+            self._shm.append(shm)
+            self._images.append((sides, _image_views(shm, len(sides), cam.height, cam.width)))
             conn, child = ctx.Pipe()
-            proc = ctx.Process(target=_stereo_worker_main, args=(child, spec, sides), daemon=True,
+            proc = ctx.Process(target=_stereo_worker_main, args=(child, spec, sides, shm.name), daemon=True,
                                name=f"ntuhr-stereo-{'-'.join(sides)}")
             proc.start()
             child.close()
@@ -116,8 +137,9 @@ class StereoWorker:
         for i in sorted(self._waiting):
             conn = self._workers[i][0]
             if conn.poll(max(0.0, deadline - time.monotonic())):
-                _, images = conn.recv()
-                self._pending.update(images)
+                conn.recv()  # the stamp: the worker's images are in shared memory
+                sides, images = self._images[i]
+                self._pending.update((side, images[k].copy()) for k, side in enumerate(sides))
                 self._waiting.discard(i)
         if self._waiting:
             return None
@@ -152,8 +174,7 @@ class StereoWorker:
                 conn.send(None)
             except (OSError, BrokenPipeError, ValueError):
                 pass
-        # a pair in flight blocks a worker in send() (an image is larger than the pipe's
-        # buffer) until it is read: drain while they exit
+        # a worker may be answering a request in flight: drain while they exit
         deadline = time.monotonic() + 5.0
         for conn, proc in self._workers:
             while proc.is_alive() and time.monotonic() < deadline:
@@ -168,3 +189,8 @@ class StereoWorker:
                 proc.join(timeout=2.0)
             conn.close()
         self._workers = []
+        self._images = []
+        for shm in self._shm:
+            shm.close()
+            shm.unlink()
+        self._shm = []

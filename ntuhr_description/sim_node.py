@@ -83,6 +83,8 @@ from ntuhr_description.errors import DescriptionError  # noqa: E402
 from ntuhr_description.gait import GaitConfig  # noqa: E402
 from ntuhr_description.render import StereoWorker  # noqa: E402
 from ntuhr_description.walker import CONTROL_DT_S, SimWalker, WorldSpec, build_simulation  # noqa: E402
+
+RENDER_TIMEOUT_S = 2.0  # wall time a due camera pair waits for a busy renderer / publisher
 from ntuhr_description.walking import WalkingConfig, WalkingController  # noqa: E402
 
 
@@ -203,6 +205,7 @@ class SimNode(Node):
                        "camera": p["camera_rate_hz"]}
         self._real_time = p["real_time"]
         self._rtf = 0.0
+        self._camera_wait_s = 0.0  # wall time the physics waited for the renderer or the publisher
         # camera pairs published per simulated second against camera_rate_hz
         self._camera_rate = RateCheck("camera_pairs", target_hz=p["camera_rate_hz"]) if p["camera_rate_hz"] > 0 else None
         # messages are built and published by their own thread, off the physics loop's hot path
@@ -514,7 +517,7 @@ class SimNode(Node):
         wall0, sim0 = time.perf_counter(), sim.time_s
         rtf_wall, rtf_sim = wall0, sim0
         n = 0
-        camera_due = sim.time_s
+        camera_due = sim.time_s + dt  # the first tick: then every camera period after it
         while not self._stop.is_set():
             with self._lock:
                 ctrl = self.ctrl  # replaced by ~/reset
@@ -532,23 +535,28 @@ class SimNode(Node):
                 reading = walker.sense()
             n += 1
             t = sim.time_s
+            # one hand-over per tick: each put wakes the publisher thread, which then takes
+            # the GIL from this loop
+            batch = []
             if every["imu"] and n % every["imu"] == 0:
-                self._outbox.put(("imu", reading))
+                batch.append(("imu", reading))
             if every["clock"] and n % every["clock"] == 0:
-                self._outbox.put(("clock", t))
+                batch.append(("clock", t))
             if every["joints"] and n % every["joints"] == 0:
-                self._outbox.put(("joints", reading))
+                batch.append(("joints", reading))
             if every["truth"] and n % every["truth"] == 0:
                 with self._lock:
                     T = self.sim.base_pose()
                     lin, ang = self.sim.pb.getBaseVelocity(self.sim.robot, physicsClientId=self.sim.client)
-                self._outbox.put(("truth", t, T, lin, ang))
+                batch.append(("truth", t, T, lin, ang))
+            if batch:
+                self._outbox.put(batch)
             if every["camera"] and t + 1e-9 >= camera_due:
-                if self._cameras(t):
-                    camera_due += 1.0 / self._rates["camera"]
-                    if camera_due < t:  # the renderer fell behind: skip, do not burst
-                        self.diag.count("camera_frames_skipped")
-                        camera_due = t + 1.0 / self._rates["camera"]
+                self._camera_frame(t)
+                camera_due += 1.0 / self._rates["camera"]
+                if camera_due < t:  # rendered in this thread and slower than the camera rate
+                    self.diag.count("camera_frames_skipped")
+                    camera_due = t + 1.0 / self._rates["camera"]
             elif self._stereo is not None:
                 self._collect_frame()
             if n % 20 == 0:
@@ -566,27 +574,55 @@ class SimNode(Node):
                     wall0, sim0 = now, t
                     self.diag.count("real_time_overruns")
 
-    def _cameras(self, t: float) -> bool:
-        if self._stereo is None:
+    def _camera_frame(self, t: float) -> None:
+        """The pair due at ``t``, rendered of the robot at ``t``.
+
+        Simulated time does not run past a due frame: a renderer still busy with the
+        previous pair is waited for (the physics is paced on the rendering), so the pair
+        comes at ``camera_rate_hz`` per simulated second whatever the load, and the time
+        waited is reported (``camera_wait_s``; the real-time factor shows it). A renderer
+        that does not answer within ``RENDER_TIMEOUT_S`` costs this frame
+        (``camera_frames_missed``)."""
+        stereo = self._stereo
+        if stereo is None:
             with self._lock:
                 left, right = self.sim.render_stereo()
             self._queue_pair(t, left, right)
-            return True
-        self._collect_frame()
+            return
+        if stereo.busy:
+            t0 = time.perf_counter()
+            res = self._poll(stereo, RENDER_TIMEOUT_S)
+            self._camera_wait_s += time.perf_counter() - t0
+            if res is None:
+                self.diag.count("camera_frames_missed")
+                return
+            self._queue_pair(*res)
         with self._lock:
             base, q = self.sim.base_pose(), self.sim.joint_state()[0]
-        return self._stereo.request(t, base, q)  # False: the previous pair is not done yet
+        stereo.request(t, base, q)
 
     def _collect_frame(self) -> None:
-        res = self._stereo.poll() if self._stereo is not None else None
+        res = self._poll(self._stereo, 0.0) if self._stereo is not None else None
         if res is not None:
             self._queue_pair(*res)
 
+    @staticmethod
+    def _poll(stereo: StereoWorker, timeout_s: float):
+        """The pair in flight, or None; None too for a renderer closed meanwhile (a map
+        arrived and a new renderer with its world replaced it)."""
+        try:
+            return stereo.poll(timeout_s=timeout_s)
+        except (EOFError, OSError, ValueError):
+            return None
+
     def _queue_pair(self, t: float, left: np.ndarray, right: np.ndarray) -> None:
-        """Queue a pair for publishing; while two wait already (the publisher is starved of
-        CPU) the new one is dropped and counted, so the outbox cannot grow without bound."""
-        if self._pairs_queued.acquire(blocking=False):
-            self._outbox.put(("stereo", t, left, right))
+        """Queue a pair for publishing. While two wait already (the publisher is starved of
+        CPU) the physics waits for the publisher, up to ``RENDER_TIMEOUT_S``; then the pair
+        is dropped and counted, so the outbox cannot grow without bound."""
+        t0 = time.perf_counter()
+        if self._pairs_queued.acquire(timeout=RENDER_TIMEOUT_S):
+            self._camera_wait_s += time.perf_counter() - t0
+            self._outbox.put([("stereo", t, left, right)])
         else:
             self.diag.count("camera_frames_dropped")
 
@@ -597,19 +633,20 @@ class SimNode(Node):
                     "truth": self._publish_ground_truth,
                     "stereo": self._publish_stereo}
         while True:
-            item = self._outbox.get()
-            if item is None:
+            batch = self._outbox.get()
+            if batch is None:
                 return
-            try:
-                handlers[item[0]](*item[1:])
-            except Exception as exc:  # noqa: BLE001 - shutting down, or a bug: say it, keep serving
-                if self._stop.is_set() or not self.context.ok():
-                    return
-                self.get_logger().error(f"publishing {item[0]} failed: {type(exc).__name__}: {exc}")
-                self.diag.count("publish_errors")
-            finally:
-                if item[0] == "stereo":
-                    self._pairs_queued.release()
+            for item in batch:
+                try:
+                    handlers[item[0]](*item[1:])
+                except Exception as exc:  # noqa: BLE001 - shutting down, or a bug: say it, keep serving
+                    if self._stop.is_set() or not self.context.ok():
+                        return
+                    self.get_logger().error(f"publishing {item[0]} failed: {type(exc).__name__}: {exc}")
+                    self.diag.count("publish_errors")
+                finally:
+                    if item[0] == "stereo":
+                        self._pairs_queued.release()
 
     def _publish_stereo(self, t: float, left: np.ndarray, right: np.ndarray) -> None:
         stamp = _stamp(t)
@@ -716,6 +753,7 @@ class SimNode(Node):
         if self._camera_rate is not None:
             rate = self._camera_rate.report(t)
             values.update(rate.values)
+            values["camera_wait_s"] = round(self._camera_wait_s, 2)
             if not rate.ok:
                 behind.append(rate.text)
         if behind and self.diag.level == 0:

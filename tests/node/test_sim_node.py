@@ -45,6 +45,7 @@ class Probe:
         self.images: list = []
         self.infos: list = []
         self.diag: list[str] = []
+        self.diag_keys: set[str] = set()
         n = self.node
         # the simulator's truth (the stack's /odom is the state node's estimate)
         n.create_subscription(Odometry, "/ground_truth/odom", self.odom.append, QOS_DEFAULT)
@@ -61,7 +62,7 @@ class Probe:
         n.create_subscription(Image, "/stereo/left/image_raw", self.images.append, QOS_SENSOR)
         n.create_subscription(CameraInfo, "/stereo/right/camera_info", self.infos.append, QOS_SENSOR)
         n.create_subscription(DiagnosticArray, "/diagnostics",
-                              lambda m: self.diag.extend(s.message for s in m.status), QOS_DEFAULT)
+                              self._on_diag, QOS_DEFAULT)
         self.pub_steps = n.create_publisher(MarkerArray, "/footsteps", QOS_DEFAULT)
         self.pub_cmd = n.create_publisher(JointTrajectory, "/joint_commands", QOS_DEFAULT)
 
@@ -74,8 +75,15 @@ class Probe:
                                            time_from_start=Duration(sec=int(t_s), nanosec=int((t_s % 1) * 1e9)))]
         self.pub_cmd.publish(msg)
 
+    def _on_diag(self, msg) -> None:
+        self.diag.extend(s.message for s in msg.status)
+        self.diag_keys.update(kv.key for s in msg.status for kv in s.values)
+
     def saw(self, text: str) -> bool:
         return any(text in m for m in self.diag)
+
+    def saw_value(self, key: str) -> bool:
+        return key in self.diag_keys
 
 
 @pytest.mark.slow
@@ -182,6 +190,28 @@ def test_sim_node_builds_its_world_from_a_map_file_and_reports_obstacle_contacts
         spin_until(ex, lambda: len(probe.odom) > 2, 10.0, "odometry")
         p = probe.odom[-1].pose.pose.position
         assert abs(p.x - 0.5) < 0.05 and abs(p.y - 0.5) < 0.05  # odom = map at the start pose
+    finally:
+        ex.shutdown(timeout_sec=2.0)
+        node.destroy_node()
+        probe.node.destroy_node()
+
+
+@pytest.mark.slow
+def test_every_due_camera_pair_is_published_even_when_the_physics_outruns_the_renderer(ros_context):
+    # Unpaced, the physics alone runs several times faster than two render processes: the
+    # simulated time must still not run past a due pair. Every pair of the camera period
+    # comes, stamped on it, none skipped, and the physics' wait is on /diagnostics.
+    from tests.helpers import spin_until
+
+    node, probe, ex = _node_and_probe(ros_context, real_time=False, camera_rate_hz=10.0, render_process=True)
+    try:
+        spin_until(ex, lambda: len(probe.images) >= 12, 120.0, "twelve left images")
+        stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in probe.images]
+        gaps = [b - a for a, b in zip(stamps, stamps[1:])]
+        assert gaps and max(gaps) == pytest.approx(0.1, abs=1e-6) and min(gaps) == pytest.approx(0.1, abs=1e-6)
+        assert node.diag.counter("camera_frames_skipped") == 0
+        assert node.diag.counter("camera_frames_missed") == 0
+        spin_until(ex, lambda: probe.saw_value("camera_wait_s"), 30.0, "camera_wait_s on /diagnostics")
     finally:
         ex.shutdown(timeout_sec=2.0)
         node.destroy_node()
