@@ -370,6 +370,74 @@ class GaitPattern:
         return self.n_ticks * self.dt_s
 
 
+class _PatternBuilder:
+    """The chunks of a :class:`GaitPattern`, appended phase by phase (see :func:`build_pattern`)."""
+
+    def __init__(self, feet0: Mapping[str, Footstep], cfg: GaitConfig, zmp0: np.ndarray | None) -> None:
+        self.cfg = cfg
+        self.feet = {side: _pose(feet0[side]) for side in ("left", "right")}  # (x, y, yaw), unwrapped
+        left, right = self.feet["left"], self.feet["right"]
+        self.zmp = (np.array([(left[0] + right[0]) / 2, (left[1] + right[1]) / 2]) if zmp0 is None
+                    else np.asarray(zmp0, dtype=float).reshape(2))
+        self.tick = 0
+        self.zmp_chunks: list[np.ndarray] = []
+        self.feet_chunks: dict[str, list[np.ndarray]] = {"left": [], "right": []}
+        self.support_chunks: list[np.ndarray] = []
+        self.index_chunks: list[np.ndarray] = []
+        self.safe: list[int] = []
+        self.landings: list[int] = []
+
+    def _foot_held(self, side: str, n: int) -> np.ndarray:
+        p = self.feet[side]
+        return np.tile([p[0], p[1], 0.0, p[2]], (n, 1))
+
+    def _append(self, zmp: np.ndarray, feet: Mapping[str, np.ndarray], support: int, index: int) -> None:
+        n = len(zmp)
+        self.zmp_chunks.append(zmp)
+        for side in ("left", "right"):
+            self.feet_chunks[side].append(feet[side])
+        self.support_chunks.append(np.full(n, support, dtype=np.int8))
+        self.index_chunks.append(np.full(n, index))
+        self.tick += n
+
+    def hold(self, n: int, index: int) -> None:
+        """Both feet down, the ZMP where it is, for ``n`` ticks."""
+        held = {side: self._foot_held(side, n) for side in ("left", "right")}
+        self._append(np.tile(self.zmp, (n, 1)), held, DOUBLE_SUPPORT, index)
+
+    def shift(self, target: np.ndarray, n: int, index: int) -> None:
+        """Double support: the ZMP moves linearly onto ``target`` (sample i of n reaches it at i = n)."""
+        s = (np.arange(1, n + 1) / n)[:, None]
+        held = {side: self._foot_held(side, n) for side in ("left", "right")}
+        self._append(self.zmp + s * (target - self.zmp), held, DOUBLE_SUPPORT, index)
+        self.zmp = np.asarray(target, dtype=float)
+
+    def swing(self, step: Footstep, n: int, index: int) -> None:
+        """Single support: the ZMP on the stance sole, the swing foot arches onto ``step``."""
+        cfg, swing = self.cfg, step.side
+        stance = "right" if swing == "left" else "left"
+        start, end = self.feet[swing], _pose(step)
+        s = np.arange(1, n + 1) / n
+        path = swing_path(start, end, self.feet[stance], s, cfg.swing_bulge_m)
+        z = cfg.swing_height_m * np.sin(np.pi * s)
+        feet = {swing: np.column_stack([path[:, :2], z, path[:, 2]]), stance: self._foot_held(stance, n)}
+        self._append(np.tile(self.zmp, (n, 1)), feet, LEFT_SUPPORT if stance == "left" else RIGHT_SUPPORT, index)
+        self.feet[swing] = np.array([end[0], end[1], start[2] + wrap_angle(end[2] - start[2])])
+        self.landings.append(self.tick - 1)
+
+    def pattern(self, steps: Sequence[Footstep]) -> GaitPattern:
+        return GaitPattern(
+            zmp_ref=np.concatenate(self.zmp_chunks),
+            feet={side: np.concatenate(self.feet_chunks[side]) for side in ("left", "right")},
+            support=np.concatenate(self.support_chunks),
+            step_index=np.concatenate(self.index_chunks),
+            safe_ticks=tuple(self.safe),
+            landing_ticks=tuple(self.landings),
+            steps=tuple(steps),
+            dt_s=self.cfg.dt_s,
+        )
+
+
 def build_pattern(
     feet0: Mapping[str, Footstep],
     steps: Sequence[Footstep],
@@ -393,93 +461,32 @@ def build_pattern(
         ZMP reference at tick 0 (default: the middle of the feet).
     from_rest : bool
         The CoM is at rest at tick 0 (the first double support lasts ``initial_shift_s``).
+
+    The phases, in order: a start hold (from rest, with steps); per step a double support
+    shifting the ZMP onto the stance sole, then the single support swinging the foot; a
+    final double support shifting the ZMP to the middle of the feet, and a settling hold.
+    The ticks where a new plan may take over (``safe_ticks``) are each step's start and
+    the final shift's.
     """
-    feet = {side: _pose(feet0[side]) for side in ("left", "right")}
-    zmp = (
-        np.array([(feet["left"][0] + feet["right"][0]) / 2, (feet["left"][1] + feet["right"][1]) / 2])
-        if zmp0 is None
-        else np.asarray(zmp0, dtype=float).reshape(2)
-    )
-    n_ds = cfg.ticks(cfg.double_support_s)
-    n_ss = cfg.ticks(cfg.single_support_s)
-    chunks_zmp: list[np.ndarray] = []
-    chunks_feet: dict[str, list[np.ndarray]] = {"left": [], "right": []}
-    chunks_support: list[np.ndarray] = []
-    chunks_index: list[np.ndarray] = []
-    safe: list[int] = []
-    landings: list[int] = []
-    tick = 0
-
-    def hold(side: str, n: int) -> np.ndarray:
-        p = feet[side]
-        return np.tile([p[0], p[1], 0.0, p[2]], (n, 1))
-
-    def shift(target: np.ndarray, n: int, index: int) -> None:
-        nonlocal zmp, tick
-        # Linear move during double support: sample i of n reaches target at i = n.
-        s = (np.arange(1, n + 1) / n)[:, None]
-        chunks_zmp.append(zmp + s * (target - zmp))
-        for side in ("left", "right"):
-            chunks_feet[side].append(hold(side, n))
-        chunks_support.append(np.full(n, DOUBLE_SUPPORT, dtype=np.int8))
-        chunks_index.append(np.full(n, index))
-        zmp = np.asarray(target, dtype=float)
-        tick += n
-
+    b = _PatternBuilder(feet0, cfg, zmp0)
     n_start = cfg.ticks(cfg.start_hold_s) if (from_rest and steps) else 0
     if n_start:
-        safe.append(0)
-        chunks_zmp.append(np.tile(zmp, (n_start, 1)))
-        for side in ("left", "right"):
-            chunks_feet[side].append(hold(side, n_start))
-        chunks_support.append(np.full(n_start, DOUBLE_SUPPORT, dtype=np.int8))
-        chunks_index.append(np.full(n_start, -1))
-        tick += n_start
-
+        b.safe.append(0)
+        b.hold(n_start, -1)
     for i, step in enumerate(steps):
-        swing = step.side
-        stance = "right" if swing == "left" else "left"
-        safe.append(tick)
-        n_first = cfg.ticks(cfg.initial_shift_s) if (i == 0 and from_rest) else n_ds
-        shift(feet[stance][:2].copy(), max(n_first, 1), i)
-        # Single support: ZMP on the stance sole, the swing foot arches to its target.
-        start, end = feet[swing], _pose(step)
-        s = np.arange(1, n_ss + 1) / n_ss
-        path = swing_path(start, end, feet[stance], s, cfg.swing_bulge_m)
-        z = cfg.swing_height_m * np.sin(np.pi * s)
-        chunks_feet[swing].append(np.column_stack([path[:, :2], z, path[:, 2]]))
-        chunks_feet[stance].append(hold(stance, n_ss))
-        chunks_zmp.append(np.tile(zmp, (n_ss, 1)))
-        chunks_support.append(
-            np.full(n_ss, LEFT_SUPPORT if stance == "left" else RIGHT_SUPPORT, dtype=np.int8)
-        )
-        chunks_index.append(np.full(n_ss, i))
-        tick += n_ss
-        feet[swing] = np.array([end[0], end[1], start[2] + wrap_angle(end[2] - start[2])])
-        landings.append(tick - 1)
-
-    safe.append(tick)
-    middle = (feet["left"][:2] + feet["right"][:2]) / 2.0
+        stance = "right" if step.side == "left" else "left"
+        b.safe.append(b.tick)
+        n_shift = cfg.ticks(cfg.initial_shift_s) if (i == 0 and from_rest) else cfg.ticks(cfg.double_support_s)
+        b.shift(b.feet[stance][:2].copy(), max(n_shift, 1), i)
+        b.swing(step, cfg.ticks(cfg.single_support_s), i)
+    b.safe.append(b.tick)
+    middle = (b.feet["left"][:2] + b.feet["right"][:2]) / 2.0
     n_final = cfg.ticks(cfg.final_shift_s) if steps else max(cfg.ticks(cfg.final_shift_s), 1)
-    shift(middle, max(n_final, 1), len(steps))
+    b.shift(middle, max(n_final, 1), len(steps))
     n_hold = cfg.ticks(cfg.settle_s)
     if n_hold:
-        chunks_zmp.append(np.tile(middle, (n_hold, 1)))
-        for side in ("left", "right"):
-            chunks_feet[side].append(hold(side, n_hold))
-        chunks_support.append(np.full(n_hold, DOUBLE_SUPPORT, dtype=np.int8))
-        chunks_index.append(np.full(n_hold, len(steps)))
-        tick += n_hold
-    return GaitPattern(
-        zmp_ref=np.concatenate(chunks_zmp),
-        feet={side: np.concatenate(chunks_feet[side]) for side in ("left", "right")},
-        support=np.concatenate(chunks_support),
-        step_index=np.concatenate(chunks_index),
-        safe_ticks=tuple(safe),
-        landing_ticks=tuple(landings),
-        steps=tuple(steps),
-        dt_s=cfg.dt_s,
-    )
+        b.hold(n_hold, len(steps))
+    return b.pattern(steps)
 
 
 # --------------------------------------------------------------------------------------
