@@ -146,7 +146,7 @@ class Monitor:
     def _diag(self, msg):
         for s in msg.status:
             # the last status of each node, with the rates it says it reaches (ntuhr_bringup.rate)
-            rates = {kv.key: kv.value for kv in s.values if kv.key.endswith(("_rate_hz", "_expected_hz", "rtf"))}
+            rates = {kv.key: kv.value for kv in s.values if kv.key.endswith(("_rate_hz", "_expected_hz", "rtf", "_wait_s"))}
             level = int.from_bytes(s.level, "little") if isinstance(s.level, bytes) else int(s.level)
             self.status[s.name] = {"level": level, "message": s.message, **rates}
             if level >= 1 and "cannot keep the rate" in s.message:

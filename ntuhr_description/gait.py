@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 import scipy.linalg
@@ -368,6 +368,22 @@ class GaitPattern:
     @property
     def duration_s(self) -> float:
         return self.n_ticks * self.dt_s
+
+    @cached_property
+    def _phases(self) -> tuple[np.ndarray, np.ndarray]:
+        ds = self.support == DOUBLE_SUPPORT
+        change = np.ones(self.n_ticks, dtype=bool)
+        change[1:] = (self.step_index[1:] != self.step_index[:-1]) | (ds[1:] != ds[:-1])
+        starts = np.flatnonzero(change)
+        lengths = np.diff(np.append(starts, self.n_ticks))
+        return np.repeat(starts, lengths), np.repeat(lengths, lengths)
+
+    def phase(self, k: int) -> tuple[int, int]:
+        """(first tick, length) of the phase tick ``k`` lies in: the double support of its
+        step (the start hold, the final shift and settling count as one each) or its swing.
+        Computed once per pattern: the controller asks at every tick."""
+        start, length = self._phases
+        return int(start[k]), int(length[k])
 
 
 class _PatternBuilder:

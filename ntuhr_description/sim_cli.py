@@ -10,7 +10,8 @@ its walking crouch, walks a footstep plan with the
   carries the robot (end of the double support after its landing), and its planned footstep;
 * ``final_error_m``: the simulated feet's mid-point at the end versus the plan's;
 * ``rtf``: simulated time over wall-clock time of the walk, with the head stereo pair
-  rendered at ``--cameras`` Hz (in a second process, as the simulation node does);
+  rendered at ``--cameras`` Hz of simulated time (in other processes, as the simulation node
+  does: a renderer still busy when the next pair is due is waited for);
   ``rtf_physics``: simulated time over the wall-clock time of the control ticks alone
   (controller + physics steps) in the same run, the reference the cameras' cost shows against;
   ``rtf_cpu``: simulated time over the CPU time of the busier process (physics or renderer),
@@ -175,14 +176,17 @@ def walk_in_sim(
             yaw_errors.append(math.remainder(yaw - step.yaw, 2 * math.pi))
         if period is not None and sim.time_s + 1e-9 >= next_frame:
             if stereo is not None:
-                if stereo.poll() is not None:
+                # as the node does: time does not run past a due pair (a busy renderer is waited for)
+                if stereo.busy and stereo.poll(timeout_s=10.0) is not None:
                     frames += 1
-                if stereo.request(sim.time_s, sim.base_pose(), sim.joint_state()[0]):
-                    next_frame += period
+                stereo.request(sim.time_s, sim.base_pose(), sim.joint_state()[0])
+                next_frame += period
             else:
                 sim.render_stereo()
                 frames += 1
                 next_frame += period
+        elif stereo is not None and stereo.busy and stereo.poll() is not None:
+            frames += 1
         if tick % 20 == 0 and sim.fallen():
             fell, fell_at = True, sim.time_s
             break

@@ -594,9 +594,8 @@ class WalkingController:
             nxt = self._stance_of(plan, i)
             c0 = corr[prev] if prev else both
             c1 = corr[nxt] if nxt else both
-            j = np.flatnonzero(pat.step_index == i)
-            ds = j[pat.support[j] == DOUBLE_SUPPORT]
-            b = float(min_jerk(np.array((k - ds[0] + 1) / max(len(ds), 1))))
+            k0, n = pat.phase(k)  # this double support
+            b = float(min_jerk(np.array((k - k0 + 1) / n)))
             C = c0 + b * (c1 - c0)
         p = plan.pelvis[k]
         pw = _compose(C, np.array([p[0], p[1], p[3]]))
@@ -606,10 +605,9 @@ class WalkingController:
             f = feet[s]
             if f[2] > 0.0 or (code != DOUBLE_SUPPORT and s != stance):
                 # swing: from the real lift-off pose onto the planned footstep
-                i = int(pat.step_index[k])
-                j = np.flatnonzero((pat.step_index == i) & (pat.support != DOUBLE_SUPPORT))
-                b = float(min_jerk(np.array((k - j[0] + 1) / len(j))))
-                start_err = self._liftoff_error(plan, s, int(j[0]))
+                k0, n = pat.phase(k)  # this swing
+                b = float(min_jerk(np.array((k - k0 + 1) / n)))
+                start_err = self._liftoff_error(plan, s, k0)
                 c, sn = math.cos(f[3]), math.sin(f[3])
                 bl = self._bias[s]
                 bias = np.array([c * bl[0] - sn * bl[1], sn * bl[0] + c * bl[1], bl[2]])

@@ -201,14 +201,16 @@ def test_every_due_camera_pair_is_published_even_when_the_physics_outruns_the_re
     # Unpaced, the physics alone runs several times faster than two render processes: the
     # simulated time must still not run past a due pair. Every pair of the camera period
     # comes, stamped on it, none skipped, and the physics' wait is on /diagnostics.
+    import numpy as np
+
     from tests.helpers import spin_until
 
     node, probe, ex = _node_and_probe(ros_context, real_time=False, camera_rate_hz=10.0, render_process=True)
     try:
         spin_until(ex, lambda: len(probe.images) >= 12, 120.0, "twelve left images")
         stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in probe.images]
-        gaps = [b - a for a, b in zip(stamps, stamps[1:])]
-        assert gaps and max(gaps) == pytest.approx(0.1, abs=1e-6) and min(gaps) == pytest.approx(0.1, abs=1e-6)
+        gaps = np.diff(stamps)
+        assert gaps.max() == pytest.approx(0.1, abs=1e-6) and gaps.min() == pytest.approx(0.1, abs=1e-6)
         assert node.diag.counter("camera_frames_skipped") == 0
         assert node.diag.counter("camera_frames_missed") == 0
         spin_until(ex, lambda: probe.saw_value("camera_wait_s"), 30.0, "camera_wait_s on /diagnostics")

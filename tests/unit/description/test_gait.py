@@ -188,6 +188,18 @@ def test_pattern_timing_matches_the_config():
     assert single == 5 * round(0.32 / cfg.dt_s)
 
 
+@pytest.mark.parametrize("from_rest", [True, False])
+def test_each_tick_knows_its_phase(from_rest):
+    # the phase (a step's double support, or its swing) of every tick, as the controller
+    # asks for it each tick, equals a search of the whole pattern
+    pattern = build_pattern(FEET0, arc(5, 0.1), GaitConfig(), from_rest=from_rest)
+    for k in range(pattern.n_ticks):
+        ds = pattern.support == DOUBLE_SUPPORT
+        same = np.flatnonzero((pattern.step_index == pattern.step_index[k]) & (ds == ds[k]))
+        assert pattern.phase(k) == (same[0], len(same))
+        assert np.all(np.diff(same) == 1)  # one run
+
+
 def test_empty_plan_only_settles():
     pattern = build_pattern(FEET0, [], GaitConfig())
     assert np.all(pattern.support == DOUBLE_SUPPORT)
