@@ -17,8 +17,8 @@ Scenarios (all 0.4 s per step):
   ``rtf_cpu`` is sim time over the CPU time of the busier process (physics or renderer);
   ``rtf_idle_estimate_at_10hz`` the factor with a free core per process and the renderer
   doing 10 pairs per simulated second (from the measured CPU cost per pair): what an idle
-  2-core machine gives. On a loaded machine the renderer falls behind and skips frames (it
-  never stalls the physics), so ``camera_hz`` drops below 10.
+  2-core machine gives. A due pair is waited for (as in the node), so ``camera_hz`` stays
+  at 10 and a renderer slower than the physics shows in ``rtf_wall``.
 
 The walks are deterministic (identical landing errors on repeat: checked and reported); the
 RTF depends on the machine's load, which is reported with it.

@@ -191,6 +191,9 @@ class StereoWorker:
         self._workers = []
         self._images = []
         for shm in self._shm:
-            shm.close()
+            try:
+                shm.close()
+            except BufferError:  # another thread still reads a view: the mapping goes with it
+                pass
             shm.unlink()
         self._shm = []
