@@ -21,6 +21,7 @@ deserialises. A message that cannot be converted raises :class:`MessageError` (a
 
 from __future__ import annotations
 
+import array
 import math
 from collections.abc import Iterable, Sequence
 from typing import TYPE_CHECKING
@@ -213,7 +214,9 @@ def array_to_image(
     msg.encoding = encoding
     msg.is_bigendian = 0
     msg.step = int(a.shape[1] * channels * dtype.itemsize)
-    msg.data = a.tobytes()
+    data = array.array("B")
+    data.frombytes(a.reshape(-1).view(np.uint8))  # one copy (bytes are copied again, element by element)
+    msg.data = data
     return msg
 
 

@@ -107,15 +107,7 @@ def test_core_module_does_not_import_a_node_or_a_cli(path: Path):
     assert not bad, f"{_id(path)} imports {bad}: a core is called by nodes and CLIs, never the other way"
 
 
-def _node_params():
-    for path in NODES:
-        marks = ()
-        if path.name == "sim_node.py":
-            marks = pytest.mark.xfail(strict=True, reason="sim helpers move in h-rt-sim")
-        yield pytest.param(path, marks=marks, id=_id(path))
-
-
-@pytest.mark.parametrize("path", list(_node_params()))
+@pytest.mark.parametrize("path", NODES, ids=_id)
 def test_node_module_does_not_import_a_cli(path: Path):
     bad = sorted({name for name in _imports(path)
                   if (p := _project_module_path(name)) is not None and _is_cli_module(p)})
@@ -127,7 +119,7 @@ def test_the_rules_see_relative_and_lazy_imports():
     names = _imports(mod)
     assert "ntuhr_planning.grid" in names and "ntuhr_planning.grid.ConfigurationSpace" in names
     sim = REPO / "ntuhr_description" / "sim_node.py"
-    assert any(_project_module_path(n) == REPO / "ntuhr_description" / "sim_cli.py" for n in _imports(sim))
+    assert any(_project_module_path(n) == REPO / "ntuhr_description" / "walker.py" for n in _imports(sim))
 
 
 def test_shared_types_are_pure():
