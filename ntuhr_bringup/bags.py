@@ -91,7 +91,8 @@ class TopicQos:
 
 
 #: Topics that are latched by contract (README, "Interface contract").
-LATCHED_TOPICS = frozenset({"/map", "/plan", "/footsteps", "/planner/status", "/robot_description", "/tf_static"})
+LATCHED_TOPICS = frozenset({"/map", "/plan", "/footsteps", "/planner/status", "/ntuhr_sim/last_reset",
+                            "/robot_description", "/tf_static"})
 
 _SENSOR = TopicQos(reliable=True, transient_local=False, depth=5)
 _DEFAULT = TopicQos(reliable=True, transient_local=False, depth=10)
@@ -108,6 +109,7 @@ CONTRACT_TOPICS: dict[str, tuple[str, TopicQos]] = {
     "/l_sole/wrench": ("geometry_msgs/msg/WrenchStamped", _STREAM),
     "/r_sole/wrench": ("geometry_msgs/msg/WrenchStamped", _STREAM),
     "/ground_truth/odom": ("nav_msgs/msg/Odometry", _DEFAULT),
+    "/ntuhr_sim/last_reset": ("geometry_msgs/msg/PoseStamped", _LATCHED),
     "/odom": ("nav_msgs/msg/Odometry", _DEFAULT),
     "/tf": ("tf2_msgs/msg/TFMessage", _STREAM),
     "/tf_static": ("tf2_msgs/msg/TFMessage", _LATCHED),

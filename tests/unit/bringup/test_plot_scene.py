@@ -32,16 +32,20 @@ def _transform(parent, child, T, ns):
 def scene_bag(tmp_path):
     pytest.importorskip("tf2_msgs")
     from rclpy.serialization import serialize_message
-    from std_msgs.msg import Header, String
+    from std_msgs.msg import String
     from tf2_msgs.msg import TFMessage
 
     from ntuhr_bringup.bags import BagWriter, TopicQos
-    from ntuhr_bringup.conversions import footsteps_to_markers, map_to_occupancy_grid, ns_to_stamp
+    from ntuhr_bringup.conversions import (
+        footsteps_to_markers,
+        map_to_occupancy_grid,
+        ns_to_stamp,
+        points_to_cloud,
+    )
     from ntuhr_common.types import Footstep, OccupancyMap
     from ntuhr_description.model import load_model, pose_xyz_rpy
     from ntuhr_description.transforms import fixed_transforms, joint_transforms
     from ntuhr_description.walking import WalkingController
-    from ntuhr_vision.node import points_to_cloud
 
     model = load_model("ntuhr2")
     q = WalkingController(model).joint_vector()
@@ -66,8 +70,8 @@ def scene_bag(tmp_path):
         near = rng.uniform([-0.05, -0.05, 0.2], [0.05, 0.05, 0.3], (100, 3))  # just in front of the head camera
         far = rng.uniform([-0.2, -0.2, 4.0], [0.2, 0.2, 5.0], (10, 3))  # beyond the drawn region
         pts = np.vstack([near, far]).astype(np.float32)
-        cloud = points_to_cloud(pts, np.full((110, 3), 200, np.uint8),
-                                Header(stamp=ns_to_stamp(ns), frame_id="left_camera_optical_frame"))
+        cloud = points_to_cloud(pts, np.full((110, 3), 200, np.uint8), frame_id="left_camera_optical_frame",
+                                stamp=ns_to_stamp(ns))
         w.write("/points", "sensor_msgs/msg/PointCloud2", ns + 1, serialize_message(cloud))
     return bag, model, q, base
 
