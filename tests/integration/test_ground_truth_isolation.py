@@ -51,11 +51,12 @@ def test_no_node_of_the_stack_reads_the_ground_truth(processes, process_env, ros
             assert "/ground_truth/odom" not in topics, name
         assert [i.node_name for i in node.get_publishers_info_by_topic("/ground_truth/odom")] == ["ntuhr_sim"]
         assert [i.node_name for i in node.get_publishers_info_by_topic("/odom")] == ["ntuhr_state"]
-        readers = {i.node_name for i in node.get_subscriptions_info_by_topic("/odom")}
-        assert {"ntuhr_mapping", "ntuhr_planner"} <= readers
-        sensors = {t: {i.node_name for i in node.get_subscriptions_info_by_topic(t)}
-                   for t in ("/imu", "/joint_states", "/l_sole/wrench", "/r_sole/wrench")}
-        assert all("ntuhr_state" in v for v in sensors.values()), sensors
+        # a node's endpoints are discovered after its name: wait for the readers, then check
+        readers = lambda: {i.node_name for i in node.get_subscriptions_info_by_topic("/odom")}  # noqa: E731
+        spin_until(ex, lambda: {"ntuhr_mapping", "ntuhr_planner"} <= readers(), 30, "the /odom readers")
+        sensors = lambda: {t: {i.node_name for i in node.get_subscriptions_info_by_topic(t)}  # noqa: E731
+                           for t in ("/imu", "/joint_states", "/l_sole/wrench", "/r_sole/wrench")}
+        spin_until(ex, lambda: all("ntuhr_state" in v for v in sensors().values()), 30, "the estimator's senses")
         try:
             import tf2_msgs.msg  # noqa: F401 - generated at install time
         except ImportError:
