@@ -20,8 +20,10 @@ from ntuhr_bringup.cli import CliError
 
 def _add_matcher_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("matcher")
-    g.add_argument("--method", choices=("asw", "sgbm"), default="asw",
-                   help="the report's colour-weighted matcher (default) or OpenCV SGBM")
+    g.add_argument("--method", choices=("asw", "report", "sgbm"), default="asw",
+                   help="asw: the adapted real-time colour-weighted matcher (default); report: "
+                        "section 3 as the report writes it (32x32 support at 320x240, slow); "
+                        "sgbm: OpenCV SGBM")
     g.add_argument("--aggregation", choices=("recursive", "guided", "exact"), default=None,
                    help="support-weight aggregation (default recursive; exact = Yoon-Kweon window, slow)")
     g.add_argument("--lr-mode", choices=("shift", "mirror"), default=None,
@@ -159,6 +161,9 @@ def evaluate_set(folder: str, cfg_factory, runs: int, baseline: str | None) -> d
 def _describe(cfg) -> str:
     if cfg.method == "sgbm":
         return f"sgbm-{cfg.sgbm_mode}"
+    if cfg.method == "report":
+        search = f"wus levels={cfg.levels} candidates={cfg.candidates}" if cfg.search == "wus" else "full"
+        return f"report window={cfg.window}@320px gamma_c={cfg.gamma_c} search={search}"
     search = f"wus levels={cfg.levels} candidates={cfg.candidates}" if cfg.search == "wus" else "full"
     return f"asw aggregation={cfg.aggregation} search={search} lr={cfg.lr_mode}"
 

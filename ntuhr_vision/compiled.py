@@ -11,6 +11,9 @@ The loops that numpy cannot vectorise without touching the whole cost volume sev
   takes its winners at once.
 * the winner-update search's refinement (:mod:`ntuhr_vision.wus`) and the candidate-only
   support-weight window sum (:func:`asw_at_candidates`).
+* the report-mode matcher (:mod:`ntuhr_vision.report_asw`): Yoon-Kweon's window sum with the
+  report's raw cost at any candidate set (:func:`report_costs`), the ordering constraint on
+  the choice and one-to-one uniqueness (:func:`report_select`).
 
 numba compiles each kernel the first time it is used in a fresh environment (measured in
 docs/vision.md) and caches the machine code; :func:`ensure_compiled` compiles a group of
@@ -351,6 +354,154 @@ def asw_at_candidates(ycc_l, ycc_r, fl, fr, cand, dmin, nd, half, inv_gc, sp, a,
     return disp, best_out, not_unique
 
 
+@njit(cache=True, fastmath=True)
+def _row_weights(pad, y, half, inv_gc, sp, out):
+    """out (n, W, n), n = 2 half + 1: ``sp[i, j] exp(-|c(q) - c(p)|_2 / gamma_c)`` for
+    p = (y, x) and q its window pixel (i, j); ``pad`` is the (H + 2 half, W + 2 half, 3)
+    image with its edges replicated."""
+    n = 2 * half + 1
+    w = pad.shape[1] - 2 * half
+    for i in range(n):
+        for x in range(w):
+            c0, c1, c2 = pad[y + half, x + half, 0], pad[y + half, x + half, 1], pad[y + half, x + half, 2]
+            o = out[i, x]
+            q = pad[y + i]
+            s = sp[i]
+            for j in range(n):
+                d0 = q[x + j, 0] - c0
+                d1 = q[x + j, 1] - c1
+                d2 = q[x + j, 2] - c2
+                o[j] = s[j] * np.exp(-math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) * inv_gc)
+
+
+@njit(cache=True, fastmath=True)
+def report_costs(pad_l, pad_r, raw, cand, dmin, half, inv_gc, sp):
+    """The report's colour-weighted correspondence (Yoon & Kweon's window sum) at each
+    pixel's candidate disparities.
+
+    pad_l, pad_r : (H + 2 half, W + 2 half, 3) float32 YCC of the pair, edges replicated.
+    raw : (D, H + 2 half, W + 2 half) float32 raw costs of left pixel q at disparity
+    dmin + k, edge-replicated like the images. cand : (H, W, K) int32 disparities (out of
+    range or > x: impossible). sp : (n, n) spatial weights. Returns (H, W, K) float32:
+    ``sum w_l(p, q) w_r(p - d, q - d) e(q, d) / sum w_l w_r`` over the window pixels q whose
+    match q - d lies inside the right image (BIG where the candidate is impossible)."""
+    h, w, ncand = cand.shape
+    nd = raw.shape[0]
+    n = 2 * half + 1
+    ones = np.ones((n, n), np.float32)
+    wl = np.empty((n, w, n), np.float32)
+    wr = np.empty((n, w, n), np.float32)
+    out = np.full((h, w, ncand), BIG, np.float32)
+    for y in range(h):
+        _row_weights(pad_l, y, half, inv_gc, sp, wl)
+        _row_weights(pad_r, y, half, inv_gc, ones, wr)
+        for x in range(w):
+            for k in range(ncand):
+                d = cand[y, x, k]
+                di = d - dmin
+                if di < 0 or di >= nd or d > x:
+                    continue
+                xr = x - d
+                j0 = max(0, half - xr)  # window pixels matched left of the right image: no support
+                num = np.float32(0.0)
+                den = np.float32(0.0)
+                for i in range(n):
+                    a = wl[i, x]
+                    b = wr[i, xr]
+                    e = raw[di, y + i]
+                    for j in range(j0, n):
+                        wgt = a[j] * b[j]
+                        num += wgt * e[x + j]
+                        den += wgt
+                out[y, x, k] = num / den
+    return out
+
+
+@njit(cache=True, inline="always")
+def _crosses(x1, d1, x2, d2):
+    """Matches (x1, d1) and (x2, d2) of one row cross (the ordering constraint)."""
+    if x1 < x2:
+        return x1 - d1 > x2 - d2 + 1
+    return x2 - d2 > x1 - d1 + 1
+
+
+@njit(cache=True)
+def report_select(costs, cand, span):
+    """Winners under the ordering constraint, then the uniqueness constraint one-to-one.
+
+    costs, cand : (H, W, K). Each pixel first takes its cheapest candidate. The ordering
+    constraint (``span`` > 0) then acts on the choice: a pixel whose match crosses the match
+    of a cheaper pixel within ``span`` px on its row (x1 < x2 cross when
+    x1 - d1 > x2 - d2 + 1) takes its cheapest candidate that crosses none of them, and is
+    flagged when it has none. Last, each right pixel is the match of at most one left
+    pixel: of the left pixels claiming it the cheapest keeps it, the others are flagged.
+    Returns disparity (H, W) int32 (-1 = no candidate), its cost and the flags (H, W) bool."""
+    h, w, ncand = cand.shape
+    disp = np.full((h, w), -1, np.int32)
+    best = np.full((h, w), BIG, np.float32)
+    bad = np.zeros((h, w), np.bool_)
+    owner = np.empty(w, np.int32)
+    first = np.empty(w, np.int32)
+    first_c = np.empty(w, np.float32)
+    for y in range(h):
+        for x in range(w):
+            for k in range(ncand):
+                c = costs[y, x, k]
+                if c < best[y, x]:
+                    best[y, x] = c
+                    disp[y, x] = cand[y, x, k]
+        if span > 0:
+            first[:] = disp[y]
+            first_c[:] = best[y]
+            for x in range(w):
+                if first[x] < 0:
+                    continue
+                crossed = False
+                for x1 in range(max(0, x - span), min(w, x + span + 1)):
+                    if x1 != x and first[x1] >= 0 and first_c[x1] < first_c[x] \
+                            and _crosses(x1, first[x1], x, first[x]):
+                        crossed = True
+                        break
+                if not crossed:
+                    continue
+                pick = -1
+                pick_c = BIG
+                for k in range(ncand):
+                    c = costs[y, x, k]
+                    if c >= pick_c:
+                        continue
+                    d = cand[y, x, k]
+                    ok = True
+                    for x1 in range(max(0, x - span), min(w, x + span + 1)):
+                        if x1 != x and first[x1] >= 0 and first_c[x1] < first_c[x] \
+                                and _crosses(x1, first[x1], x, d):
+                            ok = False
+                            break
+                    if ok:
+                        pick = d
+                        pick_c = c
+                if pick >= 0:
+                    disp[y, x] = pick
+                    best[y, x] = pick_c
+                else:
+                    bad[y, x] = True
+        owner[:] = -1
+        for x in range(w):
+            d = disp[y, x]
+            if d < 0 or bad[y, x]:
+                continue
+            xr = x - d
+            o = owner[xr]
+            if o < 0:
+                owner[xr] = x
+            elif best[y, x] < best[y, o]:
+                bad[y, o] = True
+                owner[xr] = x
+            else:
+                bad[y, x] = True
+    return disp, best, bad
+
+
 @njit(cache=True)
 def lr_check(disp_l, disp_r, tolerance):
     """Bool (H, W): left pixels whose match x - d lies outside the right image or whose
@@ -443,7 +594,7 @@ def ensure_compiled(group: str = "matcher") -> float:
 
     Groups: ``"matcher"`` (the default pipeline: recursive aggregation, checks, filling),
     ``"wus"`` (the winner-update search), ``"exact"`` (the support-weight window sum at
-    candidates). The first call for a group in a process does the work; when numba had to
+    candidates), ``"report"`` (the report-mode matcher, :mod:`ntuhr_vision.report_asw`). The first call for a group in a process does the work; when numba had to
     compile (nothing cached yet, or the code changed) one line on stderr says so and how
     long it took.
     """

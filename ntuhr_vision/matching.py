@@ -63,6 +63,7 @@ import numpy as np
 
 from ntuhr_vision import compiled
 from ntuhr_vision.errors import ConfigError, InvalidImageError
+from ntuhr_vision.report_asw import match_report
 from ntuhr_vision.wus import wus_candidates
 
 # Labels of StereoResult.labels (uint8).
@@ -84,7 +85,10 @@ class MatcherConfig:
 
     num_disparities: int = 64  #: size of the search range [px]
     min_disparity: int = 0  #: first disparity searched [px]
-    method: Literal["asw", "sgbm"] = "asw"
+    #: "asw": the adapted real-time matcher; "report": section 3 as written
+    #: (:mod:`ntuhr_vision.report_asw`: window, gamma_c, gamma_p, report_tau, the limits,
+    #: ordering, search); "sgbm": OpenCV
+    method: Literal["asw", "report", "sgbm"] = "asw"
     aggregation: Literal["guided", "recursive", "exact"] = "recursive"
     # raw cost
     alpha: float = 0.9  #: weight of the gradient term, 0..1
@@ -98,6 +102,12 @@ class MatcherConfig:
     window: int = 33  #: support window side [px], odd
     gamma_c: float = 10.0  #: colour-similarity falloff [grey levels]
     gamma_p: float = 16.5  #: spatial-proximity falloff [px]
+    # method="report" (ntuhr_vision.report_asw): the support is ``window`` / ``gamma_p`` at
+    # 320 px width, scaled with the image; gamma_c as above; ordering / ordering_span shared
+    report_tau: float = 40.0  #: truncation of the raw cost |dY| + |dCb| + |dCr| [grey levels]
+    report_photometric: float = 20.0  #: max |dY| between matched pixels [grey levels]; 0 = off
+    report_chromatic: float = 10.0  #: max chroma distance of matched pixels [grey levels]; 0 = off
+    report_subpixel: bool = False  #: integer winners (True: the equiangular / parabolic fit)
     # recursive aggregation (colour links along scanlines)
     recursive_gamma_c: float = 20.0  #: colour falloff of one link [grey levels]
     recursive_gamma_p: float = 16.5  #: spatial falloff [px]
@@ -140,13 +150,14 @@ class MatcherConfig:
              f"num_disparities {self.num_disparities} must be an integer >= 2")
         need(int(self.min_disparity) == self.min_disparity and self.min_disparity >= 0,
              f"min_disparity {self.min_disparity} must be an integer >= 0")
-        need(self.method in ("asw", "sgbm"), f"method {self.method!r} is not 'asw' or 'sgbm'")
+        need(self.method in ("asw", "report", "sgbm"),
+             f"method {self.method!r} is not 'asw', 'report' or 'sgbm'")
         need(self.aggregation in ("guided", "recursive", "exact"),
              f"aggregation {self.aggregation!r} is not 'guided', 'recursive' or 'exact'")
         need(self.lr_mode in ("mirror", "shift"), f"lr_mode {self.lr_mode!r} is not 'mirror' or 'shift'")
         need(0.0 <= self.alpha <= 1.0, f"alpha {self.alpha} must lie in [0, 1]")
         for name in ("tau_color", "tau_grad", "gamma_c", "gamma_p", "eps", "recursive_gamma_c",
-                     "recursive_gamma_p"):
+                     "recursive_gamma_p", "report_tau"):
             v = getattr(self, name)
             need(math.isfinite(v) and v > 0, f"{name} {v} must be a positive number")
         need(self.chroma_weight >= 0, f"chroma_weight {self.chroma_weight} must be >= 0")
@@ -157,8 +168,8 @@ class MatcherConfig:
         need(1 <= self.levels <= 4, f"levels {self.levels} must lie in 1..4 (SAD block 2..16 px)")
         need(1 <= self.candidates <= 16, f"candidates {self.candidates} must lie in 1..16")
         need(0 <= self.uniqueness < 1, f"uniqueness {self.uniqueness} must lie in [0, 1)")
-        need(self.photometric_threshold >= 0 and self.chromatic_threshold >= 0,
-             "photometric/chromatic thresholds must be >= 0")
+        need(min(self.photometric_threshold, self.chromatic_threshold, self.report_photometric,
+                 self.report_chromatic) >= 0, "photometric/chromatic thresholds must be >= 0")
         need(1 <= self.ordering_span <= 32, f"ordering_span {self.ordering_span} must lie in 1..32")
         need(self.lr_tolerance >= 0, f"lr_tolerance {self.lr_tolerance} must be >= 0")
         need(0 <= self.speckle_size <= 100000, f"speckle_size {self.speckle_size} must lie in 0..100000 px")
@@ -599,15 +610,16 @@ def _match_one_view(rgb_l: np.ndarray, rgb_r: np.ndarray, ycc_l: np.ndarray, ycc
 
 
 def _photo_chroma_fail(ycc_l: np.ndarray, ycc_r: np.ndarray, disp: np.ndarray,
-                       cfg: MatcherConfig) -> np.ndarray:
-    """Matched pixels whose luma (photometric) or chroma (chromatic) differ too much.
+                       photometric: float, chromatic: float) -> np.ndarray:
+    """Matched pixels whose luma (photometric) or chroma (chromatic) differ by more than the
+    limits [grey levels] (0 = that limit off).
 
     ycc_l, ycc_r : (H, W, 3) float32 Y, Cb, Cr of the pair."""
-    if cfg.photometric_threshold <= 0 and cfg.chromatic_threshold <= 0:
+    if photometric <= 0 and chromatic <= 0:
         return np.zeros(disp.shape, bool)
     # compare small neighbourhood means: single pixels alias at edges
     return compiled.photo_chroma_fail(cv2.blur(ycc_l, (3, 3)), cv2.blur(ycc_r, (3, 3)), disp,
-                                      float(cfg.photometric_threshold), float(cfg.chromatic_threshold))
+                                      float(photometric), float(chromatic))
 
 
 def ordering_violations(disp: np.ndarray, cost: np.ndarray, span: int) -> np.ndarray:
@@ -747,6 +759,17 @@ def compute_disparity(left: np.ndarray, right: np.ndarray,
         labels[invalid] = OCCLUDED
         dense = raw
         timings["match"] = (time.perf_counter() - t0) * 1e3
+    elif cfg.method == "report":
+        ycc_l, ycc_r = rgb_to_ycc(rgb_l), rgb_to_ycc(rgb_r)
+        disp, _, failed, fraction = match_report(rgb_l, rgb_r, ycc_l, ycc_r, cfg)
+        stats["search_fraction"] = fraction
+        timings["match_left"] = (time.perf_counter() - t0) * 1e3
+        known = np.isfinite(disp)
+        failed |= _photo_chroma_fail(ycc_l, ycc_r, np.where(known, disp, 0).astype(np.float32),
+                                     cfg.report_photometric, cfg.report_chromatic)
+        labels[failed] = MISMATCHED
+        labels[~known | left_band_out_of_view(disp, labels == VALID, cfg.max_disparity)] = OUT_OF_VIEW
+        dense = raw = np.where(labels == VALID, disp, np.nan).astype(np.float32)
     else:
         shift = cfg.lr_check and cfg.lr_mode == "shift"
         ycc_l, ycc_r = rgb_to_ycc(rgb_l), rgb_to_ycc(rgb_r)
@@ -755,7 +778,8 @@ def compute_disparity(left: np.ndarray, right: np.ndarray,
         timings["match_left"] = (time.perf_counter() - t0) * 1e3
         xs = np.arange(w)[None, :]
         out_of_view = xs - np.rint(disp) < 0
-        mismatched = not_unique | _photo_chroma_fail(ycc_l, ycc_r, disp, cfg)
+        mismatched = not_unique | _photo_chroma_fail(ycc_l, ycc_r, disp, cfg.photometric_threshold,
+                                                     cfg.chromatic_threshold)
         if cfg.ordering:
             mismatched |= ordering_violations(disp, cost, cfg.ordering_span)
         occluded = np.zeros((h, w), bool)
