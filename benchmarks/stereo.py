@@ -23,6 +23,12 @@ Two parts, both in one process:
     disparities by 4x4 block SAD to the aggregation (``search_fraction`` = full-resolution
     candidate costs it evaluated / pixels x disparities);
   * ``asw_exact`` -- Yoon-Kweon's window sum (33x33, gamma_c = 10), only on ``--exact`` sets;
+  * ``asw_integer`` -- the default without the sub-pixel fit (integer winners);
+  * ``report`` -- section 3 as the report writes it (``method="report"``,
+    :mod:`ntuhr_vision.report_asw`: 32x32 support at 320 px scaled to the set, gamma 10,
+    colour cost, ordering / one-to-one uniqueness / photometric and chromatic limits), every
+    disparity a candidate; ``report_wus`` -- the same with the winner-update search's 4
+    best by 4x4 block SAD as the candidates (Fig. 8);
   * ``sgbm_hh`` / ``sgbm_3way`` -- OpenCV, holes filled per scanline; ``*_median`` the same
     plus our 5x5 median (the post-processing ours has), all on the pixels ours covers;
   * ``before`` (with ``--before REV``) -- the default matcher of commit REV (its
@@ -64,6 +70,9 @@ VARIANTS = {
     "asw_wus": {"search": "wus"},
     "asw_wus_mirror": {"search": "wus", "lr_mode": "mirror"},
     "asw_exact": {"aggregation": "exact"},
+    "asw_integer": {"subpixel": False},
+    "report": {"method": "report"},
+    "report_wus": {"method": "report", "search": "wus"},
     "sgbm_hh": {"method": "sgbm", "sgbm_mode": "hh", "median_size": 0},
     "sgbm_hh_median": {"method": "sgbm", "sgbm_mode": "hh"},
     "sgbm_3way": {"method": "sgbm", "sgbm_mode": "3way", "median_size": 0},
@@ -89,7 +98,7 @@ def _one_thread(fn):
         cv2.setNumThreads(n)
 
 
-def time_320(s, runs: int) -> dict:
+def time_320(s, runs: int, with_report: bool = False) -> dict:
     """Round-robin timing of ours and SGBM on the pair resized to 320x240, 64 disparities."""
     left, right = resized_pair(s)
     bgr = [cv2.cvtColor(im, cv2.COLOR_RGB2BGR) for im in (left, right)]
@@ -122,7 +131,16 @@ def time_320(s, runs: int) -> dict:
                 "sgbm_3way_opencv_1thread"):
         ratios[f"asw_vs_{ref}"] = {
             k: round(out["asw"][k] / out[ref][k], 2) for k in ("wall_ms_median", "cpu_ms_median")}
-    return {"runs": runs, "opencv_threads": cv2.getNumThreads(), "ms": out, "ratios": ratios}
+    result = {"runs": runs, "opencv_threads": cv2.getNumThreads(), "ms": out, "ratios": ratios}
+    if with_report:
+        # seconds per frame: one run, beside the default's median of this run
+        c, t = time.process_time(), time.perf_counter()
+        compute_disparity(left, right, replace(ours, method="report"))
+        result["report_one_run"] = {"wall_ms": round((time.perf_counter() - t) * 1e3, 1),
+                                    "cpu_ms": round((time.process_time() - c) * 1e3, 1),
+                                    "cpu_vs_asw": round((time.process_time() - c) * 1e3
+                                                        / out["asw"]["cpu_ms_median"], 1)}
+    return result
 
 
 def load_before(rev: str):
@@ -138,19 +156,23 @@ def load_before(rev: str):
     return mod
 
 
-def accuracy(s, variants: list[str], with_exact: bool, before) -> dict:
+def accuracy(s, variants: list[str], with_exact: bool, before, maps: dict | None = None) -> dict:
+    """Scores of each variant on set s (their disparity maps into ``maps`` by name)."""
     out = {}
     for name in variants:
         if name == "asw_exact" and not with_exact:
             continue
         cfg = replace(MatcherConfig(num_disparities=s.ndisp), **VARIANTS[name])
-        t = time.perf_counter()
+        c, t = time.process_time(), time.perf_counter()
         res = compute_disparity(s.left, s.right, cfg)
         entry = {**score(res.disparity, s), "valid_before_fill": round(100 * res.valid_fraction, 2),
-                 "ms_native": round((time.perf_counter() - t) * 1e3, 1)}
+                 "ms_native": round((time.perf_counter() - t) * 1e3, 1),
+                 "cpu_ms_native": round((time.process_time() - c) * 1e3, 1)}
         if "search_fraction" in res.stats:
             entry["search_fraction"] = round(res.stats["search_fraction"], 4)
         out[name] = entry
+        if maps is not None:
+            maps[name] = res.disparity
         print(f"{s.name:<11} {name:<17} bad1_nonocc {entry['bad1_nonocc']:6.2f}%", file=sys.stderr)
     if before is not None:
         res = before.compute_disparity(s.left, s.right, before.MatcherConfig(num_disparities=s.ndisp))
@@ -158,11 +180,36 @@ def accuracy(s, variants: list[str], with_exact: bool, before) -> dict:
     return out
 
 
+#: Yoon & Kweon's adaptive support weights in Middlebury's v2 table, bad-1 non-occluded [%]
+PUBLISHED_ASW = {"tsukuba": 1.38, "venus": 0.71}
+
+
+def published_gaps(results: list) -> dict:
+    """Points above the published ASW figures (official masks only) and the issue's targets:
+    the default within 1 point, the report mode within 0.3 points (either side)."""
+    out: dict = {}
+    for variant, limit in (("asw", 1.0), ("report", 0.3)):
+        gaps = {r["name"]: round(r["accuracy"][variant]["bad1_nonocc"] - PUBLISHED_ASW[r["name"]], 3)
+                for r in results if r["name"] in PUBLISHED_ASW and r["masks"] == "official"
+                and variant in r["accuracy"]}
+        if gaps:
+            out[f"{variant}_minus_published_asw"] = gaps
+            out[f"{variant}_within_{limit}_of_published"] = all(abs(g) <= limit for g in gaps.values())
+    below = [r["accuracy"]["report"]["bad1_nonocc"] < min(r["accuracy"][k]["bad1_nonocc"] for k in
+                                                         ("sgbm_hh_median", "sgbm_3way_median") if k in r["accuracy"])
+             for r in results if "report" in r["accuracy"] and "sgbm_hh_median" in r["accuracy"]]
+    if below:
+        out["report_below_sgbm_on_every_set"] = all(below)
+    return out
+
+
 def compile_times() -> dict:
     """numba: seconds to compile the default matcher's kernels into a fresh cache (and all
-    groups: + the winner-update search and the exact window sum), then to load them from it."""
+    groups: + the winner-update search, the exact window sum and the report mode), then to
+    load them from it."""
     code = ("from ntuhr_vision import compiled; m = compiled.ensure_compiled(); "
-            "print(m, m + compiled.ensure_compiled('wus') + compiled.ensure_compiled('exact'))")
+            "print(m, m + compiled.ensure_compiled('wus') + compiled.ensure_compiled('exact')"
+            " + compiled.ensure_compiled('report'))")
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache, "PYTHONPATH": str(ROOT)}
         runs = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
@@ -180,7 +227,7 @@ def plot(sets: list, maps: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    cols = ["left", "truth", "asw", "sgbm_hh_median"]
+    cols = ["left", "truth"] + [v for v in ("asw", "report", "sgbm_hh_median") if all(v in maps[s.name] for s in sets)]
     fig, axes = plt.subplots(len(sets), len(cols), figsize=(3.2 * len(cols), 2.6 * len(sets)), squeeze=False)
     for row, s in enumerate(sets):
         vmax = float(np.nanmax(s.gt))
@@ -227,11 +274,9 @@ def main() -> int:
     for name in names:
         s = load_set(root / name)
         sets.append(s)
-        timing = time_320(s, args.runs)
-        acc = accuracy(s, variants, name in exact, before)
-        maps[s.name] = {v: compute_disparity(s.left, s.right, replace(MatcherConfig(num_disparities=s.ndisp),
-                                                                       **VARIANTS[v])).disparity
-                        for v in ("asw", "sgbm_hh_median")}
+        timing = time_320(s, args.runs, "report" in variants)
+        maps[s.name] = {}
+        acc = accuracy(s, variants, name in exact, before, maps[s.name])
         results.append({"name": s.name, "label": s.label, "masks": s.masks, "size": list(s.left.shape[1::-1]),
                         "ndisp": s.ndisp, "time_320x240x64": timing, "accuracy": acc})
     png = out_dir(args.out, "stereo") / "stereo.png"
@@ -246,6 +291,7 @@ def main() -> int:
             "bad1_nonocc_below_sgbm_hh_median_on_every_set": all(
                 r["accuracy"]["asw"]["bad1_nonocc"] < r["accuracy"]["sgbm_hh_median"]["bad1_nonocc"]
                 for r in results if "sgbm_hh_median" in r["accuracy"]),
+            **published_gaps(results),
         },
         "numba": compile_info,
         "load_average_start": [round(v, 2) for v in load_start],

@@ -13,3 +13,10 @@ nodes:
       step_max2_m: 0.06
       turn_max1_rad: 0.35
       turn_max2_rad: 0.2
+  stereo:
+    parameters:
+      # section 3 as written (ntuhr_vision.report_asw): 32x32 support at 320x240, gamma 10, a
+      # colour raw cost, ordering and one-to-one uniqueness, photometric / chromatic limits.
+      # Seconds of CPU per 320x240 pair (docs/vision.md): /depth comes at a fraction of the
+      # camera rate and the node reports the pairs it drops as busy on /diagnostics
+      method: report

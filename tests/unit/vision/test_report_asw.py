@@ -117,3 +117,14 @@ def test_report_mode_with_the_winner_update_candidates() -> None:
 def test_report_fields_are_checked(kw: dict) -> None:
     with pytest.raises(ConfigError):
         MatcherConfig(**kw)
+
+
+def test_the_bringup_report_preset_selects_the_report_matcher() -> None:
+    from ntuhr_bringup.config_schema import load_config
+    from ntuhr_vision.node import PARAMETERS, matcher_config_from
+
+    params = load_config("report").nodes["stereo"].parameters
+    cfg = matcher_config_from({k: params.get(k, v[0]) for k, v in PARAMETERS.items()})
+    assert cfg.method == "report" and cfg.window == 33 and cfg.gamma_c == 10.0
+    default = load_config().nodes["stereo"].parameters
+    assert matcher_config_from({k: default.get(k, v[0]) for k, v in PARAMETERS.items()}).method == "asw"
