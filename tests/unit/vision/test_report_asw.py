@@ -128,3 +128,15 @@ def test_the_bringup_report_preset_selects_the_report_matcher() -> None:
     assert cfg.method == "report" and cfg.window == 33 and cfg.gamma_c == 10.0
     default = load_config().nodes["stereo"].parameters
     assert matcher_config_from({k: default.get(k, v[0]) for k, v in PARAMETERS.items()}).method == "asw"
+
+
+@pytest.mark.parametrize("search", ["full", "wus"])
+def test_report_subpixel_fit_when_asked(search: str) -> None:
+    from ntuhr_vision.synthetic import plane_pair
+
+    pair = plane_pair(7.25, size=(96, 64), rng=np.random.default_rng(5))
+    cfg = MatcherConfig(num_disparities=16, method="report", report_subpixel=True, search=search)
+    res = compute_disparity(pair.left, pair.right, cfg)
+    inner = np.zeros(pair.disparity.shape, bool)
+    inner[8:-8, 20:-8] = True
+    assert abs(float(np.median(res.disparity[inner])) - 7.25) < 0.15
