@@ -39,6 +39,17 @@ def test_disparity_writes_the_map(tmp_path, suffix, capsys) -> None:
     assert "matched before filling" in capsys.readouterr().out
 
 
+def test_disparity_with_the_report_method(tmp_path, capsys) -> None:
+    pair, lp, rp = _write_pair(tmp_path)
+    out = tmp_path / "d.npy"
+    assert main(["stereo", "disparity", "--left", str(lp), "--right", str(rp), "--max-disp", "24",
+                 "--method", "report", "--out", str(out)]) == 0
+    disp = np.load(out)
+    visible = ~pair.occluded
+    visible[:, :24] = False
+    assert np.mean(np.abs(disp[visible] - pair.disparity[visible]) <= 1) > 0.97
+
+
 def test_disparity_bad_input_exits_2(tmp_path, capsys) -> None:
     _, lp, rp = _write_pair(tmp_path)
     assert main(["stereo", "disparity", "--left", str(lp), "--right", str(rp), "--out",
