@@ -1,7 +1,7 @@
 """Stereo matching on the Middlebury sets beside OpenCV SGBM, measured in the same run.
 
     .venv/bin/python benchmarks/stereo.py [--sets tsukuba venus motorcycle] [--runs 9]
-        [--exact tsukuba] [--before REV] [--out /tmp/ntuhr-bench/stereo]
+        [--exact tsukuba] [--report-sets tsukuba,venus] [--before REV] [--out /tmp/ntuhr-bench/stereo]
 
 Two parts, both in one process:
 
@@ -156,11 +156,12 @@ def load_before(rev: str):
     return mod
 
 
-def accuracy(s, variants: list[str], with_exact: bool, before, maps: dict | None = None) -> dict:
+def accuracy(s, variants: list[str], with_exact: bool, before, maps: dict | None = None,
+             with_report: bool = True) -> dict:
     """Scores of each variant on set s (their disparity maps into ``maps`` by name)."""
     out = {}
     for name in variants:
-        if name == "asw_exact" and not with_exact:
+        if (name == "asw_exact" and not with_exact) or (name.startswith("report") and not with_report):
             continue
         cfg = replace(MatcherConfig(num_disparities=s.ndisp), **VARIANTS[name])
         c, t = time.process_time(), time.perf_counter()
@@ -248,6 +249,9 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=9, help="timed round-robin runs at 320x240 (>= 5)")
     ap.add_argument("--variants", default=",".join(VARIANTS), help="comma list of accuracy variants")
     ap.add_argument("--exact", default="", help="comma list of sets to run the slow exact reference on")
+    ap.add_argument("--report-sets", default=None,
+                    help="comma list of sets to run the report-mode variants on (default: every set; "
+                         "seconds to minutes per set)")
     ap.add_argument("--before", default=None, metavar="REV",
                     help="also score the default matcher of git commit REV in this run")
     ap.add_argument("--no-compile-time", action="store_true", help="skip the numba compile measurement")
@@ -269,14 +273,16 @@ def main() -> int:
     compile_info = None if args.no_compile_time else compile_times()
     before = load_before(args.before) if args.before else None
     exact = {n for n in args.exact.split(",") if n}
+    report_sets = set(names) if args.report_sets is None else {n for n in args.report_sets.split(",") if n}
     results, sets, maps = [], [], {}
     load_start = list(os.getloadavg())
     for name in names:
         s = load_set(root / name)
         sets.append(s)
-        timing = time_320(s, args.runs, "report" in variants)
+        with_report = name in report_sets
+        timing = time_320(s, args.runs, with_report and "report" in variants)
         maps[s.name] = {}
-        acc = accuracy(s, variants, name in exact, before, maps[s.name])
+        acc = accuracy(s, variants, name in exact, before, maps[s.name], with_report)
         results.append({"name": s.name, "label": s.label, "masks": s.masks, "size": list(s.left.shape[1::-1]),
                         "ndisp": s.ndisp, "time_320x240x64": timing, "accuracy": acc})
     png = out_dir(args.out, "stereo") / "stereo.png"
