@@ -98,15 +98,10 @@ def match_report(rgb_l: np.ndarray, rgb_r: np.ndarray, ycc_l: np.ndarray, ycc_r:
             side_c[(nb < dmin) | (nb >= dmin + nd)] = compiled.BIG
         else:
             side_c = compiled.report_costs(pad_l, pad_r, raw, nb, dmin, half, inv_gc, sp)
+        from ntuhr_vision.matching import _subpixel_delta  # the default's fit (matching imports this module)
+
         cm, cp = side_c[..., 0], side_c[..., 1]
-        ok = ~none & (cm < compiled.BIG) & (cp < compiled.BIG)
-        if cfg.subpixel_fit == "equiangular":
-            den = 2 * (np.maximum(cm, cp) - cost)
-        else:
-            den = 2 * (cm - 2 * cost + cp)
-        ok &= den > 1e-9
-        delta = np.where(ok, (cm - cp) / np.where(ok, den, 1), 0)
-        disp = disp + np.clip(delta, -0.5, 0.5).astype(np.float32)
+        disp = disp + _subpixel_delta(cost, cm, cp, ~none & (cm < compiled.BIG) & (cp < compiled.BIG), cfg)
     disp[none] = np.nan
     bad |= none
     return disp, cost, bad, fraction
