@@ -70,7 +70,7 @@ from ntuhr_vision.rectify import (
 
 # name -> (default, description, ParameterDescriptor extras)
 PARAMETERS: dict[str, tuple[Any, str, dict]] = {
-    "method": ("asw", "matcher: 'asw' (the report's colour-weighted pipeline) or 'sgbm' (OpenCV)", {}),
+    "method": ("asw", "matcher: 'asw' (our real-time colour-weighted pipeline), 'report' (section 3 as written: seconds per frame) or 'sgbm' (OpenCV)", {}),
     "aggregation": ("recursive", "support-weight aggregation: 'recursive', 'guided' or 'exact' (slow)", {}),
     "num_disparities": (64, "disparities searched [px]", {"integer_range": int_range(2, 256)}),
     "min_disparity": (0, "first disparity searched [px]", {"integer_range": int_range(0, 256)}),
