@@ -130,7 +130,7 @@ def main(argv=None) -> int:
 
     from ntuhr_bringup.datapath import data_dir
     from ntuhr_faces import evaluation
-    from ntuhr_faces.model import train_from_data
+    from ntuhr_faces.face_model import train_from_data
 
     root = data_dir() / "faces"
     if not root.is_dir():

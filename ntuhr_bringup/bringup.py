@@ -48,7 +48,7 @@ from ntuhr_bringup.shm import clean_stale_shm
 Printer = Callable[[str], None]
 #: a node's exit code for bad parameters (``ntuhr_bringup.runtime.run_node``): restarting cannot help
 BAD_INPUT_EXIT = 2
-#: the planner's latched status (std_msgs/String, JSON; ntuhr_planning.node): its goal, and
+#: the planner's latched status (std_msgs/String, JSON; ntuhr_planning.planner_node): its goal, and
 #: the goal it reached last
 PLANNER_STATUS_TOPIC = "/planner/status"
 #: topics whose subscribers carry a goal out: a restarted one gets the pending goal again

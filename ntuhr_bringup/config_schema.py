@@ -12,7 +12,7 @@ Format::
     stop_timeout_s: 8              # SIGINT -> SIGKILL grace period
     nodes:
       planner:
-        module: ntuhr_planning.node      # run as `python -m <module> --ros-args --params-file ...`
+        module: ntuhr_planning.planner_node      # run as `python -m <module> --ros-args --params-file ...`
         node_name: ntuhr_planner         # the ROS node name bringup waits for
         enabled: true
         required: true                   # bringup fails if it cannot be kept up

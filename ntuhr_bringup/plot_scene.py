@@ -143,7 +143,7 @@ def plot_scene(bag: Path | str, out: Path | str, at_s: float | None = None) -> S
     import matplotlib.pyplot as plt
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    from ntuhr_description.model import RobotModel
+    from ntuhr_description.robot_model import RobotModel
 
     ts = typestore()
     tree = _Tree()

@@ -48,7 +48,7 @@ _ROWS: tuple[tuple[str, str, Any], ...] = (
 
 def _facts(name: str) -> dict[str, Any]:
     from ntuhr_description.errors import URDFError
-    from ntuhr_description.model import load_model
+    from ntuhr_description.robot_model import load_model
 
     try:
         model = load_model(name)

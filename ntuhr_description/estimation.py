@@ -41,7 +41,7 @@ import numpy as np
 
 from ntuhr_common.geometry import wrap_angle
 from ntuhr_common.types import SIDES
-from ntuhr_description.model import RobotModel
+from ntuhr_description.robot_model import RobotModel
 
 
 def cross3(a, b) -> np.ndarray:

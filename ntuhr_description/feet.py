@@ -33,7 +33,7 @@ from typing import Literal
 import numpy as np
 
 from ntuhr_common.types import Footstep
-from ntuhr_description.model import load_model
+from ntuhr_description.robot_model import load_model
 
 SOLE_LENGTH_M, SOLE_WIDTH_M = (float(v) for v in load_model("ntuhr2").dimensions.sole_size_m[:2])
 

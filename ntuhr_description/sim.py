@@ -51,7 +51,7 @@ from ntuhr_common.geometry import matrix_to_quaternion, quaternion_to_matrix
 from ntuhr_common.maps import load_map
 from ntuhr_common.types import SIDES, OccupancyMap
 from ntuhr_description.errors import SimulationError, UnknownJoint, UnknownLink
-from ntuhr_description.model import RobotModel, load_model, rpy_to_matrix, transform
+from ntuhr_description.robot_model import RobotModel, load_model, rpy_to_matrix, transform
 from ntuhr_description.world import (
     Box,
     WorldBuilder,

@@ -63,8 +63,8 @@ from ntuhr_common.geometry import matrix_to_quaternion
 from ntuhr_description import checkpoint, raw_senses
 from ntuhr_description.errors import DescriptionError
 from ntuhr_description.estimation import EstimatorConfig, StateEstimator
-from ntuhr_description.model import load_model
 from ntuhr_description.raw_tf import TFBytes
+from ntuhr_description.robot_model import load_model
 from ntuhr_description.transforms import JointTransforms, fixed_transforms
 
 try:  # generated at install time by ./run (ntuhr_bringup/tf2_msgs_build.py)

@@ -14,7 +14,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from ntuhr_common.geometry import matrices_to_quaternions
-from ntuhr_description.model import RobotModel
+from ntuhr_description.robot_model import RobotModel
 
 Transform = tuple[str, str, np.ndarray]
 

@@ -51,7 +51,7 @@ from ntuhr_description.gait import (
     min_jerk,
     run_preview,
 )
-from ntuhr_description.model import RobotModel, invert, pose_xyz_rpy
+from ntuhr_description.robot_model import RobotModel, invert, pose_xyz_rpy
 
 
 @dataclass(frozen=True)

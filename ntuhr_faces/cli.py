@@ -12,7 +12,7 @@ Examples::
     ntuhr faces info
 
 Without ``--model`` the default model is used (trained from the shared data on first use and
-cached, see :mod:`ntuhr_faces.model`).
+cached, see :mod:`ntuhr_faces.face_model`).
 """
 
 from __future__ import annotations
@@ -102,7 +102,7 @@ def _load_model(args):
     import numpy as np
 
     from ntuhr_faces.errors import ModelFormatError, NoTrainingData
-    from ntuhr_faces.model import FaceModel, default_model, default_model_path
+    from ntuhr_faces.face_model import FaceModel, default_model, default_model_path
 
     try:
         if args.model is not None:
@@ -127,7 +127,7 @@ def cmd_train(args) -> int:
 
     from ntuhr_bringup.datapath import data_dir
     from ntuhr_faces.errors import FacesError
-    from ntuhr_faces.model import default_model_path, train_from_data
+    from ntuhr_faces.face_model import default_model_path, train_from_data
 
     root = args.data or data_dir() / "faces"
     if not root.is_dir():
@@ -278,7 +278,7 @@ def cmd_track(args) -> int:
         if args.model is not None:
             skin = _load_model(args).skin
         else:
-            from ntuhr_faces.model import FaceModel, default_model_path
+            from ntuhr_faces.face_model import FaceModel, default_model_path
             from ntuhr_faces.skin import SkinModel
 
             path = default_model_path()
@@ -306,7 +306,7 @@ def cmd_enrol(args) -> int:
 
     from ntuhr_faces.datasets import IMAGE_SUFFIXES, read_gray
     from ntuhr_faces.errors import FacesError
-    from ntuhr_faces.model import default_model_path
+    from ntuhr_faces.face_model import default_model_path
 
     model = _load_model(args)
     if not args.crops.is_dir():
@@ -331,8 +331,8 @@ def cmd_gallery(args) -> int:
     import numpy as np
 
     from ntuhr_faces.errors import FacesError
+    from ntuhr_faces.face_model import default_model_path
     from ntuhr_faces.gallery import enrol_gallery, parse_gallery
-    from ntuhr_faces.model import default_model_path
 
     try:
         gallery = parse_gallery(args.entries)
@@ -359,7 +359,7 @@ def cmd_gallery(args) -> int:
 
 def cmd_info(args) -> int:
     from ntuhr_faces.errors import ModelFormatError
-    from ntuhr_faces.model import default_model_path, read_header
+    from ntuhr_faces.face_model import default_model_path, read_header
 
     path = args.model or default_model_path()
     try:

@@ -24,7 +24,7 @@ from ntuhr_faces.classifiers import (
     StageConfig,
     features,
 )
-from ntuhr_faces.model import CMU_MIRROR, CMU_VIEWS, FaceModel, pose_training_set
+from ntuhr_faces.face_model import CMU_MIRROR, CMU_VIEWS, FaceModel, pose_training_set
 
 
 def orl_split(root: Path, n_train: int = 5, split_rng: np.random.Generator | None = None):
@@ -268,7 +268,7 @@ def face_nonface(root: Path, rng: np.random.Generator, detector: FaceDetector | 
     photos = datasets.load_caltech_faces(root / "caltech101")
     nonfaces = datasets.load_caltech_nonfaces(root / "caltech101")
     if detector is None:
-        from ntuhr_faces.model import train_from_data
+        from ntuhr_faces.face_model import train_from_data
 
         detector = train_from_data(root, rng).face
     test_pos = [datasets.caltech_face_crop(p) for _, p in photos[200:300]]

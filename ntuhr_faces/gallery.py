@@ -18,7 +18,7 @@ camera frames (:func:`ntuhr_faces.pipeline.photo_face_crop`: skin probability, C
 the face-mask rule, the better-scoring of the two framings, the grey crop) and kept when
 the face stage accepts it (score above the pipeline's ``face_threshold``); grey images are
 taken as face crops as they are. Everyone is then enrolled at once
-(:meth:`ntuhr_faces.model.FaceModel.enrol_gallery`), replacing people of the same names.
+(:meth:`ntuhr_faces.face_model.FaceModel.enrol_gallery`), replacing people of the same names.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ from ntuhr_bringup.datapath import is_data_uri, resolve_data_uri
 from ntuhr_faces.classifiers import check_identity_name
 from ntuhr_faces.datasets import IMAGE_SUFFIXES, _images, natural_key
 from ntuhr_faces.errors import GalleryError, TrainingError
-from ntuhr_faces.model import FORMAT_VERSION, FaceModel, cache_dir
+from ntuhr_faces.face_model import FORMAT_VERSION, FaceModel, cache_dir
 from ntuhr_faces.pipeline import PipelineConfig, photo_face_crop
 
 #: bump when the way photos become crops changes: cached gallery models are then rebuilt

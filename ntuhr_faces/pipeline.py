@@ -30,9 +30,9 @@ from ntuhr_faces.background import BackgroundModel
 from ntuhr_faces.camshift import MultiCamShift, MultiCamShiftConfig, Track
 from ntuhr_faces.classifiers import UNKNOWN
 from ntuhr_faces.errors import TrainingError
+from ntuhr_faces.face_model import FaceModel
 from ntuhr_faces.head import HeadModel, HeadSearchConfig
 from ntuhr_faces.mask import FaceMaskConfig, face_box
-from ntuhr_faces.model import FaceModel
 from ntuhr_faces.skin import SkinModel, check_colour_image
 
 

@@ -117,14 +117,14 @@ def paste_face(frame_bgr: np.ndarray, face_gray: np.ndarray, x: int, y: int) -> 
 
 
 def synthetic_model(rng: np.random.Generator, n_train: int = 60):
-    """A small :class:`~ntuhr_faces.model.FaceModel` trained on generated data only.
+    """A small :class:`~ntuhr_faces.face_model.FaceModel` trained on generated data only.
 
     Face / non-face on synthetic faces vs textures, pose on the four synthetic views, a
     skin model fitted to the synthetic skin colour, strangers = identities 100..109; nobody
     enrolled.
     """
     from ntuhr_faces.classifiers import FaceDetector, IdentityBank, PoseClassifier
-    from ntuhr_faces.model import CMU_MIRROR, FaceModel
+    from ntuhr_faces.face_model import CMU_MIRROR, FaceModel
     from ntuhr_faces.skin import SkinModel
 
     faces = [synthetic_face(int(rng.integers(100, 110)), rng, view=VIEWS[k % 4]) for k in range(n_train)]

@@ -4,7 +4,7 @@ The report writes U as {(2.0, 0), (1.4, +pi/6), (1.4, -pi/6)}: arcs of (length, 
 change) in units of one step of the robot, and says U follows from the legs' forward
 kinematics. What that derivation was is not in the material we have (docs/report.md), so
 here the *limits* are derived from the URDF, with the leg IK of
-:class:`ntuhr_description.model.RobotModel`, and U is checked against them:
+:class:`ntuhr_description.robot_model.RobotModel`, and U is checked against them:
 
 * :func:`leg_limits`: at the walking crouch, with the soles ``W`` apart and the pelvis
   midway between them, the longest forward and backward step, the widest side step and the
@@ -72,7 +72,7 @@ def _reachable(model, dx: float, dy: float, dyaw: float, w: float, height: float
     """Both legs reach: stance (right) sole at (0, -w/2, 0), swing (left) sole at
     (dx, w/2 + dy, dyaw), the pelvis midway at ``height`` above the soles, half-turned."""
     from ntuhr_description.errors import KinematicsError
-    from ntuhr_description.model import invert, pose_xyz_rpy
+    from ntuhr_description.robot_model import invert, pose_xyz_rpy
 
     base = pose_xyz_rpy(dx / 2, dy / 2, height, yaw=dyaw / 2)
     soles = {"right": pose_xyz_rpy(0.0, -w / 2, 0.0), "left": pose_xyz_rpy(dx, w / 2 + dy, 0.0, yaw=dyaw)}
@@ -100,7 +100,7 @@ def _largest(ok, hi: float, iters: int = 40) -> float:
 def leg_limits(robot: str = "ntuhr2", pelvis_drop_m: float = WALKING_PELVIS_DROP_M,
                sole_length_m: float | None = None, sole_width_m: float | None = None) -> LegLimits:
     """The step limits of ``robot``'s legs (module docstring), from its URDF."""
-    from ntuhr_description.model import load_model
+    from ntuhr_description.robot_model import load_model
 
     model = load_model(robot)
     dims = model.dimensions

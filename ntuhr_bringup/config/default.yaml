@@ -80,7 +80,7 @@ nodes:
       use_sim_time: true
   stereo:
     description: stereo matching (disparity, depth, points)
-    module: ntuhr_vision.node
+    module: ntuhr_vision.stereo_node
     node_name: ntuhr_stereo
     required: true
     max_restarts: 3
@@ -141,7 +141,7 @@ nodes:
       use_sim_time: true
   planner:
     description: NF1 + RRT footstep planner (plan, footsteps)
-    module: ntuhr_planning.node
+    module: ntuhr_planning.planner_node
     node_name: ntuhr_planner
     required: true
     max_restarts: 3
@@ -179,7 +179,7 @@ nodes:
       use_sim_time: true
   faces:
     description: multi-view face tracking and recognition
-    module: ntuhr_faces.node
+    module: ntuhr_faces.faces_node
     node_name: ntuhr_faces
     required: false
     max_restarts: 3

@@ -1,4 +1,4 @@
-# Parameters of the stereo node (python -m ntuhr_vision.node --ros-args --params-file stereo.yaml).
+# Parameters of the stereo node (python -m ntuhr_vision.stereo_node --ros-args --params-file stereo.yaml).
 # Defaults as shipped; every parameter is described by `ros2 param describe /ntuhr_stereo <name>`.
 ntuhr_stereo:
   ros__parameters:

@@ -55,7 +55,7 @@ def test_mapping_node_refuses_camera_info_it_cannot_use_and_keeps_the_last_good_
 
 
 def test_stereo_node_refuses_camera_info_of_the_wrong_sizes(ros_context) -> None:
-    from ntuhr_vision.node import StereoNode
+    from ntuhr_vision.stereo_node import StereoNode
 
     node = StereoNode(context=ros_context)
     try:
@@ -74,7 +74,7 @@ def test_stereo_node_refuses_camera_info_of_the_wrong_sizes(ros_context) -> None
 # ----------------------------------------------------------------------------- /map limits
 class PlannerHarness(NodeHarness):
     def __init__(self, ctx, **params) -> None:
-        from ntuhr_planning.node import PlannerNode
+        from ntuhr_planning.planner_node import PlannerNode
 
         super().__init__(ctx, PlannerNode(context=ctx, parameter_overrides=parameter_overrides(params)),
                          "planner_limits_io", threads=1)
@@ -127,7 +127,7 @@ def test_a_footprint_wider_than_the_inflation_limit_is_refused(ros_context) -> N
 # ----------------------------------------------------------------------------- faces
 @pytest.mark.parametrize("frames", [1, 2])
 def test_faces_node_refuses_to_start_with_too_few_background_frames(ros_context, frames: int) -> None:
-    from ntuhr_faces.node import FacesNode
+    from ntuhr_faces.faces_node import FacesNode
 
     with pytest.raises(ValueError, match=f"background_frames {frames}: 0 \\(off\\) or at least 3"):
         FacesNode(context=ros_context, parameter_overrides=parameter_overrides(
@@ -135,7 +135,7 @@ def test_faces_node_refuses_to_start_with_too_few_background_frames(ros_context,
 
 
 def test_faces_node_learns_the_background_again_when_the_frame_size_changes(ros_context) -> None:
-    from ntuhr_faces.node import FacesNode
+    from ntuhr_faces.faces_node import FacesNode
     from ntuhr_faces.synthetic import render_blobs
 
     node = FacesNode(context=ros_context, parameter_overrides=parameter_overrides(

@@ -62,7 +62,7 @@ def test_the_cli_exits_2_with_one_line(tmp_path: Path, python: str) -> None:
 
 @pytest.mark.integration
 def test_a_node_started_with_an_out_of_range_value_exits_2_with_one_line(process_env, python: str) -> None:
-    proc = subprocess.run([python, "-m", "ntuhr_planning.node", "--ros-args", "-p", "time_limit_s:=500.0"],
+    proc = subprocess.run([python, "-m", "ntuhr_planning.planner_node", "--ros-args", "-p", "time_limit_s:=500.0"],
                           env=process_env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2, proc.stderr
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
@@ -76,7 +76,7 @@ def test_the_supervisor_does_not_restart_a_node_that_exited_2(process_env) -> No
     from ntuhr_bringup.bringup import Supervisor
     from ntuhr_bringup.config_schema import BringupConfig, NodeSpec
 
-    spec = NodeSpec(name="faces", module="ntuhr_faces.node", node_name="ntuhr_faces", required=True,
+    spec = NodeSpec(name="faces", module="ntuhr_faces.faces_node", node_name="ntuhr_faces", required=True,
                     max_restarts=3, restart_backoff_s=0.1,
                     parameters={"model_path": "none", "background_frames": 2})
     lines: list[str] = []

@@ -79,7 +79,7 @@ def test_mapping_node(ros_context) -> None:
 def test_stereo_node(ros_context) -> None:
     from stereo_msgs.msg import DisparityImage
 
-    from ntuhr_vision.node import StereoNode
+    from ntuhr_vision.stereo_node import StereoNode
     from ntuhr_vision.synthetic import step_pair
 
     node = StereoNode(context=ros_context, parameter_overrides=parameter_overrides({"num_disparities": 16}))
@@ -109,7 +109,7 @@ def test_stereo_node(ros_context) -> None:
 def test_planner_node(ros_context) -> None:
     from geometry_msgs.msg import PoseStamped
 
-    from ntuhr_planning.node import PlannerNode
+    from ntuhr_planning.planner_node import PlannerNode
 
     node = PlannerNode(context=ros_context, parameter_overrides=parameter_overrides({"time_limit_s": 5.0}))
     h = NodeHarness(ros_context, node, "planner_fault_io", threads=1)
@@ -136,7 +136,7 @@ def test_planner_node(ros_context) -> None:
 
 
 def test_faces_node(ros_context) -> None:
-    from ntuhr_faces.node import FacesNode
+    from ntuhr_faces.faces_node import FacesNode
     from ntuhr_faces.synthetic import render_blobs
 
     node = FacesNode(context=ros_context, parameter_overrides=parameter_overrides(

@@ -23,8 +23,8 @@ from tests.helpers import spin_until, wait_for
 pytestmark = [pytest.mark.faults, pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(400)]
 
 NTUHR = [sys.executable, "-m", "ntuhr_bringup.cli"]
-NODES = {"sim": "ntuhr_description.sim_node", "state": "ntuhr_description.state_node", "stereo": "ntuhr_vision.node",
-         "mapping": "ntuhr_vision.mapping_node", "planner": "ntuhr_planning.node"}
+NODES = {"sim": "ntuhr_description.sim_node", "state": "ntuhr_description.state_node", "stereo": "ntuhr_vision.stereo_node",
+         "mapping": "ntuhr_vision.mapping_node", "planner": "ntuhr_planning.planner_node"}
 GOAL = (1.0, 0.0)  # far enough that the robot is still walking when the last node is killed
 GOAL2 = (1.3, 0.0)  # walked on the restarted estimator's /odom (the box of the default world begins at x 1.8)
 

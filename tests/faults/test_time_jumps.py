@@ -18,7 +18,7 @@ S = 1_000_000_000  # ns per s
 
 
 def test_stereo_node_pairs_again_after_time_jumps_back(ros_context) -> None:
-    from ntuhr_vision.node import StereoNode
+    from ntuhr_vision.stereo_node import StereoNode
     from ntuhr_vision.synthetic import step_pair
 
     node = StereoNode(context=ros_context, parameter_overrides=parameter_overrides({"num_disparities": 16}))
@@ -50,7 +50,7 @@ def test_planner_withdraws_its_plan_and_plans_again_after_time_jumps_back(ros_co
     from visualization_msgs.msg import MarkerArray
 
     from ntuhr_bringup.conversions import markers_to_footsteps
-    from ntuhr_planning.node import PlannerNode
+    from ntuhr_planning.planner_node import PlannerNode
 
     node = PlannerNode(context=ros_context)
     h = NodeHarness(ros_context, node, "planner_jump_io", threads=1)

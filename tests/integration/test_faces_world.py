@@ -57,8 +57,8 @@ class FacesWatcher:
 
 def test_the_default_world_people_are_named_on_faces(processes, process_env, tmp_path, ros_context, shared_data):
     from ntuhr_description.world import read_world_faces
+    from ntuhr_faces.face_model import default_model_path
     from ntuhr_faces.gallery import parse_gallery
-    from ntuhr_faces.model import default_model_path
 
     people = {f.name: f for f in read_world_faces(WORLD)}
     gallery = parse_gallery(load_config().nodes["faces"].parameters["gallery"])

@@ -13,7 +13,7 @@ from visualization_msgs.msg import MarkerArray
 from ntuhr_bringup.conversions import array_to_image, image_to_array, markers_to_faces
 from ntuhr_bringup.runtime import QOS_DEFAULT, QOS_SENSOR
 from ntuhr_faces.datasets import jitter
-from ntuhr_faces.node import FacesNode
+from ntuhr_faces.faces_node import FacesNode
 from ntuhr_faces.synthetic import paste_face, render_blobs, synthetic_face, synthetic_model
 from tests.helpers import NodeHarness, harness_factory, parameter_overrides, spin_until
 
@@ -152,7 +152,7 @@ def test_live_enrolment_from_the_camera(harness, tmp_path):
         h.send(frame())
         spin_until(h.ex, lambda n=n: len(h.faces) > n, 10.0, "/faces")
     spin_until(h.ex, lambda: any("enrolled 'carol'" in s.message for s in h.diag), 10.0, "enrolment status")
-    from ntuhr_faces.model import read_header
+    from ntuhr_faces.face_model import read_header
 
     assert "carol" in read_header(path)["identities"]
     assert markers_to_faces(h.faces[-1])[0].identity == "carol"
@@ -180,7 +180,7 @@ def test_a_gallery_is_enrolled_at_start_and_named_on_faces(harness, tmp_path, mo
     assert sorted(h.node._pipeline.model.identities.names) == ["alice", "bob"]
     cached = list((tmp_path / "cache" / "ntuhr" / "faces").glob("gallery-*.model"))
     assert len(cached) == 1
-    from ntuhr_faces.model import read_header
+    from ntuhr_faces.face_model import read_header
 
     assert read_header(base)["identities"] == []  # the model file itself is left as it was
     got = show_face(h, 3, rng)

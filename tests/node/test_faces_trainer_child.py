@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from ntuhr_faces.node import run_child
+from ntuhr_faces.faces_node import run_child
 
 pytestmark = pytest.mark.node
 

@@ -113,7 +113,7 @@ def test_stereo_and_mapping_nodes_chain_on_simulated_images(ros_context) -> None
 
     from ntuhr_description.sim import Simulation
     from ntuhr_description.world import Box
-    from ntuhr_vision.node import StereoNode
+    from ntuhr_vision.stereo_node import StereoNode
 
     with Simulation() as sim:
         sim.add_box(Box((0.85, 0.0, 0.1), (0.2, 0.3, 0.2)))

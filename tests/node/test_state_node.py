@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from ntuhr_description.model import load_model
+from ntuhr_description.robot_model import load_model
 from ntuhr_description.state_node import QOS_TF, QOS_TF_STATIC, StateNode, TFMessage
 from ntuhr_description.walking import WalkingController
 from tests.helpers import NodeHarness, harness_factory, parameter_overrides

@@ -28,7 +28,7 @@ from ntuhr_bringup.runtime import QOS_DEFAULT, QOS_LATCHED  # noqa: E402
 from ntuhr_common.types import Pose2D  # noqa: E402
 from ntuhr_description.feet import FootstepLimits  # noqa: E402
 from ntuhr_planning.grid import ConfigurationSpace  # noqa: E402
-from ntuhr_planning.node import PlannerNode  # noqa: E402
+from ntuhr_planning.planner_node import PlannerNode  # noqa: E402
 from ntuhr_planning.synthetic import bug_trap  # noqa: E402
 from tests.helpers import assert_walkable_footsteps, spin_until  # noqa: E402
 

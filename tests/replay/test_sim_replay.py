@@ -145,7 +145,7 @@ def test_replayed_stereo_reproduces_every_recorded_depth(sim_recording, ros_cont
     pair the live node matched, which is the node's job under load: at least 80 % must come
     back, and all that do are identical.
     """
-    from ntuhr_vision.node import StereoNode
+    from ntuhr_vision.stereo_node import StereoNode
 
     bag = sim_recording.bag
     recorded = {stamp_of(m, Image): m for m in messages(bag, ["/depth"])}
@@ -407,7 +407,7 @@ def test_replayed_planner_makes_the_recorded_first_plan(sim_recording, ros_conte
     planner has published its plan for them (a wait on that, not a pause that a loaded machine
     could outlast), a second bag holds the rest of the recorded /map and /odom, at twice the
     recorded pace."""
-    from ntuhr_planning.node import PlannerNode
+    from ntuhr_planning.planner_node import PlannerNode
 
     bag = sim_recording.bag
     goals = messages(bag, ["/goal_pose"])

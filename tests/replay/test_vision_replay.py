@@ -16,6 +16,7 @@ import rclpy  # noqa: E402
 from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
+from tests.node.test_vision_node import info_msg  # noqa: E402
 
 from ntuhr_bringup.bag_ros import Player  # noqa: E402
 from ntuhr_bringup.bags import BagWriter  # noqa: E402
@@ -24,10 +25,9 @@ from ntuhr_bringup.runtime import QOS_SENSOR  # noqa: E402
 from ntuhr_vision.calibration import ideal_camera_infos  # noqa: E402
 from ntuhr_vision.depth import StereoCamera, disparity_to_depth  # noqa: E402
 from ntuhr_vision.matching import compute_disparity  # noqa: E402
-from ntuhr_vision.node import StereoNode  # noqa: E402
+from ntuhr_vision.stereo_node import StereoNode  # noqa: E402
 from ntuhr_vision.synthetic import step_pair  # noqa: E402
 from tests.helpers import spin_until  # noqa: E402
-from tests.node.test_vision_node import info_msg  # noqa: E402
 
 CAM = StereoCamera()
 IMG = "sensor_msgs/msg/Image"
@@ -59,7 +59,7 @@ def test_stereo_bag_in_depth_out_equals_core(ros_context, tmp_path: Path) -> Non
     rng = np.random.default_rng(7)
     pairs = [step_pair(CAM.disparity_of(zb), CAM.disparity_of(zf), rng=rng)
              for zb, zf in ((1.2, 0.5), (0.9, 0.4), (1.5, 0.7))]
-    from ntuhr_vision.node import PARAMETERS, matcher_config_from
+    from ntuhr_vision.stereo_node import PARAMETERS, matcher_config_from
 
     cfg = matcher_config_from({k: v[0] for k, v in PARAMETERS.items()})  # the node's matcher, as started
     # a pair per 3 matching times on this machine now (at least 2.5 Hz): the node keeps up and

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from ntuhr_common.types import Footstep
-from ntuhr_description.model import load_model
+from ntuhr_description.robot_model import load_model
 from ntuhr_vision.mapping import CameraMount
 
 pytestmark = pytest.mark.unit

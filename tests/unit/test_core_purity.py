@@ -5,7 +5,7 @@
 * algorithm cores never import the middleware, the ROS conversions or the node runtime;
 * no core imports a node module or a CLI module; no node imports a CLI module.
 
-A node module is ``node.py`` or ``*_node.py``, a CLI module ``cli.py`` or ``*_cli.py``.
+A node module is ``*_node.py`` (named by its role: ``stereo_node.py``, ``planner_node.py``, ...), a CLI module ``cli.py`` or ``*_cli.py``.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ COMMON_THIRD_PARTY = {"numpy", "yaml", "cv2"}
 
 
 def _is_node_module(path: Path) -> bool:
-    return path.name == "node.py" or path.name.endswith("_node.py")
+    return path.name.endswith("_node.py")
 
 
 def _is_cli_module(path: Path) -> bool:
@@ -127,3 +127,11 @@ def test_shared_types_are_pure():
                  "bag_recover.py", "argtypes.py", "lifetime.py"):
         imports = _imports(REPO / "ntuhr_bringup" / name)
         assert not any(i.startswith("rclpy") or i.endswith("_msgs") for i in imports), name
+
+
+def test_nodes_and_models_are_named_by_their_role():
+    """``stereo_node.py``, ``planner_node.py``, ``robot_model.py``, ``face_model.py``: a module
+    name says which node or model it is without its package."""
+    vague = sorted(str(p.relative_to(REPO)) for pkg in PROJECT for name in ("node.py", "model.py")
+                   for p in (REPO / pkg).glob(name))
+    assert vague == []

@@ -17,7 +17,7 @@ pytestmark = pytest.mark.unit
 
 
 def _node_config():
-    from ntuhr_planning.node import PARAMETERS, config_from
+    from ntuhr_planning.planner_node import PARAMETERS, config_from
 
     return config_from({k: v[0] for k, v in PARAMETERS.items()})
 

@@ -37,7 +37,7 @@ def test_report_is_a_shipped_name_and_overrides_the_default() -> None:
 
 def test_the_report_preset_builds_the_planner_core() -> None:
     from ntuhr_planning.controls import control_set
-    from ntuhr_planning.node import PARAMETERS, config_from
+    from ntuhr_planning.planner_node import PARAMETERS, config_from
 
     params = load_config("report").nodes["planner"].parameters
     config = config_from({k: params.get(k, v[0]) for k, v in PARAMETERS.items()})

@@ -43,7 +43,7 @@ def scene_bag(tmp_path):
         points_to_cloud,
     )
     from ntuhr_common.types import Footstep, OccupancyMap
-    from ntuhr_description.model import load_model, pose_xyz_rpy
+    from ntuhr_description.robot_model import load_model, pose_xyz_rpy
     from ntuhr_description.transforms import fixed_transforms, joint_transforms
     from ntuhr_description.walking import WalkingController
 

@@ -155,7 +155,7 @@ def test_the_guard_turns_exceptions_into_counted_refusals() -> None:
 
 
 def test_declared_parameters_are_read_without_starting_the_node() -> None:
-    planner = declared_parameters("ntuhr_planning.node")
+    planner = declared_parameters("ntuhr_planning.planner_node")
     assert descriptor_range(planner["time_limit_s"][1]) == (0.01, 120.0)
     sim = declared_parameters("ntuhr_description.sim_node")  # declares in code
     assert descriptor_range(sim["step_period_s"][1]) == (0.25, 2.0)

@@ -11,7 +11,7 @@ import pytest
 
 from ntuhr_description import checkpoint
 from ntuhr_description.estimation import StateEstimator
-from ntuhr_description.model import load_model
+from ntuhr_description.robot_model import load_model
 from ntuhr_description.walking import WalkingController, scripted_footsteps
 from tests.unit.description.test_estimation import _start, _synthetic_walk
 

@@ -10,7 +10,7 @@ import pytest
 
 from ntuhr_description.estimation import EstimatorConfig, StateEstimator, pose_error
 from ntuhr_description.gait import DOUBLE_SUPPORT
-from ntuhr_description.model import load_model, pose_xyz_rpy
+from ntuhr_description.robot_model import load_model, pose_xyz_rpy
 from ntuhr_description.walking import WalkingController, scripted_footsteps
 
 pytestmark = pytest.mark.unit

@@ -17,7 +17,7 @@ from ntuhr_description.feet import (
     sole_corners,
     soles_gap,
 )
-from ntuhr_description.model import load_model
+from ntuhr_description.robot_model import load_model
 
 pytestmark = pytest.mark.unit
 

@@ -1,4 +1,4 @@
-"""Forward kinematics, centre of mass and analytic leg IK (ntuhr_description.model)."""
+"""Forward kinematics, centre of mass and analytic leg IK (ntuhr_description.robot_model)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from ntuhr_description.errors import (
     UnknownJoint,
     UnknownLink,
 )
-from ntuhr_description.model import (
+from ntuhr_description.robot_model import (
     axis_angle,
     invert,
     matrix_to_rpy,

@@ -8,8 +8,8 @@ import pytest
 
 from ntuhr_common.geometry import matrices_to_quaternions, matrix_to_quaternion
 from ntuhr_description.estimation import _exp_so3
-from ntuhr_description.model import load_model
 from ntuhr_description.raw_tf import TFBytes
+from ntuhr_description.robot_model import load_model
 from ntuhr_description.transforms import JointTransforms, joint_transforms
 
 pytestmark = pytest.mark.unit

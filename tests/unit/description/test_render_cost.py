@@ -12,7 +12,7 @@ import pytest
 pytestmark = pytest.mark.unit
 pytest.importorskip("pybullet")
 
-from ntuhr_description.model import rpy_to_matrix  # noqa: E402
+from ntuhr_description.robot_model import rpy_to_matrix  # noqa: E402
 from ntuhr_description.walker import WorldSpec, build_simulation  # noqa: E402
 from ntuhr_description.world import box_mesh, floor_mesh  # noqa: E402
 

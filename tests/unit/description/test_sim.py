@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ntuhr_description.errors import SimulationError, UnknownJoint, UnknownLink
-from ntuhr_description.model import pose_xyz_rpy
+from ntuhr_description.robot_model import pose_xyz_rpy
 from ntuhr_description.world import Box
 
 pytestmark = pytest.mark.unit

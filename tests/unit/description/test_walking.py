@@ -11,7 +11,7 @@ from ntuhr_common.types import Footstep
 from ntuhr_description.errors import InfeasibleFootstep
 from ntuhr_description.feet import FootstepLimits
 from ntuhr_description.gait import DOUBLE_SUPPORT
-from ntuhr_description.model import ntuhr2, pose_xyz_rpy
+from ntuhr_description.robot_model import ntuhr2, pose_xyz_rpy
 from ntuhr_description.walking import WalkingConfig, WalkingController, reanchor, scripted_footsteps
 
 pytestmark = pytest.mark.unit

@@ -1,4 +1,4 @@
-"""The cores never import the middleware: only node.py may touch rclpy or *_msgs."""
+"""The cores never import the middleware: only faces_node.py may touch rclpy or *_msgs."""
 
 import ast
 from pathlib import Path
@@ -12,7 +12,7 @@ pytestmark = pytest.mark.unit
 PKG = Path(ntuhr_faces.__file__).parent
 
 
-@pytest.mark.parametrize("path", sorted(p for p in PKG.glob("*.py") if p.name != "node.py"), ids=lambda p: p.name)
+@pytest.mark.parametrize("path", sorted(p for p in PKG.glob("*.py") if p.name != "faces_node.py"), ids=lambda p: p.name)
 def test_core_module_has_no_ros_import(path):
     tree = ast.parse(path.read_text())
     names = []

@@ -10,7 +10,7 @@ import pytest
 
 from ntuhr_bringup.datapath import data_dir
 from ntuhr_faces import datasets, evaluation
-from ntuhr_faces.model import train_from_data
+from ntuhr_faces.face_model import train_from_data
 from ntuhr_faces.sequence import otb_scores, success_rate, track_sequence
 
 ROOT = data_dir() / "faces"

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from ntuhr_faces.errors import GalleryError, TrainingError
+from ntuhr_faces.face_model import FaceModel
 from ntuhr_faces.gallery import (
     Gallery,
     GalleryPerson,
@@ -20,7 +21,6 @@ from ntuhr_faces.gallery import (
     expand_ranges,
     parse_gallery,
 )
-from ntuhr_faces.model import FaceModel
 from ntuhr_faces.pipeline import FacePipeline, PipelineConfig, photo_face_crop
 from ntuhr_faces.synthetic import paste_face, render_blobs, synthetic_face
 

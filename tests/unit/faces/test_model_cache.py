@@ -10,9 +10,9 @@ import stat
 
 import pytest
 
-from ntuhr_faces import model as model_mod
+from ntuhr_faces import face_model as model_mod
 from ntuhr_faces.errors import ModelFormatError
-from ntuhr_faces.model import MAGIC, FaceModel
+from ntuhr_faces.face_model import MAGIC, FaceModel
 
 pytestmark = pytest.mark.unit
 

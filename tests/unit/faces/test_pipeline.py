@@ -3,7 +3,7 @@ import pytest
 
 from ntuhr_faces.classifiers import UNKNOWN
 from ntuhr_faces.errors import BadImage, TrainingError
-from ntuhr_faces.model import FaceModel
+from ntuhr_faces.face_model import FaceModel
 from ntuhr_faces.pipeline import FacePipeline, PipelineConfig, annotate
 from ntuhr_faces.synthetic import paste_face, render_blobs, synthetic_face
 

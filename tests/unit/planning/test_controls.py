@@ -11,7 +11,7 @@ import pytest
 
 from ntuhr_bringup.cli import main
 from ntuhr_description.feet import FootstepLimits
-from ntuhr_description.model import load_model
+from ntuhr_description.robot_model import load_model
 from ntuhr_planning.controls import check_controls, control_set, controls_table, leg_limits
 from ntuhr_planning.rrt import DEFAULT_CONTROLS, WITH_TURN_IN_PLACE
 
@@ -75,7 +75,7 @@ def _plan(capsys, map_file: Path, *extra: str) -> tuple[int, dict]:
 
 
 def test_plan_and_node_share_the_control_set_that_turns_away_from_a_wall(capsys, tmp_path: Path) -> None:
-    from ntuhr_planning.node import PARAMETERS, config_from
+    from ntuhr_planning.planner_node import PARAMETERS, config_from
 
     node = config_from({k: v[0] for k, v in PARAMETERS.items()})
     assert node.rrt.controls == control_set("robot")

@@ -10,7 +10,7 @@ import pytest
 pytestmark = pytest.mark.unit
 
 PKG = Path(__file__).resolve().parents[3] / "ntuhr_vision"
-NODES = {"node.py", "mapping_node.py"}
+NODES = {"stereo_node.py", "mapping_node.py"}
 
 
 def _imports(path: Path) -> set[str]:
@@ -39,14 +39,14 @@ def test_shipped_parameter_files_name_only_declared_parameters(name: str) -> Non
     import rclpy  # noqa: F401  (the node modules import it)
     import yaml
 
-    from ntuhr_vision import mapping_node, node
+    from ntuhr_vision import mapping_node, stereo_node
 
     doc = yaml.safe_load((PKG / "config" / name).read_text())
     (node_name, body), = doc.items()
     params = body["ros__parameters"]
-    declared = node.PARAMETERS if name == "stereo.yaml" else mapping_node.PARAMETERS
+    declared = stereo_node.PARAMETERS if name == "stereo.yaml" else mapping_node.PARAMETERS
     assert set(params) == set(declared)
     for key, value in params.items():
         assert type(value) is type(declared[key][0]), key
     if name == "stereo.yaml":
-        node.matcher_config_from(params)
+        stereo_node.matcher_config_from(params)

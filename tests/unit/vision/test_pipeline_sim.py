@@ -21,7 +21,7 @@ BOXES = [((0.85, 0.0, 0.1), (0.2, 0.3, 0.2)), ((0.75, 0.45, 0.1), (0.2, 0.2, 0.2
 
 @pytest.fixture(scope="module")
 def views():
-    from ntuhr_description.model import matrix_to_rpy
+    from ntuhr_description.robot_model import matrix_to_rpy
     from ntuhr_description.sim import Simulation
     from ntuhr_description.world import Box
 
@@ -93,7 +93,7 @@ def test_a_surface_nearer_than_the_search_range_gives_no_depth_with_the_node_con
     while a face at 0.5 m keeps its depth."""
     from ntuhr_description.sim import Simulation
     from ntuhr_description.world import Box
-    from ntuhr_vision.node import PARAMETERS, matcher_config_from
+    from ntuhr_vision.stereo_node import PARAMETERS, matcher_config_from
 
     config = matcher_config_from({k: v[0] for k, v in PARAMETERS.items()})
     with Simulation() as sim:

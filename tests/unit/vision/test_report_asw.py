@@ -121,7 +121,7 @@ def test_report_fields_are_checked(kw: dict) -> None:
 
 def test_the_bringup_report_preset_selects_the_report_matcher() -> None:
     from ntuhr_bringup.config_schema import load_config
-    from ntuhr_vision.node import PARAMETERS, matcher_config_from
+    from ntuhr_vision.stereo_node import PARAMETERS, matcher_config_from
 
     params = load_config("report").nodes["stereo"].parameters
     cfg = matcher_config_from({k: params.get(k, v[0]) for k, v in PARAMETERS.items()})

@@ -3,9 +3,9 @@ import json
 import numpy as np
 import pytest
 
-from ntuhr_faces import model as model_mod
+from ntuhr_faces import face_model as model_mod
 from ntuhr_faces.errors import ModelFormatError, NoTrainingData
-from ntuhr_faces.model import MAGIC, FaceModel, read_header
+from ntuhr_faces.face_model import MAGIC, FaceModel, read_header
 from ntuhr_faces.synthetic import VIEWS, synthetic_face
 
 pytestmark = pytest.mark.unit

@@ -32,7 +32,7 @@ goal it already had a plan for, the ``replan_reason`` of the last such replan.
 There is no localisation in the stack: the ``/odom`` pose is taken as the pose in the map
 frame (``odom_is_map``, the simulator starts its odometry at the map pose).
 
-Run: ``python -m ntuhr_planning.node --ros-args --params-file planner.yaml``.
+Run: ``python -m ntuhr_planning.planner_node --ros-args --params-file planner.yaml``.
 """
 
 from __future__ import annotations

@@ -30,8 +30,8 @@ from ntuhr_bringup.runtime import QOS_DEFAULT, QOS_LATCHED  # noqa: E402
 from ntuhr_common.types import OccupancyMap, Pose2D  # noqa: E402
 from ntuhr_planning.footsteps import with_stance_pair  # noqa: E402
 from ntuhr_planning.grid import ConfigurationSpace  # noqa: E402
-from ntuhr_planning.node import PlannerNode  # noqa: E402
 from ntuhr_planning.planner import FootstepPlanner, with_disc_free  # noqa: E402
+from ntuhr_planning.planner_node import PlannerNode  # noqa: E402
 from ntuhr_planning.synthetic import bug_trap  # noqa: E402
 from tests.helpers import NodeHarness, assert_walkable_footsteps, parameter_overrides, spin_until  # noqa: E402
 

@@ -17,7 +17,7 @@ from ntuhr_bringup.conversions import (
 from ntuhr_bringup.runtime import QOS_SENSOR
 from ntuhr_vision.calibration import ideal_camera_infos
 from ntuhr_vision.depth import StereoCamera
-from ntuhr_vision.node import StereoNode
+from ntuhr_vision.stereo_node import StereoNode
 from ntuhr_vision.synthetic import step_pair
 from tests.helpers import NodeHarness, harness_factory, parameter_overrides, spin_until
 

@@ -1,4 +1,4 @@
-"""The NTUHR-II / NTUHR-I URDF files and the model read from them (ntuhr_description.model).
+"""The NTUHR-II / NTUHR-I URDF files and the model read from them (ntuhr_description.robot_model).
 
 The published figures (NTUHR report, Table 5) are checked twice: through our own parser and
 through PyBullet's, so a URDF detail one of them reads differently cannot hide.
@@ -18,7 +18,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from ntuhr_description.errors import URDFError
-from ntuhr_description.model import (
+from ntuhr_description.robot_model import (
     RobotModel,
     load_model,
     ntuhr1,
@@ -261,8 +261,8 @@ def test_urdf_path_and_loader_errors(tmp_path):
 
 
 def test_core_imports_no_middleware_or_pybullet():
-    """model.py is a pure core: no rclpy, no message packages, no pybullet."""
-    for mod in ("model.py", "errors.py"):
+    """robot_model.py is a pure core: no rclpy, no message packages, no pybullet."""
+    for mod in ("robot_model.py", "errors.py"):
         tree = ast.parse((PKG / mod).read_text())
         names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
         names |= {n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}

@@ -164,7 +164,7 @@ class FacesNode(Node):
 
     # -- model --------------------------------------------------------------------------
     def _load_model(self, path: str) -> None:
-        from ntuhr_faces.model import FaceModel, default_model, default_model_path
+        from ntuhr_faces.face_model import FaceModel, default_model, default_model_path
 
         try:
             if not path and not default_model_path().is_file() and not self._train_default_model():
@@ -221,8 +221,8 @@ class FacesNode(Node):
     def _gallery_model(self, base: Path, gallery):
         """The base model with the gallery enrolled: from the cache, else enrolled in a child
         process (``ntuhr faces gallery``) that writes the cache. None if that failed."""
+        from ntuhr_faces.face_model import FaceModel
         from ntuhr_faces.gallery import cached_model_path, prune_cache
-        from ntuhr_faces.model import FaceModel
 
         cache = cached_model_path(base, gallery)
         cached = cache.is_file()
@@ -252,7 +252,7 @@ class FacesNode(Node):
         """Train the default model in a child process (``ntuhr faces train``), so that a node
         stopped meanwhile ends the training instead of dying inside it. True when it worked."""
         from ntuhr_bringup.datapath import data_dir
-        from ntuhr_faces.model import default_model_path
+        from ntuhr_faces.face_model import default_model_path
 
         if not (data_dir() / "faces").is_dir():
             return True  # default_model() says what is missing
@@ -285,7 +285,7 @@ class FacesNode(Node):
         super().destroy_node()
 
     def _save_enrolled(self, pipeline: FacePipeline) -> None:
-        from ntuhr_faces.model import default_model_path
+        from ntuhr_faces.face_model import default_model_path
 
         name, n, views = pipeline.last_enrolled
         pipeline.last_enrolled = None
