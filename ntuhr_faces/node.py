@@ -80,6 +80,8 @@ PARAMETERS: dict[str, tuple[Any, str, dict]] = {
     "min_density": (0.10, "mean probability / 255 below which a track is lost",
                     {"floating_point_range": float_range(0.0, 0.99)}),
     "max_missed_frames": (8, "frames a lost track coasts before it is removed", {"integer_range": int_range(0, 1000)}),
+    "divergence": ("keep", "Multi-CAMSHIFT step 4 for a lost track: 'keep' (it coasts on its velocity and size) "
+                   "or 'report' (the report: its position, size and velocity are discarded)", {}),
     "classify_every": (3, "run face / pose / identity on a track every N frames", {"integer_range": int_range(1, 1000)}),
     "vote_frames": (7, "answers per track voted over for identity and view", {"integer_range": int_range(1, 1000)}),
     "head_refine": (False, "refine tracks with the elliptical head model (keeps heads that turn away; "
@@ -119,6 +121,7 @@ def pipeline_config_from(v: dict[str, Any]) -> PipelineConfig:
         min_blob_area_px=int(v["min_blob_area_px"]),
         min_density=float(v["min_density"]),
         max_missed_frames=int(v["max_missed_frames"]),
+        divergence=str(v["divergence"]),
     )
     return PipelineConfig(
         tracker=tracker,

@@ -187,6 +187,7 @@ nodes:
       classify_every: 3
       confirm_votes: 2
       detect_threshold: 96
+      divergence: keep
       enrol_crops: 8
       enrol_name: ''
       face_threshold: -0.25

@@ -13,3 +13,11 @@ nodes:
       step_max2_m: 0.06
       turn_max1_rad: 0.35
       turn_max2_rad: 0.2
+  faces:
+    parameters:
+      # section 4 (PipelineConfig.report(), docs/faces.md "Report mode"): Multi-CAMSHIFT step 4
+      # discards a lost member's position, size and velocity; no elliptical head refinement
+      # and no online skin adaptation (both additions of ours)
+      divergence: report
+      head_refine: false
+      adapt_skin: 0.0

@@ -250,3 +250,27 @@ def test_the_rate_reached_is_on_diagnostics(harness):
     reached, expected, status = rates()
     assert reached == pytest.approx(10.0, rel=0.05) and expected == pytest.approx(10.0, rel=0.05)
     assert "cannot keep the rate" not in status.message
+
+
+def test_the_report_config_runs_the_reports_face_pipeline(ros_context):
+    """``ntuhr bringup --config report`` gives the faces node PipelineConfig.report()'s steps;
+    the default config keeps ours; a bad divergence value is rejected with the reason."""
+    from ntuhr_bringup.config_schema import load_config
+    from ntuhr_faces.pipeline import PipelineConfig
+
+    report, default = PipelineConfig.report(), PipelineConfig()
+    for name, want in (("report", report), (None, default)):
+        values = load_config(name).nodes["faces"].parameters
+        overrides = parameter_overrides({**{k: v for k, v in values.items() if k != "use_sim_time"},
+                                         "model_path": "none"})
+        node = FacesNode(context=ros_context, parameter_overrides=overrides)
+        try:
+            got = node._pipeline.config
+            assert got.tracker.divergence == want.tracker.divergence, name
+            assert (got.head_refine, got.adapt_skin) == (want.head_refine, want.adapt_skin), name
+            if name is None:
+                bad = node.set_parameters([Parameter("divergence", value="forget")])[0]
+                assert not bad.successful and "divergence 'forget'" in bad.reason
+        finally:
+            node.destroy_node()
+    assert report.tracker.divergence == "report" != default.tracker.divergence
