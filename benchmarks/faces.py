@@ -9,7 +9,8 @@ Figures (data read in place from $NTUHR_DATA/faces); written to benchmarks/resul
   skin + head tracker, OpenCV's CamShift sample (hue histogram of the first box) and
   ``cv2.TrackerMIL``, all in this run;
 - identity: ORL images 1-5 enrolled / 6-10 tested and the mean and spread of 10 random 5/5
-  splits; the report's background-masked eigenfaces on the fixed split; baseline eigenfaces +
+  splits, with the node's identity stage and with the closed-set PCA + SVM whose kernel and C
+  are chosen by cross-validation on the enrolled half (``identify.GalleryIdentifier``); the report's background-masked eigenfaces on the fixed split; baseline eigenfaces +
   linear SVM; open-set: 30 people enrolled, the other 10 must be rejected as unknown;
 - pose: CMU 4 views, 3-fold cross-subject (4 held-out subjects per fold), baseline
   eigenfaces + RBF SVM;
@@ -155,6 +156,7 @@ def main(argv=None) -> int:
             bank=evaluation.report_identity_bank(root, np.random.default_rng(0)))["closed_set_accuracy"],
     }
     res["identity_orl_random_splits"] = evaluation.identity_random_splits(models[0], root, n_splits=10)
+    res["identity_orl_cv_svm"] = evaluation.identity_cv_svm_random_splits(root, n_splits=10)
     opn = [evaluation.identity_open_set(m, root, np.random.default_rng(s)) for s, m in enumerate(models)]
     res["identity_orl_open_set_30_known_10_strangers"] = {
         "known_accuracy": stats([r["known_accuracy"] for r in opn]),
@@ -181,6 +183,12 @@ def main(argv=None) -> int:
         "pipeline_threshold_run0": byp[0]["at_threshold"]["pipeline"],
         "oracle_true_positive_rate_at_fpr_1pct_run0": byp[0]["oracle_true_positive_rate_at_fpr"],
         "n_test_faces": byp[0]["n_test_faces"], "n_test_nonfaces": byp[0]["n_test_nonfaces"],
+        # what one test image is worth: a missed face moves the TPR by 1 / n_faces; 1 % of FPR
+        # is this many non-face crops
+        "tpr_step_one_face": 1.0 / byp[0]["n_test_faces"],
+        "nonfaces_per_1pct_fpr": 0.01 * byp[0]["n_test_nonfaces"],
+        "missed_test_faces_run0": round((1 - byp[0]["true_positive_rate"]) * byp[0]["n_test_faces"]),
+        "false_positive_crops_run0": round(byp[0]["false_positive_rate"] * byp[0]["n_test_nonfaces"]),
         "test_people": byp[0]["test_people"],
     })
     rep = evaluation.face_nonface_by_person(root, np.random.default_rng(0), detector_config=report_face_config())
@@ -194,8 +202,9 @@ def main(argv=None) -> int:
     trk = res["tracking_otb_one_pass"]
     byp_s = res["face_nonface_caltech_by_person"]
     res["summary"] = {
-        "identity_orl_random_mean": {"ours": res["identity_orl_random_splits"]["mean"],
-                                     "std": res["identity_orl_random_splits"]["std"],
+        "identity_orl_random_mean": {"ours": res["identity_orl_cv_svm"]["mean"],
+                                     "std": res["identity_orl_cv_svm"]["std"],
+                                     "node_identity_bank": res["identity_orl_random_splits"]["mean"],
                                      "target": TARGETS["identity_orl_random_mean"],
                                      "baseline_fixed_split": res["identity_orl_fixed_split"]["baseline_eigenfaces_linear_svm"]},
         "pose": {"ours": res["pose_cmu_cross_subject"]["accuracy"]["median"], "target": TARGETS["pose"],

@@ -283,3 +283,37 @@ def face_nonface(root: Path, rng: np.random.Generator, detector: FaceDetector | 
         "n_faces": len(pos),
         "n_nonfaces": len(neg),
     }
+
+
+def identity_cv_svm_random_splits(root: Path, n_splits: int = 10, seed: int = 0) -> dict:
+    """ORL closed-set identity with :class:`~ntuhr_faces.identify.GalleryIdentifier` (PCA +
+    SVM, kernel and C chosen by cross-validation on the enrolled half only) over the same
+    ``n_splits`` random 5 / 5 splits as :func:`identity_random_splits` (split k drawn with
+    seed ``seed + k``), beside the fixed 1-5 / 6-10 split."""
+    from ntuhr_faces.identify import GalleryIdentifier
+
+    def one(split_rng):
+        gallery, test = orl_split(root, split_rng=split_rng)
+        t0 = time.perf_counter()
+        ident = GalleryIdentifier().fit(gallery, np.random.default_rng(seed))
+        fit_s = time.perf_counter() - t0
+        pred = ident.predict([g for _, g in test])
+        acc = float(np.mean([p == n for p, (n, _) in zip(pred, test, strict=True)]))
+        return acc, f"{ident.chosen[0]} C={ident.chosen[1]:g}", fit_s
+
+    fixed = one(None)
+    runs = [one(np.random.default_rng(seed + k)) for k in range(n_splits)]
+    acc = np.array([r[0] for r in runs])
+    return {
+        "fixed_split_accuracy": fixed[0],
+        "fixed_split_chosen": fixed[1],
+        "random_splits_accuracy": acc.tolist(),
+        "random_splits_chosen": [r[1] for r in runs],
+        "mean": float(acc.mean()),
+        "std": float(acc.std(ddof=1)) if len(acc) > 1 else 0.0,
+        "min": float(acc.min()),
+        "max": float(acc.max()),
+        "fit_seconds_median": float(np.median([r[2] for r in runs])),
+        "n_splits": n_splits,
+        "split_seeds": [seed + k for k in range(n_splits)],
+    }
