@@ -181,6 +181,11 @@ def main(argv=None) -> int:
     }
     res["face_nonface_caltech_by_person"].update({
         "pipeline_threshold_run0": byp[0]["at_threshold"]["pipeline"],
+        "cross_validated_threshold": {
+            k: stats([r["cross_validated"][k] for r in byp])
+            for k in ("threshold", "true_positive_rate", "false_positive_rate", "cv_true_positive_rate",
+                      "cv_false_positive_rate")},
+        "cross_validated_run0": byp[0]["cross_validated"],
         "oracle_true_positive_rate_at_fpr_1pct_run0": byp[0]["oracle_true_positive_rate_at_fpr"],
         "n_test_faces": byp[0]["n_test_faces"], "n_test_nonfaces": byp[0]["n_test_nonfaces"],
         # what one test image is worth: a missed face moves the TPR by 1 / n_faces; 1 % of FPR
@@ -210,6 +215,8 @@ def main(argv=None) -> int:
         "pose": {"ours": res["pose_cmu_cross_subject"]["accuracy"]["median"], "target": TARGETS["pose"],
                  "baseline": base["accuracy"]},
         "face_by_person": {"tpr": byp_s["true_positive_rate"]["median"], "fpr": byp_s["false_positive_rate"]["median"],
+                           "tpr_cv_threshold": byp_s["cross_validated_threshold"]["true_positive_rate"]["median"],
+                           "fpr_cv_threshold": byp_s["cross_validated_threshold"]["false_positive_rate"]["median"],
                            "target_tpr": TARGETS["face_tpr_by_person"], "target_fpr_max": TARGETS["face_fpr_by_person_max"]},
         "tracking": {n: {"success_rate": t["adaptive"]["success_rate"], "success_auc": t["adaptive"]["success_auc"],
                          "mil_auc": t["mil"]["success_auc"], "opencv_camshift_auc": t["opencv-camshift"]["success_auc"],

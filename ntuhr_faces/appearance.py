@@ -61,18 +61,20 @@ class AppearanceConfig:
     max_iterations, epsilon_px : mean-shift termination.
     """
 
+    # template_px, seg_rate, template_rate / colour_rate and bits chosen on Girl frames 1-250
+    # alone (benchmarks/faces_tune.py, docs/faces.md "Tracking real video")
     bits: int = 4
     surround: float = 3.0
     roi: float = 3.0
-    template_px: int = 16
+    template_px: int = 12
     search_margin: float = 0.2
     scales: tuple[float, ...] = (0.96, 0.98, 1.0, 1.02, 1.04)
-    seg_rate: float = 0.05
+    seg_rate: float = 0.1
     min_ncc: float = 0.3
     update_ncc: float = 0.5
-    template_rate: float = 0.05
+    template_rate: float = 0.02
     update_density: float = 0.4
-    colour_rate: float = 0.05
+    colour_rate: float = 0.02
     max_iterations: int = 10
     epsilon_px: float = 1.0
 

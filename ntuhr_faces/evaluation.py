@@ -199,7 +199,7 @@ def caltech_people(n_photos: int) -> list[list[int]]:
 
 def face_nonface_by_person(
     root: Path, rng: np.random.Generator, test_every: int = 3, max_fpr: float = 0.01,
-    pipeline_threshold: float = -0.25, detector_config: StageConfig | None = None,
+    pipeline_threshold: float = -0.25, detector_config: StageConfig | None = None, cv_folds: int = 3,
 ) -> dict:
     """Face / non-face with Caltech split by person: every ``test_every``-th person (the
     2nd, 5th, ...) is held out; a detector is trained on the other people's face crops (plus
@@ -211,8 +211,10 @@ def face_nonface_by_person(
     ``detector_config``: the detector's stage (default HOG + PCA + SVM; the report's
     grey-pattern eigenfaces: :func:`~ntuhr_faces.classifiers.report_face_config`).
     True-positive and false-positive rates are reported apart at the detector's threshold
-    (0) and at the pipeline's ``face_threshold`` (``pipeline_threshold``), both fixed before
-    testing; ``oracle_true_positive_rate_at_fpr`` is the rate at the threshold that gives a
+    (0), at the pipeline's ``face_threshold`` (``pipeline_threshold``), both fixed before
+    testing, and at the threshold chosen on the training people alone (``cross_validated``:
+    ``cv_folds``-fold cross-validation by person, the lowest threshold whose pooled held-out
+    FPR is <= ``max_fpr``); ``oracle_true_positive_rate_at_fpr`` is the rate at the threshold that gives a
     false-positive rate <= ``max_fpr`` on the test negatives themselves (an upper bound).
     """
     root = Path(root)
@@ -220,25 +222,49 @@ def face_nonface_by_person(
     people = caltech_people(len(photos))
     test_people = [p for k, p in enumerate(people) if k % test_every == test_every - 1]
     train_people = [p for k, p in enumerate(people) if k % test_every != test_every - 1]
-    tr = [photos[i][1] for p in train_people for i in p]
     te = [photos[i][1] for p in test_people for i in p]
     cmu = datasets.load_cmu_pose(root / "cmu_pose")
     users = sorted({u for u, _, _ in cmu})[:8]
-    pos = [datasets.caltech_face_crop(p) for p in tr] + [g for u, _, g in cmu if u in users]
-    pos += [j for g in pos for j in datasets.jitter(g, rng, 1, 0.7)]
+    cmu_faces = [g for u, _, g in cmu if u in users]
     nonfaces = datasets.load_caltech_nonfaces(root / "caltech101")
     neg_tr_imgs = [img for items in nonfaces.values() for _, img in items[: len(items) // 2]]
     neg_te_imgs = [img for items in nonfaces.values() for _, img in items[len(items) // 2 :]]
-    neg = datasets.random_crops(neg_tr_imgs, 8 * len(neg_tr_imgs), rng)
-    neg += datasets.random_crops([p[: p.shape[0] // 3] for p in tr[::4]], 2 * len(tr[::4]), rng)
-    detector = FaceDetector(detector_config).fit(pos, neg, rng)
+
+    def train(people_: list[list[int]], neg_imgs: list[np.ndarray]) -> FaceDetector:
+        tr = [photos[i][1] for p in people_ for i in p]
+        pos = [datasets.caltech_face_crop(p) for p in tr] + cmu_faces
+        pos += [j for g in pos for j in datasets.jitter(g, rng, 1, 0.7)]
+        neg = datasets.random_crops(neg_imgs, 8 * len(neg_imgs), rng)
+        neg += datasets.random_crops([p[: p.shape[0] // 3] for p in tr[::4]], 2 * len(tr[::4]), rng)
+        return FaceDetector(detector_config).fit(pos, neg, rng)
+
+    detector = train(train_people, neg_tr_imgs)
+    # the threshold, from the training people alone: cross-validation by person (fold k holds
+    # out every cv_folds-th training person and every cv_folds-th non-face image), the
+    # held-out scores pooled, the threshold the lowest with a pooled FPR <= max_fpr
+    cv_pos, cv_neg = [], []
+    for k in range(cv_folds):
+        held = [p for j, p in enumerate(train_people) if j % cv_folds == k]
+        kept = [p for j, p in enumerate(train_people) if j % cv_folds != k]
+        imgs_in = [img for j, img in enumerate(neg_tr_imgs) if j % cv_folds != k]
+        imgs_out = [img for j, img in enumerate(neg_tr_imgs) if j % cv_folds == k]
+        det = train(kept, imgs_in)
+        held_photos = [photos[i][1] for p in held for i in p]
+        cv_pos.append(det.score([datasets.caltech_face_crop(p) for p in held_photos]))
+        cv_rng = np.random.default_rng(1000 + k)
+        crops = datasets.random_crops(imgs_out, 4 * len(imgs_out), cv_rng)
+        crops += datasets.random_crops([p[: p.shape[0] // 3] for p in held_photos], 2 * len(held_photos), cv_rng)
+        cv_neg.append(det.score(crops))
+    cv_pos_s, cv_neg_s = np.concatenate(cv_pos), np.concatenate(cv_neg)
+    k_fp = int(np.floor(max_fpr * len(cv_neg_s)))
+    thr_cv = float(np.sort(cv_neg_s)[::-1][k_fp]) if k_fp < len(cv_neg_s) else float(cv_neg_s.min())
     test_rng = np.random.default_rng(12345)
     test_neg = datasets.random_crops(neg_te_imgs, 4 * len(neg_te_imgs), test_rng)
     test_neg += datasets.random_crops([p[: p.shape[0] // 3] for p in te], 2 * len(te), test_rng)
     s_pos = detector.score([datasets.caltech_face_crop(p) for p in te])
     s_neg = detector.score(test_neg)
     at = {}
-    for name, thr in (("detector", 0.0), ("pipeline", pipeline_threshold)):
+    for name, thr in (("detector", 0.0), ("pipeline", pipeline_threshold), ("cross_validated", thr_cv)):
         at[name] = {"threshold": thr, "true_positive_rate": float(np.mean(s_pos > thr)),
                     "false_positive_rate": float(np.mean(s_neg > thr))}
     # the best operating point with FPR <= max_fpr, its threshold read off the test negatives
@@ -249,6 +275,9 @@ def face_nonface_by_person(
         "true_positive_rate": at["detector"]["true_positive_rate"],
         "false_positive_rate": at["detector"]["false_positive_rate"],
         "at_threshold": at,
+        "cross_validated": {**at["cross_validated"], "folds": cv_folds, "cv_true_positive_rate": float(np.mean(cv_pos_s > thr_cv)),
+                            "cv_false_positive_rate": float(np.mean(cv_neg_s > thr_cv)),
+                            "n_cv_faces": len(cv_pos_s), "n_cv_nonfaces": len(cv_neg_s)},
         "oracle_true_positive_rate_at_fpr": float(np.mean(s_pos > thr_test)),
         "oracle_fpr": max_fpr,
         "n_test_faces": len(s_pos),
