@@ -84,6 +84,8 @@ PARAMETERS: dict[str, tuple[Any, str, dict]] = {
     "min_density": (0.10, "mean probability / 255 below which a track is lost",
                     {"floating_point_range": float_range(0.0, 0.99)}),
     "max_missed_frames": (8, "frames a lost track coasts before it is removed", {"integer_range": int_range(0, 1000)}),
+    "divergence": ("keep", "Multi-CAMSHIFT step 4 for a lost track: 'keep' (it coasts on its velocity and size) "
+                   "or 'report' (the report: its position, size and velocity are discarded)", {}),
     "classify_every": (3, "run face / pose / identity on a track every N frames", {"integer_range": int_range(1, 1000)}),
     "vote_frames": (7, "answers per track voted over for identity and view", {"integer_range": int_range(1, 1000)}),
     "head_refine": (False, "refine tracks with the elliptical head model (keeps heads that turn away; "
@@ -118,7 +120,7 @@ def pipeline_config_from(v: dict[str, Any]) -> PipelineConfig:
                          "(the background median needs them)")
     tracker = config_from_parameters(
         MultiCamShiftConfig, v, ("pyramid_levels", "detect_threshold", "min_blob_area_px", "min_density",
-                                 "max_missed_frames"), renamed={"max_members": "max_faces"})
+                                 "max_missed_frames", "divergence"), renamed={"max_members": "max_faces"})
     return config_from_parameters(
         PipelineConfig, v, ("classify_every", "vote_frames", "head_refine", "face_threshold", "confirm_votes",
                             "adapt_skin"), tracker=tracker)

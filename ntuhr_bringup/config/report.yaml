@@ -20,3 +20,11 @@ nodes:
       # Seconds of CPU per 320x240 pair (docs/vision.md): /depth comes at a fraction of the
       # camera rate and the node reports the pairs it drops as busy on /diagnostics
       method: report
+  faces:
+    parameters:
+      # section 4 (PipelineConfig.report(), docs/faces.md "Report mode"): Multi-CAMSHIFT step 4
+      # discards a lost member's position, size and velocity; no elliptical head refinement
+      # and no online skin adaptation (both additions of ours)
+      divergence: report
+      head_refine: false
+      adapt_skin: 0.0
