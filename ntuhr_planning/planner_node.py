@@ -68,6 +68,7 @@ from ntuhr_bringup.runtime import (
     QOS_DEFAULT,
     QOS_LATCHED,
     Diagnostics,
+    config_from_parameters,
     declare_parameters,
     float_range,
     int_range,
@@ -159,37 +160,20 @@ def config_from(values: dict[str, Any]) -> PlannerConfig:
     """The core's config from parameter values; raises ValueError with the reason."""
     name = str(values["controls"])
     controls = control_set("report" if name == "robot" and not values["turn_in_place"] else name)
-    return PlannerConfig(
-        footprint_radius_m=float(values["footprint_radius_m"]),
-        unknown_is_free=bool(values["unknown_is_free"]),
-        goal_search_radius_m=float(values["goal_search_radius_m"]),
-        rrt=RRTConfig(
-            metric=str(values["metric"]),  # type: ignore[arg-type]
-            controls=controls,
-            goal_bias=None if float(values["goal_bias"]) < 0 else float(values["goal_bias"]),
-            goal_tolerance_m=float(values["goal_tolerance_m"]),
-            random_control_probability=float(values["random_control_probability"]),
-        ),
-        footsteps=FootstepLimits(
-            step_max1_m=float(values["step_max1_m"]),
-            step_max2_m=float(values["step_max2_m"]),
-            turn_max1_rad=float(values["turn_max1_rad"]),
-            turn_max2_rad=float(values["turn_max2_rad"]),
-            foot_separation_m=float(values["foot_separation_m"]),
-            sole_length_m=float(values["sole_length_m"]),
-            sole_width_m=float(values["sole_width_m"]),
-            mode=str(values["footstep_mode"]),  # type: ignore[arg-type]
-        ),
-    )
+    goal_bias = None if float(values["goal_bias"]) < 0 else float(values["goal_bias"])
+    rrt = config_from_parameters(RRTConfig, values, ("metric", "goal_tolerance_m", "random_control_probability"),
+                                 controls=controls, goal_bias=goal_bias)
+    footsteps = config_from_parameters(
+        FootstepLimits, values, ("step_max1_m", "step_max2_m", "turn_max1_rad", "turn_max2_rad", "foot_separation_m",
+                                 "sole_length_m", "sole_width_m"), renamed={"mode": "footstep_mode"})
+    return config_from_parameters(PlannerConfig, values, ("footprint_radius_m", "unknown_is_free",
+                                                          "goal_search_radius_m"), rrt=rrt, footsteps=footsteps)
 
 
 def policy_from(values: dict[str, Any]) -> ReplanPolicy:
     """The replan policy from parameter values; raises ValueError with the reason."""
-    return ReplanPolicy(
-        arrival_tolerance_m=float(values["arrival_tolerance_m"]),
-        stop_to_replan=bool(values["stop_to_replan"]),
-        replan_when_invalid_only=bool(values["replan_when_invalid_only"]),
-    )
+    return config_from_parameters(ReplanPolicy, values, ("arrival_tolerance_m", "stop_to_replan",
+                                                         "replan_when_invalid_only"))
 
 
 class PlannerNode(Node):
