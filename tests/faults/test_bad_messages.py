@@ -166,12 +166,16 @@ def test_sim_refuses_footsteps_and_trajectories_longer_than_its_limits(ros_conte
         steps = [m.footstep_marker(i, "left" if i % 2 else "right", 0.0, 0.0) for i in range(5000)]
         from visualization_msgs.msg import Marker, MarkerArray
 
-        t0 = time.monotonic()
-        on_steps(MarkerArray(markers=[Marker(action=Marker.DELETEALL), *steps]))
+        too_many_steps = MarkerArray(markers=[Marker(action=Marker.DELETEALL), *steps])
+        too_long = m.trajectory(["neck_yaw"], [[0.0]] * 5000, dt_s=0.01)
+        # the node's own work, in CPU time of this thread: building 5000-element messages is the
+        # sender's, and the unpaced physics thread holding the GIL is waiting, not work
+        t0 = time.thread_time()
+        on_steps(too_many_steps)
         assert "5001 footstep markers exceed the limit of 1001" in node.diag.message
-        on_cmd(m.trajectory(["neck_yaw"], [[0.0]] * 5000, dt_s=0.01))
+        on_cmd(too_long)
         assert "5000 trajectory points exceed the limit of 1000" in node.diag.message
-        assert time.monotonic() - t0 < 2.0
+        assert time.thread_time() - t0 < 0.5
         assert node.diag.counter("rejected") == 2
         on_cmd(m.trajectory(["neck_yaw"], [[0.1]]))
         assert "/joint_commands accepted" in node.diag.message

@@ -16,7 +16,7 @@ import rclpy  # noqa: E402
 from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
-from tests.node.test_vision_node import info_msg  # noqa: E402
+from tests.node.test_stereo_node import info_msg  # noqa: E402
 
 from ntuhr_bringup.bag_ros import Player  # noqa: E402
 from ntuhr_bringup.bags import BagWriter  # noqa: E402
