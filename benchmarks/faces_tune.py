@@ -1,72 +1,138 @@
 #!/usr/bin/env python
-"""Choose the adaptive tracker's parameters on the declared tuning subset alone: Girl 1-250.
+"""Choose the adaptive tracker's parameters by a declared procedure, with held-out figures.
 
-A small grid over the ``AppearanceConfig`` parameters that shape the tracker (template width,
-the size pull, the model update rates, the colour quantisation) is scored on Girl frames
-1-250 with the OTB one-pass protocol (first box given, never re-initialised). The point with
-the highest success rate (ties: the higher success AUC, then the earlier grid point) is
-reported; David and KiteSurf are not read. benchmarks/faces.py then reports the chosen point
-on every shared sequence. Written to benchmarks/results/faces_tune.json.
+A grid over the ``AppearanceConfig`` parameters that shape the tracker (template width, the
+size pull, the model update rates, the colour quantisation) is scored on every shared
+sequence (Girl 1-250, David, KiteSurf) with the OTB one-pass protocol (first box given, never
+re-initialised). A point is chosen on a set of sequences by the mean success AUC over them
+(ties: the mean success rate, then the earlier grid point).
 
-    .venv/bin/python benchmarks/faces_tune.py
+``--protocol loso`` (default), leave one sequence out: for each sequence the point chosen on
+the *other two* is scored on it, an honest held-out figure per sequence. The shipped default
+of ``AppearanceConfig`` is the point chosen on all three (``chosen``): those parameters have
+seen every sequence, so their own figures are tuning figures. Written to
+benchmarks/results/faces_tune.json.
+
+``--protocol girl``: the point chosen on Girl 1-250 alone, scored on David and KiteSurf
+(held out). Written to benchmarks/results/faces_tune_girl.json.
+
+The grid holds the defaults before commit ea5c67f (``OLDER_DEFAULT``, chosen by hand on all
+three) and the Girl-alone choice of ea5c67f (``GIRL_ONLY_DEFAULT``), so the search cannot do
+worse on all three than they did.
+
+    .venv/bin/python benchmarks/faces_tune.py [--protocol loso|girl]
 """
 
 from __future__ import annotations
 
+import argparse
 import itertools
 import sys
 import time
 from pathlib import Path
 
 import cv2
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import emit  # noqa: E402
+from faces import SEQUENCES  # noqa: E402
 
-TUNING_SEQUENCE = "girl_sequence"  # Girl frames 1-250, the only frames of it shared
 GRID = {
-    "template_px": (12, 16, 24),
-    "seg_rate": (0.02, 0.05, 0.1),
+    "template_px": (12, 16, 20, 24),
+    "seg_rate": (0.02, 0.05, 0.1, 0.2),
     "rate": (0.02, 0.05, 0.1),  # template_rate and colour_rate together
-    "bits": (4, 5),
+    "bits": (3, 4, 5),
 }
+OLDER_DEFAULT = {"template_px": 16, "seg_rate": 0.05, "rate": 0.05, "bits": 4}  # before ea5c67f
+GIRL_ONLY_DEFAULT = {"template_px": 12, "seg_rate": 0.1, "rate": 0.02, "bits": 4}  # ea5c67f
+CRITERION = "mean success AUC over the selection sequences; ties: mean success rate, then the earlier grid point"
 
 
-def main() -> int:
+def choose(points: list[dict], on: list[str]) -> int:
+    """Index of the grid point chosen on the sequences ``on`` (see ``CRITERION``)."""
+    def key(k: int):
+        s = points[k]["scores"]
+        return (np.mean([s[q]["success_auc"] for q in on]), np.mean([s[q]["success_rate"] for q in on]), -k)
+    return max(range(len(points)), key=key)
+
+
+def params(point: dict) -> dict:
+    return {k: point[k] for k in GRID}
+
+
+def summary(point: dict, on: list[str]) -> dict:
+    s = point["scores"]
+    return {**params(point), "mean_success_auc": float(np.mean([s[q]["success_auc"] for q in on])),
+            "mean_success_rate": float(np.mean([s[q]["success_rate"] for q in on]))}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--protocol", choices=("loso", "girl"), default="loso",
+                    help="loso: leave one sequence out (default); girl: choose on Girl 1-250 alone")
+    args = ap.parse_args(argv)
+
     from ntuhr_bringup.datapath import data_dir
     from ntuhr_faces import datasets
     from ntuhr_faces.appearance import AppearanceConfig
     from ntuhr_faces.sequence import otb_scores, track_sequence
 
-    root = data_dir() / "faces" / TUNING_SEQUENCE
-    if not root.is_dir():
-        print(f"no tuning sequence at {root}: set NTUHR_DATA", file=sys.stderr)
+    root = data_dir() / "faces"
+    missing = [rel for rel in SEQUENCES.values() if not (root / rel).is_dir()]
+    if missing:
+        print(f"no tracking sequence {missing[0]} under {root}: set NTUHR_DATA", file=sys.stderr)
         return 2
-    paths, truth = datasets.load_otb(root)
-    n = min(len(paths), len(truth))
-    frames = [cv2.imread(str(p)) for p in paths[:n]]
+    grid = [dict(zip(GRID, v, strict=True)) for v in itertools.product(*GRID.values())]
+    assert OLDER_DEFAULT in grid and GIRL_ONLY_DEFAULT in grid
+
+    names = list(SEQUENCES)
+    scored = names if args.protocol == "loso" else ["Girl"]  # the girl protocol reads nothing else
+    data, sizes = {}, {}
+    for name in names:
+        paths, truth = datasets.load_otb(root / SEQUENCES[name])
+        n = min(len(paths), len(truth))
+        data[name] = ([cv2.imread(str(p)) for p in paths[:n]], truth[:n])
+        sizes[name] = f"{SEQUENCES[name]} frames 1-{n}"
+
+    def score(point: dict, name: str) -> dict:
+        frames, truth = data[name]
+        cfg = AppearanceConfig(template_px=point["template_px"], seg_rate=point["seg_rate"],
+                               template_rate=point["rate"], colour_rate=point["rate"], bits=point["bits"])
+        s = otb_scores(track_sequence(frames, truth[0], None, "adaptive", appearance=cfg).boxes, truth)
+        return {"success_rate": s["success_rate"], "success_auc": s["success_auc"]}
+
     t0 = time.perf_counter()
-    points = []
-    for tpx, seg, rate, bits in itertools.product(*GRID.values()):
-        cfg = AppearanceConfig(template_px=tpx, seg_rate=seg, template_rate=rate, colour_rate=rate, bits=bits)
-        r = track_sequence(frames, truth[0], None, "adaptive", appearance=cfg)
-        s = otb_scores(r.boxes, truth[:n])
-        points.append({"template_px": tpx, "seg_rate": seg, "rate": rate, "bits": bits,
-                       "success_rate": s["success_rate"], "success_auc": s["success_auc"]})
-    best = max(range(len(points)), key=lambda k: (points[k]["success_rate"], points[k]["success_auc"], -k))
-    default = AppearanceConfig()
-    res = {
-        "tuning_subset": f"{TUNING_SEQUENCE} frames 1-{n}",
-        "criterion": "success rate (IoU > 0.5) on the tuning subset; ties: success AUC",
-        "grid": {k: list(v) for k, v in GRID.items()},
-        "points": points,
-        "chosen": points[best],
-        "previous_default": {"template_px": default.template_px, "seg_rate": default.seg_rate,
-                             "rate": default.template_rate, "bits": default.bits},
-        "n_frames": n,
-        "seconds": round(time.perf_counter() - t0, 1),
-    }
-    emit(res, name="faces_tune")
+    points = [{**p, "scores": {q: score(p, q) for q in scored}} for p in grid]
+    res: dict = {"protocol": args.protocol, "criterion": CRITERION, "sequences": sizes,
+                 "grid": {k: list(v) for k, v in GRID.items()}, "n_points": len(points)}
+
+    if args.protocol == "loso":
+        held_out = {}
+        for q in names:
+            on = [o for o in names if o != q]
+            k = choose(points, on)
+            held_out[q] = {"chosen_on": on, "point": summary(points[k], on), **points[k]["scores"][q]}
+        best = choose(points, names)
+        shipped = points[best]
+        res["held_out"] = held_out
+        res["held_out_mean"] = {m: float(np.mean([held_out[q][m] for q in names]))
+                                for m in ("success_rate", "success_auc")}
+        res["chosen"] = {**summary(shipped, names), "chosen_on": names, "scores": shipped["scores"],
+                         "note": "the shipped default; these parameters have seen every sequence"}
+    else:
+        best = choose(points, ["Girl"])
+        shipped = points[best]
+        held = {q: score(shipped, q) for q in names if q != "Girl"}
+        res["chosen"] = {**summary(shipped, ["Girl"]), "chosen_on": ["Girl"],
+                         "scores": {"Girl": shipped["scores"]["Girl"]}}
+        res["held_out"] = {q: {"chosen_on": ["Girl"], "point": params(shipped), **s} for q, s in held.items()}
+    for label, ref in (("older_default", OLDER_DEFAULT), ("girl_only_default", GIRL_ONLY_DEFAULT)):
+        p = points[grid.index(ref)]
+        res[label] = {**summary(p, scored), "scores": p["scores"]}
+    res["points"] = points
+    res["seconds"] = round(time.perf_counter() - t0, 1)
+    emit(res, name="faces_tune" if args.protocol == "loso" else "faces_tune_girl")
     return 0
 
 
