@@ -61,20 +61,21 @@ class AppearanceConfig:
     max_iterations, epsilon_px : mean-shift termination.
     """
 
-    # template_px, seg_rate, template_rate / colour_rate and bits chosen on Girl frames 1-250
-    # alone (benchmarks/faces_tune.py, docs/faces.md "Tracking real video")
+    # template_px, seg_rate, template_rate / colour_rate and bits: the point chosen on all three
+    # shared sequences (benchmarks/faces_tune.py; its held-out figures are leave-one-sequence-out,
+    # docs/faces.md "Tracking real video")
     bits: int = 4
     surround: float = 3.0
     roi: float = 3.0
     template_px: int = 12
     search_margin: float = 0.2
     scales: tuple[float, ...] = (0.96, 0.98, 1.0, 1.02, 1.04)
-    seg_rate: float = 0.1
+    seg_rate: float = 0.05
     min_ncc: float = 0.3
     update_ncc: float = 0.5
-    template_rate: float = 0.02
+    template_rate: float = 0.1
     update_density: float = 0.4
-    colour_rate: float = 0.02
+    colour_rate: float = 0.1
     max_iterations: int = 10
     epsilon_px: float = 1.0
 

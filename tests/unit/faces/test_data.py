@@ -77,9 +77,10 @@ def test_orl_random_splits_are_5_5_partitions():
     assert any(not all(np.array_equal(a, b) for a, b in zip(gallery[n], fixed[n], strict=True)) for n in gallery)
 
 
-def test_adaptive_tracker_defaults_are_the_point_chosen_on_girl_1_250():
-    """The tracker's defaults are the ones benchmarks/faces_tune.py chose on the declared
-    tuning subset (Girl 1-250, whose results file is committed), and on that subset they track."""
+def test_adaptive_tracker_defaults_are_the_point_chosen_on_all_three_sequences():
+    """The tracker's defaults are the point benchmarks/faces_tune.py chose on all three shared
+    sequences (its committed results file), the held-out figures are leave-one-sequence-out,
+    and on Girl 1-250 the defaults reproduce the file's score."""
     import json
     from pathlib import Path
 
@@ -88,11 +89,14 @@ def test_adaptive_tracker_defaults_are_the_point_chosen_on_girl_1_250():
     tune = json.loads((Path(__file__).parents[3] / "benchmarks" / "results" / "faces_tune.json").read_text())
     d = AppearanceConfig()
     chosen = tune["chosen"]
-    assert tune["tuning_subset"].startswith("girl_sequence")
+    names = ["Girl", "David", "KiteSurf"]
+    assert tune["protocol"] == "loso" and chosen["chosen_on"] == names
     assert (d.template_px, d.seg_rate, d.template_rate, d.colour_rate, d.bits) == (
         chosen["template_px"], chosen["seg_rate"], chosen["rate"], chosen["rate"], chosen["bits"])
+    for q in names:  # each held-out figure comes from a point chosen without that sequence
+        assert tune["held_out"][q]["chosen_on"] == [o for o in names if o != q]
     paths, truth = datasets.load_otb(ROOT / "girl_sequence")
     n = min(len(paths), len(truth))
     frames = [cv2.imread(str(p)) for p in paths[:n]]
     s = otb_scores(track_sequence(frames, truth[0]).boxes, truth[:n])
-    assert s["success_rate"] == pytest.approx(chosen["success_rate"])  # tuning data: measured 1.0
+    assert s["success_rate"] == pytest.approx(chosen["scores"]["Girl"]["success_rate"])
