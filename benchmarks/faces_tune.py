@@ -18,7 +18,8 @@ benchmarks/results/faces_tune.json.
 
 The grid holds the defaults before commit ea5c67f (``OLDER_DEFAULT``, chosen by hand on all
 three) and the Girl-alone choice of ea5c67f (``GIRL_ONLY_DEFAULT``), so the search cannot do
-worse on all three than they did.
+worse on all three than they did. OpenCV's ``cv2.TrackerMIL`` and CamShift (hue histogram of
+the first box) are scored on the same sequences in the same run (``baselines``).
 
     .venv/bin/python benchmarks/faces_tune.py [--protocol loso|girl]
 """
@@ -46,6 +47,7 @@ GRID = {
 }
 OLDER_DEFAULT = {"template_px": 16, "seg_rate": 0.05, "rate": 0.05, "bits": 4}  # before ea5c67f
 GIRL_ONLY_DEFAULT = {"template_px": 12, "seg_rate": 0.1, "rate": 0.02, "bits": 4}  # ea5c67f
+BASELINES = ("mil", "opencv-camshift")  # need no skin model
 CRITERION = "mean success AUC over the selection sequences; ties: mean success rate, then the earlier grid point"
 
 
@@ -95,12 +97,15 @@ def main(argv=None) -> int:
         data[name] = ([cv2.imread(str(p)) for p in paths[:n]], truth[:n])
         sizes[name] = f"{SEQUENCES[name]} frames 1-{n}"
 
-    def score(point: dict, name: str) -> dict:
+    def run(name: str, method: str, cfg: AppearanceConfig | None = None) -> dict:
         frames, truth = data[name]
-        cfg = AppearanceConfig(template_px=point["template_px"], seg_rate=point["seg_rate"],
-                               template_rate=point["rate"], colour_rate=point["rate"], bits=point["bits"])
-        s = otb_scores(track_sequence(frames, truth[0], None, "adaptive", appearance=cfg).boxes, truth)
+        s = otb_scores(track_sequence(frames, truth[0], None, method, appearance=cfg).boxes, truth)
         return {"success_rate": s["success_rate"], "success_auc": s["success_auc"]}
+
+    def score(point: dict, name: str) -> dict:
+        return run(name, "adaptive", AppearanceConfig(
+            template_px=point["template_px"], seg_rate=point["seg_rate"], template_rate=point["rate"],
+            colour_rate=point["rate"], bits=point["bits"]))
 
     t0 = time.perf_counter()
     points = [{**p, "scores": {q: score(p, q) for q in scored}} for p in grid]
@@ -130,6 +135,7 @@ def main(argv=None) -> int:
     for label, ref in (("older_default", OLDER_DEFAULT), ("girl_only_default", GIRL_ONLY_DEFAULT)):
         p = points[grid.index(ref)]
         res[label] = {**summary(p, scored), "scores": p["scores"]}
+    res["baselines"] = {m: {q: run(q, m) for q in names} for m in BASELINES}
     res["points"] = points
     res["seconds"] = round(time.perf_counter() - t0, 1)
     emit(res, name="faces_tune" if args.protocol == "loso" else "faces_tune_girl")
