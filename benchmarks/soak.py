@@ -333,13 +333,17 @@ def main() -> int:
         # the witnessed topics' publishers by node name: sim (description), mapping, planner
         by_node = {"sim": restarts_at.get("description", []), "mapping": restarts_at.get("vision", []),
                    "planner": restarts_at.get("planning", [])}
-        topics = check_bag(bag, witness, recorder_killed_at - 2.0, by_node, grace_s=20.0) if rec["ok"] else {}
+        # the bringup may have ended before the recorder's kill (a node out of restarts stops it)
+        ended_early = recorder_killed_at is None
+        last_flush = (time.monotonic() if ended_early else recorder_killed_at) - 2.0
+        topics = check_bag(bag, witness, last_flush, by_node, grace_s=20.0) if rec["ok"] else {}
         goals = goals_reached(goals_sent, witness, t0_mono, chaos.kills)
         chaos_report = {
             "seed": args.seed,
             "period_s": args.chaos_period,
             "kills": [{k: v for k, v in kill.items() if k != "t_mono"} for kill in chaos.kills],
-            "recorder_killed_at_s": round(recorder_killed_at - t0_mono, 1),
+            "recorder_killed_at_s": None if ended_early else round(recorder_killed_at - t0_mono, 1),
+            "bringup_ended_before_the_recorder_kill": ended_early,
             "recovery": {k: v for k, v in rec.items() if k != "topics"},
             "topics": topics,
             "lost_before_last_flush": sum(v["lost"] for v in topics.values()),

@@ -365,8 +365,8 @@ class Supervisor:
             _wait_group_gone(child.proc.pid, timeout_s=2.0)
         if child.reader is not None:
             child.reader.join(timeout=1)
-        if child.up_since is not None and time.monotonic() - child.up_since > 60:
-            child.restarts = 0  # a node that ran a minute earned a fresh budget
+        if child.up_since is not None and time.monotonic() - child.up_since > self.config.restart_budget_reset_s:
+            child.restarts = 0  # it ran well: this exit is not part of a crash loop
         if code == BAD_INPUT_EXIT:
             child.state = "failed"
             reason = next((ln for ln in reversed(child.log_tail) if ln.startswith("error:")), "")

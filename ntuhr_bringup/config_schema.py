@@ -10,6 +10,7 @@ Format::
 
     startup_timeout_s: 30          # how long a node may take to appear on the graph
     stop_timeout_s: 8              # SIGINT -> SIGKILL grace period
+    restart_budget_reset_s: 30     # a node up this long has its restart count cleared
     nodes:
       planner:
         module: ntuhr_planning.planner_node      # run as `python -m <module> --ros-args --params-file ...`
@@ -46,7 +47,7 @@ _NODE_KEYS = {
     "parameters": dict,
     "description": str,
 }
-_TOP_KEYS = {"startup_timeout_s": float, "stop_timeout_s": float, "nodes": dict}
+_TOP_KEYS = {"startup_timeout_s": float, "stop_timeout_s": float, "restart_budget_reset_s": float, "nodes": dict}
 
 
 @dataclass(frozen=True)
@@ -73,6 +74,10 @@ class BringupConfig:
     nodes: dict[str, NodeSpec]
     startup_timeout_s: float = 30.0
     stop_timeout_s: float = 8.0
+    #: a node that stayed up this long since its last start has its restart count cleared:
+    #: ``max_restarts`` bounds a crash loop (dying again within this time), not the number
+    #: of outside kills over a long run
+    restart_budget_reset_s: float = 30.0
 
 
 def _type_ok(value: Any, expected: type) -> bool:
@@ -134,7 +139,7 @@ def _check_keys(section: dict, allowed: dict[str, type], where: str) -> None:
 def _check_numbers(section: dict, where: str) -> None:
     """Timeouts and restart settings: finite, and not negative (a NaN back-off would make
     every restart wait forever, a negative one start at once)."""
-    for key in ("startup_timeout_s", "stop_timeout_s"):
+    for key in ("startup_timeout_s", "stop_timeout_s", "restart_budget_reset_s"):
         if key in section and not (math.isfinite(section[key]) and section[key] > 0):
             raise ConfigError(f"{where}{key}: {section[key]!r} must be a positive number of seconds")
     if "restart_backoff_s" in section and not (
@@ -249,6 +254,7 @@ def load_config(path: str | Path | None = None) -> BringupConfig:
         nodes=nodes,
         startup_timeout_s=float(merged.get("startup_timeout_s", 30.0)),
         stop_timeout_s=float(merged.get("stop_timeout_s", 8.0)),
+        restart_budget_reset_s=float(merged.get("restart_budget_reset_s", 30.0)),
     )
 
 

@@ -3,6 +3,9 @@
 # set any key shown here and nothing else; parameters are the nodes' ROS parameters (see docs/).
 startup_timeout_s: 60.0
 stop_timeout_s: 8.0
+# a node up this long since its last start has its restart count cleared: max_restarts bounds
+# a crash loop, not the number of outside kills over a long run
+restart_budget_reset_s: 30.0
 nodes:
   sim:
     description: PyBullet simulation of NTUHR-II (clock, IMU, encoders, sole forces, ground truth, head stereo pair, walking)
