@@ -65,6 +65,7 @@ __all__ = [
     "occupancy_grid_to_map",
     "odometry_to_arrays",
     "odometry_to_msg",
+    "update_odometry",
     "path_to_poses",
     "points_to_cloud",
     "pose2d_to_pose",
@@ -453,6 +454,17 @@ def odometry_to_msg(
     msg = Odometry()
     msg.header = _header(frame_id, stamp)
     msg.child_frame_id = child_frame_id
+    for i, v in (pose_variances or {}).items():
+        msg.pose.covariance[i] = float(v)
+    return update_odometry(msg, position, orientation_xyzw, twist, stamp=msg.header.stamp)
+
+
+def update_odometry(msg: Odometry, position: Sequence[float], orientation_xyzw: Sequence[float],
+                    twist: Sequence[float], *, stamp: Time) -> Odometry:
+    """Set the stamp, pose and twist of ``msg`` (as :func:`odometry_to_msg` takes them), its
+    frames and covariance kept: a node that publishes odometry at sensor rate builds the
+    message once and reuses it (rclpy serialises a message when it is published)."""
+    msg.header.stamp = stamp
     p = msg.pose.pose
     p.position.x, p.position.y, p.position.z = (float(v) for v in position)
     o = p.orientation
@@ -460,8 +472,6 @@ def odometry_to_msg(
     tw = msg.twist.twist
     tw.linear.x, tw.linear.y, tw.linear.z = (float(v) for v in twist[:3])
     tw.angular.x, tw.angular.y, tw.angular.z = (float(v) for v in twist[3:6])
-    for i, v in (pose_variances or {}).items():
-        msg.pose.covariance[i] = float(v)
     return msg
 
 

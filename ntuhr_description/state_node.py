@@ -47,6 +47,7 @@ from ntuhr_bringup.conversions import (
     odometry_to_msg,
     stamp_to_ns,
     transform_to_msg,
+    update_odometry,
 )
 from ntuhr_bringup.runtime import (
     QOS_DEFAULT,
@@ -163,6 +164,12 @@ class StateNode(Node):
         self._next_checkpoint_ns = 0
         self._layouts: dict[tuple[str, ...], _Layout] = {}
         self._tf_bytes: dict[tuple[tuple[str, str], ...], TFBytes] = {}
+        # /odom is built once and only its numbers change (50 Hz of sim time); its position
+        # uncertainty grows with the distance walked (~0.5 % measured): a fixed, honest order
+        # of magnitude rather than a tracked covariance
+        self._odom_msg = odometry_to_msg((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), (0.0,) * 6,
+                                         frame_id=p["odom_frame"], child_frame_id=p["base_frame"],
+                                         pose_variances={0: 1e-4, 7: 1e-4, 14: 1e-4, 21: 1e-5, 28: 1e-5, 35: 1e-4})
         self._diag_stance, self._next_diag_ns = None, 0
 
         self.pub_odom = self.create_publisher(Odometry, "/odom", QOS_DEFAULT)
@@ -470,8 +477,6 @@ class StateNode(Node):
     # ---- outputs ---------------------------------------------------------------------------
     # What is published at 50 Hz costs little: /tf goes out as bytes filled into a fixed
     # layout (raw_tf: rclpy's conversion of 25 TransformStamped took ~0.4 ms a message), and
-    # the /odom message is built once, only its numbers change (rclpy serialises a message
-    # when publish() is called, so reusing it is safe).
     @staticmethod
     def _transform(parent: str, child: str, T: np.ndarray, stamp) -> TransformStamped:
         return transform_to_msg(parent, child, T[:3, 3], matrix_to_quaternion(T[:3, :3]), stamp)
@@ -484,12 +489,8 @@ class StateNode(Node):
 
     def _publish_odom(self, est, stamp) -> None:
         T = est.base_pose
-        # odometry: position uncertainty grows with the distance walked (~0.5 % measured);
-        # a fixed, honest order of magnitude rather than a tracked covariance
-        self.pub_odom.publish(odometry_to_msg(
-            T[:3, 3], matrix_to_quaternion(T[:3, :3]), est.twist, frame_id=self._p["odom_frame"],
-            child_frame_id=self._p["base_frame"], stamp=stamp,
-            pose_variances={0: 1e-4, 7: 1e-4, 14: 1e-4, 21: 1e-5, 28: 1e-5, 35: 1e-4}))
+        self.pub_odom.publish(update_odometry(self._odom_msg, T[:3, 3], matrix_to_quaternion(T[:3, :3]), est.twist,
+                                              stamp=stamp))
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -69,6 +69,13 @@ def _send_standing(h: Harness, model, q, k: int, *, fz: float = 8.8) -> None:
         js.header.stamp = stamp
         js.name, js.position = list(model.joint_names), [float(v) for v in q]
         h.pub_js.publish(js)
+    # in step with the node, as the sensors are with a paced simulation: a feed that outran it
+    # would fill its queues with samples it then drops, and every stamp check would race
+    ns = int(1e9) + k * 5_000_000
+    try:
+        h.spin_until(lambda: h.node._last_imu_ns >= ns and not h.node._pending, 0.5, "the sample taken")  # noqa: SLF001
+    except AssertionError:
+        pass  # a sample the node drops on purpose (before a reset, a new time line) is never taken
 
 
 def test_standing_robot_gets_odometry_and_its_transform_tree(harness):
@@ -210,16 +217,20 @@ def test_a_restarted_simulation_starts_the_estimate_again_from_the_start_pose(ha
     h.spin_until(lambda: all(p.get_subscription_count() > 0 for p in (h.pub_js, h.pub_imu, *h.pub_w.values())),
                  20, "the node's subscriptions")
     k = 2000  # 11 s of sim time
+    last_k = None  # the last sample to send on this time line (None: no end)
 
     def feed(until) -> bool:
+        """Send the next sample (until ``last_k``), then test ``until``: a feed that outran the
+        node would fill its queues with samples it then drops, stamped ever later."""
         nonlocal k
-        _send_standing(h, model, q, k)
-        k += 1
+        if last_k is None or k <= last_k:
+            _send_standing(h, model, q, k)
+            k += 1
         return until()
 
     h.spin_until(lambda: feed(lambda: len(h.odom) >= 3), 30, "/odom on the first time line")
     assert stamp_to_ns(h.odom[-1].header.stamp) > 10_000_000_000
-    k = 0  # the simulation restarted: 1 s of sim time
+    k, last_k = 0, 800  # the simulation restarted: its first 4 s of sim time
     n = len(h.odom)
     h.spin_until(lambda: feed(lambda: len(h.odom) >= n + 3 and stamp_to_ns(h.odom[-1].header.stamp) < 5_000_000_000),
                  30, "/odom on the new time line")
@@ -273,7 +284,19 @@ def test_the_simulations_reset_starts_the_estimate_again_at_the_pose_it_announce
     mid = np.array([o.position.x, o.position.y]) + np.array([[c, -s], [s, c]]) @ ((feet[0] + feet[1]) / 2)
     assert mid == pytest.approx([-0.3, 0.2], abs=1e-3)
     assert 2 * math.atan2(o.orientation.z, o.orientation.w) == pytest.approx(0.5, abs=1e-3)
-    assert h.node.diag.counter("pre_reset_samples") > 0  # the samples sent after k but stamped before the reset
+    # a late sample of the robot before the reset (stamped before it, arriving after it) is
+    # dropped and counted, not integrated; sent here, so the check does not depend on how far
+    # the feed ran ahead of the node when the reset came
+    # (a force sample: a late IMU sample from further back would be a time jump instead)
+    from geometry_msgs.msg import WrenchStamped
+
+    late = WrenchStamped()
+    late.header.stamp = ns_to_stamp(reset_ns - 5_000_000)
+    late.wrench.force.z = 8.8
+    before = h.node.diag.counter("pre_reset_samples")
+    h.pub_w["l"].publish(late)
+    h.spin_until(lambda: h.node.diag.counter("pre_reset_samples") > before, 10, "the late pre-reset sample dropped")
+    assert h.odom[-1].pose.pose == o
 
 
 def test_a_restarted_node_continues_from_the_checkpoint_of_its_run(ros_context, tmp_path):
@@ -335,8 +358,10 @@ def test_the_estimate_follows_the_simulation_back_to_its_start_pose_on_reset(ros
     from ntuhr_description.walking import scripted_footsteps
     from tests.helpers import spin_until
 
+    # paced, as in the bringup: an unpaced physics thread in this process starves the
+    # estimator of the GIL, and a starved estimator drops the samples it needs to switch stance
     sim = SimNode(context=ros_context, parameter_overrides=parameter_overrides(
-        {"real_time": False, "camera_rate_hz": 0.0, "render_process": False}))
+        {"real_time": True, "camera_rate_hz": 0.0, "render_process": False}))
     state = StateNode(context=ros_context)
     io = Node("reset_probe", context=ros_context)
     ex = MultiThreadedExecutor(num_threads=3, context=ros_context)
