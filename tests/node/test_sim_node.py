@@ -188,8 +188,10 @@ def test_sim_node_builds_its_world_from_a_map_file_and_reports_obstacle_contacts
         assert box.center[1] == pytest.approx(0.575) and box.size[:2] == pytest.approx((0.2, 0.05))
         spin_until(ex, lambda: probe.saw("the robot touches an obstacle"), 20.0, "obstacle contact reported")
         spin_until(ex, lambda: len(probe.odom) > 2, 10.0, "odometry")
-        p = probe.odom[-1].pose.pose.position
-        assert abs(p.x - 0.5) < 0.05 and abs(p.y - 0.5) < 0.05  # odom = map at the start pose
+        # odom = map at the start pose: the first sample (the unpaced robot then stands against
+        # the wall for as much sim time as the machine is fast, and the contact nudges it)
+        p = probe.odom[0].pose.pose.position
+        assert abs(p.x - 0.5) < 0.05 and abs(p.y - 0.5) < 0.05
     finally:
         ex.shutdown(timeout_sec=2.0)
         node.destroy_node()
