@@ -284,6 +284,24 @@ def live_mapper_start(inputs: list[BagMessage], first_map: BagMessage, context, 
                          f"(best agreement {max(scores.values(), default=0):.4f})")
 
 
+def placeable_depths(depth_msgs: list[BagMessage], odom_msgs: list[BagMessage], tolerance_s: float) -> int:
+    """How many of the depth images the recorded odometry places (by header stamps, as the
+    mapper does, with every recorded /odom in its history)."""
+    from ntuhr_vision.mapping import MappingError, PoseHistory
+
+    history = PoseHistory(max_len=len(odom_msgs) + 1)
+    for m in sorted(odom_msgs, key=lambda m: stamp_to_ns(deserialize_message(m.data, Odometry).header.stamp)):
+        history.add(stamp_to_ns(deserialize_message(m.data, Odometry).header.stamp), np.eye(4))
+    n = 0
+    for m in depth_msgs:
+        try:
+            history.pose_at(stamp_to_ns(deserialize_message(m.data, Image).header.stamp), tolerance_s)
+            n += 1
+        except MappingError:
+            pass
+    return n
+
+
 def test_replayed_mapping_passes_through_every_recorded_map(sim_recording, ros_context, process_env, tmp_path):
     """/depth + /odom (+ camera_info) in: the fresh mapper's map after each integrated frame is
     kept; every /map the live mapper published must be one of those maps, in the recorded
@@ -343,7 +361,14 @@ def test_replayed_mapping_passes_through_every_recorded_map(sim_recording, ros_c
         ours = lambda: [m for m in published if (m.info.height, m.info.width) == snapshots[-1].shape]  # noqa: E731
         wait_for(lambda: bool(ours()), 10, "the replayed /map")
 
-    assert len(snapshots) >= 0.95 * len(depth_msgs), f"{len(snapshots)} of {len(depth_msgs)} depths integrated"
+    # a depth image the recorded odometry cannot place (the state node stalled on a loaded
+    # machine and /odom has a gap around its stamp) was refused live as well: the replay
+    # must integrate nearly every frame that the recorded odometry places
+    placeable = placeable_depths(depth_msgs, [m for m in inputs if m.topic == "/odom"],
+                                 float(node.get_parameter("odom_tolerance_s").value))
+    assert placeable >= 0.5 * len(depth_msgs), f"the recorded /odom places only {placeable} of {len(depth_msgs)} depths"
+    assert len(snapshots) >= 0.95 * placeable, (
+        f"{len(snapshots)} of {len(depth_msgs)} depths integrated ({placeable} placed by the recorded /odom)")
     final = occupancy_grid_to_map(ours()[-1])
     assert np.array_equal(final.data, snapshots[-1])
     assert (final.resolution, final.origin_x, final.origin_y) == (
