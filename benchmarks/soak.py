@@ -74,6 +74,18 @@ def node_processes(root_pid: int):
     return out
 
 
+def export_tree(commit: str, dest: Path) -> Path:
+    """The repository's tree at ``commit``, exported to ``dest`` (replaced)."""
+    import shutil
+
+    root = Path(__file__).resolve().parent.parent
+    shutil.rmtree(dest, ignore_errors=True)
+    dest.mkdir(parents=True)
+    archive = subprocess.run(["git", "archive", commit], cwd=root, capture_output=True, check=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
+    return dest
+
+
 class Monitor:
     """Counts messages per topic and collects diagnostics counters (own rclpy context)."""
 
@@ -206,6 +218,9 @@ def main() -> int:
     ap.add_argument("--chaos", action="store_true", help="SIGKILL a random node every --chaos-period, record and check a bag")
     ap.add_argument("--chaos-period", type=float, default=60.0, help="seconds between kills")
     ap.add_argument("--seed", type=int, default=0, help="which node is killed when (--chaos)")
+    ap.add_argument("--ref", default=None, metavar="COMMIT",
+                    help="run the bringup of this commit's tree (exported with git archive), for a before/after pair")
+    ap.add_argument("--name", default=None, help="results file name (default: soak, soak_chaos with --chaos)")
     args = ap.parse_args()
 
     import psutil
@@ -214,6 +229,9 @@ def main() -> int:
 
     out = out_dir(args.out, "soak")
     env = child_environment()
+    if args.ref:
+        tree = export_tree(args.ref, out / "ref_tree")
+        env["PYTHONPATH"] = str(tree)  # every node bringup starts imports that tree's code
     cmd = [sys.executable, "-m", "ntuhr_bringup.cli", "bringup", "--duration", str(args.duration)]
     if args.config:
         cmd += ["--config", args.config]
@@ -236,6 +254,11 @@ def main() -> int:
     t0_mono = time.monotonic()
     samples: dict[str, list[tuple[float, float, float]]] = {}
     tracked: dict[int, psutil.Process] = {}  # cpu_percent needs the same object between samples
+    # CPU seconds per simulated second: each process's CPU time (user + system) since the
+    # previous sample, summed per node while the robot walks, over the /clock span they cover
+    cpu_seen: dict[int, float] = {}
+    cpu_walk: dict[str, float] = {}
+    sim_walk: list[float] = []  # /clock [s] at the samples from the first goal on
     t0 = time.monotonic()
     load_start = list(os.getloadavg())
     first_goal_wall: float | None = None
@@ -251,14 +274,23 @@ def main() -> int:
                     family = [p, *p.children(recursive=True)]
                 except psutil.Error:
                     continue
+                used = 0.0
                 for q in family:
                     try:
                         with q.oneshot():
                             rss += q.memory_info().rss / 2**20
                             cpu += tracked.setdefault(q.pid, q).cpu_percent(None)
+                            t = q.cpu_times()
                     except psutil.Error:
                         continue
+                    total = t.user + t.system
+                    used += total - cpu_seen.get(q.pid, total if first_goal_wall is None else 0.0)
+                    cpu_seen[q.pid] = total
                 samples.setdefault(name, []).append((now, cpu, rss))
+                if first_goal_wall is not None and sim_walk:
+                    cpu_walk[name] = cpu_walk.get(name, 0.0) + used
+            if first_goal_wall is not None:
+                sim_walk.append(monitor.sim_now)
             if tour and next_goal_at <= now < args.duration - 5.0:  # not into the stop
                 goal = tour[len(goals_sent) % len(tour)]
                 res = subprocess.run([sys.executable, "-m", "ntuhr_bringup.cli", "goal", *map(str, goal)], env=env,
@@ -358,6 +390,10 @@ def main() -> int:
         return topics.get(topic, {}).get("per_sim_s")
 
     rtf_all, rtf_walk = monitor.rtf(), monitor.rtf(first_goal_wall)
+    sim_span = (sim_walk[-1] - sim_walk[0]) if len(sim_walk) >= 2 else float("nan")
+    cpu_per_sim_s = {n: round(c / sim_span, 4) for n, c in sorted(cpu_walk.items())} if sim_span > 0 else {}
+    if cpu_per_sim_s:
+        cpu_per_sim_s["total"] = round(sum(cpu_per_sim_s.values()), 4)
     cams = [t for t in topics if t.startswith("/stereo/") and t.endswith("image_raw")]
     targets = {
         "rtf_paced_at_least_1": {"value": rtf_walk if rtf_walk is not None else rtf_all,
@@ -368,6 +404,7 @@ def main() -> int:
     emit(
         {
             "benchmark": "soak",
+            "tree": args.ref or "this commit",
             "duration_s": args.duration,
             "rtf": rtf_all,
             "rtf_walking": rtf_walk,
@@ -375,6 +412,8 @@ def main() -> int:
             "rates_per_wall_s": {t: topics.get(t, {}).get("per_wall_s")
                                  for t in ("/clock", "/depth", "/faces", "/map", "/footsteps", *cams)},
             "targets": targets,
+            "cpu_s_per_sim_s": cpu_per_sim_s,
+            "cpu_s_per_sim_s_span": {"sim_s": sim_span, "samples": len(sim_walk)},
             "loadavg_start": load_start,
             "loadavg_end": list(os.getloadavg()),
             "bringup_exit_code": proc.returncode,
@@ -392,7 +431,7 @@ def main() -> int:
             "log": str(log_path),
             **({"chaos": chaos_report} if chaos_report is not None else {}),
         },
-        name="soak_chaos" if chaos_report is not None else "soak",
+        name=args.name or ("soak_chaos" if chaos_report is not None else "soak"),
     )
     return 0
 

@@ -8,7 +8,9 @@
   ``{name: (default, description, descriptor extras)}`` with :func:`float_range` /
   :func:`int_range`;
 * :class:`LatestWorker`: one thread that works on the newest job only (the stereo, faces and
-  planner nodes hand their heavy work to it so that callbacks stay short).
+  planner nodes hand their heavy work to it so that callbacks stay short);
+* :class:`RawBatch`: raw subscriptions served together, one executor wake-up per burst of
+  messages instead of one per message (the state node's 500 sensor messages a second).
 
 Message conversions live in :mod:`ntuhr_bringup.conversions`.
 """
@@ -34,6 +36,7 @@ import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor  # noqa: E402
 from rclpy.clock import Clock, ClockType  # noqa: E402
+from rclpy.exceptions import InvalidHandle  # noqa: E402
 from rclpy.executors import (  # noqa: E402
     Executor,
     ExternalShutdownException,
@@ -59,6 +62,7 @@ __all__ = [
     "QOS_STREAM",
     "Diagnostics",
     "LatestWorker",
+    "RawBatch",
     "cli_session",
     "config_from_parameters",
     "declare_parameters",
@@ -479,6 +483,86 @@ class LatestWorker(Generic[J]):
                 traceback.print_exc()
             else:
                 self._on_error(exc)
+
+
+# --------------------------------------------------------------------------------------
+# Raw subscriptions served in batches
+# --------------------------------------------------------------------------------------
+
+
+class RawBatch:
+    """Raw (``bytes``) subscriptions whose messages are served together.
+
+    rclpy's executor pays most of a callback's cost before the callback: every message
+    needs a wake-up, and each wake-up rebuilds and waits on a wait set of every entity of the
+    node (in Python, ~0.1-0.4 ms here). A publisher that sends several topics at the same
+    instant (the simulation's control tick: ``/imu``, ``/joint_states`` and both sole
+    wrenches) costs one such cycle per message. Here, whenever the executor runs one of the
+    batch's callbacks, the batch then takes every message already waiting on all its
+    subscriptions (the take the executor itself does, without the wait set) and hands each
+    to its callback, up to ``max_batch`` per call, so that a burst costs about one cycle. The
+    executor later finds nothing left on the ones taken (a take that returns nothing) and
+    moves on. Messages of one topic keep their order; between topics the order is the
+    batch's (the order :meth:`add` was called in), as it is DDS's anyway.
+
+    Callbacks run in the executor's thread, as they would; an exception one lets out goes
+    to the executor, as it would.
+    """
+
+    def __init__(self, node: Node, *, max_batch: int = 64) -> None:
+        if max_batch < 1:
+            raise ValueError(f"max_batch {max_batch} must be at least 1")
+        self._node = node
+        self._max_batch = int(max_batch)
+        self._members: list[tuple[Any, Callable[[bytes], None]]] = []
+        self._serving = False
+        self.taken = 0  #: messages served by the batch's own takes (not by the executor)
+
+    def add(self, msg_type: Any, topic: str, callback: Callable[[bytes], None], qos: QoSProfile) -> Any:
+        """Subscribe ``topic`` raw; ``callback(data: bytes)`` gets each message. Returns the subscription."""
+
+        def first(data: bytes) -> None:
+            callback(data)
+            self.serve()
+
+        sub = self._node.create_subscription(msg_type, topic, first, qos, raw=True)
+        self._members.append((sub, callback))
+        return sub
+
+    def serve(self) -> int:
+        """Take and serve what waits on the batch's subscriptions now (a round over all of
+        them until none has any, at most ``max_batch`` messages); returns how many."""
+        if self._serving:  # a callback that calls serve() itself
+            return 0
+        self._serving = True
+        served = 0
+        try:
+            more = True
+            while more:
+                more = False
+                for sub, callback in self._members:
+                    if served >= self._max_batch:
+                        return served
+                    data = _take_raw(sub)
+                    if data is not None:
+                        served += 1
+                        more = True
+                        callback(data)
+        finally:
+            self._serving = False
+            self.taken += served
+        return served
+
+
+def _take_raw(sub: Any) -> bytes | None:
+    """The next serialised message waiting on a raw subscription, or None (what rclpy's
+    executor does in ``_take_subscription``)."""
+    try:
+        with sub.handle:
+            got = sub.handle.take_message(sub.msg_type, True)
+    except InvalidHandle:  # destroyed meanwhile (shutting down)
+        return None
+    return None if got is None else got[0]
 
 
 # --------------------------------------------------------------------------------------

@@ -121,7 +121,8 @@ PARAMETERS: dict[str, tuple[Any, str, dict]] = {
                       {"read_only": True}),
     "render_processes": (2, "processes rendering the pair: 2 = one per camera, in parallel; 1 = both in one",
                         {"read_only": True, "type": ParameterType.PARAMETER_INTEGER}),
-    "clock_rate_hz": (100.0, "/clock rate [Hz of sim time]",
+    "clock_rate_hz": (20.0, "/clock rate [Hz of sim time]: every node with use_sim_time takes each one "
+                      "(a callback); the stack's sim-time timers are 1 s or longer, now() is read for output stamps",
                      {"read_only": True, "floating_point_range": float_range(1.0, 200.0)}),
     "joint_state_rate_hz": (50.0, "/joint_states rate [Hz of sim time]",
                            {"read_only": True, "floating_point_range": float_range(1.0, 200.0)}),

@@ -54,6 +54,7 @@ from ntuhr_bringup.runtime import (
     QOS_LATCHED,
     QOS_STREAM,
     Diagnostics,
+    RawBatch,
     config_from_parameters,
     declare_parameters,
     float_range,
@@ -187,11 +188,15 @@ class StateNode(Node):
         # deep queues: a busy executor must not lose samples (a lost IMU sample is a gap in
         # the orientation, a lost force sample a late stance switch)
         qos_in = QOS_STREAM
-        # raw: the few fields used are read from the bytes (raw_senses), not rclpy's message objects
-        self.create_subscription(Imu, "/imu", self._on_imu, qos_in, raw=True)
-        self.create_subscription(JointState, "/joint_states", self._on_joints, qos_in, raw=True)
+        # raw: the few fields used are read from the bytes (raw_senses), not rclpy's message
+        # objects; served as a batch: the simulation sends the four together every control
+        # tick, and one executor wake-up serves them all (the encoders last: they wait for the
+        # IMU and the forces of their stamp)
+        self._senses = RawBatch(self)
+        self._senses.add(Imu, "/imu", self._on_imu, qos_in)
         for side, topic in (("left", "/l_sole/wrench"), ("right", "/r_sole/wrench")):
-            self.create_subscription(WrenchStamped, topic, lambda m, s=side: self._on_wrench(s, m), qos_in, raw=True)
+            self._senses.add(WrenchStamped, topic, lambda m, s=side: self._on_wrench(s, m), qos_in)
+        self._senses.add(JointState, "/joint_states", self._on_joints, qos_in)
         if p["reset_topic"]:
             self.create_subscription(PoseStamped, p["reset_topic"], self._on_reset, QOS_LATCHED)
         self.diag.ok("waiting for /imu, /joint_states and the sole wrenches", tf=TFMessage is not None)

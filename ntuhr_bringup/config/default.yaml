@@ -16,7 +16,7 @@ nodes:
     restart_backoff_s: 1.0
     parameters:
       camera_rate_hz: 10.0
-      clock_rate_hz: 100.0
+      clock_rate_hz: 20.0
       face_images:
       - ''
       face_poses:

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from tests.helpers import foxglove_message, free_port, spin_until
+from tests.helpers import foxglove_message, free_port, spin_until, wait_for
 
 pytestmark = pytest.mark.node
 
@@ -145,3 +145,78 @@ def test_foxglove_bridge_serves_a_topic_on_loopback(ros_context):
     bridge.shutdown()
     bridge.destroy_node()
     src.destroy_node()
+
+
+def _raw_batch_pair(ros_context, max_batch: int):
+    """A node with a RawBatch over /batch_a (String) and /batch_b (Int32), the publishers'
+    node, and what each callback got (in order)."""
+    import rclpy
+    from std_msgs.msg import Int32, String
+
+    from ntuhr_bringup.runtime import QOS_STREAM, RawBatch
+
+    node = rclpy.create_node("batched", context=ros_context)
+    io = rclpy.create_node("batch_io", context=ros_context)
+    got: dict[str, list[bytes]] = {"a": [], "b": []}
+    batch = RawBatch(node, max_batch=max_batch)
+    batch.add(String, "/batch_a", got["a"].append, QOS_STREAM)
+    batch.add(Int32, "/batch_b", got["b"].append, QOS_STREAM)
+    pubs = {"a": io.create_publisher(String, "/batch_a", QOS_STREAM), "b": io.create_publisher(Int32, "/batch_b", QOS_STREAM)}
+    wait_for(lambda: all(p.get_subscription_count() == 1 for p in pubs.values()), 20, "the batch's subscriptions")
+    return node, io, batch, got, pubs
+
+
+def test_raw_batch_serves_every_waiting_message_of_each_topic_once_and_in_order(ros_context):
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import Int32, String
+
+    node, io, batch, got, pubs = _raw_batch_pair(ros_context, max_batch=64)
+    for i in range(5):
+        pubs["a"].publish(String(data=f"m{i}"))
+        pubs["b"].publish(Int32(data=i))
+    # the batch's own takes, without the executor: every message of both topics
+    wait_for(lambda: batch.serve() >= 0 and len(got["a"]) + len(got["b"]) == 10, 20, "10 messages taken")
+    assert [deserialize_message(d, String).data for d in got["a"]] == [f"m{i}" for i in range(5)]
+    assert [deserialize_message(d, Int32).data for d in got["b"]] == list(range(5))
+    assert batch.taken == 10
+    # then through the executor: one callback, and the batch serves the rest of the burst
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    for i in range(5, 8):
+        pubs["a"].publish(String(data=f"m{i}"))
+        pubs["b"].publish(Int32(data=i))
+    spin_until(ex, lambda: len(got["a"]) + len(got["b"]) == 16, 20, "6 more messages")
+    for _ in range(5):  # nothing is served twice: the executor finds the batch's takes gone
+        ex.spin_once(timeout_sec=0.02)
+    assert [deserialize_message(d, String).data for d in got["a"]] == [f"m{i}" for i in range(8)]
+    assert [deserialize_message(d, Int32).data for d in got["b"]] == list(range(8))
+    ex.shutdown()
+    node.destroy_node()
+    io.destroy_node()
+
+
+def test_raw_batch_serves_at_most_max_batch_per_call(ros_context):
+    from std_msgs.msg import Int32, String
+
+    node, io, batch, got, pubs = _raw_batch_pair(ros_context, max_batch=3)
+    for i in range(10):
+        pubs["a"].publish(String(data=f"m{i}"))
+        pubs["b"].publish(Int32(data=i))
+    served: list[int] = []
+    wait_for(lambda: served.append(batch.serve()) is None and len(got["a"]) + len(got["b"]) == 20, 20,
+             "20 messages taken")
+    assert max(served) <= 3 and sum(served) == 20 and len([n for n in served if n]) >= 7
+    node.destroy_node()
+    io.destroy_node()
+
+
+def test_raw_batch_refuses_an_empty_batch_size(ros_context):
+    import rclpy
+
+    from ntuhr_bringup.runtime import RawBatch
+
+    node = rclpy.create_node("batched_bad", context=ros_context)
+    with pytest.raises(ValueError, match="max_batch 0 must be at least 1"):
+        RawBatch(node, max_batch=0)
+    node.destroy_node()
