@@ -215,6 +215,7 @@ def main() -> int:
     ap.add_argument("--goal-period", type=float, default=60.0, help="seconds between goals")
     ap.add_argument("--no-goals", action="store_true", help="leave the robot standing")
     ap.add_argument("--config", default=None)
+    ap.add_argument("--only", nargs="+", default=None, metavar="NODE", help="start only these nodes (bringup --only)")
     ap.add_argument("--chaos", action="store_true", help="SIGKILL a random node every --chaos-period, record and check a bag")
     ap.add_argument("--chaos-period", type=float, default=60.0, help="seconds between kills")
     ap.add_argument("--seed", type=int, default=0, help="which node is killed when (--chaos)")
@@ -235,6 +236,8 @@ def main() -> int:
     cmd = [sys.executable, "-m", "ntuhr_bringup.cli", "bringup", "--duration", str(args.duration)]
     if args.config:
         cmd += ["--config", args.config]
+    if args.only:
+        cmd += ["--only", *args.only]
     chaos = witness = None
     bag = out / "chaos_bag"
     if args.chaos:
@@ -268,6 +271,8 @@ def main() -> int:
     try:
         while proc.poll() is None:
             now = time.monotonic() - t0
+            # from the first goal on (without goals: from the 30th second on)
+            measuring = first_goal_wall is not None or (not tour and now >= 30.0)
             for name, p in node_processes(proc.pid).items():
                 cpu = rss = 0.0
                 try:
@@ -284,12 +289,12 @@ def main() -> int:
                     except psutil.Error:
                         continue
                     total = t.user + t.system
-                    used += total - cpu_seen.get(q.pid, total if first_goal_wall is None else 0.0)
+                    used += total - cpu_seen.get(q.pid, 0.0 if measuring else total)
                     cpu_seen[q.pid] = total
                 samples.setdefault(name, []).append((now, cpu, rss))
-                if first_goal_wall is not None and sim_walk:
+                if measuring and sim_walk:
                     cpu_walk[name] = cpu_walk.get(name, 0.0) + used
-            if first_goal_wall is not None:
+            if measuring:
                 sim_walk.append(monitor.sim_now)
             if tour and next_goal_at <= now < args.duration - 5.0:  # not into the stop
                 goal = tour[len(goals_sent) % len(tour)]

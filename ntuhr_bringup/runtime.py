@@ -134,8 +134,12 @@ _PID = os.getpid()
 class Diagnostics:
     """The node's status on ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``).
 
-    The status is published at once when it is set and again every ``period_s``, with
-    the named counters (``count``) and the latest values among its key/values. Thread-safe:
+    The status is published at once when its level or message changes, and every
+    ``period_s`` with the named counters (``count``) and the latest values among its
+    key/values: a node that sets the same status with new values at its input's rate (the
+    mapping node for each depth frame) sends them once a period, not once a frame (each
+    publish is a DiagnosticArray conversion, ~0.3 ms, and a callback in every reader of
+    ``/diagnostics``). With ``period_s`` 0 (no timer) every set is published. Thread-safe:
     workers set it too.
     """
 
@@ -192,10 +196,12 @@ class Diagnostics:
 
     def set(self, level: str, message: str, **values: Any) -> None:
         with self._lock:
+            changed = self._timer is None or _LEVELS[level] != self._level or message != self._message
             self._level = _LEVELS[level]
             self._message = message
             self._values.update({k: str(v) for k, v in values.items()})
-        self.publish()
+        if changed:
+            self.publish()
 
     def count(self, key: str, n: int = 1) -> int:
         with self._lock:

@@ -44,10 +44,8 @@ from std_msgs.msg import String
 
 from ntuhr_bringup.conversions import (
     ns_to_stamp,
-    odometry_to_msg,
     stamp_to_ns,
     transform_to_msg,
-    update_odometry,
 )
 from ntuhr_bringup.runtime import (
     QOS_DEFAULT,
@@ -65,6 +63,7 @@ from ntuhr_common.geometry import matrix_to_quaternion
 from ntuhr_description import checkpoint, raw_senses
 from ntuhr_description.errors import DescriptionError
 from ntuhr_description.estimation import EstimatorConfig, StateEstimator
+from ntuhr_description.raw_odom import OdometryBytes
 from ntuhr_description.raw_tf import TFBytes
 from ntuhr_description.robot_model import load_model
 from ntuhr_description.transforms import JointTransforms, fixed_transforms
@@ -165,11 +164,10 @@ class StateNode(Node):
         self._next_checkpoint_ns = 0
         self._layouts: dict[tuple[str, ...], _Layout] = {}
         self._tf_bytes: dict[tuple[tuple[str, str], ...], TFBytes] = {}
-        # /odom is built once and only its numbers change (50 Hz of sim time); its position
-        # uncertainty grows with the distance walked (~0.5 % measured): a fixed, honest order
-        # of magnitude rather than a tracked covariance
-        self._odom_msg = odometry_to_msg((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), (0.0,) * 6,
-                                         frame_id=p["odom_frame"], child_frame_id=p["base_frame"],
+        # /odom is laid out once and only its numbers change (50 Hz of sim time; raw_odom);
+        # its position uncertainty grows with the distance walked (~0.5 % measured): a fixed,
+        # honest order of magnitude rather than a tracked covariance
+        self._odom_bytes = OdometryBytes(p["odom_frame"], p["base_frame"],
                                          pose_variances={0: 1e-4, 7: 1e-4, 14: 1e-4, 21: 1e-5, 28: 1e-5, 35: 1e-4})
         self._diag_stance, self._next_diag_ns = None, 0
 
@@ -451,8 +449,7 @@ class StateNode(Node):
         numbers: list[list[float]] = []
         if est is not None and ns >= self._next_odom_ns:
             self._next_odom_ns = ns + self._odom_period_ns
-            stamp = ns_to_stamp(ns)
-            self._publish_odom(est, stamp)
+            self._publish_odom(est, ns)
             frames.append((self._p["odom_frame"], self._p["base_frame"]))
             numbers.append([*est.base_pose[:3, 3].tolist(), *matrix_to_quaternion(est.base_pose[:3, :3])])
             # the status when the stance changes, its values at most once a second of sim
@@ -492,10 +489,10 @@ class StateNode(Node):
         ts.append(self._transform(self._p["map_frame"], self._p["odom_frame"], np.eye(4), stamp))
         self.pub_tf_static.publish(TFMessage(transforms=ts))
 
-    def _publish_odom(self, est, stamp) -> None:
+    def _publish_odom(self, est, ns: int) -> None:
         T = est.base_pose
-        self.pub_odom.publish(update_odometry(self._odom_msg, T[:3, 3], matrix_to_quaternion(T[:3, :3]), est.twist,
-                                              stamp=stamp))
+        self.pub_odom.publish(self._odom_bytes.pack(ns, T[:3, 3].tolist(), matrix_to_quaternion(T[:3, :3]),
+                                                    np.asarray(est.twist, dtype=float).tolist()))
 
 
 def main(args: Sequence[str] | None = None) -> int:
