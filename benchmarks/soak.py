@@ -230,9 +230,12 @@ def main() -> int:
 
     out = out_dir(args.out, "soak")
     env = child_environment()
+    cwd = None
     if args.ref:
-        tree = export_tree(args.ref, out / "ref_tree")
-        env["PYTHONPATH"] = str(tree)  # every node bringup starts imports that tree's code
+        # every node bringup starts imports that tree's code: ``python -m`` puts the working
+        # directory first on sys.path, so the bringup runs in the tree too
+        cwd = export_tree(args.ref, out / "ref_tree")
+        env["PYTHONPATH"] = str(cwd)
     cmd = [sys.executable, "-m", "ntuhr_bringup.cli", "bringup", "--duration", str(args.duration)]
     if args.config:
         cmd += ["--config", args.config]
@@ -252,7 +255,7 @@ def main() -> int:
         recorder_killed_at = None
     log_path = out / "bringup.log"
     log = open(log_path, "w")
-    proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    proc = subprocess.Popen(cmd, env=env, cwd=cwd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     monitor = Monitor()
     t0_mono = time.monotonic()
     samples: dict[str, list[tuple[float, float, float]]] = {}

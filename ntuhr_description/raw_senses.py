@@ -20,8 +20,11 @@ drops them). Tests compare every field with rclpy's own deserialisation.
 from __future__ import annotations
 
 import struct
+from collections.abc import Sequence
 
 import numpy as np
+
+from ntuhr_description import raw_tf
 
 _NAMES_CACHE: dict[bytes, tuple[str, ...]] = {}
 
@@ -130,3 +133,105 @@ def _decode_names(body: memoryview, order: str, off: int, count: int) -> tuple[s
             raise ValueError("a joint name is not UTF-8") from None
         off += 4 + n
     return tuple(names)
+
+
+# ---- the other way: the simulation's senses as bytes, their layout built once ----------------
+# rclpy's publish of a message object converts every field into C (an Imu: ~10 us here, a
+# JointState of 24 joints ~20 us, plus building the object in Python): the simulation's
+# publisher thread does that ~500 times a simulated second, beside the physics. These lay out
+# the plain CDR (XCDR1, little endian) once and write only the stamp and the numbers.
+
+
+def _template_header(frame_id: str) -> bytearray:
+    buf = bytearray(b"\x00\x01\x00\x00")  # plain CDR, little endian
+    buf.extend(b"\x00" * 8)  # header.stamp: int32 sec, uint32 nanosec (at body offset 0)
+    raw_tf._string(buf, frame_id)
+    return buf
+
+
+def _diagonal3(v: float) -> list[float]:
+    """A 3x3 row-major covariance with ``v`` on its diagonal."""
+    return [float(v), 0.0, 0.0, 0.0, float(v), 0.0, 0.0, 0.0, float(v)]
+
+
+def _stamped(template: bytes, stamp_ns: int) -> bytearray:
+    buf = bytearray(template)
+    struct.pack_into("<iI", buf, 4, *divmod(int(stamp_ns), 1_000_000_000))
+    return buf
+
+
+class ImuBytes:
+    """A sensor_msgs/Imu without orientation (``orientation_covariance[0] = -1``, as
+    :func:`ntuhr_bringup.conversions.imu_to_msg` builds it) in ``frame_id``, one variance per
+    axis of each rate; :meth:`pack` fills in the stamp and the two vectors."""
+
+    def __init__(self, frame_id: str, *, angular_velocity_variance: float = 0.0,
+                 linear_acceleration_variance: float = 0.0) -> None:
+        buf = _template_header(frame_id)
+        raw_tf._align(buf, 8)
+        buf.extend(struct.pack("<4d", 0.0, 0.0, 0.0, 1.0))  # orientation: not provided
+        buf.extend(struct.pack("<9d", -1.0, *([0.0] * 8)))
+        self._w_at = len(buf)
+        buf.extend(struct.pack("<12d", 0.0, 0.0, 0.0, *_diagonal3(angular_velocity_variance)))
+        self._a_at = len(buf)
+        buf.extend(struct.pack("<12d", 0.0, 0.0, 0.0, *_diagonal3(linear_acceleration_variance)))
+        self._template = bytes(buf)
+
+    def pack(self, stamp_ns: int, angular_velocity: Sequence[float], linear_acceleration: Sequence[float]) -> bytes:
+        """The sample at ``stamp_ns``: angular velocity (3,) [rad/s], specific force (3,) [m/s^2]."""
+        buf = _stamped(self._template, stamp_ns)
+        struct.pack_into("<3d", buf, self._w_at, *angular_velocity)
+        struct.pack_into("<3d", buf, self._a_at, *linear_acceleration)
+        return bytes(buf)
+
+
+class WrenchBytes:
+    """A geometry_msgs/WrenchStamped in ``frame_id``; :meth:`pack` fills in the stamp, the
+    force [N] and the torque [N m]."""
+
+    def __init__(self, frame_id: str) -> None:
+        buf = _template_header(frame_id)
+        raw_tf._align(buf, 8)
+        self._at = len(buf)
+        buf.extend(b"\x00" * 48)
+        self._template = bytes(buf)
+
+    def pack(self, stamp_ns: int, force: Sequence[float], torque: Sequence[float]) -> bytes:
+        buf = _stamped(self._template, stamp_ns)
+        struct.pack_into("<6d", buf, self._at, *force, *torque)
+        return bytes(buf)
+
+
+class JointStateBytes:
+    """A sensor_msgs/JointState of the joints ``names`` (empty frame_id, as the simulation
+    sends it) with a position, a velocity and an effort for each; :meth:`pack` fills them in."""
+
+    def __init__(self, names: Sequence[str]) -> None:
+        self.names = tuple(str(n) for n in names)
+        n = len(self.names)
+        buf = _template_header("")
+        raw_tf._align(buf, 4)
+        buf.extend(struct.pack("<I", n))
+        for name in self.names:
+            raw_tf._string(buf, name)
+        self._at = []
+        for _ in range(3):  # position, velocity, effort
+            raw_tf._align(buf, 4)
+            buf.extend(struct.pack("<I", n))
+            if n:
+                raw_tf._align(buf, 8)
+            self._at.append(len(buf))
+            buf.extend(b"\x00" * (8 * n))
+        self._template = bytes(buf)
+
+    def pack(self, stamp_ns: int, position: np.ndarray, velocity: np.ndarray, effort: np.ndarray) -> bytes:
+        """The sample at ``stamp_ns``: (n,) positions [rad], velocities [rad/s], efforts [N m]."""
+        n = len(self.names)
+        buf = _stamped(self._template, stamp_ns)
+        for at, values, what in zip(self._at, (position, velocity, effort), ("positions", "velocities", "efforts"),
+                                    strict=True):
+            arr = np.asarray(values, dtype="<f8")
+            if arr.shape != (n,):
+                raise ValueError(f"{arr.shape[0] if arr.ndim == 1 else arr.shape} {what} for {n} joints")
+            buf[at:at + 8 * n] = arr.tobytes()
+        return bytes(buf)

@@ -61,14 +61,11 @@ from ntuhr_bringup.conversions import (
     MessageError,
     array_to_image,
     camera_info_to_msg,
-    imu_to_msg,
-    joint_state_to_msg,
     markers_to_footsteps,
     occupancy_grid_to_map,
     odometry_to_msg,
     pose2d_to_pose_stamped,
     seconds_to_stamp,
-    wrench_to_msg,
 )
 from ntuhr_bringup.rate import RateCheck
 from ntuhr_bringup.runtime import (
@@ -85,6 +82,7 @@ from ntuhr_bringup.runtime import (
 from ntuhr_bringup.validate import InputGuard, check_count, check_grid
 from ntuhr_common.geometry import matrix_to_quaternion
 from ntuhr_common.types import Footstep, Pose2D
+from ntuhr_description import raw_senses
 from ntuhr_description.errors import DescriptionError  # noqa: E402
 from ntuhr_description.gait import GaitConfig  # noqa: E402
 from ntuhr_description.render import StereoWorker  # noqa: E402
@@ -287,6 +285,7 @@ class SimNode(Node):
         self._camera_rate = RateCheck("camera_pairs", target_hz=p["camera_rate_hz"]) if p["camera_rate_hz"] > 0 else None
         # messages are built and published by their own thread, off the physics loop's hot path
         self._outbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._layouts: dict[tuple, Any] = {}  # the senses' byte layouts (publisher thread only)
         self._pairs_queued = threading.Semaphore(2)  # image pairs waiting in the outbox, at most 2
         self._publisher = threading.Thread(target=self._publish_loop, name="ntuhr-sim-publish", daemon=True)
         self._publisher.start()
@@ -670,22 +669,36 @@ class SimNode(Node):
         if self._camera_rate is not None:
             self._camera_rate.done(t)
 
+    # The senses go out as bytes laid out once per frame or joint list (raw_senses: the same
+    # messages as joint_state_to_msg, wrench_to_msg and imu_to_msg build, ~500 a simulated
+    # second, without a message object each)
+    def _layout(self, key: tuple, build):
+        layout = self._layouts.get(key)
+        if layout is None:
+            if len(self._layouts) >= 16:
+                self._layouts.clear()
+            layout = self._layouts[key] = build()
+        return layout
+
     def _publish_joints(self, r) -> None:
         """The encoders, and the sole wrenches of the same instant."""
-        stamp = seconds_to_stamp(r.time_s)
-        self.pub_joints.publish(joint_state_to_msg(r.joint_names, r.q, r.dq, r.effort, stamp=stamp))
+        ns = int(round(r.time_s * 1e9))
+        names = tuple(r.joint_names)
+        joints = self._layout(("joints", names), lambda: raw_senses.JointStateBytes(names))
+        self.pub_joints.publish(joints.pack(ns, r.q, r.dq, r.effort))
         for side, w in r.wrenches.items():
-            self.pub_wrench[side].publish(wrench_to_msg(w.force, w.torque, frame_id=self.sim.model.leg(side).sole_link,
-                                                        stamp=stamp))
+            frame = self.sim.model.leg(side).sole_link
+            self.pub_wrench[side].publish(
+                self._layout(("wrench", frame), lambda f=frame: raw_senses.WrenchBytes(f)).pack(ns, w.force, w.torque))
 
     def _publish_imu(self, r) -> None:
         cfg = self.walker.sensors.config
         vg = max(cfg.gyro_noise_rad_s ** 2 + cfg.gyro_bias_rad_s ** 2, 1e-12)
         va = max(cfg.accel_noise_m_s2 ** 2 + cfg.accel_bias_m_s2 ** 2, 1e-12)
         # no orientation: the estimator's job
-        self.pub_imu.publish(imu_to_msg(r.imu.angular_velocity, r.imu.linear_acceleration, frame_id=r.imu.frame,
-                                        stamp=seconds_to_stamp(r.time_s), angular_velocity_variance=vg,
-                                        linear_acceleration_variance=va))
+        imu = self._layout(("imu", r.imu.frame, vg, va), lambda: raw_senses.ImuBytes(
+            r.imu.frame, angular_velocity_variance=vg, linear_acceleration_variance=va))
+        self.pub_imu.publish(imu.pack(int(round(r.time_s * 1e9)), r.imu.angular_velocity, r.imu.linear_acceleration))
 
     def _publish_ground_truth(self, t: float, T: np.ndarray, lin, ang) -> None:
         R = T[:3, :3]

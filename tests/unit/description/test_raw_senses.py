@@ -72,3 +72,37 @@ def test_truncated_or_foreign_bytes_are_refused_with_the_reason():
     js.name = ["a"] * 20
     with pytest.raises(ValueError, match="more than 10"):
         raw_senses.joint_state(serialize_message(js), max_joints=10)
+
+
+def test_the_simulations_bytes_are_the_messages_conversions_build():
+    """ImuBytes, WrenchBytes and JointStateBytes read back by rclpy are imu_to_msg's,
+    wrench_to_msg's and joint_state_to_msg's messages of the same numbers (every alignment of
+    the frame and joint names)."""
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import Imu, JointState
+
+    from ntuhr_bringup.conversions import imu_to_msg, joint_state_to_msg, ns_to_stamp, wrench_to_msg
+
+    rng = np.random.default_rng(3)
+    for k in range(40):
+        ns = 0 if k == 0 else int(rng.integers(0, 2**31 * 10**9))
+        frame = "f" * int(rng.integers(0, 13))
+        w, a, f, t = (rng.normal(size=3) for _ in range(4))
+        vg, va = (float(v) for v in rng.uniform(0, 1, 2))
+        data = raw_senses.ImuBytes(frame, angular_velocity_variance=vg, linear_acceleration_variance=va).pack(ns, w, a)
+        want = imu_to_msg(w, a, frame_id=frame, stamp=ns_to_stamp(ns), angular_velocity_variance=vg,
+                          linear_acceleration_variance=va)
+        # rclpy leaves padding bytes uninitialised: compared through its deserialisation
+        assert deserialize_message(data, Imu) == want and len(data) == len(serialize_message(want))
+        data = raw_senses.WrenchBytes(frame).pack(ns, f, t)
+        assert deserialize_message(data, WrenchStamped) == wrench_to_msg(f, t, frame_id=frame, stamp=ns_to_stamp(ns))
+        names = [f"j{'x' * int(rng.integers(0, 5))}{i}" for i in range(int(rng.integers(0, 30)))]
+        q, dq, e = (rng.normal(size=len(names)) for _ in range(3))
+        data = raw_senses.JointStateBytes(names).pack(ns, q, dq, e)
+        want = joint_state_to_msg(names, q, dq, e, stamp=ns_to_stamp(ns))
+        assert deserialize_message(data, JointState) == want
+        # and the state node's reader reads them
+        assert raw_senses.joint_state(data)[0] == ns and raw_senses.joint_state(data)[1] == tuple(names)
+    with pytest.raises(ValueError, match=r"2 velocities for 3 joints"):
+        raw_senses.JointStateBytes(["a", "b", "c"]).pack(0, np.zeros(3), np.zeros(2), np.zeros(3))
