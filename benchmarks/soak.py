@@ -3,6 +3,7 @@ restarts, and message drops per topic.
 
     python benchmarks/soak.py [--duration 600] [--sample 5] [--out DIR]
                               [--goal X Y YAW ...] [--goal-period 60] [--config FILE]
+                              [--only NODE ...] [--ref COMMIT] [--name NAME]
                               [--chaos [--chaos-period 60] [--seed 0]]
 
 The robot is kept busy: the goals (default: 1 m ahead in the default world, then back to the
@@ -15,6 +16,14 @@ from the first goal on (``rtf_walking``); every topic's rate is given per wall s
 simulated second (messages over the span of ``/clock`` they arrived in); ``targets`` checks
 the stack's budget: rtf >= 1.0 paced to the wall clock, ``/depth`` >= 9 and ``/faces`` >= 9
 per simulated second (the 10 Hz head pair). Short runs: ``--duration 90``.
+
+CPU per simulated second (``cpu_s_per_sim_s``): each node's CPU time (user + system, psutil,
+its child processes included) from the first goal on (without goals: from the 30th second),
+over the simulated seconds ``/clock`` advanced meanwhile; what the stack costs for each
+second it simulates, which on a loaded machine moves far less than the rates per wall second
+do. ``--ref COMMIT`` runs the bringup of that commit's tree (``git archive``), so that a
+before/after pair is measured with the same script in the same session; ``--name`` names the
+results file.
 
 Reference: flat memory. For each node the JSON holds the RSS at the start of the second
 minute (after warm-up) and at the end, their ratio and the least-squares slope [MiB/min];

@@ -16,7 +16,7 @@ every version of the node's code). The reference is the node's code at ``--ref``
 its tree is exported with ``git archive``), run in the same session, interleaved with this
 tree's runs (ABAB...), so both see the same machine load.
 
-Usage: ``python benchmarks/state_node_cpu.py --ref COMMIT [--seconds 8] [--rounds 3] [--profile]``
+Usage: ``python benchmarks/state_node_cpu.py --ref COMMIT [--seconds 8] [--rounds 3] [--profile] [--name NAME]``
 """
 
 from __future__ import annotations
@@ -160,15 +160,22 @@ def serve(stream: Path) -> dict:
     node = StateNode(context=ctx)
     marks: dict[str, float] = {}
     count = [0]
-    for sub in node.subscriptions:
-        if sub.topic_name in ("/imu", "/joint_states", "/l_sole/wrench", "/r_sole/wrench"):
-            def counted(msg, cb=sub.callback):
-                if not count[0]:
-                    marks["first"] = time.process_time()
-                count[0] += 1
-                cb(msg)
-                marks["last"] = time.process_time()
-            sub.callback = counted
+    def counted(cb):
+        def run(msg):
+            if not count[0]:
+                marks["first"] = time.process_time()
+            count[0] += 1
+            cb(msg)
+            marks["last"] = time.process_time()
+        return run
+
+    batch = getattr(node, "_senses", None)
+    if batch is not None and hasattr(batch, "wrap"):  # the senses served as a RawBatch
+        batch.wrap(counted)
+    else:
+        for sub in node.subscriptions:
+            if sub.topic_name in ("/imu", "/joint_states", "/l_sole/wrench", "/r_sole/wrench"):
+                sub.callback = counted(sub.callback)
     ex = make_executor(context=ctx)
     ex.add_node(node)
     stop = threading.Event()
@@ -187,6 +194,8 @@ def serve(stream: Path) -> dict:
         pass
     est = node.est.estimate()
     out = {"received": count[0], "cpu_s": marks.get("last", 0.0) - marks.get("first", 0.0),
+           # messages the node's RawBatch took itself, without an executor wake-up each
+           "taken_by_batch": int(getattr(batch, "taken", 0)),
            "final_xy": [float(est.base_pose[0, 3]), float(est.base_pose[1, 3])] if est is not None else None}
     ex.shutdown()
     node.destroy_node()
@@ -264,6 +273,7 @@ def main() -> int:
     ap.add_argument("--ref", help="the reference commit (its state node is measured in the same run)")
     ap.add_argument("--seconds", type=float, default=8.0, help="simulated seconds of the stream")
     ap.add_argument("--rounds", type=int, default=3, help="interleaved measurements of each tree")
+    ap.add_argument("--name", default="state_node_cpu", help="results file name")
     ap.add_argument("--profile", action="store_true", help="print a cProfile of each tree's first round on stderr")
     ap.add_argument("--measure", help=argparse.SUPPRESS)
     ap.add_argument("--serve", help=argparse.SUPPRESS)
@@ -324,7 +334,7 @@ def main() -> int:
         "final_xy": {k: v[0]["final_xy"] for k, v in runs.items()},
         "runs": runs,
     }
-    emit(result, name="state_node_cpu")
+    emit(result, name=args.name)
     return 0
 
 

@@ -527,13 +527,19 @@ class RawBatch:
     def add(self, msg_type: Any, topic: str, callback: Callable[[bytes], None], qos: QoSProfile) -> Any:
         """Subscribe ``topic`` raw; ``callback(data: bytes)`` gets each message. Returns the subscription."""
 
+        index = len(self._members)
+
         def first(data: bytes) -> None:
-            callback(data)
+            self._members[index][1](data)
             self.serve()
 
         sub = self._node.create_subscription(msg_type, topic, first, qos, raw=True)
         self._members.append((sub, callback))
         return sub
+
+    def wrap(self, wrapper: Callable[[Callable[[bytes], None]], Callable[[bytes], None]]) -> None:
+        """Replace each callback ``cb`` by ``wrapper(cb)`` (a benchmark counting what is served)."""
+        self._members = [(sub, wrapper(cb)) for sub, cb in self._members]
 
     def serve(self) -> int:
         """Take and serve what waits on the batch's subscriptions now (a round over all of
