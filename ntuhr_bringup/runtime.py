@@ -499,11 +499,10 @@ class LatestWorker(Generic[J]):
 class RawBatch:
     """Raw (``bytes``) subscriptions whose messages are served together.
 
-    rclpy's executor pays most of a callback's cost before the callback: every message
-    needs a wake-up, and each wake-up rebuilds and waits on a wait set of every entity of the
-    node (in Python, ~0.1-0.4 ms here). A publisher that sends several topics at the same
-    instant (the simulation's control tick: ``/imu``, ``/joint_states`` and both sole
-    wrenches) costs one such cycle per message. Here, whenever the executor runs one of the
+    rclpy's executor wakes up once per message, and each wake-up rebuilds and waits on a
+    wait set of every entity of the node, in Python. A publisher that sends several topics
+    at the same instant (the simulation's control tick: ``/imu``, ``/joint_states`` and both
+    sole wrenches) costs one such cycle per message. Here, whenever the executor runs one of the
     batch's callbacks, the batch then takes every message already waiting on all its
     subscriptions (the take the executor itself does, without the wait set) and hands each
     to its callback, up to ``max_batch`` per call, so that a burst costs about one cycle. The
@@ -512,7 +511,9 @@ class RawBatch:
     batch's (the order :meth:`add` was called in), as it is DDS's anyway.
 
     Callbacks run in the executor's thread, as they would; an exception one lets out goes
-    to the executor, as it would.
+    to the executor, as it would. Measured on the state node (``benchmarks/state_node_cpu.py``,
+    docs/realtime.md): ~50 us of CPU per wake-up saved, x0.92 of the node's CPU; most of a
+    message's cost is below the executor (Fast DDS receiving it).
     """
 
     def __init__(self, node: Node, *, max_batch: int = 64) -> None:
@@ -526,7 +527,6 @@ class RawBatch:
 
     def add(self, msg_type: Any, topic: str, callback: Callable[[bytes], None], qos: QoSProfile) -> Any:
         """Subscribe ``topic`` raw; ``callback(data: bytes)`` gets each message. Returns the subscription."""
-
         index = len(self._members)
 
         def first(data: bytes) -> None:
