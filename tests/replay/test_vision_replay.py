@@ -16,7 +16,6 @@ import rclpy  # noqa: E402
 from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
-from tests.node.test_stereo_node import info_msg  # noqa: E402
 
 from ntuhr_bringup.bag_ros import Player  # noqa: E402
 from ntuhr_bringup.bags import BagWriter  # noqa: E402
@@ -28,6 +27,7 @@ from ntuhr_vision.matching import compute_disparity  # noqa: E402
 from ntuhr_vision.stereo_node import StereoNode  # noqa: E402
 from ntuhr_vision.synthetic import step_pair  # noqa: E402
 from tests.helpers import spin_until  # noqa: E402
+from tests.node.test_stereo_node import info_msg  # noqa: E402
 
 CAM = StereoCamera()
 IMG = "sensor_msgs/msg/Image"
