@@ -16,6 +16,13 @@ benchmarks/results/faces_tune.json.
 ``--protocol girl``: the point chosen on Girl 1-250 alone, scored on David and KiteSurf
 (held out). Written to benchmarks/results/faces_tune_girl.json.
 
+``--protocol halves``: the declared tuning subset is the **first half of every sequence's
+frames** (Girl 1-125, David's first 235 frames, KiteSurf 1-42): each point tracks the whole
+sequence one-pass, is scored on the first halves only, and the point chosen there is reported
+on the second halves (frames no choice has looked at; the tracker is causal, so its boxes on
+the first half do not depend on the second) and on the whole sequences. Written to
+benchmarks/results/faces_tune_halves.json.
+
 The grid holds the defaults before commit ea5c67f (``OLDER_DEFAULT``, chosen by hand on all
 three) and the Girl-alone choice of ea5c67f (``GIRL_ONLY_DEFAULT``), so the search cannot do
 worse on all three than they did. OpenCV's ``cv2.TrackerMIL`` and CamShift (hue histogram of
@@ -48,6 +55,7 @@ GRID = {
 OLDER_DEFAULT = {"template_px": 16, "seg_rate": 0.05, "rate": 0.05, "bits": 4}  # before ea5c67f
 GIRL_ONLY_DEFAULT = {"template_px": 12, "seg_rate": 0.1, "rate": 0.02, "bits": 4}  # ea5c67f
 BASELINES = ("mil", "opencv-camshift")  # need no skin model
+SKIN_BASELINES = ("report", "pipeline")  # Multi-CAMSHIFT on the skin image: PipelineConfig.report() / PipelineConfig()
 CRITERION = "mean success AUC over the selection sequences; ties: mean success rate, then the earlier grid point"
 
 
@@ -71,14 +79,17 @@ def summary(point: dict, on: list[str]) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--protocol", choices=("loso", "girl"), default="loso",
-                    help="loso: leave one sequence out (default); girl: choose on Girl 1-250 alone")
+    ap.add_argument("--protocol", choices=("loso", "girl", "halves"), default="loso",
+                    help="loso: leave one sequence out (default); girl: choose on Girl 1-250 alone; "
+                         "halves: choose on the first half of every sequence")
     args = ap.parse_args(argv)
 
     from ntuhr_bringup.datapath import data_dir
     from ntuhr_faces import datasets
     from ntuhr_faces.appearance import AppearanceConfig
+    from ntuhr_faces.face_model import FaceModel, default_model_path
     from ntuhr_faces.sequence import otb_scores, track_sequence
+    from ntuhr_faces.skin import SkinModel
 
     root = data_dir() / "faces"
     missing = [rel for rel in SEQUENCES.values() if not (root / rel).is_dir()]
@@ -89,7 +100,8 @@ def main(argv=None) -> int:
     assert OLDER_DEFAULT in grid and GIRL_ONLY_DEFAULT in grid
 
     names = list(SEQUENCES)
-    scored = names if args.protocol == "loso" else ["Girl"]  # the girl protocol reads nothing else
+    scored = ["Girl"] if args.protocol == "girl" else names  # the girl protocol reads nothing else
+    halves = args.protocol == "halves"
     data, sizes = {}, {}
     for name in names:
         paths, truth = datasets.load_otb(root / SEQUENCES[name])
@@ -97,10 +109,22 @@ def main(argv=None) -> int:
         data[name] = ([cv2.imread(str(p)) for p in paths[:n]], truth[:n])
         sizes[name] = f"{SEQUENCES[name]} frames 1-{n}"
 
+    model_path = default_model_path()
+    skin = FaceModel.load(model_path).skin if model_path.is_file() else SkinModel()
+    skin_source = str(model_path) if model_path.is_file() else "generic prior (no default model cached)"
+
     def run(name: str, method: str, cfg: AppearanceConfig | None = None) -> dict:
         frames, truth = data[name]
-        s = otb_scores(track_sequence(frames, truth[0], None, method, appearance=cfg).boxes, truth)
-        return {"success_rate": s["success_rate"], "success_auc": s["success_auc"]}
+        r = track_sequence(frames, truth[0], skin if method in SKIN_BASELINES else None, method, appearance=cfg)
+        s = otb_scores(r.boxes, truth)
+        out = {"success_rate": s["success_rate"], "success_auc": s["success_auc"]}
+        if halves:  # the first half (tuning) and the second half (never looked at) apart
+            h = len(truth) // 2
+            a, b = otb_scores(r.boxes[:h], truth[:h]), otb_scores(r.boxes[h:], truth[h:])
+            out["first_half"] = {"success_rate": a["success_rate"], "success_auc": a["success_auc"]}
+            out["second_half"] = {"success_rate": b["success_rate"], "success_auc": b["success_auc"]}
+            out["fps"] = r.fps
+        return out
 
     def score(point: dict, name: str) -> dict:
         return run(name, "adaptive", AppearanceConfig(
@@ -125,6 +149,16 @@ def main(argv=None) -> int:
                                 for m in ("success_rate", "success_auc")}
         res["chosen"] = {**summary(shipped, names), "chosen_on": names, "scores": shipped["scores"],
                          "note": "the shipped default; these parameters have seen every sequence"}
+    elif halves:
+        tuning = [{**p, "scores": {q: p["scores"][q]["first_half"] for q in names}} for p in points]
+        best = choose(tuning, names)
+        shipped = points[best]
+        res["tuning_subset"] = {q: f"frames 1-{len(data[q][1]) // 2} of {sizes[q]}" for q in names}
+        res["chosen"] = {**params(shipped), "chosen_on": "the first half of every sequence",
+                         "mean_first_half_success_auc": summary(tuning[best], names)["mean_success_auc"],
+                         "scores": shipped["scores"]}
+        res["chosen_mean"] = {part: {m: float(np.mean([shipped["scores"][q][part][m] for q in names]))
+                                     for m in ("success_rate", "success_auc")} for part in ("first_half", "second_half")}
     else:
         best = choose(points, ["Girl"])
         shipped = points[best]
@@ -135,10 +169,14 @@ def main(argv=None) -> int:
     for label, ref in (("older_default", OLDER_DEFAULT), ("girl_only_default", GIRL_ONLY_DEFAULT)):
         p = points[grid.index(ref)]
         res[label] = {**summary(p, scored), "scores": p["scores"]}
-    res["baselines"] = {m: {q: run(q, m) for q in names} for m in BASELINES}
+    res["baselines"] = {m: {q: run(q, m) for q in names} for m in (*BASELINES, *SKIN_BASELINES)}
+    res["skin_model"] = skin_source  # the skin baselines' (report / pipeline) skin model
+    if halves:  # the shipped point's figures beside the report's tracker, same run
+        res["report_vs_adaptive"] = {q: {m: res["chosen"]["scores"][q][m] - res["baselines"]["report"][q][m]
+                                         for m in ("success_rate", "success_auc")} for q in names}
     res["points"] = points
     res["seconds"] = round(time.perf_counter() - t0, 1)
-    emit(res, name="faces_tune" if args.protocol == "loso" else "faces_tune_girl")
+    emit(res, name={"loso": "faces_tune", "girl": "faces_tune_girl", "halves": "faces_tune_halves"}[args.protocol])
     return 0
 
 

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from ntuhr_bringup import argtypes
 
-METHODS = ("adaptive", "multicamshift", "camshift", "opencv-camshift", "mil")  # ntuhr_faces.sequence
+METHODS = ("adaptive", "multicamshift", "report", "pipeline", "camshift", "opencv-camshift", "mil")  # ntuhr_faces.sequence
 
 
 def register(subparsers) -> None:

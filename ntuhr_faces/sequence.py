@@ -8,6 +8,13 @@ first truth box and then tracks alone, never re-initialised, with one of
   mean shift, grey template for size, both updated from confident frames);
 - ``"multicamshift"``: a member on the shared skin probability with an elliptical head model
   (:mod:`ntuhr_faces.head`), detection of new members off;
+- ``"report"``: the tracker of ``PipelineConfig.report()``, Multi-CAMSHIFT as the report's
+  section 4 describes it: one member on the shared skin probability, no head model, a
+  divergent member's position, size and velocity discarded (step 4) and the member
+  re-initialised on the nearest skin blob, removed after ``max_missed_frames`` (its last
+  box is kept from then on);
+- ``"pipeline"``: the same with the tracker of ``PipelineConfig()`` (what the faces node runs
+  by default: a divergent member coasts on its velocity and keeps its size);
 - ``"camshift"``: plain ``cv2.CamShift`` on the CbCr skin probability;
 - ``"opencv-camshift"``: OpenCV's CamShift sample, a hue histogram learnt from the first box
   (the baseline "skin model from the first box");
@@ -31,8 +38,8 @@ from ntuhr_faces.camshift import MultiCamShift, MultiCamShiftConfig, iou
 from ntuhr_faces.head import HeadModel, HeadSearchConfig
 from ntuhr_faces.skin import SkinModel, check_colour_image
 
-METHODS = ("adaptive", "multicamshift", "camshift", "opencv-camshift", "mil")
-SKIN_METHODS = ("multicamshift", "camshift")  # the methods that need a skin model
+METHODS = ("adaptive", "multicamshift", "report", "pipeline", "camshift", "opencv-camshift", "mil")
+SKIN_METHODS = ("multicamshift", "report", "pipeline", "camshift")  # the methods that need a skin model
 
 
 @dataclass(frozen=True)
@@ -80,6 +87,13 @@ def track_sequence(
         mc = MultiCamShift(tracker or MultiCamShiftConfig(velocity_gain=0.0, max_missed_frames=10**6))
         tid = mc.add((x, y, w, h), appearance=AppearanceModel(first, (x, y, w, h), appearance))
         return _run_members(mc, tid, frames, (x, y, w, h), None)
+    if method in ("report", "pipeline"):
+        from ntuhr_faces.pipeline import PipelineConfig  # the classifier stages: imported only here
+
+        cfg = PipelineConfig.report() if method == "report" else PipelineConfig()
+        mc = MultiCamShift(tracker or cfg.tracker)
+        tid = mc.add((x, y, w, h))
+        return _run_members(mc, tid, frames, (x, y, w, h), skin)
     if method == "opencv-camshift":
         return _opencv_camshift(frames, (x, y, w, h))
     if method == "mil":

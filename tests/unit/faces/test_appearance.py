@@ -10,7 +10,8 @@ from ntuhr_bringup.cli import main
 from ntuhr_faces.appearance import AppearanceConfig, AppearanceModel
 from ntuhr_faces.errors import BadImage
 from ntuhr_faces.sequence import otb_scores, track_sequence
-from ntuhr_faces.synthetic import face_video
+from ntuhr_faces.skin import SkinModel
+from ntuhr_faces.synthetic import SKIN_BGR, face_video
 
 pytestmark = pytest.mark.unit
 
@@ -92,3 +93,34 @@ def test_track_cli_bad_folders_exit_2(tmp_path, capsys):
     grey, gtruth = video(3, grey=True)
     write_otb(tmp_path / "grey", grey, gtruth)
     fails(str(tmp_path / "grey"), "--method", "camshift", match="needs colour")
+
+
+def blob_video(n=14):
+    """A skin blob that moves right, vanishes for 3 frames and comes back 1.8 times larger
+    beyond CamShift's reach: (frames, truth)."""
+    frames, truth = [], []
+    for k in range(n):
+        img = np.full((120, 160, 3), 90, np.uint8)
+        cx, a = (40 + 2 * k, 10) if k < 5 else (80, 18)
+        if not 5 <= k < 8:
+            cv2.ellipse(img, (cx, 60), (a, int(1.25 * a)), 0, 0, 360, SKIN_BGR, -1)
+        frames.append(img)
+        truth.append((cx - a, 60 - 1.25 * a, 2 * a, 2.5 * a))
+    return frames, np.asarray(truth, float)
+
+
+def test_report_method_drops_a_lost_members_motion_and_pipeline_coasts():
+    """``"report"`` runs ``PipelineConfig.report()``'s Multi-CAMSHIFT (step 4: a lost
+    member's velocity is wrong information, it waits where it was last tracked);
+    ``"pipeline"`` the node's default (it coasts on its velocity). Both find the blob again."""
+    frames, truth = blob_video()
+    skin = SkinModel()
+    report = track_sequence(frames, truth[0], skin, "report").boxes
+    pipeline = track_sequence(frames, truth[0], skin, "pipeline").boxes
+    for boxes in (report, pipeline):
+        assert otb_scores(boxes[:5], truth[:5])["success_rate"] == 1.0  # tracked before the gap
+        assert otb_scores(boxes[-3:], truth[-3:])["success_rate"] == 1.0  # found again
+    assert np.all(report[5:8] == report[4])  # the gap: stays put
+    assert np.all(np.diff(pipeline[4:8, 0]) > 0)  # the gap: coasts right
+    with pytest.raises(ValueError, match="skin model"):
+        track_sequence(frames, truth[0], None, "report")
