@@ -6,7 +6,8 @@ Figures (data read in place from $NTUHR_DATA/faces); written to benchmarks/resul
 - tracking, OTB one-pass protocol (first box given, never re-initialised) on every shared
   sequence (Girl 1-250, David, KiteSurf): success rate (IoU > 0.5), success AUC, precision at
   20 px and fps of ours (Multi-CAMSHIFT member with its adaptive appearance), the former
-  skin + head tracker, OpenCV's CamShift sample (hue histogram of the first box) and
+  skin + head tracker, the report's Multi-CAMSHIFT on the skin image (``PipelineConfig.report()``)
+  and the node's default tracker (``PipelineConfig()``), OpenCV's CamShift sample (hue histogram of the first box) and
   ``cv2.TrackerMIL``, all in this run;
 - identity: ORL images 1-5 enrolled / 6-10 tested and the mean and spread of 10 random 5/5
   splits, with the node's identity stage and with the closed-set PCA + SVM whose kernel and C
@@ -43,7 +44,7 @@ from common import emit  # noqa: E402
 TARGETS = {"identity_orl_random_mean": 0.98, "pose": 0.85, "face_tpr_by_person": 0.98, "face_fpr_by_person_max": 0.01,
            "tracking_success": 0.75, "tracking_fps_320x240": 30.0, "fps_3_targets": 60.0}
 SEQUENCES = {"Girl": "girl_sequence", "David": "tracking/David", "KiteSurf": "tracking/KiteSurf"}
-TRACKERS = ("adaptive", "multicamshift", "opencv-camshift", "mil")
+TRACKERS = ("adaptive", "multicamshift", "report", "pipeline", "opencv-camshift", "mil")  # report: PipelineConfig.report()
 
 
 def tracking_benchmark(root: Path, skin, runs: int) -> dict:

@@ -8,9 +8,8 @@ re-initialised). A point is chosen on a set of sequences by the mean success AUC
 (ties: the mean success rate, then the earlier grid point).
 
 ``--protocol loso`` (default), leave one sequence out: for each sequence the point chosen on
-the *other two* is scored on it, an honest held-out figure per sequence. The shipped default
-of ``AppearanceConfig`` is the point chosen on all three (``chosen``): those parameters have
-seen every sequence, so their own figures are tuning figures. Written to
+the *other two* is scored on it, an honest held-out figure per sequence; ``chosen`` is the
+point chosen on all three (not shipped; its own figures are tuning figures). Written to
 benchmarks/results/faces_tune.json.
 
 ``--protocol girl``: the point chosen on Girl 1-250 alone, scored on David and KiteSurf
@@ -21,7 +20,8 @@ frames** (Girl 1-125, David's first 235 frames, KiteSurf 1-42): each point track
 sequence one-pass, is scored on the first halves only, and the point chosen there is reported
 on the second halves (frames no choice has looked at; the tracker is causal, so its boxes on
 the first half do not depend on the second) and on the whole sequences. Written to
-benchmarks/results/faces_tune_halves.json.
+benchmarks/results/faces_tune_halves.json. **The shipped default of ``AppearanceConfig`` is
+the point this protocol chooses.**
 
 The grid holds the defaults before commit ea5c67f (``OLDER_DEFAULT``, chosen by hand on all
 three) and the Girl-alone choice of ea5c67f (``GIRL_ONLY_DEFAULT``), so the search cannot do
@@ -148,7 +148,8 @@ def main(argv=None) -> int:
         res["held_out_mean"] = {m: float(np.mean([held_out[q][m] for q in names]))
                                 for m in ("success_rate", "success_auc")}
         res["chosen"] = {**summary(shipped, names), "chosen_on": names, "scores": shipped["scores"],
-                         "note": "the shipped default; these parameters have seen every sequence"}
+                         "note": "chosen on all three sequences (tuning figures); not the shipped default, "
+                                 "which is chosen on the first halves (faces_tune_halves.json)"}
     elif halves:
         tuning = [{**p, "scores": {q: p["scores"][q]["first_half"] for q in names}} for p in points]
         best = choose(tuning, names)

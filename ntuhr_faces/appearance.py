@@ -61,16 +61,16 @@ class AppearanceConfig:
     max_iterations, epsilon_px : mean-shift termination.
     """
 
-    # template_px, seg_rate, template_rate / colour_rate and bits: the point chosen on all three
-    # shared sequences (benchmarks/faces_tune.py; its held-out figures are leave-one-sequence-out,
-    # docs/faces.md "Tracking real video")
-    bits: int = 4
+    # template_px, seg_rate, template_rate / colour_rate and bits: the point chosen on the first
+    # half of every shared sequence's frames (benchmarks/faces_tune.py --protocol halves; the
+    # second halves are its held-out figures, docs/faces.md "Tracking real video")
+    bits: int = 3
     surround: float = 3.0
     roi: float = 3.0
-    template_px: int = 12
+    template_px: int = 24
     search_margin: float = 0.2
     scales: tuple[float, ...] = (0.96, 0.98, 1.0, 1.02, 1.04)
-    seg_rate: float = 0.05
+    seg_rate: float = 0.02
     min_ncc: float = 0.3
     update_ncc: float = 0.5
     template_rate: float = 0.1

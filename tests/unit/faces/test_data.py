@@ -77,26 +77,34 @@ def test_orl_random_splits_are_5_5_partitions():
     assert any(not all(np.array_equal(a, b) for a, b in zip(gallery[n], fixed[n], strict=True)) for n in gallery)
 
 
-def test_adaptive_tracker_defaults_are_the_point_chosen_on_all_three_sequences():
-    """The tracker's defaults are the point benchmarks/faces_tune.py chose on all three shared
-    sequences (its committed results file), the held-out figures are leave-one-sequence-out,
-    and on Girl 1-250 the defaults reproduce the file's score."""
+def test_adaptive_tracker_defaults_are_the_point_chosen_on_the_first_halves():
+    """The tracker's defaults are the point benchmarks/faces_tune.py --protocol halves chose on
+    the first half of every shared sequence (its committed results file), the leave-one-out
+    file's held-out points never saw their sequence, and on Girl 1-250 the defaults reproduce
+    the halves file's scores, first and second half apart."""
     import json
     from pathlib import Path
 
     from ntuhr_faces.appearance import AppearanceConfig
 
-    tune = json.loads((Path(__file__).parents[3] / "benchmarks" / "results" / "faces_tune.json").read_text())
+    results = Path(__file__).parents[3] / "benchmarks" / "results"
+    halves = json.loads((results / "faces_tune_halves.json").read_text())
+    loso = json.loads((results / "faces_tune.json").read_text())
     d = AppearanceConfig()
-    chosen = tune["chosen"]
+    chosen = halves["chosen"]
     names = ["Girl", "David", "KiteSurf"]
-    assert tune["protocol"] == "loso" and chosen["chosen_on"] == names
+    assert halves["protocol"] == "halves" and chosen["chosen_on"] == "the first half of every sequence"
     assert (d.template_px, d.seg_rate, d.template_rate, d.colour_rate, d.bits) == (
         chosen["template_px"], chosen["seg_rate"], chosen["rate"], chosen["rate"], chosen["bits"])
+    assert loso["protocol"] == "loso"
     for q in names:  # each held-out figure comes from a point chosen without that sequence
-        assert tune["held_out"][q]["chosen_on"] == [o for o in names if o != q]
+        assert loso["held_out"][q]["chosen_on"] == [o for o in names if o != q]
     paths, truth = datasets.load_otb(ROOT / "girl_sequence")
     n = min(len(paths), len(truth))
     frames = [cv2.imread(str(p)) for p in paths[:n]]
-    s = otb_scores(track_sequence(frames, truth[0]).boxes, truth[:n])
-    assert s["success_rate"] == pytest.approx(chosen["scores"]["Girl"]["success_rate"])
+    boxes = track_sequence(frames, truth[0]).boxes
+    girl = chosen["scores"]["Girl"]
+    assert otb_scores(boxes, truth[:n])["success_rate"] == pytest.approx(girl["success_rate"])
+    h = n // 2
+    assert otb_scores(boxes[:h], truth[:h])["success_rate"] == pytest.approx(girl["first_half"]["success_rate"])
+    assert otb_scores(boxes[h:], truth[h:n])["success_rate"] == pytest.approx(girl["second_half"]["success_rate"])
