@@ -173,6 +173,12 @@ def main(argv=None) -> int:
     res["baselines"] = {m: {q: run(q, m) for q in names} for m in (*BASELINES, *SKIN_BASELINES)}
     res["skin_model"] = skin_source  # the skin baselines' (report / pipeline) skin model
     if halves:  # the shipped point's figures beside the report's tracker, same run
+        base, ours = res["baselines"], res["chosen"]["scores"]
+        res["targets_missed"] = {  # by how much the shipped point misses issue 14's targets (0: met)
+            q: {"success_rate": max(0.0, 0.75 - ours[q]["success_rate"]),
+                "success_auc_below_best_baseline": max(
+                    0.0, max(base[m][q]["success_auc"] for m in BASELINES) - ours[q]["success_auc"])}
+            for q in names}
         res["report_vs_adaptive"] = {q: {m: res["chosen"]["scores"][q][m] - res["baselines"]["report"][q][m]
                                          for m in ("success_rate", "success_auc")} for q in names}
     res["points"] = points
