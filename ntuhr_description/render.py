@@ -6,6 +6,11 @@ of one instant from the base pose and joint angles it is sent. The images come b
 shared memory (the pipe carries only the request and a short "done"): a 230 kB image sent
 through a pipe goes in 64 kB pieces, each waiting for the receiver to be scheduled, and is
 pickled and copied on both sides.
+
+Two renderers give the same images (tests/unit/description/test_render_cost.py): ``"tiny"``,
+pybullet's TinyRenderer for the whole picture, and ``"composite"`` (the default), the floor
+drawn in compiled code and only the other bodies by TinyRenderer
+(:class:`~ntuhr_description.floor_render.CompositeRenderer`), about a third of the CPU.
 """
 
 from __future__ import annotations
@@ -26,8 +31,11 @@ def _image_views(shm: shared_memory.SharedMemory, n: int, height: int, width: in
     return np.ndarray((n, height, width, 3), dtype=np.uint8, buffer=shm.buf)
 
 
+RENDERERS = ("tiny", "composite")
+
+
 def _stereo_worker_main(conn, spec: WorldSpec, sides: tuple[str, ...],
-                        shm_name: str) -> None:  # pragma: no cover - child
+                        shm_name: str, renderer: str = "tiny") -> None:  # pragma: no cover - child
     import signal
 
     # Ctrl-C (or bringup's SIGINT to the process group) is for the parent: it closes the pipe,
@@ -38,6 +46,12 @@ def _stereo_worker_main(conn, spec: WorldSpec, sides: tuple[str, ...],
         shm = shared_memory.SharedMemory(name=shm_name)
         cc = sim.config.camera
         out = _image_views(shm, len(sides), cc.height, cc.width)
+        if renderer == "composite":
+            from ntuhr_description.floor_render import CompositeRenderer
+
+            render = CompositeRenderer(sim).render
+        else:
+            render = sim._render  # noqa: SLF001
         conn.send(("ready", sim.camera_info()))
     except Exception as exc:  # noqa: BLE001 - report any failure to the parent
         conn.send(("error", f"{type(exc).__name__}: {exc}"))
@@ -59,7 +73,7 @@ def _stereo_worker_main(conn, spec: WorldSpec, sides: tuple[str, ...],
             pb.resetJointState(robot, i, float(v), 0.0, physicsClientId=cid)
         poses = dict(zip(("left", "right"), sim.camera_poses(), strict=True))
         for i, side in enumerate(sides):
-            out[i] = sim._render(poses[side])  # noqa: SLF001
+            out[i] = render(poses[side])
         conn.send(stamp)
     del out
     shm.close()
@@ -74,13 +88,22 @@ class StereoWorker:
     time. With ``processes=2`` the left and the right image are rendered by one process each,
     in parallel. :meth:`request` sends the base pose and joint angles of one instant;
     :meth:`poll` returns ``(stamp, left, right)`` once the pair is ready. One request is in
-    flight at a time (:attr:`busy`).
+    flight at a time (:attr:`busy`). ``renderer`` is one of :data:`RENDERERS`.
     """
 
-    def __init__(self, spec: WorldSpec, *, processes: int = 1, start_timeout_s: float = 60.0) -> None:
+    def __init__(self, spec: WorldSpec, *, processes: int = 1, start_timeout_s: float = 60.0,
+                 renderer: str = "composite") -> None:
         if processes not in (1, 2):
             raise ValueError(f"processes {processes} must be 1 or 2")
+        if renderer not in RENDERERS:
+            raise ValueError(f"renderer {renderer!r} is not one of {', '.join(RENDERERS)}")
         from ntuhr_description.sim import SimConfig
+
+        if renderer == "composite":  # compiled here once, so the workers load it from the cache
+            from ntuhr_description.floor_render import ensure_compiled
+
+            ensure_compiled()
+        self.renderer = renderer
 
         cam = SimConfig(**dict(spec.sim_kwargs)).camera
         ctx = mp.get_context("spawn")  # fresh interpreters: no forked PyBullet state
@@ -93,7 +116,7 @@ class StereoWorker:
             self._shm.append(shm)
             self._images.append((sides, _image_views(shm, len(sides), cam.height, cam.width)))
             conn, child = ctx.Pipe()
-            proc = ctx.Process(target=_stereo_worker_main, args=(child, spec, sides, shm.name), daemon=True,
+            proc = ctx.Process(target=_stereo_worker_main, args=(child, spec, sides, shm.name, renderer), daemon=True,
                                name=f"ntuhr-stereo-{'-'.join(sides)}")
             proc.start()
             child.close()

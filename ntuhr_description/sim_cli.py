@@ -38,7 +38,7 @@ import numpy as np
 from ntuhr_bringup import argtypes
 from ntuhr_common.geometry import wrap_angle
 from ntuhr_common.types import Footstep
-from ntuhr_description.render import StereoWorker
+from ntuhr_description.render import RENDERERS, StereoWorker
 from ntuhr_description.walker import (
     CONTROL_DT_S,
     FEEDBACK_MODES,
@@ -313,6 +313,9 @@ def register(subparsers) -> None:
                       help="render the head stereo pair at HZ while walking")
     walk.add_argument("--render-processes", type=int, choices=(1, 2), default=2,
                       help="processes rendering the pair: 2 = one per camera [default 2]")
+    walk.add_argument("--renderer", choices=RENDERERS, default="composite",
+                      help="composite: the floor in compiled code, the rest by TinyRenderer; "
+                           "tiny: TinyRenderer for all (the same images) [default composite]")
     walk.add_argument("--real-time", action="store_true",
                       help="pace the simulation to the wall clock, as the node does (RTF <= 1)")
     walk.add_argument("--in-process-cameras", action="store_true",
@@ -371,7 +374,7 @@ def cmd_walk(args: argparse.Namespace) -> int:
         walker = SimWalker(sim, ctrl, feedback="open_loop" if args.open_loop else args.feedback)
         walker.sim.step(200)  # let the contacts settle before walking
         if args.cameras and not args.in_process_cameras:
-            stereo = StereoWorker(spec, processes=args.render_processes)
+            stereo = StereoWorker(spec, processes=args.render_processes, renderer=args.renderer)
         try:
             report = walk_in_sim(walker, steps, cameras_hz=args.cameras, stereo=stereo,
                                  real_time=args.real_time)

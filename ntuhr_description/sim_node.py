@@ -121,6 +121,8 @@ PARAMETERS: dict[str, tuple[Any, str, dict]] = {
                       {"read_only": True}),
     "render_processes": (2, "processes rendering the pair: 2 = one per camera, in parallel; 1 = both in one",
                         {"read_only": True, "type": ParameterType.PARAMETER_INTEGER}),
+    "renderer": ("composite", "the render processes' renderer: composite (the floor in compiled code) or "
+                 "tiny (TinyRenderer for all; the same images, ~3x the CPU)", {"read_only": True}),
     "clock_rate_hz": (100.0, "/clock rate [Hz of sim time]",
                      {"read_only": True, "floating_point_range": float_range(1.0, 200.0)}),
     "joint_state_rate_hz": (50.0, "/joint_states rate [Hz of sim time]",
@@ -378,7 +380,8 @@ class SimNode(Node):
             if p["render_processes"] not in (1, 2):
                 raise ValueError(f"render_processes {p['render_processes']} must be 1 or 2")
             try:
-                self._stereo = StereoWorker(self._spec, processes=int(p["render_processes"]))
+                self._stereo = StereoWorker(self._spec, processes=int(p["render_processes"]),
+                                            renderer=str(p["renderer"]))
             except RuntimeError as exc:
                 self.get_logger().warn(f"{exc}; rendering in the physics thread")
                 self._stereo = None
@@ -495,7 +498,8 @@ class SimNode(Node):
                              billboards=self._spec.billboards)
             old = self._stereo
             try:
-                new = StereoWorker(spec, processes=int(self.get_parameter("render_processes").value))
+                new = StereoWorker(spec, processes=int(self.get_parameter("render_processes").value),
+                                   renderer=self._stereo.renderer)
             except RuntimeError as exc:
                 self._reject(f"could not restart the renderer with the map: {exc}")
                 return

@@ -533,6 +533,7 @@ class WorldBuilder:
             texture = procedural_texture(rng, 256, beta=1.1, cutoff=0.5, contrast=0.8,
                                          tint=(0.95, 0.9, 0.8))
         self._floor_tex = self.texture(texture)
+        self.floor_texture = np.asarray(texture)  # (H, W, 3) uint8: what the floor shows
         self._floor_tile = tile_m
         pb, cid = self.pb, self.client
         col = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=cid)
@@ -562,6 +563,7 @@ class WorldBuilder:
             self.bodies.remove(self.floor_visual)
         self.floor_visual = self._mesh_body(mesh, None, self._floor_tex,
                                             ((x0 + x1) / 2, (y0 + y1) / 2, 0.0), 0.0)
+        self.floor_visual_mesh = mesh  # its mesh about the body's origin
         self._floor_extent = extent
 
     @property

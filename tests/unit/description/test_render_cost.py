@@ -1,5 +1,7 @@
 """Rendering the head pair costs only what the picture needs: the cheaper floor visual gives
-the same images, pixel for pixel, as the full slab it replaced."""
+the same images, pixel for pixel, as the full slab it replaced, and the composite renderer
+(the floor drawn in compiled code, the rest by TinyRenderer) the same images and depth as
+TinyRenderer alone."""
 
 from __future__ import annotations
 
@@ -16,7 +18,8 @@ from ntuhr_description.robot_model import rpy_to_matrix  # noqa: E402
 from ntuhr_description.walker import WorldSpec, build_simulation  # noqa: E402
 from ntuhr_description.world import box_mesh, floor_mesh  # noqa: E402
 
-WORLD = Path(__file__).resolve().parents[3] / "ntuhr_description" / "worlds" / "default.yaml"
+WORLDS = Path(__file__).resolve().parents[3] / "ntuhr_description" / "worlds"
+WORLD = WORLDS / "default.yaml"
 
 
 def _views(T0: np.ndarray) -> list[np.ndarray]:
@@ -59,3 +62,95 @@ def test_floor_mesh_is_the_top_face_at_floor_level():
     assert np.allclose(m.normals, [[0, 0, 1]] * 4)
     assert np.allclose(np.ptp(np.asarray(m.uvs), axis=0), [4.0, 2.0])  # one repeat per metre
     assert m.indices == [0, 1, 2, 0, 2, 3]
+
+
+def _random_views(rng: np.random.Generator, n: int, T0: np.ndarray) -> list[np.ndarray]:
+    """Camera poses over the map: any heading, looking down at the floor or up past the
+    horizon, rolled, from a few centimetres to 1.5 m high (near-plane cuts of the floor,
+    its far edge, walls close by and far off)."""
+    out = []
+    for _ in range(n):
+        T = np.eye(4)
+        T[:3, :3] = rpy_to_matrix(rng.uniform(-0.3, 0.3), rng.uniform(-0.2, 0.9),
+                                  rng.uniform(-math.pi, math.pi))
+        T[:3, 3] = T0[:3, 3] + [rng.uniform(-2.5, 2.5), rng.uniform(-2.5, 2.5), 0.0]
+        T[2, 3] = rng.choice([0.03, rng.uniform(0.1, 1.5)])
+        out.append(T)
+    return out
+
+
+def _depth_step(z: np.ndarray, cc) -> np.ndarray:
+    """Depth [m] between two neighbouring float32 values of TinyRenderer's depth output
+    (in [0, 1], hyperbolic in the depth) at depth ``z`` [m]."""
+    n, f = cc.near_m, cc.far_m
+    d = (f - f * n / z) / (f - n)
+    return np.spacing(np.float32(d)).astype(np.float64) * z * z * (f - n) / (f * n)
+
+
+def _faces_spec() -> WorldSpec:
+    from ntuhr_description.world import load_billboard_images, read_world_faces
+
+    placed, _ = load_billboard_images(read_world_faces(WORLD))
+    if not placed:
+        pytest.skip("the face photos of the shared data are not here")
+    return WorldSpec(map_path=str(WORLD),
+                     billboards=tuple((rgb, f.x, f.y, f.z, f.yaw, f.width_m) for rgb, f in placed))
+
+
+@pytest.mark.parametrize("world", ["faces", "obstacle"])
+def test_the_composite_renderer_gives_tinyrenderers_images_and_depth_bit_for_bit(world):
+    from ntuhr_description.floor_render import CompositeRenderer
+
+    spec = _faces_spec() if world == "faces" else WorldSpec(map_path=str(WORLDS / "obstacle.yaml"))
+    sim = build_simulation(spec)
+    try:
+        T0 = sim.camera_poses()[0]
+        views = _views(T0) + _random_views(np.random.default_rng(11), 24, T0)
+        tiny = [sim._render(T, depth=True) for T in views]  # noqa: SLF001
+        comp = CompositeRenderer(sim)
+        ours = [comp.render(T, depth=True) for T in views]
+        without_floor = sim._render(views[0])  # noqa: SLF001 - TinyRenderer no longer draws it
+        comp.close()
+        again = sim._render(views[0])  # noqa: SLF001
+    finally:
+        sim.close()
+    differ = 0
+    for k, ((a, da), (b, db)) in enumerate(zip(tiny, ours, strict=True)):
+        bad = (a != b).any(axis=2) | (da != db)
+        differ += int(bad.sum())
+        # a pixel may differ only where the floor and what stands on it (or the far plane)
+        # are equally near within what TinyRenderer's float32 depth output keeps
+        assert np.all(np.abs(da[bad] - db[bad]) <= 3 * _depth_step(da[bad], sim.config.camera)), k
+    assert differ <= 1e-5 * len(views) * a.size // 3, f"{differ} pixels differ"
+    # the floor in those pictures came from the compiled code: TinyRenderer was not drawing it
+    assert (without_floor != tiny[0][0]).any(axis=2).mean() > 0.3
+    assert np.array_equal(again, tiny[0][0])  # closed: TinyRenderer draws the floor again
+    # the views saw what they were meant to: the floor, things on it, and the sky
+    floor_share = np.mean([(d < 19.0).mean() for _, d in tiny])
+    assert 0.3 < floor_share < 1.0
+
+
+def test_the_composite_renderer_follows_a_refitted_floor():
+    from ntuhr_description.floor_render import CompositeRenderer
+
+    sim = build_simulation(WorldSpec())
+    try:
+        T = sim.camera_poses()[0]
+        comp = CompositeRenderer(sim)
+        comp.render(T)
+        sim.world.fit_floor(-30.0, -30.0, 30.0, 30.0)  # a map load grows the floor's visual
+        T2 = T.copy()
+        T2[:3, :3] = rpy_to_matrix(0.0, 0.35, 0.0) @ T[:3, :3]
+        ours = comp.render(T2)
+        comp.close()
+        ref = sim._render(T2)  # noqa: SLF001
+    finally:
+        sim.close()
+    assert np.array_equal(ours, ref)
+
+
+def test_the_stereo_worker_rejects_an_unknown_renderer():
+    from ntuhr_description.render import StereoWorker
+
+    with pytest.raises(ValueError, match="renderer 'egl' is not one of tiny, composite"):
+        StereoWorker(WorldSpec(), renderer="egl")
