@@ -18,9 +18,10 @@ pixel positions, corrected for perspective; the depth test against the buffer cl
 ``int(ambient * c + diffuse * max(0, n . l) * c)``; the picture flipped to rows top-down.
 
 What is not the same: where a body touches the floor (a wall's foot), the nearer of the two is
-decided from TinyRenderer's depth output, which is float32 in [0, 1] and keeps about 0.6 mm of
-the depth at 10 m; a pixel whose wall and floor points lie closer than that may take the other
-one (tests/unit/description/test_render_cost.py counts them).
+decided from TinyRenderer's depth output for the other bodies, which is float32 in [0, 1] and
+keeps about 0.3 mm of the depth at 7 m (its last bit is not even monotonic in the depth); a
+pixel whose wall and floor points lie that close may take the other one: 1-3 pixels in 32
+views (tests/unit/description/test_render_cost.py bounds and locates them).
 """
 
 from __future__ import annotations
@@ -264,6 +265,14 @@ def render_floor(pmv, vp, verts, tris, uv, tex, light_z, ambient, diffuse_k, nea
 
 
 @njit(cache=True)
+def _depth_output(zc, near, far):
+    """TinyRenderer's depth output in [0, 1] (float32) of its buffer value ``-zc``."""
+    num = far * (near + zc)
+    return np.float32(np.float64(num) / (2.0 * np.float64(far) * np.float64(near) + np.float64(far * zc)
+                                         - np.float64(near * zc)))
+
+
+@njit(cache=True)
 def composite(rgba, d_other, zbuf, frgb, cov, near, far, out, depth_out):
     """Keep, per pixel, the floor or the other bodies, whichever is nearer.
 
@@ -273,26 +282,21 @@ def composite(rgba, d_other, zbuf, frgb, cov, near, far, out, depth_out):
     (H, W) float32 filled with the depth output as TinyRenderer gives it, or a (0, 0) array.
     """
     H, W = zbuf.shape
-    n, f = np.float64(near), np.float64(far)
     want_depth = depth_out.shape[0] == H
+    sky = _depth_output(far, near, far)  # what TinyRenderer gives where it drew nothing
     for r in range(H):
         y = H - 1 - r
         for x in range(W):
-            d = np.float64(d_other[r, x])
             floor = False
             if cov[y, x]:
-                if d >= 1.0:
-                    floor = True
-                else:  # the other body's depth buffer value (-z in clip space), recovered
-                    floor = zbuf[y, x] > -(f * n * (1.0 - 2.0 * d) / (d * (f - n) - f))
+                d = d_other[r, x]
+                # nearer in TinyRenderer's own depth output; equal there: the other body
+                floor = d >= sky or _depth_output(-zbuf[y, x], near, far) < d
             if floor:
                 for c in range(3):
                     out[r, x, c] = frgb[y, x, c]
-                if want_depth:  # TinyRenderer's conversion of its buffer to [0, 1]
-                    zc = -zbuf[y, x]
-                    num = far * (near + zc)
-                    depth_out[r, x] = np.float32(np.float64(num) / (2.0 * f * n + np.float64(far * zc)
-                                                                    - np.float64(near * zc)))
+                if want_depth:
+                    depth_out[r, x] = _depth_output(-zbuf[y, x], near, far)
             else:
                 for c in range(3):
                     out[r, x, c] = rgba[r, x, c]
