@@ -118,8 +118,8 @@ def test_the_composite_renderer_gives_tinyrenderers_images_and_depth_bit_for_bit
     for k, ((a, da), (b, db)) in enumerate(zip(tiny, ours, strict=True)):
         bad = (a != b).any(axis=2) | (da != db)
         differ += int(bad.sum())
-        # a pixel may differ only where the floor and what stands on it (or the far plane)
-        # are equally near within what TinyRenderer's float32 depth output keeps
+        # a pixel may differ only where the floor and what stands on it are equally near
+        # within what TinyRenderer's float32 depth output keeps
         assert np.all(np.abs(da[bad] - db[bad]) <= 3 * _depth_step(da[bad], sim.config.camera)), k
     assert differ <= 1e-5 * len(views) * a.size // 3, f"{differ} pixels differ"
     # the floor in those pictures came from the compiled code: TinyRenderer was not drawing it
