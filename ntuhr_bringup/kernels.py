@@ -4,7 +4,8 @@
 
 The planner's NF1 wave (``ntuhr_planning.wave``) and the matcher's kernels
 (``ntuhr_vision.compiled``: the default matcher, the winner-update search, the window sum at
-candidates, the report-mode matcher) are compiled by numba the first time they are used on a machine: 15-20 s of CPU
+candidates, the report-mode matcher) and the simulation's floor renderer
+(``ntuhr_description.floor_render``) are compiled by numba the first time they are used on a machine: 15-20 s of CPU
 for all of them, once; afterwards they load from the cache in about a second. Each node pays
 this at its own start (before its first goal or pair), but a test that starts a node inside a
 timeout should not, and neither should parallel test workers compile the same kernels at the
@@ -26,6 +27,9 @@ def warm_all() -> dict[str, float]:
     spent = {"planning.wave": warm_up()}
     for group in ("matcher", "wus", "exact", "report"):
         spent[f"vision.{group}"] = compiled.ensure_compiled(group)
+    from ntuhr_description.floor_render import ensure_compiled as floor_renderer
+
+    spent["description.floor_render"] = floor_renderer()
     return spent
 
 
