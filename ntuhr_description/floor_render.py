@@ -246,22 +246,24 @@ def render_floor(pmv, vp, verts, tris, uv, tex, light_z, ambient, diffuse_k, nea
             tuv[1, k] = uv[vk, 1]
         if org[3, 0] < 0 and org[3, 1] < 0 and org[3, 2] < 0:
             continue
-        if org[3, 0] >= 0 and org[3, 1] >= 0 and org[3, 2] >= 0:
-            _raster(org, org, False, vp, tuv, tex, light_z, ambient, diffuse_k, near, far, zbuf, rgb, cov)
-            continue
-        n = 0
-        n = _clip_edge(org, 0, 1, fan, n)
-        n = _clip_edge(org, 1, 2, fan, n)
-        n = _clip_edge(org, 2, 0, fan, n)
-        if n < 3:
-            continue
+        # cut at the near plane unless every vertex is in front (one call site, a runtime
+        # flag: numba compiles the rasteriser once)
+        clipped = not (org[3, 0] >= 0 and org[3, 1] >= 0 and org[3, 2] >= 0)
+        if clipped:
+            n = np.int64(0)
+            for e in range(3):  # edges 0-1, 1-2, 2-0
+                n = _clip_edge(org, e, (e + 1) % 3, fan, n)
+        else:
+            for k in range(3):
+                fan[k] = org[:, k]
+            n = np.int64(3)
         piece = np.empty((4, 3), dtype=np.float32)
         for i in range(1, n - 1):
             for r in range(4):
                 piece[r, 0] = fan[0, r]
                 piece[r, 1] = fan[i, r]
                 piece[r, 2] = fan[i + 1, r]
-            _raster(piece, org, True, vp, tuv, tex, light_z, ambient, diffuse_k, near, far, zbuf, rgb, cov)
+            _raster(piece, org, clipped, vp, tuv, tex, light_z, ambient, diffuse_k, near, far, zbuf, rgb, cov)
 
 
 @njit(cache=True)
