@@ -404,11 +404,12 @@ class CompositeRenderer:
         model[:3, 3] = np.asarray(pos, dtype=np.float32)
         self._model = model
         v = np.asarray(mesh.vertices, dtype=np.float32)
-        if not np.allclose(np.asarray(mesh.normals), [0.0, 0.0, 1.0]) or np.any(v[:, 2] != 0):
+        if not np.all(np.asarray(mesh.normals) == [0.0, 0.0, 1.0]) or np.any(v[:, 2] != 0):
             raise ValueError("the floor's visual must be flat at z = 0 with normals +z")
         self._verts = np.hstack([v, np.ones((len(v), 1), dtype=np.float32)])
         self._tris = np.asarray(mesh.indices, dtype=np.int64).reshape(-1, 3)
         self._uv = np.asarray(mesh.uvs, dtype=np.float32)
+        # TinyRenderer flips a texture's rows as it takes it: texel row 0 = the image's last
         self._tex = np.ascontiguousarray(np.asarray(texture, dtype=np.uint8)[::-1])
         pb.changeVisualShape(body, -1, rgbaColor=[1, 1, 1, 0], physicsClientId=cid)
         self._floor_body, self._floor_mesh = body, mesh
@@ -423,9 +424,9 @@ class CompositeRenderer:
             self._floor_body = -1
 
     def render(self, T: np.ndarray, depth: bool = False):
-        """(H, W, 3) uint8 RGB seen from the camera pose ``T`` (4, 4) [x forward, z up in
-        the image's sense of ``Simulation._render``]; with ``depth`` also (H, W) float32
-        depth along the optical axis [m]."""
+        """(H, W, 3) uint8 RGB seen from the camera link pose ``T`` (4, 4) in the world (x
+        forward, z up, as ``Simulation.camera_poses`` gives it); with ``depth`` also (H, W)
+        float32 depth along the optical axis [m]."""
         self._sync_floor()
         sim, cc = self.sim, self.sim.config.camera
         pb = sim.pb
