@@ -15,8 +15,11 @@ Figures (data read in place from $NTUHR_DATA/faces); written to benchmarks/resul
 - pose: CMU 4 views, 3-fold cross-subject (4 held-out subjects per fold), baseline
   eigenfaces + RBF SVM;
 - face / non-face: Caltech split by person (5 of 17 people held out, with their offices),
-  true-positive and false-positive rates apart, HOG + PCA + SVM (default) beside the report's
-  grey-pattern eigenfaces; and the former split (Faces_easy 201-300, shares one person);
+  true-positive and false-positive rates apart, HOG + PCA + SVM (default, trained with
+  mirrors, scale jitter and mined hard negatives) beside the report's grey-pattern eigenfaces
+  and the former recipe (no mirrors, no mining, 8 px cells), the threshold also chosen by
+  person-grouped cross-validation on the training people; and the former split
+  (Faces_easy 201-300, shares one person);
 - speed: 320x240 frames with 3 tracked targets (generated), tracking pipeline fps, with and
   without the classifier stages, vs 3 plain CamShift trackers.
 
@@ -196,9 +199,26 @@ def main(argv=None) -> int:
         "false_positive_crops_run0": round(byp[0]["false_positive_rate"] * byp[0]["n_test_nonfaces"]),
         "test_people": byp[0]["test_people"],
     })
+    from ntuhr_faces.classifiers import StageConfig
+    from ntuhr_faces.detector_training import DetectorTraining
+
+    res["face_nonface_caltech_by_person"]["recipe"] = {
+        "training": DetectorTraining().to_dict(), "stage": models[0].face.config.to_dict()}
+
+    def rates(r: dict) -> dict:
+        cv = r["cross_validated"]
+        return {"true_positive_rate": r["true_positive_rate"], "false_positive_rate": r["false_positive_rate"],
+                "cv_threshold": cv["threshold"], "cv_threshold_true_positive_rate": cv["true_positive_rate"],
+                "cv_threshold_false_positive_rate": cv["false_positive_rate"]}
+
     rep = evaluation.face_nonface_by_person(root, np.random.default_rng(0), detector_config=report_face_config())
-    res["face_nonface_caltech_by_person"]["report_grey_pattern_eigenfaces_run0"] = {
-        "true_positive_rate": rep["true_positive_rate"], "false_positive_rate": rep["false_positive_rate"]}
+    res["face_nonface_caltech_by_person"]["report_grey_pattern_eigenfaces_run0"] = rates(rep)
+    # the reference, same run and seed: the former recipe (no mirrors, no mined negatives,
+    # 8 px HOG cells)
+    former = evaluation.face_nonface_by_person(
+        root, np.random.default_rng(0), training=DetectorTraining(mirror=False, hard_rounds=0),
+        detector_config=StageConfig(features="hog", size=(48, 48), hog_cell=8, n_components=60))
+    res["face_nonface_caltech_by_person"]["former_recipe_run0"] = rates(former)
     fnf = [evaluation.face_nonface(root, np.random.default_rng(s), m.face) for s, m in enumerate(models)]
     res["face_nonface_caltech_former_split_201_300"] = {
         k: stats([r[k] for r in fnf]) for k in ("accuracy", "true_positive_rate", "true_negative_rate")}
@@ -217,7 +237,13 @@ def main(argv=None) -> int:
         "face_by_person": {"tpr": byp_s["true_positive_rate"]["median"], "fpr": byp_s["false_positive_rate"]["median"],
                            "tpr_cv_threshold": byp_s["cross_validated_threshold"]["true_positive_rate"]["median"],
                            "fpr_cv_threshold": byp_s["cross_validated_threshold"]["false_positive_rate"]["median"],
-                           "target_tpr": TARGETS["face_tpr_by_person"], "target_fpr_max": TARGETS["face_fpr_by_person_max"]},
+                           "target_tpr": TARGETS["face_tpr_by_person"], "target_fpr_max": TARGETS["face_fpr_by_person_max"],
+                           "meets_target_at_cv_threshold": bool(
+                               byp_s["cross_validated_threshold"]["true_positive_rate"]["median"] >= TARGETS["face_tpr_by_person"]
+                               and byp_s["cross_validated_threshold"]["false_positive_rate"]["median"]
+                               <= TARGETS["face_fpr_by_person_max"]),
+                           "former_recipe_tpr_cv_threshold": byp_s["former_recipe_run0"]["cv_threshold_true_positive_rate"],
+                           "former_recipe_fpr_cv_threshold": byp_s["former_recipe_run0"]["cv_threshold_false_positive_rate"]},
         "tracking": {n: {"success_rate": t["adaptive"]["success_rate"], "success_auc": t["adaptive"]["success_auc"],
                          "mil_auc": t["mil"]["success_auc"], "opencv_camshift_auc": t["opencv-camshift"]["success_auc"],
                          "fps": t["adaptive"]["fps"]["median"], "mil_fps": t["mil"]["fps"]["median"],

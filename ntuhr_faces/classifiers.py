@@ -22,12 +22,16 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from ntuhr_faces.errors import BadImage, NotTrained, TrainingError
 from ntuhr_faces.mask import normalise_crop
+
+if TYPE_CHECKING:
+    from ntuhr_faces.identify import IdentifierConfig
 
 UNKNOWN = "unknown"
 STRANGERS = "__strangers__"
@@ -203,7 +207,8 @@ class FaceDetector:
     """Face / non-face: PCA + binary RBF SVM. ``score > threshold`` means face."""
 
     def __init__(self, config: StageConfig | None = None, threshold: float = 0.0):
-        self.config = config or StageConfig(features="hog", size=(48, 48), n_components=60)
+        # 6 px cells: chosen on the training people's cross-validated TPR / FPR (docs/faces.md)
+        self.config = config or StageConfig(features="hog", size=(48, 48), hog_cell=6, n_components=60)
         self.threshold = float(threshold)
         self._m = _PcaSvm(self.config)
         self.n_train: dict[str, int] = {}
@@ -364,6 +369,13 @@ class IdentityBank:
     min_score : the best person's SVM decision value must exceed this.
     strangers : generic face crops of people who will never be enrolled (negatives and the
         "someone else" competitor); they are stored as features.
+    identifier : the config of the closed-set stage that names the enrolled person
+        (:class:`~ntuhr_faces.identify.GalleryIdentifier`: PCA + SVM over all enrolled people,
+        kernel and C chosen by cross-validation on the gallery; "default": its default
+        config); None: the per-person SVMs name them. With it, the per-person SVMs only decide "enrolled or not": the named
+        person's score must exceed ``min_score`` and beat the strangers' competitor by
+        ``margin`` (with no strangers, the runner-up person). The enrolled crops are kept
+        so that a live enrolment can refit it (with the kernel and C already chosen).
     """
 
     POOLED = "__pooled__"
@@ -376,6 +388,7 @@ class IdentityBank:
         min_score: float = -0.5,
         augment_enrolment: bool = True,
         max_negatives: int = 600,
+        identifier: IdentifierConfig | None | str = "default",
     ):
         self.views = tuple(views)
         self.config = config or StageConfig(
@@ -391,6 +404,15 @@ class IdentityBank:
         self.max_negatives = int(max_negatives)
         self._rec: dict[str, _Recogniser] = {}
         self._strangers: dict[str, np.ndarray] = {}  # view -> (n, D) features
+        if isinstance(identifier, str):
+            if identifier != "default":
+                raise ValueError(f"identifier {identifier!r} must be an IdentifierConfig, None or 'default'")
+            from ntuhr_faces.identify import IdentifierConfig
+
+            identifier = IdentifierConfig()
+        self.identifier_config = identifier
+        self.identifier = None  # GalleryIdentifier, fitted once >= 2 people are enrolled
+        self._crops: dict[str, list[np.ndarray]] = {}  # name -> enrolled grey crops
 
     # -- building ---------------------------------------------------------------------
     def set_strangers(
@@ -500,6 +522,30 @@ class IdentityBank:
                 rec.model.fit_space(np.concatenate(pool), rng)
             self._fit_person(rec, name, key, rng)
             self._fit_strangers(rec, key, rng)
+        self._keep_crops({name: list(crops)})
+        self._fit_identifier(rng, cross_validate=False)
+
+    def _keep_crops(self, crops_by_name: Mapping[str, Sequence[np.ndarray]]) -> None:
+        if self.identifier_config is None:
+            return
+        for name, cs in crops_by_name.items():
+            self._crops.setdefault(name, []).extend(_as_gray(c) for c in cs)
+
+    def _fit_identifier(self, rng: np.random.Generator, cross_validate: bool) -> None:
+        """(Re)fit the closed-set identifier on the kept crops: with cross-validation of its
+        kernel and C (a gallery), or with those already chosen (a live enrolment)."""
+        if self.identifier_config is None:
+            return
+        from ntuhr_faces.identify import GalleryIdentifier
+
+        usable = len(self._crops) >= 2 and min(len(cs) for cs in self._crops.values()) >= 2
+        if not usable:
+            self.identifier = None  # the per-person SVMs name the people meanwhile
+            return
+        if cross_validate or self.identifier is None:
+            self.identifier = GalleryIdentifier(self.identifier_config).fit(self._crops, rng)
+        else:
+            self.identifier.refit(self._crops, rng)
 
     def enrol_many(
         self,
@@ -536,15 +582,20 @@ class IdentityBank:
             for name in rec.gallery:
                 self._fit_person(rec, name, key, rng)
             self._fit_strangers(rec, key, rng)
+        self._keep_crops({name: crops for name, (crops, _) in gallery.items()})
+        self._fit_identifier(rng, cross_validate=True)
 
-    def forget(self, name: str) -> None:
-        """Remove a person (the others' SVMs keep them as negatives until refitted)."""
+    def forget(self, name: str, rng: np.random.Generator | None = None) -> None:
+        """Remove a person (the others' SVMs keep them as negatives until refitted; the
+        closed-set identifier is refitted without them, seeded by ``rng``)."""
         if name not in self.names:
             raise KeyError(f"{name!r} is not enrolled")
         for rec in self._rec.values():
             rec.gallery.pop(name, None)
             rec.svms.pop(name, None)
             rec._packed = None
+        if self._crops.pop(name, None) is not None and self.identifier is not None:
+            self._fit_identifier(rng or np.random.default_rng(0), cross_validate=False)
 
     # -- recognising ------------------------------------------------------------------
     def recognise(self, crops: Sequence[np.ndarray], views: Sequence[str]) -> list[Recognition]:
@@ -562,6 +613,7 @@ class IdentityBank:
         if not any(r.svms for r in self._rec.values()):
             return [Recognition(UNKNOWN, 0.0, UNKNOWN, -np.inf, -np.inf) for _ in crops]
         X = features(list(crops), self.config)
+        named = self._named(crops)
         # per crop: the best (gap, name, best, second) over the recognisers consulted
         answers: list[list[tuple[float, str, float, float]]] = [[] for _ in range(n)]
         groups: dict[str, list[int]] = {}
@@ -579,6 +631,17 @@ class IdentityBank:
             stranger = names.index(STRANGERS) if STRANGERS in names else None
             for row, i in enumerate(idx):
                 s = S[row, people]
+                if named is not None:
+                    # the identifier named the person; their SVM against the strangers
+                    # (else the runner-up person) says whether it is anyone enrolled
+                    if named[i] not in names:
+                        continue
+                    j = names.index(named[i])
+                    others = [float(S[row, k]) for k in people if k != j]
+                    rival = float(S[row, stranger]) if stranger is not None else max(others, default=-1.0)
+                    best = float(S[row, j])
+                    answers[i].append((best - rival, named[i], best, rival))
+                    continue
                 order = np.argsort(-s)
                 best = float(s[order[0]])
                 # the runner-up: the next person or the strangers' competitor, whichever is
@@ -601,6 +664,13 @@ class IdentityBank:
             )
         return out
 
+    def _named(self, crops: Sequence[np.ndarray]) -> list[str] | None:
+        """The identifier's name for each crop, or None when it does not cover everybody
+        enrolled (then the per-person SVMs name the people)."""
+        if self.identifier is None or set(self.identifier.names) != set(self.names):
+            return None
+        return self.identifier.predict(list(crops))
+
     # -- persistence ------------------------------------------------------------------
     def state(self) -> dict:
         return {
@@ -612,6 +682,9 @@ class IdentityBank:
             "max_negatives": self.max_negatives,
             "rec": {k: (r.model.pca, r.gallery, r.svms, r.gamma) for k, r in self._rec.items()},
             "strangers": self._strangers,
+            "identifier_config": self.identifier_config,
+            "identifier": self.identifier,
+            "crops": self._crops,
         }
 
     @classmethod
@@ -623,7 +696,10 @@ class IdentityBank:
             s["min_score"],
             s["augment_enrolment"],
             s.get("max_negatives", 600),
+            s.get("identifier_config"),
         )
+        bank.identifier = s.get("identifier")
+        bank._crops = {n: list(cs) for n, cs in s.get("crops", {}).items()}
         for k, (pca, gallery, svms, gamma) in s["rec"].items():
             m = _PcaSvm(bank.config)
             m.pca = pca

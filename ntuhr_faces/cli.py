@@ -40,7 +40,10 @@ def register(subparsers) -> None:
 
     t = sub.add_parser("train", help="build a model from the shared face data")
     t.add_argument("--data", type=Path, help="faces data folder (default: $NTUHR_DATA/faces)")
-    t.add_argument("--out", type=Path, help="model file to write (default: the cache path)")
+    t.add_argument("--out", type=Path, help="model file to write (default: the cache path of --kind)")
+    t.add_argument("--kind", choices=("default", "report"), default="default",
+                   help="default (HOG face / non-face, CV-chosen identity SVM) or report (the report's "
+                        "grey-pattern eigenfaces + SVM stages, docs/report.md)")
     t.add_argument("--pose-subjects", type=argtypes.non_negative_int, default=8,
                    help="train pose on the first N CMU subjects (0: all), the rest stay unseen")
     common(t, model=False)
@@ -134,11 +137,12 @@ def cmd_train(args) -> int:
         _fail(f"face data folder {root} does not exist (set NTUHR_DATA or pass --data)")
     if args.pose_subjects < 0:
         _fail(f"--pose-subjects {args.pose_subjects} must be >= 0")
-    out = args.out or default_model_path()
+    out = args.out or default_model_path(args.kind)
     t0 = time.perf_counter()
     try:
         model = train_from_data(
-            root, np.random.default_rng(args.seed), pose_subjects=args.pose_subjects or None, log=_log
+            root, np.random.default_rng(args.seed), pose_subjects=args.pose_subjects or None, log=_log,
+            kind=args.kind,
         )
     except FacesError as exc:
         _fail(str(exc))

@@ -24,6 +24,7 @@ from ntuhr_faces.classifiers import (
     StageConfig,
     features,
 )
+from ntuhr_faces.detector_training import DetectorTraining, face_backgrounds, train_face_detector
 from ntuhr_faces.face_model import CMU_MIRROR, CMU_VIEWS, FaceModel, pose_training_set
 
 
@@ -94,7 +95,7 @@ def identity_random_splits(model: FaceModel, root: Path, n_splits: int = 10, see
 def report_identity_bank(root: Path, rng: np.random.Generator, n_stranger_subjects: int = 8) -> IdentityBank:
     """An identity stage of the report's kind (eigenfaces of background-masked crops), with
     the default model's strangers (the first CMU subjects), nobody enrolled."""
-    from ntuhr_faces.classifiers import report_identity_config
+    from ntuhr_faces.face_model import identity_bank
 
     cmu = datasets.load_cmu_pose(Path(root) / "cmu_pose")
     users = sorted({u for u, _, _ in cmu})[:n_stranger_subjects]
@@ -102,7 +103,7 @@ def report_identity_bank(root: Path, rng: np.random.Generator, n_stranger_subjec
     for u, p, g in cmu:
         if u in users:
             strangers.setdefault(p, []).append(g)
-    bank = IdentityBank(CMU_VIEWS, config=report_identity_config())
+    bank = identity_bank("report")
     bank.set_strangers(strangers, rng)
     return bank
 
@@ -200,6 +201,7 @@ def caltech_people(n_photos: int) -> list[list[int]]:
 def face_nonface_by_person(
     root: Path, rng: np.random.Generator, test_every: int = 3, max_fpr: float = 0.01,
     pipeline_threshold: float = -0.25, detector_config: StageConfig | None = None, cv_folds: int = 3,
+    training: DetectorTraining | None = None,
 ) -> dict:
     """Face / non-face with Caltech split by person: every ``test_every``-th person (the
     2nd, 5th, ...) is held out; a detector is trained on the other people's face crops (plus
@@ -233,10 +235,7 @@ def face_nonface_by_person(
     def train(people_: list[list[int]], neg_imgs: list[np.ndarray]) -> FaceDetector:
         tr = [photos[i][1] for p in people_ for i in p]
         pos = [datasets.caltech_face_crop(p) for p in tr] + cmu_faces
-        pos += [j for g in pos for j in datasets.jitter(g, rng, 1, 0.7)]
-        neg = datasets.random_crops(neg_imgs, 8 * len(neg_imgs), rng)
-        neg += datasets.random_crops([p[: p.shape[0] // 3] for p in tr[::4]], 2 * len(tr[::4]), rng)
-        return FaceDetector(detector_config).fit(pos, neg, rng)
+        return train_face_detector(pos, neg_imgs, face_backgrounds(tr), rng, training, detector_config)
 
     detector = train(train_people, neg_tr_imgs)
     # the threshold, from the training people alone: cross-validation by person (fold k holds

@@ -16,6 +16,11 @@ neither exists, or the cached file is rejected, it trains one from the shared da
 that belongs to another user is refused, and a cached file that is not the user's own is
 retrained. With no data at all it raises :class:`NoTrainingData`, and the node runs
 tracking-only. Nothing trained on the data is committed to the repository.
+
+Report-kind model (``default_model(kind="report")``, the faces node's ``model_path: report``,
+set by ``ntuhr bringup --config report``): the report's stages (section 4.4) trained from the
+same data and cached beside the default one as ``report-v<FORMAT_VERSION>.model``, with the
+same owner checks (see :func:`train_from_data`).
 """
 
 from __future__ import annotations
@@ -39,12 +44,20 @@ from ntuhr_faces.classifiers import (
     IdentityBank,
     PoseClassifier,
     check_identity_name,
+    report_face_config,
+    report_identity_config,
 )
+from ntuhr_faces.detector_training import DetectorTraining, face_backgrounds, train_face_detector
+from ntuhr_faces.identify import IdentifierConfig
 from ntuhr_faces.errors import ModelFormatError, NoTrainingData, TrainingError
 from ntuhr_faces.skin import SkinModel
 
 MAGIC = b"NTUHR-FACES-MODEL\n"
-FORMAT_VERSION = 2
+# 3: the identity bank holds a closed-set identifier and its crops; the face stage is
+# trained with mirrors and mined hard negatives (a version-2 cache is retrained)
+FORMAT_VERSION = 3
+#: the model kinds :func:`train_from_data` builds (see its docstring)
+KINDS = ("default", "report")
 #: the only modules whose classes a model file may name (checked before any import)
 _TRUSTED_MODULES = ("ntuhr_faces.", "sklearn.", "numpy.")
 CMU_VIEWS = ("straight", "left", "right", "up")
@@ -327,6 +340,15 @@ def pose_training_set(
     return crops, labels
 
 
+def identity_bank(kind: str = "default", views: Sequence[str] = CMU_VIEWS) -> IdentityBank:
+    """An empty identity stage of ``kind`` (see :func:`train_from_data`)."""
+    _check_kind(kind)
+    if kind == "report":
+        return IdentityBank(views, config=report_identity_config(),
+                            identifier=IdentifierConfig(stage=report_identity_config()))
+    return IdentityBank(views)
+
+
 def train_from_data(
     faces_root: Path,
     rng: np.random.Generator,
@@ -335,16 +357,28 @@ def train_from_data(
     nonface_per_image: int = 8,
     pose_framing: float | None = 0.85,
     log=None,
+    kind: str = "default",
+    training: DetectorTraining | None = None,
 ) -> FaceModel:
-    """Train the default model from ``faces_root`` (the layout of ``shared/data/faces``).
+    """Train a model of ``kind`` from ``faces_root`` (the layout of ``shared/data/faces``).
 
     Uses: skin and face positives from Caltech ``Faces_easy`` images 1..``caltech_train``;
     negatives from random crops of the first half of every Caltech non-face class and of
-    the face photos' borders; pose from the first ``pose_subjects`` CMU users (None: all),
-    each image also framed five ways at ``pose_framing`` of its size (None: not at all);
-    strangers for identity rejection from the same CMU users. ORL is not used, so
+    the face photos' backgrounds, with mined hard negatives (``training``, see
+    :mod:`ntuhr_faces.detector_training`); pose from the first ``pose_subjects`` CMU users
+    (None: all), each image also framed five ways at ``pose_framing`` of its size (None: not
+    at all); strangers for identity rejection from the same CMU users. ORL is not used, so
     ``ntuhr faces eval --identities orl_att`` measures people the model never saw.
+
+    ``kind``: "default" (HOG + PCA + SVM face / non-face; identity eigenfaces, named by the
+    cross-validated closed-set identifier) or "report" (the report's section 4.4: face /
+    non-face by grey-pattern eigenfaces + SVM on background-masked crops,
+    :func:`~ntuhr_faces.classifiers.report_face_config`; identity eigenfaces of
+    background-masked crops + SVM, :func:`~ntuhr_faces.classifiers.report_identity_config`,
+    for both the per-person SVMs and the closed-set identifier). The pose stage, the skin
+    model and the training data are the same for both.
     """
+    _check_kind(kind)
     faces_root = Path(faces_root)
     say = log or (lambda msg: None)
     if not faces_root.is_dir():
@@ -366,24 +400,29 @@ def train_from_data(
     pose_users = users if pose_subjects is None else users[:pose_subjects]
     cmu_train = [(u, p, g) for u, p, g in cmu if u in pose_users]
     face_pos = [datasets.caltech_face_crop(p) for _, p in photos] + [g for _, _, g in cmu_train]
-    face_pos += [j for g in face_pos for j in datasets.jitter(g, rng, 1, 0.7)]
     nonfaces = datasets.load_caltech_nonfaces(faces_root / "caltech101")
     neg_imgs = [img for items in nonfaces.values() for _, img in items[: len(items) // 2]]
-    border = [p[: p.shape[0] // 3] for _, p in photos[::4]]  # office background above heads
-    neg = datasets.random_crops(neg_imgs, nonface_per_image * len(neg_imgs), rng)
-    neg += datasets.random_crops(border, 2 * len(border), rng)
-    face = FaceDetector().fit(face_pos, neg, rng)
+    training = training or DetectorTraining(crops_per_negative=nonface_per_image)
+    face_config = report_face_config() if kind == "report" else None
+    face = train_face_detector(face_pos, neg_imgs, face_backgrounds([p for _, p in photos]), rng,
+                               training, face_config)
+    trained_on["kind"] = kind
     trained_on["face"] = {
-        "positives": f"{len(photos)} Caltech face crops + {len(cmu_train)} CMU images",
-        "negatives": f"{len(neg)} random crops of {len(neg_imgs)} Caltech non-face photos "
-        "(first half per class) and face-photo backgrounds",
+        "stage": face.config.to_dict(),
+        "positives": f"{len(photos)} Caltech face crops + {len(cmu_train)} CMU images, mirrored and "
+        f"scale-jittered ({face.n_train['faces']} crops)",
+        "negatives": f"{face.n_train['nonfaces']} random and mined crops of {len(neg_imgs)} Caltech non-face "
+        "photos (first half per class) and face-photo backgrounds",
+        "training": training.to_dict(),
     }
-    say(f"face/non-face trained on {len(face_pos)} faces, {len(neg)} non-faces")
+    say(f"face/non-face trained on {face.n_train['faces']} faces, {face.n_train['nonfaces']} non-faces")
     pose_crops, pose_labels = pose_training_set(cmu_train, pose_framing)
     pose = PoseClassifier(CMU_VIEWS, mirror=CMU_MIRROR).fit(pose_crops, pose_labels, rng)
     trained_on["pose"] = {"views": list(CMU_VIEWS), "cmu_subjects": pose_users}
     say(f"pose trained on {len(cmu_train)} CMU images of {len(pose_users)} subjects")
-    bank = IdentityBank(CMU_VIEWS)
+    bank = identity_bank(kind)
+    trained_on["identity"] = {"stage": bank.config.to_dict(),
+                              "identifier_stage": bank.identifier_config.stage.to_dict()}
     strangers: dict[str, list[np.ndarray]] = {}
     for _, p, g in cmu_train:
         strangers.setdefault(p, []).append(g)
@@ -427,18 +466,27 @@ def check_own_file(path: Path) -> None:
         raise ModelFormatError(f"{path} may be written by others (mode {stat.S_IMODE(st.st_mode):o}): not loading it")
 
 
-def default_model_path() -> Path:
+def _check_kind(kind: str) -> None:
+    if kind not in KINDS:
+        raise ValueError(f"model kind {kind!r} must be one of {KINDS}")
+
+
+def default_model_path(kind: str = "default") -> Path:
+    """The model file of ``kind``: ``$NTUHR_FACES_MODEL`` for the default kind if set, else
+    ``<cache>/<kind>-v<FORMAT_VERSION>.model``."""
+    _check_kind(kind)
     env = os.environ.get("NTUHR_FACES_MODEL")
-    if env:
+    if env and kind == "default":
         return Path(env).expanduser()
-    return cache_dir() / f"default-v{FORMAT_VERSION}.model"
+    return cache_dir() / f"{kind}-v{FORMAT_VERSION}.model"
 
 
-def default_model(rng: np.random.Generator | None = None, log=None) -> FaceModel:
-    """Load the cached default model, training and caching it from the shared data if needed.
+def default_model(rng: np.random.Generator | None = None, log=None, kind: str = "default") -> FaceModel:
+    """Load the cached model of ``kind`` (see :func:`train_from_data`), training and caching
+    it from the shared data if needed.
 
-    A cached default model of another format version is rebuilt; a file named by
-    ``$NTUHR_FACES_MODEL`` is never overwritten.
+    A cached model of another format version is rebuilt; a file named by
+    ``$NTUHR_FACES_MODEL`` (the default kind only) is never overwritten.
 
     Raises
     ------
@@ -447,8 +495,8 @@ def default_model(rng: np.random.Generator | None = None, log=None) -> FaceModel
     ModelFormatError
         when ``$NTUHR_FACES_MODEL`` names a missing or incompatible file.
     """
-    path = default_model_path()
-    from_env = bool(os.environ.get("NTUHR_FACES_MODEL"))
+    path = default_model_path(kind)
+    from_env = bool(os.environ.get("NTUHR_FACES_MODEL")) and kind == "default"
     if not from_env:
         private_cache_dir()
     if path.is_file() or path.is_symlink():
@@ -471,6 +519,6 @@ def default_model(rng: np.random.Generator | None = None, log=None) -> FaceModel
             "data folder (or NTUHR_FACES_MODEL to a model file made with `ntuhr faces train`); "
             "running tracking-only"
         )
-    model = train_from_data(root, rng or np.random.default_rng(0), log=log)
+    model = train_from_data(root, rng or np.random.default_rng(0), log=log, kind=kind)
     model.save(path)
     return model

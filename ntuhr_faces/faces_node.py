@@ -20,7 +20,9 @@ Publishes
 
 The model: ``model_path`` empty loads the cached default model, training it from
 ``$NTUHR_DATA/faces`` on first use (in a child process: the node tracks, tracking-only,
-meanwhile); ``"none"`` runs tracking-only on the generic skin prior. ``gallery`` names people
+meanwhile); ``"report"`` loads (or trains) the cached report-kind model, the report's
+eigenface stages (:func:`ntuhr_faces.face_model.train_from_data`, ``ntuhr bringup --config
+report``); ``"none"`` runs tracking-only on the generic skin prior. ``gallery`` names people
 to know from the start (photos, see :mod:`ntuhr_faces.gallery`): they are enrolled into the
 model in a child process (``ntuhr faces gallery``) whose result is cached beside the default
 model, so later starts load it; a stop of the node ends the child. Bad input (an
@@ -71,6 +73,7 @@ from ntuhr_faces.pipeline import FacePipeline, PipelineConfig, annotate
 PARAMETERS: dict[str, tuple[Any, str, dict]] = {
     "image_topic": ("/stereo/left/image_raw", "camera image to track faces in (rgb8 / bgr8)", {"read_only": True}),
     "model_path": ("", "face model file; '' = cached default (trained from $NTUHR_DATA on first use); "
+                   "'report' = cached report-kind model (the report's eigenface stages, trained likewise); "
                    "'none' = tracking-only", {"read_only": True}),
     "optical_frame": ("", "frame_id of /faces; '' = the image's frame_id (else left_camera_optical_frame)", {}),
     "publish_image": (True, "publish the annotated frame on /faces/image", {}),
@@ -168,17 +171,20 @@ class FacesNode(Node):
     def _load_model(self, path: str) -> None:
         from ntuhr_faces.face_model import FaceModel, default_model, default_model_path
 
+        kind = "report" if path.lower() == "report" else "default"
+        if kind == "report":
+            path = ""  # the cached model of that kind
         try:
-            if not path and not default_model_path().is_file() and not self._train_default_model():
+            if not path and not default_model_path(kind).is_file() and not self._train_default_model(kind):
                 return
-            base = Path(path) if path else default_model_path()
+            base = Path(path) if path else default_model_path(kind)
             gallery = self._gallery()
             model = self._gallery_model(base, gallery) if gallery is not None and base.is_file() else None
             if self._closing.is_set():
                 return
             if model is None:
                 model = FaceModel.load(path) if path else default_model(np.random.default_rng(0),
-                                                                        log=self.get_logger().info)
+                                                                        log=self.get_logger().info, kind=kind)
         except (FacesError, OSError) as exc:
             self.get_logger().warn(f"face model unavailable: {exc}")
             self.diag.warn(f"tracking-only: {exc}")
@@ -250,16 +256,17 @@ class FacesNode(Node):
         self.get_logger().info(f"gallery enrolled: {people or 'nobody'}" + (" (cached)" if cached else ""))
         return model
 
-    def _train_default_model(self) -> bool:
-        """Train the default model in a child process (``ntuhr faces train``), so that a node
-        stopped meanwhile ends the training instead of dying inside it. True when it worked."""
+    def _train_default_model(self, kind: str = "default") -> bool:
+        """Train the cached model of ``kind`` in a child process (``ntuhr faces train``), so
+        that a node stopped meanwhile ends the training instead of dying inside it. True when
+        it worked."""
         from ntuhr_bringup.datapath import data_dir
         from ntuhr_faces.face_model import default_model_path
 
         if not (data_dir() / "faces").is_dir():
             return True  # default_model() says what is missing
-        self.get_logger().info(f"no face model at {default_model_path()}: training it from the shared data")
-        return self._run_child(["faces", "train"], "training the default face model")
+        self.get_logger().info(f"no face model at {default_model_path(kind)}: training it from the shared data")
+        return self._run_child(["faces", "train", "--kind", kind], f"training the {kind} face model")
 
     def _run_child(self, args: list[str], what: str) -> bool:
         """Run ``ntuhr <args>`` in a child process that a stop of the node terminates.
@@ -291,7 +298,9 @@ class FacesNode(Node):
 
         name, n, views = pipeline.last_enrolled
         pipeline.last_enrolled = None
-        path = str(self._values["model_path"]) or str(default_model_path())
+        path = str(self._values["model_path"])
+        if path.lower() in ("", "report"):
+            path = str(default_model_path("report" if path else "default"))
         try:
             pipeline.model.save(path)
             where = f"saved to {path}"

@@ -65,7 +65,10 @@ def _space(X: np.ndarray, n_components: int, seed: int):
     from sklearn.decomposition import PCA
 
     n = int(min(n_components, X.shape[0] - 1, X.shape[1]))
-    return PCA(n, svd_solver="covariance_eigh", random_state=seed).fit(X)
+    # the covariance route pays a (D, D) eigendecomposition: worth it only for more samples
+    # than dimensions (a 40-person gallery), not for a few people
+    solver = "covariance_eigh" if X.shape[0] >= X.shape[1] else "full"
+    return PCA(n, svd_solver=solver, random_state=seed).fit(X)
 
 
 def _project(pca, X: np.ndarray, kernel: str) -> np.ndarray:
@@ -130,9 +133,31 @@ class GalleryIdentifier:
         # the best mean; ties go to the earlier (simpler) grid entry
         self.chosen = max(self.config.grid, key=lambda kc: scores[kc])
         self.cv_accuracy = {f"{k} C={c:g}": s for (k, c), s in scores.items()}
+        self._fit_chosen(X, y, seed)
+        return self
+
+    def _fit_chosen(self, X: np.ndarray, y: np.ndarray, seed: int) -> None:
         self._pca = _space(X, self.config.n_components, seed)
         self._svm = _svm(_project(self._pca, X, self.chosen[0]), y, *self.chosen)
+
+    def refit(self, gallery: Mapping[str, Sequence[np.ndarray]], rng: np.random.Generator) -> GalleryIdentifier:
+        """Refit on a changed gallery with the (kernel, C) already chosen, without
+        cross-validation (a live enrolment: seconds, not tens of seconds); a first fit
+        cross-validates (:meth:`fit`)."""
+        if self.chosen is None:
+            return self.fit(gallery, rng)
+        if len(gallery) < 2:
+            raise TrainingError(f"a closed-set identifier needs at least 2 people, got {len(gallery)}")
+        if any(len(cs) == 0 for cs in gallery.values()):
+            raise TrainingError("every person needs at least one photo")
+        X, y, _, _ = self._augmented(gallery)
+        self._fit_chosen(X, y, int(rng.integers(2**31)))
         return self
+
+    @property
+    def names(self) -> list[str]:
+        """The people the identifier was fitted on."""
+        return [] if self._svm is None else [str(n) for n in self._svm.classes_]
 
     def predict(self, crops: Sequence[np.ndarray]) -> list[str]:
         if self._svm is None:

@@ -116,15 +116,16 @@ def paste_face(frame_bgr: np.ndarray, face_gray: np.ndarray, x: int, y: int) -> 
     return frame_bgr
 
 
-def synthetic_model(rng: np.random.Generator, n_train: int = 60):
-    """A small :class:`~ntuhr_faces.face_model.FaceModel` trained on generated data only.
+def synthetic_model(rng: np.random.Generator, n_train: int = 60, kind: str = "default"):
+    """A small :class:`~ntuhr_faces.face_model.FaceModel` of ``kind`` (the stages of
+    :func:`~ntuhr_faces.face_model.train_from_data`) trained on generated data only.
 
     Face / non-face on synthetic faces vs textures, pose on the four synthetic views, a
     skin model fitted to the synthetic skin colour, strangers = identities 100..109; nobody
     enrolled.
     """
-    from ntuhr_faces.classifiers import FaceDetector, IdentityBank, PoseClassifier
-    from ntuhr_faces.face_model import CMU_MIRROR, FaceModel
+    from ntuhr_faces.classifiers import FaceDetector, PoseClassifier, report_face_config
+    from ntuhr_faces.face_model import CMU_MIRROR, FaceModel, identity_bank
     from ntuhr_faces.skin import SkinModel
 
     faces = [synthetic_face(int(rng.integers(100, 110)), rng, view=VIEWS[k % 4]) for k in range(n_train)]
@@ -139,10 +140,10 @@ def synthetic_model(rng: np.random.Generator, n_train: int = 60):
     from ntuhr_faces.datasets import jitter
 
     framed = faces + [j for f in faces for j in jitter(f, rng, 2, 0.6)]  # any framing of a head
-    face = FaceDetector().fit(framed, nonfaces, rng)
+    face = FaceDetector(report_face_config() if kind == "report" else None).fit(framed, nonfaces, rng)
     views = [VIEWS[k % 4] for k in range(n_train)]
     pose = PoseClassifier(VIEWS, mirror=CMU_MIRROR).fit(faces, views, rng)
-    bank = IdentityBank(VIEWS)
+    bank = identity_bank(kind, VIEWS)
     strangers: dict[str, list[np.ndarray]] = {}
     for f, v in zip(faces, views, strict=True):
         strangers.setdefault(v, []).append(f)
@@ -151,7 +152,7 @@ def synthetic_model(rng: np.random.Generator, n_train: int = 60):
     # camera noise of about 4 levels per channel, as render_blobs draws it
     px = np.clip(px[rng.integers(0, len(px), 400)] + rng.normal(0, 5, (400, 3)), 0, 255)
     skin = SkinModel.fit(px.astype(np.uint8))
-    return FaceModel(skin, face, pose, bank, {"trained_on": {"synthetic": n_train}})
+    return FaceModel(skin, face, pose, bank, {"trained_on": {"synthetic": n_train, "kind": kind}})
 
 
 SKIN_BGR = (122, 138, 184)

@@ -28,3 +28,7 @@ nodes:
       divergence: report
       head_refine: false
       adapt_skin: 0.0
+      # the report-kind face model (trained from $NTUHR_DATA on first use, cached beside the
+      # default one): face / non-face by grey-pattern eigenfaces + SVM, identity eigenfaces of
+      # background-masked crops + SVM (docs/faces.md "Report mode")
+      model_path: report

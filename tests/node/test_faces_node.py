@@ -108,6 +108,9 @@ def test_recognises_an_enrolled_person(harness, tmp_path):
     path = model.save(tmp_path / "m.model")
     h = harness(model_path=str(path), classify_every=1)
     assert h.node.wait_for_model(30.0)
+    # the node's identity stage names people with the cross-validated closed-set SVM
+    ident = h.node._pipeline.model.identities.identifier
+    assert ident is not None and sorted(ident.names) == ["alice", "bob"]
     got = show_face(h, 3, rng)
     assert len(got) == 1 and got[0].identity == "alice"
     assert got[0].view in ("straight", "left", "right", "up")
@@ -269,3 +272,29 @@ def test_the_report_config_runs_the_reports_face_pipeline(ros_context):
         finally:
             node.destroy_node()
     assert report.tracker.divergence == "report" != default.tracker.divergence
+
+
+def test_the_report_config_loads_the_report_kind_model(ros_context, tmp_path, monkeypatch):
+    """``ntuhr bringup --config report`` sets ``model_path: report``: the node loads the cached
+    report-kind model (grey-pattern eigenfaces + SVM face / non-face, masked eigenface
+    identity), not the default model cached beside it."""
+    from ntuhr_bringup.config_schema import load_config
+    from ntuhr_faces import face_model as fm
+    from ntuhr_faces.classifiers import report_face_config, report_identity_config
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.delenv("NTUHR_FACES_MODEL", raising=False)
+    synthetic_model(np.random.default_rng(7), n_train=30, kind="report").save(fm.default_model_path("report"))
+    synthetic_model(np.random.default_rng(7), n_train=30).save(fm.default_model_path())
+    values = load_config("report").nodes["faces"].parameters
+    assert values["model_path"] == "report" and load_config().nodes["faces"].parameters["model_path"] == ""
+    overrides = parameter_overrides({k: v for k, v in values.items() if k != "use_sim_time"})
+    node = FacesNode(context=ros_context, parameter_overrides=overrides)
+    try:
+        assert node.wait_for_model(60.0)
+        model = node._pipeline.model
+        assert model.face.config == report_face_config()
+        assert model.identities.config == report_identity_config()
+        assert model.provenance["trained_on"]["kind"] == "report"
+    finally:
+        node.destroy_node()

@@ -86,6 +86,42 @@ def test_enrol_a_new_person_without_touching_the_others(rng):
     assert "newcomer" not in bank.names
 
 
+def test_the_closed_set_identifier_names_people_and_a_live_enrolment_refits_it(rng):
+    """The node's identity stage: the CV-chosen multi-class SVM names the person, the
+    per-person SVMs only accept or reject; a live enrolment refits it with the kernel and C
+    chosen on the gallery (no new cross-validation); the state keeps it."""
+    bank = _bank(rng, people=range(5))
+    ident = bank.identifier
+    assert ident is not None and sorted(ident.names) == bank.names
+    chosen = ident.chosen
+    crops = [synthetic_face(k, rng) for k in range(5) for _ in range(3)]
+    recs = bank.recognise(crops, ["straight"] * len(crops))
+    assert [r.best for r in recs] == ident.predict(crops)
+    assert np.mean([r.best == f"p{k // 3}" for k, r in enumerate(recs)]) >= 0.9
+    bank.enrol("newcomer", [synthetic_face(7, rng) for _ in range(3)], ["straight"] * 3, rng)
+    assert bank.identifier.chosen == chosen and "newcomer" in bank.identifier.names
+    recs = bank.recognise([synthetic_face(7, rng) for _ in range(5)], ["straight"] * 5)
+    assert sum(r.best == "newcomer" for r in recs) >= 4
+    again = IdentityBank.from_state(bank.state())
+    assert [r.best for r in again.recognise(crops, ["straight"] * len(crops))] == bank.identifier.predict(crops)
+    bank.forget("newcomer", np.random.default_rng(0))
+    assert "newcomer" not in bank.identifier.names
+
+
+def test_without_the_identifier_the_per_person_svms_name_people(rng):
+    bank = IdentityBank(["straight"], identifier=None)
+    gallery = {f"p{k}": ([synthetic_face(k, rng) for _ in range(4)], ["straight"] * 4) for k in range(4)}
+    bank.enrol_many(gallery, rng)
+    assert bank.identifier is None
+    recs = bank.recognise([synthetic_face(2, rng) for _ in range(4)], ["straight"] * 4)
+    assert sum(r.best == "p2" for r in recs) >= 3
+    one = IdentityBank(["straight"])  # one person: nothing to choose among, no identifier yet
+    one.enrol("solo", [synthetic_face(0, rng) for _ in range(3)], ["straight"] * 3, rng)
+    assert one.identifier is None
+    with pytest.raises(ValueError, match="identifier 'svm'"):
+        IdentityBank(["straight"], identifier="svm")
+
+
 def test_bad_inputs(rng):
     with pytest.raises(NotTrained, match="not trained"):
         FaceDetector().score([synthetic_face(0, rng)])

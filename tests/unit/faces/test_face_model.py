@@ -19,7 +19,7 @@ def test_save_load_round_trip_keeps_answers_and_provenance(small_model, tmp_path
     header = read_header(path)
     assert header["format_version"] == model_mod.FORMAT_VERSION
     assert header["identities"] == ["alice"]
-    assert header["trained_on"] == {"synthetic": 60}
+    assert header["trained_on"] == {"synthetic": 60, "kind": "default"}
     assert set(header["versions"]) >= {"sklearn", "numpy", "opencv"}
     m2 = FaceModel.load(path)
     crops = [synthetic_face(1, rng, view=v) for v in VIEWS]
@@ -82,3 +82,36 @@ def test_incompatible_cached_default_is_rebuilt_but_a_user_file_is_not(small_mod
     cached.write_bytes(b"stale\n")
     with pytest.raises(NoTrainingData, match="set NTUHR_DATA"):
         model_mod.default_model()
+
+
+def test_the_report_kind_is_cached_beside_the_default_and_trained_as_its_kind(small_model, tmp_path, monkeypatch):
+    """``default_model(kind="report")`` (the node's ``model_path: report``) has its own file in
+    the private cache, is trained as the report kind when missing, loaded when present, and
+    ``$NTUHR_FACES_MODEL`` (a default-kind file of the user's) does not replace it."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    monkeypatch.setenv("NTUHR_FACES_MODEL", str(tmp_path / "user.model"))
+    monkeypatch.setenv("NTUHR_DATA", str(tmp_path))
+    (tmp_path / "faces").mkdir()
+    path = model_mod.default_model_path("report")
+    assert path == tmp_path / "cache" / "ntuhr" / "faces" / f"report-v{model_mod.FORMAT_VERSION}.model"
+    assert model_mod.default_model_path() == tmp_path / "user.model"
+    kinds = []
+    monkeypatch.setattr(model_mod, "train_from_data", lambda *a, **k: (kinds.append(k["kind"]), small_model)[1])
+    model_mod.default_model(kind="report")
+    assert kinds == ["report"] and path.is_file()
+    assert (path.parent.stat().st_mode & 0o777) == 0o700
+    model_mod.default_model(kind="report")  # cached now: loaded, not retrained
+    assert kinds == ["report"]
+    with pytest.raises(ValueError, match="model kind 'paper'"):
+        model_mod.default_model_path("paper")
+
+
+def test_the_report_kind_has_the_reports_stages():
+    from ntuhr_faces.classifiers import report_face_config, report_identity_config
+    from ntuhr_faces.synthetic import synthetic_model
+
+    m = synthetic_model(np.random.default_rng(1), n_train=30, kind="report")
+    assert m.face.config == report_face_config() and m.identities.config == report_identity_config()
+    assert m.identities.identifier_config.stage == report_identity_config()
+    default = model_mod.identity_bank("default")
+    assert default.config != report_identity_config() and default.identifier_config is not None
