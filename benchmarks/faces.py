@@ -17,7 +17,7 @@ Figures (data read in place from $NTUHR_DATA/faces); written to benchmarks/resul
 - face / non-face: Caltech split by person (5 of 17 people held out, with their offices),
   true-positive and false-positive rates apart, HOG + PCA + SVM (default, trained with
   mirrors, scale jitter and mined hard negatives) beside the report's grey-pattern eigenfaces
-  and the former recipe (no mirrors, no mining, 8 px cells), the threshold also chosen by
+  and the former recipe (no mirrors, no mining, seed 0), the threshold also chosen by
   person-grouped cross-validation on the training people; and the former split
   (Faces_easy 201-300, shares one person);
 - speed: 320x240 frames with 3 tracked targets (generated), tracking pipeline fps, with and
@@ -45,6 +45,7 @@ from common import emit  # noqa: E402
 
 TARGETS = {"identity_orl_random_mean": 0.98, "pose": 0.85, "face_tpr_by_person": 0.98, "face_fpr_by_person_max": 0.01,
            "tracking_success": 0.75, "tracking_fps_320x240": 30.0, "fps_3_targets": 60.0}
+FACE_SEEDS = 3  # fewest seeds of the by-person face / non-face figure (training randomness)
 SEQUENCES = {"Girl": "girl_sequence", "David": "tracking/David", "KiteSurf": "tracking/KiteSurf"}
 TRACKERS = ("adaptive", "multicamshift", "opencv-camshift", "mil")
 
@@ -178,11 +179,16 @@ def main(argv=None) -> int:
     }
     from ntuhr_faces.classifiers import report_face_config
 
-    byp = [evaluation.face_nonface_by_person(root, np.random.default_rng(s)) for s in range(runs)]
+    # 78 held-out faces: one face is 1.28 points of TPR, so this figure takes >= 3 seeds
+    byp = [evaluation.face_nonface_by_person(root, np.random.default_rng(s)) for s in range(max(runs, FACE_SEEDS))]
     res["face_nonface_caltech_by_person"] = {
         k: stats([r[k] for r in byp]) for k in ("true_positive_rate", "false_positive_rate")
     }
     res["face_nonface_caltech_by_person"].update({
+        "seeds": len(byp),
+        "cross_validated_threshold_per_seed": [
+            {k: r["cross_validated"][k] for k in ("threshold", "true_positive_rate", "false_positive_rate")}
+            for r in byp],
         "pipeline_threshold_run0": byp[0]["at_threshold"]["pipeline"],
         "cross_validated_threshold": {
             k: stats([r["cross_validated"][k] for r in byp])
@@ -199,7 +205,6 @@ def main(argv=None) -> int:
         "false_positive_crops_run0": round(byp[0]["false_positive_rate"] * byp[0]["n_test_nonfaces"]),
         "test_people": byp[0]["test_people"],
     })
-    from ntuhr_faces.classifiers import StageConfig
     from ntuhr_faces.detector_training import DetectorTraining
 
     res["face_nonface_caltech_by_person"]["recipe"] = {
@@ -213,11 +218,9 @@ def main(argv=None) -> int:
 
     rep = evaluation.face_nonface_by_person(root, np.random.default_rng(0), detector_config=report_face_config())
     res["face_nonface_caltech_by_person"]["report_grey_pattern_eigenfaces_run0"] = rates(rep)
-    # the reference, same run and seed: the former recipe (no mirrors, no mined negatives,
-    # 8 px HOG cells)
+    # the reference, same run and seed: the former recipe (no mirrors, no mined negatives)
     former = evaluation.face_nonface_by_person(
-        root, np.random.default_rng(0), training=DetectorTraining(mirror=False, hard_rounds=0),
-        detector_config=StageConfig(features="hog", size=(48, 48), hog_cell=8, n_components=60))
+        root, np.random.default_rng(0), training=DetectorTraining(mirror=False, hard_rounds=0))
     res["face_nonface_caltech_by_person"]["former_recipe_run0"] = rates(former)
     fnf = [evaluation.face_nonface(root, np.random.default_rng(s), m.face) for s, m in enumerate(models)]
     res["face_nonface_caltech_former_split_201_300"] = {

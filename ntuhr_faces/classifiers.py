@@ -11,9 +11,12 @@ an RBF SVM (scikit-learn).
   data gives 4). Mirror images augment the training set, with left/right swapped.
 - :class:`IdentityBank`: one recogniser per view. A recogniser is a PCA face space plus one
   binary RBF SVM per enrolled person (one-vs-rest) trained against everybody else *and* a
-  pool of generic faces of strangers. A face is ``"unknown"`` when its best score is not
-  above ``min_score`` or does not beat the runner-up (strangers included) by ``margin``:
-  it is never forced onto a known name. :meth:`IdentityBank.enrol` adds one person from a
+  pool of generic faces of strangers. Once two people are enrolled, a closed-set identifier
+  (:class:`~ntuhr_faces.identify.GalleryIdentifier`, kernel and C cross-validated on the
+  gallery) names the person and the per-person SVMs only accept or reject. A face is
+  ``"unknown"`` when the named person's score is not above ``min_score`` or does not beat
+  the strangers' competitor (else the runner-up) by ``margin``: it is never forced onto a
+  known name. :meth:`IdentityBank.enrol` adds one person from a
   few crops by fitting only that person's SVM in the existing face space;
   :meth:`IdentityBank.enrol_many` builds a gallery at once (face space fitted to it).
 """
@@ -207,8 +210,7 @@ class FaceDetector:
     """Face / non-face: PCA + binary RBF SVM. ``score > threshold`` means face."""
 
     def __init__(self, config: StageConfig | None = None, threshold: float = 0.0):
-        # 6 px cells: chosen on the training people's cross-validated TPR / FPR (docs/faces.md)
-        self.config = config or StageConfig(features="hog", size=(48, 48), hog_cell=6, n_components=60)
+        self.config = config or StageConfig(features="hog", size=(48, 48), n_components=60)
         self.threshold = float(threshold)
         self._m = _PcaSvm(self.config)
         self.n_train: dict[str, int] = {}

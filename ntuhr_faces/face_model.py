@@ -48,8 +48,8 @@ from ntuhr_faces.classifiers import (
     report_identity_config,
 )
 from ntuhr_faces.detector_training import DetectorTraining, face_backgrounds, train_face_detector
-from ntuhr_faces.identify import IdentifierConfig
 from ntuhr_faces.errors import ModelFormatError, NoTrainingData, TrainingError
+from ntuhr_faces.identify import IdentifierConfig
 from ntuhr_faces.skin import SkinModel
 
 MAGIC = b"NTUHR-FACES-MODEL\n"

@@ -60,6 +60,16 @@ class IdentifierConfig:
             raise ValueError(f"folds {self.folds} must be >= 2")
 
 
+def _one_blas_thread():
+    """A context with BLAS on one thread. The fits here multiply matrices of a few hundred
+    to a few thousand rows by 644 columns: a second BLAS thread gains little, and on a
+    machine whose cores are busy OpenBLAS's spinning threads made one 80 x 644 SVD take
+    3.4 s instead of 0.07 s (measured on the 2-core build machine under load)."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(1, user_api="blas")
+
+
 def _space(X: np.ndarray, n_components: int, seed: int):
     """PCA basis of ``X`` (one per fold: the grid's SVMs share it)."""
     from sklearn.decomposition import PCA
@@ -108,6 +118,10 @@ class GalleryIdentifier:
 
     def fit(self, gallery: Mapping[str, Sequence[np.ndarray]], rng: np.random.Generator) -> GalleryIdentifier:
         """Choose (kernel, C) by cross-validation over the gallery's photos, then fit on all."""
+        with _one_blas_thread():
+            return self._fit(gallery, rng)
+
+    def _fit(self, gallery: Mapping[str, Sequence[np.ndarray]], rng: np.random.Generator) -> GalleryIdentifier:
         if len(gallery) < 2:
             raise TrainingError(f"a closed-set identifier needs at least 2 people, got {len(gallery)}")
         fewest = min(len(cs) for cs in gallery.values())
@@ -151,7 +165,8 @@ class GalleryIdentifier:
         if any(len(cs) == 0 for cs in gallery.values()):
             raise TrainingError("every person needs at least one photo")
         X, y, _, _ = self._augmented(gallery)
-        self._fit_chosen(X, y, int(rng.integers(2**31)))
+        with _one_blas_thread():
+            self._fit_chosen(X, y, int(rng.integers(2**31)))
         return self
 
     @property
