@@ -154,7 +154,7 @@ class FaceModel:
                 raise TrainingError(f"no face crops to enrol {name!r} from")
         for name in crops_by_name:
             if name in self.identities.names:
-                self.identities.forget(name)
+                self.identities.forget(name, rng)
         gallery = {}
         for name, crops in crops_by_name.items():
             views = self.pose.predict(list(crops)) if self.pose is not None else ["unknown"] * len(crops)

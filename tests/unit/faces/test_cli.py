@@ -98,3 +98,17 @@ def test_bad_inputs_exit_2_with_a_reason(tmp_path, model_file, capsys):
     assert code == 2 and "does not exist" in err
     code, _, err = run(capsys, "train", "--data", str(tmp_path / "none"))
     assert code == 2 and "does not exist" in err
+
+
+def test_train_builds_the_kind_asked_for(tmp_path, small_model, capsys, monkeypatch):
+    from ntuhr_faces import face_model
+
+    kinds = []
+    monkeypatch.setattr(face_model, "train_from_data", lambda *a, **k: (kinds.append(k["kind"]), small_model)[1])
+    (tmp_path / "faces").mkdir()
+    out = tmp_path / "r.model"
+    code, _, _ = run(capsys, "train", "--kind", "report", "--data", str(tmp_path / "faces"), "--out", str(out))
+    assert code == 0 and kinds == ["report"] and out.is_file()
+    with pytest.raises(SystemExit) as exc:
+        run(capsys, "train", "--kind", "paper")
+    assert exc.value.code == 2 and "invalid choice: 'paper'" in capsys.readouterr().err
