@@ -616,8 +616,10 @@ class IdentityBank:
             return [Recognition(UNKNOWN, 0.0, UNKNOWN, -np.inf, -np.inf) for _ in crops]
         X = features(list(crops), self.config)
         named = self._named(crops)
-        # per crop: the best (gap, name, best, second) over the recognisers consulted
+        # per crop: (gap, name, best, second) of each recogniser consulted, for the
+        # per-person SVMs' own best and for the identifier's name
         answers: list[list[tuple[float, str, float, float]]] = [[] for _ in range(n)]
+        by_name: list[list[tuple[float, str, float, float]]] = [[] for _ in range(n)]
         groups: dict[str, list[int]] = {}
         for i, v in enumerate(views):
             groups.setdefault(v, []).append(i)
@@ -633,17 +635,6 @@ class IdentityBank:
             stranger = names.index(STRANGERS) if STRANGERS in names else None
             for row, i in enumerate(idx):
                 s = S[row, people]
-                if named is not None:
-                    # the identifier named the person; their SVM against the strangers
-                    # (else the runner-up person) says whether it is anyone enrolled
-                    if named[i] not in names:
-                        continue
-                    j = names.index(named[i])
-                    others = [float(S[row, k]) for k in people if k != j]
-                    rival = float(S[row, stranger]) if stranger is not None else max(others, default=-1.0)
-                    best = float(S[row, j])
-                    answers[i].append((best - rival, named[i], best, rival))
-                    continue
                 order = np.argsort(-s)
                 best = float(s[order[0]])
                 # the runner-up: the next person or the strangers' competitor, whichever is
@@ -653,12 +644,23 @@ class IdentityBank:
                     rivals.append(float(S[row, stranger]))
                 second = max(rivals) if rivals else -1.0
                 answers[i].append((best - second, names[people[order[0]]], best, second))
+                if named is not None and named[i] in names:
+                    # the identifier's person against the strangers (else the runner-up)
+                    j = names.index(named[i])
+                    others = [float(S[row, k]) for k in people if k != j]
+                    rival = float(S[row, stranger]) if stranger is not None else max(others, default=-1.0)
+                    by_name[i].append((float(S[row, j]) - rival, named[i], float(S[row, j]), rival))
         out: list[Recognition] = []
-        for cands in answers:
+        for cands, named_cands in zip(answers, by_name, strict=True):
             if not cands:
                 out.append(Recognition(UNKNOWN, 0.0, UNKNOWN, -np.inf, -np.inf))
                 continue
-            gap, name, best, second = max(cands)
+            # the identifier's name when its person's SVM accepts it; else the per-person
+            # SVMs' own answer (a gallery of a few photos framed unlike the camera's crops
+            # can mislead a closed-set SVM chosen on those few photos)
+            gap, name, best, second = max(named_cands) if named_cands else (-np.inf, UNKNOWN, -np.inf, -np.inf)
+            if not (best > self.min_score and gap >= self.margin):
+                gap, name, best, second = max(cands)
             known = best > self.min_score and gap >= self.margin
             conf = float(1.0 / (1.0 + np.exp(float(np.clip(-2.0 * (gap - self.margin), -50, 50)))))
             out.append(

@@ -96,16 +96,28 @@ def test_the_closed_set_identifier_names_people_and_a_live_enrolment_refits_it(r
     chosen = ident.chosen
     crops = [synthetic_face(k, rng) for k in range(5) for _ in range(3)]
     recs = bank.recognise(crops, ["straight"] * len(crops))
-    assert [r.best for r in recs] == ident.predict(crops)
-    assert np.mean([r.best == f"p{k // 3}" for k, r in enumerate(recs)]) >= 0.9
+    # the identifier names them, bar the crops its person's SVM rejects (the fallback below)
+    assert np.mean([r.best == p for r, p in zip(recs, ident.predict(crops), strict=True)]) >= 0.8
+    assert np.mean([r.best == f"p{k // 3}" for k, r in enumerate(recs)]) >= 0.8  # chance: 0.2
     bank.enrol("newcomer", [synthetic_face(7, rng) for _ in range(3)], ["straight"] * 3, rng)
     assert bank.identifier.chosen == chosen and "newcomer" in bank.identifier.names
     recs = bank.recognise([synthetic_face(7, rng) for _ in range(5)], ["straight"] * 5)
     assert sum(r.best == "newcomer" for r in recs) >= 4
     again = IdentityBank.from_state(bank.state())
-    assert [r.best for r in again.recognise(crops, ["straight"] * len(crops))] == bank.identifier.predict(crops)
+    assert again.identifier.predict(crops) == bank.identifier.predict(crops)
+    assert again.recognise(crops, ["straight"] * len(crops)) == bank.recognise(crops, ["straight"] * len(crops))
     bank.forget("newcomer", np.random.default_rng(0))
     assert "newcomer" not in bank.identifier.names
+
+
+def test_a_name_the_persons_svm_rejects_falls_back_to_the_per_person_answer(rng, monkeypatch):
+    """A closed-set SVM chosen on a few gallery photos can name the wrong person for crops
+    framed unlike them; when that person's SVM rejects the crop, the per-person SVMs answer."""
+    bank = _bank(rng, people=range(4))
+    crops = [synthetic_face(0, rng) for _ in range(4)]
+    monkeypatch.setattr(bank.identifier, "predict", lambda cs: ["p3"] * len(cs))
+    recs = bank.recognise(crops, ["straight"] * 4)
+    assert sum(r.best == "p0" for r in recs) >= 3
 
 
 def test_without_the_identifier_the_per_person_svms_name_people(rng):
