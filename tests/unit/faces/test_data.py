@@ -29,8 +29,8 @@ def model():
 def test_orl_fixed_split_identity(model):
     r = evaluation.identity_fixed_split(model, ROOT, np.random.default_rng(0))
     assert r["n_test"] == 200
-    assert r["closed_set_accuracy"] >= 0.95  # measured 0.965 (baseline eigenfaces + linear SVM 0.89)
-    assert r["accuracy"] >= 0.92  # with unknown rejection at the default margin: 0.94
+    assert r["closed_set_accuracy"] >= 0.95  # measured 0.970 (baseline eigenfaces + linear SVM 0.89)
+    assert r["accuracy"] >= 0.92  # with unknown rejection at the default margin: 0.965
 
 
 def test_cmu_pose_on_unseen_subjects():
@@ -41,7 +41,7 @@ def test_cmu_pose_on_unseen_subjects():
 
 def test_face_nonface_on_held_out_caltech(model):
     r = evaluation.face_nonface(ROOT, np.random.default_rng(0), model.face)
-    assert r["accuracy"] >= 0.98  # measured 0.993
+    assert r["accuracy"] >= 0.98  # measured 0.995
 
 
 def test_girl_sequence_beats_plain_camshift(model):
