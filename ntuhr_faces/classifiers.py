@@ -11,9 +11,12 @@ an RBF SVM (scikit-learn).
   data gives 4). Mirror images augment the training set, with left/right swapped.
 - :class:`IdentityBank`: one recogniser per view. A recogniser is a PCA face space plus one
   binary RBF SVM per enrolled person (one-vs-rest) trained against everybody else *and* a
-  pool of generic faces of strangers. A face is ``"unknown"`` when its best score is not
-  above ``min_score`` or does not beat the runner-up (strangers included) by ``margin``:
-  it is never forced onto a known name. :meth:`IdentityBank.enrol` adds one person from a
+  pool of generic faces of strangers. Once two people are enrolled, a closed-set identifier
+  (:class:`~ntuhr_faces.identify.GalleryIdentifier`, kernel and C cross-validated on the
+  gallery) names the person and the per-person SVMs only accept or reject. A face is
+  ``"unknown"`` when the named person's score is not above ``min_score`` or does not beat
+  the strangers' competitor (else the runner-up) by ``margin``: it is never forced onto a
+  known name. :meth:`IdentityBank.enrol` adds one person from a
   few crops by fitting only that person's SVM in the existing face space;
   :meth:`IdentityBank.enrol_many` builds a gallery at once (face space fitted to it).
 """
@@ -22,12 +25,16 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from ntuhr_faces.errors import BadImage, NotTrained, TrainingError
 from ntuhr_faces.mask import normalise_crop
+
+if TYPE_CHECKING:
+    from ntuhr_faces.identify import IdentifierConfig
 
 UNKNOWN = "unknown"
 STRANGERS = "__strangers__"
@@ -364,6 +371,13 @@ class IdentityBank:
     min_score : the best person's SVM decision value must exceed this.
     strangers : generic face crops of people who will never be enrolled (negatives and the
         "someone else" competitor); they are stored as features.
+    identifier : the config of the closed-set stage that names the enrolled person
+        (:class:`~ntuhr_faces.identify.GalleryIdentifier`: PCA + SVM over all enrolled people,
+        kernel and C chosen by cross-validation on the gallery; "default": its default
+        config); None: the per-person SVMs name them. With it, the per-person SVMs only decide "enrolled or not": the named
+        person's score must exceed ``min_score`` and beat the strangers' competitor by
+        ``margin`` (with no strangers, the runner-up person). The enrolled crops are kept
+        so that a live enrolment can refit it (with the kernel and C already chosen).
     """
 
     POOLED = "__pooled__"
@@ -376,6 +390,7 @@ class IdentityBank:
         min_score: float = -0.5,
         augment_enrolment: bool = True,
         max_negatives: int = 600,
+        identifier: IdentifierConfig | None | str = "default",
     ):
         self.views = tuple(views)
         self.config = config or StageConfig(
@@ -391,6 +406,15 @@ class IdentityBank:
         self.max_negatives = int(max_negatives)
         self._rec: dict[str, _Recogniser] = {}
         self._strangers: dict[str, np.ndarray] = {}  # view -> (n, D) features
+        if isinstance(identifier, str):
+            if identifier != "default":
+                raise ValueError(f"identifier {identifier!r} must be an IdentifierConfig, None or 'default'")
+            from ntuhr_faces.identify import IdentifierConfig
+
+            identifier = IdentifierConfig()
+        self.identifier_config = identifier
+        self.identifier = None  # GalleryIdentifier, fitted once >= 2 people are enrolled
+        self._crops: dict[str, list[np.ndarray]] = {}  # name -> enrolled grey crops
 
     # -- building ---------------------------------------------------------------------
     def set_strangers(
@@ -500,6 +524,30 @@ class IdentityBank:
                 rec.model.fit_space(np.concatenate(pool), rng)
             self._fit_person(rec, name, key, rng)
             self._fit_strangers(rec, key, rng)
+        self._keep_crops({name: list(crops)})
+        self._fit_identifier(rng, cross_validate=False)
+
+    def _keep_crops(self, crops_by_name: Mapping[str, Sequence[np.ndarray]]) -> None:
+        if self.identifier_config is None:
+            return
+        for name, cs in crops_by_name.items():
+            self._crops.setdefault(name, []).extend(_as_gray(c) for c in cs)
+
+    def _fit_identifier(self, rng: np.random.Generator, cross_validate: bool) -> None:
+        """(Re)fit the closed-set identifier on the kept crops: with cross-validation of its
+        kernel and C (a gallery), or with those already chosen (a live enrolment)."""
+        if self.identifier_config is None:
+            return
+        from ntuhr_faces.identify import GalleryIdentifier
+
+        usable = len(self._crops) >= 2 and min(len(cs) for cs in self._crops.values()) >= 2
+        if not usable:
+            self.identifier = None  # the per-person SVMs name the people meanwhile
+            return
+        if cross_validate or self.identifier is None:
+            self.identifier = GalleryIdentifier(self.identifier_config).fit(self._crops, rng)
+        else:
+            self.identifier.refit(self._crops, rng)
 
     def enrol_many(
         self,
@@ -536,15 +584,20 @@ class IdentityBank:
             for name in rec.gallery:
                 self._fit_person(rec, name, key, rng)
             self._fit_strangers(rec, key, rng)
+        self._keep_crops({name: crops for name, (crops, _) in gallery.items()})
+        self._fit_identifier(rng, cross_validate=True)
 
-    def forget(self, name: str) -> None:
-        """Remove a person (the others' SVMs keep them as negatives until refitted)."""
+    def forget(self, name: str, rng: np.random.Generator | None = None) -> None:
+        """Remove a person (the others' SVMs keep them as negatives until refitted; the
+        closed-set identifier is refitted without them, seeded by ``rng``)."""
         if name not in self.names:
             raise KeyError(f"{name!r} is not enrolled")
         for rec in self._rec.values():
             rec.gallery.pop(name, None)
             rec.svms.pop(name, None)
             rec._packed = None
+        if self._crops.pop(name, None) is not None and self.identifier is not None:
+            self._fit_identifier(rng or np.random.default_rng(0), cross_validate=False)
 
     # -- recognising ------------------------------------------------------------------
     def recognise(self, crops: Sequence[np.ndarray], views: Sequence[str]) -> list[Recognition]:
@@ -562,8 +615,11 @@ class IdentityBank:
         if not any(r.svms for r in self._rec.values()):
             return [Recognition(UNKNOWN, 0.0, UNKNOWN, -np.inf, -np.inf) for _ in crops]
         X = features(list(crops), self.config)
-        # per crop: the best (gap, name, best, second) over the recognisers consulted
+        named = self._named(crops)
+        # per crop: (gap, name, best, second) of each recogniser consulted, for the
+        # per-person SVMs' own best and for the identifier's name
         answers: list[list[tuple[float, str, float, float]]] = [[] for _ in range(n)]
+        by_name: list[list[tuple[float, str, float, float]]] = [[] for _ in range(n)]
         groups: dict[str, list[int]] = {}
         for i, v in enumerate(views):
             groups.setdefault(v, []).append(i)
@@ -588,18 +644,36 @@ class IdentityBank:
                     rivals.append(float(S[row, stranger]))
                 second = max(rivals) if rivals else -1.0
                 answers[i].append((best - second, names[people[order[0]]], best, second))
+                if named is not None and named[i] in names:
+                    # the identifier's person against the strangers (else the runner-up)
+                    j = names.index(named[i])
+                    others = [float(S[row, k]) for k in people if k != j]
+                    rival = float(S[row, stranger]) if stranger is not None else max(others, default=-1.0)
+                    by_name[i].append((float(S[row, j]) - rival, named[i], float(S[row, j]), rival))
         out: list[Recognition] = []
-        for cands in answers:
+        for cands, named_cands in zip(answers, by_name, strict=True):
             if not cands:
                 out.append(Recognition(UNKNOWN, 0.0, UNKNOWN, -np.inf, -np.inf))
                 continue
-            gap, name, best, second = max(cands)
+            # the identifier's name when its person's SVM accepts it; else the per-person
+            # SVMs' own answer (a gallery of a few photos framed unlike the camera's crops
+            # can mislead a closed-set SVM chosen on those few photos)
+            gap, name, best, second = max(named_cands) if named_cands else (-np.inf, UNKNOWN, -np.inf, -np.inf)
+            if not (best > self.min_score and gap >= self.margin):
+                gap, name, best, second = max(cands)
             known = best > self.min_score and gap >= self.margin
             conf = float(1.0 / (1.0 + np.exp(float(np.clip(-2.0 * (gap - self.margin), -50, 50)))))
             out.append(
                 Recognition(name if known else UNKNOWN, conf if known else 1.0 - conf, name, best, second)
             )
         return out
+
+    def _named(self, crops: Sequence[np.ndarray]) -> list[str] | None:
+        """The identifier's name for each crop, or None when it does not cover everybody
+        enrolled (then the per-person SVMs name the people)."""
+        if self.identifier is None or set(self.identifier.names) != set(self.names):
+            return None
+        return self.identifier.predict(list(crops))
 
     # -- persistence ------------------------------------------------------------------
     def state(self) -> dict:
@@ -612,6 +686,9 @@ class IdentityBank:
             "max_negatives": self.max_negatives,
             "rec": {k: (r.model.pca, r.gallery, r.svms, r.gamma) for k, r in self._rec.items()},
             "strangers": self._strangers,
+            "identifier_config": self.identifier_config,
+            "identifier": self.identifier,
+            "crops": self._crops,
         }
 
     @classmethod
@@ -623,7 +700,10 @@ class IdentityBank:
             s["min_score"],
             s["augment_enrolment"],
             s.get("max_negatives", 600),
+            s.get("identifier_config"),
         )
+        bank.identifier = s.get("identifier")
+        bank._crops = {n: list(cs) for n, cs in s.get("crops", {}).items()}
         for k, (pca, gallery, svms, gamma) in s["rec"].items():
             m = _PcaSvm(bank.config)
             m.pca = pca

@@ -60,12 +60,25 @@ class IdentifierConfig:
             raise ValueError(f"folds {self.folds} must be >= 2")
 
 
+def _one_blas_thread():
+    """A context with BLAS on one thread. The fits here multiply matrices of a few hundred
+    to a few thousand rows by 644 columns: a second BLAS thread gains little, and on a
+    machine whose cores are busy OpenBLAS's spinning threads made one 80 x 644 SVD take
+    3.4 s instead of 0.07 s (measured on the 2-core build machine under load)."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(1, user_api="blas")
+
+
 def _space(X: np.ndarray, n_components: int, seed: int):
     """PCA basis of ``X`` (one per fold: the grid's SVMs share it)."""
     from sklearn.decomposition import PCA
 
     n = int(min(n_components, X.shape[0] - 1, X.shape[1]))
-    return PCA(n, svd_solver="covariance_eigh", random_state=seed).fit(X)
+    # the covariance route pays a (D, D) eigendecomposition: worth it only for more samples
+    # than dimensions (a 40-person gallery), not for a few people
+    solver = "covariance_eigh" if X.shape[0] >= X.shape[1] else "full"
+    return PCA(n, svd_solver=solver, random_state=seed).fit(X)
 
 
 def _project(pca, X: np.ndarray, kernel: str) -> np.ndarray:
@@ -105,6 +118,10 @@ class GalleryIdentifier:
 
     def fit(self, gallery: Mapping[str, Sequence[np.ndarray]], rng: np.random.Generator) -> GalleryIdentifier:
         """Choose (kernel, C) by cross-validation over the gallery's photos, then fit on all."""
+        with _one_blas_thread():
+            return self._fit(gallery, rng)
+
+    def _fit(self, gallery: Mapping[str, Sequence[np.ndarray]], rng: np.random.Generator) -> GalleryIdentifier:
         if len(gallery) < 2:
             raise TrainingError(f"a closed-set identifier needs at least 2 people, got {len(gallery)}")
         fewest = min(len(cs) for cs in gallery.values())
@@ -130,9 +147,32 @@ class GalleryIdentifier:
         # the best mean; ties go to the earlier (simpler) grid entry
         self.chosen = max(self.config.grid, key=lambda kc: scores[kc])
         self.cv_accuracy = {f"{k} C={c:g}": s for (k, c), s in scores.items()}
+        self._fit_chosen(X, y, seed)
+        return self
+
+    def _fit_chosen(self, X: np.ndarray, y: np.ndarray, seed: int) -> None:
         self._pca = _space(X, self.config.n_components, seed)
         self._svm = _svm(_project(self._pca, X, self.chosen[0]), y, *self.chosen)
+
+    def refit(self, gallery: Mapping[str, Sequence[np.ndarray]], rng: np.random.Generator) -> GalleryIdentifier:
+        """Refit on a changed gallery with the (kernel, C) already chosen, without
+        cross-validation (a live enrolment: seconds, not tens of seconds); a first fit
+        cross-validates (:meth:`fit`)."""
+        if self.chosen is None:
+            return self.fit(gallery, rng)
+        if len(gallery) < 2:
+            raise TrainingError(f"a closed-set identifier needs at least 2 people, got {len(gallery)}")
+        if any(len(cs) == 0 for cs in gallery.values()):
+            raise TrainingError("every person needs at least one photo")
+        X, y, _, _ = self._augmented(gallery)
+        with _one_blas_thread():
+            self._fit_chosen(X, y, int(rng.integers(2**31)))
         return self
+
+    @property
+    def names(self) -> list[str]:
+        """The people the identifier was fitted on."""
+        return [] if self._svm is None else [str(n) for n in self._svm.classes_]
 
     def predict(self, crops: Sequence[np.ndarray]) -> list[str]:
         if self._svm is None:
