@@ -8,6 +8,7 @@ parallel runs never hear each other. Discovery stays on loopback (``ntuhr_bringu
 from __future__ import annotations
 
 import fcntl
+import json
 import os
 import signal
 import subprocess
@@ -220,3 +221,82 @@ def shared_data() -> Path:
 @pytest.fixture
 def python() -> str:
     return sys.executable
+
+
+# --- Scheduling (``--dist loadgroup --no-loadscope-reorder`` in pyproject's addopts) ---------
+# Two xdist workers share two cores, so the suite's wall time is bounded by its total and by
+# its longest tests: a 70 s test that starts last leaves the other worker idle for 70 s. Each
+# worker therefore orders the collection longest first, from the durations a full run recorded
+# (``--record-durations tests/durations.json``; a test it does not know counts as 0 s and
+# keeps its place after the known ones), and xdist hands the tests out one at a time in that
+# order. A module whose tests share a module-, class- or package-scoped fixture (a recording,
+# a trained model, a walked robot) is one unit: all its tests go to one worker, in file order,
+# and the fixture is built once, not once per worker. The order decides nothing else: each
+# test sets up what it needs (tests/unit/test_test_harness.py). Without xdist (``-n 0``) the
+# file order is kept.
+DURATIONS = Path(__file__).with_name("durations.json")
+SHARED_SCOPES = ("module", "class", "package")
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--record-durations", metavar="PATH", default=None,
+                     help="write each test's duration (setup + call + teardown) [s] as JSON to PATH "
+                          "(tests/durations.json orders the next runs longest first)")
+
+
+def load_durations(path: Path = DURATIONS) -> dict[str, float]:
+    """{test node id: seconds} from a ``--record-durations`` file; empty if there is none."""
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        return {}
+    return {str(k): float(v) for k, v in data.items()}
+
+
+def _shares_fixture(item: pytest.Item) -> bool:
+    info = getattr(item, "_fixtureinfo", None)
+    if info is None:
+        return False
+    return any(defs and defs[-1].scope in SHARED_SCOPES for defs in info.name2fixturedefs.values())
+
+
+def schedule_units(items: list[pytest.Item], durations: dict[str, float]) -> list[list[pytest.Item]]:
+    """The items cut into units of work, longest first (stable): one unit per module whose
+    tests share a fixture wider than a function, one per test otherwise."""
+    units: dict[str, list[pytest.Item]] = {}
+    shared_modules = {item.nodeid.split("::")[0] for item in items if _shares_fixture(item)}
+    for item in items:
+        module = item.nodeid.split("::")[0]
+        units.setdefault(module if module in shared_modules else item.nodeid, []).append(item)
+    cost = {key: sum(durations.get(it.nodeid, 0.0) for it in unit) for key, unit in units.items()}
+    return [units[key] for key in sorted(units, key=lambda k: -cost[k])]
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        return
+    units = schedule_units(items, load_durations())
+    for unit in units:
+        if len(unit) > 1:
+            group = unit[0].nodeid.split("::")[0]
+            for item in unit:
+                item.add_marker(pytest.mark.xdist_group(group))
+    items[:] = [item for unit in units for item in unit]
+
+
+class _DurationRecorder:
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.seconds: dict[str, float] = {}
+
+    def pytest_runtest_logreport(self, report: pytest.TestReport) -> None:
+        self.seconds[report.nodeid] = self.seconds.get(report.nodeid, 0.0) + report.duration
+
+    def pytest_sessionfinish(self) -> None:
+        self.path.write_text(json.dumps({k: round(v, 2) for k, v in sorted(self.seconds.items())}, indent=0) + "\n")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    path = config.getoption("--record-durations")
+    if path and not os.environ.get("PYTEST_XDIST_WORKER"):  # the controller sees every report
+        config.pluginmanager.register(_DurationRecorder(Path(path)), "ntuhr-durations")

@@ -1,4 +1,5 @@
-"""The test harness itself (tests/conftest.py): ROS domain id locks and the hypothesis profile."""
+"""The test harness itself (tests/conftest.py): ROS domain id locks, the hypothesis profile and the
+scheduling of tests onto xdist workers."""
 
 from __future__ import annotations
 
@@ -103,3 +104,35 @@ def test_the_ci_profile_draws_the_same_examples_every_run():
 
     first = draws()
     assert len(first) >= 10 and first == draws()
+
+
+def _item(nodeid: str, *scopes: str):
+    """A stand-in for a collected test that uses fixtures of the given scopes."""
+    from types import SimpleNamespace
+
+    defs = {f"f{i}": [SimpleNamespace(scope=s)] for i, s in enumerate(scopes)}
+    return SimpleNamespace(nodeid=nodeid, _fixtureinfo=SimpleNamespace(name2fixturedefs=defs))
+
+
+def test_the_longest_units_are_scheduled_first_and_unknown_tests_keep_their_order():
+    items = [_item("a.py::t1"), _item("a.py::t2"), _item("b.py::t1"), _item("c.py::t1"), _item("c.py::t2")]
+    units = harness.schedule_units(items, {"b.py::t1": 5.0, "c.py::t2": 20.0, "a.py::t2": 1.0})
+    assert [[it.nodeid for it in unit] for unit in units] == [
+        ["c.py::t2"], ["b.py::t1"], ["a.py::t2"], ["a.py::t1"], ["c.py::t1"]]
+
+
+def test_a_module_sharing_a_wider_fixture_is_one_unit_in_file_order():
+    items = [_item("a.py::t1", "function"), _item("m.py::t1", "function"), _item("a.py::t2", "session"),
+             _item("m.py::t2", "module", "function"), _item("m.py::t3"), _item("k.py::C::t1", "class")]
+    units = harness.schedule_units(items, {"m.py::t3": 2.0, "k.py::C::t1": 3.0, "a.py::t1": 4.0})
+    # m.py: 2 s in all, after a.py::t1 (4 s) and k.py (3 s); a session fixture (built once per
+    # worker whatever the order) does not tie a module's tests together
+    assert [[it.nodeid for it in unit] for unit in units] == [
+        ["a.py::t1"], ["k.py::C::t1"], ["m.py::t1", "m.py::t2", "m.py::t3"], ["a.py::t2"]]
+
+
+def test_recorded_durations_are_read_back(tmp_path):
+    path = tmp_path / "durations.json"
+    assert harness.load_durations(path) == {}
+    path.write_text('{"a.py::t1": 1.5, "b.py::t[x]": 0.25}\n')
+    assert harness.load_durations(path) == {"a.py::t1": 1.5, "b.py::t[x]": 0.25}
