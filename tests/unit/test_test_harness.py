@@ -136,3 +136,15 @@ def test_recorded_durations_are_read_back(tmp_path):
     assert harness.load_durations(path) == {}
     path.write_text('{"a.py::t1": 1.5, "b.py::t[x]": 0.25}\n')
     assert harness.load_durations(path) == {"a.py::t1": 1.5, "b.py::t[x]": 0.25}
+
+
+def test_the_recorder_sums_setup_call_and_teardown_of_each_test(tmp_path):
+    """What ``--record-durations PATH`` writes (and tests/durations.json holds)."""
+    from types import SimpleNamespace
+
+    out = tmp_path / "durations.json"
+    recorder = harness._DurationRecorder(out)
+    for nodeid, duration in [("a.py::t", 0.5), ("a.py::t", 2.0), ("a.py::t", 0.25), ("b.py::t[x]", 0.125)]:
+        recorder.pytest_runtest_logreport(SimpleNamespace(nodeid=nodeid, duration=duration))
+    recorder.pytest_sessionfinish()
+    assert harness.load_durations(out) == {"a.py::t": 2.75, "b.py::t[x]": 0.12}
