@@ -226,26 +226,27 @@ def python() -> str:
 # --- Scheduling (``--dist loadgroup --no-loadscope-reorder`` in pyproject's addopts) ---------
 # Two xdist workers share two cores, so the suite's wall time is bounded by its total and by
 # its longest tests: a 70 s test that starts last leaves the other worker idle for 70 s. Each
-# worker therefore orders the collection longest first, from the durations a full run recorded
-# (``--record-durations tests/durations.json``; a test it does not know counts as 0 s and
-# keeps its place after the known ones), and xdist hands the tests out one at a time in that
-# order. A module whose tests share a module-, class- or package-scoped fixture (a recording,
-# a trained model, a walked robot) is one unit: all its tests go to one worker, in file order,
-# and the fixture is built once, not once per worker. The order decides nothing else: each
-# test sets up what it needs (tests/unit/test_test_harness.py). Without xdist (``-n 0``) the
-# file order is kept.
-DURATIONS = Path(__file__).with_name("durations.json")
+# worker therefore orders the collection costliest first, from the CPU seconds a full run
+# recorded (``--record-cost tests/cost.json``: the test's process and the processes it
+# started, setup to teardown; unlike wall time, the same on a loaded machine as on a quiet
+# one), and xdist hands the tests out one at a time in that order. Tests the file does not
+# know come first, in file order (a new test may be long). A module whose tests share a
+# module-, class- or package-scoped fixture (a recording, a trained model, a walked robot) is
+# one unit: all its tests go to one worker, in file order, and the fixture is built once, not
+# once per worker. The order decides nothing else: each test sets up what it needs. Without
+# xdist (``-n 0``) the file order is kept.
+COST_FILE = Path(__file__).with_name("cost.json")
 SHARED_SCOPES = ("module", "class", "package")
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
-    parser.addoption("--record-durations", metavar="PATH", default=None,
-                     help="write each test's duration (setup + call + teardown) [s] as JSON to PATH "
-                          "(tests/durations.json orders the next runs longest first)")
+    parser.addoption("--record-cost", metavar="PATH", default=None,
+                     help="write each test's CPU seconds (its process and the processes it started, "
+                          "setup to teardown) as JSON to PATH (tests/cost.json orders later runs)")
 
 
-def load_durations(path: Path = DURATIONS) -> dict[str, float]:
-    """{test node id: seconds} from a ``--record-durations`` file; empty if there is none."""
+def load_cost(path: Path = COST_FILE) -> dict[str, float]:
+    """{test node id: CPU seconds} from a ``--record-cost`` file; empty if there is none."""
     try:
         data = json.loads(path.read_text())
     except FileNotFoundError:
@@ -260,22 +261,25 @@ def _shares_fixture(item: pytest.Item) -> bool:
     return any(defs and defs[-1].scope in SHARED_SCOPES for defs in info.name2fixturedefs.values())
 
 
-def schedule_units(items: list[pytest.Item], durations: dict[str, float]) -> list[list[pytest.Item]]:
-    """The items cut into units of work, longest first (stable): one unit per module whose
-    tests share a fixture wider than a function, one per test otherwise."""
+def schedule_units(items: list[pytest.Item], cost: dict[str, float]) -> list[list[pytest.Item]]:
+    """The items cut into units of work: one unit per module whose tests share a fixture wider
+    than a function, one per test otherwise. Units ``cost`` does not know come first, in file
+    order (a new test may be long: started early, it cannot make the run's tail), then the
+    known ones costliest first."""
     units: dict[str, list[pytest.Item]] = {}
     shared_modules = {item.nodeid.split("::")[0] for item in items if _shares_fixture(item)}
     for item in items:
         module = item.nodeid.split("::")[0]
         units.setdefault(module if module in shared_modules else item.nodeid, []).append(item)
-    cost = {key: sum(durations.get(it.nodeid, 0.0) for it in unit) for key, unit in units.items()}
-    return [units[key] for key in sorted(units, key=lambda k: -cost[k])]
+    known = {key: any(it.nodeid in cost for it in unit) for key, unit in units.items()}
+    total = {key: sum(cost.get(it.nodeid, 0.0) for it in unit) for key, unit in units.items()}
+    return [units[key] for key in sorted(units, key=lambda k: (known[k], -total[k]))]
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     if not os.environ.get("PYTEST_XDIST_WORKER"):
         return
-    units = schedule_units(items, load_durations())
+    units = schedule_units(items, load_cost())
     for unit in units:
         if len(unit) > 1:
             group = unit[0].nodeid.split("::")[0]
@@ -284,19 +288,46 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     items[:] = [item for unit in units for item in unit]
 
 
-class _DurationRecorder:
+def _cpu_s() -> float:
+    """CPU seconds of this process and of its children that have been waited for."""
+    import resource
+
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+_CPU_AT_START = pytest.StashKey[float]()
+
+
+@pytest.hookimpl(hookwrapper=True, tryfirst=True)
+def pytest_runtest_setup(item: pytest.Item):
+    if item.config.getoption("--record-cost"):
+        item.stash[_CPU_AT_START] = _cpu_s()
+    yield
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
+    outcome = yield
+    if call.when == "teardown" and _CPU_AT_START in item.stash:
+        outcome.get_result().user_properties.append(("cpu_s", _cpu_s() - item.stash[_CPU_AT_START]))
+
+
+class _CostRecorder:
     def __init__(self, path: Path) -> None:
         self.path = path
-        self.seconds: dict[str, float] = {}
+        self.cost: dict[str, float] = {}
 
     def pytest_runtest_logreport(self, report: pytest.TestReport) -> None:
-        self.seconds[report.nodeid] = self.seconds.get(report.nodeid, 0.0) + report.duration
+        for key, value in report.user_properties:
+            if key == "cpu_s":
+                self.cost[report.nodeid] = float(value)
 
     def pytest_sessionfinish(self) -> None:
-        self.path.write_text(json.dumps({k: round(v, 2) for k, v in sorted(self.seconds.items())}, indent=0) + "\n")
+        self.path.write_text(json.dumps({k: round(v, 2) for k, v in sorted(self.cost.items())}, indent=0) + "\n")
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    path = config.getoption("--record-durations")
+    path = config.getoption("--record-cost")
     if path and not os.environ.get("PYTEST_XDIST_WORKER"):  # the controller sees every report
-        config.pluginmanager.register(_DurationRecorder(Path(path)), "ntuhr-durations")
+        config.pluginmanager.register(_CostRecorder(Path(path)), "ntuhr-cost")

@@ -114,37 +114,45 @@ def _item(nodeid: str, *scopes: str):
     return SimpleNamespace(nodeid=nodeid, _fixtureinfo=SimpleNamespace(name2fixturedefs=defs))
 
 
-def test_the_longest_units_are_scheduled_first_and_unknown_tests_keep_their_order():
+def test_unknown_tests_come_first_in_file_order_then_the_costliest():
     items = [_item("a.py::t1"), _item("a.py::t2"), _item("b.py::t1"), _item("c.py::t1"), _item("c.py::t2")]
     units = harness.schedule_units(items, {"b.py::t1": 5.0, "c.py::t2": 20.0, "a.py::t2": 1.0})
     assert [[it.nodeid for it in unit] for unit in units] == [
-        ["c.py::t2"], ["b.py::t1"], ["a.py::t2"], ["a.py::t1"], ["c.py::t1"]]
+        ["a.py::t1"], ["c.py::t1"], ["c.py::t2"], ["b.py::t1"], ["a.py::t2"]]
 
 
 def test_a_module_sharing_a_wider_fixture_is_one_unit_in_file_order():
     items = [_item("a.py::t1", "function"), _item("m.py::t1", "function"), _item("a.py::t2", "session"),
              _item("m.py::t2", "module", "function"), _item("m.py::t3"), _item("k.py::C::t1", "class")]
-    units = harness.schedule_units(items, {"m.py::t3": 2.0, "k.py::C::t1": 3.0, "a.py::t1": 4.0})
-    # m.py: 2 s in all, after a.py::t1 (4 s) and k.py (3 s); a session fixture (built once per
-    # worker whatever the order) does not tie a module's tests together
+    units = harness.schedule_units(items, {"m.py::t3": 2.0, "k.py::C::t1": 3.0, "a.py::t1": 4.0, "a.py::t2": 0.5})
+    # m.py: 2 s in all (one of its tests known), after a.py::t1 (4 s) and k.py (3 s); a session
+    # fixture (built once per worker whatever the order) does not tie a module's tests together
     assert [[it.nodeid for it in unit] for unit in units] == [
         ["a.py::t1"], ["k.py::C::t1"], ["m.py::t1", "m.py::t2", "m.py::t3"], ["a.py::t2"]]
 
 
-def test_recorded_durations_are_read_back(tmp_path):
-    path = tmp_path / "durations.json"
-    assert harness.load_durations(path) == {}
+def test_recorded_cost_is_read_back(tmp_path):
+    path = tmp_path / "cost.json"
+    assert harness.load_cost(path) == {}
     path.write_text('{"a.py::t1": 1.5, "b.py::t[x]": 0.25}\n')
-    assert harness.load_durations(path) == {"a.py::t1": 1.5, "b.py::t[x]": 0.25}
+    assert harness.load_cost(path) == {"a.py::t1": 1.5, "b.py::t[x]": 0.25}
 
 
-def test_the_recorder_sums_setup_call_and_teardown_of_each_test(tmp_path):
-    """What ``--record-durations PATH`` writes (and tests/durations.json holds)."""
+def test_the_recorder_keeps_the_cpu_seconds_each_test_reported(tmp_path):
+    """What ``--record-cost PATH`` writes (and tests/cost.json holds): the teardown report of
+    each test carries its CPU seconds from setup to teardown."""
     from types import SimpleNamespace
 
-    out = tmp_path / "durations.json"
-    recorder = harness._DurationRecorder(out)
-    for nodeid, duration in [("a.py::t", 0.5), ("a.py::t", 2.0), ("a.py::t", 0.25), ("b.py::t[x]", 0.125)]:
-        recorder.pytest_runtest_logreport(SimpleNamespace(nodeid=nodeid, duration=duration))
+    out = tmp_path / "cost.json"
+    recorder = harness._CostRecorder(out)
+    for nodeid, props in [("a.py::t", []), ("a.py::t", [("cpu_s", 2.75)]), ("b.py::t[x]", [("other", 1), ("cpu_s", 0.125)])]:
+        recorder.pytest_runtest_logreport(SimpleNamespace(nodeid=nodeid, user_properties=props))
     recorder.pytest_sessionfinish()
-    assert harness.load_durations(out) == {"a.py::t": 2.75, "b.py::t[x]": 0.12}
+    assert harness.load_cost(out) == {"a.py::t": 2.75, "b.py::t[x]": 0.12}
+
+
+def test_a_test_reports_the_cpu_seconds_of_the_processes_it_waited_for():
+    """The measure itself: a child's CPU counts once it has been waited for."""
+    before = harness._cpu_s()
+    subprocess.run([sys.executable, "-c", "sum(i * i for i in range(5_000_000))"], check=True)
+    assert harness._cpu_s() - before >= 0.1
