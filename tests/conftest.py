@@ -26,6 +26,20 @@ from ntuhr_bringup.env import configure_environment
 
 configure_environment()
 
+# One BLAS/OpenMP thread per test process (unless the caller chose otherwise): two xdist
+# workers already fill the two cores, and a second thread per worker only contends. OpenBLAS
+# threads spin while they wait for each other; descheduled on a busy machine, they made
+# tests/unit/faces/test_identify.py take 8x the CPU (28 s against 3.5 s) and 4.8x the wall
+# time. The variables reach every process a test starts; the thread pools of libraries this
+# process loaded already are limited at once. One thread also fixes the order of BLAS sums,
+# whatever the machine's core count.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+if "numpy" in sys.modules:
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(int(os.environ["OPENBLAS_NUM_THREADS"]))
+
 # Hypothesis: in CI (CI set, as .ci/run does) every property test draws the same examples on
 # every run (derandomize) and no example fails for having taken long on a loaded machine
 # (deadline, too_slow); a failure prints the blob that reproduces it. HYPOTHESIS_PROFILE=ci

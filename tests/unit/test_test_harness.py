@@ -156,3 +156,16 @@ def test_a_test_reports_the_cpu_seconds_of_the_processes_it_waited_for():
     before = harness._cpu_s()
     subprocess.run([sys.executable, "-c", "sum(i * i for i in range(5_000_000))"], check=True)
     assert harness._cpu_s() - before >= 0.1
+
+
+def test_blas_runs_on_the_threads_the_session_chose():
+    """One BLAS thread per test process unless the caller set OPENBLAS_NUM_THREADS: in this
+    process (numpy is loaded) and in every process a test starts (the variable is inherited)."""
+    import numpy as np  # noqa: F401
+    from threadpoolctl import threadpool_info
+
+    want = int(os.environ["OPENBLAS_NUM_THREADS"])
+    assert {p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"} == {want}
+    code = "import numpy, threadpoolctl; print({p['num_threads'] for p in threadpoolctl.threadpool_info() if p['user_api'] == 'blas'})"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == str({want})
