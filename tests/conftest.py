@@ -328,17 +328,24 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
 
 
 class _CostRecorder:
+    """Keeps the CPU seconds each test's teardown report carries; a test that failed (a
+    timeout cuts it short) is left out: unknown, it is started early next time."""
+
     def __init__(self, path: Path) -> None:
         self.path = path
         self.cost: dict[str, float] = {}
+        self.failed: set[str] = set()
 
     def pytest_runtest_logreport(self, report: pytest.TestReport) -> None:
+        if report.failed:
+            self.failed.add(report.nodeid)
         for key, value in report.user_properties:
             if key == "cpu_s":
                 self.cost[report.nodeid] = float(value)
 
     def pytest_sessionfinish(self) -> None:
-        self.path.write_text(json.dumps({k: round(v, 2) for k, v in sorted(self.cost.items())}, indent=0) + "\n")
+        kept = {k: round(v, 2) for k, v in sorted(self.cost.items()) if k not in self.failed}
+        self.path.write_text(json.dumps(kept, indent=0) + "\n")
 
 
 def pytest_configure(config: pytest.Config) -> None:

@@ -145,9 +145,11 @@ def test_the_recorder_keeps_the_cpu_seconds_each_test_reported(tmp_path):
 
     out = tmp_path / "cost.json"
     recorder = harness._CostRecorder(out)
-    for nodeid, props in [("a.py::t", []), ("a.py::t", [("cpu_s", 2.75)]), ("b.py::t[x]", [("other", 1), ("cpu_s", 0.125)])]:
-        recorder.pytest_runtest_logreport(SimpleNamespace(nodeid=nodeid, user_properties=props))
-    recorder.pytest_sessionfinish()
+    for nodeid, props, failed in [("a.py::t", [], False), ("a.py::t", [("cpu_s", 2.75)], False),
+                                  ("b.py::t[x]", [("other", 1), ("cpu_s", 0.125)], False),
+                                  ("c.py::t", [], True), ("c.py::t", [("cpu_s", 300.0)], False)]:
+        recorder.pytest_runtest_logreport(SimpleNamespace(nodeid=nodeid, user_properties=props, failed=failed))
+    recorder.pytest_sessionfinish()  # c.py::t failed (timed out, say): its cost is not known
     assert harness.load_cost(out) == {"a.py::t": 2.75, "b.py::t[x]": 0.12}
 
 
