@@ -27,10 +27,10 @@ from ntuhr_bringup.env import configure_environment
 configure_environment()
 
 # One BLAS/OpenMP thread per test process (unless the caller chose otherwise): two xdist
-# workers already fill the two cores, and a second thread per worker only contends. OpenBLAS
-# threads spin while they wait for each other; descheduled on a busy machine, they made
-# tests/unit/faces/test_identify.py take 8x the CPU (28 s against 3.5 s) and 4.8x the wall
-# time. The variables reach every process a test starts; the thread pools of libraries this
+# workers already fill the two cores, and a second thread per worker only contends: OpenBLAS
+# threads spin while they wait for each other (docs/testing.md, benchmarks/suite_threads.py:
+# the faces tests took 4.5x the CPU with a thread per core). The variables reach every
+# process a test starts; the thread pools of libraries this
 # process loaded already are limited at once. One thread also fixes the order of BLAS sums,
 # whatever the machine's core count.
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
