@@ -30,9 +30,8 @@ configure_environment()
 # workers already fill the two cores, and a second thread per worker only contends: OpenBLAS
 # threads spin while they wait for each other (docs/testing.md, benchmarks/suite_threads.py:
 # the faces tests took 4.5x the CPU with a thread per core). The variables reach every
-# process a test starts; the thread pools of libraries this
-# process loaded already are limited at once. One thread also fixes the order of BLAS sums,
-# whatever the machine's core count.
+# process a test starts; the pools of libraries this process loaded already are limited at
+# once. One thread also fixes the order of BLAS sums, whatever the machine's core count.
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 if "numpy" in sys.modules:
