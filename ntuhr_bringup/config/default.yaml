@@ -43,6 +43,7 @@ nodes:
       real_time: true
       render_process: true
       render_processes: 2
+      renderer: composite       # the floor drawn in compiled code, the rest by TinyRenderer (tiny: TinyRenderer for all)
       solver_iterations: 30
       start_x: 0.0
       start_y: 0.0
