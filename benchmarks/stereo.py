@@ -24,13 +24,23 @@ Two parts, both in one process:
     candidate costs it evaluated / pixels x disparities);
   * ``asw_exact`` -- Yoon-Kweon's window sum (33x33, gamma_c = 10), only on ``--exact`` sets;
   * ``asw_integer`` -- the default without the sub-pixel fit (integer winners);
+  * ``asw_wm`` -- the default plus the weighted median of the filled pixels (the report
+    mode's post-processing; off in the default for its time);
   * ``report`` -- section 3 as the report writes it (``method="report"``,
     :mod:`ntuhr_vision.report_asw`: 32x32 support at 320 px scaled to the set, gamma 10,
     colour cost, ordering / one-to-one uniqueness / photometric and chromatic limits), every
-    disparity a candidate; ``report_wus`` -- the same with the winner-update search's 4
-    best by 4x4 block SAD as the candidates (Fig. 8);
+    disparity a candidate, filled pixels set by the colour-weighted median;
+    ``report_no_wm`` -- the same matches post-processed without the weighted median;
+    ``report_wus`` -- the winner-update search's 4 best by 4x4 block SAD as the
+    candidates (Fig. 8);
   * ``sgbm_hh`` / ``sgbm_3way`` -- OpenCV, holes filled per scanline; ``*_median`` the same
-    plus our 5x5 median (the post-processing ours has), all on the pixels ours covers;
+    plus our 5x5 median (the default's post-processing), ``*_wm`` plus the weighted median
+    of the filled pixels too (the report mode's), all on the pixels ours covers;
+
+  Each entry also splits bad-1 non-occluded (``where``, points of the non-occluded pixels):
+  bad among the checked matches / among the filled pixels / near discontinuities (official
+  masks), and ``rounded``: bad-1 of the map rounded to whole pixels (the estimates that are
+  a whole pixel off count as good then: what sub-pixel output costs at this threshold).
   * ``before`` (with ``--before REV``) -- the default matcher of commit REV (its
     ``ntuhr_vision/matching.py`` loaded from git), scored in the same run.
 
@@ -53,13 +63,14 @@ from dataclasses import replace
 from pathlib import Path
 
 import cv2
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import emit, out_dir  # noqa: E402
 
 from ntuhr_bringup.datapath import data_dir  # noqa: E402
 from ntuhr_vision.evaluation import load_set, resized_pair, score  # noqa: E402
-from ntuhr_vision.matching import MatcherConfig, compute_disparity  # noqa: E402
+from ntuhr_vision.matching import VALID, MatcherConfig, compute_disparity, postprocess  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -71,13 +82,20 @@ VARIANTS = {
     "asw_wus_mirror": {"search": "wus", "lr_mode": "mirror"},
     "asw_exact": {"aggregation": "exact"},
     "asw_integer": {"subpixel": False},
+    "asw_wm": {"wm_radius": 9},
     "report": {"method": "report"},
     "report_wus": {"method": "report", "search": "wus"},
     "sgbm_hh": {"method": "sgbm", "sgbm_mode": "hh", "median_size": 0},
     "sgbm_hh_median": {"method": "sgbm", "sgbm_mode": "hh"},
     "sgbm_3way": {"method": "sgbm", "sgbm_mode": "3way", "median_size": 0},
     "sgbm_3way_median": {"method": "sgbm", "sgbm_mode": "3way"},
+    "sgbm_hh_wm": {"method": "sgbm", "sgbm_mode": "hh", "wm_radius": 9},
+    "sgbm_3way_wm": {"method": "sgbm", "sgbm_mode": "3way", "wm_radius": 9},
 }
+#: post-processing variants scored on another variant's checked matches (no second match)
+DERIVED = {"report_no_wm": ("report", {"report_wm_radius": 0})}
+#: the SGBM variants with the post-processing ours has (the report mode's: + weighted median)
+SGBM_POST = ("sgbm_hh_median", "sgbm_3way_median", "sgbm_hh_wm", "sgbm_3way_wm")
 
 
 def _opencv_sgbm(mode: int):
@@ -161,6 +179,8 @@ def accuracy(s, variants: list[str], with_exact: bool, before, maps: dict | None
     """Scores of each variant on set s (their disparity maps into ``maps`` by name)."""
     out = {}
     for name in variants:
+        if name in DERIVED:
+            continue  # scored beside its base variant
         if (name == "asw_exact" and not with_exact) or (name.startswith("report") and not with_report):
             continue
         cfg = replace(MatcherConfig(num_disparities=s.ndisp), **VARIANTS[name])
@@ -171,13 +191,35 @@ def accuracy(s, variants: list[str], with_exact: bool, before, maps: dict | None
                  "cpu_ms_native": round((time.process_time() - c) * 1e3, 1)}
         if "search_fraction" in res.stats:
             entry["search_fraction"] = round(res.stats["search_fraction"], 4)
+        entry["where"] = where_bad(res.disparity, res.labels == VALID, s)
         out[name] = entry
         if maps is not None:
             maps[name] = res.disparity
         print(f"{s.name:<11} {name:<17} bad1_nonocc {entry['bad1_nonocc']:6.2f}%", file=sys.stderr)
+        for derived, (base, change) in DERIVED.items():
+            if base == name and derived in variants:
+                # the same checked matches (``raw``), another post-processing
+                disp = postprocess(res.raw, s.left, replace(cfg, **change))
+                out[derived] = {**score(disp, s), "valid_before_fill": entry["valid_before_fill"],
+                                "where": where_bad(disp, res.labels == VALID, s)}
+                print(f"{s.name:<11} {derived:<17} bad1_nonocc {out[derived]['bad1_nonocc']:6.2f}%",
+                      file=sys.stderr)
     if before is not None:
         res = before.compute_disparity(s.left, s.right, before.MatcherConfig(num_disparities=s.ndisp))
         out["before"] = score(res.disparity, s)
+    return out
+
+
+def where_bad(disp, valid, s) -> dict:
+    """bad-1 non-occluded split by where the pixels are, in points of the non-occluded pixels."""
+    m = s.mask_nonocc
+    n = max(int(m.sum()), 1)
+    bad = m & ~(np.abs(disp - s.gt) <= 1.0)  # NaN counts bad
+    out = {"checked": round(100 * int((bad & valid).sum()) / n, 3),
+           "filled": round(100 * int((bad & ~valid).sum()) / n, 3)}
+    if s.mask_disc is not None:
+        out["near_discontinuities"] = round(100 * int((bad & s.mask_disc).sum()) / n, 3)
+    out["rounded"] = round(100 * int((m & ~(np.abs(np.rint(disp) - s.gt) <= 1.0)).sum()) / n, 3)
     return out
 
 
@@ -196,11 +238,13 @@ def published_gaps(results: list) -> dict:
         if gaps:
             out[f"{variant}_minus_published_asw"] = gaps
             out[f"{variant}_within_{limit}_of_published"] = all(abs(g) <= limit for g in gaps.values())
-    below = [r["accuracy"]["report"]["bad1_nonocc"] < min(r["accuracy"][k]["bad1_nonocc"] for k in
-                                                         ("sgbm_hh_median", "sgbm_3way_median") if k in r["accuracy"])
-             for r in results if "report" in r["accuracy"] and "sgbm_hh_median" in r["accuracy"]]
-    if below:
-        out["report_below_sgbm_on_every_set"] = all(below)
+            out[f"{variant}_at_most_{limit}_above_published"] = all(g <= limit for g in gaps.values())
+    for variant in ("asw", "report"):
+        below = [r["accuracy"][variant]["bad1_nonocc"] < min(r["accuracy"][k]["bad1_nonocc"]
+                                                             for k in SGBM_POST if k in r["accuracy"])
+                 for r in results if variant in r["accuracy"] and any(k in r["accuracy"] for k in SGBM_POST)]
+        if below:
+            out[f"{variant}_below_sgbm_on_every_set"] = all(below)
     return out
 
 
@@ -226,7 +270,6 @@ def plot(sets: list, maps: dict, path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     cols = ["left", "truth"] + [v for v in ("asw", "report", "sgbm_hh_median") if all(v in maps[s.name] for s in sets)]
     fig, axes = plt.subplots(len(sets), len(cols), figsize=(3.2 * len(cols), 2.6 * len(sets)), squeeze=False)
@@ -247,7 +290,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sets", nargs="*", default=None, help="set names under $NTUHR_DATA/stereo")
     ap.add_argument("--runs", type=int, default=9, help="timed round-robin runs at 320x240 (>= 5)")
-    ap.add_argument("--variants", default=",".join(VARIANTS), help="comma list of accuracy variants")
+    ap.add_argument("--variants", default=",".join([*VARIANTS, *DERIVED]), help="comma list of accuracy variants")
     ap.add_argument("--exact", default="", help="comma list of sets to run the slow exact reference on")
     ap.add_argument("--report-sets", default=None,
                     help="comma list of sets to run the report-mode variants on (default: every set; "
@@ -266,9 +309,9 @@ def main() -> int:
         return 2
     names = args.sets or sorted(p.name for p in root.iterdir() if (p / "meta.json").is_file())
     variants = [v for v in args.variants.split(",") if v]
-    unknown = set(variants) - set(VARIANTS)
+    unknown = set(variants) - set(VARIANTS) - set(DERIVED)
     if unknown:
-        print(f"unknown variants {sorted(unknown)}; known: {', '.join(VARIANTS)}", file=sys.stderr)
+        print(f"unknown variants {sorted(unknown)}; known: {', '.join([*VARIANTS, *DERIVED])}", file=sys.stderr)
         return 2
     compile_info = None if args.no_compile_time else compile_times()
     before = load_before(args.before) if args.before else None

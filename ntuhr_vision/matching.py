@@ -39,8 +39,11 @@ The pipeline, for a rectified pair (left is the reference view):
    whose surface would be matched outside the right image are :data:`OUT_OF_VIEW`; small
    speckle regions leave the confident set (``raw``).
 6. **Occlusion filling** with the background (smaller) of the nearest valid disparities
-   on the scanline, then a 5x5 median over the map (``median_scope="all"``) or over the
-   filled pixels only. ``StereoResult.raw`` keeps the checked matches unfiltered.
+   on the scanline, optionally a colour-weighted median of the filled pixels
+   (``wm_radius``; Hosni et al. 2013's post-processing, with the guided filter's weights
+   as in Ma et al. 2013; the report mode's default), then a 5x5 median over the map
+   (``median_scope="all"``) or over the filled pixels only. ``StereoResult.raw`` keeps the
+   checked matches unfiltered.
 7. **Sub-pixel refinement**: an equiangular (V) or parabolic fit through the aggregated
    costs at ``d - 1, d, d + 1``.
 
@@ -135,6 +138,11 @@ class MatcherConfig:
     #: "all": median over the whole filled map (removes isolated mismatches too; structures
     #: thinner than about half the window go with them); "filled": over the filled pixels only
     median_scope: Literal["all", "filled"] = "all"
+    #: colour-weighted median of the filled pixels before the median (guided-filter weights,
+    #: radius [px], ``eps`` as the guided aggregation's); 0 = off. ``report_wm_radius`` is
+    #: the report mode's (speed is no concern there), ``wm_radius`` the other methods'
+    wm_radius: int = 0
+    report_wm_radius: int = 9
     subpixel: bool = True
     subpixel_fit: Literal["parabola", "equiangular"] = "equiangular"
     # SGBM backend (OpenCV's stereo_match sample parameters)
@@ -178,6 +186,8 @@ class MatcherConfig:
              f"subpixel_fit {self.subpixel_fit!r} is not 'parabola' or 'equiangular'")
         need(self.median_size in (0, 3, 5), f"median_size {self.median_size} must be 0, 3 or 5")
         need(self.median_scope in ("all", "filled"), f"median_scope {self.median_scope!r} is not 'all' or 'filled'")
+        need(0 <= self.wm_radius <= 64 and 0 <= self.report_wm_radius <= 64,
+             f"wm_radius {self.wm_radius} / report_wm_radius {self.report_wm_radius} must lie in 0..64 px")
         need(self.sgbm_block_size % 2 == 1 and 1 <= self.sgbm_block_size <= 11,
              f"sgbm_block_size {self.sgbm_block_size} must be odd, 1..11")
         need(self.sgbm_mode in ("hh", "sgbm", "3way"),
@@ -314,7 +324,7 @@ def _box(a: np.ndarray, r: int) -> np.ndarray:
     """Mean over a (2r+1)^2 window of each channel of (H, W[, C]) float32 (OpenCV; C chunked)."""
     k = (2 * r + 1, 2 * r + 1)
     if a.ndim == 2 or a.shape[2] <= 512:
-        return cv2.boxFilter(a, -1, k, borderType=cv2.BORDER_REFLECT)
+        return cv2.boxFilter(a, -1, k, borderType=cv2.BORDER_REFLECT).reshape(a.shape)
     return np.concatenate(
         [cv2.boxFilter(np.ascontiguousarray(a[:, :, i : i + 512]), -1, k, borderType=cv2.BORDER_REFLECT)
          for i in range(0, a.shape[2], 512)], axis=2)
@@ -684,6 +694,58 @@ def fill_invalid(disp: np.ndarray, invalid: np.ndarray) -> np.ndarray:
                                    np.ascontiguousarray(invalid, bool))
 
 
+def weighted_median(disp: np.ndarray, rgb: np.ndarray, dmin: int, ndisp: int, radius: int,
+                    eps: float, chunk: int = 8) -> np.ndarray:
+    """(H, W) float32: the colour-weighted median of ``disp`` around each pixel.
+
+    Each pixel's estimate, rounded to a disparity level of ``dmin .. dmin + ndisp - 1``,
+    votes for its level with the colour-guided filter's weight (``GuidedFilter(rgb,
+    radius, eps)``: the support weight of a pixel in the window of a centre of similar
+    colour); the result is the level where the cumulative vote reaches half of the total
+    (Ma et al. 2013, "constant time weighted median filtering"). NaN pixels do not vote;
+    where nothing votes the result is NaN. The levels are filtered ``chunk`` at a time.
+    """
+    gf = GuidedFilter(_guide01(rgb), radius, eps)
+    finite = np.isfinite(disp)
+    level = np.full(disp.shape, -1, np.int32)
+    level[finite] = np.clip(np.rint(disp[finite]), dmin, dmin + ndisp - 1).astype(np.int32) - dmin
+    half = 0.5 * gf.filter(finite.astype(np.float32)[..., None])[..., 0]
+    cum = np.zeros(disp.shape, np.float32)
+    out = np.full(disp.shape, np.nan, np.float32)
+    todo = half > 1e-6
+    for k0 in range(0, ndisp, chunk):
+        ks = np.arange(k0, min(k0 + chunk, ndisp))
+        votes = gf.filter((level[..., None] == ks).astype(np.float32))
+        for j, k in enumerate(ks):
+            cum += votes[..., j]
+            hit = todo & (cum >= half)
+            out[hit] = dmin + k
+            todo &= ~hit
+    return out
+
+
+def postprocess(dense: np.ndarray, rgb: np.ndarray, cfg: MatcherConfig) -> np.ndarray:
+    """The dense map from the checked matches ``dense`` (NaN = none) of the left view ``rgb``:
+    scanline filling, the weighted median of the filled pixels (``report_wm_radius`` in the
+    report mode, else ``wm_radius``; 0 = none), then the ``median_size`` median."""
+    invalid = ~np.isfinite(dense)
+    out = dense
+    if cfg.fill_occlusions and invalid.any():
+        out = fill_invalid(dense, invalid)
+        wm_r = cfg.report_wm_radius if cfg.method == "report" else cfg.wm_radius
+        if wm_r:
+            # the checked matches vote, the filled values (guesses) do not
+            wm = weighted_median(dense, rgb, cfg.min_disparity, cfg.num_disparities, wm_r, cfg.eps)
+            out = np.where(invalid & np.isfinite(wm), wm, out)
+        if cfg.median_size:
+            # the line fill leaves streaks; the median removes them and isolated mismatches
+            finite = np.isfinite(out)
+            med = cv2.medianBlur(np.where(finite, out, 0).astype(np.float32), cfg.median_size)
+            where = finite if cfg.median_scope == "all" else invalid & finite
+            out = np.where(where, med, out)
+    return out
+
+
 # --------------------------------------------------------------------------- front ends
 
 
@@ -805,16 +867,7 @@ def compute_disparity(left: np.ndarray, right: np.ndarray,
         labels[speckles(disp, labels == VALID, cfg.speckle_size, cfg.speckle_range)] = MISMATCHED
         raw = np.where(labels == VALID, disp, np.nan).astype(np.float32)
     t2 = time.perf_counter()
-    invalid = ~np.isfinite(dense)
-    out = dense
-    if cfg.fill_occlusions and invalid.any():
-        out = fill_invalid(dense, invalid)
-        if cfg.median_size:
-            # the line fill leaves streaks; the median removes them and isolated mismatches
-            finite = np.isfinite(out)
-            med = cv2.medianBlur(np.where(finite, out, 0).astype(np.float32), cfg.median_size)
-            where = finite if cfg.median_scope == "all" else invalid & finite
-            out = np.where(where, med, out)
+    out = postprocess(dense, rgb_l, cfg)
     timings["postprocess"] = (time.perf_counter() - t2) * 1e3
     timings["total"] = (time.perf_counter() - t0) * 1e3
     return StereoResult(disparity=out.astype(np.float32), raw=raw, labels=labels, timings_ms=timings,

@@ -23,7 +23,9 @@ from ntuhr_vision.matching import (
     fill_invalid,
     lr_consistency,
     ordering_violations,
+    postprocess,
     rgb_to_ycc,
+    weighted_median,
 )
 from ntuhr_vision.synthetic import Layer, plane_pair, render_layers, step_pair
 
@@ -145,6 +147,8 @@ def test_bad_inputs_raise() -> None:
         ({"median_size": 4}, "median_size"),
         ({"lr_mode": "both"}, "lr_mode"),
         ({"uniqueness": 1.0}, "uniqueness"),
+        ({"wm_radius": -1}, "wm_radius"),
+        ({"report_wm_radius": 65}, "wm_radius"),
     ],
 )
 def test_config_rejects_out_of_range(kwargs: dict, match: str) -> None:
@@ -202,6 +206,49 @@ def test_fill_takes_the_background_side() -> None:
     out = fill_invalid(d, invalid)
     assert out.tolist() == [[20, 20, 5, 5, 5, 5, 5, 7]]
     assert np.isnan(fill_invalid(d, np.ones_like(invalid))).all()
+
+
+def test_weighted_median_equals_its_definition() -> None:
+    """Each pixel's level is where the guided filter's weights, summed over the levels in
+    order, reach half of the weight of the pixels that vote (the kernel built column by
+    column from filtered unit images); NaN pixels do not vote."""
+    rng = np.random.default_rng(3)
+    h, w, dmin, nd, radius, eps = 7, 9, 2, 6, 2, 1e-2
+    rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+    disp = rng.uniform(dmin - 0.4, dmin + nd - 0.6, (h, w)).astype(np.float32)
+    disp[1, 3] = disp[5, 0] = np.nan
+    gf = GuidedFilter(rgb.astype(np.float32) / 255, radius, eps)
+    kernel = np.zeros((h * w, h * w))
+    for j in range(h * w):
+        unit = np.zeros((h, w, 2), np.float32)
+        unit.reshape(-1, 2)[j] = 1.0
+        kernel[:, j] = gf.filter(unit)[..., 0].ravel()
+    levels = np.rint(disp).ravel()
+    votes = np.isfinite(levels)
+    expect = np.empty(h * w)
+    for i in range(h * w):
+        half = 0.5 * kernel[i, votes].sum()
+        expect[i] = next(lv for lv in range(dmin, dmin + nd) if kernel[i, votes & (levels <= lv)].sum() >= half)
+    got = weighted_median(disp, rgb, dmin, nd, radius, eps, chunk=4)
+    assert np.array_equal(got.ravel(), expect)
+    assert np.isnan(weighted_median(np.full((h, w), np.nan, np.float32), rgb, dmin, nd, radius, eps)).all()
+
+
+def test_weighted_median_restores_a_filled_strip_of_the_foreground() -> None:
+    """A foreground strip wider than half the median window, wrongly filled with the
+    background: the colour-weighted median takes it back, the plain median cannot."""
+    h, w = 24, 40
+    rgb = np.zeros((h, w, 3), np.uint8)
+    rgb[:, :20] = (200, 60, 40)
+    rgb[:, 20:] = (30, 90, 200)
+    dense = np.where(np.arange(w) < 20, 12.0, 4.0)[None, :].repeat(h, 0).astype(np.float32)
+    dense[:, 12:20] = np.nan  # flagged foreground, the scanline fill gives it the background's 4
+    cfg = MatcherConfig(num_disparities=16, median_size=5)
+    plain = postprocess(dense, rgb, cfg)
+    weighted = postprocess(dense, rgb, replace(cfg, wm_radius=9))
+    assert (plain[:, 14:20] == 4).all()
+    assert (weighted[:, 12:20] == 12).all() and (weighted[:, 20:] == 4).all()
+    assert np.array_equal(postprocess(dense, rgb, replace(cfg, method="report")), weighted)
 
 
 def test_exact_aggregation_equals_the_yoon_kweon_sum() -> None:
