@@ -240,11 +240,12 @@ def published_gaps(results: list) -> dict:
             out[f"{variant}_within_{limit}_of_published"] = all(abs(g) <= limit for g in gaps.values())
             out[f"{variant}_at_most_{limit}_above_published"] = all(g <= limit for g in gaps.values())
     for variant in ("asw", "report"):
-        below = [r["accuracy"][variant]["bad1_nonocc"] < min(r["accuracy"][k]["bad1_nonocc"]
-                                                             for k in SGBM_POST if k in r["accuracy"])
-                 for r in results if variant in r["accuracy"] and any(k in r["accuracy"] for k in SGBM_POST)]
-        if below:
-            out[f"{variant}_below_sgbm_on_every_set"] = all(below)
+        scored = [r for r in results if any(k in r["accuracy"] for k in SGBM_POST)]
+        if scored and all(variant in r["accuracy"] for r in scored):  # a set left out decides nothing
+            out[f"{variant}_below_sgbm_on_every_set"] = all(
+                r["accuracy"][variant]["bad1_nonocc"] < min(r["accuracy"][k]["bad1_nonocc"]
+                                                            for k in SGBM_POST if k in r["accuracy"])
+                for r in scored)
     return out
 
 
