@@ -21,7 +21,11 @@ sequence one-pass, is scored on the first halves only, and the point chosen ther
 on the second halves (frames no choice has looked at; the tracker is causal, so its boxes on
 the first half do not depend on the second) and on the whole sequences. Written to
 benchmarks/results/faces_tune_halves.json. **The shipped default of ``AppearanceConfig`` is
-the point this protocol chooses.**
+the point this protocol chooses.** A second stage, with that point fixed, chooses the face
+detector's size re-estimation (``RESCALE_GRID``: how often, the score margin, the rate;
+appearance.py step 4, the default model's face/non-face stage called, not trained) on the
+same first halves, against the point without it; ``without_rescale`` keeps the first stage's
+figures, ``rescale_points`` every second-stage point.
 
 The grid holds the defaults before commit ea5c67f (``OLDER_DEFAULT``, chosen by hand on all
 three) and the Girl-alone choice of ea5c67f (``GIRL_ONLY_DEFAULT``), so the search cannot do
@@ -51,6 +55,11 @@ GRID = {
     "seg_rate": (0.02, 0.05, 0.1, 0.2),
     "rate": (0.02, 0.05, 0.1),  # template_rate and colour_rate together
     "bits": (3, 4, 5),
+}
+RESCALE_GRID = {  # halves, second stage: appearance.py step 4 with the first stage's point fixed
+    "rescale_every": (3, 5, 10),
+    "rescale_margin": (0.0, 0.25, 0.5, 1.0),
+    "rescale_rate": (0.25, 0.5, 1.0),
 }
 OLDER_DEFAULT = {"template_px": 16, "seg_rate": 0.05, "rate": 0.05, "bits": 4}  # before ea5c67f
 GIRL_ONLY_DEFAULT = {"template_px": 12, "seg_rate": 0.1, "rate": 0.02, "bits": 4}  # ea5c67f
@@ -113,9 +122,10 @@ def main(argv=None) -> int:
     skin = FaceModel.load(model_path).skin if model_path.is_file() else SkinModel()
     skin_source = str(model_path) if model_path.is_file() else "generic prior (no default model cached)"
 
-    def run(name: str, method: str, cfg: AppearanceConfig | None = None) -> dict:
+    def run(name: str, method: str, cfg: AppearanceConfig | None = None, detector=None) -> dict:
         frames, truth = data[name]
-        r = track_sequence(frames, truth[0], skin if method in SKIN_BASELINES else None, method, appearance=cfg)
+        r = track_sequence(frames, truth[0], skin if method in SKIN_BASELINES else None, method,
+                           appearance=cfg, detector=detector)
         s = otb_scores(r.boxes, truth)
         out = {"success_rate": s["success_rate"], "success_auc": s["success_auc"]}
         if halves:  # the first half (tuning) and the second half (never looked at) apart
@@ -126,10 +136,13 @@ def main(argv=None) -> int:
             out["fps"] = r.fps
         return out
 
+    def config(point: dict, **rescale) -> AppearanceConfig:
+        return AppearanceConfig(template_px=point["template_px"], seg_rate=point["seg_rate"],
+                                template_rate=point["rate"], colour_rate=point["rate"], bits=point["bits"],
+                                **rescale)
+
     def score(point: dict, name: str) -> dict:
-        return run(name, "adaptive", AppearanceConfig(
-            template_px=point["template_px"], seg_rate=point["seg_rate"], template_rate=point["rate"],
-            colour_rate=point["rate"], bits=point["bits"]))
+        return run(name, "adaptive", config(point))
 
     t0 = time.perf_counter()
     points = [{**p, "scores": {q: score(p, q) for q in scored}} for p in grid]
@@ -155,9 +168,28 @@ def main(argv=None) -> int:
         best = choose(tuning, names)
         shipped = points[best]
         res["tuning_subset"] = {q: f"frames 1-{len(data[q][1]) // 2} of {sizes[q]}" for q in names}
-        res["chosen"] = {**params(shipped), "chosen_on": "the first half of every sequence",
-                         "mean_first_half_success_auc": summary(tuning[best], names)["mean_success_auc"],
-                         "scores": shipped["scores"]}
+        res["without_rescale"] = {**params(shipped), "scores": shipped["scores"],
+                                  "mean_first_half_success_auc": summary(tuning[best], names)["mean_success_auc"]}
+        # second stage: the detector's size re-estimation, the first stage's point fixed; the point
+        # without it (rescale_every 0) competes, so the stage cannot choose worse on the first halves
+        detector = FaceModel.load(model_path).face if model_path.is_file() else None
+        if detector is None:
+            print("no default face model cached: the second stage (size re-estimation) is skipped", file=sys.stderr)
+        stage = [{"rescale_every": 0, "scores": shipped["scores"]}]
+        for v in itertools.product(*RESCALE_GRID.values()) if detector is not None else ():
+            r = dict(zip(RESCALE_GRID, v, strict=True))
+            stage.append({**r, "scores": {q: run(q, "adaptive", config(shipped, **r), detector) for q in names}})
+        k = choose([{"scores": {q: p["scores"][q]["first_half"] for q in names}} for p in stage], names)
+        final = stage[k]
+        res["rescale_grid"] = {key: list(v) for key, v in RESCALE_GRID.items()}
+        res["rescale_points"] = stage[1:]
+        res["rescale_detector"] = str(model_path) if detector is not None else None
+        res["chosen"] = {**params(shipped), **{key: v for key, v in final.items() if key != "scores"},
+                         "chosen_on": "the first half of every sequence",
+                         "mean_first_half_success_auc": float(np.mean(
+                             [final["scores"][q]["first_half"]["success_auc"] for q in names])),
+                         "scores": final["scores"]}
+        shipped = final
         res["chosen_mean"] = {part: {m: float(np.mean([shipped["scores"][q][part][m] for q in names]))
                                      for m in ("success_rate", "success_auc")} for part in ("first_half", "second_half")}
     else:

@@ -28,6 +28,15 @@ dim room, a yellow shirt or a 20 px face on a beach answer badly. A member that 
    probability is at least ``update_density`` the two histograms are blended with the new
    ones (rate ``colour_rate``). Below ``min_ncc`` the match is not trusted: the member keeps
    the mean-shift centre and its size.
+4. **Size re-estimated by a face detector** (optional: a ``detector`` given, e.g. the face
+   model's face/non-face stage; it is called, never trained here). The template, the colour
+   region and the updates all let the size drift, none of them independent of the box. Every
+   ``rescale_every`` frames the detector scores crops at ``rescale_scales`` times the box
+   (around the centre); on the first frame the best-scoring scale is learnt (the detector's
+   own framing of a face relative to this sequence's box). When the best crop's score exceeds
+   the detector's threshold + ``rescale_margin`` and its scale (relative to the learnt one)
+   is not 1, the box is moved ``rescale_rate`` of the way to it; otherwise nothing changes
+   (the back of a head, a face the detector does not believe).
 
 Grey video (all channels equal) needs no special case: the quantised "colour" is then the
 intensity and the template is grey anyway (:attr:`AppearanceModel.grey` says so).
@@ -35,7 +44,9 @@ intensity and the template is grey anyway (:attr:`AppearanceModel.grey` says so)
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import cv2
 import numpy as np
@@ -59,6 +70,10 @@ class AppearanceConfig:
     update_ncc, template_rate : template blended with rate ``template_rate`` when matched >= update_ncc.
     update_density, colour_rate : histograms blended when the box's mean probability >= update_density.
     max_iterations, epsilon_px : mean-shift termination.
+    rescale_every : frames between the detector's size checks (0: never; only with a detector).
+    rescale_scales : box scales the detector scores around the current box.
+    rescale_margin : a size check is accepted when the best score > detector threshold + this.
+    rescale_rate : share of the way the box is moved to the detector's best scale.
     """
 
     # template_px, seg_rate, template_rate / colour_rate and bits: the point chosen on the first
@@ -78,6 +93,11 @@ class AppearanceConfig:
     colour_rate: float = 0.1
     max_iterations: int = 10
     epsilon_px: float = 1.0
+    # rescale_*: chosen on the first halves with the point above fixed (faces_tune.py --protocol halves)
+    rescale_every: int = 3
+    rescale_scales: tuple[float, ...] = (0.8, 0.9, 1.0, 1.1, 1.25)
+    rescale_margin: float = 0.0
+    rescale_rate: float = 0.25
 
     def __post_init__(self) -> None:
         if not (2 <= self.bits <= 6):
@@ -98,17 +118,33 @@ class AppearanceConfig:
                 raise ValueError(f"{name} {getattr(self, name)} must lie in [0, 1]")
         if self.max_iterations < 1 or not (self.epsilon_px > 0):
             raise ValueError("max_iterations must be >= 1 and epsilon_px > 0")
+        if self.rescale_every < 0 or not (0.0 <= self.rescale_rate <= 1.0):
+            raise ValueError(f"rescale_every {self.rescale_every} must be >= 0 and rescale_rate "
+                             f"{self.rescale_rate} lie in [0, 1]")
+        if 1.0 not in self.rescale_scales or min(self.rescale_scales) <= 0:
+            raise ValueError(f"rescale_scales {self.rescale_scales} must be positive and hold 1.0")
 
 
 def _clip(x0: float, y0: float, x1: float, y1: float, W: int, H: int) -> tuple[int, int, int, int]:
     return max(0, int(x0)), max(0, int(y0)), min(W, int(x1)), min(H, int(y1))
 
 
+class FaceScorer(Protocol):
+    """What step 4 needs of a face detector (``ntuhr_faces.classifiers.FaceDetector`` is one)."""
+
+    threshold: float
+
+    def score(self, crops: Sequence[np.ndarray]) -> np.ndarray: ...
+
+
+CROP_PX = 48  # the detector's crops are resampled to this square (it resizes to its own size)
+
+
 class AppearanceModel:
     """One target's adaptive colour histograms and grey template (see the module docstring)."""
 
     def __init__(self, frame_bgr: np.ndarray, box: tuple[float, float, float, float],
-                 config: AppearanceConfig | None = None):
+                 config: AppearanceConfig | None = None, detector: FaceScorer | None = None):
         self.config = config or AppearanceConfig()
         img = check_colour_image(frame_bgr, "appearance frame")
         x, y, w, h = (float(v) for v in box)
@@ -127,6 +163,13 @@ class AppearanceModel:
         self.last_density = 1.0
         c = self.config
         self._criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, c.max_iterations, c.epsilon_px)
+        self.detector = detector if c.rescale_every > 0 else None
+        self._frames = 0
+        self._face_scale = 1.0  # the detector's best scale of the first box (step 4)
+        if self.detector is not None:
+            scores = self._face_scores(img, cx, cy, w, 1.0)
+            if scores.max() > self.detector.threshold:
+                self._face_scale = float(c.rescale_scales[int(np.argmax(scores))])
 
     # -- pieces -------------------------------------------------------------------------
     def _index(self, img: np.ndarray) -> np.ndarray:
@@ -218,6 +261,19 @@ class AppearanceModel:
                         cy - hs / 2 - margin * hs + loc[1] / f + hs / 2)
         return best
 
+    def _face_scores(self, img: np.ndarray, cx: float, cy: float, w: float, base: float) -> np.ndarray:
+        """The detector's scores of the crops ``base * rescale_scales`` times the box, centred."""
+        grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        crops = []
+        for s in self.config.rescale_scales:
+            ws = w * base * s
+            hs = ws * self.aspect
+            fx, fy = CROP_PX / ws, CROP_PX / hs
+            m = np.float32([[fx, 0, -(cx - ws / 2) * fx], [0, fy, -(cy - hs / 2) * fy]])
+            crops.append(cv2.warpAffine(grey, m, (CROP_PX, CROP_PX), flags=cv2.INTER_LINEAR,
+                                        borderMode=cv2.BORDER_REPLICATE))
+        return np.asarray(self.detector.score(crops), dtype=float)
+
     def probability(self, frame_bgr: np.ndarray, region: tuple[int, int, int, int]) -> np.ndarray:
         """(h, w) uint8 P(target | colour) * 255 of ``region`` (x0, y0, x1, y1) of the frame."""
         x0, y0, x1, y1 = region
@@ -279,4 +335,11 @@ class AppearanceModel:
             t, sur = self._histograms(img, ncx, ncy, w, h)
             self.h_target = (1 - a) * self.h_target + a * t
             self.h_surround = (1 - a) * self.h_surround + a * sur
+        self._frames += 1
+        if self.detector is not None and self._frames % c.rescale_every == 0:
+            scores = self._face_scores(img, ncx, ncy, w, self._face_scale)
+            k = int(np.argmax(scores))
+            if scores[k] > self.detector.threshold + c.rescale_margin:
+                w = w * (1 + c.rescale_rate * (c.rescale_scales[k] - 1))
+                h = w * self.aspect
         return float(ncx), float(ncy), float(w), float(h)

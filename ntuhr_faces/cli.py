@@ -273,18 +273,26 @@ def cmd_track(args) -> int:
         _fail(f"--method {args.method} needs colour and the sequence is grey: use --method adaptive")
     if grey:
         _log("grey video: the colour histograms fall back to intensity")
-    skin = None
-    if args.method in SKIN_METHODS:
+    skin = detector = None
+    if args.method in SKIN_METHODS or args.method == "adaptive":
+        # skin methods: the model's skin Gaussian; adaptive: its face detector re-estimates the size
         if args.model is not None:
-            skin = _load_model(args).skin
+            model = _load_model(args)
         else:
             from ntuhr_faces.face_model import FaceModel, default_model_path
-            from ntuhr_faces.skin import SkinModel
 
             path = default_model_path()
-            skin = FaceModel.load(path).skin if path.is_file() else SkinModel()
+            model = FaceModel.load(path) if path.is_file() else None
+            if model is None and args.method == "adaptive":
+                _log(f"no face model at {path}: the box size is not re-estimated by the face detector")
+        if args.method in SKIN_METHODS:
+            from ntuhr_faces.skin import SkinModel
+
+            skin = model.skin if model is not None else SkinModel()
+        else:
+            detector = model.face if model is not None else None
     try:
-        res = track_sequence(frames, truth[0], skin, args.method)
+        res = track_sequence(frames, truth[0], skin, args.method, detector=detector)
     except (FacesError, ValueError) as exc:
         _fail(str(exc))
     result = {

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ntuhr_faces.appearance import AppearanceConfig, AppearanceModel
+from ntuhr_faces.appearance import AppearanceConfig, AppearanceModel, FaceScorer
 from ntuhr_faces.camshift import MultiCamShift, MultiCamShiftConfig, iou
 from ntuhr_faces.head import HeadModel, HeadSearchConfig
 from ntuhr_faces.skin import SkinModel, check_colour_image
@@ -67,10 +67,13 @@ def track_sequence(
     tracker: MultiCamShiftConfig | None = None,
     head: HeadSearchConfig | None = None,
     appearance: AppearanceConfig | None = None,
+    detector: FaceScorer | None = None,
 ) -> SequenceResult:
     """Track one target through ``frames`` (BGR uint8) from ``init_box`` (x, y, w, h).
 
-    ``skin`` is needed by the skin methods (``SKIN_METHODS``) only.
+    ``skin`` is needed by the skin methods (``SKIN_METHODS``) only; ``detector`` (a face
+    detector, e.g. ``FaceModel.face``) lets ``adaptive`` re-estimate the box size (appearance.py,
+    step 4).
     """
     if method not in METHODS:
         raise ValueError(f"method {method!r} must be one of {METHODS}")
@@ -85,7 +88,7 @@ def track_sequence(
         raise ValueError(f"method {method!r} needs a skin model")
     if method == "adaptive":
         mc = MultiCamShift(tracker or MultiCamShiftConfig(velocity_gain=0.0, max_missed_frames=10**6))
-        tid = mc.add((x, y, w, h), appearance=AppearanceModel(first, (x, y, w, h), appearance))
+        tid = mc.add((x, y, w, h), appearance=AppearanceModel(first, (x, y, w, h), appearance, detector))
         return _run_members(mc, tid, frames, (x, y, w, h), None)
     if method in ("report", "pipeline"):
         from ntuhr_faces.pipeline import PipelineConfig  # the classifier stages: imported only here

@@ -54,6 +54,57 @@ def test_appearance_rejects_bad_boxes_and_configs():
         AppearanceConfig(bits=9)
     with pytest.raises(ValueError, match="scales"):
         AppearanceConfig(scales=())
+    with pytest.raises(ValueError, match="rescale_scales"):
+        AppearanceConfig(rescale_scales=(0.9, 1.1))
+    with pytest.raises(ValueError, match="rescale_every"):
+        AppearanceConfig(rescale_every=-1)
+
+
+class ScriptedDetector:
+    """A face detector stand-in: the first call (the first frame) prefers ``first``, every later
+    one ``later`` (indices into ``rescale_scales``), with the best score ``best``."""
+
+    threshold = 0.0
+
+    def __init__(self, first, later, best):
+        self.first, self.later, self.best, self.calls = first, later, best, []
+
+    def score(self, crops):
+        self.calls.append([c.shape for c in crops])
+        out = np.full(len(crops), -1.0)
+        out[self.first if len(self.calls) == 1 else self.later] = self.best
+        return out
+
+
+@pytest.mark.parametrize("best, grows", [(1.0, True), (-0.5, False)])
+def test_detector_resizes_the_box_every_few_frames_only_when_it_is_confident(best, grows):
+    frames, truth = video(8)
+    cfg = AppearanceConfig()  # rescale every 3 frames, a quarter of the way, scales 0.8 .. 1.25
+    plain = AppearanceModel(frames[0], truth[0], cfg)
+    det = ScriptedDetector(first=2, later=4, best=best)  # learnt scale 1.0; later: 1.25 times the box
+    sized = AppearanceModel(frames[0], truth[0], cfg, detector=det)
+    x, y, w, _ = truth[0]
+    a = b = (x + w / 2, y + truth[0][3] / 2, w)
+    for k, f in enumerate(frames[1:4], start=1):
+        pa, pb = plain.locate(f, *a), sized.locate(f, *b)
+        a, b = pa[:3], pb[:3]
+        if k < 3:  # no check yet: the two models agree
+            assert pb == pytest.approx(pa)
+    # frame 3 (the third located): the check moves the width 0.25 of the way to 1.25 times
+    ratio = b[2] / a[2]
+    assert ratio == pytest.approx(1 + 0.25 * 0.25) if grows else ratio == pytest.approx(1.0)
+    assert len(det.calls) == 2 and det.calls[0] == [(48, 48)] * 5  # first frame + frame 3
+
+
+def test_detector_learns_its_framing_on_the_first_frame():
+    frames, truth = video(2)
+    det = ScriptedDetector(first=1, later=2, best=1.0)  # the first box scores best at 0.9 times
+    m = AppearanceModel(frames[0], truth[0], detector=det)
+    assert m._face_scale == pytest.approx(0.9)
+    unsure = AppearanceModel(frames[0], truth[0], detector=ScriptedDetector(1, 2, best=-1.0))
+    assert unsure._face_scale == 1.0  # not a face to the detector: its framing is not learnt
+    off = AppearanceModel(frames[0], truth[0], AppearanceConfig(rescale_every=0), detector=det)
+    assert off.detector is None
 
 
 def write_otb(root, frames, truth, sep=","):
