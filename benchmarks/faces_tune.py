@@ -38,6 +38,7 @@ the first box) are scored on the same sequences in the same run (``baselines``).
 from __future__ import annotations
 
 import argparse
+import hashlib
 import itertools
 import sys
 import time
@@ -172,7 +173,8 @@ def main(argv=None) -> int:
                                   "mean_first_half_success_auc": summary(tuning[best], names)["mean_success_auc"]}
         # second stage: the detector's size re-estimation, the first stage's point fixed; the point
         # without it (rescale_every 0) competes, so the stage cannot choose worse on the first halves
-        detector = FaceModel.load(model_path).face if model_path.is_file() else None
+        model = FaceModel.load(model_path) if model_path.is_file() else None
+        detector, provenance = (model.face, model.provenance) if model is not None else (None, {})
         if detector is None:
             print("no default face model cached: the second stage (size re-estimation) is skipped", file=sys.stderr)
         stage = [{"rescale_every": 0, "scores": shipped["scores"]}]
@@ -183,7 +185,9 @@ def main(argv=None) -> int:
         final = stage[k]
         res["rescale_grid"] = {key: list(v) for key, v in RESCALE_GRID.items()}
         res["rescale_points"] = stage[1:]
-        res["rescale_detector"] = str(model_path) if detector is not None else None
+        res["rescale_detector"] = None if detector is None else {  # which face/non-face stage step 4 called
+            "model": str(model_path), "sha256": hashlib.sha256(model_path.read_bytes()).hexdigest(),
+            "created": provenance.get("created"), "face_trained_on": provenance.get("trained_on", {}).get("face")}
         res["chosen"] = {**params(shipped), **{key: v for key, v in final.items() if key != "scores"},
                          "chosen_on": "the first half of every sequence",
                          "mean_first_half_success_auc": float(np.mean(
