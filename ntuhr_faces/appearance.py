@@ -94,9 +94,9 @@ class AppearanceConfig:
     max_iterations: int = 10
     epsilon_px: float = 1.0
     # rescale_*: chosen on the first halves with the point above fixed (faces_tune.py --protocol halves)
-    rescale_every: int = 3
+    rescale_every: int = 5
     rescale_scales: tuple[float, ...] = (0.8, 0.9, 1.0, 1.1, 1.25)
-    rescale_margin: float = 0.0
+    rescale_margin: float = 0.25
     rescale_rate: float = 0.25
 
     def __post_init__(self) -> None:

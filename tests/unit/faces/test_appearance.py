@@ -79,7 +79,8 @@ class ScriptedDetector:
 @pytest.mark.parametrize("best, grows", [(1.0, True), (-0.5, False)])
 def test_detector_resizes_the_box_every_few_frames_only_when_it_is_confident(best, grows):
     frames, truth = video(8)
-    cfg = AppearanceConfig()  # rescale every 3 frames, a quarter of the way, scales 0.8 .. 1.25
+    # rescale every 3 frames, a quarter of the way, scales 0.8 .. 1.25 (the default scales)
+    cfg = AppearanceConfig(rescale_every=3, rescale_margin=0.0, rescale_rate=0.25)
     plain = AppearanceModel(frames[0], truth[0], cfg)
     det = ScriptedDetector(first=2, later=4, best=best)  # learnt scale 1.0; later: 1.25 times the box
     sized = AppearanceModel(frames[0], truth[0], cfg, detector=det)

@@ -96,6 +96,9 @@ def test_adaptive_tracker_defaults_are_the_point_chosen_on_the_first_halves():
     assert halves["protocol"] == "halves" and chosen["chosen_on"] == "the first half of every sequence"
     assert (d.template_px, d.seg_rate, d.template_rate, d.colour_rate, d.bits) == (
         chosen["template_px"], chosen["seg_rate"], chosen["rate"], chosen["rate"], chosen["bits"])
+    # step 4 (the size re-estimated by the detector), chosen in the second stage on the same halves
+    assert (d.rescale_every, d.rescale_margin, d.rescale_rate) == (
+        chosen["rescale_every"], chosen["rescale_margin"], chosen["rescale_rate"])
     assert loso["protocol"] == "loso"
     for q in names:  # each held-out figure comes from a point chosen without that sequence
         assert loso["held_out"][q]["chosen_on"] == [o for o in names if o != q]
