@@ -12,6 +12,8 @@ publishes:
 * ``/depth`` ``sensor_msgs/Image`` 32FC1 [m] in the left optical frame, NaN = unknown,
 * ``/points`` ``sensor_msgs/PointCloud2`` (x, y, z float32 [m], rgb packed float32).
 
+``/disparity`` and ``/points`` are built and published only while someone subscribes to them.
+
 Callbacks only convert and pair, so they keep serving while a frame is matched; if frames
 arrive faster than they are matched the older pending pair is replaced (``dropped_busy``).
 Bad input (sizes that differ, an unsupported encoding, missing or inconsistent
@@ -354,12 +356,16 @@ class StereoNode(Node):
         depth = disparity_to_depth(src, camera, min_disparity=max(0.0, cfg.min_disparity - 0.5),
                                    max_depth_m=float(self._values["max_depth_m"]))
 
-        self.pub_disparity.publish(disparity_to_msg(
-            res.disparity, focal_px=camera.fx, baseline_m=camera.baseline_m, min_disparity=cfg.min_disparity,
-            max_disparity=cfg.max_disparity, frame_id=header.frame_id, stamp=header.stamp))
+        # /disparity and /points are built only for a subscriber (none in the default
+        # bringup: mapping reads /depth); what is published is the same either way
+        if self.pub_disparity.get_subscription_count():
+            self.pub_disparity.publish(disparity_to_msg(
+                res.disparity, focal_px=camera.fx, baseline_m=camera.baseline_m, min_disparity=cfg.min_disparity,
+                max_disparity=cfg.max_disparity, frame_id=header.frame_id, stamp=header.stamp))
         self.pub_depth.publish(array_to_image(depth, "32FC1", stamp=header.stamp, frame_id=header.frame_id))
-        pts, col = depth_to_points(depth, camera, stride=int(self._values["points_stride"]), colors=left)
-        self.pub_points.publish(points_to_cloud(pts, col, frame_id=header.frame_id, stamp=header.stamp))
+        if self.pub_points.get_subscription_count():
+            pts, col = depth_to_points(depth, camera, stride=int(self._values["points_stride"]), colors=left)
+            self.pub_points.publish(points_to_cloud(pts, col, frame_id=header.frame_id, stamp=header.stamp))
 
         self.processed += 1
         self.diag.count("frames")
