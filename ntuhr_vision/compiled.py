@@ -28,9 +28,7 @@ from __future__ import annotations
 import math
 import os
 import sys
-import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from ntuhr_bringup.numba_cache import configure
@@ -41,6 +39,26 @@ import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402
 
 BIG = np.float32(1e6)  # cost of an impossible candidate (same as matching._BIG)
+
+
+@njit(cache=True, fastmath=True)
+def _raw_row(fl, fr, y, dmin, nd, a, tc, tg, border, out):
+    """Raw costs of row y into out (nd, W): truncated colour + gradient differences of left
+    (y, x) and right (y, x - d), d = dmin + k; matches outside the right image cost border."""
+    w = fl.shape[2]
+    mix = (np.float32(1.0) - a) / np.float32(3.0)
+    l0, l1, l2, l3 = fl[0, y], fl[1, y], fl[2, y], fl[3, y]
+    r0, r1, r2, r3 = fr[0, y], fr[1, y], fr[2, y], fr[3, y]
+    for k in range(nd):
+        d = dmin + k
+        o = out[k]
+        for x in range(min(d, w)):
+            o[x] = border
+        for x in range(d, w):
+            c = (abs(l0[x] - r0[x - d]) + abs(l1[x] - r1[x - d]) + abs(l2[x] - r2[x - d])) * mix
+            c = min(c, tc)
+            g = min(abs(l3[x] - r3[x - d]), tg)
+            o[x] = g * a + c
 
 
 @njit(cache=True, inline="always")
@@ -56,75 +74,69 @@ def _subpixel(c0, cm, cp, equiangular):
     return np.float32(0.0)
 
 
-@njit(cache=True, fastmath=True, nogil=True)
-def _columns(fl, fr, dmin, a, tc, tg, border, av, inv_nv, k0, k1, vol):
-    """The column recursion of disparities dmin + k0 .. dmin + k1 - 1 into vol (H, nd, W):
-    the downward sweep stores its running sums, the upward sweep recomputes the raw cost and
-    leaves the normalised two-sided sums. Disparities are independent: slices of k run in
-    parallel (:func:`aggregate_wta`)."""
+@njit(cache=True, fastmath=True)
+def aggregate_wta(fl, fr, dmin, nd, a, tc, tg, border, av, inv_nv, ah, inv_nh,
+                  cand, uniqueness, subpixel, equiangular, want_right):
+    """Aggregated costs and their winners, left view (and the right view's, read off them).
+
+    fl, fr : (4, H, W) float32 feature planes (Y, Cb, Cr, d/dx Y); disparities dmin..dmin+nd-1.
+    a, tc, tg, border : float32 gradient weight, (1 - a) tau_color, tau_grad, cost of a match
+        outside the right image. av / ah : (H, W) float32 links to the pixel above / left,
+        inv_nv / inv_nh : (H, W) their normalisers (reciprocal of the sweeps of a ones image).
+    cand : (H, W, K) int32 candidate disparities (-1 = none): the winner is taken among them
+        only; K = 0 means every disparity. uniqueness : 0 = off, else the best cost must lie
+        below (1 - uniqueness) times the best one more than 1 px from it.
+    Returns disp (H, W) float32 [px] (sub-pixel when asked), best cost (H, W) float32,
+    not_unique (H, W) bool and the right view's integer winners (H, W) float32.
+
+    Rows are held as (nd, W) slabs, so that every loop but the row recursion runs along
+    contiguous columns (the winner search and the right view's minimum included).
+    """
     nch, h, w = fl.shape
-    e = np.empty(w, np.float32)
-    up = np.empty(w, np.float32)
-    mix = (np.float32(1.0) - a) / np.float32(3.0)
-    for k in range(k0, k1):
-        d = dmin + k
-        for y in range(h):
-            _raw_one(fl, fr, y, d, mix, a, tc, tg, border, e)
-            cur = vol[y, k]
-            if y == 0:
-                for x in range(w):
-                    cur[x] = e[x]
-                continue
-            prev, link = vol[y - 1, k], av[y]
+    e = np.empty((nd, w), np.float32)  # raw costs of one row
+    c_down = np.empty((h, nd, w), np.float32)  # the downward sweep's running sums
+    for y in range(h):
+        _raw_row(fl, fr, y, dmin, nd, a, tc, tg, border, e)
+        if y == 0:
+            c_down[0] = e
+            continue
+        link = av[y]
+        for k in range(nd):
+            prev, cur, ek = c_down[y - 1, k], c_down[y, k], e[k]
             for x in range(w):
-                cur[x] = prev[x] * link[x] + e[x]
-        for y in range(h - 1, -1, -1):
-            _raw_one(fl, fr, y, d, mix, a, tc, tg, border, e)
-            cd, nv = vol[y, k], inv_nv[y]
-            if y == h - 1:
-                for x in range(w):
-                    up[x] = e[x]
-                    cd[x] = cd[x] * nv[x]
-            else:
-                link = av[y + 1]
-                for x in range(w):
-                    t = up[x] * link[x]
-                    up[x] = e[x] + t
-                    cd[x] = (cd[x] + t) * nv[x]
-
-
-@njit(cache=True, fastmath=True, inline="always")
-def _raw_one(fl, fr, y, d, mix, a, tc, tg, border, o):
-    """Raw costs of row y at disparity d into o (W): truncated colour + gradient differences
-    of left (y, x) and right (y, x - d); matches outside the right image cost border."""
-    w = fl.shape[2]
-    l0, l1, l2, l3 = fl[0, y], fl[1, y], fl[2, y], fl[3, y]
-    r0, r1, r2, r3 = fr[0, y], fr[1, y], fr[2, y], fr[3, y]
-    for x in range(min(d, w)):
-        o[x] = border
-    for x in range(d, w):
-        c = (abs(l0[x] - r0[x - d]) + abs(l1[x] - r1[x - d]) + abs(l2[x] - r2[x - d])) * mix
-        c = min(c, tc)
-        g = min(abs(l3[x] - r3[x - d]), tg)
-        o[x] = g * a + c
-
-
-@njit(cache=True, fastmath=True, nogil=True)
-def _rows(vol, dmin, ah, inv_nh, cand, uniqueness, subpixel, equiangular, want_right, y0, y1,
-          disp, best_out, not_unique, disp_r):
-    """Rows y0 .. y1 - 1 of the column-aggregated vol (H, nd, W): the row recursion, left to
-    right then right to left, and the winners (see :func:`aggregate_wta`). Rows are
-    independent: slices of y run in parallel."""
-    h, nd, w = vol.shape
-    fwd = np.empty((nd, w), np.float32)  # left-to-right sums, then the final costs
+                cur[x] = prev[x] * link[x] + ek[x]
+    up = np.empty((nd, w), np.float32)  # the upward sweep's running sums, one row
+    row = np.empty((nd, w), np.float32)  # the column-aggregated row (then its right-to-left sums)
+    fwd = np.empty((nd, w), np.float32)  # its left-to-right sums, then the final costs
+    disp = np.empty((h, w), np.float32)
+    best_out = np.empty((h, w), np.float32)
+    not_unique = np.zeros((h, w), np.bool_)
+    disp_r = np.zeros((h, w), np.float32)
     best = np.empty(w, np.float32)
     second = np.empty(w, np.float32)
     arg = np.empty(w, np.int64)
     best_r = np.empty(w, np.float32)
     ncand = cand.shape[2]
     one = np.float32(1.0)
-    for y in range(y0, y1):
-        row = vol[y]  # the column-aggregated row, then its right-to-left sums
+    for y in range(h - 1, -1, -1):
+        _raw_row(fl, fr, y, dmin, nd, a, tc, tg, border, e)
+        # finish the column recursion of row y
+        nv = inv_nv[y]
+        if y == h - 1:
+            for k in range(nd):
+                cd, uk, rk, ek = c_down[y, k], up[k], row[k], e[k]
+                for x in range(w):
+                    uk[x] = ek[x]
+                    rk[x] = cd[x] * nv[x]
+        else:
+            link = av[y + 1]
+            for k in range(nd):
+                cd, uk, rk, ek = c_down[y, k], up[k], row[k], e[k]
+                for x in range(w):
+                    t = uk[x] * link[x]
+                    uk[x] = ek[x] + t
+                    rk[x] = (cd[x] + t) * nv[x]
+        # the row recursion, left to right then right to left (independent across k)
         lh = ah[y]
         for k in range(nd):
             fwd[k, 0] = row[k, 0]
@@ -202,69 +214,6 @@ def _rows(vol, dmin, ah, inv_nh, cand, uniqueness, subpixel, equiangular, want_r
                     if v < best_r[xr]:
                         best_r[xr] = v
                         dr[xr] = np.float32(d)
-
-
-#: threads of :func:`aggregate_wta` (the CPUs this process may run on, at most 4)
-THREADS = max(1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))
-_pool: ThreadPoolExecutor | None = None
-_pool_lock = threading.Lock()
-
-
-def _slices(n: int, parts: int) -> list[tuple[int, int]]:
-    bounds = np.linspace(0, n, min(n, parts) + 1).round().astype(int)
-    return [(int(s), int(e)) for s, e in zip(bounds[:-1], bounds[1:]) if e > s]
-
-
-def _run(tasks: list, threads: int) -> None:
-    """Run the zero-argument callables, on the pool when there are threads to spare."""
-    global _pool
-    if threads <= 1 or len(tasks) <= 1:
-        for t in tasks:
-            t()
-        return
-    with _pool_lock:
-        if _pool is None:
-            _pool = ThreadPoolExecutor(max_workers=THREADS, thread_name_prefix="ntuhr-matcher")
-        pool = _pool
-    for f in [pool.submit(t) for t in tasks]:
-        f.result()
-
-
-def aggregate_wta(fl, fr, dmin, nd, a, tc, tg, border, av, inv_nv, ah, inv_nh,
-                  cand, uniqueness, subpixel, equiangular, want_right, threads=None):
-    """Aggregated costs and their winners, left view (and the right view's, read off them).
-
-    fl, fr : (4, H, W) float32 feature planes (Y, Cb, Cr, d/dx Y); disparities dmin..dmin+nd-1.
-    a, tc, tg, border : float32 gradient weight, (1 - a) tau_color, tau_grad, cost of a match
-        outside the right image. av / ah : (H, W) float32 links to the pixel above / left,
-        inv_nv / inv_nh : (H, W) their normalisers (reciprocal of the sweeps of a ones image).
-    cand : (H, W, K) int32 candidate disparities (-1 = none): the winner is taken among them
-        only; K = 0 means every disparity. uniqueness : 0 = off, else the best cost must lie
-        below (1 - uniqueness) times the best one more than 1 px from it.
-    threads : kernels run at once (default :data:`THREADS`); the result does not depend on it.
-    Returns disp (H, W) float32 [px] (sub-pixel when asked), best cost (H, W) float32,
-    not_unique (H, W) bool and the right view's integer winners (H, W) float32.
-
-    Two compiled passes that release the GIL: the column recursion (:func:`_columns`) over
-    slices of disparities, then the row recursion and the winners (:func:`_rows`) over
-    slices of rows, each slice on a thread of a pool. Every cost is computed by the same
-    sequence of operations whatever the slicing, so the outputs are the same bit for bit.
-    Rows are held as (nd, W) slabs, so that every loop but the row recursion runs along
-    contiguous columns (the winner search and the right view's minimum included).
-    """
-    nch, h, w = fl.shape
-    threads = THREADS if threads is None else max(1, int(threads))
-    parts = 1 if threads <= 1 else 4 * threads  # small slices: a busy core takes fewer of them
-    vol = np.empty((h, nd, w), np.float32)
-    _run([(lambda s=s, e=e: _columns(fl, fr, dmin, a, tc, tg, border, av, inv_nv, s, e, vol))
-          for s, e in _slices(nd, parts)], threads)
-    disp = np.empty((h, w), np.float32)
-    best_out = np.empty((h, w), np.float32)
-    not_unique = np.zeros((h, w), np.bool_)
-    disp_r = np.zeros((h, w), np.float32)
-    _run([(lambda s=s, e=e: _rows(vol, dmin, ah, inv_nh, cand, uniqueness, subpixel, equiangular, want_right,
-                                  s, e, disp, best_out, not_unique, disp_r))
-          for s, e in _slices(h, parts)], threads)
     return disp, best_out, not_unique, disp_r
 
 
@@ -693,7 +642,7 @@ def _warm_exact() -> None:
 _ready: set[str] = set()
 #: group -> (its dispatchers, a warm-up calling each on tiny inputs); ntuhr_vision.wus adds "wus"
 _GROUPS: dict = {
-    "matcher": ([_columns, _rows, recursive_links, lr_check, fill_scanlines, photo_chroma_fail,
+    "matcher": ([aggregate_wta, recursive_links, lr_check, fill_scanlines, photo_chroma_fail,
                  ordering_check], _warm_matcher),
     "exact": ([asw_at_candidates], _warm_exact),
 }
