@@ -190,3 +190,42 @@ def test_calibration_rectification_with_distorted_camera_info(harness) -> None:
     inner = ~pair.occluded
     inner[:20], inner[-20:], inner[:, :70], inner[:, -20:] = False, False, False, False
     assert np.mean(np.abs(disp[inner] - pair.disparity[inner]) <= 1) > 0.95
+
+
+def test_disparity_and_points_are_built_only_for_a_subscriber(harness, monkeypatch) -> None:
+    import ntuhr_vision.stereo_node as stereo_node
+
+    built = {"disparity": 0, "points": 0}
+
+    def counted(name, fn):
+        def wrapper(*args, **kwargs):
+            built[name] += 1
+            return fn(*args, **kwargs)
+        return wrapper
+
+    monkeypatch.setattr(stereo_node, "disparity_to_msg", counted("disparity", stereo_node.disparity_to_msg))
+    monkeypatch.setattr(stereo_node, "points_to_cloud", counted("points", stereo_node.points_to_cloud))
+    h = harness()
+    for sub in [s for s in h.io.subscriptions if s.topic_name in ("/disparity", "/points")]:
+        h.io.destroy_subscription(sub)
+    spin_until(h.ex, lambda: h.node.pub_points.get_subscription_count() == 0
+               and h.node.pub_disparity.get_subscription_count() == 0, 10.0, "unsubscribed")
+    pair = step_pair(CAM.disparity_of(1.0), CAM.disparity_of(0.45), rng=np.random.default_rng(0))
+    stamp = ns_to_stamp(1_000_000_000)
+    h.send_infos(stamp)
+    spin_until(h.ex, lambda: h.node._infos["right"] is not None, 5.0, "camera_info")
+    h.send_pair(pair.left, pair.right, stamp)
+    spin_until(h.ex, lambda: bool(h.got["depth"]), 20.0, "/depth")
+    assert built == {"disparity": 0, "points": 0}
+    assert np.isfinite(image_to_array(h.got["depth"][0])).mean() > 0.5
+
+    # a subscriber that comes later gets both
+    h.io.create_subscription(PointCloud2, "/points", h.got["points"].append, QOS_SENSOR)
+    h.io.create_subscription(DisparityImage, "/disparity", h.got["disparity"].append, QOS_SENSOR)
+    spin_until(h.ex, lambda: h.node.pub_points.get_subscription_count() > 0
+               and h.node.pub_disparity.get_subscription_count() > 0, 10.0, "subscribed")
+    later = ns_to_stamp(1_100_000_000)
+    h.send_infos(later)
+    h.send_pair(pair.left, pair.right, later)
+    spin_until(h.ex, lambda: bool(h.got["points"]) and bool(h.got["disparity"]), 20.0, "/points and /disparity")
+    assert built == {"disparity": 1, "points": 1}
