@@ -13,10 +13,10 @@ an RBF SVM (scikit-learn).
   binary RBF SVM per enrolled person (one-vs-rest) trained against everybody else *and* a
   pool of generic faces of strangers. Once two people are enrolled, a closed-set identifier
   (:class:`~ntuhr_faces.identify.GalleryIdentifier`, kernel and C cross-validated on the
-  gallery) names the person and the per-person SVMs only accept or reject. A face is
-  ``"unknown"`` when the named person's score is not above ``min_score`` or does not beat
-  the strangers' competitor (else the runner-up) by ``margin``: it is never forced onto a
-  known name. :meth:`IdentityBank.enrol` adds one person from a
+  gallery) proposes the person; the name stands when that person's own SVM score is above
+  ``min_score`` and beats every other person's and the strangers' competitor by ``margin``,
+  else the per-person SVMs' own answer is taken, under the same rule. A face that passes
+  neither is ``"unknown"``: it is never forced onto a known name. :meth:`IdentityBank.enrol` adds one person from a
   few crops by fitting only that person's SVM in the existing face space;
   :meth:`IdentityBank.enrol_many` builds a gallery at once (face space fitted to it).
 """
@@ -645,10 +645,15 @@ class IdentityBank:
                 second = max(rivals) if rivals else -1.0
                 answers[i].append((best - second, names[people[order[0]]], best, second))
                 if named is not None and named[i] in names:
-                    # the identifier's person against the strangers (else the runner-up)
+                    # the identifier's person against every other person and the strangers'
+                    # competitor: its name stands only when that person's own SVM agrees it is
+                    # them (in the default world the identifier called one of the two people
+                    # by the other's name, and the strangers' competitor alone let it through)
                     j = names.index(named[i])
-                    others = [float(S[row, k]) for k in people if k != j]
-                    rival = float(S[row, stranger]) if stranger is not None else max(others, default=-1.0)
+                    rivals = [float(S[row, k]) for k in people if k != j]
+                    if stranger is not None:
+                        rivals.append(float(S[row, stranger]))
+                    rival = max(rivals, default=-1.0)
                     by_name[i].append((float(S[row, j]) - rival, named[i], float(S[row, j]), rival))
         out: list[Recognition] = []
         for cands, named_cands in zip(answers, by_name, strict=True):
