@@ -72,6 +72,15 @@ def _wait(predicate, timeout_s: float, what: str) -> None:
         time.sleep(0.05)
 
 
+def _stop(proc: subprocess.Popen) -> None:
+    """Ctrl-C to a helper process, killed if it has not ended within 10 s."""
+    proc.send_signal(2)
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
 def publish_costs(node, n: int) -> dict:
     """us of CPU per message, message object vs bytes, for each topic (one subscriber each)."""
     from geometry_msgs.msg import WrenchStamped
@@ -141,11 +150,7 @@ def publish_costs(node, n: int) -> dict:
                           "runs_us": per}
         return out
     finally:
-        sink.send_signal(2)
-        try:
-            sink.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            sink.kill()
+        _stop(sink)
 
 
 def clock_costs(node, seconds: float, rounds: int) -> dict:
@@ -190,11 +195,7 @@ def clock_costs(node, seconds: float, rounds: int) -> dict:
                 "ratio_20_to_100": cpu["20"] / cpu["100"] if cpu["100"] > 0 else None,
                 "cpu_ms_per_clock_message": per_msg_ms, "runs": runs, "seconds_per_run": seconds}
     finally:
-        child.send_signal(2)
-        try:
-            child.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            child.kill()
+        _stop(child)
 
 
 def main() -> int:

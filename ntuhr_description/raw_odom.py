@@ -15,7 +15,7 @@ import math
 import struct
 from collections.abc import Mapping, Sequence
 
-from ntuhr_description.raw_tf import _align, _string
+from ntuhr_description.raw_tf import _align, _header, _stamped, _string
 
 
 class OdometryBytes:
@@ -37,9 +37,7 @@ class OdometryBytes:
                     raise ValueError(f"{name}: value {v} at {i} is not finite")
                 cov[int(i)] = float(v)
             covariances.append(cov)
-        buf = bytearray(b"\x00\x01\x00\x00")  # plain CDR, little endian
-        buf.extend(b"\x00" * 8)  # header.stamp: int32 sec, uint32 nanosec (at body offset 0)
-        _string(buf, frame_id)
+        buf = _header(frame_id)
         _string(buf, child_frame_id)
         _align(buf, 8)
         self._pose_at = len(buf)  # position (3), orientation x y z w (4)
@@ -57,9 +55,7 @@ class OdometryBytes:
         if len(position) != 3 or len(orientation_xyzw) != 4 or len(twist) != 6:
             raise ValueError(f"position, orientation and twist need 3, 4 and 6 numbers, got "
                              f"{len(position)}, {len(orientation_xyzw)} and {len(twist)}")
-        sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-        buf = bytearray(self._template)
-        struct.pack_into("<iI", buf, 4, sec, nsec)
+        buf = _stamped(self._template, stamp_ns)
         struct.pack_into("<7d", buf, self._pose_at, *position, *orientation_xyzw)
         struct.pack_into("<6d", buf, self._twist_at, *twist)
         return bytes(buf)

@@ -142,22 +142,9 @@ def _decode_names(body: memoryview, order: str, off: int, count: int) -> tuple[s
 # the plain CDR (XCDR1, little endian) once and write only the stamp and the numbers.
 
 
-def _template_header(frame_id: str) -> bytearray:
-    buf = bytearray(b"\x00\x01\x00\x00")  # plain CDR, little endian
-    buf.extend(b"\x00" * 8)  # header.stamp: int32 sec, uint32 nanosec (at body offset 0)
-    raw_tf._string(buf, frame_id)
-    return buf
-
-
 def _diagonal3(v: float) -> list[float]:
     """A 3x3 row-major covariance with ``v`` on its diagonal."""
     return [float(v), 0.0, 0.0, 0.0, float(v), 0.0, 0.0, 0.0, float(v)]
-
-
-def _stamped(template: bytes, stamp_ns: int) -> bytearray:
-    buf = bytearray(template)
-    struct.pack_into("<iI", buf, 4, *divmod(int(stamp_ns), 1_000_000_000))
-    return buf
 
 
 class ImuBytes:
@@ -167,7 +154,7 @@ class ImuBytes:
 
     def __init__(self, frame_id: str, *, angular_velocity_variance: float = 0.0,
                  linear_acceleration_variance: float = 0.0) -> None:
-        buf = _template_header(frame_id)
+        buf = raw_tf._header(frame_id)
         raw_tf._align(buf, 8)
         buf.extend(struct.pack("<4d", 0.0, 0.0, 0.0, 1.0))  # orientation: not provided
         buf.extend(struct.pack("<9d", -1.0, *([0.0] * 8)))
@@ -179,7 +166,7 @@ class ImuBytes:
 
     def pack(self, stamp_ns: int, angular_velocity: Sequence[float], linear_acceleration: Sequence[float]) -> bytes:
         """The sample at ``stamp_ns``: angular velocity (3,) [rad/s], specific force (3,) [m/s^2]."""
-        buf = _stamped(self._template, stamp_ns)
+        buf = raw_tf._stamped(self._template, stamp_ns)
         struct.pack_into("<3d", buf, self._w_at, *angular_velocity)
         struct.pack_into("<3d", buf, self._a_at, *linear_acceleration)
         return bytes(buf)
@@ -190,14 +177,14 @@ class WrenchBytes:
     force [N] and the torque [N m]."""
 
     def __init__(self, frame_id: str) -> None:
-        buf = _template_header(frame_id)
+        buf = raw_tf._header(frame_id)
         raw_tf._align(buf, 8)
         self._at = len(buf)
         buf.extend(b"\x00" * 48)
         self._template = bytes(buf)
 
     def pack(self, stamp_ns: int, force: Sequence[float], torque: Sequence[float]) -> bytes:
-        buf = _stamped(self._template, stamp_ns)
+        buf = raw_tf._stamped(self._template, stamp_ns)
         struct.pack_into("<6d", buf, self._at, *force, *torque)
         return bytes(buf)
 
@@ -209,7 +196,7 @@ class JointStateBytes:
     def __init__(self, names: Sequence[str]) -> None:
         self.names = tuple(str(n) for n in names)
         n = len(self.names)
-        buf = _template_header("")
+        buf = raw_tf._header("")
         raw_tf._align(buf, 4)
         buf.extend(struct.pack("<I", n))
         for name in self.names:
@@ -227,7 +214,7 @@ class JointStateBytes:
     def pack(self, stamp_ns: int, position: np.ndarray, velocity: np.ndarray, effort: np.ndarray) -> bytes:
         """The sample at ``stamp_ns``: (n,) positions [rad], velocities [rad/s], efforts [N m]."""
         n = len(self.names)
-        buf = _stamped(self._template, stamp_ns)
+        buf = raw_tf._stamped(self._template, stamp_ns)
         for at, values, what in zip(self._at, (position, velocity, effort), ("positions", "velocities", "efforts"),
                                     strict=True):
             arr = np.asarray(values, dtype="<f8")

@@ -26,6 +26,22 @@ def _string(buf: bytearray, text: str) -> None:
     buf.extend(raw)
 
 
+def _header(frame_id: str) -> bytearray:
+    """The start of a plain-CDR message that opens with a std_msgs/Header: the encapsulation
+    header, a zero stamp (body offset 0, filled in by :func:`_stamped`) and ``frame_id``."""
+    buf = bytearray(b"\x00\x01\x00\x00")  # plain CDR, little endian
+    buf.extend(b"\x00" * 8)  # header.stamp: int32 sec, uint32 nanosec
+    _string(buf, frame_id)
+    return buf
+
+
+def _stamped(template: bytes, stamp_ns: int) -> bytearray:
+    """A copy of a :func:`_header` message ``template`` with its header stamped ``stamp_ns``."""
+    buf = bytearray(template)
+    struct.pack_into("<iI", buf, 4, *divmod(int(stamp_ns), 1_000_000_000))
+    return buf
+
+
 class TFBytes:
     """The serialised TFMessage of ``frames`` [(parent, child), ...], numbers filled in by :meth:`pack`."""
 

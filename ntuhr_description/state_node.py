@@ -477,8 +477,9 @@ class StateNode(Node):
             self.pub_tf.publish(tf.pack(ns, numbers))
 
     # ---- outputs ---------------------------------------------------------------------------
-    # What is published at 50 Hz costs little: /tf goes out as bytes filled into a fixed
-    # layout (raw_tf: rclpy's conversion of 25 TransformStamped took ~0.4 ms a message), and
+    # What is published at 50 Hz costs little: /tf and /odom go out as bytes filled into a
+    # fixed layout (raw_tf, raw_odom: rclpy's conversion of 25 TransformStamped took ~0.4 ms
+    # a message)
     @staticmethod
     def _transform(parent: str, child: str, T: np.ndarray, stamp) -> TransformStamped:
         return transform_to_msg(parent, child, T[:3, 3], matrix_to_quaternion(T[:3, :3]), stamp)

@@ -11,12 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.unit
-pytest.importorskip("pybullet")
+from ntuhr_description.robot_model import rpy_to_matrix
+from ntuhr_description.walker import WorldSpec, build_simulation
+from ntuhr_description.world import box_mesh, floor_mesh
 
-from ntuhr_description.robot_model import rpy_to_matrix  # noqa: E402
-from ntuhr_description.walker import WorldSpec, build_simulation  # noqa: E402
-from ntuhr_description.world import box_mesh, floor_mesh  # noqa: E402
+pytestmark = pytest.mark.unit
 
 WORLDS = Path(__file__).resolve().parents[3] / "ntuhr_description" / "worlds"
 WORLD = WORLDS / "default.yaml"
