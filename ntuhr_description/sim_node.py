@@ -243,6 +243,7 @@ class SimNode(Node):
         self._ramps = JointRamps(p["joint_command_max_velocity"])
         self._fell = False
         self._touching: list[str] = []
+        self._contact_text = ""  # the contact warning, kept on /diagnostics while the contact lasts
         self._walk_status = "standing"
         self._plan_lock = threading.Lock()
 
@@ -722,6 +723,7 @@ class SimNode(Node):
             self.diag.count("obstacle_contacts")
             if not self._fell:
                 self.diag.warn(text)
+            self._contact_text = text
         self._touching = touching
         if fell and not self._fell:
             self._fell = True
@@ -759,7 +761,11 @@ class SimNode(Node):
             values["camera_wait_s"] = round(self._camera_wait_s, 2)
             if not rate.ok:
                 behind.append(rate.text)
-        if behind and self.diag.level == 0:
+        if self._touching and self.diag.level in (0, 1):
+            # the contact stays the status while it lasts: set once, it would be gone at the
+            # next status, before a reader that matched later (or listens once a period) saw it
+            self.diag.warn(self._contact_text, **values)
+        elif behind and self.diag.level == 0:
             self.diag.warn(f"{self._walk_status}; {'; '.join(behind)}", **values)
         elif self.diag.level in (0, 1):
             self.diag.ok(self._walk_status, **values)
