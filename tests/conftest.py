@@ -170,7 +170,8 @@ def process_env(domain_id: int, tmp_path: Path) -> dict[str, str]:
 
 
 class ProcessGroup:
-    """Children started in their own session; stopped SIGINT -> wait -> SIGKILL on teardown."""
+    """Children started in their own session; stopped SIGINT -> wait -> SIGKILL on teardown,
+    with every process they started (a bringup's nodes run in sessions of their own)."""
 
     def __init__(self) -> None:
         self.procs: list[subprocess.Popen] = []
@@ -188,7 +189,23 @@ class ProcessGroup:
         self.procs.append(proc)
         return proc
 
+    def _descendants(self) -> list:
+        import psutil
+
+        found = []
+        for p in self.procs:
+            try:
+                found.extend(psutil.Process(p.pid).children(recursive=True))
+            except psutil.Error:  # gone (or a zombie) already
+                pass
+        return found
+
     def stop_all(self, timeout_s: float = 10.0) -> None:
+        """Stop the children and wait until they and their descendants are gone: a node still
+        publishing after its test ended would be heard by the next test given this domain id."""
+        import psutil
+
+        descendants = self._descendants()
         for p in self.procs:
             if p.poll() is None:
                 try:
@@ -209,10 +226,21 @@ class ProcessGroup:
                 p.wait(timeout=5)
             except subprocess.TimeoutExpired:
                 pass
+        descendants += self._descendants()  # any started after the first look
+        _, alive = psutil.wait_procs(descendants, timeout=max(0.1, deadline - time.monotonic()))
+        for d in alive:
+            try:
+                d.kill()
+            except psutil.Error:
+                pass
+        psutil.wait_procs(alive, timeout=5)
 
 
 @pytest.fixture
-def processes() -> Iterator[ProcessGroup]:
+def processes(domain_id: int) -> Iterator[ProcessGroup]:
+    """Child processes of a test, stopped before its domain id is released (the fixture
+    depends on ``domain_id`` for that order: a test's dying bringup was heard by the next
+    test that took the id, in one CI run its /odom)."""
     group = ProcessGroup()
     try:
         yield group

@@ -386,7 +386,8 @@ def test_the_estimate_follows_the_simulation_back_to_its_start_pose_on_reset(ros
         spin_until(ex, lambda: len([o for o in odom if stamp_to_ns(o.header.stamp) > reset_ns + int(5e8)]) > 3
                    and stamp_to_ns(truth[-1].header.stamp) > reset_ns + int(5e8), 30.0, "/odom after the reset")
         est, true = odom[-1].pose.pose.position, truth[-1].pose.pose.position
-        assert abs(est.x) < 0.01 and abs(est.y) < 0.01
+        after = [(stamp_to_ns(o.header.stamp) - reset_ns, round(o.pose.pose.position.x, 3)) for o in odom[-40:]]
+        assert abs(est.x) < 0.01 and abs(est.y) < 0.01, (true, after, dict(state.diag._counters))
         assert math.hypot(est.x - true.x, est.y - true.y) < 0.005
         assert state.diag.counter("time_jumps") == 0
     finally:

@@ -7,6 +7,7 @@ import multiprocessing
 import os
 import subprocess
 import sys
+import time
 
 import pytest
 from hypothesis import given, settings
@@ -56,6 +57,36 @@ def test_a_live_owner_keeps_its_id_and_a_dead_one_loses_it(locks):
     assert harness.acquire_domain_id() == 3
     with pytest.raises(RuntimeError, match="all ROS domain ids 1..3 are in use"):
         harness.acquire_domain_id()
+
+
+def test_a_tests_processes_are_stopped_before_its_domain_id_is_released(request, processes):
+    """pytest tears fixtures down in the reverse order of their set-up: ``processes`` depends
+    on ``domain_id``, so a test's children stop before another test can take its id."""
+    definition = request._pyfuncitem._fixtureinfo.name2fixturedefs["processes"][-1]  # noqa: SLF001
+    assert "domain_id" in definition.argnames
+
+
+def test_stopping_a_group_waits_for_the_processes_its_children_started(tmp_path):
+    """A child that starts a grandchild in a session of its own (as the bringup starts its
+    nodes) and ignores SIGINT: both are gone when ``stop_all`` returns."""
+    import psutil
+
+    pid_file = tmp_path / "grandchild.pid"
+    code = ("import signal, subprocess, sys, time\n"
+            "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+            "g = subprocess.Popen([sys.executable, '-c', 'import signal, time; "
+            "signal.signal(signal.SIGINT, signal.SIG_IGN); time.sleep(120)'], start_new_session=True)\n"
+            f"open({str(pid_file)!r}, 'w').write(str(g.pid))\n"
+            "time.sleep(120)\n")
+    group = harness.ProcessGroup()
+    child = group.start([sys.executable, "-c", code], dict(os.environ))
+    deadline = time.monotonic() + 30
+    while not (pid_file.exists() and pid_file.read_text()) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    grandchild = int(pid_file.read_text())
+    group.stop_all(timeout_s=2.0)
+    assert child.poll() is not None
+    assert not psutil.pid_exists(grandchild) or psutil.Process(grandchild).status() == psutil.STATUS_ZOMBIE
 
 
 def _claim_and_hold(start, results, release) -> None:
