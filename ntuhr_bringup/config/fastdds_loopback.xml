@@ -17,6 +17,11 @@
     <transport_descriptor>
       <transport_id>ntuhr_shm</transport_id>
       <type>SHM</type>
+      <!-- 4 MiB rather than the default 512 KiB: a segment holds each message sent until
+           every reader has taken it, and one /depth image (320x240 float32) is 300 KiB, so
+           with the default a writer often had no room, and best-effort readers lost the image
+           (a third of /depth measured by benchmarks/soak.py) -->
+      <segment_size>4194304</segment_size>
     </transport_descriptor>
   </transport_descriptors>
   <participant profile_name="ntuhr_loopback" is_default_profile="true">
