@@ -60,7 +60,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import emit, out_dir, summary  # noqa: E402
 
 #: /diagnostics counters reported (prefixes): losses, rejected input, and what the robot did
-COUNTERS = ("dropped", "unmatched", "bad_input", "frames", "stale", "goals_reached", "plans", "replans", "obstacle_contacts", "camera_frames")
+COUNTERS = ("dropped", "unmatched", "unplaced", "bad_input", "frames", "stale", "goals_reached", "plans", "replans", "obstacle_contacts", "camera_frames")
 NODE_RX = re.compile(r"-m\s+(ntuhr_[a-z_]+\.[a-z_]+)")
 
 

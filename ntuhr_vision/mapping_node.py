@@ -178,9 +178,15 @@ class MappingNode(Node):
             depth = image_to_array(msg)
             with self._lock:
                 camera = self._camera
-            if camera is None:
-                raise CameraInfoError("no camera_info received on /stereo/left/camera_info yet")
-            pose = self._pose_at(stamp_to_ns(msg.header.stamp))
+            # a well-formed frame the map cannot place (no camera yet, no odometry near its
+            # stamp: start-up, a stalled estimator) is counted apart from bad input
+            try:
+                if camera is None:
+                    raise CameraInfoError("no camera_info received on /stereo/left/camera_info yet")
+                pose = self._pose_at(stamp_to_ns(msg.header.stamp))
+            except (CameraInfoError, MappingError) as exc:
+                self.guard.reject("/depth", str(exc), counter="unplaced_frames")
+                return
             with self._map_lock:
                 stats = self.mapper.integrate(depth, camera, pose)
         except (VisionError, ValueError) as exc:

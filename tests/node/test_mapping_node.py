@@ -87,18 +87,19 @@ def test_depth_and_odom_make_a_latched_map(ros_context) -> None:
         assert m.data[m.world_to_cell(-1.0, -1.0)] == -1  # behind the robot
         # odometry far from the depth stamp: reported, not integrated
         pub_depth.publish(array_to_image(depth, "32FC1", stamp=ns_to_stamp(60_000_000_000)))
-        spin_until(ex, lambda: node.diag.counter("bad_input") >= 1, 5.0, "odometry tolerance")
+        spin_until(ex, lambda: node.diag.counter("unplaced_frames") >= 1, 5.0, "odometry tolerance")
         assert "nearest odometry" in node.diag.message and node.integrated == 3
+        assert node.diag.counter("bad_input") == 0  # a frame the map cannot place is not malformed
         # a wrong encoding
         pub_depth.publish(array_to_image(np.zeros((4, 4), np.uint16), "16UC1", stamp=ns_to_stamp(3_000_000_000)))
-        spin_until(ex, lambda: node.diag.counter("bad_input") >= 2, 5.0, "encoding check")
+        spin_until(ex, lambda: node.diag.counter("bad_input") >= 1, 5.0, "encoding check")
         assert "32FC1" in node.diag.message
         # odometry with no rotation in it (a zero quaternion): refused, the history kept
         bad = odom(base, 4_000_000_000)
         bad.pose.pose.orientation.z = bad.pose.pose.orientation.w = 0.0
         kept = len(node._odom)
         pub_odom.publish(bad)
-        spin_until(ex, lambda: node.diag.counter("bad_input") >= 3, 5.0, "odometry check")
+        spin_until(ex, lambda: node.diag.counter("bad_input") >= 2, 5.0, "odometry check")
         assert "quaternion" in node.diag.message and len(node._odom) == kept
     finally:
         ex.shutdown()
