@@ -25,7 +25,11 @@ the point this protocol chooses.** A second stage, with that point fixed, choose
 detector's size re-estimation (``RESCALE_GRID``: how often, the score margin, the rate;
 appearance.py step 4, the default model's face/non-face stage called, not trained) on the
 same first halves, against the point without it; ``without_rescale`` keeps the first stage's
-figures, ``rescale_points`` every second-stage point.
+figures, ``rescale_points`` every second-stage point. A third stage, with the second stage's
+point fixed, chooses the size anchor to the first frame's template (``ANCHOR_GRID``: the NCC
+gate, the rate; appearance.py step 5) the same way, against the point without it;
+``without_anchor`` keeps the second stage's figures, ``anchor_points`` every third-stage point.
+``detector_on_truth``: how often step 4's detector accepts the true box itself.
 
 The grid holds the defaults before commit ea5c67f (``OLDER_DEFAULT``, chosen by hand on all
 three) and the Girl-alone choice of ea5c67f (``GIRL_ONLY_DEFAULT``), so the search cannot do
@@ -62,6 +66,10 @@ RESCALE_GRID = {  # halves, second stage: appearance.py step 4 with the first st
     "rescale_margin": (0.0, 0.25, 0.5, 1.0),
     "rescale_rate": (0.25, 0.5, 1.0),
 }
+ANCHOR_GRID = {  # halves, third stage: appearance.py step 5 with the second stage's point fixed
+    "anchor_ncc": (0.6, 0.7, 0.8),
+    "anchor_rate": (0.05, 0.1, 0.2, 0.3),
+}
 OLDER_DEFAULT = {"template_px": 16, "seg_rate": 0.05, "rate": 0.05, "bits": 4}  # before ea5c67f
 GIRL_ONLY_DEFAULT = {"template_px": 12, "seg_rate": 0.1, "rate": 0.02, "bits": 4}  # ea5c67f
 BASELINES = ("mil", "opencv-camshift")  # need no skin model
@@ -85,6 +93,26 @@ def summary(point: dict, on: list[str]) -> dict:
     s = point["scores"]
     return {**params(point), "mean_success_auc": float(np.mean([s[q]["success_auc"] for q in on])),
             "mean_success_rate": float(np.mean([s[q]["success_rate"] for q in on]))}
+
+
+def detector_on_truth(frames, truth, detector, margin: float) -> dict:
+    """How often the face detector of step 4 accepts the true box itself (grey crop of the truth
+    box resampled to its input, as appearance.py crops): the share of frames scoring above its
+    threshold and above threshold + ``margin``, on the first and second halves apart."""
+    from ntuhr_faces.appearance import CROP_PX
+
+    crops = []
+    for f, (x, y, w, h) in zip(frames, truth, strict=True):
+        fx, fy = CROP_PX / w, CROP_PX / h
+        m = np.float32([[fx, 0, -x * fx], [0, fy, -y * fy]])
+        crops.append(cv2.warpAffine(cv2.cvtColor(f, cv2.COLOR_BGR2GRAY), m, (CROP_PX, CROP_PX),
+                                    flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE))
+    s = np.asarray(detector.score(crops), dtype=float) - detector.threshold
+    h = len(s) // 2
+    return {"above_threshold": float(np.mean(s > 0)), "above_threshold_plus_margin": float(np.mean(s > margin)),
+            "first_half_above_threshold": float(np.mean(s[:h] > 0)),
+            "second_half_above_threshold": float(np.mean(s[h:] > 0)),
+            "median_score_minus_threshold": float(np.median(s)), "margin": margin}
 
 
 def main(argv=None) -> int:
@@ -193,6 +221,29 @@ def main(argv=None) -> int:
                          "mean_first_half_success_auc": float(np.mean(
                              [final["scores"][q]["first_half"]["success_auc"] for q in names])),
                          "scores": final["scores"]}
+        # third stage: the size anchor to the first template, the second stage's point fixed; the
+        # point without it (anchor_rate 0) competes
+        fixed = {key: v for key, v in final.items() if key != "scores"}
+        fixed_detector = detector if fixed["rescale_every"] > 0 else None
+        anchors = [{"anchor_rate": 0.0, "scores": final["scores"]}]
+        for v in itertools.product(*ANCHOR_GRID.values()):
+            a = dict(zip(ANCHOR_GRID, v, strict=True))
+            sc = {q: run(q, "adaptive", config(shipped, **fixed, **a), fixed_detector) for q in names}
+            anchors.append({**a, "mean_first_half_success_auc": float(np.mean(
+                [sc[q]["first_half"]["success_auc"] for q in names])), "scores": sc})
+        k = choose([{"scores": {q: p["scores"][q]["first_half"] for q in names}} for p in anchors], names)
+        res["anchor_grid"] = {key: list(v) for key, v in ANCHOR_GRID.items()}
+        res["anchor_points"] = anchors[1:]
+        res["anchor_best"] = max(anchors[1:], key=lambda p: p["mean_first_half_success_auc"])  # on the first halves
+        res["without_anchor"] = {**res["chosen"], "scores": final["scores"]}
+        final = anchors[k]
+        res["chosen"] = {**res["chosen"], **{key: v for key, v in final.items() if key != "scores"},
+                         "mean_first_half_success_auc": float(np.mean(
+                             [final["scores"][q]["first_half"]["success_auc"] for q in names])),
+                         "scores": final["scores"]}
+        if detector is not None:  # step 4's evidence: does the detector accept the true face at all?
+            res["detector_on_truth"] = {q: detector_on_truth(*data[q], detector, res["chosen"].get(
+                "rescale_margin", 0.0)) for q in names}
         shipped = final
         res["chosen_mean"] = {part: {m: float(np.mean([shipped["scores"][q][part][m] for q in names]))
                                      for m in ("success_rate", "success_auc")} for part in ("first_half", "second_half")}

@@ -37,6 +37,15 @@ dim room, a yellow shirt or a 20 px face on a beach answer badly. A member that 
    the detector's threshold + ``rescale_margin`` and its scale (relative to the learnt one)
    is not 1, the box is moved ``rescale_rate`` of the way to it; otherwise nothing changes
    (the back of a head, a face the detector does not believe).
+5. **Size anchored to the first frame** (optional: ``anchor_rate`` > 0). The adapted template
+   follows the target's changes and its own errors alike (a box that shrank onto part of the
+   head keeps matching the part: the template update problem, Matthews, Ishikawa, Baker,
+   PAMI 2004, whose cure is to correct the updated answer against the first template). The
+   first frame's template, never updated, is matched around the answer at ``anchor_scales``
+   times the box (``anchor_margin`` box sizes around it); when it matches with NCC of at
+   least ``anchor_ncc`` (the target looks as it did at the start) the box is moved
+   ``anchor_rate`` of the way to its best scale; otherwise (a turned head, another light)
+   nothing changes.
 
 Grey video (all channels equal) needs no special case: the quantised "colour" is then the
 intensity and the template is grey anyway (:attr:`AppearanceModel.grey` says so).
@@ -74,6 +83,10 @@ class AppearanceConfig:
     rescale_scales : box scales the detector scores around the current box.
     rescale_margin : a size check is accepted when the best score > detector threshold + this.
     rescale_rate : share of the way the box is moved to the detector's best scale.
+    anchor_rate : share of the way the box is moved to the first template's best scale (0: never).
+    anchor_ncc : the first template's match must reach this NCC for its scale to count.
+    anchor_scales : box scales the first template is matched at.
+    anchor_margin : the first template is searched this many box sizes around the answer.
     """
 
     # template_px, seg_rate, template_rate / colour_rate and bits: the point chosen on the first
@@ -98,6 +111,10 @@ class AppearanceConfig:
     rescale_scales: tuple[float, ...] = (0.8, 0.9, 1.0, 1.1, 1.25)
     rescale_margin: float = 0.25
     rescale_rate: float = 0.25
+    anchor_rate: float = 0.0
+    anchor_ncc: float = 0.8
+    anchor_scales: tuple[float, ...] = (0.85, 0.92, 1.0, 1.08, 1.17)
+    anchor_margin: float = 0.1
 
     def __post_init__(self) -> None:
         if not (2 <= self.bits <= 6):
@@ -123,6 +140,13 @@ class AppearanceConfig:
                              f"{self.rescale_rate} lie in [0, 1]")
         if 1.0 not in self.rescale_scales or min(self.rescale_scales) <= 0:
             raise ValueError(f"rescale_scales {self.rescale_scales} must be positive and hold 1.0")
+        if not (0.0 <= self.anchor_rate <= 1.0) or not (-1.0 <= self.anchor_ncc <= 1.0):
+            raise ValueError(f"anchor_rate {self.anchor_rate} must lie in [0, 1] and anchor_ncc "
+                             f"{self.anchor_ncc} in [-1, 1]")
+        if 1.0 not in self.anchor_scales or min(self.anchor_scales) <= 0:
+            raise ValueError(f"anchor_scales {self.anchor_scales} must be positive and hold 1.0")
+        if not (0.0 <= self.anchor_margin <= 1.0):
+            raise ValueError(f"anchor_margin {self.anchor_margin} must lie in [0, 1]")
 
 
 def _clip(x0: float, y0: float, x1: float, y1: float, W: int, H: int) -> tuple[int, int, int, int]:
@@ -157,6 +181,8 @@ class AppearanceModel:
         cx, cy = x + w / 2, y + h / 2
         self.h_target, self.h_surround = self._histograms(img, cx, cy, w, h)
         self.template = self._patch(self._grey(img), cx, cy, w)
+        self.anchor = self.template.copy()  # the first frame's template, never updated (step 5)
+        self.last_anchor_ncc = 1.0
         self._seg_ratio: float | None = None  # colour region size / box width, first frame
         self.grey = bool(np.array_equal(img[..., 0], img[..., 1]) and np.array_equal(img[..., 1], img[..., 2]))
         self.last_ncc = 1.0
@@ -322,6 +348,11 @@ class AppearanceModel:
                 else:
                     est = seg / self._seg_ratio
                     w = w * float(np.clip(1 + c.seg_rate * (est / w - 1), 0.97, 1.03))
+        if c.anchor_rate > 0:  # step 5
+            ancc, asc, _, _ = self._match(grey, self.anchor, ncx, ncy, w, c.anchor_margin, c.anchor_scales)
+            self.last_anchor_ncc = ancc
+            if ancc >= c.anchor_ncc:
+                w = w * (1 + c.anchor_rate * (asc - 1))
         h = w * self.aspect
         bx0, by0, bx1, by1 = _clip(ncx - w / 2 - x0, ncy - h / 2 - y0, ncx + w / 2 - x0, ncy + h / 2 - y0,
                                    prob.shape[1], prob.shape[0])

@@ -58,6 +58,12 @@ def test_appearance_rejects_bad_boxes_and_configs():
         AppearanceConfig(rescale_scales=(0.9, 1.1))
     with pytest.raises(ValueError, match="rescale_every"):
         AppearanceConfig(rescale_every=-1)
+    with pytest.raises(ValueError, match="anchor_rate"):
+        AppearanceConfig(anchor_rate=1.5)
+    with pytest.raises(ValueError, match="anchor_scales"):
+        AppearanceConfig(anchor_scales=(0.9, 1.1))
+    with pytest.raises(ValueError, match="anchor_margin"):
+        AppearanceConfig(anchor_margin=-0.1)
 
 
 class ScriptedDetector:
@@ -106,6 +112,25 @@ def test_detector_learns_its_framing_on_the_first_frame():
     assert unsure._face_scale == 1.0  # not a face to the detector: its framing is not learnt
     off = AppearanceModel(frames[0], truth[0], AppearanceConfig(rescale_every=0), detector=det)
     assert off.detector is None
+
+
+def test_first_template_pulls_a_shrunk_box_back_only_when_the_target_looks_as_it_did():
+    frames, truth = video(2)
+    x, y, w, h = truth[0]
+    # no other size cue and no updates: the anchor is the only difference between the two models
+    plain_cfg = AppearanceConfig(seg_rate=0.0, template_rate=0.0, colour_rate=0.0)
+    anchored_cfg = AppearanceConfig(seg_rate=0.0, template_rate=0.0, colour_rate=0.0, anchor_rate=0.5,
+                                    anchor_ncc=0.8)
+    plain, anchored = AppearanceModel(frames[0], truth[0], plain_cfg), AppearanceModel(frames[0], truth[0], anchored_cfg)
+    centre, shrunk = (x + w / 2, y + h / 2), 0.8 * w  # a box that shrank onto part of the head
+    a, b = plain.locate(frames[1], *centre, shrunk), anchored.locate(frames[1], *centre, shrunk)
+    assert anchored.last_anchor_ncc >= 0.8
+    grown = [1 + 0.5 * (s - 1) for s in anchored_cfg.anchor_scales if s > 1]
+    assert b[2] / a[2] == pytest.approx(min(grown, key=lambda g: abs(g - b[2] / a[2]))) and b[2] > a[2]
+    # a frame without the target (noise): the first template does not match, nothing changes
+    noise = np.random.default_rng(1).integers(60, 110, frames[1].shape).astype(np.uint8)
+    a, b = plain.locate(noise, *centre, shrunk), anchored.locate(noise, *centre, shrunk)
+    assert anchored.last_anchor_ncc < 0.8 and b == pytest.approx(a)
 
 
 def write_otb(root, frames, truth, sep=","):
