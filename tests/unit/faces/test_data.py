@@ -99,6 +99,10 @@ def test_adaptive_tracker_defaults_are_the_point_chosen_on_the_first_halves():
     # step 4 (the size re-estimated by the detector), chosen in the second stage on the same halves
     assert (d.rescale_every, d.rescale_margin, d.rescale_rate) == (
         chosen["rescale_every"], chosen["rescale_margin"], chosen["rescale_rate"])
+    # step 5 (the size anchored to the first template), the third stage: off unless it chose it
+    assert d.anchor_rate == chosen["anchor_rate"]
+    if d.anchor_rate > 0:
+        assert d.anchor_ncc == chosen["anchor_ncc"]
     assert loso["protocol"] == "loso"
     for q in names:  # each held-out figure comes from a point chosen without that sequence
         assert loso["held_out"][q]["chosen_on"] == [o for o in names if o != q]
