@@ -38,6 +38,8 @@ if TYPE_CHECKING:
 
 UNKNOWN = "unknown"
 STRANGERS = "__strangers__"
+#: the lighting corrections a stage may apply before equalisation (see :class:`StageConfig`)
+ILLUMINATION = ("none", "plane", "clahe")
 
 
 @dataclass(frozen=True)
@@ -54,6 +56,11 @@ class StageConfig:
     mask : "none", or "ellipse": the pixels outside the ellipse inscribed in the normalised
         crop are set to zero before the features are taken (the report's Fig. 16: eigenfaces
         of background-masked faces, so hair and background do not enter the face space).
+    illumination : what removes uneven lighting from the resized crop before it is
+        equalised (:func:`normalise_patch`): "none"; "plane", the best-fit linear intensity
+        plane subtracted (Sung and Poggio 1998, the lighting correction of PCA face
+        detection: a face lit from one side or against a window); "clahe",
+        contrast-limited adaptive equalisation in 4x4 tiles instead of one global histogram.
     """
 
     features: str = "pixels"
@@ -65,8 +72,11 @@ class StageConfig:
     C: float = 10.0
     gamma: str | float = "scale"
     mask: str = "none"
+    illumination: str = "none"
 
     def __post_init__(self) -> None:
+        if self.illumination not in ILLUMINATION:
+            raise ValueError(f"illumination {self.illumination!r} must be one of {ILLUMINATION}")
         if self.mask not in ("none", "ellipse"):
             raise ValueError(f"mask {self.mask!r} must be 'none' or 'ellipse'")
         if self.features not in ("pixels", "hog"):
@@ -94,6 +104,7 @@ class StageConfig:
             "C": self.C,
             "gamma": self.gamma,
             "mask": self.mask,
+            "illumination": self.illumination,
         }
 
     @classmethod
@@ -130,7 +141,7 @@ def features(crops: Sequence[np.ndarray], config: StageConfig) -> np.ndarray:
     out = []
     keep = _ellipse_mask(config.size) if config.mask == "ellipse" else None
     for c in crops:
-        g = normalise_crop(_as_gray(c), None, config.size, config.equalize)
+        g = normalise_patch(_as_gray(c), config)
         if keep is not None:
             g = g * keep
         if config.features == "hog":
@@ -138,6 +149,48 @@ def features(crops: Sequence[np.ndarray], config: StageConfig) -> np.ndarray:
         else:
             out.append(g.astype(np.float32).ravel() / 255.0)
     return np.asarray(out, dtype=np.float32)
+
+
+def normalise_patch(gray: np.ndarray, config: StageConfig) -> np.ndarray:
+    """(h, w) uint8: a grey crop resized to ``config.size``, its lighting corrected
+    (``config.illumination``) and histogram-equalised (``config.equalize``)."""
+    if config.illumination == "none":
+        return normalise_crop(gray, None, config.size, config.equalize)
+    g = normalise_crop(gray, None, config.size, equalize=False)
+    if config.illumination == "clahe":
+        return _clahe().apply(g)
+    g = _remove_plane(g)
+    return cv2.equalizeHist(g) if config.equalize else g
+
+
+def _remove_plane(g: np.ndarray) -> np.ndarray:
+    """``g`` minus its least-squares intensity plane a x + b y + c, the mean kept, clipped."""
+    h, w = g.shape
+    A = _plane_basis(h, w)
+    z = g.astype(np.float64).ravel()
+    coef, *_ = np.linalg.lstsq(A, z, rcond=None)
+    flat = z - A[:, :2] @ coef[:2]  # the slope removed; the mean stays
+    return np.clip(np.rint(flat), 0, 255).astype(np.uint8).reshape(h, w)
+
+
+_PLANES: dict[tuple[int, int], np.ndarray] = {}
+
+
+def _plane_basis(h: int, w: int) -> np.ndarray:
+    """(h w, 3) columns x, y (centred) and 1 of every pixel, cached per size."""
+    if (h, w) not in _PLANES:
+        yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+        _PLANES[(h, w)] = np.c_[(xx - xx.mean()).ravel(), (yy - yy.mean()).ravel(), np.ones(h * w)]
+    return _PLANES[(h, w)]
+
+
+_CLAHE = []
+
+
+def _clahe():
+    if not _CLAHE:
+        _CLAHE.append(cv2.createCLAHE(clipLimit=2.0, tileGridSize=(4, 4)))
+    return _CLAHE[0]
 
 
 def _ellipse_mask(size: tuple[int, int]) -> np.ndarray:

@@ -4,9 +4,11 @@ One recipe, used by the default model (:func:`~ntuhr_faces.face_model.train_from
 by the person-split evaluation (:func:`~ntuhr_faces.evaluation.face_nonface_by_person`), so
 the figure measures the detector the node runs:
 
-1. positives: every face crop, its mirror image (a face's mirror is a face), and
-   ``scale_jitter`` random sub-crops of each at [``min_scale``, 1] of its sides (how tightly
-   the face-mask rule frames a head varies);
+1. positives: every face crop (from a face photo: its face box and ``box_jitter`` copies
+   of that box shifted by up to ``box_shift`` of its sides, :func:`face_photo_crops`; a
+   tracker window or a face-mask box is seldom centred on the face), its mirror image (a
+   face's mirror is a face), and ``scale_jitter`` random sub-crops of each at
+   [``min_scale``, 1] of its sides (how tightly the face-mask rule frames a head varies);
 2. negatives: random crops of the non-face photos and of the face photos' backgrounds
    (the offices above the heads);
 3. hard-negative mining (``hard_rounds`` times): a fresh pool of ``pool_per_image`` random
@@ -39,6 +41,8 @@ class DetectorTraining:
     pool_per_image : candidate crops scored per negative photo in a mining round.
     hard_max : most mined negatives added per round.
     hard_margin : a candidate is hard when its decision value exceeds this.
+    box_jitter : shifted face boxes per face photo (:func:`face_photo_crops`).
+    box_shift : the largest shift of a face box, as a fraction of its width and height.
     """
 
     mirror: bool = True
@@ -50,8 +54,12 @@ class DetectorTraining:
     pool_per_image: int = 24
     hard_max: int = 600
     hard_margin: float = -1.0
+    box_jitter: int = 0
+    box_shift: float = 0.15
 
     def __post_init__(self) -> None:
+        if self.box_jitter < 0 or not (0.0 <= self.box_shift <= 0.5):
+            raise ValueError(f"box_jitter {self.box_jitter} must be >= 0 and box_shift {self.box_shift} within 0..0.5")
         if self.scale_jitter < 0 or self.hard_rounds < 0:
             raise ValueError(f"scale_jitter {self.scale_jitter} and hard_rounds {self.hard_rounds} must be >= 0")
         if not (0.2 <= self.min_scale <= 1.0):
@@ -72,6 +80,27 @@ def face_backgrounds(photos: Sequence[np.ndarray], every: int = 4) -> list[np.nd
     """The top third of every ``every``-th face photo: the office above the head (Caltech
     frames the face in the middle of the photo)."""
     return [p[: p.shape[0] // 3] for p in list(photos)[::every]]
+
+
+def face_photo_crops(
+    photos: Sequence[np.ndarray], rng: np.random.Generator, training: DetectorTraining
+) -> list[np.ndarray]:
+    """The face crop of each Caltech face photo (``datasets.CALTECH_FACE_BOX``) and
+    ``training.box_jitter`` crops of that box shifted by uniform random offsets of up to
+    ``training.box_shift`` of its width and height (kept inside the photo)."""
+    out = []
+    x0f, y0f = datasets.CALTECH_FACE_BOX[:2]
+    for p in photos:
+        box = datasets.caltech_face_crop(p)
+        out.append(box)
+        h, w = p.shape[:2]
+        bh, bw = box.shape[:2]
+        for _ in range(training.box_jitter):
+            dx, dy = rng.uniform(-training.box_shift, training.box_shift, 2)
+            x = int(np.clip(x0f * w + dx * bw, 0, w - bw))
+            y = int(np.clip(y0f * h + dy * bh, 0, h - bh))
+            out.append(p[y : y + bh, x : x + bw])
+    return out
 
 
 def augmented_positives(
@@ -127,4 +156,4 @@ def train_face_detector(
     return detector
 
 
-__all__ = ["DetectorTraining", "augmented_positives", "face_backgrounds", "train_face_detector"]
+__all__ = ["DetectorTraining", "augmented_positives", "face_backgrounds", "face_photo_crops", "train_face_detector"]

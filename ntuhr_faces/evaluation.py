@@ -24,7 +24,12 @@ from ntuhr_faces.classifiers import (
     StageConfig,
     features,
 )
-from ntuhr_faces.detector_training import DetectorTraining, face_backgrounds, train_face_detector
+from ntuhr_faces.detector_training import (
+    DetectorTraining,
+    face_backgrounds,
+    face_photo_crops,
+    train_face_detector,
+)
 from ntuhr_faces.face_model import CMU_MIRROR, CMU_VIEWS, FaceModel, pose_training_set
 
 
@@ -198,6 +203,19 @@ def caltech_people(n_photos: int) -> list[list[int]]:
     return [list(range(a, b)) for a, b in zip(starts, ends, strict=True)]
 
 
+def partial_auc(pos: np.ndarray, neg: np.ndarray, max_fpr: float = 0.01) -> float:
+    """The mean true-positive rate over false-positive rates 0..``max_fpr``: the fraction
+    of face scores above each of the ``ceil(max_fpr * len(neg))`` highest non-face scores,
+    averaged (1.0: every face above them all). Finer than the rate at one threshold when
+    few faces are missed, so it can tell two detectors apart by their nearest misses."""
+    pos, neg = np.asarray(pos, float), np.asarray(neg, float)
+    if pos.size == 0 or neg.size == 0:
+        raise ValueError(f"partial AUC needs face and non-face scores, got {pos.size} and {neg.size}")
+    k = max(1, int(np.ceil(max_fpr * neg.size)))
+    top = np.sort(neg)[::-1][:k]
+    return float(np.mean([np.mean(pos > t) for t in top]))
+
+
 def face_nonface_by_person(
     root: Path, rng: np.random.Generator, test_every: int = 3, max_fpr: float = 0.01,
     pipeline_threshold: float = -0.25, detector_config: StageConfig | None = None, cv_folds: int = 3,
@@ -234,7 +252,7 @@ def face_nonface_by_person(
 
     def train(people_: list[list[int]], neg_imgs: list[np.ndarray]) -> FaceDetector:
         tr = [photos[i][1] for p in people_ for i in p]
-        pos = [datasets.caltech_face_crop(p) for p in tr] + cmu_faces
+        pos = face_photo_crops(tr, rng, training or DetectorTraining()) + cmu_faces
         return train_face_detector(pos, neg_imgs, face_backgrounds(tr), rng, training, detector_config)
 
     detector = train(train_people, neg_tr_imgs)
@@ -276,6 +294,7 @@ def face_nonface_by_person(
         "at_threshold": at,
         "cross_validated": {**at["cross_validated"], "folds": cv_folds, "cv_true_positive_rate": float(np.mean(cv_pos_s > thr_cv)),
                             "cv_false_positive_rate": float(np.mean(cv_neg_s > thr_cv)),
+                            "cv_partial_auc": partial_auc(cv_pos_s, cv_neg_s, max_fpr),
                             "n_cv_faces": len(cv_pos_s), "n_cv_nonfaces": len(cv_neg_s)},
         "oracle_true_positive_rate_at_fpr": float(np.mean(s_pos > thr_test)),
         "oracle_fpr": max_fpr,

@@ -47,7 +47,12 @@ from ntuhr_faces.classifiers import (
     report_face_config,
     report_identity_config,
 )
-from ntuhr_faces.detector_training import DetectorTraining, face_backgrounds, train_face_detector
+from ntuhr_faces.detector_training import (
+    DetectorTraining,
+    face_backgrounds,
+    face_photo_crops,
+    train_face_detector,
+)
 from ntuhr_faces.errors import ModelFormatError, NoTrainingData, TrainingError
 from ntuhr_faces.identify import IdentifierConfig
 from ntuhr_faces.skin import SkinModel
@@ -399,10 +404,10 @@ def train_from_data(
     users = sorted({u for u, _, _ in cmu})
     pose_users = users if pose_subjects is None else users[:pose_subjects]
     cmu_train = [(u, p, g) for u, p, g in cmu if u in pose_users]
-    face_pos = [datasets.caltech_face_crop(p) for _, p in photos] + [g for _, _, g in cmu_train]
     nonfaces = datasets.load_caltech_nonfaces(faces_root / "caltech101")
     neg_imgs = [img for items in nonfaces.values() for _, img in items[: len(items) // 2]]
     training = training or DetectorTraining(crops_per_negative=nonface_per_image)
+    face_pos = face_photo_crops([p for _, p in photos], rng, training) + [g for _, _, g in cmu_train]
     face_config = report_face_config() if kind == "report" else None
     face = train_face_detector(face_pos, neg_imgs, face_backgrounds([p for _, p in photos]), rng,
                                training, face_config)

@@ -182,3 +182,33 @@ def test_report_grey_pattern_face_stage_separates_faces_from_textures(rng):
     tf = [synthetic_face(int(rng.integers(30, 60)), rng) for _ in range(30)]
     tn = [nonface_crop(rng) for _ in range(30)]
     assert fd.is_face(tf).mean() >= 0.9 and fd.is_face(tn).mean() <= 0.1
+
+
+def test_plane_illumination_removes_a_lighting_gradient():
+    """A crop lit from one side (a linear ramp added) normalises like the evenly lit one once
+    the best-fit plane is removed; with global equalisation alone it does not."""
+    from ntuhr_faces.classifiers import normalise_patch
+
+    face = synthetic_face(3, np.random.default_rng(0))
+    h, w = face.shape
+    ramp = np.linspace(-60, 60, w)[None, :] * np.ones((h, 1))
+    lit = np.clip(face.astype(float) * 0.6 + 50 + ramp, 0, 255).astype(np.uint8)
+    for illum in ("none", "plane"):
+        cfg = StageConfig(features="pixels", size=(32, 32), illumination=illum)
+        a, b = normalise_patch(face, cfg).astype(float), normalise_patch(lit, cfg).astype(float)
+        err = np.mean(np.abs(a - b))
+        if illum == "none":
+            err_none = err
+    assert err < 0.6 * err_none
+    # the slope is gone: the left and right halves of a pure ramp end with equal means
+    plane = StageConfig(features="pixels", size=(32, 32), equalize=False, illumination="plane")
+    flat = normalise_patch(np.clip(128 + ramp, 0, 255).astype(np.uint8), plane).astype(float)
+    assert abs(flat[:, :16].mean() - flat[:, 16:].mean()) < 1.0
+    clahe = StageConfig(features="hog", size=(48, 48), illumination="clahe")
+    out = normalise_patch(lit, clahe)
+    assert out.shape == (48, 48) and out.dtype == np.uint8
+    assert StageConfig.from_dict(clahe.to_dict()) == clahe
+    old = {k: v for k, v in clahe.to_dict().items() if k != "illumination"}  # a config written before
+    assert StageConfig.from_dict(old).illumination == "none"
+    with pytest.raises(ValueError, match="illumination 'retinex'"):
+        StageConfig(illumination="retinex")

@@ -9,6 +9,7 @@ from ntuhr_faces.detector_training import (
     DetectorTraining,
     augmented_positives,
     face_backgrounds,
+    face_photo_crops,
     train_face_detector,
 )
 from ntuhr_faces.synthetic import nonface_crop, synthetic_face
@@ -28,6 +29,31 @@ def test_positives_are_the_crops_their_mirrors_and_sub_crops():
         assert 0.7 * h - 1 <= j.shape[0] <= h and 0.7 * w - 1 <= j.shape[1] <= w
     plain = augmented_positives(faces, rng, DetectorTraining(mirror=False, scale_jitter=0))
     assert len(plain) == 5
+
+
+def test_face_photo_crops_are_the_face_box_and_shifted_copies_inside_the_photo():
+    from ntuhr_faces import datasets
+
+    rng = np.random.default_rng(0)
+    photos = [rng.integers(0, 255, (h, w), dtype=np.uint8) for h, w in ((120, 90), (97, 133))]
+    none = face_photo_crops(photos, np.random.default_rng(1), DetectorTraining())
+    assert [c.shape for c in none] == [datasets.caltech_face_crop(p).shape for p in photos]
+    assert all(np.array_equal(c, datasets.caltech_face_crop(p)) for c, p in zip(none, photos, strict=True))
+    recipe = DetectorTraining(box_jitter=3, box_shift=0.2)
+    out = face_photo_crops(photos, np.random.default_rng(1), recipe)
+    assert len(out) == 2 * (1 + 3)
+    for k, p in enumerate(photos):
+        box = datasets.caltech_face_crop(p)
+        crops = out[4 * k : 4 * k + 4]
+        assert np.array_equal(crops[0], box)
+        for c in crops[1:]:  # same size as the face box, found in the photo within the shift
+            assert c.shape == box.shape
+            hits = [(y, x) for y in range(p.shape[0] - c.shape[0] + 1) for x in range(p.shape[1] - c.shape[1] + 1)
+                    if np.array_equal(p[y : y + c.shape[0], x : x + c.shape[1]], c)]
+            h, w = p.shape
+            x0, y0 = int(datasets.CALTECH_FACE_BOX[0] * w), int(datasets.CALTECH_FACE_BOX[1] * h)
+            assert any(abs(x - x0) <= 0.2 * c.shape[1] + 1 and abs(y - y0) <= 0.2 * c.shape[0] + 1 for y, x in hits)
+        assert any(not np.array_equal(c, box) for c in crops[1:])
 
 
 def test_mining_adds_the_highest_scoring_negatives_and_the_detector_still_separates():
@@ -64,6 +90,10 @@ def test_bad_recipes_and_inputs_are_refused():
         DetectorTraining(hard_rounds=-1)
     with pytest.raises(ValueError, match="crops_per_negative 0"):
         DetectorTraining(crops_per_negative=0)
+    with pytest.raises(ValueError, match="box_shift 0.6"):
+        DetectorTraining(box_shift=0.6)
+    with pytest.raises(ValueError, match="box_jitter -1"):
+        DetectorTraining(box_jitter=-1)
     with pytest.raises(ValueError, match="hard_max 0"):
         DetectorTraining(hard_max=0)
     with pytest.raises(ValueError, match="no non-face photos"):
