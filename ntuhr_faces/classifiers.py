@@ -23,6 +23,7 @@ an RBF SVM (scikit-learn).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -158,7 +159,7 @@ def normalise_patch(gray: np.ndarray, config: StageConfig) -> np.ndarray:
         return normalise_crop(gray, None, config.size, config.equalize)
     g = normalise_crop(gray, None, config.size, equalize=False)
     if config.illumination == "clahe":
-        return _clahe().apply(g)
+        return cv2.createCLAHE(clipLimit=2.0, tileGridSize=(4, 4)).apply(g)
     g = _remove_plane(g)
     return cv2.equalizeHist(g) if config.equalize else g
 
@@ -173,24 +174,11 @@ def _remove_plane(g: np.ndarray) -> np.ndarray:
     return np.clip(np.rint(flat), 0, 255).astype(np.uint8).reshape(h, w)
 
 
-_PLANES: dict[tuple[int, int], np.ndarray] = {}
-
-
+@functools.lru_cache(maxsize=8)
 def _plane_basis(h: int, w: int) -> np.ndarray:
-    """(h w, 3) columns x, y (centred) and 1 of every pixel, cached per size."""
-    if (h, w) not in _PLANES:
-        yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
-        _PLANES[(h, w)] = np.c_[(xx - xx.mean()).ravel(), (yy - yy.mean()).ravel(), np.ones(h * w)]
-    return _PLANES[(h, w)]
-
-
-_CLAHE = []
-
-
-def _clahe():
-    if not _CLAHE:
-        _CLAHE.append(cv2.createCLAHE(clipLimit=2.0, tileGridSize=(4, 4)))
-    return _CLAHE[0]
+    """(h w, 3) columns x, y (centred) and 1 of every pixel of an (h, w) patch."""
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    return np.c_[(xx - xx.mean()).ravel(), (yy - yy.mean()).ravel(), np.ones(h * w)]
 
 
 def _ellipse_mask(size: tuple[int, int]) -> np.ndarray:

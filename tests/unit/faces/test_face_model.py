@@ -27,6 +27,21 @@ def test_save_load_round_trip_keeps_answers_and_provenance(small_model, tmp_path
     assert m2.provenance["enrolled"][0]["name"] == "alice"
 
 
+def test_a_model_saved_before_the_illumination_option_loads_and_scores_alike(small_model, tmp_path):
+    """Format 3 files written before ``StageConfig.illumination`` existed hold stage configs
+    without it: they load as "none" (the patch pipeline they were trained with)."""
+    import copy
+
+    rng = np.random.default_rng(0)
+    old = copy.deepcopy(small_model)
+    object.__delattr__(old.face.config, "illumination")  # as an older file has it
+    assert "illumination" not in vars(old.face.config)
+    m = FaceModel.load(old.save(tmp_path / "old.model"))
+    assert m.face.config.illumination == "none"
+    crops = [synthetic_face(k, rng) for k in range(4)]
+    assert np.allclose(m.face.score(crops), small_model.face.score(crops))
+
+
 def test_incompatible_version_is_rejected_with_a_clear_message(small_model, tmp_path):
     path = small_model.save(tmp_path / "m.model")
     raw = path.read_bytes().split(b"\n", 2)
