@@ -42,29 +42,28 @@ BIG = np.float32(1e6)  # cost of an impossible candidate (same as matching._BIG)
 
 
 @njit(cache=True, fastmath=True)
-def _raw_row(fl, fr, y, dmin, nd, a, tc, tg, border, out):
-    """Raw costs of row y into out (nd, W): truncated colour + gradient differences of left
+def _raw_row(fl, fr_rev, y, dmin, nd, a, tc, tg, border, out):
+    """Raw costs of row y into out (W, nd): truncated colour + gradient differences of left
     (y, x) and right (y, x - d), d = dmin + k; matches outside the right image cost border.
 
-    Each disparity's inner loop runs over slices that start at the first column it can
-    match, indexed from 0: LLVM then vectorises it without per-element index arithmetic
-    (3x faster than indexing the full rows at x and x - d)."""
+    fr_rev holds the right planes reversed along x, so that the right pixels x - d of one
+    left pixel lie in ascending order of k: each column's loop runs over contiguous slices
+    and vectorises."""
     w = fl.shape[2]
     mix = (np.float32(1.0) - a) / np.float32(3.0)
-    for k in range(nd):
-        d = dmin + k
-        o = out[k]
-        m = min(d, w)
-        o[:m] = border
-        n = w - m
-        ok = o[m:]
-        l0, l1, l2, l3 = fl[0, y, m:], fl[1, y, m:], fl[2, y, m:], fl[3, y, m:]
-        r0, r1, r2, r3 = fr[0, y, :n], fr[1, y, :n], fr[2, y, :n], fr[3, y, :n]
-        for i in range(n):
-            c = (abs(l0[i] - r0[i]) + abs(l1[i] - r1[i]) + abs(l2[i] - r2[i])) * mix
+    for x in range(w):
+        o = out[x]
+        n = min(max(x - dmin + 1, 0), nd)  # the disparities d <= x
+        base = w - 1 - x + dmin  # fr_rev[., base + k] = fr[., x - dmin - k]
+        l0, l1, l2, l3 = fl[0, y, x], fl[1, y, x], fl[2, y, x], fl[3, y, x]
+        r0, r1 = fr_rev[0, y, base:base + n], fr_rev[1, y, base:base + n]
+        r2, r3 = fr_rev[2, y, base:base + n], fr_rev[3, y, base:base + n]
+        for k in range(n):
+            c = (abs(l0 - r0[k]) + abs(l1 - r1[k]) + abs(l2 - r2[k])) * mix
             c = min(c, tc)
-            g = min(abs(l3[i] - r3[i]), tg)
-            ok[i] = g * a + c
+            g = min(abs(l3 - r3[k]), tg)
+            o[k] = g * a + c
+        o[n:] = border
 
 
 @njit(cache=True, inline="always")
@@ -78,6 +77,27 @@ def _subpixel(c0, cm, cp, equiangular):
     if den > 1e-9:
         return min(max((cm - cp) / den, np.float32(-0.5)), np.float32(0.5))
     return np.float32(0.0)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _first_min(c, n):
+    """The minimum of c[:n] and its first index. Eight running minima, so that the loop is
+    not one chain of dependent comparisons (a minimum is exact in any order)."""
+    m = n - n % 8
+    if m:
+        b0, b1, b2, b3, b4, b5, b6, b7 = c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]
+        for k in range(8, m, 8):
+            b0, b1, b2, b3 = min(b0, c[k]), min(b1, c[k + 1]), min(b2, c[k + 2]), min(b3, c[k + 3])
+            b4, b5, b6, b7 = min(b4, c[k + 4]), min(b5, c[k + 5]), min(b6, c[k + 6]), min(b7, c[k + 7])
+        b = min(min(min(b0, b1), min(b2, b3)), min(min(b4, b5), min(b6, b7)))
+    else:
+        b = c[0]
+    for k in range(m, n):
+        b = min(b, c[k])
+    k = 0
+    while c[k] != b:
+        k += 1
+    return b, k
 
 
 @njit(cache=True, fastmath=True)
@@ -95,131 +115,125 @@ def aggregate_wta(fl, fr, dmin, nd, a, tc, tg, border, av, inv_nv, ah, inv_nh,
     Returns disp (H, W) float32 [px] (sub-pixel when asked), best cost (H, W) float32,
     not_unique (H, W) bool and the right view's integer winners (H, W) float32.
 
-    Rows are held as (nd, W) slabs, so that every loop but the row recursion runs along
-    contiguous columns (the winner search and the right view's minimum included).
+    Rows are held as (W, nd) slabs: a column's disparities are contiguous, so every step of
+    the column and the row recursions is a vector operation over k (the row recursion runs
+    along x, and with the disparities of a column in one cache line it needs no strided
+    access), and the winner search is a reduction over one contiguous slice.
     """
     nch, h, w = fl.shape
-    e = np.empty((nd, w), np.float32)  # raw costs of one row
-    c_down = np.empty((h, nd, w), np.float32)  # the downward sweep's running sums
+    fr_rev = np.ascontiguousarray(fr[:, :, ::-1])
+    e = np.empty((w, nd), np.float32)  # raw costs of one row
+    c_down = np.empty((h, w, nd), np.float32)  # the downward sweep's running sums
     for y in range(h):
-        _raw_row(fl, fr, y, dmin, nd, a, tc, tg, border, e)
+        _raw_row(fl, fr_rev, y, dmin, nd, a, tc, tg, border, e)
         if y == 0:
             c_down[0] = e
             continue
         link = av[y]
-        for k in range(nd):
-            prev, cur, ek = c_down[y - 1, k], c_down[y, k], e[k]
-            for x in range(w):
-                cur[x] = prev[x] * link[x] + ek[x]
-    up = np.empty((nd, w), np.float32)  # the upward sweep's running sums, one row
-    row = np.empty((nd, w), np.float32)  # the column-aggregated row (then its right-to-left sums)
-    fwd = np.empty((nd, w), np.float32)  # its left-to-right sums, then the final costs
+        prev_y, cur_y = c_down[y - 1], c_down[y]
+        for x in range(w):
+            lk = link[x]
+            prev, cur, ex = prev_y[x], cur_y[x], e[x]
+            for k in range(nd):
+                cur[k] = prev[k] * lk + ex[k]
+    up = np.empty((w, nd), np.float32)  # the upward sweep's running sums, one row
+    row = np.empty((w, nd), np.float32)  # the column-aggregated row (then its right-to-left sums)
+    fwd = np.empty((w, nd), np.float32)  # its left-to-right sums, then the final costs
     disp = np.empty((h, w), np.float32)
     best_out = np.empty((h, w), np.float32)
     not_unique = np.zeros((h, w), np.bool_)
     disp_r = np.zeros((h, w), np.float32)
-    best = np.empty(w, np.float32)
-    second = np.empty(w, np.float32)
-    arg = np.empty(w, np.int64)
-    best_r = np.empty(w, np.float32)
+    best_r = np.empty(w, np.float32)  # the right view's running minimum, reversed along x
+    arg_r = np.zeros(w, np.float32)  # its disparity, reversed along x
     ncand = cand.shape[2]
     one = np.float32(1.0)
     for y in range(h - 1, -1, -1):
-        _raw_row(fl, fr, y, dmin, nd, a, tc, tg, border, e)
+        _raw_row(fl, fr_rev, y, dmin, nd, a, tc, tg, border, e)
         # finish the column recursion of row y
         nv = inv_nv[y]
+        cd_y = c_down[y]
         if y == h - 1:
-            for k in range(nd):
-                cd, uk, rk, ek = c_down[y, k], up[k], row[k], e[k]
-                for x in range(w):
-                    uk[x] = ek[x]
-                    rk[x] = cd[x] * nv[x]
+            for x in range(w):
+                nvx = nv[x]
+                cd, ux, rx, ex = cd_y[x], up[x], row[x], e[x]
+                for k in range(nd):
+                    ux[k] = ex[k]
+                    rx[k] = cd[k] * nvx
         else:
             link = av[y + 1]
-            for k in range(nd):
-                cd, uk, rk, ek = c_down[y, k], up[k], row[k], e[k]
-                for x in range(w):
-                    t = uk[x] * link[x]
-                    uk[x] = ek[x] + t
-                    rk[x] = (cd[x] + t) * nv[x]
-        # the row recursion, left to right then right to left (independent across k)
+            for x in range(w):
+                lk, nvx = link[x], nv[x]
+                cd, ux, rx, ex = cd_y[x], up[x], row[x], e[x]
+                for k in range(nd):
+                    t = ux[k] * lk
+                    ux[k] = ex[k] + t
+                    rx[k] = (cd[k] + t) * nvx
+        # the row recursion, left to right then right to left
         lh = ah[y]
-        for k in range(nd):
-            fwd[k, 0] = row[k, 0]
+        fwd[0] = row[0]
         for x in range(1, w):
             lx = lh[x]
+            fp, fc, rc = fwd[x - 1], fwd[x], row[x]
             for k in range(nd):
-                fwd[k, x] = fwd[k, x - 1] * lx + row[k, x]
+                fc[k] = fp[k] * lx + rc[k]
         for x in range(w - 2, -1, -1):
             lx = lh[x + 1]
+            rn, rc, fc = row[x + 1], row[x], fwd[x]
             for k in range(nd):
-                t = row[k, x + 1] * lx
-                row[k, x] += t
-                fwd[k, x] += t
+                t = rn[k] * lx
+                rc[k] += t
+                fc[k] += t
         nh = inv_nh[y]
-        for k in range(nd):
-            fk = fwd[k]
-            lim = min(dmin + k, w)  # column x admits d <= x only
-            for x in range(lim):
-                fk[x] = BIG
-            for x in range(lim, w):
-                fk[x] *= nh[x]
-        # winners: a running minimum over the slabs, vectorised along the row
-        if ncand == 0:
-            for x in range(w):
-                best[x] = fwd[0, x]
-                arg[x] = 0
-            for k in range(1, nd):
-                fk = fwd[k]
-                for x in range(w):
-                    if fk[x] < best[x]:
-                        best[x] = fk[x]
-                        arg[x] = k
-        else:
-            for x in range(w):
+        if want_right:
+            best_r[:] = BIG
+            arg_r[:] = 0
+        for x in range(w):
+            fc = fwd[x]
+            n = min(max(x - dmin + 1, 0), nd)  # column x admits d <= x only
+            nhx = nh[x]
+            for k in range(n):
+                fc[k] *= nhx
+            fc[n:] = BIG
+            # the winner: the smallest k of the minimum
+            if ncand == 0:
+                b, ab = _first_min(fc, nd)
+            else:
                 b = BIG
                 ab = 0
                 for j in range(ncand):
                     k = cand[y, x, j] - dmin
-                    if k >= 0 and k < nd and (fwd[k, x] < b or (fwd[k, x] == b and k < ab)):
-                        b = fwd[k, x]
+                    if k >= 0 and k < nd and (fc[k] < b or (fc[k] == b and k < ab)):
+                        b = fc[k]
                         ab = k
-                best[x] = b
-                arg[x] = ab
-        if uniqueness > 0:
-            for x in range(w):
-                second[x] = BIG
-            for k in range(nd):
-                fk = fwd[k]
-                for x in range(w):
-                    if abs(k - arg[x]) > 1 and fk[x] < second[x]:
-                        second[x] = fk[x]
-            for x in range(w):
-                not_unique[y, x] = second[x] < BIG and best[x] >= second[x] * (one - uniqueness)
-        for x in range(w):
-            ab = arg[x]
-            b = best[x]
+            if uniqueness > 0:
+                second = BIG
+                for k in range(nd):
+                    if abs(k - ab) > 1:
+                        second = min(second, fc[k])
+                not_unique[y, x] = second < BIG and b >= second * (one - uniqueness)
             best_out[y, x] = b
             dv = np.float32(dmin + ab)
             if subpixel and ab > 0 and ab < nd - 1:
-                cm = fwd[ab - 1, x]
-                cp = fwd[ab + 1, x]
+                cm = fc[ab - 1]
+                cp = fc[ab + 1]
                 if cm < BIG and cp < BIG:
                     dv += _subpixel(b, cm, cp, equiangular)
             disp[y, x] = dv
+            if want_right:
+                # right pixel xr = x - d gets C(x, d); reversed, xr runs up with k, and x
+                # ascending offers each xr its disparities in ascending order: a strict <
+                # keeps the smaller d, as a search over d would
+                base = w - 1 - x + dmin
+                br, dr = best_r[base:base + n], arg_r[base:base + n]
+                for k in range(n):
+                    v = fc[k]
+                    if v < br[k]:
+                        br[k] = v
+                        dr[k] = np.float32(dmin + k)
         if want_right:
-            # right pixel xr gets C(xr + d, d); k ascending and a strict < keep the smaller d
-            for x in range(w):
-                best_r[x] = BIG
-            dr = disp_r[y]
-            for k in range(nd):
-                d = dmin + k
-                fk = fwd[k]
-                for xr in range(0, w - d):
-                    v = fk[xr + d]
-                    if v < best_r[xr]:
-                        best_r[xr] = v
-                        dr[xr] = np.float32(d)
+            out_r = disp_r[y]
+            for xr in range(w):
+                out_r[xr] = arg_r[w - 1 - xr]
     return disp, best_out, not_unique, disp_r
 
 
