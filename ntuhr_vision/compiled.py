@@ -79,6 +79,20 @@ def _subpixel(c0, cm, cp, equiangular):
     return np.float32(0.0)
 
 
+_BLOCK = 8  # rows of the downward sums the upward sweep holds in cache at a time
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _down_step(prev_y, e, link, cur_y):
+    """One row of the downward column recursion: cur = prev * link + e, all (W, nd)."""
+    w, nd = e.shape
+    for x in range(w):
+        lk = link[x]
+        prev, cur, ex = prev_y[x], cur_y[x], e[x]
+        for k in range(nd):
+            cur[k] = prev[k] * lk + ex[k]
+
+
 @njit(cache=True, fastmath=True, inline="always")
 def _first_min(c, n):
     """The minimum of c[:n] and its first index. Eight running minima, so that the loop is
@@ -122,20 +136,25 @@ def aggregate_wta(fl, fr, dmin, nd, a, tc, tg, border, av, inv_nv, ah, inv_nh,
     """
     nch, h, w = fl.shape
     fr_rev = np.ascontiguousarray(fr[:, :, ::-1])
-    e = np.empty((w, nd), np.float32)  # raw costs of one row
-    c_down = np.empty((h, w, nd), np.float32)  # the downward sweep's running sums
+    # The downward sums are needed again, bottom row first, by the upward sweep. Kept for
+    # the whole image they would be an (H, W, nd) array (20 MB at 320x240x64) written once
+    # and read once from memory, the kernel's largest cost; instead the downward pass keeps
+    # only each block's last row (ck), and the upward pass recomputes a block of _BLOCK rows
+    # (raw costs and downward sums, the same operations, so the same values) into buffers
+    # that stay in cache, then sweeps up through it.
+    nb = (h + _BLOCK - 1) // _BLOCK
+    eb = np.empty((_BLOCK, w, nd), np.float32)  # raw costs of the block's rows
+    db = np.empty((_BLOCK, w, nd), np.float32)  # downward sums of the block's rows
+    ck = np.empty((max(nb - 1, 1), w, nd), np.float32)  # downward sums, each block's last row
     for y in range(h):
-        _raw_row(fl, fr_rev, y, dmin, nd, a, tc, tg, border, e)
+        j = y % _BLOCK
+        _raw_row(fl, fr_rev, y, dmin, nd, a, tc, tg, border, eb[j])
         if y == 0:
-            c_down[0] = e
-            continue
-        link = av[y]
-        prev_y, cur_y = c_down[y - 1], c_down[y]
-        for x in range(w):
-            lk = link[x]
-            prev, cur, ex = prev_y[x], cur_y[x], e[x]
-            for k in range(nd):
-                cur[k] = prev[k] * lk + ex[k]
+            db[0] = eb[0]
+        else:
+            _down_step(db[(y - 1) % _BLOCK], eb[j], av[y], db[j])
+        if j == _BLOCK - 1 and y // _BLOCK < nb - 1:
+            ck[y // _BLOCK] = db[j]
     up = np.empty((w, nd), np.float32)  # the upward sweep's running sums, one row
     row = np.empty((w, nd), np.float32)  # the column-aggregated row (then its right-to-left sums)
     fwd = np.empty((w, nd), np.float32)  # its left-to-right sums, then the final costs
@@ -147,93 +166,103 @@ def aggregate_wta(fl, fr, dmin, nd, a, tc, tg, border, av, inv_nv, ah, inv_nh,
     arg_r = np.zeros(w, np.float32)  # its disparity, reversed along x
     ncand = cand.shape[2]
     one = np.float32(1.0)
-    for y in range(h - 1, -1, -1):
-        _raw_row(fl, fr_rev, y, dmin, nd, a, tc, tg, border, e)
-        # finish the column recursion of row y
-        nv = inv_nv[y]
-        cd_y = c_down[y]
-        if y == h - 1:
-            for x in range(w):
-                nvx = nv[x]
-                cd, ux, rx, ex = cd_y[x], up[x], row[x], e[x]
-                for k in range(nd):
-                    ux[k] = ex[k]
-                    rx[k] = cd[k] * nvx
-        else:
-            link = av[y + 1]
-            for x in range(w):
-                lk, nvx = link[x], nv[x]
-                cd, ux, rx, ex = cd_y[x], up[x], row[x], e[x]
-                for k in range(nd):
-                    t = ux[k] * lk
-                    ux[k] = ex[k] + t
-                    rx[k] = (cd[k] + t) * nvx
-        # the row recursion, left to right then right to left
-        lh = ah[y]
-        fwd[0] = row[0]
-        for x in range(1, w):
-            lx = lh[x]
-            fp, fc, rc = fwd[x - 1], fwd[x], row[x]
-            for k in range(nd):
-                fc[k] = fp[k] * lx + rc[k]
-        for x in range(w - 2, -1, -1):
-            lx = lh[x + 1]
-            rn, rc, fc = row[x + 1], row[x], fwd[x]
-            for k in range(nd):
-                t = rn[k] * lx
-                rc[k] += t
-                fc[k] += t
-        nh = inv_nh[y]
-        if want_right:
-            best_r[:] = BIG
-            arg_r[:] = 0
-        for x in range(w):
-            fc = fwd[x]
-            n = min(max(x - dmin + 1, 0), nd)  # column x admits d <= x only
-            nhx = nh[x]
-            for k in range(n):
-                fc[k] *= nhx
-            fc[n:] = BIG
-            # the winner: the smallest k of the minimum
-            if ncand == 0:
-                b, ab = _first_min(fc, nd)
+    for b in range(nb - 1, -1, -1):
+        y0 = b * _BLOCK
+        y1 = min(y0 + _BLOCK, h)
+        if b < nb - 1:  # the last block is still in the buffers from the downward pass
+            for y in range(y0, y1):
+                j = y - y0
+                _raw_row(fl, fr_rev, y, dmin, nd, a, tc, tg, border, eb[j])
+                if y == 0:
+                    db[0] = eb[0]
+                else:
+                    _down_step(ck[b - 1] if j == 0 else db[j - 1], eb[j], av[y], db[j])
+        for y in range(y1 - 1, y0 - 1, -1):
+            e, cd_y = eb[y - y0], db[y - y0]
+            # finish the column recursion of row y
+            nv = inv_nv[y]
+            if y == h - 1:
+                for x in range(w):
+                    nvx = nv[x]
+                    cd, ux, rx, ex = cd_y[x], up[x], row[x], e[x]
+                    for k in range(nd):
+                        ux[k] = ex[k]
+                        rx[k] = cd[k] * nvx
             else:
-                b = BIG
-                ab = 0
-                for j in range(ncand):
-                    k = cand[y, x, j] - dmin
-                    if k >= 0 and k < nd and (fc[k] < b or (fc[k] == b and k < ab)):
-                        b = fc[k]
-                        ab = k
-            if uniqueness > 0:
-                second = BIG
+                link = av[y + 1]
+                for x in range(w):
+                    lk, nvx = link[x], nv[x]
+                    cd, ux, rx, ex = cd_y[x], up[x], row[x], e[x]
+                    for k in range(nd):
+                        t = ux[k] * lk
+                        ux[k] = ex[k] + t
+                        rx[k] = (cd[k] + t) * nvx
+            # the row recursion, left to right then right to left
+            lh = ah[y]
+            fwd[0] = row[0]
+            for x in range(1, w):
+                lx = lh[x]
+                fp, fc, rc = fwd[x - 1], fwd[x], row[x]
                 for k in range(nd):
-                    if abs(k - ab) > 1:
-                        second = min(second, fc[k])
-                not_unique[y, x] = second < BIG and b >= second * (one - uniqueness)
-            best_out[y, x] = b
-            dv = np.float32(dmin + ab)
-            if subpixel and ab > 0 and ab < nd - 1:
-                cm = fc[ab - 1]
-                cp = fc[ab + 1]
-                if cm < BIG and cp < BIG:
-                    dv += _subpixel(b, cm, cp, equiangular)
-            disp[y, x] = dv
+                    fc[k] = fp[k] * lx + rc[k]
+            for x in range(w - 2, -1, -1):
+                lx = lh[x + 1]
+                rn, rc, fc = row[x + 1], row[x], fwd[x]
+                for k in range(nd):
+                    t = rn[k] * lx
+                    rc[k] += t
+                    fc[k] += t
+            nh = inv_nh[y]
             if want_right:
-                # right pixel xr = x - d gets C(x, d); reversed, xr runs up with k, and x
-                # ascending offers each xr its disparities in ascending order: a strict <
-                # keeps the smaller d, as a search over d would
-                base = w - 1 - x + dmin
-                br, dr = best_r[base:base + n], arg_r[base:base + n]
+                best_r[:] = BIG
+                arg_r[:] = 0
+            for x in range(w):
+                fc = fwd[x]
+                n = min(max(x - dmin + 1, 0), nd)  # column x admits d <= x only
+                nhx = nh[x]
                 for k in range(n):
-                    v = fc[k]
-                    if v < br[k]:
-                        br[k] = v
-                        dr[k] = np.float32(dmin + k)
-        if want_right:
-            out_r = disp_r[y]
-            for xr in range(w):
-                out_r[xr] = arg_r[w - 1 - xr]
+                    fc[k] *= nhx
+                fc[n:] = BIG
+                # the winner: the smallest k of the minimum
+                if ncand == 0:
+                    b, ab = _first_min(fc, nd)
+                else:
+                    b = BIG
+                    ab = 0
+                    for j in range(ncand):
+                        k = cand[y, x, j] - dmin
+                        if k >= 0 and k < nd and (fc[k] < b or (fc[k] == b and k < ab)):
+                            b = fc[k]
+                            ab = k
+                if uniqueness > 0:
+                    second = BIG
+                    for k in range(nd):
+                        if abs(k - ab) > 1:
+                            second = min(second, fc[k])
+                    not_unique[y, x] = second < BIG and b >= second * (one - uniqueness)
+                best_out[y, x] = b
+                dv = np.float32(dmin + ab)
+                if subpixel and ab > 0 and ab < nd - 1:
+                    cm = fc[ab - 1]
+                    cp = fc[ab + 1]
+                    if cm < BIG and cp < BIG:
+                        dv += _subpixel(b, cm, cp, equiangular)
+                disp[y, x] = dv
+                if want_right:
+                    # right pixel xr = x - d gets C(x, d); reversed, xr runs up with k, and x
+                    # ascending offers each xr its disparities in ascending order: a strict <
+                    # keeps the smaller d, as a search over d would
+                    base = w - 1 - x + dmin
+                    br, dr = best_r[base:base + n], arg_r[base:base + n]
+                    for k in range(n):
+                        v = fc[k]
+                        if v < br[k]:
+                            br[k] = v
+                            dr[k] = np.float32(dmin + k)
+            if want_right:
+                out_r = disp_r[y]
+                for xr in range(w):
+                    out_r[xr] = arg_r[w - 1 - xr]
     return disp, best_out, not_unique, disp_r
 
 
