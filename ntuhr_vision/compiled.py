@@ -300,9 +300,23 @@ def recursive_links(ycc, lam, inv_gamma_c):
                 ah[y, x] = lam * np.exp(-m * inv_gamma_c)
     inv_nv = np.empty((h, w), np.float32)
     inv_nh = np.empty((h, w), np.float32)
-    buf = np.empty(max(h, w), np.float32)
+    # the columns' sweeps, all columns at once row by row (contiguous; the same operations
+    # as _inv_sweep_of_ones down each column)
+    one = np.float32(1.0)
+    down = np.empty((h, w), np.float32)
+    down[0] = one
+    for y in range(1, h):
+        for x in range(w):
+            down[y, x] = down[y - 1, x] * av[y, x] + one
+    back = np.ones(w, np.float32)
     for x in range(w):
-        _inv_sweep_of_ones(av[:, x], buf, inv_nv[:, x])
+        inv_nv[h - 1, x] = one / down[h - 1, x]
+    for y in range(h - 2, -1, -1):
+        for x in range(w):
+            t = back[x] * av[y + 1, x]
+            back[x] = one + t
+            inv_nv[y, x] = one / (down[y, x] + t)
+    buf = np.empty(w, np.float32)
     for y in range(h):
         _inv_sweep_of_ones(ah[y], buf, inv_nh[y])
     return av, ah, inv_nv, inv_nh
