@@ -5,10 +5,13 @@ The loops that numpy cannot vectorise without touching the whole cost volume sev
 * :func:`aggregate_wta` -- the raw cost, the two-sided edge-aware recursion down the columns
   and along the rows (Yang 2012, :class:`ntuhr_vision.matching.RecursiveFilter`), the
   winner-takes-all with uniqueness and sub-pixel fit, and the right view's winners read off
-  the left volume, fused so that the (H, W, D) volume is written once and read once: the
-  downward sweep stores its running sums, the upward sweep recomputes the raw cost, finishes
-  the column recursion one row at a time, runs the row recursion on that row (in cache) and
-  takes its winners at once.
+  the left volume, fused so that no (H, W, D) volume is ever stored: the downward sweep
+  keeps the running sums of one row in eight, the upward sweep recomputes a block of eight
+  rows from there (in cache), finishes the column recursion one row at a time, runs the
+  row recursion on that row and takes its winners at once. Rows are (W, D) slabs, so the
+  loops over a column's disparities are contiguous vector loops. It releases the GIL
+  (``nogil``): the stereo node's callbacks keep running while its worker thread matches
+  (no CPU saved).
 * the winner-update search's refinement (:mod:`ntuhr_vision.wus`) and the candidate-only
   support-weight window sum (:func:`asw_at_candidates`).
 * the report-mode matcher (:mod:`ntuhr_vision.report_asw`): Yoon-Kweon's window sum with the
@@ -114,7 +117,7 @@ def _first_min(c, n):
     return b, k
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, nogil=True)
 def aggregate_wta(fl, fr, dmin, nd, a, tc, tg, border, av, inv_nv, ah, inv_nh,
                   cand, uniqueness, subpixel, equiangular, want_right):
     """Aggregated costs and their winners, left view (and the right view's, read off them).
@@ -166,17 +169,17 @@ def aggregate_wta(fl, fr, dmin, nd, a, tc, tg, border, av, inv_nv, ah, inv_nh,
     arg_r = np.zeros(w, np.float32)  # its disparity, reversed along x
     ncand = cand.shape[2]
     one = np.float32(1.0)
-    for b in range(nb - 1, -1, -1):
-        y0 = b * _BLOCK
+    for blk in range(nb - 1, -1, -1):
+        y0 = blk * _BLOCK
         y1 = min(y0 + _BLOCK, h)
-        if b < nb - 1:  # the last block is still in the buffers from the downward pass
+        if blk < nb - 1:  # the last block is still in the buffers from the downward pass
             for y in range(y0, y1):
                 j = y - y0
                 _raw_row(fl, fr_rev, y, dmin, nd, a, tc, tg, border, eb[j])
                 if y == 0:
                     db[0] = eb[0]
                 else:
-                    _down_step(ck[b - 1] if j == 0 else db[j - 1], eb[j], av[y], db[j])
+                    _down_step(ck[blk - 1] if j == 0 else db[j - 1], eb[j], av[y], db[j])
         for y in range(y1 - 1, y0 - 1, -1):
             e, cd_y = eb[y - y0], db[y - y0]
             # finish the column recursion of row y
