@@ -331,13 +331,21 @@ def main() -> int:
                         "ndisp": s.ndisp, "time_320x240x64": timing, "accuracy": acc})
     png = out_dir(args.out, "stereo") / "stereo.png"
     plot(sets, maps, png)
-    worst = max(r["time_320x240x64"]["ratios"]["asw_vs_sgbm_3way_pipeline"]["wall_ms_median"] for r in results)
+    def worst(ref: str, key: str) -> float:
+        return max(r["time_320x240x64"]["ratios"][f"asw_vs_{ref}"][key] for r in results)
+
+    # the target: at most 3x the time of OpenCV SGBM-3WAY (its ``compute`` alone) in
+    # the same run, on every set, in wall and in process-CPU time
+    raw_wall, raw_cpu = worst("sgbm_3way_opencv", "wall_ms_median"), worst("sgbm_3way_opencv", "cpu_ms_median")
     summary = {
         "what": "ms per frame at 320x240x64 (our default matcher vs OpenCV SGBM timed round-robin in this "
                 "process) and bad-pixel rates at native size (official Middlebury masks where present)",
         "targets": {
-            "asw_vs_sgbm_3way_max_ratio": worst,
-            "at_most_3x_sgbm_3way": worst <= 3.0,
+            "asw_vs_sgbm_3way_opencv_max_ratio_wall": raw_wall,
+            "asw_vs_sgbm_3way_opencv_max_ratio_cpu": raw_cpu,
+            "at_most_3x_sgbm_3way": max(raw_wall, raw_cpu) <= 3.0,
+            "asw_vs_sgbm_3way_pipeline_max_ratio_wall": worst("sgbm_3way_pipeline", "wall_ms_median"),
+            "asw_vs_sgbm_3way_pipeline_max_ratio_cpu": worst("sgbm_3way_pipeline", "cpu_ms_median"),
             "bad1_nonocc_below_sgbm_hh_median_on_every_set": all(
                 r["accuracy"]["asw"]["bad1_nonocc"] < r["accuracy"]["sgbm_hh_median"]["bad1_nonocc"]
                 for r in results if "sgbm_hh_median" in r["accuracy"]),
