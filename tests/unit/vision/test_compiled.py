@@ -65,6 +65,38 @@ def test_fused_aggregation_and_winners_equal_the_numpy_recursion(kw: dict) -> No
     assert np.mean(disp_r != _right_from_left(level)) < 1e-3
 
 
+@pytest.mark.parametrize("h, w, nd", [(1, 30, 8), (7, 25, 12), (8, 40, 9), (21, 11, 16), (33, 50, 24)])
+def test_fused_kernel_at_any_size_equals_the_numpy_recursion(h: int, w: int, nd: int) -> None:
+    """Heights below, at and across the kernel's 8-row blocks, widths below the range."""
+    rng = np.random.default_rng(h * 100 + w)
+    left = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+    right = np.roll(left, -3, axis=1)
+    pair = type("Pair", (), {"left": left, "right": right})
+    cfg = MatcherConfig(num_disparities=nd, min_disparity=1, subpixel=False)
+    level, fl, fr = _numpy_reference(pair, cfg)
+    want_disp, want_cost, _ = _wta(level, cfg)
+    av, ah, nv, nh = _recursive_links(rgb_to_ycc(left), cfg)
+    disp, cost, _, disp_r = compiled.aggregate_wta(
+        fl, fr, 1, nd, np.float32(cfg.alpha), np.float32((1 - cfg.alpha) * cfg.tau_color),
+        np.float32(cfg.tau_grad), _border_cost(cfg), av, nv, ah, nh, np.zeros((h, w, 0), np.int32),
+        np.float32(0), False, True, True)
+    np.testing.assert_allclose(cost, want_cost, rtol=1e-4)
+    # the same winners wherever the best is clearly apart from the runner-up
+    srt = np.sort(level.cost, axis=2)
+    clear = srt[:, :, 1] - srt[:, :, 0] > 1e-3 * srt[:, :, 0] + 1e-6
+    np.testing.assert_array_equal(disp[clear], want_disp[clear])
+    assert np.all((disp >= 1) & (disp <= nd))
+    # the right view: a winner as cheap as the reference's (C_R(xr, d) = C_L(xr + d, d))
+    ys, xr = np.mgrid[:h, :w]
+
+    def right_cost(d: np.ndarray) -> np.ndarray:
+        d = d.astype(int)
+        x = np.minimum(xr + d, w - 1)
+        return np.where(xr + d < w, level.cost[ys, x, np.clip(d - 1, 0, nd - 1)], np.float32(1e6))
+
+    np.testing.assert_allclose(right_cost(disp_r), right_cost(_right_from_left(level)), rtol=1e-4)
+
+
 def test_winners_among_candidates_only() -> None:
     pair = step_pair(7.0, 18.0, size=(96, 64), rng=np.random.default_rng(2))
     cfg = MatcherConfig(num_disparities=24, subpixel=False)
