@@ -216,9 +216,6 @@ def aggregate_wta(fl, fr, dmin, nd, a, tc, tg, border, av, inv_nv, ah, inv_nh,
                     rc[k] += t
                     fc[k] += t
             nh = inv_nh[y]
-            if want_right:
-                best_r[:] = BIG
-                arg_r[:] = 0
             for x in range(w):
                 fc = fwd[x]
                 n = min(max(x - dmin + 1, 0), nd)  # column x admits d <= x only
@@ -251,10 +248,16 @@ def aggregate_wta(fl, fr, dmin, nd, a, tc, tg, border, av, inv_nv, ah, inv_nh,
                     if cm < BIG and cp < BIG:
                         dv += _subpixel(b, cm, cp, equiangular)
                 disp[y, x] = dv
-                if want_right:
-                    # right pixel xr = x - d gets C(x, d); reversed, xr runs up with k, and x
-                    # ascending offers each xr its disparities in ascending order: a strict <
-                    # keeps the smaller d, as a search over d would
+            if want_right:
+                # right pixel xr = x - d gets C(x, d); reversed, xr runs up with k, and x
+                # ascending offers each xr its disparities in ascending order: a strict <
+                # keeps the smaller d, as a search over d would. (A pass of its own: inside
+                # the winners' loop it made that loop slower.)
+                best_r[:] = BIG
+                arg_r[:] = 0
+                for x in range(w):
+                    fc = fwd[x]
+                    n = min(max(x - dmin + 1, 0), nd)
                     base = w - 1 - x + dmin
                     br, dr = best_r[base:base + n], arg_r[base:base + n]
                     for k in range(n):
@@ -262,7 +265,6 @@ def aggregate_wta(fl, fr, dmin, nd, a, tc, tg, border, av, inv_nv, ah, inv_nh,
                         if v < br[k]:
                             br[k] = v
                             dr[k] = np.float32(dmin + k)
-            if want_right:
                 out_r = disp_r[y]
                 for xr in range(w):
                     out_r[xr] = arg_r[w - 1 - xr]
