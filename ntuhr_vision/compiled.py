@@ -5,10 +5,13 @@ The loops that numpy cannot vectorise without touching the whole cost volume sev
 * :func:`aggregate_wta` -- the raw cost, the two-sided edge-aware recursion down the columns
   and along the rows (Yang 2012, :class:`ntuhr_vision.matching.RecursiveFilter`), the
   winner-takes-all with uniqueness and sub-pixel fit, and the right view's winners read off
-  the left volume, fused so that the (H, W, D) volume is written once and read once: the
-  downward sweep stores its running sums, the upward sweep recomputes the raw cost, finishes
-  the column recursion one row at a time, runs the row recursion on that row (in cache) and
-  takes its winners at once.
+  the left volume, fused so that no (H, W, D) volume is ever stored: the downward sweep
+  keeps the running sums of one row in eight, the upward sweep recomputes a block of eight
+  rows from there (in cache), finishes the column recursion one row at a time, runs the
+  row recursion on that row and takes its winners at once. Rows are (W, D) slabs, so the
+  loops over a column's disparities are contiguous vector loops. It releases the GIL
+  (``nogil``): the stereo node's callbacks keep running while its worker thread matches
+  (no CPU saved).
 * the winner-update search's refinement (:mod:`ntuhr_vision.wus`) and the candidate-only
   support-weight window sum (:func:`asw_at_candidates`).
 * the report-mode matcher (:mod:`ntuhr_vision.report_asw`): Yoon-Kweon's window sum with the
@@ -42,23 +45,28 @@ BIG = np.float32(1e6)  # cost of an impossible candidate (same as matching._BIG)
 
 
 @njit(cache=True, fastmath=True)
-def _raw_row(fl, fr, y, dmin, nd, a, tc, tg, border, out):
-    """Raw costs of row y into out (nd, W): truncated colour + gradient differences of left
-    (y, x) and right (y, x - d), d = dmin + k; matches outside the right image cost border."""
+def _raw_row(fl, fr_rev, y, dmin, nd, a, tc, tg, border, out):
+    """Raw costs of row y into out (W, nd): truncated colour + gradient differences of left
+    (y, x) and right (y, x - d), d = dmin + k; matches outside the right image cost border.
+
+    fr_rev holds the right planes reversed along x, so that the right pixels x - d of one
+    left pixel lie in ascending order of k: each column's loop runs over contiguous slices
+    and vectorises."""
     w = fl.shape[2]
     mix = (np.float32(1.0) - a) / np.float32(3.0)
-    l0, l1, l2, l3 = fl[0, y], fl[1, y], fl[2, y], fl[3, y]
-    r0, r1, r2, r3 = fr[0, y], fr[1, y], fr[2, y], fr[3, y]
-    for k in range(nd):
-        d = dmin + k
-        o = out[k]
-        for x in range(min(d, w)):
-            o[x] = border
-        for x in range(d, w):
-            c = (abs(l0[x] - r0[x - d]) + abs(l1[x] - r1[x - d]) + abs(l2[x] - r2[x - d])) * mix
+    for x in range(w):
+        o = out[x]
+        n = min(max(x - dmin + 1, 0), nd)  # the disparities d <= x
+        base = w - 1 - x + dmin  # fr_rev[., base + k] = fr[., x - dmin - k]
+        l0, l1, l2, l3 = fl[0, y, x], fl[1, y, x], fl[2, y, x], fl[3, y, x]
+        r0, r1 = fr_rev[0, y, base:base + n], fr_rev[1, y, base:base + n]
+        r2, r3 = fr_rev[2, y, base:base + n], fr_rev[3, y, base:base + n]
+        for k in range(n):
+            c = (abs(l0 - r0[k]) + abs(l1 - r1[k]) + abs(l2 - r2[k])) * mix
             c = min(c, tc)
-            g = min(abs(l3[x] - r3[x - d]), tg)
-            o[x] = g * a + c
+            g = min(abs(l3 - r3[k]), tg)
+            o[k] = g * a + c
+        o[n:] = border
 
 
 @njit(cache=True, inline="always")
@@ -74,7 +82,42 @@ def _subpixel(c0, cm, cp, equiangular):
     return np.float32(0.0)
 
 
-@njit(cache=True, fastmath=True)
+_BLOCK = 8  # rows of the downward sums the upward sweep holds in cache at a time
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _down_step(prev_y, e, link, cur_y):
+    """One row of the downward column recursion: cur = prev * link + e, all (W, nd)."""
+    w, nd = e.shape
+    for x in range(w):
+        lk = link[x]
+        prev, cur, ex = prev_y[x], cur_y[x], e[x]
+        for k in range(nd):
+            cur[k] = prev[k] * lk + ex[k]
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _first_min(c, n):
+    """The minimum of c[:n] and its first index. Eight running minima, so that the loop is
+    not one chain of dependent comparisons (a minimum is exact in any order)."""
+    m = n - n % 8
+    if m:
+        b0, b1, b2, b3, b4, b5, b6, b7 = c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]
+        for k in range(8, m, 8):
+            b0, b1, b2, b3 = min(b0, c[k]), min(b1, c[k + 1]), min(b2, c[k + 2]), min(b3, c[k + 3])
+            b4, b5, b6, b7 = min(b4, c[k + 4]), min(b5, c[k + 5]), min(b6, c[k + 6]), min(b7, c[k + 7])
+        b = min(min(min(b0, b1), min(b2, b3)), min(min(b4, b5), min(b6, b7)))
+    else:
+        b = c[0]
+    for k in range(m, n):
+        b = min(b, c[k])
+    k = 0
+    while c[k] != b:
+        k += 1
+    return b, k
+
+
+@njit(cache=True, fastmath=True, nogil=True)
 def aggregate_wta(fl, fr, dmin, nd, a, tc, tg, border, av, inv_nv, ah, inv_nh,
                   cand, uniqueness, subpixel, equiangular, want_right):
     """Aggregated costs and their winners, left view (and the right view's, read off them).
@@ -89,131 +132,142 @@ def aggregate_wta(fl, fr, dmin, nd, a, tc, tg, border, av, inv_nv, ah, inv_nh,
     Returns disp (H, W) float32 [px] (sub-pixel when asked), best cost (H, W) float32,
     not_unique (H, W) bool and the right view's integer winners (H, W) float32.
 
-    Rows are held as (nd, W) slabs, so that every loop but the row recursion runs along
-    contiguous columns (the winner search and the right view's minimum included).
+    Rows are held as (W, nd) slabs: a column's disparities are contiguous, so every step of
+    the column and the row recursions is a vector operation over k (the row recursion runs
+    along x, and with the disparities of a column in one cache line it needs no strided
+    access), and the winner search is a reduction over one contiguous slice.
     """
     nch, h, w = fl.shape
-    e = np.empty((nd, w), np.float32)  # raw costs of one row
-    c_down = np.empty((h, nd, w), np.float32)  # the downward sweep's running sums
+    fr_rev = np.ascontiguousarray(fr[:, :, ::-1])
+    # The downward sums are needed again, bottom row first, by the upward sweep. Kept for
+    # the whole image they would be an (H, W, nd) array (20 MB at 320x240x64) written once
+    # and read once from memory, the kernel's largest cost; instead the downward pass keeps
+    # only each block's last row (ck), and the upward pass recomputes a block of _BLOCK rows
+    # (raw costs and downward sums, the same operations, so the same values) into buffers
+    # that stay in cache, then sweeps up through it.
+    nb = (h + _BLOCK - 1) // _BLOCK
+    eb = np.empty((_BLOCK, w, nd), np.float32)  # raw costs of the block's rows
+    db = np.empty((_BLOCK, w, nd), np.float32)  # downward sums of the block's rows
+    ck = np.empty((max(nb - 1, 1), w, nd), np.float32)  # downward sums, each block's last row
     for y in range(h):
-        _raw_row(fl, fr, y, dmin, nd, a, tc, tg, border, e)
+        j = y % _BLOCK
+        _raw_row(fl, fr_rev, y, dmin, nd, a, tc, tg, border, eb[j])
         if y == 0:
-            c_down[0] = e
-            continue
-        link = av[y]
-        for k in range(nd):
-            prev, cur, ek = c_down[y - 1, k], c_down[y, k], e[k]
-            for x in range(w):
-                cur[x] = prev[x] * link[x] + ek[x]
-    up = np.empty((nd, w), np.float32)  # the upward sweep's running sums, one row
-    row = np.empty((nd, w), np.float32)  # the column-aggregated row (then its right-to-left sums)
-    fwd = np.empty((nd, w), np.float32)  # its left-to-right sums, then the final costs
+            db[0] = eb[0]
+        else:
+            _down_step(db[(y - 1) % _BLOCK], eb[j], av[y], db[j])
+        if j == _BLOCK - 1 and y // _BLOCK < nb - 1:
+            ck[y // _BLOCK] = db[j]
+    up = np.empty((w, nd), np.float32)  # the upward sweep's running sums, one row
+    row = np.empty((w, nd), np.float32)  # the column-aggregated row (then its right-to-left sums)
+    fwd = np.empty((w, nd), np.float32)  # its left-to-right sums, then the final costs
     disp = np.empty((h, w), np.float32)
     best_out = np.empty((h, w), np.float32)
     not_unique = np.zeros((h, w), np.bool_)
     disp_r = np.zeros((h, w), np.float32)
-    best = np.empty(w, np.float32)
-    second = np.empty(w, np.float32)
-    arg = np.empty(w, np.int64)
-    best_r = np.empty(w, np.float32)
+    best_r = np.empty(w, np.float32)  # the right view's running minimum, reversed along x
+    arg_r = np.zeros(w, np.float32)  # its disparity, reversed along x
     ncand = cand.shape[2]
     one = np.float32(1.0)
-    for y in range(h - 1, -1, -1):
-        _raw_row(fl, fr, y, dmin, nd, a, tc, tg, border, e)
-        # finish the column recursion of row y
-        nv = inv_nv[y]
-        if y == h - 1:
-            for k in range(nd):
-                cd, uk, rk, ek = c_down[y, k], up[k], row[k], e[k]
+    for blk in range(nb - 1, -1, -1):
+        y0 = blk * _BLOCK
+        y1 = min(y0 + _BLOCK, h)
+        if blk < nb - 1:  # the last block is still in the buffers from the downward pass
+            for y in range(y0, y1):
+                j = y - y0
+                _raw_row(fl, fr_rev, y, dmin, nd, a, tc, tg, border, eb[j])
+                if y == 0:
+                    db[0] = eb[0]
+                else:
+                    _down_step(ck[blk - 1] if j == 0 else db[j - 1], eb[j], av[y], db[j])
+        for y in range(y1 - 1, y0 - 1, -1):
+            e, cd_y = eb[y - y0], db[y - y0]
+            # finish the column recursion of row y
+            nv = inv_nv[y]
+            if y == h - 1:
                 for x in range(w):
-                    uk[x] = ek[x]
-                    rk[x] = cd[x] * nv[x]
-        else:
-            link = av[y + 1]
-            for k in range(nd):
-                cd, uk, rk, ek = c_down[y, k], up[k], row[k], e[k]
+                    nvx = nv[x]
+                    cd, ux, rx, ex = cd_y[x], up[x], row[x], e[x]
+                    for k in range(nd):
+                        ux[k] = ex[k]
+                        rx[k] = cd[k] * nvx
+            else:
+                link = av[y + 1]
                 for x in range(w):
-                    t = uk[x] * link[x]
-                    uk[x] = ek[x] + t
-                    rk[x] = (cd[x] + t) * nv[x]
-        # the row recursion, left to right then right to left (independent across k)
-        lh = ah[y]
-        for k in range(nd):
-            fwd[k, 0] = row[k, 0]
-        for x in range(1, w):
-            lx = lh[x]
-            for k in range(nd):
-                fwd[k, x] = fwd[k, x - 1] * lx + row[k, x]
-        for x in range(w - 2, -1, -1):
-            lx = lh[x + 1]
-            for k in range(nd):
-                t = row[k, x + 1] * lx
-                row[k, x] += t
-                fwd[k, x] += t
-        nh = inv_nh[y]
-        for k in range(nd):
-            fk = fwd[k]
-            lim = min(dmin + k, w)  # column x admits d <= x only
-            for x in range(lim):
-                fk[x] = BIG
-            for x in range(lim, w):
-                fk[x] *= nh[x]
-        # winners: a running minimum over the slabs, vectorised along the row
-        if ncand == 0:
+                    lk, nvx = link[x], nv[x]
+                    cd, ux, rx, ex = cd_y[x], up[x], row[x], e[x]
+                    for k in range(nd):
+                        t = ux[k] * lk
+                        ux[k] = ex[k] + t
+                        rx[k] = (cd[k] + t) * nvx
+            # the row recursion, left to right then right to left
+            lh = ah[y]
+            fwd[0] = row[0]
+            for x in range(1, w):
+                lx = lh[x]
+                fp, fc, rc = fwd[x - 1], fwd[x], row[x]
+                for k in range(nd):
+                    fc[k] = fp[k] * lx + rc[k]
+            for x in range(w - 2, -1, -1):
+                lx = lh[x + 1]
+                rn, rc, fc = row[x + 1], row[x], fwd[x]
+                for k in range(nd):
+                    t = rn[k] * lx
+                    rc[k] += t
+                    fc[k] += t
+            nh = inv_nh[y]
             for x in range(w):
-                best[x] = fwd[0, x]
-                arg[x] = 0
-            for k in range(1, nd):
-                fk = fwd[k]
+                fc = fwd[x]
+                n = min(max(x - dmin + 1, 0), nd)  # column x admits d <= x only
+                nhx = nh[x]
+                for k in range(n):
+                    fc[k] *= nhx
+                fc[n:] = BIG
+                # the winner: the smallest k of the minimum
+                if ncand == 0:
+                    b, ab = _first_min(fc, nd)
+                else:
+                    b = BIG
+                    ab = 0
+                    for j in range(ncand):
+                        k = cand[y, x, j] - dmin
+                        if k >= 0 and k < nd and (fc[k] < b or (fc[k] == b and k < ab)):
+                            b = fc[k]
+                            ab = k
+                if uniqueness > 0:
+                    second = BIG
+                    for k in range(nd):
+                        if abs(k - ab) > 1:
+                            second = min(second, fc[k])
+                    not_unique[y, x] = second < BIG and b >= second * (one - uniqueness)
+                best_out[y, x] = b
+                dv = np.float32(dmin + ab)
+                if subpixel and ab > 0 and ab < nd - 1:
+                    cm = fc[ab - 1]
+                    cp = fc[ab + 1]
+                    if cm < BIG and cp < BIG:
+                        dv += _subpixel(b, cm, cp, equiangular)
+                disp[y, x] = dv
+            if want_right:
+                # right pixel xr = x - d gets C(x, d); reversed, xr runs up with k, and x
+                # ascending offers each xr its disparities in ascending order: a strict <
+                # keeps the smaller d, as a search over d would. (A pass of its own: inside
+                # the winners' loop it made that loop slower.)
+                best_r[:] = BIG
+                arg_r[:] = 0
                 for x in range(w):
-                    if fk[x] < best[x]:
-                        best[x] = fk[x]
-                        arg[x] = k
-        else:
-            for x in range(w):
-                b = BIG
-                ab = 0
-                for j in range(ncand):
-                    k = cand[y, x, j] - dmin
-                    if k >= 0 and k < nd and (fwd[k, x] < b or (fwd[k, x] == b and k < ab)):
-                        b = fwd[k, x]
-                        ab = k
-                best[x] = b
-                arg[x] = ab
-        if uniqueness > 0:
-            for x in range(w):
-                second[x] = BIG
-            for k in range(nd):
-                fk = fwd[k]
-                for x in range(w):
-                    if abs(k - arg[x]) > 1 and fk[x] < second[x]:
-                        second[x] = fk[x]
-            for x in range(w):
-                not_unique[y, x] = second[x] < BIG and best[x] >= second[x] * (one - uniqueness)
-        for x in range(w):
-            ab = arg[x]
-            b = best[x]
-            best_out[y, x] = b
-            dv = np.float32(dmin + ab)
-            if subpixel and ab > 0 and ab < nd - 1:
-                cm = fwd[ab - 1, x]
-                cp = fwd[ab + 1, x]
-                if cm < BIG and cp < BIG:
-                    dv += _subpixel(b, cm, cp, equiangular)
-            disp[y, x] = dv
-        if want_right:
-            # right pixel xr gets C(xr + d, d); k ascending and a strict < keep the smaller d
-            for x in range(w):
-                best_r[x] = BIG
-            dr = disp_r[y]
-            for k in range(nd):
-                d = dmin + k
-                fk = fwd[k]
-                for xr in range(0, w - d):
-                    v = fk[xr + d]
-                    if v < best_r[xr]:
-                        best_r[xr] = v
-                        dr[xr] = np.float32(d)
+                    fc = fwd[x]
+                    n = min(max(x - dmin + 1, 0), nd)
+                    base = w - 1 - x + dmin
+                    br, dr = best_r[base:base + n], arg_r[base:base + n]
+                    for k in range(n):
+                        v = fc[k]
+                        if v < br[k]:
+                            br[k] = v
+                            dr[k] = np.float32(dmin + k)
+                out_r = disp_r[y]
+                for xr in range(w):
+                    out_r[xr] = arg_r[w - 1 - xr]
     return disp, best_out, not_unique, disp_r
 
 
@@ -251,9 +305,23 @@ def recursive_links(ycc, lam, inv_gamma_c):
                 ah[y, x] = lam * np.exp(-m * inv_gamma_c)
     inv_nv = np.empty((h, w), np.float32)
     inv_nh = np.empty((h, w), np.float32)
-    buf = np.empty(max(h, w), np.float32)
+    # the columns' sweeps, all columns at once row by row (contiguous; the same operations
+    # as _inv_sweep_of_ones down each column)
+    one = np.float32(1.0)
+    down = np.empty((h, w), np.float32)
+    down[0] = one
+    for y in range(1, h):
+        for x in range(w):
+            down[y, x] = down[y - 1, x] * av[y, x] + one
+    back = np.ones(w, np.float32)
     for x in range(w):
-        _inv_sweep_of_ones(av[:, x], buf, inv_nv[:, x])
+        inv_nv[h - 1, x] = one / down[h - 1, x]
+    for y in range(h - 2, -1, -1):
+        for x in range(w):
+            t = back[x] * av[y + 1, x]
+            back[x] = one + t
+            inv_nv[y, x] = one / (down[y, x] + t)
+    buf = np.empty(w, np.float32)
     for y in range(h):
         _inv_sweep_of_ones(ah[y], buf, inv_nh[y])
     return av, ah, inv_nv, inv_nh
