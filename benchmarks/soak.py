@@ -60,7 +60,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import emit, out_dir, summary  # noqa: E402
 
 #: /diagnostics counters reported (prefixes): losses, rejected input, and what the robot did
-COUNTERS = ("dropped", "unmatched", "unplaced", "bad_input", "frames", "stale", "goals_reached", "plans", "replans", "obstacle_contacts", "camera_frames")
+COUNTERS = ("dropped", "unmatched", "unplaced", "bad_input", "frames", "stale", "real_time_overruns", "goals_reached", "plans", "replans", "obstacle_contacts", "camera_frames")
 NODE_RX = re.compile(r"-m\s+(ntuhr_[a-z_]+\.[a-z_]+)")
 
 
@@ -245,6 +245,13 @@ def main() -> int:
         # directory first on sys.path, so the bringup runs in the tree too
         cwd = export_tree(args.ref, out / "ref_tree")
         env["PYTHONPATH"] = str(cwd)
+        # and that tree's own Fast DDS profile (the default one is set by this tree's env.py)
+        from ntuhr_bringup.env import LOOPBACK_PROFILE
+
+        if env.get("FASTRTPS_DEFAULT_PROFILES_FILE") == str(LOOPBACK_PROFILE):
+            theirs = cwd / LOOPBACK_PROFILE.relative_to(Path(__file__).resolve().parent.parent)
+            if theirs.is_file():
+                env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(theirs)
     cmd = [sys.executable, "-m", "ntuhr_bringup.cli", "bringup", "--duration", str(args.duration)]
     if args.config:
         cmd += ["--config", args.config]
