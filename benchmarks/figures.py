@@ -64,9 +64,25 @@ def lookup(data: Any, path: str) -> Any:
     return node
 
 
+def _split_spec(spec: str) -> list[str]:
+    """``spec`` cut at its colons outside brackets (a bracketed key may hold one:
+    ``node_counters[ntuhr_sim: simulation]``)."""
+    parts, depth, start = [], 0, 0
+    for i, ch in enumerate(spec):
+        if ch == "[":
+            depth += 1
+        elif ch == "]":
+            depth = max(0, depth - 1)
+        elif ch == ":" and depth == 0:
+            parts.append(spec[start:i])
+            start = i + 1
+    parts.append(spec[start:])
+    return parts
+
+
 def render(spec: str, results: dict[str, Any]) -> str:
     """The text a marker's spec stands for (``name:path[:format]``)."""
-    parts = spec.strip().split(":")
+    parts = _split_spec(spec.strip())
     if len(parts) not in (2, 3):
         raise FigureError(f"a figure is name:path[:format], not {spec!r}")
     name, path = parts[0], parts[1]

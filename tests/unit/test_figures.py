@@ -16,7 +16,8 @@ pytestmark = pytest.mark.unit
 
 RESULTS = {
     "stereo": {"sets": [{"name": "tsukuba", "bad1": 2.7612}, {"name": "venus", "bad1": 0.95}],
-               "ratio": 2.5, "n": 7, "masks": "official", "beyond_0.5m": {"max": 0.89}},
+               "ratio": 2.5, "n": 7, "masks": "official", "beyond_0.5m": {"max": 0.89},
+               "counters": {"sim: simulation": {"overruns": 2}}},
 }
 
 
@@ -40,6 +41,7 @@ def test_a_marker_is_rewritten_from_the_results() -> None:
 @pytest.mark.parametrize(("spec", "text"), [
     ("stereo:sets[1].bad1", "0.95"), ("stereo:n:d", "7"), ("stereo:masks", "official"),
     ("stereo:sets[name=venus].bad1:.0%", "95%"), ("stereo:[beyond_0.5m].max", "0.89"),
+    ("stereo:counters[sim: simulation].overruns:d", "2"),
 ])
 def test_paths_and_formats(spec: str, text: str) -> None:
     assert figures.render(spec, RESULTS) == text
