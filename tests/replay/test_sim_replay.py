@@ -140,8 +140,8 @@ def test_replayed_stereo_reproduces_every_recorded_depth(sim_recording, ros_cont
     The live node matched only some pairs (when pairs come faster than it matches them it
     keeps the newest: ``dropped_busy``). The pairs of the last 20 recorded depths that see
     something are replayed slowly enough (one pair per three times the node's matching time
-    on this machine, measured first) for the fresh node to match every one, so every one of
-    those depths should come back. A few may not, when this loaded machine stalls the node for a moment and it drops a
+    on this machine, measured first, and at least 0.25 s) for the fresh node to match every
+    one, so every one of those depths should come back. A few may not, when this loaded machine stalls the node for a moment and it drops a
     pair the live node matched, which is the node's job under load: at least 80 % must come
     back, and all that do are identical.
     """
@@ -167,7 +167,10 @@ def test_replayed_stereo_reproduces_every_recorded_depth(sim_recording, ros_cont
     node = StereoNode(context=ros_context, parameter_overrides=node_parameters(sim_recording.config, "stereo"))
     # The node keeps only the newest pair while it matches one: the pairs must come slower
     # than it matches them on this machine now (a fixed pace is outrun on a loaded one). One
-    # match of the window's first pair, timed here, sets the pace: a pair per 3 matching times
+    # match of the window's first pair, timed here, sets the pace: a pair per 3 matching times,
+    # and not under 0.25 s: the node's work per pair is more than the match (two images and
+    # their camera_infos received and converted, the depth built and published), and with a
+    # matcher of ~20 ms three matches were outrun on a loaded machine (11 of 20 came back)
     # (the bag's receive times only pace the player; the node reads the header stamps).
     from ntuhr_bringup.conversions import image_to_rgb
     from ntuhr_vision.matching import compute_disparity
@@ -178,7 +181,7 @@ def test_replayed_stereo_reproduces_every_recorded_depth(sim_recording, ros_cont
     compute_disparity(left, right, node._config)  # once untimed: first-use costs are paid once
     t0 = time.perf_counter()
     compute_disparity(left, right, node._config)
-    gap_ns = int(3.0 * (time.perf_counter() - t0) * 1e9)
+    gap_ns = max(int(3.0 * (time.perf_counter() - t0) * 1e9), 250_000_000)
     paced = []
     for k, st in enumerate(window):
         # the camera_infos first, then the images
