@@ -38,12 +38,13 @@ The node never dies of a bad message: each one is answered by a log line and a
 
 from __future__ import annotations
 
+import contextlib
 import math
 import queue
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -89,6 +90,7 @@ from ntuhr_description.render import StereoWorker  # noqa: E402
 from ntuhr_description.walker import CONTROL_DT_S, SimWalker, WorldSpec, build_simulation  # noqa: E402
 
 RENDER_TIMEOUT_S = 2.0  # wall time a due camera pair waits for a busy renderer / publisher
+LOCK_HANDOVER_S = 0.0005  # the physics loop's pause after a tick while a callback waits for its lock
 from ntuhr_description.walking import WalkingConfig, WalkingController  # noqa: E402
 
 # name -> (default, description, ParameterDescriptor extras)
@@ -224,6 +226,8 @@ class SimNode(Node):
         self.diag = Diagnostics(self, "ntuhr_sim: simulation")
         self.guard = InputGuard(self, self.diag, level="error")
         self._lock = threading.Lock()
+        self._lock_waiters = 0  # callbacks waiting for self._lock (see _lock_for_callback)
+        self._waiters_lock = threading.Lock()
         self._stop = threading.Event()
 
         # the world: the same in the physics and the rendering process
@@ -317,10 +321,26 @@ class SimNode(Node):
         self.walker = SimWalker(self.sim, self.ctrl, feedback=p["feedback"], sensors=sensors)
         self.sim.step(100)  # contacts settle
 
+    @contextlib.contextmanager
+    def _lock_for_callback(self) -> Iterator[None]:
+        """``self._lock`` for a callback outside the physics thread. The unpaced physics loop
+        takes the lock back at once after each tick (a lock is not handed over to its waiter),
+        so on a busy machine a callback can wait long for it (the likely cause of a
+        /joint_commands not served within 10 s in one CI run, not reproduced); a waiter says
+        it waits, and the loop pauses for it after its tick."""
+        with self._waiters_lock:
+            self._lock_waiters += 1
+        try:
+            with self._lock:
+                yield
+        finally:
+            with self._waiters_lock:
+                self._lock_waiters -= 1
+
     def _on_reset(self, request, response):
         """``~/reset`` (std_srvs/Trigger): the robot back on its start pose, standing, any
         plan and commanded motion dropped (after a fall, or to start an experiment again)."""
-        with self._plan_lock, self._lock:
+        with self._plan_lock, self._lock_for_callback():
             self._make_controller(self._params())
             self._upper = self.ctrl.joint_vector()
             self._ramps = JointRamps(self._ramps.max_velocity)
@@ -469,7 +489,7 @@ class SimNode(Node):
             clipped = np.clip(vals, lo, hi)
             clamped |= {names[i] for i in np.flatnonzero(clipped != vals)}
             points.append((t, clipped))
-        with self._lock:
+        with self._lock_for_callback():
             slowed = self._ramps.command(idx, self._upper, points, self.sim.time_s)
         if clamped:
             self.diag.count("clamped_commands")
@@ -487,7 +507,7 @@ class SimNode(Node):
             # a box per obstacle cell in the physics: 1 mm cells is already far finer than any world needs
             check_grid(msg, max_cells=int(self.get_parameter("max_map_cells").value), min_resolution_m=1e-3)
             omap = occupancy_grid_to_map(msg)
-            with self._lock:
+            with self._lock_for_callback():
                 self.sim.build_world(omap)
             self._map_built = True
         except (MessageError, ValueError, DescriptionError) as exc:
@@ -504,7 +524,7 @@ class SimNode(Node):
             except RuntimeError as exc:
                 self._reject(f"could not restart the renderer with the map: {exc}")
                 return
-            with self._lock:
+            with self._lock_for_callback():
                 self._stereo = new
             old.close()
         self.diag.ok(f"world built from {msg.info.width}x{msg.info.height} map")
@@ -548,6 +568,8 @@ class SimNode(Node):
                 sim.set_joint_targets(q)
                 sim.step(walker.substeps)
                 reading = walker.sense()
+            if self._lock_waiters:  # a callback waits for the lock: let it have it
+                time.sleep(LOCK_HANDOVER_S)
             n += 1
             t = sim.time_s
             # one hand-over per tick: each put wakes the publisher thread, which then takes

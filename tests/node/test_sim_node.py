@@ -222,6 +222,40 @@ def test_every_due_camera_pair_is_published_even_when_the_physics_outruns_the_re
         probe.node.destroy_node()
 
 
+def test_a_callback_gets_the_simulation_lock_while_the_unpaced_physics_runs(ros_context):
+    """The unpaced physics loop takes its lock back right after each tick; a callback that
+    waits for it (a /joint_commands, a reset, a map) says so, and the loop pauses for it.
+    Two busy processes stand for a loaded machine: every one of 100 takes is served within
+    a tenth of a second."""
+    import subprocess
+    import sys
+    import time
+
+    from ntuhr_description.sim_node import SimNode
+    from tests.helpers import parameter_overrides
+
+    node = SimNode(context=ros_context, parameter_overrides=parameter_overrides(
+        {"real_time": False, "camera_rate_hz": 0.0, "render_process": False}))
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    try:
+        t_end = time.monotonic() + 30.0
+        while node.sim.time_s < 0.5 and time.monotonic() < t_end:  # the loop is running
+            time.sleep(0.01)
+        waits = []
+        for _ in range(100):
+            t0 = time.perf_counter()
+            with node._lock_for_callback():  # noqa: SLF001
+                waits.append(time.perf_counter() - t0)
+            time.sleep(0.005)
+        assert max(waits) < 0.1, sorted(waits)[-5:]
+        assert node._lock_waiters == 0  # noqa: SLF001
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+        node.destroy_node()
+
+
 def test_joint_ramps_follow_the_points_within_the_velocity_limit():
     import numpy as np
 
