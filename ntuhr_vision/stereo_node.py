@@ -274,7 +274,11 @@ class StereoNode(Node):
             self._report_bad(str(exc))
 
     def _internal_error(self, exc: Exception) -> None:
-        """A bug in the worker: said, and the worker goes on with the next pair."""
+        """A bug in the worker: said, and the worker goes on with the next pair (unless the
+        node is shutting down: a pair still matching when the context went away fails on its
+        publishers, which is no bug)."""
+        if not self.context.ok():
+            return
         self.get_logger().error(f"stereo worker: {type(exc).__name__}: {exc}")
         self.diag.error(f"internal error: {type(exc).__name__}: {exc}")
 

@@ -229,3 +229,23 @@ def test_disparity_and_points_are_built_only_for_a_subscriber(harness, monkeypat
     h.send_pair(pair.left, pair.right, later)
     spin_until(h.ex, lambda: bool(h.got["points"]) and bool(h.got["disparity"]), 20.0, "/points and /disparity")
     assert built == {"disparity": 1, "points": 1}
+
+
+def test_a_worker_error_after_the_context_went_away_is_not_reported(domain_id) -> None:
+    """Ctrl-C shuts the context down while a pair may still be matching: its publish then
+    fails, which is no bug and is not logged as one. Before that, an error is reported."""
+    import rclpy
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    node = StereoNode(context=ctx)
+    try:
+        node._internal_error(RuntimeError("a bug"))  # noqa: SLF001
+        assert node.diag.level == 2 and "a bug" in node.diag.message
+        node.diag.ok("matching")
+        rclpy.shutdown(context=ctx)
+        node._internal_error(RuntimeError("publisher's context is invalid"))  # noqa: SLF001
+        assert node.diag.level == 0 and node.diag.message == "matching"
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
