@@ -88,10 +88,10 @@ from ntuhr_description.errors import DescriptionError  # noqa: E402
 from ntuhr_description.gait import GaitConfig  # noqa: E402
 from ntuhr_description.render import StereoWorker  # noqa: E402
 from ntuhr_description.walker import CONTROL_DT_S, SimWalker, WorldSpec, build_simulation  # noqa: E402
+from ntuhr_description.walking import WalkingConfig, WalkingController  # noqa: E402
 
 RENDER_TIMEOUT_S = 2.0  # wall time a due camera pair waits for a busy renderer / publisher
 LOCK_HANDOVER_S = 0.0005  # the physics loop's pause after a tick while a callback waits for its lock
-from ntuhr_description.walking import WalkingConfig, WalkingController  # noqa: E402
 
 # name -> (default, description, ParameterDescriptor extras)
 PARAMETERS: dict[str, tuple[Any, str, dict]] = {

@@ -239,8 +239,8 @@ class ProcessGroup:
 @pytest.fixture
 def processes(domain_id: int) -> Iterator[ProcessGroup]:
     """Child processes of a test, stopped before its domain id is released (the fixture
-    depends on ``domain_id`` for that order: a test's dying bringup was heard by the next
-    test that took the id, in one CI run its /odom)."""
+    depends on ``domain_id`` for that order: otherwise a test's dying bringup can be heard by
+    the next test that takes the id, the likely cause of a foreign /odom in one CI run)."""
     group = ProcessGroup()
     try:
         yield group
